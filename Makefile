@@ -1,0 +1,35 @@
+# lapgrasp: `make help` lists the targets.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+
+.DEFAULT_GOAL := help
+.PHONY: help venv demo test lint bench clean
+
+help: ## List the targets
+	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+venv: $(STAMP) ## Create .venv/ and install lapgrasp into it (done on demand by the others)
+
+demo: $(STAMP) ## Run the main job on built-in defaults
+	$(BIN)/lapgrasp demo --out out
+
+test: $(STAMP) ## Run the whole test suite
+	$(BIN)/python -m pytest
+
+lint: $(STAMP) ## Lint with ruff
+	$(BIN)/ruff check lapgrasp tests benchmarks
+
+bench: $(STAMP) ## Run the benchmarks and print their table
+	$(BIN)/python benchmarks/run.py
+
+clean: ## Remove the virtual environment, caches and generated output
+	rm -rf $(VENV) out .pytest_cache .ruff_cache
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

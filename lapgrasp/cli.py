@@ -1,0 +1,129 @@
+"""The ``lapgrasp`` command line.
+
+Every subcommand validates its input before doing any work; a bad input ends
+with one line on standard error naming the problem, exit status 2, no
+traceback, and nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .description import atomic_write_text, find_description, render_xacro, validate_urdf_text
+from .exceptions import LapgraspError
+from .model import Robot, load_robot
+
+DEFAULT_ROBOT = "lapgrasp"
+
+
+def _parse_args_option(items: Sequence[str] | None) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise LapgraspError(f"--arg {item!r} is not NAME=VALUE")
+        out[name] = value
+    return out
+
+
+def format_summary(robot: Robot, samples: int = 256) -> str:
+    """The text ``lapgrasp check`` prints for ``robot``."""
+    lines = [f"robot {robot.name!r} from {robot.description.source}", f"urdf: {robot.description.urdf_path}"]
+    lines.append(f"actuated joints ({robot.nv} of {robot.full_model.nv} dof; nq = {robot.nq}):")
+    header = f"  {'joint':<22}{'type':<16}{'lower':>10}{'upper':>10}{'effort':>9}{'velocity':>10}" \
+             f"{'damping':>10}{'friction':>10}{'armature':>11}"
+    lines.append(header)
+    for j in robot.joints:
+        lines.append(
+            f"  {j.name:<22}{j.kind.removeprefix('JointModel'):<16}{j.lower:>10.4g}{j.upper:>10.4g}"
+            f"{j.effort:>9.4g}{j.velocity:>10.4g}{j.damping:>10.3g}{j.friction:>10.3g}{j.armature:>11.3g}"
+        )
+    lines.append("body masses (links joined by fixed joints merged into the body of their joint):")
+    for name, mass in robot.link_masses().items():
+        if mass > 0:
+            lines.append(f"  {name:<22}{mass * 1e3:>12.4f} g")
+    lines.append(f"  {'total':<22}{robot.total_mass * 1e3:>12.4f} g")
+    lo, hi = robot.mass_matrix_bounds(samples)
+    lines.append(
+        f"M(q) eigenvalues over {samples} configurations within the limits (Property 1): "
+        f"alpha1 = {lo:.6g}, alpha2 = {hi:.6g} kg m^2 (ratio {hi / lo:.4g})"
+    )
+    return "\n".join(lines)
+
+
+def cmd_check(ns: argparse.Namespace) -> int:
+    robot = load_robot(ns.source, joints=ns.joints, args=_parse_args_option(ns.arg))
+    print(format_summary(robot, ns.samples))
+    return 0
+
+
+def cmd_urdf(ns: argparse.Namespace) -> int:
+    path = Path(ns.xacro)
+    args = _parse_args_option(ns.arg)
+    find_description(path, args)  # resolves, validates, and reports a bad source first
+    if not path.name.endswith(".xacro"):
+        raise LapgraspError(f"{path}: not a .xacro file; a URDF needs no rendering")
+    text = render_xacro(path, args)
+    validate_urdf_text(text, str(path))
+    atomic_write_text(Path(ns.output), text)
+    print(f"wrote {ns.output}")
+    return 0
+
+
+def cmd_demo(ns: argparse.Namespace) -> int:
+    robot = load_robot(DEFAULT_ROBOT)
+    print(format_summary(robot))
+    reduced = load_robot(DEFAULT_ROBOT, joints=["wrist_pitch", "wrist_yaw"])
+    print()
+    print("the paper's 2-DOF case: only the bending joints free")
+    print(format_summary(reduced))
+    tip = reduced.frame_position(np.zeros(reduced.nq))
+    print(f"tip at q = 0: {tip} m")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="lapgrasp", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("check", help="validate a robot description and print its summary")
+    p.add_argument("source", help=".xacro/.urdf path, example-robot-data:NAME, or a shipped name (lapgrasp, ...)")
+    p.add_argument("--joints", nargs="+", metavar="JOINT", help="keep only these joints free (lock the rest)")
+    p.add_argument("--arg", action="append", metavar="NAME=VALUE", help="xacro argument (repeatable)")
+    p.add_argument("--samples", type=int, default=256, help="configurations sampled for the M(q) bounds")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("urdf", help="render a xacro file to URDF")
+    p.add_argument("xacro", help="the .xacro file")
+    p.add_argument("--arg", action="append", metavar="NAME=VALUE", help="xacro argument (repeatable)")
+    p.add_argument("-o", "--output", required=True, help="the URDF file to write")
+    p.set_defaults(func=cmd_urdf)
+
+    p = sub.add_parser("demo", help="the main job on built-in defaults")
+    p.add_argument("--out", default="out", help="output folder")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``lapgrasp`` console script."""
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = ns.func
+    try:
+        return func(ns)
+    except LapgraspError as e:
+        print(f"lapgrasp {ns.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"lapgrasp {ns.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,466 @@
+"""The robot model: Pinocchio's model and data, with the dynamics terms the
+controllers use.
+
+``load_robot(source, joints=...)`` is the single entry point: it resolves the
+description (:mod:`lapgrasp.description`), builds Pinocchio's kinematic,
+visual and collision models, reads the actuators' reflected inertia into
+``model.armature``, and locks every joint that is not actuated at a given
+configuration (``buildReducedModel``). The paper's 2-DOF case is::
+
+    robot = load_robot("lapgrasp", joints=["wrist_pitch", "wrist_yaw"])
+
+The dynamics are those of the paper's eq. (1)/(5)::
+
+    M(q) a + C(q, v) v + g(q) = tau
+
+with ``M`` from CRBA, ``C(q, v) v + g(q)`` from RNEA (``nonLinearEffects``).
+Pinocchio parses the URDF's joint ``damping`` and ``friction`` but its
+algorithms ignore them; :meth:`Robot.passive_torque` gives them to the
+simulator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .description import Description, _check_xml, find_description
+from .exceptions import DescriptionError, FrameNotFound, JointNotFound, ModelError
+
+#: Velocity [rad/s or m/s] over which Coulomb friction is smoothed (tanh).
+FRICTION_VELOCITY_SCALE = 1e-3
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    """One joint of the reduced model, in the units of its type.
+
+    Attributes:
+        name: Joint name.
+        kind: Pinocchio's short name of the joint model (``JointModelRZ``...).
+        idx_q: First index in ``q``; ``idx_v``: first index in ``v``.
+        lower, upper: Position limits [rad] or [m] (``-inf``/``inf`` if none).
+        effort: Torque or force limit [N m] or [N].
+        velocity: Velocity limit [rad/s] or [m/s].
+        damping: Viscous damping [N m s/rad]; friction: Coulomb friction [N m].
+        armature: Reflected rotor inertia [kg m^2].
+    """
+
+    name: str
+    kind: str
+    idx_q: int
+    idx_v: int
+    nq: int
+    nv: int
+    lower: float
+    upper: float
+    effort: float
+    velocity: float
+    damping: float
+    friction: float
+    armature: float
+
+
+def _armature_from_transmissions(urdf_path: Path) -> dict[str, float]:
+    """Reflected rotor inertia ``J_rotor N^2`` per joint from ``<transmission>``s.
+
+    lapgrasp reads ``<actuator><mechanicalReduction>`` (the standard element)
+    and ``<rotorInertia>`` (lapgrasp's, ignored by other tools). Joints whose
+    transmission has no rotor inertia get none.
+    """
+    armature: dict[str, float] = {}
+    for tr in _check_xml(urdf_path).iter("transmission"):
+        joint = tr.find("joint")
+        actuator = tr.find("actuator")
+        if joint is None or actuator is None:
+            continue
+        rotor = actuator.findtext("rotorInertia")
+        if rotor is None:
+            continue
+        reduction = float(actuator.findtext("mechanicalReduction") or 1.0)
+        armature[joint.get("name", "")] = float(rotor) * reduction**2
+    return armature
+
+
+@dataclass
+class Robot:
+    """A robot: Pinocchio's models of it, reduced to the actuated joints.
+
+    Build it with :func:`load_robot`. The dynamics methods take and return
+    numpy arrays in Pinocchio's conventions (``q`` of size ``nq``, ``v``,
+    ``a``, ``tau`` of size ``nv``) and reuse one ``pinocchio.Data``: a
+    ``Robot`` is not for use from several threads at once.
+
+    Attributes:
+        name: The robot's URDF name.
+        description: Where the URDF came from.
+        model, data: The reduced Pinocchio model and its data.
+        visual_model, collision_model: Geometry models of the reduced model.
+        full_model: The model before locking joints.
+        q_locked: The full-model configuration the locked joints are held at.
+    """
+
+    name: str
+    description: Description
+    model: pin.Model
+    data: pin.Data
+    visual_model: pin.GeometryModel
+    collision_model: pin.GeometryModel
+    full_model: pin.Model
+    q_locked: np.ndarray
+    joints: tuple[JointInfo, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        m = self.model
+        infos = []
+        for jid in range(1, m.njoints):
+            jm = m.joints[jid]
+            if jm.nv == 0:  # a mimic joint: it follows another one
+                continue
+            iq, iv = jm.idx_q, jm.idx_v
+            infos.append(JointInfo(
+                name=m.names[jid], kind=jm.shortname(), idx_q=iq, idx_v=iv, nq=jm.nq, nv=jm.nv,
+                lower=float(m.lowerPositionLimit[iq]) if jm.nq == jm.nv else -np.inf,
+                upper=float(m.upperPositionLimit[iq]) if jm.nq == jm.nv else np.inf,
+                effort=float(m.effortLimit[iv]), velocity=float(m.velocityLimit[iv]),
+                damping=float(m.damping[iv]), friction=float(m.friction[iv]),
+                armature=float(m.armature[iv]),
+            ))
+        self.joints = tuple(infos)
+
+    # -- sizes and names ---------------------------------------------------
+
+    @property
+    def nq(self) -> int:
+        """Size of the configuration ``q``."""
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        """Size of the velocity ``v`` (and of ``a``, ``tau``)."""
+        return self.model.nv
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of the actuated joints, in the order of ``v``."""
+        return [j.name for j in self.joints]
+
+    @property
+    def frame_names(self) -> list[str]:
+        """Names of every frame of the reduced model."""
+        return [f.name for f in self.model.frames]
+
+    def joint(self, name: str) -> JointInfo:
+        """The actuated joint called ``name``.
+
+        Raises:
+            JointNotFound: listing the valid names.
+        """
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise JointNotFound(name, self.joint_names)
+
+    def joint_id(self, name: str) -> int:
+        """Pinocchio's index of joint ``name`` in the reduced model."""
+        if not self.model.existJointName(name):
+            raise JointNotFound(name, list(self.model.names)[1:])
+        return self.model.getJointId(name)
+
+    def frame_id(self, name: str) -> int:
+        """Pinocchio's index of frame ``name``.
+
+        Raises:
+            FrameNotFound: listing the valid names.
+        """
+        if not self.model.existFrame(name):
+            raise FrameNotFound(name, self.frame_names)
+        return self.model.getFrameId(name)
+
+    # -- limits and joint losses -------------------------------------------
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower position limits of ``q`` [rad or m]."""
+        return np.asarray(self.model.lowerPositionLimit).copy()
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper position limits of ``q`` [rad or m]."""
+        return np.asarray(self.model.upperPositionLimit).copy()
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Torque limits [N m] (or force [N]) per velocity index."""
+        return np.asarray(self.model.effortLimit).copy()
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        """Velocity limits [rad/s] (or [m/s]) per velocity index."""
+        return np.asarray(self.model.velocityLimit).copy()
+
+    @property
+    def damping(self) -> np.ndarray:
+        """The URDF's viscous joint damping [N m s/rad] per velocity index."""
+        return np.asarray(self.model.damping).copy()
+
+    @property
+    def friction(self) -> np.ndarray:
+        """The URDF's Coulomb joint friction [N m] per velocity index."""
+        return np.asarray(self.model.friction).copy()
+
+    def passive_torque(self, v: np.ndarray) -> np.ndarray:
+        """Joint torque of the URDF's damping and friction at velocity ``v``.
+
+        ``-damping * v - friction * tanh(v / FRICTION_VELOCITY_SCALE)``: Coulomb
+        friction smoothed over 1 mrad/s so a fixed-step integrator does not
+        chatter at rest. Pinocchio's ``aba`` and ``rnea`` ignore both terms.
+        """
+        return -self.model.damping * v - self.model.friction * np.tanh(v / FRICTION_VELOCITY_SCALE)
+
+    # -- configurations ----------------------------------------------------
+
+    def neutral(self) -> np.ndarray:
+        """Pinocchio's neutral configuration of the reduced model."""
+        return pin.neutral(self.model)
+
+    def check_configuration(self, q: np.ndarray, what: str = "q") -> np.ndarray:
+        """``q`` as a float array of size ``nq``, or a :class:`ModelError`."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise ModelError(f"{what} has shape {q.shape}; this model needs ({self.nq},) for joints {self.joint_names}")
+        if not np.all(np.isfinite(q)):
+            raise ModelError(f"{what} has non-finite entries: {q}")
+        return q
+
+    def sample_configurations(self, count: int, seed: int = 0) -> np.ndarray:
+        """``count`` configurations drawn uniformly within the joint limits.
+
+        Joints without finite limits (continuous) are drawn over a full turn.
+        Returns an array of shape ``(count, nq)``.
+        """
+        rng = np.random.default_rng(seed)
+        out = np.empty((count, self.nq))
+        for k in range(count):
+            out[k] = self.neutral()
+        for j in self.joints:
+            if j.nq == j.nv:
+                lo = j.lower if np.isfinite(j.lower) else -np.pi
+                hi = j.upper if np.isfinite(j.upper) else np.pi
+                out[:, j.idx_q] = rng.uniform(lo, hi, size=count)
+            else:  # unbounded revolute stored as (cos, sin)
+                theta = rng.uniform(-np.pi, np.pi, size=count)
+                out[:, j.idx_q] = np.cos(theta)
+                out[:, j.idx_q + 1] = np.sin(theta)
+        return out
+
+    # -- dynamics ------------------------------------------------------------
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) [kg m^2] by CRBA, full and symmetric (armature included)."""
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q, v) v + g(q) [N m] by RNEA."""
+        return pin.nonLinearEffects(self.model, self.data, q, v).copy()
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q) [N m]."""
+        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+
+    @property
+    def has_mimic_joints(self) -> bool:
+        """Whether a free joint drives a mimic twin (the grasper's jaws)."""
+        return any(self.model.joints[i].nv == 0 for i in range(1, self.model.njoints))
+
+    def _refuse_mimic(self, what: str) -> None:
+        if self.has_mimic_joints:
+            raise ModelError(
+                f"{what} is wrong or unsupported in Pinocchio {pin.__version__} with mimic joints "
+                "(its C(q, v) v + g(q) differs from nonLinearEffects); lock the mimicked joint (jaw) "
+                "or use nonlinear_effects()"
+            )
+
+    def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q, v) [N m s/rad], Pinocchio's choice, for which dM/dt - 2C is skew.
+
+        Raises:
+            ModelError: on a model with mimic joints, where Pinocchio's result is wrong.
+        """
+        self._refuse_mimic("computeCoriolisMatrix")
+        return pin.computeCoriolisMatrix(self.model, self.data, q, v).copy()
+
+    def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Inverse dynamics: tau = M(q) a + C(q, v) v + g(q) [N m]."""
+        return pin.rnea(self.model, self.data, q, v, a).copy()
+
+    def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Forward dynamics: a = M(q)^-1 (tau - C(q, v) v - g(q)) [rad/s^2]."""
+        return pin.aba(self.model, self.data, q, v, tau).copy()
+
+    def regressor(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Y(q, v, a) with ``Y @ dynamic_parameters() == rnea(q, v, a)`` (Property 2).
+
+        Armature is not one of the inertial parameters: ``rnea`` adds
+        ``armature * a`` on top of ``Y @ theta``.
+
+        Raises:
+            ModelError: on a model with mimic joints, which Pinocchio's regressor refuses.
+        """
+        self._refuse_mimic("computeJointTorqueRegressor")
+        return pin.computeJointTorqueRegressor(self.model, self.data, q, v, a).copy()
+
+    def dynamic_parameters(self) -> np.ndarray:
+        """Pinocchio's 10 inertial parameters per body, stacked (``theta`` of eq. 3)."""
+        return np.concatenate([self.model.inertias[i].toDynamicParameters() for i in range(1, self.model.njoints)])
+
+    def frame_position(self, q: np.ndarray, frame: str = "tip") -> np.ndarray:
+        """Position [m] of ``frame`` in the world at configuration ``q``."""
+        fid = self.frame_id(frame)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[fid].translation.copy()
+
+    def frame_positions(self, qs: np.ndarray, frame: str = "tip") -> np.ndarray:
+        """Positions [m] of ``frame`` along a trajectory ``qs`` of shape ``(T, nq)``."""
+        fid = self.frame_id(frame)
+        out = np.empty((len(qs), 3))
+        for k, q in enumerate(qs):
+            pin.forwardKinematics(self.model, self.data, q)
+            out[k] = pin.updateFramePlacement(self.model, self.data, fid).translation
+        return out
+
+    # -- inertial summary ----------------------------------------------------
+
+    def link_masses(self) -> dict[str, float]:
+        """Mass [kg] of every body of the full model, by the joint that carries it.
+
+        Pinocchio merges links joined by fixed joints into their parent body.
+        """
+        fm = self.full_model
+        return {fm.names[i]: float(fm.inertias[i].mass) for i in range(fm.njoints)}
+
+    @property
+    def total_mass(self) -> float:
+        """Total mass [kg] of the robot."""
+        return float(sum(self.link_masses().values()))
+
+    def mass_matrix_bounds(self, samples: int = 256, seed: int = 0) -> tuple[float, float]:
+        """Bounds ``alpha1 <= eig(M(q)) <= alpha2`` over sampled configurations.
+
+        The paper's Property 1 (eq. 2), estimated from ``samples``
+        configurations drawn within the joint limits.
+        """
+        lo, hi = np.inf, -np.inf
+        for q in self.sample_configurations(samples, seed):
+            eig = np.linalg.eigvalsh(self.mass_matrix(q))
+            lo, hi = min(lo, float(eig[0])), max(hi, float(eig[-1]))
+        return lo, hi
+
+    def with_model(self, model: pin.Model) -> Robot:
+        """A copy of this robot whose dynamics use ``model`` (same joints).
+
+        Used to give a controller a model that differs from the plant's.
+        """
+        if model.nq != self.nq or model.nv != self.nv:
+            raise ModelError(f"model has nq={model.nq}, nv={model.nv}; this robot has nq={self.nq}, nv={self.nv}")
+        return Robot(self.name, self.description, model, model.createData(),
+                     self.visual_model, self.collision_model, self.full_model, self.q_locked)
+
+
+def _full_configuration(model: pin.Model, q_locked: np.ndarray | Mapping[str, float] | None) -> np.ndarray:
+    q = pin.neutral(model)
+    if q_locked is None:
+        return q
+    if isinstance(q_locked, Mapping):
+        for name, value in q_locked.items():
+            if not model.existJointName(name):
+                raise JointNotFound(name, list(model.names)[1:])
+            jm = model.joints[model.getJointId(name)]
+            if jm.nq != 1:
+                raise ModelError(f"joint {name!r} has nq={jm.nq}; give the full configuration array to lock it")
+            q[jm.idx_q] = float(value)
+        return q
+    arr = np.asarray(q_locked, dtype=float)
+    if arr.shape != (model.nq,):
+        raise ModelError(f"q_locked has shape {arr.shape}; the full model needs ({model.nq},)")
+    return arr
+
+
+def load_robot(
+    source: str | Path,
+    joints: Sequence[str] | None = None,
+    q_locked: np.ndarray | Mapping[str, float] | None = None,
+    args: Mapping[str, object] | None = None,
+    armature: Mapping[str, float] | None = None,
+) -> Robot:
+    """Load a robot and reduce it to its actuated joints.
+
+    Args:
+        source: ``.xacro`` or ``.urdf`` path, ``example-robot-data:NAME``, or a
+            description shipped with lapgrasp (``lapgrasp``, ``section5_two_link``).
+        joints: The joints to keep free, by name. ``None`` keeps every joint.
+            Mimic joints follow the joint they mimic.
+        q_locked: Where the other joints are locked: a mapping joint name ->
+            position [rad or m], or a full-model configuration. Default:
+            Pinocchio's neutral configuration.
+        args: xacro arguments, for xacro sources.
+        armature: Reflected rotor inertia [kg m^2] by joint name, overriding
+            what the URDF's transmissions give.
+
+    Raises:
+        DescriptionNotFound, DescriptionError: the source cannot be used.
+        JointNotFound: a name in ``joints``, ``q_locked`` or ``armature`` is unknown.
+    """
+    desc = find_description(source, args)
+    path = str(desc.urdf_path)
+    dirs = [str(d) for d in desc.package_dirs]
+    try:
+        full = pin.buildModelFromUrdf(path, mimic=True)
+        visual = pin.buildGeomFromUrdf(full, path, pin.GeometryType.VISUAL, package_dirs=dirs)
+        collision = pin.buildGeomFromUrdf(full, path, pin.GeometryType.COLLISION, package_dirs=dirs)
+    except (RuntimeError, ValueError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise DescriptionError(f"{desc.source}: Pinocchio cannot build the model: {first}") from e
+
+    reflected = _armature_from_transmissions(desc.urdf_path)
+    reflected.update(armature or {})
+    for name, value in reflected.items():
+        if not full.existJointName(name):
+            raise JointNotFound(name, list(full.names)[1:])
+        jm = full.joints[full.getJointId(name)]
+        full.armature[jm.idx_v:jm.idx_v + jm.nv] = value
+
+    names = list(full.names)[1:]
+    # A mimic joint shares its primary's idx_v and follows it: locked with it, kept with it.
+    primary_of_v = {full.joints[j].idx_v: full.names[j] for j in range(1, full.njoints) if full.joints[j].nv > 0}
+    for name in joints or ():
+        if name not in names:
+            raise JointNotFound(name, names)
+    if joints is not None and len(set(joints)) != len(joints):
+        raise ModelError(f"joints {list(joints)} name a joint twice")
+    q_full = _full_configuration(full, q_locked)
+    for name in joints or ():
+        jm = full.joints[full.getJointId(name)]
+        if jm.nv == 0:
+            primary = primary_of_v[jm.idx_v]
+            raise ModelError(f"joint {name!r} mimics {primary!r}; name {primary!r} instead")
+
+    keep = set(names if joints is None else joints)
+    to_lock = []
+    for jid in range(1, full.njoints):
+        jm = full.joints[jid]
+        name = primary_of_v.get(jm.idx_v) if jm.nv == 0 else full.names[jid]
+        if name not in keep:
+            to_lock.append(jid)
+    if to_lock:
+        model, (visual, collision) = pin.buildReducedModel(full, [visual, collision], to_lock, q_full)
+    else:
+        model = full.copy()
+    if joints is not None and model.nv == 0:
+        raise ModelError(f"{desc.source}: no joint left free")
+    return Robot(model.name, desc, model, model.createData(), visual, collision, full, q_full)

@@ -1,0 +1,104 @@
+"""The command line: summaries, and one-line errors with nothing written."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import GRASPER_XACRO, REPO
+
+from lapgrasp.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_check_prints_joints_masses_and_property_1_bounds(capsys):
+    code, out, err = run(capsys, "check", str(GRASPER_XACRO), "--samples", "32")
+    assert code == 0 and err == ""
+    for needle in ("wrist_pitch", "wrist_yaw", "spring_elongation", "jaw", "total", "alpha1 =", "alpha2 ="):
+        assert needle in out
+    assert "0.25" in out  # pitch effort limit [N m]
+
+
+def test_check_reduced_model_and_arguments(capsys):
+    code, out, _ = run(capsys, "check", "lapgrasp", "--joints", "wrist_pitch", "wrist_yaw", "--arg", "L1=0.27")
+    assert code == 0
+    assert "actuated joints (2 of 5 dof" in out
+    assert "roll " not in out.split("body masses")[0]
+
+
+def test_console_script_exits_zero_on_the_grasper():
+    exe = Path(sys.executable).with_name("lapgrasp")
+    proc = subprocess.run([str(exe), "check", str(GRASPER_XACRO), "--samples", "8"], capture_output=True,
+                          text=True, timeout=120, env=os.environ.copy())
+    assert proc.returncode == 0, proc.stderr
+    assert "alpha1" in proc.stdout
+
+
+BAD_URDF = {
+    "malformed.urdf": "<robot name='x'><link name='a'></robot>",
+    "negmass.urdf": "<robot name='x'><link name='a'><inertial><mass value='-1'/>"
+                    "<inertia ixx='1' iyy='1' izz='1' ixy='0' ixz='0' iyz='0'/></inertial></link></robot>",
+    "notpd.urdf": "<robot name='x'><link name='a'><inertial><mass value='1'/>"
+                  "<inertia ixx='1' iyy='-1' izz='1' ixy='0' ixz='0' iyz='0'/></inertial></link></robot>",
+    "triangle.urdf": "<robot name='x'><link name='a'><inertial><mass value='1'/>"
+                     "<inertia ixx='1' iyy='1' izz='3' ixy='0' ixz='0' iyz='0'/></inertial></link></robot>",
+    "limits.urdf": "<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='revolute'>"
+                   "<parent link='a'/><child link='b'/><limit lower='2' upper='1' effort='1' velocity='1'/>"
+                   "</joint></robot>",
+    "lolz.urdf": '<?xml version="1.0"?><!DOCTYPE r [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;">]>'
+                 "<robot name='&b;'/>",
+}
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["check", "missing.urdf"], "no such file"),
+    (["check", "{tmp}/malformed.urdf"], "malformed XML"),
+    (["check", "{tmp}/negmass.urdf"], "non-positive mass"),
+    (["check", "{tmp}/notpd.urdf"], "not positive definite"),
+    (["check", "{tmp}/triangle.urdf"], "triangle inequality"),
+    (["check", "{tmp}/limits.urdf"], "lower limit 2 above its upper limit 1"),
+    (["check", "{tmp}/lolz.urdf"], "entity declarations are not allowed"),
+    (["check", str(GRASPER_XACRO), "--arg", "nope=1"], "unknown xacro argument 'nope'"),
+    (["check", str(GRASPER_XACRO), "--arg", "L1"], "is not NAME=VALUE"),
+    (["check", str(GRASPER_XACRO), "--joints", "wrist"], "unknown joint 'wrist'"),
+    (["check", "example-robot-data:nope"], "unknown example-robot-data robot"),
+    (["urdf", str(GRASPER_XACRO), "--arg", "nope=1", "-o", "{tmp}/out.urdf"], "unknown xacro argument"),
+    (["urdf", str(GRASPER_XACRO), "--arg", "steel_density=-8000", "-o", "{tmp}/out.urdf"], "non-positive mass"),
+    (["urdf", "{tmp}/limits.urdf", "-o", "{tmp}/out.urdf"], "lower limit"),
+    (["urdf", str(REPO / "urdf" / "nope.xacro"), "-o", "{tmp}/out.urdf"], "no such file"),
+])
+def test_bad_input_is_one_line_nonzero_and_writes_nothing(capsys, tmp_path, argv, needle):
+    for name, text in BAD_URDF.items():
+        (tmp_path / name).write_text(text)
+    previous = "<robot name='kept'/>\n"
+    (tmp_path / "out.urdf").write_text(previous)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    code, out, err = run(capsys, *[a.format(tmp=tmp_path) for a in argv])
+    assert code == 2
+    assert out == ""
+    assert err.count("\n") == 1 and needle in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert (tmp_path / "out.urdf").read_text() == previous
+
+
+def test_urdf_writes_the_rendered_description(capsys, tmp_path):
+    target = tmp_path / "deep" / "lapgrasp.urdf"
+    code, out, _ = run(capsys, "urdf", str(GRASPER_XACRO), "--arg", "L1=0.3", "-o", str(target))
+    assert code == 0 and f"wrote {target}" in out
+    text = target.read_text()
+    assert "<robot" in text and "xacro:" not in text
+    assert [p.name for p in target.parent.iterdir()] == ["lapgrasp.urdf"]  # no temporaries left
+
+
+def test_demo_prints_the_grasper_summary(capsys, tmp_path):
+    code, out, _ = run(capsys, "demo", "--out", str(tmp_path))
+    assert code == 0
+    assert "robot 'lapgrasp'" in out and "the paper's 2-DOF case" in out
