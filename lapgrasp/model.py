@@ -35,6 +35,24 @@ from .exceptions import DescriptionError, FrameNotFound, JointNotFound, ModelErr
 FRICTION_VELOCITY_SCALE = 1e-3
 
 
+def _forward_dynamics_by_solve(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+                               tau: np.ndarray) -> np.ndarray:
+    """``M(q)^-1 (tau - C(q, v) v - g(q))`` by CRBA, RNEA and a dense solve."""
+    M = pin.crba(model, data, q)  # Pinocchio 4 fills both triangles
+    return np.linalg.solve(M, tau - pin.nonLinearEffects(model, data, q, v))
+
+
+def forward_dynamics_function(model: pin.Model):
+    """The forward dynamics ``f(model, data, q, v, tau) -> a`` to use on ``model``.
+
+    Pinocchio's ABA, except on models with mimic joints, which Pinocchio 4.1's
+    ABA refuses: there CRBA, RNEA and a dense solve give the same ``a``.
+    """
+    if any(model.joints[i].nv == 0 for i in range(1, model.njoints)):
+        return _forward_dynamics_by_solve
+    return pin.aba
+
+
 @dataclass(frozen=True)
 class JointInfo:
     """One joint of the reduced model, in the units of its type.
@@ -262,8 +280,10 @@ class Robot:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) [kg m^2] by CRBA, full and symmetric (armature included)."""
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.model, self.data, q).copy()
+        lower = np.tril_indices(self.nv, -1)
+        M[lower] = M.T[lower]  # crba fills the upper triangle
+        return M
 
     def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C(q, v) v + g(q) [N m] by RNEA."""
@@ -300,8 +320,11 @@ class Robot:
         return pin.rnea(self.model, self.data, q, v, a).copy()
 
     def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Forward dynamics: a = M(q)^-1 (tau - C(q, v) v - g(q)) [rad/s^2]."""
-        return pin.aba(self.model, self.data, q, v, tau).copy()
+        """Forward dynamics: a = M(q)^-1 (tau - C(q, v) v - g(q)) [rad/s^2].
+
+        By ABA, or by :func:`forward_dynamics_function`'s fallback on models with mimic joints.
+        """
+        return forward_dynamics_function(self.model)(self.model, self.data, q, v, tau)
 
     def regressor(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Y(q, v, a) with ``Y @ dynamic_parameters() == rnea(q, v, a)`` (Property 2).

@@ -35,3 +35,33 @@ def wrist() -> lapgrasp.Robot:
 def section5() -> lapgrasp.Robot:
     """The unit two-link plant of the paper's Section 5."""
     return lapgrasp.load_robot(SECTION5_XACRO)
+
+
+CARTESIAN_URDF = """<?xml version="1.0"?>
+<robot name="cartesian">
+  <link name="base_link"/>
+  <link name="carriage"><inertial><origin xyz="0 0 0"/><mass value="{m1}"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <link name="slider"><inertial><origin xyz="0 0 0"/><mass value="{m2}"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <link name="tip"/>
+  <joint name="x" type="prismatic"><parent link="base_link"/><child link="carriage"/><axis xyz="1 0 0"/>
+    <limit lower="-2" upper="2" effort="{effort}" velocity="10"/><dynamics damping="{b}"/></joint>
+  <joint name="z" type="prismatic"><parent link="carriage"/><child link="slider"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="{effort}" velocity="10"/><dynamics damping="{b}"/></joint>
+  <joint name="to_tip" type="fixed"><parent link="slider"/><child link="tip"/><origin xyz="0 0 0.1"/></joint>
+</robot>
+"""
+
+
+def cartesian_robot(tmp_path, m1=2.0, m2=0.5, b=0.0, effort=100.0) -> lapgrasp.Robot:
+    """A two-prismatic-joint plant: M = diag(m1 + m2, m2) is constant, g = [0, m2 g0]."""
+    path = tmp_path / f"cartesian-{m1}-{m2}-{b}-{effort}.urdf"
+    path.write_text(CARTESIAN_URDF.format(m1=m1, m2=m2, b=b, effort=effort))
+    return lapgrasp.load_robot(path)
+
+
+@pytest.fixture
+def cartesian(tmp_path) -> lapgrasp.Robot:
+    """The constant-M plant."""
+    return cartesian_robot(tmp_path)

@@ -83,6 +83,14 @@ def test_mdot_minus_two_c_is_skew_symmetric(fixture, request):
         assert np.abs(N).max() > 1e3 * (1e-7 * scale + 100 * rounding)  # N itself is not ~0
 
 
+def test_forward_dynamics_with_mimic_joints_inverts_rnea(grasper):
+    # Pinocchio 4.1's aba refuses mimic joints; lapgrasp solves M a = tau - h instead
+    for seed in range(5):
+        q, v, a = _random_state(grasper, seed)
+        tau = grasper.rnea(q, v, a)
+        np.testing.assert_allclose(grasper.aba(q, v, tau), a, rtol=1e-9, atol=1e-9 * np.abs(a).max())
+
+
 def test_mimic_models_refuse_coriolis_matrix_and_regressor(grasper):
     q, v, a = _random_state(grasper, 0)
     with pytest.raises(lapgrasp.ModelError, match="mimic joints.*lock the mimicked joint"):

@@ -1,0 +1,154 @@
+"""The linear error dynamics behind the paper's eq. (9)-(12).
+
+With exact model cancellation, each joint's error ``e = q_d - q`` obeys
+
+    e'' + k_d e' + k_p e + k_i int(e) = -delta,     delta = (M^-1 d)_j,
+
+so, from ``delta`` to ``e``,
+
+    E(s) / Delta(s) = -s / (s^3 + k_d s^2 + k_p s + k_i).
+
+The paper's eq. (11) writes ``+s / (...)`` for ``q - q_d``: the same function
+with the other sign of the error (the paper flips between eq. 8 and eq. 9,
+and eq. 9 prints a third derivative beside an integral; the consistent form
+is the one above). With ``k_i = 0`` (PD, eq. 13) the ``s`` cancels and a
+constant ``delta`` leaves ``e(inf) = -delta / k_p``; with ``k_i > 0`` the final
+value is zero (eq. 12), provided the loop is stable: by Routh-Hurwitz iff
+``k_d, k_p, k_i > 0`` and ``k_d k_p > k_i`` (the paper's "Horowitz").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+from scipy.linalg import expm
+
+
+@dataclass(frozen=True)
+class ErrorDynamics:
+    """The error dynamics of one joint under computed torque.
+
+    Args:
+        kp: [1/s^2]; kd: [1/s]; ki: [1/s^3] (0 for PD).
+    """
+
+    kp: float
+    kd: float
+    ki: float = 0.0
+
+    @property
+    def denominator(self) -> np.ndarray:
+        """Coefficients of the characteristic polynomial, highest power first."""
+        if self.ki == 0:
+            return np.array([1.0, self.kd, self.kp])
+        return np.array([1.0, self.kd, self.kp, self.ki])
+
+    @property
+    def numerator(self) -> np.ndarray:
+        """Numerator of ``E/Delta`` (``-s`` with integral action, ``-1`` without)."""
+        return np.array([-1.0, 0.0]) if self.ki != 0 else np.array([-1.0])
+
+    def transfer_function(self) -> signal.TransferFunction:
+        """``E(s)/Delta(s)`` as a scipy transfer function."""
+        return signal.TransferFunction(self.numerator, self.denominator)
+
+    def poles(self) -> np.ndarray:
+        """Poles [1/s], sorted by real part, slowest first."""
+        p = np.roots(self.denominator)
+        return p[np.argsort(-p.real, kind="stable")]
+
+    def routh_hurwitz(self) -> bool:
+        """Whether every pole is in the open left half-plane (Routh-Hurwitz)."""
+        if self.ki == 0:
+            return self.kd > 0 and self.kp > 0
+        return self.kd > 0 and self.kp > 0 and self.ki > 0 and self.kd * self.kp > self.ki
+
+    def routh_array(self) -> np.ndarray:
+        """First column of the Routh array; all positive iff stable."""
+        a = self.denominator
+        if a.size == 3:
+            return np.array([a[0], a[1], a[2]])
+        return np.array([a[0], a[1], (a[1] * a[2] - a[0] * a[3]) / a[1] if a[1] else -np.inf, a[3]])
+
+    def decay_rate(self) -> float:
+        """``-max Re(pole)`` [1/s]: the slowest mode decays as ``e^(-rate t)``."""
+        return float(-np.max(self.poles().real))
+
+    def final_value(self, delta: float) -> float:
+        """``e(inf)`` [rad] under a constant ``delta`` [rad/s^2] (final-value theorem, eq. 12).
+
+        ``nan`` if the loop is unstable (the theorem does not apply).
+        """
+        if not self.routh_hurwitz():
+            return float("nan")
+        return 0.0 if self.ki != 0 else -delta / self.kp
+
+    def frequency_response(self, frequency_hz: np.ndarray | float) -> np.ndarray:
+        """``E(j w)/Delta(j w)`` at ``frequency_hz`` [Hz] (complex)."""
+        w = 2 * np.pi * np.atleast_1d(np.asarray(frequency_hz, dtype=float))
+        _, h = signal.freqs(self.numerator, self.denominator, worN=w)
+        return h
+
+    def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """``x' = A x + B delta`` with ``x = [int(e), e, e']`` (or ``[e, e']`` for PD)."""
+        if self.ki == 0:
+            return np.array([[0.0, 1.0], [-self.kp, -self.kd]]), np.array([0.0, -1.0])
+        A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-self.ki, -self.kp, -self.kd]])
+        return A, np.array([0.0, 0.0, -1.0])
+
+    def response(self, t: np.ndarray, delta: float, e0: float = 0.0, de0: float = 0.0) -> np.ndarray:
+        """Exact ``e(t)`` [rad] from ``e(0) = e0``, ``e'(0) = de0``, ``int(e)(0) = 0``
+        under a constant ``delta``, by the matrix exponential.
+        """
+        A, B = self.state_matrices()
+        m = A.shape[0]
+        # augmented system [x; delta]' = [[A, B], [0, 0]] [x; delta]: exact for constant input
+        F = np.zeros((m + 1, m + 1))
+        F[:m, :m], F[:m, m] = A, B
+        x0 = np.zeros(m + 1)
+        x0[m] = delta
+        x0[m - 2], x0[m - 1] = e0, de0
+        t = np.asarray(t, dtype=float)
+        step = expm(F * (t[1] - t[0])) if t.size > 1 else None
+        out = np.empty(t.size)
+        x = expm(F * t[0]) @ x0
+        for k in range(t.size):
+            out[k] = x[m - 2]
+            if step is not None:
+                x = step @ x
+        return out
+
+
+    def forced_response(self, t: np.ndarray, delta: np.ndarray, e0: float = 0.0, de0: float = 0.0) -> np.ndarray:
+        """``e(t)`` [rad] under a time-varying ``delta(t)`` [rad/s^2] sampled at ``t``.
+
+        With exact cancellation this is exact for any ``delta``, including
+        ``(M(q(t))^-1 d)_j`` along a run (scipy's ``lsim``, linear
+        interpolation of ``delta`` between samples).
+        """
+        A, B = self.state_matrices()
+        m = A.shape[0]
+        x0 = np.zeros(m)
+        x0[m - 2], x0[m - 1] = e0, de0
+        sys = signal.StateSpace(A, B[:, None], np.eye(m)[m - 2][None, :], np.zeros((1, 1)))
+        _, y, _ = signal.lsim(sys, np.asarray(delta, dtype=float), np.asarray(t, dtype=float), X0=x0)
+        return np.asarray(y).reshape(-1)
+
+
+def triple_pole_gains(pole: float) -> tuple[float, float, float]:
+    """``(kp, kd, ki)`` placing all three error poles at ``-pole`` [1/s]."""
+    return 3 * pole**2, 3 * pole, pole**3
+
+
+def summarize(kp: float, kd: float, ki: float = 0.0) -> dict[str, object]:
+    """Poles, Routh-Hurwitz verdict, decay rate and final value of one joint's loop."""
+    ed = ErrorDynamics(kp, kd, ki)
+    return {
+        "kp": kp, "kd": kd, "ki": ki,
+        "poles": ed.poles(),
+        "stable": ed.routh_hurwitz(),
+        "decay_rate": ed.decay_rate(),
+        "final_value_per_unit_delta": ed.final_value(1.0),
+    }

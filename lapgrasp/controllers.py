@@ -1,0 +1,308 @@
+"""Computed-torque (inverse-dynamics) controllers, with and without integral action.
+
+All three cancel the model's dynamics, ``u = M(q) a_ref + C(q, v) v + g(q)``,
+computed in one RNEA call as ``rnea(q, v, a_ref)``, with the tracking error
+``e = q_d - q``:
+
+- :class:`ComputedTorque`: the paper's eq. (13), ``a_ref = a_d + K_D e' + K_P e``.
+- :class:`ComputedTorqueIntegral`: the paper's eq. (7)-(8), integral action in
+  acceleration space, ``a_ref = a_d + K_D e' + K_P e + K_I int(e)``. Under a
+  constant torque ``d`` its integral must settle at ``M(q)^-1 d``, which is
+  constant only where ``M`` is: along a moving ``q_d`` on a plant whose
+  ``M(q)`` varies, a small periodic error remains.
+- :class:`ComputedTorqueTorqueIntegral`: integral action in torque space,
+  ``u = rnea(q, v, a_d + K_D e' + K_P e) + tau_I``, ``tau_I' = M(q) K_I e``.
+  Near a configuration it has the same error polynomial; its integral
+  settles at ``-d`` whatever ``M(q)`` does, so no residual is left.
+
+With ``e`` the error of every joint, the closed loop of the last two is, per
+joint, ``e'' + k_d e' + k_p e + k_i int(e) = -delta`` with
+``delta = M^-1 d`` (the paper's eq. 9, written consistently), stable iff
+``k_d, k_p, k_i > 0`` and ``k_d k_p > k_i`` (Routh-Hurwitz).
+
+A controller is a function of time, state and its own internal state ``z``
+(the integral): :meth:`Controller.evaluate` gives ``(u, z')`` for a
+continuous-time loop, :meth:`Controller.step` runs it as a sampled
+controller (the simulator holds ``u`` between samples), :meth:`Controller.reset`
+clears the integral.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg.blas import dsymv
+
+from .exceptions import LapgraspError
+from .model import Robot
+
+GainLike = float | Sequence[float] | np.ndarray
+
+
+class ControllerError(LapgraspError, ValueError):
+    """Gains or options a controller cannot be built with."""
+
+
+class UnstableGainsWarning(UserWarning):
+    """Gains that break Routh-Hurwitz, accepted because the caller allowed it."""
+
+
+def _gain(name: str, value: GainLike, n: int) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.ndim != 1 or arr.size not in (1, n):
+        raise ControllerError(f"{name} has {arr.size} entries; give one scalar or {n} (one per joint)")
+    if not np.all(np.isfinite(arr)):
+        raise ControllerError(f"{name} has non-finite entries: {arr}")
+    return np.full(n, arr[0]) if arr.size == 1 else arr.copy()
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Diagonal gains per joint (the paper's eq. 10, one value per joint).
+
+    Attributes:
+        kp: [1/s^2]; kd: [1/s]; ki: [1/s^3] (zero for PD).
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    ki: np.ndarray
+
+    @classmethod
+    def of(cls, n: int, kp: GainLike, kd: GainLike, ki: GainLike = 0.0) -> Gains:
+        """Gains for ``n`` joints from scalars or per-joint sequences."""
+        return cls(_gain("kp", kp, n), _gain("kd", kd, n), _gain("ki", ki, n))
+
+    @classmethod
+    def triple_pole(cls, n: int, pole: float) -> Gains:
+        """Gains placing all three error poles at ``-pole`` [1/s].
+
+        ``(s + p)^3 = s^3 + 3p s^2 + 3p^2 s + p^3``: the error decays as
+        ``e^(-p t)`` (times a polynomial), with no oscillation.
+        """
+        if not pole > 0:
+            raise ControllerError(f"pole must be > 0 1/s, got {pole}")
+        return cls.of(n, kp=3 * pole**2, kd=3 * pole, ki=pole**3)
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.kp.size
+
+    def routh_hurwitz(self) -> np.ndarray:
+        """Per joint, whether ``s^3 + k_d s^2 + k_p s + k_i`` is Hurwitz.
+
+        With ``k_i = 0`` (PD) the polynomial is ``s (s^2 + k_d s + k_p)``: the
+        PD loop itself is stable iff ``k_d, k_p > 0``.
+        """
+        pd = (self.kp > 0) & (self.kd > 0)
+        with_i = pd & (self.ki > 0) & (self.kd * self.kp > self.ki)
+        return np.where(self.ki == 0, pd, with_i)
+
+    def validate(self, integral: bool, allow_unstable: bool = False) -> None:
+        """Raise (or warn, if allowed) unless the gains give a stable loop.
+
+        Raises:
+            ControllerError: non-positive gains, or ``k_d k_p <= k_i``.
+        """
+        for name, g in (("kp", self.kp), ("kd", self.kd)):
+            if np.any(g <= 0):
+                raise ControllerError(f"{name} must be > 0 for every joint, got {g}")
+        if not integral:
+            if np.any(self.ki != 0):
+                raise ControllerError(f"ki = {self.ki} given to a controller without integral action; "
+                                      "use ComputedTorqueIntegral or drop ki")
+            return
+        if np.any(self.ki <= 0):
+            raise ControllerError(f"ki must be > 0 for every joint with integral action, got {self.ki}")
+        bad = self.kd * self.kp <= self.ki
+        if np.any(bad):
+            j = int(np.flatnonzero(bad)[0])
+            msg = (f"gains break Routh-Hurwitz at joint {j}: kd*kp = {self.kd[j] * self.kp[j]:g} <= ki = "
+                   f"{self.ki[j]:g}; the loop is unstable. Raise kd or kp, lower ki, or pass allow_unstable=True")
+            if not allow_unstable:
+                raise ControllerError(msg)
+            warnings.warn(msg, UnstableGainsWarning, stacklevel=3)
+
+
+@dataclass(frozen=True)
+class Law:
+    """A computed-torque law as elementwise expressions over per-joint vectors.
+
+    Symbols: ``q, v`` (measured state), ``z`` (integral state), ``qd, vd, ad``
+    (reference), ``kp, kd, ki`` (gains) and ``tau = rnea(q, v, a_ref)``.
+    The same expressions give the numpy :meth:`Controller.evaluate` and the
+    simulator's unrolled kernel (:mod:`lapgrasp.kernel`), so a law is written once.
+
+    Attributes:
+        a_ref: The reference acceleration passed to RNEA [rad/s^2].
+        u: The command from ``tau`` [N m].
+        zdot: Rate of the integral state, or ``None``.
+        zdot_mass: ``x`` with ``z' = M(q) x`` (torque-level integral), or ``None``.
+    """
+
+    a_ref: str
+    u: str = "tau"
+    zdot: str | None = None
+    zdot_mass: str | None = None
+
+
+class Controller:
+    """Base class of lapgrasp's controllers: a :class:`Law` with validated gains.
+
+    Args:
+        robot: The model the controller computes with. It may differ from the
+            plant's (model error): see :meth:`lapgrasp.model.Robot.with_model`.
+        gains: :class:`Gains`, one value per joint, validated here.
+        saturate: Clip the command at the robot's effort limits.
+        feedforward: Subtract the measured disturbance from the command
+            (needs a measurable disturbance).
+        allow_unstable: Accept gains with ``k_d k_p <= k_i`` with a warning
+            (integral controllers).
+
+    Attributes:
+        nz: Size of the internal state ``z``.
+        z: The internal state of a sampled controller (see :meth:`step`).
+        limit: Effort limits [N m] if ``saturate``, else ``None``.
+    """
+
+    name: str = "controller"
+    integral: bool = False
+    law: Law
+
+    def __init__(self, robot: Robot, gains: Gains, saturate: bool = False, feedforward: bool = False,
+                 allow_unstable: bool = False):
+        if gains.n != robot.nv:
+            raise ControllerError(f"gains are for {gains.n} joints; the robot has {robot.nv} ({robot.joint_names})")
+        gains.validate(integral=self.integral, allow_unstable=allow_unstable)
+        self.gains = gains
+        self.nz = robot.nv if self.integral else 0
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()  # its own: never shared with the plant
+        self.n = robot.nv
+        self.saturate = bool(saturate)
+        self.feedforward = bool(feedforward)
+        self.limit = robot.effort_limit if saturate else None
+        if saturate and not np.all(np.isfinite(self.limit) & (self.limit > 0)):
+            raise ControllerError(f"saturate=True needs positive, finite effort limits; the robot has {self.limit}")
+        self.z = np.zeros(self.nz)
+        law = self.law
+        self._code = {key: compile(expr, f"<{type(self).__name__}.{key}>", "eval")
+                      for key in ("a_ref", "u", "zdot", "zdot_mass") if (expr := getattr(law, key)) is not None}
+
+    def reset(self) -> None:
+        """Clear the internal state (the integral)."""
+        self.z = np.zeros(self.nz)
+
+    def initial_state(self) -> np.ndarray:
+        """The internal state at the start of a run: zero."""
+        return np.zeros(self.nz)
+
+    def evaluate(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
+                 a_d: np.ndarray, d_meas: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The command and the rate of the internal state.
+
+        Args:
+            q, v: Measured position [rad] and velocity [rad/s].
+            z: Internal state.
+            q_d, v_d, a_d: Reference position, velocity, acceleration.
+            d_meas: Measured disturbance [N m] when fed forward, else ``None``.
+
+        Returns:
+            ``(u, z')``: torque [N m] (saturated if asked) and ``dz/dt``.
+        """
+        g = self.gains
+        env = {"q": q, "v": v, "z": z, "qd": q_d, "vd": v_d, "ad": a_d, "kp": g.kp, "kd": g.kd, "ki": g.ki}
+        code = self._code
+        env["tau"] = pin.rnea(self.model, self.data, q, v, eval(code["a_ref"], env))  # noqa: S307
+        u = self._finish(eval(code["u"], env), d_meas)  # noqa: S307
+        if "zdot" in code:
+            zdot = eval(code["zdot"], env)  # noqa: S307
+        elif "zdot_mass" in code:
+            # M(q) x with BLAS's symmetric product: crba fills the upper triangle
+            zdot = dsymv(1.0, pin.crba(self.model, self.data, q), eval(code["zdot_mass"], env))  # noqa: S307
+        else:
+            zdot = z
+        return u, zdot
+
+    def step(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray,
+             dt: float, d_meas: np.ndarray | None = None) -> np.ndarray:
+        """Run one sample of a sampled controller and advance its state by ``dt`` [s].
+
+        The integral is advanced by forward Euler, as a digital controller does.
+        """
+        u, zdot = self.evaluate(q, v, self.z, q_d, v_d, a_d, d_meas)
+        if self.nz:
+            self.z = self.z + dt * zdot
+        return u
+
+    def _finish(self, u: np.ndarray, d_meas: np.ndarray | None) -> np.ndarray:
+        if d_meas is not None:
+            u = u - d_meas
+        if self.limit is not None:
+            u = np.clip(u, -self.limit, self.limit)
+        return u
+
+    def describe(self) -> str:
+        """One line naming the controller and its gains."""
+        g = self.gains
+        parts = [f"kp={_fmt(g.kp)}", f"kd={_fmt(g.kd)}"]
+        if self.nz:
+            parts.append(f"ki={_fmt(g.ki)}")
+        return f"{self.name} ({', '.join(parts)})"
+
+
+def _fmt(x: np.ndarray) -> str:
+    return f"{x[0]:g}" if np.all(x == x[0]) else "[" + ", ".join(f"{v:g}" for v in x) + "]"
+
+
+class ComputedTorque(Controller):
+    """Computed torque with PD, the paper's eq. (13).
+
+    ``u = M(q) (a_d + K_D (v_d - v) + K_P (q_d - q)) + C(q, v) v + g(q)``.
+
+    Args: as :class:`Controller`; ``gains.ki`` must be zero.
+    """
+
+    name = "computed torque, PD (eq. 13)"
+    integral = False
+    law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)")
+
+
+class ComputedTorqueIntegral(Controller):
+    """Computed torque with integral action in acceleration space, eq. (7)-(8).
+
+    ``a_ref = a_d + K_D e' + K_P e + K_I z``, ``z' = e``, ``u = rnea(q, v, a_ref)``.
+
+    Args: as :class:`Controller`; the gains are validated by Routh-Hurwitz.
+    """
+
+    name = "computed torque + integral, acceleration level (eq. 7-8)"
+    integral = True
+    law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q) + ki * z", zdot="qd - q")
+
+
+class ComputedTorqueTorqueIntegral(Controller):
+    """Computed torque with integral action in torque space.
+
+    ``u = rnea(q, v, a_d + K_D e' + K_P e) + tau_I``, ``tau_I' = M(q) K_I e``:
+    ``tau_I`` settles at ``-d`` for a constant ``d`` whatever ``M(q)`` does.
+
+    Args: as :class:`Controller`; the gains are validated by Routh-Hurwitz.
+    """
+
+    name = "computed torque + integral, torque level"
+    integral = True
+    law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)", u="tau + z", zdot_mass="ki * (qd - q)")
+
+
+CONTROLLERS: dict[str, type[Controller]] = {
+    "computed-torque": ComputedTorque,
+    "computed-torque-integral": ComputedTorqueIntegral,
+    "computed-torque-torque-integral": ComputedTorqueTorqueIntegral,
+}

@@ -1,0 +1,191 @@
+"""Disturbance torques d(t) acting on the plant (the paper's eq. 5).
+
+``M(q) a + C(q, v) v + g(q) = u + d``. The paper models surgeon hand tremor
+as a constant, bounded ``d`` (eq. 6). A disturbance is *measurable* when a
+sensor reports it to the controller, which may then feed it forward (the
+paper's title); an unmeasured one is seen only by the plant.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .exceptions import LapgraspError
+
+
+class DisturbanceError(LapgraspError, ValueError):
+    """A disturbance that cannot be built as asked."""
+
+
+def _vector(name: str, value: float | Sequence[float] | np.ndarray) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+        raise DisturbanceError(f"{name} must be a finite scalar or vector, got {value!r}")
+    return arr
+
+
+@dataclass
+class Sensor:
+    """How a measurable disturbance reaches the controller.
+
+    The controller sees ``d(t - delay) + noise``, the noise Gaussian with
+    standard deviation ``noise_std`` [N m], drawn from ``seed``: repeatable.
+
+    Args:
+        noise_std: [N m], >= 0.
+        delay: [s], >= 0.
+        seed: Seed of the noise generator.
+    """
+
+    noise_std: float = 0.0
+    delay: float = 0.0
+    seed: int = 0
+    _rng: np.random.Generator = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
+            raise DisturbanceError(f"sensor noise_std must be >= 0 N m, got {self.noise_std}")
+        if not (np.isfinite(self.delay) and self.delay >= 0):
+            raise DisturbanceError(f"sensor delay must be >= 0 s, got {self.delay}")
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the noise sequence from ``seed``."""
+        self._rng = np.random.default_rng(self.seed)
+
+    def read(self, disturbance: Disturbance, t: float, n: int) -> np.ndarray:
+        """The measurement of ``disturbance`` at time ``t``."""
+        d = disturbance.torque(t - self.delay, n) if t >= self.delay else np.zeros(n)
+        if self.noise_std > 0:
+            d = d + self._rng.normal(0.0, self.noise_std, n)
+        return d
+
+
+class Disturbance(ABC):
+    """Base class: a torque ``d(t)`` [N m] added to the plant's input.
+
+    Attributes:
+        measurable: Whether a controller may read it (through ``sensor``).
+        sensor: The sensor a measurable disturbance is read through.
+    """
+
+    measurable: bool = False
+    sensor: Sensor | None = None
+
+    @abstractmethod
+    def torque(self, t: float, n: int) -> np.ndarray:
+        """``d(t)`` [N m] for a plant with ``n`` velocity coordinates."""
+
+    def torques(self, t: np.ndarray, n: int) -> np.ndarray:
+        """``d`` at every time of ``t`` [s], shape ``(len(t), n)``."""
+        return np.array([self.torque(float(tk), n) for tk in t]).reshape(len(t), n)
+
+    def bound(self, n: int) -> float:
+        """An upper bound of ``||d(t)||_2`` over all time (the paper's eq. 6)."""
+        return float("inf")
+
+    def measure(self, t: float, n: int) -> np.ndarray:
+        """What the controller reads at time ``t``.
+
+        Raises:
+            DisturbanceError: if the disturbance is not measurable.
+        """
+        if not self.measurable:
+            raise DisturbanceError("this disturbance is not measurable; declare measurable=True to feed it forward")
+        return (self.sensor or Sensor()).read(self, t, n)
+
+    def check_size(self, n: int) -> None:
+        """Raise unless the disturbance applies to ``n`` joints."""
+        self.torque(0.0, n)
+
+
+@dataclass
+class NoDisturbance(Disturbance):
+    """``d = 0``."""
+
+    def torque(self, t, n):
+        return np.zeros(n)
+
+    def torques(self, t, n):
+        return np.zeros((len(t), n))
+
+    def bound(self, n):
+        return 0.0
+
+
+@dataclass
+class ConstantDisturbance(Disturbance):
+    """A constant, bounded torque: the paper's Delta tau (eq. 6).
+
+    Args:
+        value: [N m] per joint (a scalar applies to all).
+        measurable, sensor: See :class:`Disturbance`.
+    """
+
+    value: float | Sequence[float] | np.ndarray
+    measurable: bool = False
+    sensor: Sensor | None = None
+
+    def __post_init__(self) -> None:
+        self.value = _vector("disturbance value", self.value)
+
+    def _sized(self, n: int) -> np.ndarray:
+        if self.value.size == 1:
+            return np.full(n, self.value[0])
+        if self.value.size != n:
+            raise DisturbanceError(f"disturbance value has {self.value.size} entries; the plant has {n} joints")
+        return self.value
+
+    def torque(self, t, n):
+        return self._sized(n).copy()
+
+    def torques(self, t, n):
+        on = np.asarray(t) >= self._t_on()
+        return on[:, None] * self._sized(n)
+
+    def _t_on(self) -> float:
+        return -np.inf
+
+    def bound(self, n):
+        return float(np.linalg.norm(self._sized(n)))
+
+
+@dataclass
+class StepDisturbance(ConstantDisturbance):
+    """A constant torque switched on at ``t0`` [s] (zero before)."""
+
+    t0: float = 0.0
+
+    def torque(self, t, n):
+        return self._sized(n).copy() if t >= self.t0 else np.zeros(n)
+
+    def _t_on(self) -> float:
+        return self.t0
+
+
+@dataclass
+class FunctionDisturbance(Disturbance):
+    """Any time function ``fn(t) -> d`` [N m].
+
+    Args:
+        fn: The function; it must return a vector of the plant's size.
+        bound_value: A known bound of ``||d||_2``, if any (default: unknown, inf).
+    """
+
+    fn: Callable[[float], Sequence[float] | np.ndarray]
+    bound_value: float = float("inf")
+    measurable: bool = False
+    sensor: Sensor | None = None
+
+    def torque(self, t, n):
+        d = np.asarray(self.fn(t), dtype=float).reshape(-1)
+        if d.size != n:
+            raise DisturbanceError(f"disturbance function returned {d.size} entries; the plant has {n} joints")
+        return d
+
+    def bound(self, n):
+        return self.bound_value

@@ -1,0 +1,66 @@
+"""Figures of simulation results (matplotlib, object-oriented: no pyplot state)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .results import SimulationResult
+
+
+def plot_result(result: SimulationResult, title: str | None = None) -> Figure:
+    """q and q_d per joint, the error, and the torque, like the paper's Figs. 6-8."""
+    n = len(result.joint_names)
+    fig = Figure(figsize=(9, 2.3 * (n + 2)), layout="constrained")
+    axes = fig.subplots(n + 2, 1, sharex=True)
+    for j, name in enumerate(result.joint_names):
+        ax = axes[j]
+        ax.plot(result.t, result.q_ref[:, j], "k--", lw=1.2, label=r"$q_d$")
+        ax.plot(result.t, result.q[:, j], lw=1.5, label="$q$")
+        ax.set_ylabel(f"{name} [rad]")
+        ax.legend(loc="upper right", fontsize=8)
+    for j, name in enumerate(result.joint_names):
+        axes[n].plot(result.t, result.error[:, j], label=name)
+        axes[n + 1].plot(result.t, result.tau[:, j], label=name)
+    axes[n].set_ylabel(r"$e = q_d - q$ [rad]")
+    axes[n].axhline(0.0, color="0.6", lw=0.8)
+    axes[n].legend(loc="upper right", fontsize=8)
+    axes[n + 1].set_ylabel("u [N m]")
+    axes[n + 1].legend(loc="upper right", fontsize=8)
+    axes[n + 1].set_xlabel("t [s]")
+    fig.suptitle(title or result.info.get("description") or result.info.get("scenario", ""))
+    return fig
+
+
+def plot_inputs(results: Mapping[str, SimulationResult], title: str = "") -> Figure:
+    """Control inputs of several runs, one panel each (the paper's Fig. 9)."""
+    fig = Figure(figsize=(9, 3 * len(results)), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(len(results), 1, sharex=True))
+    for ax, (label, res) in zip(axes, results.items(), strict=True):
+        for j, name in enumerate(res.joint_names):
+            ax.plot(res.t, res.tau[:, j], label=f"$u$ {name}")
+        ax.set_title(f"{label}: energy {res.control_energy():.4g} N$^2$m$^2$s, "
+                     f"feedback energy {res.feedback_energy():.4g}, peak {res.peak_torque():.3g} N m", fontsize=9)
+        ax.set_ylabel("u [N m]")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    return fig
+
+
+def plot_error_norms(results: Mapping[str, SimulationResult], title: str = "", band: float | None = None) -> Figure:
+    """``max_j |e_j(t)|`` of several runs on a log scale."""
+    fig = Figure(figsize=(9, 4), layout="constrained")
+    ax = fig.subplots()
+    for label, res in results.items():
+        ax.semilogy(res.t, np.maximum(res.error_norm(), 1e-16), label=label)
+    if band is not None:
+        ax.axhline(band, color="0.5", ls=":", label=f"band {band:g} rad")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$\max_j |e_j|$ [rad]")
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle(title)
+    return fig

@@ -1,0 +1,189 @@
+"""Reference trajectories q_d(t) with analytic velocity and acceleration.
+
+Every reference maps a time ``t`` [s] (a float or an array of times) to
+``(q, v, a)``: position [rad], velocity [rad/s] and acceleration [rad/s^2],
+each of shape ``(n,)`` for a float and ``(len(t), n)`` for an array.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from .exceptions import LapgraspError
+
+ArrayLike = float | Sequence[float] | np.ndarray
+
+
+class ReferenceError(LapgraspError, ValueError):
+    """A reference that cannot be built as asked."""
+
+
+def _vector(name: str, value: ArrayLike, n: int | None = None) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.ndim != 1:
+        raise ReferenceError(f"{name} must be a scalar or a vector, got shape {arr.shape}")
+    if n is not None and arr.size == 1 and n > 1:
+        arr = np.full(n, arr[0])
+    if n is not None and arr.size != n:
+        raise ReferenceError(f"{name} has {arr.size} entries; expected {n}")
+    if not np.all(np.isfinite(arr)):
+        raise ReferenceError(f"{name} has non-finite entries: {arr}")
+    return arr
+
+
+class Reference(ABC):
+    """Base class: a desired joint trajectory."""
+
+    #: Number of joints.
+    n: int
+
+    def __call__(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q_d, v_d, a_d)`` at time(s) ``t``."""
+        t_arr = np.asarray(t, dtype=float)
+        q, v, a = self._evaluate(np.atleast_1d(t_arr))
+        if t_arr.ndim == 0:
+            return q[0], v[0], a[0]
+        return q, v, a
+
+    @abstractmethod
+    def _evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, v, a)`` of shape ``(len(t), n)`` at the times ``t`` (1-D)."""
+
+
+@dataclass
+class Sinusoid(Reference):
+    """``q_d = offset + amplitude * sin(omega t + phase)`` per joint.
+
+    The paper's reference ``q_d = 0.5 [sin t, cos t]`` is
+    ``Sinusoid(amplitude=0.5, omega=1.0, phase=[0, pi/2])``.
+
+    Args:
+        amplitude: [rad] per joint (a scalar applies to all).
+        omega: Angular frequency [rad/s].
+        phase: [rad].
+        offset: [rad].
+        n: Number of joints, when every other argument is a scalar.
+    """
+
+    amplitude: ArrayLike
+    omega: ArrayLike = 1.0
+    phase: ArrayLike = 0.0
+    offset: ArrayLike = 0.0
+    n: int = 0
+
+    def __post_init__(self) -> None:
+        sizes = [np.size(x) for x in (self.amplitude, self.omega, self.phase, self.offset)] + [self.n or 1]
+        n = max(sizes)
+        self.n = n
+        self.amplitude = _vector("amplitude", self.amplitude, n)
+        self.omega = _vector("omega", self.omega, n)
+        self.phase = _vector("phase", self.phase, n)
+        self.offset = _vector("offset", self.offset, n)
+
+    def _evaluate(self, t):
+        arg = np.outer(t, self.omega) + self.phase
+        s, c = np.sin(arg), np.cos(arg)
+        return (self.offset + self.amplitude * s, self.amplitude * self.omega * c,
+                -self.amplitude * self.omega**2 * s)
+
+
+def paper_reference() -> Sinusoid:
+    """The paper's Section 5 reference, ``q_d(t) = 0.5 [sin t, cos t]``."""
+    return Sinusoid(amplitude=0.5, omega=1.0, phase=[0.0, np.pi / 2])
+
+
+@dataclass
+class Constant(Reference):
+    """Hold ``q`` [rad]: a set-point."""
+
+    q: ArrayLike
+
+    def __post_init__(self) -> None:
+        self.q = _vector("q", self.q)
+        self.n = self.q.size
+
+    def _evaluate(self, t):
+        zeros = np.zeros((t.size, self.n))
+        return np.broadcast_to(self.q, (t.size, self.n)).copy(), zeros, zeros.copy()
+
+
+@dataclass
+class MinimumJerk(Reference):
+    """A point-to-point move along the quintic of least jerk.
+
+    ``q = start + (goal - start) s(tau)``, ``s = 10 tau^3 - 15 tau^4 + 6 tau^5``,
+    ``tau = (t - t0) / duration`` clipped to [0, 1]: zero velocity and
+    acceleration at both ends; ``start`` before ``t0``, ``goal`` after.
+
+    Args:
+        start, goal: [rad] per joint.
+        duration: [s], > 0.
+        t0: Start time [s].
+    """
+
+    start: ArrayLike
+    goal: ArrayLike
+    duration: float
+    t0: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.start = _vector("start", self.start)
+        self.goal = _vector("goal", self.goal, self.start.size)
+        self.n = self.start.size
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ReferenceError(f"duration must be a positive number of seconds, got {self.duration}")
+
+    def _evaluate(self, t):
+        T = float(self.duration)
+        tau = np.clip((t - self.t0) / T, 0.0, 1.0)[:, None]
+        inside = ((t >= self.t0) & (t <= self.t0 + T))[:, None]
+        s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        ds = 30 * tau**2 * (1 - tau) ** 2 / T * inside
+        dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2 * inside
+        delta = self.goal - self.start
+        return self.start + delta * s, delta * ds, delta * dds
+
+
+@dataclass
+class ViaPoints(Reference):
+    """A C2 path through via points: a clamped cubic spline (scipy).
+
+    Velocity is zero at the first and last point; before the first time the
+    path holds the first point, after the last it holds the last.
+
+    Args:
+        times: [s], strictly increasing, at least two.
+        points: [rad], shape ``(len(times), n)``.
+    """
+
+    times: ArrayLike
+    points: Sequence[Sequence[float]] | np.ndarray
+    _spline: CubicSpline = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.times = _vector("times", self.times)
+        pts = np.asarray(self.points, dtype=float)
+        if pts.ndim == 1:
+            pts = pts[:, None]
+        if pts.shape[0] != self.times.size or self.times.size < 2:
+            raise ReferenceError(
+                f"via points need at least two times and one point per time; got {self.times.size} times "
+                f"and {pts.shape[0]} points"
+            )
+        if not np.all(np.diff(self.times) > 0):
+            raise ReferenceError(f"via-point times must increase strictly: {self.times}")
+        if not np.all(np.isfinite(pts)):
+            raise ReferenceError("via points have non-finite entries")
+        self.points = pts
+        self.n = pts.shape[1]
+        self._spline = CubicSpline(self.times, pts, bc_type="clamped")
+
+    def _evaluate(self, t):
+        tc = np.clip(t, self.times[0], self.times[-1])
+        inside = ((t >= self.times[0]) & (t <= self.times[-1]))[:, None]
+        return self._spline(tc), self._spline(tc, 1) * inside, self._spline(tc, 2) * inside

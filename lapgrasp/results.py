@@ -1,0 +1,242 @@
+"""The result of a closed-loop simulation: arrays, metrics, tables and plots."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.integrate import trapezoid
+
+from .exceptions import LapgraspError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from .model import Robot
+
+#: Default band [rad] within which the error counts as rejected.
+DEFAULT_BAND = 1e-3
+
+
+@dataclass
+class SimulationResult:
+    """Sampled trajectories of one run, at the plant's steps.
+
+    Unpacks as ``t, q = result`` (python-control's convention).
+
+    Attributes:
+        t: Times [s], shape ``(T,)``.
+        q, v, a: Position [rad], velocity [rad/s], acceleration [rad/s^2], ``(T, n)``.
+        tau: Torque the actuators applied (after saturation) [N m], ``(T, n)``.
+        q_ref, v_ref, a_ref: Reference position, velocity, acceleration, ``(T, n)``.
+        error: ``q_ref - q`` [rad], ``(T, n)``.
+        disturbance: Torque ``d`` acting on the plant [N m], ``(T, n)``.
+        z: The controller's internal state (its integral), ``(T, nz)``.
+        saturated: Whether each joint's command was at its limit, ``(T, n)``.
+        joint_names: Names of the controlled joints.
+        dt: Plant step [s].
+        info: What ran: scenario, robot, controller, integrator, control period.
+        completed: False when the run stopped early (see ``message``).
+        robot: The plant; controller_robot: the controller's model. Both are
+            used to compute :attr:`tip`, :attr:`tip_ref` and :attr:`tau_ff`
+            on first use, off the simulation loop.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tau: np.ndarray
+    q_ref: np.ndarray
+    v_ref: np.ndarray
+    a_ref: np.ndarray
+    error: np.ndarray
+    disturbance: np.ndarray
+    z: np.ndarray
+    saturated: np.ndarray
+    joint_names: list[str]
+    dt: float
+    info: dict[str, Any] = field(default_factory=dict)
+    completed: bool = True
+    message: str = ""
+    robot: Robot | None = field(default=None, repr=False)
+    controller_robot: Robot | None = field(default=None, repr=False)
+
+    @cached_property
+    def tip(self) -> np.ndarray:
+        """Position [m] of the tip frame (``info["tip_frame"]``) along the run, ``(T, 3)``."""
+        return self._frame_positions(self.q)
+
+    @cached_property
+    def tip_ref(self) -> np.ndarray:
+        """Position [m] of the tip frame along the reference, ``(T, 3)``."""
+        return self._frame_positions(self.q_ref)
+
+    @cached_property
+    def tau_ff(self) -> np.ndarray:
+        """``rnea(q_ref, v_ref, a_ref)`` on the controller's model [N m], ``(T, n)``: the
+        torque that tracks the reference exactly without disturbance, so that
+        ``tau - tau_ff`` is what feedback and disturbance rejection cost.
+        """
+        robot = self.controller_robot or self.robot
+        if robot is None:
+            raise LapgraspError("this result has no robot to compute tau_ff with")
+        return np.array([robot.rnea(q, v, a) for q, v, a in zip(self.q_ref, self.v_ref, self.a_ref, strict=True)])
+
+    def _frame_positions(self, qs: np.ndarray) -> np.ndarray:
+        if self.robot is None:
+            raise LapgraspError("this result has no robot to compute frame positions with")
+        return self.robot.frame_positions(qs, self.info.get("tip_frame", "tip"))
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        return iter((self.t, self.q))
+
+    @property
+    def duration(self) -> float:
+        """Simulated time [s]."""
+        return float(self.t[-1] - self.t[0]) if self.t.size else 0.0
+
+    # -- metrics -------------------------------------------------------------
+
+    def error_norm(self) -> np.ndarray:
+        """``max_j |e_j(t)|`` [rad], shape ``(T,)``."""
+        return np.max(np.abs(self.error), axis=1)
+
+    def rms_error(self) -> np.ndarray:
+        """RMS of the error over time, per joint [rad]."""
+        return np.sqrt(np.mean(self.error**2, axis=0))
+
+    def max_error(self) -> float:
+        """Largest error of any joint at any time [rad]."""
+        return float(np.max(np.abs(self.error)))
+
+    def error_after(self, t_settle: float) -> float:
+        """Largest error of any joint from ``t_settle`` [s] on [rad]."""
+        mask = self.t >= t_settle
+        return float(np.max(np.abs(self.error[mask]))) if mask.any() else float("nan")
+
+    def rejection_time(self, band: float = DEFAULT_BAND) -> float:
+        """First time [s] after which every joint's error stays within ``band`` [rad].
+
+        ``inf`` if the error is outside the band at the end of the run.
+        """
+        outside = self.error_norm() > band
+        if not outside.any():
+            return float(self.t[0])
+        last = int(np.flatnonzero(outside)[-1])
+        return float(self.t[last + 1]) if last + 1 < self.t.size else float("inf")
+
+    def control_energy(self) -> float:
+        """``int |u|^2 dt`` [N^2 m^2 s] (trapezoidal rule)."""
+        return float(trapezoid(np.sum(self.tau**2, axis=1), self.t))
+
+    def feedback_energy(self) -> float:
+        """``int |u - u_ff|^2 dt`` [N^2 m^2 s]: the energy spent beyond exact tracking."""
+        return float(trapezoid(np.sum((self.tau - self.tau_ff) ** 2, axis=1), self.t))
+
+    def peak_torque(self) -> float:
+        """Largest ``|u_j|`` [N m]."""
+        return float(np.max(np.abs(self.tau)))
+
+    def saturated_fraction(self) -> float:
+        """Fraction of samples at which any joint's command was at its limit."""
+        return float(np.mean(np.any(self.saturated, axis=1)))
+
+    def metrics(self, band: float = DEFAULT_BAND, t_settle: float | None = None) -> dict[str, float]:
+        """The scalar metrics of the run.
+
+        Args:
+            band: Band [rad] for the rejection time.
+            t_settle: From when the error counts as settled [s]; default: the
+                last quarter of the run.
+        """
+        t_settle = self.t[0] + 0.75 * self.duration if t_settle is None else t_settle
+        return {
+            "rms_error": float(np.sqrt(np.mean(self.error**2))),
+            "max_error": self.max_error(),
+            "error_after_settling": self.error_after(t_settle),
+            "rejection_time": self.rejection_time(band),
+            "control_energy": self.control_energy(),
+            "feedback_energy": self.feedback_energy(),
+            "peak_torque": self.peak_torque(),
+            "saturated_fraction": self.saturated_fraction(),
+        }
+
+    # -- tables ----------------------------------------------------------------
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every column of :meth:`to_pandas`, by name."""
+        cols: dict[str, np.ndarray] = {"t": self.t}
+        for j, name in enumerate(self.joint_names):
+            cols[f"q_{name}"] = self.q[:, j]
+            cols[f"q_ref_{name}"] = self.q_ref[:, j]
+            cols[f"e_{name}"] = self.error[:, j]
+            cols[f"v_{name}"] = self.v[:, j]
+            cols[f"tau_{name}"] = self.tau[:, j]
+            cols[f"d_{name}"] = self.disturbance[:, j]
+        for k, axis in enumerate("xyz"):
+            cols[f"tip_{axis}"] = self.tip[:, k]
+            cols[f"tip_ref_{axis}"] = self.tip_ref[:, k]
+        return cols
+
+    def to_pandas(self) -> pd.DataFrame:
+        """A DataFrame with columns ``t`` and, per joint ``J``: ``q_J``, ``q_ref_J``,
+        ``e_J`` (= q_ref - q), ``v_J``, ``tau_J``, ``d_J``; then ``tip_x``..., ``tip_ref_x``...
+        """
+        import pandas as pd
+
+        return pd.DataFrame(self.columns())
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the columns of :meth:`to_pandas` as CSV (atomically) and return the path.
+
+        Numbers are written with 17 significant digits: they read back exactly.
+        """
+        import io
+
+        from .description import atomic_write_text
+
+        cols = self.columns()
+        buf = io.StringIO()
+        np.savetxt(buf, np.column_stack(list(cols.values())), fmt="%.17g", delimiter=",",
+                   header=",".join(cols), comments="")
+        path = Path(path)
+        atomic_write_text(path, buf.getvalue())
+        return path
+
+    def save(self, out_dir: str | Path, stem: str) -> list[Path]:
+        """Write ``<stem>.csv`` and ``<stem>.png`` (:meth:`plot`) into ``out_dir``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        png = out / f"{stem}.png"
+        self.plot().savefig(png, dpi=110)
+        return [self.to_csv(out / f"{stem}.csv"), png]
+
+    # -- plots -------------------------------------------------------------------
+
+    def plot(self, title: str | None = None) -> Figure:
+        """A figure like the paper's: q and q_d per joint, the error, the torque."""
+        from .plots import plot_result
+
+        return plot_result(self, title)
+
+
+def metrics_table(results: dict[str, SimulationResult], band: float = DEFAULT_BAND) -> str:
+    """A Markdown table of :meth:`SimulationResult.metrics` of several runs."""
+    head = ("| run | controller | RMS error [rad] | max error [rad] | error after settling [rad] | "
+            f"rejection time to {band:g} rad [s] | energy [N²m²s] | feedback energy [N²m²s] | "
+            "peak torque [N m] | saturated |")
+    rows = [head, "|" + "---|" * 10]
+    for name, res in results.items():
+        m = res.metrics(band=band)
+        rows.append(
+            f"| {name} | {res.info.get('controller', '')} | {m['rms_error']:.4g} | {m['max_error']:.4g} | "
+            f"{m['error_after_settling']:.3g} | {m['rejection_time']:.4g} | {m['control_energy']:.5g} | "
+            f"{m['feedback_energy']:.4g} | {m['peak_torque']:.4g} | {100 * m['saturated_fraction']:.1f} % |"
+        )
+    return "\n".join(rows)

@@ -1,0 +1,194 @@
+"""The fixed-step closed-loop simulator.
+
+The plant is the robot's rigid-body dynamics plus the URDF's joint losses,
+
+    M(q) a + C(q, v) v + g(q) = u + d + tau_passive(v),
+
+advanced by Pinocchio's ABA at a fixed step ``dt`` with semi-implicit
+(symplectic) Euler or classical RK4. The controller either runs in
+continuous time (``control_dt=None``: it is evaluated at every integrator
+stage and its integral is part of the integrated state, as in the paper's
+analysis) or as a sampled controller at ``control_dt``, a multiple of ``dt``,
+whose command is held between samples (zero-order hold) and whose integral
+advances by forward Euler. Runs are deterministic.
+"""
+
+from __future__ import annotations
+
+from itertools import chain
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .controllers import Controller
+from .disturbances import Disturbance, NoDisturbance
+from .exceptions import LapgraspError
+from .kernel import Kernel, KernelSpec
+from .model import Robot
+from .references import Reference
+from .results import SimulationResult
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .scenarios import Scenario
+
+INTEGRATORS = ("rk4", "euler")
+
+
+class SimulationError(LapgraspError, ValueError):
+    """A simulation that cannot start as asked."""
+
+
+class SimulationDiverged(LapgraspError, FloatingPointError):
+    """The state became non-finite; ``result`` holds the run up to the last finite sample."""
+
+    def __init__(self, message: str, result: SimulationResult):
+        super().__init__(message)
+        self.result = result
+
+
+def _steps(duration: float, dt: float) -> int:
+    if not (np.isfinite(dt) and dt > 0):
+        raise SimulationError(f"dt must be a positive number of seconds, got {dt}")
+    if not (np.isfinite(duration) and duration > 0):
+        raise SimulationError(f"duration must be a positive number of seconds, got {duration}")
+    steps = int(round(duration / dt))
+    if steps < 1 or abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
+        raise SimulationError(f"duration {duration} s is not a whole number of steps of dt = {dt} s")
+    return steps
+
+
+def _control_ratio(control_dt: float | None, dt: float) -> int:
+    if control_dt is None:
+        return 0
+    ratio = int(round(control_dt / dt))
+    if not np.isfinite(control_dt) or ratio < 1 or abs(ratio * dt - control_dt) > 1e-9 * control_dt:
+        raise SimulationError(f"control_dt = {control_dt} s must be a whole multiple of dt = {dt} s")
+    return ratio
+
+
+def default_tip_frame(robot: Robot) -> str:
+    """``tip`` if the robot has such a frame, else its last frame."""
+    return "tip" if robot.model.existFrame("tip") else robot.model.frames[len(robot.model.frames) - 1].name
+
+
+def simulate(
+    robot: Robot | Scenario,
+    controller: Controller | None = None,
+    reference: Reference | None = None,
+    disturbance: Disturbance | None = None,
+    duration: float = 10.0,
+    dt: float = 1e-3,
+    *,
+    integrator: str = "rk4",
+    control_dt: float | None = None,
+    q0: np.ndarray | None = None,
+    v0: np.ndarray | None = None,
+    tip_frame: str | None = None,
+    info: dict[str, Any] | None = None,
+) -> SimulationResult:
+    """Run the closed loop and return its :class:`SimulationResult`.
+
+    ``simulate(scenario)`` runs a :class:`lapgrasp.scenarios.Scenario`.
+
+    Args:
+        robot: The plant.
+        controller: The controller (its own model may differ from the plant's).
+        reference: The desired trajectory q_d(t).
+        disturbance: The torque d(t) on the plant; default none.
+        duration: Simulated time [s], a whole number of steps.
+        dt: Plant step [s].
+        integrator: ``"rk4"`` or ``"euler"`` (semi-implicit).
+        control_dt: Period [s] of a sampled controller (a multiple of ``dt``);
+            ``None`` for a continuous-time controller.
+        q0, v0: Initial state; default: the reference's at t = 0.
+        tip_frame: Frame whose position is recorded; default :func:`default_tip_frame`.
+        info: Extra entries for ``result.info``.
+
+    Raises:
+        SimulationError: inconsistent arguments, before any step is taken.
+        SimulationDiverged: the state became non-finite (carries the partial result).
+    """
+    if controller is None and hasattr(robot, "build"):
+        return robot.run()  # a Scenario
+    if not isinstance(robot, Robot) or controller is None or reference is None:
+        raise SimulationError("simulate() needs (robot, controller, reference, ...) or a Scenario")
+    disturbance = disturbance or NoDisturbance()
+    n = robot.nv
+    steps = _steps(duration, dt)
+    ratio = _control_ratio(control_dt, dt)
+    if integrator not in INTEGRATORS:
+        raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
+    if controller.robot.joint_names != robot.joint_names:
+        raise SimulationError(f"the controller is for joints {controller.robot.joint_names}; "
+                              f"the plant has {robot.joint_names}")
+    if reference.n != robot.nq:
+        raise SimulationError(f"the reference has {reference.n} joints; the plant has {robot.nq}")
+    if robot.nq != robot.nv:
+        raise SimulationError(f"joints with nq != nv (continuous or free joints) are not simulated yet: "
+                              f"nq={robot.nq}, nv={robot.nv}")
+    disturbance.check_size(n)
+    if controller.feedforward and not disturbance.measurable:
+        raise SimulationError("the controller feeds the disturbance forward, but it is not measurable; "
+                              "declare it measurable or set feedforward=False")
+    frame = tip_frame or default_tip_frame(robot)
+    robot.frame_id(frame)
+
+    t = np.arange(steps + 1) * dt
+    q_ref, v_ref, a_ref = reference(t)
+    q = robot.check_configuration(q_ref[0] if q0 is None else q0, "q0")
+    v = np.array(v_ref[0] if v0 is None else v0, dtype=float)
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise SimulationError(f"v0 must be {n} finite numbers, got {v}")
+
+    rk4 = integrator == "rk4"
+    d = disturbance.torques(t, n)
+    ref_mid: list = []
+    dist_mid: list = []
+    if rk4:
+        t_mid = t[:-1] + dt / 2
+        dist_mid = disturbance.torques(t_mid, n).tolist()
+        ref_mid = np.hstack(reference(t_mid)).tolist()
+    meas: list = []
+    if controller.feedforward:
+        if disturbance.sensor is not None:
+            disturbance.sensor.reset()
+        meas = [disturbance.measure(float(tk), n).tolist() for tk in t]
+
+    spec = KernelSpec(n=n, nz=controller.nz, rk4=rk4, ratio=ratio,
+                      lossy=bool(np.any(robot.model.damping) or np.any(robot.model.friction)),
+                      saturate=controller.limit is not None, feedforward=controller.feedforward)
+    controller.reset()
+    x0 = q.tolist() + v.tolist() + controller.initial_state().tolist()
+    records = Kernel(controller, spec, robot.model)(
+        steps, dt, x0, np.hstack([q_ref, v_ref, a_ref]).tolist(), ref_mid, d.tolist(), dist_mid, meas)
+    width = 4 * n + controller.nz
+    rec = np.fromiter(chain.from_iterable(records), float, count=len(records) * width).reshape(-1, width)
+    Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
+    Z = rec[:, 4 * n:]
+
+    finite = np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1)
+    good = int(np.argmin(finite)) if not finite.all() else rec.shape[0]
+    rows = slice(0, good)
+    limit = controller.limit
+    saturated = (np.abs(U[rows]) >= limit * (1 - 1e-12)) if limit is not None else np.zeros((good, n), bool)
+    meta = {
+        "robot": robot.description.source,
+        "joints": robot.joint_names,
+        "controller": controller.describe(),
+        "integrator": integrator,
+        "control_dt": control_dt,
+        "tip_frame": frame,
+        "disturbance_bound": disturbance.bound(n),
+    } | (info or {})
+    result = SimulationResult(
+        t=t[rows], q=Q[rows], v=V[rows], a=A[rows], tau=U[rows], q_ref=q_ref[rows], v_ref=v_ref[rows],
+        a_ref=a_ref[rows], error=q_ref[rows] - Q[rows], disturbance=d[rows], z=Z[rows], saturated=saturated,
+        joint_names=robot.joint_names, dt=dt, info=meta, robot=robot, controller_robot=controller.robot,
+    )
+    if good < steps + 1:
+        result.completed = False
+        result.message = f"the state became non-finite after t = {t[max(good - 1, 0)]:.6g} s"
+        raise SimulationDiverged(
+            f"simulation diverged: {result.message}; lower dt, use rk4, or check the gains "
+            "(the partial result is in .result)", result)
+    return result

@@ -1,0 +1,195 @@
+"""The simulator against analytic solutions of the closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import cartesian_robot
+
+from lapgrasp.analysis import ErrorDynamics
+from lapgrasp.controllers import ComputedTorque, ComputedTorqueIntegral, ComputedTorqueTorqueIntegral, Gains
+from lapgrasp.disturbances import ConstantDisturbance, FunctionDisturbance, Sensor, StepDisturbance
+from lapgrasp.references import Constant, Sinusoid, paper_reference
+from lapgrasp.simulation import SimulationDiverged, SimulationError, simulate
+
+D = np.array([1.0, 0.5])  # [N m]
+
+
+@pytest.mark.parametrize("cls", [ComputedTorque, ComputedTorqueIntegral, ComputedTorqueTorqueIntegral])
+def test_constant_mass_matrix_error_equals_the_analytic_response(cartesian, cls):
+    # M = diag(2.5, 0.5) is constant, so delta = M^-1 d is constant and the
+    # error obeys the linear dynamics of eq. 9-11 exactly.
+    ki = 0.0 if cls is ComputedTorque else 1.0
+    gains = Gains.of(2, kp=2.4, kd=4.2, ki=ki)
+    ref = Sinusoid(amplitude=0.5, omega=1.0, phase=[0.0, np.pi / 2])
+    res = simulate(cartesian, cls(cartesian, gains), ref, ConstantDisturbance(D), duration=10.0, dt=1e-3,
+                   integrator="rk4", q0=np.zeros(2), v0=np.zeros(2))
+    delta = np.linalg.solve(cartesian.mass_matrix(np.zeros(2)), D)
+    for j in range(2):
+        ed = ErrorDynamics(2.4, 4.2, ki)
+        expected = ed.response(res.t, delta[j], e0=res.error[0, j], de0=res.v_ref[0, j])
+        np.testing.assert_allclose(res.error[:, j], expected, rtol=0, atol=1e-6)  # [rad], RK4 at 1 ms
+    assert np.abs(res.error).max() > 0.1  # the test is not trivially satisfied
+
+
+def test_euler_converges_at_first_order(cartesian):
+    gains = Gains.of(2, kp=2.4, kd=4.2, ki=1.0)
+    delta = np.linalg.solve(cartesian.mass_matrix(np.zeros(2)), D)
+    errs = []
+    for dt in (2e-3, 1e-3):
+        res = simulate(cartesian, ComputedTorqueIntegral(cartesian, gains), Constant([0.0, 0.0]),
+                       ConstantDisturbance(D), duration=5.0, dt=dt, integrator="euler")
+        exact = ErrorDynamics(2.4, 4.2, 1.0).response(res.t, delta[0])
+        errs.append(np.abs(res.error[:, 0] - exact).max())
+    assert errs[0] / errs[1] == pytest.approx(2.0, rel=0.1)  # halving dt halves the error
+
+
+def test_joint_damping_enters_the_plant(tmp_path):
+    # the controller does not cancel damping: e'' + (kd + b/m) e' + kp e = 0 for joint x
+    robot = cartesian_robot(tmp_path, m1=2.0, m2=0.5, b=0.25)
+    ctl = ComputedTorque(robot, Gains.of(2, kp=4.0, kd=1.0))
+    res = simulate(robot, ctl, Constant([0.3, 0.0]), duration=6.0, dt=1e-3, q0=np.zeros(2), v0=np.zeros(2))
+    expected = ErrorDynamics(4.0, 1.0 + 0.25 / 2.5).response(res.t, 0.0, e0=0.3)
+    np.testing.assert_allclose(res.error[:, 0], expected, atol=1e-7)
+
+
+def test_acceleration_integral_leaves_a_residual_where_m_varies_and_torque_integral_does_not(section5):
+    gains = Gains.triple_pole(2, 2.0)  # slowest mode e^(-2 t)
+    ref, dist = paper_reference(), ConstantDisturbance(D)
+    acc = simulate(section5, ComputedTorqueIntegral(section5, gains), ref, dist, duration=15.0, dt=2e-3)
+    tor = simulate(section5, ComputedTorqueTorqueIntegral(section5, gains), ref, dist, duration=15.0, dt=2e-3)
+    assert acc.error_after(10.0) > 1e-3  # [rad]: M(q)^-1 d varies along q_d
+    assert tor.error_after(10.0) < 1e-6  # [rad]: the integral settles at -d
+
+
+def test_pd_under_constant_disturbance_keeps_the_predicted_steady_error(cartesian):
+    res = simulate(cartesian, ComputedTorque(cartesian, Gains.of(2, kp=4.2, kd=2.4)), Constant([0.0, 0.0]),
+                   ConstantDisturbance(D), duration=20.0, dt=1e-3)
+    steady = -np.linalg.solve(cartesian.mass_matrix(np.zeros(2)), D) / 4.2
+    np.testing.assert_allclose(res.error[-1], steady, rtol=1e-8)
+
+
+def test_sampled_controller_holds_its_command_between_samples(section5):
+    ctl = ComputedTorqueIntegral(section5, Gains.of(2, kp=2.4, kd=4.2, ki=1.0))
+    res = simulate(section5, ctl, paper_reference(), ConstantDisturbance(D), duration=1.0, dt=1e-3,
+                   control_dt=1e-2, integrator="rk4")
+    blocks = res.tau[:1000].reshape(100, 10, 2)
+    np.testing.assert_array_equal(blocks, np.repeat(blocks[:, :1], 10, axis=1))  # zero-order hold
+    assert not np.allclose(blocks[0, 0], blocks[1, 0])
+    # the integral is the forward-Euler sum of the sampled errors
+    sampled_e = res.error[:1000:10]
+    np.testing.assert_allclose(res.z[10:1000:10], np.cumsum(sampled_e, axis=0)[:-1] * 1e-2, rtol=1e-12,
+                               atol=1e-15)
+
+
+def test_saturation_is_applied_and_reported(tmp_path):
+    robot = cartesian_robot(tmp_path, effort=8.0)  # [N]: above gravity (4.9 N), below the first command
+    res = simulate(robot, ComputedTorqueIntegral(robot, Gains.of(2, 12.0, 21.0, 5.0), saturate=True),
+                   Constant([1.0, -1.0]), duration=3.0, dt=1e-3, q0=np.zeros(2), v0=np.zeros(2))
+    assert np.abs(res.tau).max() <= 8.0
+    assert 0.0 < res.saturated_fraction() < 1.0
+    assert res.metrics()["saturated_fraction"] == res.saturated_fraction()
+
+
+def test_measured_disturbance_fed_forward_is_cancelled(section5):
+    g = Gains.of(2, kp=4.2, kd=2.4)
+    ref = paper_reference()
+    clean = simulate(section5, ComputedTorque(section5, g), ref, duration=3.0, dt=1e-3)
+    measured = ConstantDisturbance(D, measurable=True)
+    fed = simulate(section5, ComputedTorque(section5, g, feedforward=True), ref, measured, duration=3.0, dt=1e-3)
+    np.testing.assert_allclose(fed.error, clean.error, atol=1e-12)
+    unfed = simulate(section5, ComputedTorque(section5, g), ref, measured, duration=3.0, dt=1e-3)
+    assert np.abs(unfed.error).max() > 0.1
+
+
+def test_sensor_delay_and_noise_are_repeatable(section5):
+    g = Gains.of(2, kp=4.2, kd=2.4)
+    dist = StepDisturbance(D, measurable=True, sensor=Sensor(noise_std=0.05, delay=0.1, seed=3), t0=1.0)
+    runs = [simulate(section5, ComputedTorque(section5, g, feedforward=True), paper_reference(), dist,
+                     duration=2.0, dt=1e-3) for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].q, runs[1].q)
+    during_delay = (runs[0].t >= 1.0) & (runs[0].t < 1.1)
+    assert np.abs(runs[0].error[during_delay]).max() > 1e-3  # the disturbance acts before it is seen
+
+
+def test_function_disturbance(section5):
+    dist = FunctionDisturbance(lambda t: [np.sin(t), 0.0], bound_value=1.0)
+    res = simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4)), paper_reference(), dist,
+                   duration=1.0, dt=1e-3)
+    np.testing.assert_allclose(res.disturbance[:, 0], np.sin(res.t), atol=1e-15)
+    assert res.info["disturbance_bound"] == 1.0
+
+
+def test_divergence_stops_with_the_partial_result(section5):
+    ctl = ComputedTorque(section5, Gains.of(2, kp=1e7, kd=1.0))
+    with pytest.raises(SimulationDiverged, match="diverged") as info:
+        simulate(section5, ctl, paper_reference(), duration=10.0, dt=1e-2, integrator="euler")
+    partial = info.value.result
+    assert not partial.completed and 0 < partial.t.size < 1001
+    assert np.all(np.isfinite(partial.q))
+
+
+def test_runs_are_deterministic(section5):
+    args = (section5, ComputedTorqueIntegral(section5, Gains.of(2, 2.4, 4.2, 1.0)), paper_reference(),
+            ConstantDisturbance(D))
+    a, b = simulate(*args, duration=2.0), simulate(*args, duration=2.0)
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.tau, b.tau)
+
+
+def test_result_columns_and_tip(section5, tmp_path):
+    res = simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4)), paper_reference(), duration=0.5)
+    df = res.to_pandas()
+    for name in ("joint1", "joint2"):
+        for col in ("q_", "q_ref_", "e_", "tau_", "d_"):
+            assert f"{col}{name}" in df.columns
+    np.testing.assert_array_equal(df["e_joint1"], df["q_ref_joint1"] - df["q_joint1"])
+    np.testing.assert_allclose(res.tip[-1], section5.frame_position(res.q[-1], "tip"), atol=1e-15)
+    path = res.to_csv(tmp_path / "run.csv")
+    import pandas as pd
+
+    back = pd.read_csv(path)
+    np.testing.assert_array_equal(back.to_numpy(), df.to_numpy())  # 17 digits: exact
+    t, q = res
+    assert t is res.t and q is res.q
+
+
+def test_metrics_of_a_known_trajectory(section5):
+    res = simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4)), paper_reference(), duration=1.0)
+    res.error = np.zeros_like(res.error)
+    res.error[:500] = 0.1
+    assert res.rejection_time(0.05) == pytest.approx(0.5, abs=1e-12)
+    assert res.rms_error() == pytest.approx([np.sqrt(0.01 * 500 / 1001)] * 2, rel=1e-12)
+    res.tau = np.ones_like(res.tau)
+    assert res.control_energy() == pytest.approx(2.0, rel=1e-12)  # |u|^2 = 2 over 1 s
+    res.error[-1] = 1.0
+    assert res.rejection_time(0.05) == np.inf
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"dt": 0.0}, "dt must be a positive"),
+    ({"duration": -1.0}, "duration must be a positive"),
+    ({"duration": 1.0005}, "not a whole number of steps"),
+    ({"integrator": "euler2"}, "unknown integrator"),
+    ({"control_dt": 0.0015}, "whole multiple of dt"),
+    ({"q0": np.zeros(3)}, "q0 has shape"),
+    ({"v0": np.array([np.nan, 0.0])}, "v0 must be 2 finite numbers"),
+    ({"tip_frame": "nope"}, "unknown frame"),
+])
+def test_bad_arguments_are_rejected_before_running(section5, kwargs, needle):
+    ctl = ComputedTorque(section5, Gains.of(2, 4.2, 2.4))
+    with pytest.raises(Exception, match=needle):
+        simulate(section5, ctl, paper_reference(), **({"duration": 1.0} | kwargs))
+
+
+def test_mismatched_objects_are_rejected(section5, wrist):
+    with pytest.raises(SimulationError, match="reference has 3 joints"):
+        simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4)), Constant([0, 0, 0]))
+    with pytest.raises(SimulationError, match="controller is for"):
+        simulate(section5, ComputedTorque(wrist.with_model(wrist.model.copy()), Gains.of(2, 4.2, 2.4)),
+                 paper_reference())
+    with pytest.raises(SimulationError, match="not measurable"):
+        simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4), feedforward=True),
+                 paper_reference(), ConstantDisturbance(D))
+    with pytest.raises(SimulationError, match="needs"):
+        simulate(section5)
