@@ -2,12 +2,25 @@
 
 The main flow reads as a sentence::
 
-    robot = lapgrasp.load_robot("lapgrasp", joints=["wrist_pitch", "wrist_yaw"])
-    M = robot.mass_matrix(q)                 # CRBA
-    h = robot.nonlinear_effects(q, v)        # C(q, v) v + g(q), RNEA
+    robot = lapgrasp.load_robot("section5_two_link")
+    controller = lapgrasp.ComputedTorqueIntegral(robot, lapgrasp.Gains.of(2, kp=12, kd=21, ki=5))
+    result = lapgrasp.simulate(robot, controller, lapgrasp.paper_reference(),
+                               lapgrasp.ConstantDisturbance([1.0, 0.5]), duration=30.0, dt=1e-3)
+    result.plot()
+
+or, from a scenario file: ``lapgrasp.simulate(lapgrasp.load_scenario("paper-fig8"))``.
 """
 
+from .analysis import ErrorDynamics
+from .controllers import (
+    ComputedTorque,
+    ComputedTorqueIntegral,
+    ComputedTorqueTorqueIntegral,
+    ControllerError,
+    Gains,
+)
 from .description import Description, find_description, render_xacro
+from .disturbances import ConstantDisturbance, FunctionDisturbance, NoDisturbance, Sensor, StepDisturbance
 from .exceptions import (
     DescriptionError,
     DescriptionNotFound,
@@ -18,10 +31,37 @@ from .exceptions import (
     NameNotFound,
 )
 from .model import JointInfo, Robot, load_robot
+from .references import Constant, MinimumJerk, Sinusoid, ViaPoints, paper_reference
+from .results import SimulationResult
+from .scenarios import Scenario, ScenarioError, load_scenario
+from .simulation import SimulationDiverged, SimulationError, simulate
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "ComputedTorque",
+    "ComputedTorqueIntegral",
+    "ComputedTorqueTorqueIntegral",
+    "Constant",
+    "ConstantDisturbance",
+    "ControllerError",
+    "ErrorDynamics",
+    "FunctionDisturbance",
+    "Gains",
+    "MinimumJerk",
+    "NoDisturbance",
+    "Scenario",
+    "ScenarioError",
+    "Sensor",
+    "SimulationDiverged",
+    "SimulationError",
+    "SimulationResult",
+    "Sinusoid",
+    "StepDisturbance",
+    "ViaPoints",
+    "load_scenario",
+    "paper_reference",
+    "simulate",
     "Description",
     "DescriptionError",
     "DescriptionNotFound",

@@ -12,8 +12,6 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import numpy as np
-
 from .description import atomic_write_text, find_description, render_xacro, validate_urdf_text
 from .exceptions import LapgraspError
 from .model import Robot, load_robot
@@ -75,16 +73,38 @@ def cmd_urdf(ns: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_demo(ns: argparse.Namespace) -> int:
-    robot = load_robot(DEFAULT_ROBOT)
-    print(format_summary(robot))
-    reduced = load_robot(DEFAULT_ROBOT, joints=["wrist_pitch", "wrist_yaw"])
-    print()
-    print("the paper's 2-DOF case: only the bending joints free")
-    print(format_summary(reduced))
-    tip = reduced.frame_position(np.zeros(reduced.nq))
-    print(f"tip at q = 0: {tip} m")
+def cmd_simulate(ns: argparse.Namespace) -> int:
+    from .results import metrics_table
+    from .scenarios import load_scenario
+
+    scenario = load_scenario(ns.scenario)  # validated before anything runs or is written
+    result = scenario.run()
+    out = Path(ns.out)
+    written = result.save(out, scenario.name)
+    atomic_write_text(out / f"{scenario.name}.md",
+                      f"# {scenario.name}\n\n{scenario.description}\n\n"
+                      f"{metrics_table({scenario.name: result}, scenario.rejection_band)}\n")
+    for path in [*written, out / f"{scenario.name}.md"]:
+        print(f"wrote {path}")
     return 0
+
+
+def cmd_paper(ns: argparse.Namespace) -> int:
+    from .paper import reproduce
+
+    rep = reproduce()
+    for path in rep.write(ns.out):
+        print(f"wrote {path}")
+    print()
+    for claim in rep.claims:
+        print(f"[{'holds' if claim.holds else 'FAILS'}] {claim.text}: {claim.evidence}")
+    return 0
+
+
+def cmd_demo(ns: argparse.Namespace) -> int:
+    print(format_summary(load_robot(DEFAULT_ROBOT)))
+    print()
+    return cmd_paper(argparse.Namespace(out=str(Path(ns.out) / "paper")))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -104,7 +124,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="the URDF file to write")
     p.set_defaults(func=cmd_urdf)
 
-    p = sub.add_parser("demo", help="the main job on built-in defaults")
+    p = sub.add_parser("simulate", help="run a scenario; write its figure, CSV and metrics")
+    p.add_argument("scenario", help="a shipped scenario name (paper-fig7, ...) or a TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("paper", help="reproduce the paper's Section 5 (Figs. 6-9) into a folder")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("demo", help="the grasper's summary, then the paper's Section 5 into OUT/paper")
     p.add_argument("--out", default="out", help="output folder")
     p.set_defaults(func=cmd_demo)
     return parser

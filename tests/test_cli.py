@@ -98,7 +98,32 @@ def test_urdf_writes_the_rendered_description(capsys, tmp_path):
     assert [p.name for p in target.parent.iterdir()] == ["lapgrasp.urdf"]  # no temporaries left
 
 
-def test_demo_prints_the_grasper_summary(capsys, tmp_path):
+def test_demo_prints_the_summary_and_writes_the_paper(capsys, tmp_path):
     code, out, _ = run(capsys, "demo", "--out", str(tmp_path))
     assert code == 0
-    assert "robot 'lapgrasp'" in out and "the paper's 2-DOF case" in out
+    assert "robot 'lapgrasp'" in out and "alpha1" in out
+    assert "FAILS" not in out and out.count("[holds]") == 6
+    for name in ("fig6.png", "fig7.png", "fig8.png", "fig9.png", "fig7.csv", "metrics.md"):
+        assert (tmp_path / "paper" / name).is_file()
+
+
+def test_simulate_writes_figure_csv_and_metrics(capsys, tmp_path):
+    code, out, _ = run(capsys, "simulate", "grasper-tremor", "--out", str(tmp_path))
+    assert code == 0
+    import pandas as pd
+
+    df = pd.read_csv(tmp_path / "grasper-tremor.csv")
+    assert {"t", "q_wrist_pitch", "q_ref_wrist_pitch", "e_wrist_pitch", "tau_wrist_yaw", "d_wrist_yaw"} <= set(df)
+    assert df["e_wrist_pitch"].abs().iloc[-100:].max() < 1e-3  # the 0.02 N m tremor is rejected
+    assert "| grasper-tremor |" in (tmp_path / "grasper-tremor.md").read_text()
+    assert (tmp_path / "grasper-tremor.png").stat().st_size > 10_000
+
+
+def test_simulate_rejects_a_bad_scenario_before_writing(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('duration = 1.0\ndt = 0.0\n[robot]\nsource = "section5_two_link"\n'
+                   '[controller]\ntype = "computed-torque"\nkp = 1\nkd = 1\n[reference]\ntype = "constant"\n')
+    out_dir = tmp_path / "out"
+    code, out, err = run(capsys, "simulate", str(bad), "--out", str(out_dir))
+    assert code == 2 and "dt must be > 0" in err and err.count("\n") == 1
+    assert not out_dir.exists()

@@ -1,0 +1,395 @@
+"""Scenario files: one closed-loop run described in TOML.
+
+A scenario names the robot, the controller and its gains, the reference,
+the disturbance and the simulation settings. Every key is checked before
+anything runs: an unknown key, a wrong dimension, a non-finite number, a
+non-positive ``dt`` or ``duration``, or a reference that leaves the joint
+limits ends with one line naming the problem.
+
+Schema (units in brackets; ``?`` marks optional keys)::
+
+    name = "paper-fig7"             # ? default: the file stem
+    description = "..."             # ?
+    duration = 30.0                 # [s] > 0
+    dt = 0.001                      # [s] > 0, plant step
+    integrator = "rk4"              # ? "rk4" (default) or "euler"
+    control_rate = 1000.0           # ? [Hz]: sampled controller; absent: continuous time
+    rejection_band = 0.001          # ? [rad], for the rejection-time metric
+
+    [robot]
+    source = "section5_two_link"    # path, example-robot-data:NAME, or shipped name
+    joints = ["joint1", "joint2"]   # ? the free joints (default: all)
+    locked = { roll = 0.0 }         # ? positions of locked joints [rad or m]
+    args = { L1 = 0.35 }            # ? xacro arguments
+    tip_frame = "tip"               # ?
+
+    [initial]                       # ? default: on the reference at t = 0
+    q = [0.0, 0.0]                  # [rad], or "reference"
+    v = [0.0, 0.0]                  # [rad/s], or "reference"
+
+    [controller]
+    type = "computed-torque-integral"  # computed-torque | computed-torque-integral
+                                       # | computed-torque-torque-integral
+    kp = 2.4                        # [1/s^2], scalar or one per joint
+    kd = 4.2                        # [1/s]
+    ki = 1.0                        # [1/s^3] (not for computed-torque)
+    saturate = false                # ? clip at the URDF effort limits
+    feedforward = false             # ? subtract the measured disturbance
+    allow_unstable = false          # ? accept Routh-Hurwitz violations with a warning
+
+    [reference]
+    type = "sinusoid"               # sinusoid | min-jerk | via-points | constant
+    amplitude = 0.5                 # sinusoid: [rad]; omega [rad/s]; phase [rad]; offset [rad]
+    omega = 1.0
+    phase = [0.0, 1.5707963267948966]
+    # min-jerk: start, goal [rad], duration [s], t0 [s]
+    # via-points: times [s], points [[rad, ...], ...]
+    # constant: q [rad]
+
+    [disturbance]                   # ? default none
+    type = "constant"               # none | constant | step
+    value = [1.0, 0.5]              # [N m], scalar or one per joint
+    t0 = 0.0                        # step: switch-on time [s]
+    measurable = false              # ?
+    sensor = { noise_std = 0.0, delay = 0.0, seed = 0 }  # ? [N m], [s]
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controllers import CONTROLLERS, Controller, Gains
+from .disturbances import ConstantDisturbance, Disturbance, NoDisturbance, Sensor, StepDisturbance
+from .exceptions import LapgraspError
+from .model import Robot, load_robot
+from .references import Constant, MinimumJerk, Reference, Sinusoid, ViaPoints
+from .results import DEFAULT_BAND, SimulationResult
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class ScenarioError(LapgraspError, ValueError):
+    """A scenario file or mapping that cannot be run."""
+
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+_TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band",
+        "robot", "initial", "controller", "reference", "disturbance"}
+_ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
+_INITIAL = {"q", "v"}
+_CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable"}
+_REFERENCE = {
+    "sinusoid": {"type", "amplitude", "omega", "phase", "offset"},
+    "min-jerk": {"type", "start", "goal", "duration", "t0"},
+    "via-points": {"type", "times", "points"},
+    "constant": {"type", "q"},
+}
+_DISTURBANCE = {
+    "none": {"type"},
+    "constant": {"type", "value", "measurable", "sensor"},
+    "step": {"type", "value", "t0", "measurable", "sensor"},
+}
+_SENSOR = {"noise_std", "delay", "seed"}
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    """The scenarios shipped with lapgrasp, by name."""
+    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
+
+
+def _keys(section: str, table: Mapping[str, Any], allowed: set[str], required: set[str] = frozenset()) -> None:
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"[{section}] must be a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ScenarioError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} "
+                            f"in [{section}]; allowed: {', '.join(sorted(allowed))}")
+    missing = sorted(required - set(table))
+    if missing:
+        raise ScenarioError(f"[{section}] needs {', '.join(map(repr, missing))}")
+
+
+def _number(where: str, value: Any, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{where} must be a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ScenarioError(f"{where} must be finite, got {value!r}")
+    if positive and x <= 0:
+        raise ScenarioError(f"{where} must be > 0, got {value!r}")
+    return x
+
+
+def _vector(where: str, value: Any, n: int | None = None) -> np.ndarray:
+    items = value if isinstance(value, list) else [value]
+    arr = np.array([_number(f"{where}[{i}]" if isinstance(value, list) else where, x) for i, x in enumerate(items)])
+    if n is not None:
+        if arr.size == 1 and not isinstance(value, list):
+            return np.full(n, arr[0])
+        if arr.size != n:
+            raise ScenarioError(f"{where} has {arr.size} entries; the robot has {n} free joints")
+    return arr
+
+
+def _bool(where: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ScenarioError(f"{where} must be true or false, got {value!r}")
+    return value
+
+
+@dataclass
+class Scenario:
+    """A validated scenario; :meth:`build` makes its objects, :meth:`run` simulates it.
+
+    Attributes:
+        name, description: As in the file.
+        spec: The validated mapping.
+        path: The file it came from, if any.
+    """
+
+    name: str
+    description: str
+    spec: dict[str, Any]
+    path: Path | None = None
+    _built: tuple | None = field(default=None, init=False, repr=False)
+
+    @property
+    def duration(self) -> float:
+        """Simulated time [s]."""
+        return float(self.spec["duration"])
+
+    @property
+    def dt(self) -> float:
+        """Plant step [s]."""
+        return float(self.spec["dt"])
+
+    @property
+    def rejection_band(self) -> float:
+        """Band [rad] of the rejection-time metric."""
+        return float(self.spec.get("rejection_band", DEFAULT_BAND))
+
+    def build(self) -> tuple[Robot, Controller, Reference, Disturbance, dict[str, Any]]:
+        """``(robot, controller, reference, disturbance, simulate_kwargs)``, validated.
+
+        Raises:
+            ScenarioError: any inconsistency, before anything runs.
+        """
+        if self._built is None:
+            self._built = _build(self)
+        return self._built
+
+    def run(self) -> SimulationResult:
+        """Simulate the scenario."""
+        from .simulation import simulate
+
+        robot, controller, reference, disturbance, kwargs = self.build()
+        return simulate(robot, controller, reference, disturbance, **kwargs)
+
+    def with_changes(self, **sections: Mapping[str, Any]) -> Scenario:
+        """A copy with keys of sections replaced: ``with_changes(controller={"ki": 2.0})``.
+
+        Top-level keys are given as ``top={"duration": 5.0}``.
+        """
+        spec = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.spec.items()}
+        for section, changes in sections.items():
+            if section == "top":
+                spec.update(changes)
+            else:
+                spec[section] = {**spec.get(section, {}), **changes}
+        return from_mapping(spec, self.name, self.path)
+
+
+def _build(sc: Scenario) -> tuple:
+    from .simulation import INTEGRATORS, _control_ratio, _steps
+
+    spec = sc.spec
+    duration = _number("duration", spec.get("duration"), positive=True)
+    dt = _number("dt", spec.get("dt"), positive=True)
+    _steps(duration, dt)
+    integrator = spec.get("integrator", "rk4")
+    if integrator not in INTEGRATORS:
+        raise ScenarioError(f"integrator {integrator!r} is unknown; choose one of {', '.join(INTEGRATORS)}")
+    control_dt = None
+    if "control_rate" in spec:
+        control_dt = 1.0 / _number("control_rate", spec["control_rate"], positive=True)
+        try:
+            _control_ratio(control_dt, dt)
+        except LapgraspError as e:
+            raise ScenarioError(f"control_rate: {e}") from e
+    if "rejection_band" in spec:
+        _number("rejection_band", spec["rejection_band"], positive=True)
+
+    rs = spec["robot"]
+    joints = rs.get("joints")
+    if joints is not None and (not isinstance(joints, list) or not all(isinstance(j, str) for j in joints)):
+        raise ScenarioError(f"[robot] joints must be a list of names, got {joints!r}")
+    locked = rs.get("locked")
+    if locked is not None:
+        _keys("robot.locked", locked, set(locked))
+        locked = {k: _number(f"robot.locked.{k}", v) for k, v in locked.items()}
+    args = rs.get("args", {})
+    _keys("robot.args", args, set(args))
+    robot = load_robot(rs["source"], joints=joints, q_locked=locked, args=args)
+    n = robot.nv
+
+    cs = spec["controller"]
+    ctype = cs["type"]
+    cls = CONTROLLERS[ctype]
+    integral = cls.integral
+    if not integral and "ki" in cs:
+        raise ScenarioError("[controller] ki is given, but type 'computed-torque' has no integral action; "
+                            "use 'computed-torque-integral' or drop ki")
+    if integral and "ki" not in cs:
+        raise ScenarioError(f"[controller] type {ctype!r} needs ki")
+    gains = Gains(_vector("controller.kp", cs["kp"], n), _vector("controller.kd", cs["kd"], n),
+                  _vector("controller.ki", cs.get("ki", 0.0), n))
+    options = {k: _bool(f"controller.{k}", cs[k]) for k in ("saturate", "feedforward", "allow_unstable") if k in cs}
+    if not integral and options.pop("allow_unstable", False):
+        raise ScenarioError("[controller] allow_unstable applies to integral controllers only")
+    controller = cls(robot, gains, **options)
+
+    reference = _reference(spec["reference"], n)
+    disturbance = _disturbance(spec.get("disturbance", {"type": "none"}), n)
+    if controller.feedforward and not disturbance.measurable:
+        raise ScenarioError("[controller] feedforward = true needs [disturbance] measurable = true")
+
+    t = np.arange(int(round(duration / dt)) + 1) * dt
+    q_ref = reference(t)[0]
+    lo, hi = robot.lower, robot.upper
+    bad = np.flatnonzero(np.any((q_ref < lo - 1e-12) | (q_ref > hi + 1e-12), axis=0))
+    if bad.size:
+        j = int(bad[0])
+        raise ScenarioError(
+            f"the reference leaves the limits [{lo[j]:g}, {hi[j]:g}] of joint {robot.joint_names[j]!r}: it spans "
+            f"[{q_ref[:, j].min():g}, {q_ref[:, j].max():g}] over the run"
+        )
+
+    init = spec.get("initial", {})
+    q0 = _initial("initial.q", init.get("q", "reference"), n)
+    v0 = _initial("initial.v", init.get("v", "reference"), n)
+    if q0 is not None and np.any((q0 < lo) | (q0 > hi)):
+        raise ScenarioError(f"initial.q = {q0.tolist()} is outside the joint limits")
+    tip = rs.get("tip_frame")
+    if tip is not None:
+        robot.frame_id(tip)
+    kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt,
+              "q0": q0, "v0": v0, "tip_frame": tip,
+              "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
+    return robot, controller, reference, disturbance, kwargs
+
+
+def _initial(where: str, value: Any, n: int) -> np.ndarray | None:
+    if value == "reference":
+        return None
+    return _vector(where, value if isinstance(value, list) else [value] * n, n)
+
+
+def _reference(rs: Mapping[str, Any], n: int) -> Reference:
+    kind = rs["type"]
+    if kind == "sinusoid":
+        return Sinusoid(_vector("reference.amplitude", rs.get("amplitude", 0.0), n),
+                        _vector("reference.omega", rs.get("omega", 1.0), n),
+                        _vector("reference.phase", rs.get("phase", 0.0), n),
+                        _vector("reference.offset", rs.get("offset", 0.0), n))
+    if kind == "min-jerk":
+        for key in ("start", "goal", "duration"):
+            if key not in rs:
+                raise ScenarioError(f"[reference] type 'min-jerk' needs {key!r}")
+        return MinimumJerk(_vector("reference.start", rs["start"], n), _vector("reference.goal", rs["goal"], n),
+                           _number("reference.duration", rs["duration"], positive=True),
+                           _number("reference.t0", rs.get("t0", 0.0)))
+    if kind == "via-points":
+        times = _vector("reference.times", rs.get("times", []))
+        points = rs.get("points", [])
+        if not isinstance(points, list) or not all(isinstance(p, list) for p in points):
+            raise ScenarioError("[reference] points must be a list of lists, one per time")
+        pts = np.array([_vector(f"reference.points[{i}]", p, n) for i, p in enumerate(points)])
+        return ViaPoints(times, pts)
+    return Constant(_vector("reference.q", rs.get("q", 0.0), n))
+
+
+def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
+    kind = ds["type"]
+    if kind == "none":
+        return NoDisturbance()
+    if "value" not in ds:
+        raise ScenarioError(f"[disturbance] type {kind!r} needs value")
+    value = _vector("disturbance.value", ds["value"], n)
+    measurable = _bool("disturbance.measurable", ds.get("measurable", False))
+    sensor = None
+    if "sensor" in ds:
+        ss = ds["sensor"]
+        _keys("disturbance.sensor", ss, _SENSOR)
+        sensor = Sensor(_number("disturbance.sensor.noise_std", ss.get("noise_std", 0.0)),
+                        _number("disturbance.sensor.delay", ss.get("delay", 0.0)),
+                        int(_number("disturbance.sensor.seed", ss.get("seed", 0))))
+    if kind == "step":
+        return StepDisturbance(value, measurable, sensor, _number("disturbance.t0", ds.get("t0", 0.0)))
+    return ConstantDisturbance(value, measurable, sensor)
+
+
+def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | None = None) -> Scenario:
+    """Validate a scenario mapping (the parsed TOML) and build its objects.
+
+    Raises:
+        ScenarioError: naming the first problem found.
+    """
+    spec = dict(spec)
+    _keys("top level", spec, _TOP, {"duration", "dt", "robot", "controller", "reference"})
+    _keys("robot", spec["robot"], _ROBOT, {"source"})
+    if "initial" in spec:
+        _keys("initial", spec["initial"], _INITIAL)
+    _keys("controller", spec["controller"], _CONTROLLER, {"type", "kp", "kd"})
+    if spec["controller"]["type"] not in CONTROLLERS:
+        raise ScenarioError(f"controller type {spec['controller']['type']!r} is unknown; "
+                            f"choose one of {', '.join(CONTROLLERS)}")
+    rt = spec["reference"].get("type")
+    if rt not in _REFERENCE:
+        raise ScenarioError(f"reference type {rt!r} is unknown; choose one of {', '.join(_REFERENCE)}")
+    _keys("reference", spec["reference"], _REFERENCE[rt])
+    if "disturbance" in spec:
+        dtype = spec["disturbance"].get("type")
+        if dtype not in _DISTURBANCE:
+            raise ScenarioError(f"disturbance type {dtype!r} is unknown; choose one of {', '.join(_DISTURBANCE)}")
+        _keys("disturbance", spec["disturbance"], _DISTURBANCE[dtype])
+    scenario = Scenario(str(spec.get("name", name)), str(spec.get("description", "")), spec, path)
+    try:
+        scenario.build()
+    except ScenarioError:
+        raise
+    except LapgraspError as e:
+        raise ScenarioError(f"{scenario.name}: {e}") from e
+    return scenario
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a scenario by shipped name (``paper-fig7``) or from a TOML file.
+
+    Raises:
+        ScenarioError: unknown name, unreadable or invalid file.
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if not path.is_file():
+        shipped = shipped_scenarios()
+        if text not in shipped:
+            raise ScenarioError(f"{text}: no such scenario file or shipped scenario; shipped: {', '.join(shipped)}")
+        path = shipped[text]
+    try:
+        spec = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{path}: cannot read: {e}") from e
+    return from_mapping(spec, path.stem, path)
