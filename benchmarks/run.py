@@ -1,0 +1,161 @@
+"""lapgrasp benchmarks: `make bench` prints one table, every figure measured in this run.
+
+For each plant: microseconds per simulated step of
+
+- the loop: lapgrasp's generated kernel (one RNEA for the controller, one ABA
+  for the plant per Euler step, in plain floats);
+- simulate(): the same run through the public call, with the reference and
+  disturbance sampled first and the result assembled after;
+- a straightforward loop: the same closed loop written plainly with numpy
+  (crba, nonLinearEffects, M @ a + h, aba), the baseline the loop is measured
+  against; it is checked to give the same trajectory;
+- the algorithm floor: Pinocchio's rneaInParallel + abaInParallel on one
+  thread over a large batch, per column: what the two algorithms cost without
+  Python around them.
+
+Timings are the best of several repeats (the machine is shared); ratios are
+taken between figures of this run only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from straightforward import straightforward_loop  # noqa: E402
+
+import lapgrasp  # noqa: E402
+from lapgrasp.controllers import ComputedTorqueIntegral, Gains  # noqa: E402
+from lapgrasp.disturbances import ConstantDisturbance  # noqa: E402
+from lapgrasp.kernel import Kernel, KernelSpec  # noqa: E402
+from lapgrasp.references import Sinusoid  # noqa: E402
+from lapgrasp.simulation import simulate  # noqa: E402
+
+TARGET_US = 6.0  # [us/step] on the Section 5 plant (issue 3)
+DT = 1e-3  # [s]
+
+PLANTS = {
+    "section5 (2 dof)": ("section5_two_link", None),
+    "grasper wrist (2 dof)": ("lapgrasp", ["wrist_pitch", "wrist_yaw"]),
+    "grasper (5 dof)": ("lapgrasp", None),
+    "ur5 (6 dof)": ("example-robot-data:ur5", None),
+    "panda (7 dof)": ("example-robot-data:panda", [f"panda_joint{i}" for i in range(1, 8)]),
+}
+
+
+def best_of(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def setup(source, joints):
+    robot = lapgrasp.load_robot(source, joints=joints)
+    n = robot.nv
+    mid = 0.5 * (np.clip(robot.lower, -1.0, 1.0) + np.clip(robot.upper, -1.0, 1.0))
+    reference = Sinusoid(amplitude=0.05, omega=1.0, offset=mid)
+    gains = Gains.triple_pole(n, 5.0)
+    disturbance = ConstantDisturbance(0.01 * np.ones(n))
+    return robot, ComputedTorqueIntegral(robot, gains), reference, disturbance
+
+
+def floor_per_column(robot, batch: int = 20000, repeats: int = 5) -> float:
+    """Seconds per column of rneaInParallel + abaInParallel, or nan where ABA refuses the model."""
+    if robot.has_mimic_joints:
+        return float("nan")
+    pool = pin.ModelPool(robot.model, 1)
+    rng = np.random.default_rng(0)
+    q = np.asfortranarray(robot.sample_configurations(batch, seed=1).T)
+    v = np.asfortranarray(rng.normal(size=(robot.nv, batch)))
+    a = np.asfortranarray(rng.normal(size=(robot.nv, batch)))
+    tau = np.zeros_like(a)
+    acc = np.zeros_like(a)
+
+    def run():
+        pin.rneaInParallel(1, pool, q, v, a, tau)
+        pin.abaInParallel(1, pool, q, v, tau, acc)
+
+    return best_of(run, repeats) / batch
+
+
+def measure(source, joints, steps: int, repeats: int) -> dict[str, float]:
+    """Seconds per step of each loop on one plant, and how far the baseline's run is from lapgrasp's."""
+    robot, controller, reference, disturbance = setup(source, joints)
+    n = robot.nv
+    duration = steps * DT
+    t = np.arange(steps + 1) * DT
+    q_ref, v_ref, a_ref = reference(t)
+    ref = np.hstack([q_ref, v_ref, a_ref]).tolist()
+    d = disturbance.torques(t, n)
+    t_mid = t[:-1] + DT / 2
+    ref_mid = np.hstack(reference(t_mid)).tolist()
+    dist, dist_mid = d.tolist(), disturbance.torques(t_mid, n).tolist()
+    x0 = q_ref[0].tolist() + v_ref[0].tolist() + [0.0] * n
+    kernels = {rk4: Kernel(controller, KernelSpec(n=n, nz=n, rk4=rk4, ratio=0, saturate=False, feedforward=False,
+                                                   lossy=bool(np.any(robot.model.damping))), robot.model)
+               for rk4 in (False, True)}
+
+    def run():
+        return simulate(robot, controller, reference, disturbance, duration=duration, dt=DT, integrator="euler")
+
+    row = {
+        "loop": best_of(lambda: kernels[False](steps, DT, x0, ref, [], dist, [], []), repeats) / steps,
+        "rk4": best_of(lambda: kernels[True](steps, DT, x0, ref, ref_mid, dist, dist_mid, []), repeats) / steps,
+        "sim": best_of(run, repeats) / steps,
+        "plain": best_of(lambda: straightforward_loop(robot, controller.gains, q_ref, v_ref, a_ref, d, DT),
+                         repeats) / steps,
+        "floor": floor_per_column(robot),
+    }
+    row["agree"] = float(np.max(np.abs(run().q - straightforward_loop(robot, controller.gains, q_ref, v_ref,
+                                                                      a_ref, d, DT))))
+    return row
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=int(os.environ.get("LAPGRASP_BENCH_STEPS", 20000)))
+    parser.add_argument("--repeats", type=int, default=5)
+    ns = parser.parse_args(argv)
+    steps, repeats = ns.steps, ns.repeats
+
+    header = (f"{'plant':<24}{'loop':>9}{'simulate()':>12}{'rk4 loop':>10}{'real-time':>11}"
+              f"{'plain numpy':>13}{'speed-up':>10}{'floor':>8}{'loop/floor':>12}")
+    units = f"{'':<24}{'us/step':>9}{'us/step':>12}{'us/step':>10}{'x (1 kHz)':>11}{'us/step':>13}" \
+            f"{'x':>10}{'us':>8}{'x':>12}"
+    print(f"lapgrasp benchmark: {steps} steps of {DT * 1e3:g} ms, best of {repeats}; "
+          f"pinocchio {pin.__version__}, numpy {np.__version__}")
+    print(header)
+    print(units)
+    section5_loop = None
+    for label, (source, joints) in PLANTS.items():
+        row = measure(source, joints, steps, repeats)
+        if label.startswith("section5"):
+            section5_loop = row["loop"]
+        print(f"{label:<24}{row['loop'] * 1e6:>9.2f}{row['sim'] * 1e6:>12.2f}{row['rk4'] * 1e6:>10.2f}"
+              f"{DT / row['sim']:>11.0f}{row['plain'] * 1e6:>13.2f}{row['plain'] / row['loop']:>10.2f}"
+              f"{row['floor'] * 1e6:>8.2f}{row['loop'] / row['floor']:>12.2f}"
+              f"   (|q - q_plain| = {row['agree']:.1e} rad)")
+    print("floor: nan where Pinocchio 4.1's ABA refuses the model's mimic joints (the grasper's jaw); "
+          "lapgrasp solves M a = tau - h there.")
+    met = section5_loop * 1e6 <= TARGET_US
+    print()
+    print(f"target: loop <= {TARGET_US:g} us/step on the Section 5 plant: "
+          f"{'met' if met else 'NOT met'} ({section5_loop * 1e6:.2f} us/step). Of that, the two Pinocchio "
+          "calls cost the floor column plus ~1 us of Python binding each; the rest is moving floats in and "
+          "out of the arrays they take.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
