@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
 .DEFAULT_GOAL := help
-.PHONY: help venv demo test lint bench clean
+.PHONY: help venv demo test lint bench viewer clean
 
 help: ## List the targets
 	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
@@ -26,6 +26,9 @@ test: $(STAMP) ## Run the whole test suite
 
 lint: $(STAMP) ## Lint with ruff
 	$(BIN)/ruff check lapgrasp tests benchmarks
+
+viewer: $(STAMP) ## Serve the Meshcat viewer on 127.0.0.1 and print its URL
+	$(BIN)/lapgrasp viewer
 
 bench: $(STAMP) ## Run the benchmarks and print their table
 	$(BIN)/python benchmarks/run.py

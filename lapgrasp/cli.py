@@ -89,6 +89,56 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     return 0
 
 
+def _load_target(target: str):
+    """(robot, result, name) of a scenario (name or TOML) or of a saved result (CSV)."""
+    from .results import SimulationResult
+    from .scenarios import load_scenario
+
+    if target.endswith(".csv"):
+        result = SimulationResult.from_csv(target)
+        return result.robot, result, Path(target).stem
+    scenario = load_scenario(target)
+    robot = scenario.build()[0]
+    return robot, None, scenario
+
+
+def cmd_view(ns: argparse.Namespace) -> int:
+    from .viewer import Viewer
+
+    if not ns.html and not ns.live:
+        raise LapgraspError("choose --html FILE (a replay to open offline) or --live (the browser viewer)")
+    if ns.speed <= 0:
+        raise LapgraspError(f"--speed must be > 0, got {ns.speed}")
+    robot, result, what = _load_target(ns.target)
+    compare = None
+    if ns.compare:
+        _, compare, other = _load_target(ns.compare)
+    result = result if result is not None else what.run()
+    if ns.compare and compare is None:
+        compare = other.run()
+    with Viewer(robot, zmq_url=ns.zmq_url, live=ns.live) as viewer:
+        if ns.html:
+            frames = viewer.record(result, compare)
+            path = viewer.save_html(ns.html)
+            print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {frames} frames)")
+        if ns.live:
+            print(f"viewer at {viewer.url}")
+            viewer.play(result, speed=ns.speed)
+            viewer.record(result, compare)  # leave the run in the page, for scrubbing
+            if viewer.server is not None:
+                print("the animation controls replay the run; Ctrl-C stops the viewer")
+                viewer.server.process.wait()
+    return 0
+
+
+def cmd_viewer(ns: argparse.Namespace) -> int:
+    from .viewer_server import serve
+
+    argv = ["--host", ns.host] + (["--port", str(ns.port)] if ns.port else []) + \
+        (["--zmq-port", str(ns.zmq_port)] if ns.zmq_port else [])
+    return serve(argv)
+
+
 def cmd_paper(ns: argparse.Namespace) -> int:
     from .paper import reproduce
 
@@ -128,6 +178,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="a shipped scenario name (paper-fig7, ...) or a TOML file")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("view", help="show a scenario or a saved result in the browser, live or as an HTML replay")
+    p.add_argument("target", help="a scenario (name or TOML file) or a result CSV written by `simulate --out`")
+    p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay")
+    p.add_argument("--live", action="store_true", help="play it in the live viewer")
+    p.add_argument("--zmq-url", help="attach to a running `lapgrasp viewer` instead of starting one")
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed, x real time (live)")
+    p.add_argument("--compare", metavar="TARGET", help="a second scenario or result, shown beside the first")
+    p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("viewer", help="serve the Meshcat viewer (loopback only unless --host says otherwise)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    p.add_argument("--port", type=int, help="web port (default: first free from 7000)")
+    p.add_argument("--zmq-port", type=int, help="ZeroMQ port (default: first free from 6000)")
+    p.set_defaults(func=cmd_viewer)
 
     p = sub.add_parser("paper", help="reproduce the paper's Section 5 (Figs. 6-9) into a folder")
     p.add_argument("--out", required=True, help="output folder")

@@ -210,12 +210,65 @@ class SimulationResult:
         return path
 
     def save(self, out_dir: str | Path, stem: str) -> list[Path]:
-        """Write ``<stem>.csv`` and ``<stem>.png`` (:meth:`plot`) into ``out_dir``."""
+        """Write ``<stem>.csv``, ``<stem>.json`` (what ran, for :meth:`from_csv`) and
+        ``<stem>.png`` (:meth:`plot`) into ``out_dir``."""
+        import json
+
+        from .description import atomic_write_text
+
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         png = out / f"{stem}.png"
         self.plot().savefig(png, dpi=110)
-        return [self.to_csv(out / f"{stem}.csv"), png]
+        meta = out / f"{stem}.json"
+        atomic_write_text(meta, json.dumps(self.info | {"dt": self.dt}, indent=2, default=str) + "\n")
+        return [self.to_csv(out / f"{stem}.csv"), meta, png]
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> SimulationResult:
+        """Read back a result written by :meth:`save` (its CSV and the JSON beside it).
+
+        It carries what the CSV holds (t, q, v, q_ref, e, tau, d, tip paths) and
+        the robot it ran on; accelerations and the integral state are not stored.
+
+        Raises:
+            LapgraspError: a missing or malformed file, or columns that do not fit the robot.
+        """
+        import json
+
+        import pandas as pd
+
+        from .model import load_robot
+
+        path = Path(path)
+        meta_path = path.with_suffix(".json")
+        try:
+            info = json.loads(meta_path.read_text(encoding="utf-8"))
+            df = pd.read_csv(path)
+        except FileNotFoundError as e:
+            raise LapgraspError(f"{e.filename}: no such file; a saved result is a CSV with its .json beside it "
+                                "(written by `lapgrasp simulate --out`)") from e
+        except (ValueError, OSError) as e:
+            raise LapgraspError(f"{path}: not a lapgrasp result: {e}") from e
+        robot = load_robot(info["robot"], joints=info.get("joints"), args=info.get("robot_args") or None,
+                           q_locked=np.asarray(info["q_locked"]) if info.get("q_locked") else None)
+        names = robot.joint_names
+        missing = [c for j in names for c in (f"q_{j}", f"q_ref_{j}", f"tau_{j}", f"d_{j}") if c not in df]
+        if missing:
+            raise LapgraspError(f"{path}: columns {missing[:4]} are missing for the robot's joints {names}")
+
+        def cols(prefix: str) -> np.ndarray:
+            return df[[f"{prefix}{j}" for j in names]].to_numpy(dtype=float)
+
+        q, q_ref = cols("q_"), cols("q_ref_")
+        zeros = np.zeros_like(q)
+        result = cls(t=df["t"].to_numpy(dtype=float), q=q, v=cols("v_"), a=zeros, tau=cols("tau_"), q_ref=q_ref,
+                     v_ref=zeros, a_ref=zeros, error=q_ref - q, disturbance=cols("d_"), z=np.zeros((len(q), 0)),
+                     saturated=np.zeros(q.shape, dtype=bool), joint_names=names, dt=float(info["dt"]),
+                     info=info, robot=robot)
+        result.__dict__["tip"] = df[["tip_x", "tip_y", "tip_z"]].to_numpy(dtype=float)
+        result.__dict__["tip_ref"] = df[["tip_ref_x", "tip_ref_y", "tip_ref_z"]].to_numpy(dtype=float)
+        return result
 
     # -- plots -------------------------------------------------------------------
 

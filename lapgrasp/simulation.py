@@ -173,6 +173,8 @@ def simulate(
     saturated = (np.abs(U[rows]) >= limit * (1 - 1e-12)) if limit is not None else np.zeros((good, n), bool)
     meta = {
         "robot": robot.description.source,
+        "robot_args": dict(robot.description.args),
+        "q_locked": robot.q_locked.tolist(),
         "joints": robot.joint_names,
         "controller": controller.describe(),
         "integrator": integrator,

@@ -65,3 +65,41 @@ def cartesian_robot(tmp_path, m1=2.0, m2=0.5, b=0.0, effort=100.0) -> lapgrasp.R
 def cartesian(tmp_path) -> lapgrasp.Robot:
     """The constant-M plant."""
     return cartesian_robot(tmp_path)
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """Debian's headless Chromium: a failure under CI, a skip elsewhere, when missing."""
+    import shutil
+
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is missing under CI=true; .ci/run installs Debian's chromium with apt-get")
+        pytest.skip("chromium is not installed (apt-get install chromium)")
+    return exe
+
+
+def screenshot(chromium: str, url: str, path: Path, virtual_ms: int = 3000, size=(640, 480)):
+    """Render ``url`` headless after ``virtual_ms`` of virtual time; the PNG as an RGB int array."""
+    import subprocess
+
+    import numpy as np
+    from PIL import Image
+
+    with tempfile.TemporaryDirectory() as profile:
+        cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+               "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={profile}",
+               "--use-angle=swiftshader", "--enable-unsafe-swiftshader", f"--window-size={size[0]},{size[1]}",
+               f"--virtual-time-budget={virtual_ms}", f"--screenshot={path}", url]
+        subprocess.run(cmd, timeout=120, capture_output=True, check=False)
+    assert path.is_file(), f"chromium wrote no screenshot of {url}"
+    with Image.open(path) as img:
+        return np.asarray(img.convert("RGB")).astype(int)
+
+
+def warm_pixels(img):
+    """Mask of orange/gold pixels (r > g > b, r - b > 100): the arm's orange link, the jaws;
+    never the blue background."""
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return (r - b > 100) & (r > g) & (g > b)
