@@ -70,11 +70,11 @@ def setup(source, joints):
     return robot, ComputedTorqueIntegral(robot, gains), reference, disturbance
 
 
-def floor_per_column(robot, batch: int = 20000, repeats: int = 5) -> float:
+def floor_per_column(robot, batch: int = 20000, repeats: int = 5, threads: int = 1) -> float:
     """Seconds per column of rneaInParallel + abaInParallel, or nan where ABA refuses the model."""
     if robot.has_mimic_joints:
         return float("nan")
-    pool = pin.ModelPool(robot.model, 1)
+    pool = pin.ModelPool(robot.model, threads)
     rng = np.random.default_rng(0)
     q = np.asfortranarray(robot.sample_configurations(batch, seed=1).T)
     v = np.asfortranarray(rng.normal(size=(robot.nv, batch)))
@@ -83,8 +83,8 @@ def floor_per_column(robot, batch: int = 20000, repeats: int = 5) -> float:
     acc = np.zeros_like(a)
 
     def run():
-        pin.rneaInParallel(1, pool, q, v, a, tau)
-        pin.abaInParallel(1, pool, q, v, tau, acc)
+        pin.rneaInParallel(threads, pool, q, v, a, tau)
+        pin.abaInParallel(threads, pool, q, v, tau, acc)
 
     return best_of(run, repeats) / batch
 
@@ -122,10 +122,49 @@ def measure(source, joints, steps: int, repeats: int) -> dict[str, float]:
     return row
 
 
+def batch_rows(sizes, steps: int, repeats: int, threads: int) -> list[tuple[int, float]]:
+    """Seconds per point-step of the batched simulator on the Section 5 plant at each N."""
+    from lapgrasp.batch import simulate_batch
+
+    robot = lapgrasp.load_robot("section5_two_link")
+    reference, disturbance = lapgrasp.paper_reference(), ConstantDisturbance([1.0, 0.5])
+    rows = []
+    for N in sizes:
+        kp = np.linspace(2.0, 20.0, N)
+        run_steps = max(20, min(steps, int(2e6 // N)))
+
+        def run(kp=kp, run_steps=run_steps):
+            simulate_batch(robot, "computed-torque-integral", kp, 21.0, 5.0, reference, disturbance,
+                           duration=run_steps * DT, dt=DT, threads=threads)
+
+        rows.append((N, best_of(run, repeats) / (run_steps * N)))
+    return rows
+
+
+def study_seconds(points: int, duration: float, threads: int) -> float:
+    """Wall time [s] of a study of ``points`` gain sets x ``duration`` s x 1 kHz on the Section 5 plant."""
+    import tempfile
+
+    from lapgrasp.studies import from_mapping, run_study
+
+    side = int(np.ceil(np.sqrt(points)))
+    spec = {"name": "bench", "base": "paper-fig7", "method": "random", "samples": points, "seed": 0,
+            "chunk_size": 2500, "duration": duration, "integrator": "euler",
+            "parameters": {"kp": {"min": 1.0, "max": 40.0, "count": side}, "ki": {"min": 0.2, "max": 20.0}}}
+    study = from_mapping(spec)
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        run_study(study, Path(tmp) / "bench.parquet", threads=threads)
+        return time.perf_counter() - start
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=int(os.environ.get("LAPGRASP_BENCH_STEPS", 20000)))
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--study-points", type=int, default=10000, help="gain sets of the timed study")
+    parser.add_argument("--study-seconds", type=float, default=10.0, help="simulated time of each [s]")
+    parser.add_argument("--threads", type=int, default=2, help="Pinocchio threads of the batched runs")
     ns = parser.parse_args(argv)
     steps, repeats = ns.steps, ns.repeats
 
@@ -154,6 +193,25 @@ def main(argv=None) -> int:
           f"{'met' if met else 'NOT met'} ({section5_loop * 1e6:.2f} us/step). Of that, the two Pinocchio "
           "calls cost the floor column plus ~1 us of Python binding each; the rest is moving floats in and "
           "out of the arrays they take.")
+
+    print()
+    print(f"batched simulator, Section 5 plant, integral controller, {ns.threads} Pinocchio threads:")
+    print(f"{'N':>8}{'us/point-step':>16}{'x single loop':>16}{'x floor':>10}")
+    section5 = lapgrasp.load_robot("section5_two_link")
+    floor = floor_per_column(section5, batch=1000, threads=ns.threads)
+    loop_row = measure("section5_two_link", None, steps, repeats)["loop"]
+    per_point = {}
+    for N, cost in batch_rows((1, 100, 1000, 10000), steps, repeats, ns.threads):
+        per_point[N] = cost
+        print(f"{N:>8}{cost * 1e6:>16.3f}{loop_row / cost:>16.2f}{cost / floor:>10.2f}")
+    met_batch = per_point[1000] * 1e6 <= 0.6
+    print(f"target: <= 0.6 us/point-step at N = 1000: {'met' if met_batch else 'NOT met'} "
+          f"({per_point[1000] * 1e6:.3f}). The floor: Pinocchio's rneaInParallel + abaInParallel alone "
+          f"cost {floor * 1e6:.3f} us/column at N = 1000 on {ns.threads} threads, in the same run; the rest "
+          "is the numpy work of the law, the integrator and the metrics.")
+    seconds = study_seconds(ns.study_points, ns.study_seconds, ns.threads)
+    print(f"study: {ns.study_points} gain sets x {ns.study_seconds:g} s x 1 kHz in {seconds:.1f} s "
+          f"(target <= 120 s for 10,000 x 10 s: {'met' if seconds <= 120 or ns.study_points < 10000 else 'NOT met'})")
     return 0
 
 

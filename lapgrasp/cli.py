@@ -139,6 +139,26 @@ def cmd_viewer(ns: argparse.Namespace) -> int:
     return serve(argv)
 
 
+def cmd_sweep(ns: argparse.Namespace) -> int:
+    from .studies import load_study, run_study
+
+    study = load_study(ns.study)  # validated whole before anything runs
+    table = run_study(study, ns.out, workers=ns.workers, scheduler=ns.scheduler, dask_local=ns.dask_local,
+                      progress=not ns.quiet)
+    counts = table["status"].value_counts().to_dict() if len(table) else {}
+    print(f"wrote {ns.out}: {len(table)} of {len(study.points)} points "
+          f"({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))})")
+    return 0
+
+
+def cmd_report(ns: argparse.Namespace) -> int:
+    from .report import write_report
+
+    for path in write_report(ns.results, ns.out):
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_paper(ns: argparse.Namespace) -> int:
     from .paper import reproduce
 
@@ -193,6 +213,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="web port (default: first free from 7000)")
     p.add_argument("--zmq-port", type=int, help="ZeroMQ port (default: first free from 6000)")
     p.set_defaults(func=cmd_viewer)
+
+    p = sub.add_parser("sweep", help="run a gain study into a Parquet table (resumable)")
+    p.add_argument("study", help="a shipped study name (section5-gains) or a TOML file")
+    p.add_argument("--out", required=True, help="the results table (.parquet); a rerun skips finished points")
+    p.add_argument("--workers", type=int, help="local worker processes")
+    p.add_argument("--scheduler", help="a Dask scheduler, tcp://HOST:PORT")
+    p.add_argument("--dask-local", type=int, metavar="N", help="start a Dask LocalCluster of N workers on 127.0.0.1")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("report", help="heatmaps, Pareto front and best gains of a study table")
+    p.add_argument("results", help="a table written by `lapgrasp sweep`")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("paper", help="reproduce the paper's Section 5 (Figs. 6-9) into a folder")
     p.add_argument("--out", required=True, help="output folder")

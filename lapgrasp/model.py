@@ -384,6 +384,22 @@ class Robot:
             lo, hi = min(lo, float(eig[0])), max(hi, float(eig[-1]))
         return lo, hi
 
+    def scaled(self, factor: float) -> Robot:
+        """This robot with every inertial parameter scaled by ``factor``: a model error.
+
+        Masses, first moments, rotational inertias and the armature all scale,
+        so ``M``, ``C`` and ``g`` (and ``rnea``) scale by ``factor``. The joint
+        losses and limits are kept.
+        """
+        if not (np.isfinite(factor) and factor > 0):
+            raise ModelError(f"a model scale must be > 0, got {factor}")
+        model = self.model.copy()
+        for i in range(model.njoints):
+            inertia = model.inertias[i]
+            model.inertias[i] = pin.Inertia(inertia.mass * factor, inertia.lever, inertia.inertia * factor)
+        model.armature = np.asarray(model.armature) * factor
+        return self.with_model(model)
+
     def with_model(self, model: pin.Model) -> Robot:
         """A copy of this robot whose dynamics use ``model`` (same joints).
 

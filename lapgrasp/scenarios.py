@@ -108,16 +108,21 @@ def shipped_scenarios() -> dict[str, Path]:
     return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
 
 
-def _keys(section: str, table: Mapping[str, Any], allowed: set[str], required: set[str] = frozenset()) -> None:
+def check_keys(section: str, table: Mapping[str, Any], allowed: set[str], required: set[str] = frozenset(),
+               error: type[LapgraspError] = ScenarioError) -> None:
+    """Raise ``error`` naming unknown keys (and the allowed ones) or missing ones of ``[section]``."""
     if not isinstance(table, Mapping):
-        raise ScenarioError(f"[{section}] must be a table, got {type(table).__name__}")
+        raise error(f"[{section}] must be a table, got {type(table).__name__}")
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ScenarioError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} "
-                            f"in [{section}]; allowed: {', '.join(sorted(allowed))}")
+        raise error(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} "
+                    f"in [{section}]; allowed: {', '.join(sorted(allowed))}")
     missing = sorted(required - set(table))
     if missing:
-        raise ScenarioError(f"[{section}] needs {', '.join(map(repr, missing))}")
+        raise error(f"[{section}] needs {', '.join(map(repr, missing))}")
+
+
+
 
 
 def _number(where: str, value: Any, positive: bool = False) -> float:
@@ -236,10 +241,10 @@ def _build(sc: Scenario) -> tuple:
         raise ScenarioError(f"[robot] joints must be a list of names, got {joints!r}")
     locked = rs.get("locked")
     if locked is not None:
-        _keys("robot.locked", locked, set(locked))
+        check_keys("robot.locked", locked, set(locked))
         locked = {k: _number(f"robot.locked.{k}", v) for k, v in locked.items()}
     args = rs.get("args", {})
-    _keys("robot.args", args, set(args))
+    check_keys("robot.args", args, set(args))
     robot = load_robot(rs["source"], joints=joints, q_locked=locked, args=args)
     n = robot.nv
 
@@ -330,7 +335,7 @@ def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
     sensor = None
     if "sensor" in ds:
         ss = ds["sensor"]
-        _keys("disturbance.sensor", ss, _SENSOR)
+        check_keys("disturbance.sensor", ss, _SENSOR)
         sensor = Sensor(_number("disturbance.sensor.noise_std", ss.get("noise_std", 0.0)),
                         _number("disturbance.sensor.delay", ss.get("delay", 0.0)),
                         int(_number("disturbance.sensor.seed", ss.get("seed", 0))))
@@ -346,23 +351,23 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
         ScenarioError: naming the first problem found.
     """
     spec = dict(spec)
-    _keys("top level", spec, _TOP, {"duration", "dt", "robot", "controller", "reference"})
-    _keys("robot", spec["robot"], _ROBOT, {"source"})
+    check_keys("top level", spec, _TOP, {"duration", "dt", "robot", "controller", "reference"})
+    check_keys("robot", spec["robot"], _ROBOT, {"source"})
     if "initial" in spec:
-        _keys("initial", spec["initial"], _INITIAL)
-    _keys("controller", spec["controller"], _CONTROLLER, {"type", "kp", "kd"})
+        check_keys("initial", spec["initial"], _INITIAL)
+    check_keys("controller", spec["controller"], _CONTROLLER, {"type", "kp", "kd"})
     if spec["controller"]["type"] not in CONTROLLERS:
         raise ScenarioError(f"controller type {spec['controller']['type']!r} is unknown; "
                             f"choose one of {', '.join(CONTROLLERS)}")
     rt = spec["reference"].get("type")
     if rt not in _REFERENCE:
         raise ScenarioError(f"reference type {rt!r} is unknown; choose one of {', '.join(_REFERENCE)}")
-    _keys("reference", spec["reference"], _REFERENCE[rt])
+    check_keys("reference", spec["reference"], _REFERENCE[rt])
     if "disturbance" in spec:
         dtype = spec["disturbance"].get("type")
         if dtype not in _DISTURBANCE:
             raise ScenarioError(f"disturbance type {dtype!r} is unknown; choose one of {', '.join(_DISTURBANCE)}")
-        _keys("disturbance", spec["disturbance"], _DISTURBANCE[dtype])
+        check_keys("disturbance", spec["disturbance"], _DISTURBANCE[dtype])
     scenario = Scenario(str(spec.get("name", name)), str(spec.get("description", "")), spec, path)
     try:
         scenario.build()

@@ -15,7 +15,7 @@ def test_benchmark_prints_its_table(capsys):
         import run as bench
     finally:
         sys.path.remove(str(BENCH))
-    assert bench.main(["--steps", "200", "--repeats", "1"]) == 0
+    assert bench.main(["--steps", "200", "--repeats", "1", "--study-points", "50", "--study-seconds", "0.2"]) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if "dof)" in line]
     assert len(rows) == 5
@@ -23,3 +23,4 @@ def test_benchmark_prints_its_table(capsys):
         agree = float(re.search(r"\|q - q_plain\| = ([0-9.e+-]+) rad", row).group(1))
         assert agree < 1e-12
     assert "target: loop <= 6 us/step on the Section 5 plant" in out
+    assert "at N = 1000" in out and "study: 50 gain sets" in out

@@ -1,0 +1,490 @@
+"""Gain studies: thousands of closed loops, on a laptop or a Dask cluster, resumable.
+
+A study runs a base scenario at many points of a parameter space: gains (all
+joints, or one joint: ``kp_wrist_pitch``), disturbance magnitude, reference
+amplitude and frequency, and model error. Points are sampled on a grid, at
+random or by Latin hypercube (scipy), from a seed, and run in chunks by the
+batched simulator (:mod:`lapgrasp.batch`); a chunk is the unit of work an
+executor hands out: in this process (default), in local processes, or on a
+Dask distributed cluster. The numbers do not depend on the executor or the
+chunking: each point's arithmetic is the same whatever batch it is in.
+
+Results go to one Parquet file, a row per point (columns: :data:`COLUMNS`),
+rewritten atomically after every chunk: a study killed at any moment leaves a
+readable file that holds every finished chunk, and a rerun skips them.
+
+Study file (TOML)::
+
+    name = "section5-gains"
+    base = "paper-fig7"               # a scenario name or file
+    method = "grid"                   # grid | random | lhs
+    samples = 200                     # random and lhs: number of points
+    seed = 0
+    chunk_size = 256                  # points per unit of work
+    duration = 10.0                   # ? overrides the base scenario's [s]
+    integrator = "euler"              # ? overrides the base scenario's
+    band = 0.01                       # ? rejection band [rad], default the base's
+
+    [parameters]                      # each: values = [...], or min/max (+ count for a grid, log)
+    kp = { min = 1.0, max = 30.0, count = 8, log = true }
+    ki = { min = 0.2, max = 20.0, count = 8, log = true }
+    kd = { values = [4.2, 21.0] }
+    disturbance_scale = { values = [0.5, 1.0, 2.0] }   # x the base disturbance
+    amplitude_scale = { values = [1.0] }               # x the base sinusoid's amplitude
+    omega = { values = [1.0] }                         # the base sinusoid's frequency [rad/s]
+    mismatch = { values = [1.0] }                      # controller inertias x this (model error)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .exceptions import LapgraspError
+from .scenarios import Scenario, check_keys, load_scenario
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class StudyError(LapgraspError, ValueError):
+    """A study that cannot run as defined, or a results file that does not belong to it."""
+
+
+STUDY_DIR = Path(__file__).resolve().parent / "studies"
+METHODS = ("grid", "random", "lhs")
+SHARED = ("disturbance_scale", "amplitude_scale", "omega", "mismatch")
+GAINS = ("kp", "kd", "ki")
+_TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size", "duration", "integrator", "band",
+        "parameters"}
+_RANGE = {"values", "min", "max", "count", "log"}
+
+#: Columns of the results table, after the point id and its parameters.
+COLUMNS = {
+    "point": "the point's index in the study",
+    "kp_<joint>, kd_<joint>, ki_<joint>": "the gains the point ran with, per joint [1/s^2, 1/s, 1/s^3]",
+    "disturbance_scale, amplitude_scale, omega, mismatch": "the point's other parameters",
+    "rms_error, max_error, error_after_settling": "[rad], over all joints",
+    "rejection_time": "[s] to stay within the band; inf if never",
+    "control_energy": "int |u|^2 dt [N^2 m^2 s]",
+    "peak_torque": "[N m]",
+    "saturated_fraction": "fraction of samples with a command at its limit",
+    "stable": "Routh-Hurwitz k_d k_p > k_i at every joint",
+    "diverged": "the state became non-finite",
+    "status": "ok, diverged or failed",
+    "reason": "why a point failed or diverged",
+    "run_time": "[s] of computation for the point (its chunk's time over its size)",
+}
+
+
+def shipped_studies() -> dict[str, Path]:
+    """The studies shipped with lapgrasp, by name."""
+    return {p.stem: p for p in sorted(STUDY_DIR.glob("*.toml"))}
+
+
+def _number(where: str, value: Any, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise StudyError(f"{where} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise StudyError(f"{where} must be > 0, got {value!r}")
+    return float(value)
+
+
+@dataclass
+class Study:
+    """A validated study: its base scenario, parameter space and points.
+
+    Attributes:
+        name: The study's name.
+        spec: The validated mapping (as in the file).
+        base: The base scenario, with the study's overrides applied.
+        points: One row per point: ``point`` and each parameter, per joint for gains.
+    """
+
+    name: str
+    spec: dict[str, Any]
+    base: Scenario
+    points: Any = field(repr=False)  # pandas.DataFrame
+
+    @property
+    def key(self) -> str:
+        """A hash of the study definition: a results file belongs to one key."""
+        return hashlib.sha256(json.dumps(self.spec, sort_keys=True).encode()).hexdigest()[:16]
+
+    @property
+    def chunk_size(self) -> int:
+        return int(self.spec.get("chunk_size", 256))
+
+    @property
+    def band(self) -> float:
+        return float(self.spec.get("band", self.base.rejection_band))
+
+    def chunks(self, skip: Iterable[int] = ()) -> list[list[int]]:
+        """Point ids still to run, in chunks of ``chunk_size``."""
+        done = set(skip)
+        todo = [int(p) for p in self.points["point"] if int(p) not in done]
+        return [todo[i:i + self.chunk_size] for i in range(0, len(todo), self.chunk_size)]
+
+
+def _axis(name: str, spec: Mapping[str, Any], method: str) -> dict[str, Any]:
+    check_keys(f"parameters.{name}", spec, _RANGE, error=StudyError)
+    if "values" in spec:
+        values = spec["values"]
+        if not isinstance(values, list) or not values:
+            raise StudyError(f"[parameters] {name}.values must be a non-empty list")
+        return {"values": [_number(f"{name}.values[{i}]", v) for i, v in enumerate(values)]}
+    if "min" not in spec or "max" not in spec:
+        raise StudyError(f"[parameters] {name} needs values = [...] or min and max")
+    lo, hi = _number(f"{name}.min", spec["min"]), _number(f"{name}.max", spec["max"])
+    if not lo < hi:
+        raise StudyError(f"[parameters] {name} is an empty range: min = {lo:g} is not below max = {hi:g}")
+    log = spec.get("log", False)
+    if not isinstance(log, bool):
+        raise StudyError(f"[parameters] {name}.log must be true or false")
+    if log and lo <= 0:
+        raise StudyError(f"[parameters] {name} is logarithmic, so min must be > 0, got {lo:g}")
+    axis = {"min": lo, "max": hi, "log": log}
+    if method == "grid":
+        count = spec.get("count")
+        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+            raise StudyError(f"[parameters] {name} needs count >= 1 on a grid")
+        axis["count"] = count
+    return axis
+
+
+def _grid_values(axis: Mapping[str, Any]) -> np.ndarray:
+    if "values" in axis:
+        return np.asarray(axis["values"], dtype=float)
+    lo, hi, count = axis["min"], axis["max"], axis["count"]
+    return np.geomspace(lo, hi, count) if axis["log"] else np.linspace(lo, hi, count)
+
+
+def _scale(axis: Mapping[str, Any], u: np.ndarray) -> np.ndarray:
+    """Map unit samples ``u`` into the axis (a value list takes the nearest index)."""
+    if "values" in axis:
+        values = np.asarray(axis["values"], dtype=float)
+        return values[np.minimum((u * len(values)).astype(int), len(values) - 1)]
+    lo, hi = axis["min"], axis["max"]
+    return np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if axis["log"] else lo + u * (hi - lo)
+
+
+def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
+    """Validate a study mapping and lay out its points.
+
+    Raises:
+        StudyError: the first problem found, before anything runs.
+    """
+    import pandas as pd
+
+    spec = dict(spec)
+    check_keys("study", spec, _TOP, error=StudyError)
+    if "base" not in spec:
+        raise StudyError("the study needs base = \"SCENARIO\"")
+    try:
+        base = load_scenario(spec["base"])
+    except LapgraspError as e:
+        raise StudyError(f"base: {e}") from e
+    top = {k: spec[k] for k in ("duration", "integrator") if k in spec}
+    if top:
+        try:
+            base = base.with_changes(top=top)
+        except LapgraspError as e:
+            raise StudyError(f"{e}") from e
+    robot, controller, *_ = base.build()
+    method = spec.get("method", "grid")
+    if method not in METHODS:
+        raise StudyError(f"method {method!r} is unknown; choose one of {', '.join(METHODS)}")
+    seed = spec.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise StudyError(f"seed must be an integer, got {seed!r}")
+    chunk = spec.get("chunk_size", 256)
+    if not isinstance(chunk, int) or isinstance(chunk, bool) or chunk < 1:
+        raise StudyError(f"chunk_size must be an integer >= 1, got {chunk!r}")
+    if "band" in spec:
+        _number("band", spec["band"], positive=True)
+    params = spec.get("parameters", {})
+    if not isinstance(params, Mapping) or not params:
+        raise StudyError("[parameters] must name at least one parameter to vary")
+    joints = robot.joint_names
+    allowed = set(GAINS) | set(SHARED) | {f"{g}_{j}" for g in GAINS for j in joints}
+    for key in params:
+        if key not in allowed:
+            hint = " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")"
+            raise StudyError(f"unknown parameter {key!r}; allowed: {', '.join(GAINS + SHARED)}{hint}")
+    if not controller.integral and any(k == "ki" or k.startswith("ki_") for k in params):
+        raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
+    axes = {key: _axis(key, value, method) for key, value in params.items()}
+    for key, axis in axes.items():
+        values = axis["values"] if "values" in axis else [axis["min"], axis["max"]]
+        if (key in GAINS or key[:2] in GAINS) and min(values) < 0:
+            raise StudyError(f"[parameters] {key} has negative gains: gains must be > 0")
+        if key in ("disturbance_scale",) and min(values) < 0:
+            raise StudyError(f"[parameters] {key} must be >= 0")
+        if key in ("mismatch", "amplitude_scale", "omega") and min(values) <= 0:
+            raise StudyError(f"[parameters] {key} must be > 0")
+
+    names = list(axes)
+    if method == "grid":
+        mesh = np.meshgrid(*[_grid_values(axes[k]) for k in names], indexing="ij")
+        table = {k: m.reshape(-1) for k, m in zip(names, mesh, strict=True)}
+    else:
+        samples = spec.get("samples")
+        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
+            raise StudyError(f"method {method!r} needs samples = N >= 1")
+        if method == "random":
+            u = np.random.default_rng(seed).random((samples, len(names)))
+        else:
+            from scipy.stats import qmc
+
+            u = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(seed)).random(samples)
+        table = {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
+    count = len(next(iter(table.values())))
+    g = controller.gains
+    columns: dict[str, np.ndarray] = {"point": np.arange(count)}
+    for gain in GAINS:
+        base_values = getattr(g, gain)
+        for j, joint in enumerate(joints):
+            per_joint = table.get(f"{gain}_{joint}", table.get(gain))
+            columns[f"{gain}_{joint}"] = per_joint if per_joint is not None else np.full(count, base_values[j])
+    for key in SHARED:
+        default = 1.0
+        if key == "omega":
+            ref = base.build()[2]
+            default = float(getattr(ref, "omega", np.ones(1))[0]) if hasattr(ref, "omega") else 1.0
+        columns[key] = table.get(key, np.full(count, default))
+    return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns))
+
+
+def load_study(name_or_path: str | Path) -> Study:
+    """Load a study by shipped name or from a TOML file."""
+    path = Path(str(name_or_path))
+    if not path.is_file():
+        shipped = shipped_studies()
+        if str(name_or_path) not in shipped:
+            raise StudyError(f"{name_or_path}: no such study file or shipped study; shipped: {', '.join(shipped)}")
+        path = shipped[str(name_or_path)]
+    try:
+        spec = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise StudyError(f"{path}: not valid TOML: {e}") from e
+    return from_mapping(spec, path.stem)
+
+
+# -- running ---------------------------------------------------------------------
+
+
+def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1) -> list[dict[str, Any]]:
+    """Run the points ``ids`` of the study ``spec``; one row per point. Never raises for a point.
+
+    A chunk that fails as a whole is rerun point by point, so one bad point is
+    recorded as failed with its reason and the others still run.
+    """
+    study = from_mapping(spec, spec.get("name", "study"))
+    rows = study.points.set_index("point").loc[ids].reset_index()
+    start = time.perf_counter()
+    try:
+        out = _run_rows(study, rows, threads)
+    except Exception:  # isolate the failing point(s)
+        out = []
+        for i in range(len(rows)):
+            single = rows.iloc[i:i + 1]
+            t0 = time.perf_counter()
+            try:
+                out += _run_rows(study, single, threads)
+            except Exception as e:  # noqa: BLE001 - recorded, never raised
+                row = single.iloc[0].to_dict()
+                row.update({m: math.nan for m in _metric_names()})
+                row.update(stable=False, diverged=False, status="failed",
+                           reason=f"{type(e).__name__}: {e}".splitlines()[0][:300])
+                out.append(row)
+            out[-1]["run_time"] = time.perf_counter() - t0
+        return out
+    per_point = (time.perf_counter() - start) / max(len(rows), 1)
+    for row in out:
+        row["run_time"] = per_point
+    return out
+
+
+def _metric_names() -> tuple[str, ...]:
+    from .batch import METRICS
+
+    return METRICS
+
+
+def _run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
+    from .batch import simulate_batch
+
+    robot, controller, reference, disturbance, kwargs = study.base.build()
+    joints = robot.joint_names
+
+    def gains(gain: str) -> np.ndarray:
+        return rows[[f"{gain}_{j}" for j in joints]].to_numpy(dtype=float).T  # (n, N)
+
+    result = simulate_batch(
+        robot, type(controller), gains("kp"), gains("kd"), gains("ki") if controller.integral else 0.0,
+        reference, disturbance, kwargs["duration"], kwargs["dt"],
+        disturbance_scale=rows["disturbance_scale"].to_numpy(dtype=float),
+        amplitude_scale=rows["amplitude_scale"].to_numpy(dtype=float),
+        omega=rows["omega"].to_numpy(dtype=float) if hasattr(reference, "omega") else None,
+        mismatch=rows["mismatch"].to_numpy(dtype=float),
+        integrator=kwargs["integrator"], control_dt=kwargs["control_dt"], q0=kwargs["q0"], v0=kwargs["v0"],
+        saturate=controller.limit is not None, band=study.band, threads=threads,
+    )
+    out = []
+    for i, row in enumerate(rows.to_dict("records")):
+        row.update({m: float(result.metrics[m][i]) for m in result.metrics})
+        diverged = bool(result.diverged[i])
+        row.update(stable=bool(result.stable[i]), diverged=diverged, status="diverged" if diverged else "ok",
+                   reason=f"non-finite state at t = {result.diverged_at[i]:.6g} s" if diverged else "")
+        out.append(row)
+    return out
+
+
+def _read(out: Path, study: Study):
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    if not out.exists():
+        return pd.DataFrame()
+    try:
+        table = pq.read_table(out)
+    except Exception as e:  # noqa: BLE001 - any unreadable file
+        raise StudyError(f"{out}: not a readable Parquet file ({e}); move it away or choose another --out") from e
+    meta = table.schema.metadata or {}
+    key = meta.get(b"lapgrasp_study_key", b"").decode()
+    if key != study.key:
+        raise StudyError(f"{out} holds the results of another study (or another version of this one); "
+                         "choose another --out, or delete it to start again")
+    return table.to_pandas()
+
+
+def _write(out: Path, frame, study: Study) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(frame.sort_values("point").reset_index(drop=True), preserve_index=False)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           b"lapgrasp_study_key": study.key.encode(),
+                                           b"lapgrasp_study": json.dumps(study.spec).encode()})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _connect(scheduler: str, timeout: float = 5.0):
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout=timeout)  # the default client: as_completed needs one
+    except (OSError, TimeoutError) as e:
+        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {e}") from e
+
+
+def run_study(
+    study: Study,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    dask_local: int | None = None,
+    threads: int | None = None,
+    progress: bool = False,
+    on_chunk: Callable[[int], None] | None = None,
+):
+    """Run the unfinished points of ``study`` into the Parquet file ``out``; return the table.
+
+    Args:
+        workers: Local worker processes (``None``: run in this process).
+        scheduler: A Dask scheduler address (``tcp://HOST:PORT``).
+        dask_local: Start a Dask LocalCluster of this many workers on 127.0.0.1.
+        threads: Threads for Pinocchio per chunk (default: 2 in this process, 1 in workers).
+        progress: Show a progress bar with an ETA (tqdm) on standard error.
+        on_chunk: Called with the number of finished chunks after each one is written.
+
+    Raises:
+        StudyError: a results file of another study, an unreachable scheduler, bad options.
+    """
+    out = Path(out)
+    if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
+        raise StudyError("choose one of --workers, --scheduler and --dask-local")
+    for label, value in (("workers", workers), ("dask_local", dask_local)):
+        if value is not None and value < 1:
+            raise StudyError(f"{label} must be >= 1, got {value}")
+    import pandas as pd
+
+    done = _read(out, study)
+    finished = set(done["point"].astype(int)) if len(done) else set()
+    chunks = study.chunks(finished)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(study.points), initial=len(finished), unit="point", desc=study.name, file=sys.stderr)
+    frames = [done] if len(done) else []
+    count = 0
+
+    def collect(rows: list[dict[str, Any]]) -> None:
+        nonlocal count
+        frames.append(pd.DataFrame(rows))
+        _write(out, pd.concat(frames, ignore_index=True), study)
+        count += 1
+        if bar is not None:
+            bar.update(len(rows))
+        if on_chunk is not None:
+            on_chunk(count)
+
+    spec = study.spec | {"name": study.name}
+    client = cluster = None
+    try:
+        if scheduler is not None or dask_local is not None:
+            if dask_local is not None:
+                from distributed import LocalCluster
+
+                cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=True,
+                                       host="127.0.0.1", dashboard_address=None)
+                scheduler = cluster.scheduler_address
+            client = _connect(scheduler)
+            from distributed import as_completed
+
+            futures = [client.submit(run_chunk, spec, ids, threads or 1, pure=False, retries=3) for ids in chunks]
+            for future in as_completed(futures):
+                collect(future.result())
+        elif workers is not None:
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = [pool.submit(run_chunk, spec, ids, threads or 1) for ids in chunks]
+                for future in as_completed(futures):
+                    collect(future.result())
+        else:
+            for ids in chunks:
+                collect(run_chunk(spec, ids, threads or 2))
+    finally:
+        if bar is not None:
+            bar.close()
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    if not frames:
+        return done
+    return pd.concat(frames, ignore_index=True).sort_values("point").reset_index(drop=True)
