@@ -140,6 +140,9 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
     w(f"{_tuple(q + v + z)} = x0")
     w("qa = np.empty(" + str(n) + "); va = np.empty(" + str(n) + "); ar = np.empty(" + str(n) + ")")
     w("ta = np.empty(" + str(n) + ")")
+    # Pinocchio reads the arrays; the loop writes them through memoryviews, which store a float in half
+    # the time numpy's item assignment takes
+    w("qw = memoryview(qa); vw = memoryview(va); arw = memoryview(ar); taw = memoryview(ta)")
     w("h = dt; h2 = dt / 2; h3 = dt / 3; h6 = dt / 6")
     w("hc = dt * " + str(max(spec.ratio, 1)))
     w("out = []; push = out.append; isfinite = math.isfinite")
@@ -155,13 +158,13 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
 
     def load(prefix: str) -> None:
         for i in range(n):
-            w(f"qa[{i}] = {prefix}q{i}; va[{i}] = {prefix}v{i}")
+            w(f"qw[{i}] = {prefix}q{i}; vw[{i}] = {prefix}v{i}")
 
     def control(p: str) -> None:
         """The controller at the state named ``{p}q0``...: sets ``{p}u{i}`` and ``{p}zd{i}``."""
         pre = {"q": p, "v": p, "z": p}
         for i in range(n):
-            w(f"ar[{i}] = {scalar_expression(law.a_ref, i, pre)}")
+            w(f"arw[{i}] = {scalar_expression(law.a_ref, i, pre)}")
         w(f"{_tuple(_names('tau', n))} = rnea(cmodel, cdata, qa, va, ar).tolist()")
         for i in range(n):
             u = scalar_expression(law.u, i, pre)
@@ -186,7 +189,7 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
             tau = f"{u_prefix}u{i} + {d}{i}"
             if spec.lossy:
                 tau += f" - b{i} * {p}v{i} - f{i} * math.tanh({p}v{i} * inv_eps)"
-            w(f"ta[{i}] = {tau}")
+            w(f"taw[{i}] = {tau}")
         w(f"{_tuple(_names('a', n, p))} = aba(pmodel, pdata, qa, va, ta).tolist()")
 
     continuous = spec.ratio == 0

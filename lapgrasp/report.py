@@ -20,7 +20,7 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
 from .description import atomic_write_text
-from .studies import Study, StudyError, from_mapping
+from .studies import Study, StudyError, from_mapping, run_rows
 
 PAPER_GAINS = {"paper Fig. 7": (2.4, 4.2, 1.0), "paper Fig. 8": (12.0, 21.0, 5.0)}
 
@@ -76,19 +76,10 @@ def paper_points(study: Study) -> list[dict]:
             row.update({f"kp_{j}": kp, f"kd_{j}": kd, f"ki_{j}": ki})
         row["point"], row["label"] = -1, label
         rows.append(row)
-    points = pd.DataFrame(rows)
-    ids = list(range(len(points)))
-    study.points = points.assign(point=ids)
-    out = _run_local(study, ids)
+    out = run_rows(study, pd.DataFrame(rows).drop(columns="label"), threads=2)
     for row, label in zip(out, PAPER_GAINS, strict=True):
         row["label"] = label
     return out
-
-
-def _run_local(study: Study, ids: list[int]) -> list[dict]:
-    from .studies import _run_rows
-
-    return _run_rows(study, study.points.set_index("point").loc[ids].reset_index(), 2)
 
 
 def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:

@@ -296,14 +296,14 @@ def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1) -> list
     rows = study.points.set_index("point").loc[ids].reset_index()
     start = time.perf_counter()
     try:
-        out = _run_rows(study, rows, threads)
+        out = run_rows(study, rows, threads)
     except Exception:  # isolate the failing point(s)
         out = []
         for i in range(len(rows)):
             single = rows.iloc[i:i + 1]
             t0 = time.perf_counter()
             try:
-                out += _run_rows(study, single, threads)
+                out += run_rows(study, single, threads)
             except Exception as e:  # noqa: BLE001 - recorded, never raised
                 row = single.iloc[0].to_dict()
                 row.update({m: math.nan for m in _metric_names()})
@@ -324,7 +324,11 @@ def _metric_names() -> tuple[str, ...]:
     return METRICS
 
 
-def _run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
+def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
+    """Run the points ``rows`` (a table like ``study.points``) as one batch; one result row per point.
+
+    Raises whatever the batch raises; :func:`run_chunk` is the caller that never does.
+    """
     from .batch import simulate_batch
 
     robot, controller, reference, disturbance, kwargs = study.base.build()
