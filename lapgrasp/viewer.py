@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import html
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -34,6 +35,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 #: Largest self-contained replay written by default [bytes].
 HTML_BUDGET = 4_500_000
+#: Fewest animation frames per simulated second a replay is given.
+MIN_FPS = 10.0
 #: Seconds to wait for a viewer server before giving up.
 CONNECT_TIMEOUT = 5.0
 
@@ -346,7 +349,8 @@ class Viewer:
         """Record ``result`` (and ``compare`` beside it) as a Meshcat animation.
 
         Args:
-            fps: Frames per simulated second; default: as many as fit ``budget``, at most 30.
+            fps: Frames per simulated second; default: as many as fit ``budget``, from 10 to 30
+                (a robot whose meshes alone exceed the budget gets 10, with a warning).
             budget: Target size [bytes] of the HTML replay, used to subsample frames.
 
         Returns:
@@ -361,7 +365,11 @@ class Viewer:
         if fps is None:
             per_frame = 260 * nodes  # [bytes]: position + quaternion per node, msgpack then base64
             base = len(self.window.html())
-            fps = float(np.clip((budget - base) / max(per_frame * result.duration, 1.0), 1.0, 30.0))
+            # below 10 fps the per-part interpolation of poses pulls the links apart between frames
+            fps = float(np.clip((budget - base) / max(per_frame * result.duration, 1.0), MIN_FPS, 30.0))
+            if base + per_frame * fps * result.duration > budget:
+                warnings.warn(f"the scene alone takes {base / 1e6:.1f} MB (meshes): the replay will exceed "
+                              f"{budget / 1e6:.1f} MB at {MIN_FPS:g} frames per second", UserWarning, stacklevel=2)
         frames = self._frames(result, fps)
         rate = 1.0 / (frames[1] - frames[0]) / result.dt if frames.size > 1 else fps
         anim = meshcat.animation.Animation(default_framerate=rate)

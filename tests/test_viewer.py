@@ -164,3 +164,11 @@ def test_saved_result_round_trips_for_the_viewer(tmp_path, capsys):
     np.testing.assert_array_equal(back.q, fresh.q)
     np.testing.assert_array_equal(back.tip, fresh.tip)
     assert back.joint_names == ["wrist_pitch", "wrist_yaw"]
+
+
+def test_mesh_robots_replay_with_enough_frames_and_a_size_warning():
+    result = lapgrasp.load_scenario("ur5-tremor").with_changes(top={"duration": 2.0}).run()
+    viewer = Viewer(result.robot)
+    with pytest.warns(UserWarning, match="the scene alone takes .* MB \\(meshes\\)"):
+        frames = viewer.record(result, ghost=False, arrows=False)
+    assert frames >= 20  # 10 per simulated second at the least
