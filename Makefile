@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
 .DEFAULT_GOAL := help
-.PHONY: help venv demo test lint bench viewer clean
+.PHONY: help venv demo test lint bench viewer notebooks notebooks-html clean
 
 help: ## List the targets
 	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
@@ -29,6 +29,16 @@ lint: $(STAMP) ## Lint with ruff
 
 viewer: $(STAMP) ## Serve the Meshcat viewer on 127.0.0.1 and print its URL
 	$(BIN)/lapgrasp viewer
+
+notebooks: $(STAMP) ## Install JupyterLab into .venv/ and open the notebooks
+	$(BIN)/python -m pip install --quiet -e '.[notebooks]'
+	cd notebooks && ../$(BIN)/jupyter lab
+
+notebooks-html: $(STAMP) ## Execute every notebook into out/notebooks/ as HTML
+	$(BIN)/python -m pip install --quiet -e '.[notebooks]'
+	mkdir -p out/notebooks
+	LAPGRASP_NOTEBOOK_OUT=$(CURDIR)/out/notebooks $(BIN)/jupyter nbconvert --to html --execute \
+		--ExecutePreprocessor.timeout=600 --output-dir out/notebooks notebooks/*.ipynb
 
 bench: $(STAMP) ## Run the benchmarks and print their table
 	$(BIN)/python benchmarks/run.py

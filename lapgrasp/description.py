@@ -171,6 +171,17 @@ def _cache_key(path: Path, args: Mapping[str, str]) -> str:
     return h.hexdigest()[:24]
 
 
+def replace_atomically(tmp: str | Path, path: Path) -> None:
+    """Move the finished temporary file ``tmp`` onto ``path``, with the mode a plain write would give.
+
+    ``mkstemp`` creates files readable by their owner only; outputs are meant to be shared.
+    """
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    os.replace(tmp, path)
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and ``os.replace``.
 
@@ -182,7 +193,7 @@ def atomic_write_text(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
-        os.replace(tmp, path)
+        replace_atomically(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from .description import replace_atomically
 from .exceptions import LapgraspError
 from .scenarios import Scenario, check_keys, load_scenario
 
@@ -388,7 +389,7 @@ def _write(out: Path, frame, study: Study) -> None:
     os.close(fd)
     try:
         pq.write_table(table, tmp)
-        os.replace(tmp, out)
+        replace_atomically(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

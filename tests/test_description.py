@@ -105,6 +105,17 @@ def test_rendering_is_cached_and_keyed_on_arguments():
     assert not list(cache_dir().glob("*.tmp"))  # no leftover temporaries
 
 
+def test_atomic_writes_get_the_mode_of_a_plain_write(tmp_path):
+    import os
+
+    from lapgrasp.description import atomic_write_text
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    atomic_write_text(tmp_path / "atomic.txt", "x")
+    assert os.stat(tmp_path / "atomic.txt").st_mode & 0o777 == os.stat(plain).st_mode & 0o777
+
+
 def test_cache_key_follows_file_contents(tmp_path):
     src = tmp_path / "arm.urdf.xacro"
     src.write_text(SECTION5_XACRO.read_text())

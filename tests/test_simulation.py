@@ -28,7 +28,7 @@ def test_constant_mass_matrix_error_equals_the_analytic_response(cartesian, cls)
     for j in range(2):
         ed = ErrorDynamics(2.4, 4.2, ki)
         expected = ed.response(res.t, delta[j], e0=res.error[0, j], de0=res.v_ref[0, j])
-        np.testing.assert_allclose(res.error[:, j], expected, rtol=0, atol=1e-6)  # [rad], RK4 at 1 ms
+        np.testing.assert_allclose(res.error[:, j], expected, rtol=0, atol=1e-9)  # [rad]: RK4 at 1 ms gives ~1e-13
     assert np.abs(res.error).max() > 0.1  # the test is not trivially satisfied
 
 
