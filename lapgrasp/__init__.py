@@ -20,7 +20,14 @@ from .controllers import (
     Gains,
 )
 from .description import Description, find_description, render_xacro
-from .disturbances import ConstantDisturbance, FunctionDisturbance, NoDisturbance, Sensor, StepDisturbance
+from .disturbances import (
+    ConstantDisturbance,
+    FunctionDisturbance,
+    NoDisturbance,
+    PhysiologicalTremor,
+    Sensor,
+    StepDisturbance,
+)
 from .exceptions import (
     DescriptionError,
     DescriptionNotFound,
@@ -31,10 +38,11 @@ from .exceptions import (
     NameNotFound,
 )
 from .model import JointInfo, Robot, load_robot
-from .references import Constant, MinimumJerk, Sinusoid, ViaPoints, paper_reference
+from .references import Constant, MinimumJerk, Sinusoid, TremorReference, ViaPoints, paper_reference
 from .results import SimulationResult
 from .scenarios import Scenario, ScenarioError, load_scenario
 from .simulation import SimulationDiverged, SimulationError, simulate
+from .tremor import TremorSignal
 
 __version__ = "0.1.0"
 
@@ -50,6 +58,7 @@ __all__ = [
     "Gains",
     "MinimumJerk",
     "NoDisturbance",
+    "PhysiologicalTremor",
     "Scenario",
     "ScenarioError",
     "Sensor",
@@ -58,6 +67,8 @@ __all__ = [
     "SimulationResult",
     "Sinusoid",
     "StepDisturbance",
+    "TremorReference",
+    "TremorSignal",
     "ViaPoints",
     "load_scenario",
     "paper_reference",

@@ -137,6 +137,44 @@ class ErrorDynamics:
         return np.asarray(y).reshape(-1)
 
 
+    def attenuation_db(self, frequency_hz: np.ndarray | float) -> np.ndarray:
+        """How much of a disturbance at ``frequency_hz`` the loop lets through, in dB.
+
+        Relative to the plant without feedback (``e'' = -delta``, ``1/s^2``):
+        ``20 log10 |(j w)^2 E(j w)/Delta(j w)|``. 0 dB: the error is what the
+        free plant would do; below: the loop attenuates.
+        """
+        w = 2 * np.pi * np.atleast_1d(np.asarray(frequency_hz, dtype=float))
+        return 20 * np.log10(np.abs(w**2 * self.frequency_response(frequency_hz)))
+
+    def predicted_band_attenuation_db(self, delta: np.ndarray, dt: float, band: tuple[float, float]) -> float:
+        """The band attenuation :func:`band_attenuation_db` predicts for ``delta`` [rad/s^2] sampled at ``dt``:
+        ``|G|^2`` weighted by ``delta``'s own spectrum over the band."""
+        f, s_dd = _psd(delta, dt)
+        inside = (f >= band[0]) & (f <= band[1])
+        g2 = np.abs(self.frequency_response(f[inside])) ** 2
+        open_loop = s_dd[inside] / (2 * np.pi * f[inside]) ** 4
+        return float(10 * np.log10(np.sum(g2 * s_dd[inside]) / np.sum(open_loop)))
+
+
+def _psd(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    nperseg = min(len(x), int(round(4.0 / dt)))  # 0.25 Hz resolution where the run allows
+    return signal.welch(np.asarray(x, dtype=float), fs=1.0 / dt, nperseg=nperseg, detrend="constant")
+
+
+def band_attenuation_db(error: np.ndarray, delta: np.ndarray, dt: float, band: tuple[float, float]) -> float:
+    """The attenuation in ``band`` [Hz] measured from a run, in dB (Welch spectra).
+
+    ``10 log10( int_band S_ee / int_band S_delta_delta / (2 pi f)^4 )``: the
+    error's power against the power the free plant's response to ``delta``
+    would have, as :meth:`ErrorDynamics.attenuation_db`.
+    """
+    f, s_ee = _psd(error, dt)
+    _, s_dd = _psd(delta, dt)
+    inside = (f >= band[0]) & (f <= band[1])
+    return float(10 * np.log10(np.sum(s_ee[inside]) / np.sum(s_dd[inside] / (2 * np.pi * f[inside]) ** 4)))
+
+
 def triple_pole_gains(pole: float) -> tuple[float, float, float]:
     """``(kp, kd, ki)`` placing all three error poles at ``-pole`` [1/s]."""
     return 3 * pole**2, 3 * pole, pole**3

@@ -189,3 +189,35 @@ class FunctionDisturbance(Disturbance):
 
     def bound(self, n):
         return self.bound_value
+
+
+@dataclass
+class PhysiologicalTremor(Disturbance):
+    """Physiological hand tremor as a joint torque: :class:`lapgrasp.tremor.TremorSignal` in N m.
+
+    Realistic torques at the wrist of an 8 mm tool are 0.01-0.05 N m (domain notes).
+
+    Args:
+        signal: The tremor; its amplitude is in N m.
+        measurable, sensor: See :class:`Disturbance`.
+    """
+
+    signal: object
+    measurable: bool = False
+    sensor: Sensor | None = None
+
+    def _check(self, n: int) -> None:
+        if self.signal.n != n:
+            raise DisturbanceError(f"the tremor is for {self.signal.n} joints; the plant has {n}")
+
+    def torque(self, t, n):
+        self._check(n)
+        return self.signal(float(t))[0]
+
+    def torques(self, t, n):
+        self._check(n)
+        return self.signal(np.asarray(t, dtype=float))[0]
+
+    def bound(self, n):
+        self._check(n)
+        return float(np.linalg.norm(self.signal.bound()))

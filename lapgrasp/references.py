@@ -187,3 +187,28 @@ class ViaPoints(Reference):
         tc = np.clip(t, self.times[0], self.times[-1])
         inside = ((t >= self.times[0]) & (t <= self.times[-1]))[:, None]
         return self._spline(tc), self._spline(tc, 1) * inside, self._spline(tc, 2) * inside
+
+
+@dataclass
+class TremorReference(Reference):
+    """A reference perturbed by the surgeon's hand tremor, as in teleoperation.
+
+    ``q_d = base(t) + tremor(t)``, with the analytic derivatives of both.
+
+    Args:
+        base: The intended reference.
+        tremor: A :class:`lapgrasp.tremor.TremorSignal` in rad (50-200 um at the tool, domain notes).
+    """
+
+    base: Reference
+    tremor: object
+
+    def __post_init__(self) -> None:
+        if self.tremor.n != self.base.n:
+            raise ReferenceError(f"the tremor is for {self.tremor.n} joints; the reference has {self.base.n}")
+        self.n = self.base.n
+
+    def _evaluate(self, t):
+        q, v, a = self.base(t)
+        x, dx, ddx = self.tremor(t)
+        return q + x, v + dx, a + ddx
