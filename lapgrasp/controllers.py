@@ -163,6 +163,14 @@ class Controller:
             (needs a measurable disturbance).
         allow_unstable: Accept gains with ``k_d k_p <= k_i`` with a warning
             (integral controllers).
+        anti_windup: With ``saturate``, keep the integral from winding up while a
+            joint is at its limit: ``"conditional"`` stops integrating where the
+            integral would push the joint further into saturation;
+            ``"back-calculation"`` feeds ``(u - u_raw) / (T_t g)`` back into the
+            integral (Astrom and Hagglund), ``g`` the torque per unit of the
+            integral state (``k_i M_jj(q_0)`` for the acceleration-level integral,
+            1 for the torque-level one).
+        tracking_time: ``T_t`` [s] of back-calculation.
 
     Attributes:
         nz: Size of the internal state ``z``.
@@ -175,7 +183,7 @@ class Controller:
     law: Law
 
     def __init__(self, robot: Robot, gains: Gains, saturate: bool = False, feedforward: bool = False,
-                 allow_unstable: bool = False):
+                 allow_unstable: bool = False, anti_windup: str | None = None, tracking_time: float = 0.05):
         if gains.n != robot.nv:
             raise ControllerError(f"gains are for {gains.n} joints; the robot has {robot.nv} ({robot.joint_names})")
         gains.validate(integral=self.integral, allow_unstable=allow_unstable)
@@ -191,6 +199,21 @@ class Controller:
         if saturate and not np.all(np.isfinite(self.limit) & (self.limit > 0)):
             raise ControllerError(f"saturate=True needs positive, finite effort limits; the robot has {self.limit}")
         self.z = np.zeros(self.nz)
+        if anti_windup not in ANTI_WINDUP:
+            raise ControllerError(f"anti_windup {anti_windup!r} is unknown; choose one of "
+                                  f"{', '.join(m for m in ANTI_WINDUP if m)} (or None)")
+        if anti_windup is not None and not (saturate and self.integral):
+            raise ControllerError("anti_windup needs an integral controller with saturate=True")
+        if not (np.isfinite(tracking_time) and tracking_time > 0):
+            raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
+        self.anti_windup = anti_windup
+        self.tracking_time = float(tracking_time)
+        #: Back-calculation gain per joint, 1 / (T_t g) [integral-state rate per N m].
+        self.kb = np.zeros(self.nz)
+        if anti_windup == "back-calculation":
+            torque_per_state = np.ones(self.nz) if self.law.u != "tau" else \
+                gains.ki * np.diag(robot.mass_matrix(robot.neutral()))
+            self.kb = 1.0 / (self.tracking_time * torque_per_state)
         law = self.law
         self._code = {key: compile(expr, f"<{type(self).__name__}.{key}>", "eval")
                       for key in ("a_ref", "u", "zdot", "zdot_mass") if (expr := getattr(law, key)) is not None}
@@ -220,7 +243,10 @@ class Controller:
         env = {"q": q, "v": v, "z": z, "qd": q_d, "vd": v_d, "ad": a_d, "kp": g.kp, "kd": g.kd, "ki": g.ki}
         code = self._code
         env["tau"] = pin.rnea(self.model, self.data, q, v, eval(code["a_ref"], env))  # noqa: S307
-        u = self._finish(eval(code["u"], env), d_meas)  # noqa: S307
+        u_raw = eval(code["u"], env)  # noqa: S307
+        if d_meas is not None:
+            u_raw = u_raw - d_meas
+        u = np.clip(u_raw, -self.limit, self.limit) if self.limit is not None else u_raw
         if "zdot" in code:
             zdot = eval(code["zdot"], env)  # noqa: S307
         elif "zdot_mass" in code:
@@ -228,6 +254,10 @@ class Controller:
             zdot = dsymv(1.0, pin.crba(self.model, self.data, q), eval(code["zdot_mass"], env))  # noqa: S307
         else:
             zdot = z
+        if self.anti_windup == "conditional":
+            zdot = np.where((u_raw - u) * zdot > 0, 0.0, zdot)
+        elif self.anti_windup == "back-calculation":
+            zdot = zdot + self.kb * (u - u_raw)
         return u, zdot
 
     def step(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray,
@@ -239,13 +269,6 @@ class Controller:
         u, zdot = self.evaluate(q, v, self.z, q_d, v_d, a_d, d_meas)
         if self.nz:
             self.z = self.z + dt * zdot
-        return u
-
-    def _finish(self, u: np.ndarray, d_meas: np.ndarray | None) -> np.ndarray:
-        if d_meas is not None:
-            u = u - d_meas
-        if self.limit is not None:
-            u = np.clip(u, -self.limit, self.limit)
         return u
 
     def describe(self) -> str:
@@ -300,6 +323,9 @@ class ComputedTorqueTorqueIntegral(Controller):
     integral = True
     law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)", u="tau + z", zdot_mass="ki * (qd - q)")
 
+
+#: Anti-windup schemes (``None``: none).
+ANTI_WINDUP = (None, "conditional", "back-calculation")
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "computed-torque": ComputedTorque,

@@ -51,6 +51,7 @@ class KernelSpec:
     lossy: bool
     saturate: bool
     feedforward: bool
+    anti_windup: str | None = None
 
 
 class _Writer:
@@ -98,6 +99,7 @@ class Kernel:
             namespace[f"lim{i}"] = float(controller.limit[i]) if controller.limit is not None else math.inf
             namespace[f"b{i}"] = float(plant_model.damping[i])
             namespace[f"f{i}"] = float(plant_model.friction[i])
+            namespace[f"kb{i}"] = float(controller.kb[i]) if i < controller.nz else 0.0
         from .model import FRICTION_VELOCITY_SCALE
 
         namespace["inv_eps"] = 1.0 / FRICTION_VELOCITY_SCALE
@@ -134,7 +136,7 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
     qd, vd, ad = _names("qd", n), _names("vd", n), _names("ad", n)
     # constants and functions as keyword defaults: locals are the fastest names to read
     consts = ["rnea", "aba", "crba", "cmodel", "cdata", "pmodel", "pdata", "np", "math", "inv_eps"]
-    consts += [f"{c}{i}" for i in range(n) for c in ("kp", "kd", "ki", "lim", "b", "f")]
+    consts += [f"{c}{i}" for i in range(n) for c in ("kp", "kd", "ki", "lim", "b", "f", "kb")]
     w("def run(steps, dt, x0, ref, ref_mid, dist, dist_mid, meas, *, " + ", ".join(f"{c}={c}" for c in consts) + "):")
     w.depth += 1
     w(f"{_tuple(q + v + z)} = x0")
@@ -170,9 +172,11 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
             u = scalar_expression(law.u, i, pre)
             if spec.feedforward:
                 u = f"({u}) - dm{i}"
-            w(f"{p}u{i} = {u}")
-            if spec.saturate:
-                w(f"{p}u{i} = lim{i} if {p}u{i} > lim{i} else (-lim{i} if {p}u{i} < -lim{i} else {p}u{i})")
+            if spec.saturate:  # keep the command before saturation: anti-windup reads it
+                w(f"{p}ur{i} = {u}")
+                w(f"{p}u{i} = lim{i} if {p}ur{i} > lim{i} else (-lim{i} if {p}ur{i} < -lim{i} else {p}ur{i})")
+            else:
+                w(f"{p}u{i} = {u}")
         if law.zdot is not None:
             for i in range(nz):
                 w(f"{p}zd{i} = {scalar_expression(law.zdot, i, pre)}")
@@ -182,6 +186,11 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
                 w(f"x{i} = {scalar_expression(law.zdot_mass, i, pre)}")
             for i in range(nz):  # crba fills the upper triangle: M[min][max]
                 w(f"{p}zd{i} = " + " + ".join(f"M[{min(i, j)}][{max(i, j)}] * x{j}" for j in range(nz)))
+        for i in range(nz if spec.anti_windup else 0):
+            if spec.anti_windup == "conditional":  # no integrating further into saturation
+                w(f"if ({p}ur{i} - {p}u{i}) * {p}zd{i} > 0: {p}zd{i} = 0.0")
+            else:  # back-calculation
+                w(f"{p}zd{i} += kb{i} * ({p}u{i} - {p}ur{i})")
 
     def plant(p: str, u_prefix: str, d: str) -> None:
         """ABA at the state named ``{p}q0``...: sets ``{p}a{i}``."""

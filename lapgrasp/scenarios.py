@@ -36,6 +36,8 @@ Schema (units in brackets; ``?`` marks optional keys)::
     saturate = false                # ? clip at the URDF effort limits
     feedforward = false             # ? subtract the measured disturbance
     allow_unstable = false          # ? accept Routh-Hurwitz violations with a warning
+    anti_windup = "conditional"     # ? with saturate: "conditional" | "back-calculation"
+    tracking_time = 0.05            # ? [s], back-calculation's T_t
 
     [reference]
     type = "sinusoid"               # sinusoid | min-jerk | via-points | constant
@@ -88,7 +90,7 @@ _TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "
         "robot", "initial", "controller", "reference", "disturbance"}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
 _INITIAL = {"q", "v"}
-_CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable"}
+_CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable", "anti_windup", "tracking_time"}
 _REFERENCE = {
     "sinusoid": {"type", "amplitude", "omega", "phase", "offset"},
     "min-jerk": {"type", "start", "goal", "duration", "t0"},
@@ -259,7 +261,12 @@ def _build(sc: Scenario) -> tuple:
         raise ScenarioError(f"[controller] type {ctype!r} needs ki")
     gains = Gains(_vector("controller.kp", cs["kp"], n), _vector("controller.kd", cs["kd"], n),
                   _vector("controller.ki", cs.get("ki", 0.0), n))
-    options = {k: _bool(f"controller.{k}", cs[k]) for k in ("saturate", "feedforward", "allow_unstable") if k in cs}
+    options: dict[str, Any] = {k: _bool(f"controller.{k}", cs[k])
+                               for k in ("saturate", "feedforward", "allow_unstable") if k in cs}
+    if "anti_windup" in cs:
+        options["anti_windup"] = cs["anti_windup"]
+    if "tracking_time" in cs:
+        options["tracking_time"] = _number("controller.tracking_time", cs["tracking_time"], positive=True)
     if not integral and options.pop("allow_unstable", False):
         raise ScenarioError("[controller] allow_unstable applies to integral controllers only")
     controller = cls(robot, gains, **options)

@@ -156,7 +156,8 @@ def simulate(
 
     spec = KernelSpec(n=n, nz=controller.nz, rk4=rk4, ratio=ratio,
                       lossy=bool(np.any(robot.model.damping) or np.any(robot.model.friction)),
-                      saturate=controller.limit is not None, feedforward=controller.feedforward)
+                      saturate=controller.limit is not None, feedforward=controller.feedforward,
+                      anti_windup=controller.anti_windup)
     controller.reset()
     x0 = q.tolist() + v.tolist() + controller.initial_state().tolist()
     records = Kernel(controller, spec, robot.model)(

@@ -205,6 +205,9 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
         except LapgraspError as e:
             raise StudyError(f"{e}") from e
     robot, controller, *_ = base.build()
+    if controller.anti_windup is not None or controller.feedforward:
+        raise StudyError(f"base scenario {base.name!r} uses anti-windup or feed-forward, which the batched "
+                         "simulator does not run; study a base without them")
     method = spec.get("method", "grid")
     if method not in METHODS:
         raise StudyError(f"method {method!r} is unknown; choose one of {', '.join(METHODS)}")
