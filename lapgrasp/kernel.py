@@ -62,9 +62,6 @@ class _Writer:
     def __call__(self, line: str = "") -> None:
         self.lines.append("    " * self.depth + line if line else "")
 
-    def block(self, lines: list[str]) -> None:
-        for line in lines:
-            self(line)
 
 
 def _names(base: str, n: int, prefix: str = "") -> list[str]:

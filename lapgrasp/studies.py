@@ -291,12 +291,16 @@ def load_study(name_or_path: str | Path) -> Study:
 
 
 def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1) -> list[dict[str, Any]]:
-    """Run the points ``ids`` of the study ``spec``; one row per point. Never raises for a point.
+    """Run the points ``ids`` of the study ``spec`` (a worker's entry: the spec pickles, a Study need not)."""
+    return run_study_chunk(from_mapping(spec, spec.get("name", "study")), ids, threads)
+
+
+def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict[str, Any]]:
+    """Run the points ``ids`` of ``study``; one row per point. Never raises for a point.
 
     A chunk that fails as a whole is rerun point by point, so one bad point is
     recorded as failed with its reason and the others still run.
     """
-    study = from_mapping(spec, spec.get("name", "study"))
     rows = study.points.set_index("point").loc[ids].reset_index()
     start = time.perf_counter()
     try:
@@ -485,7 +489,7 @@ def run_study(
                     collect(future.result())
         else:
             for ids in chunks:
-                collect(run_chunk(spec, ids, threads or 2))
+                collect(run_study_chunk(study, ids, threads or 2))  # the study at hand, not rebuilt
     finally:
         if bar is not None:
             bar.close()

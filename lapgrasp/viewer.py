@@ -194,7 +194,7 @@ class Viewer:
         for node in ("/Grid", "/Axes"):  # metres-wide grid and axes dwarf a 10 mm wrist
             self.vis[node].set_property("visible", False)
         self._robots: dict[str, tuple[Robot, object]] = {}
-        self._side_by_side_offset_cached = np.zeros(3)
+        self._offsets: dict[str, np.ndarray] = {}  # each drawn robot's shift [m]
         self.add_robot("robot", robot)
 
     # -- scene ---------------------------------------------------------------
@@ -214,6 +214,7 @@ class Viewer:
         viz.loadViewerModel(rootNodeName=name, visual_color=None if rgba is None else list(rgba))
         self.vis[name].set_transform(_translation(offset))
         self._robots[name] = (robot, viz)
+        self._offsets[name] = np.asarray(offset, dtype=float)
         self.display(robot.neutral(), name)
 
     def _placements(self, name: str, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
@@ -253,7 +254,7 @@ class Viewer:
                               f"{robot.joint_names}: load the robot the result was simulated on")
 
     def show_result(self, result: SimulationResult, compare: SimulationResult | None = None, ghost: bool = True,
-                    arrows: bool = True, label: str = "run") -> None:
+                    arrows: bool = True) -> None:
         """Draw the static overlays of ``result`` (and ``compare`` beside it): tip paths, ghost, arrows."""
         import meshcat.geometry as mg
 
@@ -261,12 +262,11 @@ class Viewer:
         runs = [("robot", result)]
         if compare is not None:
             self._check(compare, self.robot)
-            shift = self._side_by_side_offset(result)
             if "robot_b" not in self._robots:
-                self.add_robot("robot_b", self.robot, offset=shift)
+                self.add_robot("robot_b", self.robot, offset=[0.0, 1.5 * self._extent(result), 0.0])
             runs.append(("robot_b", compare))
         for name, res in runs:
-            offset = np.asarray(self._offset(name))
+            offset = self._offsets[name]
             for kind, pts, color in (("actual", res.tip, ACTUAL_COLOR), ("desired", res.tip_ref, DESIRED_COLOR)):
                 geometry = mg.PointsGeometry((pts + offset).T.astype(np.float32))
                 self.vis[f"paths/{name}/{kind}"].set_object(mg.Line(geometry, mg.LineBasicMaterial(color=color)))
@@ -276,7 +276,7 @@ class Viewer:
                     self.add_robot(ghost_name, self.robot, rgba=GHOST_RGBA, offset=offset)
                 self.display(res.q_ref[0], ghost_name)
             if arrows:
-                radius = 0.01 * self._extent(res)
+                radius = self._arrow_size([res])[1]
                 for joint in self.robot.joint_names:
                     base = f"disturbance/{name}/{joint}"
                     material = mg.MeshLambertMaterial(color=ARROW_COLOR)
@@ -284,13 +284,6 @@ class Viewer:
                     self.vis[f"{base}/head"].set_object(
                         mg.Cylinder(4 * radius, radiusTop=0.0, radiusBottom=2.5 * radius), material)
         self._frame_camera(result)
-
-    def _offset(self, name: str) -> np.ndarray:
-        return self._side_by_side_offset_cached if name == "robot_b" else np.zeros(3)
-
-    def _side_by_side_offset(self, result: SimulationResult) -> np.ndarray:
-        self._side_by_side_offset_cached = np.array([0.0, 1.5 * self._extent(result), 0.0])
-        return self._side_by_side_offset_cached
 
     def _region(self, result: SimulationResult) -> tuple[np.ndarray, float]:
         """Centre and size [m] of what moves: the free joints and both tip paths.
@@ -311,16 +304,16 @@ class Viewer:
     def _frame_camera(self, result: SimulationResult) -> None:
         center, size = self._region(result)
         if "robot_b" in self._robots:
-            center = center + 0.5 * self._side_by_side_offset_cached
-            size += float(np.linalg.norm(self._side_by_side_offset_cached))
+            shift = self._offsets["robot_b"]
+            center = center + 0.5 * shift
+            size += float(np.linalg.norm(shift))
         self.look_at(center, 1.1 * size if size > 0.5 else 4.0 * size)  # small scenes: stand back from the near plane
 
-    def _arrow_transforms(self, name: str, res: SimulationResult, k: int, scale: float):
-        """(node, transform, y scale) of each joint's disturbance arrow at sample ``k``."""
+    def _arrow_transforms(self, name: str, res: SimulationResult, k: int, scale: float, radius: float):
+        """(node, shaft transform, head transform, length) of each joint's disturbance arrow at sample ``k``."""
         robot = self.robot
         pin.forwardKinematics(robot.model, robot.data, res.q[k])
-        radius = 0.01 * self._extent(res)
-        offset = self._offset(name)
+        offset = self._offsets[name]
         out = []
         for j, joint in enumerate(robot.joint_names):
             oMi = robot.data.oMi[robot.joint_id(joint)]
@@ -336,9 +329,11 @@ class Viewer:
             out.append((f"disturbance/{name}/{joint}", shaft, head, length))
         return out
 
-    def _arrow_scale(self, results: Sequence[SimulationResult]) -> float:
+    def _arrow_size(self, results: Sequence[SimulationResult]) -> tuple[float, float]:
+        """Arrow length per unit torque [m/(N m)] and shaft radius [m], from the first run's region."""
+        extent = self._extent(results[0])
         peak = max(float(np.max(np.abs(r.disturbance))) for r in results)
-        return 0.3 * self._extent(results[0]) / peak if peak > 0 else 0.0
+        return (0.3 * extent / peak if peak > 0 else 0.0), 0.01 * extent
 
     def _frames(self, result: SimulationResult, fps: float) -> np.ndarray:
         step = max(1, int(round(1.0 / (fps * result.dt))))
@@ -373,7 +368,7 @@ class Viewer:
         frames = self._frames(result, fps)
         rate = 1.0 / (frames[1] - frames[0]) / result.dt if frames.size > 1 else fps
         anim = meshcat.animation.Animation(default_framerate=rate)
-        scale = self._arrow_scale([r for _, r in runs])
+        scale, radius = self._arrow_size([r for _, r in runs])
         for i, k in enumerate(frames):
             with anim.at_frame(self.vis, i) as frame:
                 for name, res in runs:
@@ -383,7 +378,7 @@ class Viewer:
                         for node, T in self._placements(f"ghost_{name}", res.q_ref[k]):
                             frame[node].set_transform(T)
                     if arrows:
-                        for base, shaft, head, length in self._arrow_transforms(name, res, k, scale):
+                        for base, shaft, head, length in self._arrow_transforms(name, res, k, scale, radius):
                             frame[f"{base}/shaft"].set_transform(shaft)
                             frame[f"{base}/shaft"].set_property("scale", "vector3", [1.0, length, 1.0])
                             frame[f"{base}/head"].set_transform(head)
@@ -398,14 +393,14 @@ class Viewer:
         if not speed > 0:
             raise ViewerError(f"speed must be > 0, got {speed}")
         self.show_result(result, None, ghost, arrows)
-        scale = self._arrow_scale([result])
+        scale, radius = self._arrow_size([result])
         start = time.monotonic()
         for k in self._frames(result, fps):
             self.display(result.q[k])
             if ghost:
                 self.display(result.q_ref[k], "ghost_robot")
             if arrows:
-                for base, shaft, head, length in self._arrow_transforms("robot", result, k, scale):
+                for base, shaft, head, length in self._arrow_transforms("robot", result, k, scale, radius):
                     self.vis[f"{base}/shaft"].set_transform(shaft @ np.diag([1.0, length, 1.0, 1.0]))
                     self.vis[f"{base}/head"].set_transform(head)
             wait = start + result.t[k] / speed - time.monotonic()
