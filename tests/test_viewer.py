@@ -172,3 +172,20 @@ def test_mesh_robots_replay_with_enough_frames_and_a_size_warning():
     with pytest.warns(UserWarning, match="the scene alone takes .* MB \\(meshes\\)"):
         frames = viewer.record(result, ghost=False, arrows=False)
     assert frames >= 20  # 10 per simulated second at the least
+
+
+def test_live_play_paces_the_run_and_leaves_the_last_pose(arm, fig8_short):
+    import umsgpack
+    from meshcat.servers.tree import find_node
+
+    short = lapgrasp.load_scenario("paper-fig8").with_changes(top={"duration": 1.0}).run()
+    with Viewer(arm, live=True) as viewer:
+        start = time.monotonic()
+        viewer.play(short, speed=2.0, fps=20)
+        elapsed = time.monotonic() - start
+        last = viewer._frames(short, 20)[-1]
+        node, expected = viewer._placements("robot", short.q[last])[-1]
+        path = ["meshcat"] + [p for p in node.split("/") if p]  # the viewer draws under /meshcat
+        sent = umsgpack.unpackb(find_node(viewer.window.tree, path).transform)
+    assert elapsed >= 0.95 * short.t[last] / 2.0  # [s]: paced at twice real time, not dumped at once
+    np.testing.assert_allclose(np.array(sent["matrix"]).reshape(4, 4).T, expected, atol=1e-6)
