@@ -15,9 +15,11 @@ from .analysis import ErrorDynamics
 from .controllers import (
     ComputedTorque,
     ComputedTorqueIntegral,
+    ComputedTorqueObserver,
     ComputedTorqueTorqueIntegral,
     ControllerError,
     Gains,
+    observer_estimate,
 )
 from .description import Description, find_description, render_xacro
 from .disturbances import (
@@ -27,6 +29,7 @@ from .disturbances import (
     PhysiologicalTremor,
     Sensor,
     StepDisturbance,
+    ToolForce,
 )
 from .exceptions import (
     DescriptionError,
@@ -49,6 +52,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ComputedTorque",
     "ComputedTorqueIntegral",
+    "ComputedTorqueObserver",
     "ComputedTorqueTorqueIntegral",
     "Constant",
     "ConstantDisturbance",
@@ -67,10 +71,12 @@ __all__ = [
     "SimulationResult",
     "Sinusoid",
     "StepDisturbance",
+    "ToolForce",
     "TremorReference",
     "TremorSignal",
     "ViaPoints",
     "load_scenario",
+    "observer_estimate",
     "paper_reference",
     "simulate",
     "Description",

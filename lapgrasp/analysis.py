@@ -15,6 +15,15 @@ is the one above). With ``k_i = 0`` (PD, eq. 13) the ``s`` cancels and a
 constant ``delta`` leaves ``e(inf) = -delta / k_p``; with ``k_i > 0`` the final
 value is zero (eq. 12), provided the loop is stable: by Routh-Hurwitz iff
 ``k_d, k_p, k_i > 0`` and ``k_d k_p > k_i`` (the paper's "Horowitz").
+
+A momentum observer of gain ``k_o`` whose estimate the controller cancels
+(:class:`lapgrasp.controllers.ComputedTorqueObserver`) leaves ``delta - rho``
+with ``rho' = k_o (delta - rho)``, so
+
+    E(s) / Delta(s) = -s / ((s^2 + k_d s + k_p) (s + k_o)):
+
+the same zero at ``s = 0`` as integral action (zero final value), with the
+poles of the PD loop and the observer's own at ``-k_o``.
 """
 
 from __future__ import annotations
@@ -31,24 +40,37 @@ class ErrorDynamics:
     """The error dynamics of one joint under computed torque.
 
     Args:
-        kp: [1/s^2]; kd: [1/s]; ki: [1/s^3] (0 for PD).
+        kp: [1/s^2]; kd: [1/s]; ki: [1/s^3] (0 for PD); ko: observer gain [1/s]
+            (0 without an observer; not with ``ki``).
     """
 
     kp: float
     kd: float
     ki: float = 0.0
+    ko: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.ki != 0 and self.ko != 0:
+            raise ValueError("give ki (integral action) or ko (momentum observer), not both")
 
     @property
     def denominator(self) -> np.ndarray:
         """Coefficients of the characteristic polynomial, highest power first."""
+        if self.ko != 0:
+            return np.polymul([1.0, self.kd, self.kp], [1.0, self.ko])
         if self.ki == 0:
             return np.array([1.0, self.kd, self.kp])
         return np.array([1.0, self.kd, self.kp, self.ki])
 
     @property
+    def rejects_constants(self) -> bool:
+        """Whether a constant ``delta`` leaves no error (integral action or an observer)."""
+        return self.ki != 0 or self.ko != 0
+
+    @property
     def numerator(self) -> np.ndarray:
-        """Numerator of ``E/Delta`` (``-s`` with integral action, ``-1`` without)."""
-        return np.array([-1.0, 0.0]) if self.ki != 0 else np.array([-1.0])
+        """Numerator of ``E/Delta`` (``-s`` with integral action or an observer, ``-1`` without)."""
+        return np.array([-1.0, 0.0]) if self.rejects_constants else np.array([-1.0])
 
     def transfer_function(self) -> signal.TransferFunction:
         """``E(s)/Delta(s)`` as a scipy transfer function."""
@@ -62,11 +84,13 @@ class ErrorDynamics:
     def routh_hurwitz(self) -> bool:
         """Whether every pole is in the open left half-plane (Routh-Hurwitz)."""
         if self.ki == 0:
-            return self.kd > 0 and self.kp > 0
+            return self.kd > 0 and self.kp > 0 and self.ko >= 0
         return self.kd > 0 and self.kp > 0 and self.ki > 0 and self.kd * self.kp > self.ki
 
     def routh_array(self) -> np.ndarray:
-        """First column of the Routh array; all positive iff stable."""
+        """First column of the Routh array (without an observer); all positive iff stable."""
+        if self.ko != 0:
+            raise ValueError("the observer's loop factors as (s^2 + kd s + kp)(s + ko): read its poles")
         a = self.denominator
         if a.size == 3:
             return np.array([a[0], a[1], a[2]])
@@ -83,7 +107,7 @@ class ErrorDynamics:
         """
         if not self.routh_hurwitz():
             return float("nan")
-        return 0.0 if self.ki != 0 else -delta / self.kp
+        return 0.0 if self.rejects_constants else -delta / self.kp
 
     def frequency_response(self, frequency_hz: np.ndarray | float) -> np.ndarray:
         """``E(j w)/Delta(j w)`` at ``frequency_hz`` [Hz] (complex)."""
@@ -92,7 +116,11 @@ class ErrorDynamics:
         return h
 
     def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """``x' = A x + B delta`` with ``x = [int(e), e, e']`` (or ``[e, e']`` for PD)."""
+        """``x' = A x + B delta`` with ``x = [int(e), e, e']`` (or ``[e, e']`` for PD,
+        ``[rho, e, e']`` with an observer, ``rho`` its estimate of ``delta``)."""
+        if self.ko != 0:
+            A = np.array([[-self.ko, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, -self.kp, -self.kd]])
+            return A, np.array([self.ko, 0.0, -1.0])
         if self.ki == 0:
             return np.array([[0.0, 1.0], [-self.kp, -self.kd]]), np.array([0.0, -1.0])
         A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-self.ki, -self.kp, -self.kd]])
@@ -100,7 +128,7 @@ class ErrorDynamics:
 
     def response(self, t: np.ndarray, delta: float, e0: float = 0.0, de0: float = 0.0) -> np.ndarray:
         """Exact ``e(t)`` [rad] from ``e(0) = e0``, ``e'(0) = de0``, ``int(e)(0) = 0``
-        under a constant ``delta``, by the matrix exponential.
+        (or ``rho(0) = 0``) under a constant ``delta``, by the matrix exponential.
         """
         A, B = self.state_matrices()
         m = A.shape[0]
@@ -173,6 +201,18 @@ def band_attenuation_db(error: np.ndarray, delta: np.ndarray, dt: float, band: t
     _, s_dd = _psd(delta, dt)
     inside = (f >= band[0]) & (f <= band[1])
     return float(10 * np.log10(np.sum(s_ee[inside]) / np.sum(s_dd[inside] / (2 * np.pi * f[inside]) ** 4)))
+
+
+def delta_along(robot, q: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``delta = M(q)^-1 d`` [rad/s^2] at every sample of a run: ``q`` and ``d`` of shape ``(T, n)``.
+
+    The input of the error dynamics per joint; ``M`` is ``robot``'s (the plant's).
+    """
+    import pinocchio as pin
+
+    model, data = robot.model, robot.data
+    masses = np.array([pin.crba(model, data, qk) for qk in np.asarray(q, dtype=float)])  # both triangles
+    return np.linalg.solve(masses, np.asarray(d, dtype=float)[..., None])[..., 0]
 
 
 def triple_pole_gains(pole: float) -> tuple[float, float, float]:

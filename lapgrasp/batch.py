@@ -128,6 +128,12 @@ def simulate_batch(
     if robot.has_mimic_joints:
         raise SimulationError("the batch simulator uses Pinocchio's abaInParallel, which refuses mimic joints; "
                               "lock the jaw")
+    if cls.law.momentum:
+        raise SimulationError(f"the batch simulator has no parallel Coriolis matrix for {cls.__name__}'s observer; "
+                              "run it point by point with lapgrasp.simulate")
+    if disturbance is not None and disturbance.frame is not None:
+        raise SimulationError("the batch simulator takes joint-torque disturbances, not a tool force; "
+                              "run it with lapgrasp.simulate")
     if integrator not in INTEGRATORS:
         raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     n = robot.nv

@@ -15,13 +15,24 @@ computed in one RNEA call as ``rnea(q, v, a_ref)``, with the tracking error
   Near a configuration it has the same error polynomial; its integral
   settles at ``-d`` whatever ``M(q)`` does, so no residual is left.
 
+- :class:`ComputedTorqueObserver`: computed torque with PD that cancels the
+  estimate ``r`` of a generalized-momentum disturbance observer (De Luca and
+  Mattone 2003), ``u = rnea(q, v, a_d + K_D e' + K_P e) - r``. With
+  ``p = M(q) v`` and the observer state ``w``, ``r = K_O (p - w)``,
+  ``w' = u + C(q, v)^T v - g(q) + r``, ``w(0) = p(0)``: on an exact model
+  ``r' = K_O (d - r)``, a first-order estimate of the disturbance torque that
+  needs neither the acceleration nor ``M^-1``. A constant ``d`` is rejected
+  exactly whatever ``M(q)`` does along the path, and whatever the model gets
+  wrong (a torque the model mispredicts is part of what ``r`` estimates) is
+  cancelled within the observer's bandwidth.
+
 With ``e`` the error of every joint, the closed loop of the last two is, per
 joint, ``e'' + k_d e' + k_p e + k_i int(e) = -delta`` with
 ``delta = M^-1 d`` (the paper's eq. 9, written consistently), stable iff
 ``k_d, k_p, k_i > 0`` and ``k_d k_p > k_i`` (Routh-Hurwitz).
 
 A controller is a function of time, state and its own internal state ``z``
-(the integral): :meth:`Controller.evaluate` gives ``(u, z')`` for a
+(the integral, or the observer's ``w``): :meth:`Controller.evaluate` gives ``(u, z')`` for a
 continuous-time loop, :meth:`Controller.step` runs it as a sampled
 controller (the simulator holds ``u`` between samples), :meth:`Controller.reset`
 clears the integral.
@@ -133,8 +144,11 @@ class Gains:
 class Law:
     """A computed-torque law as elementwise expressions over per-joint vectors.
 
-    Symbols: ``q, v`` (measured state), ``z`` (integral state), ``qd, vd, ad``
-    (reference), ``kp, kd, ki`` (gains) and ``tau = rnea(q, v, a_ref)``.
+    Symbols: ``q, v`` (measured state), ``z`` (internal state), ``qd, vd, ad``
+    (reference), ``kp, kd, ki`` (gains) and ``tau = rnea(q, v, a_ref)``;
+    ``zdot`` may also read ``u``, the command as applied (after saturation).
+    A ``momentum`` law also reads ``ko`` (observer gain), ``Mv = M(q) v``,
+    ``CTv = C(q, v)^T v``, ``g = g(q)`` and ``r = ko (Mv - z)``.
     The same expressions give the numpy :meth:`Controller.evaluate` and the
     simulator's unrolled kernel (:mod:`lapgrasp.kernel`), so a law is written once.
 
@@ -143,12 +157,14 @@ class Law:
         u: The command from ``tau`` [N m].
         zdot: Rate of the integral state, or ``None``.
         zdot_mass: ``x`` with ``z' = M(q) x`` (torque-level integral), or ``None``.
+        momentum: Whether the law uses the momentum observer's symbols.
     """
 
     a_ref: str
     u: str = "tau"
     zdot: str | None = None
     zdot_mass: str | None = None
+    momentum: bool = False
 
 
 class Controller:
@@ -171,9 +187,11 @@ class Controller:
             integral state (``k_i M_jj(q_0)`` for the acceleration-level integral,
             1 for the torque-level one).
         tracking_time: ``T_t`` [s] of back-calculation.
+        observer_gain: ``K_O`` [1/s] of a momentum law, scalar or one per joint.
 
     Attributes:
         nz: Size of the internal state ``z``.
+        ko: Observer gain per joint [1/s] (zero without an observer).
         z: The internal state of a sampled controller (see :meth:`step`).
         limit: Effort limits [N m] if ``saturate``, else ``None``.
     """
@@ -183,12 +201,26 @@ class Controller:
     law: Law
 
     def __init__(self, robot: Robot, gains: Gains, saturate: bool = False, feedforward: bool = False,
-                 allow_unstable: bool = False, anti_windup: str | None = None, tracking_time: float = 0.05):
+                 allow_unstable: bool = False, anti_windup: str | None = None, tracking_time: float = 0.05,
+                 observer_gain: GainLike | None = None):
         if gains.n != robot.nv:
             raise ControllerError(f"gains are for {gains.n} joints; the robot has {robot.nv} ({robot.joint_names})")
         gains.validate(integral=self.integral, allow_unstable=allow_unstable)
+        momentum = self.law.momentum
+        if momentum:
+            if observer_gain is None:
+                raise ControllerError(f"{type(self).__name__} needs observer_gain, K_O [1/s]")
+            robot._refuse_mimic("the momentum observer (it needs computeCoriolisMatrix)")
+            self.ko = _gain("observer_gain", observer_gain, robot.nv)
+            if np.any(self.ko <= 0):
+                raise ControllerError(f"observer_gain must be > 0 1/s for every joint, got {self.ko}")
+        elif observer_gain is not None:
+            raise ControllerError(f"observer_gain given to {type(self).__name__}, which has no observer; "
+                                  "use ComputedTorqueObserver or drop it")
+        else:
+            self.ko = np.zeros(robot.nv)
         self.gains = gains
-        self.nz = robot.nv if self.integral else 0
+        self.nz = robot.nv if (self.integral or momentum) else 0
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()  # its own: never shared with the plant
@@ -218,13 +250,19 @@ class Controller:
         self._code = {key: compile(expr, f"<{type(self).__name__}.{key}>", "eval")
                       for key in ("a_ref", "u", "zdot", "zdot_mass") if (expr := getattr(law, key)) is not None}
 
-    def reset(self) -> None:
-        """Clear the internal state (the integral)."""
-        self.z = np.zeros(self.nz)
+    def reset(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> None:
+        """Restart the internal state: :meth:`initial_state` at ``(q0, v0)``."""
+        self.z = self.initial_state(q0, v0)
 
-    def initial_state(self) -> np.ndarray:
-        """The internal state at the start of a run: zero."""
-        return np.zeros(self.nz)
+    def initial_state(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> np.ndarray:
+        """The internal state at the start of a run from ``(q0, v0)``.
+
+        Zero for an integral; ``M(q0) v0`` for the momentum observer, so that its
+        estimate starts at zero (zero too when ``v0`` is not given).
+        """
+        if not self.law.momentum or v0 is None or q0 is None:
+            return np.zeros(self.nz)
+        return pin.crba(self.model, self.data, np.asarray(q0, float)) @ np.asarray(v0, float)
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
                  a_d: np.ndarray, d_meas: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -240,13 +278,20 @@ class Controller:
             ``(u, z')``: torque [N m] (saturated if asked) and ``dz/dt``.
         """
         g = self.gains
-        env = {"q": q, "v": v, "z": z, "qd": q_d, "vd": v_d, "ad": a_d, "kp": g.kp, "kd": g.kd, "ki": g.ki}
+        env = {"q": q, "v": v, "z": z, "qd": q_d, "vd": v_d, "ad": a_d, "kp": g.kp, "kd": g.kd, "ki": g.ki,
+               "ko": self.ko}
         code = self._code
         env["tau"] = pin.rnea(self.model, self.data, q, v, eval(code["a_ref"], env))  # noqa: S307
+        if self.law.momentum:
+            env["Mv"] = pin.crba(self.model, self.data, q) @ v
+            env["CTv"] = pin.computeCoriolisMatrix(self.model, self.data, q, v).T @ v
+            env["g"] = pin.computeGeneralizedGravity(self.model, self.data, q)
+            env["r"] = self.ko * (env["Mv"] - z)
         u_raw = eval(code["u"], env)  # noqa: S307
         if d_meas is not None:
             u_raw = u_raw - d_meas
         u = np.clip(u_raw, -self.limit, self.limit) if self.limit is not None else u_raw
+        env["u"] = u
         if "zdot" in code:
             zdot = eval(code["zdot"], env)  # noqa: S307
         elif "zdot_mass" in code:
@@ -275,8 +320,10 @@ class Controller:
         """One line naming the controller and its gains."""
         g = self.gains
         parts = [f"kp={_fmt(g.kp)}", f"kd={_fmt(g.kd)}"]
-        if self.nz:
+        if self.integral:
             parts.append(f"ki={_fmt(g.ki)}")
+        if self.law.momentum:
+            parts.append(f"ko={_fmt(self.ko)}")
         return f"{self.name} ({', '.join(parts)})"
 
 
@@ -324,6 +371,41 @@ class ComputedTorqueTorqueIntegral(Controller):
     law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)", u="tau + z", zdot_mass="ki * (qd - q)")
 
 
+class ComputedTorqueObserver(Controller):
+    """Computed torque with PD that cancels a momentum observer's disturbance estimate.
+
+    ``u = rnea(q, v, a_d + K_D e' + K_P e) - r``, ``r = K_O (M(q) v - w)``,
+    ``w' = u + C(q, v)^T v - g(q) + r``: ``r`` follows the disturbance torque
+    as ``r' = K_O (d - r)`` (De Luca and Mattone 2003). The observer reads the
+    command as applied, so it keeps estimating correctly while saturated.
+
+    Args: as :class:`Controller`, with ``observer_gain`` (``K_O`` [1/s]);
+    ``gains.ki`` must be zero.
+    """
+
+    name = "computed torque + momentum observer"
+    integral = False
+    law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)", u="tau - r", zdot="u + CTv - g + r", momentum=True)
+
+
+def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The disturbance estimate ``r = K_O (M(q) v - w)`` [N m] of a momentum observer, per sample.
+
+    Args:
+        controller: A controller with a momentum law (:class:`ComputedTorqueObserver`).
+        q, v, z: Samples of position, velocity and the observer state (a result's ``q, v, z``), shape ``(T, n)``.
+
+    Raises:
+        ControllerError: the controller has no observer.
+    """
+    if not controller.law.momentum:
+        raise ControllerError(f"{type(controller).__name__} has no disturbance observer")
+    q, v, z = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, z))
+    model, data = controller.model, controller.data
+    mv = np.array([pin.crba(model, data, qk) @ vk for qk, vk in zip(q, v, strict=True)])
+    return controller.ko * (mv - z)
+
+
 #: Anti-windup schemes (``None``: none).
 ANTI_WINDUP = (None, "conditional", "back-calculation")
 
@@ -331,4 +413,5 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "computed-torque": ComputedTorque,
     "computed-torque-integral": ComputedTorqueIntegral,
     "computed-torque-torque-integral": ComputedTorqueTorqueIntegral,
+    "computed-torque-observer": ComputedTorqueObserver,
 }

@@ -4,6 +4,11 @@
 as a constant, bounded ``d`` (eq. 6). A disturbance is *measurable* when a
 sensor reports it to the controller, which may then feed it forward (the
 paper's title); an unmeasured one is seen only by the plant.
+
+Most disturbances are joint torques given as functions of time. A
+:class:`ToolForce` is a force at a frame of the tool instead: the plant feels
+``d = J(q)^T F(t)``, which the simulator evaluates at the state of every
+integrator stage.
 """
 
 from __future__ import annotations
@@ -75,6 +80,8 @@ class Disturbance(ABC):
 
     measurable: bool = False
     sensor: Sensor | None = None
+    #: The frame a tool force acts at; ``None`` for a joint torque.
+    frame: str | None = None
 
     @abstractmethod
     def torque(self, t: float, n: int) -> np.ndarray:
@@ -221,3 +228,67 @@ class PhysiologicalTremor(Disturbance):
     def bound(self, n):
         self._check(n)
         return float(np.linalg.norm(self.signal.bound()))
+
+
+@dataclass
+class ToolForce(Disturbance):
+    """A force ``F(t)`` [N] at a frame of the tool, in world axes: the plant feels ``J(q)^T F``.
+
+    ``J`` is the translational part of the frame's world-aligned Jacobian,
+    taken at the plant's state, so the joint torque changes with the pose: a
+    force at the jaws loads the wrist pitch through a 19 mm lever and the yaw
+    through a 10 mm one on the lapgrasp grasper. Hand tremor of about 1 N at
+    the tip (1.5 N at its peaks) thus gives 0.01-0.03 N m at the wrist joints.
+
+    Args:
+        force: A :class:`lapgrasp.tremor.TremorSignal` of 3 components (N), or
+            a constant 3-vector [N].
+        frame: The frame it acts at (default ``tip``).
+
+    Raises:
+        DisturbanceError: a force of other than 3 components; asking to measure it.
+    """
+
+    force: object
+    frame: str = "tip"
+
+    def __post_init__(self) -> None:
+        if hasattr(self.force, "bound"):
+            if self.force.n != 3:
+                raise DisturbanceError(f"a tool force has 3 components (x, y, z); the tremor has {self.force.n}")
+        else:
+            self.force = _vector("tool force", self.force)
+            if self.force.size != 3:
+                raise DisturbanceError(f"a tool force has 3 components (x, y, z) [N], got {self.force.size}")
+        if not isinstance(self.frame, str) or not self.frame:
+            raise DisturbanceError(f"a tool force needs a frame name, got {self.frame!r}")
+
+    def forces(self, t: np.ndarray) -> np.ndarray:
+        """``F`` [N] at every time of ``t``, shape ``(len(t), 3)``."""
+        t = np.asarray(t, dtype=float)
+        if hasattr(self.force, "bound"):
+            return self.force(t)[0]
+        return np.broadcast_to(self.force, (t.size, 3)).copy()
+
+    def torque_at(self, robot, q: np.ndarray, t: float) -> np.ndarray:
+        """``J(q)^T F(t)`` [N m] on ``robot`` at ``q``."""
+        import pinocchio as pin
+
+        J = pin.computeFrameJacobian(robot.model, robot.data, np.asarray(q, float), robot.frame_id(self.frame),
+                                     pin.LOCAL_WORLD_ALIGNED)
+        return J[:3].T @ self.forces(np.array([t]))[0]
+
+    def torque(self, t, n):
+        raise DisturbanceError("a tool force's joint torque depends on q; use torque_at(robot, q, t)")
+
+    def check_size(self, n: int) -> None:
+        """Any plant: the force maps through its Jacobian."""
+
+    def measure(self, t, n):
+        raise DisturbanceError("a tool force is not measurable here; feed forward joint torques only")
+
+    def bound(self, n):
+        """A bound of ``||F(t)||_2`` [N] (the torque's depends on the pose)."""
+        if hasattr(self.force, "bound"):
+            return float(np.linalg.norm(self.force.bound()))
+        return float(np.linalg.norm(self.force))

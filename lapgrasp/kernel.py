@@ -27,7 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .controllers import Controller, Law
 
 #: Symbols of a law that are per-joint vectors: each becomes ``name{i}``.
-VECTOR_SYMBOLS = ("q", "v", "z", "qd", "vd", "ad", "tau", "kp", "kd", "ki")
+VECTOR_SYMBOLS = ("q", "v", "z", "qd", "vd", "ad", "tau", "kp", "kd", "ki", "ko", "u", "r", "Mv", "CTv", "g")
 _SYMBOL = re.compile(r"\b(" + "|".join(VECTOR_SYMBOLS) + r")\b")
 
 
@@ -52,6 +52,7 @@ class KernelSpec:
     saturate: bool
     feedforward: bool
     anti_windup: str | None = None
+    tool_force: bool = False  # the disturbance is a force at a frame, mapped through J(q)^T per stage
 
 
 class _Writer:
@@ -78,7 +79,7 @@ class Kernel:
     Call it with the precomputed inputs; it returns the recorded samples.
     """
 
-    def __init__(self, controller: Controller, spec: KernelSpec, plant_model: pin.Model):
+    def __init__(self, controller: Controller, spec: KernelSpec, plant_model: pin.Model, tool_frame_id: int = 0):
         from .model import forward_dynamics_function
 
         self.spec = spec
@@ -86,7 +87,8 @@ class Kernel:
         g = controller.gains
         namespace: dict[str, Any] = {
             "math": math, "np": np, "rnea": pin.rnea, "aba": forward_dynamics_function(plant_model),
-            "crba": pin.crba,
+            "crba": pin.crba, "coriolis": pin.computeCoriolisMatrix, "gravity": pin.computeGeneralizedGravity,
+            "jacobian": pin.computeFrameJacobian, "world": pin.LOCAL_WORLD_ALIGNED, "fid": tool_frame_id,
             "cmodel": controller.model, "cdata": controller.model.createData(),
             "pmodel": plant_model, "pdata": plant_model.createData(),
         }
@@ -97,6 +99,7 @@ class Kernel:
             namespace[f"b{i}"] = float(plant_model.damping[i])
             namespace[f"f{i}"] = float(plant_model.friction[i])
             namespace[f"kb{i}"] = float(controller.kb[i]) if i < controller.nz else 0.0
+            namespace[f"ko{i}"] = float(controller.ko[i])
         from .model import FRICTION_VELOCITY_SCALE
 
         namespace["inv_eps"] = 1.0 / FRICTION_VELOCITY_SCALE
@@ -109,11 +112,14 @@ class Kernel:
 
         Args:
             ref, ref_mid: Per step, ``qd + vd + ad`` at t_k and t_k + dt/2 (tuples of floats).
-            dist, dist_mid: Per step, the disturbance at t_k and t_k + dt/2.
+            dist, dist_mid: Per step, the disturbance at t_k and t_k + dt/2: joint
+                torques, or with ``spec.tool_force`` the world-frame force [N] at
+                the frame ``tool_frame_id``.
             meas: Per step, the measured disturbance (feedforward only).
 
         Returns:
-            The records ``q + v + a + u + z`` per sample: fewer than
+            The records ``q + v + a + u + z + d`` per sample (``d`` the joint
+            torque of the disturbance): fewer than
             ``steps + 1`` if the state became non-finite.
         """
         return self._run(steps, dt, x0, ref, ref_mid, dist, dist_mid, meas)
@@ -132,8 +138,9 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
     q, v, z = _names("q", n), _names("v", n), _names("z", nz)
     qd, vd, ad = _names("qd", n), _names("vd", n), _names("ad", n)
     # constants and functions as keyword defaults: locals are the fastest names to read
-    consts = ["rnea", "aba", "crba", "cmodel", "cdata", "pmodel", "pdata", "np", "math", "inv_eps"]
-    consts += [f"{c}{i}" for i in range(n) for c in ("kp", "kd", "ki", "lim", "b", "f", "kb")]
+    consts = ["rnea", "aba", "crba", "coriolis", "gravity", "jacobian", "world", "fid",
+              "cmodel", "cdata", "pmodel", "pdata", "np", "math", "inv_eps"]
+    consts += [f"{c}{i}" for i in range(n) for c in ("kp", "kd", "ki", "ko", "lim", "b", "f", "kb")]
     w("def run(steps, dt, x0, ref, ref_mid, dist, dist_mid, meas, *, " + ", ".join(f"{c}={c}" for c in consts) + "):")
     w.depth += 1
     w(f"{_tuple(q + v + z)} = x0")
@@ -151,7 +158,8 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
     w("for k in range(steps + 1):")
     w.depth += 1
     w(f"{_tuple(qd + vd + ad)} = ref[k]")
-    w(f"{_tuple(_names('d', n))} = dist[k]")
+    nd = 3 if spec.tool_force else n
+    w(f"{_tuple(_names('d', nd))} = dist[k]")
     if spec.feedforward:
         w(f"{_tuple(_names('dm', n))} = meas[k]")
 
@@ -161,10 +169,17 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
 
     def control(p: str) -> None:
         """The controller at the state named ``{p}q0``...: sets ``{p}u{i}`` and ``{p}zd{i}``."""
-        pre = {"q": p, "v": p, "z": p}
+        pre = {"q": p, "v": p, "z": p, "u": p}
         for i in range(n):
             w(f"arw[{i}] = {scalar_expression(law.a_ref, i, pre)}")
         w(f"{_tuple(_names('tau', n))} = rnea(cmodel, cdata, qa, va, ar).tolist()")
+        if law.momentum:  # p = M v, C^T v and g of the controller's model; r = ko (p - w)
+            w("M = crba(cmodel, cdata, qa).tolist(); C = coriolis(cmodel, cdata, qa, va).tolist()")
+            w(f"{_tuple(_names('g', n))} = gravity(cmodel, cdata, qa).tolist()")
+            for i in range(n):
+                w(f"Mv{i} = " + " + ".join(f"M[{i}][{j}] * {p}v{j}" for j in range(n)))
+                w(f"CTv{i} = " + " + ".join(f"C[{j}][{i}] * {p}v{j}" for j in range(n)))
+                w(f"r{i} = ko{i} * (Mv{i} - {p}z{i})")
         for i in range(n):
             u = scalar_expression(law.u, i, pre)
             if spec.feedforward:
@@ -190,9 +205,16 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
                 w(f"{p}zd{i} += kb{i} * ({p}u{i} - {p}ur{i})")
 
     def plant(p: str, u_prefix: str, d: str) -> None:
-        """ABA at the state named ``{p}q0``...: sets ``{p}a{i}``."""
+        """ABA at the state named ``{p}q0``...: sets ``{p}a{i}`` (and ``{p}dj{i}``, the disturbance torque)."""
+        if spec.tool_force:  # J(q)^T F with the translational rows of the frame's world-aligned Jacobian
+            w("J = jacobian(pmodel, pdata, qa, fid, world).tolist()")
+            for i in range(n):
+                w(f"{p}dj{i} = J[0][{i}] * {d}0 + J[1][{i}] * {d}1 + J[2][{i}] * {d}2")
+        else:
+            for i in range(n):
+                w(f"{p}dj{i} = {d}{i}")
         for i in range(n):
-            tau = f"{u_prefix}u{i} + {d}{i}"
+            tau = f"{u_prefix}u{i} + {p}dj{i}"
             if spec.lossy:
                 tau += f" - b{i} * {p}v{i} - f{i} * math.tanh({p}v{i} * inv_eps)"
             w(f"taw[{i}] = {tau}")
@@ -212,7 +234,7 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
     plant("", "", "d")
     # record the z that produced the command being applied
     zrec = z if continuous else _names("zr", nz)
-    w(f"push(({', '.join(q + v + _names('a', n) + _names('u', n) + zrec)},))")
+    w(f"push(({', '.join(q + v + _names('a', n) + _names('u', n) + zrec + _names('dj', n))},))")
     w("if k == steps:")
     w("    break")
     w(f"if k % 50 == 0 and not isfinite({' + '.join(q + v)}):")
@@ -226,9 +248,9 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
                 w(f"z{i} += h * zd{i}")
     else:
         w(f"{_tuple(_names('qdm', n) + _names('vdm', n) + _names('adm', n))} = ref_mid[k]")
-        w(f"{_tuple(_names('dmid', n))} = dist_mid[k]")
+        w(f"{_tuple(_names('dmid', nd))} = dist_mid[k]")
         w(f"{_tuple(_names('qdn', n) + _names('vdn', n) + _names('adn', n))} = ref[k + 1]")
-        w(f"{_tuple(_names('dnext', n))} = dist[k + 1]")
+        w(f"{_tuple(_names('dnext', nd))} = dist[k + 1]")
         # classical RK4: stage s uses the previous stage's rates
         for stage, step, prev, when, dvar in (("s2", "h2", "", "m", "dmid"), ("s3", "h2", "s2", "m", "dmid"),
                                               ("s4", "h", "s3", "n", "dnext")):

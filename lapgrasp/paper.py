@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import ErrorDynamics
+from .analysis import ErrorDynamics, delta_along
 from .description import atomic_write_text
 from .plots import plot_error_norms, plot_inputs
 from .results import SimulationResult, metrics_table
@@ -114,17 +114,11 @@ def _complex(p: complex) -> str:
     return f"{p.real:.3f}" if abs(p.imag) < 1e-12 else f"{p.real:.3f}{p.imag:+.3f}j"
 
 
-def delta_along(sc: Scenario, res: SimulationResult) -> np.ndarray:
-    """``delta(t) = M(q(t))^-1 d(t)`` [rad/s^2] along a run, ``(T, n)``."""
-    robot = sc.build()[0]
-    return np.array([np.linalg.solve(robot.mass_matrix(q), d) for q, d in zip(res.q, res.disturbance, strict=True)])
-
-
 def predicted_error(sc: Scenario, res: SimulationResult) -> np.ndarray:
     """The error the linear error dynamics predict along a run, ``(T, n)``: exact
     when the controller's model is the plant's."""
     gains = sc.build()[1].gains
-    delta = delta_along(sc, res)
+    delta = delta_along(sc.build()[0], res.q, res.disturbance)
     return np.stack([
         ErrorDynamics(float(gains.kp[j]), float(gains.kd[j]), float(gains.ki[j])).forced_response(
             res.t, delta[:, j], res.error[0, j], res.v_ref[0, j] - res.v[0, j])
@@ -150,7 +144,7 @@ def reproduce() -> PaperReproduction:
 
     pd, pd_sc = r["paper-pd-disturbed"], scenarios["paper-pd-disturbed"]
     tail = pd.t >= 0.75 * pd.duration
-    quasi = -delta_along(pd_sc, pd)[tail] / pd_sc.build()[1].gains.kp
+    quasi = -delta_along(pd_sc.build()[0], pd.q, pd.disturbance)[tail] / pd_sc.build()[1].gains.kp
     exact = predicted_error(pd_sc, pd)
     dev_quasi = float(np.max(np.abs(pd.error[tail] - quasi)) / np.max(np.abs(quasi)))
     dev_exact = float(np.max(np.abs(pd.error - exact)))

@@ -29,7 +29,7 @@ Schema (units in brackets; ``?`` marks optional keys)::
 
     [controller]
     type = "computed-torque-integral"  # computed-torque | computed-torque-integral
-                                       # | computed-torque-torque-integral
+                                       # | computed-torque-torque-integral | computed-torque-observer
     kp = 2.4                        # [1/s^2], scalar or one per joint
     kd = 4.2                        # [1/s]
     ki = 1.0                        # [1/s^3] (not for computed-torque)
@@ -38,6 +38,7 @@ Schema (units in brackets; ``?`` marks optional keys)::
     allow_unstable = false          # ? accept Routh-Hurwitz violations with a warning
     anti_windup = "conditional"     # ? with saturate: "conditional" | "back-calculation"
     tracking_time = 0.05            # ? [s], back-calculation's T_t
+    observer_gain = 50.0            # computed-torque-observer only: K_O [1/s], scalar or one per joint
 
     [reference]
     type = "sinusoid"               # sinusoid | min-jerk | via-points | constant
@@ -49,11 +50,15 @@ Schema (units in brackets; ``?`` marks optional keys)::
     # constant: q [rad]
 
     [disturbance]                   # ? default none
-    type = "constant"               # none | constant | step
-    value = [1.0, 0.5]              # [N m], scalar or one per joint
+    type = "constant"               # none | constant | step | tremor | tool-force | tool-tremor
+    value = [1.0, 0.5]              # constant, step: [N m], scalar or one per joint;
+                                    # tool-force: [N], world (x, y, z)
     t0 = 0.0                        # step: switch-on time [s]
-    measurable = false              # ?
+    measurable = false              # ? constant, step
     sensor = { noise_std = 0.0, delay = 0.0, seed = 0 }  # ? [N m], [s]
+    # tremor (joint torque) and tool-tremor (force at the tool, through J(q)^T):
+    # amplitude [N m] per joint, or [N] per axis for tool-tremor; ? slow (same units),
+    # seed, band = [8.0, 12.0] [Hz], drift [Hz], modulation; tool-*: ? frame = "tip"
 """
 
 from __future__ import annotations
@@ -68,11 +73,20 @@ from typing import Any
 import numpy as np
 
 from .controllers import CONTROLLERS, Controller, Gains
-from .disturbances import ConstantDisturbance, Disturbance, NoDisturbance, Sensor, StepDisturbance
+from .disturbances import (
+    ConstantDisturbance,
+    Disturbance,
+    NoDisturbance,
+    PhysiologicalTremor,
+    Sensor,
+    StepDisturbance,
+    ToolForce,
+)
 from .exceptions import LapgraspError
 from .model import Robot, load_robot
 from .references import Constant, MinimumJerk, Reference, Sinusoid, ViaPoints
 from .results import DEFAULT_BAND, SimulationResult
+from .tremor import TremorSignal
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -90,7 +104,8 @@ _TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "
         "robot", "initial", "controller", "reference", "disturbance"}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
 _INITIAL = {"q", "v"}
-_CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable", "anti_windup", "tracking_time"}
+_CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable", "anti_windup", "tracking_time",
+               "observer_gain"}
 _REFERENCE = {
     "sinusoid": {"type", "amplitude", "omega", "phase", "offset"},
     "min-jerk": {"type", "start", "goal", "duration", "t0"},
@@ -101,6 +116,9 @@ _DISTURBANCE = {
     "none": {"type"},
     "constant": {"type", "value", "measurable", "sensor"},
     "step": {"type", "value", "t0", "measurable", "sensor"},
+    "tremor": {"type", "amplitude", "slow", "seed", "band", "drift", "modulation"},
+    "tool-tremor": {"type", "amplitude", "slow", "seed", "band", "drift", "modulation", "frame"},
+    "tool-force": {"type", "value", "frame"},
 }
 _SENSOR = {"noise_std", "delay", "seed"}
 
@@ -255,7 +273,7 @@ def _build(sc: Scenario) -> tuple:
     cls = CONTROLLERS[ctype]
     integral = cls.integral
     if not integral and "ki" in cs:
-        raise ScenarioError("[controller] ki is given, but type 'computed-torque' has no integral action; "
+        raise ScenarioError(f"[controller] ki is given, but type {ctype!r} has no integral action; "
                             "use 'computed-torque-integral' or drop ki")
     if integral and "ki" not in cs:
         raise ScenarioError(f"[controller] type {ctype!r} needs ki")
@@ -267,6 +285,13 @@ def _build(sc: Scenario) -> tuple:
         options["anti_windup"] = cs["anti_windup"]
     if "tracking_time" in cs:
         options["tracking_time"] = _number("controller.tracking_time", cs["tracking_time"], positive=True)
+    if cls.law.momentum and "observer_gain" not in cs:
+        raise ScenarioError(f"[controller] type {ctype!r} needs observer_gain, K_O [1/s]")
+    if not cls.law.momentum and "observer_gain" in cs:
+        raise ScenarioError(f"[controller] observer_gain is given, but type {ctype!r} has no observer; "
+                            "use 'computed-torque-observer' or drop observer_gain")
+    if "observer_gain" in cs:
+        options["observer_gain"] = _vector("controller.observer_gain", cs["observer_gain"], n)
     if not integral and options.pop("allow_unstable", False):
         raise ScenarioError("[controller] allow_unstable applies to integral controllers only")
     controller = cls(robot, gains, **options)
@@ -295,6 +320,8 @@ def _build(sc: Scenario) -> tuple:
     tip = rs.get("tip_frame")
     if tip is not None:
         robot.frame_id(tip)
+    if disturbance.frame is not None:
+        robot.frame_id(disturbance.frame)
     kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt,
               "q0": q0, "v0": v0, "tip_frame": tip,
               "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
@@ -331,10 +358,42 @@ def _reference(rs: Mapping[str, Any], n: int) -> Reference:
     return Constant(_vector("reference.q", rs.get("q", 0.0), n))
 
 
+def _tremor(ds: Mapping[str, Any], n: int) -> TremorSignal:
+    where = "disturbance"
+    if "amplitude" not in ds:
+        raise ScenarioError(f"[disturbance] type {ds['type']!r} needs amplitude")
+    kwargs: dict[str, Any] = {"amplitude": _vector(f"{where}.amplitude", ds["amplitude"], n),
+                              "slow": _vector(f"{where}.slow", ds.get("slow", 0.0), n),
+                              "seed": int(_number(f"{where}.seed", ds.get("seed", 0)))}
+    for key in ("drift", "modulation"):
+        if key in ds:
+            kwargs[key] = _number(f"{where}.{key}", ds[key])
+    if "band" in ds:
+        band = _vector(f"{where}.band", ds["band"])
+        if band.size != 2:
+            raise ScenarioError(f"{where}.band must be [f_lo, f_hi] in Hz, got {ds['band']!r}")
+        kwargs["band"] = (float(band[0]), float(band[1]))
+    try:
+        return TremorSignal(**kwargs)
+    except LapgraspError as e:
+        raise ScenarioError(f"[disturbance] {e}") from e
+
+
 def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
     kind = ds["type"]
     if kind == "none":
         return NoDisturbance()
+    if kind == "tremor":
+        return PhysiologicalTremor(_tremor(ds, n))
+    frame = ds.get("frame", "tip")
+    if not isinstance(frame, str):
+        raise ScenarioError(f"disturbance.frame must be a frame name, got {frame!r}")
+    if kind == "tool-tremor":
+        return ToolForce(_tremor(ds, 3), frame)
+    if kind == "tool-force":
+        if "value" not in ds:
+            raise ScenarioError("[disturbance] type 'tool-force' needs value, [N] along world x, y, z")
+        return ToolForce(_vector("disturbance.value", ds["value"], 3), frame)
     if "value" not in ds:
         raise ScenarioError(f"[disturbance] type {kind!r} needs value")
     value = _vector("disturbance.value", ds["value"], n)

@@ -127,6 +127,8 @@ def simulate(
         raise SimulationError(f"joints with nq != nv (continuous or free joints) are not simulated yet: "
                               f"nq={robot.nq}, nv={robot.nv}")
     disturbance.check_size(n)
+    if disturbance.frame is not None:
+        robot.frame_id(disturbance.frame)
     if controller.feedforward and not disturbance.measurable:
         raise SimulationError("the controller feeds the disturbance forward, but it is not measurable; "
                               "declare it measurable or set feedforward=False")
@@ -141,12 +143,15 @@ def simulate(
         raise SimulationError(f"v0 must be {n} finite numbers, got {v}")
 
     rk4 = integrator == "rk4"
-    d = disturbance.torques(t, n)
+    tool_frame = disturbance.frame
+    # a tool force enters as F(t); the kernel maps it through J(q)^T at every stage
+    inputs = disturbance.forces if tool_frame is not None else (lambda times: disturbance.torques(times, n))
+    d = inputs(t)
     ref_mid: list = []
     dist_mid: list = []
     if rk4:
         t_mid = t[:-1] + dt / 2
-        dist_mid = disturbance.torques(t_mid, n).tolist()
+        dist_mid = inputs(t_mid).tolist()
         ref_mid = np.hstack(reference(t_mid)).tolist()
     meas: list = []
     if controller.feedforward:
@@ -157,15 +162,17 @@ def simulate(
     spec = KernelSpec(n=n, nz=controller.nz, rk4=rk4, ratio=ratio,
                       lossy=bool(np.any(robot.model.damping) or np.any(robot.model.friction)),
                       saturate=controller.limit is not None, feedforward=controller.feedforward,
-                      anti_windup=controller.anti_windup)
-    controller.reset()
-    x0 = q.tolist() + v.tolist() + controller.initial_state().tolist()
-    records = Kernel(controller, spec, robot.model)(
-        steps, dt, x0, np.hstack([q_ref, v_ref, a_ref]).tolist(), ref_mid, d.tolist(), dist_mid, meas)
-    width = 4 * n + controller.nz
+                      anti_windup=controller.anti_windup, tool_force=tool_frame is not None)
+    controller.reset(q, v)
+    x0 = q.tolist() + v.tolist() + controller.z.tolist()
+    kernel = Kernel(controller, spec, robot.model, robot.frame_id(tool_frame) if tool_frame is not None else 0)
+    records = kernel(steps, dt, x0, np.hstack([q_ref, v_ref, a_ref]).tolist(), ref_mid, d.tolist(), dist_mid, meas)
+    nz = controller.nz
+    width = 5 * n + nz
     rec = np.fromiter(chain.from_iterable(records), float, count=len(records) * width).reshape(-1, width)
     Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
-    Z = rec[:, 4 * n:]
+    Z = rec[:, 4 * n:4 * n + nz]
+    d = rec[:, 4 * n + nz:]  # the joint torque the plant felt
 
     finite = np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1)
     good = int(np.argmin(finite)) if not finite.all() else rec.shape[0]
@@ -182,6 +189,7 @@ def simulate(
         "control_dt": control_dt,
         "tip_frame": frame,
         "disturbance_bound": disturbance.bound(n),
+        "disturbance_frame": tool_frame,
     } | (info or {})
     result = SimulationResult(
         t=t[rows], q=Q[rows], v=V[rows], a=A[rows], tau=U[rows], q_ref=q_ref[rows], v_ref=v_ref[rows],

@@ -204,10 +204,13 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
             base = base.with_changes(top=top)
         except LapgraspError as e:
             raise StudyError(f"{e}") from e
-    robot, controller, *_ = base.build()
-    if controller.anti_windup is not None or controller.feedforward:
-        raise StudyError(f"base scenario {base.name!r} uses anti-windup or feed-forward, which the batched "
-                         "simulator does not run; study a base without them")
+    robot, controller, _, disturbance, _ = base.build()
+    if controller.anti_windup is not None or controller.feedforward or controller.law.momentum:
+        raise StudyError(f"base scenario {base.name!r} uses anti-windup, feed-forward or an observer, which the "
+                         "batched simulator does not run; study a base without them")
+    if disturbance.frame is not None:
+        raise StudyError(f"base scenario {base.name!r} has a tool force, which the batched simulator does not run; "
+                         "study a base with a joint-torque disturbance")
     method = spec.get("method", "grid")
     if method not in METHODS:
         raise StudyError(f"method {method!r} is unknown; choose one of {', '.join(METHODS)}")

@@ -77,5 +77,5 @@ def test_a_study_refuses_a_base_with_anti_windup(tmp_path):
     path.write_text(text.replace('ki = 1.0', 'ki = 1.0\nsaturate = true\nanti_windup = "conditional"'))
     assert lapgrasp.load_scenario(path).build()[1].anti_windup == "conditional"
     assert base["controller"]["type"] == "computed-torque-integral"
-    with pytest.raises(StudyError, match="anti-windup or feed-forward, which the batched simulator does not run"):
+    with pytest.raises(StudyError, match="anti-windup, feed-forward or an observer, which the batched"):
         from_mapping({"base": str(path), "parameters": {"kp": {"values": [1.0, 2.0]}}})

@@ -19,7 +19,7 @@ AMP = np.array([1.0, 0.5, 1.5, 1.0])
 OMEGA = np.array([1.0, 2.0, 0.5, 3.0])
 
 
-@pytest.mark.parametrize("law", list(CONTROLLERS))
+@pytest.mark.parametrize("law", [name for name, cls in CONTROLLERS.items() if not cls.law.momentum])
 @pytest.mark.parametrize("integrator, control_dt", [("euler", None), ("rk4", None), ("rk4", 5e-3)])
 def test_batch_equals_single_simulations(section5, law, integrator, control_dt):
     cls = CONTROLLERS[law]
@@ -65,3 +65,7 @@ def test_bad_batches_are_rejected(section5, grasper):
         simulate_batch(grasper, "computed-torque", 1.0, 1.0)
     with pytest.raises(ControllerError, match="no integral action"):
         simulate_batch(section5, "computed-torque", 1.0, 1.0, 1.0)
+    with pytest.raises(SimulationError, match="no parallel Coriolis matrix"):
+        simulate_batch(section5, "computed-torque-observer", 1.0, 1.0)
+    with pytest.raises(SimulationError, match="not a tool force"):
+        simulate_batch(section5, "computed-torque", 1.0, 1.0, disturbance=lapgrasp.ToolForce([1.0, 0.0, 0.0]))

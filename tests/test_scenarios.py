@@ -39,7 +39,7 @@ def _with(**changes):
 def test_every_shipped_scenario_loads():
     names = set(shipped_scenarios())
     assert {"paper-fig6", "paper-fig7", "paper-fig8", "paper-pd-disturbed", "grasper-tremor", "ur5-tremor",
-            "panda-tremor"} <= names
+            "panda-tremor", "grasper-observer"} <= names
     for name in names:
         robot, controller, reference, disturbance, kwargs = load_scenario(name).build()
         assert controller.n == robot.nv == reference.n
@@ -124,6 +124,16 @@ def test_scenario_file_round_trip(tmp_path):
     ({"initial": {"q": [0.0]}}, "initial.q has 1 entries"),
     ({"initial": {"q": [9.0, 0.0]}}, "outside the joint limits"),
     ({"robot": None}, "needs 'robot'"),
+    ({"controller__observer_gain": 5.0}, "observer_gain is given, but type 'computed-torque-integral' has no obs"),
+    ({"controller": {"type": "computed-torque-observer", "kp": 1.0, "kd": 1.0}}, "needs observer_gain"),
+    ({"controller": {"type": "computed-torque-observer", "kp": 1.0, "kd": 1.0, "observer_gain": -1.0}},
+     "observer_gain must be > 0"),
+    ({"disturbance": {"type": "tremor"}}, "type 'tremor' needs amplitude"),
+    ({"disturbance": {"type": "tremor", "amplitude": 0.1, "band": [12.0, 8.0]}}, "band must be"),
+    ({"disturbance": {"type": "tool-tremor", "amplitude": [1.0, 1.0]}}, "tool-tremor.*amplitude has 2 entries|"
+     "amplitude has 2 entries; the robot has 3"),
+    ({"disturbance": {"type": "tool-force", "value": [1.0, 0.0, 0.0], "frame": "hand"}}, "unknown frame 'hand'"),
+    ({"disturbance": {"type": "tool-force"}}, "tool-force' needs value"),
 ])
 def test_bad_scenarios_are_rejected_with_one_line(changes, needle):
     with pytest.raises(ScenarioError, match=needle) as info:

@@ -83,3 +83,36 @@ def test_attenuation_of_the_transfer_function():
     w = 2 * np.pi * 10.0
     expected = 20 * np.log10(w**3 / (w**2 + p**2) ** 1.5)
     assert ErrorDynamics(3 * p**2, 3 * p, p**3).attenuation_db(10.0)[0] == pytest.approx(expected, abs=1e-9)
+
+
+def test_tool_force_acts_through_the_jacobian_transpose(wrist):
+    # the wrist's tip moves on a sphere: J(q)^T F changes with the pose, and the plant feels it at every stage
+    force = lapgrasp.ToolForce(TremorSignal(amplitude=[1.0, 1.0, 0.5], seed=2))  # [N] at the tip
+    ctl = lapgrasp.ComputedTorqueIntegral(wrist, lapgrasp.Gains.triple_pole(2, 100.0))
+    ref = lapgrasp.Sinusoid(amplitude=[0.3, 0.2], omega=3.0, phase=[0.0, np.pi / 2])
+    res = lapgrasp.simulate(wrist, ctl, ref, force, duration=1.0, dt=5e-4)
+    expected = np.array([force.torque_at(wrist, q, t) for q, t in zip(res.q, res.t, strict=True)])
+    np.testing.assert_allclose(res.disturbance, expected, rtol=0, atol=1e-15)  # [N m]
+    assert 0.005 < np.abs(res.disturbance).max() < 0.05  # [N m]: 1 N on 10-20 mm levers
+    assert res.info["disturbance_frame"] == "tip" and res.info["disturbance_bound"] <= 1.3 * 3
+
+
+def test_tool_force_on_a_cartesian_plant_is_the_joint_force(cartesian):
+    # two prismatic joints along x and z: J^T F = (F_x, F_z) whatever q is
+    ctl = lapgrasp.ComputedTorqueIntegral(cartesian, lapgrasp.Gains.of(2, 12.0, 21.0, 5.0))
+    ref = lapgrasp.Sinusoid(amplitude=[0.5, 0.5], omega=1.0)
+    tool = lapgrasp.simulate(cartesian, ctl, ref, lapgrasp.ToolForce([1.0, 7.0, 0.5]), duration=3.0)
+    joint = lapgrasp.simulate(cartesian, ctl, ref, lapgrasp.ConstantDisturbance([1.0, 0.5]), duration=3.0)
+    np.testing.assert_allclose(tool.q, joint.q, rtol=0, atol=1e-14)  # [m]
+
+
+def test_bad_tool_forces_are_rejected(section5):
+    with pytest.raises(DisturbanceError, match="3 components"):
+        lapgrasp.ToolForce([1.0, 2.0])
+    with pytest.raises(DisturbanceError, match="the tremor has 2"):
+        lapgrasp.ToolForce(TremorSignal(amplitude=1.0, n=2))
+    with pytest.raises(DisturbanceError, match="depends on q"):
+        lapgrasp.ToolForce([1.0, 0.0, 0.0]).torque(0.0, 2)
+    with pytest.raises(lapgrasp.FrameNotFound):
+        lapgrasp.simulate(section5, lapgrasp.ComputedTorque(section5, lapgrasp.Gains.of(2, 4.2, 2.4)),
+                          paper_reference(), lapgrasp.ToolForce([1.0, 0.0, 0.0], frame="nope"), duration=0.1)
