@@ -162,12 +162,34 @@ def cmd_report(ns: argparse.Namespace) -> int:
 def cmd_paper(ns: argparse.Namespace) -> int:
     from .paper import reproduce
 
+    _output_folder(ns.out)
     rep = reproduce()
     for path in rep.write(ns.out):
         print(f"wrote {path}")
     print()
     for claim in rep.claims:
         print(f"[{'holds' if claim.holds else 'FAILS'}] {claim.text}: {claim.evidence}")
+    return 0
+
+
+def _output_folder(path: str) -> Path:
+    """``path`` as an output folder, refused before any work if it is an existing file."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise LapgraspError(f"--out {path} is a file; give a folder (it is created if missing)")
+    return out
+
+
+def cmd_compare(ns: argparse.Namespace) -> int:
+    from .compare import run_comparison
+
+    out = _output_folder(ns.out)
+    comparison = run_comparison(short=ns.short, plant_keys=tuple(ns.plant) if ns.plant else None,
+                                progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)))
+    for path in comparison.write(out):
+        print(f"wrote {path}")
+    print()
+    print(comparison.table())
     return 0
 
 
@@ -231,6 +253,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("paper", help="reproduce the paper's Section 5 (Figs. 6-9) into a folder")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("compare", help="PD, integral laws, anti-windup and the momentum observer side by side: "
+                                       "tremor, saturation, model error")
+    p.add_argument("--out", required=True, help="output folder: compare.md, compare.json and figures")
+    p.add_argument("--plant", action="append", choices=("section5", "grasper"),
+                   help="only this plant (repeatable; default both)")
+    p.add_argument("--short", action="store_true", help="shorter tremor runs and three model scales (quick look)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("demo", help="the grasper's summary, then the paper's Section 5 into OUT/paper")
     p.add_argument("--out", default="out", help="output folder")

@@ -1,0 +1,438 @@
+"""The controllers side by side, beyond the paper: ``lapgrasp compare``.
+
+The paper rejects a constant tremor torque with integral action on an exactly
+known model without actuator limits. This module runs every controller of
+lapgrasp under four conditions, on the Section 5 plant and on the realistic
+grasper's wrist, and tabulates what each achieves:
+
+- **constant tremor**: the paper's constant ``d`` while tracking a sinusoid;
+  the residual error once settled and the time to stay within a band;
+- **physiological tremor**: 8-12 Hz tremor torque (and, on the grasper, a
+  tremor force at the jaw tip through ``J(q)^T``); the attenuation in the
+  band, measured from the simulated error spectrum and predicted from the
+  error transfer function, in dB relative to the plant without feedback;
+- **saturation**: from rest, a step of the reference larger than the
+  actuators can follow at once, under the constant tremor (the Section 5
+  plant's actuators limited to 30 N m, gravity needing 8 N m; the grasper at
+  its ProGrasp limits); the time at the limit, the overshoot and the settling
+  time;
+- **model error**: the controller's masses and inertias scaled by 0.5 to 1.5
+  against the plant's; the residual tracking error.
+
+Gains are matched so the comparison is fair: at a bandwidth ``p`` the PD
+loop has a double pole at ``-p``, the integral laws a triple pole at ``-p``,
+and the observer a double pole at ``-p`` with ``K_O = p`` (the same three
+poles as the integral: on a constant-``M`` plant the same error transfer
+function) or ``K_O = 10 p`` (disturbance rejection ten times faster than the
+tracking loop). Every run saturates at the plant's effort limits; the
+back-calculation row adds anti-windup to the torque-level integral, which
+changes nothing while no joint saturates.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .analysis import ErrorDynamics, _psd, band_attenuation_db, delta_along
+from .controllers import (
+    ComputedTorque,
+    ComputedTorqueIntegral,
+    ComputedTorqueObserver,
+    ComputedTorqueTorqueIntegral,
+    Controller,
+    Gains,
+)
+from .description import atomic_write_text
+from .disturbances import ConstantDisturbance, Disturbance, PhysiologicalTremor, StepDisturbance, ToolForce
+from .exceptions import LapgraspError
+from .model import Robot, load_robot
+from .references import Constant, Reference, Sinusoid
+from .results import SimulationResult
+from .simulation import simulate
+from .tremor import BAND, TremorSignal
+
+#: The model scales of the model-error condition (controller's model / plant's).
+MISMATCH = (0.5, 0.75, 1.0, 1.25, 1.5)
+
+
+class CompareError(LapgraspError, ValueError):
+    """A comparison that cannot run as asked."""
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """One row of the comparison: how to build the controller at bandwidth ``p``."""
+
+    label: str
+    build: Callable[[Robot, float], Controller]
+
+    def error_dynamics(self, controller: Controller) -> ErrorDynamics:
+        """The joint-0 error transfer function on the nominal model."""
+        g = controller.gains
+        return ErrorDynamics(float(g.kp[0]), float(g.kd[0]), float(g.ki[0]), float(controller.ko[0]))
+
+
+def _pd(robot: Robot, p: float) -> Gains:
+    return Gains.of(robot.nv, kp=p * p, kd=2 * p)
+
+
+KINDS = (
+    ControllerKind("PD (eq. 13)", lambda r, p: ComputedTorque(r, _pd(r, p), saturate=True)),
+    ControllerKind("integral, acceleration level (eq. 7-8)",
+                   lambda r, p: ComputedTorqueIntegral(r, Gains.triple_pole(r.nv, p), saturate=True)),
+    ControllerKind("integral, torque level",
+                   lambda r, p: ComputedTorqueTorqueIntegral(r, Gains.triple_pole(r.nv, p), saturate=True)),
+    ControllerKind("integral, torque level + back-calculation",
+                   lambda r, p: ComputedTorqueTorqueIntegral(r, Gains.triple_pole(r.nv, p), saturate=True,
+                                                             anti_windup="back-calculation", tracking_time=1 / p)),
+    ControllerKind("momentum observer, K_O = p",
+                   lambda r, p: ComputedTorqueObserver(r, _pd(r, p), saturate=True, observer_gain=p)),
+    ControllerKind("momentum observer, K_O = 10 p",
+                   lambda r, p: ComputedTorqueObserver(r, _pd(r, p), saturate=True, observer_gain=10 * p)),
+)
+
+
+@dataclass
+class Plant:
+    """One plant of the comparison and its conditions.
+
+    Attributes:
+        key, title: Short name (file names) and description.
+        robot: The plant.
+        pole: The bandwidth ``p`` [1/s] the gains are matched at.
+        reference: The tracked reference of the tremor and model-error runs.
+        constant: The constant tremor.
+        tremor: The 8-12 Hz tremor torque.
+        tool_tremor: The tremor force at the tool, or ``None``.
+        step: The reference [rad] of the saturation run, which starts at rest at zero: the first
+            joint steps, the others hold.
+        step_robot: The plant of the saturation run (its effort limits may be lower).
+        dt: Plant step [s]; duration, tremor_duration, step_duration: run lengths [s].
+        settle: Residuals are measured over ``t >= settle`` [s] (a whole period of the reference).
+        band: Band [rad] of the rejection and settling times.
+    """
+
+    key: str
+    title: str
+    robot: Robot
+    pole: float
+    reference: Reference
+    constant: Disturbance
+    tremor: Disturbance
+    tool_tremor: Disturbance | None
+    step: np.ndarray
+    step_robot: Robot
+    dt: float
+    duration: float
+    tremor_duration: float
+    step_duration: float
+    settle: float
+    band: float
+
+
+def plants(short: bool = False) -> list[Plant]:
+    """The Section 5 plant and the realistic grasper's wrist, with their conditions.
+
+    ``short`` cuts the tremor runs to a few seconds, so the spectra average
+    less (tests and notebooks); the other runs are as long either way.
+    """
+    s5 = load_robot("section5_two_link")
+    wrist = load_robot("lapgrasp", joints=["wrist_pitch", "wrist_yaw"])
+    return [
+        # p = 5 1/s: kp = 75, kd = 15, ki = 125 for the integral laws, on M ~ 2.5 kg m^2
+        Plant("section5", "Section 5 plant (unit two-link arm, M ~ 1 kg m^2)", s5, pole=5.0,
+              reference=Sinusoid(amplitude=0.5, omega=1.0, phase=[0.0, math.pi / 2]),
+              constant=ConstantDisturbance([1.0, 0.5]),
+              tremor=PhysiologicalTremor(TremorSignal(amplitude=[1.0, 0.5], slow=[0.2, 0.1], seed=11)),
+              tool_tremor=None, step=np.array([1.0, 0.0]), step_robot=_with_effort_limit(s5, 30.0), dt=1e-3,
+              duration=15.0, tremor_duration=6.0 if short else 12.0, step_duration=8.0,
+              settle=15.0 - 2 * math.pi, band=1e-3),
+        # p = 100 1/s as the shipped grasper scenarios; tremor 0.01-0.02 N m, or about 1 N at the tip
+        Plant("grasper", "8 mm grasper wrist (pitch, yaw; M ~ 3e-5 kg m^2, ProGrasp effort limits)", wrist,
+              pole=100.0, reference=Sinusoid(amplitude=[0.3, 0.2], omega=math.pi, phase=[0.0, math.pi / 2]),
+              constant=StepDisturbance([0.02, 0.02], t0=0.5),
+              tremor=PhysiologicalTremor(TremorSignal(amplitude=[0.02, 0.015], slow=[0.004, 0.003], seed=11)),
+              tool_tremor=ToolForce(TremorSignal(amplitude=[1.0, 1.0, 0.5], slow=[0.2, 0.2, 0.1], seed=12)),
+              step=np.array([1.2, 0.0]), step_robot=wrist, dt=5e-4, duration=3.0,
+              tremor_duration=4.0 if short else 8.0, step_duration=1.5, settle=1.0, band=1e-4),
+    ]
+
+
+@dataclass
+class Comparison:
+    """The comparison's numbers and runs.
+
+    Attributes:
+        rows: One dict of metrics per (plant, controller).
+        runs: ``runs[plant][condition][controller label]``: the results kept for figures.
+        plants: The plants compared.
+    """
+
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    runs: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
+    plants: list[Plant] = field(default_factory=list)
+
+    def row(self, plant: str, label: str) -> dict[str, Any]:
+        """The metrics of one controller on one plant."""
+        for r in self.rows:
+            if r["plant"] == plant and r["controller"] == label:
+                return r
+        raise KeyError(f"no row for {label!r} on {plant!r}")
+
+    def table(self) -> str:
+        """The Markdown table: one row per plant and controller."""
+        cols = [
+            ("plant", "plant", "{}"),
+            ("controller", "controller", "{}"),
+            ("constant_residual", "constant tremor: residual [rad]", "{:.2e}"),
+            ("constant_rejection_time", "constant tremor: time into band [s]", "{:.3g}"),
+            ("tremor_db", "8-12 Hz tremor: measured [dB]", "{:+.1f}"),
+            ("tremor_db_predicted", "8-12 Hz tremor: predicted [dB]", "{:+.1f}"),
+            ("tool_db", "tool-force tremor: measured [dB]", "{:+.1f}"),
+            ("tool_db_predicted", "tool-force tremor: predicted [dB]", "{:+.1f}"),
+            ("saturated", "saturated step: time at limit [s]", "{:.3g}"),
+            ("saturation_overshoot", "saturated step: overshoot [rad]", "{:.3g}"),
+            ("saturation_settling", "saturated step: time into band [s]", "{:.3g}"),
+            ("saturation_swing", "saturated step: held joint's swing [rad]", "{:.3g}"),
+            ("model_error_low", f"model x{MISMATCH[0]:g}: residual [rad]", "{:.2e}"),
+            ("model_error_high", f"model x{MISMATCH[-1]:g}: residual [rad]", "{:.2e}"),
+            ("model_error_worst", "worst over model x0.5-1.5 [rad]", "{:.2e}"),
+        ]
+        lines = ["| " + " | ".join(title for _, title, _ in cols) + " |",
+                 "|" + "---|" * len(cols)]
+        for r in self.rows:
+            cells = []
+            for key, _, fmt in cols:
+                value = r.get(key)
+                cells.append("n/a" if value is None else fmt.format(value))
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+    def report(self) -> str:
+        """The Markdown report: conditions, the table and how to read it."""
+        lines = ["# Controllers compared: tremor, saturation, model error", ""]
+        for p in self.plants:
+            lines.append(f"- **{p.key}**: {p.title}; gains matched at p = {p.pole:g} 1/s; "
+                         f"dt = {p.dt:g} s, runs of {p.duration:g} s (tremor {p.tremor_duration:g} s); "
+                         f"residuals over t >= {p.settle:.3g} s; band {p.band:g} rad; saturated step "
+                         f"to {np.round(p.step, 3).tolist()} rad at effort limits "
+                         f"{np.round(p.step_robot.effort_limit, 3).tolist()} N m.")
+        lines += [
+            "",
+            "Residuals are max |e| over a whole period of the reference once settled. Attenuation is "
+            "relative to the plant without feedback (e'' = -M^-1 d): 0 dB lets the tremor through, "
+            "negative dB removes it. The "
+            "prediction weights the error transfer function of the nominal loop by the simulated tremor's "
+            "own spectrum; 'time into band' is inf when a run never stays within the band.",
+            "",
+            self.table(),
+            "",
+            "Figures: `<plant>-constant.png`, `<plant>-tremor.png`, `<plant>-saturation.png`, "
+            "`<plant>-model-error.png`. Numbers: `compare.json`.",
+            "",
+        ]
+        return "\n".join(lines)
+
+    def write(self, out_dir: str | Path) -> list[Path]:
+        """Write ``compare.md``, ``compare.json`` and the figures into ``out_dir``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        for p in self.plants:
+            for name, fig in _figures(self, p).items():
+                path = out / f"{p.key}-{name}.png"
+                _save_figure(fig, path)
+                written.append(path)
+        atomic_write_text(out / "compare.json", json.dumps(self.rows, indent=1, default=_json_default) + "\n")
+        atomic_write_text(out / "compare.md", self.report())
+        return written + [out / "compare.json", out / "compare.md"]
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"{type(x).__name__} is not JSON serializable")
+
+
+def _save_figure(fig, path: Path) -> None:
+    import os
+    import tempfile
+
+    from .description import replace_atomically
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=100)
+        replace_atomically(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _delta(robot: Robot, res: SimulationResult) -> np.ndarray:
+    return delta_along(robot, res.q, res.disturbance)
+
+
+def _attenuation(plant: Plant, kind: ControllerKind, controller: Controller,
+                 res: SimulationResult) -> tuple[float, float]:
+    """Joint-averaged band attenuation [dB], measured and predicted."""
+    delta = _delta(plant.robot, res)
+    skip = res.t >= 0.5  # leave the start-up transient out of the spectra
+    ed = kind.error_dynamics(controller)
+    measured = [band_attenuation_db(res.error[skip, j], delta[skip, j], res.dt, BAND) for j in range(delta.shape[1])]
+    predicted = [ed.predicted_band_attenuation_db(delta[skip, j], res.dt, BAND) for j in range(delta.shape[1])]
+    return float(np.mean(measured)), float(np.mean(predicted))
+
+
+def _with_effort_limit(robot: Robot, limit: float) -> Robot:
+    model = robot.model.copy()
+    model.effortLimit = np.full(robot.nv, limit)
+    return robot.with_model(model)
+
+
+def _overshoot(res: SimulationResult, step: np.ndarray) -> float:
+    """Largest excursion of the stepped joint (the first) past its target [rad]."""
+    return float(max(0.0, np.max((res.q[:, 0] - res.q_ref[:, 0]) * np.sign(step[0]))))
+
+
+def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = None,
+                   progress: Callable[[str], None] | None = None) -> Comparison:
+    """Run every controller under every condition on each plant.
+
+    Args:
+        short: Shorter tremor runs (see :func:`plants`) and model scales 0.5, 1 and 1.5 only.
+        plant_keys: Only these plants (``"section5"``, ``"grasper"``); default both.
+        progress: Called with a line per plant and condition.
+
+    Raises:
+        CompareError: an unknown plant key, before anything runs.
+    """
+    all_plants = plants(short)
+    known = [p.key for p in all_plants]
+    if plant_keys is not None:
+        unknown = sorted(set(plant_keys) - set(known))
+        if unknown:
+            raise CompareError(f"unknown plant {', '.join(map(repr, unknown))}; choose from {', '.join(known)}")
+        all_plants = [p for p in all_plants if p.key in plant_keys]
+    comparison = Comparison(plants=all_plants)
+    say = progress or (lambda line: None)
+    for plant in all_plants:
+        runs: dict[str, dict[str, Any]] = {c: {} for c in ("constant", "tremor", "tool", "saturation", "model")}
+        comparison.runs[plant.key] = runs
+        robot, p = plant.robot, plant.pole
+        common = {"dt": plant.dt}
+        settle = plant.settle
+        for kind in KINDS:
+            say(f"{plant.key}: {kind.label}")
+            controller = kind.build(robot, p)
+            row: dict[str, Any] = {"plant": plant.key, "controller": kind.label,
+                                   "describe": controller.describe()}
+            res = simulate(robot, controller, plant.reference, plant.constant, duration=plant.duration, **common)
+            runs["constant"][kind.label] = res
+            row["constant_residual"] = res.error_after(settle)
+            row["constant_rejection_time"] = res.rejection_time(plant.band)
+
+            res = simulate(robot, controller, plant.reference, plant.tremor, duration=plant.tremor_duration, **common)
+            runs["tremor"][kind.label] = (res, kind.error_dynamics(controller), _delta(robot, res))
+            row["tremor_db"], row["tremor_db_predicted"] = _attenuation(plant, kind, controller, res)
+            row["tremor_rms"] = float(np.sqrt(np.mean(res.error[res.t >= 0.5] ** 2)))
+            row["tool_db"] = row["tool_db_predicted"] = None
+            if plant.tool_tremor is not None:
+                res = simulate(robot, controller, plant.reference, plant.tool_tremor,
+                               duration=plant.tremor_duration, **common)
+                runs["tool"][kind.label] = res
+                row["tool_db"], row["tool_db_predicted"] = _attenuation(plant, kind, controller, res)
+
+            sat = plant.step_robot
+            res = simulate(sat, kind.build(sat, p), Constant(plant.step), plant.constant,
+                           duration=plant.step_duration, q0=np.zeros(sat.nv), v0=np.zeros(sat.nv), **common)
+            runs["saturation"][kind.label] = res
+            row["saturated"] = res.saturated_fraction() * res.duration
+            row["saturation_overshoot"] = _overshoot(res, plant.step)
+            row["saturation_settling"] = res.rejection_time(plant.band)
+            row["saturation_swing"] = float(np.abs(res.error[:, 1:]).max()) if sat.nv > 1 else None
+
+            residuals = {}
+            for scale in (MISMATCH[0], 1.0, MISMATCH[-1]) if short else MISMATCH:
+                if scale == 1.0:
+                    residuals[scale] = row["constant_residual"]
+                    continue
+                mismatched = kind.build(robot.scaled(scale), p)
+                res = simulate(robot, mismatched, plant.reference, plant.constant, duration=plant.duration,
+                               **common)
+                residuals[scale] = res.error_after(settle)
+            runs["model"][kind.label] = residuals
+            row["model_error"] = {f"{s:g}": v for s, v in residuals.items()}
+            row["model_error_low"], row["model_error_high"] = residuals[MISMATCH[0]], residuals[MISMATCH[-1]]
+            row["model_error_worst"] = max(residuals.values())
+            comparison.rows.append(row)
+    return comparison
+
+
+def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
+    from matplotlib.figure import Figure
+
+    runs = comparison.runs[plant.key]
+    figs: dict[str, Any] = {}
+
+    fig = Figure(figsize=(9, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for label, res in runs["constant"].items():
+        ax.semilogy(res.t, np.maximum(res.error_norm(), 1e-12), label=label)
+    ax.axhline(plant.band, color="0.5", ls=":", label=f"band {plant.band:g} rad")
+    ax.set(xlabel="t [s]", ylabel=r"$\max_j |e_j|$ [rad]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{plant.key}: constant tremor")
+    figs["constant"] = fig
+
+    fig = Figure(figsize=(9, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for i, (label, (res, ed, delta)) in enumerate(runs["tremor"].items()):
+        skip = res.t >= 0.5
+        f, s_ee = _psd(res.error[skip, 0], res.dt)
+        _, s_dd = _psd(delta[skip, 0], res.dt)
+        keep = (f > 0.5) & (f < 40)
+        color = f"C{i}"
+        ax.semilogy(f[keep], s_ee[keep], color=color, label=label)
+        ax.semilogy(f[keep], np.abs(ed.frequency_response(f[keep])) ** 2 * s_dd[keep], color=color, ls="--", lw=0.8)
+    f_open = f[keep]
+    ax.semilogy(f_open, s_dd[keep] / (2 * np.pi * f_open) ** 4, color="k", lw=1.2, label="no feedback")
+    ax.axvspan(*BAND, color="0.9", zorder=0)
+    ax.set(xlabel="frequency [Hz]", ylabel=f"PSD of $e$ ({plant.robot.joint_names[0]}) [rad$^2$/Hz]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{plant.key}: 8-12 Hz tremor, simulated (solid) and predicted (dashed)")
+    figs["tremor"] = fig
+
+    fig = Figure(figsize=(9, 6), layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    for label, res in runs["saturation"].items():
+        ax1.plot(res.t, res.q[:, 0], label=label)
+        ax2.plot(res.t, res.tau[:, 0], label=label)
+    ax1.axhline(plant.step[0], color="k", ls="--", lw=0.8)
+    ax1.set_ylabel(f"{plant.robot.joint_names[0]} [rad]")
+    ax2.set(xlabel="t [s]", ylabel="u [N m]")
+    ax1.legend(fontsize=7)
+    fig.suptitle(f"{plant.key}: a step beyond the effort limits "
+                 f"({np.round(plant.step_robot.effort_limit, 3).tolist()} N m)")
+    figs["saturation"] = fig
+
+    fig = Figure(figsize=(9, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for label, residuals in runs["model"].items():
+        ax.semilogy(list(residuals), np.maximum(list(residuals.values()), 1e-12), "o-", label=label)
+    ax.set(xlabel="controller's model / plant (masses and inertias)", ylabel="residual max |e| [rad]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{plant.key}: model error, constant tremor while tracking")
+    figs["model-error"] = fig
+    return figs
