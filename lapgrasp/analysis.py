@@ -208,10 +208,7 @@ def delta_along(robot, q: np.ndarray, d: np.ndarray) -> np.ndarray:
 
     The input of the error dynamics per joint; ``M`` is ``robot``'s (the plant's).
     """
-    import pinocchio as pin
-
-    model, data = robot.model, robot.data
-    masses = np.array([pin.crba(model, data, qk) for qk in np.asarray(q, dtype=float)])  # both triangles
+    masses = np.array([robot.mass_matrix(qk) for qk in np.asarray(q, dtype=float)])
     return np.linalg.solve(masses, np.asarray(d, dtype=float)[..., None])[..., 0]
 
 

@@ -49,7 +49,7 @@ from .controllers import (
     Controller,
     Gains,
 )
-from .description import atomic_write_text
+from .description import atomic_write, atomic_write_text
 from .disturbances import ConstantDisturbance, Disturbance, PhysiologicalTremor, StepDisturbance, ToolForce
 from .exceptions import LapgraspError
 from .model import Robot, load_robot
@@ -248,7 +248,7 @@ class Comparison:
         for p in self.plants:
             for name, fig in _figures(self, p).items():
                 path = out / f"{p.key}-{name}.png"
-                _save_figure(fig, path)
+                atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=100))
                 written.append(path)
         atomic_write_text(out / "compare.json", json.dumps(self.rows, indent=1, default=_json_default) + "\n")
         atomic_write_text(out / "compare.md", self.report())
@@ -261,32 +261,9 @@ def _json_default(x: Any) -> Any:
     raise TypeError(f"{type(x).__name__} is not JSON serializable")
 
 
-def _save_figure(fig, path: Path) -> None:
-    import os
-    import tempfile
-
-    from .description import replace_atomically
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=100)
-        replace_atomically(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _delta(robot: Robot, res: SimulationResult) -> np.ndarray:
-    return delta_along(robot, res.q, res.disturbance)
-
-
-def _attenuation(plant: Plant, kind: ControllerKind, controller: Controller,
-                 res: SimulationResult) -> tuple[float, float]:
-    """Joint-averaged band attenuation [dB], measured and predicted."""
-    delta = _delta(plant.robot, res)
+def _attenuation(ed: ErrorDynamics, res: SimulationResult, delta: np.ndarray) -> tuple[float, float]:
+    """Joint-averaged band attenuation [dB] of a run whose ``delta = M^-1 d`` is given, measured and predicted."""
     skip = res.t >= 0.5  # leave the start-up transient out of the spectra
-    ed = kind.error_dynamics(controller)
     measured = [band_attenuation_db(res.error[skip, j], delta[skip, j], res.dt, BAND) for j in range(delta.shape[1])]
     predicted = [ed.predicted_band_attenuation_db(delta[skip, j], res.dt, BAND) for j in range(delta.shape[1])]
     return float(np.mean(measured)), float(np.mean(predicted))
@@ -325,7 +302,7 @@ def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = Non
     comparison = Comparison(plants=all_plants)
     say = progress or (lambda line: None)
     for plant in all_plants:
-        runs: dict[str, dict[str, Any]] = {c: {} for c in ("constant", "tremor", "tool", "saturation", "model")}
+        runs: dict[str, dict[str, Any]] = {c: {} for c in ("constant", "tremor", "saturation", "model")}
         comparison.runs[plant.key] = runs
         robot, p = plant.robot, plant.pole
         common = {"dt": plant.dt}
@@ -340,16 +317,18 @@ def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = Non
             row["constant_residual"] = res.error_after(settle)
             row["constant_rejection_time"] = res.rejection_time(plant.band)
 
+            ed = kind.error_dynamics(controller)
             res = simulate(robot, controller, plant.reference, plant.tremor, duration=plant.tremor_duration, **common)
-            runs["tremor"][kind.label] = (res, kind.error_dynamics(controller), _delta(robot, res))
-            row["tremor_db"], row["tremor_db_predicted"] = _attenuation(plant, kind, controller, res)
+            delta = delta_along(robot, res.q, res.disturbance)
+            runs["tremor"][kind.label] = (res, ed, delta)
+            row["tremor_db"], row["tremor_db_predicted"] = _attenuation(ed, res, delta)
             row["tremor_rms"] = float(np.sqrt(np.mean(res.error[res.t >= 0.5] ** 2)))
             row["tool_db"] = row["tool_db_predicted"] = None
             if plant.tool_tremor is not None:
                 res = simulate(robot, controller, plant.reference, plant.tool_tremor,
                                duration=plant.tremor_duration, **common)
-                runs["tool"][kind.label] = res
-                row["tool_db"], row["tool_db_predicted"] = _attenuation(plant, kind, controller, res)
+                row["tool_db"], row["tool_db_predicted"] = _attenuation(ed, res, delta_along(robot, res.q,
+                                                                                            res.disturbance))
 
             sat = plant.step_robot
             res = simulate(sat, kind.build(sat, p), Constant(plant.step), plant.constant,

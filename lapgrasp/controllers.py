@@ -262,7 +262,7 @@ class Controller:
         """
         if not self.law.momentum or v0 is None or q0 is None:
             return np.zeros(self.nz)
-        return pin.crba(self.model, self.data, np.asarray(q0, float)) @ np.asarray(v0, float)
+        return dsymv(1.0, pin.crba(self.model, self.data, np.asarray(q0, float)), np.asarray(v0, float))
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
                  a_d: np.ndarray, d_meas: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -283,7 +283,7 @@ class Controller:
         code = self._code
         env["tau"] = pin.rnea(self.model, self.data, q, v, eval(code["a_ref"], env))  # noqa: S307
         if self.law.momentum:
-            env["Mv"] = pin.crba(self.model, self.data, q) @ v
+            env["Mv"] = dsymv(1.0, pin.crba(self.model, self.data, q), v)
             env["CTv"] = pin.computeCoriolisMatrix(self.model, self.data, q, v).T @ v
             env["g"] = pin.computeGeneralizedGravity(self.model, self.data, q)
             env["r"] = self.ko * (env["Mv"] - z)
@@ -295,7 +295,7 @@ class Controller:
         if "zdot" in code:
             zdot = eval(code["zdot"], env)  # noqa: S307
         elif "zdot_mass" in code:
-            # M(q) x with BLAS's symmetric product: crba fills the upper triangle
+            # M(q) x with BLAS's symmetric product: Pinocchio 3's crba fills the upper triangle only
             zdot = dsymv(1.0, pin.crba(self.model, self.data, q), eval(code["zdot_mass"], env))  # noqa: S307
         else:
             zdot = z
@@ -402,7 +402,7 @@ def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: n
         raise ControllerError(f"{type(controller).__name__} has no disturbance observer")
     q, v, z = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, z))
     model, data = controller.model, controller.data
-    mv = np.array([pin.crba(model, data, qk) @ vk for qk, vk in zip(q, v, strict=True)])
+    mv = np.array([dsymv(1.0, pin.crba(model, data, qk), vk) for qk, vk in zip(q, v, strict=True)])
     return controller.ko * (mv - z)
 
 

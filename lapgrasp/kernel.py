@@ -177,7 +177,7 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
             w("M = crba(cmodel, cdata, qa).tolist(); C = coriolis(cmodel, cdata, qa, va).tolist()")
             w(f"{_tuple(_names('g', n))} = gravity(cmodel, cdata, qa).tolist()")
             for i in range(n):
-                w(f"Mv{i} = " + " + ".join(f"M[{i}][{j}] * {p}v{j}" for j in range(n)))
+                w(f"Mv{i} = " + " + ".join(f"M[{min(i, j)}][{max(i, j)}] * {p}v{j}" for j in range(n)))
                 w(f"CTv{i} = " + " + ".join(f"C[{j}][{i}] * {p}v{j}" for j in range(n)))
                 w(f"r{i} = ko{i} * (Mv{i} - {p}z{i})")
         for i in range(n):
@@ -196,7 +196,7 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
             w("M = crba(cmodel, cdata, qa).tolist()")
             for i in range(nz):
                 w(f"x{i} = {scalar_expression(law.zdot_mass, i, pre)}")
-            for i in range(nz):  # crba fills the upper triangle: M[min][max]
+            for i in range(nz):  # Pinocchio 3's crba fills the upper triangle only: M[min][max]
                 w(f"{p}zd{i} = " + " + ".join(f"M[{min(i, j)}][{max(i, j)}] * x{j}" for j in range(nz)))
         for i in range(nz if spec.anti_windup else 0):
             if spec.anti_windup == "conditional":  # no integrating further into saturation
@@ -205,16 +205,14 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
                 w(f"{p}zd{i} += kb{i} * ({p}u{i} - {p}ur{i})")
 
     def plant(p: str, u_prefix: str, d: str) -> None:
-        """ABA at the state named ``{p}q0``...: sets ``{p}a{i}`` (and ``{p}dj{i}``, the disturbance torque)."""
+        """ABA at the state named ``{p}q0``...: sets ``{p}a{i}``; a tool force's torque is ``{p}dj{i}``."""
         if spec.tool_force:  # J(q)^T F with the translational rows of the frame's world-aligned Jacobian
             w("J = jacobian(pmodel, pdata, qa, fid, world).tolist()")
             for i in range(n):
                 w(f"{p}dj{i} = J[0][{i}] * {d}0 + J[1][{i}] * {d}1 + J[2][{i}] * {d}2")
-        else:
-            for i in range(n):
-                w(f"{p}dj{i} = {d}{i}")
+        torque = f"{p}dj" if spec.tool_force else d
         for i in range(n):
-            tau = f"{u_prefix}u{i} + {p}dj{i}"
+            tau = f"{u_prefix}u{i} + {torque}{i}"
             if spec.lossy:
                 tau += f" - b{i} * {p}v{i} - f{i} * math.tanh({p}v{i} * inv_eps)"
             w(f"taw[{i}] = {tau}")
@@ -234,7 +232,8 @@ def generate_source(law: Law, spec: KernelSpec) -> str:
     plant("", "", "d")
     # record the z that produced the command being applied
     zrec = z if continuous else _names("zr", nz)
-    w(f"push(({', '.join(q + v + _names('a', n) + _names('u', n) + zrec + _names('dj', n))},))")
+    felt = _names("dj" if spec.tool_force else "d", n)  # the disturbance torque at this sample
+    w(f"push(({', '.join(q + v + _names('a', n) + _names('u', n) + zrec + felt)},))")
     w("if k == steps:")
     w("    break")
     w(f"if k % 50 == 0 and not isfinite({' + '.join(q + v)}):")

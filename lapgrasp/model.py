@@ -38,7 +38,8 @@ FRICTION_VELOCITY_SCALE = 1e-3
 def _forward_dynamics_by_solve(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
                                tau: np.ndarray) -> np.ndarray:
     """``M(q)^-1 (tau - C(q, v) v - g(q))`` by CRBA, RNEA and a dense solve."""
-    M = pin.crba(model, data, q)  # Pinocchio 4 fills both triangles
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T  # Pinocchio 3 fills the upper triangle only
     return np.linalg.solve(M, tau - pin.nonLinearEffects(model, data, q, v))
 
 

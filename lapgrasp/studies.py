@@ -40,9 +40,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -51,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from .description import replace_atomically
+from .description import atomic_write
 from .exceptions import LapgraspError
 from .scenarios import Scenario, check_keys, load_scenario
 
@@ -394,15 +392,7 @@ def _write(out: Path, frame, study: Study) -> None:
     table = table.replace_schema_metadata({**(table.schema.metadata or {}),
                                            b"lapgrasp_study_key": study.key.encode(),
                                            b"lapgrasp_study": json.dumps(study.spec).encode()})
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        replace_atomically(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(out, lambda tmp: pq.write_table(table, tmp))
 
 
 def _connect(scheduler: str, timeout: float = 5.0):

@@ -102,7 +102,7 @@ def test_rendering_is_cached_and_keyed_on_arguments():
     assert a.parent == cache_dir()
     mtime = a.stat().st_mtime_ns
     assert rendered_urdf(GRASPER_XACRO) == a and a.stat().st_mtime_ns == mtime  # not rendered again
-    assert not list(cache_dir().glob("*.tmp"))  # no leftover temporaries
+    assert not list(cache_dir().glob(".*.tmp*"))  # no leftover temporaries
 
 
 def test_atomic_writes_get_the_mode_of_a_plain_write(tmp_path):
@@ -234,3 +234,22 @@ def test_entity_expansion_is_rejected_in_bounded_time_and_memory(tmp_path, suffi
     tracemalloc.stop()
     assert elapsed < 10.0  # [s]: a safety bound, not a speed target; expanded it is 10^9 "lol"s
     assert peak < 20 * 2**20  # [B]
+
+
+def test_a_failed_atomic_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
+    from lapgrasp.description import atomic_write
+
+    target = tmp_path / "figure.png"
+    target.write_bytes(b"old")
+    seen = []
+
+    def failing(tmp):
+        seen.append(tmp)
+        Path(tmp).write_bytes(b"half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write(target, failing)
+    assert target.read_bytes() == b"old"
+    assert seen[0].endswith(".png") and not Path(seen[0]).exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figure.png"]
