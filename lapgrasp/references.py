@@ -197,7 +197,8 @@ class TremorReference(Reference):
 
     Args:
         base: The intended reference.
-        tremor: A :class:`lapgrasp.tremor.TremorSignal` in rad (50-200 um at the tool, domain notes).
+        tremor: A :class:`lapgrasp.tremor.TremorSignal` in rad. Hand tremor is 50-200 um RMS at
+            the tool (domain notes): 3-10 mrad at the 19 mm between the grasper's pitch axis and tip.
     """
 
     base: Reference

@@ -48,6 +48,8 @@ Schema (units in brackets; ``?`` marks optional keys)::
     # min-jerk: start, goal [rad], duration [s], t0 [s]
     # via-points: times [s], points [[rad, ...], ...]
     # constant: q [rad]
+    tremor = { amplitude = 0.005, seed = 0 }  # ? teleoperation: tremor [rad] added to any reference,
+                                    # keys as the tremor disturbance's (100 um at a 19 mm lever: 5 mrad)
 
     [disturbance]                   # ? default none
     type = "constant"               # none | constant | step | tremor | tool-force | tool-tremor
@@ -84,7 +86,7 @@ from .disturbances import (
 )
 from .exceptions import LapgraspError
 from .model import Robot, load_robot
-from .references import Constant, MinimumJerk, Reference, Sinusoid, ViaPoints
+from .references import Constant, MinimumJerk, Reference, Sinusoid, TremorReference, ViaPoints
 from .results import DEFAULT_BAND, SimulationResult
 from .tremor import TremorSignal
 
@@ -106,6 +108,7 @@ _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
 _INITIAL = {"q", "v"}
 _CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable", "anti_windup", "tracking_time",
                "observer_gain"}
+_TREMOR = {"amplitude", "slow", "seed", "band", "drift", "modulation"}
 _REFERENCE = {
     "sinusoid": {"type", "amplitude", "omega", "phase", "offset"},
     "min-jerk": {"type", "start", "goal", "duration", "t0"},
@@ -116,8 +119,8 @@ _DISTURBANCE = {
     "none": {"type"},
     "constant": {"type", "value", "measurable", "sensor"},
     "step": {"type", "value", "t0", "measurable", "sensor"},
-    "tremor": {"type", "amplitude", "slow", "seed", "band", "drift", "modulation"},
-    "tool-tremor": {"type", "amplitude", "slow", "seed", "band", "drift", "modulation", "frame"},
+    "tremor": {"type"} | _TREMOR,
+    "tool-tremor": {"type", "frame"} | _TREMOR,
     "tool-force": {"type", "value", "frame"},
 }
 _SENSOR = {"noise_std", "delay", "seed"}
@@ -335,6 +338,14 @@ def _initial(where: str, value: Any, n: int) -> np.ndarray | None:
 
 
 def _reference(rs: Mapping[str, Any], n: int) -> Reference:
+    base = _base_reference(rs, n)
+    if "tremor" not in rs:
+        return base
+    check_keys("reference.tremor", rs["tremor"], _TREMOR, {"amplitude"})
+    return TremorReference(base, _tremor(rs["tremor"], n, "reference.tremor"))
+
+
+def _base_reference(rs: Mapping[str, Any], n: int) -> Reference:
     kind = rs["type"]
     if kind == "sinusoid":
         return Sinusoid(_vector("reference.amplitude", rs.get("amplitude", 0.0), n),
@@ -358,10 +369,9 @@ def _reference(rs: Mapping[str, Any], n: int) -> Reference:
     return Constant(_vector("reference.q", rs.get("q", 0.0), n))
 
 
-def _tremor(ds: Mapping[str, Any], n: int) -> TremorSignal:
-    where = "disturbance"
+def _tremor(ds: Mapping[str, Any], n: int, where: str = "disturbance") -> TremorSignal:
     if "amplitude" not in ds:
-        raise ScenarioError(f"[disturbance] type {ds['type']!r} needs amplitude")
+        raise ScenarioError(f"[{where}] {'type ' + repr(ds['type']) if 'type' in ds else 'tremor'} needs amplitude")
     kwargs: dict[str, Any] = {"amplitude": _vector(f"{where}.amplitude", ds["amplitude"], n),
                               "slow": _vector(f"{where}.slow", ds.get("slow", 0.0), n),
                               "seed": int(_number(f"{where}.seed", ds.get("seed", 0)))}
@@ -376,7 +386,7 @@ def _tremor(ds: Mapping[str, Any], n: int) -> TremorSignal:
     try:
         return TremorSignal(**kwargs)
     except LapgraspError as e:
-        raise ScenarioError(f"[disturbance] {e}") from e
+        raise ScenarioError(f"[{where}] {e}") from e
 
 
 def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
@@ -428,7 +438,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
     rt = spec["reference"].get("type")
     if rt not in _REFERENCE:
         raise ScenarioError(f"reference type {rt!r} is unknown; choose one of {', '.join(_REFERENCE)}")
-    check_keys("reference", spec["reference"], _REFERENCE[rt])
+    check_keys("reference", spec["reference"], _REFERENCE[rt] | {"tremor"})
     if "disturbance" in spec:
         dtype = spec["disturbance"].get("type")
         if dtype not in _DISTURBANCE:

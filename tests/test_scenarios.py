@@ -134,6 +134,9 @@ def test_scenario_file_round_trip(tmp_path):
      "amplitude has 2 entries; the robot has 3"),
     ({"disturbance": {"type": "tool-force", "value": [1.0, 0.0, 0.0], "frame": "hand"}}, "unknown frame 'hand'"),
     ({"disturbance": {"type": "tool-force"}}, "tool-force' needs value"),
+    ({"reference__tremor": {"seed": 1}}, "\\[reference.tremor\\] needs 'amplitude'"),
+    ({"reference__tremor": {"amplitude": 0.01, "hz": 9}}, "unknown key 'hz' in \\[reference.tremor\\]"),
+    ({"reference__tremor": {"amplitude": 0.01, "modulation": 2.0}}, "\\[reference.tremor\\] modulation must be"),
 ])
 def test_bad_scenarios_are_rejected_with_one_line(changes, needle):
     with pytest.raises(ScenarioError, match=needle) as info:
@@ -148,3 +151,20 @@ def test_unknown_scenario_and_bad_toml(tmp_path):
     bad.write_text("duration = = 1")
     with pytest.raises(ScenarioError, match="not valid TOML"):
         load_scenario(bad)
+
+
+def test_tremor_disturbances_and_a_teleoperated_reference_from_a_file():
+    sc = load_scenario("grasper-observer")
+    robot, controller, reference, disturbance, _ = sc.build()
+    assert isinstance(controller, lapgrasp.ComputedTorqueObserver) and controller.ko.tolist() == [1000.0, 1000.0]
+    assert isinstance(disturbance, lapgrasp.ToolForce) and disturbance.frame == "tip"
+    spec = dict(sc.spec)
+    spec["reference"] = {**spec["reference"], "tremor": {"amplitude": [0.005, 0.003], "seed": 3}}
+    spec["disturbance"] = {"type": "tremor", "amplitude": [0.02, 0.01], "seed": 4}
+    _, _, reference, disturbance, _ = from_mapping(spec).build()
+    t = np.linspace(0.0, 1.0, 101)
+    expected = lapgrasp.TremorReference(sc.build()[2], lapgrasp.TremorSignal(amplitude=[0.005, 0.003], seed=3))(t)
+    for got, want in zip(reference(t), expected, strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(disturbance.torques(t, 2),
+                                  lapgrasp.TremorSignal(amplitude=[0.02, 0.01], seed=4)(t)[0])
