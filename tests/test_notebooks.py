@@ -33,4 +33,9 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     elapsed = time.monotonic() - start
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
     assert not errors
+    # every matplotlib figure a cell shows is rendered as an image, not as its text repr
+    shown = [o.data for c in nb.cells if c.cell_type == "code" for o in c.outputs
+             if o.output_type in ("display_data", "execute_result")]
+    figures = [d for d in shown if d.get("text/plain", "").startswith("<Figure")]
+    assert all("image/png" in d for d in figures), f"{path.name} shows figures as text: add %matplotlib inline"
     print(f"{path.name}: {elapsed:.1f} s")
