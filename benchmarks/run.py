@@ -122,6 +122,29 @@ def measure(source, joints, steps: int, repeats: int) -> dict[str, float]:
     return row
 
 
+def controller_rows(steps: int, repeats: int) -> list[tuple[str, float, float]]:
+    """Seconds per simulate() step of every controller law on the Section 5 plant, semi-implicit Euler:
+    with the paper's joint torque, and with a force at the tip mapped through J(q)^T at every step."""
+    from lapgrasp.controllers import CONTROLLERS
+
+    robot = lapgrasp.load_robot("section5_two_link")
+    reference, torque = lapgrasp.paper_reference(), ConstantDisturbance([1.0, 0.5])
+    force = lapgrasp.ToolForce([1.0, 0.0, 0.5])
+    rows = []
+    for name, cls in CONTROLLERS.items():
+        if cls.integral:
+            controller = cls(robot, Gains.triple_pole(2, 5.0))
+        elif cls.law.momentum:
+            controller = cls(robot, Gains.of(2, 25.0, 10.0), observer_gain=50.0)
+        else:
+            controller = cls(robot, Gains.of(2, 25.0, 10.0))
+        cost = [best_of(lambda d=d, c=controller: simulate(robot, c, reference, d, duration=steps * DT, dt=DT,
+                                                           integrator="euler"), repeats) / steps
+                for d in (torque, force)]
+        rows.append((name, cost[0], cost[1]))
+    return rows
+
+
 def batch_rows(sizes, steps: int, repeats: int, threads: int) -> list[tuple[int, float]]:
     """Seconds per point-step of the batched simulator on the Section 5 plant at each N."""
     from lapgrasp.batch import simulate_batch
@@ -193,6 +216,16 @@ def main(argv=None) -> int:
           f"{'met' if met else 'NOT met'} ({section5_loop * 1e6:.2f} us/step). Of that, the two Pinocchio "
           "calls cost the floor column plus ~1 us of Python binding each; the rest is moving floats in and "
           "out of the arrays they take.")
+
+    print()
+    print("every controller law, Section 5 plant, simulate(), semi-implicit Euler:")
+    print(f"{'controller':<34}{'joint torque':>14}{'tool force':>12}{'x PD':>8}")
+    print(f"{'':<34}{'us/step':>14}{'us/step':>12}{'':>8}")
+    laws = controller_rows(steps, repeats)
+    for name, joint, tool in laws:
+        print(f"{name:<34}{joint * 1e6:>14.2f}{tool * 1e6:>12.2f}{joint / laws[0][1]:>8.2f}")
+    print("the observer adds CRBA, the Coriolis matrix and g(q) per evaluation; a tool force adds a frame "
+          "Jacobian per plant evaluation.")
 
     print()
     print(f"batched simulator, Section 5 plant, integral controller, {ns.threads} Pinocchio threads:")

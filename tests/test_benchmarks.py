@@ -24,3 +24,4 @@ def test_benchmark_prints_its_table(capsys):
         assert agree < 1e-12
     assert "target: loop <= 6 us/step on the Section 5 plant" in out
     assert "at N = 1000" in out and "study: 50 gain sets" in out
+    assert len([line for line in out.splitlines() if line.startswith("computed-torque")]) == 4
