@@ -147,7 +147,7 @@ def plants(short: bool = False) -> list[Plant]:
     wrist = load_robot("lapgrasp", joints=["wrist_pitch", "wrist_yaw"])
     return [
         # p = 5 1/s: kp = 75, kd = 15, ki = 125 for the integral laws, on M ~ 2.5 kg m^2
-        Plant("section5", "Section 5 plant (unit two-link arm, M ~ 1 kg m^2)", s5, pole=5.0,
+        Plant("section5", "Section 5 plant (unit two-link arm, M of order 1 kg m^2)", s5, pole=5.0,
               reference=Sinusoid(amplitude=0.5, omega=1.0, phase=[0.0, math.pi / 2]),
               constant=ConstantDisturbance([1.0, 0.5]),
               tremor=PhysiologicalTremor(TremorSignal(amplitude=[1.0, 0.5], slow=[0.2, 0.1], seed=11)),
@@ -178,13 +178,6 @@ class Comparison:
     rows: list[dict[str, Any]] = field(default_factory=list)
     runs: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     plants: list[Plant] = field(default_factory=list)
-
-    def row(self, plant: str, label: str) -> dict[str, Any]:
-        """The metrics of one controller on one plant."""
-        for r in self.rows:
-            if r["plant"] == plant and r["controller"] == label:
-                return r
-        raise KeyError(f"no row for {label!r} on {plant!r}")
 
     def table(self) -> str:
         """The Markdown table: one row per plant and controller."""
