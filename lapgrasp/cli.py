@@ -8,6 +8,7 @@ traceback, and nothing written.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -185,7 +186,8 @@ def cmd_compare(ns: argparse.Namespace) -> int:
 
     out = _output_folder(ns.out)
     comparison = run_comparison(short=ns.short, plant_keys=tuple(ns.plant) if ns.plant else None,
-                                progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)))
+                                progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)),
+                                workers=ns.workers)
     for path in comparison.write(out):
         print(f"wrote {path}")
     print()
@@ -260,6 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", action="append", choices=("section5", "grasper"),
                    help="only this plant (repeatable; default both)")
     p.add_argument("--short", action="store_true", help="shorter tremor runs and three model scales (quick look)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="worker processes (default: one per core; 1: this process)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_compare)
 

@@ -35,6 +35,7 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -171,7 +172,9 @@ class Comparison:
 
     Attributes:
         rows: One dict of metrics per (plant, controller).
-        runs: ``runs[plant][condition][controller label]``: the results kept for figures.
+        runs: ``runs[plant][condition][controller label]``: the curves of the figures (error norm
+            over time, error spectra, the saturated step's ``q`` and ``u`` of the first joint,
+            residual per model scale).
         plants: The plants compared.
     """
 
@@ -273,79 +276,111 @@ def _overshoot(res: SimulationResult, step: np.ndarray) -> float:
     return float(max(0.0, np.max((res.q[:, 0] - res.q_ref[:, 0]) * np.sign(step[0]))))
 
 
+@lru_cache(maxsize=2)
+def _plants_by_key(short: bool) -> dict[str, Plant]:
+    """The plants, built once per process (worker processes build their own)."""
+    return {p.key: p for p in plants(short)}
+
+
+def _run_one(plant_key: str, kind_index: int, short: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Every condition for one controller on one plant: its table row and the curves of its figures."""
+    plant, kind = _plants_by_key(short)[plant_key], KINDS[kind_index]
+    robot, p, common = plant.robot, plant.pole, {"dt": plant.dt}
+    controller = kind.build(robot, p)
+    row: dict[str, Any] = {"plant": plant.key, "controller": kind.label, "describe": controller.describe()}
+    curves: dict[str, Any] = {}
+
+    res = simulate(robot, controller, plant.reference, plant.constant, duration=plant.duration, **common)
+    curves["constant"] = (res.t, res.error_norm())
+    row["constant_residual"] = res.error_after(plant.settle)
+    row["constant_rejection_time"] = res.rejection_time(plant.band)
+
+    ed = kind.error_dynamics(controller)
+    res = simulate(robot, controller, plant.reference, plant.tremor, duration=plant.tremor_duration, **common)
+    delta = delta_along(robot, res.q, res.disturbance)
+    row["tremor_db"], row["tremor_db_predicted"] = _attenuation(ed, res, delta)
+    row["tremor_rms"] = float(np.sqrt(np.mean(res.error[res.t >= 0.5] ** 2)))
+    skip = res.t >= 0.5
+    f, s_ee = _psd(res.error[skip, 0], res.dt)
+    _, s_dd = _psd(delta[skip, 0], res.dt)
+    keep = (f > 0.5) & (f < 40)
+    curves["tremor"] = (f[keep], s_ee[keep], np.abs(ed.frequency_response(f[keep])) ** 2 * s_dd[keep],
+                        s_dd[keep] / (2 * np.pi * f[keep]) ** 4)
+    row["tool_db"] = row["tool_db_predicted"] = None
+    if plant.tool_tremor is not None:
+        res = simulate(robot, controller, plant.reference, plant.tool_tremor, duration=plant.tremor_duration,
+                       **common)
+        row["tool_db"], row["tool_db_predicted"] = _attenuation(ed, res, delta_along(robot, res.q, res.disturbance))
+
+    sat = plant.step_robot
+    res = simulate(sat, kind.build(sat, p), Constant(plant.step), plant.constant, duration=plant.step_duration,
+                   q0=np.zeros(sat.nv), v0=np.zeros(sat.nv), **common)
+    curves["saturation"] = (res.t, res.q[:, 0], res.tau[:, 0])
+    row["saturated"] = res.saturated_fraction() * res.duration
+    row["saturation_overshoot"] = _overshoot(res, plant.step)
+    row["saturation_settling"] = res.rejection_time(plant.band)
+    row["saturation_swing"] = float(np.abs(res.error[:, 1:]).max()) if sat.nv > 1 else None
+
+    residuals = {}
+    for scale in (MISMATCH[0], 1.0, MISMATCH[-1]) if short else MISMATCH:
+        if scale == 1.0:
+            residuals[scale] = row["constant_residual"]
+            continue
+        res = simulate(robot, kind.build(robot.scaled(scale), p), plant.reference, plant.constant,
+                       duration=plant.duration, **common)
+        residuals[scale] = res.error_after(plant.settle)
+    curves["model"] = residuals
+    row["model_error"] = {f"{s:g}": v for s, v in residuals.items()}
+    row["model_error_low"], row["model_error_high"] = residuals[MISMATCH[0]], residuals[MISMATCH[-1]]
+    row["model_error_worst"] = max(residuals.values())
+    return row, curves
+
+
 def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = None,
-                   progress: Callable[[str], None] | None = None) -> Comparison:
+                   progress: Callable[[str], None] | None = None, workers: int | None = None) -> Comparison:
     """Run every controller under every condition on each plant.
 
     Args:
         short: Shorter tremor runs (see :func:`plants`) and model scales 0.5, 1 and 1.5 only.
         plant_keys: Only these plants (``"section5"``, ``"grasper"``); default both.
-        progress: Called with a line per plant and condition.
+        progress: Called with a line per plant and controller as it finishes.
+        workers: Worker processes, one (plant, controller) pair each at a time; ``None`` or 1: this
+            process. The numbers are the same either way.
 
     Raises:
-        CompareError: an unknown plant key, before anything runs.
+        CompareError: an unknown plant key or a bad ``workers``, before anything runs.
     """
-    all_plants = plants(short)
-    known = [p.key for p in all_plants]
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise CompareError(f"workers must be an integer >= 1, got {workers!r}")
+    selected = list(_plants_by_key(short).values())
+    known = [p.key for p in selected]
     if plant_keys is not None:
         unknown = sorted(set(plant_keys) - set(known))
         if unknown:
             raise CompareError(f"unknown plant {', '.join(map(repr, unknown))}; choose from {', '.join(known)}")
-        all_plants = [p for p in all_plants if p.key in plant_keys]
-    comparison = Comparison(plants=all_plants)
+        selected = [p for p in selected if p.key in plant_keys]
+    tasks = [(p.key, i, short) for p in selected for i in range(len(KINDS))]
     say = progress or (lambda line: None)
-    for plant in all_plants:
-        runs: dict[str, dict[str, Any]] = {c: {} for c in ("constant", "tremor", "saturation", "model")}
-        comparison.runs[plant.key] = runs
-        robot, p = plant.robot, plant.pole
-        common = {"dt": plant.dt}
-        settle = plant.settle
-        for kind in KINDS:
-            say(f"{plant.key}: {kind.label}")
-            controller = kind.build(robot, p)
-            row: dict[str, Any] = {"plant": plant.key, "controller": kind.label,
-                                   "describe": controller.describe()}
-            res = simulate(robot, controller, plant.reference, plant.constant, duration=plant.duration, **common)
-            runs["constant"][kind.label] = res
-            row["constant_residual"] = res.error_after(settle)
-            row["constant_rejection_time"] = res.rejection_time(plant.band)
+    done: dict[tuple[str, int], tuple[dict[str, Any], dict[str, Any]]] = {}
+    if workers is None or workers == 1:
+        for task in tasks:
+            done[task[:2]] = _run_one(*task)
+            say(f"{task[0]}: {KINDS[task[1]].label}")
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
-            ed = kind.error_dynamics(controller)
-            res = simulate(robot, controller, plant.reference, plant.tremor, duration=plant.tremor_duration, **common)
-            delta = delta_along(robot, res.q, res.disturbance)
-            runs["tremor"][kind.label] = (res, ed, delta)
-            row["tremor_db"], row["tremor_db_predicted"] = _attenuation(ed, res, delta)
-            row["tremor_rms"] = float(np.sqrt(np.mean(res.error[res.t >= 0.5] ** 2)))
-            row["tool_db"] = row["tool_db_predicted"] = None
-            if plant.tool_tremor is not None:
-                res = simulate(robot, controller, plant.reference, plant.tool_tremor,
-                               duration=plant.tremor_duration, **common)
-                row["tool_db"], row["tool_db_predicted"] = _attenuation(ed, res, delta_along(robot, res.q,
-                                                                                            res.disturbance))
-
-            sat = plant.step_robot
-            res = simulate(sat, kind.build(sat, p), Constant(plant.step), plant.constant,
-                           duration=plant.step_duration, q0=np.zeros(sat.nv), v0=np.zeros(sat.nv), **common)
-            runs["saturation"][kind.label] = res
-            row["saturated"] = res.saturated_fraction() * res.duration
-            row["saturation_overshoot"] = _overshoot(res, plant.step)
-            row["saturation_settling"] = res.rejection_time(plant.band)
-            row["saturation_swing"] = float(np.abs(res.error[:, 1:]).max()) if sat.nv > 1 else None
-
-            residuals = {}
-            for scale in (MISMATCH[0], 1.0, MISMATCH[-1]) if short else MISMATCH:
-                if scale == 1.0:
-                    residuals[scale] = row["constant_residual"]
-                    continue
-                mismatched = kind.build(robot.scaled(scale), p)
-                res = simulate(robot, mismatched, plant.reference, plant.constant, duration=plant.duration,
-                               **common)
-                residuals[scale] = res.error_after(settle)
-            runs["model"][kind.label] = residuals
-            row["model_error"] = {f"{s:g}": v for s, v in residuals.items()}
-            row["model_error_low"], row["model_error_high"] = residuals[MISMATCH[0]], residuals[MISMATCH[-1]]
-            row["model_error_worst"] = max(residuals.values())
-            comparison.rows.append(row)
+        with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+            futures = {pool.submit(_run_one, *task): task for task in tasks}
+            for future in as_completed(futures):
+                task = futures[future]
+                done[task[:2]] = future.result()
+                say(f"{task[0]}: {KINDS[task[1]].label}")
+    comparison = Comparison(plants=selected)
+    for key, index, _ in tasks:  # rows in table order, whatever order the workers finished in
+        row, curves = done[key, index]
+        comparison.rows.append(row)
+        for condition, curve in curves.items():
+            comparison.runs.setdefault(key, {}).setdefault(condition, {})[KINDS[index].label] = curve
     return comparison
 
 
@@ -357,8 +392,8 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
 
     fig = Figure(figsize=(9, 4.5), layout="constrained")
     ax = fig.subplots()
-    for label, res in runs["constant"].items():
-        ax.semilogy(res.t, np.maximum(res.error_norm(), 1e-12), label=label)
+    for label, (t, norm) in runs["constant"].items():
+        ax.semilogy(t, np.maximum(norm, 1e-12), label=label)
     ax.axhline(plant.band, color="0.5", ls=":", label=f"band {plant.band:g} rad")
     ax.set(xlabel="t [s]", ylabel=r"$\max_j |e_j|$ [rad]")
     ax.grid(True, which="both", alpha=0.3)
@@ -368,16 +403,11 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
 
     fig = Figure(figsize=(9, 4.5), layout="constrained")
     ax = fig.subplots()
-    for i, (label, (res, ed, delta)) in enumerate(runs["tremor"].items()):
-        skip = res.t >= 0.5
-        f, s_ee = _psd(res.error[skip, 0], res.dt)
-        _, s_dd = _psd(delta[skip, 0], res.dt)
-        keep = (f > 0.5) & (f < 40)
-        color = f"C{i}"
-        ax.semilogy(f[keep], s_ee[keep], color=color, label=label)
-        ax.semilogy(f[keep], np.abs(ed.frequency_response(f[keep])) ** 2 * s_dd[keep], color=color, ls="--", lw=0.8)
-    f_open = f[keep]
-    ax.semilogy(f_open, s_dd[keep] / (2 * np.pi * f_open) ** 4, color="k", lw=1.2, label="no feedback")
+    for i, (label, (f, s_ee, s_predicted, _)) in enumerate(runs["tremor"].items()):
+        ax.semilogy(f, s_ee, color=f"C{i}", label=label)
+        ax.semilogy(f, s_predicted, color=f"C{i}", ls="--", lw=0.8)
+    f, _, _, s_open = next(iter(runs["tremor"].values()))  # the same tremor in every run
+    ax.semilogy(f, s_open, color="k", lw=1.2, label="no feedback")
     ax.axvspan(*BAND, color="0.9", zorder=0)
     ax.set(xlabel="frequency [Hz]", ylabel=f"PSD of $e$ ({plant.robot.joint_names[0]}) [rad$^2$/Hz]")
     ax.grid(True, which="both", alpha=0.3)
@@ -387,9 +417,9 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
 
     fig = Figure(figsize=(9, 6), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    for label, res in runs["saturation"].items():
-        ax1.plot(res.t, res.q[:, 0], label=label)
-        ax2.plot(res.t, res.tau[:, 0], label=label)
+    for label, (t, q0, tau0) in runs["saturation"].items():
+        ax1.plot(t, q0, label=label)
+        ax2.plot(t, tau0, label=label)
     ax1.axhline(plant.step[0], color="k", ls="--", lw=0.8)
     ax1.set_ylabel(f"{plant.robot.joint_names[0]} [rad]")
     ax2.set(xlabel="t [s]", ylabel="u [N m]")

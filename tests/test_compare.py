@@ -7,7 +7,7 @@ import json
 import pytest
 
 from lapgrasp.cli import main
-from lapgrasp.compare import KINDS, CompareError, run_comparison
+from lapgrasp.compare import KINDS, CompareError, _run_one, run_comparison
 
 PD, ACC, TORQUE, BACKCALC, OBS, OBS10 = (k.label for k in KINDS)
 
@@ -15,7 +15,7 @@ PD, ACC, TORQUE, BACKCALC, OBS, OBS10 = (k.label for k in KINDS)
 @pytest.fixture(scope="module")
 def compared(tmp_path_factory):
     out = tmp_path_factory.mktemp("compare") / "out"
-    assert main(["compare", "--out", str(out), "--quiet"]) == 0
+    assert main(["compare", "--out", str(out), "--quiet", "--workers", "2"]) == 0
     rows = json.loads((out / "compare.json").read_text())
     return out, {(r["plant"], r["controller"]): r for r in rows}
 
@@ -66,9 +66,17 @@ def test_findings(compared):
     assert s5(OBS10)["model_error_worst"] < 0.2 * s5(TORQUE)["model_error_worst"]
 
 
+def test_worker_processes_give_the_numbers_of_this_process(compared):
+    _, rows = compared  # the command ran in worker processes (one per core)
+    row, _ = _run_one("grasper", len(KINDS) - 1, False)
+    assert json.loads(json.dumps(row)) == rows[("grasper", OBS10)]
+
+
 def test_bad_input_is_refused_before_any_work(tmp_path, capsys):
     with pytest.raises(CompareError, match="unknown plant 'panda'; choose from section5, grasper"):
         run_comparison(plant_keys=("panda",))
+    with pytest.raises(CompareError, match="workers must be an integer >= 1, got 0"):
+        run_comparison(workers=0)
     target = tmp_path / "taken"
     target.write_text("keep me")
     assert main(["compare", "--out", str(target)]) == 2
