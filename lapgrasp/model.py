@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dposv
 
 from .description import Description, _check_xml, find_description
 from .exceptions import DescriptionError, FrameNotFound, JointNotFound, ModelError
@@ -37,10 +38,16 @@ FRICTION_VELOCITY_SCALE = 1e-3
 
 def _forward_dynamics_by_solve(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
                                tau: np.ndarray) -> np.ndarray:
-    """``M(q)^-1 (tau - C(q, v) v - g(q))`` by CRBA, RNEA and a dense solve."""
+    """``M(q)^-1 (tau - C(q, v) v - g(q))`` by CRBA, RNEA and a Cholesky solve.
+
+    LAPACK's ``dposv`` reads the upper triangle only, the one every Pinocchio
+    version fills (3.x leaves the lower one empty), and M is positive definite.
+    """
     M = pin.crba(model, data, q)
-    M = np.triu(M) + np.triu(M, 1).T  # Pinocchio 3 fills the upper triangle only
-    return np.linalg.solve(M, tau - pin.nonLinearEffects(model, data, q, v))
+    _, a, info = dposv(M, tau - pin.nonLinearEffects(model, data, q, v), lower=0)
+    if info != 0:
+        raise ModelError(f"M(q) is not positive definite at q = {np.asarray(q).tolist()} (LAPACK info {info})")
+    return a
 
 
 def forward_dynamics_function(model: pin.Model):
