@@ -388,32 +388,43 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
     from matplotlib.figure import Figure
 
     runs = comparison.runs[plant.key]
-    figs: dict[str, Any] = {}
 
-    fig = Figure(figsize=(9, 4.5), layout="constrained")
-    ax = fig.subplots()
-    for label, (t, norm) in runs["constant"].items():
-        ax.semilogy(t, np.maximum(norm, 1e-12), label=label)
-    ax.axhline(plant.band, color="0.5", ls=":", label=f"band {plant.band:g} rad")
-    ax.set(xlabel="t [s]", ylabel=r"$\max_j |e_j|$ [rad]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.suptitle(f"{plant.key}: constant tremor")
-    figs["constant"] = fig
+    def panel(title: str, xlabel: str, ylabel: str, draw: Callable[[Any], None]) -> Figure:
+        fig = Figure(figsize=(9, 4.5), layout="constrained")
+        ax = fig.subplots()
+        draw(ax)
+        ax.set(xlabel=xlabel, ylabel=ylabel)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.suptitle(f"{plant.key}: {title}")
+        return fig
 
-    fig = Figure(figsize=(9, 4.5), layout="constrained")
-    ax = fig.subplots()
-    for i, (label, (f, s_ee, s_predicted, _)) in enumerate(runs["tremor"].items()):
-        ax.semilogy(f, s_ee, color=f"C{i}", label=label)
-        ax.semilogy(f, s_predicted, color=f"C{i}", ls="--", lw=0.8)
-    f, _, _, s_open = next(iter(runs["tremor"].values()))  # the same tremor in every run
-    ax.semilogy(f, s_open, color="k", lw=1.2, label="no feedback")
-    ax.axvspan(*BAND, color="0.9", zorder=0)
-    ax.set(xlabel="frequency [Hz]", ylabel=f"PSD of $e$ ({plant.robot.joint_names[0]}) [rad$^2$/Hz]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.suptitle(f"{plant.key}: 8-12 Hz tremor, simulated (solid) and predicted (dashed)")
-    figs["tremor"] = fig
+    def constant(ax) -> None:
+        for label, (t, norm) in runs["constant"].items():
+            ax.semilogy(t, np.maximum(norm, 1e-15), label=label)
+        ax.axhline(plant.band, color="0.5", ls=":", label=f"band {plant.band:g} rad")
+
+    def tremor(ax) -> None:
+        for i, (label, (f, s_ee, s_predicted, _)) in enumerate(runs["tremor"].items()):
+            ax.semilogy(f, s_ee, color=f"C{i}", label=label)
+            ax.semilogy(f, s_predicted, color=f"C{i}", ls="--", lw=0.8)
+        f, _, _, s_open = next(iter(runs["tremor"].values()))  # the same tremor in every run
+        ax.semilogy(f, s_open, color="k", lw=1.2, label="no feedback")
+        ax.axvspan(*BAND, color="0.9", zorder=0)
+
+    def model_error(ax) -> None:
+        for label, residuals in runs["model"].items():
+            ax.semilogy(list(residuals), np.maximum(list(residuals.values()), 1e-15), "o-", label=label)
+
+    joint = plant.robot.joint_names[0]
+    figs = {
+        "constant": panel("constant tremor", "t [s]", r"$\max_j |e_j|$ [rad]", constant),
+        "tremor": panel("8-12 Hz tremor, simulated (solid) and predicted (dashed)", "frequency [Hz]",
+                        f"PSD of $e$ ({joint}) [rad$^2$/Hz]", tremor),
+        "model-error": panel("model error, constant tremor while tracking",
+                             "controller's model / plant (masses and inertias)", "residual max |e| [rad]",
+                             model_error),
+    }
 
     fig = Figure(figsize=(9, 6), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
@@ -421,20 +432,10 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
         ax1.plot(t, q0, label=label)
         ax2.plot(t, tau0, label=label)
     ax1.axhline(plant.step[0], color="k", ls="--", lw=0.8)
-    ax1.set_ylabel(f"{plant.robot.joint_names[0]} [rad]")
+    ax1.set_ylabel(f"{joint} [rad]")
     ax2.set(xlabel="t [s]", ylabel="u [N m]")
     ax1.legend(fontsize=7)
     fig.suptitle(f"{plant.key}: a step beyond the effort limits "
                  f"({np.round(plant.step_robot.effort_limit, 3).tolist()} N m)")
     figs["saturation"] = fig
-
-    fig = Figure(figsize=(9, 4.5), layout="constrained")
-    ax = fig.subplots()
-    for label, residuals in runs["model"].items():
-        ax.semilogy(list(residuals), np.maximum(list(residuals.values()), 1e-12), "o-", label=label)
-    ax.set(xlabel="controller's model / plant (masses and inertias)", ylabel="residual max |e| [rad]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.suptitle(f"{plant.key}: model error, constant tremor while tracking")
-    figs["model-error"] = fig
     return figs
