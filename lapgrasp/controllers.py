@@ -32,10 +32,10 @@ joint, ``e'' + k_d e' + k_p e + k_i int(e) = -delta`` with
 ``k_d, k_p, k_i > 0`` and ``k_d k_p > k_i`` (Routh-Hurwitz).
 
 A controller is a function of time, state and its own internal state ``z``
-(the integral, or the observer's ``w``): :meth:`Controller.evaluate` gives ``(u, z')`` for a
-continuous-time loop, :meth:`Controller.step` runs it as a sampled
-controller (the simulator holds ``u`` between samples), :meth:`Controller.reset`
-clears the integral.
+(the integral, or the observer's ``w``): :meth:`Controller.evaluate` gives
+``(u, z')`` for a continuous-time loop, :meth:`Controller.step` runs it as a
+sampled controller (the simulator holds ``u`` between samples),
+:meth:`Controller.reset` restarts ``z`` (zero, or ``M(q0) v0`` for the observer).
 """
 
 from __future__ import annotations

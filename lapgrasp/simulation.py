@@ -7,10 +7,13 @@ The plant is the robot's rigid-body dynamics plus the URDF's joint losses,
 advanced by Pinocchio's ABA at a fixed step ``dt`` with semi-implicit
 (symplectic) Euler or classical RK4. The controller either runs in
 continuous time (``control_dt=None``: it is evaluated at every integrator
-stage and its integral is part of the integrated state, as in the paper's
-analysis) or as a sampled controller at ``control_dt``, a multiple of ``dt``,
-whose command is held between samples (zero-order hold) and whose integral
-advances by forward Euler. Runs are deterministic.
+stage and its internal state, the integral or the observer's, is part of the
+integrated state, as in the paper's analysis) or as a sampled controller at
+``control_dt``, a multiple of ``dt``, whose command is held between samples
+(zero-order hold) and whose internal state advances by forward Euler. ``d`` is
+a joint torque given in time, or a force at a frame of the tool mapped through
+``J(q)^T`` at every stage (:class:`lapgrasp.disturbances.ToolForce`). Runs are
+deterministic.
 """
 
 from __future__ import annotations
