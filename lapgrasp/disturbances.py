@@ -251,9 +251,11 @@ class ToolForce(Disturbance):
 
     force: object
     frame: str = "tip"
+    _signal: bool = field(init=False, repr=False)  # a TremorSignal (else a constant vector)
 
     def __post_init__(self) -> None:
-        if hasattr(self.force, "bound"):
+        self._signal = hasattr(self.force, "bound")
+        if self._signal:
             if self.force.n != 3:
                 raise DisturbanceError(f"a tool force has 3 components (x, y, z); the tremor has {self.force.n}")
         else:
@@ -266,7 +268,7 @@ class ToolForce(Disturbance):
     def forces(self, t: np.ndarray) -> np.ndarray:
         """``F`` [N] at every time of ``t``, shape ``(len(t), 3)``."""
         t = np.asarray(t, dtype=float)
-        if hasattr(self.force, "bound"):
+        if self._signal:
             return self.force(t)[0]
         return np.broadcast_to(self.force, (t.size, 3)).copy()
 
@@ -289,6 +291,4 @@ class ToolForce(Disturbance):
 
     def bound(self, n):
         """A bound of ``||F(t)||_2`` [N] (the torque's depends on the pose)."""
-        if hasattr(self.force, "bound"):
-            return float(np.linalg.norm(self.force.bound()))
-        return float(np.linalg.norm(self.force))
+        return float(np.linalg.norm(self.force.bound() if self._signal else self.force))
