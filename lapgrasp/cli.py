@@ -1,8 +1,10 @@
 """The ``lapgrasp`` command line.
 
-Every subcommand validates its input before doing any work; a bad input ends
-with one line on standard error naming the problem, exit status 2, no
-traceback, and nothing written.
+Every subcommand validates its input and its outputs before doing any work;
+a bad input ends with one line on standard error naming the problem, exit
+status 2, no traceback, and nothing written. Outputs are checked by
+:mod:`lapgrasp._io`: an output may not be an input, a folder where a file is
+meant (nor a file where a folder is), or a place that cannot be written.
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from .description import atomic_write_text, find_description, render_xacro, validate_urdf_text
+from . import limits
+from ._io import atomic_write_text, output_file, output_folder
+from .description import find_description, render_xacro, validate_urdf_text
 from .exceptions import LapgraspError
 from .model import Robot, load_robot
 
@@ -48,14 +52,17 @@ def format_summary(robot: Robot, samples: int = 256) -> str:
             lines.append(f"  {name:<22}{mass * 1e3:>12.4f} g")
     lines.append(f"  {'total':<22}{robot.total_mass * 1e3:>12.4f} g")
     lo, hi = robot.mass_matrix_bounds(samples)
+    verdict = f"(ratio {hi / lo:.4g})" if lo > 0 else "(not positive definite: Property 1 fails, give the links mass)"
     lines.append(
         f"M(q) eigenvalues over {samples} configurations within the limits (Property 1): "
-        f"alpha1 = {lo:.6g}, alpha2 = {hi:.6g} kg m^2 (ratio {hi / lo:.4g})"
+        f"alpha1 = {lo:.6g}, alpha2 = {hi:.6g} kg m^2 {verdict}"
     )
     return "\n".join(lines)
 
 
 def cmd_check(ns: argparse.Namespace) -> int:
+    if ns.samples < 1:
+        raise LapgraspError(f"--samples must be >= 1, got {ns.samples}")
     robot = load_robot(ns.source, joints=ns.joints, args=_parse_args_option(ns.arg))
     print(format_summary(robot, ns.samples))
     return 0
@@ -64,12 +71,14 @@ def cmd_check(ns: argparse.Namespace) -> int:
 def cmd_urdf(ns: argparse.Namespace) -> int:
     path = Path(ns.xacro)
     args = _parse_args_option(ns.arg)
-    find_description(path, args)  # resolves, validates, and reports a bad source first
+    output = output_file(ns.output, inputs=[path], what="-o")
+    desc = find_description(path, args)  # resolves, validates, and reports a bad source first
     if not path.name.endswith(".xacro"):
         raise LapgraspError(f"{path}: not a .xacro file; a URDF needs no rendering")
     text = render_xacro(path, args)
     validate_urdf_text(text, str(path))
-    atomic_write_text(Path(ns.output), text)
+    output_file(output, inputs=[path, desc.urdf_path], what="-o")
+    atomic_write_text(output, text)
     print(f"wrote {ns.output}")
     return 0
 
@@ -79,8 +88,10 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     from .scenarios import load_scenario
 
     scenario = load_scenario(ns.scenario)  # validated before anything runs or is written
+    out = output_folder(ns.out, inputs=[p for p in (scenario.path,) if p is not None],
+                        files=[f"{scenario.name}{suffix}" for suffix in (".csv", ".json", ".png", ".md")],
+                        what="--out")
     result = scenario.run()
-    out = Path(ns.out)
     written = result.save(out, scenario.name)
     atomic_write_text(out / f"{scenario.name}.md",
                       f"# {scenario.name}\n\n{scenario.description}\n\n"
@@ -96,7 +107,7 @@ def _load_target(target: str):
     from .scenarios import load_scenario
 
     if target.endswith(".csv"):
-        result = SimulationResult.from_csv(target)
+        result = SimulationResult.from_csv(target)  # the sidecar is data: its robot is checked as a literal
         return result.robot, result, Path(target).stem
     scenario = load_scenario(target)
     robot = scenario.build()[0]
@@ -108,8 +119,12 @@ def cmd_view(ns: argparse.Namespace) -> int:
 
     if not ns.html and not ns.live:
         raise LapgraspError("choose --html FILE (a replay to open offline) or --live (the browser viewer)")
-    if ns.speed <= 0:
-        raise LapgraspError(f"--speed must be > 0, got {ns.speed}")
+    if not ns.speed > 0 or ns.speed == float("inf"):
+        raise LapgraspError(f"--speed must be a finite number > 0, got {ns.speed}")
+    if ns.html:
+        inputs = [Path(t) for t in (ns.target, ns.compare) if t]
+        inputs += [t.with_suffix(".json") for t in inputs if t.suffix == ".csv"]
+        ns.html = output_file(ns.html, inputs=inputs, suffixes=(".html",), what="--html")
     robot, result, what = _load_target(ns.target)
     compare = None
     if ns.compare:
@@ -144,6 +159,8 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
     from .studies import load_study, run_study
 
     study = load_study(ns.study)  # validated whole before anything runs
+    inputs = [Path(ns.study)] if Path(ns.study).is_file() else []
+    output_file(ns.out, inputs=inputs, suffixes=(".parquet",), what="--out")
     table = run_study(study, ns.out, workers=ns.workers, scheduler=ns.scheduler, dask_local=ns.dask_local,
                       progress=not ns.quiet)
     counts = table["status"].value_counts().to_dict() if len(table) else {}
@@ -155,6 +172,7 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
 def cmd_report(ns: argparse.Namespace) -> int:
     from .report import write_report
 
+    output_folder(ns.out, inputs=[ns.results], what="--out")
     for path in write_report(ns.results, ns.out):
         print(f"wrote {path}")
     return 0
@@ -163,7 +181,7 @@ def cmd_report(ns: argparse.Namespace) -> int:
 def cmd_paper(ns: argparse.Namespace) -> int:
     from .paper import reproduce
 
-    _output_folder(ns.out)
+    output_folder(ns.out, what="--out")
     rep = reproduce()
     for path in rep.write(ns.out):
         print(f"wrote {path}")
@@ -173,18 +191,10 @@ def cmd_paper(ns: argparse.Namespace) -> int:
     return 0
 
 
-def _output_folder(path: str) -> Path:
-    """``path`` as an output folder, refused before any work if it is an existing file."""
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise LapgraspError(f"--out {path} is a file; give a folder (it is created if missing)")
-    return out
-
-
 def cmd_compare(ns: argparse.Namespace) -> int:
     from .compare import run_comparison
 
-    out = _output_folder(ns.out)
+    out = output_folder(ns.out, what="--out")
     comparison = run_comparison(short=ns.short, plant_keys=tuple(ns.plant) if ns.plant else None,
                                 progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)),
                                 workers=ns.workers)
@@ -202,7 +212,14 @@ def cmd_demo(ns: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     parser = argparse.ArgumentParser(prog="lapgrasp", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"lapgrasp {__version__}")
+    for name, default in limits.DEFAULTS.items():
+        flag = "--" + name.replace("_", "-")
+        parser.add_argument(flag, type=int, metavar="N", dest=name,
+                            help=f"raise the limit on {name.removeprefix('max_')} (default {default:,})")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("check", help="validate a robot description and print its summary")
@@ -278,14 +295,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     ns = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = ns.func
+    chosen = {name: getattr(ns, name) for name in limits.DEFAULTS if getattr(ns, name) is not None}
     try:
-        return func(ns)
+        for name, value in chosen.items():
+            if value < 1:
+                raise LapgraspError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+        with limits.raised(**chosen):
+            return func(ns)
     except LapgraspError as e:
-        print(f"lapgrasp {ns.command}: error: {e}", file=sys.stderr)
+        print(f"lapgrasp {ns.command}: error: {_one_line(e)}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a full disk, a file that vanished: what the system said, on one line
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"lapgrasp {ns.command}: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"lapgrasp {ns.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
 
 
 if __name__ == "__main__":

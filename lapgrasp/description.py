@@ -13,15 +13,38 @@ Every XML document is read with defusedxml first, so a document that declares
 entities ("billion laughs") is rejected before any expansion, and the URDF
 is checked for physically meaningless inertials and limits before Pinocchio
 sees it.
+
+A xacro file is a program: its ``${...}`` expressions are Python, evaluated by
+xacro, which is no sandbox. lapgrasp keeps *values* out of that program and
+narrows what the program itself can reach:
+
+- every xacro argument (from ``--arg``, a scenario, a study or a result
+  sidecar) must be a literal of the kind its declared default implies (a
+  finite number, a boolean, or a plain identifier-like string), checked by
+  :func:`check_xacro_args` before xacro sees it;
+- xacro's expression evaluator (``${...}`` and ``$(eval ...)``) runs, while
+  lapgrasp renders, behind :func:`check_expression`: no names or attributes
+  that start with ``_``, no frame or code attributes, no ``python`` namespace
+  (it holds ``type`` and ``vars``), no builtins beyond arithmetic ones, and no
+  string constant holding ``__``;
+- a ``.xacro`` from outside lapgrasp's own folder and the working directory
+  is loaded with a warning, once, that it runs as code.
 """
 
 from __future__ import annotations
 
+import ast
+import builtins
+import contextlib
 import hashlib
 import importlib.metadata
+import json
+import math
 import os
-import tempfile
-from collections.abc import Callable, Mapping
+import re
+import threading
+import warnings
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree.ElementTree import Element, ParseError
@@ -30,7 +53,9 @@ import defusedxml
 import defusedxml.ElementTree as safe_et
 import numpy as np
 
-from .exceptions import DescriptionError, DescriptionNotFound, NameNotFound
+from . import limits
+from ._io import atomic_write, atomic_write_text, replace_atomically  # noqa: F401 - re-exported
+from .exceptions import DescriptionError, DescriptionNotFound, NameNotFound, UntrustedDescriptionWarning
 
 ERD_PREFIX = "example-robot-data:"
 _ERD_DISTRIBUTION = "example-robot-data"
@@ -145,107 +170,279 @@ def xacro_arguments(path: str | Path) -> dict[str, str | None]:
     }
 
 
-def _include_closure(path: Path, seen: set[Path] | None = None) -> list[Path]:
-    """``path`` and the files it ``xacro:include``s by relative path, recursively."""
-    seen = set() if seen is None else seen
+# -- xacro arguments: values are data ------------------------------------------
+
+#: A plain string argument: what a name, a mesh stem or a colour can need, and nothing xacro would evaluate.
+_PLAIN_ARG = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,255}")
+_BOOLEANS = {"true": "true", "false": "false", "True": "true", "False": "false"}
+
+
+def _argument_kind(default: str | None) -> str:
+    """``number``, ``boolean`` or ``string``: what a xacro argument's declared default implies."""
+    if default is None:
+        return "string"
+    text = default.strip()
+    if text in _BOOLEANS:
+        return "boolean"
+    if text.startswith("${") and text.endswith("}"):
+        return "number"  # lapgrasp's own defaults such as ${80*pi/180}
+    try:
+        float(text)
+    except ValueError:
+        return "string"
+    return "number"
+
+
+def _literal(path: Path, name: str, value: object, kind: str) -> str:
+    """``value`` as the xacro text of a literal ``kind``, or a :class:`DescriptionError` naming ``name``."""
+    where = f"xacro argument {name!r} of {path.name}"
+    refuse = (f"{where} = {value!r} is not a literal {kind}; xacro would evaluate it as Python, so expressions, "
+              "'$', '(', '[' and quotes are refused")
+    if kind == "boolean":
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        if isinstance(value, str) and value.strip() in _BOOLEANS:
+            return _BOOLEANS[value.strip()]
+        raise DescriptionError(f"{refuse}; give true or false")
+    if kind == "number":
+        if isinstance(value, bool):
+            raise DescriptionError(f"{refuse}; give a number such as 0.35")
+        if isinstance(value, (int, float)):
+            number = value
+        elif isinstance(value, str) and re.fullmatch(r"\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s*", value):
+            number = float(value)
+        else:
+            raise DescriptionError(f"{refuse}; give a number such as 0.35")
+        try:
+            x = float(number)
+        except OverflowError:
+            x = math.inf
+        if not math.isfinite(x):
+            raise DescriptionError(f"{where} = {value!r} is not finite; give a finite number")
+        return repr(x)
+    if isinstance(value, str) and _PLAIN_ARG.fullmatch(value):
+        return value
+    raise DescriptionError(f"{refuse}; give a plain name of letters, digits and . _ + - (at most 256)")
+
+
+def check_xacro_args(path: str | Path, args: Mapping[str, object] | None) -> dict[str, str]:
+    """Validate ``args`` of the xacro file ``path`` as literals and return them as xacro text.
+
+    Each argument must be declared by the file, and its value must be a literal
+    of the kind its declared default implies: a finite number (default ``0.35``
+    or ``${80*pi/180}``), a boolean (default ``true``/``false``), or a plain
+    string of letters, digits and ``. _ + -``. Anything else would be pasted
+    into a ``${...}`` expression and run.
+
+    Raises:
+        DescriptionError: naming the argument and what it must be.
+    """
+    path = Path(path)
+    declared = xacro_arguments(path)
+    out: dict[str, str] = {}
+    for name, value in (args or {}).items():
+        if name not in declared:
+            raise DescriptionError(
+                f"{path}: unknown xacro argument {name!r}; declared: {', '.join(sorted(declared)) or '(none)'}"
+            )
+        out[name] = _literal(path, name, value, _argument_kind(declared[name]))
+    return out
+
+
+# -- xacro expressions: a narrower evaluator ---------------------------------------
+
+#: Builtins an expression may name: arithmetic and conversions, nothing that reaches objects or files.
+_SAFE_BUILTINS = frozenset({
+    "True", "False", "None", "abs", "all", "any", "bool", "divmod", "float", "int", "len", "list", "dict",
+    "map", "max", "min", "pow", "range", "round", "sorted", "str", "sum", "tuple", "zip", "enumerate",
+    "reversed", "set", "frozenset", "filter", "repr", "ord", "chr", "isinstance", "slice", "complex", "hash",
+})
+_BANNED_NAMES = (frozenset(dir(builtins)) - _SAFE_BUILTINS) | {"python"}
+#: Attributes that lead from a value to frames, code or globals.
+_BANNED_ATTRIBUTE_PREFIXES = ("_", "gi_", "cr_", "ag_", "f_", "tb_", "co_", "func_", "im_")
+_BANNED_ATTRIBUTES = frozenset({"format", "format_map", "mro"})
+_XACRO_LOCK = threading.RLock()
+
+
+def check_expression(expr: str) -> object:
+    """Compile a xacro expression after refusing what could reach Python's internals.
+
+    Refused: names and attributes starting with ``_``; frame, generator and
+    code attributes (``gi_frame``, ``f_globals``, ...); ``format``; string
+    constants holding ``__``; the ``python`` namespace (its ``type`` and
+    ``vars`` reach ``object.__subclasses__``); and builtins other than
+    arithmetic and conversions (``exec``, ``open``, ``getattr``, ...).
+
+    Returns:
+        The compiled code object.
+
+    Raises:
+        DescriptionError: naming what was refused.
+    """
+    text = expr.strip()
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as e:
+        raise DescriptionError(f"xacro expression {text!r} is not a Python expression: {e.msg}") from e
+    for node in ast.walk(tree):
+        bad = None
+        if isinstance(node, ast.Name) and (node.id.startswith("_") or node.id in _BANNED_NAMES):
+            bad = f"the name {node.id!r}"
+        elif isinstance(node, ast.Attribute) and (node.attr.startswith(_BANNED_ATTRIBUTE_PREFIXES)
+                                                  or node.attr in _BANNED_ATTRIBUTES):
+            bad = f"the attribute {node.attr!r}"
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and "__" in node.value:
+            bad = "a string holding '__'"
+        if bad is not None:
+            raise DescriptionError(f"xacro expression {text!r} uses {bad}, which lapgrasp refuses: "
+                                   "xacro expressions are arithmetic on properties and arguments")
+    return compile(tree, "<xacro expression>", "eval")
+
+
+@contextlib.contextmanager
+def restricted_xacro() -> Iterator[None]:
+    """While active, xacro evaluates ``${...}`` and ``$(eval ...)`` behind :func:`check_expression`.
+
+    xacro's own check refuses only names that start with ``__``, which
+    ``python.vars(python.type)['__subclasses__']`` gets round; and ``$(eval)``
+    runs with every builtin. Both entry points are replaced for the duration
+    (xacro is module-global, hence the lock), then restored.
+    """
+    import xacro
+    from xacro import substitution_args
+
+    def safe_eval(expr, globals, locals=None):  # noqa: A002 - xacro's signature
+        code = check_expression(expr)
+        globals.update(__builtins__={})
+        return eval(code, globals, locals)  # noqa: S307 - checked above, no builtins
+
+    original_eval = substitution_args._eval
+
+    def substitution_eval(expr, context):
+        check_expression(expr)
+        return original_eval(expr, context)
+
+    with _XACRO_LOCK:
+        saved = xacro.safe_eval, substitution_args._eval
+        xacro.safe_eval, substitution_args._eval = safe_eval, substitution_eval
+        try:
+            yield
+        finally:
+            xacro.safe_eval, substitution_args._eval = saved
+
+
+_warned_untrusted: set[Path] = set()
+
+
+def _warn_if_untrusted(path: Path) -> None:
+    """Warn once per file when a xacro file from outside lapgrasp and the working directory is loaded."""
     path = path.resolve()
-    if path in seen or not path.is_file():
-        return []
-    seen.add(path)
-    files = [path]
-    for el in _check_xml(path).iter():
-        if isinstance(el.tag, str) and _local(el.tag) == "include":
-            name = el.get("filename", "")
-            if name and "$" not in name:
-                files += _include_closure(path.parent / name, seen)
-    return files
+    trusted = (data_dir().resolve(), Path.cwd().resolve())
+    if any(path.is_relative_to(root) for root in trusted) or path in _warned_untrusted:
+        return
+    _warned_untrusted.add(path)
+    warnings.warn(UntrustedDescriptionWarning(
+        f"{path} is a xacro file from outside lapgrasp and the working directory: xacro files run Python, like "
+        "any code; lapgrasp narrows what its expressions can reach, but load only files you trust"), stacklevel=3)
+
+
+# -- rendering and the cache -------------------------------------------------------
+
+_ENV_REFERENCE = re.compile(r"\$\((?:env|optenv)\s+([A-Za-z_][A-Za-z0-9_]*)")
+
+
+def render_xacro(path: str | Path, args: Mapping[str, object] | None = None) -> str:
+    """Render a xacro file to URDF text, rejecting unknown or non-literal arguments.
+
+    Args:
+        path: The ``.xacro`` file.
+        args: Values of its ``<xacro:arg>`` declarations (literals: :func:`check_xacro_args`).
+
+    Raises:
+        DescriptionError: unknown or non-literal argument, malformed XML, a refused expression, a xacro error.
+    """
+    return _render(Path(path), check_xacro_args(path, args))[0]
+
+
+def _render(path: Path, str_args: Mapping[str, str]) -> tuple[str, list[Path]]:
+    """URDF text of ``path`` and every file it read (itself and its includes, resolved)."""
+    import xacro
+    from xacrodoc import XacroDoc
+
+    _check_xml(path)
+    with restricted_xacro():
+        xacro.all_includes = []
+        xacro.init_stacks(str(path.resolve()))  # relative includes resolve beside the file, not the cwd
+        try:
+            text = XacroDoc.from_file(path, subargs=dict(str_args)).to_urdf_string()
+        except DescriptionError as e:
+            raise DescriptionError(f"{path}: {e}") from e
+        except Exception as e:  # xacro raises many types; report them alike
+            refused = e
+            while refused is not None and not isinstance(refused, DescriptionError):
+                refused = getattr(refused, "exc", None) or refused.__cause__ or refused.__context__
+            if refused is not None:
+                raise DescriptionError(f"{path}: {refused}") from e
+            detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise DescriptionError(f"{path}: xacro failed: {detail}") from e
+        finally:
+            xacro.init_stacks(None)
+        includes = [Path(f).resolve() for f in xacro.all_includes]
+    files = [path.resolve()] + [f for f in dict.fromkeys(includes) if f.is_file() and f != path.resolve()]
+    return text, files
+
+
+def _dependencies(files: list[Path]) -> dict[str, object]:
+    """What a rendering depended on: each file's hash, and the environment variables the files name."""
+    names: set[str] = set()
+    hashes = {}
+    for f in files:
+        data = f.read_bytes()
+        hashes[str(f)] = hashlib.sha256(data).hexdigest()
+        names.update(_ENV_REFERENCE.findall(data.decode("utf-8", "replace")))
+    return {"files": hashes, "env": {k: os.environ.get(k) for k in sorted(names)}}
+
+
+def _dependencies_unchanged(manifest: Path) -> bool:
+    try:
+        recorded = json.loads(manifest.read_text(encoding="utf-8"))
+        files = [Path(f) for f in recorded["files"]]
+        return all(f.is_file() for f in files) and _dependencies(files) == recorded
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
 
 
 def _cache_key(path: Path, args: Mapping[str, str]) -> str:
     h = hashlib.sha256()
     h.update(importlib.metadata.version("xacrodoc").encode())
-    for f in _include_closure(path):
-        h.update(f.read_bytes())
+    h.update(str(path.resolve()).encode())
+    h.update(path.read_bytes())
     for k in sorted(args):
         h.update(f"\0{k}={args[k]}".encode())
     return h.hexdigest()[:24]
 
 
-def replace_atomically(tmp: str | Path, path: Path) -> None:
-    """Move the finished temporary file ``tmp`` onto ``path``, with the mode a plain write would give.
-
-    ``mkstemp`` creates files readable by their owner only; outputs are meant to be shared.
-    """
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(tmp, 0o666 & ~mask)
-    os.replace(tmp, path)
-
-
-def atomic_write(path: Path, write: Callable[[str], object]) -> None:
-    """Have ``write(tmp)`` write a temporary file beside ``path``, then move it onto ``path``.
-
-    A reader never sees a half-written file, and ``path`` is untouched if
-    writing fails. The temporary name keeps ``path``'s suffix, for writers
-    that choose a format by it (matplotlib's ``savefig``).
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
-    os.close(fd)
-    try:
-        write(tmp)
-        replace_atomically(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (:func:`atomic_write`)."""
-    atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
-
-
-def render_xacro(path: str | Path, args: Mapping[str, object] | None = None) -> str:
-    """Render a xacro file to URDF text, rejecting unknown arguments.
-
-    Args:
-        path: The ``.xacro`` file.
-        args: Values of its ``<xacro:arg>`` declarations.
-
-    Raises:
-        DescriptionError: unknown argument, malformed XML, a xacro error.
-    """
-    from xacrodoc import XacroDoc
-
-    path = Path(path)
-    str_args = {k: str(v) for k, v in (args or {}).items()}
-    declared = xacro_arguments(path)
-    for name in str_args:
-        if name not in declared:
-            raise DescriptionError(
-                f"{path}: unknown xacro argument {name!r}; declared: {', '.join(sorted(declared)) or '(none)'}"
-            )
-    try:
-        return XacroDoc.from_file(path, subargs=str_args).to_urdf_string()
-    except Exception as e:  # xacro raises many types; report them alike
-        detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise DescriptionError(f"{path}: xacro failed: {detail}") from e
-
-
 def rendered_urdf(path: str | Path, args: Mapping[str, object] | None = None) -> Path:
     """The cached URDF rendered from a xacro file, rendering it if needed.
 
-    The cache key hashes the file, the files it includes by relative path, the
-    arguments and xacrodoc's version; the file is written atomically.
+    The cache entry is keyed by the file, its arguments (checked as literals)
+    and xacrodoc's version, and is reused only while every file the rendering
+    read (includes by any route: relative, ``$(find ...)``, ``$(arg ...)``,
+    ``${...}``) has the same hash and the environment variables named by
+    ``$(env ...)``/``$(optenv ...)`` have the same values, as recorded in a
+    manifest beside it. Both are written atomically.
     """
     path = Path(path)
-    str_args = {k: str(v) for k, v in (args or {}).items()}
+    str_args = check_xacro_args(path, args)
     stem = path.name.removesuffix(".xacro").removesuffix(".urdf")
     target = cache_dir() / f"{stem}-{_cache_key(path, str_args)}.urdf"
-    if not target.is_file():
-        text = render_xacro(path, str_args)
-        validate_urdf_text(text, str(path))
-        atomic_write_text(target, text)
+    manifest = target.with_suffix(".deps.json")
+    if target.is_file() and _dependencies_unchanged(manifest):
+        return target
+    text, files = _render(path, str_args)
+    validate_urdf_text(text, str(path))
+    atomic_write_text(target, text)
+    atomic_write_text(manifest, json.dumps(_dependencies(files), indent=1, sort_keys=True) + "\n")
     return target
 
 
@@ -282,6 +479,7 @@ def validate_urdf_root(root: Element, where: str) -> None:
     """
     if _local(root.tag) != "robot":
         raise DescriptionError(f"{where}: the root element is <{root.tag}>, not <robot>: not a URDF")
+    limits.check_joints(sum(1 for _ in root.iter("joint")), where)
     for link in root.iter("link"):
         name = link.get("name", "?")
         inertial = link.find("inertial")
@@ -376,8 +574,9 @@ def find_description(source: str | Path, args: Mapping[str, object] | None = Non
         )
     _check_xml(path)
     if path.name.endswith(".xacro"):
-        urdf = rendered_urdf(path, args)
-        return Description(text, urdf, (path.parent.resolve(),), {k: str(v) for k, v in args.items()})
+        _warn_if_untrusted(path)
+        str_args = check_xacro_args(path, args)
+        return Description(text, rendered_urdf(path, str_args), (path.parent.resolve(),), str_args)
     if args:
         raise DescriptionError(f"{path}: xacro arguments only apply to .xacro sources")
     validate_urdf_root(_check_xml(path), str(path))

@@ -57,3 +57,31 @@ class FrameNotFound(NameNotFound):
 
     def __init__(self, name: str, valid: Iterable[str]):
         super().__init__("frame", name, valid)
+
+
+class LimitExceeded(LapgraspError, ValueError):
+    """A request beyond one of lapgrasp's resource limits (:mod:`lapgrasp.limits`).
+
+    Attributes:
+        limit: The limit's name (``max_steps``, ``max_points``, ``max_joints``).
+        value: What was asked for.
+        maximum: The limit in force.
+    """
+
+    def __init__(self, message: str, limit: str, value: float, maximum: float):
+        self.limit = limit
+        self.value = value
+        self.maximum = maximum
+        super().__init__(message)
+
+
+class OutputError(LapgraspError, ValueError):
+    """An output path that cannot be written, or would overwrite an input."""
+
+
+class LapgraspWarning(UserWarning):
+    """Base class of every warning lapgrasp issues."""
+
+
+class UntrustedDescriptionWarning(LapgraspWarning):
+    """A xacro file from outside lapgrasp and the working directory: xacro runs it as code."""

@@ -104,12 +104,31 @@ def _armature_from_transmissions(urdf_path: Path) -> dict[str, float]:
         actuator = tr.find("actuator")
         if joint is None or actuator is None:
             continue
-        rotor = actuator.findtext("rotorInertia")
-        if rotor is None:
+        rotor_text = actuator.findtext("rotorInertia")
+        if rotor_text is None:
             continue
-        reduction = float(actuator.findtext("mechanicalReduction") or 1.0)
-        armature[joint.get("name", "")] = float(rotor) * reduction**2
+        name = joint.get("name", "")
+        rotor = _transmission_number(urdf_path, name, "rotorInertia", rotor_text, "[kg m^2] >= 0")
+        reduction = _transmission_number(urdf_path, name, "mechanicalReduction",
+                                         actuator.findtext("mechanicalReduction") or "1", "other than 0")
+        if rotor < 0:
+            raise DescriptionError(f"{urdf_path}: joint {name!r} has rotorInertia {rotor:g} kg m^2; "
+                                   "a rotor inertia must be >= 0")
+        if reduction == 0:
+            raise DescriptionError(f"{urdf_path}: joint {name!r} has mechanicalReduction 0; give the gear ratio")
+        armature[name] = rotor * reduction**2
     return armature
+
+
+def _transmission_number(urdf_path: Path, joint: str, tag: str, text: str, must: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not np.isfinite(value):
+        raise DescriptionError(f"{urdf_path}: joint {joint!r} has <{tag}>{text.strip()[:40]}</{tag}>, "
+                               f"not a finite number; give a number {must}")
+    return value
 
 
 @dataclass

@@ -248,14 +248,30 @@ class SimulationResult:
         except FileNotFoundError as e:
             raise LapgraspError(f"{e.filename}: no such file; a saved result is a CSV with its .json beside it "
                                 "(written by `lapgrasp simulate --out`)") from e
-        except (ValueError, OSError) as e:
-            raise LapgraspError(f"{path}: not a lapgrasp result: {e}") from e
-        robot = load_robot(info["robot"], joints=info.get("joints"), args=info.get("robot_args") or None,
-                           q_locked=np.asarray(info["q_locked"]) if info.get("q_locked") else None)
+        except (ValueError, OSError, RecursionError) as e:
+            raise LapgraspError(f"{path}: not a lapgrasp result: {str(e).splitlines()[0] if str(e) else e!r}") from e
+        source, joints, args, q_locked, dt = _sidecar_robot(info, meta_path)
+        robot = load_robot(source, joints=joints, args=args, q_locked=q_locked)
         names = robot.joint_names
         missing = [c for j in names for c in (f"q_{j}", f"q_ref_{j}", f"tau_{j}", f"d_{j}") if c not in df]
         if missing:
             raise LapgraspError(f"{path}: columns {missing[:4]} are missing for the robot's joints {names}")
+
+        missing = [c for c in ("t", *(f"v_{j}" for j in names), "tip_x", "tip_y", "tip_z", "tip_ref_x", "tip_ref_y",
+                               "tip_ref_z") if c not in df]
+        if missing:
+            raise LapgraspError(f"{path}: columns {missing[:4]} are missing; it was not written by `lapgrasp simulate`")
+        if len(df) < 2:
+            raise LapgraspError(f"{path}: holds {len(df)} samples; a result needs at least two")
+        try:
+            values = df.to_numpy(dtype=float)
+        except (TypeError, ValueError) as e:
+            raise LapgraspError(f"{path}: holds values that are not numbers ({e})") from e
+        if not np.isfinite(values).all():
+            row = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
+            raise LapgraspError(f"{path}: row {row + 2} holds a value that is not finite (NaN or inf)")
+        if np.any(np.diff(df["t"].to_numpy(dtype=float)) <= 0):
+            raise LapgraspError(f"{path}: its times t do not increase")
 
         def cols(prefix: str) -> np.ndarray:
             return df[[f"{prefix}{j}" for j in names]].to_numpy(dtype=float)
@@ -264,7 +280,7 @@ class SimulationResult:
         zeros = np.zeros_like(q)
         result = cls(t=df["t"].to_numpy(dtype=float), q=q, v=cols("v_"), a=zeros, tau=cols("tau_"), q_ref=q_ref,
                      v_ref=zeros, a_ref=zeros, error=q_ref - q, disturbance=cols("d_"), z=np.zeros((len(q), 0)),
-                     saturated=np.zeros(q.shape, dtype=bool), joint_names=names, dt=float(info["dt"]),
+                     saturated=np.zeros(q.shape, dtype=bool), joint_names=names, dt=dt,
                      info=info, robot=robot)
         result.__dict__["tip"] = df[["tip_x", "tip_y", "tip_z"]].to_numpy(dtype=float)
         result.__dict__["tip_ref"] = df[["tip_ref_x", "tip_ref_y", "tip_ref_z"]].to_numpy(dtype=float)
@@ -277,6 +293,56 @@ class SimulationResult:
         from .plots import plot_result
 
         return plot_result(self, title)
+
+
+def _sidecar_robot(info: object, where: Path) -> tuple[str, list[str] | None, dict[str, Any] | None,
+                                                   np.ndarray | None, float]:
+    """The robot a result sidecar names, as data: ``(source, joints, args, q_locked, dt)``.
+
+    A sidecar is data from whoever wrote it: its robot must be a shipped name,
+    ``example-robot-data:NAME`` or a ``.urdf``/``.xacro`` path, its xacro
+    arguments literals (numbers, booleans, plain names; checked again against
+    the file's declarations by :func:`lapgrasp.description.check_xacro_args`).
+
+    Raises:
+        LapgraspError: naming the key and what it must be.
+    """
+    import re
+
+    from .description import ERD_PREFIX, builtin_descriptions
+
+    def bad(key: str, must: str) -> LapgraspError:
+        return LapgraspError(f"{where}: {key} must be {must}; this sidecar was not written by lapgrasp, "
+                             "or was edited")
+
+    if not isinstance(info, dict):
+        raise bad("the document", "a JSON object")
+    source = info.get("robot")
+    plain = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,255}")
+    if not isinstance(source, str) or not (
+            source in builtin_descriptions()
+            or (source.startswith(ERD_PREFIX) and plain.fullmatch(source[len(ERD_PREFIX):]))
+            or (source.endswith((".urdf", ".xacro")) and "\0" not in source and "$" not in source)):
+        raise bad("robot", "a shipped robot name, example-robot-data:NAME or a .urdf/.xacro path")
+    joints = info.get("joints")
+    if joints is not None and (not isinstance(joints, list) or not all(isinstance(j, str) for j in joints)):
+        raise bad("joints", "a list of joint names")
+    args = info.get("robot_args") or None
+    if args is not None and (not isinstance(args, dict) or not all(
+            isinstance(k, str) and isinstance(v, (str, int, float, bool)) for k, v in args.items())):
+        raise bad("robot_args", "an object of literal values")
+    q_locked = info.get("q_locked")
+    if q_locked is not None and q_locked != []:
+        if not isinstance(q_locked, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                     and np.isfinite(x) for x in q_locked):
+            raise bad("q_locked", "a list of finite numbers")
+        q_locked = np.asarray(q_locked, dtype=float)
+    else:
+        q_locked = None
+    dt = info.get("dt")
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (np.isfinite(dt) and dt > 0):
+        raise bad("dt", "a positive number of seconds")
+    return source, joints, args, q_locked, float(dt)
 
 
 def metrics_table(results: dict[str, SimulationResult], band: float = DEFAULT_BAND) -> str:

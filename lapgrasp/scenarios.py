@@ -66,7 +66,6 @@ Schema (units in brackets; ``?`` marks optional keys)::
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,6 +73,7 @@ from typing import Any
 
 import numpy as np
 
+from ._io import plain_name, read_toml
 from .controllers import CONTROLLERS, Controller, Gains
 from .disturbances import (
     ConstantDisturbance,
@@ -84,16 +84,11 @@ from .disturbances import (
     StepDisturbance,
     ToolForce,
 )
-from .exceptions import LapgraspError
+from .exceptions import LapgraspError, OutputError
 from .model import Robot, load_robot
 from .references import Constant, MinimumJerk, Reference, Sinusoid, TremorReference, ViaPoints
 from .results import DEFAULT_BAND, SimulationResult
 from .tremor import TremorSignal
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 
 class ScenarioError(LapgraspError, ValueError):
@@ -150,8 +145,11 @@ def check_keys(section: str, table: Mapping[str, Any], allowed: set[str], requir
 
 def _number(where: str, value: Any, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where} must be a number, got {value!r}")
-    x = float(value)
+        raise ScenarioError(f"{where} must be a number, got {_show(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise ScenarioError(f"{where} must be finite, got an integer of {len(str(abs(value)))} digits") from None
     if not math.isfinite(x):
         raise ScenarioError(f"{where} must be finite, got {value!r}")
     if positive and x <= 0:
@@ -168,6 +166,31 @@ def _vector(where: str, value: Any, n: int | None = None) -> np.ndarray:
         if arr.size != n:
             raise ScenarioError(f"{where} has {arr.size} entries; the robot has {n} free joints")
     return arr
+
+
+def _show(value: Any) -> str:
+    """``repr(value)``, cut to one short line for messages."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _seed(where: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0 or value >= 2**63:
+        raise ScenarioError(f"{where} must be a whole number from 0 to 2^63 - 1, got {_show(value)}")
+    return value
+
+
+def _text(where: str, value: Any) -> str:
+    if not isinstance(value, str) or "\0" in value:
+        raise ScenarioError(f"{where} must be a string without NUL characters, got {_show(value)}")
+    return value
+
+
+def _choice(where: str, value: Any, choices: Mapping[str, Any] | tuple[str, ...]) -> str:
+    """``value`` if it is one of ``choices`` (names), else a :class:`ScenarioError` listing them."""
+    if not isinstance(value, str) or value not in choices:
+        raise ScenarioError(f"{where} {_show(value)} is unknown; choose one of {', '.join(choices)}")
+    return value
 
 
 def _bool(where: str, value: Any) -> bool:
@@ -245,9 +268,7 @@ def _build(sc: Scenario) -> tuple:
     duration = _number("duration", spec.get("duration"), positive=True)
     dt = _number("dt", spec.get("dt"), positive=True)
     _steps(duration, dt)
-    integrator = spec.get("integrator", "rk4")
-    if integrator not in INTEGRATORS:
-        raise ScenarioError(f"integrator {integrator!r} is unknown; choose one of {', '.join(INTEGRATORS)}")
+    integrator = _choice("integrator", spec.get("integrator", "rk4"), tuple(INTEGRATORS))
     control_dt = None
     if "control_rate" in spec:
         control_dt = 1.0 / _number("control_rate", spec["control_rate"], positive=True)
@@ -268,7 +289,7 @@ def _build(sc: Scenario) -> tuple:
         locked = {k: _number(f"robot.locked.{k}", v) for k, v in locked.items()}
     args = rs.get("args", {})
     check_keys("robot.args", args, set(args))
-    robot = load_robot(rs["source"], joints=joints, q_locked=locked, args=args)
+    robot = load_robot(_text("robot.source", rs["source"]), joints=joints, q_locked=locked, args=args)
     n = robot.nv
 
     cs = spec["controller"]
@@ -322,7 +343,7 @@ def _build(sc: Scenario) -> tuple:
         raise ScenarioError(f"initial.q = {q0.tolist()} is outside the joint limits")
     tip = rs.get("tip_frame")
     if tip is not None:
-        robot.frame_id(tip)
+        robot.frame_id(_text("robot.tip_frame", tip))
     if disturbance.frame is not None:
         robot.frame_id(disturbance.frame)
     kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt,
@@ -374,7 +395,7 @@ def _tremor(ds: Mapping[str, Any], n: int, where: str = "disturbance") -> Tremor
         raise ScenarioError(f"[{where}] {'type ' + repr(ds['type']) if 'type' in ds else 'tremor'} needs amplitude")
     kwargs: dict[str, Any] = {"amplitude": _vector(f"{where}.amplitude", ds["amplitude"], n),
                               "slow": _vector(f"{where}.slow", ds.get("slow", 0.0), n),
-                              "seed": int(_number(f"{where}.seed", ds.get("seed", 0)))}
+                              "seed": _seed(f"{where}.seed", ds.get("seed", 0))}
     for key in ("drift", "modulation"):
         if key in ds:
             kwargs[key] = _number(f"{where}.{key}", ds[key])
@@ -414,7 +435,7 @@ def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
         check_keys("disturbance.sensor", ss, _SENSOR)
         sensor = Sensor(_number("disturbance.sensor.noise_std", ss.get("noise_std", 0.0)),
                         _number("disturbance.sensor.delay", ss.get("delay", 0.0)),
-                        int(_number("disturbance.sensor.seed", ss.get("seed", 0))))
+                        _seed("disturbance.sensor.seed", ss.get("seed", 0)))
     if kind == "step":
         return StepDisturbance(value, measurable, sensor, _number("disturbance.t0", ds.get("t0", 0.0)))
     return ConstantDisturbance(value, measurable, sensor)
@@ -426,25 +447,25 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
     Raises:
         ScenarioError: naming the first problem found.
     """
-    spec = dict(spec)
     check_keys("top level", spec, _TOP, {"duration", "dt", "robot", "controller", "reference"})
+    spec = dict(spec)
     check_keys("robot", spec["robot"], _ROBOT, {"source"})
     if "initial" in spec:
         check_keys("initial", spec["initial"], _INITIAL)
     check_keys("controller", spec["controller"], _CONTROLLER, {"type", "kp", "kd"})
-    if spec["controller"]["type"] not in CONTROLLERS:
-        raise ScenarioError(f"controller type {spec['controller']['type']!r} is unknown; "
-                            f"choose one of {', '.join(CONTROLLERS)}")
-    rt = spec["reference"].get("type")
-    if rt not in _REFERENCE:
-        raise ScenarioError(f"reference type {rt!r} is unknown; choose one of {', '.join(_REFERENCE)}")
+    _choice("controller type", spec["controller"]["type"], tuple(CONTROLLERS))
+    check_keys("reference", spec["reference"], set(spec["reference"]), {"type"})
+    rt = _choice("reference type", spec["reference"]["type"], tuple(_REFERENCE))
     check_keys("reference", spec["reference"], _REFERENCE[rt] | {"tremor"})
     if "disturbance" in spec:
-        dtype = spec["disturbance"].get("type")
-        if dtype not in _DISTURBANCE:
-            raise ScenarioError(f"disturbance type {dtype!r} is unknown; choose one of {', '.join(_DISTURBANCE)}")
+        check_keys("disturbance", spec["disturbance"], set(spec["disturbance"]), {"type"})
+        dtype = _choice("disturbance type", spec["disturbance"]["type"], tuple(_DISTURBANCE))
         check_keys("disturbance", spec["disturbance"], _DISTURBANCE[dtype])
-    scenario = Scenario(str(spec.get("name", name)), str(spec.get("description", "")), spec, path)
+    try:
+        scenario_name = plain_name(spec.get("name", name), "name")
+    except OutputError as e:
+        raise ScenarioError(f"{e}; the name becomes the output files' names") from e
+    scenario = Scenario(scenario_name, _text("description", spec.get("description", "")), spec, path)
     try:
         scenario.build()
     except ScenarioError:
@@ -468,9 +489,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             raise ScenarioError(f"{text}: no such scenario file or shipped scenario; shipped: {', '.join(shipped)}")
         path = shipped[text]
     try:
-        spec = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from e
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{path}: cannot read: {e}") from e
+        spec = read_toml(path)
+    except LapgraspError as e:
+        raise ScenarioError(str(e)) from e
     return from_mapping(spec, path.stem, path)

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import limits
 from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance
 from .exceptions import LapgraspError
@@ -49,11 +50,13 @@ class SimulationDiverged(LapgraspError, FloatingPointError):
         self.result = result
 
 
-def _steps(duration: float, dt: float) -> int:
+def _steps(duration: float, dt: float, columns: int = 16) -> int:
+    """Plant steps in ``duration``, refused beyond :func:`lapgrasp.limits.check_steps` before any allocation."""
     if not (np.isfinite(dt) and dt > 0):
         raise SimulationError(f"dt must be a positive number of seconds, got {dt}")
     if not (np.isfinite(duration) and duration > 0):
         raise SimulationError(f"duration must be a positive number of seconds, got {duration}")
+    limits.check_steps(duration / dt, columns)
     steps = int(round(duration / dt))
     if steps < 1 or abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
         raise SimulationError(f"duration {duration} s is not a whole number of steps of dt = {dt} s")
@@ -117,7 +120,7 @@ def simulate(
         raise SimulationError("simulate() needs (robot, controller, reference, ...) or a Scenario")
     disturbance = disturbance or NoDisturbance()
     n = robot.nv
-    steps = _steps(duration, dt)
+    steps = _steps(duration, dt, columns=9 * n + controller.nz)
     ratio = _control_ratio(control_dt, dt)
     if integrator not in INTEGRATORS:
         raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")

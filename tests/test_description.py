@@ -200,7 +200,7 @@ def test_unknown_xacro_argument_is_rejected_with_the_declared_ones():
 
 
 def test_bad_xacro_value_is_a_description_error():
-    with pytest.raises(lapgrasp.DescriptionError, match="xacro failed"):
+    with pytest.raises(lapgrasp.DescriptionError, match="'L1' .* is not a literal number"):
         render_xacro(GRASPER_XACRO, {"L1": "abc"})
 
 

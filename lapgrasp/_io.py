@@ -1,0 +1,210 @@
+"""Writing outputs safely: atomic writes, and output paths checked before any work.
+
+Every file lapgrasp writes goes through :func:`atomic_write`: a temporary
+file beside the target, moved onto it when complete, so a reader never sees a
+half-written file and a failed write leaves the old file as it was. The
+temporary name carries the writer's process id; a write removes the
+temporaries that writers no longer alive left behind (a SIGKILL mid-write).
+
+:func:`output_file` and :func:`output_folder` check a command's outputs
+before it does any work: not an input, not a folder where a file is meant
+(nor a file where a folder is), a suffix that fits, and a place this process
+may write.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from .exceptions import LapgraspError, OutputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+#: The largest TOML file lapgrasp reads [bytes]: scenarios and studies are a few hundred.
+MAX_TOML_BYTES = 1_000_000
+
+_TMP_MARK = ".tmp"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: Path) -> list[Path]:
+    """Remove the temporaries of ``path`` left by writers that are no longer running; return them."""
+    removed = []
+    for tmp in path.parent.glob(f".{path.name}.*{_TMP_MARK}{path.suffix}"):
+        pid_text = tmp.name[len(path.name) + 2:].split("-", 1)[0]
+        if pid_text.isdigit() and int(pid_text) != os.getpid() and not _alive(int(pid_text)):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+def replace_atomically(tmp: str | Path, path: Path) -> None:
+    """Move the finished temporary file ``tmp`` onto ``path``, with the mode a plain write would give.
+
+    ``mkstemp`` creates files readable by their owner only; outputs are meant to be shared.
+    """
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    os.replace(tmp, path)
+
+
+def atomic_write(path: Path, write: Callable[[str], object]) -> None:
+    """Have ``write(tmp)`` write a temporary file beside ``path``, then move it onto ``path``.
+
+    A reader never sees a half-written file, and ``path`` is untouched if
+    writing fails. The temporary name keeps ``path``'s suffix, for writers
+    that choose a format by it (matplotlib's ``savefig``), and carries this
+    process's id, so that the next write removes it if this process dies
+    before finishing (:func:`remove_stale_temporaries`).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}-",
+                               suffix=f"{_TMP_MARK}{path.suffix}")
+    os.close(fd)
+    try:
+        write(tmp)
+        replace_atomically(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (:func:`atomic_write`)."""
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
+
+
+def _writable_ancestor(path: Path) -> Path:
+    """The nearest existing ancestor of ``path``, refused unless this process may create files in it."""
+    here = path.absolute()
+    while not here.exists():
+        here = here.parent
+    if not here.is_dir():
+        raise OutputError(f"{path}: {here} is a file, so nothing can be created below it; choose another path")
+    if not os.access(here, os.W_OK | os.X_OK):
+        raise OutputError(f"{path}: {here} is not writable; choose a folder you can write to")
+    return here
+
+
+def output_file(path: str | Path, *, inputs: Iterable[str | Path] = (), suffixes: Iterable[str] = (),
+                what: str = "output") -> Path:
+    """``path`` as a file to write, checked before any work.
+
+    Args:
+        path: The file to write (its folder is created when written).
+        inputs: Files the command reads; the output may not be one of them.
+        suffixes: Allowed suffixes (``(".html",)``), empty for any.
+        what: How the caller names this output in messages.
+
+    Raises:
+        OutputError: the output is an input, a folder, has the wrong suffix, or cannot be written.
+    """
+    out = Path(path)
+    if "\0" in str(out) or not str(out):
+        raise OutputError(f"{what} {str(path)!r} is not a usable path")
+    for inp in inputs:
+        if _same(out, Path(inp)):
+            raise OutputError(f"{what} {out} is also an input; writing it would destroy the input: choose another")
+    allowed = tuple(suffixes)
+    if allowed and out.suffix.lower() not in allowed:
+        raise OutputError(f"{what} {out} should end in {' or '.join(allowed)}")
+    if out.is_dir():
+        raise OutputError(f"{what} {out} is a folder; give a file name")
+    if out.exists() and not os.access(out, os.W_OK):
+        raise OutputError(f"{what} {out} exists and is not writable")
+    _writable_ancestor(out.parent)
+    return out
+
+
+def output_folder(path: str | Path, *, inputs: Iterable[str | Path] = (), files: Iterable[str] = (),
+                  what: str = "output folder") -> Path:
+    """``path`` as a folder to write into, checked before any work.
+
+    Args:
+        path: The folder (created if missing).
+        inputs: Files the command reads; none of ``files`` in the folder may be one of them.
+        files: The names the command will write into the folder.
+        what: How the caller names this output in messages.
+
+    Raises:
+        OutputError: the folder is a file, cannot be written, or would overwrite an input.
+    """
+    out = Path(path)
+    if "\0" in str(out) or not str(out):
+        raise OutputError(f"{what} {str(path)!r} is not a usable path")
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{what} {out} is a file; give a folder (it is created if missing)")
+    _writable_ancestor(out)
+    inputs = [Path(p) for p in inputs]
+    for name in files:
+        target = out / name
+        for inp in inputs:
+            if _same(target, inp):
+                raise OutputError(f"{what} {out} would overwrite the input {inp} with {name}; choose another folder")
+        if target.is_dir():
+            raise OutputError(f"{what} {out} holds a folder {name} where a file is to be written; move it away")
+    return out
+
+
+def plain_name(value: object, where: str) -> str:
+    """``value`` as a plain file name (no folders, no hidden or special names), for names that become files.
+
+    Raises:
+        OutputError: naming ``where`` and what is wrong.
+    """
+    if not isinstance(value, str):
+        raise OutputError(f"{where} must be a string, got {type(value).__name__}")
+    bad = (not value or value in (".", "..") or value.startswith(".") or len(value) > 200
+           or any(c in value for c in "/\\\0:") or any(ord(c) < 32 for c in value))
+    if bad:
+        raise OutputError(f"{where} = {value!r} is not a plain file name: use letters, digits, '-', '_' and '.', "
+                          "without folders, a leading '.' or control characters")
+    return value
+
+
+def read_toml(path: str | Path) -> dict:
+    """The parsed TOML file ``path``, or one :class:`LapgraspError` line for any file that is not one.
+
+    Refused: unreadable files, files over :data:`MAX_TOML_BYTES`, text that is
+    not UTF-8, invalid TOML, and nesting too deep to parse.
+    """
+    path = Path(path)
+    try:
+        if path.stat().st_size > MAX_TOML_BYTES:
+            raise LapgraspError(f"{path}: {path.stat().st_size} bytes is too large for a TOML file of lapgrasp's "
+                                f"(at most {MAX_TOML_BYTES})")
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise LapgraspError(f"{path}: not valid TOML: {e}") from e
+    except UnicodeDecodeError as e:
+        raise LapgraspError(f"{path}: not a text file (not UTF-8 at byte {e.start})") from e
+    except RecursionError:
+        raise LapgraspError(f"{path}: nested too deeply to be a TOML file of lapgrasp's") from None
+    except OSError as e:
+        raise LapgraspError(f"{path}: cannot read: {e.strerror or e}") from e

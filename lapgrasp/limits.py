@@ -1,0 +1,99 @@
+"""Resource limits, checked before anything is allocated.
+
+A request beyond a limit raises :class:`~lapgrasp.exceptions.LimitExceeded`
+with what was asked, the limit, an estimate of what it would cost, and how to
+raise the limit. Defaults (:data:`DEFAULTS`) suit any study of this field on a
+laptop; raise one for a run that needs it:
+
+- from Python: ``lapgrasp.limits.set_limits(max_steps=10**8)``, or
+  ``with lapgrasp.limits.raised(max_steps=10**8): ...``;
+- from the shell: ``lapgrasp --max-steps 100000000 simulate ...`` (also
+  ``--max-points`` and ``--max-joints``), or the environment variables
+  ``LAPGRASP_MAX_STEPS``, ``LAPGRASP_MAX_POINTS``, ``LAPGRASP_MAX_JOINTS``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+
+from .exceptions import LimitExceeded
+
+#: The limits in force unless raised: steps per run, points per study, joints per model.
+DEFAULTS = {"max_steps": 5_000_000, "max_points": 200_000, "max_joints": 500}
+_HOW = {"max_steps": "--max-steps", "max_points": "--max-points", "max_joints": "--max-joints"}
+_current: dict[str, int] = {}
+
+
+def _from_env(name: str) -> int:
+    text = os.environ.get(f"LAPGRASP_{name.upper()}")
+    if text is None:
+        return DEFAULTS[name]
+    try:
+        value = int(text)
+    except ValueError:
+        raise LimitExceeded(f"LAPGRASP_{name.upper()}={text!r} is not a whole number", name, 0, 0) from None
+    if value < 1:
+        raise LimitExceeded(f"LAPGRASP_{name.upper()}={value} must be >= 1", name, value, 0)
+    return value
+
+
+def get(name: str) -> int:
+    """The limit ``name`` in force (``max_steps``, ``max_points`` or ``max_joints``)."""
+    return _current.get(name) or _from_env(name)
+
+
+def set_limits(**values: int | None) -> None:
+    """Set limits for this process (``None`` restores the default).
+
+    Raises:
+        KeyError: an unknown limit name. ValueError: a limit below 1.
+    """
+    for name, value in values.items():
+        if name not in DEFAULTS:
+            raise KeyError(f"unknown limit {name!r}; limits: {', '.join(DEFAULTS)}")
+        if value is None:
+            _current.pop(name, None)
+            continue
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"limit {name} must be a whole number >= 1, got {value!r}")
+        _current[name] = value
+
+
+@contextlib.contextmanager
+def raised(**values: int) -> Iterator[None]:
+    """Set limits for the duration of a ``with`` block."""
+    saved = dict(_current)
+    set_limits(**values)
+    try:
+        yield
+    finally:
+        _current.clear()
+        _current.update(saved)
+
+
+def _check(name: str, value: float, what: str, cost: str = "") -> None:
+    maximum = get(name)
+    if value > maximum:
+        raise LimitExceeded(
+            f"{what} is {value:.4g}, over the limit of {maximum:,}{f' ({cost})' if cost else ''}; raise it with "
+            f"{_HOW[name]} N, LAPGRASP_{name.upper()}, or lapgrasp.limits.set_limits({name}=N)",
+            name, value, maximum)
+
+
+def check_steps(steps: float, columns: int) -> None:
+    """Refuse a run of ``steps`` plant steps recording ``columns`` floats per step beyond ``max_steps``."""
+    _check("max_steps", steps, "the number of simulation steps",
+           f"about {steps * max(columns, 1) * 8 / 1e9:.3g} GB of results")
+
+
+def check_points(points: float, steps: float, nv: int) -> None:
+    """Refuse a study of ``points`` points beyond ``max_points``."""
+    _check("max_points", points, "the number of study points",
+           f"about {points * 400 / 1e9:.3g} GB of table, and {points * steps:.3g} simulated steps")
+
+
+def check_joints(joints: int, where: str) -> None:
+    """Refuse a description with more than ``max_joints`` joints, before Pinocchio parses it."""
+    _check("max_joints", joints, f"{where}: the number of <joint> elements")
