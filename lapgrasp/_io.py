@@ -125,9 +125,9 @@ def output_file(path: str | Path, *, inputs: Iterable[str | Path] = (), suffixes
     Raises:
         OutputError: the output is an input, a folder, has the wrong suffix, or cannot be written.
     """
-    out = Path(path)
-    if "\0" in str(out) or not str(out):
+    if "\0" in str(path) or not str(path):
         raise OutputError(f"{what} {str(path)!r} is not a usable path")
+    out = Path(path)
     for inp in inputs:
         if _same(out, Path(inp)):
             raise OutputError(f"{what} {out} is also an input; writing it would destroy the input: choose another")
@@ -155,9 +155,9 @@ def output_folder(path: str | Path, *, inputs: Iterable[str | Path] = (), files:
     Raises:
         OutputError: the folder is a file, cannot be written, or would overwrite an input.
     """
-    out = Path(path)
-    if "\0" in str(out) or not str(out):
+    if "\0" in str(path) or not str(path):
         raise OutputError(f"{what} {str(path)!r} is not a usable path")
+    out = Path(path)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{what} {out} is a file; give a folder (it is created if missing)")
     _writable_ancestor(out)

@@ -127,10 +127,10 @@ def cmd_view(ns: argparse.Namespace) -> int:
         ns.html = output_file(ns.html, inputs=inputs, suffixes=(".html",), what="--html")
     robot, result, what = _load_target(ns.target)
     compare = None
-    if ns.compare:
+    if ns.compare is not None:
         _, compare, other = _load_target(ns.compare)
     result = result if result is not None else what.run()
-    if ns.compare and compare is None:
+    if ns.compare is not None and compare is None:
         compare = other.run()
     with Viewer(robot, zmq_url=ns.zmq_url, live=ns.live) as viewer:
         if ns.html:
@@ -211,16 +211,23 @@ def cmd_demo(ns: argparse.Namespace) -> int:
     return cmd_paper(argparse.Namespace(out=str(Path(ns.out) / "paper")))
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line (``lapgrasp CMD: error: ...``) like every other error."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    parser = argparse.ArgumentParser(prog="lapgrasp", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="lapgrasp", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"lapgrasp {__version__}")
     for name, default in limits.DEFAULTS.items():
         flag = "--" + name.replace("_", "-")
         parser.add_argument(flag, type=int, metavar="N", dest=name,
                             help=f"raise the limit on {name.removeprefix('max_')} (default {default:,})")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("check", help="validate a robot description and print its summary")
     p.add_argument("source", help=".xacro/.urdf path, example-robot-data:NAME, or a shipped name (lapgrasp, ...)")
