@@ -79,6 +79,7 @@ class SceneWindow:
         socket.setsockopt(zmq.LINGER, 0)
         socket.setsockopt(zmq.RCVTIMEO, int(self.timeout * 1000))
         socket.setsockopt(zmq.SNDTIMEO, int(self.timeout * 1000))
+        socket.setsockopt(zmq.IPV6, 1)  # tcp://[::1]:PORT; IPv4 addresses connect as before
         socket.connect(self.zmq_url)
         self._socket = socket
 

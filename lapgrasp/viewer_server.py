@@ -6,6 +6,10 @@ listens on every interface (tornado's ``listen(port)`` binds ``0.0.0.0`` and
 is meshcat's own bridge with its web server bound to ``host`` (127.0.0.1 by
 default); its ZeroMQ socket already binds ``host``.
 
+The ZeroMQ socket takes commands from anyone who can reach it: there is no
+authentication, so ``lapgrasp viewer`` warns when ``--host`` is not a loopback
+address, and refuses an address it could not listen on before starting.
+
 Run it with ``lapgrasp viewer`` or ``python -m lapgrasp.viewer_server``; from
 Python, :class:`ViewerServer` starts one in a subprocess and stops it.
 """
@@ -13,34 +17,147 @@ Python, :class:`ViewerServer` starts one in a subprocess and stops it.
 from __future__ import annotations
 
 import argparse
+import collections
+import errno
+import functools
+import ipaddress
 import os
 import re
+import socket
 import subprocess
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Sequence
 
 from .exceptions import LapgraspError
 
 DEFAULT_HOST = "127.0.0.1"
+#: Where the search for a free port starts when none is given (meshcat's defaults).
+DEFAULT_WEB_PORT, DEFAULT_ZMQ_PORT = 7000, 6000
+_ERROR_PREFIX = "lapgrasp viewer: error: "
 
 
 class ViewerError(LapgraspError, RuntimeError):
     """The viewer cannot start, reach its server, or show what it was given."""
 
 
-def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int | None = None):
-    """Meshcat's ZMQ-websocket bridge with its web server bound to ``host``.
+# -- addresses -------------------------------------------------------------------
+
+
+def _ipv6(host: str) -> bool:
+    try:
+        ipaddress.IPv6Address(host)
+    except ValueError:
+        return False
+    return True
+
+
+def zmq_url(host: str, port: int) -> str:
+    """The ZeroMQ address of ``host``:``port`` (an IPv6 address in brackets)."""
+    return f"tcp://[{host}]:{port}" if _ipv6(host) else f"tcp://{host}:{port}"
+
+
+def is_loopback(host: str, addresses: Sequence[str] = ()) -> bool:
+    """Whether ``host`` keeps the viewer on this machine: 127.0.0.0/8, ::1, ``localhost``,
+    or a name whose resolved ``addresses`` are all loopback."""
+    if host.lower().rstrip(".") == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        pass
+    try:
+        return bool(addresses) and all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addresses)
+    except ValueError:
+        return False
+
+
+def exposure_warning(host: str, addresses: Sequence[str] = ()) -> str | None:
+    """The one-line warning for a server on ``host``, or ``None`` if ``host`` is loopback."""
+    if is_loopback(host, addresses):
+        return None
+    try:
+        where = "every interface of this machine" if ipaddress.ip_address(host).is_unspecified else host
+    except ValueError:
+        where = host
+    return (f"--host {host} is not a loopback address: the ZeroMQ command socket is unauthenticated, so anyone "
+            f"who can reach {where} can drive the viewer (draw, replace or delete anything), and the web page "
+            "is exposed too; omit --host to keep the viewer on 127.0.0.1")
+
+
+def _probe(host: str, port: int, family: int = socket.AF_UNSPEC) -> None:
+    """Bind ``host``:``port`` the way tornado will (SO_REUSEADDR, every address of a name), then let go."""
+    from tornado.netutil import bind_sockets
+
+    for sock in bind_sockets(port, address=host, family=family):
+        sock.close()
+
+
+def check_address(host: str, port: int | None = None, zmq_port: int | None = None) -> list[str]:
+    """Refuse, before anything is started, an address the server could not listen on.
 
     Args:
-        host: Address to listen on; the default keeps the viewer on this machine.
-        port: Web port; ``None`` takes the first free one from 7000.
-        zmq_port: ZeroMQ port; ``None`` takes the first free one from 6000.
+        host: Must resolve to an address of this machine.
+        port, zmq_port: ``None`` or 0 (take the first free port), else 1-65535 and free on ``host``.
+
+    Returns:
+        The addresses ``host`` resolves to.
+
+    Raises:
+        ViewerError: one line naming the port or host at fault and the fix.
     """
+    for name, option, value, first in (("web port", "--port", port, DEFAULT_WEB_PORT),
+                                       ("ZeroMQ port", "--zmq-port", zmq_port, DEFAULT_ZMQ_PORT)):
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or
+                                  not 0 <= value <= 65535):
+            raise ViewerError(f"{name} {value!r} ({option}) is out of range: choose 1-65535, or 0 or nothing "
+                              f"to take the first free port from {first}")
+    if port and port == zmq_port:
+        raise ViewerError(f"--port and --zmq-port are both {port}: give them different ports, or omit one")
+    if not isinstance(host, str) or not host.strip():
+        raise ViewerError(f"--host {host!r} is empty, which would listen on every interface: give an address "
+                          "(127.0.0.1, the default, keeps the viewer on this machine)")
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except (socket.gaierror, UnicodeError) as e:
+        raise ViewerError(f"--host {host} does not resolve ({getattr(e, 'strerror', None) or e}): give one of "
+                          "this machine's addresses, or omit --host for 127.0.0.1") from e
+    addresses = sorted({info[4][0] for info in infos})
+    try:
+        _probe(host, 0)
+    except OSError as e:
+        raise ViewerError(f"--host {host} is not an address of this machine ({e.strerror or e}): give one of "
+                          "its addresses (`ip addr` lists them), or omit --host for 127.0.0.1") from e
+    zmq_family = socket.AF_INET6 if _ipv6(host) else socket.AF_INET  # ZeroMQ binds a name's first IPv4 address
+    for name, option, value, first, family in (
+            ("web port", "--port", port, DEFAULT_WEB_PORT, socket.AF_UNSPEC),
+            ("ZeroMQ port", "--zmq-port", zmq_port, DEFAULT_ZMQ_PORT, zmq_family)):
+        if not value:
+            continue
+        try:
+            _probe(host, value, family)
+        except OSError as e:
+            if e.errno == errno.EADDRINUSE:
+                why, fix = "is busy", f"choose another {option}, or omit it to take the first free one from {first}"
+            elif e.errno == errno.EACCES:
+                why, fix = "needs privileges", f"choose a port from 1024 for {option}, or omit it"
+            else:
+                why, fix = f"cannot be opened ({e.strerror or e})", f"choose another {option}, or omit it"
+            raise ViewerError(f"{name} {value} ({option}) {why} on {host}: {fix}") from e
+    return addresses
+
+
+@functools.cache
+def _bridge_class():
+    import zmq
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
+    from zmq.eventloop.zmqstream import ZMQStream
 
     class LoopbackBridge(ZMQWebSocketBridge):
+        """meshcat's bridge, listening on ``host`` only (an IPv6 address too)."""
+
         def make_app(self):
             app = super().make_app()
             listen = app.listen
@@ -52,29 +169,70 @@ def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int
             app.listen = listen_on_host
             return app
 
-    zmq_url = None if zmq_port is None else f"tcp://{host}:{zmq_port}"
+        def setup_zmq(self, url):
+            url = zmq_url(self.host, int(url.rsplit(":", 1)[1]))  # meshcat writes tcp://::1:6000
+            sock = self.context.socket(zmq.REP)
+            sock.setsockopt(zmq.LINGER, 0)
+            if _ipv6(self.host):
+                sock.setsockopt(zmq.IPV6, 1)
+            try:
+                sock.bind(url)
+            except zmq.ZMQError:
+                sock.close()
+                raise
+            stream = ZMQStream(sock)
+            stream.on_recv(self.handle_zmq)
+            return sock, stream, url
+
+    return LoopbackBridge
+
+
+def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int | None = None):
+    """Meshcat's ZMQ-websocket bridge with its web server bound to ``host``.
+
+    Args:
+        host: Address to listen on; the default keeps the viewer on this machine.
+        port: Web port; ``None`` or 0 takes the first free one from 7000.
+        zmq_port: ZeroMQ port; ``None`` or 0 takes the first free one from 6000.
+
+    Raises:
+        ViewerError: the address is refused by :func:`check_address` (before anything
+            is bound), or the server cannot start.
+    """
+    addresses = check_address(host, port, zmq_port)
+    port, zmq_port = port or None, zmq_port or None
     try:
-        return LoopbackBridge(zmq_url=zmq_url, host=host, port=port)
-    except OSError as e:
-        raise ViewerError(f"cannot listen on {host}:{port}: {e.strerror}; the port is busy or the address is "
-                          "not this machine's. Choose another --port, or omit it to take a free one") from e
+        bridge = _bridge_class()(zmq_url=None if zmq_port is None else zmq_url(host, zmq_port), host=host,
+                                 port=port)
+    except OSError as e:  # taken between the check and the bind
+        raise ViewerError(f"cannot listen on {host} (web port {port or 'from 7000'}): {e.strerror}; the port "
+                          "is busy. Choose another --port, or omit it to take a free one") from e
     except Exception as e:  # zmq.error.ZMQError for a busy ZeroMQ port
         raise ViewerError(f"cannot start the viewer server on {host}: {e}") from e
+    bridge.addresses = addresses
+    if _ipv6(host):
+        bridge.web_url = bridge.web_url.replace(f"//{host}:", f"//[{host}]:")
+    return bridge
 
 
 def serve(argv: Sequence[str] | None = None) -> int:
     """Run a viewer server in the foreground until interrupted."""
     parser = argparse.ArgumentParser(prog="lapgrasp viewer", description="Serve the Meshcat viewer on loopback.")
     parser.add_argument("--host", default=DEFAULT_HOST,
-                        help="address to listen on (default 127.0.0.1; another address exposes the viewer)")
-    parser.add_argument("--port", type=int, default=None, help="web port (default: first free from 7000)")
-    parser.add_argument("--zmq-port", type=int, default=None, help="ZeroMQ port (default: first free from 6000)")
+                        help="address to listen on (default 127.0.0.1; another address exposes the viewer: "
+                             "the ZeroMQ socket is unauthenticated)")
+    parser.add_argument("--port", type=int, default=None,
+                        help="web port, 1-65535 (default, or 0: the first free one from 7000)")
+    parser.add_argument("--zmq-port", type=int, default=None,
+                        help="ZeroMQ port, 1-65535 (default, or 0: the first free one from 6000)")
     ns = parser.parse_args(argv)
     try:
         bridge = make_bridge(ns.host, ns.port, ns.zmq_port)
     except ViewerError as e:
-        print(f"lapgrasp viewer: error: {e}", file=sys.stderr)
+        print(f"{_ERROR_PREFIX}{e}", file=sys.stderr)
         return 2
+    if (warning := exposure_warning(ns.host, getattr(bridge, "addresses", ()))) is not None:
+        print(f"lapgrasp viewer: warning: {warning}", file=sys.stderr, flush=True)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
     try:
@@ -88,16 +246,24 @@ class ViewerServer:
     """A viewer server in a subprocess: started on construction, stopped by :meth:`stop`.
 
     Args:
-        host, port, zmq_port: As :func:`make_bridge`.
+        host, port, zmq_port: As :func:`make_bridge`; the address is checked
+            here, before the subprocess starts, and a ``host`` other than loopback warns.
         timeout: Seconds to wait for the server to report its addresses.
 
     Attributes:
         zmq_url: Where clients send scene commands.
         web_url: The page to open in a browser.
+        log: The last 500 lines the server wrote to stderr.
+
+    Raises:
+        ViewerError: the address is refused, or the server exits or stays silent at start.
     """
 
     def __init__(self, host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int | None = None,
                  timeout: float = 10.0):
+        addresses = check_address(host, port, zmq_port)
+        if (warning := exposure_warning(host, addresses)) is not None:
+            warnings.warn(warning, UserWarning, stacklevel=2)
         cmd = [sys.executable, "-m", "lapgrasp.viewer_server", "--host", host]
         if port is not None:
             cmd += ["--port", str(port)]
@@ -106,6 +272,8 @@ class ViewerServer:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         self.zmq_url = self.web_url = ""
+        self.log: collections.deque[str] = collections.deque(maxlen=500)
+        self._drainer: threading.Thread | None = None
         lines: list[str] = []
         reader = threading.Thread(target=self._read, args=(lines,), daemon=True)
         reader.start()
@@ -113,8 +281,8 @@ class ViewerServer:
         while time.monotonic() < deadline and not (self.zmq_url and self.web_url):
             if self.process.poll() is not None:
                 err = self.process.stderr.read().strip().splitlines() if self.process.stderr else []
-                raise ViewerError(next((e.split("error: ", 1)[-1] for e in reversed(err) if "error" in e),
-                                       "the viewer server exited at start"))
+                raise ViewerError(next((e[len(_ERROR_PREFIX):] for e in reversed(err) if e.startswith(_ERROR_PREFIX)),
+                                       f"the viewer server exited at start: {err[-1] if err else 'no message'}"))
             for line in list(lines):
                 if m := re.match(r"zmq_url=(\S+)", line):
                     self.zmq_url = m.group(1)
@@ -125,7 +293,8 @@ class ViewerServer:
             self.stop()
             raise ViewerError(f"the viewer server did not report its addresses within {timeout:g} s")
         # drain stderr so a chatty server never blocks on a full pipe
-        threading.Thread(target=self._drain, daemon=True).start()
+        self._drainer = threading.Thread(target=self._drain, daemon=True)
+        self._drainer.start()
 
     def _read(self, lines: list[str]) -> None:
         assert self.process.stdout is not None
@@ -134,8 +303,8 @@ class ViewerServer:
 
     def _drain(self) -> None:
         assert self.process.stderr is not None
-        for _ in self.process.stderr:
-            pass
+        for line in self.process.stderr:
+            self.log.append(line.rstrip("\n"))
 
     def stop(self) -> None:
         """Stop the server (idempotent)."""
@@ -146,6 +315,8 @@ class ViewerServer:
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait()
+        if self._drainer is not None:
+            self._drainer.join(2.0)  # the rest of the log
 
     def __enter__(self) -> ViewerServer:
         return self

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import socket
 import time
+import urllib.request
 
 import numpy as np
 import pytest
 from conftest import GRASPER_XACRO, SECTION5_XACRO, screenshot, warm_pixels
 
 import lapgrasp
+from lapgrasp import viewer_server
 from lapgrasp.cli import main
 from lapgrasp.viewer import SceneWindow, Viewer
-from lapgrasp.viewer_server import ViewerError, ViewerServer
+from lapgrasp.viewer_server import ViewerError, ViewerServer, check_address, exposure_warning
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +55,12 @@ def test_server_listens_on_loopback_only():
 
 def test_busy_port_is_reported_and_default_port_moves_on():
     with ViewerServer() as first:
-        with pytest.raises(ViewerError, match="busy"):
-            ViewerServer(port=_port(first.web_url))
+        web, zmq_port = _port(first.web_url), _port(first.zmq_url)
+        with pytest.raises(ViewerError, match=rf"^web port {web} \(--port\) is busy on 127.0.0.1: choose another "
+                                              "--port, or omit it"):
+            ViewerServer(port=web)
+        with pytest.raises(ViewerError, match=rf"^ZeroMQ port {zmq_port} \(--zmq-port\) is busy on 127.0.0.1"):
+            ViewerServer(zmq_port=zmq_port)
         with ViewerServer() as second:
             assert _port(second.web_url) != _port(first.web_url)
 
@@ -98,6 +104,101 @@ def test_view_cli_bad_input(capsys, tmp_path):
     assert main(["view", str(tmp_path / "missing.csv"), "--html", str(tmp_path / "x.html")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert not (tmp_path / "x.html").exists()
+
+
+# -- what the server is sent, and where it listens ----------------------------------
+
+
+def test_a_host_off_loopback_warns_that_the_command_socket_is_open():
+    for host, addresses in (("127.0.0.1", ()), ("127.3.2.1", ()), ("::1", ()), ("localhost", ()),
+                            ("LOCALHOST.", ()), ("myhost", ["127.0.1.1"])):
+        assert exposure_warning(host, addresses) is None, host
+    for host, addresses in (("0.0.0.0", ()), ("::", ()), ("192.168.1.20", ()), ("10.0.0.2", ["10.0.0.2"]),
+                            ("myhost", ()), ("myhost", ["127.0.1.1", "10.0.0.2"])):
+        warning = exposure_warning(host, addresses)
+        assert warning is not None and "\n" not in warning, host
+        assert f"--host {host} " in warning and "unauthenticated" in warning
+        assert "can drive the viewer" in warning and "web page is exposed" in warning
+    assert "every interface" in exposure_warning("0.0.0.0")
+
+
+class _Bridge:
+    """Stands in for a bridge, so serve() can be run without binding anything."""
+
+    zmq_url, web_url = "tcp://10.1.2.3:6000", "http://10.1.2.3:7000/static/"
+
+    def __init__(self, host):
+        self.addresses = [host]
+
+    def run(self):
+        raise KeyboardInterrupt
+
+
+def test_serve_warns_once_off_loopback_and_never_on_it(monkeypatch, capsys):
+    monkeypatch.setattr(viewer_server, "make_bridge", lambda host, *args: _Bridge(host))
+    assert viewer_server.serve(["--host", "10.1.2.3"]) == 0
+    out = capsys.readouterr()
+    warnings_ = [line for line in out.err.splitlines() if line]
+    assert len(warnings_) == 1 and warnings_[0].startswith("lapgrasp viewer: warning: --host 10.1.2.3 ")
+    assert "unauthenticated" in warnings_[0] and "zmq_url=tcp://10.1.2.3:6000" in out.out
+    assert viewer_server.serve(["--host", "127.0.0.1"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_port_zero_takes_a_free_port_and_loopback_prints_no_warning(recwarn):
+    with ViewerServer(port=0, zmq_port=0) as server:
+        assert _port(server.web_url) >= 7000 and _port(server.zmq_url) >= 6000
+    assert not [line for line in server.log if "warning" in line.lower()]
+    assert not [w for w in recwarn if "unauthenticated" in str(w.message)]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"port": -1}, r"^web port -1 \(--port\) is out of range: choose 1-65535, or 0 or nothing to take the first "
+                   r"free port from 7000$"),
+    ({"port": 65536}, r"^web port 65536 \(--port\) is out of range"),
+    ({"zmq_port": 70000}, r"^ZeroMQ port 70000 \(--zmq-port\) is out of range: .* from 6000$"),
+    ({"port": 7005, "zmq_port": 7005}, r"^--port and --zmq-port are both 7005"),
+    ({"host": ""}, r"^--host '' is empty, which would listen on every interface"),
+    ({"host": "192.0.2.1"}, r"^--host 192.0.2.1 is not an address of this machine \(.*\): give one of its "
+                            r"addresses .*, or omit --host for 127.0.0.1$"),  # TEST-NET-1: never local
+])
+def test_bad_addresses_are_refused_before_anything_starts(kwargs, message, capsys):
+    with pytest.raises(ViewerError, match=message):
+        check_address(**{"host": "127.0.0.1", **kwargs})
+    start = time.monotonic()
+    with pytest.raises(ViewerError, match=message):
+        ViewerServer(**kwargs)
+    assert time.monotonic() - start < 1.0  # [s]: refused in this process, no server started
+    argv = [a for k, v in kwargs.items() for a in (f"--{k.replace('_', '-')}", str(v))]
+    assert viewer_server.serve(argv) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("lapgrasp viewer: error: ")  # no port search, no traceback
+
+
+def test_the_server_process_reports_what_it_refused(monkeypatch):
+    with ViewerServer() as first:
+        # skip this process's own check: the subprocess's message must come back as the error
+        monkeypatch.setattr(viewer_server, "check_address", lambda *args: ["127.0.0.1"])
+        with pytest.raises(ViewerError, match=rf"^web port {_port(first.web_url)} \(--port\) is busy"):
+            ViewerServer(port=_port(first.web_url))
+
+
+def test_an_ipv6_loopback_server_is_reachable():
+    try:
+        with socket.socket(socket.AF_INET6) as s:
+            s.bind(("::1", 0))
+    except OSError:
+        pytest.skip("no IPv6 loopback here")
+    with ViewerServer(host="::1") as server:
+        assert server.zmq_url.startswith("tcp://[::1]:") and server.web_url.startswith("http://[::1]:")
+        listening = set(_listening(_port(server.web_url)))  # another server may hold the port on 127.0.0.1
+        assert "00000000000000000000000001000000" in listening  # ::1
+        assert not listening & {"00000000", "00000000000000000000000000000000"}  # never 0.0.0.0 or [::]
+        window = SceneWindow(server.zmq_url)
+        assert window.web_url == server.web_url
+        window.close()
+        with urllib.request.urlopen(server.web_url, timeout=5) as page:
+            assert page.status == 200
 
 
 # -- in a real browser ------------------------------------------------------------
