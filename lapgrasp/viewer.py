@@ -119,7 +119,10 @@ class SceneWindow:
             else:
                 self.tree.clear()
         if self._socket is not None:
-            self._request([kind.encode(), data["path"].encode(), packed])
+            reply = self._request([kind.encode(), data["path"].encode(), packed])
+            if reply != b"ok":
+                raise ViewerError(f"the viewer server at {self.zmq_url} refused {kind} {data['path']!r}: "
+                                  f"{reply[:200].decode('utf-8', 'replace')}")
 
     def html(self) -> str:
         """The scene as one self-contained HTML page (meshcat's viewer inlined)."""

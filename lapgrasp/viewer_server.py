@@ -1,4 +1,4 @@
-"""A Meshcat server that listens where it says it does.
+"""A Meshcat server that listens where it says it does, and survives what it is sent.
 
 meshcat 0.3.2's ``meshcat-server`` prints ``127.0.0.1`` but its web server
 listens on every interface (tornado's ``listen(port)`` binds ``0.0.0.0`` and
@@ -7,8 +7,14 @@ is meshcat's own bridge with its web server bound to ``host`` (127.0.0.1 by
 default); its ZeroMQ socket already binds ``host``.
 
 The ZeroMQ socket takes commands from anyone who can reach it: there is no
-authentication, so ``lapgrasp viewer`` warns when ``--host`` is not a loopback
-address, and refuses an address it could not listen on before starting.
+authentication (``lapgrasp viewer`` warns when ``--host`` is not a loopback
+address). meshcat's own handler leaves its REQ/REP socket waiting for an
+answer that never comes when a request is malformed, so one bad request
+stopped the server for every client, and it forwards payloads to the browsers
+unchecked (the page acts on the payload's own ``type``, ``set_control``'s
+``eval`` included). :class:`LoopbackBridge` answers every request exactly once,
+an error for a malformed one, and forwards only payloads that are the command
+they claim to be (:func:`check_command`).
 
 Run it with ``lapgrasp viewer`` or ``python -m lapgrasp.viewer_server``; from
 Python, :class:`ViewerServer` starts one in a subprocess and stops it.
@@ -20,7 +26,9 @@ import argparse
 import collections
 import errno
 import functools
+import io
 import ipaddress
+import math
 import os
 import re
 import socket
@@ -36,6 +44,14 @@ from .exceptions import LapgraspError
 DEFAULT_HOST = "127.0.0.1"
 #: Where the search for a free port starts when none is given (meshcat's defaults).
 DEFAULT_WEB_PORT, DEFAULT_ZMQ_PORT = 7000, 6000
+#: Seconds a ``wait`` or ``capture_image`` request waits for a browser before it is answered with an error.
+#: Until it is answered the REQ/REP socket serves no one else, so this is kept short.
+BROWSER_TIMEOUT = 10.0
+#: Deepest nesting of arrays and maps accepted in a command's payload (a recorded animation nests 9 deep).
+MAX_DEPTH = 32
+#: Frames of each request the server answers.
+FRAMES = {"url": 1, "wait": 1, "get_scene": 1, "capture_image": 3, "set_transform": 3, "set_object": 3,
+          "delete": 3, "set_property": 3, "set_animation": 3}
 _ERROR_PREFIX = "lapgrasp viewer: error: "
 
 
@@ -149,14 +165,95 @@ def check_address(host: str, port: int | None = None, zmq_port: int | None = Non
     return addresses
 
 
+# -- requests ----------------------------------------------------------------------
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_payload(cmd: str, data: dict) -> str | None:
+    import umsgpack
+
+    if cmd == "set_transform":
+        m = data.get("matrix")
+        if not ((isinstance(m, list) and len(m) == 16 and all(map(_number, m))) or
+                (isinstance(m, umsgpack.Ext) and len(m.data) in (64, 128))):
+            return "its matrix is not 16 finite numbers"
+    elif cmd == "set_object":
+        obj = data.get("object")
+        if not (isinstance(obj, dict) and isinstance(obj.get("object"), dict) and
+                isinstance(obj["object"].get("type"), str)):
+            return "its object is not a three.js object (a map whose 'object' map has a 'type')"
+        for key in ("geometries", "materials", "textures", "images"):
+            if key in obj and not (isinstance(obj[key], list) and all(isinstance(x, dict) for x in obj[key])):
+                return f"its object's {key} is not a list of maps"
+    elif cmd == "set_property":
+        if not (isinstance(data.get("property"), str) and data["property"]) or "value" not in data:
+            return "it has no property name or no value"
+    elif cmd == "set_animation":
+        anims, options = data.get("animations"), data.get("options", {})
+        if not (isinstance(anims, list) and all(isinstance(a, dict) and isinstance(a.get("path"), str) and
+                                                isinstance(a.get("clip"), dict) for a in anims)):
+            return "its animations are not a list of {path, clip} maps"
+        if not isinstance(options, dict):
+            return "its options are not a map"
+    return None
+
+
+def check_command(cmd: str, path: bytes, payload: bytes) -> str | None:
+    """Why the scene command ``cmd`` (``set_object``, ...) with these frames is malformed, or ``None``.
+
+    The payload must be one MessagePack map whose ``type`` is ``cmd`` and whose
+    ``path`` is the path frame (the browser acts on the payload, the server's
+    scene tree on the frames), with the fields ``cmd`` needs.
+    """
+    import umsgpack
+
+    try:
+        text = path.decode("utf-8")
+    except UnicodeDecodeError:
+        return "the path is not UTF-8"
+    stream = io.BytesIO(payload)
+    try:
+        data = umsgpack.unpack(stream, max_depth=MAX_DEPTH)
+    except Exception as e:  # umsgpack's UnpackException family, and whatever else bad bytes raise
+        return f"the payload is not MessagePack ({type(e).__name__})"
+    if stream.tell() != len(payload):
+        return f"the payload has {len(payload) - stream.tell()} bytes after its MessagePack"
+    if not isinstance(data, dict):
+        return "the payload is not a MessagePack map"
+    if data.get("type") != cmd:
+        return f"the payload's type {str(data.get('type'))[:40]!r} is not the command"
+    if data.get("path") != text:
+        return "the payload's path is not the path frame"
+    problem = _check_payload(cmd, data)
+    return None if problem is None else f"the payload is malformed: {problem}"
+
+
 @functools.cache
 def _bridge_class():
+    import base64
+
+    import tornado.websocket
+    import umsgpack
     import zmq
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
     from zmq.eventloop.zmqstream import ZMQStream
 
     class LoopbackBridge(ZMQWebSocketBridge):
-        """meshcat's bridge, listening on ``host`` only (an IPv6 address too)."""
+        """meshcat's bridge, listening on ``host`` only and answering every request exactly once.
+
+        A REP socket cannot receive until it has answered, so a request left
+        unanswered stops the server for every client: malformed requests get
+        ``error: ...``, and a ``wait`` or ``capture_image`` that no browser
+        serves gets one after :attr:`browser_timeout` seconds.
+        """
+
+        browser_timeout = BROWSER_TIMEOUT
+        _serial = 0  # requests received
+        _awaiting = False  # the last one is not answered yet
+        _capture: int | None = None  # the request whose image a browser is to send
 
         def make_app(self):
             app = super().make_app()
@@ -173,6 +270,10 @@ def _bridge_class():
             url = zmq_url(self.host, int(url.rsplit(":", 1)[1]))  # meshcat writes tcp://::1:6000
             sock = self.context.socket(zmq.REP)
             sock.setsockopt(zmq.LINGER, 0)
+            # A ZAP domain makes libzmq refuse the legacy ZMTP 1.0/2.0 handshake, under which any bytes (a port
+            # scan, an HTTP request) are read as a peer's identity and messages, after which the next client's
+            # reply went astray. No ZAP handler runs, so ZMTP 3 clients (every pyzmq) connect as before.
+            sock.setsockopt(zmq.ZAP_DOMAIN, b"lapgrasp-viewer")
             if _ipv6(self.host):
                 sock.setsockopt(zmq.IPV6, 1)
             try:
@@ -184,22 +285,107 @@ def _bridge_class():
             stream.on_recv(self.handle_zmq)
             return sock, stream, url
 
+        # -- answering ------------------------------------------------------
+
+        def _reply(self, data: bytes) -> None:
+            if self._awaiting:  # a second answer would be out of turn on a REP socket
+                self._awaiting, self._capture = False, None
+                # through the stream, which then looks for the next request: a plain socket send from a
+                # timer can swallow ZeroMQ's edge-triggered wake-up, and the next request waits forever
+                self.zmq_stream.send(data)
+
+        def _refuse(self, why: str) -> None:
+            print(f"lapgrasp viewer: refused a request: {why}", file=sys.stderr, flush=True)
+            self._reply(b"error: " + why.encode())
+
+        def handle_zmq(self, frames):
+            self._serial += 1
+            self._awaiting = True
+            try:
+                self._handle(frames)
+            except Exception as e:  # a request no check foresaw still gets its answer
+                self._refuse(f"the server failed on it ({type(e).__name__}: {str(e)[:120]})")
+
+        def _handle(self, frames) -> None:
+            try:
+                cmd = frames[0].decode("ascii")
+            except UnicodeDecodeError:
+                return self._refuse("the command frame is not ASCII text")
+            if cmd not in FRAMES:
+                return self._refuse(f"unknown command {cmd[:40]!r}; the server knows {', '.join(FRAMES)}")
+            if len(frames) != FRAMES[cmd]:
+                return self._refuse(f"{cmd} takes {FRAMES[cmd]} frame(s), got {len(frames)}")
+            if cmd == "url":
+                self._reply(self.web_url.encode())
+            elif cmd == "get_scene":
+                super().handle_zmq(frames)  # meshcat's page of the scene tree; it answers
+                self._awaiting = False
+            elif cmd in ("wait", "capture_image"):
+                deadline = time.monotonic() + self.browser_timeout
+                self._when_browser(self._serial, deadline, cmd)
+            else:
+                problem = check_command(cmd, frames[1], frames[2])
+                if problem is not None:
+                    return self._refuse(f"{cmd} {frames[1][:80]!r}: {problem}")
+                super().handle_zmq(frames)  # meshcat's scene tree and forwarding; it answers "ok"
+                self._awaiting = False
+
+        def _when_browser(self, serial: int, deadline: float, cmd: str) -> None:
+            if serial != self._serial or not self._awaiting:
+                return
+            if not self.websocket_pool:
+                if time.monotonic() < deadline:
+                    self.ioloop.call_later(0.1, self._when_browser, serial, deadline, cmd)
+                else:
+                    self._reply(f"error: no browser opened {self.web_url} within {self.browser_timeout:g} s"
+                                .encode())
+            elif cmd == "wait":
+                self._reply(b"ok")
+            else:  # the browser's answer comes back through send_image
+                self._capture = serial
+                self.forward_to_websockets([b"capture_image", b"", umsgpack.packb({"type": "capture_image"})])
+                self.ioloop.call_later(self.browser_timeout, self._capture_timeout, serial)
+
+        def _capture_timeout(self, serial: int) -> None:
+            if self._capture == serial == self._serial:
+                self._reply(f"error: no browser sent an image within {self.browser_timeout:g} s".encode())
+
+        def send_image(self, data):
+            if self._capture is None or self._capture != self._serial:
+                return  # an image nobody asked for (any page visitor can send one)
+            try:
+                image = base64.b64decode(data.split(",", 1)[1], validate=True)
+            except Exception:
+                return self._reply(b"error: the browser's image is not a base64 data URL")
+            self._reply(image)
+
+        def forward_to_websockets(self, frames):
+            for websocket in list(self.websocket_pool):
+                try:
+                    websocket.write_message(frames[-1], binary=True)
+                except tornado.websocket.WebSocketClosedError:
+                    pass  # closing: its on_close drops it from the pool
+
     return LoopbackBridge
 
 
-def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int | None = None):
+def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int | None = None,
+                browser_timeout: float = BROWSER_TIMEOUT):
     """Meshcat's ZMQ-websocket bridge with its web server bound to ``host``.
 
     Args:
         host: Address to listen on; the default keeps the viewer on this machine.
         port: Web port; ``None`` or 0 takes the first free one from 7000.
         zmq_port: ZeroMQ port; ``None`` or 0 takes the first free one from 6000.
+        browser_timeout: Seconds a ``wait`` or ``capture_image`` request waits for a browser.
 
     Raises:
         ViewerError: the address is refused by :func:`check_address` (before anything
             is bound), or the server cannot start.
     """
     addresses = check_address(host, port, zmq_port)
+    if not browser_timeout > 0:
+        raise ViewerError(f"browser_timeout must be > 0 s, got {browser_timeout}")
     port, zmq_port = port or None, zmq_port or None
     try:
         bridge = _bridge_class()(zmq_url=None if zmq_port is None else zmq_url(host, zmq_port), host=host,
@@ -209,6 +395,7 @@ def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int
                           "is busy. Choose another --port, or omit it to take a free one") from e
     except Exception as e:  # zmq.error.ZMQError for a busy ZeroMQ port
         raise ViewerError(f"cannot start the viewer server on {host}: {e}") from e
+    bridge.browser_timeout = browser_timeout
     bridge.addresses = addresses
     if _ipv6(host):
         bridge.web_url = bridge.web_url.replace(f"//{host}:", f"//[{host}]:")
@@ -225,9 +412,12 @@ def serve(argv: Sequence[str] | None = None) -> int:
                         help="web port, 1-65535 (default, or 0: the first free one from 7000)")
     parser.add_argument("--zmq-port", type=int, default=None,
                         help="ZeroMQ port, 1-65535 (default, or 0: the first free one from 6000)")
+    parser.add_argument("--browser-timeout", type=float, default=BROWSER_TIMEOUT,
+                        help=f"seconds a wait or capture_image request waits for a browser (default "
+                             f"{BROWSER_TIMEOUT:g}); the server answers no one else meanwhile")
     ns = parser.parse_args(argv)
     try:
-        bridge = make_bridge(ns.host, ns.port, ns.zmq_port)
+        bridge = make_bridge(ns.host, ns.port, ns.zmq_port, ns.browser_timeout)
     except ViewerError as e:
         print(f"{_ERROR_PREFIX}{e}", file=sys.stderr)
         return 2
@@ -246,25 +436,28 @@ class ViewerServer:
     """A viewer server in a subprocess: started on construction, stopped by :meth:`stop`.
 
     Args:
-        host, port, zmq_port: As :func:`make_bridge`; the address is checked
+        host, port, zmq_port, browser_timeout: As :func:`make_bridge`; the address is checked
             here, before the subprocess starts, and a ``host`` other than loopback warns.
         timeout: Seconds to wait for the server to report its addresses.
 
     Attributes:
         zmq_url: Where clients send scene commands.
         web_url: The page to open in a browser.
-        log: The last 500 lines the server wrote to stderr.
+        log: The last 500 lines the server wrote to stderr (refused requests, browsers coming and going).
 
     Raises:
         ViewerError: the address is refused, or the server exits or stays silent at start.
     """
 
     def __init__(self, host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int | None = None,
-                 timeout: float = 10.0):
+                 timeout: float = 10.0, browser_timeout: float = BROWSER_TIMEOUT):
         addresses = check_address(host, port, zmq_port)
+        if not browser_timeout > 0:
+            raise ViewerError(f"browser_timeout must be > 0 s, got {browser_timeout}")
         if (warning := exposure_warning(host, addresses)) is not None:
             warnings.warn(warning, UserWarning, stacklevel=2)
-        cmd = [sys.executable, "-m", "lapgrasp.viewer_server", "--host", host]
+        cmd = [sys.executable, "-m", "lapgrasp.viewer_server", "--host", host,
+               "--browser-timeout", repr(float(browser_timeout))]
         if port is not None:
             cmd += ["--port", str(port)]
         if zmq_port is not None:

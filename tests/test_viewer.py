@@ -109,6 +109,97 @@ def test_view_cli_bad_input(capsys, tmp_path):
 # -- what the server is sent, and where it listens ----------------------------------
 
 
+def _garbage_requests() -> list[list[bytes]]:
+    """Malformed requests, each of which meshcat's own handler leaves unanswered or forwards to the page."""
+    import umsgpack
+
+    box = {"type": "set_object", "path": "/meshcat/box", "object": {"object": {"type": "Mesh"}}}
+    deep: object = 1
+    for _ in range(100):
+        deep = [deep]
+    return [
+        [b"set_object"],  # wrong number of frames
+        [b"url", b"extra"],
+        [b"no_such_command"],  # unknown command
+        [b"\xff\xfe\x00garbage"],  # a command that is not text
+        [b"set_object", b"/meshcat/box", b"\xc1\xc1\xc1"],  # not MessagePack
+        [b"set_object", b"/meshcat/box", umsgpack.packb(box)[:-3]],  # truncated
+        [b"set_object", b"/meshcat/box", umsgpack.packb(box) + b"junk"],  # trailing bytes
+        [b"set_object", b"/meshcat/box", umsgpack.packb(deep)],  # nested past any scene
+        [b"set_object", b"/meshcat/box", umsgpack.packb([1, 2, 3])],  # not a map
+        [b"set_object", b"/meshcat/box", umsgpack.packb(dict(box, object="not an object"))],
+        [b"set_object", b"/meshcat/other", umsgpack.packb(box)],  # the payload's path is not the frame's
+        [b"set_object", b"\xff\xfe", umsgpack.packb(box)],  # a path that is not UTF-8
+        # the page acts on the payload's own type, and set_control eval()s its callback
+        [b"set_property", b"/meshcat/box", umsgpack.packb({"type": "set_control", "path": "/meshcat/box",
+                                                            "name": "x", "callback": "alert(1)"})],
+        [b"set_transform", b"/meshcat/box", umsgpack.packb({"type": "set_transform", "path": "/meshcat/box",
+                                                            "matrix": [1.0, 2.0]})],
+        [b"set_animation", b"", umsgpack.packb({"type": "set_animation", "path": "", "animations": "x"})],
+    ]
+
+
+def test_malformed_requests_get_an_error_and_the_server_keeps_serving():
+    import meshcat
+    import meshcat.geometry as mg
+    import zmq
+    from meshcat.visualizer import ViewerWindow
+
+    bad = _garbage_requests()
+    with ViewerServer(browser_timeout=0.5) as server:
+        req = zmq.Context.instance().socket(zmq.REQ)
+        req.setsockopt(zmq.RCVTIMEO, 5000)  # [ms]: a server that stopped answering fails the test, never hangs it
+        req.setsockopt(zmq.SNDTIMEO, 5000)
+        req.setsockopt(zmq.LINGER, 0)
+        req.connect(server.zmq_url)
+        try:
+            for frames in bad:
+                req.send_multipart(frames)
+                reply = req.recv()
+                assert reply.startswith(b"error: ") and b"\n" not in reply, (frames[0], reply)
+            for frames in ([b"wait"], [b"capture_image", b"", b""]):  # no browser: an error after 0.5 s, not a hang
+                start = time.monotonic()
+                req.send_multipart(frames)
+                assert req.recv().startswith(b"error: no browser")
+                assert time.monotonic() - start < 3.0
+            with socket.create_connection(("127.0.0.1", _port(server.zmq_url)), timeout=5) as raw:
+                raw.sendall(b"GET / HTTP/1.1\r\n\r\n" + bytes(range(256)))  # not even ZeroMQ
+
+            # a plain meshcat client still draws, and the page still loads
+            context = ViewerWindow.context
+            context.setsockopt(zmq.RCVTIMEO, 5000)  # defaults for the sockets meshcat makes from here
+            context.setsockopt(zmq.LINGER, 0)
+            try:
+                vis = meshcat.Visualizer(zmq_url=server.zmq_url)
+                vis["box"].set_object(mg.Box([0.1, 0.2, 0.3]))
+                vis["box"].set_transform(np.eye(4))
+                vis.window.zmq_socket.close(linger=0)
+            finally:
+                context.setsockopt(zmq.RCVTIMEO, -1)
+                context.setsockopt(zmq.LINGER, -1)
+            req.send(b"get_scene")
+            scene = req.recv().decode()
+            assert scene.count("data:application/octet-binary;base64,") == 2  # the box and its pose, nothing bad
+            with urllib.request.urlopen(server.web_url, timeout=5) as page:
+                assert page.status == 200 and b"main.min.js" in page.read()
+
+            # lapgrasp's own client says what the server refused
+            class Malformed:
+                def lower(self):
+                    return {"type": "set_object", "path": "/meshcat/x", "object": 3}
+
+            window = SceneWindow(server.zmq_url)
+            with pytest.raises(ViewerError, match="refused set_object '/meshcat/x': error: set_object .*: the "
+                                                  "payload is malformed"):
+                window.send(Malformed())
+            window.close()
+            assert server.process.poll() is None
+        finally:
+            req.close(linger=0)
+    refused = [line for line in server.log if "refused a request" in line]
+    assert len(refused) == len(bad) + 1, refused  # each named, on one line
+
+
 def test_a_host_off_loopback_warns_that_the_command_socket_is_open():
     for host, addresses in (("127.0.0.1", ()), ("127.3.2.1", ()), ("::1", ()), ("localhost", ()),
                             ("LOCALHOST.", ()), ("myhost", ["127.0.1.1"])):
