@@ -17,6 +17,7 @@ each command to a server (:mod:`lapgrasp.viewer_server`, loopback only).
 from __future__ import annotations
 
 import html
+import re
 import time
 import warnings
 from collections.abc import Sequence
@@ -28,7 +29,7 @@ import pinocchio as pin
 
 from .description import atomic_write_text
 from .model import Robot
-from .viewer_server import DEFAULT_HOST, ViewerError, ViewerServer
+from .viewer_server import DEFAULT_HOST, ViewerError, ViewerServer, check_zmq_url
 
 if TYPE_CHECKING:  # pragma: no cover
     from .results import SimulationResult
@@ -50,24 +51,34 @@ class SceneWindow:
     """A meshcat window that keeps the scene tree, and sends to a server if given one.
 
     Args:
-        zmq_url: A running viewer server's ZeroMQ address, or ``None`` (offline).
+        zmq_url: A running viewer server's ZeroMQ address, ``tcp://HOST:PORT``, or ``None`` (offline).
         timeout: Seconds to wait for the server's answer to any command.
 
     Raises:
-        ViewerError: the server does not answer within ``timeout``.
+        ViewerError: ``zmq_url`` is not of that form, the server does not answer within
+            ``timeout``, or it answers with something other than its web address.
     """
 
     def __init__(self, zmq_url: str | None = None, timeout: float = CONNECT_TIMEOUT):
         from meshcat.servers.tree import SceneTree
 
         self.tree = SceneTree()
-        self.zmq_url = zmq_url
+        self.zmq_url = None if zmq_url is None else check_zmq_url(zmq_url)
         self.web_url: str | None = None
         self.timeout = timeout
         self._socket = None
         if zmq_url is not None:
             self._connect()
-            self.web_url = self._request([b"url"]).decode()
+            reply = self._request([b"url"])
+            try:
+                url = reply.decode("utf-8")
+            except UnicodeDecodeError:
+                url = ""
+            if not re.fullmatch(r"https?://[!-~]+", url):  # printable, no spaces: it goes into HTML and terminals
+                self.close()
+                raise ViewerError(f"the server at {zmq_url} answered the URL request with {reply[:60]!r}, not a "
+                                  "web address: is it a `lapgrasp viewer`?")
+            self.web_url = url
             self._connect()  # meshcat reconnects after asking for the URL, so do we
 
     def _connect(self) -> None:
@@ -175,13 +186,15 @@ class Viewer:
 
     Args:
         robot: The robot to draw.
-        zmq_url: Attach to a running viewer server (``lapgrasp viewer`` prints its URL).
+        zmq_url: Attach to a running viewer server, ``tcp://HOST:PORT`` (``lapgrasp viewer`` prints it).
         live: Start a viewer server of our own (on ``host``) when no ``zmq_url`` is given.
             Without either, the viewer works offline: recording and HTML export.
-        host: Address for the server this viewer starts (127.0.0.1 unless you mean otherwise).
+        host: Address for the server this viewer starts (127.0.0.1 unless you mean otherwise:
+            its ZeroMQ socket is unauthenticated, so another address warns).
 
     Raises:
-        ViewerError: the server cannot be started or does not answer within 5 s.
+        ViewerError: ``zmq_url`` is not ``tcp://HOST:PORT``, the server cannot be started, or it
+            does not answer within 5 s.
     """
 
     def __init__(self, robot: Robot, zmq_url: str | None = None, live: bool = False, host: str = DEFAULT_HOST):
@@ -190,7 +203,8 @@ class Viewer:
         self.robot = robot
         self.server = ViewerServer(host=host) if live and zmq_url is None else None
         try:
-            self.window = SceneWindow(zmq_url or (self.server.zmq_url if self.server else None))
+            self.window = SceneWindow(zmq_url if zmq_url is not None else
+                                      self.server.zmq_url if self.server else None)
         except ViewerError:
             self.close()
             raise
@@ -427,8 +441,9 @@ class Viewer:
         """The viewer inline in a notebook: the live page, or the scene as a self-contained frame."""
         from IPython.display import HTML
 
-        src = f'src="{self.url}"' if self.url else f'srcdoc="{html.escape(self.to_html(), quote=True)}"'
-        return HTML(f'<div style="height: {height}px; width: 100%; resize: both; overflow: hidden">'
+        page = self.url if self.url else self.to_html()  # the server's URL is its own text: escaped too
+        src = f'{"src" if self.url else "srcdoc"}="{html.escape(page, quote=True)}"'
+        return HTML(f'<div style="height: {int(height)}px; width: 100%; resize: both; overflow: hidden">'
                     f'<iframe {src} style="width: 100%; height: 100%; border: none"></iframe></div>')
 
     def _repr_html_(self) -> str:

@@ -52,6 +52,7 @@ MAX_DEPTH = 32
 #: Frames of each request the server answers.
 FRAMES = {"url": 1, "wait": 1, "get_scene": 1, "capture_image": 3, "set_transform": 3, "set_object": 3,
           "delete": 3, "set_property": 3, "set_animation": 3}
+ZMQ_URL_FORM = "tcp://HOST:PORT"
 _ERROR_PREFIX = "lapgrasp viewer: error: "
 
 
@@ -73,6 +74,22 @@ def _ipv6(host: str) -> bool:
 def zmq_url(host: str, port: int) -> str:
     """The ZeroMQ address of ``host``:``port`` (an IPv6 address in brackets)."""
     return f"tcp://[{host}]:{port}" if _ipv6(host) else f"tcp://{host}:{port}"
+
+
+def check_zmq_url(url: str) -> str:
+    """``url`` if it is a ZeroMQ address ``tcp://HOST:PORT`` a client can connect to.
+
+    Raises:
+        ViewerError: another form (``ipc://``, no port, a port out of 1-65535, a wildcard host).
+    """
+    m = re.fullmatch(r"tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?):([0-9]{1,5})",
+                     url) if isinstance(url, str) else None
+    if m is None or not 1 <= int(m.group(2)) <= 65535 or (m.group(1).startswith("[") and
+                                                          not _ipv6(m.group(1)[1:-1])):
+        shown = repr(url)[:80]
+        raise ViewerError(f"zmq_url {shown} is not a ZeroMQ address of the form {ZMQ_URL_FORM} (PORT 1-65535), "
+                          "as `lapgrasp viewer` prints it, e.g. tcp://127.0.0.1:6000")
+    return url
 
 
 def is_loopback(host: str, addresses: Sequence[str] = ()) -> bool:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import socket
+import threading
 import time
 import urllib.request
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ import lapgrasp
 from lapgrasp import viewer_server
 from lapgrasp.cli import main
 from lapgrasp.viewer import SceneWindow, Viewer
-from lapgrasp.viewer_server import ViewerError, ViewerServer, check_address, exposure_warning
+from lapgrasp.viewer_server import ViewerError, ViewerServer, check_address, check_zmq_url, exposure_warning
 
 
 @pytest.fixture(scope="module")
@@ -290,6 +292,76 @@ def test_an_ipv6_loopback_server_is_reachable():
         window.close()
         with urllib.request.urlopen(server.web_url, timeout=5) as page:
             assert page.status == 200
+
+
+@pytest.mark.parametrize("url", ["127.0.0.1:6000", "http://127.0.0.1:6000", "tcp://127.0.0.1", "tcp://127.0.0.1:",
+                                 "tcp://127.0.0.1:abc", "tcp://127.0.0.1:0", "tcp://127.0.0.1:65536",
+                                 "tcp://*:6000", "tcp://:6000", "ipc:///tmp/viewer", "tcp://a b:6000",
+                                 "tcp://[::1:6000", "tcp://[nope]:6000", "tcp://127.0.0.1:6000/x",
+                                 "tcp://127.0.0.1:6000\n", ""])
+def test_zmq_urls_that_are_not_tcp_host_port_are_refused(url):
+    start = time.monotonic()
+    with pytest.raises(ViewerError, match=r"^zmq_url .* is not a ZeroMQ address of the form tcp://HOST:PORT") as e:
+        SceneWindow(url)
+    assert "\n" not in str(e.value) and time.monotonic() - start < 1.0
+
+
+def test_well_formed_zmq_urls_pass():
+    for url in ("tcp://127.0.0.1:6000", "tcp://localhost:1", "tcp://[::1]:65535", "tcp://viewer-host.lan:6001"):
+        assert check_zmq_url(url) == url
+
+
+def test_an_empty_zmq_url_is_refused_not_taken_for_offline(arm):
+    with pytest.raises(ViewerError, match="tcp://HOST:PORT"):
+        Viewer(arm, zmq_url="")
+
+
+def test_a_server_that_answers_no_web_address_is_refused():
+    import zmq
+
+    rep = zmq.Context.instance().socket(zmq.REP)
+    rep.setsockopt(zmq.LINGER, 0)
+    rep.setsockopt(zmq.RCVTIMEO, 5000)
+    port = rep.bind_to_random_port("tcp://127.0.0.1")
+
+    def answer():
+        try:
+            rep.recv()
+            rep.send(b'"><script>alert(1)</script>')
+        except zmq.Again:
+            pass
+
+    thread = threading.Thread(target=answer)
+    thread.start()
+    try:
+        with pytest.raises(ViewerError, match="answered the URL request with .*, not a web address"):
+            SceneWindow(f"tcp://127.0.0.1:{port}")
+    finally:
+        thread.join(6)
+        rep.close(linger=0)
+
+
+class _Tags(HTMLParser):
+    def __init__(self, text):
+        super().__init__()
+        self.tags: list[tuple[str, dict]] = []
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+
+
+def test_urls_placed_in_html_are_escaped(arm):
+    viewer = Viewer(arm)
+    url = 'http://127.0.0.1:7000/static/"><script>alert(1)</script>'
+    viewer.window.web_url = url  # what a hostile server could answer
+    cell = viewer.jupyter_cell().data
+    assert "<script>" not in cell and "&quot;&gt;&lt;script&gt;" in cell
+    tags = _Tags(cell).tags
+    assert [t for t, _ in tags] == ["div", "iframe"] and tags[1][1]["src"] == url  # one attribute, the whole URL
+    viewer.window.web_url = None
+    tags = _Tags(viewer.jupyter_cell().data).tags  # offline: the page itself, in srcdoc
+    assert [t for t, _ in tags] == ["div", "iframe"] and "MeshCat.Viewer" in tags[1][1]["srcdoc"]
 
 
 # -- in a real browser ------------------------------------------------------------
