@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import socket
+import threading
 import time
+import urllib.request
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
 from conftest import GRASPER_XACRO, SECTION5_XACRO, screenshot, warm_pixels
 
 import lapgrasp
+from lapgrasp import viewer_server
 from lapgrasp.cli import main
 from lapgrasp.viewer import SceneWindow, Viewer
-from lapgrasp.viewer_server import ViewerError, ViewerServer
+from lapgrasp.viewer_server import ViewerError, ViewerServer, check_address, check_zmq_url, exposure_warning
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +57,12 @@ def test_server_listens_on_loopback_only():
 
 def test_busy_port_is_reported_and_default_port_moves_on():
     with ViewerServer() as first:
-        with pytest.raises(ViewerError, match="busy"):
-            ViewerServer(port=_port(first.web_url))
+        web, zmq_port = _port(first.web_url), _port(first.zmq_url)
+        with pytest.raises(ViewerError, match=rf"^web port {web} \(--port\) is busy on 127.0.0.1: choose another "
+                                              "--port, or omit it"):
+            ViewerServer(port=web)
+        with pytest.raises(ViewerError, match=rf"^ZeroMQ port {zmq_port} \(--zmq-port\) is busy on 127.0.0.1"):
+            ViewerServer(zmq_port=zmq_port)
         with ViewerServer() as second:
             assert _port(second.web_url) != _port(first.web_url)
 
@@ -98,6 +106,262 @@ def test_view_cli_bad_input(capsys, tmp_path):
     assert main(["view", str(tmp_path / "missing.csv"), "--html", str(tmp_path / "x.html")]) == 2
     assert "no such file" in capsys.readouterr().err
     assert not (tmp_path / "x.html").exists()
+
+
+# -- what the server is sent, and where it listens ----------------------------------
+
+
+def _garbage_requests() -> list[list[bytes]]:
+    """Malformed requests, each of which meshcat's own handler leaves unanswered or forwards to the page."""
+    import umsgpack
+
+    box = {"type": "set_object", "path": "/meshcat/box", "object": {"object": {"type": "Mesh"}}}
+    deep: object = 1
+    for _ in range(100):
+        deep = [deep]
+    return [
+        [b"set_object"],  # wrong number of frames
+        [b"url", b"extra"],
+        [b"no_such_command"],  # unknown command
+        [b"\xff\xfe\x00garbage"],  # a command that is not text
+        [b"set_object", b"/meshcat/box", b"\xc1\xc1\xc1"],  # not MessagePack
+        [b"set_object", b"/meshcat/box", umsgpack.packb(box)[:-3]],  # truncated
+        [b"set_object", b"/meshcat/box", umsgpack.packb(box) + b"junk"],  # trailing bytes
+        [b"set_object", b"/meshcat/box", umsgpack.packb(deep)],  # nested past any scene
+        [b"set_object", b"/meshcat/box", umsgpack.packb([1, 2, 3])],  # not a map
+        [b"set_object", b"/meshcat/box", umsgpack.packb(dict(box, object="not an object"))],
+        [b"set_object", b"/meshcat/other", umsgpack.packb(box)],  # the payload's path is not the frame's
+        [b"set_object", b"\xff\xfe", umsgpack.packb(box)],  # a path that is not UTF-8
+        # the page acts on the payload's own type, and set_control eval()s its callback
+        [b"set_property", b"/meshcat/box", umsgpack.packb({"type": "set_control", "path": "/meshcat/box",
+                                                            "name": "x", "callback": "alert(1)"})],
+        [b"set_transform", b"/meshcat/box", umsgpack.packb({"type": "set_transform", "path": "/meshcat/box",
+                                                            "matrix": [1.0, 2.0]})],
+        [b"set_animation", b"", umsgpack.packb({"type": "set_animation", "path": "", "animations": "x"})],
+    ]
+
+
+def test_malformed_requests_get_an_error_and_the_server_keeps_serving():
+    import meshcat
+    import meshcat.geometry as mg
+    import zmq
+    from meshcat.visualizer import ViewerWindow
+
+    bad = _garbage_requests()
+    with ViewerServer(browser_timeout=0.5) as server:
+        req = zmq.Context.instance().socket(zmq.REQ)
+        req.setsockopt(zmq.RCVTIMEO, 5000)  # [ms]: a server that stopped answering fails the test, never hangs it
+        req.setsockopt(zmq.SNDTIMEO, 5000)
+        req.setsockopt(zmq.LINGER, 0)
+        req.connect(server.zmq_url)
+        try:
+            for frames in bad:
+                req.send_multipart(frames)
+                reply = req.recv()
+                assert reply.startswith(b"error: ") and b"\n" not in reply, (frames[0], reply)
+            for frames in ([b"wait"], [b"capture_image", b"", b""]):  # no browser: an error after 0.5 s, not a hang
+                start = time.monotonic()
+                req.send_multipart(frames)
+                assert req.recv().startswith(b"error: no browser")
+                assert time.monotonic() - start < 3.0
+            with socket.create_connection(("127.0.0.1", _port(server.zmq_url)), timeout=5) as raw:
+                raw.sendall(b"GET / HTTP/1.1\r\n\r\n" + bytes(range(256)))  # not even ZeroMQ
+
+            # a plain meshcat client still draws, and the page still loads
+            context = ViewerWindow.context
+            context.setsockopt(zmq.RCVTIMEO, 5000)  # defaults for the sockets meshcat makes from here
+            context.setsockopt(zmq.LINGER, 0)
+            try:
+                vis = meshcat.Visualizer(zmq_url=server.zmq_url)
+                vis["box"].set_object(mg.Box([0.1, 0.2, 0.3]))
+                vis["box"].set_transform(np.eye(4))
+                vis.window.zmq_socket.close(linger=0)
+            finally:
+                context.setsockopt(zmq.RCVTIMEO, -1)
+                context.setsockopt(zmq.LINGER, -1)
+            req.send(b"get_scene")
+            scene = req.recv().decode()
+            assert scene.count("data:application/octet-binary;base64,") == 2  # the box and its pose, nothing bad
+            with urllib.request.urlopen(server.web_url, timeout=5) as page:
+                assert page.status == 200 and b"main.min.js" in page.read()
+
+            # lapgrasp's own client says what the server refused
+            class Malformed:
+                def lower(self):
+                    return {"type": "set_object", "path": "/meshcat/x", "object": 3}
+
+            window = SceneWindow(server.zmq_url)
+            with pytest.raises(ViewerError, match="refused set_object '/meshcat/x': error: set_object .*: the "
+                                                  "payload is malformed"):
+                window.send(Malformed())
+            window.close()
+            assert server.process.poll() is None
+        finally:
+            req.close(linger=0)
+    refused = [line for line in server.log if "refused a request" in line]
+    assert len(refused) == len(bad) + 1, refused  # each named, on one line
+
+
+def test_a_host_off_loopback_warns_that_the_command_socket_is_open():
+    for host, addresses in (("127.0.0.1", ()), ("127.3.2.1", ()), ("::1", ()), ("localhost", ()),
+                            ("LOCALHOST.", ()), ("myhost", ["127.0.1.1"])):
+        assert exposure_warning(host, addresses) is None, host
+    for host, addresses in (("0.0.0.0", ()), ("::", ()), ("192.168.1.20", ()), ("10.0.0.2", ["10.0.0.2"]),
+                            ("myhost", ()), ("myhost", ["127.0.1.1", "10.0.0.2"])):
+        warning = exposure_warning(host, addresses)
+        assert warning is not None and "\n" not in warning, host
+        assert f"--host {host} " in warning and "unauthenticated" in warning
+        assert "can drive the viewer" in warning and "web page is exposed" in warning
+    assert "every interface" in exposure_warning("0.0.0.0")
+
+
+class _Bridge:
+    """Stands in for a bridge, so serve() can be run without binding anything."""
+
+    zmq_url, web_url = "tcp://10.1.2.3:6000", "http://10.1.2.3:7000/static/"
+
+    def __init__(self, host):
+        self.addresses = [host]
+
+    def run(self):
+        raise KeyboardInterrupt
+
+
+def test_serve_warns_once_off_loopback_and_never_on_it(monkeypatch, capsys):
+    monkeypatch.setattr(viewer_server, "make_bridge", lambda host, *args: _Bridge(host))
+    assert viewer_server.serve(["--host", "10.1.2.3"]) == 0
+    out = capsys.readouterr()
+    warnings_ = [line for line in out.err.splitlines() if line]
+    assert len(warnings_) == 1 and warnings_[0].startswith("lapgrasp viewer: warning: --host 10.1.2.3 ")
+    assert "unauthenticated" in warnings_[0] and "zmq_url=tcp://10.1.2.3:6000" in out.out
+    assert viewer_server.serve(["--host", "127.0.0.1"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_port_zero_takes_a_free_port_and_loopback_prints_no_warning(recwarn):
+    with ViewerServer(port=0, zmq_port=0) as server:
+        assert _port(server.web_url) >= 7000 and _port(server.zmq_url) >= 6000
+    assert not [line for line in server.log if "warning" in line.lower()]
+    assert not [w for w in recwarn if "unauthenticated" in str(w.message)]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"port": -1}, r"^web port -1 \(--port\) is out of range: choose 1-65535, or 0 or nothing to take the first "
+                   r"free port from 7000$"),
+    ({"port": 65536}, r"^web port 65536 \(--port\) is out of range"),
+    ({"zmq_port": 70000}, r"^ZeroMQ port 70000 \(--zmq-port\) is out of range: .* from 6000$"),
+    ({"port": 7005, "zmq_port": 7005}, r"^--port and --zmq-port are both 7005"),
+    ({"host": ""}, r"^--host '' is empty, which would listen on every interface"),
+    ({"host": "192.0.2.1"}, r"^--host 192.0.2.1 is not an address of this machine \(.*\): give one of its "
+                            r"addresses .*, or omit --host for 127.0.0.1$"),  # TEST-NET-1: never local
+])
+def test_bad_addresses_are_refused_before_anything_starts(kwargs, message, capsys):
+    with pytest.raises(ViewerError, match=message):
+        check_address(**{"host": "127.0.0.1", **kwargs})
+    start = time.monotonic()
+    with pytest.raises(ViewerError, match=message):
+        ViewerServer(**kwargs)
+    assert time.monotonic() - start < 1.0  # [s]: refused in this process, no server started
+    argv = [a for k, v in kwargs.items() for a in (f"--{k.replace('_', '-')}", str(v))]
+    assert viewer_server.serve(argv) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("lapgrasp viewer: error: ")  # no port search, no traceback
+
+
+def test_the_server_process_reports_what_it_refused(monkeypatch):
+    with ViewerServer() as first:
+        # skip this process's own check: the subprocess's message must come back as the error
+        monkeypatch.setattr(viewer_server, "check_address", lambda *args: ["127.0.0.1"])
+        with pytest.raises(ViewerError, match=rf"^web port {_port(first.web_url)} \(--port\) is busy"):
+            ViewerServer(port=_port(first.web_url))
+
+
+def test_an_ipv6_loopback_server_is_reachable():
+    try:
+        with socket.socket(socket.AF_INET6) as s:
+            s.bind(("::1", 0))
+    except OSError:
+        pytest.skip("no IPv6 loopback here")
+    with ViewerServer(host="::1") as server:
+        assert server.zmq_url.startswith("tcp://[::1]:") and server.web_url.startswith("http://[::1]:")
+        listening = set(_listening(_port(server.web_url)))  # another server may hold the port on 127.0.0.1
+        assert "00000000000000000000000001000000" in listening  # ::1
+        assert not listening & {"00000000", "00000000000000000000000000000000"}  # never 0.0.0.0 or [::]
+        window = SceneWindow(server.zmq_url)
+        assert window.web_url == server.web_url
+        window.close()
+        with urllib.request.urlopen(server.web_url, timeout=5) as page:
+            assert page.status == 200
+
+
+@pytest.mark.parametrize("url", ["127.0.0.1:6000", "http://127.0.0.1:6000", "tcp://127.0.0.1", "tcp://127.0.0.1:",
+                                 "tcp://127.0.0.1:abc", "tcp://127.0.0.1:0", "tcp://127.0.0.1:65536",
+                                 "tcp://*:6000", "tcp://:6000", "ipc:///tmp/viewer", "tcp://a b:6000",
+                                 "tcp://[::1:6000", "tcp://[nope]:6000", "tcp://127.0.0.1:6000/x",
+                                 "tcp://127.0.0.1:6000\n", ""])
+def test_zmq_urls_that_are_not_tcp_host_port_are_refused(url):
+    start = time.monotonic()
+    with pytest.raises(ViewerError, match=r"^zmq_url .* is not a ZeroMQ address of the form tcp://HOST:PORT") as e:
+        SceneWindow(url)
+    assert "\n" not in str(e.value) and time.monotonic() - start < 1.0
+
+
+def test_well_formed_zmq_urls_pass():
+    for url in ("tcp://127.0.0.1:6000", "tcp://localhost:1", "tcp://[::1]:65535", "tcp://viewer-host.lan:6001"):
+        assert check_zmq_url(url) == url
+
+
+def test_an_empty_zmq_url_is_refused_not_taken_for_offline(arm):
+    with pytest.raises(ViewerError, match="tcp://HOST:PORT"):
+        Viewer(arm, zmq_url="")
+
+
+def test_a_server_that_answers_no_web_address_is_refused():
+    import zmq
+
+    rep = zmq.Context.instance().socket(zmq.REP)
+    rep.setsockopt(zmq.LINGER, 0)
+    rep.setsockopt(zmq.RCVTIMEO, 5000)
+    port = rep.bind_to_random_port("tcp://127.0.0.1")
+
+    def answer():
+        try:
+            rep.recv()
+            rep.send(b'"><script>alert(1)</script>')
+        except zmq.Again:
+            pass
+
+    thread = threading.Thread(target=answer)
+    thread.start()
+    try:
+        with pytest.raises(ViewerError, match="answered the URL request with .*, not a web address"):
+            SceneWindow(f"tcp://127.0.0.1:{port}")
+    finally:
+        thread.join(6)
+        rep.close(linger=0)
+
+
+class _Tags(HTMLParser):
+    def __init__(self, text):
+        super().__init__()
+        self.tags: list[tuple[str, dict]] = []
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+
+
+def test_urls_placed_in_html_are_escaped(arm):
+    viewer = Viewer(arm)
+    url = 'http://127.0.0.1:7000/static/"><script>alert(1)</script>'
+    viewer.window.web_url = url  # what a hostile server could answer
+    cell = viewer.jupyter_cell().data
+    assert "<script>" not in cell and "&quot;&gt;&lt;script&gt;" in cell
+    tags = _Tags(cell).tags
+    assert [t for t, _ in tags] == ["div", "iframe"] and tags[1][1]["src"] == url  # one attribute, the whole URL
+    viewer.window.web_url = None
+    tags = _Tags(viewer.jupyter_cell().data).tags  # offline: the page itself, in srcdoc
+    assert [t for t, _ in tags] == ["div", "iframe"] and "MeshCat.Viewer" in tags[1][1]["srcdoc"]
 
 
 # -- in a real browser ------------------------------------------------------------
