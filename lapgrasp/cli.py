@@ -121,6 +121,13 @@ def cmd_view(ns: argparse.Namespace) -> int:
         raise LapgraspError("choose --html FILE (a replay to open offline) or --live (the browser viewer)")
     if not ns.speed > 0 or ns.speed == float("inf"):
         raise LapgraspError(f"--speed must be a finite number > 0, got {ns.speed}")
+    if ns.zmq_url is not None:
+        from .viewer_server import check_zmq_url
+
+        try:
+            check_zmq_url(ns.zmq_url)  # before the run, not after it
+        except LapgraspError as e:
+            raise LapgraspError(f"--zmq-url: {e}") from e
     if ns.html:
         inputs = [Path(t) for t in (ns.target, ns.compare) if t]
         inputs += [t.with_suffix(".json") for t in inputs if t.suffix == ".csv"]
