@@ -23,12 +23,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import limits
+from . import limits, loop
 from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance
 from .exceptions import LapgraspError
 from .kernel import Kernel, KernelSpec
-from .model import Robot
+from .loop import LoopOptions
+from .model import FRICTION_VELOCITY_SCALE, Robot
 from .references import Reference
 from .results import SimulationResult
 
@@ -91,6 +92,7 @@ def simulate(
     v0: np.ndarray | None = None,
     tip_frame: str | None = None,
     info: dict[str, Any] | None = None,
+    backend: str = "compiled",
 ) -> SimulationResult:
     """Run the closed loop and return its :class:`SimulationResult`.
 
@@ -109,6 +111,9 @@ def simulate(
         q0, v0: Initial state; default: the reference's at t = 0.
         tip_frame: Frame whose position is recorded; default :func:`default_tip_frame`.
         info: Extra entries for ``result.info``.
+        backend: ``"compiled"`` (numba, generated dynamics), ``"reference"``
+            (Pinocchio every step, the executable definition; :mod:`lapgrasp.loop`)
+            or ``"kernel"`` (the generated Python kernel of earlier releases).
 
     Raises:
         SimulationError: inconsistent arguments, before any step is taken.
@@ -122,6 +127,8 @@ def simulate(
     n = robot.nv
     steps = _steps(duration, dt, columns=9 * n + controller.nz)
     ratio = _control_ratio(control_dt, dt)
+    if backend not in (*loop.BACKENDS, "kernel"):
+        raise SimulationError(f"backend {backend!r} is unknown; choose one of {', '.join(loop.BACKENDS)}")
     if integrator not in INTEGRATORS:
         raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     if controller.robot.joint_names != robot.joint_names:
@@ -165,17 +172,35 @@ def simulate(
             disturbance.sensor.reset()
         meas = [disturbance.measure(float(tk), n).tolist() for tk in t]
 
-    spec = KernelSpec(n=n, nz=controller.nz, rk4=rk4, ratio=ratio,
-                      lossy=bool(np.any(robot.model.damping) or np.any(robot.model.friction)),
-                      saturate=controller.limit is not None, feedforward=controller.feedforward,
-                      anti_windup=controller.anti_windup, tool_force=tool_frame is not None)
+    lossy = bool(np.any(robot.model.damping) or np.any(robot.model.friction))
+    tool_id = robot.frame_id(tool_frame) if tool_frame is not None else 0
     controller.reset(q, v)
-    x0 = q.tolist() + v.tolist() + controller.z.tolist()
-    kernel = Kernel(controller, spec, robot.model, robot.frame_id(tool_frame) if tool_frame is not None else 0)
-    records = kernel(steps, dt, x0, np.hstack([q_ref, v_ref, a_ref]).tolist(), ref_mid, d.tolist(), dist_mid, meas)
     nz = controller.nz
-    width = 5 * n + nz
-    rec = np.fromiter(chain.from_iterable(records), float, count=len(records) * width).reshape(-1, width)
+    if backend == "kernel":
+        spec = KernelSpec(n=n, nz=nz, rk4=rk4, ratio=ratio, lossy=lossy, saturate=controller.limit is not None,
+                          feedforward=controller.feedforward, anti_windup=controller.anti_windup,
+                          tool_force=tool_frame is not None)
+        kernel = Kernel(controller, spec, robot.model, tool_id)
+        records = kernel(steps, dt, q.tolist() + v.tolist() + controller.z.tolist(),
+                         np.hstack([q_ref, v_ref, a_ref]).tolist(), ref_mid, d.tolist(), dist_mid, meas)
+        width = 5 * n + nz
+        rec = np.fromiter(chain.from_iterable(records), float, count=len(records) * width).reshape(-1, width)
+    else:
+        options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
+                              anti_windup=controller.anti_windup, feedforward=controller.feedforward,
+                              tool_force=tool_frame is not None, lossy=lossy, backend=backend).validate(nz)
+        bound = loop.bind(loop.law_module(controller.law_file), controller.model, robot.model, tool_id, backend)
+        nd = 3 if tool_frame is not None else n
+        rec, count = loop.run(
+            bound, options, x0=np.concatenate([q, v, controller.z]), nz=nz, steps=steps, dt=dt,
+            ref=np.hstack([q_ref, v_ref, a_ref]), ref_mid=np.asarray(ref_mid, float).reshape(-1, 3 * n),
+            dist=d, dist_mid=np.asarray(dist_mid, float).reshape(-1, nd),
+            meas=np.asarray(meas, float).reshape(-1, n),
+            kp=controller.gains.kp, kd=controller.gains.kd, ki=controller.gains.ki, ko=controller.ko,
+            kb=controller.kb if nz else np.zeros(n), lim=controller.limit if controller.limit is not None else
+            np.full(n, np.inf), damping=np.asarray(robot.model.damping), friction=np.asarray(robot.model.friction),
+            inv_eps=1.0 / FRICTION_VELOCITY_SCALE)
+        rec = rec[:count]
     Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
     Z = rec[:, 4 * n:4 * n + nz]
     d = rec[:, 4 * n + nz:]  # the joint torque the plant felt

@@ -48,8 +48,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.blas import dsymv
 
-from .exceptions import LapgraspError
-from .model import Robot
+from ..exceptions import LapgraspError
+from ..model import Robot
 
 GainLike = float | Sequence[float] | np.ndarray
 
@@ -199,6 +199,8 @@ class Controller:
     name: str = "controller"
     integral: bool = False
     law: Law
+    #: The law's file under ``lapgrasp/controllers/``, which the closed loop (:mod:`lapgrasp.loop`) runs.
+    law_file: str
 
     def __init__(self, robot: Robot, gains: Gains, saturate: bool = False, feedforward: bool = False,
                  allow_unstable: bool = False, anti_windup: str | None = None, tracking_time: float = 0.05,
@@ -341,6 +343,7 @@ class ComputedTorque(Controller):
 
     name = "computed torque, PD (eq. 13)"
     integral = False
+    law_file = "pd"  # lapgrasp/controllers/pd.py
     law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)")
 
 
@@ -354,6 +357,7 @@ class ComputedTorqueIntegral(Controller):
 
     name = "computed torque + integral, acceleration level (eq. 7-8)"
     integral = True
+    law_file = "integral"  # lapgrasp/controllers/integral.py
     law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q) + ki * z", zdot="qd - q")
 
 
@@ -368,6 +372,7 @@ class ComputedTorqueTorqueIntegral(Controller):
 
     name = "computed torque + integral, torque level"
     integral = True
+    law_file = "torque_integral"  # lapgrasp/controllers/torque_integral.py
     law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)", u="tau + z", zdot_mass="ki * (qd - q)")
 
 
@@ -385,6 +390,7 @@ class ComputedTorqueObserver(Controller):
 
     name = "computed torque + momentum observer"
     integral = False
+    law_file = "observer"  # lapgrasp/controllers/observer.py
     law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)", u="tau - r", zdot="u + CTv - g + r", momentum=True)
 
 

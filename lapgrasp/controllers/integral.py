@@ -1,0 +1,29 @@
+"""Computed torque with integral action in acceleration space, the paper's eq. (7)-(8).
+
+``a_ref = a_d + K_D e' + K_P e + K_I z``, ``z' = e = q_d - q``, ``u = rnea(q, v, a_ref)``.
+Under a constant torque ``d`` the integral settles at ``M(q)^-1 d``: constant
+only where ``M`` is (see the package docstring of :mod:`lapgrasp.controllers`).
+The interface is that of :mod:`lapgrasp.controllers.pd`.
+"""
+
+NZ = "nv"
+USES_MASS = False
+USES_MOMENTUM = False
+
+
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref):
+    """``a_d + K_D e' + K_P e + K_I z`` [rad/s^2]."""
+    for i in range(q.shape[0]):
+        a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i]) + ki[i] * z[i]
+
+
+def command(tau, z, ko, p, u):
+    """RNEA's torque [N m]."""
+    for i in range(tau.shape[0]):
+        u[i] = tau[i]
+
+
+def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
+    """``z' = q_d - q`` [rad]."""
+    for i in range(q.shape[0]):
+        zdot[i] = qd[i] - q[i]

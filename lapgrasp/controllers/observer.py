@@ -1,0 +1,30 @@
+"""Computed torque with PD that cancels a momentum observer's disturbance estimate.
+
+``u = rnea(q, v, a_d + K_D e' + K_P e) - r``, ``r = K_O (M(q) v - w)``,
+``w' = u + C(q, v)^T v - g(q) + r`` (De Luca and Mattone 2003): on an exact
+model ``r' = K_O (d - r)``. The rate reads the command as applied (after
+saturation), so the estimate stays right while saturated.
+The interface is that of :mod:`lapgrasp.controllers.pd`.
+"""
+
+NZ = "nv"
+USES_MASS = False
+USES_MOMENTUM = True
+
+
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref):
+    """The PD reference acceleration [rad/s^2]."""
+    for i in range(q.shape[0]):
+        a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i])
+
+
+def command(tau, z, ko, p, u):
+    """``tau - r`` with ``r = K_O (p - w)`` [N m]."""
+    for i in range(tau.shape[0]):
+        u[i] = tau[i] - ko[i] * (p[i] - z[i])
+
+
+def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
+    """``w' = u + C^T v - g + r`` [N m]."""
+    for i in range(q.shape[0]):
+        zdot[i] = u[i] + ctv[i] - g[i] + ko[i] * (p[i] - z[i])

@@ -1,0 +1,32 @@
+"""Computed torque with PD, the paper's eq. (13).
+
+``a_ref = a_d + K_D (v_d - v) + K_P (q_d - q)``, ``u = rnea(q, v, a_ref)``.
+
+A law file holds the law's arithmetic and nothing else, as plain Python that
+numba's nopython mode compiles and that the reference back-end runs as it is
+(:mod:`lapgrasp.loop`). The loop computes ``tau = rnea(q, v, a_ref)`` and, when
+the law asks, ``M(q)`` (``USES_MASS``) and the momentum terms ``p = M(q) v``,
+``C(q, v)^T v`` and ``g(q)`` (``USES_MOMENTUM``); it saturates the command and
+applies anti-windup to the rate. Every function writes into its last argument.
+"""
+
+#: Size of the internal state z: 0, or "nv" (one per joint).
+NZ = 0
+USES_MASS = False
+USES_MOMENTUM = False
+
+
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref):
+    """The reference acceleration passed to RNEA [rad/s^2]."""
+    for i in range(q.shape[0]):
+        a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i])
+
+
+def command(tau, z, ko, p, u):
+    """The command before saturation [N m]: here RNEA's torque itself."""
+    for i in range(tau.shape[0]):
+        u[i] = tau[i]
+
+
+def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
+    """The rate of the internal state (none for PD)."""

@@ -1,0 +1,32 @@
+"""Computed torque with integral action in torque space.
+
+``u = rnea(q, v, a_d + K_D e' + K_P e) + tau_I``, ``tau_I' = M(q) K_I e``:
+``tau_I`` settles at ``-d`` for a constant ``d`` whatever ``M(q)`` does.
+The interface is that of :mod:`lapgrasp.controllers.pd`.
+"""
+
+NZ = "nv"
+USES_MASS = True
+USES_MOMENTUM = False
+
+
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref):
+    """The PD reference acceleration [rad/s^2]."""
+    for i in range(q.shape[0]):
+        a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i])
+
+
+def command(tau, z, ko, p, u):
+    """``tau + tau_I`` [N m]."""
+    for i in range(tau.shape[0]):
+        u[i] = tau[i] + z[i]
+
+
+def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
+    """``tau_I' = M(q) K_I (q_d - q)`` [N m/s]."""
+    n = q.shape[0]
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += M[i, j] * (ki[j] * (qd[j] - q[j]))
+        zdot[i] = s
