@@ -57,3 +57,60 @@ class FrameNotFound(NameNotFound):
 
     def __init__(self, name: str, valid: Iterable[str]):
         super().__init__("frame", name, valid)
+
+
+class LapgraspWarning(UserWarning):
+    """Base class of the warnings lapgrasp issues: something worked, less well than asked."""
+
+
+class UnsupportedJoint(ModelError):
+    """A joint type that lapgrasp's generated dynamics do not cover.
+
+    Attributes:
+        joint: The joint's name.
+        kind: Pinocchio's short name of its type (``JointModelFreeFlyer``...).
+    """
+
+    def __init__(self, joint: str, kind: str, reason: str = ""):
+        self.joint = joint
+        self.kind = kind
+        detail = f": {reason}" if reason else ""
+        super().__init__(
+            f"joint {joint!r} is a {kind}, which generated dynamics do not support{detail}; supported: revolute "
+            "and prismatic joints about any axis, continuous (unbounded revolute) joints, fixed joints and mimic "
+            "joints of revolute or prismatic ones"
+        )
+
+
+class CodegenMismatch(ModelError):
+    """Generated dynamics that differ from Pinocchio's on a sampled state.
+
+    Attributes:
+        function: The generated function ("rnea", "crba", ...).
+        state: The inputs it was evaluated at, by name (``q``, ``v``...).
+        expected, actual: Pinocchio's result and the generated one.
+        error: ``|actual - expected| / |expected|`` (with an absolute floor); tolerance: its bound.
+    """
+
+    def __init__(self, function: str, state: dict, expected, actual, error: float, tolerance: float):
+        self.function = function
+        self.state = state
+        self.expected = expected
+        self.actual = actual
+        self.error = error
+        self.tolerance = tolerance
+        inputs = ", ".join(f"{k} = {list(map(float, v))}" for k, v in state.items())
+        super().__init__(
+            f"generated {function} differs from Pinocchio's by {error:.3g} (relative; tolerance {tolerance:.1g}) "
+            f"at {inputs}: Pinocchio {_numbers(expected)}, generated {_numbers(actual)}"
+        )
+
+
+def _numbers(x) -> str:
+    try:
+        import numpy as np
+
+        flat = np.asarray(x, dtype=float).ravel()  # one line, row-major for a matrix
+        return np.array2string(flat, precision=17, separator=", ", max_line_width=10**9, threshold=10**6)
+    except Exception:  # pragma: no cover - only for printing
+        return repr(x)

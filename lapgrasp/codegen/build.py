@@ -1,0 +1,280 @@
+"""Compiling generated dynamics with numba, once per model and machine.
+
+The generated source is written to a cache folder as a module whose name is
+a sha256 key of the source, numba's version and :data:`CODEGEN_VERSION`; it
+is imported from there and its functions are compiled with
+``numba.njit(cache=True)``, so numba keeps the machine code beside it (in
+``__pycache__``) and a later process loads it instead of compiling. The
+module file is written once (atomically) and never rewritten: numba's cache
+is keyed by the source file's modification time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pinocchio as pin
+
+from ..description import atomic_write_text
+from ..exceptions import FrameNotFound, LapgraspWarning
+from .source import CODEGEN_VERSION, choose_forward_method, generate_from_tree
+from .tree import read_tree
+
+
+class CodegenCacheWarning(LapgraspWarning):
+    """Generated dynamics could not be cached: they were compiled in memory, and will be again next time."""
+
+
+def default_cache_dir() -> Path:
+    """``$LAPGRASP_CACHE/codegen``, or ``~/.cache/lapgrasp/codegen``."""
+    root = os.environ.get("LAPGRASP_CACHE")
+    return (Path(root) if root else Path.home() / ".cache" / "lapgrasp") / "codegen"
+
+
+@dataclass(frozen=True)
+class CompiledFrame:
+    """The compiled kinematics of one frame.
+
+    Attributes:
+        name, id: The frame's name and Pinocchio index.
+        position: ``position(q, p)``: ``p`` (3) = the frame's origin in the world.
+        jacobian: ``jacobian(q, J)``: ``J`` (3 x nv) = the translational rows of its
+            LOCAL_WORLD_ALIGNED Jacobian.
+        classical_acceleration: ``classical_acceleration(q, v, a, out)``: ``out`` (3) =
+            ``J a + dJ/dt v``, the world acceleration of its origin (the drift at ``a = 0``).
+    """
+
+    name: str
+    id: int
+    position: Callable
+    jacobian: Callable
+    classical_acceleration: Callable
+
+
+@dataclass(frozen=True)
+class CompiledDynamics:
+    """A model's generated dynamics, compiled. Every function writes into its last argument(s).
+
+    Attributes:
+        name, nq, nv: The model's name and sizes.
+        rnea: ``rnea(q, v, a, tau)``: ``tau = M(q) a + C(q, v) v + g(q)``, armature included.
+        crba: ``crba(q, M)``: the full symmetric ``M(q)`` (``nv x nv``), armature on the diagonal.
+        gravity: ``gravity(q, g)``; nle: ``nle(q, v, h)`` with ``h = C(q, v) v + g(q)``.
+        aba: ``aba(q, v, tau, a)``: forward dynamics, by ``forward`` ("aba" or "ldlt").
+        mass_times: ``mass_times(q, v, out)``: ``M(q) v``.
+        coriolis_transpose_times: ``coriolis_transpose_times(q, v, out)``: ``C(q, v)^T v``.
+        momentum_terms: ``momentum_terms(q, v, p, ctv, g)``: the three terms of a momentum observer at once.
+        frames: The compiled frames, in the order asked; ``frame_ids`` their ids.
+        source: The generated module's source; path: its file (None when compiled in memory).
+        key: The cache key; operations: the operation count of each function.
+        loaded_from_cache: Whether numba loaded every function instead of compiling it;
+            seconds: how long import and compilation (or loading) took.
+    """
+
+    name: str
+    nq: int
+    nv: int
+    rnea: Callable
+    crba: Callable
+    gravity: Callable
+    nle: Callable
+    aba: Callable
+    mass_times: Callable
+    coriolis_transpose_times: Callable
+    momentum_terms: Callable
+    frames: tuple[CompiledFrame, ...]
+    forward: str
+    source: str = field(repr=False)
+    path: Path | None
+    key: str
+    operations: dict[str, int] = field(repr=False)
+    loaded_from_cache: bool
+    seconds: float
+
+    @property
+    def frame_ids(self) -> tuple[int, ...]:
+        return tuple(f.id for f in self.frames)
+
+    @property
+    def frame_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.frames)
+
+    def frame(self, which: str | int) -> CompiledFrame:
+        """The compiled frame of that name or Pinocchio id.
+
+        Raises:
+            FrameNotFound: not one of the frames compiled.
+        """
+        for f in self.frames:
+            if which in (f.name, f.id):
+                return f
+        raise FrameNotFound(str(which), self.frame_names)
+
+
+_SCALAR_FUNCTIONS = {  # name -> shapes of the arguments: 1 for a vector, 2 for a matrix
+    "rnea": (1, 1, 1, 1), "crba": (1, 2), "gravity": (1, 1), "nle": (1, 1, 1), "aba": (1, 1, 1, 1),
+    "mass_times": (1, 1, 1), "coriolis_transpose_times": (1, 1, 1), "momentum_terms": (1, 1, 1, 1, 1),
+}
+_FRAME_FUNCTIONS = {"frame_position": (1, 1), "frame_jacobian": (1, 2), "frame_classical_acceleration": (1, 1, 1, 1)}
+
+#: Compiled dynamics of this process, by cache key and folder: a second compile_dynamics is free.
+_LOADED: dict[tuple[str, str], CompiledDynamics] = {}
+
+
+def _signature(dims: Sequence[int]):
+    from numba import types
+
+    arrays = {1: types.float64[::1], 2: types.float64[:, ::1]}
+    return types.void(*(arrays[d] for d in dims))
+
+
+def _cache_key(source: str) -> str:
+    import numba
+
+    h = hashlib.sha256()
+    for part in (source, numba.__version__, CODEGEN_VERSION):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _module_name(tree_name: str, key: str) -> str:
+    stem = "".join(c if c.isalnum() else "_" for c in tree_name.lower())[:32] or "model"
+    return f"lapgrasp_dynamics_{stem}_{key[:24]}"
+
+
+def _write_module(folder: Path, name: str, source: str) -> Path:
+    """The module file, written once (a rewrite would change its time stamp and void numba's cache)."""
+    path = folder / f"{name}.py"
+    if path.is_file() and path.read_text(encoding="utf-8") == source:
+        return path
+    atomic_write_text(path, source)
+    if not os.access(folder, os.W_OK):  # numba keeps its cache in folder/__pycache__
+        raise PermissionError(f"{folder} is not writable")
+    return path
+
+
+def _import(path: Path, name: str):
+    if name in sys.modules and getattr(sys.modules[name], "__file__", None) == str(path):
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _index_exists(dispatcher) -> bool:
+    """Whether numba's cache has an index for ``dispatcher`` (numba's layout; False if it changed)."""
+    try:
+        return os.path.exists(dispatcher._cache._cache_file._index_path)
+    except AttributeError:  # pragma: no cover - another numba layout: assume a compile
+        return False
+
+
+def _jit_options(cache: bool) -> dict[str, Any]:
+    # error_model="numpy": 1/D of a singular M gives inf, as numpy does, instead of a Python exception check
+    return {"cache": cache, "nogil": True, "error_model": "numpy"}
+
+
+def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_dir: str | Path | None = None,
+                     forward: str | None = None, verify: bool = True, samples: int = 20,
+                     seed: int = 0) -> CompiledDynamics:
+    """Generate ``model``'s dynamics, compile them with numba (or load them from its cache), check them.
+
+    A cold compile takes seconds to a minute (numba and LLVM on a few
+    thousand lines) and says so on stderr; later processes load the machine
+    code from ``cache_dir`` in well under a second.
+
+    Args:
+        model: The (reduced) Pinocchio model.
+        frames: Frame names or ids whose position, Jacobian and acceleration to compile.
+        cache_dir: Where the generated module and numba's cache live
+            (default :func:`default_cache_dir`). If it cannot be written, the
+            functions are compiled in memory, with a :class:`CodegenCacheWarning`.
+        forward: ``"aba"`` or ``"ldlt"`` for ``aba``; default: the one with fewer operations.
+        verify: Compare every function with Pinocchio (:func:`lapgrasp.codegen.verify`).
+        samples, seed: The random states of that comparison.
+
+    Raises:
+        UnsupportedJoint: a joint the generator does not cover.
+        CodegenMismatch: the compiled functions differ from Pinocchio's.
+    """
+    import numba
+
+    tree = read_tree(model, frames)
+    forward = forward or choose_forward_method(tree)
+    source, ops = generate_from_tree(tree, forward)
+    key = _cache_key(source)
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    memo = (key, str(folder))
+    if memo in _LOADED:
+        return _LOADED[memo]
+    name = _module_name(tree.name, key)
+    label = f"{tree.name!r} ({tree.nv} dof)"
+    t0 = time.perf_counter()
+    path: Path | None
+    try:
+        path = _write_module(folder, name, source)
+        module = _import(path, name)
+        namespace = vars(module)
+        cache = True
+    except OSError as e:
+        warnings.warn(f"lapgrasp: cannot cache generated dynamics in {folder} ({e.strerror or e}); compiling them "
+                      "in memory, again in every process. Set LAPGRASP_CACHE to a writable folder.",
+                      CodegenCacheWarning, stacklevel=2)
+        path, cache = None, False
+        namespace = {"__name__": name}
+        exec(compile(source, f"<lapgrasp generated dynamics {name}>", "exec"), namespace)  # noqa: S102
+
+    wanted = dict(_SCALAR_FUNCTIONS)
+    for k in range(len(tree.frames)):
+        wanted.update({f"{base}_{k}": dims for base, dims in _FRAME_FUNCTIONS.items()})
+    dispatchers = {}
+    try:
+        for fn in wanted:
+            dispatchers[fn] = numba.njit(**_jit_options(cache))(namespace[fn])
+    except RuntimeError as e:  # numba found no writable cache location
+        if not cache:
+            raise
+        warnings.warn(f"lapgrasp: numba cannot cache beside {path} ({e}); compiling in memory",
+                      CodegenCacheWarning, stacklevel=2)
+        cache = False
+        dispatchers = {fn: numba.njit(**_jit_options(False))(namespace[fn]) for fn in wanted}
+    warm = cache and all(_index_exists(d) for d in dispatchers.values())
+    if not warm:
+        where = f"later runs load it from {folder}" if cache else "in memory: it is not cached"
+        print(f"lapgrasp: compiling dynamics of {label} once; {where}", file=sys.stderr, flush=True)
+    for fn, dims in wanted.items():
+        dispatchers[fn].compile(_signature(dims))
+    misses = sum(sum(d.stats.cache_misses.values()) for d in dispatchers.values()) if cache else len(wanted)
+    if warm and misses:
+        print(f"lapgrasp: compiled dynamics of {label}: numba's cache in {folder} did not fit this machine",
+              file=sys.stderr, flush=True)
+    seconds = time.perf_counter() - t0
+    compiled_frames = tuple(
+        CompiledFrame(f.name, f.id, dispatchers[f"frame_position_{k}"], dispatchers[f"frame_jacobian_{k}"],
+                      dispatchers[f"frame_classical_acceleration_{k}"])
+        for k, f in enumerate(tree.frames)
+    )
+    result = CompiledDynamics(
+        name=tree.name, nq=tree.nq, nv=tree.nv, frames=compiled_frames, forward=forward, source=source, path=path,
+        key=key, operations=ops, loaded_from_cache=cache and misses == 0, seconds=seconds,
+        **{fn: dispatchers[fn] for fn in _SCALAR_FUNCTIONS},
+    )
+    if verify:
+        from .verify import verify as check
+
+        check(model, result, samples=samples, seed=seed)
+    if cache:
+        _LOADED[memo] = result
+    return result

@@ -1,0 +1,162 @@
+"""The Python source of a model's dynamics: :func:`generate`."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+
+import pinocchio as pin
+
+from . import dynamics as D
+from . import expr as E
+from .tree import Tree, read_tree
+
+#: Bumped whenever generated code changes for the same model: part of the cache key.
+CODEGEN_VERSION = "1"
+
+#: Forward dynamics: Featherstone's ABA, or CRBA + RNEA + an unrolled L^T D L solve.
+FORWARD_METHODS = ("aba", "ldlt")
+
+
+def _vars(g: E.Graph, array: str, n: int) -> list[E.Expr]:
+    return [g.var(array, k) for k in range(n)]
+
+
+def _vector(array: str, xs: Sequence[E.Expr]) -> tuple[E.Output, ...]:
+    return tuple(E.Output(f"{array}[{k}]", x) for k, x in enumerate(xs))
+
+
+def _matrix(array: str, rows: Sequence[Sequence[E.Expr]]) -> tuple[E.Output, ...]:
+    return tuple(E.Output(f"{array}[{r}, {c}]", x) for r, row in enumerate(rows) for c, x in enumerate(row))
+
+
+def choose_forward_method(tree: Tree) -> str:
+    """The forward dynamics with fewer operations: ABA or CRBA + RNEA + an L^T D L solve.
+
+    Mimic models always take L^T D L: ABA cannot treat them. Measured with
+    benchmarks/codegen.py, L^T D L wins for every plant of lapgrasp's tests up
+    to UR5 (873 against 1279 operations there): the unrolled CRBA is cheap and
+    shares the kinematics with RNEA, while ABA moves a full 6 x 6
+    articulated inertia through every joint.
+    """
+    if tree.has_mimic:
+        return "ldlt"
+    g = E.Graph()
+    q, v, tau = _vars(g, "q", tree.nq), _vars(g, "v", tree.nv), _vars(g, "tau", tree.nv)
+    ops = {m: E.count_operations(_forward(tree, m, q, v, tau)) for m in FORWARD_METHODS}
+    return min(FORWARD_METHODS, key=lambda m: (ops[m], m != "aba"))
+
+
+def _forward(tree: Tree, method: str, q, v, tau) -> list[E.Expr]:
+    return D.aba(tree, q, v, tau) if method == "aba" else D.forward_dynamics_ldlt(tree, q, v, tau)
+
+
+def functions(tree: Tree, forward: str | None = None) -> list[E.Function]:
+    """The generated functions of ``tree``, as expression graphs."""
+    forward = forward or choose_forward_method(tree)
+    if forward not in FORWARD_METHODS:
+        raise ValueError(f"forward must be one of {FORWARD_METHODS}, got {forward!r}")
+    if forward == "aba" and tree.has_mimic:
+        raise ValueError("ABA cannot treat mimic joints; use forward='ldlt'")
+    g = E.Graph()
+    nq, nv = tree.nq, tree.nv
+    q, v, a, tau = _vars(g, "q", nq), _vars(g, "v", nv), _vars(g, "a", nv), _vars(g, "tau", nv)
+    zero = [0.0] * nv
+    fd = _forward(tree, forward, q, v, tau)
+    mv = D.rnea(tree, q, zero, v, gravity=False)
+    ctv = D.coriolis_transpose_times(tree, q, v)
+    grav = D.rnea(tree, q, zero, zero)
+    out = [
+        E.Function("rnea", ("q", "v", "a", "tau"),
+                   "tau = M(q) a + C(q, v) v + g(q), armature included, as pinocchio.rnea.",
+                   _vector("tau", D.rnea(tree, q, v, a))),
+        E.Function("crba", ("q", "M"), "M(q), both triangles, armature on the diagonal, as pinocchio.crba.",
+                   _matrix("M", D.crba(tree, q))),
+        E.Function("gravity", ("q", "g"), "g(q), as pinocchio.computeGeneralizedGravity.", _vector("g", grav)),
+        E.Function("nle", ("q", "v", "h"), "h = C(q, v) v + g(q), as pinocchio.nonLinearEffects.",
+                   _vector("h", D.rnea(tree, q, v, zero))),
+        E.Function("aba", ("q", "v", "tau", "a"), f"a = M(q)^-1 (tau - h(q, v)), by {forward}.",
+                   _vector("a", fd)),
+        E.Function("mass_times", ("q", "v", "out"), "out = M(q) v (armature included).", _vector("out", mv)),
+        E.Function("coriolis_transpose_times", ("q", "v", "out"),
+                   "out = C(q, v)^T v, for Pinocchio's C (dM/dt = C + C^T): the kinetic energy's gradient.",
+                   _vector("out", ctv)),
+        E.Function("momentum_terms", ("q", "v", "p", "ctv", "g"),
+                   "p = M(q) v, ctv = C(q, v)^T v and g(q) at once, for a momentum observer.",
+                   _vector("p", mv) + _vector("ctv", ctv) + _vector("g", grav)),
+    ]
+    for k, frame in enumerate(tree.frames):
+        label = f"frame {frame.name!r} (id {frame.id})"
+        out += [
+            E.Function(f"frame_position_{k}", ("q", "p"), f"p = position of {label} in the world.",
+                       _vector("p", D.frame_position(tree, frame, q))),
+            E.Function(f"frame_jacobian_{k}", ("q", "J"),
+                       f"J (3 x nv) = translational rows of the LOCAL_WORLD_ALIGNED Jacobian of {label}.",
+                       _matrix("J", D.frame_jacobian(tree, frame, q))),
+            E.Function(f"frame_classical_acceleration_{k}", ("q", "v", "a", "out"),
+                       f"out = J a + dJ/dt v: the world acceleration of the origin of {label} "
+                       "(pinocchio.getFrameClassicalAcceleration, LOCAL_WORLD_ALIGNED); a = 0 gives the drift.",
+                       _vector("out", D.frame_classical_acceleration(tree, frame, q, v, a))),
+        ]
+    return out
+
+
+def generate_from_tree(tree: Tree, forward: str | None = None) -> tuple[str, dict[str, int]]:
+    """The module source and the operation count of each function."""
+    forward = forward or choose_forward_method(tree)
+    fns = functions(tree, forward)
+    bodies, ops = [], {}
+    for fn in fns:
+        body, n = E.emit(fn)
+        bodies.append(body)
+        ops[fn.name] = n
+    frames = ", ".join(f"{f.name!r} (id {f.id})" for f in tree.frames) or "none"
+    joints = ", ".join(f"{j.name} {j.kind.removeprefix('JointModel')}" for j in tree.joints)
+    header = (
+        f'"""Dynamics of {tree.name!r} (nq = {tree.nq}, nv = {tree.nv}), generated by lapgrasp.codegen '
+        f"{CODEGEN_VERSION}: do not edit.\n\n"
+        f"Joints: {joints}.\nFrames: {frames}.\nForward dynamics: {forward}.\n"
+        "Every function writes its result into its last argument(s), float64 arrays.\n"
+        "Operations per function: " + ", ".join(f"{k} {v}" for k, v in ops.items()) + ".\n"
+        '"""\n\nimport math\n\n'
+    )
+    return header + "\n\n".join(bodies), ops
+
+
+def generate(model: pin.Model, frames: Sequence[str | int] = (), forward: str | None = None) -> str:
+    """Python source of straight-line, numba-compatible dynamics of ``model``.
+
+    The module defines ``rnea(q, v, a, tau)``, ``crba(q, M)``, ``gravity(q, g)``,
+    ``nle(q, v, h)``, ``aba(q, v, tau, a)``, ``mass_times(q, v, out)``,
+    ``coriolis_transpose_times(q, v, out)``, ``momentum_terms(q, v, p, ctv, g)``
+    and, for the ``k``-th of ``frames``, ``frame_position_k(q, p)``,
+    ``frame_jacobian_k(q, J)`` and ``frame_classical_acceleration_k(q, v, a, out)``.
+    Each writes into its output array(s); inputs are float64 arrays of size
+    ``nq`` (``q``) or ``nv``; ``M`` is ``nv x nv``, ``J`` is ``3 x nv``.
+
+    Conventions are Pinocchio's: ``rnea`` adds ``armature * a`` and ``crba``
+    has the armature on its diagonal, so ``rnea(q, v, a) = M(q) a + nle(q, v)``.
+
+    Args:
+        model: A Pinocchio model of revolute, prismatic, continuous and mimic joints.
+        frames: Frame names or ids to generate kinematics of.
+        forward: ``"aba"`` or ``"ldlt"``; by default the one with fewer operations
+            (:func:`choose_forward_method`).
+
+    Raises:
+        UnsupportedJoint: naming the first joint of another type.
+    """
+    return generate_from_tree(read_tree(model, frames), forward)[0]
+
+
+_DEF = re.compile(r"^def (\w+)\(", re.M)
+_OP = re.compile(r"^    t\d+ = ", re.M)
+
+
+def operation_counts(source: str) -> dict[str, int]:
+    """Arithmetic operations (and cos/sin calls) of each function of a generated ``source``."""
+    counts: dict[str, int] = {}
+    starts = [(m.group(1), m.start()) for m in _DEF.finditer(source)] + [("", len(source))]
+    for (name, start), (_, end) in zip(starts, starts[1:], strict=False):
+        counts[name] = len(_OP.findall(source, start, end))
+    return counts

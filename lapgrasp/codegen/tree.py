@@ -1,0 +1,224 @@
+"""The kinematic tree of a Pinocchio model, read into constants for code generation.
+
+Each joint of the model becomes a :class:`Joint`: its parent, its placement in
+the parent's frame, its axis, its body's inertia, and how its coordinate is
+read from ``q`` and ``v``. A mimic joint (Pinocchio 4's ``JointModelMimic``,
+with ``nq = nv = 0`` in a reduced model) reads the coordinate of the joint it
+mimics: ``theta = scaling * q[idx_q] + offset``, ``theta' = scaling * v[dof]``,
+and adds ``scaling`` times its generalized force to that joint's.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..exceptions import FrameNotFound, ModelError, UnsupportedJoint
+
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+
+#: Joint types with one coordinate, and whether they turn (else slide). Their axes come from Pinocchio.
+_ONE_DOF = {
+    "JointModelRX": True, "JointModelRY": True, "JointModelRZ": True, "JointModelRevoluteUnaligned": True,
+    "JointModelPX": False, "JointModelPY": False, "JointModelPZ": False, "JointModelPrismaticUnaligned": False,
+}
+#: Continuous joints: ``q`` holds (cos, sin) of the angle, ``v`` its rate.
+_UNBOUNDED = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
+_MIMICKED_TYPE = re.compile(r"Mimicking joint type:\s*(\w+)")
+
+#: Entries of a placement's rotation this close to -1, 0 or 1 are taken as exact: URDF's rpy = pi/2 gives
+#: cos(pi/2) = 6e-17, which would otherwise cost a multiplication per use and change nothing above 1e-16.
+SNAP = 4 * np.finfo(float).eps
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One joint of the tree, with the body it carries.
+
+    Attributes:
+        id: Pinocchio's joint index; ``parent`` its parent's (0 for the world).
+        kind: Pinocchio's short name of the type (``JointModelMimic<JointModelRY>`` for a mimic).
+        rotation, translation: The joint's placement in its parent's frame.
+        revolute: Whether it turns about ``axis`` (else it slides along it).
+        unbounded: A continuous joint, ``q[idx_q:idx_q + 2]`` = (cos, sin).
+        idx_q, dof: Where its coordinate is read in ``q`` and ``v``.
+        scaling, offset: 1 and 0, or a mimic joint's affine map of the coordinate.
+        mass, lever_mass, inertia_origin: The body's mass, mass times centre of mass, and rotational
+            inertia about the joint frame's origin, in the joint frame.
+    """
+
+    id: int
+    name: str
+    kind: str
+    parent: int
+    rotation: Mat3
+    translation: Vec3
+    revolute: bool
+    axis: Vec3
+    unbounded: bool
+    idx_q: int
+    dof: int
+    scaling: float
+    offset: float
+    mass: float
+    lever_mass: Vec3
+    inertia_origin: Mat3
+
+    @property
+    def mimic(self) -> bool:
+        return self.kind.startswith("JointModelMimic")
+
+    @property
+    def s_linear(self) -> Vec3:
+        return (0.0, 0.0, 0.0) if self.revolute else self.axis
+
+    @property
+    def s_angular(self) -> Vec3:
+        return self.axis if self.revolute else (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A frame to generate kinematics of: its name and id, its joint, its placement there."""
+
+    id: int
+    name: str
+    joint: int
+    rotation: Mat3
+    translation: Vec3
+
+
+@dataclass(frozen=True)
+class Tree:
+    """The whole model: joints in Pinocchio's order (parents first), sizes, gravity, armature."""
+
+    name: str
+    nq: int
+    nv: int
+    joints: tuple[Joint, ...]
+    gravity: tuple[Vec3, Vec3]  # linear, angular
+    armature: tuple[float, ...]
+    frames: tuple[Frame, ...]
+
+    def joint(self, jid: int) -> Joint:
+        return self.joints[jid - 1]
+
+    @property
+    def has_mimic(self) -> bool:
+        return any(j.mimic for j in self.joints)
+
+    def chain(self, jid: int) -> list[Joint]:
+        """The joints from ``jid`` up to the root, ``jid`` first."""
+        out = []
+        while jid > 0:
+            j = self.joint(jid)
+            out.append(j)
+            jid = j.parent
+        return out
+
+
+def _snap(x: float) -> float:
+    for exact in (-1.0, 0.0, 1.0):
+        if abs(x - exact) <= SNAP:
+            return exact
+    return float(x)
+
+
+def _mat(a, snap: bool = False) -> Mat3:
+    a = np.asarray(a, dtype=float)
+    return tuple(tuple(_snap(a[i, j]) if snap else float(a[i, j]) for j in range(3)) for i in range(3))
+
+
+def _vec(a) -> Vec3:
+    return tuple(float(x) for x in np.asarray(a, dtype=float).ravel())
+
+
+def _motion_axis(model: pin.Model, jid: int, scaling: float = 1.0) -> tuple[Vec3, Vec3]:
+    """The joint's motion subspace S (linear, angular) in its frame, as Pinocchio computes it."""
+    jm = model.joints[jid]
+    jd = jm.createData()
+    jm.calc(jd, pin.neutral(model))
+    s = np.asarray(jd.S, dtype=float).ravel() / scaling
+    return _vec(s[:3]), _vec(s[3:])
+
+
+def _exactly_unit(axis: Vec3) -> Vec3:
+    n = float(np.linalg.norm(axis))
+    if not np.isclose(n, 1.0, rtol=0, atol=1e-12):
+        raise ModelError(f"a joint axis {axis} is not of unit length")
+    return axis
+
+
+def read_tree(model: pin.Model, frames=()) -> Tree:
+    """The :class:`Tree` of ``model``, with the frames named (or numbered) in ``frames``.
+
+    Raises:
+        UnsupportedJoint: a joint type other than revolute, prismatic, continuous or a mimic of those.
+        FrameNotFound: an unknown frame name.
+    """
+    mimicked = dict(zip(list(model.mimicking_joints), list(model.mimicked_joints), strict=True))
+    joints = []
+    for jid in range(1, model.njoints):
+        jm = model.joints[jid]
+        name = model.names[jid]
+        kind = jm.shortname()
+        scaling, offset, idx_q, dof, unbounded = 1.0, 0.0, jm.idx_q, jm.idx_v, False
+        if kind == "JointModelMimic":
+            inner = _MIMICKED_TYPE.search(str(jm.extract()))
+            inner_kind = inner.group(1) if inner else "unknown"
+            kind = f"JointModelMimic<{inner_kind}>"
+            if inner_kind not in _ONE_DOF:
+                raise UnsupportedJoint(name, kind, f"it mimics a {inner_kind}")
+            ex = jm.extract()
+            scaling, offset = float(ex.scaling), float(ex.offset)
+            if scaling == 0.0:
+                raise UnsupportedJoint(name, kind, "its scaling is 0 (lock it as a fixed joint instead)")
+            primary = model.joints[mimicked[jid]]
+            idx_q, dof = primary.idx_q, primary.idx_v
+            revolute = _ONE_DOF[inner_kind]
+        elif kind in _ONE_DOF:
+            revolute = _ONE_DOF[kind]
+        elif kind in _UNBOUNDED:
+            revolute, unbounded = True, True
+        else:
+            raise UnsupportedJoint(name, kind)
+        lin, ang = _motion_axis(model, jid, scaling)
+        axis = _exactly_unit(ang if revolute else lin)
+        if any(x != 0.0 for x in (lin if revolute else ang)):
+            raise UnsupportedJoint(name, kind, "its motion mixes rotation and translation")
+        placement = model.jointPlacements[jid]
+        inertia = model.inertias[jid]
+        m = float(inertia.mass)
+        c = np.asarray(inertia.lever, dtype=float)
+        cx = pin.skew(c)
+        i_origin = np.asarray(inertia.inertia, dtype=float) - m * cx @ cx
+        joints.append(Joint(
+            id=jid, name=name, kind=kind, parent=int(model.parents[jid]),
+            rotation=_mat(placement.rotation, snap=True), translation=_vec(placement.translation),
+            revolute=revolute, axis=axis, unbounded=unbounded, idx_q=int(idx_q), dof=int(dof),
+            scaling=scaling, offset=offset, mass=m, lever_mass=_vec(m * c), inertia_origin=_mat(i_origin),
+        ))
+    wanted = []
+    for f in frames:
+        if isinstance(f, (int, np.integer)):
+            if not 0 <= int(f) < model.nframes:
+                raise FrameNotFound(str(f), [fr.name for fr in model.frames])
+            fid = int(f)
+        else:
+            if not model.existFrame(f):
+                raise FrameNotFound(f, [fr.name for fr in model.frames])
+            fid = model.getFrameId(f)
+        fr = model.frames[fid]
+        wanted.append(Frame(id=fid, name=fr.name, joint=int(fr.parentJoint), rotation=_mat(fr.placement.rotation),
+                            translation=_vec(fr.placement.translation)))
+    g = model.gravity
+    return Tree(
+        name=model.name, nq=model.nq, nv=model.nv, joints=tuple(joints),
+        gravity=(_vec(g.linear), _vec(g.angular)),
+        armature=tuple(float(x) for x in np.asarray(model.armature, dtype=float)),
+        frames=tuple(wanted),
+    )
