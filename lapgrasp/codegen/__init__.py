@@ -19,8 +19,8 @@ with ``dM/dt = C + C^T`` and ``C v = nle - g`` (Pinocchio's
 """
 
 from .build import CodegenCacheWarning, CompiledDynamics, CompiledFrame, compile_dynamics, default_cache_dir
+from .oracle import TOLERANCE, verify
 from .source import CODEGEN_VERSION, choose_forward_method, generate, operation_counts
-from .verify import TOLERANCE, verify
 
 __all__ = [
     "CODEGEN_VERSION",

@@ -272,7 +272,7 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         **{fn: dispatchers[fn] for fn in _SCALAR_FUNCTIONS},
     )
     if verify:
-        from .verify import verify as check
+        from .oracle import verify as check
 
         check(model, result, samples=samples, seed=seed)
     if cache:
