@@ -316,6 +316,9 @@ def test_source_is_straight_line_and_deterministic(section5, grasper):
     ops = operation_counts(src)
     assert ops["rnea"] + ops["aba"] < 110  # one closed-loop step of the two-link arm
     assert ops["crba"] < 10  # M(q2) only: 4 constants and cos(q2)
+    odd = section5.model.copy()
+    odd.name = 'a "quoted" \\ name"""'
+    compile(generate(odd), "odd", "exec")  # names from URDFs cannot break the generated docstrings
     # the mimic jaw reads the jaw's angle: no q index beyond nq
     gsrc = generate(grasper.model)
     assert f"q[{grasper.nq}]" not in gsrc and "q[4]" in gsrc
@@ -364,12 +367,14 @@ def test_second_process_loads_the_compiled_code(tmp_path, capfd):
     assert len(list(folder.glob("*.py"))) == 1
 
 
-def test_unwritable_cache_warns_once_and_still_works(tmp_path, section5):
+def test_unwritable_cache_warns_once_and_still_works(tmp_path, section5, capfd):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         dyn = compile_dynamics(section5.model, cache_dir=blocker / "codegen")
+    assert "lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) in memory, for this process only" in \
+        capfd.readouterr().err
     ours = [w for w in caught if issubclass(w.category, LapgraspWarning)]
     assert len(ours) == 1 and issubclass(ours[0].category, CodegenCacheWarning)
     assert "compiling them in memory" in str(ours[0].message)

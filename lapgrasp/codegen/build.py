@@ -83,14 +83,14 @@ class CompiledDynamics:
     name: str
     nq: int
     nv: int
-    rnea: Callable
-    crba: Callable
-    gravity: Callable
-    nle: Callable
-    aba: Callable
-    mass_times: Callable
-    coriolis_transpose_times: Callable
-    momentum_terms: Callable
+    rnea: Callable = field(repr=False)
+    crba: Callable = field(repr=False)
+    gravity: Callable = field(repr=False)
+    nle: Callable = field(repr=False)
+    aba: Callable = field(repr=False)
+    mass_times: Callable = field(repr=False)
+    coriolis_transpose_times: Callable = field(repr=False)
+    momentum_terms: Callable = field(repr=False)
     frames: tuple[CompiledFrame, ...]
     forward: str
     source: str = field(repr=False)
@@ -158,8 +158,6 @@ def _write_module(folder: Path, name: str, source: str) -> Path:
     if path.is_file() and path.read_text(encoding="utf-8") == source:
         return path
     atomic_write_text(path, source)
-    if not os.access(folder, os.W_OK):  # numba keeps its cache in folder/__pycache__
-        raise PermissionError(f"{folder} is not writable")
     return path
 
 
@@ -252,8 +250,12 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         dispatchers = {fn: numba.njit(**_jit_options(False))(namespace[fn]) for fn in wanted}
     warm = cache and all(_index_exists(d) for d in dispatchers.values())
     if not warm:
-        where = f"later runs load it from {folder}" if cache else "in memory: it is not cached"
-        print(f"lapgrasp: compiling dynamics of {label} once; {where}", file=sys.stderr, flush=True)
+        if cache:
+            print(f"lapgrasp: compiling dynamics of {label} once; later runs load it from {folder}",
+                  file=sys.stderr, flush=True)
+        else:
+            print(f"lapgrasp: compiling dynamics of {label} in memory, for this process only",
+                  file=sys.stderr, flush=True)
     for fn, dims in wanted.items():
         dispatchers[fn].compile(_signature(dims))
     misses = sum(sum(d.stats.cache_misses.values()) for d in dispatchers.values()) if cache else len(wanted)

@@ -263,6 +263,11 @@ def _const(c: float) -> str:
     return repr(float(c))
 
 
+def docstring_text(text: str) -> str:
+    """``text`` safe inside a triple-quoted docstring (model and frame names come from URDFs)."""
+    return text.replace("\\", "\\\\").replace('"', '\\"')
+
+
 def reachable(outputs: Sequence[Expr]) -> list[Node]:
     """The nodes ``outputs`` depend on, in an order where arguments come first."""
     seen: set[int] = set()
@@ -290,7 +295,7 @@ def emit(fn: Function) -> tuple[str, int]:
     exprs = [o.expr for o in fn.outputs]
     nodes = reachable(exprs)
     names: dict[int, str] = {}
-    lines = [f"def {fn.name}({', '.join(fn.args)}):", f'    """{fn.doc}"""']
+    lines = [f"def {fn.name}({', '.join(fn.args)}):", f'    """{docstring_text(fn.doc)}"""']
 
     def ref(x: Expr) -> str:
         return _const(x) if is_const(x) else names[x.id]
