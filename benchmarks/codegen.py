@@ -179,14 +179,15 @@ def bench(name, steps, folder):
                                                  dt, q_end), number=1, repeat=15))
     row["loop us/step"] = best / steps * 1e6
     row["loop final error"] = float(np.abs(q_end - q_ref[-1]).max())
-    # the same loop through Pinocchio from Python, for scale (2,000 steps)
+    # the same loop through Pinocchio from Python, for scale (2,000 steps at most)
     qq, vv = q_ref[0] + 0.01, v_ref[0].copy()
+    python_steps = min(2000, steps)
     t0 = time.perf_counter()
-    for k in range(2000):
+    for k in range(python_steps):
         u = pin.rnea(model, data, qq, vv, a_ref[k] + kp * (q_ref[k] - qq) + kd * (v_ref[k] - vv))
         vv = vv + dt * forward(model, data, qq, vv, u)
         qq = qq + dt * vv
-    row["pin python loop us/step"] = (time.perf_counter() - t0) / 2000 * 1e6
+    row["pin python loop us/step"] = (time.perf_counter() - t0) / python_steps * 1e6
     row["errors"] = errors
     return row
 

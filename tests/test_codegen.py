@@ -398,3 +398,17 @@ def test_read_only_cache_folder_warns(tmp_path, section5):
 def test_default_cache_folder_follows_lapgrasp_cache(monkeypatch, tmp_path):
     monkeypatch.setenv("LAPGRASP_CACHE", str(tmp_path))
     assert lapgrasp.codegen.default_cache_dir() == Path(tmp_path) / "codegen"
+
+
+def test_benchmark_script_runs(capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("codegen_benchmark", REPO / "benchmarks" / "codegen.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.main(["--plants", "section5", "--steps", "200"]) == 0
+    out = capsys.readouterr().out
+    for key in ("ops step", "cold compile s", "warm load s", "rnea jit ns", "aba (ldlt) jit ns", "loop us/step",
+                "largest relative error against Pinocchio"):
+        assert key in out
+    assert re.search(r"loaded\s+True", out)

@@ -18,6 +18,7 @@ with ``dM/dt = C + C^T`` and ``C v = nle - g`` (Pinocchio's
 ``computeCoriolisMatrix``): ``C^T v`` is the same for all of them.
 """
 
+from ..exceptions import CodegenMismatch, UnsupportedJoint
 from .build import CodegenCacheWarning, CompiledDynamics, CompiledFrame, compile_dynamics, default_cache_dir
 from .oracle import TOLERANCE, verify
 from .source import CODEGEN_VERSION, choose_forward_method, generate, operation_counts
@@ -26,8 +27,10 @@ __all__ = [
     "CODEGEN_VERSION",
     "TOLERANCE",
     "CodegenCacheWarning",
+    "CodegenMismatch",
     "CompiledDynamics",
     "CompiledFrame",
+    "UnsupportedJoint",
     "choose_forward_method",
     "compile_dynamics",
     "default_cache_dir",
