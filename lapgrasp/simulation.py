@@ -92,7 +92,7 @@ def simulate(
     v0: np.ndarray | None = None,
     tip_frame: str | None = None,
     info: dict[str, Any] | None = None,
-    backend: str = "compiled",
+    backend: str = "kernel",
 ) -> SimulationResult:
     """Run the closed loop and return its :class:`SimulationResult`.
 
@@ -111,9 +111,12 @@ def simulate(
         q0, v0: Initial state; default: the reference's at t = 0.
         tip_frame: Frame whose position is recorded; default :func:`default_tip_frame`.
         info: Extra entries for ``result.info``.
-        backend: ``"compiled"`` (numba, generated dynamics), ``"reference"``
-            (Pinocchio every step, the executable definition; :mod:`lapgrasp.loop`)
-            or ``"kernel"`` (the generated Python kernel of earlier releases).
+        backend: ``"kernel"`` (default: the generated Python kernel,
+            :mod:`lapgrasp.kernel`), or the one loop of :mod:`lapgrasp.loop` on
+            ``"reference"`` (Pinocchio every step, the executable definition) or
+            ``"compiled"`` (numba on dynamics generated from the Pinocchio model).
+            The three agree (``tests/test_loop.py``); ``"compiled"`` becomes the
+            default once model parameters are runtime inputs of the generated code.
 
     Raises:
         SimulationError: inconsistent arguments, before any step is taken.
@@ -127,8 +130,8 @@ def simulate(
     n = robot.nv
     steps = _steps(duration, dt, columns=9 * n + controller.nz)
     ratio = _control_ratio(control_dt, dt)
-    if backend not in (*loop.BACKENDS, "kernel"):
-        raise SimulationError(f"backend {backend!r} is unknown; choose one of {', '.join(loop.BACKENDS)}")
+    if backend not in ("kernel", *loop.BACKENDS):
+        raise SimulationError(f"backend {backend!r} is unknown; choose one of kernel, {', '.join(loop.BACKENDS)}")
     if integrator not in INTEGRATORS:
         raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     if controller.robot.joint_names != robot.joint_names:

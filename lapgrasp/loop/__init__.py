@@ -85,6 +85,11 @@ class LoopOptions:
         return self
 
 
+def no_jacobian(q, J):
+    """The tool Jacobian of a loop without a tool force: typed like a real one, never called."""
+    J[:, :] = 0.0
+
+
 def law_module(name: str) -> types.ModuleType:
     """The law file ``lapgrasp.controllers.<name>``."""
     return importlib.import_module(f"lapgrasp.controllers.{name}")
@@ -193,7 +198,7 @@ def compiled_loop(law: types.ModuleType, controller_model: pin.Model, plant_mode
                         (("law_acceleration", "acceleration"), ("law_command", "command"), ("law_rate", "rate")))
     source = f"{header}\n{law_jit}\nLAW_USES_MASS = {bool(law.USES_MASS)}\n" \
              f"LAW_USES_MOMENTUM = {bool(law.USES_MOMENTUM)}\n{body}\n\n{jit}\n"
-    frame = pdyn.frame(tool_frame).jacobian if tool_frame else cdyn.rnea  # never called without a tool force
+    frame = pdyn.frame(tool_frame).jacobian if tool_frame else numba.njit(cache=True)(no_jacobian)
     bindings = {"c_rnea": cdyn.rnea, "c_crba": cdyn.crba, "c_momentum": cdyn.momentum_terms, "p_aba": pdyn.aba,
                 "p_jacobian": frame, "_law": law, "numba": numba}
     folder = Path(cache_dir) if cache_dir else default_cache_dir()
