@@ -15,6 +15,7 @@ import hashlib
 import importlib.util
 import os
 import sys
+import tempfile
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -24,7 +25,7 @@ from typing import Any
 
 import pinocchio as pin
 
-from ..description import atomic_write_text
+from ..description import replace_atomically
 from ..exceptions import FrameNotFound, LapgraspWarning
 from .source import CODEGEN_VERSION, choose_forward_method, generate_from_tree
 from .tree import read_tree
@@ -153,11 +154,33 @@ def _module_name(tree_name: str, key: str) -> str:
 
 
 def _write_module(folder: Path, name: str, source: str) -> Path:
-    """The module file, written once (a rewrite would change its time stamp and void numba's cache)."""
+    """The module file, written once: a rewrite would change its time stamp and void numba's cache.
+
+    Written to a temporary file, then hard-linked into place, which fails if
+    another process got there first (its file, the same text, is kept).
+    """
     path = folder / f"{name}.py"
     if path.is_file() and path.read_text(encoding="utf-8") == source:
         return path
-    atomic_write_text(path, source)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(source)
+        if path.exists():  # not our text (an older generator's?): replace it
+            replace_atomically(tmp, path)
+            return path
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            pass
+        except OSError:  # a file system without hard links
+            replace_atomically(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
     return path
 
 
