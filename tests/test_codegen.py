@@ -203,6 +203,20 @@ def test_coriolis_transpose_satisfies_its_identities(plant, compiled_plants):
                 <= RTOL
 
 
+@pytest.mark.parametrize("plant", ["section5", "wrist", "ur5"])
+def test_pinocchios_coriolis_matrix_is_the_convention(plant, compiled_plants):
+    """On models without mimic joints Pinocchio's C has dM/dt = C + C^T: the C whose C^T v is generated."""
+    robot, _ = compiled_plants(plant)
+    model, data = robot.model, robot.model.createData()
+    for q, v, _ in states(robot, 4):
+        C = pin.computeCoriolisMatrix(model, data, q, v).copy()
+        h = 1e-6
+        Mdot = (sym(pin.crba(model, data, pin.integrate(model, q, h * v)))
+                - sym(pin.crba(model, data, pin.integrate(model, q, -h * v)))) / (2 * h)
+        # central differences: rounding eps |M| / h ~ 2e-10 |M|, truncation h^2 |v|^3 |M'''| ~ 1e-11 |M|
+        np.testing.assert_allclose(C + C.T, Mdot, rtol=0, atol=1e-8 * np.abs(sym(pin.crba(model, data, q))).max())
+
+
 @pytest.mark.parametrize("plant", ["section5", "ur5"])
 def test_frame_acceleration_is_jacobian_times_a_plus_drift(plant, compiled_plants):
     robot, dyn = compiled_plants(plant)
