@@ -31,7 +31,7 @@ from .kernel import Kernel, KernelSpec
 from .loop import LoopOptions
 from .model import FRICTION_VELOCITY_SCALE, Robot
 from .references import Reference
-from .results import SimulationResult
+from .results import DEFAULT_BAND, SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
     from .scenarios import Scenario
@@ -192,18 +192,23 @@ def simulate(
         options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
                               anti_windup=controller.anti_windup, feedforward=controller.feedforward,
                               tool_force=tool_frame is not None, lossy=lossy, backend=backend).validate(nz)
-        bound = loop.bind(loop.law_module(controller.law_file), controller.model, robot.model, tool_id, backend)
+        bound = loop.bind(controller.model, robot.model, tool_id, backend)
         nd = 3 if tool_frame is not None else n
-        rec, count = loop.run(
-            bound, options, x0=np.concatenate([q, v, controller.z]), nz=nz, steps=steps, dt=dt,
+        one = np.ones(1)
+        shared = loop.Shared(
+            x0=np.concatenate([q, v, controller.z]), nz=nz, steps=steps, dt=dt,
             ref=np.hstack([q_ref, v_ref, a_ref]), ref_mid=np.asarray(ref_mid, float).reshape(-1, 3 * n),
-            dist=d, dist_mid=np.asarray(dist_mid, float).reshape(-1, nd),
-            meas=np.asarray(meas, float).reshape(-1, n),
-            kp=controller.gains.kp, kd=controller.gains.kd, ki=controller.gains.ki, ko=controller.ko,
-            kb=controller.kb if nz else np.zeros(n), lim=controller.limit if controller.limit is not None else
-            np.full(n, np.inf), damping=np.asarray(robot.model.damping), friction=np.asarray(robot.model.friction),
-            inv_eps=1.0 / FRICTION_VELOCITY_SCALE)
-        rec = rec[:count]
+            dist=d.reshape(-1, nd), dist_mid=np.asarray(dist_mid, float).reshape(-1, nd),
+            meas=np.asarray(meas, float).reshape(-1, n), damping=np.asarray(robot.model.damping),
+            friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
+            band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)))
+        points = loop.Points(
+            kp=controller.gains.kp[None], kd=controller.gains.kd[None], ki=controller.gains.ki[None],
+            ko=controller.ko[None], kb=(controller.kb if nz else np.zeros(n))[None],
+            lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
+            dscale=one, c_scale=one, amp=np.zeros((1, n)), omega=np.zeros((1, n)))
+        records, _, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
+        rec = records[0, :int(counts[0])]
     Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
     Z = rec[:, 4 * n:4 * n + nz]
     d = rec[:, 4 * n + nz:]  # the joint torque the plant felt

@@ -1,8 +1,9 @@
 """The closed loop's back-ends: one loop (:mod:`lapgrasp.loop.core`), bound to a law and two models.
 
-``bind(law, controller_model, plant_model, tool_frame, backend)`` returns a
-:class:`BoundLoop` whose ``run`` is :func:`lapgrasp.loop.core.run` with the
-names it calls bound:
+``bind(controller_model, plant_model, tool_frame, backend)`` returns a
+:class:`BoundLoop` whose ``run`` is :func:`lapgrasp.loop.core.run_batch` with
+the names it calls bound, every law of :data:`LAWS` among them (the law is a
+runtime argument, like every option):
 
 - ``"reference"``: Pinocchio's ``rnea``, ``crba``, ``aba`` (a Cholesky solve on
   mimic models), ``computeCoriolisMatrix``, ``computeGeneralizedGravity`` and
@@ -90,14 +91,69 @@ def no_jacobian(q, J):
     J[:, :] = 0.0
 
 
+_LAW_FUNCTIONS = ("acceleration", "command", "rate")
+
+
+def _discover_laws() -> tuple[str, ...]:
+    """The law files under ``lapgrasp/controllers/``: every module there with the law interface, by name."""
+    import pkgutil
+
+    from .. import controllers
+
+    names = []
+    for info in pkgutil.iter_modules(controllers.__path__):
+        module = importlib.import_module(f"lapgrasp.controllers.{info.name}")
+        if all(callable(getattr(module, f, None)) for f in _LAW_FUNCTIONS):
+            names.append(info.name)
+    return tuple(sorted(names))
+
+
+#: Every law the loop runs, by file name; a law's index here is the loop's runtime ``law`` argument.
+LAWS: tuple[str, ...] = _discover_laws()
+
+
+def law_index(name: str) -> int:
+    """The loop's index of the law file ``name`` (``"pd"``, ``"integral"``, ...)."""
+    if name not in LAWS:
+        raise LoopError(f"no law file {name!r} under lapgrasp/controllers/; laws: {', '.join(LAWS)}")
+    return LAWS.index(name)
+
+
 def law_module(name: str) -> types.ModuleType:
     """The law file ``lapgrasp.controllers.<name>``."""
+    law_index(name)
     return importlib.import_module(f"lapgrasp.controllers.{name}")
 
 
-def _law_bindings(law: types.ModuleType) -> dict[str, Any]:
-    return {"law_acceleration": law.acceleration, "law_command": law.command, "law_rate": law.rate,
-            "LAW_USES_MASS": bool(law.USES_MASS), "LAW_USES_MOMENTUM": bool(law.USES_MOMENTUM)}
+def _law_bindings() -> dict[str, Any]:
+    """The reference back-end's law names: dispatch on the law's index in Python."""
+    modules = [law_module(name) for name in LAWS]
+    return {
+        "law_acceleration": lambda law, *args: modules[law].acceleration(*args),
+        "law_command": lambda law, *args: modules[law].command(*args),
+        "law_rate": lambda law, *args: modules[law].rate(*args),
+        "law_uses_mass": lambda law: bool(modules[law].USES_MASS),
+        "law_uses_momentum": lambda law: bool(modules[law].USES_MOMENTUM),
+    }
+
+
+def _law_glue() -> str:
+    """Source of the compiled back-end's law dispatch: numba-compiled if-chains over :data:`LAWS`."""
+    lines = []
+    for i, name in enumerate(LAWS):
+        lines.append(f"import lapgrasp.controllers.{name} as _law{i}")
+        for f in _LAW_FUNCTIONS:
+            lines.append(f"_law{i}_{f} = numba.njit(cache=_CACHE, inline='always')(_law{i}.{f})")
+    for f in _LAW_FUNCTIONS:
+        params = list(inspect.signature(getattr(law_module(LAWS[0]), f)).parameters)
+        lines.append(f"\n\n@numba.njit(cache=_CACHE, inline='always')\ndef law_{f}(law, {', '.join(params)}):")
+        for i in range(len(LAWS)):
+            lines.append(f"    {'if' if i == 0 else 'elif'} law == {i}:\n        _law{i}_{f}({', '.join(params)})")
+    for flag in ("mass", "momentum"):
+        lines.append(f"\n\n@numba.njit(cache=_CACHE, inline='always')\ndef law_uses_{flag}(law):")
+        flags = [bool(getattr(law_module(name), f"USES_{flag.upper()}")) for name in LAWS]
+        lines.append(f"    return {' or '.join(f'law == {i}' for i, v in enumerate(flags) if v) or 'False'}")
+    return "\n".join(lines) + "\n"
 
 
 def _symmetric(upper: np.ndarray) -> np.ndarray:
@@ -134,24 +190,31 @@ def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool
 
 @dataclass(frozen=True)
 class BoundLoop:
-    """:func:`lapgrasp.loop.core.run` with its names bound; ``run(...)`` has the same signature."""
+    """The loop with its names bound: ``run_batch`` is :func:`lapgrasp.loop.core.run_batch`, ``run_one``
+    :func:`lapgrasp.loop.core.run` (what ``run_batch`` runs per point, without a parallel region, so
+    a single simulation does not compile one)."""
 
-    run: Any
+    run_batch: Any
+    run_one: Any
     backend: str
     key: str = ""
 
 
-def _reference_loop(law: types.ModuleType, controller_model: pin.Model, plant_model: pin.Model,
-                    tool_frame: int) -> BoundLoop:
+def _reference_loop(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int) -> BoundLoop:
     namespace: dict[str, Any] = dict(vars(core))
-    namespace.update(_law_bindings(law))
+    namespace.update(_law_bindings())
     namespace.update(reference_dynamics(controller_model, plant_model, tool_frame))
-    for name in ("control", "plant", "run"):  # the same code objects, with this namespace as globals
+    namespace["prange"] = range
+    for name in _FUNCTIONS:  # the same code objects, with this namespace as globals
         namespace[name] = types.FunctionType(getattr(core, name).__code__, namespace, name)
-    return BoundLoop(namespace["run"], "reference")
+    return BoundLoop(namespace["run_batch"], namespace["run"], "reference")
 
 
-_LOOP_VERSION = "1"
+_LOOP_VERSION = "3"
+_INLINE = ", inline='always', error_model='numpy'"
+_JIT_OPTIONS = {"run": ", error_model='numpy'", "run_batch": ", parallel=True, error_model='numpy'"}
+#: The functions of core.py, compiled in this order (callees first).
+_FUNCTIONS = ("control", "plant", "metrics_sample", "reference_at", "run", "run_batch")
 _LOADED: dict[str, BoundLoop] = {}
 
 
@@ -162,13 +225,15 @@ def _core_body() -> str:
     return source[tree_start:]
 
 
-def compiled_loop(law: types.ModuleType, controller_model: pin.Model, plant_model: pin.Model,
-                  tool_frame: int, cache_dir: Path | None = None) -> BoundLoop:
-    """The loop compiled with numba for ``law`` and the two models, from the disk cache when it is there.
+def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
+                  cache_dir: Path | None = None) -> BoundLoop:
+    """The loop compiled with numba for the two models, every law in it, from the disk cache when it is there.
 
     The module written is ``core.py`` under a header that binds the generated
-    dynamics and the law; its name hashes every source that goes into it, so
-    an edit to the loop, the law or a model compiles a new one, never a stale one.
+    dynamics and dispatches on the law; its name hashes every source that goes
+    into it, so an edit to the loop, a law or a model compiles a new one, never
+    a stale one. The law and every option are runtime arguments: one compile per
+    pair of models serves them all.
     """
     import numba
 
@@ -180,27 +245,26 @@ def compiled_loop(law: types.ModuleType, controller_model: pin.Model, plant_mode
     else:
         cdyn, pdyn = compile_dynamics(controller_model), compile_dynamics(plant_model, frames=frames)
     body = _core_body()
-    law_source = inspect.getsource(law)
+    glue = _law_glue()
     h = hashlib.sha256()
-    for part in (_LOOP_VERSION, numba.__version__, body, law.__name__, law_source, cdyn.key, pdyn.key,
-                 str(tool_frame)):
+    for part in (_LOOP_VERSION, numba.__version__, body, glue, *(inspect.getsource(law_module(name)) for name in LAWS),
+                 cdyn.key, pdyn.key, str(tool_frame)):
         h.update(part.encode())
         h.update(b"\0")
     key = h.hexdigest()[:20]
     if key in _LOADED:
         return _LOADED[key]
-    name = f"lapgrasp_loop_{law.__name__.rsplit('.', 1)[-1]}_{key}"
-    header = (f'"""Generated by lapgrasp.loop: the closed loop of {law.__name__} (do not edit)."""\n'
-              "# The names below are bound before this module runs: c_rnea, c_crba, c_momentum, p_aba,\n"
-              "# p_jacobian (generated dynamics), _law (the law module), numba.\n")
-    jit = "\n".join(f"{fn} = numba.njit(cache=_CACHE)({fn})" for fn in ("control", "plant", "run"))
-    law_jit = "\n".join(f"{dst} = numba.njit(cache=_CACHE)(_law.{src})" for dst, src in
-                        (("law_acceleration", "acceleration"), ("law_command", "command"), ("law_rate", "rate")))
-    source = f"{header}\n{law_jit}\nLAW_USES_MASS = {bool(law.USES_MASS)}\n" \
-             f"LAW_USES_MOMENTUM = {bool(law.USES_MOMENTUM)}\n{body}\n\n{jit}\n"
+    name = f"lapgrasp_loop_{cdyn.name}_{key}"
+    header = (f'"""Generated by lapgrasp.loop: the closed loop on {cdyn.name} (do not edit)."""\n'
+              "# Bound before this module runs: c_rnea, c_crba, c_momentum, p_aba, p_jacobian (generated\n"
+              "# dynamics), numba, prange, _CACHE.\n")
+    # the helpers are inlined into run: a call passes each array with a reference count taken and given
+    # back (two atomic operations per array), which cost more than the arithmetic of a small robot
+    jit = "\n".join(f"{fn} = numba.njit(cache=_CACHE{_JIT_OPTIONS.get(fn, _INLINE)})({fn})" for fn in _FUNCTIONS)
+    source = f"{header}\n{glue}\n{body}\n\n{jit}\n"
     frame = pdyn.frame(tool_frame).jacobian if tool_frame else numba.njit(cache=True)(no_jacobian)
     bindings = {"c_rnea": cdyn.rnea, "c_crba": cdyn.crba, "c_momentum": cdyn.momentum_terms, "p_aba": pdyn.aba,
-                "p_jacobian": frame, "_law": law, "numba": numba}
+                "p_jacobian": frame, "numba": numba, "prange": numba.prange}
     folder = Path(cache_dir) if cache_dir else default_cache_dir()
     path = folder / f"{name}.py"
     cache = True
@@ -221,30 +285,122 @@ def compiled_loop(law: types.ModuleType, controller_model: pin.Model, plant_mode
         spec.loader.exec_module(module)
     else:
         exec(compile(source, f"<{name}>", "exec"), module.__dict__)  # noqa: S102 - our own core.py
-    bound = BoundLoop(module.run, "compiled", key)
+    bound = BoundLoop(module.run_batch, module.run, "compiled", key)
     _LOADED[key] = bound
     return bound
 
 
-def bind(law: types.ModuleType, controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
-         backend: str) -> BoundLoop:
-    """The loop for ``law`` on the two models, on ``backend``."""
+def bind(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int, backend: str) -> BoundLoop:
+    """The loop on the two models, on ``backend`` (every law: :func:`run` takes the law's index)."""
     if backend == "reference":
-        return _reference_loop(law, controller_model, plant_model, tool_frame)
-    return compiled_loop(law, controller_model, plant_model, tool_frame)
+        return _reference_loop(controller_model, plant_model, tool_frame)
+    return compiled_loop(controller_model, plant_model, tool_frame)
 
 
-def run(bound: BoundLoop, options: LoopOptions, *, x0: np.ndarray, nz: int, steps: int, dt: float,
-        ref: np.ndarray, ref_mid: np.ndarray, dist: np.ndarray, dist_mid: np.ndarray, meas: np.ndarray,
-        kp: np.ndarray, kd: np.ndarray, ki: np.ndarray, ko: np.ndarray, kb: np.ndarray, lim: np.ndarray,
-        damping: np.ndarray, friction: np.ndarray, inv_eps: float) -> tuple[np.ndarray, int]:
-    """Run one closed loop; return the records ``(steps + 1, 5 n + nz)`` and how many were written."""
-    n = kp.shape[0]
-    rec = np.full((steps + 1, 5 * n + nz), math.nan)
+@dataclass
+class Points:
+    """What varies from point to point of a batch, one row per point (N rows).
+
+    Attributes:
+        kp, kd, ki, ko, kb, lim: Gains, observer gain, back-calculation gain and effort limits, ``(N, n)``.
+        dscale: Disturbance scale, ``(N,)``; c_scale: the controller's model scale (model error), ``(N,)``.
+        amp, omega: Amplitude and frequency of a sinusoid reference evaluated in the loop, ``(N, n)``
+            (used only with ``Shared.sinusoid``).
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    ki: np.ndarray
+    ko: np.ndarray
+    kb: np.ndarray
+    lim: np.ndarray
+    dscale: np.ndarray
+    c_scale: np.ndarray
+    amp: np.ndarray
+    omega: np.ndarray
+
+    @property
+    def N(self) -> int:  # noqa: N802 - the batch size's usual name
+        return self.kp.shape[0]
+
+
+@dataclass
+class Shared:
+    """What every point of a batch shares: initial state, reference, disturbance, plant losses, metrics band."""
+
+    x0: np.ndarray
+    nz: int
+    steps: int
+    dt: float
+    ref: np.ndarray
+    ref_mid: np.ndarray
+    dist: np.ndarray
+    dist_mid: np.ndarray
+    meas: np.ndarray
+    damping: np.ndarray
+    friction: np.ndarray
+    inv_eps: float
+    band: float
+    k_settle: int
+    sinusoid: bool = False
+    phase: np.ndarray | None = None
+    offset: np.ndarray | None = None
+
+
+def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points: Points,
+        record: bool = False) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+    """Run N closed loops (N = 1 for a single simulation) in one call of :func:`lapgrasp.loop.core.run_batch`.
+
+    Returns:
+        ``(records, metrics, counts)``: records ``(N, steps + 1, 5 n + nz)`` if
+        ``record`` else ``None``; the streamed metrics ``(N, MET_SIZE)``; the
+        samples each point ran (fewer than ``steps + 1`` if it diverged).
+    """
+    n = points.kp.shape[1]
+    N = points.N
+    width = 5 * n + shared.nz
+    rec = np.full((N, shared.steps + 1 if record else 1, width), math.nan)
+    met = np.zeros((N, core.MET_SIZE))
+    counts = np.zeros(N, dtype=np.int64)
     f = np.ascontiguousarray
-    count = bound.run(f(x0, float), nz, steps, float(dt), INTEGRATORS[options.integrator], options.ratio,
-                      f(ref, float), f(ref_mid, float), f(dist, float), f(dist_mid, float), f(meas, float),
-                      f(kp, float), f(kd, float), f(ki, float), f(ko, float), f(kb, float), f(lim, float),
-                      options.saturate, ANTI_WINDUP[options.anti_windup], options.feedforward,
-                      options.tool_force, options.lossy, f(damping, float), f(friction, float), float(inv_eps), rec)
-    return rec, int(count)
+    phase = shared.phase if shared.phase is not None else np.zeros(n)
+    offset = shared.offset if shared.offset is not None else np.zeros(n)
+    args = [law_index(law), f(shared.x0, float), shared.nz, shared.steps, float(shared.dt),
+            INTEGRATORS[options.integrator], options.ratio, f(shared.ref, float), f(shared.ref_mid, float),
+            bool(shared.sinusoid), f(points.amp, float), f(points.omega, float), f(phase, float), f(offset, float),
+            f(shared.dist, float), f(shared.dist_mid, float), f(points.dscale, float), f(shared.meas, float),
+            f(points.kp, float), f(points.kd, float), f(points.ki, float), f(points.ko, float),
+            f(points.kb, float), f(points.lim, float), f(points.c_scale, float),
+            options.saturate, ANTI_WINDUP[options.anti_windup], options.feedforward, options.tool_force,
+            options.lossy, f(shared.damping, float), f(shared.friction, float), float(shared.inv_eps),
+            float(shared.band), int(shared.k_settle), bool(record), rec, met]
+    if N == 1:  # the per-point function itself: what run_batch runs for each point
+        per_point = (10, 11, 16, 18, 19, 20, 21, 22, 23, 24, 36, 37)  # amp ... c_scale, rec, met: row 0
+        for i in per_point:
+            args[i] = args[i][0]
+        counts[0] = bound.run_one(*args)
+    else:
+        bound.run_batch(*args, counts)
+    return (rec if record else None), met, counts
+
+
+def finish_metrics(met: np.ndarray, counts: np.ndarray, n: int, dt: float, steps: int) -> dict[str, np.ndarray]:
+    """The metrics of :meth:`lapgrasp.results.SimulationResult.metrics` from the streamed sums, per point.
+
+    A point that diverged gets ``nan``.
+    """
+    samples = counts.astype(float)
+    last_out = met[:, core.MET_LAST_OUT]
+    rejection = np.where(last_out < 0, 0.0, np.where(last_out + 1 < samples, (last_out + 1) * dt, math.inf))
+    diverged = (met[:, core.MET_DIVERGED] >= 0) | (counts < steps + 1)
+    out = {
+        "rms_error": np.sqrt(met[:, core.MET_SQ] / (samples * n)),
+        "max_error": met[:, core.MET_MAX],
+        "error_after_settling": met[:, core.MET_SETTLED],
+        "rejection_time": rejection,
+        "control_energy": met[:, core.MET_ENERGY],
+        "feedback_energy": met[:, core.MET_FEEDBACK],
+        "peak_torque": met[:, core.MET_PEAK],
+        "saturated_fraction": met[:, core.MET_SATURATED] / samples,
+    }
+    return {k: np.where(diverged, math.nan, v) for k, v in out.items()}

@@ -4,9 +4,10 @@ This file is the loop's one definition. It is ordinary Python over numpy
 arrays that numba's nopython mode also compiles, and it calls names that are
 not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
 
-- the law (:mod:`lapgrasp.controllers.pd` gives the interface):
-  ``law_acceleration``, ``law_command``, ``law_rate``, and its flags
-  ``LAW_USES_MASS`` and ``LAW_USES_MOMENTUM``;
+- the laws (:mod:`lapgrasp.controllers.pd` gives the interface), chosen at
+  run time by their index ``law`` in :data:`lapgrasp.loop.LAWS`:
+  ``law_acceleration(law, ...)``, ``law_command(law, ...)``,
+  ``law_rate(law, ...)``, ``law_uses_mass(law)`` and ``law_uses_momentum(law)``;
 - the controller's model: ``c_rnea(q, v, a, tau)``, ``c_crba(q, M)`` and
   ``c_momentum(q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``);
 - the plant's model: ``p_aba(q, v, tau, a)`` and ``p_jacobian(q, J)``, the
@@ -37,15 +38,25 @@ AW_CONDITIONAL = 1
 AW_BACK_CALCULATION = 2
 
 
-def control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
+def control(law, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
             a_ref, tau, p, ctv, g, M, u_raw, u, zdot):
-    """The law at one state: writes the applied command ``u`` and the rate ``zdot`` of ``z``."""
+    """The law at one state: writes the applied command ``u`` and the rate ``zdot`` of ``z``.
+
+    ``c_scale`` scales the controller's model (its inertial parameters, so RNEA,
+    M and the momentum terms, which are linear in them).
+    """
     n = q.shape[0]
-    law_acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref)  # noqa: F821 - bound by the back-end
+    law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, a_ref)  # noqa: F821 - bound by the back-end
     c_rnea(q, v, a_ref, tau)  # noqa: F821
-    if LAW_USES_MOMENTUM:  # noqa: F821
+    for i in range(n):
+        tau[i] = c_scale * tau[i]
+    if law_uses_momentum(law):  # noqa: F821
         c_momentum(q, v, p, ctv, g)  # noqa: F821
-    law_command(tau, z, ko, p, u_raw)  # noqa: F821
+        for i in range(n):
+            p[i] = c_scale * p[i]
+            ctv[i] = c_scale * ctv[i]
+            g[i] = c_scale * g[i]
+    law_command(law, tau, z, ko, p, u_raw)  # noqa: F821
     for i in range(n):
         if feedforward:
             u_raw[i] = u_raw[i] - dm[i]
@@ -55,9 +66,12 @@ def control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_win
         u[i] = x
     if z.shape[0] == 0:
         return
-    if LAW_USES_MASS:  # noqa: F821
+    if law_uses_mass(law):  # noqa: F821
         c_crba(q, M)  # noqa: F821
-    law_rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot)  # noqa: F821
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = c_scale * M[i, j]
+    law_rate(law, u, q, z, qd, ki, ko, M, p, ctv, g, zdot)  # noqa: F821
     if anti_windup == AW_CONDITIONAL:  # no integrating further into saturation
         for i in range(n):
             if (u_raw[i] - u[i]) * zdot[i] > 0:
@@ -85,12 +99,87 @@ def plant(q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_
     p_aba(q, v, tau_p, a)  # noqa: F821
 
 
-def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas,
-        kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-        tool_force, lossy, damping, friction, inv_eps, rec):
-    """Run ``steps`` steps from ``x0 = (q, v, z)``; record ``(q, v, a, u, z, d)`` per sample into ``rec``.
+#: Slots of the streamed metrics of one run (see :func:`metrics_sample`).
+MET_SQ = 0          # sum of e_i^2 over samples and joints
+MET_MAX = 1         # max |e_i|
+MET_SETTLED = 2     # max |e_i| from the settling sample on
+MET_LAST_OUT = 3    # last sample with max_i |e_i| > band (-1: none)
+MET_ENERGY = 4      # trapezoid of |u|^2
+MET_FEEDBACK = 5    # trapezoid of |u - u_ff|^2, u_ff = rnea(q_d, v_d, a_d) on the controller's model
+MET_PEAK = 6        # max |u_i|
+MET_SATURATED = 7   # samples with any |u_i| at its limit
+MET_PREV_U2 = 8
+MET_PREV_F2 = 9
+MET_DIVERGED = 10   # first sample with a non-finite error (-1: none)
+MET_SIZE = 11
+
+
+def metrics_sample(met, k, dt, qd, q, u, uff, lim, saturate, band, k_settle):
+    """Fold sample ``k`` into the streamed metrics ``met``: the same arithmetic for one run or N."""
+    n = q.shape[0]
+    emax = 0.0
+    finite = True
+    for i in range(n):
+        e = qd[i] - q[i]
+        if not math.isfinite(e):
+            finite = False
+        met[MET_SQ] += e * e
+        if abs(e) > emax:
+            emax = abs(e)
+    if not finite:
+        if met[MET_DIVERGED] < 0:
+            met[MET_DIVERGED] = k
+        return
+    if emax > met[MET_MAX]:
+        met[MET_MAX] = emax
+    if k >= k_settle and emax > met[MET_SETTLED]:
+        met[MET_SETTLED] = emax
+    if emax > band:
+        met[MET_LAST_OUT] = k
+    u2 = 0.0
+    f2 = 0.0
+    sat = False
+    for i in range(n):
+        u2 += u[i] * u[i]
+        f = u[i] - uff[i]
+        f2 += f * f
+        if abs(u[i]) > met[MET_PEAK]:
+            met[MET_PEAK] = abs(u[i])
+        if saturate and abs(u[i]) >= lim[i] * (1 - 1e-12):
+            sat = True
+    if k > 0:
+        met[MET_ENERGY] += 0.5 * dt * (met[MET_PREV_U2] + u2)
+        met[MET_FEEDBACK] += 0.5 * dt * (met[MET_PREV_F2] + f2)
+    met[MET_PREV_U2] = u2
+    met[MET_PREV_F2] = f2
+    if sat:
+        met[MET_SATURATED] += 1
+
+
+def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad):
+    """The reference at row ``row`` of ``ref`` (3 n: q_d, v_d, a_d), or a sinusoid evaluated at ``t``."""
+    n = qd.shape[0]
+    if sinusoid:
+        for i in range(n):
+            arg = omega[i] * t + phase[i]
+            sn = math.sin(arg)
+            qd[i] = offset[i] + amp[i] * sn
+            vd[i] = amp[i] * omega[i] * math.cos(arg)
+            ad[i] = -amp[i] * omega[i] * omega[i] * sn
+    else:
+        for i in range(n):
+            qd[i] = ref[row, i]
+            vd[i] = ref[row, n + i]
+            ad[i] = ref[row, 2 * n + i]
+
+
+def run(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase, offset,
+        dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
+        tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met):
+    """Run ``steps`` steps from ``x0 = (q, v, z)``; stream the metrics into ``met``, record into ``rec``.
 
     Args:
+        law: The law's index in :data:`lapgrasp.loop.LAWS`.
         x0: Initial ``q`` (n), ``v`` (n), ``z`` (nz), concatenated.
         nz: Size of the law's internal state.
         steps, dt: Number of plant steps and their length [s].
@@ -99,18 +188,26 @@ def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas
             every ``ratio`` steps, holding ``u`` and advancing ``z`` by forward
             Euler over its period.
         ref, ref_mid: ``(q_d, v_d, a_d)`` per sample ``(steps + 1, 3 n)`` and at
-            the midpoints ``(steps, 3 n)`` (RK4 only; may be empty otherwise).
+            the midpoints ``(steps, 3 n)`` (RK4); ignored when ``sinusoid``.
+        sinusoid, amp, omega, phase, offset: Instead, the reference
+            ``offset + amp sin(omega t + phase)``, evaluated in the loop (a study
+            varies amplitude and frequency per point).
         dist, dist_mid: The disturbance per sample and at the midpoints: a joint
-            torque (n) or, with ``tool_force``, a world force (3) at the tool frame.
+            torque (n) or, with ``tool_force``, a world force (3) at the tool
+            frame; ``dscale`` multiplies it (and ``meas``).
         meas: The measured disturbance per sample (feed-forward), ``(steps + 1, n)``.
         kp, kd, ki, ko, kb, lim: Gains, observer gain, back-calculation gain and
             effort limits per joint.
+        c_scale: Scale of the controller's inertial parameters (model error):
+            RNEA, M and the momentum terms are linear in them.
         saturate, anti_windup, feedforward, tool_force, lossy: The options.
         damping, friction, inv_eps: The plant's joint losses.
-        rec: ``(steps + 1, 5 n + nz)`` records, written in place.
+        band, k_settle: The rejection band [rad] and the first sample that counts as settled.
+        record: Whether to write ``rec`` ``(steps + 1, 5 n + nz)``: ``q, v, a, u, z, d`` per sample.
+        met: The streamed metrics (:data:`MET_SIZE`), written in place.
 
     Returns:
-        The number of samples recorded: ``steps + 1``, or fewer if the state
+        The number of samples run: ``steps + 1``, or fewer if the state
         became non-finite (checked every 50 steps).
     """
     n = kp.shape[0]
@@ -121,6 +218,7 @@ def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas
     zr = z.copy()
     a_ref = np.zeros(n)
     tau = np.zeros(n)
+    uff = np.zeros(n)
     p = np.zeros(n)
     ctv = np.zeros(n)
     g = np.zeros(n)
@@ -137,7 +235,7 @@ def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas
     ad = np.zeros(n)
     d = np.zeros(nd)
     dm = np.zeros(n)
-    # RK4 stages: state, rates, the command of a continuous controller, the felt disturbance
+    # RK4 stages: state and rates, the command of a continuous controller, the felt disturbance
     sq = np.zeros((3, n))
     sv = np.zeros((3, n))
     sz = np.zeros((3, nz))
@@ -147,39 +245,46 @@ def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas
     sdj = np.zeros(n)
     scratch_zd = np.zeros(nz)
     sacc = np.zeros(n)
+    for i in range(MET_SIZE):
+        met[i] = 0.0
+    met[MET_LAST_OUT] = -1.0
+    met[MET_DIVERGED] = -1.0
     hc = dt * max(ratio, 1)
     h2 = dt / 2
     h3 = dt / 3
     h6 = dt / 6
     count = 0
     for k in range(steps + 1):
-        for i in range(n):
-            qd[i] = ref[k, i]
-            vd[i] = ref[k, n + i]
-            ad[i] = ref[k, 2 * n + i]
+        tk = k * dt
+        reference_at(ref, k, sinusoid, amp, omega, phase, offset, tk, qd, vd, ad)
         for i in range(nd):
-            d[i] = dist[k, i]
+            d[i] = dist[k, i] * dscale
         if feedforward:
             for i in range(n):
-                dm[i] = meas[k, i]
+                dm[i] = meas[k, i] * dscale
         if ratio == 0:
-            control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
+            control(law, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
                     a_ref, tau, p, ctv, g, M, u_raw, u, zd)
         elif k % ratio == 0:
-            control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
+            control(law, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
                     a_ref, tau, p, ctv, g, M, u_raw, u, zd)
             for i in range(nz):  # record the z that produced the command being applied
                 zr[i] = z[i]
                 z[i] += hc * zd[i]
         plant(q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
+        c_rnea(qd, vd, ad, uff)  # noqa: F821 - the torque of exact tracking, for the feedback energy
         for i in range(n):
-            rec[k, i] = q[i]
-            rec[k, n + i] = v[i]
-            rec[k, 2 * n + i] = a[i]
-            rec[k, 3 * n + i] = u[i]
-            rec[k, 4 * n + nz + i] = dj[i]
-        for i in range(nz):
-            rec[k, 4 * n + i] = z[i] if ratio == 0 else zr[i]
+            uff[i] = c_scale * uff[i]
+        metrics_sample(met, k, dt, qd, q, u, uff, lim, saturate, band, k_settle)
+        if record:
+            for i in range(n):
+                rec[k, i] = q[i]
+                rec[k, n + i] = v[i]
+                rec[k, 2 * n + i] = a[i]
+                rec[k, 3 * n + i] = u[i]
+                rec[k, 4 * n + nz + i] = dj[i]
+            for i in range(nz):
+                rec[k, 4 * n + i] = z[i] if ratio == 0 else zr[i]
         count = k + 1
         if k == steps:
             break
@@ -204,24 +309,18 @@ def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas
                 sq[s, i] = q[i] + step * (v[i] if s == 0 else sv[s - 1, i])
                 sv[s, i] = v[i] + step * (a[i] if s == 0 else sa[s - 1, i])
             if s == 2:
-                for i in range(n):
-                    qd[i] = ref[k + 1, i]
-                    vd[i] = ref[k + 1, n + i]
-                    ad[i] = ref[k + 1, 2 * n + i]
+                reference_at(ref, k + 1, sinusoid, amp, omega, phase, offset, (k + 1) * dt, qd, vd, ad)
                 for i in range(nd):
-                    d[i] = dist[k + 1, i]
+                    d[i] = dist[k + 1, i] * dscale
             else:
-                for i in range(n):
-                    qd[i] = ref_mid[k, i]
-                    vd[i] = ref_mid[k, n + i]
-                    ad[i] = ref_mid[k, 2 * n + i]
+                reference_at(ref_mid, k, sinusoid, amp, omega, phase, offset, tk + h2, qd, vd, ad)
                 for i in range(nd):
-                    d[i] = dist_mid[k, i]
+                    d[i] = dist_mid[k, i] * dscale
             if ratio == 0:
                 for i in range(nz):
                     sz[s, i] = z[i] + step * (zd[i] if s == 0 else szd[s - 1, i])
-                control(sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-                        feedforward, a_ref, tau, p, ctv, g, M, u_raw, su, scratch_zd)
+                control(law, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, saturate,
+                        anti_windup, feedforward, a_ref, tau, p, ctv, g, M, u_raw, su, scratch_zd)
                 for i in range(nz):
                     szd[s, i] = scratch_zd[i]
                 plant(sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
@@ -236,3 +335,20 @@ def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas
             for i in range(nz):
                 z[i] += h6 * (zd[i] + szd[2, i]) + h3 * (szd[0, i] + szd[1, i])
     return count
+
+
+def run_batch(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase, offset,
+              dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
+              tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, counts):
+    """:func:`run` for N points at once, one parallel region: row ``j`` of every per-point array is point j.
+
+    Per point: ``amp``, ``omega`` (N, n), ``dscale`` (N,), ``kp ... lim`` (N, n),
+    ``c_scale`` (N,), ``rec`` (N, steps + 1, width) when ``record`` (else
+    (N, 1, width)), ``met`` (N, MET_SIZE), ``counts`` (N,). Shared: the rest.
+    Each point's arithmetic is that of a single :func:`run`, whatever N.
+    """
+    for j in prange(kp.shape[0]):  # noqa: F821 - numba's prange, or range on the reference back-end
+        counts[j] = run(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp[j], omega[j], phase,
+                        offset, dist, dist_mid, dscale[j], meas, kp[j], kd[j], ki[j], ko[j], kb[j], lim[j],
+                        c_scale[j], saturate, anti_windup, feedforward, tool_force, lossy, damping, friction,
+                        inv_eps, band, k_settle, record, rec[j], met[j])
