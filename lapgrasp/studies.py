@@ -13,13 +13,20 @@ Results go to one Parquet file, a row per point (columns: :data:`COLUMNS`),
 rewritten atomically after every chunk: a study killed at any moment leaves a
 readable file that holds every finished chunk, and a rerun skips them.
 
+Limits, checked before anything is allocated: at most :data:`MAX_POINTS`
+points per study (raise it with ``load_study(..., max_points=N)``), counted
+from the axes (or ``samples``) before the points are laid out; a chunk is
+held in memory whole, so ``chunk_size`` is at most the limit too. A study
+file that is not UTF-8 TOML, or any value of the wrong shape, is one line
+of :class:`StudyError`.
+
 Study file (TOML)::
 
     name = "section5-gains"
     base = "paper-fig7"               # a scenario name or file
     method = "grid"                   # grid | random | lhs
     samples = 200                     # random and lhs: number of points
-    seed = 0
+    seed = 0                          # 0 <= seed < 2**63
     chunk_size = 256                  # points per unit of work
     duration = 10.0                   # ? overrides the base scenario's [s]
     integrator = "euler"              # ? overrides the base scenario's
@@ -71,6 +78,16 @@ _TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size"
         "parameters"}
 _RANGE = {"values", "min", "max", "count", "log"}
 
+#: Points a study may have unless ``max_points=`` says otherwise (about 0.1 GB of tables at this size).
+MAX_POINTS = 200_000
+#: A study file is a few hundred bytes; anything past this is not one.
+MAX_STUDY_FILE_BYTES = 1 << 20
+#: Rough memory of one point's rows (its parameters, its results, and their copies) [bytes per column].
+_BYTES_PER_CELL = 8 * 3
+#: Columns of a two-joint study's table (point, 6 gains, 4 others, 7 metrics, 5 more), for the estimate.
+_COLUMNS = 23
+_SEED_LIMIT = 2 ** 63
+
 #: Columns of the results table, after the point id and its parameters.
 COLUMNS = {
     "point": "the point's index in the study",
@@ -94,12 +111,66 @@ def shipped_studies() -> dict[str, Path]:
     return {p.stem: p for p in sorted(STUDY_DIR.glob("*.toml"))}
 
 
+def _show(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` for a one-line message: short, and safe for huge integers and deep nests."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of about {_magnitude(value)}"
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):
+        return f"a {type(value).__name__}"
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _magnitude(n: int) -> str:
+    """``n`` written for a person: ``20,000,000``, or ``10^400`` past what digits help with."""
+    n = abs(int(n))
+    if n < 10 ** 15:
+        return f"{n:,}"
+    return f"10^{math.floor(math.log10(n))}"  # math.log10 takes integers of any size
+
+
+def _first_line(e: BaseException) -> str:
+    """The first line of an error's message (its type's name if it has none), for one-line errors."""
+    text = str(e).strip()
+    return text.splitlines()[0][:300] if text else type(e).__name__
+
+
 def _number(where: str, value: Any, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise StudyError(f"{where} must be a finite number, got {value!r}")
-    if positive and value <= 0:
-        raise StudyError(f"{where} must be > 0, got {value!r}")
-    return float(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise StudyError(f"{where} must be a finite number, got {_show(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise StudyError(f"{where} must be a finite number, got {_show(value)}") from None
+    if not math.isfinite(x):
+        raise StudyError(f"{where} must be a finite number, got {_show(value)}")
+    if positive and x <= 0:
+        raise StudyError(f"{where} must be > 0, got {_show(value)}")
+    return x
+
+
+def _integer(where: str, value: Any, lo: int, hi: int | None = None, what: str = "") -> int:
+    """An integer in ``[lo, hi]``; ``what`` is the message's range, default from lo and hi."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi):
+        bounds = what or (f">= {lo}" if hi is None else f"from {lo} to {_magnitude(hi)}")
+        raise StudyError(f"{where} must be an integer {bounds}, got {_show(value)}")
+    return value
+
+
+def estimate_bytes(points: int, columns: int) -> int:
+    """Rough memory [bytes] of a study of ``points`` points whose tables have ``columns`` columns."""
+    return points * columns * _BYTES_PER_CELL
+
+
+def _check_points(count: int, max_points: int, columns: int, how: str) -> None:
+    if count > max_points:
+        need = estimate_bytes(count, columns)
+        size = f"{need / 1e9:.3g} GB" if need < 10 ** 18 else f"about {_magnitude(need)} bytes"
+        raise StudyError(f"the study has {_magnitude(count)} points ({how}), above the limit of {max_points:,} "
+                         f"(its tables would take about {size} of memory); shrink it, or raise the limit with "
+                         "max_points= (load_study, from_mapping) if you mean it")
 
 
 @dataclass
@@ -111,12 +182,14 @@ class Study:
         spec: The validated mapping (as in the file).
         base: The base scenario, with the study's overrides applied.
         points: One row per point: ``point`` and each parameter, per joint for gains.
+        max_points: The point limit it was validated against (workers rebuild it with the same).
     """
 
     name: str
     spec: dict[str, Any]
     base: Scenario
     points: Any = field(repr=False)  # pandas.DataFrame
+    max_points: int = MAX_POINTS
 
     @property
     def key(self) -> str:
@@ -143,7 +216,7 @@ def _axis(name: str, spec: Mapping[str, Any], method: str) -> dict[str, Any]:
     if "values" in spec:
         values = spec["values"]
         if not isinstance(values, list) or not values:
-            raise StudyError(f"[parameters] {name}.values must be a non-empty list")
+            raise StudyError(f"[parameters] {name}.values must be a non-empty list, got {_show(values)}")
         return {"values": [_number(f"{name}.values[{i}]", v) for i, v in enumerate(values)]}
     if "min" not in spec or "max" not in spec:
         raise StudyError(f"[parameters] {name} needs values = [...] or min and max")
@@ -152,16 +225,20 @@ def _axis(name: str, spec: Mapping[str, Any], method: str) -> dict[str, Any]:
         raise StudyError(f"[parameters] {name} is an empty range: min = {lo:g} is not below max = {hi:g}")
     log = spec.get("log", False)
     if not isinstance(log, bool):
-        raise StudyError(f"[parameters] {name}.log must be true or false")
+        raise StudyError(f"[parameters] {name}.log must be true or false, got {_show(log)}")
     if log and lo <= 0:
         raise StudyError(f"[parameters] {name} is logarithmic, so min must be > 0, got {lo:g}")
     axis = {"min": lo, "max": hi, "log": log}
     if method == "grid":
         count = spec.get("count")
-        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
-            raise StudyError(f"[parameters] {name} needs count >= 1 on a grid")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise StudyError(f"[parameters] {name} needs count >= 1 on a grid, got {_show(count)}")
         axis["count"] = count
     return axis
+
+
+def _axis_size(axis: Mapping[str, Any]) -> int:
+    return len(axis["values"]) if "values" in axis else axis["count"]
 
 
 def _grid_values(axis: Mapping[str, Any]) -> np.ndarray:
@@ -180,58 +257,90 @@ def _scale(axis: Mapping[str, Any], u: np.ndarray) -> np.ndarray:
     return np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if axis["log"] else lo + u * (hi - lo)
 
 
-def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
+def _load_base(spec: Mapping[str, Any]) -> Scenario:
+    """The base scenario with the study's overrides; any failure as one StudyError line."""
+    name = spec["base"]
+    if not isinstance(name, str) or not name:
+        raise StudyError(f"base must be a scenario name or file, got {_show(name)}")
+    top = {k: spec[k] for k in ("duration", "integrator") if k in spec}
+    step = "load"
+    try:
+        base = load_scenario(name)
+        step = "apply the study's duration and integrator to"
+        return base.with_changes(top=top) if top else base
+    except LapgraspError as e:
+        raise StudyError(f"base: {e}" if step == "load" else f"{e}") from e
+    except (OSError, ValueError, TypeError, KeyError, OverflowError, RecursionError, MemoryError) as e:
+        # a scenario file shaped in a way its parser did not foresee: still one line
+        raise StudyError(f"base {_show(name)}: cannot {step} it ({type(e).__name__}: {_first_line(e)})") from e
+
+
+def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int = MAX_POINTS) -> Study:
     """Validate a study mapping and lay out its points.
+
+    Args:
+        spec: The study (as parsed from TOML).
+        name: Its name when ``spec`` has none.
+        max_points: The most points it may have; checked before any point is laid out.
 
     Raises:
         StudyError: the first problem found, before anything runs.
     """
     import pandas as pd
 
+    if not isinstance(spec, Mapping):
+        raise StudyError(f"a study is a table of keys, got {type(spec).__name__}")
     spec = dict(spec)
+    max_points = _integer("max_points", max_points, 1)
     check_keys("study", spec, _TOP, error=StudyError)
+    for key in ("name", "description", "integrator"):
+        if key in spec and not isinstance(spec[key], str):
+            raise StudyError(f"{key} must be a string, got {_show(spec[key])}")
     if "base" not in spec:
         raise StudyError("the study needs base = \"SCENARIO\"")
-    try:
-        base = load_scenario(spec["base"])
-    except LapgraspError as e:
-        raise StudyError(f"base: {e}") from e
-    top = {k: spec[k] for k in ("duration", "integrator") if k in spec}
-    if top:
-        try:
-            base = base.with_changes(top=top)
-        except LapgraspError as e:
-            raise StudyError(f"{e}") from e
-    robot, controller, _, disturbance, _ = base.build()
+    method = spec.get("method", "grid")
+    if not isinstance(method, str) or method not in METHODS:
+        raise StudyError(f"method {_show(method)} is unknown; choose one of {', '.join(METHODS)}")
+    seed = _integer("seed", spec.get("seed", 0), 0, _SEED_LIMIT - 1, what="from 0 to 2**63 - 1")
+    if "chunk_size" in spec:  # a chunk is held in memory whole: it counts toward the point limit
+        _integer("chunk_size", spec["chunk_size"], 1, max_points, what=f"from 1 to the point limit, {max_points:,}")
+    if "duration" in spec:
+        _number("duration", spec["duration"], positive=True)
+    if "band" in spec:
+        _number("band", spec["band"], positive=True)
+    params = spec.get("parameters", {})
+    if not isinstance(params, Mapping):
+        raise StudyError(f"[parameters] must be a table of parameters to vary, got {_show(params)}")
+    if not params:
+        raise StudyError("[parameters] must name at least one parameter to vary")
+    axes = {key: _axis(key, value, method) for key, value in params.items()}
+    names = list(axes)
+    if method == "grid":
+        count = math.prod(_axis_size(axes[k]) for k in names)
+        how = " x ".join(f"{_magnitude(_axis_size(axes[k]))} {k}" for k in names)
+    else:
+        samples = spec.get("samples")
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise StudyError(f"method {method!r} needs samples = N >= 1, got {_show(samples)}")
+        count, how = samples, "samples"
+    _check_points(count, max_points, _COLUMNS, how)
+
+    base = _load_base(spec)
+    robot, controller, reference, disturbance, _ = base.build()
     if controller.anti_windup is not None or controller.feedforward or controller.law.momentum:
         raise StudyError(f"base scenario {base.name!r} uses anti-windup, feed-forward or an observer, which the "
                          "batched simulator does not run; study a base without them")
     if disturbance.frame is not None:
         raise StudyError(f"base scenario {base.name!r} has a tool force, which the batched simulator does not run; "
                          "study a base with a joint-torque disturbance")
-    method = spec.get("method", "grid")
-    if method not in METHODS:
-        raise StudyError(f"method {method!r} is unknown; choose one of {', '.join(METHODS)}")
-    seed = spec.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool):
-        raise StudyError(f"seed must be an integer, got {seed!r}")
-    chunk = spec.get("chunk_size", 256)
-    if not isinstance(chunk, int) or isinstance(chunk, bool) or chunk < 1:
-        raise StudyError(f"chunk_size must be an integer >= 1, got {chunk!r}")
-    if "band" in spec:
-        _number("band", spec["band"], positive=True)
-    params = spec.get("parameters", {})
-    if not isinstance(params, Mapping) or not params:
-        raise StudyError("[parameters] must name at least one parameter to vary")
     joints = robot.joint_names
     allowed = set(GAINS) | set(SHARED) | {f"{g}_{j}" for g in GAINS for j in joints}
     for key in params:
         if key not in allowed:
             hint = " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")"
-            raise StudyError(f"unknown parameter {key!r}; allowed: {', '.join(GAINS + SHARED)}{hint}")
+            raise StudyError(f"unknown parameter {_show(key)}; allowed: {', '.join(GAINS + SHARED)}{hint}")
     if not controller.integral and any(k == "ki" or k.startswith("ki_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
-    axes = {key: _axis(key, value, method) for key, value in params.items()}
     for key, axis in axes.items():
         values = axis["values"] if "values" in axis else [axis["min"], axis["max"]]
         if (key in GAINS or key[:2] in GAINS) and min(values) < 0:
@@ -241,22 +350,17 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
         if key in ("mismatch", "amplitude_scale", "omega") and min(values) <= 0:
             raise StudyError(f"[parameters] {key} must be > 0")
 
-    names = list(axes)
     if method == "grid":
         mesh = np.meshgrid(*[_grid_values(axes[k]) for k in names], indexing="ij")
         table = {k: m.reshape(-1) for k, m in zip(names, mesh, strict=True)}
-    else:
-        samples = spec.get("samples")
-        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
-            raise StudyError(f"method {method!r} needs samples = N >= 1")
-        if method == "random":
-            u = np.random.default_rng(seed).random((samples, len(names)))
-        else:
-            from scipy.stats import qmc
-
-            u = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(seed)).random(samples)
+    elif method == "random":
+        u = np.random.default_rng(seed).random((count, len(names)))
         table = {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
-    count = len(next(iter(table.values())))
+    else:
+        from scipy.stats import qmc
+
+        u = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(seed)).random(count)
+        table = {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
     g = controller.gains
     columns: dict[str, np.ndarray] = {"point": np.arange(count)}
     for gain in GAINS:
@@ -267,33 +371,61 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
     for key in SHARED:
         default = 1.0
         if key == "omega":
-            ref = base.build()[2]
-            default = float(getattr(ref, "omega", np.ones(1))[0]) if hasattr(ref, "omega") else 1.0
+            default = float(getattr(reference, "omega", np.ones(1))[0]) if hasattr(reference, "omega") else 1.0
         columns[key] = table.get(key, np.full(count, default))
-    return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns))
+    return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns), max_points)
 
 
-def load_study(name_or_path: str | Path) -> Study:
-    """Load a study by shipped name or from a TOML file."""
-    path = Path(str(name_or_path))
-    if not path.is_file():
-        shipped = shipped_studies()
-        if str(name_or_path) not in shipped:
-            raise StudyError(f"{name_or_path}: no such study file or shipped study; shipped: {', '.join(shipped)}")
-        path = shipped[str(name_or_path)]
+def load_study(name_or_path: str | Path, max_points: int = MAX_POINTS) -> Study:
+    """Load a study by shipped name or from a TOML file.
+
+    Args:
+        max_points: The most points it may have (:data:`MAX_POINTS` unless raised).
+
+    Raises:
+        StudyError: no such study, a file that is not UTF-8 TOML, or an invalid study; one line.
+    """
+    text = str(name_or_path)
+    path = Path(text)
     try:
-        spec = tomllib.loads(path.read_text(encoding="utf-8"))
+        found = path.is_file()
+    except (OSError, ValueError):  # a name too long, or with a NUL byte
+        found = False
+    if not found:
+        shipped = shipped_studies()
+        if text not in shipped:
+            raise StudyError(f"{_show(text, 200)}: no such study file or shipped study; shipped: {', '.join(shipped)}")
+        path = shipped[text]
+    try:
+        size = path.stat().st_size
+        if size > MAX_STUDY_FILE_BYTES:
+            raise StudyError(f"{path}: {size:,} bytes is too large for a study file (at most "
+                             f"{MAX_STUDY_FILE_BYTES:,}); is it one?")
+        data = path.read_bytes()
+    except OSError as e:
+        raise StudyError(f"{path}: cannot read: {e.strerror or e}") from e
+    try:
+        spec = tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise StudyError(f"{path}: not UTF-8 text (byte {e.start}); a study file is TOML") from e
     except tomllib.TOMLDecodeError as e:
-        raise StudyError(f"{path}: not valid TOML: {e}") from e
-    return from_mapping(spec, path.stem)
+        raise StudyError(f"{path}: not valid TOML: {str(e).splitlines()[0]}") from e
+    except RecursionError as e:
+        raise StudyError(f"{path}: not a study: its values are nested too deeply to read") from e
+    return from_mapping(spec, path.stem, max_points=max_points)
 
 
 # -- running ---------------------------------------------------------------------
 
 
-def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1) -> list[dict[str, Any]]:
-    """Run the points ``ids`` of the study ``spec`` (a worker's entry: the spec pickles, a Study need not)."""
-    return run_study_chunk(from_mapping(spec, spec.get("name", "study")), ids, threads)
+def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1, max_points: int = MAX_POINTS
+              ) -> list[dict[str, Any]]:
+    """Run the points ``ids`` of the study ``spec`` (a worker's entry: the spec pickles, a Study need not).
+
+    Args:
+        max_points: The limit the sweep's study was validated against.
+    """
+    return run_study_chunk(from_mapping(spec, spec.get("name", "study"), max_points=max_points), ids, threads)
 
 
 def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict[str, Any]]:
@@ -470,14 +602,15 @@ def run_study(
             client = _connect(scheduler)
             from distributed import as_completed
 
-            futures = [client.submit(run_chunk, spec, ids, threads or 1, pure=False, retries=3) for ids in chunks]
+            futures = [client.submit(run_chunk, spec, ids, threads or 1, study.max_points, pure=False,
+                                     retries=3) for ids in chunks]
             for future in as_completed(futures):
                 collect(future.result())
         elif workers is not None:
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = [pool.submit(run_chunk, spec, ids, threads or 1) for ids in chunks]
+                futures = [pool.submit(run_chunk, spec, ids, threads or 1, study.max_points) for ids in chunks]
                 for future in as_completed(futures):
                     collect(future.result())
         else:

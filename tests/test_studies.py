@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -16,7 +17,14 @@ import pytest
 
 from lapgrasp.cli import main
 from lapgrasp.report import pareto_front
-from lapgrasp.studies import StudyError, from_mapping, load_study, run_study
+from lapgrasp.studies import (
+    MAX_POINTS,
+    StudyError,
+    from_mapping,
+    load_study,
+    run_chunk,
+    run_study,
+)
 
 TINY = """name = "tiny"
 base = "paper-fig7"
@@ -42,7 +50,7 @@ def tiny(tmp_path):
 
 @pytest.fixture
 def reference_table(tiny, tmp_path):
-    return run_study(load_study(tiny), tmp_path / "reference.parquet")
+    return run_study(load_study(tiny), tmp_path / "reference.parquet", threads=1)  # 1: steady on a busy machine
 
 
 def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
@@ -183,3 +191,71 @@ def test_pareto_front_is_the_non_dominated_set():
 def test_shipped_study_loads():
     study = load_study("section5-gains")
     assert len(study.points) == 7 * 7 * 2 * 4
+
+
+def test_a_huge_grid_is_refused_before_it_is_laid_out():
+    spec = {"base": "paper-fig7", "parameters": {"kp": {"min": 1.0, "max": 2.0, "count": 20_000},
+                                                  "ki": {"min": 0.1, "max": 1.0, "count": 1_000}}}
+    start = time.monotonic()
+    with pytest.raises(StudyError, match=re.escape(
+            "the study has 20,000,000 points (20,000 kp x 1,000 ki), above the limit of 200,000 (its tables would "
+            "take about 11 GB of memory); shrink it, or raise the limit with max_points=")):
+        from_mapping(spec)
+    assert time.monotonic() - start < 0.5  # [s]: counted from the axes, not allocated
+    assert MAX_POINTS == 200_000
+
+
+def test_the_point_limit_can_be_raised_and_holds_in_the_workers(tmp_path):
+    grid = {"base": "paper-fig7", "duration": 0.2, "parameters": {"kp": {"min": 1.0, "max": 2.0, "count": 300}}}
+    with pytest.raises(StudyError, match=r"has 300 points \(300 kp\), above the limit of 100 "):
+        from_mapping(grid, max_points=100)
+    assert len(from_mapping(grid, max_points=300).points) == 300
+    with pytest.raises(StudyError, match="chunk_size must be an integer from 1 to the point limit, 300, got 301"):
+        from_mapping({**grid, "chunk_size": 301}, max_points=300)
+    path = tmp_path / "grid.toml"
+    path.write_text('base = "paper-fig7"\n[parameters]\nkp = { min = 1.0, max = 2.0, count = 300 }\n')
+    with pytest.raises(StudyError, match="above the limit of 299"):
+        load_study(path, max_points=299)
+    assert load_study(path, max_points=300).max_points == 300
+    with pytest.raises(StudyError, match="above the limit of 100"):  # a worker rebuilds it with the sweep's limit
+        run_chunk(grid, [0], max_points=100)
+    assert run_chunk(grid, [0], max_points=300)[0]["status"] == "ok"
+
+
+BIG = "1" + "0" * 400  # 10**400, an integer TOML reads whole
+PARAMS = '[parameters]\nkp = { values = [2.0, 4.0] }\n'
+
+
+@pytest.mark.parametrize("content, needle", [
+    (b"\x89PNG\r\n\x1a\n" + bytes(range(256)), "not UTF-8 text"),
+    ('name = "caf\xe9"'.encode("latin-1"), r"not UTF-8 text \(byte 11\)"),
+    (b"\x00\x01 = = =", "not valid TOML"),
+    ("x = " + "[" * 50_000 + "]" * 50_000, "nested too deeply"),
+    ("x = " + "{a = " * 5_000 + "1" + "}" * 5_000, "nested too deeply"),
+    ('base = ["paper-fig7"]\n' + PARAMS, r"base must be a scenario name or file, got \['paper-fig7'\]"),
+    ('base = "paper-fig7"\nintegrator = ["euler"]\n' + PARAMS, "integrator must be a string"),
+    ('name = 3\nbase = "paper-fig7"\n' + PARAMS, "name must be a string, got 3"),
+    ('base = "paper-fig7"\nmethod = "random"\nsamples = ' + BIG + "\n" + PARAMS, "has 10\\^400 points"),
+    ('base = "paper-fig7"\n[parameters]\nkp = { min = 1.0, max = 2.0, count = ' + BIG + " }\n",
+     r"has 10\^400 points \(10\^400 kp\)"),
+    ('base = "paper-fig7"\n[parameters]\nkp = { values = [' + BIG + "] }\n",
+     r"kp.values\[0\] must be a finite number, got an integer of about 10\^400"),
+    ('base = "paper-fig7"\nseed = ' + BIG + "\n" + PARAMS,
+     r"seed must be an integer from 0 to 2\*\*63 - 1, got an integer of about 10\^400"),
+    ('base = "paper-fig7"\nseed = -1\n' + PARAMS, r"seed must be an integer from 0 to 2\*\*63 - 1, got -1"),
+    ('base = "paper-fig7"\nseed = true\n' + PARAMS, r"seed must be an integer from 0 to 2\*\*63 - 1, got True"),
+    ('base = "paper-fig7"\nchunk_size = ' + BIG + "\n" + PARAMS,
+     "chunk_size must be an integer from 1 to the point limit, 200,000"),
+    ('base = "paper-fig7"\nduration = ' + BIG + "\n" + PARAMS, "duration must be a finite number"),
+    ('base = "paper-fig7"\nparameters = "kp"\n', r"\[parameters\] must be a table of parameters to vary, got 'kp'"),
+    ('base = "paper-fig7"\n[parameters]\nkp = "fast"\n', r"\[parameters.kp\] must be a table, got str"),
+    ('base = "paper-fig7"\n[parameters]\nkp = { values = "2.0" }\n', r"kp.values must be a non-empty list"),
+    ("# " + "x" * (1 << 20), "too large for a study file"),
+])
+def test_a_bad_study_file_is_one_line_never_a_traceback(content, needle, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    with pytest.raises(StudyError, match=needle) as info:
+        load_study(path)
+    assert "\n" not in str(info.value) and len(str(info.value)) < 400
+
