@@ -9,9 +9,29 @@ executor hands out: in this process (default), in local processes, or on a
 Dask distributed cluster. The numbers do not depend on the executor or the
 chunking: each point's arithmetic is the same whatever batch it is in.
 
-Results go to one Parquet file, a row per point (columns: :data:`COLUMNS`),
-rewritten atomically after every chunk: a study killed at any moment leaves a
-readable file that holds every finished chunk, and a rerun skips them.
+Storage. A sweep into ``OUT`` (``--out OUT``, say ``study.parquet``) keeps::
+
+    OUT                   the finished table: one Parquet file, a row per point
+                          (columns: COLUMNS), written once, atomically, when
+                          every point has run
+    OUT.parts/            while the study runs: one Parquet file per finished
+      chunk-00000042.parquet   chunk (named by its first point), each written
+                          atomically; readable as it stands, with
+                          pandas.read_parquet("OUT.parts"); removed once OUT
+                          is written
+
+A study killed at any moment, SIGKILL included, keeps every finished chunk in
+``OUT.parts`` (a temporary file of a chunk being written is ignored), and the
+rerun skips them and ends with the same ``OUT`` as an uninterrupted run. A
+chunk's write costs the same whatever the study's size.
+
+Every file carries the study's key in its Parquet metadata
+(``lapgrasp_study_key``), with a hash of each thing the numbers depend on
+(``lapgrasp_key_parts``): the study spec, the base scenario as resolved (its
+spec after the study's overrides), the robot description (the bytes of the
+URDF, rendered when the source is xacro, and its xacro arguments) and
+lapgrasp's version. A rerun against a table of another key refuses, naming
+what changed; so does one whose rows are not points of the study, or repeat one.
 
 Limits, checked before anything is allocated: at most :data:`MAX_POINTS`
 points per study (raise it with ``load_study(..., max_points=N)``), counted
@@ -47,10 +67,12 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -87,6 +109,7 @@ _BYTES_PER_CELL = 8 * 3
 #: Columns of a two-joint study's table (point, 6 gains, 4 others, 7 metrics, 5 more), for the estimate.
 _COLUMNS = 23
 _SEED_LIMIT = 2 ** 63
+_KEY_PARTS = ("study spec", "base scenario", "robot description", "lapgrasp version")
 
 #: Columns of the results table, after the point id and its parameters.
 COLUMNS = {
@@ -159,6 +182,21 @@ def _integer(where: str, value: Any, lo: int, hi: int | None = None, what: str =
     return value
 
 
+def _lapgrasp_version() -> str:
+    from . import __version__  # lapgrasp/__init__ is loaded before any of its modules is
+
+    return __version__
+
+
+def _canonical(value: Any) -> bytes:
+    """Canonical JSON of a spec: keys sorted, no whitespace; values JSON lacks (dates) as text."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str).encode()
+
+
+def _hash(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
 def estimate_bytes(points: int, columns: int) -> int:
     """Rough memory [bytes] of a study of ``points`` points whose tables have ``columns`` columns."""
     return points * columns * _BYTES_PER_CELL
@@ -191,10 +229,28 @@ class Study:
     points: Any = field(repr=False)  # pandas.DataFrame
     max_points: int = MAX_POINTS
 
+    @cached_property
+    def key_parts(self) -> dict[str, str]:
+        """A hash of each thing the numbers depend on: see :data:`_KEY_PARTS` and the module docstring."""
+        desc = self.base.build()[0].description
+        try:
+            urdf = Path(desc.urdf_path).read_bytes()
+        except OSError as e:
+            raise StudyError(f"cannot read the robot description {desc.urdf_path}: {e.strerror}") from e
+        return {
+            "study spec": _hash(_canonical(self.spec)),
+            "base scenario": _hash(_canonical(self.base.spec)),
+            "robot description": _hash(_hash(urdf).encode() + b"\0" + _canonical(dict(desc.args))),
+            "lapgrasp version": _hash(_lapgrasp_version().encode()),
+        }
+
     @property
     def key(self) -> str:
-        """A hash of the study definition: a results file belongs to one key."""
-        return hashlib.sha256(json.dumps(self.spec, sort_keys=True).encode()).hexdigest()[:16]
+        """A hash of the study spec, the resolved base scenario, the robot description and lapgrasp's version.
+
+        A results file belongs to one key.
+        """
+        return _hash("\0".join(f"{k}={v}" for k, v in self.key_parts.items()).encode())
 
     @property
     def chunk_size(self) -> int:
@@ -447,6 +503,7 @@ def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict
                 out += run_rows(study, single, threads)
             except Exception as e:  # noqa: BLE001 - recorded, never raised
                 row = single.iloc[0].to_dict()
+                row["point"] = int(row["point"])  # a row of floats made it one
                 row.update({m: math.nan for m in _metric_names()})
                 row.update(stable=False, diverged=False, status="failed",
                            reason=f"{type(e).__name__}: {e}".splitlines()[0][:300])
@@ -498,33 +555,197 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
     return out
 
 
-def _read(out: Path, study: Study):
-    import pandas as pd
-    import pyarrow.parquet as pq
-
-    if not out.exists():
-        return pd.DataFrame()
-    try:
-        table = pq.read_table(out)
-    except Exception as e:  # noqa: BLE001 - any unreadable file
-        raise StudyError(f"{out}: not a readable Parquet file ({e}); move it away or choose another --out") from e
-    meta = table.schema.metadata or {}
-    key = meta.get(b"lapgrasp_study_key", b"").decode()
-    if key != study.key:
-        raise StudyError(f"{out} holds the results of another study (or another version of this one); "
-                         "choose another --out, or delete it to start again")
-    return table.to_pandas()
+# -- storage ---------------------------------------------------------------------
 
 
-def _write(out: Path, frame, study: Study) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+def parts_dir(out: str | Path) -> Path:
+    """The folder of finished chunks of a sweep into ``out`` still running or interrupted: ``OUT.parts``."""
+    out = Path(out)
+    return out.with_name(out.name + ".parts")
 
-    table = pa.Table.from_pandas(frame.sort_values("point").reset_index(drop=True), preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                           b"lapgrasp_study_key": study.key.encode(),
-                                           b"lapgrasp_study": json.dumps(study.spec).encode()})
-    atomic_write(out, lambda tmp: pq.write_table(table, tmp))
+
+def lock_path(out: str | Path) -> Path:
+    """The lock file of a sweep into ``out``: ``OUT.lock``."""
+    out = Path(out)
+    return out.with_name(out.name + ".lock")
+
+
+def _ids(ids: Iterable[int], limit: int = 5) -> str:
+    ids = sorted(int(i) for i in ids)
+    return ", ".join(map(str, ids[:limit])) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
+
+
+class _Store:
+    """The files of a sweep into ``out``: see the module docstring."""
+
+    def __init__(self, out: Path, study: Study) -> None:
+        import pyarrow as pa
+
+        self.out, self.study = out, study
+        self.parts, self.lock = parts_dir(out), lock_path(out)
+        self.meta = {
+            b"lapgrasp_study_key": study.key.encode(),
+            b"lapgrasp_key_parts": json.dumps(study.key_parts).encode(),
+            b"lapgrasp_version": _lapgrasp_version().encode(),
+            b"lapgrasp_study": json.dumps(study.spec).encode(),
+            b"lapgrasp_study_name": study.name.encode(),
+        }
+        params = [c for c in study.points.columns if c != "point"]
+        self.params = params
+        self.schema = pa.schema(
+            [("point", pa.int64())] + [(c, pa.float64()) for c in params]
+            + [(m, pa.float64()) for m in _metric_names()]
+            + [("stable", pa.bool_()), ("diverged", pa.bool_()), ("status", pa.string()), ("reason", pa.string()),
+               ("run_time", pa.float64())],
+            metadata=self.meta)
+        self.tables: list[Any] = []  # pyarrow Tables of the finished rows: OUT's, then each chunk's
+        self.pending = False  # finished rows that OUT does not hold yet
+
+    # reading what is there
+
+    def _refuse(self, what: str) -> StudyError:
+        also = f" and {self.parts}" if self.parts.exists() else ""
+        return StudyError(f"{self.out}: {what}; choose another --out or delete it{also} to start again")
+
+    def _read(self, path: Path):
+        import pyarrow.parquet as pq
+
+        try:
+            table = pq.read_table(path)
+        except Exception as e:  # noqa: BLE001 - any unreadable file
+            hint = "delete it to run its chunk again" if path.parent == self.parts else \
+                "move it away or choose another --out"
+            raise StudyError(f"{path}: not a readable Parquet file ({_first_line(e)}); {hint}") from e
+        self._check_key(table.schema.metadata or {})
+        names = set(table.schema.names)
+        if names != set(self.schema.names):
+            missing, extra = sorted(set(self.schema.names) - names), sorted(names - set(self.schema.names))
+            raise self._refuse(f"{path.name} does not have this study's columns (missing: {', '.join(missing) or '-'}"
+                               f"; extra: {', '.join(extra) or '-'})")
+        try:
+            return table.select(self.schema.names).cast(self.schema)
+        except Exception as e:  # noqa: BLE001 - pyarrow's cast errors
+            raise self._refuse(f"{path.name} has columns of other types ({_first_line(e)})") from e
+
+    def _check_key(self, meta: Mapping[bytes, bytes]) -> None:
+        key = meta.get(b"lapgrasp_study_key", b"").decode(errors="replace")
+        if key == self.study.key:
+            return
+        try:
+            old = json.loads(meta[b"lapgrasp_key_parts"])
+            if not isinstance(old, dict):
+                raise TypeError
+        except (KeyError, ValueError, TypeError):
+            raise self._refuse("it holds the results of another study (or of this one before lapgrasp recorded "
+                               "what a table was made from)") from None
+        new = self.study.key_parts
+        changed = [k for k in _KEY_PARTS if old.get(k) != new[k]]
+        if not changed:
+            raise self._refuse("it holds the results of another study")
+        version = meta.get(b"lapgrasp_version", b"?").decode(errors="replace")
+        labels = {"study spec": "the study spec", "base scenario": f"the base scenario {self.study.base.name!r}",
+                  "robot description": "the robot description",
+                  "lapgrasp version": f"the lapgrasp version ({' '.join(version.split())[:30]} then, "
+                                      f"{_lapgrasp_version()} now)"}
+        said = [labels[k] for k in changed]
+        text = said[0] if len(said) == 1 else ", ".join(said[:-1]) + " and " + said[-1]
+        same = [k for k in _KEY_PARTS if k not in changed]
+        raise StudyError(f"{self.out}: {text} changed since this table was started"
+                         + (f" ({', '.join(same)} unchanged)" if same else "")
+                         + "; choose another --out or delete it"
+                         + (f" and {self.parts}" if self.parts.exists() else "") + " to start again")
+
+    def _clean(self) -> None:
+        """Remove the temporary files of writes that a kill interrupted (the lock is held: no one else writes)."""
+        leftovers = list(self.out.parent.glob(f".{self.out.name}.*.tmp{self.out.suffix}"))
+        if self.parts.is_dir():
+            leftovers += self.parts.glob(".chunk-*.tmp.parquet")
+        for path in leftovers:
+            path.unlink(missing_ok=True)
+
+    def load(self) -> set[int]:
+        """Read OUT and the finished chunks, check they belong to the study; the finished point ids."""
+        import pandas as pd
+
+        if self.out.is_dir():
+            raise StudyError(f"--out {self.out} is a folder; give the path of the table (a .parquet file)")
+        if self.parts.exists() and not self.parts.is_dir():
+            raise StudyError(f"{self.parts} is a file, where this sweep keeps its finished chunks; move it away")
+        self._clean()
+        tables = []
+        out_frame = None
+        if self.out.exists():
+            tables.append(self._read(self.out))
+            out_frame = tables[0].to_pandas().set_index("point")
+        for path in sorted(self.parts.glob("chunk-*.parquet")) if self.parts.is_dir() else ():
+            table = self._read(path)
+            if out_frame is not None and len(table):
+                frame = table.to_pandas().set_index("point")
+                if frame.index.isin(out_frame.index).all() and out_frame.loc[frame.index].equals(frame):
+                    continue  # a chunk OUT holds: a kill came after OUT was written, before the parts went
+            tables.append(table)
+            self.pending = True
+        if self.parts.is_dir() and not self.pending:
+            shutil.rmtree(self.parts, ignore_errors=True)
+        if not tables:
+            return set()
+        rows = pd.concat([t.select(["point", *self.params]).to_pandas() for t in tables], ignore_index=True)
+        self._check_rows(rows)
+        self.tables = tables
+        return set(rows["point"].tolist())
+
+    def _check_rows(self, rows) -> None:
+        ids = rows["point"].to_numpy()
+        count = len(self.study.points)
+        values, counts = np.unique(ids, return_counts=True)
+        repeated = values[counts > 1]
+        outside = ids[(ids < 0) | (ids >= count)]
+        inside = rows[(ids >= 0) & (ids < count)]
+        expected = self.study.points.set_index("point").loc[inside["point"], self.params].to_numpy()
+        differ = inside["point"].to_numpy()[np.any(inside[self.params].to_numpy() != expected, axis=1)]
+        problems = []
+        if outside.size or differ.size:
+            kinds = []
+            if outside.size:
+                kinds.append(f"{outside.size} with point ids the study does not have ({_ids(outside)})")
+            if differ.size:
+                kinds.append(f"{differ.size} whose parameters differ from the study's points ({_ids(differ)})")
+            problems.append(f"{outside.size + differ.size} rows are not points of this study: " + "; ".join(kinds))
+        if repeated.size:
+            problems.append(f"{repeated.size} point ids appear more than once ({_ids(repeated)})")
+        if problems:
+            raise self._refuse("; ".join(problems))
+
+    # writing
+
+    def add(self, rows: list[dict[str, Any]]) -> None:
+        """Write a finished chunk into ``OUT.parts``, atomically: its cost depends on the chunk alone."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pylist(rows, schema=self.schema)
+        first = min(int(r["point"]) for r in rows)
+        self.parts.mkdir(parents=True, exist_ok=True)
+        atomic_write(self.parts / f"chunk-{first:08d}.parquet", lambda tmp: pq.write_table(table, tmp))
+        self.tables.append(table)
+        self.pending = True
+
+    def finish(self):
+        """Write OUT (if it lacks rows), remove ``OUT.parts``; the table as a pandas DataFrame."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if not self.tables:
+            return self.schema.empty_table().to_pandas()
+        table = pa.concat_tables(self.tables).sort_by("point").replace_schema_metadata(self.meta)
+        if self.pending or not self.out.exists():
+            atomic_write(self.out, lambda tmp: pq.write_table(table, tmp))
+            self.pending = False
+        shutil.rmtree(self.parts, ignore_errors=True)
+        return table.to_pandas()
+
+
+# -- executors -------------------------------------------------------------------
 
 
 def _connect(scheduler: str, timeout: float = 5.0):
@@ -549,6 +770,9 @@ def run_study(
 ):
     """Run the unfinished points of ``study`` into the Parquet file ``out``; return the table.
 
+    Finished chunks go to ``OUT.parts/`` as they come, and ``out`` is written
+    once every point has run (the module docstring has the layout).
+
     Args:
         workers: Local worker processes (``None``: run in this process).
         scheduler: A Dask scheduler address (``tcp://HOST:PORT``).
@@ -558,7 +782,8 @@ def run_study(
         on_chunk: Called with the number of finished chunks after each one is written.
 
     Raises:
-        StudyError: a results file of another study, an unreachable scheduler, bad options.
+        StudyError: a results file of another study,
+            an unreachable scheduler, bad options.
     """
     out = Path(out)
     if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
@@ -566,23 +791,24 @@ def run_study(
     for label, value in (("workers", workers), ("dask_local", dask_local)):
         if value is not None and value < 1:
             raise StudyError(f"{label} must be >= 1, got {value}")
-    import pandas as pd
+    store = _Store(out, study)
+    return _run(study, store, workers=workers, scheduler=scheduler, dask_local=dask_local, threads=threads,
+                progress=progress, on_chunk=on_chunk)
 
-    done = _read(out, study)
-    finished = set(done["point"].astype(int)) if len(done) else set()
+
+def _run(study: Study, store: _Store, *, workers, scheduler, dask_local, threads, progress, on_chunk):
+    finished = store.load()
     chunks = study.chunks(finished)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(study.points), initial=len(finished), unit="point", desc=study.name, file=sys.stderr)
-    frames = [done] if len(done) else []
     count = 0
 
     def collect(rows: list[dict[str, Any]]) -> None:
         nonlocal count
-        frames.append(pd.DataFrame(rows))
-        _write(out, pd.concat(frames, ignore_index=True), study)
+        store.add(rows)
         count += 1
         if bar is not None:
             bar.update(len(rows))
@@ -602,15 +828,14 @@ def run_study(
             client = _connect(scheduler)
             from distributed import as_completed
 
-            futures = [client.submit(run_chunk, spec, ids, threads or 1, study.max_points, pure=False,
-                                     retries=3) for ids in chunks]
+            futures = [client.submit(run_chunk, spec, ids, threads or 1, pure=False, retries=3) for ids in chunks]
             for future in as_completed(futures):
                 collect(future.result())
         elif workers is not None:
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = [pool.submit(run_chunk, spec, ids, threads or 1, study.max_points) for ids in chunks]
+                futures = [pool.submit(run_chunk, spec, ids, threads or 1) for ids in chunks]
                 for future in as_completed(futures):
                     collect(future.result())
         else:
@@ -623,6 +848,4 @@ def run_study(
             client.close()
         if cluster is not None:
             cluster.close()
-    if not frames:
-        return done
-    return pd.concat(frames, ignore_index=True).sort_values("point").reset_index(drop=True)
+    return store.finish()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -9,22 +10,33 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+import lapgrasp
+import lapgrasp.studies as studies
 from lapgrasp.cli import main
+from lapgrasp.description import render_xacro
 from lapgrasp.report import pareto_front
 from lapgrasp.studies import (
     MAX_POINTS,
     StudyError,
     from_mapping,
     load_study,
+    parts_dir,
     run_chunk,
     run_study,
 )
+
+REPO = Path(__file__).resolve().parents[1]
+SECTION5_XACRO = REPO / "urdf" / "section5_two_link.urdf.xacro"
+FIG7 = (Path(lapgrasp.__file__).resolve().parent / "scenarios" / "paper-fig7.toml").read_text()
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
 
 TINY = """name = "tiny"
 base = "paper-fig7"
@@ -39,6 +51,55 @@ kp = {{ min = 2.0, max = 20.0, count = 5, log = true }}
 ki = {{ min = 0.5, max = 8.0, count = 4, log = true }}
 disturbance_scale = {{ values = [1.0, 2.0] }}
 """
+
+
+SMALL = """name = "small"
+base = "{base}"
+method = "grid"
+chunk_size = {chunk}
+duration = 0.2
+integrator = "euler"
+
+[parameters]
+kp = {{ values = {kp} }}
+"""
+
+
+def _small(tmp_path: Path, base: str | Path = "paper-fig7", kp=(2.0, 4.0), chunk: int = 1) -> Path:
+    """A study of a few points of 0.2 s: milliseconds each."""
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL.format(base=base, kp=list(kp), chunk=chunk))
+    return path
+
+
+def _scenario(tmp_path: Path, name: str = "my-base", source: str | Path = "section5_two_link",
+              value: str = "[1.0, 0.5]", args: str = "") -> Path:
+    """paper-fig7 as a file of its own, with another name, robot source or disturbance."""
+    text = FIG7.replace('name = "paper-fig7"', f'name = "{name}"')
+    text = text.replace('source = "section5_two_link"', f'source = "{source}"' + (f"\nargs = {args}" if args else ""))
+    text = text.replace("value = [1.0, 0.5]", f"value = {value}")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _stop_after(chunks: int):
+    """An on_chunk that interrupts the sweep after ``chunks`` chunks, as Ctrl-C would."""
+    def on_chunk(done: int) -> None:
+        if done == chunks:
+            raise KeyboardInterrupt
+    return on_chunk
+
+
+def _chunk_files(out: Path) -> list[Path]:
+    return sorted(parts_dir(out).glob("chunk-*.parquet"))
+
+
+def _wait_for_a_chunk(proc: subprocess.Popen, out: Path, seconds: float = 120.0) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and not _chunk_files(out) and proc.poll() is None:
+        time.sleep(0.01)
+    assert _chunk_files(out), "the sweep wrote no chunk"
 
 
 @pytest.fixture
@@ -117,26 +178,162 @@ def test_rerun_skips_finished_points_and_another_study_is_refused(tiny, tmp_path
     _same(again, reference_table)
     assert out.stat().st_mtime_ns == before  # nothing was left to run or write
     other = tmp_path / "other.toml"
-    other.write_text(TINY.format(duration=2.0))
-    with pytest.raises(StudyError, match="holds the results of another study"):
+    other.write_text(TINY.format(duration=2.0))  # the study's duration is the base scenario's too
+    with pytest.raises(StudyError, match=re.escape(
+            f"{out}: the study spec and the base scenario 'paper-fig7' changed since this table was started "
+            "(robot description, lapgrasp version unchanged); choose another --out or delete it to start again")):
         run_study(load_study(other), out)
+    assert out.stat().st_mtime_ns == before
 
 
-def test_sigkill_loses_at_most_the_chunks_in_flight(tiny, tmp_path, reference_table):
-    path = tmp_path / "tiny.toml"
-    path.write_text(TINY.format(duration=1.0))
+def test_sigkill_keeps_every_finished_chunk_and_the_rerun_ends_with_the_same_table(tiny, tmp_path,
+                                                                                   reference_table):
     out = tmp_path / "killed.parquet"
-    proc = subprocess.Popen([sys.executable, "-m", "lapgrasp.cli", "sweep", str(path), "--out", str(out), "--quiet"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not out.exists():
-        time.sleep(0.01)
+    proc = subprocess.Popen([sys.executable, "-m", "lapgrasp.cli", "sweep", str(tiny), "--out", str(out), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
+    _wait_for_a_chunk(proc, out)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    partial = pq.read_table(out).to_pandas()  # readable, never half-written
-    assert 0 < len(partial) < 40 and len(partial) % 2 == 0
-    finished = run_study(load_study(tiny), out)
+    assert not out.exists()  # the table is written once, at the end
+    chunks = [pq.read_table(path).to_pandas() for path in _chunk_files(out)]  # each readable, never half-written
+    assert chunks and all(len(chunk) == 2 for chunk in chunks)  # whole chunks of chunk_size = 2
+    assert 0 < sum(map(len, chunks)) < 40
+    # what a kill in the middle of a chunk's write leaves: a temporary file, never read
+    half = parts_dir(out) / ".chunk-00000000.parquet.abc123.tmp.parquet"
+    half.write_bytes(b"PAR1 half a chunk")
+    finished = run_study(load_study(tiny), out, threads=1)
     _same(finished, reference_table)
+    _same(pq.read_table(out).to_pandas(), reference_table)
+    assert not parts_dir(out).exists() and not half.exists()
+
+
+def test_each_chunk_is_a_file_of_its_own_and_the_table_is_written_once(tmp_path):
+    study = load_study(_small(tmp_path, kp=[1.0, 2.0, 3.0, 4.0, 5.0], chunk=2))
+    out = tmp_path / "s.parquet"
+    seen = []
+
+    def look(done: int) -> None:
+        files = _chunk_files(out)
+        seen.append((done, len(files), out.exists(), pq.read_metadata(files[-1]).num_rows))
+
+    table = run_study(study, out, on_chunk=look)
+    # a chunk's write is of its own rows: its cost does not grow with the study
+    assert sorted(seen) == [(1, 1, False, 2), (2, 2, False, 2), (3, 3, False, 1)]
+    assert [p.name for p in sorted(parts_dir(out).parent.iterdir())] == ["s.parquet", "small.toml"]
+    pd.testing.assert_frame_equal(pq.read_table(out).to_pandas(), table)
+    assert table["point"].tolist() == [0, 1, 2, 3, 4]
+
+
+def test_a_kill_after_the_table_is_written_but_before_the_parts_are_removed_is_harmless(tmp_path, monkeypatch):
+    study = load_study(_small(tmp_path))
+    out = tmp_path / "s.parquet"
+    monkeypatch.setattr(studies.shutil, "rmtree", lambda *args, **kwargs: None)
+    first = run_study(study, out)
+    monkeypatch.undo()
+    assert len(_chunk_files(out)) == 2 and out.exists()
+    before = out.stat().st_mtime_ns
+    again = run_study(load_study(_small(tmp_path)), out)
+    pd.testing.assert_frame_equal(again, first)
+    assert out.stat().st_mtime_ns == before and not parts_dir(out).exists()
+
+
+def test_a_failing_point_is_recorded_and_the_others_still_run(tmp_path, monkeypatch):
+    run_rows = studies.run_rows
+
+    def fails_at_point_1(study, rows, threads):
+        if 1 in rows["point"].tolist():
+            raise RuntimeError("no luck at point 1\nand a second line")
+        return run_rows(study, rows, threads)
+
+    monkeypatch.setattr(studies, "run_rows", fails_at_point_1)
+    table = run_study(load_study(_small(tmp_path, kp=[1.0, 2.0, 3.0], chunk=3)), tmp_path / "s.parquet")
+    assert table["status"].tolist() == ["ok", "failed", "ok"]
+    assert table.loc[1, "reason"] == "RuntimeError: no luck at point 1"
+    assert np.isnan(table.loc[1, "rms_error"]) and table.loc[0, "rms_error"] > 0
+    assert table["point"].tolist() == [0, 1, 2]
+
+
+def test_the_key_covers_the_base_scenario_as_resolved(tmp_path):
+    study_file = _small(tmp_path, base=_scenario(tmp_path))
+    study = load_study(study_file)
+    out = tmp_path / "s.parquet"
+    run_study(study, out)
+    meta = pq.read_schema(out).metadata
+    assert meta[b"lapgrasp_study_key"].decode() == study.key
+    parts = json.loads(meta[b"lapgrasp_key_parts"])
+    assert parts == study.key_parts and set(parts) == {"study spec", "base scenario", "robot description",
+                                                       "lapgrasp version"}
+    _scenario(tmp_path, value="[2.0, 0.5]")  # the same study file, another base disturbance
+    with pytest.raises(StudyError, match=re.escape(
+            f"{out}: the base scenario 'my-base' changed since this table was started (study spec, robot "
+            "description, lapgrasp version unchanged); choose another --out or delete it to start again")):
+        run_study(load_study(study_file), out)
+    _scenario(tmp_path)  # put back: the table is its own again
+    assert run_study(load_study(study_file), out)["point"].tolist() == [0, 1]
+
+
+def test_the_key_covers_the_robot_description_and_its_xacro_arguments(tmp_path):
+    urdf = tmp_path / "two_link.urdf"
+    urdf.write_text(render_xacro(SECTION5_XACRO))
+    study_file = _small(tmp_path, base=_scenario(tmp_path, source=urdf))
+    out = tmp_path / "s.parquet"
+    run_study(load_study(study_file), out)
+    urdf.write_text(urdf.read_text().replace("<robot", "<!-- edited -->\n<robot", 1))  # same model, other bytes
+    with pytest.raises(StudyError, match=re.escape(
+            "the robot description changed since this table was started (study spec, base scenario, lapgrasp "
+            "version unchanged)")):
+        run_study(load_study(study_file), out)
+    # xacro: the rendered URDF's bytes and the arguments; the same bytes under other arguments count too
+    plain = load_study(_small(tmp_path, base=_scenario(tmp_path, name="plain")))
+    argued = load_study(_small(tmp_path, base=_scenario(tmp_path, name="argued", args='{ m1 = "1.0" }')))
+    descriptions = [s.base.build()[0].description for s in (plain, argued)]
+    assert descriptions[0].urdf_path.read_bytes() == descriptions[1].urdf_path.read_bytes()
+    assert plain.key_parts["robot description"] != argued.key_parts["robot description"]
+
+
+def test_the_key_covers_lapgrasp_version_and_unfinished_chunks_are_checked_too(tmp_path, monkeypatch):
+    study_file = _small(tmp_path, kp=[1.0, 2.0, 3.0])
+    out = tmp_path / "s.parquet"
+    with pytest.raises(KeyboardInterrupt):
+        run_study(load_study(study_file), out, on_chunk=_stop_after(1))
+    assert len(_chunk_files(out)) == 1 and not out.exists()
+    old = lapgrasp.__version__
+    monkeypatch.setattr(lapgrasp, "__version__", "9.9.9")
+    with pytest.raises(StudyError, match=re.escape(
+            f"{out}: the lapgrasp version ({old} then, 9.9.9 now) changed since this table was started (study "
+            f"spec, base scenario, robot description unchanged); choose another --out or delete it and "
+            f"{parts_dir(out)} to start again")):
+        run_study(load_study(study_file), out)
+    monkeypatch.undo()
+    assert run_study(load_study(study_file), out)["point"].tolist() == [0, 1, 2]
+
+
+def test_rows_that_are_not_points_of_the_study_are_refused(tmp_path):
+    study_file = _small(tmp_path, kp=[1.0, 2.0, 3.0, 4.0])
+    out = tmp_path / "s.parquet"
+    run_study(load_study(study_file), out)
+    table = pq.read_table(out)
+    frame = table.to_pandas()
+
+    def rewrite(rows: pd.DataFrame, path: Path = out) -> None:
+        pq.write_table(pa.Table.from_pandas(rows, schema=table.schema, preserve_index=False), path)
+
+    changed = frame.copy()
+    changed.loc[1, "kp_joint1"] = 99.0
+    rewrite(pd.concat([changed, frame.iloc[[0]].assign(point=7)]))
+    with pytest.raises(StudyError, match=re.escape(
+            f"{out}: 2 rows are not points of this study: 1 with point ids the study does not have (7); "
+            "1 whose parameters differ from the study's points (1); choose another --out or delete it")):
+        run_study(load_study(study_file), out)
+    rewrite(pd.concat([frame, frame.iloc[[2, 3]]]))
+    with pytest.raises(StudyError, match=re.escape("2 point ids appear more than once (2, 3)")):
+        run_study(load_study(study_file), out)
+    rewrite(frame)
+    parts_dir(out).mkdir()  # a chunk that repeats a point of the table with other numbers
+    rewrite(frame.iloc[[0]].assign(run_time=1.0), parts_dir(out) / "chunk-00000000.parquet")
+    with pytest.raises(StudyError, match=re.escape(
+            f"1 point ids appear more than once (0); choose another --out or delete it and {parts_dir(out)}")):
+        run_study(load_study(study_file), out)
 
 
 def test_local_processes_give_the_same_table(tiny, tmp_path, reference_table):
