@@ -19,6 +19,10 @@ Storage. A sweep into ``OUT`` (``--out OUT``, say ``study.parquet``) keeps::
                           atomically; readable as it stands, with
                           pandas.read_parquet("OUT.parts"); removed once OUT
                           is written
+    OUT.lock              an empty file whose lock (flock) a sweep holds while
+                          it writes; a second sweep into OUT refuses at once.
+                          It may stay behind; without a sweep holding it, it
+                          means nothing
 
 A study killed at any moment, SIGKILL included, keeps every finished chunk in
 ``OUT.parts`` (a temporary file of a chunk being written is ignored), and the
@@ -601,6 +605,22 @@ class _Store:
         self.tables: list[Any] = []  # pyarrow Tables of the finished rows: OUT's, then each chunk's
         self.pending = False  # finished rows that OUT does not hold yet
 
+    # the lock
+
+    def acquire(self):
+        from filelock import FileLock, Timeout
+
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            lock = FileLock(str(self.lock), timeout=0)
+            lock.acquire()
+        except Timeout:
+            raise StudyError(f"{self.out} is being written by another sweep (lock {self.lock}); wait for it or "
+                             "choose another --out") from None
+        except OSError as e:
+            raise StudyError(f"cannot write beside {self.out}: {e.strerror or e}") from e
+        return lock
+
     # reading what is there
 
     def _refuse(self, what: str) -> StudyError:
@@ -771,7 +791,8 @@ def run_study(
     """Run the unfinished points of ``study`` into the Parquet file ``out``; return the table.
 
     Finished chunks go to ``OUT.parts/`` as they come, and ``out`` is written
-    once every point has run (the module docstring has the layout).
+    once every point has run (the module docstring has the layout). The lock
+    ``OUT.lock`` is held throughout.
 
     Args:
         workers: Local worker processes (``None``: run in this process).
@@ -782,7 +803,7 @@ def run_study(
         on_chunk: Called with the number of finished chunks after each one is written.
 
     Raises:
-        StudyError: a results file of another study,
+        StudyError: a results file of another study, a sweep already writing ``out``,
             an unreachable scheduler, bad options.
     """
     out = Path(out)
@@ -792,8 +813,12 @@ def run_study(
         if value is not None and value < 1:
             raise StudyError(f"{label} must be >= 1, got {value}")
     store = _Store(out, study)
-    return _run(study, store, workers=workers, scheduler=scheduler, dask_local=dask_local, threads=threads,
-                progress=progress, on_chunk=on_chunk)
+    lock = store.acquire()
+    try:
+        return _run(study, store, workers=workers, scheduler=scheduler, dask_local=dask_local, threads=threads,
+                    progress=progress, on_chunk=on_chunk)
+    finally:
+        lock.release()
 
 
 def _run(study: Study, store: _Store, *, workers, scheduler, dask_local, threads, progress, on_chunk):

@@ -28,6 +28,7 @@ from lapgrasp.studies import (
     StudyError,
     from_mapping,
     load_study,
+    lock_path,
     parts_dir,
     run_chunk,
     run_study,
@@ -219,7 +220,7 @@ def test_each_chunk_is_a_file_of_its_own_and_the_table_is_written_once(tmp_path)
     table = run_study(study, out, on_chunk=look)
     # a chunk's write is of its own rows: its cost does not grow with the study
     assert sorted(seen) == [(1, 1, False, 2), (2, 2, False, 2), (3, 3, False, 1)]
-    assert [p.name for p in sorted(parts_dir(out).parent.iterdir())] == ["s.parquet", "small.toml"]
+    assert [p.name for p in sorted(parts_dir(out).parent.iterdir())] == ["s.parquet", "s.parquet.lock", "small.toml"]
     pd.testing.assert_frame_equal(pq.read_table(out).to_pandas(), table)
     assert table["point"].tolist() == [0, 1, 2, 3, 4]
 
@@ -334,6 +335,37 @@ def test_rows_that_are_not_points_of_the_study_are_refused(tmp_path):
     with pytest.raises(StudyError, match=re.escape(
             f"1 point ids appear more than once (0); choose another --out or delete it and {parts_dir(out)}")):
         run_study(load_study(study_file), out)
+
+
+def test_a_second_writer_is_refused_at_once(tmp_path):
+    study_file = _small(tmp_path)
+    out = tmp_path / "s.parquet"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from filelock import FileLock; lock = FileLock(sys.argv[1]); "
+         "lock.acquire(); print('held', flush=True); time.sleep(60)", str(lock_path(out))],
+        stdout=subprocess.PIPE, text=True, env=ENV)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        start = time.monotonic()
+        with pytest.raises(StudyError, match=re.escape(
+                f"{out} is being written by another sweep (lock {lock_path(out)}); wait for it or choose another "
+                "--out")):
+            run_study(load_study(study_file), out)
+        assert time.monotonic() - start < 2.0  # [s]: at once, not after waiting
+        assert not out.exists() and not parts_dir(out).exists()
+    finally:
+        holder.kill()  # the kernel drops a dead process's lock: no stale lock to clear by hand
+        holder.wait()
+    refused = []
+
+    def second_sweep(done: int) -> None:  # a concurrent writer in this process, while the first writes
+        if done == 1:
+            with pytest.raises(StudyError, match="is being written by another sweep"):
+                run_study(load_study(study_file), out)
+            refused.append(done)
+
+    assert run_study(load_study(study_file), out, on_chunk=second_sweep)["point"].tolist() == [0, 1]
+    assert refused == [1]
 
 
 def test_local_processes_give_the_same_table(tiny, tmp_path, reference_table):
