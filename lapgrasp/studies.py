@@ -27,7 +27,9 @@ Storage. A sweep into ``OUT`` (``--out OUT``, say ``study.parquet``) keeps::
 A study killed at any moment, SIGKILL included, keeps every finished chunk in
 ``OUT.parts`` (a temporary file of a chunk being written is ignored), and the
 rerun skips them and ends with the same ``OUT`` as an uninterrupted run. A
-chunk's write costs the same whatever the study's size.
+chunk's write costs the same whatever the study's size. Ctrl-C (or SIGINT)
+cancels the pending chunks, stops the worker processes and leaves with
+KeyboardInterrupt within about a second, the finished chunks on disk.
 
 Every file carries the study's key in its Parquet metadata
 (``lapgrasp_study_key``), with a hash of each thing the numbers depend on
@@ -40,9 +42,12 @@ what changed; so does one whose rows are not points of the study, or repeat one.
 Limits, checked before anything is allocated: at most :data:`MAX_POINTS`
 points per study (raise it with ``load_study(..., max_points=N)``), counted
 from the axes (or ``samples``) before the points are laid out; a chunk is
-held in memory whole, so ``chunk_size`` is at most the limit too. A study
-file that is not UTF-8 TOML, or any value of the wrong shape, is one line
-of :class:`StudyError`.
+held in memory whole, so ``chunk_size`` is at most the limit too. Worker
+processes are capped at the number of chunks and of CPUs, and a
+``--scheduler`` must be ``tcp://HOST:PORT`` (or ``tls://``) and answer as a
+Dask scheduler within :data:`SCHEDULER_TIMEOUT` seconds. A study file that is
+not UTF-8 TOML, or any value of the wrong shape, is one line of
+:class:`StudyError`.
 
 Study file (TOML)::
 
@@ -71,6 +76,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
+import re
 import shutil
 import sys
 import time
@@ -108,6 +115,8 @@ _RANGE = {"values", "min", "max", "count", "log"}
 MAX_POINTS = 200_000
 #: A study file is a few hundred bytes; anything past this is not one.
 MAX_STUDY_FILE_BYTES = 1 << 20
+#: Seconds within which a ``--scheduler`` must answer as a Dask scheduler.
+SCHEDULER_TIMEOUT = 8.0
 #: Rough memory of one point's rows (its parameters, its results, and their copies) [bytes per column].
 _BYTES_PER_CELL = 8 * 3
 #: Columns of a two-joint study's table (point, 6 gains, 4 others, 7 metrics, 5 more), for the estimate.
@@ -478,14 +487,21 @@ def load_study(name_or_path: str | Path, max_points: int = MAX_POINTS) -> Study:
 # -- running ---------------------------------------------------------------------
 
 
-def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1, max_points: int = MAX_POINTS
-              ) -> list[dict[str, Any]]:
+def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1, max_points: int = MAX_POINTS,
+              key: str | None = None, name: str | None = None) -> list[dict[str, Any]]:
     """Run the points ``ids`` of the study ``spec`` (a worker's entry: the spec pickles, a Study need not).
 
     Args:
         max_points: The limit the sweep's study was validated against.
+        key: The sweep's :attr:`Study.key`: a worker whose files or lapgrasp differ refuses rather
+            than compute other numbers.
+        name: The study's name when ``spec`` has none (a file's stem).
     """
-    return run_study_chunk(from_mapping(spec, spec.get("name", "study"), max_points=max_points), ids, threads)
+    study = from_mapping(spec, name or spec.get("name", "study"), max_points=max_points)
+    if key is not None and study.key != key:
+        raise StudyError(f"this worker's study {study.name!r} is not the sweep's (key {study.key}, not {key}): its "
+                         "base scenario, robot description or lapgrasp version differ; give every worker the same")
+    return run_study_chunk(study, ids, threads)
 
 
 def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict[str, Any]]:
@@ -768,14 +784,151 @@ class _Store:
 # -- executors -------------------------------------------------------------------
 
 
-def _connect(scheduler: str, timeout: float = 5.0):
+_SCHEDULER = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})")
+
+
+def check_scheduler(address: Any) -> str:
+    """``address`` if it is a Dask scheduler address, ``tcp://HOST:PORT`` or ``tls://HOST:PORT``.
+
+    Raises:
+        StudyError: anything else.
+    """
+    match = _SCHEDULER.fullmatch(address) if isinstance(address, str) else None
+    if match is None or not 1 <= int(match[3]) <= 65535:
+        raise StudyError(f"--scheduler {_show(address)} is not a Dask scheduler address; give tcp://HOST:PORT "
+                         "(or tls://HOST:PORT), PORT from 1 to 65535")
+    return address
+
+
+def _identify(address: str, timeout: float) -> Any:
+    """What the server at ``address`` says it is (Dask's ``identity`` call), within about ``timeout`` seconds.
+
+    Runs on an event loop of its own in a thread of its own, so a caller's
+    running loop (Jupyter's) does not matter, and a server that accepts and
+    says nothing cannot hold it past the timeout.
+
+    Raises:
+        TimeoutError: no answer in time; OSError: no connection; anything Dask's decoder raises on garbage.
+    """
+    import asyncio
+    import threading
+
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    async def ask():
+        comm = await connect(address, timeout=timeout, **Security().get_connection_args("client"))
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded():
+        try:  # Dask's own timeout covers connecting; this one, a server that then says nothing
+            return await asyncio.wait_for(ask(), timeout + 0.5)
+        except asyncio.TimeoutError:
+            raise TimeoutError from None
+
+    outcome: dict[str, Any] = {}
+
+    def check() -> None:
+        try:
+            outcome["reply"] = asyncio.run(bounded())
+        except BaseException as e:  # noqa: BLE001 - handed to the caller
+            outcome["error"] = e
+
+    thread = threading.Thread(target=check, name="lapgrasp-scheduler-check", daemon=True)  # never holds exit
+    thread.start()
+    thread.join(timeout + 1.5)
+    if "error" in outcome:
+        raise outcome["error"]
+    if "reply" not in outcome:
+        raise TimeoutError
+    return outcome["reply"]
+
+
+def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT):
+    """A Client of the Dask scheduler at ``scheduler``, or a one-line StudyError within ``timeout`` s."""
     from distributed import Client
 
+    start = time.monotonic()
+    probe = timeout - 3.0
     try:
-        return Client(scheduler, timeout=timeout)  # the default client: as_completed needs one
+        reply = _identify(scheduler, probe)
+    except TimeoutError as e:  # before OSError: from Python 3.11 on, TimeoutError is one
+        raise StudyError(f"{scheduler} accepted the connection but did not answer as a Dask scheduler within "
+                         f"{probe:g} s; is it one?") from e
+    except OSError as e:
+        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {probe:g} s: {_first_line(e)}"
+                         ) from e
+    except Exception as e:  # noqa: BLE001 - whatever a stranger's bytes make Dask's decoder raise
+        raise StudyError(f"{scheduler} answered with bytes that are not a Dask message ({type(e).__name__} "
+                         "decoding them); is it a Dask scheduler?") from e
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        raise StudyError(f"{scheduler} answered, but as {_show(kind or type(reply).__name__, 40)}, not as a Dask "
+                         "scheduler; give the scheduler's address")
+    try:
+        return Client(scheduler, timeout=max(timeout - (time.monotonic() - start), 1.0))  # the default client
     except (OSError, TimeoutError) as e:
-        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {e}") from e
+        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {_first_line(e)}"
+                         ) from e
 
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))  # the CPUs this process may run on
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def worker_count(requested: int, chunks: int) -> int:
+    """Workers worth starting: no more than the chunks to run or the CPUs."""
+    return max(1, min(requested, chunks, _cpus()))
+
+
+def _ignore_sigint() -> None:
+    """In a worker process: Ctrl-C is the parent's to handle (it stops the workers)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_processes(chunks, spec, threads, study: Study, workers: int, collect) -> None:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+    futures = []
+    try:
+        futures = [pool.submit(run_chunk, spec, ids, threads, study.max_points, study.key, study.name)
+                   for ids in chunks]
+        collected = set()
+        try:
+            for future in as_completed(futures):
+                collected.add(future)
+                collect(future.result())
+        except KeyboardInterrupt:
+            for future in futures:  # keep the chunks that finished meanwhile: a write each, milliseconds
+                if future not in collected and future.done() and not future.cancelled() \
+                        and future.exception() is None:
+                    collect(future.result())
+            raise
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop(pool) -> None:
+    """Cancel a process pool's pending work and stop its workers now: a chunk in flight may take minutes."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # terminate_workers() is 3.14's
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(2.0)
 
 def run_study(
     study: Study,
@@ -795,40 +948,51 @@ def run_study(
     ``OUT.lock`` is held throughout.
 
     Args:
-        workers: Local worker processes (``None``: run in this process).
-        scheduler: A Dask scheduler address (``tcp://HOST:PORT``).
-        dask_local: Start a Dask LocalCluster of this many workers on 127.0.0.1.
+        workers: Local worker processes (``None``: run in this process); at most one per chunk and per CPU.
+        scheduler: A Dask scheduler address (``tcp://HOST:PORT``); it must answer within
+            :data:`SCHEDULER_TIMEOUT` seconds.
+        dask_local: Start a Dask LocalCluster of this many workers on 127.0.0.1 (capped as ``workers``).
         threads: Threads for Pinocchio per chunk (default: 2 in this process, 1 in workers).
         progress: Show a progress bar with an ETA (tqdm) on standard error.
         on_chunk: Called with the number of finished chunks after each one is written.
 
     Raises:
-        StudyError: a results file of another study, a sweep already writing ``out``,
-            an unreachable scheduler, bad options.
+        StudyError: a results file of another study, a sweep already writing ``out``, an
+            unreachable scheduler or one that is not a Dask scheduler, bad options.
+        KeyboardInterrupt: Ctrl-C; pending chunks are cancelled, workers stopped, finished chunks kept.
     """
     out = Path(out)
     if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
         raise StudyError("choose one of --workers, --scheduler and --dask-local")
-    for label, value in (("workers", workers), ("dask_local", dask_local)):
-        if value is not None and value < 1:
-            raise StudyError(f"{label} must be >= 1, got {value}")
-    store = _Store(out, study)
-    lock = store.acquire()
+    for label, value in (("workers", workers), ("dask_local", dask_local), ("threads", threads)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise StudyError(f"{label} must be >= 1, got {_show(value)}")
+    client = _connect(check_scheduler(scheduler)) if scheduler is not None else None  # before writing anything
     try:
-        return _run(study, store, workers=workers, scheduler=scheduler, dask_local=dask_local, threads=threads,
-                    progress=progress, on_chunk=on_chunk)
+        store = _Store(out, study)
+        lock = store.acquire()
+        try:
+            chunks = study.chunks(store.load())
+            if chunks:
+                _execute(study, store, chunks, workers=workers, client=client, dask_local=dask_local,
+                         threads=threads, progress=progress, on_chunk=on_chunk)
+            return store.finish()
+        finally:
+            lock.release()
     finally:
-        lock.release()
+        if client is not None:
+            client.close(timeout=2)
 
 
-def _run(study: Study, store: _Store, *, workers, scheduler, dask_local, threads, progress, on_chunk):
-    finished = store.load()
-    chunks = study.chunks(finished)
+def _execute(study: Study, store: _Store, chunks: list[list[int]], *, workers, client, dask_local, threads,
+             progress, on_chunk) -> None:
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(study.points), initial=len(finished), unit="point", desc=study.name, file=sys.stderr)
+        todo = sum(len(c) for c in chunks)
+        bar = tqdm(total=len(study.points), initial=len(study.points) - todo, unit="point", desc=study.name,
+                   file=sys.stderr)
     count = 0
 
     def collect(rows: list[dict[str, Any]]) -> None:
@@ -840,37 +1004,38 @@ def _run(study: Study, store: _Store, *, workers, scheduler, dask_local, threads
         if on_chunk is not None:
             on_chunk(count)
 
-    spec = study.spec | {"name": study.name}
-    client = cluster = None
+    spec = study.spec  # as validated: the key hashes it, and each worker checks the key
+    cluster = None
     try:
-        if scheduler is not None or dask_local is not None:
+        if client is not None or dask_local is not None:
             if dask_local is not None:
-                from distributed import LocalCluster
+                from distributed import Client, LocalCluster
 
-                cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=True,
-                                       host="127.0.0.1", dashboard_address=None)
-                scheduler = cluster.scheduler_address
-            client = _connect(scheduler)
+                cluster = LocalCluster(n_workers=worker_count(dask_local, len(chunks)), threads_per_worker=1,
+                                       processes=True, host="127.0.0.1", dashboard_address=None)
+                client = Client(cluster.scheduler_address, timeout=SCHEDULER_TIMEOUT)  # ours: no probe needed
             from distributed import as_completed
 
-            futures = [client.submit(run_chunk, spec, ids, threads or 1, pure=False, retries=3) for ids in chunks]
-            for future in as_completed(futures):
-                collect(future.result())
-        elif workers is not None:
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = [pool.submit(run_chunk, spec, ids, threads or 1) for ids in chunks]
+            futures = [client.submit(run_chunk, spec, ids, threads or 1, study.max_points, study.key, study.name,
+                                     pure=False, retries=3) for ids in chunks]
+            try:
                 for future in as_completed(futures):
                     collect(future.result())
+            except BaseException:
+                try:
+                    client.cancel(futures)
+                except Exception:  # noqa: BLE001, S110 - the client may be the thing that broke
+                    pass
+                raise
+        elif workers is not None:
+            _run_processes(chunks, spec, threads or 1, study, worker_count(workers, len(chunks)), collect)
         else:
             for ids in chunks:
                 collect(run_study_chunk(study, ids, threads or 2))  # the study at hand, not rebuilt
     finally:
         if bar is not None:
             bar.close()
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
-    return store.finish()
+        if cluster is not None:  # and the client of it, which run_study did not open
+            if client is not None:
+                client.close(timeout=2)
+            cluster.close(timeout=2)

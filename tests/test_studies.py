@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import os
 import re
@@ -9,7 +10,9 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +35,7 @@ from lapgrasp.studies import (
     parts_dir,
     run_chunk,
     run_study,
+    worker_count,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -168,8 +172,8 @@ def test_unreachable_scheduler_is_a_quick_error(tiny, tmp_path):
     start = time.monotonic()
     with pytest.raises(StudyError, match="cannot reach the Dask scheduler"):
         run_study(load_study(tiny), tmp_path / "x.parquet", scheduler=f"tcp://127.0.0.1:{port}")
-    assert time.monotonic() - start < 20  # [s]: bounded, not a hang
-    assert not (tmp_path / "x.parquet").exists()
+    assert time.monotonic() - start < 10  # [s]: bounded, not a hang
+    assert not list(tmp_path.glob("x.parquet*"))  # nothing written, not even the lock
 
 
 def test_rerun_skips_finished_points_and_another_study_is_refused(tiny, tmp_path, reference_table):
@@ -368,6 +372,27 @@ def test_a_second_writer_is_refused_at_once(tmp_path):
     assert refused == [1]
 
 
+@pytest.mark.parametrize("executor", [["--workers", "2"], ["--dask-local", "2"]])
+def test_ctrl_c_stops_the_sweep_within_seconds_and_keeps_the_finished_chunks(executor, tmp_path, reference_table):
+    path = tmp_path / "ones.toml"  # the tiny study a point per chunk: 40 chunks, the same numbers
+    path.write_text(TINY.format(duration=1.0).replace("chunk_size = 2", "chunk_size = 1"))
+    out = tmp_path / "interrupted.parquet"
+    with open(tmp_path / "stderr.txt", "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "lapgrasp.cli", "sweep", str(path), "--out", str(out),
+                                 "--quiet", *executor], stdout=subprocess.DEVNULL, stderr=err, env=ENV)
+        _wait_for_a_chunk(proc, out)
+        start = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=30)
+    elapsed = time.monotonic() - start
+    assert code == 130 and elapsed < 5.0  # [s]; measured 0.2 s with processes, 1.2 s with Dask
+    assert "lapgrasp sweep: interrupted" in (tmp_path / "stderr.txt").read_text()
+    assert not out.exists()
+    done = sum(len(pq.read_table(p)) for p in _chunk_files(out))  # every finished chunk is on disk, readable
+    assert 0 < done < 40
+    _same(run_study(load_study(path), out, threads=1), reference_table)  # the resume completes, same numbers
+
+
 def test_local_processes_give_the_same_table(tiny, tmp_path, reference_table):
     _same(run_study(load_study(tiny), tmp_path / "proc.parquet", workers=2), reference_table)
 
@@ -388,6 +413,9 @@ def test_dask_local_cluster_gives_the_same_table_even_when_a_worker_dies(tiny, t
 
         table = run_study(load_study(tiny), tmp_path / "killed-worker.parquet",
                           scheduler=cluster.scheduler_address, on_chunk=kill_a_worker)
+        worker = next(iter(cluster.scheduler_info["workers"]))
+        with pytest.raises(StudyError, match=f"{worker} answered, but as 'Worker', not as a Dask scheduler"):
+            run_study(load_study(tiny), tmp_path / "worker.parquet", scheduler=worker)
     assert killed
     _same(table, reference_table)
 
@@ -422,6 +450,65 @@ def test_shipped_study_loads():
     assert len(study.points) == 7 * 7 * 2 * 4
 
 
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory):
+    return load_study(_small(tmp_path_factory.mktemp("small")))
+
+
+@pytest.mark.parametrize("address", ["localhost:8786", "tcp://", "tcp://host", "tcp://host:0", "tcp://host:65536",
+                                     "http://host:8786", "tcp://host:8786/path", " tcp://host:8786", "", 8786])
+def test_a_malformed_scheduler_address_is_refused(address, small_study, tmp_path):
+    with pytest.raises(StudyError, match=r"is not a Dask scheduler address; give tcp://HOST:PORT"):
+        run_study(small_study, tmp_path / "x.parquet", scheduler=address)
+    assert not list(tmp_path.iterdir())
+
+
+@contextmanager
+def _server(reply: bytes | None):
+    """A TCP server on 127.0.0.1 that accepts, then says ``reply`` (or nothing); stopped on exit."""
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(0.1)
+    stop, conns = threading.Event(), []
+
+    def serve() -> None:
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except TimeoutError:  # socket.timeout is TimeoutError from 3.10 on
+                continue
+            conns.append(conn)
+            if reply is not None:
+                try:
+                    conn.sendall(reply)
+                except OSError:
+                    pass
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield server.getsockname()[1]
+    finally:
+        stop.set()
+        thread.join(5)
+        for conn in conns:
+            conn.close()
+        server.close()
+
+
+@pytest.mark.parametrize("reply, needle", [
+    (None, "accepted the connection but did not answer as a Dask scheduler within"),
+    (b"HTTP/1.1 200 OK\r\n\r\n" + bytes(range(256)) * 16, "answered with bytes that are not a Dask message"),
+])
+def test_a_port_that_is_not_a_dask_scheduler_is_refused_within_10_s(reply, needle, small_study, tmp_path):
+    with _server(reply) as port:
+        start = time.monotonic()
+        with pytest.raises(StudyError, match=f"tcp://127.0.0.1:{port} {needle}") as info:
+            run_study(small_study, tmp_path / "x.parquet", scheduler=f"tcp://127.0.0.1:{port}")
+        assert time.monotonic() - start < 10.0  # [s]; measured 5.8 s silent, 0.01 s garbage
+    assert "\n" not in str(info.value)
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_huge_grid_is_refused_before_it_is_laid_out():
     spec = {"base": "paper-fig7", "parameters": {"kp": {"min": 1.0, "max": 2.0, "count": 20_000},
                                                   "ki": {"min": 0.1, "max": 1.0, "count": 1_000}}}
@@ -449,6 +536,24 @@ def test_the_point_limit_can_be_raised_and_holds_in_the_workers(tmp_path):
     with pytest.raises(StudyError, match="above the limit of 100"):  # a worker rebuilds it with the sweep's limit
         run_chunk(grid, [0], max_points=100)
     assert run_chunk(grid, [0], max_points=300)[0]["status"] == "ok"
+
+
+def test_workers_are_capped_at_the_chunks_and_the_cpus(tmp_path, monkeypatch):
+    started = []
+
+    class Recording(concurrent.futures.ProcessPoolExecutor):
+        def __init__(self, max_workers=None, **kwargs):
+            started.append(max_workers)
+            super().__init__(max_workers, **kwargs)
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Recording)
+    monkeypatch.setattr(studies, "_cpus", lambda: 64)
+    study = from_mapping({"base": "paper-fig7", "chunk_size": 2, "duration": 0.2, "integrator": "euler",
+                          "parameters": {"kp": {"values": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]}}})  # 3 chunks, no name
+    assert len(run_study(study, tmp_path / "s.parquet", workers=64)) == 6
+    assert started == [3]
+    monkeypatch.setattr(studies, "_cpus", lambda: 2)
+    assert worker_count(64, 3) == 2 and worker_count(1, 3) == 1 and worker_count(4, 0) == 1
 
 
 BIG = "1" + "0" * 400  # 10**400, an integer TOML reads whole
