@@ -20,34 +20,85 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
 from .description import atomic_write_text
-from .studies import Study, StudyError, from_mapping, run_rows
+from .studies import MAX_POINTS, Study, StudyError, _first_line, from_mapping, parts_dir, run_rows
 
 PAPER_GAINS = {"paper Fig. 7": (2.4, 4.2, 1.0), "paper Fig. 8": (12.0, 21.0, 5.0)}
 
 
 def read_results(path: str | Path):
-    """``(study, table)`` of a results file written by :func:`lapgrasp.studies.run_study`."""
+    """``(study, table)`` of a results file written by :func:`lapgrasp.studies.run_study`.
+
+    Raises:
+        StudyError: no such file, an unfinished sweep, or a file that is not a study table; one line.
+    """
     import pyarrow.parquet as pq
 
     path = Path(path)
     if not path.is_file():
+        parts = parts_dir(path)
+        if not path.exists() and parts.is_dir():
+            raise StudyError(f"{path} is unfinished: its finished chunks are in {parts}; rerun the same "
+                             f"`lapgrasp sweep STUDY --out {path}` to finish it")
         raise StudyError(f"{path}: no such results file; run `lapgrasp sweep STUDY --out {path}` first")
     try:
         table = pq.read_table(path)
-        spec = json.loads((table.schema.metadata or {})[b"lapgrasp_study"])
-    except (KeyError, ValueError, OSError) as e:
-        raise StudyError(f"{path}: not a lapgrasp study table ({e})") from e
-    return from_mapping(spec, spec.get("name", "study")), table.to_pandas()
+    except Exception as e:  # noqa: BLE001 - pyarrow raises many types on a file that is not Parquet
+        raise StudyError(f"{path}: not a lapgrasp study table: not a readable Parquet file ({_first_line(e)})") from e
+    meta = table.schema.metadata or {}
+    try:
+        spec = json.loads(meta[b"lapgrasp_study"])
+    except KeyError:
+        raise StudyError(f"{path}: not a lapgrasp study table (no study in its metadata); "
+                         "give a table written by `lapgrasp sweep`") from None
+    except ValueError as e:
+        raise StudyError(f"{path}: not a lapgrasp study table (its study metadata is not JSON: {e})") from e
+    if not isinstance(spec, dict):
+        raise StudyError(f"{path}: not a lapgrasp study table (its study metadata is not a table of keys)")
+    name = meta.get(b"lapgrasp_study_name", str(spec.get("name", "study")).encode()).decode(errors="replace")
+    study = from_mapping(spec, name, max_points=max(MAX_POINTS, table.num_rows))
+    missing = [c for c in (*study.points.columns, *REQUIRED) if c not in table.schema.names]
+    if missing:
+        raise StudyError(f"{path}: not a lapgrasp study table of {study.name!r}: it lacks the columns "
+                         f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}")
+    return study, table.to_pandas()
+
+
+REQUIRED = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "peak_torque",
+            "stable", "diverged", "status", "reason")
 
 
 def _nominal(df):
-    """Rows at the nominal disturbance, amplitude and model (or the nearest present)."""
-    mask = np.ones(len(df), bool)
+    """The points that succeeded at the nominal disturbance, amplitude and model (or the nearest present)."""
+    ok = df[df["status"] == "ok"]
+    mask = np.ones(len(ok), bool)
     for key in ("disturbance_scale", "amplitude_scale", "mismatch"):
-        values = df[key].to_numpy()
-        target = values[np.argmin(np.abs(values - 1.0))]
-        mask &= values == target
-    return df[mask & (df["status"] == "ok")]
+        values = ok[key].to_numpy()
+        if values.size:
+            mask &= values == values[np.argmin(np.abs(values - 1.0))]
+    return ok[mask]
+
+
+def _counts(df) -> str:
+    return (f"{len(df)} points ({int((df['status'] == 'ok').sum())} ok, {int((df['status'] == 'diverged').sum())} "
+            f"diverged, {int((df['status'] == 'failed').sum())} failed)")
+
+
+def _nothing_succeeded(study: Study, df, out: Path) -> list[Path]:
+    """The report of a study no point of which succeeded: what happened, and no figures of nothing."""
+    lines = [f"# Study {study.name}: {_counts(df)}", "",
+             f"No point succeeded, so there are no heatmaps, Pareto front or best gains to show. Base scenario: "
+             f"{study.base.name}; rejection band {study.band:g} rad.", ""]
+    reasons = df["reason"].fillna("").astype(str).str.replace(r"[0-9.e+-]+ s$", "N s", regex=True)
+    common = reasons[reasons != ""].value_counts().head(5)
+    if len(common):
+        lines += ["| status | reason | points |", "|---|---|---|"]
+        for reason, n in common.items():
+            status = df.loc[reasons == reason, "status"].iloc[0]
+            lines.append(f"| {status} | {reason.replace('|', '/')} | {n} |")
+        lines.append("")
+    lines.append("Lower the gains or the disturbance, or shorten the step of the base scenario, and sweep again.")
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    return [out / "report.md"]
 
 
 def pareto_front(energy: np.ndarray, time: np.ndarray) -> np.ndarray:
@@ -89,6 +140,8 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     joints = study.base.build()[0].joint_names
     j0 = joints[0]
+    if not (df["status"] == "ok").any():
+        return _nothing_succeeded(study, df, out)
     nominal = _nominal(df)
     written = []
 
@@ -165,9 +218,8 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     finite = candidates[np.isfinite(candidates["rejection_time"])]
     best = (finite.sort_values(["rejection_time", "control_energy"]) if len(finite)
             else candidates.sort_values("error_after_settling")).head(1)
-    lines = [f"# Study {study.name}: {len(df)} points ({int((df['status'] == 'ok').sum())} ok, "
-             f"{int((df['status'] == 'diverged').sum())} diverged, {int((df['status'] == 'failed').sum())} failed)",
-             "", f"Base scenario: {study.base.name}; rejection band {study.band:g} rad; nominal disturbance, "
+    lines = [f"# Study {study.name}: {_counts(df)}", "",
+             f"Base scenario: {study.base.name}; rejection band {study.band:g} rad; nominal disturbance, "
              "amplitude and model.", "",
              "| gains | k_p | k_d | k_i | rejection time [s] | energy [N²m²s] | peak torque [N m] "
              "| error after settling [rad] |",

@@ -25,7 +25,7 @@ import lapgrasp
 import lapgrasp.studies as studies
 from lapgrasp.cli import main
 from lapgrasp.description import render_xacro
-from lapgrasp.report import pareto_front
+from lapgrasp.report import pareto_front, write_report
 from lapgrasp.studies import (
     MAX_POINTS,
     StudyError,
@@ -310,6 +310,9 @@ def test_the_key_covers_lapgrasp_version_and_unfinished_chunks_are_checked_too(t
             f"{parts_dir(out)} to start again")):
         run_study(load_study(study_file), out)
     monkeypatch.undo()
+    unfinished = f"{out} is unfinished: its finished chunks are in {parts_dir(out)}; rerun the same `lapgrasp sweep"
+    with pytest.raises(StudyError, match=re.escape(unfinished)):
+        write_report(out, tmp_path / "report")
     assert run_study(load_study(study_file), out)["point"].tolist() == [0, 1, 2]
 
 
@@ -593,3 +596,46 @@ def test_a_bad_study_file_is_one_line_never_a_traceback(content, needle, tmp_pat
         load_study(path)
     assert "\n" not in str(info.value) and len(str(info.value)) < 400
 
+
+def test_report_of_a_study_where_no_point_succeeded(tmp_path):
+    study = from_mapping({"name": "too-stiff", "base": "paper-fig7", "duration": 0.5, "integrator": "euler",
+                          "parameters": {"kp": {"values": [1e9, 2e9]}, "kd": {"values": [1e5]}}})
+    out = tmp_path / "s.parquet"
+    assert run_study(study, out)["status"].tolist() == ["diverged", "diverged"]
+    written = write_report(out, tmp_path / "report")
+    assert written == [tmp_path / "report" / "report.md"]  # no heatmaps of nothing
+    text = written[0].read_text()
+    assert "# Study too-stiff: 2 points (0 ok, 2 diverged, 0 failed)" in text
+    assert "No point succeeded" in text and "| diverged | non-finite state at t = N s | 2 |" in text
+
+
+def _study_table(tmp_path: Path, rows: pd.DataFrame, meta: dict[bytes, bytes]) -> Path:
+    path = tmp_path / "t.parquet"
+    table = pa.Table.from_pandas(rows, preserve_index=False)
+    pq.write_table(table.replace_schema_metadata({**(table.schema.metadata or {}), **meta}), path)
+    return path
+
+
+def _not_parquet(folder: Path) -> Path:
+    path = folder / "t.parquet"
+    path.write_bytes(b"PAR1 not a table")
+    return path
+
+
+@pytest.mark.parametrize("make, needle", [
+    (_not_parquet, "not a lapgrasp study table: not a readable Parquet file"),
+    (lambda d: _study_table(d, pd.DataFrame({"a": [1.0]}), {}), r"not a lapgrasp study table \(no study in its"),
+    (lambda d: _study_table(d, pd.DataFrame({"a": [1.0]}), {b"lapgrasp_study": b"{not json"}),
+     "its study metadata is not JSON"),
+    (lambda d: _study_table(d, pd.DataFrame({"a": [1.0]}), {b"lapgrasp_study": b"[1, 2]"}),
+     "its study metadata is not a table of keys"),
+    (lambda d: _study_table(d, pd.DataFrame({"point": [0]}), {b"lapgrasp_study": json.dumps(
+        {"base": "paper-fig7", "parameters": {"kp": {"values": [1.0]}}}).encode()}),
+     "not a lapgrasp study table of 'study': it lacks the columns kp_joint1"),
+])
+def test_report_of_a_table_that_is_not_a_study_table_is_one_line(make, needle, tmp_path):
+    path = make(tmp_path)
+    with pytest.raises(StudyError, match=needle) as info:
+        write_report(path, tmp_path / "report")
+    assert "\n" not in str(info.value)
+    assert not (tmp_path / "report").exists()
