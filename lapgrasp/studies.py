@@ -9,9 +9,45 @@ executor hands out: in this process (default), in local processes, or on a
 Dask distributed cluster. The numbers do not depend on the executor or the
 chunking: each point's arithmetic is the same whatever batch it is in.
 
-Results go to one Parquet file, a row per point (columns: :data:`COLUMNS`),
-rewritten atomically after every chunk: a study killed at any moment leaves a
-readable file that holds every finished chunk, and a rerun skips them.
+Storage. A sweep into ``OUT`` (``--out OUT``, say ``study.parquet``) keeps::
+
+    OUT                   the finished table: one Parquet file, a row per point
+                          (columns: COLUMNS), written once, atomically, when
+                          every point has run
+    OUT.parts/            while the study runs: one Parquet file per finished
+      chunk-00000042.parquet   chunk (named by its first point), each written
+                          atomically; readable as it stands, with
+                          pandas.read_parquet("OUT.parts"); removed once OUT
+                          is written
+    OUT.lock              an empty file whose lock (flock) a sweep holds while
+                          it writes; a second sweep into OUT refuses at once.
+                          It may stay behind; without a sweep holding it, it
+                          means nothing
+
+A study killed at any moment, SIGKILL included, keeps every finished chunk in
+``OUT.parts`` (a temporary file of a chunk being written is ignored), and the
+rerun skips them and ends with the same ``OUT`` as an uninterrupted run. A
+chunk's write costs the same whatever the study's size. Ctrl-C (or SIGINT)
+cancels the pending chunks, stops the worker processes and leaves with
+KeyboardInterrupt within about a second, the finished chunks on disk.
+
+Every file carries the study's key in its Parquet metadata
+(``lapgrasp_study_key``), with a hash of each thing the numbers depend on
+(``lapgrasp_key_parts``): the study spec, the base scenario as resolved (its
+spec after the study's overrides), the robot description (the bytes of the
+URDF, rendered when the source is xacro, and its xacro arguments) and
+lapgrasp's version. A rerun against a table of another key refuses, naming
+what changed; so does one whose rows are not points of the study, or repeat one.
+
+Limits, checked before anything is allocated: at most :data:`MAX_POINTS`
+points per study (raise it with ``load_study(..., max_points=N)``), counted
+from the axes (or ``samples``) before the points are laid out; a chunk is
+held in memory whole, so ``chunk_size`` is at most the limit too. Worker
+processes are capped at the number of chunks and of CPUs, and a
+``--scheduler`` must be ``tcp://HOST:PORT`` (or ``tls://``) and answer as a
+Dask scheduler within :data:`SCHEDULER_TIMEOUT` seconds. A study file that is
+not UTF-8 TOML, or any value of the wrong shape, is one line of
+:class:`StudyError`.
 
 Study file (TOML)::
 
@@ -19,7 +55,7 @@ Study file (TOML)::
     base = "paper-fig7"               # a scenario name or file
     method = "grid"                   # grid | random | lhs
     samples = 200                     # random and lhs: number of points
-    seed = 0
+    seed = 0                          # 0 <= seed < 2**63
     chunk_size = 256                  # points per unit of work
     duration = 10.0                   # ? overrides the base scenario's [s]
     integrator = "euler"              # ? overrides the base scenario's
@@ -40,10 +76,14 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
+import re
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +111,19 @@ _TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size"
         "parameters"}
 _RANGE = {"values", "min", "max", "count", "log"}
 
+#: Points a study may have unless ``max_points=`` says otherwise (about 0.1 GB of tables at this size).
+MAX_POINTS = 200_000
+#: A study file is a few hundred bytes; anything past this is not one.
+MAX_STUDY_FILE_BYTES = 1 << 20
+#: Seconds within which a ``--scheduler`` must answer as a Dask scheduler.
+SCHEDULER_TIMEOUT = 8.0
+#: Rough memory of one point's rows (its parameters, its results, and their copies) [bytes per column].
+_BYTES_PER_CELL = 8 * 3
+#: Columns of a two-joint study's table (point, 6 gains, 4 others, 7 metrics, 5 more), for the estimate.
+_COLUMNS = 23
+_SEED_LIMIT = 2 ** 63
+_KEY_PARTS = ("study spec", "base scenario", "robot description", "lapgrasp version")
+
 #: Columns of the results table, after the point id and its parameters.
 COLUMNS = {
     "point": "the point's index in the study",
@@ -94,12 +147,81 @@ def shipped_studies() -> dict[str, Path]:
     return {p.stem: p for p in sorted(STUDY_DIR.glob("*.toml"))}
 
 
+def _show(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` for a one-line message: short, and safe for huge integers and deep nests."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of about {_magnitude(value)}"
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):
+        return f"a {type(value).__name__}"
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _magnitude(n: int) -> str:
+    """``n`` written for a person: ``20,000,000``, or ``10^400`` past what digits help with."""
+    n = abs(int(n))
+    if n < 10 ** 15:
+        return f"{n:,}"
+    return f"10^{math.floor(math.log10(n))}"  # math.log10 takes integers of any size
+
+
+def _first_line(e: BaseException) -> str:
+    """The first line of an error's message (its type's name if it has none), for one-line errors."""
+    text = str(e).strip()
+    return text.splitlines()[0][:300] if text else type(e).__name__
+
+
 def _number(where: str, value: Any, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise StudyError(f"{where} must be a finite number, got {value!r}")
-    if positive and value <= 0:
-        raise StudyError(f"{where} must be > 0, got {value!r}")
-    return float(value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise StudyError(f"{where} must be a finite number, got {_show(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise StudyError(f"{where} must be a finite number, got {_show(value)}") from None
+    if not math.isfinite(x):
+        raise StudyError(f"{where} must be a finite number, got {_show(value)}")
+    if positive and x <= 0:
+        raise StudyError(f"{where} must be > 0, got {_show(value)}")
+    return x
+
+
+def _integer(where: str, value: Any, lo: int, hi: int | None = None, what: str = "") -> int:
+    """An integer in ``[lo, hi]``; ``what`` is the message's range, default from lo and hi."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi):
+        bounds = what or (f">= {lo}" if hi is None else f"from {lo} to {_magnitude(hi)}")
+        raise StudyError(f"{where} must be an integer {bounds}, got {_show(value)}")
+    return value
+
+
+def _lapgrasp_version() -> str:
+    from . import __version__  # lapgrasp/__init__ is loaded before any of its modules is
+
+    return __version__
+
+
+def _canonical(value: Any) -> bytes:
+    """Canonical JSON of a spec: keys sorted, no whitespace; values JSON lacks (dates) as text."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str).encode()
+
+
+def _hash(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
+def estimate_bytes(points: int, columns: int) -> int:
+    """Rough memory [bytes] of a study of ``points`` points whose tables have ``columns`` columns."""
+    return points * columns * _BYTES_PER_CELL
+
+
+def _check_points(count: int, max_points: int, columns: int, how: str) -> None:
+    if count > max_points:
+        need = estimate_bytes(count, columns)
+        size = f"{need / 1e9:.3g} GB" if need < 10 ** 18 else f"about {_magnitude(need)} bytes"
+        raise StudyError(f"the study has {_magnitude(count)} points ({how}), above the limit of {max_points:,} "
+                         f"(its tables would take about {size} of memory); shrink it, or raise the limit with "
+                         "max_points= (load_study, from_mapping) if you mean it")
 
 
 @dataclass
@@ -111,17 +233,37 @@ class Study:
         spec: The validated mapping (as in the file).
         base: The base scenario, with the study's overrides applied.
         points: One row per point: ``point`` and each parameter, per joint for gains.
+        max_points: The point limit it was validated against (workers rebuild it with the same).
     """
 
     name: str
     spec: dict[str, Any]
     base: Scenario
     points: Any = field(repr=False)  # pandas.DataFrame
+    max_points: int = MAX_POINTS
+
+    @cached_property
+    def key_parts(self) -> dict[str, str]:
+        """A hash of each thing the numbers depend on: see :data:`_KEY_PARTS` and the module docstring."""
+        desc = self.base.build()[0].description
+        try:
+            urdf = Path(desc.urdf_path).read_bytes()
+        except OSError as e:
+            raise StudyError(f"cannot read the robot description {desc.urdf_path}: {e.strerror}") from e
+        return {
+            "study spec": _hash(_canonical(self.spec)),
+            "base scenario": _hash(_canonical(self.base.spec)),
+            "robot description": _hash(_hash(urdf).encode() + b"\0" + _canonical(dict(desc.args))),
+            "lapgrasp version": _hash(_lapgrasp_version().encode()),
+        }
 
     @property
     def key(self) -> str:
-        """A hash of the study definition: a results file belongs to one key."""
-        return hashlib.sha256(json.dumps(self.spec, sort_keys=True).encode()).hexdigest()[:16]
+        """A hash of the study spec, the resolved base scenario, the robot description and lapgrasp's version.
+
+        A results file belongs to one key.
+        """
+        return _hash("\0".join(f"{k}={v}" for k, v in self.key_parts.items()).encode())
 
     @property
     def chunk_size(self) -> int:
@@ -143,7 +285,7 @@ def _axis(name: str, spec: Mapping[str, Any], method: str) -> dict[str, Any]:
     if "values" in spec:
         values = spec["values"]
         if not isinstance(values, list) or not values:
-            raise StudyError(f"[parameters] {name}.values must be a non-empty list")
+            raise StudyError(f"[parameters] {name}.values must be a non-empty list, got {_show(values)}")
         return {"values": [_number(f"{name}.values[{i}]", v) for i, v in enumerate(values)]}
     if "min" not in spec or "max" not in spec:
         raise StudyError(f"[parameters] {name} needs values = [...] or min and max")
@@ -152,16 +294,20 @@ def _axis(name: str, spec: Mapping[str, Any], method: str) -> dict[str, Any]:
         raise StudyError(f"[parameters] {name} is an empty range: min = {lo:g} is not below max = {hi:g}")
     log = spec.get("log", False)
     if not isinstance(log, bool):
-        raise StudyError(f"[parameters] {name}.log must be true or false")
+        raise StudyError(f"[parameters] {name}.log must be true or false, got {_show(log)}")
     if log and lo <= 0:
         raise StudyError(f"[parameters] {name} is logarithmic, so min must be > 0, got {lo:g}")
     axis = {"min": lo, "max": hi, "log": log}
     if method == "grid":
         count = spec.get("count")
-        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
-            raise StudyError(f"[parameters] {name} needs count >= 1 on a grid")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise StudyError(f"[parameters] {name} needs count >= 1 on a grid, got {_show(count)}")
         axis["count"] = count
     return axis
+
+
+def _axis_size(axis: Mapping[str, Any]) -> int:
+    return len(axis["values"]) if "values" in axis else axis["count"]
 
 
 def _grid_values(axis: Mapping[str, Any]) -> np.ndarray:
@@ -180,58 +326,90 @@ def _scale(axis: Mapping[str, Any], u: np.ndarray) -> np.ndarray:
     return np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if axis["log"] else lo + u * (hi - lo)
 
 
-def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
+def _load_base(spec: Mapping[str, Any]) -> Scenario:
+    """The base scenario with the study's overrides; any failure as one StudyError line."""
+    name = spec["base"]
+    if not isinstance(name, str) or not name:
+        raise StudyError(f"base must be a scenario name or file, got {_show(name)}")
+    top = {k: spec[k] for k in ("duration", "integrator") if k in spec}
+    step = "load"
+    try:
+        base = load_scenario(name)
+        step = "apply the study's duration and integrator to"
+        return base.with_changes(top=top) if top else base
+    except LapgraspError as e:
+        raise StudyError(f"base: {e}" if step == "load" else f"{e}") from e
+    except (OSError, ValueError, TypeError, KeyError, OverflowError, RecursionError, MemoryError) as e:
+        # a scenario file shaped in a way its parser did not foresee: still one line
+        raise StudyError(f"base {_show(name)}: cannot {step} it ({type(e).__name__}: {_first_line(e)})") from e
+
+
+def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int = MAX_POINTS) -> Study:
     """Validate a study mapping and lay out its points.
+
+    Args:
+        spec: The study (as parsed from TOML).
+        name: Its name when ``spec`` has none.
+        max_points: The most points it may have; checked before any point is laid out.
 
     Raises:
         StudyError: the first problem found, before anything runs.
     """
     import pandas as pd
 
+    if not isinstance(spec, Mapping):
+        raise StudyError(f"a study is a table of keys, got {type(spec).__name__}")
     spec = dict(spec)
+    max_points = _integer("max_points", max_points, 1)
     check_keys("study", spec, _TOP, error=StudyError)
+    for key in ("name", "description", "integrator"):
+        if key in spec and not isinstance(spec[key], str):
+            raise StudyError(f"{key} must be a string, got {_show(spec[key])}")
     if "base" not in spec:
         raise StudyError("the study needs base = \"SCENARIO\"")
-    try:
-        base = load_scenario(spec["base"])
-    except LapgraspError as e:
-        raise StudyError(f"base: {e}") from e
-    top = {k: spec[k] for k in ("duration", "integrator") if k in spec}
-    if top:
-        try:
-            base = base.with_changes(top=top)
-        except LapgraspError as e:
-            raise StudyError(f"{e}") from e
-    robot, controller, _, disturbance, _ = base.build()
+    method = spec.get("method", "grid")
+    if not isinstance(method, str) or method not in METHODS:
+        raise StudyError(f"method {_show(method)} is unknown; choose one of {', '.join(METHODS)}")
+    seed = _integer("seed", spec.get("seed", 0), 0, _SEED_LIMIT - 1, what="from 0 to 2**63 - 1")
+    if "chunk_size" in spec:  # a chunk is held in memory whole: it counts toward the point limit
+        _integer("chunk_size", spec["chunk_size"], 1, max_points, what=f"from 1 to the point limit, {max_points:,}")
+    if "duration" in spec:
+        _number("duration", spec["duration"], positive=True)
+    if "band" in spec:
+        _number("band", spec["band"], positive=True)
+    params = spec.get("parameters", {})
+    if not isinstance(params, Mapping):
+        raise StudyError(f"[parameters] must be a table of parameters to vary, got {_show(params)}")
+    if not params:
+        raise StudyError("[parameters] must name at least one parameter to vary")
+    axes = {key: _axis(key, value, method) for key, value in params.items()}
+    names = list(axes)
+    if method == "grid":
+        count = math.prod(_axis_size(axes[k]) for k in names)
+        how = " x ".join(f"{_magnitude(_axis_size(axes[k]))} {k}" for k in names)
+    else:
+        samples = spec.get("samples")
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise StudyError(f"method {method!r} needs samples = N >= 1, got {_show(samples)}")
+        count, how = samples, "samples"
+    _check_points(count, max_points, _COLUMNS, how)
+
+    base = _load_base(spec)
+    robot, controller, reference, disturbance, _ = base.build()
     if controller.anti_windup is not None or controller.feedforward or controller.law.momentum:
         raise StudyError(f"base scenario {base.name!r} uses anti-windup, feed-forward or an observer, which the "
                          "batched simulator does not run; study a base without them")
     if disturbance.frame is not None:
         raise StudyError(f"base scenario {base.name!r} has a tool force, which the batched simulator does not run; "
                          "study a base with a joint-torque disturbance")
-    method = spec.get("method", "grid")
-    if method not in METHODS:
-        raise StudyError(f"method {method!r} is unknown; choose one of {', '.join(METHODS)}")
-    seed = spec.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool):
-        raise StudyError(f"seed must be an integer, got {seed!r}")
-    chunk = spec.get("chunk_size", 256)
-    if not isinstance(chunk, int) or isinstance(chunk, bool) or chunk < 1:
-        raise StudyError(f"chunk_size must be an integer >= 1, got {chunk!r}")
-    if "band" in spec:
-        _number("band", spec["band"], positive=True)
-    params = spec.get("parameters", {})
-    if not isinstance(params, Mapping) or not params:
-        raise StudyError("[parameters] must name at least one parameter to vary")
     joints = robot.joint_names
     allowed = set(GAINS) | set(SHARED) | {f"{g}_{j}" for g in GAINS for j in joints}
     for key in params:
         if key not in allowed:
             hint = " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")"
-            raise StudyError(f"unknown parameter {key!r}; allowed: {', '.join(GAINS + SHARED)}{hint}")
+            raise StudyError(f"unknown parameter {_show(key)}; allowed: {', '.join(GAINS + SHARED)}{hint}")
     if not controller.integral and any(k == "ki" or k.startswith("ki_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
-    axes = {key: _axis(key, value, method) for key, value in params.items()}
     for key, axis in axes.items():
         values = axis["values"] if "values" in axis else [axis["min"], axis["max"]]
         if (key in GAINS or key[:2] in GAINS) and min(values) < 0:
@@ -241,22 +419,17 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
         if key in ("mismatch", "amplitude_scale", "omega") and min(values) <= 0:
             raise StudyError(f"[parameters] {key} must be > 0")
 
-    names = list(axes)
     if method == "grid":
         mesh = np.meshgrid(*[_grid_values(axes[k]) for k in names], indexing="ij")
         table = {k: m.reshape(-1) for k, m in zip(names, mesh, strict=True)}
-    else:
-        samples = spec.get("samples")
-        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
-            raise StudyError(f"method {method!r} needs samples = N >= 1")
-        if method == "random":
-            u = np.random.default_rng(seed).random((samples, len(names)))
-        else:
-            from scipy.stats import qmc
-
-            u = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(seed)).random(samples)
+    elif method == "random":
+        u = np.random.default_rng(seed).random((count, len(names)))
         table = {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
-    count = len(next(iter(table.values())))
+    else:
+        from scipy.stats import qmc
+
+        u = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(seed)).random(count)
+        table = {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
     g = controller.gains
     columns: dict[str, np.ndarray] = {"point": np.arange(count)}
     for gain in GAINS:
@@ -267,33 +440,68 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study") -> Study:
     for key in SHARED:
         default = 1.0
         if key == "omega":
-            ref = base.build()[2]
-            default = float(getattr(ref, "omega", np.ones(1))[0]) if hasattr(ref, "omega") else 1.0
+            default = float(getattr(reference, "omega", np.ones(1))[0]) if hasattr(reference, "omega") else 1.0
         columns[key] = table.get(key, np.full(count, default))
-    return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns))
+    return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns), max_points)
 
 
-def load_study(name_or_path: str | Path) -> Study:
-    """Load a study by shipped name or from a TOML file."""
-    path = Path(str(name_or_path))
-    if not path.is_file():
-        shipped = shipped_studies()
-        if str(name_or_path) not in shipped:
-            raise StudyError(f"{name_or_path}: no such study file or shipped study; shipped: {', '.join(shipped)}")
-        path = shipped[str(name_or_path)]
+def load_study(name_or_path: str | Path, max_points: int = MAX_POINTS) -> Study:
+    """Load a study by shipped name or from a TOML file.
+
+    Args:
+        max_points: The most points it may have (:data:`MAX_POINTS` unless raised).
+
+    Raises:
+        StudyError: no such study, a file that is not UTF-8 TOML, or an invalid study; one line.
+    """
+    text = str(name_or_path)
+    path = Path(text)
     try:
-        spec = tomllib.loads(path.read_text(encoding="utf-8"))
+        found = path.is_file()
+    except (OSError, ValueError):  # a name too long, or with a NUL byte
+        found = False
+    if not found:
+        shipped = shipped_studies()
+        if text not in shipped:
+            raise StudyError(f"{_show(text, 200)}: no such study file or shipped study; shipped: {', '.join(shipped)}")
+        path = shipped[text]
+    try:
+        size = path.stat().st_size
+        if size > MAX_STUDY_FILE_BYTES:
+            raise StudyError(f"{path}: {size:,} bytes is too large for a study file (at most "
+                             f"{MAX_STUDY_FILE_BYTES:,}); is it one?")
+        data = path.read_bytes()
+    except OSError as e:
+        raise StudyError(f"{path}: cannot read: {e.strerror or e}") from e
+    try:
+        spec = tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise StudyError(f"{path}: not UTF-8 text (byte {e.start}); a study file is TOML") from e
     except tomllib.TOMLDecodeError as e:
-        raise StudyError(f"{path}: not valid TOML: {e}") from e
-    return from_mapping(spec, path.stem)
+        raise StudyError(f"{path}: not valid TOML: {str(e).splitlines()[0]}") from e
+    except RecursionError as e:
+        raise StudyError(f"{path}: not a study: its values are nested too deeply to read") from e
+    return from_mapping(spec, path.stem, max_points=max_points)
 
 
 # -- running ---------------------------------------------------------------------
 
 
-def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1) -> list[dict[str, Any]]:
-    """Run the points ``ids`` of the study ``spec`` (a worker's entry: the spec pickles, a Study need not)."""
-    return run_study_chunk(from_mapping(spec, spec.get("name", "study")), ids, threads)
+def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1, max_points: int = MAX_POINTS,
+              key: str | None = None, name: str | None = None) -> list[dict[str, Any]]:
+    """Run the points ``ids`` of the study ``spec`` (a worker's entry: the spec pickles, a Study need not).
+
+    Args:
+        max_points: The limit the sweep's study was validated against.
+        key: The sweep's :attr:`Study.key`: a worker whose files or lapgrasp differ refuses rather
+            than compute other numbers.
+        name: The study's name when ``spec`` has none (a file's stem).
+    """
+    study = from_mapping(spec, name or spec.get("name", "study"), max_points=max_points)
+    if key is not None and study.key != key:
+        raise StudyError(f"this worker's study {study.name!r} is not the sweep's (key {study.key}, not {key}): its "
+                         "base scenario, robot description or lapgrasp version differ; give every worker the same")
+    return run_study_chunk(study, ids, threads)
 
 
 def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict[str, Any]]:
@@ -315,6 +523,7 @@ def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict
                 out += run_rows(study, single, threads)
             except Exception as e:  # noqa: BLE001 - recorded, never raised
                 row = single.iloc[0].to_dict()
+                row["point"] = int(row["point"])  # a row of floats made it one
                 row.update({m: math.nan for m in _metric_names()})
                 row.update(stable=False, diverged=False, status="failed",
                            reason=f"{type(e).__name__}: {e}".splitlines()[0][:300])
@@ -366,43 +575,360 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
     return out
 
 
-def _read(out: Path, study: Study):
-    import pandas as pd
-    import pyarrow.parquet as pq
-
-    if not out.exists():
-        return pd.DataFrame()
-    try:
-        table = pq.read_table(out)
-    except Exception as e:  # noqa: BLE001 - any unreadable file
-        raise StudyError(f"{out}: not a readable Parquet file ({e}); move it away or choose another --out") from e
-    meta = table.schema.metadata or {}
-    key = meta.get(b"lapgrasp_study_key", b"").decode()
-    if key != study.key:
-        raise StudyError(f"{out} holds the results of another study (or another version of this one); "
-                         "choose another --out, or delete it to start again")
-    return table.to_pandas()
+# -- storage ---------------------------------------------------------------------
 
 
-def _write(out: Path, frame, study: Study) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    table = pa.Table.from_pandas(frame.sort_values("point").reset_index(drop=True), preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                           b"lapgrasp_study_key": study.key.encode(),
-                                           b"lapgrasp_study": json.dumps(study.spec).encode()})
-    atomic_write(out, lambda tmp: pq.write_table(table, tmp))
+def parts_dir(out: str | Path) -> Path:
+    """The folder of finished chunks of a sweep into ``out`` still running or interrupted: ``OUT.parts``."""
+    out = Path(out)
+    return out.with_name(out.name + ".parts")
 
 
-def _connect(scheduler: str, timeout: float = 5.0):
+def lock_path(out: str | Path) -> Path:
+    """The lock file of a sweep into ``out``: ``OUT.lock``."""
+    out = Path(out)
+    return out.with_name(out.name + ".lock")
+
+
+def _ids(ids: Iterable[int], limit: int = 5) -> str:
+    ids = sorted(int(i) for i in ids)
+    return ", ".join(map(str, ids[:limit])) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
+
+
+class _Store:
+    """The files of a sweep into ``out``: see the module docstring."""
+
+    def __init__(self, out: Path, study: Study) -> None:
+        import pyarrow as pa
+
+        self.out, self.study = out, study
+        self.parts, self.lock = parts_dir(out), lock_path(out)
+        self.meta = {
+            b"lapgrasp_study_key": study.key.encode(),
+            b"lapgrasp_key_parts": json.dumps(study.key_parts).encode(),
+            b"lapgrasp_version": _lapgrasp_version().encode(),
+            b"lapgrasp_study": json.dumps(study.spec).encode(),
+            b"lapgrasp_study_name": study.name.encode(),
+        }
+        params = [c for c in study.points.columns if c != "point"]
+        self.params = params
+        self.schema = pa.schema(
+            [("point", pa.int64())] + [(c, pa.float64()) for c in params]
+            + [(m, pa.float64()) for m in _metric_names()]
+            + [("stable", pa.bool_()), ("diverged", pa.bool_()), ("status", pa.string()), ("reason", pa.string()),
+               ("run_time", pa.float64())],
+            metadata=self.meta)
+        self.tables: list[Any] = []  # pyarrow Tables of the finished rows: OUT's, then each chunk's
+        self.pending = False  # finished rows that OUT does not hold yet
+
+    # the lock
+
+    def acquire(self):
+        from filelock import FileLock, Timeout
+
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            lock = FileLock(str(self.lock), timeout=0)
+            lock.acquire()
+        except Timeout:
+            raise StudyError(f"{self.out} is being written by another sweep (lock {self.lock}); wait for it or "
+                             "choose another --out") from None
+        except OSError as e:
+            raise StudyError(f"cannot write beside {self.out}: {e.strerror or e}") from e
+        return lock
+
+    # reading what is there
+
+    def _refuse(self, what: str) -> StudyError:
+        also = f" and {self.parts}" if self.parts.exists() else ""
+        return StudyError(f"{self.out}: {what}; choose another --out or delete it{also} to start again")
+
+    def _read(self, path: Path):
+        import pyarrow.parquet as pq
+
+        try:
+            table = pq.read_table(path)
+        except Exception as e:  # noqa: BLE001 - any unreadable file
+            hint = "delete it to run its chunk again" if path.parent == self.parts else \
+                "move it away or choose another --out"
+            raise StudyError(f"{path}: not a readable Parquet file ({_first_line(e)}); {hint}") from e
+        self._check_key(table.schema.metadata or {})
+        names = set(table.schema.names)
+        if names != set(self.schema.names):
+            missing, extra = sorted(set(self.schema.names) - names), sorted(names - set(self.schema.names))
+            raise self._refuse(f"{path.name} does not have this study's columns (missing: {', '.join(missing) or '-'}"
+                               f"; extra: {', '.join(extra) or '-'})")
+        try:
+            return table.select(self.schema.names).cast(self.schema)
+        except Exception as e:  # noqa: BLE001 - pyarrow's cast errors
+            raise self._refuse(f"{path.name} has columns of other types ({_first_line(e)})") from e
+
+    def _check_key(self, meta: Mapping[bytes, bytes]) -> None:
+        key = meta.get(b"lapgrasp_study_key", b"").decode(errors="replace")
+        if key == self.study.key:
+            return
+        try:
+            old = json.loads(meta[b"lapgrasp_key_parts"])
+            if not isinstance(old, dict):
+                raise TypeError
+        except (KeyError, ValueError, TypeError):
+            raise self._refuse("it holds the results of another study (or of this one before lapgrasp recorded "
+                               "what a table was made from)") from None
+        new = self.study.key_parts
+        changed = [k for k in _KEY_PARTS if old.get(k) != new[k]]
+        if not changed:
+            raise self._refuse("it holds the results of another study")
+        version = meta.get(b"lapgrasp_version", b"?").decode(errors="replace")
+        labels = {"study spec": "the study spec", "base scenario": f"the base scenario {self.study.base.name!r}",
+                  "robot description": "the robot description",
+                  "lapgrasp version": f"the lapgrasp version ({' '.join(version.split())[:30]} then, "
+                                      f"{_lapgrasp_version()} now)"}
+        said = [labels[k] for k in changed]
+        text = said[0] if len(said) == 1 else ", ".join(said[:-1]) + " and " + said[-1]
+        same = [k for k in _KEY_PARTS if k not in changed]
+        raise StudyError(f"{self.out}: {text} changed since this table was started"
+                         + (f" ({', '.join(same)} unchanged)" if same else "")
+                         + "; choose another --out or delete it"
+                         + (f" and {self.parts}" if self.parts.exists() else "") + " to start again")
+
+    def _clean(self) -> None:
+        """Remove the temporary files of writes that a kill interrupted (the lock is held: no one else writes)."""
+        leftovers = list(self.out.parent.glob(f".{self.out.name}.*.tmp{self.out.suffix}"))
+        if self.parts.is_dir():
+            leftovers += self.parts.glob(".chunk-*.tmp.parquet")
+        for path in leftovers:
+            path.unlink(missing_ok=True)
+
+    def load(self) -> set[int]:
+        """Read OUT and the finished chunks, check they belong to the study; the finished point ids."""
+        import pandas as pd
+
+        if self.out.is_dir():
+            raise StudyError(f"--out {self.out} is a folder; give the path of the table (a .parquet file)")
+        if self.parts.exists() and not self.parts.is_dir():
+            raise StudyError(f"{self.parts} is a file, where this sweep keeps its finished chunks; move it away")
+        self._clean()
+        tables = []
+        out_frame = None
+        if self.out.exists():
+            tables.append(self._read(self.out))
+            out_frame = tables[0].to_pandas().set_index("point")
+        for path in sorted(self.parts.glob("chunk-*.parquet")) if self.parts.is_dir() else ():
+            table = self._read(path)
+            if out_frame is not None and len(table):
+                frame = table.to_pandas().set_index("point")
+                if frame.index.isin(out_frame.index).all() and out_frame.loc[frame.index].equals(frame):
+                    continue  # a chunk OUT holds: a kill came after OUT was written, before the parts went
+            tables.append(table)
+            self.pending = True
+        if self.parts.is_dir() and not self.pending:
+            shutil.rmtree(self.parts, ignore_errors=True)
+        if not tables:
+            return set()
+        rows = pd.concat([t.select(["point", *self.params]).to_pandas() for t in tables], ignore_index=True)
+        self._check_rows(rows)
+        self.tables = tables
+        return set(rows["point"].tolist())
+
+    def _check_rows(self, rows) -> None:
+        ids = rows["point"].to_numpy()
+        count = len(self.study.points)
+        values, counts = np.unique(ids, return_counts=True)
+        repeated = values[counts > 1]
+        outside = ids[(ids < 0) | (ids >= count)]
+        inside = rows[(ids >= 0) & (ids < count)]
+        expected = self.study.points.set_index("point").loc[inside["point"], self.params].to_numpy()
+        differ = inside["point"].to_numpy()[np.any(inside[self.params].to_numpy() != expected, axis=1)]
+        problems = []
+        if outside.size or differ.size:
+            kinds = []
+            if outside.size:
+                kinds.append(f"{outside.size} with point ids the study does not have ({_ids(outside)})")
+            if differ.size:
+                kinds.append(f"{differ.size} whose parameters differ from the study's points ({_ids(differ)})")
+            problems.append(f"{outside.size + differ.size} rows are not points of this study: " + "; ".join(kinds))
+        if repeated.size:
+            problems.append(f"{repeated.size} point ids appear more than once ({_ids(repeated)})")
+        if problems:
+            raise self._refuse("; ".join(problems))
+
+    # writing
+
+    def add(self, rows: list[dict[str, Any]]) -> None:
+        """Write a finished chunk into ``OUT.parts``, atomically: its cost depends on the chunk alone."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pylist(rows, schema=self.schema)
+        first = min(int(r["point"]) for r in rows)
+        self.parts.mkdir(parents=True, exist_ok=True)
+        atomic_write(self.parts / f"chunk-{first:08d}.parquet", lambda tmp: pq.write_table(table, tmp))
+        self.tables.append(table)
+        self.pending = True
+
+    def finish(self):
+        """Write OUT (if it lacks rows), remove ``OUT.parts``; the table as a pandas DataFrame."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if not self.tables:
+            return self.schema.empty_table().to_pandas()
+        table = pa.concat_tables(self.tables).sort_by("point").replace_schema_metadata(self.meta)
+        if self.pending or not self.out.exists():
+            atomic_write(self.out, lambda tmp: pq.write_table(table, tmp))
+            self.pending = False
+        shutil.rmtree(self.parts, ignore_errors=True)
+        return table.to_pandas()
+
+
+# -- executors -------------------------------------------------------------------
+
+
+_SCHEDULER = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})")
+
+
+def check_scheduler(address: Any) -> str:
+    """``address`` if it is a Dask scheduler address, ``tcp://HOST:PORT`` or ``tls://HOST:PORT``.
+
+    Raises:
+        StudyError: anything else.
+    """
+    match = _SCHEDULER.fullmatch(address) if isinstance(address, str) else None
+    if match is None or not 1 <= int(match[3]) <= 65535:
+        raise StudyError(f"--scheduler {_show(address)} is not a Dask scheduler address; give tcp://HOST:PORT "
+                         "(or tls://HOST:PORT), PORT from 1 to 65535")
+    return address
+
+
+def _identify(address: str, timeout: float) -> Any:
+    """What the server at ``address`` says it is (Dask's ``identity`` call), within about ``timeout`` seconds.
+
+    Runs on an event loop of its own in a thread of its own, so a caller's
+    running loop (Jupyter's) does not matter, and a server that accepts and
+    says nothing cannot hold it past the timeout.
+
+    Raises:
+        TimeoutError: no answer in time; OSError: no connection; anything Dask's decoder raises on garbage.
+    """
+    import asyncio
+    import threading
+
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    async def ask():
+        comm = await connect(address, timeout=timeout, **Security().get_connection_args("client"))
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded():
+        try:  # Dask's own timeout covers connecting; this one, a server that then says nothing
+            return await asyncio.wait_for(ask(), timeout + 0.5)
+        except asyncio.TimeoutError:
+            raise TimeoutError from None
+
+    outcome: dict[str, Any] = {}
+
+    def check() -> None:
+        try:
+            outcome["reply"] = asyncio.run(bounded())
+        except BaseException as e:  # noqa: BLE001 - handed to the caller
+            outcome["error"] = e
+
+    thread = threading.Thread(target=check, name="lapgrasp-scheduler-check", daemon=True)  # never holds exit
+    thread.start()
+    thread.join(timeout + 1.5)
+    if "error" in outcome:
+        raise outcome["error"]
+    if "reply" not in outcome:
+        raise TimeoutError
+    return outcome["reply"]
+
+
+def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT):
+    """A Client of the Dask scheduler at ``scheduler``, or a one-line StudyError within ``timeout`` s."""
     from distributed import Client
 
+    start = time.monotonic()
+    probe = timeout - 3.0
     try:
-        return Client(scheduler, timeout=timeout)  # the default client: as_completed needs one
+        reply = _identify(scheduler, probe)
+    except TimeoutError as e:  # before OSError: from Python 3.11 on, TimeoutError is one
+        raise StudyError(f"{scheduler} accepted the connection but did not answer as a Dask scheduler within "
+                         f"{probe:g} s; is it one?") from e
+    except OSError as e:
+        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {probe:g} s: {_first_line(e)}"
+                         ) from e
+    except Exception as e:  # noqa: BLE001 - whatever a stranger's bytes make Dask's decoder raise
+        raise StudyError(f"{scheduler} answered with bytes that are not a Dask message ({type(e).__name__} "
+                         "decoding them); is it a Dask scheduler?") from e
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        raise StudyError(f"{scheduler} answered, but as {_show(kind or type(reply).__name__, 40)}, not as a Dask "
+                         "scheduler; give the scheduler's address")
+    try:
+        return Client(scheduler, timeout=max(timeout - (time.monotonic() - start), 1.0))  # the default client
     except (OSError, TimeoutError) as e:
-        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {e}") from e
+        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {_first_line(e)}"
+                         ) from e
 
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))  # the CPUs this process may run on
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def worker_count(requested: int, chunks: int) -> int:
+    """Workers worth starting: no more than the chunks to run or the CPUs."""
+    return max(1, min(requested, chunks, _cpus()))
+
+
+def _ignore_sigint() -> None:
+    """In a worker process: Ctrl-C is the parent's to handle (it stops the workers)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_processes(chunks, spec, threads, study: Study, workers: int, collect) -> None:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+    futures = []
+    try:
+        futures = [pool.submit(run_chunk, spec, ids, threads, study.max_points, study.key, study.name)
+                   for ids in chunks]
+        collected = set()
+        try:
+            for future in as_completed(futures):
+                collected.add(future)
+                collect(future.result())
+        except KeyboardInterrupt:
+            for future in futures:  # keep the chunks that finished meanwhile: a write each, milliseconds
+                if future not in collected and future.done() and not future.cancelled() \
+                        and future.exception() is None:
+                    collect(future.result())
+            raise
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop(pool) -> None:
+    """Cancel a process pool's pending work and stop its workers now: a chunk in flight may take minutes."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # terminate_workers() is 3.14's
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(2.0)
 
 def run_study(
     study: Study,
@@ -417,79 +943,99 @@ def run_study(
 ):
     """Run the unfinished points of ``study`` into the Parquet file ``out``; return the table.
 
+    Finished chunks go to ``OUT.parts/`` as they come, and ``out`` is written
+    once every point has run (the module docstring has the layout). The lock
+    ``OUT.lock`` is held throughout.
+
     Args:
-        workers: Local worker processes (``None``: run in this process).
-        scheduler: A Dask scheduler address (``tcp://HOST:PORT``).
-        dask_local: Start a Dask LocalCluster of this many workers on 127.0.0.1.
+        workers: Local worker processes (``None``: run in this process); at most one per chunk and per CPU.
+        scheduler: A Dask scheduler address (``tcp://HOST:PORT``); it must answer within
+            :data:`SCHEDULER_TIMEOUT` seconds.
+        dask_local: Start a Dask LocalCluster of this many workers on 127.0.0.1 (capped as ``workers``).
         threads: Threads for Pinocchio per chunk (default: 2 in this process, 1 in workers).
         progress: Show a progress bar with an ETA (tqdm) on standard error.
         on_chunk: Called with the number of finished chunks after each one is written.
 
     Raises:
-        StudyError: a results file of another study, an unreachable scheduler, bad options.
+        StudyError: a results file of another study, a sweep already writing ``out``, an
+            unreachable scheduler or one that is not a Dask scheduler, bad options.
+        KeyboardInterrupt: Ctrl-C; pending chunks are cancelled, workers stopped, finished chunks kept.
     """
     out = Path(out)
     if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
         raise StudyError("choose one of --workers, --scheduler and --dask-local")
-    for label, value in (("workers", workers), ("dask_local", dask_local)):
-        if value is not None and value < 1:
-            raise StudyError(f"{label} must be >= 1, got {value}")
-    import pandas as pd
+    for label, value in (("workers", workers), ("dask_local", dask_local), ("threads", threads)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise StudyError(f"{label} must be >= 1, got {_show(value)}")
+    client = _connect(check_scheduler(scheduler)) if scheduler is not None else None  # before writing anything
+    try:
+        store = _Store(out, study)
+        lock = store.acquire()
+        try:
+            chunks = study.chunks(store.load())
+            if chunks:
+                _execute(study, store, chunks, workers=workers, client=client, dask_local=dask_local,
+                         threads=threads, progress=progress, on_chunk=on_chunk)
+            return store.finish()
+        finally:
+            lock.release()
+    finally:
+        if client is not None:
+            client.close(timeout=2)
 
-    done = _read(out, study)
-    finished = set(done["point"].astype(int)) if len(done) else set()
-    chunks = study.chunks(finished)
+
+def _execute(study: Study, store: _Store, chunks: list[list[int]], *, workers, client, dask_local, threads,
+             progress, on_chunk) -> None:
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(study.points), initial=len(finished), unit="point", desc=study.name, file=sys.stderr)
-    frames = [done] if len(done) else []
+        todo = sum(len(c) for c in chunks)
+        bar = tqdm(total=len(study.points), initial=len(study.points) - todo, unit="point", desc=study.name,
+                   file=sys.stderr)
     count = 0
 
     def collect(rows: list[dict[str, Any]]) -> None:
         nonlocal count
-        frames.append(pd.DataFrame(rows))
-        _write(out, pd.concat(frames, ignore_index=True), study)
+        store.add(rows)
         count += 1
         if bar is not None:
             bar.update(len(rows))
         if on_chunk is not None:
             on_chunk(count)
 
-    spec = study.spec | {"name": study.name}
-    client = cluster = None
+    spec = study.spec  # as validated: the key hashes it, and each worker checks the key
+    cluster = None
     try:
-        if scheduler is not None or dask_local is not None:
+        if client is not None or dask_local is not None:
             if dask_local is not None:
-                from distributed import LocalCluster
+                from distributed import Client, LocalCluster
 
-                cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1, processes=True,
-                                       host="127.0.0.1", dashboard_address=None)
-                scheduler = cluster.scheduler_address
-            client = _connect(scheduler)
+                cluster = LocalCluster(n_workers=worker_count(dask_local, len(chunks)), threads_per_worker=1,
+                                       processes=True, host="127.0.0.1", dashboard_address=None)
+                client = Client(cluster.scheduler_address, timeout=SCHEDULER_TIMEOUT)  # ours: no probe needed
             from distributed import as_completed
 
-            futures = [client.submit(run_chunk, spec, ids, threads or 1, pure=False, retries=3) for ids in chunks]
-            for future in as_completed(futures):
-                collect(future.result())
-        elif workers is not None:
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = [pool.submit(run_chunk, spec, ids, threads or 1) for ids in chunks]
+            futures = [client.submit(run_chunk, spec, ids, threads or 1, study.max_points, study.key, study.name,
+                                     pure=False, retries=3) for ids in chunks]
+            try:
                 for future in as_completed(futures):
                     collect(future.result())
+            except BaseException:
+                try:
+                    client.cancel(futures)
+                except Exception:  # noqa: BLE001, S110 - the client may be the thing that broke
+                    pass
+                raise
+        elif workers is not None:
+            _run_processes(chunks, spec, threads or 1, study, worker_count(workers, len(chunks)), collect)
         else:
             for ids in chunks:
                 collect(run_study_chunk(study, ids, threads or 2))  # the study at hand, not rebuilt
     finally:
         if bar is not None:
             bar.close()
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
-    if not frames:
-        return done
-    return pd.concat(frames, ignore_index=True).sort_values("point").reset_index(drop=True)
+        if cluster is not None:  # and the client of it, which run_study did not open
+            if client is not None:
+                client.close(timeout=2)
+            cluster.close(timeout=2)
