@@ -88,12 +88,6 @@ def check_steps(steps: float, columns: int) -> None:
            f"about {steps * max(columns, 1) * 8 / 1e9:.3g} GB of results")
 
 
-def check_points(points: float, steps: float, nv: int) -> None:
-    """Refuse a study of ``points`` points beyond ``max_points``."""
-    _check("max_points", points, "the number of study points",
-           f"about {points * 400 / 1e9:.3g} GB of table, and {points * steps:.3g} simulated steps")
-
-
 def check_joints(joints: int, where: str) -> None:
     """Refuse a description with more than ``max_joints`` joints, before Pinocchio parses it."""
     _check("max_joints", joints, f"{where}: the number of <joint> elements")

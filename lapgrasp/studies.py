@@ -89,6 +89,7 @@ from typing import Any
 
 import numpy as np
 
+from . import limits
 from .description import atomic_write
 from .exceptions import LapgraspError
 from .scenarios import Scenario, check_keys, load_scenario
@@ -111,8 +112,9 @@ _TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size"
         "parameters"}
 _RANGE = {"values", "min", "max", "count", "log"}
 
-#: Points a study may have unless ``max_points=`` says otherwise (about 0.1 GB of tables at this size).
-MAX_POINTS = 200_000
+#: Points a study may have by default (about 0.1 GB of tables at this size); the limit in force is
+#: :func:`lapgrasp.limits.get` ``("max_points")``, raised by ``max_points=``, ``--max-points`` or ``LAPGRASP_MAX_POINTS``.
+MAX_POINTS = limits.DEFAULTS["max_points"]
 #: A study file is a few hundred bytes; anything past this is not one.
 MAX_STUDY_FILE_BYTES = 1 << 20
 #: Seconds within which a ``--scheduler`` must answer as a Dask scheduler.
@@ -221,7 +223,7 @@ def _check_points(count: int, max_points: int, columns: int, how: str) -> None:
         size = f"{need / 1e9:.3g} GB" if need < 10 ** 18 else f"about {_magnitude(need)} bytes"
         raise StudyError(f"the study has {_magnitude(count)} points ({how}), above the limit of {max_points:,} "
                          f"(its tables would take about {size} of memory); shrink it, or raise the limit with "
-                         "max_points= (load_study, from_mapping) if you mean it")
+                         "max_points= (load_study, from_mapping), --max-points N or LAPGRASP_MAX_POINTS if you mean it")
 
 
 @dataclass
@@ -344,7 +346,7 @@ def _load_base(spec: Mapping[str, Any]) -> Scenario:
         raise StudyError(f"base {_show(name)}: cannot {step} it ({type(e).__name__}: {_first_line(e)})") from e
 
 
-def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int = MAX_POINTS) -> Study:
+def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int | None = None) -> Study:
     """Validate a study mapping and lay out its points.
 
     Args:
@@ -360,7 +362,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int =
     if not isinstance(spec, Mapping):
         raise StudyError(f"a study is a table of keys, got {type(spec).__name__}")
     spec = dict(spec)
-    max_points = _integer("max_points", max_points, 1)
+    max_points = _integer("max_points", limits.get("max_points") if max_points is None else max_points, 1)
     check_keys("study", spec, _TOP, error=StudyError)
     for key in ("name", "description", "integrator"):
         if key in spec and not isinstance(spec[key], str):
@@ -445,7 +447,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int =
     return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns), max_points)
 
 
-def load_study(name_or_path: str | Path, max_points: int = MAX_POINTS) -> Study:
+def load_study(name_or_path: str | Path, max_points: int | None = None) -> Study:
     """Load a study by shipped name or from a TOML file.
 
     Args:
@@ -487,7 +489,7 @@ def load_study(name_or_path: str | Path, max_points: int = MAX_POINTS) -> Study:
 # -- running ---------------------------------------------------------------------
 
 
-def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1, max_points: int = MAX_POINTS,
+def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1, max_points: int | None = None,
               key: str | None = None, name: str | None = None) -> list[dict[str, Any]]:
     """Run the points ``ids`` of the study ``spec`` (a worker's entry: the spec pickles, a Study need not).
 
