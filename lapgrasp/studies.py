@@ -113,7 +113,7 @@ _TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size"
 _RANGE = {"values", "min", "max", "count", "log"}
 
 #: Points a study may have by default (about 0.1 GB of tables at this size); the limit in force is
-#: :func:`lapgrasp.limits.get` ``("max_points")``, raised by ``max_points=``, ``--max-points`` or ``LAPGRASP_MAX_POINTS``.
+#: ``lapgrasp.limits.get("max_points")``, raised by ``max_points=``, ``--max-points`` or ``LAPGRASP_MAX_POINTS``.
 MAX_POINTS = limits.DEFAULTS["max_points"]
 #: A study file is a few hundred bytes; anything past this is not one.
 MAX_STUDY_FILE_BYTES = 1 << 20
