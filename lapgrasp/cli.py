@@ -213,6 +213,7 @@ def cmd_compare(ns: argparse.Namespace) -> int:
 
 
 def cmd_demo(ns: argparse.Namespace) -> int:
+    output_folder(ns.out, what="--out")
     print(format_summary(load_robot(DEFAULT_ROBOT)))
     print()
     return cmd_paper(argparse.Namespace(out=str(Path(ns.out) / "paper")))
