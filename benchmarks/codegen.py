@@ -6,7 +6,9 @@ compile time (into a fresh cache folder), the load time of a later process
 rnea / crba / aba from Python and inside a numba loop against pin.rnea and
 pin.aba called from Python, the us per step of a compiled 20,000-step
 computed-torque PD loop, and the largest relative error of every function
-against Pinocchio (lapgrasp.codegen.verify).
+against Pinocchio (lapgrasp.codegen.verify), on the model and on the model
+scaled by 1.3 (its own inertial parameters, the same compiled code; "scaled
+model s" is what getting that code for it costs in this process).
 
     python benchmarks/codegen.py [--plants section5 wrist grasper ur5 panda] [--steps 20000]
 
@@ -32,7 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import lapgrasp  # noqa: E402
-from lapgrasp.codegen import compile_dynamics, generate, verify  # noqa: E402
+from lapgrasp.codegen import compile_dynamics, generate, inertial_parameters, verify  # noqa: E402
 from lapgrasp.model import forward_dynamics_function  # noqa: E402
 
 PLANTS = {  # name -> (source, joints, frame)
@@ -49,7 +51,7 @@ import numba  # imported before the clock starts: its import is the same for eve
 import lapgrasp
 from lapgrasp.codegen import compile_dynamics
 source, joints, frame, folder = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4]
-robot = lapgrasp.load_robot(source, joints=joints.split(",") if joints else None)
+robot = lapgrasp.load_robot(source, joints=joints.split(",") if joints else None).scaled(1.3)  # another model
 t0 = time.perf_counter()
 dyn = compile_dynamics(robot.model, frames=[frame], cache_dir=folder, verify=False)
 print(f"{time.perf_counter() - t0:.4f} {dyn.loaded_from_cache}")
@@ -67,7 +69,7 @@ def _loops(rnea, crba, aba):
     import numba
 
     @numba.njit(nogil=True)
-    def per_call(kind, q, v, a, reps):  # q moves a little each call so nothing is hoisted out of the loop
+    def per_call(kind, theta, q, v, a, reps):  # q moves a little each call so nothing is hoisted out of the loop
         n = v.shape[0]
         out = np.empty(n)
         M = np.empty((n, n))
@@ -75,18 +77,18 @@ def _loops(rnea, crba, aba):
         for _ in range(reps):
             q[0] += 1e-12
             if kind == 0:
-                rnea(q, v, a, out)
+                rnea(theta, q, v, a, out)
                 acc += out[0]
             elif kind == 1:
-                crba(q, M)
+                crba(theta, q, M)
                 acc += M[0, 0]
             else:
-                aba(q, v, a, out)
+                aba(theta, q, v, a, out)
                 acc += out[0]
         return acc
 
     @numba.njit(nogil=True)
-    def closed_loop(q0, v0, q_ref, v_ref, a_ref, kp, kd, dt, q_out):
+    def closed_loop(theta, q0, v0, q_ref, v_ref, a_ref, kp, kd, dt, q_out):
         """Computed-torque PD on the exact model, semi-implicit Euler: u = rnea(q, v, a_ref + kp e + kd e'),
         a = aba(q, v, u)."""
         n = v0.shape[0]
@@ -95,8 +97,8 @@ def _loops(rnea, crba, aba):
         for k in range(q_ref.shape[0]):
             for i in range(n):
                 cmd[i] = a_ref[k, i] + kp[i] * (q_ref[k, i] - q[i]) + kd[i] * (v_ref[k, i] - v[i])
-            rnea(q, v, cmd, u)
-            aba(q, v, u, a)
+            rnea(theta, q, v, cmd, u)
+            aba(theta, q, v, u, a)
             for i in range(n):
                 v[i] += dt * a[i]
                 q[i] += dt * v[i]
@@ -133,21 +135,28 @@ def bench(name, steps, folder):
     cold = time.perf_counter() - t0
     load, loaded = _load_seconds(source, joints, frame, folder)
     errors = verify(model, dyn, samples=50, seed=1)
+    scaled = robot.scaled(1.3).model
+    t0 = time.perf_counter()
+    same = compile_dynamics(scaled, frames=[frame], cache_dir=folder, verify=False)
+    scaled_seconds = time.perf_counter() - t0
+    assert same.key == dyn.key
+    scaled_errors = verify(scaled, dyn, samples=50, seed=1)
+    theta = inertial_parameters(model)
 
     rng = np.random.default_rng(0)
     q = robot.sample_configurations(1, 0)[0]
     v, a = rng.normal(size=nv), rng.normal(size=nv)
     tau, M, acc = np.empty(nv), np.empty((nv, nv)), np.empty(nv)
-    dyn.rnea(q, v, a, tau)
+    dyn.rnea(theta, q, v, a, tau)
     forward = forward_dynamics_function(model)
     row = {
         "plant": name, "nv": nv, "forward": dyn.forward,
         "ops rnea": dyn.operations["rnea"], "ops crba": dyn.operations["crba"], "ops aba": dyn.operations["aba"],
         "ops step": dyn.operations["rnea"] + dyn.operations["aba"], "generate s": gen, "cold compile s": cold,
-        "warm load s": load, "loaded": loaded,
-        "rnea py ns": _best_ns(lambda: dyn.rnea(q, v, a, tau), 5000),
-        "crba py ns": _best_ns(lambda: dyn.crba(q, M), 5000),
-        "aba py ns": _best_ns(lambda: dyn.aba(q, v, tau, acc), 5000),
+        "warm load s": load, "loaded": loaded, "scaled model s": scaled_seconds, "theta size": theta.size,
+        "rnea py ns": _best_ns(lambda: dyn.rnea(theta, q, v, a, tau), 5000),
+        "crba py ns": _best_ns(lambda: dyn.crba(theta, q, M), 5000),
+        "aba py ns": _best_ns(lambda: dyn.aba(theta, q, v, tau, acc), 5000),
         "pin.rnea ns": _best_ns(lambda: pin.rnea(model, data, q, v, a), 5000),
         "pin.crba ns": _best_ns(lambda: pin.crba(model, data, q), 5000),
         ("pin.aba ns" if forward is pin.aba else "pin solve ns"): _best_ns(lambda: forward(model, data, q, v, tau),
@@ -163,20 +172,20 @@ def bench(name, steps, folder):
             ns["aba"]))[0], 2)
     reps, best = 20000, dict.fromkeys(timed, np.inf)
     for fn, kind in timed.values():
-        fn(kind, q.copy(), v, tau, 10)  # compile
+        fn(kind, theta, q.copy(), v, tau, 10)  # compile
     for _ in range(30):  # interleaved short runs, the best of each: a shared machine preempts long ones
         for label, (fn, kind) in timed.items():
             t0 = time.perf_counter()
-            fn(kind, q.copy(), v, tau, reps)
+            fn(kind, theta, q.copy(), v, tau, reps)
             best[label] = min(best[label], (time.perf_counter() - t0) / reps * 1e9)
     row.update({f"{label} jit ns": ns_ for label, ns_ in best.items()})
     dt = 1e-3
     q_ref, v_ref, a_ref = _reference(robot, steps, dt)
     kp, kd = np.full(nv, 100.0), np.full(nv, 20.0)
     q_end = np.empty(nv)
-    closed_loop(q_ref[0].copy(), v_ref[0].copy(), q_ref[:10], v_ref[:10], a_ref[:10], kp, kd, dt, q_end)
-    best = min(timeit.repeat(lambda: closed_loop(q_ref[0] + 0.01, v_ref[0].copy(), q_ref, v_ref, a_ref, kp, kd,
-                                                 dt, q_end), number=1, repeat=15))
+    closed_loop(theta, q_ref[0].copy(), v_ref[0].copy(), q_ref[:10], v_ref[:10], a_ref[:10], kp, kd, dt, q_end)
+    best = min(timeit.repeat(lambda: closed_loop(theta, q_ref[0] + 0.01, v_ref[0].copy(), q_ref, v_ref, a_ref, kp,
+                                                 kd, dt, q_end), number=1, repeat=15))
     row["loop us/step"] = best / steps * 1e6
     row["loop final error"] = float(np.abs(q_end - q_ref[-1]).max())
     # the same loop through Pinocchio from Python, for scale (2,000 steps at most)
@@ -189,6 +198,7 @@ def bench(name, steps, folder):
         qq = qq + dt * vv
     row["pin python loop us/step"] = (time.perf_counter() - t0) / python_steps * 1e6
     row["errors"] = errors
+    row["scaled errors"] = scaled_errors
     return row
 
 
@@ -208,13 +218,13 @@ def main(argv=None) -> int:
         for name in args.plants:
             row = bench(name, args.steps, Path(folder))
             rows.append(row)
-            errors = row.pop("errors")
+            errors, scaled_errors = row.pop("errors"), row.pop("scaled errors")
             print(f"\n{name}:")
             for k, v in row.items():
                 print(f"  {k:24s} {v:.4g}" if isinstance(v, float) else f"  {k:24s} {v}")
-            print("  largest relative error against Pinocchio:")
+            print("  largest relative error against Pinocchio (the model; the model scaled by 1.3):")
             for k, v in errors.items():
-                print(f"    {k:44s} {v:.1e}")
+                print(f"    {k:44s} {v:.1e}  {scaled_errors[k]:.1e}")
     return 0
 
 

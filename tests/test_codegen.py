@@ -22,7 +22,8 @@ import pytest
 from conftest import GRASPER_XACRO, REPO, SECTION5_XACRO, WRIST
 
 import lapgrasp
-from lapgrasp.codegen import CodegenCacheWarning, compile_dynamics, generate, operation_counts, verify
+from lapgrasp.codegen import (CodegenCacheWarning, compile_dynamics, generate, inertial_parameters,
+                              operation_counts, verify)
 from lapgrasp.codegen.oracle import base_at_origin, unmimicked
 from lapgrasp.exceptions import CodegenMismatch, LapgraspWarning, UnsupportedJoint
 
@@ -84,6 +85,7 @@ def call(fn, *args, shape):
 def test_every_function_equals_pinocchio(plant, compiled_plants):
     robot, dyn = compiled_plants(plant)
     model, data, nv = robot.model, robot.model.createData(), robot.nv
+    theta = inertial_parameters(model)
     origin = base_at_origin(model)
     origin_data = origin.createData()
     assert (dyn.nq, dyn.nv) == (robot.nq, robot.nv)
@@ -96,26 +98,26 @@ def test_every_function_equals_pinocchio(plant, compiled_plants):
         assert err <= rtol, f"{plant} {name}: relative error {err:.2e} > {rtol:.0e}"
 
     for q, v, a in states(robot):
-        check("rnea", call(dyn.rnea, q, v, a, shape=nv), pin.rnea(model, data, q, v, a))
-        M = call(dyn.crba, q, shape=(nv, nv))
+        check("rnea", call(dyn.rnea, theta, q, v, a, shape=nv), pin.rnea(model, data, q, v, a))
+        M = call(dyn.crba, theta, q, shape=(nv, nv))
         Mp = sym(pin.crba(model, data, q))
         check("crba", M, Mp)
         assert np.array_equal(M, M.T)  # both triangles, the same numbers
         g = pin.computeGeneralizedGravity(model, data, q).copy()
-        check("gravity", call(dyn.gravity, q, shape=nv), g)
+        check("gravity", call(dyn.gravity, theta, q, shape=nv), g)
         h = pin.nonLinearEffects(model, data, q, v).copy()
-        check("nle", call(dyn.nle, q, v, shape=nv), h)
+        check("nle", call(dyn.nle, theta, q, v, shape=nv), h)
         tau = pin.rnea(model, data, q, v, a).copy()
-        acc = call(dyn.aba, q, v, tau, shape=nv)
+        acc = call(dyn.aba, theta, q, v, tau, shape=nv)
         # two solves of M a = b each err by up to ~ nv cond(M) eps; Panda's cond(M) reaches ~1e3
         check("aba", acc, robot.aba(q, v, tau), rtol=max(RTOL, nv * np.linalg.cond(Mp) * EPS))
         check("aba", acc, a, rtol=max(RTOL, nv * np.linalg.cond(Mp) * EPS))  # it inverts rnea
-        check("mass_times", call(dyn.mass_times, q, v, shape=nv), Mp @ v)
+        check("mass_times", call(dyn.mass_times, theta, q, v, shape=nv), Mp @ v)
         p, ctv, g2 = np.empty(nv), np.empty(nv), np.empty(nv)
-        dyn.momentum_terms(q, v, p, ctv, g2)
-        np.testing.assert_array_equal(ctv, call(dyn.coriolis_transpose_times, q, v, shape=nv))
-        np.testing.assert_array_equal(p, call(dyn.mass_times, q, v, shape=nv))
-        np.testing.assert_array_equal(g2, call(dyn.gravity, q, shape=nv))
+        dyn.momentum_terms(theta, q, v, p, ctv, g2)
+        np.testing.assert_array_equal(ctv, call(dyn.coriolis_transpose_times, theta, q, v, shape=nv))
+        np.testing.assert_array_equal(p, call(dyn.mass_times, theta, q, v, shape=nv))
+        np.testing.assert_array_equal(g2, call(dyn.gravity, theta, q, shape=nv))
         if not robot.has_mimic_joints:  # Pinocchio 4.1's C is wrong there: see the identity tests below
             C = pin.computeCoriolisMatrix(origin, origin_data, q, v)  # C does not depend on where the base is
             # relative to |C| |v|: C^T v sums products of that size, and Pinocchio's own result is right to
@@ -125,11 +127,11 @@ def test_every_function_equals_pinocchio(plant, compiled_plants):
         pin.updateFramePlacements(model, data)
         pin.computeJointJacobians(model, data, q)
         for f in dyn.frames:
-            check("frame_position", call(f.position, q, shape=3), data.oMf[f.id].translation)
+            check("frame_position", call(f.position, theta, q, shape=3), data.oMf[f.id].translation)
             Jp = pin.getFrameJacobian(model, data, f.id, pin.LOCAL_WORLD_ALIGNED)[:3]
-            check("frame_jacobian", call(f.jacobian, q, shape=(3, nv)), Jp)
+            check("frame_jacobian", call(f.jacobian, theta, q, shape=(3, nv)), Jp)
             cp = pin.getFrameClassicalAcceleration(model, data, f.id, pin.LOCAL_WORLD_ALIGNED).linear
-            check("frame_classical_acceleration", call(f.classical_acceleration, q, v, a, shape=3), cp)
+            check("frame_classical_acceleration", call(f.classical_acceleration, theta, q, v, a, shape=3), cp)
     print(plant, {k: f"{e:.1e}" for k, e in worst.items()})
 
 
@@ -139,16 +141,17 @@ def test_armature_follows_pinocchios_convention(plant, compiled_plants):
     robot, dyn = compiled_plants(plant)
     arm = np.asarray(robot.model.armature)
     assert arm.max() > 0
+    theta = inertial_parameters(robot.model)
     bare = robot.model.copy()
     bare.armature = np.zeros(robot.nv)
-    plain: dict = {}
-    exec(generate(bare), plain)  # the generated source is plain Python too: no compile needed here
+    assert generate(bare) == generate(robot.model)  # the armature is an input, not in the source
+    theta0 = inertial_parameters(bare)
     for q, v, a in states(robot, 4):
-        M, M0 = call(dyn.crba, q, shape=(robot.nv,) * 2), call(plain["crba"], q, shape=(robot.nv,) * 2)
+        M, M0 = call(dyn.crba, theta, q, shape=(robot.nv,) * 2), call(dyn.crba, theta0, q, shape=(robot.nv,) * 2)
         np.testing.assert_allclose(M - M0, np.diag(arm), rtol=0, atol=4 * EPS * np.abs(M).max())
-        tau, h = call(dyn.rnea, q, v, a, shape=robot.nv), call(dyn.nle, q, v, shape=robot.nv)
+        tau, h = call(dyn.rnea, theta, q, v, a, shape=robot.nv), call(dyn.nle, theta, q, v, shape=robot.nv)
         assert relative_error(tau, M @ a + h) <= RTOL
-        np.testing.assert_allclose(tau - call(plain["rnea"], q, v, a, shape=robot.nv), arm * a,
+        np.testing.assert_allclose(tau - call(dyn.rnea, theta0, q, v, a, shape=robot.nv), arm * a,
                                    rtol=0, atol=4 * EPS * np.abs(tau).max())
 
 
@@ -158,17 +161,18 @@ def test_armature_follows_pinocchios_convention(plant, compiled_plants):
 @pytest.mark.parametrize("plant", list(PLANTS))
 def test_frame_jacobian_is_the_derivative_of_frame_position(plant, compiled_plants):
     robot, dyn = compiled_plants(plant)
+    theta = inertial_parameters(robot.model)
     model, nv = robot.model, robot.nv
     h = 1e-5  # central differences: truncation h^2 |p'''| / 6 ~ 2e-11 m/rad, rounding eps |p| / h ~ 2e-11 m/rad
     for q, _, _ in states(robot, 4):
         for f in dyn.frames:
-            J = call(f.jacobian, q, shape=(3, nv))
+            J = call(f.jacobian, theta, q, shape=(3, nv))
             fd = np.empty((3, nv))
             for k in range(nv):
                 dq = np.zeros(nv)
                 dq[k] = h
-                fd[:, k] = (call(f.position, pin.integrate(model, q, dq), shape=3)
-                            - call(f.position, pin.integrate(model, q, -dq), shape=3)) / (2 * h)
+                fd[:, k] = (call(f.position, theta, pin.integrate(model, q, dq), shape=3)
+                            - call(f.position, theta, pin.integrate(model, q, -dq), shape=3)) / (2 * h)
             np.testing.assert_allclose(fd, J, rtol=0, atol=1e-9)  # [m/rad]: both bounds, 25x over
 
 
@@ -176,15 +180,16 @@ def test_frame_jacobian_is_the_derivative_of_frame_position(plant, compiled_plan
 def test_coriolis_transpose_satisfies_its_identities(plant, compiled_plants):
     """C + C^T = dM/dt and C v = nle - g give C^T v = dM/dt v - (nle - g), on mimic models too."""
     robot, dyn = compiled_plants(plant)
+    theta = inertial_parameters(robot.model)
     model, nv = robot.model, robot.nv
     for q, v, _ in states(robot, 6):
         h = 1e-5 / np.linalg.norm(v)
-        M_plus = call(dyn.crba, pin.integrate(model, q, h * v), shape=(nv, nv))
-        M_minus = call(dyn.crba, pin.integrate(model, q, -h * v), shape=(nv, nv))
+        M_plus = call(dyn.crba, theta, pin.integrate(model, q, h * v), shape=(nv, nv))
+        M_minus = call(dyn.crba, theta, pin.integrate(model, q, -h * v), shape=(nv, nv))
         Mdot = (M_plus - M_minus) / (2 * h)
-        Cv = call(dyn.nle, q, v, shape=nv) - call(dyn.gravity, q, shape=nv)
-        ctv = call(dyn.coriolis_transpose_times, q, v, shape=nv)
-        M = call(dyn.crba, q, shape=(nv, nv)) - np.diag(model.armature)  # constant: it cancels exactly
+        Cv = call(dyn.nle, theta, q, v, shape=nv) - call(dyn.gravity, theta, q, shape=nv)
+        ctv = call(dyn.coriolis_transpose_times, theta, q, v, shape=nv)
+        M = call(dyn.crba, theta, q, shape=(nv, nv)) - np.diag(model.armature)  # constant: it cancels exactly
         # central differences of M along v: rounding eps |M| / h, truncation (h |v|)^2 |M'''|; both below
         # 1e-9 of |M| |v|^2 for these plants
         scale = np.linalg.norm(M) * np.linalg.norm(v) ** 2
@@ -220,15 +225,16 @@ def test_pinocchios_coriolis_matrix_is_the_convention(plant, compiled_plants):
 @pytest.mark.parametrize("plant", ["section5", "ur5"])
 def test_frame_acceleration_is_jacobian_times_a_plus_drift(plant, compiled_plants):
     robot, dyn = compiled_plants(plant)
+    theta = inertial_parameters(robot.model)
     model, data, nv = robot.model, robot.model.createData(), robot.nv
     for q, v, a in states(robot, 4):
         for f in dyn.frames:
-            drift = call(f.classical_acceleration, q, v, np.zeros(nv), shape=3)
+            drift = call(f.classical_acceleration, theta, q, v, np.zeros(nv), shape=3)
             pin.forwardKinematics(model, data, q, v, np.zeros(nv))
             expected = pin.getFrameClassicalAcceleration(model, data, f.id, pin.LOCAL_WORLD_ALIGNED).linear
             assert relative_error(drift, expected) <= RTOL
-            full = call(f.classical_acceleration, q, v, a, shape=3)
-            J = call(f.jacobian, q, shape=(3, nv))
+            full = call(f.classical_acceleration, theta, q, v, a, shape=3)
+            J = call(f.jacobian, theta, q, shape=(3, nv))
             assert relative_error(full, J @ a + drift, floor=np.linalg.norm(J) * np.linalg.norm(a)) <= RTOL
 
 
@@ -289,18 +295,19 @@ def test_continuous_unaligned_prismatic_branching_and_affine_mimic_joints(tmp_pa
     assert kinds["slide"] == "JointModelPrismaticUnaligned" and kinds["finger_m"] == "JointModelMimic"
     assert (robot.nq, nv) == (9, 7)
     dyn = compile_dynamics(model, frames=["tip", "l3b"], cache_dir=tmp_path / "cache")
+    theta = inertial_parameters(model)
     for q, v, a in states(robot, 8, seed=3):
         assert np.isclose(q[0] ** 2 + q[1] ** 2, 1.0)  # the (cos, sin) of "spin"
-        assert relative_error(call(dyn.rnea, q, v, a, shape=nv), pin.rnea(model, data, q, v, a)) <= RTOL
-        assert relative_error(call(dyn.crba, q, shape=(nv, nv)), sym(pin.crba(model, data, q))) <= RTOL
-        assert relative_error(call(dyn.nle, q, v, shape=nv), pin.nonLinearEffects(model, data, q, v)) <= RTOL
+        assert relative_error(call(dyn.rnea, theta, q, v, a, shape=nv), pin.rnea(model, data, q, v, a)) <= RTOL
+        assert relative_error(call(dyn.crba, theta, q, shape=(nv, nv)), sym(pin.crba(model, data, q))) <= RTOL
+        assert relative_error(call(dyn.nle, theta, q, v, shape=nv), pin.nonLinearEffects(model, data, q, v)) <= RTOL
         tau = pin.rnea(model, data, q, v, a)
-        assert relative_error(call(dyn.aba, q, v, tau, shape=nv), a) <= 1e-12  # cond(M) ~ 1e2 here
+        assert relative_error(call(dyn.aba, theta, q, v, tau, shape=nv), a) <= 1e-12  # cond(M) ~ 1e2 here
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         for f in dyn.frames:
             Jp = pin.getFrameJacobian(model, data, f.id, pin.LOCAL_WORLD_ALIGNED)[:3]
-            assert relative_error(call(f.jacobian, q, shape=(3, nv)), Jp) <= RTOL
+            assert relative_error(call(f.jacobian, theta, q, shape=(3, nv)), Jp) <= RTOL
     worst = verify(model, dyn, samples=20, seed=1)  # every function, once more, on other states
     assert max(worst.values()) <= 1e-12
 
@@ -319,6 +326,67 @@ def test_unsupported_joint_is_named(tmp_path):
         compile_dynamics(spherical, cache_dir=tmp_path / "cache")
 
 
+# -- the inertial parameters are inputs -------------------------------------------------------
+
+
+def perturbed(model: pin.Model) -> pin.Model:
+    """``model`` with each body's inertia scaled by 0.5 or 1.7 (alternately), its centre of mass moved, and the
+    armature changed: the same geometry, other dynamics."""
+    other = model.copy()
+    for i in range(1, other.njoints):
+        inertia = other.inertias[i]
+        factor = 0.5 if i % 2 else 1.7
+        lever = np.asarray(inertia.lever) + 0.01 * np.array([1.0, -2.0, 0.5]) * i
+        other.inertias[i] = pin.Inertia(inertia.mass * factor, lever, np.asarray(inertia.inertia) * factor)
+    other.armature = np.asarray(model.armature) * 1.5 + 0.02
+    return other
+
+
+def test_inertial_parameters_are_pinocchios_dynamic_parameters(section5, grasper):
+    for model in (section5.model, grasper.model):
+        theta = inertial_parameters(model)
+        assert theta.dtype == np.float64 and theta.flags.c_contiguous
+        assert theta.shape == (10 * (model.njoints - 1) + model.nv,)
+        for i in range(1, model.njoints):
+            np.testing.assert_array_equal(theta[10 * (i - 1):10 * i], model.inertias[i].toDynamicParameters())
+            # m, m c, then the rotational inertia about the joint frame's origin: Ixx, Ixy, Iyy, Ixz, Iyz, Izz
+            inertia = model.inertias[i]
+            c = np.asarray(inertia.lever)
+            io = np.asarray(inertia.inertia) - inertia.mass * pin.skew(c) @ pin.skew(c)
+            np.testing.assert_allclose(theta[10 * (i - 1):10 * i],
+                                       [inertia.mass, *(inertia.mass * c), io[0, 0], io[0, 1], io[1, 1], io[0, 2],
+                                        io[1, 2], io[2, 2]], rtol=1e-15, atol=1e-17)
+        np.testing.assert_array_equal(theta[10 * (model.njoints - 1):], model.armature)
+
+
+@pytest.mark.parametrize("plant", list(PLANTS))
+def test_another_models_parameters_on_the_same_compiled_functions(plant, compiled_plants):
+    """Inertias scaled by 0.5 and 1.7, centres of mass moved, armature changed: the SAME compiled functions,
+    given that model's theta, match Pinocchio on that model, every function, to the same tolerances."""
+    robot, dyn = compiled_plants(plant)
+    other = perturbed(robot.model)
+    frames = PLANTS[plant][1]
+    assert generate(other, frames=frames) == generate(robot.model, frames=frames)  # the geometry only
+    assert compile_dynamics(other, frames=frames) is dyn  # no compile, no load: this process has it
+    theta = inertial_parameters(other)
+    assert not np.allclose(theta, inertial_parameters(robot.model))
+    worst = verify(other, dyn, samples=SAMPLES, seed=2, theta=theta)  # raises at the first mismatch
+    print(plant, {k: f"{e:.1e}" for k, e in worst.items()})
+    with pytest.raises(CodegenMismatch):  # and the parameters do matter
+        verify(other, dyn, samples=2, theta=inertial_parameters(robot.model))
+
+
+def test_scaled_model_keeps_the_key(section5):
+    for s in (0.5, 1.3, 1.7):
+        assert generate(section5.scaled(s).model, frames=["tip"]) == generate(section5.model, frames=["tip"])
+    moved = section5.model.copy()
+    moved.jointPlacements[2] = pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.31]))
+    assert generate(moved) != generate(section5.model)  # geometry stays folded
+    tilted = section5.model.copy()
+    tilted.gravity = pin.Motion(np.array([0.0, -9.81, 0.0, 0.0, 0.0, 0.0]))
+    assert generate(tilted) != generate(section5.model)
+
+
 # -- the source ------------------------------------------------------------------------------
 
 
@@ -328,8 +396,8 @@ def test_source_is_straight_line_and_deterministic(section5, grasper):
     code = [line for line in src.splitlines() if line.startswith("    ") and not line.strip().startswith('"""')]
     assert code and all(re.match(r"    \w+(\[[\d, ]+\])? = [^=]+$", line) for line in code)  # assignments only
     ops = operation_counts(src)
-    assert ops["rnea"] + ops["aba"] < 110  # one closed-loop step of the two-link arm
-    assert ops["crba"] < 10  # M(q2) only: 4 constants and cos(q2)
+    assert ops["rnea"] + ops["aba"] < 140  # one closed-loop step of the two-link arm
+    assert ops["crba"] < 16  # M(q2) only: cos(q2) and its 4 coefficients from the inertial parameters
     odd = section5.model.copy()
     odd.name = 'a "quoted" \\ name"""'
     compile(generate(odd), "odd", "exec")  # names from URDFs cannot break the generated docstrings
@@ -342,7 +410,7 @@ def test_verify_catches_a_wrong_model(compiled_plants):
     robot, dyn = compiled_plants("section5")
     heavier = robot.scaled(1.0 + 1e-9).model  # a difference at the 9th digit
     with pytest.raises(CodegenMismatch, match=r"generated rnea differs from Pinocchio's by 1e-09 \(relative") as info:
-        verify(heavier, dyn, samples=2)
+        verify(heavier, dyn, samples=2, theta=inertial_parameters(robot.model))
     assert info.value.function == "rnea" and set(info.value.state) == {"q", "v", "a"}
     assert info.value.error > 1e-10 and np.shape(info.value.expected) == (2,)
 
@@ -353,29 +421,45 @@ _LOAD = """
 import sys, time
 import lapgrasp
 from lapgrasp.codegen import compile_dynamics
-robot = lapgrasp.load_robot(sys.argv[1])
+robot = lapgrasp.load_robot(sys.argv[1]).scaled(float(sys.argv[3]))
 t0 = time.perf_counter()
-dyn = compile_dynamics(robot.model, frames=["tip"], cache_dir=sys.argv[2])
-print(f"{time.perf_counter() - t0:.3f} {dyn.loaded_from_cache}")
+dyn = compile_dynamics(robot.model, frames=["tip"], cache_dir=sys.argv[2])  # verified with robot's own theta
+print(f"{time.perf_counter() - t0:.3f} {dyn.loaded_from_cache} {dyn.key}")
 """
 
 
 def test_second_process_loads_the_compiled_code(tmp_path, capfd):
+    """Compiled once for the Section 5 arm; its scaled and perturbed models load that module (they differ
+    in inertias and armature only), in this process and in a fresh one."""
     folder = tmp_path / "cache"
+    robot = lapgrasp.load_robot(SECTION5_XACRO)
     t0 = time.perf_counter()
-    cold = compile_dynamics(lapgrasp.load_robot(SECTION5_XACRO).model, frames=["tip"], cache_dir=folder)
+    cold = compile_dynamics(robot.model, frames=["tip"], cache_dir=folder)
     cold_seconds = time.perf_counter() - t0
     err = capfd.readouterr().err
     assert "lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) once; later runs load it from" in err
     assert not cold.loaded_from_cache and cold.path.parent == folder and cold.path.is_file()
     assert cold.path.stem.startswith("lapgrasp_dynamics_section5_two_link_")
+    t0 = time.perf_counter()
+    same = compile_dynamics(perturbed(robot.model), frames=["tip"], cache_dir=folder)
+    memo_seconds = time.perf_counter() - t0
+    assert same is cold  # one key: the geometry's
+    from lapgrasp.codegen import build
+
+    del build._LOADED[(cold.key, str(folder))]  # as a new process would: numba's cache on disk, no memo
+    t0 = time.perf_counter()
+    reloaded = compile_dynamics(robot.scaled(0.5).model, frames=["tip"], cache_dir=folder)  # and verified
+    reload_seconds = time.perf_counter() - t0
+    assert reloaded.key == cold.key and reloaded.path == cold.path and reloaded.loaded_from_cache
+    assert "compiling" not in capfd.readouterr().err
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    run = subprocess.run([sys.executable, "-c", _LOAD, str(SECTION5_XACRO), str(folder)], env=env,
+    run = subprocess.run([sys.executable, "-c", _LOAD, str(SECTION5_XACRO), str(folder), "1.3"], env=env,
                          capture_output=True, text=True, timeout=240, check=True)
-    seconds, loaded = run.stdout.split()
-    print(f"cold compile {cold_seconds:.2f} s, load in a fresh process {seconds} s")
+    seconds, loaded, key = run.stdout.split()
+    print(f"cold compile {cold_seconds:.2f} s; another model's: {memo_seconds * 1e3:.2f} ms in this process, "
+          f"{reload_seconds:.2f} s from numba's cache (verify included), {seconds} s in a fresh process (scaled 1.3)")
     assert "compiling" not in run.stderr
-    assert loaded == "True"
+    assert loaded == "True" and key == cold.key
     assert float(seconds) < cold_seconds
     # the module is written once: a rewrite would change its time stamp and void numba's cache
     assert len(list(folder.glob("*.py"))) == 1
@@ -394,7 +478,8 @@ def test_unwritable_cache_warns_once_and_still_works(tmp_path, section5, capfd):
     assert "compiling them in memory" in str(ours[0].message)
     assert dyn.path is None and not dyn.loaded_from_cache
     q, v, a = next(states(section5))
-    assert relative_error(call(dyn.rnea, q, v, a, shape=2), section5.rnea(q, v, a)) <= RTOL
+    theta = inertial_parameters(section5.model)
+    assert relative_error(call(dyn.rnea, theta, q, v, a, shape=2), section5.rnea(q, v, a)) <= RTOL
 
 
 @pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root writes into read-only folders")

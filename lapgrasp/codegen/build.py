@@ -1,7 +1,10 @@
-"""Compiling generated dynamics with numba, once per model and machine.
+"""Compiling generated dynamics with numba, once per model geometry and machine.
 
 The generated source is written to a cache folder as a module whose name is
-a sha256 key of the source, numba's version and :data:`CODEGEN_VERSION`; it
+a sha256 key of the source, numba's version and :data:`CODEGEN_VERSION`. The
+source holds the geometry only (the inertial parameters are the runtime
+argument ``theta``), so models that differ in masses, inertias or armature
+share the key and the compiled module. It
 is imported from there and its functions are compiled with
 ``numba.njit(cache=True)``, so numba keeps the machine code beside it (in
 ``__pycache__``) and a later process loads it instead of compiling. The
@@ -47,11 +50,13 @@ class CompiledFrame:
 
     Attributes:
         name, id: The frame's name and Pinocchio index.
-        position: ``position(q, p)``: ``p`` (3) = the frame's origin in the world.
-        jacobian: ``jacobian(q, J)``: ``J`` (3 x nv) = the translational rows of its
+        position: ``position(theta, q, p)``: ``p`` (3) = the frame's origin in the world.
+        jacobian: ``jacobian(theta, q, J)``: ``J`` (3 x nv) = the translational rows of its
             LOCAL_WORLD_ALIGNED Jacobian.
-        classical_acceleration: ``classical_acceleration(q, v, a, out)``: ``out`` (3) =
+        classical_acceleration: ``classical_acceleration(theta, q, v, a, out)``: ``out`` (3) =
             ``J a + dJ/dt v``, the world acceleration of its origin (the drift at ``a = 0``).
+
+    ``theta`` is taken for uniformity with the dynamics; kinematics do not read it.
     """
 
     name: str
@@ -63,17 +68,23 @@ class CompiledFrame:
 
 @dataclass(frozen=True)
 class CompiledDynamics:
-    """A model's generated dynamics, compiled. Every function writes into its last argument(s).
+    """A model geometry's generated dynamics, compiled. Every function writes into its last argument(s).
+
+    Every function takes first ``theta``, the inertial parameters
+    (:func:`lapgrasp.codegen.inertial_parameters` of the model, or of any model
+    of the same geometry: a scaled one, one with a payload), ``n_parameters``
+    float64 values.
 
     Attributes:
-        name, nq, nv: The model's name and sizes.
-        rnea: ``rnea(q, v, a, tau)``: ``tau = M(q) a + C(q, v) v + g(q)``, armature included.
-        crba: ``crba(q, M)``: the full symmetric ``M(q)`` (``nv x nv``), armature on the diagonal.
-        gravity: ``gravity(q, g)``; nle: ``nle(q, v, h)`` with ``h = C(q, v) v + g(q)``.
-        aba: ``aba(q, v, tau, a)``: forward dynamics, by ``forward`` ("aba" or "ldlt").
-        mass_times: ``mass_times(q, v, out)``: ``M(q) v``.
-        coriolis_transpose_times: ``coriolis_transpose_times(q, v, out)``: ``C(q, v)^T v``.
-        momentum_terms: ``momentum_terms(q, v, p, ctv, g)``: the three terms of a momentum observer at once.
+        name, nq, nv: The model's name and sizes; n_parameters: the length of ``theta``.
+        rnea: ``rnea(theta, q, v, a, tau)``: ``tau = M(q) a + C(q, v) v + g(q)``, armature included.
+        crba: ``crba(theta, q, M)``: the full symmetric ``M(q)`` (``nv x nv``), armature on the diagonal.
+        gravity: ``gravity(theta, q, g)``; nle: ``nle(theta, q, v, h)`` with ``h = C(q, v) v + g(q)``.
+        aba: ``aba(theta, q, v, tau, a)``: forward dynamics, by ``forward`` ("aba" or "ldlt").
+        mass_times: ``mass_times(theta, q, v, out)``: ``M(q) v``.
+        coriolis_transpose_times: ``coriolis_transpose_times(theta, q, v, out)``: ``C(q, v)^T v``.
+        momentum_terms: ``momentum_terms(theta, q, v, p, ctv, g)``: the three terms of a momentum
+            observer at once.
         frames: The compiled frames, in the order asked; ``frame_ids`` their ids.
         source: The generated module's source; path: its file (None when compiled in memory).
         key: The cache key; operations: the operation count of each function.
@@ -84,6 +95,7 @@ class CompiledDynamics:
     name: str
     nq: int
     nv: int
+    n_parameters: int
     rnea: Callable = field(repr=False)
     crba: Callable = field(repr=False)
     gravity: Callable = field(repr=False)
@@ -121,13 +133,16 @@ class CompiledDynamics:
         raise FrameNotFound(str(which), self.frame_names)
 
 
-_SCALAR_FUNCTIONS = {  # name -> shapes of the arguments: 1 for a vector, 2 for a matrix
-    "rnea": (1, 1, 1, 1), "crba": (1, 2), "gravity": (1, 1), "nle": (1, 1, 1), "aba": (1, 1, 1, 1),
-    "mass_times": (1, 1, 1), "coriolis_transpose_times": (1, 1, 1), "momentum_terms": (1, 1, 1, 1, 1),
+_SCALAR_FUNCTIONS = {  # name -> shapes of the arguments: 1 for a vector, 2 for a matrix; theta first
+    "rnea": (1, 1, 1, 1, 1), "crba": (1, 1, 2), "gravity": (1, 1, 1), "nle": (1, 1, 1, 1),
+    "aba": (1, 1, 1, 1, 1), "mass_times": (1, 1, 1, 1), "coriolis_transpose_times": (1, 1, 1, 1),
+    "momentum_terms": (1, 1, 1, 1, 1, 1),
 }
-_FRAME_FUNCTIONS = {"frame_position": (1, 1), "frame_jacobian": (1, 2), "frame_classical_acceleration": (1, 1, 1, 1)}
+_FRAME_FUNCTIONS = {"frame_position": (1, 1, 1), "frame_jacobian": (1, 1, 2),
+                    "frame_classical_acceleration": (1, 1, 1, 1, 1)}
 
-#: Compiled dynamics of this process, by cache key and folder: a second compile_dynamics is free.
+#: Compiled dynamics of this process, by cache key and folder: a second compile_dynamics is free, and so is
+#: one of another model of the same geometry.
 _LOADED: dict[tuple[str, str], CompiledDynamics] = {}
 
 
@@ -214,7 +229,11 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
 
     A cold compile takes seconds to a minute (numba and LLVM on a few
     thousand lines) and says so on stderr; later processes load the machine
-    code from ``cache_dir`` in well under a second.
+    code from ``cache_dir`` in well under a second. The result depends on
+    ``model``'s geometry only: call it with ``theta =
+    inertial_parameters(model)``, or the parameters of any model of the same
+    geometry. A second model of the same geometry in this process gets the
+    same object back (unverified: it is the same code).
 
     Args:
         model: The (reduced) Pinocchio model.
@@ -223,7 +242,8 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
             (default :func:`default_cache_dir`). If it cannot be written, the
             functions are compiled in memory, with a :class:`CodegenCacheWarning`.
         forward: ``"aba"`` or ``"ldlt"`` for ``aba``; default: the one with fewer operations.
-        verify: Compare every function with Pinocchio (:func:`lapgrasp.codegen.verify`).
+        verify: Compare every function with Pinocchio (:func:`lapgrasp.codegen.verify`), with ``model``'s
+            own parameters.
         samples, seed: The random states of that comparison.
 
     Raises:
@@ -292,7 +312,7 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         for k, f in enumerate(tree.frames)
     )
     result = CompiledDynamics(
-        name=tree.name, nq=tree.nq, nv=tree.nv, frames=compiled_frames, forward=forward, source=source, path=path,
+        name=tree.name, nq=tree.nq, nv=tree.nv, n_parameters=tree.n_parameters, frames=compiled_frames, forward=forward, source=source, path=path,
         key=key, operations=ops, loaded_from_cache=cache and misses == 0, seconds=seconds,
         **{fn: dispatchers[fn] for fn in _SCALAR_FUNCTIONS},
     )

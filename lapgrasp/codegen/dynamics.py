@@ -18,6 +18,11 @@ formulations in Featherstone's form, in each joint's local frame:
 * ABA: articulated inertias ``IA_parent += X.act(IA_i - U D^-1 U^T)`` with
   ``D = S^T IA S + armature``.
 
+The inertial parameters are an argument ``theta`` of every dynamics
+algorithm (:func:`lapgrasp.codegen.tree.inertial_parameters`: 10 per body,
+then the armature), a sequence of expressions: the variables of the
+generated functions, or numbers. The tree supplies only the geometry.
+
 Mimic joints enter through the extended coordinates: ``v_ext = G v`` with one
 coefficient (the mimic's scaling) per joint, and ``tau = G^T tau_ext``,
 ``M = G^T M_ext G``.
@@ -163,8 +168,10 @@ class RigidInertia:
         self.m, self.h, self.io = m, h, io
 
     @classmethod
-    def of(cls, j: Joint) -> RigidInertia:
-        return cls(j.mass, j.lever_mass, j.inertia_origin)
+    def of(cls, tree: Tree, theta: Sequence[Ex], j: Joint) -> RigidInertia:
+        """Joint ``j``'s body from its 10 parameters in ``theta`` (Pinocchio's dynamic parameters)."""
+        m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = theta[tree.body_parameters(j)]
+        return cls(m, (hx, hy, hz), ((ixx, ixy, ixz), (ixy, iyy, iyz), (ixz, iyz, izz)))
 
     def times(self, v: Motion) -> Force:
         lin, ang = v
@@ -356,20 +363,26 @@ def _project(tree: Tree, per_joint: dict[int, Ex]) -> list[Ex]:
     return out
 
 
-def rnea(tree: Tree, q: Sequence[Ex], v: Sequence[Ex], a: Sequence[Ex], gravity: bool = True) -> list[Ex]:
+def armature(tree: Tree, theta: Sequence[Ex], k: int) -> Ex:
+    """The armature of velocity index ``k``."""
+    return theta[tree.armature_offset + k]
+
+
+def rnea(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: Sequence[Ex], a: Sequence[Ex],
+         gravity: bool = True) -> list[Ex]:
     """``tau = M(q) a + C(q, v) v + g(q)``, armature included (``+ armature * a``)."""
     X = placements(tree, q)
     vel, acc = _forward_pass(tree, X, v, a, _minus_gravity(tree) if gravity else ZERO6)
     f = {}
     for j in tree.joints:
-        I = RigidInertia.of(j)
+        I = RigidInertia.of(tree, theta, j)
         f[j.id] = madd6(I.times(acc[j.id]), force_cross(vel[j.id], I.times(vel[j.id])))
     f = _accumulate_up(tree, X, f)
     tau = _project(tree, {j.id: sdot(subspace(j), f[j.id]) for j in tree.joints})
-    return [E.add(tau[k], E.mul(tree.armature[k], a[k])) for k in range(tree.nv)]
+    return [E.add(tau[k], E.mul(armature(tree, theta, k), a[k])) for k in range(tree.nv)]
 
 
-def coriolis_transpose_times(tree: Tree, q: Sequence[Ex], v: Sequence[Ex]) -> list[Ex]:
+def coriolis_transpose_times(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: Sequence[Ex]) -> list[Ex]:
     """``C(q, v)^T v = dT/dq`` (T the kinetic energy), for any C with ``dM/dt = C + C^T`` and ``C v = h - g``.
 
     With ``H_i`` the momentum of the subtree of joint ``i`` and ``v_i`` its
@@ -378,14 +391,14 @@ def coriolis_transpose_times(tree: Tree, q: Sequence[Ex], v: Sequence[Ex]) -> li
     """
     X = placements(tree, q)
     vel, _ = _forward_pass(tree, X, v, [0.0] * tree.nv, ZERO6)
-    H = _accumulate_up(tree, X, {j.id: RigidInertia.of(j).times(vel[j.id]) for j in tree.joints})
+    H = _accumulate_up(tree, X, {j.id: RigidInertia.of(tree, theta, j).times(vel[j.id]) for j in tree.joints})
     return _project(tree, {j.id: E.neg(sdot(subspace(j), force_cross(vel[j.id], H[j.id]))) for j in tree.joints})
 
 
-def crba(tree: Tree, q: Sequence[Ex]) -> list[list[Ex]]:
+def crba(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex]) -> list[list[Ex]]:
     """The full symmetric ``M(q)``, armature on the diagonal."""
     X = placements(tree, q)
-    Ic = {j.id: RigidInertia.of(j) for j in tree.joints}
+    Ic = {j.id: RigidInertia.of(tree, theta, j) for j in tree.joints}
     ext: dict[tuple[int, int], Ex] = {}
     for j in reversed(tree.joints):
         F = Ic[j.id].times(subspace(j))
@@ -408,13 +421,13 @@ def crba(tree: Tree, q: Sequence[Ex]) -> list[list[Ex]]:
         if r <= c:
             M[r][c] = E.add(M[r][c], E.mul(value, E.mul(ji.scaling, jk.scaling)))
     for r in range(n):
-        M[r][r] = E.add(M[r][r], tree.armature[r])
+        M[r][r] = E.add(M[r][r], armature(tree, theta, r))
         for c in range(r):
             M[r][c] = M[c][r]
     return M
 
 
-def aba(tree: Tree, q: Sequence[Ex], v: Sequence[Ex], tau: Sequence[Ex]) -> list[Ex]:
+def aba(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: Sequence[Ex], tau: Sequence[Ex]) -> list[Ex]:
     """Featherstone's articulated-body algorithm: ``a = M(q)^-1 (tau - h(q, v))``. No mimic joints."""
     if tree.has_mimic:
         raise ValueError("ABA does not apply to mimic joints; solve with the mass matrix")
@@ -424,7 +437,7 @@ def aba(tree: Tree, q: Sequence[Ex], v: Sequence[Ex], tau: Sequence[Ex]) -> list
     IA: dict[int, ArticulatedInertia] = {}
     pA: dict[int, Force] = {}
     for j in tree.joints:
-        I = RigidInertia.of(j)
+        I = RigidInertia.of(tree, theta, j)
         IA[j.id] = ArticulatedInertia.of(I)
         pA[j.id] = force_cross(vel[j.id], I.times(vel[j.id]))
     U: dict[int, Force] = {}
@@ -433,7 +446,7 @@ def aba(tree: Tree, q: Sequence[Ex], v: Sequence[Ex], tau: Sequence[Ex]) -> list
     for j in reversed(tree.joints):
         S = subspace(j)
         Uj = IA[j.id].times(S)
-        D = E.add(sdot(S, Uj), tree.armature[j.dof])
+        D = E.add(sdot(S, Uj), armature(tree, theta, j.dof))
         Dinv[j.id] = E.div(1.0, D)
         u[j.id] = E.sub(tau[j.dof], sdot(S, pA[j.id]))
         U[j.id] = Uj
@@ -486,10 +499,11 @@ def ldlt_solve(M: Sequence[Sequence[Ex]], b: Sequence[Ex]) -> list[Ex]:
     return x
 
 
-def forward_dynamics_ldlt(tree: Tree, q: Sequence[Ex], v: Sequence[Ex], tau: Sequence[Ex]) -> list[Ex]:
+def forward_dynamics_ldlt(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: Sequence[Ex],
+                          tau: Sequence[Ex]) -> list[Ex]:
     """``M(q)^-1 (tau - h(q, v))`` with the generated CRBA and RNEA."""
-    M = crba(tree, q)
-    h = rnea(tree, q, v, [0.0] * tree.nv)
+    M = crba(tree, theta, q)
+    h = rnea(tree, theta, q, v, [0.0] * tree.nv)
     return ldlt_solve(M, [E.sub(tau[k], h[k]) for k in range(tree.nv)])
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import CodegenMismatch
-from .tree import Tree, read_tree
+from .tree import Tree, inertial_parameters, read_tree
 
 #: Relative agreement every generated function must reach.
 TOLERANCE = 1e-13
@@ -102,8 +102,13 @@ def _symmetric(M: np.ndarray) -> np.ndarray:
     return np.triu(M) + np.triu(M, 1).T
 
 
-def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0) -> dict[str, float]:
+def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
+           theta: np.ndarray | None = None) -> dict[str, float]:
     """Compare every compiled function with Pinocchio on ``samples`` random states.
+
+    The compiled functions run on ``theta`` (default: ``model``'s own
+    :func:`inertial_parameters`); Pinocchio on ``model``. Passing another
+    model's ``theta`` checks that the two differ.
 
     Pinocchio's references: ``rnea``, ``crba`` (symmetrised),
     ``computeGeneralizedGravity``, ``nonLinearEffects``, ``aba`` (a Cholesky
@@ -129,6 +134,9 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0) -> dict
     from ..model import forward_dynamics_function
 
     tree = read_tree(model, compiled.frame_ids)
+    theta = inertial_parameters(model) if theta is None else np.ascontiguousarray(theta, dtype=float)
+    if theta.shape != (tree.n_parameters,):
+        raise ValueError(f"theta has shape {theta.shape}; this model has {tree.n_parameters} inertial parameters")
     data = model.createData()
     rng = np.random.default_rng(seed)
     nv = model.nv
@@ -150,23 +158,23 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0) -> dict
         q = random_state(model, tree, rng)
         v, a = rng.normal(size=nv), rng.normal(size=nv)
         out = np.empty(nv)
-        compiled.rnea(q, v, a, out)
+        compiled.rnea(theta, q, v, a, out)
         add("rnea", {"q": q, "v": v, "a": a}, pin.rnea(model, data, q, v, a), out)
         M = np.empty((nv, nv))
-        compiled.crba(q, M)
+        compiled.crba(theta, q, M)
         Mp = _symmetric(pin.crba(model, data, q))
         add("crba", {"q": q}, Mp, M)
         g = np.empty(nv)
-        compiled.gravity(q, g)
+        compiled.gravity(theta, q, g)
         gp = pin.computeGeneralizedGravity(model, data, q).copy()
         add("gravity", {"q": q}, gp, g)
         h = np.empty(nv)
-        compiled.nle(q, v, h)
+        compiled.nle(theta, q, v, h)
         hp = pin.nonLinearEffects(model, data, q, v).copy()
         add("nle", {"q": q, "v": v}, hp, h)
         tau = pin.rnea(model, data, q, v, a).copy()
         acc = np.empty(nv)
-        compiled.aba(q, v, tau, acc)
+        compiled.aba(theta, q, v, tau, acc)
         ap = np.asarray(forward(model, data, q, v, tau)).copy()
         add("aba", {"q": q, "v": v, "tau": tau}, ap, acc, max(TOLERANCE, nv * np.linalg.cond(Mp) * EPS))
         b = tau - hp  # backward error: |M a - b| against the terms |M| |a| + |b|
@@ -174,10 +182,10 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0) -> dict
         add("aba (residual)", {"q": q, "v": v, "tau": tau}, b, Mp @ acc,
             TOLERANCE * terms / max(np.linalg.norm(b), np.finfo(float).tiny))
         mv = np.empty(nv)
-        compiled.mass_times(q, v, mv)
+        compiled.mass_times(theta, q, v, mv)
         add("mass_times", {"q": q, "v": v}, Mp @ v, mv)
         ctv = np.empty(nv)
-        compiled.coriolis_transpose_times(q, v, ctv)
+        compiled.coriolis_transpose_times(theta, q, v, ctv)
         if um is None:
             C = pin.computeCoriolisMatrix(cmodel, cdata, q, v)
             ref, terms = C.T @ v, np.linalg.norm(C) * np.linalg.norm(v)
@@ -189,7 +197,7 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0) -> dict
         # right to 2e-14 of |C| |v| only (1e-12 of |C^T v| on the grasper's wrist)
         add("coriolis_transpose_times", {"q": q, "v": v}, ref, ctv, floor=terms)
         p, c2, g2 = np.empty(nv), np.empty(nv), np.empty(nv)
-        compiled.momentum_terms(q, v, p, c2, g2)
+        compiled.momentum_terms(theta, q, v, p, c2, g2)
         add("momentum_terms", {"q": q, "v": v}, np.concatenate([Mp @ v, ref, gp]), np.concatenate([p, c2, g2]),
             floor=terms)
         if compiled.frames:
@@ -198,14 +206,14 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0) -> dict
             pin.computeJointJacobians(model, data, q)
         for f in compiled.frames:
             pos = np.empty(3)
-            f.position(q, pos)
+            f.position(theta, q, pos)
             add(f"frame_position[{f.name}]", {"q": q}, data.oMf[f.id].translation, pos)
             J = np.empty((3, nv))
-            f.jacobian(q, J)
+            f.jacobian(theta, q, J)
             Jp = pin.getFrameJacobian(model, data, f.id, pin.LOCAL_WORLD_ALIGNED)[:3]
             add(f"frame_jacobian[{f.name}]", {"q": q}, Jp, J)
             ca = np.empty(3)
-            f.classical_acceleration(q, v, a, ca)
+            f.classical_acceleration(theta, q, v, a, ca)
             cp = pin.getFrameClassicalAcceleration(model, data, f.id, pin.LOCAL_WORLD_ALIGNED).linear
             add(f"frame_classical_acceleration[{f.name}]", {"q": q, "v": v, "a": a}, cp, ca)
 

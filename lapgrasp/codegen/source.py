@@ -12,7 +12,7 @@ from . import expr as E
 from .tree import Tree, read_tree
 
 #: Bumped whenever generated code changes for the same model: part of the cache key.
-CODEGEN_VERSION = "1"
+CODEGEN_VERSION = "2"
 
 #: Forward dynamics: Featherstone's ABA, or CRBA + RNEA + an unrolled L^T D L solve.
 FORWARD_METHODS = ("aba", "ldlt")
@@ -43,13 +43,14 @@ def choose_forward_method(tree: Tree) -> str:
     if tree.has_mimic:
         return "ldlt"
     g = E.Graph()
+    theta = _vars(g, "theta", tree.n_parameters)
     q, v, tau = _vars(g, "q", tree.nq), _vars(g, "v", tree.nv), _vars(g, "tau", tree.nv)
-    ops = {m: E.count_operations(_forward(tree, m, q, v, tau)) for m in FORWARD_METHODS}
+    ops = {m: E.count_operations(_forward(tree, m, theta, q, v, tau)) for m in FORWARD_METHODS}
     return min(FORWARD_METHODS, key=lambda m: (ops[m], m != "aba"))
 
 
-def _forward(tree: Tree, method: str, q, v, tau) -> list[E.Expr]:
-    return D.aba(tree, q, v, tau) if method == "aba" else D.forward_dynamics_ldlt(tree, q, v, tau)
+def _forward(tree: Tree, method: str, theta, q, v, tau) -> list[E.Expr]:
+    return D.aba(tree, theta, q, v, tau) if method == "aba" else D.forward_dynamics_ldlt(tree, theta, q, v, tau)
 
 
 def functions(tree: Tree, forward: str | None = None) -> list[E.Function]:
@@ -61,40 +62,44 @@ def functions(tree: Tree, forward: str | None = None) -> list[E.Function]:
         raise ValueError("ABA cannot treat mimic joints; use forward='ldlt'")
     g = E.Graph()
     nq, nv = tree.nq, tree.nv
+    theta = _vars(g, "theta", tree.n_parameters)
     q, v, a, tau = _vars(g, "q", nq), _vars(g, "v", nv), _vars(g, "a", nv), _vars(g, "tau", nv)
     zero = [0.0] * nv
-    fd = _forward(tree, forward, q, v, tau)
-    mv = D.rnea(tree, q, zero, v, gravity=False)
-    ctv = D.coriolis_transpose_times(tree, q, v)
-    grav = D.rnea(tree, q, zero, zero)
+    fd = _forward(tree, forward, theta, q, v, tau)
+    mv = D.rnea(tree, theta, q, zero, v, gravity=False)
+    ctv = D.coriolis_transpose_times(tree, theta, q, v)
+    grav = D.rnea(tree, theta, q, zero, zero)
     out = [
-        E.Function("rnea", ("q", "v", "a", "tau"),
+        E.Function("rnea", ("theta", "q", "v", "a", "tau"),
                    "tau = M(q) a + C(q, v) v + g(q), armature included, as pinocchio.rnea.",
-                   _vector("tau", D.rnea(tree, q, v, a))),
-        E.Function("crba", ("q", "M"), "M(q), both triangles, armature on the diagonal, as pinocchio.crba.",
-                   _matrix("M", D.crba(tree, q))),
-        E.Function("gravity", ("q", "g"), "g(q), as pinocchio.computeGeneralizedGravity.", _vector("g", grav)),
-        E.Function("nle", ("q", "v", "h"), "h = C(q, v) v + g(q), as pinocchio.nonLinearEffects.",
-                   _vector("h", D.rnea(tree, q, v, zero))),
-        E.Function("aba", ("q", "v", "tau", "a"), f"a = M(q)^-1 (tau - h(q, v)), by {forward}.",
+                   _vector("tau", D.rnea(tree, theta, q, v, a))),
+        E.Function("crba", ("theta", "q", "M"),
+                   "M(q), both triangles, armature on the diagonal, as pinocchio.crba.",
+                   _matrix("M", D.crba(tree, theta, q))),
+        E.Function("gravity", ("theta", "q", "g"), "g(q), as pinocchio.computeGeneralizedGravity.",
+                   _vector("g", grav)),
+        E.Function("nle", ("theta", "q", "v", "h"), "h = C(q, v) v + g(q), as pinocchio.nonLinearEffects.",
+                   _vector("h", D.rnea(tree, theta, q, v, zero))),
+        E.Function("aba", ("theta", "q", "v", "tau", "a"), f"a = M(q)^-1 (tau - h(q, v)), by {forward}.",
                    _vector("a", fd)),
-        E.Function("mass_times", ("q", "v", "out"), "out = M(q) v (armature included).", _vector("out", mv)),
-        E.Function("coriolis_transpose_times", ("q", "v", "out"),
+        E.Function("mass_times", ("theta", "q", "v", "out"), "out = M(q) v (armature included).",
+                   _vector("out", mv)),
+        E.Function("coriolis_transpose_times", ("theta", "q", "v", "out"),
                    "out = C(q, v)^T v, for Pinocchio's C (dM/dt = C + C^T): the kinetic energy's gradient.",
                    _vector("out", ctv)),
-        E.Function("momentum_terms", ("q", "v", "p", "ctv", "g"),
+        E.Function("momentum_terms", ("theta", "q", "v", "p", "ctv", "g"),
                    "p = M(q) v, ctv = C(q, v)^T v and g(q) at once, for a momentum observer.",
                    _vector("p", mv) + _vector("ctv", ctv) + _vector("g", grav)),
     ]
     for k, frame in enumerate(tree.frames):
         label = f"frame {frame.name!r} (id {frame.id})"
         out += [
-            E.Function(f"frame_position_{k}", ("q", "p"), f"p = position of {label} in the world.",
+            E.Function(f"frame_position_{k}", ("theta", "q", "p"), f"p = position of {label} in the world.",
                        _vector("p", D.frame_position(tree, frame, q))),
-            E.Function(f"frame_jacobian_{k}", ("q", "J"),
+            E.Function(f"frame_jacobian_{k}", ("theta", "q", "J"),
                        f"J (3 x nv) = translational rows of the LOCAL_WORLD_ALIGNED Jacobian of {label}.",
                        _matrix("J", D.frame_jacobian(tree, frame, q))),
-            E.Function(f"frame_classical_acceleration_{k}", ("q", "v", "a", "out"),
+            E.Function(f"frame_classical_acceleration_{k}", ("theta", "q", "v", "a", "out"),
                        f"out = J a + dJ/dt v: the world acceleration of the origin of {label} "
                        "(pinocchio.getFrameClassicalAcceleration, LOCAL_WORLD_ALIGNED); a = 0 gives the drift.",
                        _vector("out", D.frame_classical_acceleration(tree, frame, q, v, a))),
@@ -117,7 +122,9 @@ def generate_from_tree(tree: Tree, forward: str | None = None) -> tuple[str, dic
         f'Dynamics of {tree.name!r} (nq = {tree.nq}, nv = {tree.nv}), generated by lapgrasp.codegen '
         f"{CODEGEN_VERSION}: do not edit.\n\n"
         f"Joints: {joints}.\nFrames: {frames}.\nForward dynamics: {forward}.\n"
-        "Every function writes its result into its last argument(s), float64 arrays.\n"
+        f"Every function takes theta first, the {tree.n_parameters} inertial parameters (10 per body in\n"
+        "Pinocchio's toDynamicParameters order, then the armature: lapgrasp.codegen.inertial_parameters),\n"
+        "and writes its result into its last argument(s), float64 arrays.\n"
         "Operations per function: " + ", ".join(f"{k} {v}" for k, v in ops.items()) + ".\n"
     )
     return f'"""{header}"""\n\nimport math\n\n' + "\n\n".join(bodies), ops
@@ -126,13 +133,17 @@ def generate_from_tree(tree: Tree, forward: str | None = None) -> tuple[str, dic
 def generate(model: pin.Model, frames: Sequence[str | int] = (), forward: str | None = None) -> str:
     """Python source of straight-line, numba-compatible dynamics of ``model``.
 
-    The module defines ``rnea(q, v, a, tau)``, ``crba(q, M)``, ``gravity(q, g)``,
-    ``nle(q, v, h)``, ``aba(q, v, tau, a)``, ``mass_times(q, v, out)``,
-    ``coriolis_transpose_times(q, v, out)``, ``momentum_terms(q, v, p, ctv, g)``
-    and, for the ``k``-th of ``frames``, ``frame_position_k(q, p)``,
-    ``frame_jacobian_k(q, J)`` and ``frame_classical_acceleration_k(q, v, a, out)``.
-    Each writes into its output array(s); inputs are float64 arrays of size
-    ``nq`` (``q``) or ``nv``; ``M`` is ``nv x nv``, ``J`` is ``3 x nv``.
+    The module defines ``rnea(theta, q, v, a, tau)``, ``crba(theta, q, M)``,
+    ``gravity(theta, q, g)``, ``nle(theta, q, v, h)``, ``aba(theta, q, v, tau, a)``,
+    ``mass_times(theta, q, v, out)``, ``coriolis_transpose_times(theta, q, v, out)``,
+    ``momentum_terms(theta, q, v, p, ctv, g)`` and, for the ``k``-th of ``frames``,
+    ``frame_position_k(theta, q, p)``, ``frame_jacobian_k(theta, q, J)`` and
+    ``frame_classical_acceleration_k(theta, q, v, a, out)`` (whose results do
+    not depend on ``theta``). Each writes into its output array(s); inputs are
+    float64 arrays of size ``nq`` (``q``) or ``nv``; ``M`` is ``nv x nv``, ``J``
+    is ``3 x nv``; ``theta`` is :func:`inertial_parameters` of the model (or of
+    any model of the same geometry: the source depends only on the joints, their
+    placements and axes, the mimic maps, gravity and the frames).
 
     Conventions are Pinocchio's: ``rnea`` adds ``armature * a`` and ``crba``
     has the armature on its diagonal, so ``rnea(q, v, a) = M(q) a + nle(q, v)``.

@@ -1,8 +1,11 @@
 """The kinematic tree of a Pinocchio model, read into constants for code generation.
 
 Each joint of the model becomes a :class:`Joint`: its parent, its placement in
-the parent's frame, its axis, its body's inertia, and how its coordinate is
-read from ``q`` and ``v``. A mimic joint (Pinocchio 4's ``JointModelMimic``,
+the parent's frame, its axis, and how its coordinate is read from ``q`` and
+``v``. The tree is the model's geometry only: the inertial parameters (each
+body's inertia, the armature) are not part of it but a runtime vector,
+:func:`inertial_parameters`, so models that differ only in them share one
+generated module. A mimic joint (Pinocchio 4's ``JointModelMimic``,
 with ``nq = nv = 0`` in a reduced model) reads the coordinate of the joint it
 mimics: ``theta = scaling * q[idx_q] + offset``, ``theta' = scaling * v[dof]``,
 and adds ``scaling`` times its generalized force to that joint's.
@@ -34,6 +37,27 @@ _MIMICKED_TYPE = re.compile(r"Mimicking joint type:\s*(\w+)")
 #: cos(pi/2) = 6e-17, which would otherwise cost a multiplication per use and change nothing above 1e-16.
 SNAP = 4 * np.finfo(float).eps
 
+#: Inertial parameters per body, in Pinocchio's ``Inertia.toDynamicParameters`` order:
+#: m, m c_x, m c_y, m c_z, Ixx, Ixy, Iyy, Ixz, Iyz, Izz (rotational inertia about the joint frame's origin).
+PER_BODY = 10
+
+
+def inertial_parameters(model: pin.Model) -> np.ndarray:
+    """The runtime inputs ``theta`` of the generated dynamics of ``model``.
+
+    For joints 1 .. njoints - 1 in order, the 10 dynamic parameters of the body
+    the joint carries (``model.inertias[i].toDynamicParameters()``: m, m c,
+    and the rotational inertia about the joint frame's origin, Ixx, Ixy,
+    Iyy, Ixz, Iyz, Izz, in the joint frame), then the armature per velocity
+    index (nv). A float64 array of ``10 (njoints - 1) + nv``.
+    """
+    parts = [np.asarray(model.inertias[i].toDynamicParameters(), dtype=float).ravel() for i in range(1, model.njoints)]
+    parts.append(np.asarray(model.armature, dtype=float).ravel())
+    out = np.ascontiguousarray(np.concatenate(parts), dtype=float)
+    if not np.all(np.isfinite(out)):
+        raise ModelError("the model has a non-finite inertial parameter or armature")
+    return out
+
 
 @dataclass(frozen=True)
 class Joint:
@@ -47,8 +71,8 @@ class Joint:
         unbounded: A continuous joint, ``q[idx_q:idx_q + 2]`` = (cos, sin).
         idx_q, dof: Where its coordinate is read in ``q`` and ``v``.
         scaling, offset: 1 and 0, or a mimic joint's affine map of the coordinate.
-        mass, lever_mass, inertia_origin: The body's mass, mass times centre of mass, and rotational
-            inertia about the joint frame's origin, in the joint frame.
+
+    Its body's inertial parameters are ``theta[10 (id - 1):10 id]`` (:func:`inertial_parameters`).
     """
 
     id: int
@@ -64,9 +88,6 @@ class Joint:
     dof: int
     scaling: float
     offset: float
-    mass: float
-    lever_mass: Vec3
-    inertia_origin: Mat3
 
     @property
     def mimic(self) -> bool:
@@ -94,15 +115,28 @@ class Frame:
 
 @dataclass(frozen=True)
 class Tree:
-    """The whole model: joints in Pinocchio's order (parents first), sizes, gravity, armature."""
+    """The model's geometry: joints in Pinocchio's order (parents first), sizes, gravity, frames."""
 
     name: str
     nq: int
     nv: int
     joints: tuple[Joint, ...]
     gravity: tuple[Vec3, Vec3]  # linear, angular
-    armature: tuple[float, ...]
     frames: tuple[Frame, ...]
+
+    @property
+    def n_parameters(self) -> int:
+        """The length of ``theta``: 10 per body, then the armature (nv)."""
+        return PER_BODY * len(self.joints) + self.nv
+
+    def body_parameters(self, j: Joint) -> slice:
+        """Where joint ``j``'s body is in ``theta``."""
+        return slice(PER_BODY * (j.id - 1), PER_BODY * j.id)
+
+    @property
+    def armature_offset(self) -> int:
+        """Where the armature starts in ``theta``."""
+        return PER_BODY * len(self.joints)
 
     def joint(self, jid: int) -> Joint:
         return self.joints[jid - 1]
@@ -191,16 +225,11 @@ def read_tree(model: pin.Model, frames=()) -> Tree:
         if any(x != 0.0 for x in (lin if revolute else ang)):
             raise UnsupportedJoint(name, kind, "its motion mixes rotation and translation")
         placement = model.jointPlacements[jid]
-        inertia = model.inertias[jid]
-        m = float(inertia.mass)
-        c = np.asarray(inertia.lever, dtype=float)
-        cx = pin.skew(c)
-        i_origin = np.asarray(inertia.inertia, dtype=float) - m * cx @ cx
         joints.append(Joint(
             id=jid, name=name, kind=kind, parent=int(model.parents[jid]),
             rotation=_mat(placement.rotation, snap=True), translation=_vec(placement.translation),
             revolute=revolute, axis=axis, unbounded=unbounded, idx_q=int(idx_q), dof=int(dof),
-            scaling=scaling, offset=offset, mass=m, lever_mass=_vec(m * c), inertia_origin=_mat(i_origin),
+            scaling=scaling, offset=offset,
         ))
     wanted = []
     for f in frames:
@@ -219,6 +248,5 @@ def read_tree(model: pin.Model, frames=()) -> Tree:
     return Tree(
         name=model.name, nq=model.nq, nv=model.nv, joints=tuple(joints),
         gravity=(_vec(g.linear), _vec(g.angular)),
-        armature=tuple(float(x) for x in np.asarray(model.armature, dtype=float)),
         frames=tuple(wanted),
     )
