@@ -194,8 +194,15 @@ def simulate(
                               tool_force=tool_frame is not None, lossy=lossy, backend=backend).validate(nz)
         bound = loop.bind(loop.law_module(controller.law_file), controller.model, robot.model, tool_id, backend)
         nd = 3 if tool_frame is not None else n
+        if backend == "compiled":  # the generated dynamics take the models' inertial parameters at run time
+            from .codegen import inertial_parameters
+
+            c_theta, p_theta = inertial_parameters(controller.model), inertial_parameters(robot.model)
+        else:  # the reference's Pinocchio calls hold their models
+            c_theta = p_theta = np.zeros(0)
         rec, count = loop.run(
-            bound, options, x0=np.concatenate([q, v, controller.z]), nz=nz, steps=steps, dt=dt,
+            bound, options, c_theta=c_theta, p_theta=p_theta, x0=np.concatenate([q, v, controller.z]), nz=nz,
+            steps=steps, dt=dt,
             ref=np.hstack([q_ref, v_ref, a_ref]), ref_mid=np.asarray(ref_mid, float).reshape(-1, 3 * n),
             dist=d, dist_mid=np.asarray(dist_mid, float).reshape(-1, nd),
             meas=np.asarray(meas, float).reshape(-1, n),

@@ -22,8 +22,14 @@ import pytest
 from conftest import GRASPER_XACRO, REPO, SECTION5_XACRO, WRIST
 
 import lapgrasp
-from lapgrasp.codegen import (CodegenCacheWarning, compile_dynamics, generate, inertial_parameters,
-                              operation_counts, verify)
+from lapgrasp.codegen import (
+    CodegenCacheWarning,
+    compile_dynamics,
+    generate,
+    inertial_parameters,
+    operation_counts,
+    verify,
+)
 from lapgrasp.codegen.oracle import base_at_origin, unmimicked
 from lapgrasp.exceptions import CodegenMismatch, LapgraspWarning, UnsupportedJoint
 

@@ -121,3 +121,37 @@ def test_simulate_refuses_an_unknown_backend(section5):
     controller = lapgrasp.ComputedTorque(section5, lapgrasp.Gains.of(2, kp=4.0, kd=4.0))
     with pytest.raises(lapgrasp.SimulationError, match="backend 'fast' is unknown"):
         lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(), duration=0.1, backend="fast")
+
+
+def test_controller_on_a_scaled_model_runs_on_the_same_compiled_code(section5, capfd):
+    """Model mismatch: a controller on section5.scaled(1.3) against the plant section5. The compiled loop
+    equals the reference, and reuses the dynamics (and the loop) compiled for the matched pair: the
+    inertial parameters are runtime inputs."""
+    from lapgrasp import loop
+    from lapgrasp.codegen import build
+
+    mismatched = section5.scaled(1.3)
+    laws = {"observer": (lapgrasp.ComputedTorqueObserver, dict(gains=lapgrasp.Gains.of(2, kp=25.0, kd=10.0),
+                                                                  observer_gain=20.0)),
+            "integral": (lapgrasp.ComputedTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(2, 5.0)))}
+    sim = dict(duration=0.5, dt=1e-3, integrator="rk4")
+    for label, (cls, ctor) in laws.items():
+        matched = _run(section5, cls, ctor, sim, True, "compiled")  # compiles (or loads) the dynamics and loop
+        capfd.readouterr()
+        loaded = dict(build._LOADED)
+
+        def run(backend, cls=cls, ctor=ctor):
+            controller = cls(mismatched, **ctor)
+            return lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(),
+                                     lapgrasp.ToolForce([3.0, -2.0, 1.0], "tip"), backend=backend,
+                                     q0=np.zeros(2), v0=np.zeros(2), **sim)
+
+        ref, compiled = run("reference"), run("compiled")
+        assert _state_gap(ref, compiled) < 1e-12, label
+        assert _state_gap(matched, compiled) > 1e-6, label  # the mismatch shows: theta reached the controller
+        assert "compiling" not in capfd.readouterr().err, label
+        assert build._LOADED == loaded, label  # no new dynamics module
+        law = loop.law_module(cls(section5, **ctor).law_file)
+        tip = section5.frame_id("tip")
+        assert loop.compiled_loop(law, mismatched.model, section5.model, tip).key == \
+            loop.compiled_loop(law, section5.model, section5.model, tip).key

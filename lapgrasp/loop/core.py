@@ -7,10 +7,16 @@ not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
 - the law (:mod:`lapgrasp.controllers.pd` gives the interface):
   ``law_acceleration``, ``law_command``, ``law_rate``, and its flags
   ``LAW_USES_MASS`` and ``LAW_USES_MOMENTUM``;
-- the controller's model: ``c_rnea(q, v, a, tau)``, ``c_crba(q, M)`` and
-  ``c_momentum(q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``);
-- the plant's model: ``p_aba(q, v, tau, a)`` and ``p_jacobian(q, J)``, the
-  translational rows of the tool frame's world-aligned Jacobian.
+- the controller's model: ``c_rnea(c_theta, q, v, a, tau)``, ``c_crba(c_theta, q, M)``
+  and ``c_momentum(c_theta, q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``);
+- the plant's model: ``p_aba(p_theta, q, v, tau, a)`` and ``p_jacobian(p_theta, q, J)``,
+  the translational rows of the tool frame's world-aligned Jacobian.
+
+``c_theta`` and ``p_theta`` are the two models' inertial parameters, runtime
+arguments of :func:`run` passed first to every ``c_*`` and ``p_*`` call: the
+generated dynamics read them (:func:`lapgrasp.codegen.inertial_parameters`),
+so a controller with a scaled or mismatched model runs on the same compiled
+code; the reference's bindings ignore them (they hold their Pinocchio models).
 
 The *reference* back-end binds Pinocchio's ``rnea``, ``crba``, ``aba``,
 ``computeCoriolisMatrix``, ``computeGeneralizedGravity`` and
@@ -37,14 +43,14 @@ AW_CONDITIONAL = 1
 AW_BACK_CALCULATION = 2
 
 
-def control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
+def control(c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
             a_ref, tau, p, ctv, g, M, u_raw, u, zdot):
     """The law at one state: writes the applied command ``u`` and the rate ``zdot`` of ``z``."""
     n = q.shape[0]
     law_acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref)  # noqa: F821 - bound by the back-end
-    c_rnea(q, v, a_ref, tau)  # noqa: F821
+    c_rnea(c_theta, q, v, a_ref, tau)  # noqa: F821
     if LAW_USES_MOMENTUM:  # noqa: F821
-        c_momentum(q, v, p, ctv, g)  # noqa: F821
+        c_momentum(c_theta, q, v, p, ctv, g)  # noqa: F821
     law_command(tau, z, ko, p, u_raw)  # noqa: F821
     for i in range(n):
         if feedforward:
@@ -56,7 +62,7 @@ def control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_win
     if z.shape[0] == 0:
         return
     if LAW_USES_MASS:  # noqa: F821
-        c_crba(q, M)  # noqa: F821
+        c_crba(c_theta, q, M)  # noqa: F821
     law_rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot)  # noqa: F821
     if anti_windup == AW_CONDITIONAL:  # no integrating further into saturation
         for i in range(n):
@@ -67,11 +73,11 @@ def control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_win
             zdot[i] += kb[i] * (u[i] - u_raw[i])
 
 
-def plant(q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a):
+def plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a):
     """The plant's acceleration ``a`` under ``u`` and the disturbance ``d``; ``dj`` the joint torque it felt."""
     n = q.shape[0]
     if tool_force:  # J(q)^T F, the world-aligned translational Jacobian of the tool frame
-        p_jacobian(q, J)  # noqa: F821
+        p_jacobian(p_theta, q, J)  # noqa: F821
         for i in range(n):
             dj[i] = J[0, i] * d[0] + J[1, i] * d[1] + J[2, i] * d[2]
     else:
@@ -82,15 +88,17 @@ def plant(q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_
         if lossy:
             x = x - damping[i] * v[i] - friction[i] * math.tanh(v[i] * inv_eps)
         tau_p[i] = x
-    p_aba(q, v, tau_p, a)  # noqa: F821
+    p_aba(p_theta, q, v, tau_p, a)  # noqa: F821
 
 
-def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas,
+def run(c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas,
         kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
         tool_force, lossy, damping, friction, inv_eps, rec):
     """Run ``steps`` steps from ``x0 = (q, v, z)``; record ``(q, v, a, u, z, d)`` per sample into ``rec``.
 
     Args:
+        c_theta, p_theta: The inertial parameters of the controller's and the plant's models, first
+            argument of every ``c_*`` and ``p_*`` call (float64; empty for the reference back-end).
         x0: Initial ``q`` (n), ``v`` (n), ``z`` (nz), concatenated.
         nz: Size of the law's internal state.
         steps, dt: Number of plant steps and their length [s].
@@ -163,15 +171,15 @@ def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas
             for i in range(n):
                 dm[i] = meas[k, i]
         if ratio == 0:
-            control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
+            control(c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
                     a_ref, tau, p, ctv, g, M, u_raw, u, zd)
         elif k % ratio == 0:
-            control(q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
+            control(c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
                     a_ref, tau, p, ctv, g, M, u_raw, u, zd)
             for i in range(nz):  # record the z that produced the command being applied
                 zr[i] = z[i]
                 z[i] += hc * zd[i]
-        plant(q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
+        plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
         for i in range(n):
             rec[k, i] = q[i]
             rec[k, n + i] = v[i]
@@ -220,13 +228,13 @@ def run(x0, nz, steps, dt, integrator, ratio, ref, ref_mid, dist, dist_mid, meas
             if ratio == 0:
                 for i in range(nz):
                     sz[s, i] = z[i] + step * (zd[i] if s == 0 else szd[s - 1, i])
-                control(sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
+                control(c_theta, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
                         feedforward, a_ref, tau, p, ctv, g, M, u_raw, su, scratch_zd)
                 for i in range(nz):
                     szd[s, i] = scratch_zd[i]
-                plant(sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
+                plant(p_theta, sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
             else:
-                plant(sq[s], sv[s], u, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
+                plant(p_theta, sq[s], sv[s], u, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
             for i in range(n):
                 sa[s, i] = sacc[i]
         for i in range(n):
