@@ -312,8 +312,9 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         for k, f in enumerate(tree.frames)
     )
     result = CompiledDynamics(
-        name=tree.name, nq=tree.nq, nv=tree.nv, n_parameters=tree.n_parameters, frames=compiled_frames, forward=forward, source=source, path=path,
-        key=key, operations=ops, loaded_from_cache=cache and misses == 0, seconds=seconds,
+        name=tree.name, nq=tree.nq, nv=tree.nv, n_parameters=tree.n_parameters, frames=compiled_frames,
+        forward=forward, source=source, path=path, key=key, operations=ops,
+        loaded_from_cache=cache and misses == 0, seconds=seconds,
         **{fn: dispatchers[fn] for fn in _SCALAR_FUNCTIONS},
     )
     if verify:
