@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import limits, loop
+from .codegen import inertial_parameters
 from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance
 from .exceptions import LapgraspError
@@ -195,7 +196,9 @@ def simulate(
         bound = loop.bind(controller.model, robot.model, tool_id, backend)
         nd = 3 if tool_frame is not None else n
         one = np.ones(1)
+        compiled = backend == "compiled"
         shared = loop.Shared(
+            p_theta=inertial_parameters(robot.model) if compiled else np.zeros(0),
             x0=np.concatenate([q, v, controller.z]), nz=nz, steps=steps, dt=dt,
             ref=np.hstack([q_ref, v_ref, a_ref]), ref_mid=np.asarray(ref_mid, float).reshape(-1, 3 * n),
             dist=d.reshape(-1, nd), dist_mid=np.asarray(dist_mid, float).reshape(-1, nd),
@@ -206,7 +209,8 @@ def simulate(
             kp=controller.gains.kp[None], kd=controller.gains.kd[None], ki=controller.gains.ki[None],
             ko=controller.ko[None], kb=(controller.kb if nz else np.zeros(n))[None],
             lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
-            dscale=one, c_scale=one, amp=np.zeros((1, n)), omega=np.zeros((1, n)))
+            dscale=one, c_theta=(inertial_parameters(controller.model) if compiled else np.zeros(0))[None],
+            amp=np.zeros((1, n)), omega=np.zeros((1, n)))
         records, _, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
         rec = records[0, :int(counts[0])]
     Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))

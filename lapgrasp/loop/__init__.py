@@ -86,7 +86,7 @@ class LoopOptions:
         return self
 
 
-def no_jacobian(q, J):
+def no_jacobian(theta, q, J):
     """The tool Jacobian of a loop without a tool force: typed like a real one, never called."""
     J[:, :] = 0.0
 
@@ -168,21 +168,22 @@ def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool
     cdata, pdata = controller_model.createData(), plant_model.createData()
     forward = forward_dynamics_function(plant_model)
 
-    def c_rnea(q, v, a, tau):
+    # theta is the compiled back-end's; Pinocchio reads the parameters from the model these close over
+    def c_rnea(theta, q, v, a, tau):
         tau[:] = pin.rnea(controller_model, cdata, q, v, a)
 
-    def c_crba(q, M):
+    def c_crba(theta, q, M):
         M[:, :] = _symmetric(pin.crba(controller_model, cdata, q))
 
-    def c_momentum(q, v, p, ctv, g):
+    def c_momentum(theta, q, v, p, ctv, g):
         p[:] = _symmetric(pin.crba(controller_model, cdata, q)) @ v
         ctv[:] = pin.computeCoriolisMatrix(controller_model, cdata, q, v).T @ v
         g[:] = pin.computeGeneralizedGravity(controller_model, cdata, q)
 
-    def p_aba(q, v, tau, a):
+    def p_aba(theta, q, v, tau, a):
         a[:] = forward(plant_model, pdata, q, v, tau)
 
-    def p_jacobian(q, J):
+    def p_jacobian(theta, q, J):
         J[:, :] = pin.computeFrameJacobian(plant_model, pdata, q, tool_frame, pin.LOCAL_WORLD_ALIGNED)[:3]
 
     return {"c_rnea": c_rnea, "c_crba": c_crba, "c_momentum": c_momentum, "p_aba": p_aba, "p_jacobian": p_jacobian}
@@ -210,7 +211,7 @@ def _reference_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fr
     return BoundLoop(namespace["run_batch"], namespace["run"], "reference")
 
 
-_LOOP_VERSION = "3"
+_LOOP_VERSION = "4"
 _INLINE = ", inline='always', error_model='numpy'"
 _JIT_OPTIONS = {"run": ", error_model='numpy'", "run_batch": ", parallel=True, error_model='numpy'"}
 #: The functions of core.py, compiled in this order (callees first).
@@ -240,10 +241,9 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     from ..codegen import compile_dynamics, default_cache_dir
 
     frames = [tool_frame] if tool_frame else []
-    if plant_model is controller_model:
-        cdyn = pdyn = compile_dynamics(controller_model, frames=frames)
-    else:
-        cdyn, pdyn = compile_dynamics(controller_model), compile_dynamics(plant_model, frames=frames)
+    # inertial parameters are runtime inputs: models of the same geometry (a scaled or mismatched
+    # controller model) share one compiled module, and so one loop
+    cdyn, pdyn = compile_dynamics(controller_model, frames=frames), compile_dynamics(plant_model, frames=frames)
     body = _core_body()
     glue = _law_glue()
     h = hashlib.sha256()
@@ -303,7 +303,9 @@ class Points:
 
     Attributes:
         kp, kd, ki, ko, kb, lim: Gains, observer gain, back-calculation gain and effort limits, ``(N, n)``.
-        dscale: Disturbance scale, ``(N,)``; c_scale: the controller's model scale (model error), ``(N,)``.
+        dscale: Disturbance scale, ``(N,)``.
+        c_theta: The controller's inertial parameters per point (model error), ``(N, parameters)``
+            (:func:`lapgrasp.codegen.inertial_parameters`; any width on the reference back-end).
         amp, omega: Amplitude and frequency of a sinusoid reference evaluated in the loop, ``(N, n)``
             (used only with ``Shared.sinusoid``).
     """
@@ -315,7 +317,7 @@ class Points:
     kb: np.ndarray
     lim: np.ndarray
     dscale: np.ndarray
-    c_scale: np.ndarray
+    c_theta: np.ndarray
     amp: np.ndarray
     omega: np.ndarray
 
@@ -326,8 +328,10 @@ class Points:
 
 @dataclass
 class Shared:
-    """What every point of a batch shares: initial state, reference, disturbance, plant losses, metrics band."""
+    """What every point of a batch shares: the plant's parameters, initial state, reference, disturbance,
+    plant losses, metrics band."""
 
+    p_theta: np.ndarray
     x0: np.ndarray
     nz: int
     steps: int
@@ -365,17 +369,17 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     f = np.ascontiguousarray
     phase = shared.phase if shared.phase is not None else np.zeros(n)
     offset = shared.offset if shared.offset is not None else np.zeros(n)
-    args = [law_index(law), f(shared.x0, float), shared.nz, shared.steps, float(shared.dt),
-            INTEGRATORS[options.integrator], options.ratio, f(shared.ref, float), f(shared.ref_mid, float),
-            bool(shared.sinusoid), f(points.amp, float), f(points.omega, float), f(phase, float), f(offset, float),
-            f(shared.dist, float), f(shared.dist_mid, float), f(points.dscale, float), f(shared.meas, float),
-            f(points.kp, float), f(points.kd, float), f(points.ki, float), f(points.ko, float),
-            f(points.kb, float), f(points.lim, float), f(points.c_scale, float),
-            options.saturate, ANTI_WINDUP[options.anti_windup], options.feedforward, options.tool_force,
-            options.lossy, f(shared.damping, float), f(shared.friction, float), float(shared.inv_eps),
-            float(shared.band), int(shared.k_settle), bool(record), rec, met]
+    args = [law_index(law), f(points.c_theta, float), f(shared.p_theta, float), f(shared.x0, float), shared.nz,
+            shared.steps, float(shared.dt), INTEGRATORS[options.integrator], options.ratio, f(shared.ref, float),
+            f(shared.ref_mid, float), bool(shared.sinusoid), f(points.amp, float), f(points.omega, float),
+            f(phase, float), f(offset, float), f(shared.dist, float), f(shared.dist_mid, float),
+            f(points.dscale, float), f(shared.meas, float), f(points.kp, float), f(points.kd, float),
+            f(points.ki, float), f(points.ko, float), f(points.kb, float), f(points.lim, float), options.saturate,
+            ANTI_WINDUP[options.anti_windup], options.feedforward, options.tool_force, options.lossy,
+            f(shared.damping, float), f(shared.friction, float), float(shared.inv_eps), float(shared.band),
+            int(shared.k_settle), bool(record), rec, met]
     if N == 1:  # the per-point function itself: what run_batch runs for each point
-        per_point = (10, 11, 16, 18, 19, 20, 21, 22, 23, 24, 36, 37)  # amp ... c_scale, rec, met: row 0
+        per_point = (1, 12, 13, 18, 20, 21, 22, 23, 24, 25, 37, 38)  # c_theta, amp ... lim, rec, met: row 0
         for i in per_point:
             args[i] = args[i][0]
         counts[0] = bound.run_one(*args)

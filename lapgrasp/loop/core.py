@@ -8,10 +8,16 @@ not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
   run time by their index ``law`` in :data:`lapgrasp.loop.LAWS`:
   ``law_acceleration(law, ...)``, ``law_command(law, ...)``,
   ``law_rate(law, ...)``, ``law_uses_mass(law)`` and ``law_uses_momentum(law)``;
-- the controller's model: ``c_rnea(q, v, a, tau)``, ``c_crba(q, M)`` and
-  ``c_momentum(q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``);
-- the plant's model: ``p_aba(q, v, tau, a)`` and ``p_jacobian(q, J)``, the
-  translational rows of the tool frame's world-aligned Jacobian.
+- the controller's model: ``c_rnea(theta, q, v, a, tau)``, ``c_crba(theta, q, M)``
+  and ``c_momentum(theta, q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``);
+- the plant's model: ``p_aba(theta, q, v, tau, a)`` and ``p_jacobian(theta, q, J)``,
+  the translational rows of the tool frame's world-aligned Jacobian.
+
+``theta`` holds a model's inertial parameters and armature
+(:func:`lapgrasp.codegen.inertial_parameters`): the compiled back-end takes them
+at run time, so a scaled or mismatched model, or a study's model error per
+point, runs on the same compiled code; the reference back-end ignores it (its
+bindings close over their ``pin.Model``).
 
 The *reference* back-end binds Pinocchio's ``rnea``, ``crba``, ``aba``,
 ``computeCoriolisMatrix``, ``computeGeneralizedGravity`` and
@@ -38,24 +44,15 @@ AW_CONDITIONAL = 1
 AW_BACK_CALCULATION = 2
 
 
-def control(law, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
+def control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
             a_ref, tau, p, ctv, g, M, u_raw, u, zdot):
-    """The law at one state: writes the applied command ``u`` and the rate ``zdot`` of ``z``.
-
-    ``c_scale`` scales the controller's model (its inertial parameters, so RNEA,
-    M and the momentum terms, which are linear in them).
-    """
+    """The law at one state, on the controller's model ``c_theta``: writes the applied command ``u`` and the
+    rate ``zdot`` of ``z``."""
     n = q.shape[0]
     law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, a_ref)  # noqa: F821 - bound by the back-end
-    c_rnea(q, v, a_ref, tau)  # noqa: F821
-    for i in range(n):
-        tau[i] = c_scale * tau[i]
+    c_rnea(c_theta, q, v, a_ref, tau)  # noqa: F821
     if law_uses_momentum(law):  # noqa: F821
-        c_momentum(q, v, p, ctv, g)  # noqa: F821
-        for i in range(n):
-            p[i] = c_scale * p[i]
-            ctv[i] = c_scale * ctv[i]
-            g[i] = c_scale * g[i]
+        c_momentum(c_theta, q, v, p, ctv, g)  # noqa: F821
     law_command(law, tau, z, ko, p, u_raw)  # noqa: F821
     for i in range(n):
         if feedforward:
@@ -67,10 +64,7 @@ def control(law, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, satu
     if z.shape[0] == 0:
         return
     if law_uses_mass(law):  # noqa: F821
-        c_crba(q, M)  # noqa: F821
-        for i in range(n):
-            for j in range(n):
-                M[i, j] = c_scale * M[i, j]
+        c_crba(c_theta, q, M)  # noqa: F821
     law_rate(law, u, q, z, qd, ki, ko, M, p, ctv, g, zdot)  # noqa: F821
     if anti_windup == AW_CONDITIONAL:  # no integrating further into saturation
         for i in range(n):
@@ -81,11 +75,11 @@ def control(law, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, satu
             zdot[i] += kb[i] * (u[i] - u_raw[i])
 
 
-def plant(q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a):
+def plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a):
     """The plant's acceleration ``a`` under ``u`` and the disturbance ``d``; ``dj`` the joint torque it felt."""
     n = q.shape[0]
     if tool_force:  # J(q)^T F, the world-aligned translational Jacobian of the tool frame
-        p_jacobian(q, J)  # noqa: F821
+        p_jacobian(p_theta, q, J)  # noqa: F821
         for i in range(n):
             dj[i] = J[0, i] * d[0] + J[1, i] * d[1] + J[2, i] * d[2]
     else:
@@ -96,7 +90,7 @@ def plant(q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_
         if lossy:
             x = x - damping[i] * v[i] - friction[i] * math.tanh(v[i] * inv_eps)
         tau_p[i] = x
-    p_aba(q, v, tau_p, a)  # noqa: F821
+    p_aba(p_theta, q, v, tau_p, a)  # noqa: F821
 
 
 #: Slots of the streamed metrics of one run (see :func:`metrics_sample`).
@@ -173,13 +167,14 @@ def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad):
             ad[i] = ref[row, 2 * n + i]
 
 
-def run(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase, offset,
-        dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
+def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
+        offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
         tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met):
     """Run ``steps`` steps from ``x0 = (q, v, z)``; stream the metrics into ``met``, record into ``rec``.
 
     Args:
         law: The law's index in :data:`lapgrasp.loop.LAWS`.
+        c_theta, p_theta: The controller's and the plant's inertial parameters.
         x0: Initial ``q`` (n), ``v`` (n), ``z`` (nz), concatenated.
         nz: Size of the law's internal state.
         steps, dt: Number of plant steps and their length [s].
@@ -198,8 +193,6 @@ def run(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, 
         meas: The measured disturbance per sample (feed-forward), ``(steps + 1, n)``.
         kp, kd, ki, ko, kb, lim: Gains, observer gain, back-calculation gain and
             effort limits per joint.
-        c_scale: Scale of the controller's inertial parameters (model error):
-            RNEA, M and the momentum terms are linear in them.
         saturate, anti_windup, feedforward, tool_force, lossy: The options.
         damping, friction, inv_eps: The plant's joint losses.
         band, k_settle: The rejection band [rad] and the first sample that counts as settled.
@@ -263,18 +256,16 @@ def run(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, 
             for i in range(n):
                 dm[i] = meas[k, i] * dscale
         if ratio == 0:
-            control(law, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
+            control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
                     a_ref, tau, p, ctv, g, M, u_raw, u, zd)
         elif k % ratio == 0:
-            control(law, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
+            control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
                     a_ref, tau, p, ctv, g, M, u_raw, u, zd)
             for i in range(nz):  # record the z that produced the command being applied
                 zr[i] = z[i]
                 z[i] += hc * zd[i]
-        plant(q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
-        c_rnea(qd, vd, ad, uff)  # noqa: F821 - the torque of exact tracking, for the feedback energy
-        for i in range(n):
-            uff[i] = c_scale * uff[i]
+        plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
+        c_rnea(c_theta, qd, vd, ad, uff)  # noqa: F821 - the torque of exact tracking, for the feedback energy
         metrics_sample(met, k, dt, qd, q, u, uff, lim, saturate, band, k_settle)
         if record:
             for i in range(n):
@@ -319,13 +310,13 @@ def run(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, 
             if ratio == 0:
                 for i in range(nz):
                     sz[s, i] = z[i] + step * (zd[i] if s == 0 else szd[s - 1, i])
-                control(law, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, c_scale, saturate,
+                control(law, c_theta, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate,
                         anti_windup, feedforward, a_ref, tau, p, ctv, g, M, u_raw, su, scratch_zd)
                 for i in range(nz):
                     szd[s, i] = scratch_zd[i]
-                plant(sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
+                plant(p_theta, sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
             else:
-                plant(sq[s], sv[s], u, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
+                plant(p_theta, sq[s], sv[s], u, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
             for i in range(n):
                 sa[s, i] = sacc[i]
         for i in range(n):
@@ -337,18 +328,18 @@ def run(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, 
     return count
 
 
-def run_batch(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase, offset,
-              dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, c_scale, saturate, anti_windup, feedforward,
-              tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, counts):
+def run_batch(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega,
+              phase, offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
+              feedforward, tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, counts):
     """:func:`run` for N points at once, one parallel region: row ``j`` of every per-point array is point j.
 
-    Per point: ``amp``, ``omega`` (N, n), ``dscale`` (N,), ``kp ... lim`` (N, n),
-    ``c_scale`` (N,), ``rec`` (N, steps + 1, width) when ``record`` (else
-    (N, 1, width)), ``met`` (N, MET_SIZE), ``counts`` (N,). Shared: the rest.
+    Per point: ``c_theta`` (N, parameters), ``amp``, ``omega`` (N, n), ``dscale`` (N,),
+    ``kp ... lim`` (N, n), ``rec`` (N, steps + 1, width) when ``record`` (else (N, 1, width)),
+    ``met`` (N, MET_SIZE), ``counts`` (N,). Shared: the rest.
     Each point's arithmetic is that of a single :func:`run`, whatever N.
     """
     for j in prange(kp.shape[0]):  # noqa: F821 - numba's prange, or range on the reference back-end
-        counts[j] = run(law, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp[j], omega[j], phase,
-                        offset, dist, dist_mid, dscale[j], meas, kp[j], kd[j], ki[j], ko[j], kb[j], lim[j],
-                        c_scale[j], saturate, anti_windup, feedforward, tool_force, lossy, damping, friction,
+        counts[j] = run(law, c_theta[j], p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid,
+                        amp[j], omega[j], phase, offset, dist, dist_mid, dscale[j], meas, kp[j], kd[j], ki[j], ko[j],
+                        kb[j], lim[j], saturate, anti_windup, feedforward, tool_force, lossy, damping, friction,
                         inv_eps, band, k_settle, record, rec[j], met[j])
