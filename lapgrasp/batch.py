@@ -1,21 +1,21 @@
-"""Many closed loops of one plant, advanced together.
+"""Many closed loops of one plant, run by the one loop (:mod:`lapgrasp.loop`) in one parallel region.
 
-N simulations share a plant and a controller law and differ in their gains,
-disturbance magnitude, reference amplitude and frequency, and model error.
-Their states are ``(n, N)`` arrays; each integrator stage makes one
-``rneaInParallel`` call for the N controllers and one ``abaInParallel`` call
-for the N plants (Pinocchio, over a ``ModelPool``), and the controller law is
-the same :class:`~lapgrasp.controllers.Law` the single simulation uses,
-evaluated by numpy on the whole batch.
+N simulations share a plant, a controller law and its options (integrator,
+sampled control, saturation and anti-windup, feed-forward, a joint torque or a
+tool force) and differ, point by point, in their gains, observer gain, effort
+limits, disturbance magnitude, sinusoid amplitude and frequency, and model
+error. Each point runs :func:`lapgrasp.loop.core.run`, the function a single
+:func:`lapgrasp.simulate` runs, so a point equals its single simulation (to
+the last bits of the sinusoid, which the batch evaluates in the loop).
 
 Model error is a scale ``s`` of every inertial parameter of the controller's
 model (masses, first moments, inertias and the armature, as
-:meth:`lapgrasp.model.Robot.scaled` does). RNEA is linear in those parameters,
-so the controller's torque is ``s * rnea(q, v, a)`` and one pool serves every
-point.
+:meth:`lapgrasp.model.Robot.scaled` does): the compiled back-end takes each
+point's parameters at run time, so one compiled loop serves every point.
 
-Metrics are accumulated as the run goes (the trajectories of 10,000 points
-would not fit in memory); ``record=True`` keeps the trajectories too, for tests.
+Metrics are streamed as the run goes (:func:`lapgrasp.loop.core.metrics_sample`:
+the trajectories of 10,000 points would not fit in memory); ``record=True``
+keeps the trajectories too.
 """
 
 from __future__ import annotations
@@ -26,15 +26,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from . import loop
+from .codegen import inertial_parameters
 from .controllers import CONTROLLERS, Controller, ControllerError
 from .disturbances import Disturbance, NoDisturbance
-from .model import Robot
+from .model import FRICTION_VELOCITY_SCALE, Robot
 from .references import Reference, Sinusoid
+from .results import DEFAULT_BAND
 from .simulation import INTEGRATORS, SimulationError, _control_ratio, _steps
 
 #: Metric names of :class:`BatchResult`, in the order of the study table.
-METRICS = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "peak_torque",
-           "saturated_fraction")
+METRICS = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
+           "peak_torque", "saturated_fraction")
 
 
 @dataclass
@@ -90,34 +93,43 @@ def simulate_batch(
     amplitude_scale=1.0,
     omega=None,
     mismatch=1.0,
-    integrator: str = "euler",
+    observer_gain=None,
+    effort_limit=None,
+    saturate: bool = False,
+    anti_windup: str | None = None,
+    tracking_time: float = 0.05,
+    feedforward: bool = False,
+    integrator: str = "rk4",
     control_dt: float | None = None,
     q0: np.ndarray | None = None,
     v0: np.ndarray | None = None,
-    saturate: bool = False,
-    band: float = 1e-3,
+    band: float = DEFAULT_BAND,
     t_settle: float | None = None,
-    threads: int = 1,
+    threads: int | None = None,
     record: bool = False,
+    backend: str = "compiled",
 ) -> BatchResult:
     """Simulate N closed loops of ``robot`` at once.
 
     Args:
         robot: The plant (and, scaled by ``mismatch``, every controller's model).
         controller_type: A controller class or its scenario name (``computed-torque-integral``...).
-        kp, kd, ki: Gains, each a scalar, ``(N,)`` per point, ``(n, 1)`` per joint or
-            ``(n, N)``; N is the largest last dimension of the per-point arguments.
+        kp, kd, ki, observer_gain: Gains, each a scalar, ``(N,)`` per point, ``(n, 1)``
+            per joint or ``(n, N)``; N is the largest last dimension of the per-point arguments.
         reference: Shared by all points; a :class:`~lapgrasp.references.Sinusoid` may be
             varied per point by ``amplitude_scale`` and ``omega`` [rad/s].
-        disturbance: The base disturbance, multiplied per point by ``disturbance_scale``.
+        disturbance: The base disturbance (a joint torque or a tool force),
+            multiplied per point by ``disturbance_scale``.
         mismatch: Scale of the controller's inertial parameters against the plant's, per point.
+        effort_limit: Effort limits [N m] (like the gains; default the robot's), with ``saturate``.
+        anti_windup, tracking_time, feedforward: As the controllers' options.
         integrator, control_dt, q0, v0: As :func:`lapgrasp.simulation.simulate`
-            (``q0``/``v0`` shared; default: the reference at t = 0).
-        saturate: Clip commands at the robot's effort limits.
+            (``q0``/``v0`` shared; default: each point's reference at t = 0).
         band: Band [rad] of the rejection time; t_settle: start [s] of "after settling"
             (default: the last quarter).
-        threads: Threads for Pinocchio's parallel algorithms.
+        threads: numba threads for the batch (default: numba's, one per core).
         record: Keep ``q`` and ``tau`` trajectories (memory: ``T x n x N``).
+        backend: ``"compiled"`` or ``"reference"`` (:mod:`lapgrasp.loop`).
 
     Raises:
         SimulationError, ControllerError: inconsistent arguments, before any step.
@@ -125,19 +137,11 @@ def simulate_batch(
     cls = CONTROLLERS[controller_type] if isinstance(controller_type, str) else controller_type
     if robot.nq != robot.nv:
         raise SimulationError("the batch simulator needs nq == nv")
-    if robot.has_mimic_joints:
-        raise SimulationError("the batch simulator uses Pinocchio's abaInParallel, which refuses mimic joints; "
-                              "lock the jaw")
-    if cls.law.momentum:
-        raise SimulationError(f"the batch simulator has no parallel Coriolis matrix for {cls.__name__}'s observer; "
-                              "run it point by point with lapgrasp.simulate")
-    if disturbance is not None and disturbance.frame is not None:
-        raise SimulationError("the batch simulator takes joint-torque disturbances, not a tool force; "
-                              "run it with lapgrasp.simulate")
     if integrator not in INTEGRATORS:
         raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     n = robot.nv
-    N = batch_size(kp, kd, ki, disturbance_scale, amplitude_scale, mismatch, omega)
+    momentum = cls.law.momentum
+    N = batch_size(kp, kd, ki, disturbance_scale, amplitude_scale, mismatch, omega, observer_gain, effort_limit)
     KP, KD, KI = (_per_point(name, g, n, N) for name, g in (("kp", kp), ("kd", kd), ("ki", ki)))
     if np.any(KP <= 0) or np.any(KD <= 0):
         raise ControllerError("kp and kd must be > 0 at every point")
@@ -145,177 +149,118 @@ def simulate_batch(
         raise ControllerError("ki must be > 0 at every point with integral action")
     if not cls.integral and np.any(KI != 0):
         raise ControllerError(f"ki given to {cls.__name__}, which has no integral action")
+    if momentum and observer_gain is None:
+        raise ControllerError(f"{cls.__name__} needs observer_gain, K_O [1/s]")
+    if not momentum and observer_gain is not None:
+        raise ControllerError(f"observer_gain given to {cls.__name__}, which has no observer")
+    KO = _per_point("observer_gain", observer_gain if momentum else 0.0, n, N)
+    if momentum and np.any(KO <= 0):
+        raise ControllerError("observer_gain must be > 0 1/s at every point")
+    if momentum:
+        robot._refuse_mimic("the momentum observer (it needs computeCoriolisMatrix)")
     stable = np.all((KD * KP > KI) if cls.integral else np.ones((n, N), bool), axis=0)
     scale_d = _per_point("disturbance_scale", disturbance_scale, n, N)[0]
     s = _per_point("mismatch", mismatch, n, N)[0]
     if np.any(s <= 0):
         raise SimulationError("mismatch must be > 0 at every point")
+    LIM = _per_point("effort_limit", robot.effort_limit[:, None] if effort_limit is None else effort_limit, n, N)
+    if saturate and not np.all(np.isfinite(LIM) & (LIM > 0)):
+        raise ControllerError("saturate=True needs positive, finite effort limits at every point")
+    nz = n if (cls.integral or momentum) else 0
+    if anti_windup not in loop.ANTI_WINDUP:
+        raise ControllerError(f"anti_windup {anti_windup!r} is unknown; choose one of conditional, back-calculation")
+    if anti_windup is not None and not (saturate and cls.integral):
+        raise ControllerError("anti_windup needs an integral controller with saturate=True")
+    if not (np.isfinite(tracking_time) and tracking_time > 0):
+        raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
     reference = reference if reference is not None else Sinusoid(0.0, n=n)
     disturbance = disturbance or NoDisturbance()
     if reference.n != n:
         raise SimulationError(f"the reference has {reference.n} joints; the plant has {n}")
-    steps = _steps(duration, dt)
+    if feedforward and not disturbance.measurable:
+        raise SimulationError("feedforward needs a measurable disturbance")
+    tool = disturbance.frame
+    tool_id = robot.frame_id(tool) if tool is not None else 0
+    disturbance.check_size(n)
+    steps = _steps(duration, dt, columns=3 * n)
     ratio = _control_ratio(control_dt, dt)
     rk4 = integrator == "rk4"
-    law = cls.law
+    options = loop.LoopOptions(integrator=integrator, ratio=ratio, saturate=saturate, anti_windup=anti_windup,
+                               feedforward=feedforward, tool_force=tool is not None,
+                               lossy=bool(np.any(robot.model.damping) or np.any(robot.model.friction)),
+                               backend=backend).validate(nz)
+    if backend == "reference" and np.any(s != 1.0):
+        raise SimulationError("the reference back-end runs the plant's own model: mismatch must be 1")
     t = np.arange(steps + 1) * dt
-    t_settle = t[0] + 0.75 * duration if t_settle is None else t_settle
+    t_mid = t[:-1] + dt / 2
 
-    # the reference: per point for a sinusoid, else shared and precomputed
-    per_point_ref = isinstance(reference, Sinusoid)
-    if per_point_ref:
-        A = reference.amplitude[:, None] * _per_point("amplitude_scale", amplitude_scale, n, N)
-        W = _per_point("omega", reference.omega[:, None] if omega is None else omega, n, N)
-        phase, offset = reference.phase[:, None], reference.offset[:, None]
-
-        def ref_at(tk: float):
-            arg = W * tk + phase
-            sn, cs = np.sin(arg), np.cos(arg)
-            return offset + A * sn, A * W * cs, -A * W * W * sn
+    # the reference: per point for a sinusoid (evaluated in the loop), else shared and precomputed
+    sinusoid = isinstance(reference, Sinusoid)
+    if sinusoid:
+        A = (reference.amplitude[:, None] * _per_point("amplitude_scale", amplitude_scale, n, N)).T
+        W = _per_point("omega", reference.omega[:, None] if omega is None else omega, n, N).T
+        ref = ref_mid = np.zeros((1, 3 * n))
+        qd0 = reference.offset + A * np.sin(reference.phase)
+        vd0 = A * W * np.cos(reference.phase)
     else:
         if np.any(np.asarray(amplitude_scale) != 1.0) or omega is not None:
             raise SimulationError("amplitude_scale and omega vary a Sinusoid reference only")
-        grid = reference(t)
-        mid = reference(t[:-1] + dt / 2) if rk4 else None
+        A = W = np.zeros((N, n))
+        ref = np.hstack(reference(t))
+        ref_mid = np.hstack(reference(t_mid)) if rk4 else np.zeros((1, 3 * n))
+        qd0, vd0 = np.tile(ref[0, :n], (N, 1)), np.tile(ref[0, n:2 * n], (N, 1))
+    inputs = disturbance.forces if tool is not None else (lambda times: disturbance.torques(times, n))
+    dist = np.asarray(inputs(t), float)
+    dist_mid = np.asarray(inputs(t_mid), float) if rk4 else np.zeros((1, dist.shape[1]))
+    meas = np.zeros((1, n))
+    if feedforward:
+        if disturbance.sensor is not None:
+            disturbance.sensor.reset()
+        meas = np.array([disturbance.measure(float(tk), n) for tk in t])
 
-        def ref_at(tk: float):  # only called on the grid or at mid-steps
-            k = int(round(tk / dt * 2))
-            src, i = (grid, k // 2) if k % 2 == 0 else (mid, k // 2)
-            return tuple(x[i][:, None] for x in src)
-    d_grid = disturbance.torques(t, n)
-    d_mid = disturbance.torques(t[:-1] + dt / 2, n) if rk4 else None
+    q_init = np.tile(np.asarray(q0, float), (N, 1)) if q0 is not None else qd0
+    v_init = np.tile(np.asarray(v0, float), (N, 1)) if v0 is not None else vd0
+    theta = inertial_parameters(robot.model)
+    c_theta = s[:, None] * theta[None, :] if backend == "compiled" else np.zeros((N, 0))
+    # the momentum observer starts at w = M(q0) v0 (the controller's model), so its estimate starts at zero
+    z0 = np.zeros((N, nz))
+    if momentum:
+        data = robot.model.createData()
+        for j in range(N):
+            z0[j] = s[j] * (loop.symmetric_from_upper(pin.crba(robot.model, data, q_init[j])) @ v_init[j])
+    KB = np.zeros((n, N))
+    if anti_windup == "back-calculation":
+        torque_per_state = np.ones((n, N)) if cls.law.u != "tau" else \
+            KI * np.diag(robot.mass_matrix(robot.neutral()))[:, None] * s[None, :]
+        KB = 1.0 / (tracking_time * torque_per_state)
+    k_settle = int(np.ceil(((0.75 * duration) if t_settle is None else t_settle) / dt - 1e-9))
+    shared = loop.Shared(
+        p_theta=theta if backend == "compiled" else np.zeros(0), nz=nz,
+        steps=steps, dt=dt, ref=ref, ref_mid=ref_mid, dist=dist, dist_mid=dist_mid, meas=meas,
+        damping=np.asarray(robot.model.damping), friction=np.asarray(robot.model.friction),
+        inv_eps=1.0 / FRICTION_VELOCITY_SCALE, band=band, k_settle=k_settle, sinusoid=sinusoid,
+        phase=reference.phase if sinusoid else None, offset=reference.offset if sinusoid else None)
+    points = loop.Points(x0=np.hstack([q_init, v_init, z0]), kp=KP.T, kd=KD.T, ki=KI.T, ko=KO.T, kb=KB.T,
+                         lim=LIM.T if saturate else np.full((N, n), np.inf),
+                         dscale=scale_d, c_theta=c_theta, amp=A, omega=W)
+    bound = loop.bind(robot.model, robot.model, tool_id, backend)
+    if threads is not None:
+        import numba
 
-    pool = pin.ModelPool(robot.model, max(threads, 1))
-    limit = robot.effort_limit[:, None] if saturate else None
-    if saturate and not np.all(np.isfinite(limit)):
-        raise ControllerError("saturate=True needs finite effort limits")
-    damping = np.asarray(robot.model.damping)[:, None]
-    friction = np.asarray(robot.model.friction)[:, None]
-    lossy = bool(np.any(damping) or np.any(friction))
-    from .model import FRICTION_VELOCITY_SCALE
-
-    codes = {key: compile(expr, f"<batch {key}>", "eval")
-             for key in ("a_ref", "u", "zdot", "zdot_mass") if (expr := getattr(law, key)) is not None}
-    zeros = np.zeros((n, N), order="F")
-
-    def rnea(q, v, a):  # eigenpy returns a one-column result as a vector: keep (n, N)
-        return pin.rneaInParallel(threads, pool, q, v, a).reshape(n, N, order="F")
-
-    def controller(q, v, z, qd, vd, ad):
-        env = {"q": q, "v": v, "z": z, "qd": qd, "vd": vd, "ad": ad, "kp": KP, "kd": KD, "ki": KI}
-        a_ref = np.asfortranarray(eval(codes["a_ref"], env))  # noqa: S307
-        env["tau"] = s * rnea(q, v, a_ref)
-        u = eval(codes["u"], env)  # noqa: S307
-        if limit is not None:
-            u = np.clip(u, -limit, limit)
-        if "zdot" in codes:
-            zdot = eval(codes["zdot"], env)  # noqa: S307
-        elif "zdot_mass" in codes:  # M(q) x = rnea(q, 0, x) - rnea(q, 0, 0), scaled like the model
-            x = np.asfortranarray(eval(codes["zdot_mass"], env))  # noqa: S307
-            zdot = s * (rnea(q, zeros, x) - rnea(q, zeros, zeros))
-        else:
-            zdot = z
-        return u, zdot
-
-    def plant(q, v, tau):
-        if lossy:
-            tau = tau - damping * v - friction * np.tanh(v / FRICTION_VELOCITY_SCALE)
-        return pin.abaInParallel(threads, pool, q, v, np.asfortranarray(tau)).reshape(n, N, order="F")
-
-    continuous = ratio == 0
-
-    def stage(qs, vs, zs, ref, dist, held):
-        """Accelerations (and integral rates) at an RK4 stage; a sampled controller's command is held."""
-        us, zds = controller(qs, vs, zs, *ref) if continuous else (held, None)
-        return plant(qs, vs, us + dist), zds
-
-    qd0, vd0, _ = ref_at(0.0)
-    q = np.asfortranarray(np.broadcast_to(qd0 if q0 is None else np.asarray(q0, float)[:, None], (n, N)))
-    v = np.asfortranarray(np.broadcast_to(vd0 if v0 is None else np.asarray(v0, float)[:, None], (n, N)))
-    z = np.zeros((n, N), order="F") if cls.integral else np.zeros((0, N))
-
-    sq_err = np.zeros(N)
-    max_err = np.zeros(N)
-    settled = np.zeros(N)
-    last_out = np.full(N, -1, dtype=np.int64)
-    energy = np.zeros(N)
-    peak = np.zeros(N)
-    saturated = np.zeros(N)
-    prev_u2 = None
-    diverged_at = np.full(N, np.nan)
-    Q = np.empty((steps + 1, n, N)) if record else None
-    U = np.empty((steps + 1, n, N)) if record else None
-    u = np.zeros((n, N), order="F")
-    zdot = z
-    hc = dt * max(ratio, 1)
-    with np.errstate(all="ignore"):
-        for k in range(steps + 1):
-            tk = t[k]
-            qd, vd, ad = ref_at(tk)
-            d = d_grid[k][:, None] * scale_d
-            if ratio == 0:
-                u, zdot = controller(q, v, z, qd, vd, ad)
-            elif k % ratio == 0:
-                u, zdot = controller(q, v, z, qd, vd, ad)
-                z = z + hc * zdot
-            a = plant(q, v, u + d)
-            # metrics of sample k
-            e = qd - q
-            e_abs = np.max(np.abs(e), axis=0)
-            sq_err += np.sum(e * e, axis=0)
-            np.maximum(max_err, e_abs, out=max_err)
-            if tk >= t_settle:
-                np.maximum(settled, e_abs, out=settled)
-            last_out[e_abs > band] = k
-            u2 = np.sum(u * u, axis=0)
-            if prev_u2 is not None:
-                energy += 0.5 * dt * (prev_u2 + u2)
-            prev_u2 = u2
-            np.maximum(peak, np.max(np.abs(u), axis=0), out=peak)
-            if limit is not None:
-                saturated += np.any(np.abs(u) >= limit * (1 - 1e-12), axis=0)
-            if record:
-                Q[k], U[k] = q, u
-            bad = ~np.isfinite(e_abs) & np.isnan(diverged_at)
-            if bad.any():
-                diverged_at[bad] = tk
-            if k == steps:
-                break
-            if not rk4:
-                v = v + dt * a
-                q = q + dt * v
-                if ratio == 0 and cls.integral:
-                    z = z + dt * zdot
-                continue
-            h2 = dt / 2
-            mid_ref, next_ref = ref_at(tk + h2), ref_at(t[k + 1])
-            dm = d_mid[k][:, None] * scale_d
-            dn = d_grid[k + 1][:, None] * scale_d
-            q2, v2 = q + h2 * v, v + h2 * a
-            a2, zd2 = stage(q2, v2, z + h2 * zdot if continuous else z, mid_ref, dm, u)
-            q3, v3 = q + h2 * v2, v + h2 * a2
-            a3, zd3 = stage(q3, v3, z + h2 * zd2 if continuous else z, mid_ref, dm, u)
-            q4, v4 = q + dt * v3, v + dt * a3
-            a4, zd4 = stage(q4, v4, z + dt * zd3 if continuous else z, next_ref, dn, u)
-            if continuous and cls.integral:
-                z = z + dt / 6 * (zdot + zd4) + dt / 3 * (zd2 + zd3)
-            q = q + dt / 6 * (v + v4) + dt / 3 * (v2 + v3)
-            v = v + dt / 6 * (a + a4) + dt / 3 * (a2 + a3)
-
-    samples = steps + 1
-    diverged = ~np.isnan(diverged_at)
-    rejection = np.where(last_out < 0, t[0], np.where(last_out + 1 < samples, t[np.minimum(last_out + 1, steps)],
-                                                      math.inf))
-    metrics = {
-        "rms_error": np.sqrt(sq_err / (samples * n)),
-        "max_error": max_err,
-        "error_after_settling": settled,
-        "rejection_time": rejection,
-        "control_energy": energy,
-        "peak_torque": peak,
-        "saturated_fraction": saturated / samples,
-    }
-    for key in metrics:
-        metrics[key] = np.where(diverged, np.nan, metrics[key])
+        saved = numba.get_num_threads()
+        numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        rec, met, counts = loop.run(bound, cls.law_file, options, shared, points, record=record)
+    finally:
+        if threads is not None:
+            numba.set_num_threads(saved)
+    metrics = loop.finish_metrics(met, counts, n, dt, steps)
+    diverged = np.isnan(metrics["rms_error"])
+    first_bad = np.where(met[:, loop.core.MET_DIVERGED] >= 0, met[:, loop.core.MET_DIVERGED], counts)
+    diverged_at = np.where(diverged, first_bad * dt, math.nan)
+    Q = U = None
+    if record:
+        Q = np.transpose(rec[:, :, :n], (1, 2, 0))
+        U = np.transpose(rec[:, :, 3 * n:4 * n], (1, 2, 0))
     return BatchResult(metrics=metrics, diverged=diverged, diverged_at=diverged_at, stable=stable,
                        t=t if record else None, q=Q, tau=U, info={"N": N, "steps": steps, "dt": dt})

@@ -179,6 +179,8 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
 def cmd_report(ns: argparse.Namespace) -> int:
     from .report import write_report
 
+    if not ns.results or Path(ns.results).is_dir():
+        raise LapgraspError(f"{ns.results!r} is not a results table; give the .parquet file `lapgrasp sweep` wrote")
     output_folder(ns.out, inputs=[ns.results], what="--out")
     for path in write_report(ns.results, ns.out):
         print(f"wrote {path}")

@@ -199,14 +199,15 @@ def simulate(
         compiled = backend == "compiled"
         shared = loop.Shared(
             p_theta=inertial_parameters(robot.model) if compiled else np.zeros(0),
-            x0=np.concatenate([q, v, controller.z]), nz=nz, steps=steps, dt=dt,
+            nz=nz, steps=steps, dt=dt,
             ref=np.hstack([q_ref, v_ref, a_ref]), ref_mid=np.asarray(ref_mid, float).reshape(-1, 3 * n),
             dist=d.reshape(-1, nd), dist_mid=np.asarray(dist_mid, float).reshape(-1, nd),
             meas=np.asarray(meas, float).reshape(-1, n), damping=np.asarray(robot.model.damping),
             friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
             band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)))
         points = loop.Points(
-            kp=controller.gains.kp[None], kd=controller.gains.kd[None], ki=controller.gains.ki[None],
+            x0=np.concatenate([q, v, controller.z])[None], kp=controller.gains.kp[None],
+            kd=controller.gains.kd[None], ki=controller.gains.ki[None],
             ko=controller.ko[None], kb=(controller.kb if nz else np.zeros(n))[None],
             lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
             dscale=one, c_theta=(inertial_parameters(controller.model) if compiled else np.zeros(0))[None],

@@ -69,6 +69,8 @@ Study file (TOML)::
     amplitude_scale = { values = [1.0] }               # x the base sinusoid's amplitude
     omega = { values = [1.0] }                         # the base sinusoid's frequency [rad/s]
     mismatch = { values = [1.0] }                      # controller inertias x this (model error)
+    ko = { values = [20.0, 200.0] }                    # observer laws: K_O [1/s] (ko_<joint> per joint)
+    effort_scale = { values = [0.5, 1.0] }             # saturating bases: x the effort limits
 """
 
 from __future__ import annotations
@@ -106,8 +108,9 @@ class StudyError(LapgraspError, ValueError):
 
 STUDY_DIR = Path(__file__).resolve().parent / "studies"
 METHODS = ("grid", "random", "lhs")
-SHARED = ("disturbance_scale", "amplitude_scale", "omega", "mismatch")
-GAINS = ("kp", "kd", "ki")
+SHARED = ("disturbance_scale", "amplitude_scale", "omega", "mismatch", "effort_scale")
+#: Per-joint parameters: the gains and the observer gain K_O [1/s] (``ko``, observer laws only).
+GAINS = ("kp", "kd", "ki", "ko")
 _TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size", "duration", "integrator", "band",
         "parameters"}
 _RANGE = {"values", "min", "max", "count", "log"}
@@ -129,11 +132,13 @@ _KEY_PARTS = ("study spec", "base scenario", "robot description", "lapgrasp vers
 #: Columns of the results table, after the point id and its parameters.
 COLUMNS = {
     "point": "the point's index in the study",
-    "kp_<joint>, kd_<joint>, ki_<joint>": "the gains the point ran with, per joint [1/s^2, 1/s, 1/s^3]",
-    "disturbance_scale, amplitude_scale, omega, mismatch": "the point's other parameters",
+    "kp_<joint>, kd_<joint>, ki_<joint>, ko_<joint>": "the gains the point ran with, per joint [1/s^2, 1/s, 1/s^3]"
+                                                      " and the observer gain [1/s] (0 without an observer)",
+    "disturbance_scale, amplitude_scale, omega, mismatch, effort_scale": "the point's other parameters",
     "rms_error, max_error, error_after_settling": "[rad], over all joints",
     "rejection_time": "[s] to stay within the band; inf if never",
     "control_energy": "int |u|^2 dt [N^2 m^2 s]",
+    "feedback_energy": "int |u - u_ff|^2 dt [N^2 m^2 s], u_ff the torque of exact tracking",
     "peak_torque": "[N m]",
     "saturated_fraction": "fraction of samples with a command at its limit",
     "stable": "Routh-Hurwitz k_d k_p > k_i at every joint",
@@ -398,12 +403,6 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
 
     base = _load_base(spec)
     robot, controller, reference, disturbance, _ = base.build()
-    if controller.anti_windup is not None or controller.feedforward or controller.law.momentum:
-        raise StudyError(f"base scenario {base.name!r} uses anti-windup, feed-forward or an observer, which the "
-                         "batched simulator does not run; study a base without them")
-    if disturbance.frame is not None:
-        raise StudyError(f"base scenario {base.name!r} has a tool force, which the batched simulator does not run; "
-                         "study a base with a joint-torque disturbance")
     joints = robot.joint_names
     allowed = set(GAINS) | set(SHARED) | {f"{g}_{j}" for g in GAINS for j in joints}
     for key in params:
@@ -412,13 +411,18 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
             raise StudyError(f"unknown parameter {_show(key)}; allowed: {', '.join(GAINS + SHARED)}{hint}")
     if not controller.integral and any(k == "ki" or k.startswith("ki_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
+    if not controller.law.momentum and any(k == "ko" or k.startswith("ko_") for k in params):
+        raise StudyError(f"the base controller ({type(controller).__name__}) has no observer: drop ko")
+    if controller.limit is None and "effort_scale" in params:
+        raise StudyError(f"the base scenario {base.name!r} does not saturate: effort_scale needs "
+                         "[controller] saturate = true")
     for key, axis in axes.items():
         values = axis["values"] if "values" in axis else [axis["min"], axis["max"]]
         if (key in GAINS or key[:2] in GAINS) and min(values) < 0:
             raise StudyError(f"[parameters] {key} has negative gains: gains must be > 0")
         if key in ("disturbance_scale",) and min(values) < 0:
             raise StudyError(f"[parameters] {key} must be >= 0")
-        if key in ("mismatch", "amplitude_scale", "omega") and min(values) <= 0:
+        if key in ("mismatch", "amplitude_scale", "omega", "effort_scale") and min(values) <= 0:
             raise StudyError(f"[parameters] {key} must be > 0")
 
     if method == "grid":
@@ -435,7 +439,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
     g = controller.gains
     columns: dict[str, np.ndarray] = {"point": np.arange(count)}
     for gain in GAINS:
-        base_values = getattr(g, gain)
+        base_values = controller.ko if gain == "ko" else getattr(g, gain)
         for j, joint in enumerate(joints):
             per_joint = table.get(f"{gain}_{joint}", table.get(gain))
             columns[f"{gain}_{joint}"] = per_joint if per_joint is not None else np.full(count, base_values[j])
@@ -557,6 +561,7 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
     def gains(gain: str) -> np.ndarray:
         return rows[[f"{gain}_{j}" for j in joints]].to_numpy(dtype=float).T  # (n, N)
 
+    saturate = controller.limit is not None
     result = simulate_batch(
         robot, type(controller), gains("kp"), gains("kd"), gains("ki") if controller.integral else 0.0,
         reference, disturbance, kwargs["duration"], kwargs["dt"],
@@ -564,8 +569,13 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
         amplitude_scale=rows["amplitude_scale"].to_numpy(dtype=float),
         omega=rows["omega"].to_numpy(dtype=float) if hasattr(reference, "omega") else None,
         mismatch=rows["mismatch"].to_numpy(dtype=float),
+        observer_gain=gains("ko") if controller.law.momentum else None,
+        effort_limit=controller.limit[:, None] * rows["effort_scale"].to_numpy(dtype=float)[None, :]
+        if saturate else None,
+        saturate=saturate, anti_windup=controller.anti_windup, tracking_time=controller.tracking_time,
+        feedforward=controller.feedforward,
         integrator=kwargs["integrator"], control_dt=kwargs["control_dt"], q0=kwargs["q0"], v0=kwargs["v0"],
-        saturate=controller.limit is not None, band=study.band, threads=threads,
+        band=study.band, threads=threads, backend=kwargs.get("backend", "compiled"),
     )
     out = []
     for i, row in enumerate(rows.to_dict("records")):

@@ -52,20 +52,66 @@ def test_saturation_and_divergence_per_point(section5):
                        duration=2.0, dt=1e-2, saturate=True, q0=np.zeros(2), v0=np.zeros(2))
     assert b.metrics["peak_torque"][0] <= 30.0 and b.metrics["saturated_fraction"][0] > 0
     unsat = simulate_batch(section5, "computed-torque-integral", np.array([1e6]), 0.1, 1e9,
-                           disturbance=lapgrasp.ConstantDisturbance([1.0, 0.5]), duration=2.0, dt=1e-2)
+                           disturbance=lapgrasp.ConstantDisturbance([1.0, 0.5]), duration=2.0, dt=1e-2,
+                           integrator="euler")
     assert unsat.diverged[0] and np.isnan(unsat.metrics["rms_error"][0]) and not unsat.stable[0]
 
 
-def test_bad_batches_are_rejected(section5, grasper):
+def test_bad_batches_are_rejected(section5):
     with pytest.raises(ControllerError, match="kp and kd must be > 0"):
         simulate_batch(section5, "computed-torque", np.array([1.0, -1.0]), 1.0)
     with pytest.raises(SimulationError, match="kp has shape \\(2,\\); give a scalar, \\(3,\\) per point"):
         simulate_batch(section5, "computed-torque", np.ones(2), np.ones(3))
-    with pytest.raises(SimulationError, match="mimic joints"):
-        simulate_batch(grasper, "computed-torque", 1.0, 1.0)
     with pytest.raises(ControllerError, match="no integral action"):
         simulate_batch(section5, "computed-torque", 1.0, 1.0, 1.0)
-    with pytest.raises(SimulationError, match="no parallel Coriolis matrix"):
+    with pytest.raises(ControllerError, match="needs observer_gain"):
         simulate_batch(section5, "computed-torque-observer", 1.0, 1.0)
-    with pytest.raises(SimulationError, match="not a tool force"):
-        simulate_batch(section5, "computed-torque", 1.0, 1.0, disturbance=lapgrasp.ToolForce([1.0, 0.0, 0.0]))
+    with pytest.raises(ControllerError, match="observer_gain must be > 0"):
+        simulate_batch(section5, "computed-torque-observer", 1.0, 1.0, observer_gain=np.array([1.0, -1.0]))
+    with pytest.raises(ControllerError, match="anti_windup needs an integral controller with saturate=True"):
+        simulate_batch(section5, "computed-torque-integral", 1.0, 1.0, 0.1, anti_windup="conditional")
+    with pytest.raises(SimulationError, match="amplitude_scale and omega vary a Sinusoid reference only"):
+        simulate_batch(section5, "computed-torque", 1.0, 1.0, reference=lapgrasp.Constant([0.1, 0.2]),
+                       omega=np.array([1.0, 2.0]))
+
+
+def test_every_law_and_option_runs_in_a_batch_and_equals_its_single_simulation(section5):
+    """What studies refused before: the observer, a tool force, anti-windup, feed-forward, per-point limits."""
+    limited = section5.with_model(section5.model.copy())
+    limited.model.effortLimit[:] = 30.0
+    kp, kd = np.array([25.0, 9.0]), np.array([10.0, 6.0])
+    ko = np.array([20.0, 80.0])
+    lim = np.array([30.0, 20.0])
+    cases = [
+        ("computed-torque-observer", dict(observer_gain=ko), lapgrasp.ToolForce([3.0, -2.0, 1.0], "tip"), {}),
+        ("computed-torque-torque-integral", dict(ki=np.array([40.0, 10.0]), anti_windup="back-calculation",
+                                                 saturate=True, effort_limit=lim),
+         lapgrasp.ConstantDisturbance([10.0, -5.0]), {}),
+        ("computed-torque-integral", dict(ki=np.array([40.0, 10.0]), anti_windup="conditional", saturate=True,
+                                          effort_limit=lim), lapgrasp.ConstantDisturbance([10.0, -5.0]), {}),
+        ("computed-torque", {}, lapgrasp.ConstantDisturbance([1.0, 0.5], measurable=True), dict(feedforward=True)),
+    ]
+    sim = dict(duration=1.0, dt=1e-3, integrator="rk4", q0=np.zeros(2), v0=np.zeros(2))
+    for law, extra, disturbance, options in cases:
+        extra = dict(extra)
+        ki = extra.pop("ki", 0.0)
+        batch = simulate_batch(limited, law, kp, kd, ki, lapgrasp.paper_reference(), disturbance, record=True,
+                               **extra, **options, **sim)
+        for i in range(2):
+            cls = CONTROLLERS[law]
+            plant = limited
+            if "effort_limit" in extra:
+                plant = limited.with_model(limited.model.copy())
+                plant.model.effortLimit[:] = lim[i]
+            ctor = {k: v for k, v in extra.items() if k in ("saturate", "anti_windup")} | options
+            if "observer_gain" in extra:
+                ctor["observer_gain"] = ko[i]
+            controller = cls(plant, Gains.of(2, kp[i], kd[i], ki[i] if np.ndim(ki) else ki), **ctor)
+            single = simulate(plant, controller, lapgrasp.paper_reference(), disturbance, **sim)
+            np.testing.assert_allclose(batch.q[:, :, i], single.q, rtol=0, atol=1e-12, err_msg=law)  # [rad]
+            np.testing.assert_allclose(batch.tau[:, :, i], single.tau, rtol=1e-12, atol=1e-11, err_msg=law)
+            m = single.metrics()
+            for key in METRICS:
+                assert batch.metrics[key][i] == pytest.approx(m[key], rel=1e-9, abs=1e-12), (law, key)
+            if extra.get("saturate"):
+                assert m["saturated_fraction"] > 0, f"{law}: the case does not saturate, so it tests nothing"

@@ -639,3 +639,42 @@ def test_report_of_a_table_that_is_not_a_study_table_is_one_line(make, needle, t
         write_report(path, tmp_path / "report")
     assert "\n" not in str(info.value)
     assert not (tmp_path / "report").exists()
+
+
+def test_a_study_of_the_observer_under_a_tool_force_equals_simulate_point_by_point(tmp_path):
+    """The base grasper-observer (momentum observer, tremor force at the tip through J^T, 1 kHz sampled control,
+    saturation) runs in a sweep, and every row equals lapgrasp.simulate of that point."""
+    from lapgrasp.studies import from_mapping, run_study
+
+    spec = {"name": "observer-study", "base": "grasper-observer", "duration": 0.2, "method": "grid",
+            "parameters": {"ko": {"values": [300.0, 1000.0]}, "kp": {"values": [4e3, 1e4]},
+                           "effort_scale": {"values": [1.0, 0.02]}, "disturbance_scale": {"values": [1.0, 3.0]}}}
+    study = from_mapping(spec)
+    table = run_study(study, tmp_path / "s.parquet")
+    assert len(table) == 16 and set(table["status"]) == {"ok"}
+    base = study.base
+    for row in table.to_dict("records"):
+        robot, controller, reference, disturbance, kwargs = base.build()
+        plant = robot.with_model(robot.model.copy())
+        plant.model.effortLimit[:] = robot.effort_limit * row["effort_scale"]
+        gains = lapgrasp.Gains.of(2, kp=[row["kp_wrist_pitch"], row["kp_wrist_yaw"]],
+                                  kd=[row["kd_wrist_pitch"], row["kd_wrist_yaw"]])
+        single_controller = lapgrasp.ComputedTorqueObserver(plant, gains, saturate=True,
+                                                            observer_gain=[row["ko_wrist_pitch"], row["ko_wrist_yaw"]])
+        single = lapgrasp.simulate(plant, single_controller, reference, _scaled(disturbance, row["disturbance_scale"]),
+                                   **kwargs)
+        m = single.metrics(band=study.band)
+        for key in ("rms_error", "max_error", "control_energy", "feedback_energy", "peak_torque",
+                    "saturated_fraction", "rejection_time"):
+            assert row[key] == pytest.approx(m[key], rel=1e-9, abs=1e-12), (key, row["point"])
+    assert table["saturated_fraction"].max() > 0  # the 2 % limits saturate: the option is exercised
+
+
+def _scaled(disturbance, factor: float):
+    """The disturbance times ``factor``, as the study's disturbance_scale applies it."""
+    import copy
+
+    scaled = copy.copy(disturbance)
+    forces = disturbance.forces
+    object.__setattr__(scaled, "forces", lambda t: factor * forces(t))
+    return scaled

@@ -156,7 +156,7 @@ def _law_glue() -> str:
     return "\n".join(lines) + "\n"
 
 
-def _symmetric(upper: np.ndarray) -> np.ndarray:
+def symmetric_from_upper(upper: np.ndarray) -> np.ndarray:
     """M from CRBA's upper triangle, the one every Pinocchio version fills."""
     return np.triu(upper) + np.triu(upper, 1).T
 
@@ -173,10 +173,10 @@ def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool
         tau[:] = pin.rnea(controller_model, cdata, q, v, a)
 
     def c_crba(theta, q, M):
-        M[:, :] = _symmetric(pin.crba(controller_model, cdata, q))
+        M[:, :] = symmetric_from_upper(pin.crba(controller_model, cdata, q))
 
     def c_momentum(theta, q, v, p, ctv, g):
-        p[:] = _symmetric(pin.crba(controller_model, cdata, q)) @ v
+        p[:] = symmetric_from_upper(pin.crba(controller_model, cdata, q)) @ v
         ctv[:] = pin.computeCoriolisMatrix(controller_model, cdata, q, v).T @ v
         g[:] = pin.computeGeneralizedGravity(controller_model, cdata, q)
 
@@ -302,6 +302,7 @@ class Points:
     """What varies from point to point of a batch, one row per point (N rows).
 
     Attributes:
+        x0: Initial ``q``, ``v`` and the law's state ``z``, ``(N, 2 n + nz)``.
         kp, kd, ki, ko, kb, lim: Gains, observer gain, back-calculation gain and effort limits, ``(N, n)``.
         dscale: Disturbance scale, ``(N,)``.
         c_theta: The controller's inertial parameters per point (model error), ``(N, parameters)``
@@ -310,6 +311,7 @@ class Points:
             (used only with ``Shared.sinusoid``).
     """
 
+    x0: np.ndarray
     kp: np.ndarray
     kd: np.ndarray
     ki: np.ndarray
@@ -328,11 +330,10 @@ class Points:
 
 @dataclass
 class Shared:
-    """What every point of a batch shares: the plant's parameters, initial state, reference, disturbance,
-    plant losses, metrics band."""
+    """What every point of a batch shares: the plant's parameters, reference, disturbance, plant losses,
+    metrics band."""
 
     p_theta: np.ndarray
-    x0: np.ndarray
     nz: int
     steps: int
     dt: float
@@ -369,7 +370,7 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     f = np.ascontiguousarray
     phase = shared.phase if shared.phase is not None else np.zeros(n)
     offset = shared.offset if shared.offset is not None else np.zeros(n)
-    args = [law_index(law), f(points.c_theta, float), f(shared.p_theta, float), f(shared.x0, float), shared.nz,
+    args = [law_index(law), f(points.c_theta, float), f(shared.p_theta, float), f(points.x0, float), shared.nz,
             shared.steps, float(shared.dt), INTEGRATORS[options.integrator], options.ratio, f(shared.ref, float),
             f(shared.ref_mid, float), bool(shared.sinusoid), f(points.amp, float), f(points.omega, float),
             f(phase, float), f(offset, float), f(shared.dist, float), f(shared.dist_mid, float),
@@ -379,7 +380,7 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
             f(shared.damping, float), f(shared.friction, float), float(shared.inv_eps), float(shared.band),
             int(shared.k_settle), bool(record), rec, met]
     if N == 1:  # the per-point function itself: what run_batch runs for each point
-        per_point = (1, 12, 13, 18, 20, 21, 22, 23, 24, 25, 37, 38)  # c_theta, amp ... lim, rec, met: row 0
+        per_point = (1, 3, 12, 13, 18, 20, 21, 22, 23, 24, 25, 37, 38)  # c_theta, x0, amp ... lim, rec, met
         for i in per_point:
             args[i] = args[i][0]
         counts[0] = bound.run_one(*args)

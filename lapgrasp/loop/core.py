@@ -39,6 +39,9 @@ import numpy as np
 
 EULER = 0
 RK4 = 1
+#: |q| + |v| summed over joints beyond which a run has diverged, whatever the arithmetic still returns
+#: (a computed-torque law cancels its own huge terms, so an unstable loop need not overflow).
+DIVERGED_STATE = 1e12
 AW_NONE = 0
 AW_CONDITIONAL = 1
 AW_BACK_CALCULATION = 2
@@ -201,7 +204,7 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
 
     Returns:
         The number of samples run: ``steps + 1``, or fewer if the state
-        became non-finite (checked every 50 steps).
+        became non-finite or exceeded :data:`DIVERGED_STATE` (checked every 50 steps).
     """
     n = kp.shape[0]
     nd = 3 if tool_force else n
@@ -282,8 +285,9 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
         if k % 50 == 0:
             total = 0.0
             for i in range(n):
-                total += q[i] + v[i]
-            if not math.isfinite(total):
+                total += abs(q[i]) + abs(v[i])
+            if not total < DIVERGED_STATE:  # non-finite, or beyond anything physical
+                met[MET_DIVERGED] = k
                 break
         if integrator == EULER:
             for i in range(n):
@@ -333,13 +337,13 @@ def run_batch(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, 
               feedforward, tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, counts):
     """:func:`run` for N points at once, one parallel region: row ``j`` of every per-point array is point j.
 
-    Per point: ``c_theta`` (N, parameters), ``amp``, ``omega`` (N, n), ``dscale`` (N,),
+    Per point: ``c_theta`` (N, parameters), ``x0`` (N, 2 n + nz), ``amp``, ``omega`` (N, n), ``dscale`` (N,),
     ``kp ... lim`` (N, n), ``rec`` (N, steps + 1, width) when ``record`` (else (N, 1, width)),
     ``met`` (N, MET_SIZE), ``counts`` (N,). Shared: the rest.
     Each point's arithmetic is that of a single :func:`run`, whatever N.
     """
     for j in prange(kp.shape[0]):  # noqa: F821 - numba's prange, or range on the reference back-end
-        counts[j] = run(law, c_theta[j], p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid,
+        counts[j] = run(law, c_theta[j], p_theta, x0[j], nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid,
                         amp[j], omega[j], phase, offset, dist, dist_mid, dscale[j], meas, kp[j], kd[j], ki[j], ko[j],
                         kb[j], lim[j], saturate, anti_windup, feedforward, tool_force, lossy, damping, friction,
                         inv_eps, band, k_settle, record, rec[j], met[j])
