@@ -140,7 +140,7 @@ def simulate_batch(
     if integrator not in INTEGRATORS:
         raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     n = robot.nv
-    momentum = cls.law.momentum
+    momentum = cls.momentum
     N = batch_size(kp, kd, ki, disturbance_scale, amplitude_scale, mismatch, omega, observer_gain, effort_limit)
     KP, KD, KI = (_per_point(name, g, n, N) for name, g in (("kp", kp), ("kd", kd), ("ki", ki)))
     if np.any(KP <= 0) or np.any(KD <= 0):
@@ -230,8 +230,8 @@ def simulate_batch(
             z0[j] = s[j] * (loop.symmetric_from_upper(pin.crba(robot.model, data, q_init[j])) @ v_init[j])
     KB = np.zeros((n, N))
     if anti_windup == "back-calculation":
-        torque_per_state = np.ones((n, N)) if cls.law.u != "tau" else \
-            KI * np.diag(robot.mass_matrix(robot.neutral()))[:, None] * s[None, :]
+        law = loop.law_module(cls.law_file)
+        torque_per_state = law.torque_per_state(KI, np.diag(robot.mass_matrix(robot.neutral()))[:, None]) * s[None, :]
         KB = 1.0 / (tracking_time * torque_per_state)
     k_settle = int(np.ceil(((0.75 * duration) if t_settle is None else t_settle) / dt - 1e-9))
     shared = loop.Shared(

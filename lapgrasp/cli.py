@@ -19,6 +19,7 @@ from . import limits
 from ._io import atomic_write_text, output_file, output_folder
 from .description import find_description, render_xacro, validate_urdf_text
 from .exceptions import LapgraspError
+from .loop import BACKENDS
 from .model import Robot, load_robot
 
 DEFAULT_ROBOT = "lapgrasp"
@@ -87,7 +88,7 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     from .results import metrics_table
     from .scenarios import load_scenario
 
-    scenario = load_scenario(ns.scenario)  # validated before anything runs or is written
+    scenario = _with_backend(load_scenario(ns.scenario), ns.backend)  # validated before anything runs
     out = output_folder(ns.out, inputs=[p for p in (scenario.path,) if p is not None],
                         files=[f"{scenario.name}{suffix}" for suffix in (".csv", ".json", ".png", ".md")],
                         what="--out")
@@ -101,7 +102,12 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     return 0
 
 
-def _load_target(target: str):
+def _with_backend(scenario, backend: str | None):
+    """``scenario`` on ``backend`` (``--backend``) if given."""
+    return scenario if backend is None else scenario.with_changes(top={"backend": backend})
+
+
+def _load_target(target: str, backend: str | None = None):
     """(robot, result, name) of a scenario (name or TOML) or of a saved result (CSV)."""
     from .results import SimulationResult
     from .scenarios import load_scenario
@@ -109,7 +115,7 @@ def _load_target(target: str):
     if target.endswith(".csv"):
         result = SimulationResult.from_csv(target)  # the sidecar is data: its robot is checked as a literal
         return result.robot, result, Path(target).stem
-    scenario = load_scenario(target)
+    scenario = _with_backend(load_scenario(target), backend)
     robot = scenario.build()[0]
     return robot, None, scenario
 
@@ -132,10 +138,10 @@ def cmd_view(ns: argparse.Namespace) -> int:
         inputs = [Path(t) for t in (ns.target, ns.compare) if t]
         inputs += [t.with_suffix(".json") for t in inputs if t.suffix == ".csv"]
         ns.html = output_file(ns.html, inputs=inputs, suffixes=(".html",), what="--html")
-    robot, result, what = _load_target(ns.target)
+    robot, result, what = _load_target(ns.target, ns.backend)
     compare = None
     if ns.compare is not None:
-        _, compare, other = _load_target(ns.compare)
+        _, compare, other = _load_target(ns.compare, ns.backend)
     result = result if result is not None else what.run()
     if ns.compare is not None and compare is None:
         compare = other.run()
@@ -255,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="run a scenario; write its figure, CSV and metrics")
     p.add_argument("scenario", help="a shipped scenario name (paper-fig7, ...) or a TOML file")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--backend", choices=BACKENDS, help="the loop's back-end (default: the scenario's, compiled)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("view", help="show a scenario or a saved result in the browser, live or as an HTML replay")
@@ -264,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zmq-url", help="attach to a running `lapgrasp viewer` instead of starting one")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed, x real time (live)")
     p.add_argument("--compare", metavar="TARGET", help="a second scenario or result, shown beside the first")
+    p.add_argument("--backend", choices=BACKENDS, help="the loop's back-end for scenarios (default: compiled)")
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("viewer", help="serve the Meshcat viewer (loopback only unless --host says otherwise)")

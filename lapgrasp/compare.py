@@ -367,9 +367,11 @@ def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = Non
             done[task[:2]] = _run_one(*task)
             say(f"{task[0]}: {KINDS[task[1]].label}")
     else:
+        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+        # spawned, not forked: numba's worker threads do not survive a fork of a process that has started them
+        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = {pool.submit(_run_one, *task): task for task in tasks}
             for future in as_completed(futures):
                 task = futures[future]

@@ -83,6 +83,11 @@ class LapgraspWarning(UserWarning):
     """Base class of every warning lapgrasp issues."""
 
 
+class ReferenceFallbackWarning(LapgraspWarning):
+    """A model the compiled back-end cannot run (a joint the generated dynamics do not cover): it runs on the
+    reference back-end instead."""
+
+
 class UntrustedDescriptionWarning(LapgraspWarning):
     """A xacro file from outside lapgrasp and the working directory: xacro runs it as code."""
 

@@ -13,6 +13,7 @@ Schema (units in brackets; ``?`` marks optional keys)::
     duration = 30.0                 # [s] > 0
     dt = 0.001                      # [s] > 0, plant step
     integrator = "rk4"              # ? "rk4" (default) or "euler"
+    backend = "compiled"            # ? "compiled" (default) or "reference" (lapgrasp.loop)
     control_rate = 1000.0           # ? [Hz]: sampled controller; absent: continuous time
     rejection_band = 0.001          # ? [rad], for the rejection-time metric
 
@@ -73,6 +74,7 @@ from typing import Any
 
 import numpy as np
 
+from . import loop
 from ._io import plain_name, read_toml
 from .controllers import CONTROLLERS, Controller, Gains
 from .disturbances import (
@@ -97,7 +99,7 @@ class ScenarioError(LapgraspError, ValueError):
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
-_TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band",
+_TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band", "backend",
         "robot", "initial", "controller", "reference", "disturbance"}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
 _INITIAL = {"q", "v"}
@@ -269,6 +271,7 @@ def _build(sc: Scenario) -> tuple:
     dt = _number("dt", spec.get("dt"), positive=True)
     _steps(duration, dt)
     integrator = _choice("integrator", spec.get("integrator", "rk4"), tuple(INTEGRATORS))
+    backend = _choice("backend", spec.get("backend", "compiled"), loop.BACKENDS)
     control_dt = None
     if "control_rate" in spec:
         control_dt = 1.0 / _number("control_rate", spec["control_rate"], positive=True)
@@ -309,9 +312,9 @@ def _build(sc: Scenario) -> tuple:
         options["anti_windup"] = cs["anti_windup"]
     if "tracking_time" in cs:
         options["tracking_time"] = _number("controller.tracking_time", cs["tracking_time"], positive=True)
-    if cls.law.momentum and "observer_gain" not in cs:
+    if cls.momentum and "observer_gain" not in cs:
         raise ScenarioError(f"[controller] type {ctype!r} needs observer_gain, K_O [1/s]")
-    if not cls.law.momentum and "observer_gain" in cs:
+    if not cls.momentum and "observer_gain" in cs:
         raise ScenarioError(f"[controller] observer_gain is given, but type {ctype!r} has no observer; "
                             "use 'computed-torque-observer' or drop observer_gain")
     if "observer_gain" in cs:
@@ -346,7 +349,7 @@ def _build(sc: Scenario) -> tuple:
         robot.frame_id(_text("robot.tip_frame", tip))
     if disturbance.frame is not None:
         robot.frame_id(disturbance.frame)
-    kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt,
+    kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
               "q0": q0, "v0": v0, "tip_frame": tip,
               "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
     return robot, controller, reference, disturbance, kwargs

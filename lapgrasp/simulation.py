@@ -18,7 +18,6 @@ deterministic.
 
 from __future__ import annotations
 
-from itertools import chain
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -28,7 +27,6 @@ from .codegen import inertial_parameters
 from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance
 from .exceptions import LapgraspError
-from .kernel import Kernel, KernelSpec
 from .loop import LoopOptions
 from .model import FRICTION_VELOCITY_SCALE, Robot
 from .references import Reference
@@ -93,7 +91,7 @@ def simulate(
     v0: np.ndarray | None = None,
     tip_frame: str | None = None,
     info: dict[str, Any] | None = None,
-    backend: str = "kernel",
+    backend: str = "compiled",
 ) -> SimulationResult:
     """Run the closed loop and return its :class:`SimulationResult`.
 
@@ -112,12 +110,10 @@ def simulate(
         q0, v0: Initial state; default: the reference's at t = 0.
         tip_frame: Frame whose position is recorded; default :func:`default_tip_frame`.
         info: Extra entries for ``result.info``.
-        backend: ``"kernel"`` (default: the generated Python kernel,
-            :mod:`lapgrasp.kernel`), or the one loop of :mod:`lapgrasp.loop` on
-            ``"reference"`` (Pinocchio every step, the executable definition) or
-            ``"compiled"`` (numba on dynamics generated from the Pinocchio model).
-            The three agree (``tests/test_loop.py``); ``"compiled"`` becomes the
-            default once model parameters are runtime inputs of the generated code.
+        backend: The one loop of :mod:`lapgrasp.loop` on ``"compiled"`` (default:
+            numba on dynamics generated from the Pinocchio model) or
+            ``"reference"`` (Pinocchio every step, the executable definition);
+            they agree to 1e-12 (``tests/test_loop.py``).
 
     Raises:
         SimulationError: inconsistent arguments, before any step is taken.
@@ -131,8 +127,8 @@ def simulate(
     n = robot.nv
     steps = _steps(duration, dt, columns=9 * n + controller.nz)
     ratio = _control_ratio(control_dt, dt)
-    if backend not in ("kernel", *loop.BACKENDS):
-        raise SimulationError(f"backend {backend!r} is unknown; choose one of kernel, {', '.join(loop.BACKENDS)}")
+    if backend not in loop.BACKENDS:
+        raise SimulationError(f"backend {backend!r} is unknown; choose one of {', '.join(loop.BACKENDS)}")
     if integrator not in INTEGRATORS:
         raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     if controller.robot.joint_names != robot.joint_names:
@@ -161,59 +157,46 @@ def simulate(
 
     rk4 = integrator == "rk4"
     tool_frame = disturbance.frame
-    # a tool force enters as F(t); the kernel maps it through J(q)^T at every stage
+    # a tool force enters as F(t); the loop maps it through J(q)^T at every stage
     inputs = disturbance.forces if tool_frame is not None else (lambda times: disturbance.torques(times, n))
-    d = inputs(t)
-    ref_mid: list = []
-    dist_mid: list = []
+    d = np.asarray(inputs(t), float)
+    ref_mid = np.zeros((1, 3 * n))
+    dist_mid = np.zeros((1, d.shape[1]))
     if rk4:
         t_mid = t[:-1] + dt / 2
-        dist_mid = inputs(t_mid).tolist()
-        ref_mid = np.hstack(reference(t_mid)).tolist()
-    meas: list = []
+        dist_mid = np.asarray(inputs(t_mid), float)
+        ref_mid = np.hstack(reference(t_mid))
+    meas = np.zeros((1, n))
     if controller.feedforward:
         if disturbance.sensor is not None:
             disturbance.sensor.reset()
-        meas = [disturbance.measure(float(tk), n).tolist() for tk in t]
+        meas = np.array([disturbance.measure(float(tk), n) for tk in t])
 
     lossy = bool(np.any(robot.model.damping) or np.any(robot.model.friction))
     tool_id = robot.frame_id(tool_frame) if tool_frame is not None else 0
     controller.reset(q, v)
     nz = controller.nz
-    if backend == "kernel":
-        spec = KernelSpec(n=n, nz=nz, rk4=rk4, ratio=ratio, lossy=lossy, saturate=controller.limit is not None,
-                          feedforward=controller.feedforward, anti_windup=controller.anti_windup,
-                          tool_force=tool_frame is not None)
-        kernel = Kernel(controller, spec, robot.model, tool_id)
-        records = kernel(steps, dt, q.tolist() + v.tolist() + controller.z.tolist(),
-                         np.hstack([q_ref, v_ref, a_ref]).tolist(), ref_mid, d.tolist(), dist_mid, meas)
-        width = 5 * n + nz
-        rec = np.fromiter(chain.from_iterable(records), float, count=len(records) * width).reshape(-1, width)
-    else:
-        options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
-                              anti_windup=controller.anti_windup, feedforward=controller.feedforward,
-                              tool_force=tool_frame is not None, lossy=lossy, backend=backend).validate(nz)
-        bound = loop.bind(controller.model, robot.model, tool_id, backend)
-        nd = 3 if tool_frame is not None else n
-        one = np.ones(1)
-        compiled = backend == "compiled"
-        shared = loop.Shared(
-            p_theta=inertial_parameters(robot.model) if compiled else np.zeros(0),
-            nz=nz, steps=steps, dt=dt,
-            ref=np.hstack([q_ref, v_ref, a_ref]), ref_mid=np.asarray(ref_mid, float).reshape(-1, 3 * n),
-            dist=d.reshape(-1, nd), dist_mid=np.asarray(dist_mid, float).reshape(-1, nd),
-            meas=np.asarray(meas, float).reshape(-1, n), damping=np.asarray(robot.model.damping),
-            friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
-            band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)))
-        points = loop.Points(
-            x0=np.concatenate([q, v, controller.z])[None], kp=controller.gains.kp[None],
-            kd=controller.gains.kd[None], ki=controller.gains.ki[None],
-            ko=controller.ko[None], kb=(controller.kb if nz else np.zeros(n))[None],
-            lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
-            dscale=one, c_theta=(inertial_parameters(controller.model) if compiled else np.zeros(0))[None],
-            amp=np.zeros((1, n)), omega=np.zeros((1, n)))
-        records, _, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
-        rec = records[0, :int(counts[0])]
+    options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
+                          anti_windup=controller.anti_windup, feedforward=controller.feedforward,
+                          tool_force=tool_frame is not None, lossy=lossy, backend=backend).validate(nz)
+    bound = loop.bind(controller.model, robot.model, tool_id, backend)
+    one = np.ones(1)
+    compiled = backend == "compiled"
+    shared = loop.Shared(
+        p_theta=inertial_parameters(robot.model) if compiled else np.zeros(0), nz=nz, steps=steps, dt=dt,
+        ref=np.hstack([q_ref, v_ref, a_ref]), ref_mid=ref_mid, dist=d, dist_mid=dist_mid, meas=meas,
+        damping=np.asarray(robot.model.damping),
+        friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
+        band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)))
+    points = loop.Points(
+        x0=np.concatenate([q, v, controller.z])[None], kp=controller.gains.kp[None],
+        kd=controller.gains.kd[None], ki=controller.gains.ki[None],
+        ko=controller.ko[None], kb=(controller.kb if nz else np.zeros(n))[None],
+        lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
+        dscale=one, c_theta=(inertial_parameters(controller.model) if compiled else np.zeros(0))[None],
+        amp=np.zeros((1, n)), omega=np.zeros((1, n)))
+    records, _, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
+    rec = records[0, :int(counts[0])]
     Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
     Z = rec[:, 4 * n:4 * n + nz]
     d = rec[:, 4 * n + nz:]  # the joint torque the plant felt
@@ -242,7 +225,8 @@ def simulate(
     )
     if good < steps + 1:
         result.completed = False
-        result.message = f"the state became non-finite after t = {t[max(good - 1, 0)]:.6g} s"
+        result.message = (f"the state became non-finite, or beyond {loop.core.DIVERGED_STATE:g}, after "
+                          f"t = {t[max(good - 1, 0)]:.6g} s")
         raise SimulationDiverged(
             f"simulation diverged: {result.message}; lower dt, use rk4, or check the gains "
             "(the partial result is in .result)", result)

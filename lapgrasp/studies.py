@@ -411,7 +411,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
             raise StudyError(f"unknown parameter {_show(key)}; allowed: {', '.join(GAINS + SHARED)}{hint}")
     if not controller.integral and any(k == "ki" or k.startswith("ki_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
-    if not controller.law.momentum and any(k == "ko" or k.startswith("ko_") for k in params):
+    if not controller.momentum and any(k == "ko" or k.startswith("ko_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no observer: drop ko")
     if controller.limit is None and "effort_scale" in params:
         raise StudyError(f"the base scenario {base.name!r} does not saturate: effort_scale needs "
@@ -569,7 +569,7 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
         amplitude_scale=rows["amplitude_scale"].to_numpy(dtype=float),
         omega=rows["omega"].to_numpy(dtype=float) if hasattr(reference, "omega") else None,
         mismatch=rows["mismatch"].to_numpy(dtype=float),
-        observer_gain=gains("ko") if controller.law.momentum else None,
+        observer_gain=gains("ko") if controller.momentum else None,
         effort_limit=controller.limit[:, None] * rows["effort_scale"].to_numpy(dtype=float)[None, :]
         if saturate else None,
         saturate=saturate, anti_windup=controller.anti_windup, tracking_time=controller.tracking_time,
@@ -900,6 +900,12 @@ def worker_count(requested: int, chunks: int) -> int:
     return max(1, min(requested, chunks, _cpus()))
 
 
+def _spawn():
+    import multiprocessing
+
+    return multiprocessing.get_context("spawn")
+
+
 def _ignore_sigint() -> None:
     """In a worker process: Ctrl-C is the parent's to handle (it stops the workers)."""
     import signal
@@ -910,7 +916,8 @@ def _ignore_sigint() -> None:
 def _run_processes(chunks, spec, threads, study: Study, workers: int, collect) -> None:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+    # spawned, not forked: numba's worker threads do not survive a fork of a process that has started them
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint, mp_context=_spawn())
     futures = []
     try:
         futures = [pool.submit(run_chunk, spec, ids, threads, study.max_points, study.key, study.name)

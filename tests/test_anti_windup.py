@@ -8,7 +8,7 @@ from conftest import cartesian_robot
 
 import lapgrasp
 from lapgrasp.controllers import ComputedTorqueIntegral, ComputedTorqueTorqueIntegral, ControllerError, Gains
-from lapgrasp.studies import StudyError, from_mapping
+from lapgrasp.studies import from_mapping
 
 
 @pytest.mark.parametrize("cls", [ComputedTorqueIntegral, ComputedTorqueTorqueIntegral])
@@ -70,12 +70,22 @@ def test_bad_anti_windup_options(section5):
         lapgrasp.ComputedTorque(section5, Gains.of(2, 4.2, 2.4), saturate=True, anti_windup="conditional")
 
 
-def test_a_study_refuses_a_base_with_anti_windup(tmp_path):
-    base = lapgrasp.load_scenario("paper-fig7").spec
+def test_a_study_of_a_base_with_anti_windup_runs_it(tmp_path):
+    """Studies run anti-windup now (the one loop): each point equals its simulate()."""
+    from lapgrasp.studies import run_study
+
     text = (lapgrasp.scenarios.SCENARIO_DIR / "paper-fig7.toml").read_text()
     path = tmp_path / "guarded.toml"
-    path.write_text(text.replace('ki = 1.0', 'ki = 1.0\nsaturate = true\nanti_windup = "conditional"'))
-    assert lapgrasp.load_scenario(path).build()[1].anti_windup == "conditional"
-    assert base["controller"]["type"] == "computed-torque-integral"
-    with pytest.raises(StudyError, match="anti-windup, feed-forward or an observer, which the batched"):
-        from_mapping({"base": str(path), "parameters": {"kp": {"values": [1.0, 2.0]}}})
+    path.write_text(text.replace('ki = 1.0', 'ki = 1.0\nsaturate = true\nanti_windup = "conditional"')
+                    .replace("duration = 30.0", "duration = 1.0"))
+    study = from_mapping({"base": str(path), "parameters": {"kp": {"values": [1.0, 2.0]}}})
+    table = run_study(study, tmp_path / "s.parquet")
+    robot, controller, reference, disturbance, kwargs = study.base.build()
+    assert controller.anti_windup == "conditional"
+    for row in table.to_dict("records"):
+        single = lapgrasp.ComputedTorqueIntegral(robot, Gains.of(2, row["kp_joint1"], row["kd_joint1"],
+                                                                 row["ki_joint1"]), saturate=True,
+                                                 anti_windup="conditional")
+        m = lapgrasp.simulate(robot, single, reference, disturbance, **kwargs).metrics(band=study.band)
+        assert row["rms_error"] == pytest.approx(m["rms_error"], rel=1e-9)  # [rad]
+        assert row["control_energy"] == pytest.approx(m["control_energy"], rel=1e-9)

@@ -1,10 +1,11 @@
-"""The one closed loop (lapgrasp.loop) against the kernel it replaces, and its two back-ends against each other.
+"""The one closed loop (lapgrasp.loop): its two back-ends against each other.
 
 The reference back-end runs lapgrasp/loop/core.py as Python on Pinocchio's own
-algorithms; it must reproduce the kernel bit for bit on every shipped scenario
-(the same arithmetic in the same order). The compiled back-end runs the same
-file under numba on the generated dynamics; it must agree with the reference
-to 1e-12 over whole runs, for every law and every loop option.
+algorithms (it reproduced the generated Python kernel it replaced bit for bit
+on every shipped scenario, the same arithmetic in the same order, before that
+kernel was deleted). The compiled back-end runs the same file under numba on
+the generated dynamics; it must agree with the reference to 1e-12 over whole
+runs, on every shipped scenario and for every law and every loop option.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ def _state_gap(a: lapgrasp.SimulationResult, b: lapgrasp.SimulationResult) -> fl
 
 
 @pytest.mark.parametrize("name", sorted(shipped_scenarios()))
-def test_reference_loop_reproduces_the_kernel_bit_for_bit(name):
+def test_compiled_equals_reference_on_every_shipped_scenario(name):
     robot, controller, reference, disturbance, kwargs = load_scenario(name).build()
-    kwargs["duration"] = min(kwargs["duration"], 1.0)
-    kernel = lapgrasp.simulate(robot, controller, reference, disturbance, backend="kernel", **kwargs)
-    ref = lapgrasp.simulate(robot, controller, reference, disturbance, backend="reference", **kwargs)
-    assert _state_gap(kernel, ref) == 0.0  # same operations in the same order
-    assert np.array_equal(kernel.disturbance, ref.disturbance)
+    kwargs["duration"] = min(kwargs["duration"], 0.3)
+    kwargs.pop("backend")
+    runs = {b: lapgrasp.simulate(robot, controller, reference, disturbance, backend=b, **kwargs)
+            for b in ("reference", "compiled")}
+    assert _state_gap(runs["reference"], runs["compiled"]) < 1e-12  # [rad, rad/s, N m]
+    np.testing.assert_allclose(runs["compiled"].disturbance, runs["reference"].disturbance, rtol=1e-13, atol=1e-15)
 
 
 def _variants(section5):
@@ -115,6 +117,23 @@ def test_loop_options_are_validated_once():
         LoopOptions(backend="gpu").validate(0)
     with pytest.raises(LoopError, match="whole number of plant steps"):
         LoopOptions(ratio=-1).validate(0)
+
+
+def test_a_joint_the_generator_does_not_cover_runs_on_the_reference_with_one_warning(section5, monkeypatch):
+    from lapgrasp import codegen
+    from lapgrasp.exceptions import ReferenceFallbackWarning, UnsupportedJoint
+
+    def refuse(model, **kwargs):
+        raise UnsupportedJoint("joint2", "JointModelSpherical")
+
+    monkeypatch.setattr(codegen, "compile_dynamics", refuse)
+    monkeypatch.setattr(lapgrasp.loop, "_LOADED", {})
+    controller = lapgrasp.ComputedTorque(section5, lapgrasp.Gains.of(2, kp=4.0, kd=4.0))
+    with pytest.warns(ReferenceFallbackWarning, match="joint 'joint2' is a JointModelSpherical.*reference back-end"):
+        fallback = lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(), duration=0.1)
+    reference = lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(), duration=0.1,
+                                  backend="reference")
+    assert _state_gap(fallback, reference) == 0.0  # it is the reference back-end
 
 
 def test_simulate_refuses_an_unknown_backend(section5):

@@ -31,15 +31,21 @@ joint, ``e'' + k_d e' + k_p e + k_i int(e) = -delta`` with
 ``delta = M^-1 d`` (the paper's eq. 9, written consistently), stable iff
 ``k_d, k_p, k_i > 0`` and ``k_d k_p > k_i`` (Routh-Hurwitz).
 
+Each law's arithmetic is one file of this package (``pd.py``, ``integral.py``,
+``torque_integral.py``, ``observer.py``), which the one closed loop
+(:mod:`lapgrasp.loop`) runs on either back-end; a class here validates the
+gains and options and names its file (``law_file``).
+
 A controller is a function of time, state and its own internal state ``z``
 (the integral, or the observer's ``w``): :meth:`Controller.evaluate` gives
-``(u, z')`` for a continuous-time loop, :meth:`Controller.step` runs it as a
-sampled controller (the simulator holds ``u`` between samples),
+``(u, z')`` (the loop's own ``control`` on Pinocchio), :meth:`Controller.step`
+runs it as a sampled controller (the simulator holds ``u`` between samples),
 :meth:`Controller.reset` restarts ``z`` (zero, or ``M(q0) v0`` for the observer).
 """
 
 from __future__ import annotations
 
+import importlib
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -140,33 +146,6 @@ class Gains:
             warnings.warn(msg, UnstableGainsWarning, stacklevel=3)
 
 
-@dataclass(frozen=True)
-class Law:
-    """A computed-torque law as elementwise expressions over per-joint vectors.
-
-    Symbols: ``q, v`` (measured state), ``z`` (internal state), ``qd, vd, ad``
-    (reference), ``kp, kd, ki`` (gains) and ``tau = rnea(q, v, a_ref)``;
-    ``zdot`` may also read ``u``, the command as applied (after saturation).
-    A ``momentum`` law also reads ``ko`` (observer gain), ``Mv = M(q) v``,
-    ``CTv = C(q, v)^T v``, ``g = g(q)`` and ``r = ko (Mv - z)``.
-    The same expressions give the numpy :meth:`Controller.evaluate` and the
-    simulator's unrolled kernel (:mod:`lapgrasp.kernel`), so a law is written once.
-
-    Attributes:
-        a_ref: The reference acceleration passed to RNEA [rad/s^2].
-        u: The command from ``tau`` [N m].
-        zdot: Rate of the integral state, or ``None``.
-        zdot_mass: ``x`` with ``z' = M(q) x`` (torque-level integral), or ``None``.
-        momentum: Whether the law uses the momentum observer's symbols.
-    """
-
-    a_ref: str
-    u: str = "tau"
-    zdot: str | None = None
-    zdot_mass: str | None = None
-    momentum: bool = False
-
-
 class Controller:
     """Base class of lapgrasp's controllers: a :class:`Law` with validated gains.
 
@@ -198,7 +177,8 @@ class Controller:
 
     name: str = "controller"
     integral: bool = False
-    law: Law
+    #: Whether the law reads a momentum observer's terms (and takes ``observer_gain``).
+    momentum: bool = False
     #: The law's file under ``lapgrasp/controllers/``, which the closed loop (:mod:`lapgrasp.loop`) runs.
     law_file: str
 
@@ -208,7 +188,7 @@ class Controller:
         if gains.n != robot.nv:
             raise ControllerError(f"gains are for {gains.n} joints; the robot has {robot.nv} ({robot.joint_names})")
         gains.validate(integral=self.integral, allow_unstable=allow_unstable)
-        momentum = self.law.momentum
+        momentum = self.momentum
         if momentum:
             if observer_gain is None:
                 raise ControllerError(f"{type(self).__name__} needs observer_gain, K_O [1/s]")
@@ -245,12 +225,10 @@ class Controller:
         #: Back-calculation gain per joint, 1 / (T_t g) [integral-state rate per N m].
         self.kb = np.zeros(self.nz)
         if anti_windup == "back-calculation":
-            torque_per_state = np.ones(self.nz) if self.law.u != "tau" else \
-                gains.ki * np.diag(robot.mass_matrix(robot.neutral()))
-            self.kb = 1.0 / (self.tracking_time * torque_per_state)
-        law = self.law
-        self._code = {key: compile(expr, f"<{type(self).__name__}.{key}>", "eval")
-                      for key in ("a_ref", "u", "zdot", "zdot_mass") if (expr := getattr(law, key)) is not None}
+            law = importlib.import_module(f"{__name__}.{self.law_file}")
+            torque = law.torque_per_state(gains.ki, np.diag(robot.mass_matrix(robot.neutral())))
+            self.kb = 1.0 / (self.tracking_time * torque)
+        self._control = None
 
     def reset(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> None:
         """Restart the internal state: :meth:`initial_state` at ``(q0, v0)``."""
@@ -262,7 +240,7 @@ class Controller:
         Zero for an integral; ``M(q0) v0`` for the momentum observer, so that its
         estimate starts at zero (zero too when ``v0`` is not given).
         """
-        if not self.law.momentum or v0 is None or q0 is None:
+        if not self.momentum or v0 is None or q0 is None:
             return np.zeros(self.nz)
         return dsymv(1.0, pin.crba(self.model, self.data, np.asarray(q0, float)), np.asarray(v0, float))
 
@@ -279,32 +257,20 @@ class Controller:
         Returns:
             ``(u, z')``: torque [N m] (saturated if asked) and ``dz/dt``.
         """
+        from ..loop import ANTI_WINDUP, law_index, reference_control
+
+        if self._control is None:
+            self._control = reference_control(self.model)
+        n = self.n
         g = self.gains
-        env = {"q": q, "v": v, "z": z, "qd": q_d, "vd": v_d, "ad": a_d, "kp": g.kp, "kd": g.kd, "ki": g.ki,
-               "ko": self.ko}
-        code = self._code
-        env["tau"] = pin.rnea(self.model, self.data, q, v, eval(code["a_ref"], env))  # noqa: S307
-        if self.law.momentum:
-            env["Mv"] = dsymv(1.0, pin.crba(self.model, self.data, q), v)
-            env["CTv"] = pin.computeCoriolisMatrix(self.model, self.data, q, v).T @ v
-            env["g"] = pin.computeGeneralizedGravity(self.model, self.data, q)
-            env["r"] = self.ko * (env["Mv"] - z)
-        u_raw = eval(code["u"], env)  # noqa: S307
-        if d_meas is not None:
-            u_raw = u_raw - d_meas
-        u = np.clip(u_raw, -self.limit, self.limit) if self.limit is not None else u_raw
-        env["u"] = u
-        if "zdot" in code:
-            zdot = eval(code["zdot"], env)  # noqa: S307
-        elif "zdot_mass" in code:
-            # M(q) x with BLAS's symmetric product: Pinocchio 3's crba fills the upper triangle only
-            zdot = dsymv(1.0, pin.crba(self.model, self.data, q), eval(code["zdot_mass"], env))  # noqa: S307
-        else:
-            zdot = z
-        if self.anti_windup == "conditional":
-            zdot = np.where((u_raw - u) * zdot > 0, 0.0, zdot)
-        elif self.anti_windup == "back-calculation":
-            zdot = zdot + self.kb * (u - u_raw)
+        a_ref, tau, p, ctv, grav, u_raw, u = (np.zeros(n) for _ in range(7))
+        zdot = np.zeros(self.nz)
+        lim = self.limit if self.limit is not None else np.full(n, np.inf)
+        self._control(law_index(self.law_file), np.zeros(0), np.asarray(q, float), np.asarray(v, float),
+                      np.asarray(z, float), np.asarray(q_d, float), np.asarray(v_d, float), np.asarray(a_d, float),
+                      np.zeros(n) if d_meas is None else np.asarray(d_meas, float), g.kp, g.kd, g.ki, self.ko,
+                      self.kb if self.nz else np.zeros(n), lim, self.limit is not None, ANTI_WINDUP[self.anti_windup],
+                      d_meas is not None, a_ref, tau, p, ctv, grav, np.zeros((n, n)), u_raw, u, zdot)
         return u, zdot
 
     def step(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray,
@@ -324,7 +290,7 @@ class Controller:
         parts = [f"kp={_fmt(g.kp)}", f"kd={_fmt(g.kd)}"]
         if self.integral:
             parts.append(f"ki={_fmt(g.ki)}")
-        if self.law.momentum:
+        if self.momentum:
             parts.append(f"ko={_fmt(self.ko)}")
         return f"{self.name} ({', '.join(parts)})"
 
@@ -344,7 +310,6 @@ class ComputedTorque(Controller):
     name = "computed torque, PD (eq. 13)"
     integral = False
     law_file = "pd"  # lapgrasp/controllers/pd.py
-    law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)")
 
 
 class ComputedTorqueIntegral(Controller):
@@ -358,7 +323,6 @@ class ComputedTorqueIntegral(Controller):
     name = "computed torque + integral, acceleration level (eq. 7-8)"
     integral = True
     law_file = "integral"  # lapgrasp/controllers/integral.py
-    law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q) + ki * z", zdot="qd - q")
 
 
 class ComputedTorqueTorqueIntegral(Controller):
@@ -373,7 +337,6 @@ class ComputedTorqueTorqueIntegral(Controller):
     name = "computed torque + integral, torque level"
     integral = True
     law_file = "torque_integral"  # lapgrasp/controllers/torque_integral.py
-    law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)", u="tau + z", zdot_mass="ki * (qd - q)")
 
 
 class ComputedTorqueObserver(Controller):
@@ -390,8 +353,8 @@ class ComputedTorqueObserver(Controller):
 
     name = "computed torque + momentum observer"
     integral = False
+    momentum = True
     law_file = "observer"  # lapgrasp/controllers/observer.py
-    law = Law(a_ref="ad + kd * (vd - v) + kp * (qd - q)", u="tau - r", zdot="u + CTv - g + r", momentum=True)
 
 
 def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -404,7 +367,7 @@ def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: n
     Raises:
         ControllerError: the controller has no observer.
     """
-    if not controller.law.momentum:
+    if not controller.momentum:
         raise ControllerError(f"{type(controller).__name__} has no disturbance observer")
     q, v, z = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, z))
     model, data = controller.model, controller.data

@@ -27,3 +27,8 @@ def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
     """``z' = q_d - q`` [rad]."""
     for i in range(q.shape[0]):
         zdot[i] = qd[i] - q[i]
+
+
+def torque_per_state(ki, mass_diagonal):
+    """Torque [N m] one unit of ``z`` commands, per joint: ``k_i M_jj(q)`` (back-calculation's scale)."""
+    return ki * mass_diagonal

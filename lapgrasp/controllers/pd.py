@@ -8,6 +8,14 @@ numba's nopython mode compiles and that the reference back-end runs as it is
 the law asks, ``M(q)`` (``USES_MASS``) and the momentum terms ``p = M(q) v``,
 ``C(q, v)^T v`` and ``g(q)`` (``USES_MOMENTUM``); it saturates the command and
 applies anti-windup to the rate. Every function writes into its last argument.
+
+A law with an internal state that anti-windup may act on (``NZ = "nv"`` and an
+integral) also gives ``torque_per_state(ki, mass_diagonal)``, the torque one
+unit of ``z`` commands, which scales back-calculation (plain Python, not compiled).
+
+To add a law: a new file here with this interface, a class in
+:mod:`lapgrasp.controllers` that names it (``law_file``), and its test; the
+loop finds the file by itself (:data:`lapgrasp.loop.LAWS`).
 """
 
 #: Size of the internal state z: 0, or "nv" (one per joint).

@@ -30,3 +30,8 @@ def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
         for j in range(n):
             s += M[i, j] * (ki[j] * (qd[j] - q[j]))
         zdot[i] = s
+
+
+def torque_per_state(ki, mass_diagonal):
+    """Torque [N m] one unit of ``z`` commands, per joint: 1, ``z`` is a torque (back-calculation's scale)."""
+    return 1.0 + 0.0 * ki

@@ -27,6 +27,7 @@ import inspect
 import math
 import sys
 import types
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +35,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..exceptions import LapgraspError
+from ..exceptions import LapgraspError, ReferenceFallbackWarning, UnsupportedJoint
 from . import core
 
 BACKENDS = ("compiled", "reference")
@@ -201,14 +202,26 @@ class BoundLoop:
     key: str = ""
 
 
-def _reference_loop(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int) -> BoundLoop:
+def _reference_namespace(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int) -> dict[str, Any]:
+    """core.py's functions with Pinocchio and the laws' Python bound: the same code objects, new globals."""
     namespace: dict[str, Any] = dict(vars(core))
     namespace.update(_law_bindings())
     namespace.update(reference_dynamics(controller_model, plant_model, tool_frame))
     namespace["prange"] = range
-    for name in _FUNCTIONS:  # the same code objects, with this namespace as globals
+    for name in _FUNCTIONS:
         namespace[name] = types.FunctionType(getattr(core, name).__code__, namespace, name)
+    return namespace
+
+
+def _reference_loop(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int) -> BoundLoop:
+    namespace = _reference_namespace(controller_model, plant_model, tool_frame)
     return BoundLoop(namespace["run_batch"], namespace["run"], "reference")
+
+
+def reference_control(controller_model: pin.Model) -> Any:
+    """:func:`lapgrasp.loop.core.control` on Pinocchio for ``controller_model``: one evaluation of a law,
+    as :meth:`lapgrasp.controllers.Controller.evaluate` gives it."""
+    return _reference_namespace(controller_model, controller_model, 0)["control"]
 
 
 _LOOP_VERSION = "4"
@@ -291,10 +304,20 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
 
 
 def bind(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int, backend: str) -> BoundLoop:
-    """The loop on the two models, on ``backend`` (every law: :func:`run` takes the law's index)."""
+    """The loop on the two models, on ``backend`` (every law: :func:`run` takes the law's index).
+
+    A model with a joint the generated dynamics do not cover runs on the
+    reference back-end, with one :class:`~lapgrasp.exceptions.ReferenceFallbackWarning`
+    naming the joint.
+    """
     if backend == "reference":
         return _reference_loop(controller_model, plant_model, tool_frame)
-    return compiled_loop(controller_model, plant_model, tool_frame)
+    try:
+        return compiled_loop(controller_model, plant_model, tool_frame)
+    except UnsupportedJoint as e:
+        warnings.warn(ReferenceFallbackWarning(f"{e}; running on the reference back-end (Pinocchio every step, "
+                                               "slower)"), stacklevel=3)
+        return _reference_loop(controller_model, plant_model, tool_frame)
 
 
 @dataclass
