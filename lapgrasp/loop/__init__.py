@@ -212,15 +212,16 @@ def _reference_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fr
 
 
 _LOOP_VERSION = "4"
-# The helpers are compiled without the runtime's reference counting (_nrt=False: they never allocate).
-# Inlined into run at numba's IR level (inline='always'), each call bound every array argument to a
-# new variable, and each binding took and gave back a reference count: two atomic calls per array per
-# call, ~100 a step, which cost 15 times the dynamics. Out of line and without NRT, a call passes the
-# arrays and touches no count.
-_INLINE = ", _nrt=False, error_model='numpy'"
-_JIT_OPTIONS = {"run": ", error_model='numpy'", "run_batch": ", parallel=True, error_model='numpy'"}
+# The helpers (and the law glue) are inlined at numba's IR level into integrate, which is compiled
+# without the runtime's reference counting (_nrt=False; run allocates its arrays and calls it once).
+# With counting, each inlined call bound every array argument to a fresh variable, and each binding
+# took and gave back a reference: two atomic calls per array per call, ~100 a step, 15 times the
+# dynamics' cost. Out of line, a call passes each array as 7 words: ~30 arrays, a few hundred a call.
+_INLINE = ", inline='always', error_model='numpy'"
+_JIT_OPTIONS = {"integrate": ", _nrt=False, error_model='numpy'", "run": ", error_model='numpy'",
+                "run_batch": ", parallel=True, error_model='numpy'"}
 #: The functions of core.py, compiled in this order (callees first).
-_FUNCTIONS = ("control", "plant", "metrics_sample", "reference_at", "run", "run_batch")
+_FUNCTIONS = ("control", "plant", "metrics_sample", "reference_at", "integrate", "run", "run_batch")
 _LOADED: dict[str, BoundLoop] = {}
 
 

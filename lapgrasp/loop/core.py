@@ -238,6 +238,25 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
     sdj = np.zeros(n)
     scratch_zd = np.zeros(nz)
     sacc = np.zeros(n)
+    return integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
+                     offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
+                     tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, q, v, z, zr,
+                     a_ref, tau, uff, p, ctv, g, M, u_raw, u, zd, J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa,
+                     szd, su, sdj, scratch_zd, sacc)
+
+
+def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
+              offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
+              tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, q, v, z, zr, a_ref, tau,
+              uff, p, ctv, g, M, u_raw, u, zd, J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj,
+              scratch_zd, sacc):
+    """The steps of :func:`run` on the state and scratch arrays it allocated (``q, v, z`` hold the initial state).
+
+    Nothing here allocates: the compiled back-end compiles this function without numba's reference
+    counting and inlines every helper into it, so a step is the arithmetic and the dynamics alone.
+    """
+    n = q.shape[0]
+    nd = d.shape[0]
     for i in range(MET_SIZE):
         met[i] = 0.0
     met[MET_LAST_OUT] = -1.0
@@ -255,15 +274,14 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
         if feedforward:
             for i in range(n):
                 dm[i] = meas[k, i] * dscale
-        if ratio == 0:
+        # one call site per helper: the compiled back-end inlines each site, and every copy costs compile time
+        if ratio == 0 or k % ratio == 0:
             control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
                     a_ref, tau, p, ctv, g, M, u_raw, u, zd)
-        elif k % ratio == 0:
-            control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-                    a_ref, tau, p, ctv, g, M, u_raw, u, zd)
-            for i in range(nz):  # record the z that produced the command being applied
-                zr[i] = z[i]
-                z[i] += hc * zd[i]
+            if ratio > 0:
+                for i in range(nz):  # record the z that produced the command being applied
+                    zr[i] = z[i]
+                    z[i] += hc * zd[i]
         plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
         c_rnea(c_theta, qd, vd, ad, uff)  # noqa: F821 - the torque of exact tracking, for the feedback energy
         metrics_sample(met, k, dt, qd, q, u, uff, lim, saturate, band, k_settle)
@@ -299,14 +317,13 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
             for i in range(n):
                 sq[s, i] = q[i] + step * (v[i] if s == 0 else sv[s - 1, i])
                 sv[s, i] = v[i] + step * (a[i] if s == 0 else sa[s - 1, i])
-            if s == 2:
-                reference_at(ref, k + 1, sinusoid, amp, omega, phase, offset, (k + 1) * dt, qd, vd, ad)
-                for i in range(nd):
-                    d[i] = dist[k + 1, i] * dscale
-            else:
-                reference_at(ref_mid, k, sinusoid, amp, omega, phase, offset, tk + h2, qd, vd, ad)
-                for i in range(nd):
-                    d[i] = dist_mid[k, i] * dscale
+            end = s == 2  # the last stage is at the step's end, the others at its midpoint
+            row = k + 1 if end else k
+            reference_at(ref if end else ref_mid, row, sinusoid, amp, omega, phase, offset,
+                         (k + 1) * dt if end else tk + h2, qd, vd, ad)
+            stage_dist = dist if end else dist_mid
+            for i in range(nd):
+                d[i] = stage_dist[row, i] * dscale
             if ratio == 0:
                 for i in range(nz):
                     sz[s, i] = z[i] + step * (zd[i] if s == 0 else szd[s - 1, i])
@@ -314,9 +331,10 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
                         anti_windup, feedforward, a_ref, tau, p, ctv, g, M, u_raw, su, scratch_zd)
                 for i in range(nz):
                     szd[s, i] = scratch_zd[i]
-                plant(p_theta, sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
             else:
-                plant(p_theta, sq[s], sv[s], u, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
+                for i in range(n):  # a sampled controller's command is held over the step
+                    su[i] = u[i]
+            plant(p_theta, sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
             for i in range(n):
                 sa[s, i] = sacc[i]
         for i in range(n):
