@@ -371,7 +371,8 @@ def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = Non
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         # spawned, not forked: numba's worker threads do not survive a fork of a process that has started them
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
+        spawn = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=spawn) as pool:
             futures = {pool.submit(_run_one, *task): task for task in tasks}
             for future in as_completed(futures):
                 task = futures[future]
