@@ -30,12 +30,12 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from lapgrasp.kernel import Kernel, KernelSpec  # noqa: E402
 from straightforward import straightforward_loop  # noqa: E402
 
 import lapgrasp  # noqa: E402
 from lapgrasp.controllers import ComputedTorqueIntegral, Gains  # noqa: E402
 from lapgrasp.disturbances import ConstantDisturbance  # noqa: E402
-from lapgrasp.kernel import Kernel, KernelSpec  # noqa: E402
 from lapgrasp.references import Sinusoid  # noqa: E402
 from lapgrasp.simulation import simulate  # noqa: E402
 
