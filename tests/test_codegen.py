@@ -453,6 +453,7 @@ def test_second_process_loads_the_compiled_code(tmp_path, capfd):
     from lapgrasp.codegen import build
 
     del build._LOADED[(cold.key, str(folder))]  # as a new process would: numba's cache on disk, no memo
+    build._BY_GEOMETRY.clear()
     t0 = time.perf_counter()
     reloaded = compile_dynamics(robot.scaled(0.5).model, frames=["tip"], cache_dir=folder)  # and verified
     reload_seconds = time.perf_counter() - t0

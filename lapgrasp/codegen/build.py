@@ -144,6 +144,8 @@ _FRAME_FUNCTIONS = {"frame_position": (1, 1, 1), "frame_jacobian": (1, 1, 2),
 #: Compiled dynamics of this process, by cache key and folder: a second compile_dynamics is free, and so is
 #: one of another model of the same geometry.
 _LOADED: dict[tuple[str, str], CompiledDynamics] = {}
+#: The same, by the geometry read from the model: a second call generates no source.
+_BY_GEOMETRY: dict[tuple[str, str | None, str], CompiledDynamics] = {}
 
 
 def _signature(dims: Sequence[int]):
@@ -253,12 +255,17 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
     import numba
 
     tree = read_tree(model, frames)
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    # the tree (a frozen dataclass of the geometry) names the code: generating it is what costs, not reading it
+    geometry = (repr(tree), forward, str(folder))
+    if geometry in _BY_GEOMETRY:
+        return _BY_GEOMETRY[geometry]
     forward = forward or choose_forward_method(tree)
     source, ops = generate_from_tree(tree, forward)
     key = _cache_key(source)
-    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     memo = (key, str(folder))
     if memo in _LOADED:
+        _BY_GEOMETRY[geometry] = _LOADED[memo]
         return _LOADED[memo]
     name = _module_name(tree.name, key)
     label = f"{tree.name!r} ({tree.nv} dof)"
@@ -323,4 +330,5 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         check(model, result, samples=samples, seed=seed)
     if cache:
         _LOADED[memo] = result
+        _BY_GEOMETRY[geometry] = result
     return result
