@@ -1,63 +1,91 @@
 """lapgrasp benchmarks: `make bench` prints one table, every figure measured in this run.
 
-For each plant: microseconds per simulated step of
+For each plant, the computed-torque law with integral action (triple pole at
+5 rad/s) tracks a small sinusoid around the middle of the joint range against
+a constant 0.01 N m torque, at dt = 1 ms:
 
-- the loop: lapgrasp's generated kernel (one RNEA for the controller, one ABA
-  for the plant per Euler step, in plain floats);
-- simulate(): the same run through the public call, with the reference and
-  disturbance sampled first and the result assembled after;
-- a straightforward loop: the same closed loop written plainly with numpy
-  (crba, nonLinearEffects, M @ a + h, aba), the baseline the loop is measured
-  against; it is checked to give the same trajectory;
-- the algorithm floor: Pinocchio's rneaInParallel + abaInParallel on one
-  thread over a large batch, per column: what the two algorithms cost without
-  Python around them.
+- simulate(): the public call on the compiled back-end, end to end (reference
+  and disturbance sampled, the loop run, the result assembled), warm (after a
+  first call that compiles or loads the loop), semi-implicit Euler (the
+  headline) and RK4;
+- loop: the compiled loop alone, ``lapgrasp.loop.run(...)`` called with the
+  very arguments simulate() passed it;
+- reference: ``backend="reference"``, the same loop as Python on Pinocchio;
+- kernel: ``backend="kernel"``, the generated Python kernel of before;
+- straightforward: the closed loop written plainly on Pinocchio
+  (benchmarks/straightforward.py), checked to give simulate()'s trajectory;
+- C++ rnea+aba: Pinocchio's rneaInParallel + abaInParallel on one thread over
+  a large batch, per column: the two algorithms of an Euler step without Python
+  around them (n/a where ABA refuses mimic joints);
+- batch: simulate_batch on the compiled back-end, per point-step, at N = 1,
+  1,000 and 10,000 (long runs for small N, shorter for large N: the header says
+  how long);
+- cold / warm: seconds the first simulate() of a fresh process spends beyond
+  a warm call, with an empty cache (compiling the loop and the dynamics) and
+  with the cache filled (loading them).
 
-Timings are the best of several repeats (the machine is shared); ratios are
-taken between figures of this run only.
+Then a study of gain sets through run_study, and the targets, each met or not
+on this run's figures. Timings are the best of several repeats (the machine
+may be shared); ratios are taken between figures of this run only.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from straightforward import straightforward_loop  # noqa: E402
 
 import lapgrasp  # noqa: E402
+from lapgrasp import loop  # noqa: E402
+from lapgrasp.batch import simulate_batch  # noqa: E402
 from lapgrasp.controllers import ComputedTorqueIntegral, Gains  # noqa: E402
 from lapgrasp.disturbances import ConstantDisturbance  # noqa: E402
-from lapgrasp.kernel import Kernel, KernelSpec  # noqa: E402
 from lapgrasp.references import Sinusoid  # noqa: E402
 from lapgrasp.simulation import simulate  # noqa: E402
 
-TARGET_US = 6.0  # [us/step] on the Section 5 plant (issue 3)
 DT = 1e-3  # [s]
+NAN = float("nan")
 
+#: key -> (label, source, joints)
 PLANTS = {
-    "section5 (2 dof)": ("section5_two_link", None),
-    "grasper wrist (2 dof)": ("lapgrasp", ["wrist_pitch", "wrist_yaw"]),
-    "grasper (5 dof)": ("lapgrasp", None),
-    "ur5 (6 dof)": ("example-robot-data:ur5", None),
-    "panda (7 dof)": ("example-robot-data:panda", [f"panda_joint{i}" for i in range(1, 8)]),
+    "section5": ("section5 (2 dof)", "section5_two_link", None),
+    "wrist": ("grasper wrist (2 dof)", "lapgrasp", ["wrist_pitch", "wrist_yaw"]),
+    "grasper": ("grasper (5 dof, mimic)", "lapgrasp", None),
+    "ur5": ("ur5 (6 dof)", "example-robot-data:ur5", None),
+    "panda": ("panda (7 dof)", "example-robot-data:panda", [f"panda_joint{i}" for i in range(1, 8)]),
 }
+BATCH_SIZES = (1, 1000, 10000)
+
+#: The targets: Section 5 end to end, the batch, the study, compile and load times.
+SIM_US = 0.3  # [us/step] Section 5 simulate(), end to end
+VS_PLAIN = 25.0  # [x] faster than the straightforward loop
+VS_CPP = 3.0  # [x] under Pinocchio's C++ rnea + aba per step
+BATCH_US = 0.05  # [us/point-step] Section 5 at N = 1,000 and 10,000
+UR5_BATCH_US = 0.5  # [us/point-step] UR5 at N = 1,000 and 10,000
+STUDY_S = 15.0  # [s] wall, 10,000 gain sets x 10 s x 1 kHz
+COLD_2DOF_S, COLD_UR5_S, WARM_S = 20.0, 60.0, 1.0
 
 
-def best_of(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
+def best_of(fn, repeats: int):
+    """(best seconds of ``repeats`` calls, the last call's return value)."""
+    best, out = float("inf"), None
+    for _ in range(max(1, repeats)):
         start = time.perf_counter()
-        fn()
+        out = fn()
         best = min(best, time.perf_counter() - start)
-    return best
+    return best, out
 
 
 def setup(source, joints):
@@ -65,186 +93,322 @@ def setup(source, joints):
     n = robot.nv
     mid = 0.5 * (np.clip(robot.lower, -1.0, 1.0) + np.clip(robot.upper, -1.0, 1.0))
     reference = Sinusoid(amplitude=0.05, omega=1.0, offset=mid)
-    gains = Gains.triple_pole(n, 5.0)
     disturbance = ConstantDisturbance(0.01 * np.ones(n))
-    return robot, ComputedTorqueIntegral(robot, gains), reference, disturbance
+    return robot, ComputedTorqueIntegral(robot, Gains.triple_pole(n, 5.0)), reference, disturbance
 
 
-def floor_per_column(robot, batch: int = 20000, repeats: int = 5, threads: int = 1) -> float:
+def cpp_per_column(robot, batch: int = 20000, repeats: int = 5, threads: int = 1) -> float:
     """Seconds per column of rneaInParallel + abaInParallel, or nan where ABA refuses the model."""
     if robot.has_mimic_joints:
-        return float("nan")
+        return NAN
     pool = pin.ModelPool(robot.model, threads)
     rng = np.random.default_rng(0)
     q = np.asfortranarray(robot.sample_configurations(batch, seed=1).T)
     v = np.asfortranarray(rng.normal(size=(robot.nv, batch)))
     a = np.asfortranarray(rng.normal(size=(robot.nv, batch)))
-    tau = np.zeros_like(a)
-    acc = np.zeros_like(a)
+    tau, acc = np.zeros_like(a), np.zeros_like(a)
 
     def run():
         pin.rneaInParallel(threads, pool, q, v, a, tau)
         pin.abaInParallel(threads, pool, q, v, tau, acc)
 
-    return best_of(run, repeats) / batch
+    return best_of(run, repeats)[0] / batch
 
 
-def measure(source, joints, steps: int, repeats: int) -> dict[str, float]:
-    """Seconds per step of each loop on one plant, and how far the baseline's run is from lapgrasp's."""
-    robot, controller, reference, disturbance = setup(source, joints)
-    n = robot.nv
-    duration = steps * DT
-    t = np.arange(steps + 1) * DT
-    q_ref, v_ref, a_ref = reference(t)
-    ref = np.hstack([q_ref, v_ref, a_ref]).tolist()
-    d = disturbance.torques(t, n)
-    t_mid = t[:-1] + DT / 2
-    ref_mid = np.hstack(reference(t_mid)).tolist()
-    dist, dist_mid = d.tolist(), disturbance.torques(t_mid, n).tolist()
-    x0 = q_ref[0].tolist() + v_ref[0].tolist() + [0.0] * n
-    kernels = {rk4: Kernel(controller, KernelSpec(n=n, nz=n, rk4=rk4, ratio=0, saturate=False, feedforward=False,
-                                                   lossy=bool(np.any(robot.model.damping))), robot.model)
-               for rk4 in (False, True)}
+def loop_call(run_simulate):
+    """A function that repeats the ``lapgrasp.loop.run`` call ``run_simulate()`` makes, arguments and all."""
+    calls = []
+    original = loop.run
+
+    def spy(*args, **kwargs):
+        calls.append((args, kwargs))
+        return original(*args, **kwargs)
+
+    loop.run = spy  # simulate() looks loop.run up at call time
+    try:
+        run_simulate()
+    finally:
+        loop.run = original
+    (args, kwargs), = calls
+    return lambda: original(*args, **kwargs)
+
+
+def batch_steps(N: int, steps: int, point_steps: int) -> int:
+    """Steps of the batch run at N points: the full run for small N, ``point_steps`` in all for large N."""
+    return max(10, min(steps, point_steps // N))
+
+
+def batch_cost(robot, controller, reference, disturbance, N: int, steps: int, repeats: int, threads: int) -> float:
+    """Seconds per point-step of simulate_batch (compiled, semi-implicit Euler) with kp varied over N points."""
+    g = controller.gains
+    kp = g.kp[:, None] * np.linspace(0.8, 1.2, N)[None, :]
 
     def run():
-        return simulate(robot, controller, reference, disturbance, duration=duration, dt=DT, integrator="euler")
+        return simulate_batch(robot, "computed-torque-integral", kp, g.kd[:, None], g.ki[:, None], reference,
+                              disturbance, duration=steps * DT, dt=DT, integrator="euler", threads=threads)
 
-    row = {
-        "loop": best_of(lambda: kernels[False](steps, DT, x0, ref, [], dist, [], []), repeats) / steps,
-        "rk4": best_of(lambda: kernels[True](steps, DT, x0, ref, ref_mid, dist, dist_mid, []), repeats) / steps,
-        "sim": best_of(run, repeats) / steps,
-        "plain": best_of(lambda: straightforward_loop(robot, controller.gains, q_ref, v_ref, a_ref, d, DT),
-                         repeats) / steps,
-        "floor": floor_per_column(robot),
-    }
-    row["agree"] = float(np.max(np.abs(run().q - straightforward_loop(robot, controller.gains, q_ref, v_ref,
-                                                                      a_ref, d, DT))))
+    run()  # the parallel region is compiled or loaded on first use
+    seconds, result = best_of(run, repeats)
+    if np.any(result.diverged):
+        raise RuntimeError(f"the benchmark's batch diverged on {robot.description.source}")
+    return seconds / (N * steps)
+
+
+_FIRST_CALL = """
+import sys, time
+import numba  # imported before the clock: the same for every plant
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from run import setup
+from lapgrasp.simulation import simulate
+robot, controller, reference, disturbance = setup(sys.argv[2], sys.argv[3].split(",") if sys.argv[3] else None)
+times = []
+for _ in range(3):
+    t0 = time.perf_counter()
+    simulate(robot, controller, reference, disturbance, duration=1.0, dt=1e-3, integrator="euler",
+             backend="compiled")
+    times.append(time.perf_counter() - t0)
+print(times[0] - min(times[1:]))
+"""
+
+
+def first_call_seconds(source, joints) -> tuple[float, float]:
+    """(cold, warm): what the first simulate() of a fresh process costs beyond a warm call, with an empty
+    cache (numba's too) and then with the cache that first process filled."""
+    with tempfile.TemporaryDirectory(prefix="lapgrasp-bench-") as tmp:
+        env = dict(os.environ, LAPGRASP_CACHE=tmp, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+        out = []
+        for _ in ("cold", "warm"):
+            proc = subprocess.run([sys.executable, "-c", _FIRST_CALL, str(Path(__file__).resolve().parent),
+                                   source, ",".join(joints or [])], env=env, capture_output=True, text=True,
+                                  check=False)
+            if proc.returncode:
+                raise RuntimeError(f"the first-call subprocess failed on {source}: {proc.stderr.strip()[-500:]}")
+            out.append(float(proc.stdout.split()[-1]))
+        return out[0], out[1]
+
+
+def measure(source, joints, ns) -> dict:
+    """Every figure of one plant's row (seconds per step, per point-step, or seconds)."""
+    robot, controller, reference, disturbance = setup(source, joints)
+    steps, short, repeats = ns.steps, min(ns.steps, ns.short_steps), ns.repeats
+
+    def sim(backend="compiled", integrator="euler", n_steps=steps):
+        return simulate(robot, controller, reference, disturbance, duration=n_steps * DT, dt=DT,
+                        integrator=integrator, backend=backend)
+
+    row: dict = {}
+    sim()  # compiles or loads the loop; not timed
+    row["sim"], compiled = best_of(sim, repeats)
+    row["sim"] /= steps
+    row["loop"] = best_of(loop_call(sim), repeats)[0] / steps
+    row["call"] = best_of(lambda: sim(n_steps=1), repeats)[0]  # what a call costs beyond its steps
+    sim(integrator="rk4")
+    row["rk4"] = best_of(lambda: sim(integrator="rk4"), repeats)[0] / steps
+    row["ref"], reference_run = best_of(lambda: sim("reference", n_steps=short), repeats)
+    row["ref"] /= short
+    row["kernel"], kernel_run = best_of(lambda: sim("kernel"), repeats)
+    row["kernel"] /= steps
+    t = np.arange(steps + 1) * DT
+    q_ref, v_ref, a_ref = reference(t)
+    d = disturbance.torques(t, robot.nv)
+    row["plain"], plain_q = best_of(lambda: straightforward_loop(robot, controller.gains, q_ref, v_ref, a_ref, d, DT),
+                                    repeats)
+    row["plain"] /= steps
+    row["d_kernel"] = float(np.max(np.abs(kernel_run.q - compiled.q)))
+    row["d_ref"] = float(np.max(np.abs(reference_run.q - compiled.q[:short + 1])))
+    row["d_plain"] = float(np.max(np.abs(plain_q - compiled.q)))
+    row["cpp"] = cpp_per_column(robot, repeats=repeats)
+    row["batch"], row["batch_steps"] = {}, {}
+    for N in BATCH_SIZES:
+        n_steps = batch_steps(N, steps, ns.batch_point_steps)
+        row["batch_steps"][N] = n_steps
+        row["batch"][N] = batch_cost(robot, controller, reference, disturbance, N, n_steps, repeats, ns.threads)
+    row["cold"], row["warm"] = first_call_seconds(source, joints) if ns.compile_times else (NAN, NAN)
     return row
 
 
-def controller_rows(steps: int, repeats: int) -> list[tuple[str, float, float]]:
-    """Seconds per simulate() step of every controller law on the Section 5 plant, semi-implicit Euler:
-    with the paper's joint torque, and with a force at the tip mapped through J(q)^T at every step."""
-    from lapgrasp.controllers import CONTROLLERS
-
-    robot = lapgrasp.load_robot("section5_two_link")
-    reference, torque = lapgrasp.paper_reference(), ConstantDisturbance([1.0, 0.5])
-    force = lapgrasp.ToolForce([1.0, 0.0, 0.5])
-    rows = []
-    for name, cls in CONTROLLERS.items():
-        if cls.integral:
-            controller = cls(robot, Gains.triple_pole(2, 5.0))
-        elif cls.law.momentum:
-            controller = cls(robot, Gains.of(2, 25.0, 10.0), observer_gain=50.0)
-        else:
-            controller = cls(robot, Gains.of(2, 25.0, 10.0))
-        cost = [best_of(lambda d=d, c=controller: simulate(robot, c, reference, d, duration=steps * DT, dt=DT,
-                                                           integrator="euler"), repeats) / steps
-                for d in (torque, force)]
-        rows.append((name, cost[0], cost[1]))
-    return rows
-
-
-def batch_rows(sizes, steps: int, repeats: int, threads: int) -> list[tuple[int, float]]:
-    """Seconds per point-step of the batched simulator on the Section 5 plant at each N."""
-    from lapgrasp.batch import simulate_batch
-
-    robot = lapgrasp.load_robot("section5_two_link")
-    reference, disturbance = lapgrasp.paper_reference(), ConstantDisturbance([1.0, 0.5])
-    rows = []
-    for N in sizes:
-        kp = np.linspace(2.0, 20.0, N)
-        run_steps = max(20, min(steps, int(2e6 // N)))
-
-        def run(kp=kp, run_steps=run_steps):
-            simulate_batch(robot, "computed-torque-integral", kp, 21.0, 5.0, reference, disturbance,
-                           duration=run_steps * DT, dt=DT, threads=threads)
-
-        rows.append((N, best_of(run, repeats) / (run_steps * N)))
-    return rows
-
-
 def study_seconds(points: int, duration: float, threads: int) -> float:
-    """Wall time [s] of a study of ``points`` gain sets x ``duration`` s x 1 kHz on the Section 5 plant."""
-    import tempfile
-
+    """Wall time [s] of run_study over ``points`` random gain sets x ``duration`` s x 1 kHz on the Section 5
+    plant (the paper's Fig. 7 scenario, semi-implicit Euler), in this process."""
     from lapgrasp.studies import from_mapping, run_study
 
-    side = int(np.ceil(np.sqrt(points)))
     spec = {"name": "bench", "base": "paper-fig7", "method": "random", "samples": points, "seed": 0,
-            "chunk_size": 2500, "duration": duration, "integrator": "euler",
-            "parameters": {"kp": {"min": 1.0, "max": 40.0, "count": side}, "ki": {"min": 0.2, "max": 20.0}}}
-    study = from_mapping(spec)
-    with tempfile.TemporaryDirectory() as tmp:
+            "chunk_size": min(points, 5000), "duration": duration, "integrator": "euler",
+            "parameters": {"kp": {"min": 1.0, "max": 40.0}, "ki": {"min": 0.2, "max": 20.0},
+                           "kd": {"min": 4.0, "max": 25.0}}}
+    with tempfile.TemporaryDirectory(prefix="lapgrasp-bench-study-") as tmp:
         start = time.perf_counter()
+        study = from_mapping(spec)
         run_study(study, Path(tmp) / "bench.parquet", threads=threads)
         return time.perf_counter() - start
 
 
+def us(x: float, digits: int = 2) -> str:
+    return "n/a" if not np.isfinite(x) else f"{x * 1e6:.{digits}f}"
+
+
+def num(x: float, digits: int = 1) -> str:
+    return "n/a" if not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+COLUMNS = (  # (header, unit, width)
+    ("plant", "", 24), ("simulate()", "us/step", 11), ("sim rk4", "us/step", 9), ("loop", "us/step", 9),
+    ("1-step call", "ms", 12),
+    ("reference", "us/step", 11), ("kernel", "us/step", 9), ("straightfwd", "us/step", 12),
+    ("C++ rnea+aba", "us/step", 13), ("batch N=1", "us/pt-step", 11), ("N=1,000", "us/pt-step", 11),
+    ("N=10,000", "us/pt-step", 11), ("cold", "s", 7), ("warm", "s", 7), ("vs straightfwd", "x faster", 15),
+    ("vs C++", "x faster", 9),
+)
+
+
+def table_line(cells) -> str:
+    widths = [w for _, _, w in COLUMNS]
+    return "".join(f"{c:<{w}}" if i == 0 else f"{c:>{w}}" for i, (c, w) in enumerate(zip(cells, widths, strict=True)))
+
+
+def row_cells(label: str, r: dict) -> list[str]:
+    return [label, us(r["sim"]), us(r["rk4"]), us(r["loop"]), num(r["call"] * 1e3, 2), us(r["ref"], 1),
+            us(r["kernel"]), us(r["plain"], 1), us(r["cpp"]), *(us(r["batch"][N], 3) for N in BATCH_SIZES),
+            num(r["cold"]), num(r["warm"], 2),
+            num(r["plain"] / r["sim"]), num(r["cpp"] / r["sim"], 2)]
+
+
+def targets(rows: dict, study: tuple[int, float, float], ns) -> list[tuple[str, bool, str]]:
+    """(what, met, the measured figure or why not) for every target, from this run's figures."""
+    out = []
+    s5 = rows.get("section5")
+    missing = "not measured: the Section 5 plant is not in --plants"
+
+    def check(what, ok, measured, reason_if_not):
+        out.append((what, bool(ok), measured if ok else reason_if_not))
+
+    if s5:
+        where = "see the simulate() and loop columns"
+        check(f"Section 5 simulate() <= {SIM_US:g} us/step end to end", s5["sim"] * 1e6 <= SIM_US,
+              f"{us(s5['sim'])} us/step", f"simulate() at {us(s5['sim'])} us/step, the loop alone at "
+              f"{us(s5['loop'])} us/step: {where}")
+        ratio = s5["plain"] / s5["sim"]
+        check(f"Section 5 simulate() >= {VS_PLAIN:g}x faster than the straightforward loop", ratio >= VS_PLAIN,
+              f"{ratio:.1f}x", f"{ratio:.1f}x (simulate() at {us(s5['sim'])}, straightforward at "
+              f"{us(s5['plain'], 1)} us/step): see the vs straightfwd column")
+        ratio = s5["cpp"] / s5["sim"]
+        check(f"Section 5 simulate() >= {VS_CPP:g}x under Pinocchio's C++ rnea + aba per step", ratio >= VS_CPP,
+              f"{ratio:.2f}x", f"{ratio:.2f}x (simulate() at {us(s5['sim'])}, C++ at {us(s5['cpp'])} us/step): "
+              "see the vs C++ column")
+        for N in BATCH_SIZES[1:]:
+            cost = s5["batch"][N] * 1e6
+            check(f"Section 5 batch <= {BATCH_US:g} us/point-step at N = {N:,} on {ns.threads} threads",
+                  cost <= BATCH_US, f"{cost:.3f}", f"batch at {cost:.3f} us/point-step: see the N={N:,} column")
+    else:
+        out += [(w, False, missing) for w in (
+            f"Section 5 simulate() <= {SIM_US:g} us/step end to end",
+            f"Section 5 simulate() >= {VS_PLAIN:g}x faster than the straightforward loop",
+            f"Section 5 simulate() >= {VS_CPP:g}x under Pinocchio's C++ rnea + aba per step",
+            *(f"Section 5 batch <= {BATCH_US:g} us/point-step at N = {N:,} on {ns.threads} threads"
+              for N in BATCH_SIZES[1:]))]
+    ur5 = rows.get("ur5")
+    what = f"UR5 batch <= {UR5_BATCH_US:g} us/point-step at N = 1,000 and 10,000 on {ns.threads} threads"
+    if ur5:
+        worst = max(ur5["batch"][N] for N in BATCH_SIZES[1:]) * 1e6
+        check(what, worst <= UR5_BATCH_US, f"{worst:.3f} at worst",
+              f"batch at {worst:.3f} us/point-step at worst: see the ur5 row")
+    else:
+        out.append((what, False, "not measured: ur5 is not in --plants"))
+    points, seconds, wall = study
+    what = f"a 10,000 gain sets x 10 s x 1 kHz study <= {STUDY_S:g} s wall"
+    if points >= 10000 and seconds >= 10.0:
+        check(what, wall <= STUDY_S, f"{wall:.1f} s", f"the study took {wall:.1f} s: see the study line")
+    else:
+        out.append((what, False, f"not measured: this run's study is {points:,} x {seconds:g} s "
+                                 f"({wall:.1f} s); --study-points 10000 --study-seconds 10 measures it"))
+    skipped = "not measured: --no-compile-times"
+    for key in ("section5", "wrist"):
+        what = f"cold compile <= {COLD_2DOF_S:g} s ({PLANTS[key][0]})"
+        r = rows.get(key)
+        if r is None or not np.isfinite(r["cold"]):
+            out.append((what, False, skipped if r else f"not measured: {key} is not in --plants"))
+        else:
+            check(what, r["cold"] <= COLD_2DOF_S, f"{r['cold']:.1f} s", f"cold compile took {r['cold']:.1f} s")
+    what = f"cold compile <= {COLD_UR5_S:g} s (UR5)"
+    if ur5 is None or not np.isfinite(ur5["cold"]):
+        out.append((what, False, skipped if ur5 else "not measured: ur5 is not in --plants"))
+    else:
+        check(what, ur5["cold"] <= COLD_UR5_S, f"{ur5['cold']:.1f} s", f"cold compile took {ur5['cold']:.1f} s")
+    what = f"warm load <= {WARM_S:g} s (every plant measured)"
+    warm = {k: r["warm"] for k, r in rows.items() if np.isfinite(r["warm"])}
+    if not warm:
+        out.append((what, False, skipped))
+    else:
+        slowest = max(warm, key=warm.get)
+        check(what, warm[slowest] <= WARM_S, f"{warm[slowest]:.2f} s at most ({slowest})",
+              f"{slowest} loads in {warm[slowest]:.2f} s")
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=int(os.environ.get("LAPGRASP_BENCH_STEPS", 20000)))
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=30000, help="steps of the timed runs (default 30 s at 1 ms)")
+    parser.add_argument("--short-steps", type=int, default=2000, help="steps of the reference back-end's runs")
+    parser.add_argument("--repeats", type=int, default=3, help="timings are the best of this many calls")
+    parser.add_argument("--batch-point-steps", type=int, default=1_000_000,
+                        help="point-steps of a batch run where N x steps would exceed it (shorter runs for large N)")
     parser.add_argument("--study-points", type=int, default=10000, help="gain sets of the timed study")
     parser.add_argument("--study-seconds", type=float, default=10.0, help="simulated time of each [s]")
-    parser.add_argument("--threads", type=int, default=2, help="Pinocchio threads of the batched runs")
+    parser.add_argument("--threads", type=int, default=2, help="numba threads of the batch and the study")
+    parser.add_argument("--plants", nargs="+", choices=list(PLANTS), default=list(PLANTS))
+    parser.add_argument("--no-compile-times", dest="compile_times", action="store_false",
+                        help="skip the cold / warm first-call subprocesses (they compile every plant afresh)")
     ns = parser.parse_args(argv)
-    steps, repeats = ns.steps, ns.repeats
+    if ns.steps < 1 or ns.short_steps < 1 or ns.repeats < 1 or ns.study_points < 1 or ns.threads < 1:
+        parser.error("--steps, --short-steps, --repeats, --study-points and --threads must be >= 1")
 
-    header = (f"{'plant':<24}{'loop':>9}{'simulate()':>12}{'rk4 loop':>10}{'real-time':>11}"
-              f"{'plain numpy':>13}{'speed-up':>10}{'floor':>8}{'loop/floor':>12}")
-    units = f"{'':<24}{'us/step':>9}{'us/step':>12}{'us/step':>10}{'x (1 kHz)':>11}{'us/step':>13}" \
-            f"{'x':>10}{'us':>8}{'x':>12}"
-    print(f"lapgrasp benchmark: {steps} steps of {DT * 1e3:g} ms, best of {repeats}; "
-          f"pinocchio {pin.__version__}, numpy {np.__version__}")
-    print(header)
-    print(units)
-    section5_loop = None
-    for label, (source, joints) in PLANTS.items():
-        row = measure(source, joints, steps, repeats)
-        if label.startswith("section5"):
-            section5_loop = row["loop"]
-        print(f"{label:<24}{row['loop'] * 1e6:>9.2f}{row['sim'] * 1e6:>12.2f}{row['rk4'] * 1e6:>10.2f}"
-              f"{DT / row['sim']:>11.0f}{row['plain'] * 1e6:>13.2f}{row['plain'] / row['loop']:>10.2f}"
-              f"{row['floor'] * 1e6:>8.2f}{row['loop'] / row['floor']:>12.2f}"
-              f"   (|q - q_plain| = {row['agree']:.1e} rad)")
-    print("floor: nan where Pinocchio 4.1's ABA refuses the model's mimic joints (the grasper's jaw); "
-          "lapgrasp solves M a = tau - h there.")
-    met = section5_loop * 1e6 <= TARGET_US
-    print()
-    print(f"target: loop <= {TARGET_US:g} us/step on the Section 5 plant: "
-          f"{'met' if met else 'NOT met'} ({section5_loop * 1e6:.2f} us/step). Of that, the two Pinocchio "
-          "calls cost the floor column plus ~1 us of Python binding each; the rest is moving floats in and "
-          "out of the arrays they take.")
+    import numba
 
-    print()
-    print("every controller law, Section 5 plant, simulate(), semi-implicit Euler:")
-    print(f"{'controller':<34}{'joint torque':>14}{'tool force':>12}{'x PD':>8}")
-    print(f"{'':<34}{'us/step':>14}{'us/step':>12}{'':>8}")
-    laws = controller_rows(steps, repeats)
-    for name, joint, tool in laws:
-        print(f"{name:<34}{joint * 1e6:>14.2f}{tool * 1e6:>12.2f}{joint / laws[0][1]:>8.2f}")
-    print("the observer adds CRBA, the Coriolis matrix and g(q) per evaluation; a tool force adds a frame "
-          "Jacobian per plant evaluation.")
+    started = time.perf_counter()
+    rows = {}
+    for key in ns.plants:
+        _, source, joints = PLANTS[key]
+        rows[key] = measure(source, joints, ns)
+    study = (ns.study_points, ns.study_seconds, study_seconds(ns.study_points, ns.study_seconds, ns.threads))
 
+    steps = ns.steps
+    print(f"lapgrasp benchmark: integral computed torque, dt = {DT * 1e3:g} ms, best of {ns.repeats}; "
+          f"pinocchio {pin.__version__}, numba {numba.__version__}, numpy {np.__version__}, "
+          f"{os.cpu_count()} cpus")
+    print(f"simulate() (compiled back-end, semi-implicit Euler; RK4 beside it), loop, kernel and straightforward: "
+          f"{steps:,} steps ({steps * DT:g} s); reference: {min(steps, ns.short_steps):,} steps; batch: "
+          + ", ".join(f"N={N:,} x {batch_steps(N, steps, ns.batch_point_steps):,} steps" for N in BATCH_SIZES)
+          + f" on {ns.threads} threads")
     print()
-    print(f"batched simulator, Section 5 plant, integral controller, {ns.threads} Pinocchio threads:")
-    print(f"{'N':>8}{'us/point-step':>16}{'x single loop':>16}{'x floor':>10}")
-    section5 = lapgrasp.load_robot("section5_two_link")
-    floor = floor_per_column(section5, batch=1000, threads=ns.threads)
-    loop_row = measure("section5_two_link", None, steps, repeats)["loop"]
-    per_point = {}
-    for N, cost in batch_rows((1, 100, 1000, 10000), steps, repeats, ns.threads):
-        per_point[N] = cost
-        print(f"{N:>8}{cost * 1e6:>16.3f}{loop_row / cost:>16.2f}{cost / floor:>10.2f}")
-    met_batch = per_point[1000] * 1e6 <= 0.6
-    print(f"target: <= 0.6 us/point-step at N = 1000: {'met' if met_batch else 'NOT met'} "
-          f"({per_point[1000] * 1e6:.3f}). The floor: Pinocchio's rneaInParallel + abaInParallel alone "
-          f"cost {floor * 1e6:.3f} us/column at N = 1000 on {ns.threads} threads, in the same run; the rest "
-          "is the numpy work of the law, the integrator and the metrics.")
-    seconds = study_seconds(ns.study_points, ns.study_seconds, ns.threads)
-    print(f"study: {ns.study_points} gain sets x {ns.study_seconds:g} s x 1 kHz in {seconds:.1f} s "
-          f"(target <= 120 s for 10,000 x 10 s: {'met' if seconds <= 120 or ns.study_points < 10000 else 'NOT met'})")
+    print(table_line([h for h, _, _ in COLUMNS]))
+    print(table_line([u for _, u, _ in COLUMNS]))
+    for key, r in rows.items():
+        print(table_line(row_cells(PLANTS[key][0], r)))
+    print()
+    print("loop: lapgrasp.loop.run as simulate() calls it; 1-step call: a simulate() of one step, the cost of a "
+          "call beyond its steps; C++ rnea+aba: Pinocchio's rneaInParallel + "
+          "abaInParallel on 1 thread per column over 20,000 columns, n/a where ABA refuses the mimic jaw; "
+          "vs straightfwd and vs C++: that column's cost over simulate()'s.")
+    if not ns.compile_times:
+        print("cold, warm: not measured (--no-compile-times).")
+    else:
+        print("cold, warm: first simulate() of a fresh process beyond a warm call, with an empty cache (the "
+              "loop and the dynamics compiled) and with the cache filled (loaded).")
+    for key, r in rows.items():
+        print(f"trajectories, {PLANTS[key][0]}: |q_compiled - q_kernel| = {r['d_kernel']:.1e} rad, "
+              f"|q_compiled - q_reference| = {r['d_ref']:.1e} rad, "
+              f"|q_compiled - q_straightforward| = {r['d_plain']:.1e} rad")
+    print()
+    points, seconds, wall = study
+    print(f"study: {points:,} gain sets x {seconds:g} s x 1 kHz (paper-fig7, random kp, ki, kd, semi-implicit "
+          f"Euler, run_study in process on {ns.threads} threads): {wall:.1f} s wall")
+    print()
+    print("targets:")
+    for what, ok, why in targets(rows, study, ns):
+        print(f"  {what}: {'met' if ok else 'NOT met'} ({why})")
+    print(f"\nthe whole benchmark took {time.perf_counter() - started:.0f} s")
     return 0
 
 
