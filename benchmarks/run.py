@@ -143,11 +143,11 @@ def batch_cost(robot, controller, reference, disturbance, N: int, steps: int, re
     g = controller.gains
     kp = g.kp[:, None] * np.linspace(0.8, 1.2, N)[None, :]
 
-    def run():
+    def run(steps=steps):
         return simulate_batch(robot, "computed-torque-integral", kp, g.kd[:, None], g.ki[:, None], reference,
                               disturbance, duration=steps * DT, dt=DT, integrator="euler", threads=threads)
 
-    run()  # the parallel region is compiled or loaded on first use
+    run(10)  # the parallel region is compiled or loaded on first use; not timed
     seconds, result = best_of(run, repeats)
     if np.any(result.diverged):
         raise RuntimeError(f"the benchmark's batch diverged on {robot.description.source}")
@@ -325,7 +325,7 @@ def targets(rows: dict, study: tuple[int, float, float], ns) -> list[tuple[str, 
                                  f"({wall:.1f} s); --study-points 10000 --study-seconds 10 measures it"))
     skipped = "not measured: --no-compile-times"
     for key in ("section5", "wrist"):
-        what = f"cold compile <= {COLD_2DOF_S:g} s ({PLANTS[key][0]})"
+        what = f"cold compile <= {COLD_2DOF_S:g} s (2-DOF, {key})"
         r = rows.get(key)
         if r is None or not np.isfinite(r["cold"]):
             out.append((what, False, skipped if r else f"not measured: {key} is not in --plants"))

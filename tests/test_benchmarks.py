@@ -17,8 +17,8 @@ TARGETS = ("Section 5 simulate() <= 0.3 us/step end to end",
            "Section 5 batch <= 0.05 us/point-step at N = 10,000",
            "UR5 batch <= 0.5 us/point-step",
            "a 10,000 gain sets x 10 s x 1 kHz study <= 15 s wall",
-           "cold compile <= 20 s (section5",
-           "cold compile <= 20 s (grasper wrist",
+           "cold compile <= 20 s (2-DOF, section5)",
+           "cold compile <= 20 s (2-DOF, wrist)",
            "cold compile <= 60 s (UR5)",
            "warm load <= 1 s")
 
