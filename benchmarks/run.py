@@ -11,7 +11,6 @@ a constant 0.01 N m torque, at dt = 1 ms:
 - loop: the compiled loop alone, ``lapgrasp.loop.run(...)`` called with the
   very arguments simulate() passed it;
 - reference: ``backend="reference"``, the same loop as Python on Pinocchio;
-- kernel: ``backend="kernel"``, the generated Python kernel of before;
 - straightforward: the closed loop written plainly on Pinocchio
   (benchmarks/straightforward.py), checked to give simulate()'s trajectory;
 - C++ rnea+aba: Pinocchio's rneaInParallel + abaInParallel on one thread over
@@ -45,7 +44,6 @@ import pinocchio as pin
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from lapgrasp.kernel import Kernel, KernelSpec  # noqa: E402
 from straightforward import straightforward_loop  # noqa: E402
 
 import lapgrasp  # noqa: E402
@@ -209,15 +207,12 @@ def measure(source, joints, ns) -> dict:
     row["rk4"] = best_of(lambda: sim(integrator="rk4"), repeats)[0] / steps
     row["ref"], reference_run = best_of(lambda: sim("reference", n_steps=short), repeats)
     row["ref"] /= short
-    row["kernel"], kernel_run = best_of(lambda: sim("kernel"), repeats)
-    row["kernel"] /= steps
     t = np.arange(steps + 1) * DT
     q_ref, v_ref, a_ref = reference(t)
     d = disturbance.torques(t, robot.nv)
     row["plain"], plain_q = best_of(lambda: straightforward_loop(robot, controller.gains, q_ref, v_ref, a_ref, d, DT),
                                     repeats)
     row["plain"] /= steps
-    row["d_kernel"] = float(np.max(np.abs(kernel_run.q - compiled.q)))
     row["d_ref"] = float(np.max(np.abs(reference_run.q - compiled.q[:short + 1])))
     row["d_plain"] = float(np.max(np.abs(plain_q - compiled.q)))
     row["cpp"] = cpp_per_column(robot, repeats=repeats)
@@ -257,7 +252,7 @@ def num(x: float, digits: int = 1) -> str:
 COLUMNS = (  # (header, unit, width)
     ("plant", "", 24), ("simulate()", "us/step", 11), ("sim rk4", "us/step", 9), ("loop", "us/step", 9),
     ("1-step call", "ms", 12),
-    ("reference", "us/step", 11), ("kernel", "us/step", 9), ("straightfwd", "us/step", 12),
+    ("reference", "us/step", 11), ("straightfwd", "us/step", 12),
     ("C++ rnea+aba", "us/step", 13), ("batch N=1", "us/pt-step", 11), ("N=1,000", "us/pt-step", 11),
     ("N=10,000", "us/pt-step", 11), ("cold", "s", 7), ("warm", "s", 7), ("vs straightfwd", "x faster", 15),
     ("vs C++", "x faster", 9),
@@ -271,7 +266,7 @@ def table_line(cells) -> str:
 
 def row_cells(label: str, r: dict) -> list[str]:
     return [label, us(r["sim"]), us(r["rk4"]), us(r["loop"]), num(r["call"] * 1e3, 2), us(r["ref"], 1),
-            us(r["kernel"]), us(r["plain"], 1), us(r["cpp"]), *(us(r["batch"][N], 3) for N in BATCH_SIZES),
+            us(r["plain"], 1), us(r["cpp"]), *(us(r["batch"][N], 3) for N in BATCH_SIZES),
             num(r["cold"]), num(r["warm"], 2),
             num(r["plain"] / r["sim"]), num(r["cpp"] / r["sim"], 2)]
 
@@ -378,7 +373,7 @@ def main(argv=None) -> int:
     print(f"lapgrasp benchmark: integral computed torque, dt = {DT * 1e3:g} ms, best of {ns.repeats}; "
           f"pinocchio {pin.__version__}, numba {numba.__version__}, numpy {np.__version__}, "
           f"{os.cpu_count()} cpus")
-    print(f"simulate() (compiled back-end, semi-implicit Euler; RK4 beside it), loop, kernel and straightforward: "
+    print(f"simulate() (compiled back-end, semi-implicit Euler; RK4 beside it), loop and straightforward: "
           f"{steps:,} steps ({steps * DT:g} s); reference: {min(steps, ns.short_steps):,} steps; batch: "
           + ", ".join(f"N={N:,} x {batch_steps(N, steps, ns.batch_point_steps):,} steps" for N in BATCH_SIZES)
           + f" on {ns.threads} threads")
@@ -398,8 +393,7 @@ def main(argv=None) -> int:
         print("cold, warm: first simulate() of a fresh process beyond a warm call, with an empty cache (the "
               "loop and the dynamics compiled) and with the cache filled (loaded).")
     for key, r in rows.items():
-        print(f"trajectories, {PLANTS[key][0]}: |q_compiled - q_kernel| = {r['d_kernel']:.1e} rad, "
-              f"|q_compiled - q_reference| = {r['d_ref']:.1e} rad, "
+        print(f"trajectories, {PLANTS[key][0]}: |q_compiled - q_reference| = {r['d_ref']:.1e} rad, "
               f"|q_compiled - q_straightforward| = {r['d_plain']:.1e} rad")
     print()
     points, seconds, wall = study

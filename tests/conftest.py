@@ -8,8 +8,18 @@ from pathlib import Path
 
 import pytest
 
-# Rendered xacro goes to a cache of the test session's own, never the user's.
-os.environ.setdefault("LAPGRASP_CACHE", tempfile.mkdtemp(prefix="lapgrasp-test-cache-"))
+# Rendered xacro goes to a cache of the test session's own, never the user's. Compiled loops are
+# shared across sessions (a cold compile of every robot costs minutes): their cache is keyed by every
+# source that goes into them, so a stale one is never loaded. Tests of the cache itself use their own.
+if "LAPGRASP_CACHE" not in os.environ:
+    _cache = Path(tempfile.mkdtemp(prefix="lapgrasp-test-cache-"))
+    _compiled = Path.home() / ".cache" / "lapgrasp" / "test-codegen"
+    try:
+        _compiled.mkdir(parents=True, exist_ok=True)
+        (_cache / "codegen").symlink_to(_compiled, target_is_directory=True)
+    except OSError:  # no writable home: compile into the session's cache
+        pass
+    os.environ["LAPGRASP_CACHE"] = str(_cache)
 
 import lapgrasp  # noqa: E402
 

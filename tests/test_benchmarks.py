@@ -8,7 +8,7 @@ from pathlib import Path
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
-COLUMNS = ("simulate()", "sim rk4", "loop", "1-step call", "reference", "kernel", "straightfwd", "C++ rnea+aba",
+COLUMNS = ("simulate()", "sim rk4", "loop", "1-step call", "reference", "straightfwd", "C++ rnea+aba",
            "batch N=1", "N=1,000", "N=10,000", "cold", "warm", "vs straightfwd", "vs C++")
 TARGETS = ("Section 5 simulate() <= 0.3 us/step end to end",
            "Section 5 simulate() >= 25x faster than the straightforward loop",
@@ -42,15 +42,15 @@ def test_benchmark_prints_its_table(capsys):
     assert lines[header + 2].startswith("section5 (2 dof)")
     cells = row[3:]  # after "section5 (2 dof)"
     assert len(cells) == len(COLUMNS)
-    timed = [float(c) for c in cells[:11]]  # every timing of this run is a positive number
+    timed = [float(c) for c in cells[:10]]  # every timing of this run is a positive number
     assert all(t > 0 for t in timed)
-    assert cells[11:13] == ["n/a", "n/a"]  # cold and warm were skipped, and say so
-    assert float(cells[13]) > 0 and float(cells[14]) > 0
+    assert cells[10:12] == ["n/a", "n/a"]  # cold and warm were skipped, and say so
+    assert float(cells[12]) > 0 and float(cells[13]) > 0
 
-    # kernel, reference and the straightforward loop give the compiled loop's trajectory
+    # the reference back-end and the straightforward loop give the compiled loop's trajectory
     check = next(line for line in lines if line.startswith("trajectories, section5"))
     gaps = dict(re.findall(r"\|q_compiled - q_(\w+)\| = ([0-9.e+-]+) rad", check))
-    assert set(gaps) == {"kernel", "reference", "straightforward"}
+    assert set(gaps) == {"reference", "straightforward"}
     assert all(float(g) < 1e-12 for g in gaps.values()), gaps
 
     assert any(line.startswith("study: 20 gain sets x 0.05 s") for line in lines)
