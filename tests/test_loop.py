@@ -17,14 +17,21 @@ import lapgrasp
 from lapgrasp.compare import _with_effort_limit
 from lapgrasp.loop import LoopError, LoopOptions
 from lapgrasp.scenarios import load_scenario, shipped_scenarios
+from lapgrasp.simulation import default_tip_frame
 
 
 def _state_gap(a: lapgrasp.SimulationResult, b: lapgrasp.SimulationResult) -> float:
+    """The largest difference of the states q [rad], v [rad/s], and, relative to their size, of the
+    torques and the law's state (which may be a torque: hundreds of N m on an arm)."""
     assert a.q.shape == b.q.shape
-    gaps = [np.max(np.abs(a.q - b.q)), np.max(np.abs(a.v - b.v)), np.max(np.abs(a.tau - b.tau), initial=0.0)]
+
+    def relative(x, y):
+        return float(np.max(np.abs(x - y), initial=0.0) / max(1.0, float(np.max(np.abs(x), initial=0.0))))
+
+    gaps = [float(np.max(np.abs(a.q - b.q))), float(np.max(np.abs(a.v - b.v))), relative(a.tau, b.tau)]
     if a.z.size:
-        gaps.append(np.max(np.abs(a.z - b.z)))
-    return float(max(gaps))
+        gaps.append(relative(a.z, b.z))
+    return max(gaps)
 
 
 @pytest.mark.parametrize("name", sorted(shipped_scenarios()))
@@ -38,22 +45,41 @@ def test_compiled_equals_reference_on_every_shipped_scenario(name):
     np.testing.assert_allclose(runs["compiled"].disturbance, runs["reference"].disturbance, rtol=1e-13, atol=1e-15)
 
 
-def _variants(section5):
-    """Every law under every option, on the Section 5 plant (one compile per law)."""
-    lim = 30.0
-    plant = _with_effort_limit(section5, lim)
-    base = dict(duration=0.5, dt=1e-3)
+#: The plants of the differential test: (pole [1/s], dt [s], duration [s], effort limit when saturating [N m],
+#: a constant torque that saturates it [N m], a tool force [N]).
+PLANTS = {
+    "section5": (5.0, 1e-3, 0.5, 30.0, 40.0, [3.0, -2.0, 1.0]),
+    "grasper": (100.0, 1e-4, 0.02, 1e-4, 2e-4, [0.5, -0.3, 0.2]),  # 5 dof, mimic jaw, joint damping
+    "ur5": (20.0, 1e-3, 0.2, 5.0, 10.0, [20.0, -10.0, 5.0]),
+}
+
+
+def _plant(name: str, section5, grasper) -> lapgrasp.Robot:
+    if name == "section5":
+        return section5
+    if name == "grasper":
+        return grasper
+    return lapgrasp.load_robot("example-robot-data:ur5")
+
+
+def _variants(robot, pole, dt, duration, lim):
+    """Every law under every option on ``robot`` (one compile serves them all: law and options are runtime)."""
+    n = robot.nv
+    plant = _with_effort_limit(robot, lim)
+    base = dict(duration=duration, dt=dt)
+    pd = lapgrasp.Gains.of(n, kp=pole**2, kd=2 * pole)
     laws = {
-        "pd": (lapgrasp.ComputedTorque, dict(gains=lapgrasp.Gains.of(2, kp=25.0, kd=10.0))),
-        "integral": (lapgrasp.ComputedTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(2, 5.0))),
-        "torque-integral": (lapgrasp.ComputedTorqueTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(2, 5.0))),
-        "observer": (lapgrasp.ComputedTorqueObserver, dict(gains=lapgrasp.Gains.of(2, kp=25.0, kd=10.0),
-                                                           observer_gain=20.0)),
+        "pd": (lapgrasp.ComputedTorque, dict(gains=pd)),
+        "integral": (lapgrasp.ComputedTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(n, pole))),
+        "torque-integral": (lapgrasp.ComputedTorqueTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(n, pole))),
+        "observer": (lapgrasp.ComputedTorqueObserver, dict(gains=pd, observer_gain=4 * pole)),
     }
+    if robot.has_mimic_joints:  # the observer refuses them: Pinocchio's C(q, v), the reference's, is wrong there
+        del laws["observer"]
     options = {
         "rk4": dict(integrator="rk4"),
         "euler": dict(integrator="euler"),
-        "sampled": dict(integrator="rk4", control_dt=2e-3),
+        "sampled": dict(integrator="rk4", control_dt=2 * dt),
         "saturated": dict(integrator="rk4", saturate=True),
         "conditional": dict(integrator="rk4", saturate=True, anti_windup="conditional"),
         "back-calculation": dict(integrator="euler", saturate=True, anti_windup="back-calculation"),
@@ -63,39 +89,51 @@ def _variants(section5):
     for law, (cls, ctor) in laws.items():
         for option, spec in options.items():
             spec = dict(spec)
-            integral = cls.integral
-            if "anti_windup" in spec and not integral:
+            if "anti_windup" in spec and not cls.integral:
                 continue
             ctor_kwargs = dict(ctor)
             for key in ("saturate", "anti_windup", "feedforward"):
                 if key in spec:
                     ctor_kwargs[key] = spec.pop(key)
             tool = spec.pop("tool", False)
-            yield f"{law}-{option}", plant, cls, ctor_kwargs, base | spec, tool, lim
+            yield f"{law}-{option}", plant, cls, ctor_kwargs, base | spec, tool
 
 
-def _run(robot, cls, ctor, sim, tool, backend):
+def _target(robot: lapgrasp.Robot) -> lapgrasp.references.Reference:
+    if robot.nv == 2 and robot.name == "section5_two_link":
+        return lapgrasp.paper_reference()
+    upper = np.where(np.isfinite(robot.upper), robot.upper, 1.0)
+    return lapgrasp.Constant(0.2 * upper)
+
+
+def _run(robot, cls, ctor, sim, tool, backend, d_sat=40.0, force=(3.0, -2.0, 1.0)):
     controller = cls(robot, **ctor)
+    n = robot.nv
     if tool:
-        disturbance = lapgrasp.ToolForce([3.0, -2.0, 1.0], "tip")
+        disturbance = lapgrasp.ToolForce(list(force), default_tip_frame(robot))
     else:
-        disturbance = lapgrasp.ConstantDisturbance([40.0, -20.0] if ctor.get("saturate") else [1.0, 0.5],
+        d = np.resize([d_sat, -0.5 * d_sat] if ctor.get("saturate") else [1.0, 0.5], n)
+        disturbance = lapgrasp.ConstantDisturbance(d * (1.0 if ctor.get("saturate") else d_sat / 40.0),
                                                    measurable=ctor.get("feedforward", False))
-    return lapgrasp.simulate(robot, controller, lapgrasp.paper_reference(), disturbance, backend=backend,
-                             q0=np.zeros(2), v0=np.zeros(2), **sim)
+    return lapgrasp.simulate(robot, controller, _target(robot), disturbance, backend=backend,
+                             q0=np.zeros(robot.nq), v0=np.zeros(n), **sim)
 
 
-def test_compiled_equals_reference_for_every_law_and_option(section5):
-    """The differential test: 4 laws x 8 options on the Section 5 plant, whole runs."""
+@pytest.mark.parametrize("plant", sorted(PLANTS))
+def test_compiled_equals_reference_for_every_law_and_option(plant, section5, grasper):
+    """The differential test: every law x every option x {Section 5, mimic grasper, UR5}, whole runs."""
+    pole, dt, duration, lim, d_sat, force = PLANTS[plant]
+    robot = _plant(plant, section5, grasper)
     worst = {}
-    for label, robot, cls, ctor, sim, tool, _ in _variants(section5):
-        ref = _run(robot, cls, ctor, sim, tool, "reference")
-        compiled = _run(robot, cls, ctor, sim, tool, "compiled")
+    for label, limited, cls, ctor, sim, tool in _variants(robot, pole, dt, duration, lim):
+        ref = _run(limited, cls, ctor, sim, tool, "reference", d_sat, force)
+        compiled = _run(limited, cls, ctor, sim, tool, "compiled", d_sat, force)
         worst[label] = _state_gap(ref, compiled)
         if ctor.get("saturate"):
             assert ref.saturated.any(), f"{label}: the variant does not saturate, so it tests nothing"
     assert max(worst.values()) < 1e-12, {k: f"{v:.1e}" for k, v in worst.items() if v >= 1e-12}
-    assert len(worst) == 28  # 4 laws x 8 options, less anti-windup for the two laws without an integral
+    # 4 laws x 8 options, less anti-windup for the two laws without an integral (and no observer on a mimic model)
+    assert len(worst) == (22 if robot.has_mimic_joints else 28)
 
 
 def test_compiled_runs_the_grasper_with_its_mimic_jaw(grasper):
