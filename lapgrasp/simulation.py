@@ -29,7 +29,7 @@ from .disturbances import Disturbance, NoDisturbance
 from .exceptions import LapgraspError
 from .loop import LoopOptions
 from .model import FRICTION_VELOCITY_SCALE, Robot
-from .references import Reference
+from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND, SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -149,9 +149,11 @@ def simulate(
     robot.frame_id(frame)
 
     t = np.arange(steps + 1) * dt
-    q_ref, v_ref, a_ref = reference(t)
-    q = robot.check_configuration(q_ref[0] if q0 is None else q0, "q0")
-    v = np.array(v_ref[0] if v0 is None else v0, dtype=float)
+    # a sinusoid is evaluated in the loop, and recorded there; any other reference is sampled here
+    sinusoid = type(reference) is Sinusoid
+    grid = reference(t[:1]) if sinusoid else reference(t)
+    q = robot.check_configuration(grid[0][0] if q0 is None else q0, "q0")
+    v = np.array(grid[1][0] if v0 is None else v0, dtype=float)
     if v.shape != (n,) or not np.all(np.isfinite(v)):
         raise SimulationError(f"v0 must be {n} finite numbers, got {v}")
 
@@ -165,7 +167,8 @@ def simulate(
     if rk4:
         t_mid = t[:-1] + dt / 2
         dist_mid = np.asarray(inputs(t_mid), float)
-        ref_mid = np.hstack(reference(t_mid))
+        if not sinusoid:
+            ref_mid = np.hstack(reference(t_mid))
     meas = np.zeros((1, n))
     if controller.feedforward:
         if disturbance.sensor is not None:
@@ -184,7 +187,9 @@ def simulate(
     compiled = backend == "compiled"
     shared = loop.Shared(
         p_theta=inertial_parameters(robot.model) if compiled else np.zeros(0), nz=nz, steps=steps, dt=dt,
-        ref=np.hstack([q_ref, v_ref, a_ref]), ref_mid=ref_mid, dist=d, dist_mid=dist_mid, meas=meas,
+        ref=np.zeros((1, 3 * n)) if sinusoid else np.hstack(grid), ref_mid=ref_mid, dist=d, dist_mid=dist_mid,
+        meas=meas, sinusoid=sinusoid, phase=reference.phase if sinusoid else None,
+        offset=reference.offset if sinusoid else None,
         damping=np.asarray(robot.model.damping),
         friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
         band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)))
@@ -194,12 +199,14 @@ def simulate(
         ko=controller.ko[None], kb=(controller.kb if nz else np.zeros(n))[None],
         lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
         dscale=one, c_theta=(inertial_parameters(controller.model) if compiled else np.zeros(0))[None],
-        amp=np.zeros((1, n)), omega=np.zeros((1, n)))
+        amp=(reference.amplitude if sinusoid else np.zeros(n))[None],
+        omega=(reference.omega if sinusoid else np.zeros(n))[None])
     records, _, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
     rec = records[0, :int(counts[0])]
     Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
     Z = rec[:, 4 * n:4 * n + nz]
-    d = rec[:, 4 * n + nz:]  # the joint torque the plant felt
+    d = rec[:, 4 * n + nz:5 * n + nz]  # the joint torque the plant felt
+    q_ref, v_ref, a_ref = (rec[:, (5 + i) * n + nz:(6 + i) * n + nz] for i in range(3))
 
     finite = np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1)
     good = int(np.argmin(finite)) if not finite.all() else rec.shape[0]

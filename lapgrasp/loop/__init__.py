@@ -20,6 +20,7 @@ once; both back-ends take them as runtime values.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -138,6 +139,7 @@ def _law_bindings() -> dict[str, Any]:
     }
 
 
+@functools.lru_cache(maxsize=1)
 def _law_glue() -> str:
     """Source of the compiled back-end's law dispatch: numba-compiled if-chains over :data:`LAWS`."""
     lines = []
@@ -385,13 +387,13 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     """Run N closed loops (N = 1 for a single simulation) in one call of :func:`lapgrasp.loop.core.run_batch`.
 
     Returns:
-        ``(records, metrics, counts)``: records ``(N, steps + 1, 5 n + nz)`` if
+        ``(records, metrics, counts)``: records ``(N, steps + 1, 8 n + nz)`` if
         ``record`` else ``None``; the streamed metrics ``(N, MET_SIZE)``; the
         samples each point ran (fewer than ``steps + 1`` if it diverged).
     """
     n = points.kp.shape[1]
     N = points.N
-    width = 5 * n + shared.nz
+    width = 8 * n + shared.nz  # q, v, a, u, z, d, q_d, v_d, a_d
     rec = np.full((N, shared.steps + 1 if record else 1, width), math.nan)
     met = np.zeros((N, core.MET_SIZE))
     counts = np.zeros(N, dtype=np.int64)

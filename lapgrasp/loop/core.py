@@ -162,7 +162,7 @@ def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad):
             sn = math.sin(arg)
             qd[i] = offset[i] + amp[i] * sn
             vd[i] = amp[i] * omega[i] * math.cos(arg)
-            ad[i] = -amp[i] * omega[i] * omega[i] * sn
+            ad[i] = -amp[i] * (omega[i] * omega[i]) * sn  # as references.Sinusoid: (-A) w^2 sin
     else:
         for i in range(n):
             qd[i] = ref[row, i]
@@ -199,7 +199,8 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
         saturate, anti_windup, feedforward, tool_force, lossy: The options.
         damping, friction, inv_eps: The plant's joint losses.
         band, k_settle: The rejection band [rad] and the first sample that counts as settled.
-        record: Whether to write ``rec`` ``(steps + 1, 5 n + nz)``: ``q, v, a, u, z, d`` per sample.
+        record: Whether to write ``rec`` ``(steps + 1, 8 n + nz)``: ``q, v, a, u, z, d, q_d, v_d, a_d`` per
+            sample (``d`` the joint torque the plant felt).
         met: The streamed metrics (:data:`MET_SIZE`), written in place.
 
     Returns:
@@ -295,6 +296,9 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
                 rec[k, 2 * n + i] = a[i]
                 rec[k, 3 * n + i] = u[i]
                 rec[k, 4 * n + nz + i] = dj[i]
+                rec[k, 5 * n + nz + i] = qd[i]
+                rec[k, 6 * n + nz + i] = vd[i]
+                rec[k, 7 * n + nz + i] = ad[i]
             for i in range(nz):
                 rec[k, 4 * n + i] = z[i] if ratio == 0 else zr[i]
         count = k + 1
