@@ -92,8 +92,9 @@ from typing import Any
 import numpy as np
 
 from . import limits
+from ._io import plain_name
 from .description import atomic_write
-from .exceptions import LapgraspError
+from .exceptions import LapgraspError, OutputError
 from .scenarios import Scenario, check_keys, load_scenario
 
 if sys.version_info >= (3, 11):
@@ -372,6 +373,11 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
     for key in ("name", "description", "integrator"):
         if key in spec and not isinstance(spec[key], str):
             raise StudyError(f"{key} must be a string, got {_show(spec[key])}")
+    if "name" in spec:
+        try:
+            plain_name(spec["name"], "name")
+        except OutputError as e:
+            raise StudyError(f"{e}; a study's name names its outputs") from e
     if "base" not in spec:
         raise StudyError("the study needs base = \"SCENARIO\"")
     method = spec.get("method", "grid")
