@@ -14,11 +14,13 @@ may write.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 from .exceptions import LapgraspError, OutputError
 
@@ -208,3 +210,41 @@ def read_toml(path: str | Path) -> dict:
         raise LapgraspError(f"{path}: nested too deeply to be a TOML file of lapgrasp's") from None
     except OSError as e:
         raise LapgraspError(f"{path}: cannot read: {e.strerror or e}") from e
+
+
+# -- values read from files: one set of helpers for scenarios and studies ---------------------------
+
+
+def magnitude(n: int) -> str:
+    """``n`` written for a person: ``20,000,000``, or ``10^400`` past what digits help with."""
+    n = abs(int(n))
+    if n < 10 ** 15:
+        return f"{n:,}"
+    return f"10^{math.floor(math.log10(n))}"  # math.log10 takes integers of any size
+
+
+def show(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` for a one-line message: short, and safe for huge integers and deep nests."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of about {magnitude(value)}"
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):
+        return f"a {type(value).__name__}"
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def finite_number(where: str, value: Any, error: type[LapgraspError], positive: bool = False) -> float:
+    """``value`` as a finite float (a TOML int or float, not a bool), or ``error`` naming ``where``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise error(f"{where} must be a finite number, got {show(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        x = math.inf
+    if not math.isfinite(x):
+        raise error(f"{where} must be a finite number, got {show(value)}")
+    if positive and x <= 0:
+        raise error(f"{where} must be > 0, got {show(value)}")
+    return x

@@ -66,7 +66,6 @@ Schema (units in brackets; ``?`` marks optional keys)::
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,7 +74,7 @@ from typing import Any
 import numpy as np
 
 from . import loop
-from ._io import plain_name, read_toml
+from ._io import finite_number, plain_name, read_toml, show
 from .controllers import CONTROLLERS, Controller, Gains
 from .disturbances import (
     ConstantDisturbance,
@@ -146,17 +145,7 @@ def check_keys(section: str, table: Mapping[str, Any], allowed: set[str], requir
 
 
 def _number(where: str, value: Any, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{where} must be a number, got {_show(value)}")
-    try:
-        x = float(value)
-    except OverflowError:
-        raise ScenarioError(f"{where} must be finite, got an integer of {len(str(abs(value)))} digits") from None
-    if not math.isfinite(x):
-        raise ScenarioError(f"{where} must be finite, got {value!r}")
-    if positive and x <= 0:
-        raise ScenarioError(f"{where} must be > 0, got {value!r}")
-    return x
+    return finite_number(where, value, ScenarioError, positive)
 
 
 def _vector(where: str, value: Any, n: int | None = None) -> np.ndarray:
@@ -170,28 +159,22 @@ def _vector(where: str, value: Any, n: int | None = None) -> np.ndarray:
     return arr
 
 
-def _show(value: Any) -> str:
-    """``repr(value)``, cut to one short line for messages."""
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
 def _seed(where: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0 or value >= 2**63:
-        raise ScenarioError(f"{where} must be a whole number from 0 to 2^63 - 1, got {_show(value)}")
+        raise ScenarioError(f"{where} must be a whole number from 0 to 2^63 - 1, got {show(value)}")
     return value
 
 
 def _text(where: str, value: Any) -> str:
     if not isinstance(value, str) or "\0" in value:
-        raise ScenarioError(f"{where} must be a string without NUL characters, got {_show(value)}")
+        raise ScenarioError(f"{where} must be a string without NUL characters, got {show(value)}")
     return value
 
 
 def _choice(where: str, value: Any, choices: Mapping[str, Any] | tuple[str, ...]) -> str:
     """``value`` if it is one of ``choices`` (names), else a :class:`ScenarioError` listing them."""
     if not isinstance(value, str) or value not in choices:
-        raise ScenarioError(f"{where} {_show(value)} is unknown; choose one of {', '.join(choices)}")
+        raise ScenarioError(f"{where} {show(value)} is unknown; choose one of {', '.join(choices)}")
     return value
 
 

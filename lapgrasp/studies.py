@@ -92,7 +92,7 @@ from typing import Any
 import numpy as np
 
 from . import limits
-from ._io import plain_name
+from ._io import finite_number, magnitude, plain_name, show
 from .description import atomic_write
 from .exceptions import LapgraspError, OutputError
 from .scenarios import Scenario, check_keys, load_scenario
@@ -155,26 +155,6 @@ def shipped_studies() -> dict[str, Path]:
     return {p.stem: p for p in sorted(STUDY_DIR.glob("*.toml"))}
 
 
-def _show(value: Any, limit: int = 60) -> str:
-    """``repr(value)`` for a one-line message: short, and safe for huge integers and deep nests."""
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
-        return f"an integer of about {_magnitude(value)}"
-    try:
-        text = repr(value)
-    except (RecursionError, ValueError):
-        return f"a {type(value).__name__}"
-    text = " ".join(text.split())
-    return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
-def _magnitude(n: int) -> str:
-    """``n`` written for a person: ``20,000,000``, or ``10^400`` past what digits help with."""
-    n = abs(int(n))
-    if n < 10 ** 15:
-        return f"{n:,}"
-    return f"10^{math.floor(math.log10(n))}"  # math.log10 takes integers of any size
-
-
 def _first_line(e: BaseException) -> str:
     """The first line of an error's message (its type's name if it has none), for one-line errors."""
     text = str(e).strip()
@@ -182,24 +162,14 @@ def _first_line(e: BaseException) -> str:
 
 
 def _number(where: str, value: Any, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise StudyError(f"{where} must be a finite number, got {_show(value)}")
-    try:
-        x = float(value)
-    except OverflowError:
-        raise StudyError(f"{where} must be a finite number, got {_show(value)}") from None
-    if not math.isfinite(x):
-        raise StudyError(f"{where} must be a finite number, got {_show(value)}")
-    if positive and x <= 0:
-        raise StudyError(f"{where} must be > 0, got {_show(value)}")
-    return x
+    return finite_number(where, value, StudyError, positive)
 
 
 def _integer(where: str, value: Any, lo: int, hi: int | None = None, what: str = "") -> int:
     """An integer in ``[lo, hi]``; ``what`` is the message's range, default from lo and hi."""
     if isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi):
-        bounds = what or (f">= {lo}" if hi is None else f"from {lo} to {_magnitude(hi)}")
-        raise StudyError(f"{where} must be an integer {bounds}, got {_show(value)}")
+        bounds = what or (f">= {lo}" if hi is None else f"from {lo} to {magnitude(hi)}")
+        raise StudyError(f"{where} must be an integer {bounds}, got {show(value)}")
     return value
 
 
@@ -226,8 +196,8 @@ def estimate_bytes(points: int, columns: int) -> int:
 def _check_points(count: int, max_points: int, columns: int, how: str) -> None:
     if count > max_points:
         need = estimate_bytes(count, columns)
-        size = f"{need / 1e9:.3g} GB" if need < 10 ** 18 else f"about {_magnitude(need)} bytes"
-        raise StudyError(f"the study has {_magnitude(count)} points ({how}), above the limit of {max_points:,} "
+        size = f"{need / 1e9:.3g} GB" if need < 10 ** 18 else f"about {magnitude(need)} bytes"
+        raise StudyError(f"the study has {magnitude(count)} points ({how}), above the limit of {max_points:,} "
                          f"(its tables would take about {size} of memory); shrink it, or raise the limit with "
                          "max_points= (load_study, from_mapping), --max-points N or LAPGRASP_MAX_POINTS if you mean it")
 
@@ -293,7 +263,7 @@ def _axis(name: str, spec: Mapping[str, Any], method: str) -> dict[str, Any]:
     if "values" in spec:
         values = spec["values"]
         if not isinstance(values, list) or not values:
-            raise StudyError(f"[parameters] {name}.values must be a non-empty list, got {_show(values)}")
+            raise StudyError(f"[parameters] {name}.values must be a non-empty list, got {show(values)}")
         return {"values": [_number(f"{name}.values[{i}]", v) for i, v in enumerate(values)]}
     if "min" not in spec or "max" not in spec:
         raise StudyError(f"[parameters] {name} needs values = [...] or min and max")
@@ -302,14 +272,14 @@ def _axis(name: str, spec: Mapping[str, Any], method: str) -> dict[str, Any]:
         raise StudyError(f"[parameters] {name} is an empty range: min = {lo:g} is not below max = {hi:g}")
     log = spec.get("log", False)
     if not isinstance(log, bool):
-        raise StudyError(f"[parameters] {name}.log must be true or false, got {_show(log)}")
+        raise StudyError(f"[parameters] {name}.log must be true or false, got {show(log)}")
     if log and lo <= 0:
         raise StudyError(f"[parameters] {name} is logarithmic, so min must be > 0, got {lo:g}")
     axis = {"min": lo, "max": hi, "log": log}
     if method == "grid":
         count = spec.get("count")
         if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-            raise StudyError(f"[parameters] {name} needs count >= 1 on a grid, got {_show(count)}")
+            raise StudyError(f"[parameters] {name} needs count >= 1 on a grid, got {show(count)}")
         axis["count"] = count
     return axis
 
@@ -338,7 +308,7 @@ def _load_base(spec: Mapping[str, Any]) -> Scenario:
     """The base scenario with the study's overrides; any failure as one StudyError line."""
     name = spec["base"]
     if not isinstance(name, str) or not name:
-        raise StudyError(f"base must be a scenario name or file, got {_show(name)}")
+        raise StudyError(f"base must be a scenario name or file, got {show(name)}")
     top = {k: spec[k] for k in ("duration", "integrator") if k in spec}
     step = "load"
     try:
@@ -349,7 +319,7 @@ def _load_base(spec: Mapping[str, Any]) -> Scenario:
         raise StudyError(f"base: {e}" if step == "load" else f"{e}") from e
     except (OSError, ValueError, TypeError, KeyError, OverflowError, RecursionError, MemoryError) as e:
         # a scenario file shaped in a way its parser did not foresee: still one line
-        raise StudyError(f"base {_show(name)}: cannot {step} it ({type(e).__name__}: {_first_line(e)})") from e
+        raise StudyError(f"base {show(name)}: cannot {step} it ({type(e).__name__}: {_first_line(e)})") from e
 
 
 def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int | None = None) -> Study:
@@ -372,7 +342,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
     check_keys("study", spec, _TOP, error=StudyError)
     for key in ("name", "description", "integrator"):
         if key in spec and not isinstance(spec[key], str):
-            raise StudyError(f"{key} must be a string, got {_show(spec[key])}")
+            raise StudyError(f"{key} must be a string, got {show(spec[key])}")
     if "name" in spec:
         try:
             plain_name(spec["name"], "name")
@@ -382,7 +352,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
         raise StudyError("the study needs base = \"SCENARIO\"")
     method = spec.get("method", "grid")
     if not isinstance(method, str) or method not in METHODS:
-        raise StudyError(f"method {_show(method)} is unknown; choose one of {', '.join(METHODS)}")
+        raise StudyError(f"method {show(method)} is unknown; choose one of {', '.join(METHODS)}")
     seed = _integer("seed", spec.get("seed", 0), 0, _SEED_LIMIT - 1, what="from 0 to 2**63 - 1")
     if "chunk_size" in spec:  # a chunk is held in memory whole: it counts toward the point limit
         _integer("chunk_size", spec["chunk_size"], 1, max_points, what=f"from 1 to the point limit, {max_points:,}")
@@ -392,18 +362,18 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
         _number("band", spec["band"], positive=True)
     params = spec.get("parameters", {})
     if not isinstance(params, Mapping):
-        raise StudyError(f"[parameters] must be a table of parameters to vary, got {_show(params)}")
+        raise StudyError(f"[parameters] must be a table of parameters to vary, got {show(params)}")
     if not params:
         raise StudyError("[parameters] must name at least one parameter to vary")
     axes = {key: _axis(key, value, method) for key, value in params.items()}
     names = list(axes)
     if method == "grid":
         count = math.prod(_axis_size(axes[k]) for k in names)
-        how = " x ".join(f"{_magnitude(_axis_size(axes[k]))} {k}" for k in names)
+        how = " x ".join(f"{magnitude(_axis_size(axes[k]))} {k}" for k in names)
     else:
         samples = spec.get("samples")
         if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-            raise StudyError(f"method {method!r} needs samples = N >= 1, got {_show(samples)}")
+            raise StudyError(f"method {method!r} needs samples = N >= 1, got {show(samples)}")
         count, how = samples, "samples"
     _check_points(count, max_points, _COLUMNS, how)
 
@@ -414,7 +384,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
     for key in params:
         if key not in allowed:
             hint = " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")"
-            raise StudyError(f"unknown parameter {_show(key)}; allowed: {', '.join(GAINS + SHARED)}{hint}")
+            raise StudyError(f"unknown parameter {show(key)}; allowed: {', '.join(GAINS + SHARED)}{hint}")
     if not controller.integral and any(k == "ki" or k.startswith("ki_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
     if not controller.momentum and any(k == "ko" or k.startswith("ko_") for k in params):
@@ -475,7 +445,7 @@ def load_study(name_or_path: str | Path, max_points: int | None = None) -> Study
     if not found:
         shipped = shipped_studies()
         if text not in shipped:
-            raise StudyError(f"{_show(text, 200)}: no such study file or shipped study; shipped: {', '.join(shipped)}")
+            raise StudyError(f"{show(text, 200)}: no such study file or shipped study; shipped: {', '.join(shipped)}")
         path = shipped[text]
     try:
         size = path.stat().st_size
@@ -813,7 +783,7 @@ def check_scheduler(address: Any) -> str:
     """
     match = _SCHEDULER.fullmatch(address) if isinstance(address, str) else None
     if match is None or not 1 <= int(match[3]) <= 65535:
-        raise StudyError(f"--scheduler {_show(address)} is not a Dask scheduler address; give tcp://HOST:PORT "
+        raise StudyError(f"--scheduler {show(address)} is not a Dask scheduler address; give tcp://HOST:PORT "
                          "(or tls://HOST:PORT), PORT from 1 to 65535")
     return address
 
@@ -885,7 +855,7 @@ def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT):
                          "decoding them); is it a Dask scheduler?") from e
     kind = reply.get("type") if isinstance(reply, dict) else None
     if kind != "Scheduler":
-        raise StudyError(f"{scheduler} answered, but as {_show(kind or type(reply).__name__, 40)}, not as a Dask "
+        raise StudyError(f"{scheduler} answered, but as {show(kind or type(reply).__name__, 40)}, not as a Dask "
                          "scheduler; give the scheduler's address")
     try:
         return Client(scheduler, timeout=max(timeout - (time.monotonic() - start), 1.0))  # the default client
@@ -991,7 +961,7 @@ def run_study(
         raise StudyError("choose one of --workers, --scheduler and --dask-local")
     for label, value in (("workers", workers), ("dask_local", dask_local), ("threads", threads)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise StudyError(f"{label} must be >= 1, got {_show(value)}")
+            raise StudyError(f"{label} must be >= 1, got {show(value)}")
     client = _connect(check_scheduler(scheduler)) if scheduler is not None else None  # before writing anything
     try:
         store = _Store(out, study)

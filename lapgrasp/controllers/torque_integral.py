@@ -5,15 +5,14 @@
 The interface is that of :mod:`lapgrasp.controllers.pd`.
 """
 
+from . import pd
+
 NZ = "nv"
 USES_MASS = True
 USES_MOMENTUM = False
 
-
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref):
-    """The PD reference acceleration [rad/s^2]."""
-    for i in range(q.shape[0]):
-        a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i])
+#: The PD reference acceleration a_d + K_D e' + K_P e [rad/s^2], as computed torque with PD.
+acceleration = pd.acceleration
 
 
 def command(tau, z, ko, p, u):
