@@ -26,6 +26,7 @@ import importlib
 import importlib.util
 import inspect
 import math
+import os
 import sys
 import types
 import warnings
@@ -260,6 +261,11 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     import numba
 
     from ..codegen import compile_dynamics, default_cache_dir
+
+    if "NUMBA_THREADING_LAYER" not in os.environ:
+        # numba's own work queue: its idle threads block; OpenMP's spin after each parallel region, taking
+        # the cores from everything else on a shared machine (and from the next chunk's own work)
+        numba.config.THREADING_LAYER = "workqueue"
 
     frames = [tool_frame] if tool_frame else []
     # inertial parameters are runtime inputs: models of the same geometry (a scaled or mismatched
