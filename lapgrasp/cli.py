@@ -327,16 +327,30 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise LapgraspError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
         with limits.raised(**chosen):
             return func(ns)
-    except LapgraspError as e:
-        print(f"lapgrasp {ns.command}: error: {_one_line(e)}", file=sys.stderr)
-        return 2
-    except OSError as e:  # a full disk, a file that vanished: what the system said, on one line
-        where = f"{e.filename}: " if e.filename else ""
-        print(f"lapgrasp {ns.command}: error: {where}{e.strerror or e}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print(f"lapgrasp {ns.command}: interrupted", file=sys.stderr)
         return 130
+    except (LapgraspError, OSError) as e:
+        if _interrupted(e):  # raised while stopping for Ctrl-C (a Dask connection closing, say)
+            print(f"lapgrasp {ns.command}: interrupted", file=sys.stderr)
+            return 130
+        if isinstance(e, LapgraspError):
+            print(f"lapgrasp {ns.command}: error: {_one_line(e)}", file=sys.stderr)
+        else:  # a full disk, a file that vanished: what the system said, on one line
+            where = f"{e.filename}: " if e.filename else ""
+            print(f"lapgrasp {ns.command}: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+
+
+def _interrupted(e: BaseException) -> bool:
+    """Whether ``e`` was raised while a KeyboardInterrupt was being handled."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def _one_line(e: BaseException) -> str:

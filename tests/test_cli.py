@@ -127,3 +127,21 @@ def test_simulate_rejects_a_bad_scenario_before_writing(capsys, tmp_path):
     code, out, err = run(capsys, "simulate", str(bad), "--out", str(out_dir))
     assert code == 2 and "dt must be > 0" in err and err.count("\n") == 1
     assert not out_dir.exists()
+
+
+def test_an_error_raised_while_stopping_for_ctrl_c_still_exits_130(capsys, monkeypatch):
+    """A Dask connection that closes while a sweep stops for Ctrl-C raises an OSError: still an interruption."""
+    import lapgrasp.cli as cli
+
+    def stopping(ns):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise OSError("Stream is closed") from None
+
+    monkeypatch.setattr(cli, "cmd_check", stopping)
+    assert main(["check", "lapgrasp"]) == 130
+    assert capsys.readouterr().err == "lapgrasp check: interrupted\n"
+    monkeypatch.setattr(cli, "cmd_check", lambda ns: (_ for _ in ()).throw(OSError(28, "No space left on device")))
+    assert main(["check", "lapgrasp"]) == 2
+    assert "No space left on device" in capsys.readouterr().err
