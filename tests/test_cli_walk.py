@@ -106,10 +106,14 @@ def _cases():
 
 
 @pytest.mark.parametrize("command, dest, kind", list(_cases()))
-def test_a_bad_value_is_one_line_exit_2_and_nothing_written(place, tmp_path, capsys, command, dest, kind):
+def test_a_bad_value_is_one_line_exit_2_and_nothing_written(place, tmp_path, capsys, monkeypatch, command, dest,
+                                                            kind):
     sub = _subparsers()[command]
     action = next(a for a in _arguments(sub) if a.dest == dest)
     out = tmp_path / "out"
+    cwd = tmp_path / "cwd"  # an empty --out once meant the working directory: nothing may land there either
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
     for bad in _bad_values(kind, place):
         argv = {k: list(v) for k, v in _valid(command, place, out).items()}
         if action.option_strings:
@@ -129,6 +133,7 @@ def test_a_bad_value_is_one_line_exit_2_and_nothing_written(place, tmp_path, cap
         assert code == 2, f"{full}: exit {code}; {captured.err}"
         assert captured.err.count("\n") == 1 and "Traceback" not in captured.err, f"{full}: {captured.err}"
         assert not out.exists() or not any(out.iterdir()), f"{full} wrote {list(out.iterdir())}"
+        assert not any(cwd.iterdir()), f"{full} wrote {list(cwd.iterdir())} into the working directory"
 
 
 def test_the_walk_sees_no_traceback_from_a_subprocess(tmp_path):
