@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from .exceptions import LapgraspError
 
@@ -42,6 +41,7 @@ class SimulationResult:
         dt: Plant step [s].
         info: What ran: scenario, robot, controller, integrator, control period.
         completed: False when the run stopped early (see ``message``).
+        effort_limit: The limits [N m] the controller saturated at (``None``: it did not).
         robot: The plant; controller_robot: the controller's model. Both are
             used to compute :attr:`tip`, :attr:`tip_ref` and :attr:`tau_ff`
             on first use, off the simulation loop.
@@ -66,6 +66,7 @@ class SimulationResult:
     message: str = ""
     robot: Robot | None = field(default=None, repr=False)
     controller_robot: Robot | None = field(default=None, repr=False)
+    effort_limit: np.ndarray | None = field(default=None, repr=False)
 
     @cached_property
     def tip(self) -> np.ndarray:
@@ -113,59 +114,51 @@ class SimulationResult:
 
     def max_error(self) -> float:
         """Largest error of any joint at any time [rad]."""
-        return float(np.max(np.abs(self.error)))
+        return self.metrics()["max_error"]
 
     def error_after(self, t_settle: float) -> float:
-        """Largest error of any joint from ``t_settle`` [s] on [rad]."""
-        mask = self.t >= t_settle
-        return float(np.max(np.abs(self.error[mask]))) if mask.any() else float("nan")
+        """Largest error of any joint from ``t_settle`` [s] on [rad] (0 if no sample is that late)."""
+        return self.metrics(t_settle=t_settle)["error_after_settling"]
 
     def rejection_time(self, band: float = DEFAULT_BAND) -> float:
         """First time [s] after which every joint's error stays within ``band`` [rad].
 
         ``inf`` if the error is outside the band at the end of the run.
         """
-        outside = self.error_norm() > band
-        if not outside.any():
-            return float(self.t[0])
-        last = int(np.flatnonzero(outside)[-1])
-        return float(self.t[last + 1]) if last + 1 < self.t.size else float("inf")
+        return self.metrics(band=band)["rejection_time"]
 
     def control_energy(self) -> float:
         """``int |u|^2 dt`` [N^2 m^2 s] (trapezoidal rule)."""
-        return float(trapezoid(np.sum(self.tau**2, axis=1), self.t))
+        return self.metrics()["control_energy"]
 
     def feedback_energy(self) -> float:
         """``int |u - u_ff|^2 dt`` [N^2 m^2 s]: the energy spent beyond exact tracking."""
-        return float(trapezoid(np.sum((self.tau - self.tau_ff) ** 2, axis=1), self.t))
+        return self.metrics()["feedback_energy"]
 
     def peak_torque(self) -> float:
         """Largest ``|u_j|`` [N m]."""
-        return float(np.max(np.abs(self.tau)))
+        return self.metrics()["peak_torque"]
 
     def saturated_fraction(self) -> float:
         """Fraction of samples at which any joint's command was at its limit."""
-        return float(np.mean(np.any(self.saturated, axis=1)))
+        return self.metrics()["saturated_fraction"]
 
     def metrics(self, band: float = DEFAULT_BAND, t_settle: float | None = None) -> dict[str, float]:
-        """The scalar metrics of the run.
+        """The scalar metrics of the run, by the arithmetic the closed loop streams for studies
+        (:func:`lapgrasp.loop.core.metrics_sample`, one definition for one run or N).
 
         Args:
             band: Band [rad] for the rejection time.
             t_settle: From when the error counts as settled [s]; default: the
                 last quarter of the run.
         """
+        from .loop import metrics_of
+
         t_settle = self.t[0] + 0.75 * self.duration if t_settle is None else t_settle
-        return {
-            "rms_error": float(np.sqrt(np.mean(self.error**2))),
-            "max_error": self.max_error(),
-            "error_after_settling": self.error_after(t_settle),
-            "rejection_time": self.rejection_time(band),
-            "control_energy": self.control_energy(),
-            "feedback_energy": self.feedback_energy(),
-            "peak_torque": self.peak_torque(),
-            "saturated_fraction": self.saturated_fraction(),
-        }
+        k_settle = int(np.searchsorted(self.t, t_settle - 1e-9 * self.dt, side="left"))
+        # the error as recorded (q_ref - q, what the loop streams as e), so the metrics read what plots show
+        return metrics_of(np.zeros_like(self.error), self.error, self.tau, self.tau_ff, self.effort_limit, self.dt,
+                          band, k_settle)
 
     # -- tables ----------------------------------------------------------------
 

@@ -229,6 +229,7 @@ def simulate(
         t=t[rows], q=Q[rows], v=V[rows], a=A[rows], tau=U[rows], q_ref=q_ref[rows], v_ref=v_ref[rows],
         a_ref=a_ref[rows], error=q_ref[rows] - Q[rows], disturbance=d[rows], z=Z[rows], saturated=saturated,
         joint_names=robot.joint_names, dt=dt, info=meta, robot=robot, controller_robot=controller.robot,
+        effort_limit=controller.limit,
     )
     if good < steps + 1:
         result.completed = False

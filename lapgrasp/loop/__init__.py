@@ -445,3 +445,44 @@ def finish_metrics(met: np.ndarray, counts: np.ndarray, n: int, dt: float, steps
         "saturated_fraction": met[:, core.MET_SATURATED] / samples,
     }
     return {k: np.where(diverged, math.nan, v) for k, v in out.items()}
+
+
+def _metrics_of_samples(q, qd, u, uff, lim, saturate, dt, band, k_settle, met):
+    """:func:`lapgrasp.loop.core.metrics_sample` over recorded samples: a run's metrics, after the fact."""
+    for i in range(MET_SIZE):  # noqa: F821 - core's names: this function runs with core's globals
+        met[i] = 0.0
+    met[MET_LAST_OUT] = -1.0  # noqa: F821
+    met[MET_DIVERGED] = -1.0  # noqa: F821
+    for k in range(q.shape[0]):
+        metrics_sample(met, k, dt, qd[k], q[k], u[k], uff[k], lim, saturate, band, k_settle)  # noqa: F821
+
+
+@functools.lru_cache(maxsize=1)
+def _compiled_metrics():
+    import numba
+
+    namespace = dict(vars(core))
+    namespace["metrics_sample"] = numba.njit(types.FunctionType(core.metrics_sample.__code__, namespace,
+                                                                "metrics_sample"))
+    return numba.njit(types.FunctionType(_metrics_of_samples.__code__, namespace, "metrics_of_samples"))
+
+
+def metrics_of(q: np.ndarray, q_ref: np.ndarray, tau: np.ndarray, tau_ff: np.ndarray, limit: np.ndarray | None,
+               dt: float, band: float, k_settle: int) -> dict[str, float]:
+    """The metrics of recorded samples ``(T, n)``, by the same arithmetic the loop streams (one definition).
+
+    Args:
+        q, q_ref: Position and reference [rad] (the error is ``q_ref - q``); tau: applied torque;
+            tau_ff: the torque of exact tracking [N m].
+        limit: The effort limits the run saturated at, or ``None``.
+        dt: The sample spacing [s]; band: the rejection band [rad]; k_settle: the first settled sample.
+    """
+    f = np.ascontiguousarray
+    n = q.shape[1]
+    met = np.zeros((1, core.MET_SIZE))
+    saturate = limit is not None
+    lim = f(limit if saturate else np.full(n, np.inf), float)
+    _compiled_metrics()(f(q, float), f(q_ref, float), f(tau, float), f(tau_ff, float), lim, saturate, float(dt),
+                        float(band), int(k_settle), met[0])
+    out = finish_metrics(met, np.array([q.shape[0]]), n, dt, q.shape[0] - 1)
+    return {key: float(value[0]) for key, value in out.items()}
