@@ -37,6 +37,7 @@ from .exceptions import (
     FrameNotFound,
     JointNotFound,
     LapgraspError,
+    LoopError,
     ModelError,
     NameNotFound,
 )
@@ -86,6 +87,7 @@ __all__ = [
     "JointInfo",
     "JointNotFound",
     "LapgraspError",
+    "LoopError",
     "ModelError",
     "NameNotFound",
     "Robot",

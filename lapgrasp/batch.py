@@ -33,7 +33,7 @@ from .disturbances import Disturbance, NoDisturbance
 from .model import FRICTION_VELOCITY_SCALE, Robot
 from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND
-from .simulation import INTEGRATORS, SimulationError, _control_ratio, _steps
+from .simulation import SimulationError, _control_ratio, _steps
 
 #: Metric names of :class:`BatchResult`, in the order of the study table.
 METRICS = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
@@ -132,14 +132,20 @@ def simulate_batch(
         backend: ``"compiled"`` or ``"reference"`` (:mod:`lapgrasp.loop`).
 
     Raises:
-        SimulationError, ControllerError: inconsistent arguments, before any step.
+        SimulationError, ControllerError, LoopError: inconsistent arguments, before any step (LoopError:
+            the loop's options, :class:`lapgrasp.loop.LoopOptions`, as on every path).
     """
     cls = CONTROLLERS[controller_type] if isinstance(controller_type, str) else controller_type
     if robot.nq != robot.nv:
         raise SimulationError("the batch simulator needs nq == nv")
-    if integrator not in INTEGRATORS:
-        raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     n = robot.nv
+    disturbance = disturbance or NoDisturbance()
+    tool = disturbance.frame
+    ratio = _control_ratio(control_dt, dt)
+    options = loop.LoopOptions(integrator=integrator, ratio=ratio, saturate=saturate, anti_windup=anti_windup,
+                               feedforward=feedforward, tool_force=tool is not None,
+                               lossy=bool(np.any(robot.model.damping) or np.any(robot.model.friction)),
+                               backend=backend).validate(cls.law_file)
     momentum = cls.momentum
     N = batch_size(kp, kd, ki, disturbance_scale, amplitude_scale, mismatch, omega, observer_gain, effort_limit)
     KP, KD, KI = (_per_point(name, g, n, N) for name, g in (("kp", kp), ("kd", kd), ("ki", ki)))
@@ -167,28 +173,17 @@ def simulate_batch(
     if saturate and not np.all(np.isfinite(LIM) & (LIM > 0)):
         raise ControllerError("saturate=True needs positive, finite effort limits at every point")
     nz = n if (cls.integral or momentum) else 0
-    if anti_windup not in loop.ANTI_WINDUP:
-        raise ControllerError(f"anti_windup {anti_windup!r} is unknown; choose one of conditional, back-calculation")
-    if anti_windup is not None and not (saturate and cls.integral):
-        raise ControllerError("anti_windup needs an integral controller with saturate=True")
     if not (np.isfinite(tracking_time) and tracking_time > 0):
         raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
     reference = reference if reference is not None else Sinusoid(0.0, n=n)
-    disturbance = disturbance or NoDisturbance()
     if reference.n != n:
         raise SimulationError(f"the reference has {reference.n} joints; the plant has {n}")
     if feedforward and not disturbance.measurable:
         raise SimulationError("feedforward needs a measurable disturbance")
-    tool = disturbance.frame
     tool_id = robot.frame_id(tool) if tool is not None else 0
     disturbance.check_size(n)
     steps = _steps(duration, dt, columns=3 * n)
-    ratio = _control_ratio(control_dt, dt)
     rk4 = integrator == "rk4"
-    options = loop.LoopOptions(integrator=integrator, ratio=ratio, saturate=saturate, anti_windup=anti_windup,
-                               feedforward=feedforward, tool_force=tool is not None,
-                               lossy=bool(np.any(robot.model.damping) or np.any(robot.model.friction)),
-                               backend=backend).validate(nz)
     if backend == "reference" and np.any(s != 1.0):
         raise SimulationError("the reference back-end runs the plant's own model: mismatch must be 1")
     t = np.arange(steps + 1) * dt

@@ -75,6 +75,11 @@ class LimitExceeded(LapgraspError, ValueError):
         super().__init__(message)
 
 
+class LoopError(LapgraspError, ValueError):
+    """Closed-loop options that do not exist or do not fit together (:class:`lapgrasp.loop.LoopOptions`):
+    the same class and message from ``simulate``, ``simulate_batch``, a controller, a scenario or a study."""
+
+
 class OutputError(LapgraspError, ValueError):
     """An output path that cannot be written, or would overwrite an input."""
 

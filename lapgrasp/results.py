@@ -157,8 +157,8 @@ class SimulationResult:
         t_settle = self.t[0] + 0.75 * self.duration if t_settle is None else t_settle
         k_settle = int(np.searchsorted(self.t, t_settle - 1e-9 * self.dt, side="left"))
         # the error as recorded (q_ref - q, what the loop streams as e), so the metrics read what plots show
-        return metrics_of(np.zeros_like(self.error), self.error, self.tau, self.tau_ff, self.effort_limit, self.dt,
-                          band, k_settle)
+        return metrics_of(np.zeros_like(self.error), self.v, self.error, self.tau, self.tau_ff, self.effort_limit,
+                          self.dt, band, k_settle)
 
     # -- tables ----------------------------------------------------------------
 

@@ -247,14 +247,16 @@ class Scenario:
 
 
 def _build(sc: Scenario) -> tuple:
-    from .simulation import INTEGRATORS, _control_ratio, _steps
+    from .simulation import _control_ratio, _steps
 
     spec = sc.spec
     duration = _number("duration", spec.get("duration"), positive=True)
     dt = _number("dt", spec.get("dt"), positive=True)
     _steps(duration, dt)
-    integrator = _choice("integrator", spec.get("integrator", "rk4"), tuple(INTEGRATORS))
-    backend = _choice("backend", spec.get("backend", "compiled"), loop.BACKENDS)
+    # the loop's own check (the same message as simulate's); from_mapping names the scenario
+    options = loop.LoopOptions(integrator=spec.get("integrator", "rk4"),
+                               backend=spec.get("backend", "compiled")).validate()
+    integrator, backend = options.integrator, options.backend
     control_dt = None
     if "control_rate" in spec:
         control_dt = 1.0 / _number("control_rate", spec["control_rate"], positive=True)

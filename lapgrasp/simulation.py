@@ -35,9 +35,6 @@ from .results import DEFAULT_BAND, SimulationResult
 if TYPE_CHECKING:  # pragma: no cover
     from .scenarios import Scenario
 
-INTEGRATORS = ("rk4", "euler")
-
-
 class SimulationError(LapgraspError, ValueError):
     """A simulation that cannot start as asked."""
 
@@ -117,6 +114,7 @@ def simulate(
 
     Raises:
         SimulationError: inconsistent arguments, before any step is taken.
+        LoopError: an unknown integrator or back-end (:class:`lapgrasp.loop.LoopOptions`), as on every path.
         SimulationDiverged: the state became non-finite (carries the partial result).
     """
     if controller is None and hasattr(robot, "build"):
@@ -127,10 +125,11 @@ def simulate(
     n = robot.nv
     steps = _steps(duration, dt, columns=9 * n + controller.nz)
     ratio = _control_ratio(control_dt, dt)
-    if backend not in loop.BACKENDS:
-        raise SimulationError(f"backend {backend!r} is unknown; choose one of {', '.join(loop.BACKENDS)}")
-    if integrator not in INTEGRATORS:
-        raise SimulationError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
+    tool_frame = disturbance.frame
+    lossy = bool(np.any(robot.model.damping) or np.any(robot.model.friction))
+    options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
+                          anti_windup=controller.anti_windup, feedforward=controller.feedforward,
+                          tool_force=tool_frame is not None, lossy=lossy, backend=backend).validate(controller.law_file)
     if controller.robot.joint_names != robot.joint_names:
         raise SimulationError(f"the controller is for joints {controller.robot.joint_names}; "
                               f"the plant has {robot.joint_names}")
@@ -158,7 +157,6 @@ def simulate(
         raise SimulationError(f"v0 must be {n} finite numbers, got {v}")
 
     rk4 = integrator == "rk4"
-    tool_frame = disturbance.frame
     # a tool force enters as F(t); the loop maps it through J(q)^T at every stage
     inputs = disturbance.forces if tool_frame is not None else (lambda times: disturbance.torques(times, n))
     d = np.asarray(inputs(t), float)
@@ -175,13 +173,9 @@ def simulate(
             disturbance.sensor.reset()
         meas = np.array([disturbance.measure(float(tk), n) for tk in t])
 
-    lossy = bool(np.any(robot.model.damping) or np.any(robot.model.friction))
     tool_id = robot.frame_id(tool_frame) if tool_frame is not None else 0
     controller.reset(q, v)
     nz = controller.nz
-    options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
-                          anti_windup=controller.anti_windup, feedforward=controller.feedforward,
-                          tool_force=tool_frame is not None, lossy=lossy, backend=backend).validate(nz)
     bound = loop.bind(controller.model, robot.model, tool_id, backend)
     one = np.ones(1)
     compiled = backend == "compiled"
@@ -201,18 +195,17 @@ def simulate(
         dscale=one, c_theta=(inertial_parameters(controller.model) if compiled else np.zeros(0))[None],
         amp=(reference.amplitude if sinusoid else np.zeros(n))[None],
         omega=(reference.omega if sinusoid else np.zeros(n))[None])
-    records, _, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
-    rec = records[0, :int(counts[0])]
+    records, met, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
+    # the result ends before the first non-finite sample, as the loop's metrics saw it
+    nonfinite = int(met[0, loop.core.MET_NONFINITE])
+    good = nonfinite if nonfinite >= 0 else int(counts[0])
+    rec = records[0, :good]
     Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
     Z = rec[:, 4 * n:4 * n + nz]
     d = rec[:, 4 * n + nz:5 * n + nz]  # the joint torque the plant felt
     q_ref, v_ref, a_ref = (rec[:, (5 + i) * n + nz:(6 + i) * n + nz] for i in range(3))
-
-    finite = np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1)
-    good = int(np.argmin(finite)) if not finite.all() else rec.shape[0]
-    rows = slice(0, good)
     limit = controller.limit
-    saturated = (np.abs(U[rows]) >= limit * (1 - 1e-12)) if limit is not None else np.zeros((good, n), bool)
+    saturated = (np.abs(U) >= limit * (1 - 1e-12)) if limit is not None else np.zeros((good, n), bool)
     meta = {
         "robot": robot.description.source,
         "robot_args": dict(robot.description.args),
@@ -226,8 +219,8 @@ def simulate(
         "disturbance_frame": tool_frame,
     } | (info or {})
     result = SimulationResult(
-        t=t[rows], q=Q[rows], v=V[rows], a=A[rows], tau=U[rows], q_ref=q_ref[rows], v_ref=v_ref[rows],
-        a_ref=a_ref[rows], error=q_ref[rows] - Q[rows], disturbance=d[rows], z=Z[rows], saturated=saturated,
+        t=t[:good], q=Q, v=V, a=A, tau=U, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, error=q_ref - Q, disturbance=d, z=Z,
+        saturated=saturated,
         joint_names=robot.joint_names, dt=dt, info=meta, robot=robot, controller_robot=controller.robot,
         effort_limit=controller.limit,
     )

@@ -60,13 +60,13 @@ def test_evaluate_applies_the_same_rules(section5):
 
 def test_bad_anti_windup_options(section5):
     g = Gains.of(2, 2.4, 4.2, 1.0)
-    with pytest.raises(ControllerError, match="needs an integral controller with saturate=True"):
+    with pytest.raises(lapgrasp.LoopError, match="anti_windup needs saturate=True and an integral law"):
         ComputedTorqueIntegral(section5, g, anti_windup="conditional")
-    with pytest.raises(ControllerError, match="anti_windup 'clamp' is unknown"):
+    with pytest.raises(lapgrasp.LoopError, match="anti_windup 'clamp' is unknown"):
         ComputedTorqueIntegral(section5, g, saturate=True, anti_windup="clamp")
     with pytest.raises(ControllerError, match="tracking_time must be > 0"):
         ComputedTorqueIntegral(section5, g, saturate=True, anti_windup="back-calculation", tracking_time=0.0)
-    with pytest.raises(ControllerError, match="needs an integral controller"):
+    with pytest.raises(lapgrasp.LoopError, match="an integral law .*; got saturate=True and law 'pd'"):
         lapgrasp.ComputedTorque(section5, Gains.of(2, 4.2, 2.4), saturate=True, anti_windup="conditional")
 
 

@@ -68,7 +68,7 @@ def test_bad_batches_are_rejected(section5):
         simulate_batch(section5, "computed-torque-observer", 1.0, 1.0)
     with pytest.raises(ControllerError, match="observer_gain must be > 0"):
         simulate_batch(section5, "computed-torque-observer", 1.0, 1.0, observer_gain=np.array([1.0, -1.0]))
-    with pytest.raises(ControllerError, match="anti_windup needs an integral controller with saturate=True"):
+    with pytest.raises(lapgrasp.LoopError, match="anti_windup needs saturate=True and an integral law"):
         simulate_batch(section5, "computed-torque-integral", 1.0, 1.0, 0.1, anti_windup="conditional")
     with pytest.raises(SimulationError, match="amplitude_scale and omega vary a Sinusoid reference only"):
         simulate_batch(section5, "computed-torque", 1.0, 1.0, reference=lapgrasp.Constant([0.1, 0.2]),

@@ -147,14 +147,61 @@ def test_compiled_runs_the_grasper_with_its_mimic_jaw(grasper):
 
 
 def test_loop_options_are_validated_once():
-    with pytest.raises(LoopError, match="integrator 'leapfrog' is unknown"):
-        LoopOptions(integrator="leapfrog").validate(0)
-    with pytest.raises(LoopError, match="anti_windup needs a law with an internal state and saturate=True"):
-        LoopOptions(anti_windup="conditional", saturate=False).validate(2)
+    with pytest.raises(LoopError, match="integrator 'leapfrog' is unknown; choose one of euler, rk4"):
+        LoopOptions(integrator="leapfrog").validate()
+    with pytest.raises(LoopError, match="integrator \\['euler'\\] is unknown"):  # not a TypeError of hashing
+        LoopOptions(integrator=["euler"]).validate()
+    with pytest.raises(LoopError, match="anti_windup needs saturate=True and an integral law \\(integral, "
+                       "torque_integral\\); got saturate=False and law 'integral'"):
+        LoopOptions(anti_windup="conditional", saturate=False).validate("integral")
+    with pytest.raises(LoopError, match="got saturate=True and law 'observer'"):  # a state, but not an integral
+        LoopOptions(anti_windup="conditional", saturate=True).validate("observer")
+    with pytest.raises(LoopError, match="anti_windup 'clamp' is unknown; choose one of conditional, back-calc"):
+        LoopOptions(anti_windup="clamp", saturate=True).validate("integral")
     with pytest.raises(LoopError, match="backend 'gpu' is unknown"):
-        LoopOptions(backend="gpu").validate(0)
+        LoopOptions(backend="gpu").validate()
     with pytest.raises(LoopError, match="whole number of plant steps"):
-        LoopOptions(ratio=-1).validate(0)
+        LoopOptions(ratio=-1).validate()
+    with pytest.raises(LoopError, match="saturate must be True or False, got 'yes'"):
+        LoopOptions(saturate="yes").validate()
+    assert LoopOptions(anti_windup="back-calculation", saturate=True).validate("torque_integral").saturate
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("integrator", "leapfrog", "integrator 'leapfrog' is unknown; choose one of euler, rk4"),
+    ("backend", "fast", "backend 'fast' is unknown; choose one of compiled, reference"),
+    ("anti_windup", "conditional", "anti_windup needs saturate=True and an integral law"),
+])
+def test_a_bad_loop_option_gets_one_class_and_message_on_every_path(section5, option, value, message):
+    """simulate, simulate_batch, a controller, a scenario and a study all refuse it through LoopOptions."""
+    from lapgrasp.batch import simulate_batch
+    from lapgrasp.studies import StudyError, from_mapping
+
+    gains = lapgrasp.Gains.of(2, 2.4, 4.2, 1.0)
+    paths = {}
+    if option == "anti_windup":
+        paths["controller"] = lambda: lapgrasp.ComputedTorqueIntegral(section5, gains, anti_windup=value)
+        paths["simulate_batch"] = lambda: simulate_batch(section5, "computed-torque-integral", 2.4, 4.2, 1.0,
+                                                         anti_windup=value)
+    else:
+        controller = lapgrasp.ComputedTorqueIntegral(section5, gains)
+        paths["simulate"] = lambda: lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(),
+                                                      duration=0.1, **{option: value})
+        paths["simulate_batch"] = lambda: simulate_batch(section5, "computed-torque-integral", 2.4, 4.2, 1.0,
+                                                         duration=0.1, **{option: value})
+        paths["scenario"] = lambda: load_scenario("paper-fig7").with_changes(top={option: value})
+    if option == "integrator":
+        paths["study"] = lambda: from_mapping({"base": "paper-fig7", "integrator": value,
+                                               "parameters": {"kp": {"values": [1.0, 2.0]}}})
+    if option == "anti_windup":  # saturated, but the law has no integral state
+        changes = {"controller": {"type": "computed-torque", "saturate": True, "anti_windup": value}}
+        paths["scenario"] = lambda: load_scenario("paper-fig6").with_changes(**changes)
+    for path, call in paths.items():
+        with pytest.raises(lapgrasp.LapgraspError, match=message) as info:
+            call()
+        # a scenario's and a study's own error wraps the loop's, message and all
+        expected = {"scenario": lapgrasp.ScenarioError, "study": StudyError}.get(path, LoopError)
+        assert isinstance(info.value, expected), (path, type(info.value))
 
 
 def test_a_joint_the_generator_does_not_cover_runs_on_the_reference_with_one_warning(section5, monkeypatch):
@@ -176,7 +223,7 @@ def test_a_joint_the_generator_does_not_cover_runs_on_the_reference_with_one_war
 
 def test_simulate_refuses_an_unknown_backend(section5):
     controller = lapgrasp.ComputedTorque(section5, lapgrasp.Gains.of(2, kp=4.0, kd=4.0))
-    with pytest.raises(lapgrasp.SimulationError, match="backend 'fast' is unknown"):
+    with pytest.raises(LoopError, match="backend 'fast' is unknown"):
         lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(), duration=0.1, backend="fast")
 
 

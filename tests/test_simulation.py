@@ -170,7 +170,7 @@ def test_metrics_of_a_known_trajectory(section5):
     ({"dt": 0.0}, "dt must be a positive"),
     ({"duration": -1.0}, "duration must be a positive"),
     ({"duration": 1.0005}, "not a whole number of steps"),
-    ({"integrator": "euler2"}, "unknown integrator"),
+    ({"integrator": "euler2"}, "integrator 'euler2' is unknown; choose one of euler, rk4"),
     ({"control_dt": 0.0015}, "whole multiple of dt"),
     ({"q0": np.zeros(3)}, "q0 has shape"),
     ({"v0": np.array([np.nan, 0.0])}, "v0 must be 2 finite numbers"),

@@ -13,6 +13,7 @@ and adds ``scaling`` times its generalized force to that joint's.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
@@ -163,26 +164,26 @@ def _snap(x: float) -> float:
 
 
 def _mat(a, snap: bool = False) -> Mat3:
-    a = np.asarray(a, dtype=float)
-    return tuple(tuple(_snap(a[i, j]) if snap else float(a[i, j]) for j in range(3)) for i in range(3))
+    rows = np.asarray(a, dtype=float).tolist()  # Python floats, the same values (read on every bind: kept cheap)
+    return tuple(tuple(_snap(x) if snap else x for x in row) for row in rows)
 
 
 def _vec(a) -> Vec3:
-    return tuple(float(x) for x in np.asarray(a, dtype=float).ravel())
+    return tuple(np.asarray(a, dtype=float).ravel().tolist())
 
 
-def _motion_axis(model: pin.Model, jid: int, scaling: float = 1.0) -> tuple[Vec3, Vec3]:
-    """The joint's motion subspace S (linear, angular) in its frame, as Pinocchio computes it."""
+def _motion_axis(model: pin.Model, jid: int, scaling: float = 1.0, q: np.ndarray | None = None) -> tuple[Vec3, Vec3]:
+    """The joint's motion subspace S (linear, angular) in its frame, as Pinocchio computes it (at ``q``,
+    default the neutral configuration)."""
     jm = model.joints[jid]
     jd = jm.createData()
-    jm.calc(jd, pin.neutral(model))
+    jm.calc(jd, pin.neutral(model) if q is None else q)
     s = np.asarray(jd.S, dtype=float).ravel() / scaling
     return _vec(s[:3]), _vec(s[3:])
 
 
 def _exactly_unit(axis: Vec3) -> Vec3:
-    n = float(np.linalg.norm(axis))
-    if not np.isclose(n, 1.0, rtol=0, atol=1e-12):
+    if not abs(math.sqrt(sum(x * x for x in axis)) - 1.0) <= 1e-12:
         raise ModelError(f"a joint axis {axis} is not of unit length")
     return axis
 
@@ -195,6 +196,7 @@ def read_tree(model: pin.Model, frames=()) -> Tree:
         FrameNotFound: an unknown frame name.
     """
     mimicked = dict(zip(list(model.mimicking_joints), list(model.mimicked_joints), strict=True))
+    neutral = pin.neutral(model)
     joints = []
     for jid in range(1, model.njoints):
         jm = model.joints[jid]
@@ -220,7 +222,7 @@ def read_tree(model: pin.Model, frames=()) -> Tree:
             revolute, unbounded = True, True
         else:
             raise UnsupportedJoint(name, kind)
-        lin, ang = _motion_axis(model, jid, scaling)
+        lin, ang = _motion_axis(model, jid, scaling, neutral)
         axis = _exactly_unit(ang if revolute else lin)
         if any(x != 0.0 for x in (lin if revolute else ang)):
             raise UnsupportedJoint(name, kind, "its motion mixes rotation and translation")

@@ -213,11 +213,9 @@ class Controller:
         if saturate and not np.all(np.isfinite(self.limit) & (self.limit > 0)):
             raise ControllerError(f"saturate=True needs positive, finite effort limits; the robot has {self.limit}")
         self.z = np.zeros(self.nz)
-        if anti_windup not in ANTI_WINDUP:
-            raise ControllerError(f"anti_windup {anti_windup!r} is unknown; choose one of "
-                                  f"{', '.join(m for m in ANTI_WINDUP if m)} (or None)")
-        if anti_windup is not None and not (saturate and self.integral):
-            raise ControllerError("anti_windup needs an integral controller with saturate=True")
+        from ..loop import LoopOptions  # the loop discovers the law files of this package as it loads
+
+        LoopOptions(saturate=self.saturate, anti_windup=anti_windup).validate(self.law_file)
         if not (np.isfinite(tracking_time) and tracking_time > 0):
             raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
         self.anti_windup = anti_windup
@@ -374,9 +372,6 @@ def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: n
     mv = np.array([dsymv(1.0, pin.crba(model, data, qk), vk) for qk, vk in zip(q, v, strict=True)])
     return controller.ko * (mv - z)
 
-
-#: Anti-windup schemes (``None``: none).
-ANTI_WINDUP = (None, "conditional", "back-calculation")
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "computed-torque": ComputedTorque,

@@ -37,16 +37,13 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..exceptions import LapgraspError, ReferenceFallbackWarning, UnsupportedJoint
+from .._io import show
+from ..exceptions import LoopError, ReferenceFallbackWarning, UnsupportedJoint
 from . import core
 
 BACKENDS = ("compiled", "reference")
 INTEGRATORS = {"euler": core.EULER, "rk4": core.RK4}
 ANTI_WINDUP = {None: core.AW_NONE, "conditional": core.AW_CONDITIONAL, "back-calculation": core.AW_BACK_CALCULATION}
-
-
-class LoopError(LapgraspError, ValueError):
-    """Loop options that do not fit together, or a back-end that cannot run them."""
 
 
 @dataclass(frozen=True)
@@ -73,20 +70,35 @@ class LoopOptions:
     lossy: bool = False
     backend: str = "compiled"
 
-    def validate(self, nz: int) -> LoopOptions:
-        """Raise :class:`LoopError` naming the first option that does not fit; return ``self``."""
-        if self.integrator not in INTEGRATORS:
-            raise LoopError(f"integrator {self.integrator!r} is unknown; choose one of {', '.join(INTEGRATORS)}")
+    def validate(self, law: str | None = None) -> LoopOptions:
+        """Raise :class:`~lapgrasp.exceptions.LoopError` naming the first option that does not fit; return ``self``.
+
+        Args:
+            law: The law file the options run with (``"pd"``, ``"integral"``, ...): anti-windup needs one
+                whose state integrates the error (one that gives ``torque_per_state``). ``None`` checks the
+                options alone, and refuses anti-windup.
+        """
+        _choice("integrator", self.integrator, INTEGRATORS)
         if isinstance(self.ratio, bool) or not isinstance(self.ratio, int) or self.ratio < 0:
-            raise LoopError(f"the control ratio must be a whole number of plant steps >= 0, got {self.ratio!r}")
-        if self.anti_windup not in ANTI_WINDUP:
-            raise LoopError(f"anti_windup {self.anti_windup!r} is unknown; choose one of conditional, "
-                            "back-calculation (or None)")
-        if self.anti_windup is not None and not (self.saturate and nz):
-            raise LoopError("anti_windup needs a law with an internal state and saturate=True")
-        if self.backend not in BACKENDS:
-            raise LoopError(f"backend {self.backend!r} is unknown; choose one of {', '.join(BACKENDS)}")
+            raise LoopError(f"the control ratio must be a whole number of plant steps >= 0, got {show(self.ratio)}")
+        if self.anti_windup is not None:
+            _choice("anti_windup", self.anti_windup, [m for m in ANTI_WINDUP if m], "(or None)")
+            integral = [name for name in LAWS if hasattr(law_module(name), "torque_per_state")]
+            if not self.saturate or law not in integral:
+                raise LoopError(f"anti_windup needs saturate=True and an integral law ({', '.join(integral)}); "
+                                f"got saturate={self.saturate} and law {law!r}")
+        _choice("backend", self.backend, BACKENDS)
+        for name in ("saturate", "feedforward", "tool_force", "lossy"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise LoopError(f"{name} must be True or False, got {show(getattr(self, name))}")
         return self
+
+
+def _choice(option: str, value: Any, choices: Any, tail: str = "") -> None:
+    """Refuse ``value`` unless it is one of the names ``choices``, in the one message every path gives."""
+    if not isinstance(value, str) or value not in choices:
+        raise LoopError(f"{option} {show(value)} is unknown; choose one of {', '.join(choices)}"
+                        + (f" {tail}" if tail else ""))
 
 
 def no_jacobian(theta, q, J):
@@ -248,6 +260,26 @@ def _core_body() -> str:
     return source[tree_start:]
 
 
+@functools.lru_cache(maxsize=1)
+def _loop_sources() -> tuple[str, str, str, Any]:
+    """``(body, law glue, jit lines, hash of them all)``: what every compiled loop shares, read once a process.
+
+    The hash covers the loop's and every law's source, numba's version and the jit options (the same
+    source under other options is another module).
+    """
+    import numba
+
+    body = _core_body()
+    glue = _law_glue()
+    jit = "\n".join(f"{fn} = numba.njit(cache=_CACHE{_JIT_OPTIONS.get(fn, _INLINE)})({fn})" for fn in _FUNCTIONS)
+    h = hashlib.sha256()
+    for part in (_LOOP_VERSION, numba.__version__, body, glue, jit,
+                 *(inspect.getsource(law_module(name)) for name in LAWS)):
+        h.update(part.encode())
+        h.update(b"\0")
+    return body, glue, jit, h
+
+
 def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
                   cache_dir: Path | None = None) -> BoundLoop:
     """The loop compiled with numba for the two models, every law in it, from the disk cache when it is there.
@@ -271,13 +303,9 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     # inertial parameters are runtime inputs: models of the same geometry (a scaled or mismatched
     # controller model) share one compiled module, and so one loop
     cdyn, pdyn = compile_dynamics(controller_model, frames=frames), compile_dynamics(plant_model, frames=frames)
-    body = _core_body()
-    glue = _law_glue()
-    # the jit options are part of the key: the same source under other options is another module
-    jit = "\n".join(f"{fn} = numba.njit(cache=_CACHE{_JIT_OPTIONS.get(fn, _INLINE)})({fn})" for fn in _FUNCTIONS)
-    h = hashlib.sha256()
-    for part in (_LOOP_VERSION, numba.__version__, body, glue, jit,
-                 *(inspect.getsource(law_module(name)) for name in LAWS), cdyn.key, pdyn.key, str(tool_frame)):
+    body, glue, jit, static = _loop_sources()
+    h = static.copy()
+    for part in (cdyn.key, pdyn.key, str(tool_frame)):
         h.update(part.encode())
         h.update(b"\0")
     key = h.hexdigest()[:20]
@@ -447,14 +475,15 @@ def finish_metrics(met: np.ndarray, counts: np.ndarray, n: int, dt: float, steps
     return {k: np.where(diverged, math.nan, v) for k, v in out.items()}
 
 
-def _metrics_of_samples(q, qd, u, uff, lim, saturate, dt, band, k_settle, met):
+def _metrics_of_samples(q, v, qd, u, uff, lim, saturate, dt, band, k_settle, met):
     """:func:`lapgrasp.loop.core.metrics_sample` over recorded samples: a run's metrics, after the fact."""
     for i in range(MET_SIZE):  # noqa: F821 - core's names: this function runs with core's globals
         met[i] = 0.0
     met[MET_LAST_OUT] = -1.0  # noqa: F821
     met[MET_DIVERGED] = -1.0  # noqa: F821
+    met[MET_NONFINITE] = -1.0  # noqa: F821
     for k in range(q.shape[0]):
-        metrics_sample(met, k, dt, qd[k], q[k], u[k], uff[k], lim, saturate, band, k_settle)  # noqa: F821
+        metrics_sample(met, k, dt, qd[k], q[k], v[k], u[k], uff[k], lim, saturate, band, k_settle)  # noqa: F821
 
 
 @functools.lru_cache(maxsize=1)
@@ -467,13 +496,13 @@ def _compiled_metrics():
     return numba.njit(types.FunctionType(_metrics_of_samples.__code__, namespace, "metrics_of_samples"))
 
 
-def metrics_of(q: np.ndarray, q_ref: np.ndarray, tau: np.ndarray, tau_ff: np.ndarray, limit: np.ndarray | None,
-               dt: float, band: float, k_settle: int) -> dict[str, float]:
+def metrics_of(q: np.ndarray, v: np.ndarray, q_ref: np.ndarray, tau: np.ndarray, tau_ff: np.ndarray,
+               limit: np.ndarray | None, dt: float, band: float, k_settle: int) -> dict[str, float]:
     """The metrics of recorded samples ``(T, n)``, by the same arithmetic the loop streams (one definition).
 
     Args:
-        q, q_ref: Position and reference [rad] (the error is ``q_ref - q``); tau: applied torque;
-            tau_ff: the torque of exact tracking [N m].
+        q, v, q_ref: Position, velocity and reference [rad, rad/s] (the error is ``q_ref - q``).
+        tau, tau_ff: The applied torque and the torque of exact tracking [N m].
         limit: The effort limits the run saturated at, or ``None``.
         dt: The sample spacing [s]; band: the rejection band [rad]; k_settle: the first settled sample.
     """
@@ -482,7 +511,7 @@ def metrics_of(q: np.ndarray, q_ref: np.ndarray, tau: np.ndarray, tau_ff: np.nda
     met = np.zeros((1, core.MET_SIZE))
     saturate = limit is not None
     lim = f(limit if saturate else np.full(n, np.inf), float)
-    _compiled_metrics()(f(q, float), f(q_ref, float), f(tau, float), f(tau_ff, float), lim, saturate, float(dt),
-                        float(band), int(k_settle), met[0])
+    _compiled_metrics()(f(q, float), f(v, float), f(q_ref, float), f(tau, float), f(tau_ff, float), lim, saturate,
+                        float(dt), float(band), int(k_settle), met[0])
     out = finish_metrics(met, np.array([q.shape[0]]), n, dt, q.shape[0] - 1)
     return {key: float(value[0]) for key, value in out.items()}

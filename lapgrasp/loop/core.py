@@ -107,23 +107,26 @@ MET_PEAK = 6        # max |u_i|
 MET_SATURATED = 7   # samples with any |u_i| at its limit
 MET_PREV_U2 = 8
 MET_PREV_F2 = 9
-MET_DIVERGED = 10   # first sample with a non-finite error (-1: none)
-MET_SIZE = 11
+MET_DIVERGED = 10   # first sample with a non-finite error or state, or beyond DIVERGED_STATE (-1: none)
+MET_NONFINITE = 11  # first sample with a non-finite q, v or error (-1: none): a run's records end before it
+MET_SIZE = 12
 
 
-def metrics_sample(met, k, dt, qd, q, u, uff, lim, saturate, band, k_settle):
+def metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle):
     """Fold sample ``k`` into the streamed metrics ``met``: the same arithmetic for one run or N."""
     n = q.shape[0]
     emax = 0.0
     finite = True
     for i in range(n):
         e = qd[i] - q[i]
-        if not math.isfinite(e):
+        if not (math.isfinite(e) and math.isfinite(v[i])):
             finite = False
         met[MET_SQ] += e * e
         if abs(e) > emax:
             emax = abs(e)
     if not finite:
+        if met[MET_NONFINITE] < 0:
+            met[MET_NONFINITE] = k
         if met[MET_DIVERGED] < 0:
             met[MET_DIVERGED] = k
         return
@@ -265,6 +268,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
         met[i] = 0.0
     met[MET_LAST_OUT] = -1.0
     met[MET_DIVERGED] = -1.0
+    met[MET_NONFINITE] = -1.0
     hc = dt * max(ratio, 1)
     h2 = dt / 2
     h3 = dt / 3
@@ -288,7 +292,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
                     z[i] += hc * zd[i]
         plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
         c_rnea(c_theta, qd, vd, ad, uff)  # noqa: F821 - the torque of exact tracking, for the feedback energy
-        metrics_sample(met, k, dt, qd, q, u, uff, lim, saturate, band, k_settle)
+        metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle)
         if record:
             for i in range(n):
                 rec[k, i] = q[i]
@@ -309,7 +313,8 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
             for i in range(n):
                 total += abs(q[i]) + abs(v[i])
             if not total < DIVERGED_STATE:  # non-finite, or beyond anything physical
-                met[MET_DIVERGED] = k
+                if met[MET_DIVERGED] < 0:
+                    met[MET_DIVERGED] = k
                 break
         if integrator == EULER:
             for i in range(n):
