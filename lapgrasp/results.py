@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -45,6 +45,8 @@ class SimulationResult:
         robot: The plant; controller_robot: the controller's model. Both are
             used to compute :attr:`tip`, :attr:`tip_ref` and :attr:`tau_ff`
             on first use, off the simulation loop.
+        exact_tracking_torque: :attr:`tau_ff` as the loop computed it (``simulate`` passes it; without it,
+            ``tau_ff`` is computed from the reference on first use).
     """
 
     t: np.ndarray
@@ -67,6 +69,11 @@ class SimulationResult:
     robot: Robot | None = field(default=None, repr=False)
     controller_robot: Robot | None = field(default=None, repr=False)
     effort_limit: np.ndarray | None = field(default=None, repr=False)
+    exact_tracking_torque: InitVar[np.ndarray | None] = None
+
+    def __post_init__(self, exact_tracking_torque: np.ndarray | None) -> None:
+        if exact_tracking_torque is not None:
+            self.__dict__["tau_ff"] = exact_tracking_torque  # where cached_property keeps its value
 
     @cached_property
     def tip(self) -> np.ndarray:

@@ -203,7 +203,7 @@ def simulate(
     Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
     Z = rec[:, 4 * n:4 * n + nz]
     d = rec[:, 4 * n + nz:5 * n + nz]  # the joint torque the plant felt
-    q_ref, v_ref, a_ref = (rec[:, (5 + i) * n + nz:(6 + i) * n + nz] for i in range(3))
+    q_ref, v_ref, a_ref, u_ff = (rec[:, (5 + i) * n + nz:(6 + i) * n + nz] for i in range(4))
     limit = controller.limit
     saturated = (np.abs(U) >= limit * (1 - 1e-12)) if limit is not None else np.zeros((good, n), bool)
     meta = {
@@ -222,7 +222,7 @@ def simulate(
         t=t[:good], q=Q, v=V, a=A, tau=U, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, error=q_ref - Q, disturbance=d, z=Z,
         saturated=saturated,
         joint_names=robot.joint_names, dt=dt, info=meta, robot=robot, controller_robot=controller.robot,
-        effort_limit=controller.limit,
+        effort_limit=controller.limit, exact_tracking_torque=u_ff,
     )
     if good < steps + 1:
         result.completed = False

@@ -421,13 +421,13 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     """Run N closed loops (N = 1 for a single simulation) in one call of :func:`lapgrasp.loop.core.run_batch`.
 
     Returns:
-        ``(records, metrics, counts)``: records ``(N, steps + 1, 8 n + nz)`` if
+        ``(records, metrics, counts)``: records ``(N, steps + 1, 9 n + nz)`` if
         ``record`` else ``None``; the streamed metrics ``(N, MET_SIZE)``; the
         samples each point ran (fewer than ``steps + 1`` if it diverged).
     """
     n = points.kp.shape[1]
     N = points.N
-    width = 8 * n + shared.nz  # q, v, a, u, z, d, q_d, v_d, a_d
+    width = 9 * n + shared.nz  # q, v, a, u, z, d, q_d, v_d, a_d, u_ff
     rec = np.full((N, shared.steps + 1 if record else 1, width), math.nan)
     met = np.zeros((N, core.MET_SIZE))
     counts = np.zeros(N, dtype=np.int64)

@@ -202,8 +202,9 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
         saturate, anti_windup, feedforward, tool_force, lossy: The options.
         damping, friction, inv_eps: The plant's joint losses.
         band, k_settle: The rejection band [rad] and the first sample that counts as settled.
-        record: Whether to write ``rec`` ``(steps + 1, 8 n + nz)``: ``q, v, a, u, z, d, q_d, v_d, a_d`` per
-            sample (``d`` the joint torque the plant felt).
+        record: Whether to write ``rec`` ``(steps + 1, 9 n + nz)``: ``q, v, a, u, z, d, q_d, v_d, a_d, u_ff``
+            per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact tracking on the
+            controller's model, which the feedback energy reads).
         met: The streamed metrics (:data:`MET_SIZE`), written in place.
 
     Returns:
@@ -303,6 +304,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
                 rec[k, 5 * n + nz + i] = qd[i]
                 rec[k, 6 * n + nz + i] = vd[i]
                 rec[k, 7 * n + nz + i] = ad[i]
+                rec[k, 8 * n + nz + i] = uff[i]
             for i in range(nz):
                 rec[k, 4 * n + i] = z[i] if ratio == 0 else zr[i]
         count = k + 1
