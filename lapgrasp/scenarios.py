@@ -40,6 +40,8 @@ Schema (units in brackets; ``?`` marks optional keys)::
     anti_windup = "conditional"     # ? with saturate: "conditional" | "back-calculation"
     tracking_time = 0.05            # ? [s], back-calculation's T_t
     observer_gain = 50.0            # computed-torque-observer only: K_O [1/s], scalar or one per joint
+    model_scale = 1.0               # ? > 0: the controller's model has every inertial parameter of the
+                                    # robot's times this (a model error; the plant keeps the robot's)
 
     [reference]
     type = "sinusoid"               # sinusoid | min-jerk | via-points | constant
@@ -103,7 +105,7 @@ _TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
 _INITIAL = {"q", "v"}
 _CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable", "anti_windup", "tracking_time",
-               "observer_gain"}
+               "observer_gain", "model_scale"}
 _TREMOR = {"amplitude", "slow", "seed", "band", "drift", "modulation"}
 _REFERENCE = {
     "sinusoid": {"type", "amplitude", "omega", "phase", "offset"},
@@ -192,12 +194,15 @@ class Scenario:
         name, description: As in the file.
         spec: The validated mapping.
         path: The file it came from, if any.
+        robots: Robots already loaded, by their ``[robot]`` section (its ``repr``): a caller that builds
+            many variants of one scenario (the tuner) loads the robot once. ``None``: load it.
     """
 
     name: str
     description: str
     spec: dict[str, Any]
     path: Path | None = None
+    robots: dict[str, Robot] | None = field(default=None, repr=False)
     _built: tuple | None = field(default=None, init=False, repr=False)
 
     @property
@@ -277,7 +282,12 @@ def _build(sc: Scenario) -> tuple:
         locked = {k: _number(f"robot.locked.{k}", v) for k, v in locked.items()}
     args = rs.get("args", {})
     check_keys("robot.args", args, set(args))
-    robot = load_robot(_text("robot.source", rs["source"]), joints=joints, q_locked=locked, args=args)
+    key = repr(sorted((k, v) for k, v in rs.items() if k != "tip_frame"))  # the section loads the robot
+    robot = sc.robots.get(key) if sc.robots is not None else None
+    if robot is None:
+        robot = load_robot(_text("robot.source", rs["source"]), joints=joints, q_locked=locked, args=args)
+        if sc.robots is not None:
+            sc.robots[key] = robot
     n = robot.nv
 
     cs = spec["controller"]
@@ -306,7 +316,10 @@ def _build(sc: Scenario) -> tuple:
         options["observer_gain"] = _vector("controller.observer_gain", cs["observer_gain"], n)
     if not integral and options.pop("allow_unstable", False):
         raise ScenarioError("[controller] allow_unstable applies to integral controllers only")
-    controller = cls(robot, gains, **options)
+    model = robot
+    if "model_scale" in cs:
+        model = robot.scaled(_number("controller.model_scale", cs["model_scale"], positive=True))
+    controller = cls(model, gains, **options)
 
     reference = _reference(spec["reference"], n)
     disturbance = _disturbance(spec.get("disturbance", {"type": "none"}), n)
@@ -429,8 +442,9 @@ def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
     return ConstantDisturbance(value, measurable, sensor)
 
 
-def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | None = None) -> Scenario:
-    """Validate a scenario mapping (the parsed TOML) and build its objects.
+def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | None = None,
+                 robots: dict[str, Robot] | None = None) -> Scenario:
+    """Validate a scenario mapping (the parsed TOML) and build its objects (``robots``: see :class:`Scenario`).
 
     Raises:
         ScenarioError: naming the first problem found.
@@ -453,7 +467,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
         scenario_name = plain_name(spec.get("name", name), "name")
     except OutputError as e:
         raise ScenarioError(f"{e}; the name becomes the output files' names") from e
-    scenario = Scenario(scenario_name, _text("description", spec.get("description", "")), spec, path)
+    scenario = Scenario(scenario_name, _text("description", spec.get("description", "")), spec, path, robots)
     try:
         scenario.build()
     except ScenarioError:
