@@ -40,8 +40,9 @@ notebooks-html: $(STAMP) ## Execute every notebook into out/notebooks/ as HTML
 	LAPGRASP_NOTEBOOK_OUT=$(CURDIR)/out/notebooks $(BIN)/jupyter nbconvert --to html --execute \
 		--ExecutePreprocessor.timeout=600 --output-dir out/notebooks notebooks/*.ipynb
 
-bench: $(STAMP) ## Run the benchmarks and print their table
+bench: $(STAMP) ## Run the benchmarks and print their tables
 	$(BIN)/python benchmarks/run.py
+	$(BIN)/python benchmarks/tune_latency.py
 
 clean: ## Remove the virtual environment, caches and generated output
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -296,7 +296,9 @@ def targets(rows: dict, study: tuple[int, float, float], ns) -> list[tuple[str, 
         for N in BATCH_SIZES[1:]:
             cost = s5["batch"][N] * 1e6
             check(f"Section 5 batch <= {BATCH_US:g} us/point-step at N = {N:,} on {ns.threads} threads",
-                  cost <= BATCH_US, f"{cost:.3f}", f"batch at {cost:.3f} us/point-step: see the N={N:,} column")
+                  cost <= BATCH_US, f"{cost:.3f}", f"batch at {cost:.3f} us/point-step: each point runs the scalar "
+                  "loop, the points split over the threads; the arithmetic is not vectorised across points "
+                  f"(SIMD lanes), which the target needs: see the N={N:,} column")
     else:
         out += [(w, False, missing) for w in (
             f"Section 5 simulate() <= {SIM_US:g} us/step end to end",

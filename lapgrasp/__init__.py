@@ -47,6 +47,7 @@ from .results import SimulationResult
 from .scenarios import Scenario, ScenarioError, load_scenario
 from .simulation import SimulationDiverged, SimulationError, simulate
 from .tremor import TremorSignal
+from .tuning import tune
 
 __version__ = "0.1.0"
 
@@ -80,6 +81,7 @@ __all__ = [
     "observer_estimate",
     "paper_reference",
     "simulate",
+    "tune",
     "Description",
     "DescriptionError",
     "DescriptionNotFound",

@@ -168,6 +168,30 @@ def cmd_viewer(ns: argparse.Namespace) -> int:
     return serve(argv)
 
 
+def cmd_tune(ns: argparse.Namespace) -> int:
+    from .scenarios import load_scenario
+    from .tuning import serve
+    from .viewer_server import is_loopback
+
+    scenario = load_scenario(ns.scenario)  # validated whole before the server starts
+    if not 1 <= ns.port <= 65535:
+        raise LapgraspError(f"--port must be between 1 and 65535, got {ns.port}")
+    save_dir = output_folder(ns.save_dir, what="--save-dir")
+    server = serve(scenario, host=ns.host, port=ns.port, save_dir=save_dir)
+    if not is_loopback(ns.host):
+        print(f"lapgrasp tune: warning: --host {ns.host} is not a loopback address: anyone who can reach it can "
+              "drive the tuner and save scenario files into --save-dir; omit --host to stay on 127.0.0.1",
+              file=sys.stderr, flush=True)
+    host = f"[{ns.host}]" if ":" in ns.host else ns.host
+    print(f"lapgrasp tune: {scenario.name}, saving into {save_dir.resolve()}; Ctrl-C stops it; open "
+          f"http://{host}:{ns.port}/", flush=True)
+    try:
+        server.io_loop.start()
+    finally:
+        server.stop()
+    return 0
+
+
 def cmd_sweep(ns: argparse.Namespace) -> int:
     from .studies import load_study, run_study
 
@@ -279,6 +303,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, help="web port (default: first free from 7000)")
     p.add_argument("--zmq-port", type=int, help="ZeroMQ port (default: first free from 6000)")
     p.set_defaults(func=cmd_viewer)
+
+    p = sub.add_parser("tune", help="tune a scenario's gains in the browser: every change re-simulates the run")
+    p.add_argument("scenario", help="a shipped scenario name (paper-fig7, ...) or a TOML file")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default loopback only)")
+    p.add_argument("--port", type=int, default=5006, help="web port (default 5006)")
+    p.add_argument("--save-dir", default=".", help="folder that 'Save scenario' writes into (default: here)")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("sweep", help="run a gain study into a Parquet table (resumable)")
     p.add_argument("study", help="a shipped study name (section5-gains) or a TOML file")

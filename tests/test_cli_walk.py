@@ -33,6 +33,8 @@ KINDS = {
     ("compare", "out"): "output-folder", ("compare", "plant"): "choice", ("compare", "short"): None,
     ("compare", "workers"): "count", ("compare", "quiet"): None,
     ("demo", "out"): "output-folder",
+    ("tune", "scenario"): "input", ("tune", "host"): "host", ("tune", "port"): "port",
+    ("tune", "save_dir"): "output-folder",
 }
 
 
@@ -80,6 +82,7 @@ def _valid(command: str, root: Path, out: Path) -> dict[str, list[str]]:
         "compare": {"out": ["--out", str(out)], "short": ["--short"], "plant": ["--plant", "section5"],
                     "quiet": ["--quiet"]},
         "demo": {"out": ["--out", str(out)]},
+        "tune": {"scenario": ["paper-fig6"], "save_dir": ["--save-dir", str(out)]},  # every case fails first
     }[command]
 
 

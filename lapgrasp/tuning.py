@@ -1,0 +1,661 @@
+"""Tune a scenario's gains by hand: every change re-simulates the whole run on the compiled loop.
+
+:class:`TuneSession` holds the settings a user moves (the law, ``k_p``,
+``k_d``, ``k_i`` per joint, the observer gain, the disturbance scale, the
+teleoperation tremor on the reference and the controller's model scale) and
+turns them into a scenario mapping, so that what is shown is what
+``lapgrasp simulate`` runs: :meth:`TuneSession.run` simulates that scenario
+and :meth:`TuneSession.save` writes it as TOML.
+
+:func:`make_document` builds the Bokeh page on a session (sliders, plots of
+``q`` against ``q_d``, the error on a linear and a log axis, the torque
+against its limits, the metrics, the error-dynamics poles with the
+Routh-Hurwitz verdict, a pinned comparison and the 3-D replay), and
+:func:`serve` serves it on loopback: ``lapgrasp tune SCENARIO``. In Jupyter,
+:func:`tune` shows the same page inline.
+"""
+
+from __future__ import annotations
+
+import copy
+import html
+import math
+import secrets
+import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._io import atomic_write_text, output_file, plain_name
+from .analysis import ErrorDynamics
+from .controllers import CONTROLLERS, UnstableGainsWarning
+from .exceptions import LapgraspError
+from .results import DEFAULT_BAND, SimulationResult
+from .scenarios import Scenario, from_mapping, load_scenario
+from .simulation import SimulationDiverged
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 5006
+#: Samples per plotted line: min/max decimation keeps every peak of a 30 s run at 1 kHz.
+PLOT_POINTS = 2000
+#: |e| is drawn from this floor up [rad]: below it is round-off, not signal.
+ERROR_FLOOR = 1e-12
+#: Seconds without a change before the 3-D replay is rebuilt (it is megabytes; the plots are not).
+REPLAY_IDLE = 0.8
+#: Target size [bytes] of the 3-D replay the page embeds.
+REPLAY_BUDGET = 3_000_000
+
+#: Slider ranges as log10 of the value, and the unit of each gain.
+RANGES = {"kp": (-2.0, 5.0, "1/s^2"), "kd": (-2.0, 3.0, "1/s"), "ki": (-3.0, 6.0, "1/s^3"),
+          "ko": (-1.0, 4.0, "1/s"), "disturbance_scale": (-2.0, 2.0, ""), "model_scale": (-0.5, 0.5, "")}
+TREMOR_MAX = 0.02  # [rad] teleoperation tremor amplitude slider's top
+
+
+def _require(module: str) -> None:
+    """Import ``module`` of the ``tune`` extra, or say in one line how to install it."""
+    import importlib
+
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        raise LapgraspError(f"tuning needs {module.replace('_', '-')}: pip install 'lapgrasp[tune]'") from None
+
+
+class TuneError(LapgraspError, ValueError):
+    """A setting the tuner cannot take: it is shown on the page, never raised out of the server."""
+
+
+@dataclass
+class Outcome:
+    """One run of the session's settings.
+
+    Attributes:
+        result: The run (up to where it diverged), or ``None`` if it could not start.
+        metrics: ``result.metrics(band)`` (empty without a result).
+        poles: Per joint, the error dynamics' poles [1/s].
+        stable: Routh-Hurwitz on every joint.
+        message: What went wrong, or ``""``.
+        seconds: Wall time of the simulation.
+    """
+
+    result: SimulationResult | None
+    metrics: dict[str, float]
+    poles: list[np.ndarray]
+    stable: bool
+    message: str = ""
+    seconds: float = 0.0
+
+
+@dataclass
+class TuneSession:
+    """The settings of one tuning page over a base scenario (each browser tab has its own).
+
+    Args:
+        scenario: The base scenario (its robot, reference, disturbance and settings).
+    """
+
+    scenario: Scenario
+    law: str = field(init=False)
+    gains: dict[str, np.ndarray] = field(init=False)
+    disturbance_scale: float = 1.0
+    tremor_amplitude: float = 0.0
+    model_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        robot, controller, *_ = self.scenario.build()
+        self.robot = robot
+        self._robots: dict[str, Any] = {}  # the robot, loaded once for every run of this page
+        self.n = robot.nv
+        self.joint_names = list(robot.joint_names)
+        cs = self.scenario.spec["controller"]
+        self.law = cs["type"]
+        ko = controller.ko if np.any(controller.ko) else np.full(self.n, 50.0)
+        ki = controller.gains.ki if np.any(controller.gains.ki) else np.minimum(
+            controller.gains.kp * controller.gains.kd / 4, np.full(self.n, 1.0))
+        self.gains = {"kp": controller.gains.kp.copy(), "kd": controller.gains.kd.copy(), "ki": ki.copy(),
+                      "ko": np.asarray(ko, float).copy()}
+        self.model_scale = float(cs.get("model_scale", 1.0))
+        tremor = self.scenario.spec["reference"].get("tremor", {})
+        self.tremor_amplitude = float(tremor.get("amplitude", 0.0)) if isinstance(tremor, dict) else 0.0
+        self.band = self.scenario.rejection_band or DEFAULT_BAND
+
+    # -- settings ----------------------------------------------------------------
+
+    @property
+    def laws(self) -> list[str]:
+        """The controller types this plant runs (the observer refuses mimic joints)."""
+        return [name for name, cls in CONTROLLERS.items() if not (cls.momentum and self.robot.has_mimic_joints)]
+
+    def set(self, name: str, value: Any, joint: int | None = None) -> None:
+        """Set one setting; a value that cannot be taken raises :class:`TuneError` and changes nothing.
+
+        Args:
+            name: ``law``, ``kp``, ``kd``, ``ki``, ``ko``, ``disturbance_scale``, ``tremor_amplitude`` or
+                ``model_scale``.
+            value: The new value (a gain for one joint, or for all when ``joint`` is ``None``).
+        """
+        if name == "law":
+            if value not in self.laws:
+                raise TuneError(f"controller {value!r} is not one this plant runs: {', '.join(self.laws)}")
+            self.law = value
+            return
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            raise TuneError(f"{name} must be a number, got {value!r}") from None
+        if not math.isfinite(x):
+            raise TuneError(f"{name} must be a finite number, got {value!r}")
+        if name == "tremor_amplitude":
+            if not 0.0 <= x <= 1.0:
+                raise TuneError(f"tremor_amplitude must be between 0 and 1 rad, got {x:g}")
+            self.tremor_amplitude = x
+            return
+        lo, hi, unit = RANGES.get(name, (None, None, None))
+        if lo is None:
+            raise TuneError(f"no setting {name!r}; settings: law, {', '.join(RANGES)}, tremor_amplitude")
+        if not 10.0 ** (lo - 3) <= x <= 10.0 ** (hi + 3):
+            raise TuneError(f"{name} = {x:g} {unit} is outside [{10.0 ** (lo - 3):g}, {10.0 ** (hi + 3):g}]")
+        if name in self.gains:
+            if joint is None:
+                self.gains[name][:] = x
+            elif 0 <= joint < self.n:
+                self.gains[name][joint] = x
+            else:
+                raise TuneError(f"no joint {joint}; the plant has {self.n}")
+        else:
+            setattr(self, name, x)
+
+    def spec(self) -> dict[str, Any]:
+        """The scenario mapping of the current settings: what :meth:`run` simulates and :meth:`save` writes."""
+        spec = copy.deepcopy(dict(self.scenario.spec))
+        cls = CONTROLLERS[self.law]
+        cs = {k: v for k, v in spec["controller"].items() if k not in ("ki", "observer_gain", "anti_windup",
+                                                                         "tracking_time", "allow_unstable")}
+        cs.update(type=self.law, kp=self.gains["kp"].tolist(), kd=self.gains["kd"].tolist())
+        if cls.integral:
+            cs["ki"] = self.gains["ki"].tolist()
+            cs["allow_unstable"] = True  # shown in red, and still simulated
+            for key in ("anti_windup", "tracking_time"):
+                if key in spec["controller"]:
+                    cs[key] = spec["controller"][key]
+        if cls.momentum:
+            cs["observer_gain"] = self.gains["ko"].tolist()
+        if self.model_scale != 1.0:
+            cs["model_scale"] = self.model_scale
+        else:
+            cs.pop("model_scale", None)
+        spec["controller"] = cs
+        if "disturbance" in spec and self.disturbance_scale != 1.0:
+            ds = dict(spec["disturbance"])
+            for key in ("value", "amplitude", "slow"):
+                if key in ds:
+                    ds[key] = (np.asarray(ds[key], float) * self.disturbance_scale).tolist()
+            spec["disturbance"] = ds
+        ref = dict(spec["reference"])
+        if self.tremor_amplitude > 0:
+            ref["tremor"] = {**(ref.get("tremor") or {}), "amplitude": self.tremor_amplitude}
+        else:
+            ref.pop("tremor", None)
+        spec["reference"] = ref
+        spec["name"] = f"{self.scenario.name}-tuned"
+        spec["description"] = f"{self.scenario.name} with gains tuned by lapgrasp tune"
+        return spec
+
+    def poles(self) -> tuple[list[np.ndarray], bool]:
+        """Per joint, the poles of the error dynamics [1/s], and whether all of them pass Routh-Hurwitz."""
+        cls = CONTROLLERS[self.law]
+        out, stable = [], True
+        for j in range(self.n):
+            dyn = ErrorDynamics(float(self.gains["kp"][j]), float(self.gains["kd"][j]),
+                                float(self.gains["ki"][j]) if cls.integral else 0.0,
+                                float(self.gains["ko"][j]) if cls.momentum else 0.0)
+            out.append(dyn.poles())
+            stable = stable and dyn.routh_hurwitz()
+        return out, stable
+
+    def run(self) -> Outcome:
+        """Simulate the current settings; never raises for a bad setting (the message says what happened)."""
+        poles, stable = self.poles()
+        start = time.perf_counter()
+        try:
+            with warnings.catch_warnings():  # the page shows the verdict in red; no warning line per run
+                warnings.simplefilter("ignore", UnstableGainsWarning)
+                scenario = from_mapping(self.spec(), f"{self.scenario.name}-tuned", self.scenario.path,
+                                        robots=self._robots)
+                result = scenario.run()
+            message = "" if stable else "Routh-Hurwitz: unstable gains (k_d k_p <= k_i on some joint)"
+        except SimulationDiverged as e:
+            result = e.result
+            message = f"diverged: {result.message}"
+        except (LapgraspError, FloatingPointError) as e:
+            return Outcome(None, {}, poles, stable, str(e), time.perf_counter() - start)
+        seconds = time.perf_counter() - start
+        metrics = result.metrics(self.band) if result.t.size > 1 else {}
+        return Outcome(result, metrics, poles, stable, message, seconds)
+
+    def save(self, folder: str | Path, name: str) -> Path:
+        """Write the current settings as the scenario file ``folder/name.toml``; return its path.
+
+        ``name`` is a plain file name (letters, digits, ``. _ + -``), so a page can only write into
+        ``folder``.
+        """
+        _require("tomli_w")
+        import tomli_w
+
+        stem = plain_name(name[:-5] if name.endswith(".toml") else name, "scenario file name")
+        path = output_file(Path(folder) / f"{stem}.toml", suffixes=(".toml",), what="scenario file")
+        atomic_write_text(path, tomli_w.dumps(_plain(self.spec())))
+        load_scenario(path)  # what was written is a scenario lapgrasp runs
+        return path
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays as Python numbers and lists (what TOML writes)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+# -- the page -------------------------------------------------------------------
+
+_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
+_SHOWN = (("rms_error", "RMS error", "rad"), ("max_error", "max |e|", "rad"),
+          ("error_after_settling", "max |e| after settling", "rad"), ("rejection_time", "rejection time", "s"),
+          ("peak_torque", "peak torque", "N m"), ("control_energy", "control energy", "N^2 m^2 s"),
+          ("feedback_energy", "feedback energy", "N^2 m^2 s"), ("saturated_fraction", "saturated", "fraction"))
+
+
+def _slider_value(name: str, value: Any) -> float:
+    """The setting a slider's ``value`` stands for (10^value on a log slider), or :class:`TuneError`."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise TuneError(f"{name}: {value!r} is not a number") from None
+    if not math.isfinite(x):
+        raise TuneError(f"{name}: {value!r} is not a finite number")
+    if name == "tremor_amplitude":
+        return x
+    lo, hi, _ = RANGES[name]
+    if not lo - 3 <= x <= hi + 3:  # log10 of the setting: beyond it, 10**x overflows or is meaningless
+        raise TuneError(f"{name}: 10^{x:g} is outside [10^{lo - 3:g}, 10^{hi + 3:g}]")
+    return 10.0 ** x
+
+
+def _run_columns(session: TuneSession, result: SimulationResult | None) -> dict[str, Any]:
+    """The plotted columns of a run, every ``stride``-th sample (empty columns without a run)."""
+    cols: dict[str, Any] = {"t": np.zeros(0)}
+    names = [f"{kind}{j}" for j in range(session.n) for kind in ("q", "qd", "e", "ae", "u")]
+    if result is None or result.t.size == 0:
+        return cols | {name: np.zeros(0) for name in names}
+    stride = max(1, int(math.ceil(result.t.size / PLOT_POINTS)))
+    rows = slice(0, None, stride)
+    cols["t"] = result.t[rows]
+    for j in range(session.n):
+        e = result.error[rows, j]
+        cols[f"q{j}"], cols[f"qd{j}"], cols[f"e{j}"] = result.q[rows, j], result.q_ref[rows, j], e
+        cols[f"ae{j}"] = np.maximum(np.abs(e), ERROR_FLOOR)
+        cols[f"u{j}"] = result.tau[rows, j]
+    return cols
+
+
+def readout_rows(outcome: Outcome, runs: int, law: str, band: float, notice: str = "") -> dict[str, list]:
+    """The rows of the page's readout table: the run, what went wrong, Routh-Hurwitz, then the metrics.
+
+    Columns: ``quantity``, ``text`` (as shown), ``unit``, ``value`` (the exact number, ``nan`` where none),
+    ``key`` (the metric's name in :meth:`SimulationResult.metrics`) and ``color``.
+    """
+    red, green, black = "#c00000", "#007000", "#000000"
+    simulated = outcome.result.t[-1] if outcome.result is not None and outcome.result.t.size else 0.0
+    problems = "; ".join(text for text in (notice, outcome.message) if text)
+    rows = [("run", f"{runs}: {law}, {simulated:.3g} s simulated in {outcome.seconds * 1e3:.0f} ms", "", runs,
+             "run", black),
+            ("problem", problems or "none", "", math.nan, "problem", red if problems else black),
+            ("Routh-Hurwitz", "stable on every joint" if outcome.stable else
+             "UNSTABLE (k_d k_p <= k_i on some joint): simulated anyway", "", math.nan, "routh_hurwitz",
+             green if outcome.stable else red),
+            ("rejection band", f"{band:g}", "rad", band, "band", black)]
+    for key, label, unit in _SHOWN:
+        value = outcome.metrics.get(key, math.nan)
+        text = "inf (never inside the band)" if value == math.inf else ("n/a" if math.isnan(value) else f"{value:.6g}")
+        rows.append((label, text, unit, value, key, black))
+    names = ("quantity", "text", "unit", "value", "key", "color")
+    return {name: [r[i] for r in rows] for i, name in enumerate(names)}
+
+
+class ReplayStore:
+    """The latest replay page of each tuning page, served at ``/replay/<token>`` by :func:`serve`.
+
+    Bounded: one page per browser tab, the oldest tabs' dropped beyond ``size``.
+    """
+
+    PATH = "/replay/"
+
+    def __init__(self, size: int = 16):
+        self.size = size
+        self.pages: dict[str, str] = {}
+
+    def put(self, tab: str, run: int, page: str) -> str:
+        """Keep ``page`` as tab ``tab``'s replay of run ``run``; return its URL path."""
+        for key in [k for k in self.pages if k.startswith(f"{tab}-")]:
+            del self.pages[key]
+        while len(self.pages) >= self.size:
+            del self.pages[next(iter(self.pages))]
+        key = f"{tab}-{run}"
+        self.pages[key] = page
+        return f"{self.PATH}{key}"
+
+
+def _replay_handler(store: ReplayStore) -> Any:
+    from tornado.web import HTTPError, RequestHandler
+
+    class ReplayHandler(RequestHandler):
+        def get(self, key: str) -> None:
+            page = store.pages.get(key)
+            if page is None:
+                raise HTTPError(404)
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.write(page)
+
+    return ReplayHandler
+
+
+#: One thread records the replays of every page of this process, off the server's event loop.
+_REPLAYS = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lapgrasp-replay")
+
+
+def replay_page(result: SimulationResult) -> str:
+    """The self-contained Meshcat replay of ``result`` (about :data:`REPLAY_BUDGET` bytes)."""
+    from .viewer import Viewer
+
+    viewer = Viewer(result.robot)
+    try:
+        scene = len(viewer.to_html())
+        if scene > REPLAY_BUDGET:  # the meshes alone: a page that size stalls the browser on every run
+            raise TuneError(f"the scene's meshes alone take {scene / 1e6:.1f} MB, over the "
+                            f"{REPLAY_BUDGET / 1e6:.0f} MB a tuning page embeds: lapgrasp view SCENARIO --html "
+                            "FILE replays a saved scenario")
+        viewer.record(result, budget=REPLAY_BUDGET)
+        return viewer.to_html()
+    finally:
+        viewer.close()
+
+
+def make_document(doc: Any, scenario: Scenario | str, save_dir: str | Path = ".",
+                  replays: ReplayStore | None = None) -> TuneSession:
+    """Build the tuning page of ``scenario`` into the Bokeh document ``doc``; return its session.
+
+    Each document (a browser tab) gets its own :class:`TuneSession`. ``replays`` is where the page's 3-D
+    replay is served from (:func:`serve` gives one); without it the page has no replay.
+    """
+    _require("bokeh")
+    from bokeh.layouts import column, row
+    from bokeh.models import (
+        Button,
+        Checkbox,
+        ColumnDataSource,
+        CustomJSTickFormatter,
+        DataTable,
+        Div,
+        HTMLTemplateFormatter,
+        Legend,
+        Select,
+        Slider,
+        Span,
+        TableColumn,
+        TextInput,
+    )
+    from bokeh.plotting import figure
+
+    base = load_scenario(scenario) if isinstance(scenario, (str, Path)) else scenario
+    session = TuneSession(base)
+    n, names = session.n, session.joint_names
+    state: dict[str, Any] = {"runs": 0, "changed": time.monotonic(), "replay_dirty": True, "outcome": None,
+                             "notice": "", "building": False}
+    log_format = CustomJSTickFormatter(code="return Number(Math.pow(10, tick).toPrecision(3)).toString()")
+
+    title = Div(text=f"<h2>lapgrasp tune: {html.escape(base.name)}</h2>"
+                     f"<p>{html.escape(base.description)}</p>", name="title")
+    # a table, not a Div, for what changes on every run: a Div whose text changes re-lays the whole page out
+    # (100 ms and more a run in a browser without a GPU)
+    readout_source = ColumnDataSource(readout_rows(Outcome(None, {}, [], True), 0, session.law, session.band),
+                                      name="readout")
+    cell = HTMLTemplateFormatter(template='<span style="color:<%= color %>"><%- value %></span>')
+    readout = DataTable(source=readout_source, index_position=None, width=530, height=330, name="readout_table",
+                        columns=[TableColumn(field="quantity", title="", width=130),
+                                 TableColumn(field="text", title="this run", width=320, formatter=cell),
+                                 TableColumn(field="unit", title="unit", width=80)])
+    saved = Div(text="", name="saved", width=330, height=60)
+    law = Select(title="controller", value=session.law, options=session.laws, name="law")
+    per_joint = Checkbox(label="gains per joint", active=False, name="per_joint")
+
+    def log_slider(name: str, label: str, value: float, visible: bool = True) -> Slider:
+        lo, hi, unit = RANGES[name.split("_")[0] if name[:2] in ("kp", "kd", "ki", "ko") else name]
+        return Slider(title=f"{label} [{unit}]" if unit else label, start=lo, end=hi, step=0.01,
+                      value=float(np.clip(math.log10(value), lo, hi)), format=log_format, name=name,
+                      visible=visible)
+
+    labels = {"kp": "k_p", "kd": "k_d", "ki": "k_i", "ko": "observer gain K_O"}
+    shared = {g: log_slider(g, labels[g], float(session.gains[g][0])) for g in labels}
+    joint_sliders = {g: [log_slider(f"{g}_{j}", f"{labels[g]} {names[j]}", float(session.gains[g][j]), False)
+                         for j in range(n)] for g in labels}
+    scale = log_slider("disturbance_scale", "disturbance scale", session.disturbance_scale)
+    mismatch = log_slider("model_scale", "controller model scale (mismatch)", session.model_scale)
+    tremor = Slider(title="teleoperation tremor on the reference [rad]", start=0.0, end=TREMOR_MAX, step=1e-4,
+                    value=min(session.tremor_amplitude, TREMOR_MAX), name="tremor_amplitude", format="0.0000")
+    pin_button = Button(label="Compare with this run", name="pin")
+    pin_note = Div(text="a pinned run is drawn thick, dashed and pale under the next runs", width=330)
+    unpin_button = Button(label="Clear comparison", name="unpin")
+    save_name = TextInput(title=f"save as (in {Path(save_dir).resolve()})", value=f"{base.name}-tuned",
+                          name="save_name")
+    save_button = Button(label="Save scenario", button_type="success", name="save")
+    replay = Div(text="", name="replay", width=520, height=420)
+
+    run_source = ColumnDataSource(_run_columns(session, None), name="run")
+    pinned = ColumnDataSource(_run_columns(session, None), name="pinned")
+    poles_source = ColumnDataSource({"re": [], "im": [], "joint": []}, name="poles")
+
+    def plot(title: str, y_label: str, **kwargs) -> Any:
+        f = figure(title=title, height=230, width=640, x_axis_label="t [s]", y_axis_label=y_label,
+                   tools="pan,box_zoom,wheel_zoom,reset,save", **kwargs)
+        f.add_layout(Legend(click_policy="hide", label_text_font_size="8pt"), "right")
+        return f
+
+    fig_q = plot("q and q_d", "[rad]")
+    fig_e = plot("error e = q_d - q", "[rad]")
+    fig_log = plot(f"|e| on a log axis, floored at {ERROR_FLOOR:g} rad", "|e| [rad]", y_axis_type="log")
+    limits = np.asarray(session.robot.effort_limit, float)
+    bounded = bool(np.any(np.isfinite(limits) & (limits > 0)))
+    fig_u = plot("torque u" + (", dashed: effort limits" if bounded else " (no effort limits)"), "[N m]")
+    fig_e.x_range = fig_log.x_range = fig_u.x_range = fig_q.x_range
+    for j in range(n):
+        c = _COLORS[j % len(_COLORS)]
+        label = names[j]
+        fig_q.line("t", f"q{j}", source=run_source, color=c, legend_label=f"q {label}")
+        fig_q.line("t", f"qd{j}", source=run_source, color=c, line_dash="dotted", legend_label=f"q_d {label}")
+        fig_e.line("t", f"e{j}", source=run_source, color=c, legend_label=label)
+        fig_log.line("t", f"ae{j}", source=run_source, color=c, legend_label=label)
+        fig_u.line("t", f"u{j}", source=run_source, color=c, legend_label=label)
+        for f, col in ((fig_q, f"q{j}"), (fig_e, f"e{j}"), (fig_log, f"ae{j}"), (fig_u, f"u{j}")):
+            f.line("t", col, source=pinned, color=c, alpha=0.45, line_width=3, line_dash="dashed")
+        limit = float(session.robot.effort_limit[j])
+        if math.isfinite(limit) and limit > 0:
+            for sign in (1.0, -1.0):
+                fig_u.add_layout(Span(location=sign * limit, dimension="width", line_color=c, line_dash="dashed",
+                                      line_alpha=0.6))
+    fig_poles = figure(title="error-dynamics poles [1/s]", height=300, width=360, x_axis_label="Re",
+                       y_axis_label="Im", tools="pan,box_zoom,wheel_zoom,reset")
+    fig_poles.scatter("re", "im", source=poles_source, size=9, marker="x", line_width=2, color="#333333")
+    fig_poles.add_layout(Span(location=0.0, dimension="height", line_color="#c00000", line_dash="dashed"))
+
+    def show_gains() -> None:
+        momentum = CONTROLLERS[session.law].momentum
+        integral = CONTROLLERS[session.law].integral
+        split = bool(per_joint.active)
+        for g in labels:
+            wanted = (g != "ki" or integral) and (g != "ko" or momentum)
+            shared[g].visible = wanted and not split
+            for s in joint_sliders[g]:
+                s.visible = wanted and split
+
+    def show_readout() -> None:
+        readout_source.data = readout_rows(state["outcome"], state["runs"], session.law, session.band,
+                                           state["notice"])
+
+    def update() -> None:
+        outcome = session.run()
+        state["outcome"] = outcome
+        state["runs"] += 1
+        run_source.data = _run_columns(session, outcome.result)
+        re, im, joint = [], [], []
+        for j, p in enumerate(outcome.poles):
+            re += p.real.tolist()
+            im += p.imag.tolist()
+            joint += [names[j]] * p.size
+        poles_source.data = {"re": re, "im": im, "joint": joint}
+        state["notice"] = ""
+        show_readout()
+        state["changed"] = time.monotonic()
+        state["replay_dirty"] = True
+
+    def changed(name: str, joint: int | None = None):
+        def callback(attr, old, new) -> None:
+            try:
+                session.set(name, _slider_value(name, new), joint)
+            except TuneError as e:
+                state["notice"] = f"{e} (not applied)"
+                show_readout()
+                return
+            update()
+        return callback
+
+    def law_changed(attr, old, new) -> None:
+        try:
+            session.set("law", new)
+        except TuneError as e:
+            state["notice"] = f"{e} (not applied)"
+            show_readout()
+            return
+        show_gains()
+        update()
+
+    for g in labels:
+        shared[g].on_change("value_throttled", changed(g))
+        for j, s in enumerate(joint_sliders[g]):
+            s.on_change("value_throttled", changed(g, j))
+    for s in (scale, mismatch, tremor):
+        s.on_change("value_throttled", changed(s.name))
+    law.on_change("value", law_changed)
+    per_joint.on_change("active", lambda attr, old, new: show_gains())
+
+    def pin() -> None:
+        pinned.data = dict(run_source.data)
+
+    def unpin() -> None:
+        pinned.data = _run_columns(session, None)
+
+    def save() -> None:
+        try:
+            path = session.save(save_dir, save_name.value)
+        except (LapgraspError, OSError) as e:
+            saved.text = f'<p style="color:#c00000">not saved: {html.escape(str(e))}</p>'
+            return
+        saved.text = (f'<p class="saved" data-path="{html.escape(str(path))}">saved {html.escape(str(path))}: '
+                      f"<code>lapgrasp simulate {html.escape(str(path))}</code> runs it</p>")
+
+    pin_button.on_click(pin)
+    unpin_button.on_click(unpin)
+    save_button.on_click(save)
+
+    tab = secrets.token_urlsafe(8)
+
+    def refresh_replay() -> None:
+        outcome = state["outcome"]
+        if state["building"] or not state["replay_dirty"] or time.monotonic() - state["changed"] < REPLAY_IDLE:
+            return
+        state["replay_dirty"] = False
+        if outcome is None or outcome.result is None or outcome.result.t.size < 2:
+            replay.text = "<p>no run to replay</p>"
+            return
+        state["building"] = True
+        run = state["runs"]
+
+        def build() -> None:  # off the server's loop: a replay takes most of a second to record
+            try:
+                url = replays.put(tab, run, replay_page(outcome.result))
+                text = (f'<iframe class="replay" data-run="{run}" src="{url}" '
+                        'style="width:500px;height:400px;border:1px solid #ccc"></iframe>')
+            except Exception as e:  # noqa: BLE001 - shown on the page; the server lives on
+                text = f'<p style="color:#c00000">no replay: {html.escape(str(e))}</p>'
+
+            def show() -> None:
+                replay.text = text
+                state["building"] = False
+
+            doc.add_next_tick_callback(show)
+
+        _REPLAYS.submit(build)
+
+    show_gains()
+    update()
+    controls = column(law, per_joint, *shared.values(), *(s for g in labels for s in joint_sliders[g]), scale,
+                      mismatch, tremor, row(pin_button, unpin_button), pin_note, save_name, save_button, saved,
+                      width=340)
+    plots = column(fig_q, fig_e, fig_log, fig_u)
+    side = column(readout, fig_poles, replay)
+    doc.add_root(column(title, row(controls, plots, side)))
+    doc.title = f"lapgrasp tune: {base.name}"
+    if replays is not None:
+        doc.add_periodic_callback(refresh_replay, 250)
+    else:
+        replay.text = ("<p>3-D replay: in the page of <code>lapgrasp tune</code>, or "
+                       "<code>lapgrasp.viewer.Viewer(robot).record(result)</code> here</p>")
+    return session
+
+
+
+def application(scenario: Scenario | str, save_dir: str | Path = ".", replays: ReplayStore | None = None) -> Any:
+    """The Bokeh application of :func:`make_document` on ``scenario`` (one session per browser tab)."""
+    _require("bokeh")
+    from bokeh.application import Application
+    from bokeh.application.handlers.function import FunctionHandler
+
+    if isinstance(scenario, (str, Path)):
+        scenario = load_scenario(scenario)  # a bad one is refused here, before any page asks
+    return Application(FunctionHandler(lambda doc: make_document(doc, scenario, save_dir, replays)))
+
+
+def serve(scenario: Scenario | str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+          save_dir: str | Path = ".") -> Any:
+    """Start the tuning server on ``host:port`` (not yet serving: call ``server.io_loop.start()``).
+
+    The page is at ``http://host:port/``; each tab's 3-D replay at ``/replay/<tab>-<run>``.
+
+    Returns:
+        The ``bokeh.server.server.Server``.
+    """
+    from bokeh.server.server import Server
+
+    replays = ReplayStore()
+    app = application(scenario, save_dir, replays)
+    origins = [f"{host}:{port}"] + ([f"localhost:{port}"] if host == DEFAULT_HOST else [])
+    server = Server({"/": app}, address=host, port=port, allow_websocket_origin=origins,
+                    extra_patterns=[(f"{ReplayStore.PATH}([A-Za-z0-9_-]+)", _replay_handler(replays))],
+                    check_unused_sessions_milliseconds=5000, unused_session_lifetime_milliseconds=15000)
+    server.start()
+    return server
+
+
+def tune(scenario: Scenario | str, notebook_url: str = "localhost:8888") -> None:
+    """Show the tuning page inline in Jupyter (Bokeh's notebook support runs its server in the kernel)."""
+    from bokeh.io import output_notebook, show
+
+    output_notebook(hide_banner=True)
+    show(application(scenario), notebook_url=notebook_url)
