@@ -143,12 +143,7 @@ class TuneSession:
                 raise TuneError(f"controller {value!r} is not one this plant runs: {', '.join(self.laws)}")
             self.law = value
             return
-        try:
-            x = float(value)
-        except (TypeError, ValueError):
-            raise TuneError(f"{name} must be a number, got {value!r}") from None
-        if not math.isfinite(x):
-            raise TuneError(f"{name} must be a finite number, got {value!r}")
+        x = _finite(name, value)
         if name == "tremor_amplitude":
             if not 0.0 <= x <= 1.0:
                 raise TuneError(f"tremor_amplitude must be between 0 and 1 rad, got {x:g}")
@@ -273,14 +268,20 @@ _SHOWN = (("rms_error", "RMS error", "rad"), ("max_error", "max |e|", "rad"),
           ("feedback_energy", "feedback energy", "N^2 m^2 s"), ("saturated_fraction", "saturated", "fraction"))
 
 
-def _slider_value(name: str, value: Any) -> float:
-    """The setting a slider's ``value`` stands for (10^value on a log slider), or :class:`TuneError`."""
+def _finite(name: str, value: Any) -> float:
+    """``value`` as a finite float, or a :class:`TuneError` naming ``name``."""
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise TuneError(f"{name}: {value!r} is not a number") from None
+        raise TuneError(f"{name} must be a number, got {value!r}") from None
     if not math.isfinite(x):
-        raise TuneError(f"{name}: {value!r} is not a finite number")
+        raise TuneError(f"{name} must be a finite number, got {value!r}")
+    return x
+
+
+def _slider_value(name: str, value: Any) -> float:
+    """The setting a slider's ``value`` stands for (10^value on a log slider), or :class:`TuneError`."""
+    x = _finite(name, value)
     if name == "tremor_amplitude":
         return x
     lo, hi, _ = RANGES[name]
