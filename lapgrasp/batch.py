@@ -31,7 +31,7 @@ from .codegen import inertial_parameters
 from .controllers import CONTROLLERS, Controller, ControllerError
 from .disturbances import Disturbance, NoDisturbance
 from .model import FRICTION_VELOCITY_SCALE, Robot
-from .references import Reference, Sinusoid
+from .references import Reference, ReferenceError, Sinusoid
 from .results import DEFAULT_BAND
 from .simulation import SimulationError, _control_ratio, _steps
 
@@ -176,8 +176,10 @@ def simulate_batch(
     if not (np.isfinite(tracking_time) and tracking_time > 0):
         raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
     reference = reference if reference is not None else Sinusoid(0.0, n=n)
-    if reference.n != n:
-        raise SimulationError(f"the reference has {reference.n} joints; the plant has {n}")
+    try:
+        reference = reference.for_joints(n)
+    except ReferenceError as e:
+        raise SimulationError(str(e)) from e
     if feedforward and not disturbance.measurable:
         raise SimulationError("feedforward needs a measurable disturbance")
     tool_id = robot.frame_id(tool) if tool is not None else 0

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -41,6 +41,24 @@ class Reference(ABC):
 
     #: Number of joints.
     n: int
+    #: The per-joint parameters, for :meth:`for_joints` (empty: the reference does not broadcast).
+    _PER_JOINT: tuple[str, ...] = ()
+
+    def for_joints(self, n: int) -> Reference:
+        """This reference for ``n`` joints: itself, or, if every per-joint parameter is one number (a
+        scalar ``amplitude``, ``q``, ...), a copy with that number on every joint.
+
+        Raises:
+            ReferenceError: the reference is for another number of joints.
+        """
+        if self.n == n:
+            return self
+        if self.n == 1 and self._PER_JOINT:
+            changes = {k: np.full(n, float(np.asarray(getattr(self, k)).ravel()[0])) for k in self._PER_JOINT}
+            if "n" in {f.name for f in fields(self)}:
+                changes["n"] = n
+            return replace(self, **changes)
+        raise ReferenceError(f"the reference has {self.n} joints; the plant has {n}")
 
     def __call__(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q_d, v_d, a_d)`` at time(s) ``t``."""
@@ -63,7 +81,8 @@ class Sinusoid(Reference):
     ``Sinusoid(amplitude=0.5, omega=1.0, phase=[0, pi/2])``.
 
     Args:
-        amplitude: [rad] per joint (a scalar applies to all).
+        amplitude: [rad] per joint (a scalar applies to all, and to a robot's every joint: see
+            :meth:`Reference.for_joints`).
         omega: Angular frequency [rad/s].
         phase: [rad].
         offset: [rad].
@@ -75,6 +94,8 @@ class Sinusoid(Reference):
     phase: ArrayLike = 0.0
     offset: ArrayLike = 0.0
     n: int = 0
+
+    _PER_JOINT = ("amplitude", "omega", "phase", "offset")
 
     def __post_init__(self) -> None:
         sizes = [np.size(x) for x in (self.amplitude, self.omega, self.phase, self.offset)] + [self.n or 1]
@@ -103,6 +124,8 @@ class Constant(Reference):
 
     q: ArrayLike
 
+    _PER_JOINT = ("q",)
+
     def __post_init__(self) -> None:
         self.q = _vector("q", self.q)
         self.n = self.q.size
@@ -130,6 +153,8 @@ class MinimumJerk(Reference):
     goal: ArrayLike
     duration: float
     t0: float = 0.0
+
+    _PER_JOINT = ("start", "goal")
 
     def __post_init__(self) -> None:
         self.start = _vector("start", self.start)

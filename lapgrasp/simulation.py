@@ -29,7 +29,7 @@ from .disturbances import Disturbance, NoDisturbance
 from .exceptions import LapgraspError
 from .loop import LoopOptions
 from .model import FRICTION_VELOCITY_SCALE, Robot
-from .references import Reference, Sinusoid
+from .references import Reference, ReferenceError, Sinusoid
 from .results import DEFAULT_BAND, SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -133,8 +133,10 @@ def simulate(
     if controller.robot.joint_names != robot.joint_names:
         raise SimulationError(f"the controller is for joints {controller.robot.joint_names}; "
                               f"the plant has {robot.joint_names}")
-    if reference.n != robot.nq:
-        raise SimulationError(f"the reference has {reference.n} joints; the plant has {robot.nq}")
+    try:
+        reference = reference.for_joints(robot.nq)  # a scalar Sinusoid(amplitude=0.3) moves every joint
+    except ReferenceError as e:
+        raise SimulationError(str(e)) from e
     if robot.nq != robot.nv:
         raise SimulationError(f"joints with nq != nv (continuous or free joints) are not simulated yet: "
                               f"nq={robot.nq}, nv={robot.nv}")

@@ -68,3 +68,24 @@ def test_via_points_pass_through_their_points():
 def test_bad_references_are_rejected(build, needle):
     with pytest.raises(ReferenceError, match=needle):
         build()
+
+
+def test_a_reference_of_scalars_broadcasts_over_a_robots_joints():
+    """Sinusoid(amplitude=0.3) on a 6-dof arm moves every joint the same; a 2-joint one is refused."""
+    import lapgrasp
+
+    wide = lapgrasp.Sinusoid(amplitude=0.3, omega=2.0, phase=0.1, offset=-0.2).for_joints(6)
+    assert wide.n == 6
+    t = np.linspace(0.0, 3.0, 7)
+    one = lapgrasp.Sinusoid(amplitude=0.3, omega=2.0, phase=0.1, offset=-0.2)(t)
+    for many, single in zip(wide(t), one, strict=True):
+        np.testing.assert_array_equal(many, np.repeat(single, 6, axis=1))  # the same arithmetic: bit for bit
+    np.testing.assert_array_equal(lapgrasp.Constant(0.1).for_joints(3).q, [0.1, 0.1, 0.1])
+    np.testing.assert_array_equal(lapgrasp.MinimumJerk(0.0, 1.0, 2.0).for_joints(2).goal, [1.0, 1.0])
+    two = lapgrasp.Sinusoid(amplitude=[0.3, 0.2])
+    assert two.for_joints(2) is two
+    with pytest.raises(lapgrasp.LapgraspError, match="the reference has 2 joints; the plant has 6"):
+        two.for_joints(6)
+    via = lapgrasp.ViaPoints([0.0, 1.0], [[0.0], [1.0]])
+    with pytest.raises(lapgrasp.LapgraspError, match="the reference has 1 joints; the plant has 2"):
+        via.for_joints(2)  # no per-joint scalars to broadcast
