@@ -248,3 +248,30 @@ def finite_number(where: str, value: Any, error: type[LapgraspError], positive: 
     if positive and x <= 0:
         raise error(f"{where} must be > 0, got {show(value)}")
     return x
+
+
+def strict_json(value: Any, **kwargs: Any) -> str:
+    """``value`` as strict JSON (RFC 8259), which browsers and strict parsers read.
+
+    JSON has no Infinity or NaN: a non-finite number is written as ``null`` (a
+    rejection time that never came is ``inf``, so ``null`` there means "never").
+    numpy scalars and arrays become numbers and lists; any other object its ``str``.
+    ``kwargs`` go to :func:`json.dumps`.
+    """
+    import json
+    import math
+
+    def plain(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {str(k): plain(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        if hasattr(x, "tolist") and callable(x.tolist):  # numpy arrays and scalars
+            return plain(x.tolist())
+        if isinstance(x, float):
+            return x if math.isfinite(x) else None
+        if x is None or isinstance(x, (bool, int, str)):
+            return x
+        return str(x)
+
+    return json.dumps(plain(value), allow_nan=False, **kwargs)

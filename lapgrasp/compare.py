@@ -31,7 +31,6 @@ changes nothing while no joint saturates.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from ._io import strict_json
 from .analysis import ErrorDynamics, _psd, band_attenuation_db, delta_along
 from .controllers import (
     ComputedTorque,
@@ -246,15 +246,9 @@ class Comparison:
                 path = out / f"{p.key}-{name}.png"
                 atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=100))
                 written.append(path)
-        atomic_write_text(out / "compare.json", json.dumps(self.rows, indent=1, default=_json_default) + "\n")
+        atomic_write_text(out / "compare.json", strict_json(self.rows, indent=1) + "\n")  # inf as null
         atomic_write_text(out / "compare.md", self.report())
         return written + [out / "compare.json", out / "compare.md"]
-
-
-def _json_default(x: Any) -> Any:
-    if isinstance(x, np.generic):
-        return x.item()
-    raise TypeError(f"{type(x).__name__} is not JSON serializable")
 
 
 def _attenuation(ed: ErrorDynamics, res: SimulationResult, delta: np.ndarray) -> tuple[float, float]:

@@ -211,9 +211,9 @@ class SimulationResult:
 
     def save(self, out_dir: str | Path, stem: str) -> list[Path]:
         """Write ``<stem>.csv``, ``<stem>.json`` (what ran, for :meth:`from_csv`) and
-        ``<stem>.png`` (:meth:`plot`) into ``out_dir``."""
-        import json
-
+        ``<stem>.png`` (:meth:`plot`) into ``out_dir``. The JSON is strict: a number that is not finite
+        is ``null`` (:func:`lapgrasp._io.strict_json`)."""
+        from ._io import strict_json
         from .description import atomic_write_text
 
         out = Path(out_dir)
@@ -221,7 +221,7 @@ class SimulationResult:
         png = out / f"{stem}.png"
         self.plot().savefig(png, dpi=110)
         meta = out / f"{stem}.json"
-        atomic_write_text(meta, json.dumps(self.info | {"dt": self.dt}, indent=2, default=str) + "\n")
+        atomic_write_text(meta, strict_json(self.info | {"dt": self.dt}, indent=2) + "\n")  # inf as null
         return [self.to_csv(out / f"{stem}.csv"), meta, png]
 
     @classmethod

@@ -82,3 +82,13 @@ def test_bad_input_is_refused_before_any_work(tmp_path, capsys):
     assert main(["compare", "--out", str(target)]) == 2
     assert "is a file; give a folder" in capsys.readouterr().err
     assert target.read_text() == "keep me"
+
+
+def test_compare_json_is_strict_json(compared):
+    """No Infinity or NaN tokens, which strict parsers and browsers refuse: a non-finite number is null."""
+    out, rows = compared
+
+    def refuse(token):
+        raise ValueError(f"compare.json holds {token}")
+
+    json.loads((out / "compare.json").read_text(), parse_constant=refuse)

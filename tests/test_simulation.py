@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import cartesian_robot
@@ -193,3 +196,14 @@ def test_mismatched_objects_are_rejected(section5, wrist):
                  paper_reference(), ConstantDisturbance(D))
     with pytest.raises(SimulationError, match="needs"):
         simulate(section5)
+
+
+def test_strict_json_writes_non_finite_numbers_as_null():
+    import json
+
+    from lapgrasp._io import strict_json
+
+    text = strict_json({"rejection_time": math.inf, "x": np.float64(-np.inf), "y": np.array([1.0, np.nan]),
+                        "n": np.int64(3), "ok": 0.25, "path": Path("a/b")})
+    assert json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict token {c}")) == {
+        "rejection_time": None, "x": None, "y": [1.0, None], "n": 3, "ok": 0.25, "path": "a/b"}
