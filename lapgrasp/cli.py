@@ -14,6 +14,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from . import limits
 from ._io import atomic_write_text, output_file, output_folder
@@ -94,9 +95,9 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
                         what="--out")
     result = scenario.run()
     written = result.save(out, scenario.name)
-    atomic_write_text(out / f"{scenario.name}.md",
-                      f"# {scenario.name}\n\n{scenario.description}\n\n"
-                      f"{metrics_table({scenario.name: result}, scenario.rejection_band)}\n")
+    table = metrics_table({scenario.name: result}, scenario.rejection_band)
+    atomic_write_text(out / f"{scenario.name}.md", f"# {scenario.name}\n\n{scenario.description}\n\n{table}\n")
+    print(table)
     for path in [*written, out / f"{scenario.name}.md"]:
         print(f"wrote {path}")
     return 0
@@ -258,10 +259,33 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
 
 
+#: An example of each subcommand, shown by its ``--help``.
+EXAMPLES = {
+    "check": "lapgrasp check lapgrasp --joints wrist_pitch wrist_yaw",
+    "urdf": "lapgrasp urdf urdf/lapgrasp.urdf.xacro --arg housing_length=0.3 -o out/grasper.urdf",
+    "simulate": "lapgrasp simulate paper-fig7 --out out/fig7",
+    "view": "lapgrasp view paper-fig8 --html out/fig8.html",
+    "viewer": "lapgrasp viewer --port 7000",
+    "tune": "lapgrasp tune paper-fig7 --save-dir out/tuned",
+    "sweep": "lapgrasp sweep section5-gains --out out/gains.parquet",
+    "report": "lapgrasp report out/gains.parquet --out out/report",
+    "paper": "lapgrasp paper --out out/paper",
+    "compare": "lapgrasp compare --short --plant section5 --out out/compare",
+    "demo": "lapgrasp demo --out out",
+}
+
+
+def _command(sub: Any, name: str, help: str) -> argparse.ArgumentParser:  # noqa: A002 - argparse's own name
+    """A subcommand whose ``--help`` describes it and shows its example from :data:`EXAMPLES`."""
+    return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
+                          epilog=f"example:\n  {EXAMPLES[name]}", formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    parser = _Parser(prog="lapgrasp", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="lapgrasp", description="lapgrasp: computed-torque control of a laparoscopic grasper, "
+                     "simulated and shown in the browser. `lapgrasp COMMAND --help` describes each command.")
     parser.add_argument("--version", action="version", version=f"lapgrasp {__version__}")
     for name, default in limits.DEFAULTS.items():
         flag = "--" + name.replace("_", "-")
@@ -269,26 +293,26 @@ def build_parser() -> argparse.ArgumentParser:
                             help=f"raise the limit on {name.removeprefix('max_')} (default {default:,})")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    p = sub.add_parser("check", help="validate a robot description and print its summary")
+    p = _command(sub, "check", help="validate a robot description and print its summary")
     p.add_argument("source", help=".xacro/.urdf path, example-robot-data:NAME, or a shipped name (lapgrasp, ...)")
     p.add_argument("--joints", nargs="+", metavar="JOINT", help="keep only these joints free (lock the rest)")
     p.add_argument("--arg", action="append", metavar="NAME=VALUE", help="xacro argument (repeatable)")
     p.add_argument("--samples", type=int, default=256, help="configurations sampled for the M(q) bounds")
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("urdf", help="render a xacro file to URDF")
+    p = _command(sub, "urdf", help="render a xacro file to URDF")
     p.add_argument("xacro", help="the .xacro file")
     p.add_argument("--arg", action="append", metavar="NAME=VALUE", help="xacro argument (repeatable)")
     p.add_argument("-o", "--output", required=True, help="the URDF file to write")
     p.set_defaults(func=cmd_urdf)
 
-    p = sub.add_parser("simulate", help="run a scenario; write its figure, CSV and metrics")
+    p = _command(sub, "simulate", help="run a scenario; write its figure, CSV and metrics")
     p.add_argument("scenario", help="a shipped scenario name (paper-fig7, ...) or a TOML file")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--backend", choices=BACKENDS, help="the loop's back-end (default: the scenario's, compiled)")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("view", help="show a scenario or a saved result in the browser, live or as an HTML replay")
+    p = _command(sub, "view", help="show a scenario or a saved result in the browser, live or as an HTML replay")
     p.add_argument("target", help="a scenario (name or TOML file) or a result CSV written by `simulate --out`")
     p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay")
     p.add_argument("--live", action="store_true", help="play it in the live viewer")
@@ -298,20 +322,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKENDS, help="the loop's back-end for scenarios (default: compiled)")
     p.set_defaults(func=cmd_view)
 
-    p = sub.add_parser("viewer", help="serve the Meshcat viewer (loopback only unless --host says otherwise)")
+    p = _command(sub, "viewer", help="serve the Meshcat viewer (loopback only unless --host says otherwise)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on")
     p.add_argument("--port", type=int, help="web port (default: first free from 7000)")
     p.add_argument("--zmq-port", type=int, help="ZeroMQ port (default: first free from 6000)")
     p.set_defaults(func=cmd_viewer)
 
-    p = sub.add_parser("tune", help="tune a scenario's gains in the browser: every change re-simulates the run")
+    p = _command(sub, "tune", help="tune a scenario's gains in the browser: every change re-simulates the run")
     p.add_argument("scenario", help="a shipped scenario name (paper-fig7, ...) or a TOML file")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default loopback only)")
     p.add_argument("--port", type=int, default=5006, help="web port (default 5006)")
     p.add_argument("--save-dir", default=".", help="folder that 'Save scenario' writes into (default: here)")
     p.set_defaults(func=cmd_tune)
 
-    p = sub.add_parser("sweep", help="run a gain study into a Parquet table (resumable)")
+    p = _command(sub, "sweep", help="run a gain study into a Parquet table (resumable)")
     p.add_argument("study", help="a shipped study name (section5-gains) or a TOML file")
     p.add_argument("--out", required=True, help="the results table (.parquet); a rerun skips finished points")
     p.add_argument("--workers", type=int, help="local worker processes")
@@ -320,16 +344,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("report", help="heatmaps, Pareto front and best gains of a study table")
+    p = _command(sub, "report", help="heatmaps, Pareto front and best gains of a study table")
     p.add_argument("results", help="a table written by `lapgrasp sweep`")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("paper", help="reproduce the paper's Section 5 (Figs. 6-9) into a folder")
+    p = _command(sub, "paper", help="reproduce the paper's Section 5 (Figs. 6-9) into a folder")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_paper)
 
-    p = sub.add_parser("compare", help="PD, integral laws, anti-windup and the momentum observer side by side: "
+    p = _command(sub, "compare", help="PD, integral laws, anti-windup and the momentum observer side by side: "
                                        "tremor, saturation, model error")
     p.add_argument("--out", required=True, help="output folder: compare.md, compare.json and figures")
     p.add_argument("--plant", action="append", choices=("section5", "grasper"),
@@ -340,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser("demo", help="the grasper's summary, then the paper's Section 5 into OUT/paper")
+    p = _command(sub, "demo", help="the grasper's summary, then the paper's Section 5 into OUT/paper")
     p.add_argument("--out", default="out", help="output folder")
     p.set_defaults(func=cmd_demo)
     return parser

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
@@ -145,3 +146,34 @@ def test_an_error_raised_while_stopping_for_ctrl_c_still_exits_130(capsys, monke
     monkeypatch.setattr(cli, "cmd_check", lambda ns: (_ for _ in ()).throw(OSError(28, "No space left on device")))
     assert main(["check", "lapgrasp"]) == 2
     assert "No space left on device" in capsys.readouterr().err
+
+
+def test_every_subcommand_describes_itself_with_an_example_that_parses(tmp_path, capsys):
+    """`lapgrasp CMD --help` has a description and an example; the example is a valid command line, and the
+    urdf one renders (its xacro argument exists)."""
+    import shlex
+
+    from lapgrasp.cli import EXAMPLES, build_parser
+
+    parser = build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(EXAMPLES) == set(action.choices)
+    for name, sub in action.choices.items():
+        text = sub.format_help()
+        assert sub.description and sub.description.endswith("."), name
+        assert f"example:\n  {EXAMPLES[name]}" in text, name
+        argv = shlex.split(EXAMPLES[name])
+        assert argv[:2] == ["lapgrasp", name]
+        parser.parse_args(argv[1:])  # argparse accepts it
+    assert "``" not in parser.format_help()  # plain text, not RST
+    urdf = shlex.split(EXAMPLES["urdf"])[1:]
+    urdf[urdf.index("-o") + 1] = str(tmp_path / "g.urdf")
+    urdf[1] = str(Path(__file__).resolve().parents[1] / urdf[1])
+    assert main(urdf) == 0 and (tmp_path / "g.urdf").is_file()
+
+
+def test_simulate_prints_the_metrics_table(tmp_path, capsys):
+    assert main(["simulate", "paper-fig6", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| run | controller | RMS error [rad]" in out and "| paper-fig6 |" in out
+    assert out.count("wrote ") == 4
