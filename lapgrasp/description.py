@@ -44,8 +44,8 @@ import os
 import re
 import threading
 import warnings
-from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from xml.etree.ElementTree import Element, ParseError
 
@@ -540,18 +540,39 @@ def validate_urdf_text(text: str, where: str) -> None:
     validate_urdf_root(root, where)
 
 
-def find_description(source: str | Path, args: Mapping[str, object] | None = None) -> Description:
+def ros_package_path() -> tuple[Path, ...]:
+    """The folders of ``ROS_PACKAGE_PATH`` (``os.pathsep``-separated), where ROS looks for packages."""
+    return tuple(Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p)
+
+
+def find_description(source: str | Path, args: Mapping[str, object] | None = None,
+                     package_dirs: Sequence[str | Path] = ()) -> Description:
     """Resolve and validate a source into a URDF on disk.
 
     Args:
         source: A ``.xacro`` or ``.urdf`` path, ``example-robot-data:NAME``, or
             the name of a description lapgrasp ships.
         args: xacro arguments (only for xacro sources).
+        package_dirs: Folders holding the packages that ``package://PKG/...`` mesh URIs name, searched
+            first; then the description's own folder and ``ROS_PACKAGE_PATH``.
 
     Raises:
         DescriptionNotFound: no such file or robot.
         DescriptionError: the document is malformed, unsafe or physically invalid.
     """
+    desc = _find_description(source, args)
+    given = tuple(Path(p).resolve() for p in package_dirs)
+    for folder in given:
+        if not folder.is_dir():
+            raise DescriptionNotFound(f"package_dirs: {folder} is not a folder; give folders that hold the "
+                                      "packages package:// URIs name")
+    extra = given + tuple(p.resolve() for p in ros_package_path() if p.is_dir())  # ROS skips stale entries too
+    if not extra:
+        return desc
+    return replace(desc, package_dirs=tuple(dict.fromkeys(extra + desc.package_dirs)))
+
+
+def _find_description(source: str | Path, args: Mapping[str, object] | None) -> Description:
     args = dict(args or {})
     text = str(source)
     if text.startswith(ERD_PREFIX):

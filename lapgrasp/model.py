@@ -463,6 +463,7 @@ def load_robot(
     q_locked: np.ndarray | Mapping[str, float] | None = None,
     args: Mapping[str, object] | None = None,
     armature: Mapping[str, float] | None = None,
+    package_dirs: Sequence[str | Path] = (),
 ) -> Robot:
     """Load a robot and reduce it to its actuated joints.
 
@@ -477,12 +478,14 @@ def load_robot(
         args: xacro arguments, for xacro sources.
         armature: Reflected rotor inertia [kg m^2] by joint name, overriding
             what the URDF's transmissions give.
+        package_dirs: Folders holding the packages that ``package://PKG/...``
+            mesh URIs name (``ROS_PACKAGE_PATH`` is searched too).
 
     Raises:
         DescriptionNotFound, DescriptionError: the source cannot be used.
         JointNotFound: a name in ``joints``, ``q_locked`` or ``armature`` is unknown.
     """
-    desc = find_description(source, args)
+    desc = find_description(source, args, package_dirs)
     path = str(desc.urdf_path)
     dirs = [str(d) for d in desc.package_dirs]
     try:
@@ -491,7 +494,9 @@ def load_robot(
         collision = pin.buildGeomFromUrdf(full, path, pin.GeometryType.COLLISION, package_dirs=dirs)
     except (RuntimeError, ValueError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise DescriptionError(f"{desc.source}: Pinocchio cannot build the model: {first}") from e
+        hint = ("; give load_robot(..., package_dirs=[FOLDER]) with the folder that holds the package, or set "
+                "ROS_PACKAGE_PATH") if "package://" in first or "could not be found" in first else ""
+        raise DescriptionError(f"{desc.source}: Pinocchio cannot build the model: {first.rstrip('.')}{hint}") from e
 
     reflected = _armature_from_transmissions(desc.urdf_path)
     reflected.update(armature or {})

@@ -3,6 +3,9 @@ differences, and an independent URDF implementation (yourdfpy)."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -236,3 +239,29 @@ def test_with_model_rejects_other_sizes(wrist, section5):
     assert wrist.with_model(wrist.model.copy()).nv == 2
     with pytest.raises(lapgrasp.ModelError, match="nq=5"):
         wrist.with_model(lapgrasp.load_robot(GRASPER_XACRO).model)
+
+
+def test_package_uris_resolve_through_package_dirs_and_ros_package_path(tmp_path, monkeypatch):
+    """A URDF away from its package: refused with the fix named, then found by package_dirs or ROS_PACKAGE_PATH."""
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    meshes = tmp_path / "ws" / "mybot" / "meshes"
+    meshes.mkdir(parents=True)
+    (meshes / "tri.stl").write_text("solid t\nfacet normal 0 0 1\n outer loop\n  vertex 0 0 0\n  vertex 1 0 0\n"
+                                    "  vertex 0 1 0\n endloop\nendfacet\nendsolid t\n")
+    urdf = tmp_path / "elsewhere" / "bot.urdf"
+    urdf.parent.mkdir()
+    urdf.write_text(
+        '<robot name="bot"><link name="base"/><link name="arm"><inertial><mass value="1"/>'
+        '<inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial><visual><geometry>'
+        '<mesh filename="package://mybot/meshes/tri.stl"/></geometry></visual></link>'
+        '<joint name="j" type="revolute"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
+    with pytest.raises(lapgrasp.DescriptionError, match="package://mybot/meshes/tri.stl could not be found; give "
+                       "load_robot\\(..., package_dirs=\\[FOLDER\\]\\)"):
+        lapgrasp.load_robot(str(urdf))
+    with pytest.raises(lapgrasp.DescriptionNotFound, match="package_dirs: .* is not a folder"):
+        lapgrasp.load_robot(str(urdf), package_dirs=[tmp_path / "nope"])
+    found = lapgrasp.load_robot(str(urdf), package_dirs=[tmp_path / "ws"])
+    assert Path(found.visual_model.geometryObjects[0].meshPath) == meshes / "tri.stl"
+    monkeypatch.setenv("ROS_PACKAGE_PATH", f"{tmp_path / 'stale'}{os.pathsep}{tmp_path / 'ws'}")
+    assert Path(lapgrasp.load_robot(str(urdf)).visual_model.geometryObjects[0].meshPath) == meshes / "tri.stl"
