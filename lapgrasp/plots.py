@@ -2,19 +2,51 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from .exceptions import LapgraspError
 from .results import SimulationResult
 
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
 
-def plot_result(result: SimulationResult, title: str | None = None) -> Figure:
-    """q and q_d per joint, the error, and the torque, like the paper's Figs. 6-8."""
+
+def plot_result(result: SimulationResult, title: str | None = None, axes: Sequence[Axes] | None = None,
+                pyplot: bool = False) -> Figure:
+    """q and q_d per joint, the error, and the torque, like the paper's Figs. 6-8.
+
+    Args:
+        result: The run.
+        title: The figure's title (default: the scenario's description or name).
+        axes: ``n + 2`` axes to draw into (``n`` joints, the error, the torque), e.g. from
+            ``plt.subplots(n + 2, 1, sharex=True)``; default: a new figure.
+        pyplot: Make the new figure through pyplot, so that ``fig.show()`` and ``plt.show()`` work from a
+            script; otherwise it is a plain :class:`~matplotlib.figure.Figure` that only ``savefig`` needs
+            (no global state: what lapgrasp's own outputs use).
+
+    Raises:
+        LapgraspError: ``axes`` of another count.
+    """
     n = len(result.joint_names)
-    fig = Figure(figsize=(9, 2.3 * (n + 2)), layout="constrained")
-    axes = fig.subplots(n + 2, 1, sharex=True)
+    if axes is None:
+        size = (9, 2.3 * (n + 2))
+        if pyplot:
+            import matplotlib.pyplot as plt
+
+            fig = plt.figure(figsize=size, layout="constrained")
+        else:
+            fig = Figure(figsize=size, layout="constrained")
+        axes = fig.subplots(n + 2, 1, sharex=True)
+    else:
+        axes = list(np.ravel(np.asarray(axes, dtype=object)))
+        if len(axes) != n + 2:
+            raise LapgraspError(f"plot needs {n + 2} axes ({n} joints, the error, the torque), got {len(axes)}: "
+                                f"plt.subplots({n + 2}, 1, sharex=True) makes them")
+        fig = axes[0].figure
     for j, name in enumerate(result.joint_names):
         ax = axes[j]
         ax.plot(result.t, result.q_ref[:, j], "k--", lw=1.2, label=r"$q_d$")

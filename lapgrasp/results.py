@@ -215,11 +215,12 @@ class SimulationResult:
         is ``null`` (:func:`lapgrasp._io.strict_json`)."""
         from ._io import strict_json
         from .description import atomic_write_text
+        from .plots import plot_result
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         png = out / f"{stem}.png"
-        self.plot().savefig(png, dpi=110)
+        plot_result(self).savefig(png, dpi=110)  # a plain Figure: no pyplot state kept per saved run
         meta = out / f"{stem}.json"
         atomic_write_text(meta, strict_json(self.info | {"dt": self.dt}, indent=2) + "\n")  # inf as null
         return [self.to_csv(out / f"{stem}.csv"), meta, png]
@@ -288,11 +289,20 @@ class SimulationResult:
 
     # -- plots -------------------------------------------------------------------
 
-    def plot(self, title: str | None = None) -> Figure:
-        """A figure like the paper's: q and q_d per joint, the error, the torque."""
+    def plot(self, title: str | None = None, ax: Any = None) -> Figure:
+        """A figure like the paper's: q and q_d per joint, the error, the torque.
+
+        Args:
+            title: The figure's title (default: the scenario's).
+            ax: ``n + 2`` matplotlib axes to draw into (``plt.subplots(n + 2, 1, sharex=True)``); default: a
+                new pyplot figure, so ``plt.show()`` (or ``fig.show()``) shows it from a script.
+
+        Returns:
+            The figure drawn on.
+        """
         from .plots import plot_result
 
-        return plot_result(self, title)
+        return plot_result(self, title, axes=ax, pyplot=ax is None)
 
 
 def _sidecar_robot(info: object, where: Path) -> tuple[str, list[str] | None, dict[str, Any] | None,

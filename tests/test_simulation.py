@@ -207,3 +207,28 @@ def test_strict_json_writes_non_finite_numbers_as_null():
                         "n": np.int64(3), "ok": 0.25, "path": Path("a/b")})
     assert json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict token {c}")) == {
         "rejection_time": None, "x": None, "y": [1.0, None], "n": 3, "ok": 0.25, "path": "a/b"}
+
+
+def test_plot_is_a_pyplot_figure_or_draws_into_given_axes(section5, tmp_path):
+    """result.plot() can be shown from a script (pyplot manages it); plot(ax=...) draws into the caller's axes;
+    save() keeps no pyplot figure per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lapgrasp.exceptions import LapgraspError
+
+    result = simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4)), paper_reference(), duration=0.2)
+    plt.close("all")
+    fig = result.plot()
+    assert plt.fignum_exists(fig.number)  # fig.show() and plt.show() reach it
+    plt.close("all")
+    own, axes = plt.subplots(4, 1, sharex=True)
+    assert result.plot(ax=axes) is own
+    np.testing.assert_array_equal(axes[2].lines[0].get_ydata(), result.error[:, 0])  # the error panel
+    with pytest.raises(LapgraspError, match="plot needs 4 axes .* got 2"):
+        result.plot(ax=axes[:2])
+    plt.close("all")
+    result.save(tmp_path, "run")
+    assert plt.get_fignums() == []
