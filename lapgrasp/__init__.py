@@ -17,7 +17,6 @@ from .controllers import (
     ComputedTorqueIntegral,
     ComputedTorqueObserver,
     ComputedTorqueTorqueIntegral,
-    ControllerError,
     Gains,
     observer_estimate,
 )
@@ -32,20 +31,40 @@ from .disturbances import (
     ToolForce,
 )
 from .exceptions import (
+    CodegenCacheWarning,
+    CodegenMismatch,
+    CompareError,
+    ControllerError,
     DescriptionError,
     DescriptionNotFound,
+    DisturbanceError,
     FrameNotFound,
     JointNotFound,
     LapgraspError,
+    LapgraspWarning,
+    LimitExceeded,
     LoopError,
     ModelError,
     NameNotFound,
+    OutputError,
+    ReferenceFallbackWarning,
+    ReferenceSpecError,
+    ScenarioError,
+    SimulationDiverged,
+    SimulationError,
+    StudyError,
+    TremorError,
+    TuneError,
+    UnstableGainsWarning,
+    UnsupportedJoint,
+    UntrustedDescriptionWarning,
+    ViewerError,
 )
 from .model import JointInfo, Robot, load_robot
 from .references import Constant, MinimumJerk, Sinusoid, TremorReference, ViaPoints, paper_reference
 from .results import SimulationResult
-from .scenarios import Scenario, ScenarioError, load_scenario
-from .simulation import SimulationDiverged, SimulationError, simulate
+from .scenarios import Scenario, load_scenario
+from .simulation import simulate
 from .tremor import TremorSignal
 from .tuning import tune
 
@@ -96,4 +115,20 @@ __all__ = [
     "find_description",
     "load_robot",
     "render_xacro",
+    "CodegenCacheWarning",
+    "CodegenMismatch",
+    "CompareError",
+    "DisturbanceError",
+    "LapgraspWarning",
+    "LimitExceeded",
+    "OutputError",
+    "ReferenceFallbackWarning",
+    "ReferenceSpecError",
+    "StudyError",
+    "TremorError",
+    "TuneError",
+    "UnstableGainsWarning",
+    "UnsupportedJoint",
+    "UntrustedDescriptionWarning",
+    "ViewerError",
 ]

@@ -148,7 +148,6 @@ class ErrorDynamics:
                 x = step @ x
         return out
 
-
     def forced_response(self, t: np.ndarray, delta: np.ndarray, e0: float = 0.0, de0: float = 0.0) -> np.ndarray:
         """``e(t)`` [rad] under a time-varying ``delta(t)`` [rad/s^2] sampled at ``t``.
 
@@ -163,7 +162,6 @@ class ErrorDynamics:
         sys = signal.StateSpace(A, B[:, None], np.eye(m)[m - 2][None, :], np.zeros((1, 1)))
         _, y, _ = signal.lsim(sys, np.asarray(delta, dtype=float), np.asarray(t, dtype=float), X0=x0)
         return np.asarray(y).reshape(-1)
-
 
     def attenuation_db(self, frequency_hz: np.ndarray | float) -> np.ndarray:
         """How much of a disturbance at ``frequency_hz`` the loop lets through, in dB.

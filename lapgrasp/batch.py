@@ -30,8 +30,9 @@ from . import loop
 from .codegen import inertial_parameters
 from .controllers import CONTROLLERS, Controller, ControllerError
 from .disturbances import Disturbance, NoDisturbance
+from .exceptions import ReferenceSpecError
 from .model import FRICTION_VELOCITY_SCALE, Robot
-from .references import Reference, ReferenceError, Sinusoid
+from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND
 from .simulation import SimulationError, _control_ratio, _steps
 
@@ -178,7 +179,7 @@ def simulate_batch(
     reference = reference if reference is not None else Sinusoid(0.0, n=n)
     try:
         reference = reference.for_joints(n)
-    except ReferenceError as e:
+    except ReferenceSpecError as e:
         raise SimulationError(str(e)) from e
     if feedforward and not disturbance.measurable:
         raise SimulationError("feedforward needs a measurable disturbance")

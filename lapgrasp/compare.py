@@ -52,7 +52,7 @@ from .controllers import (
 )
 from .description import atomic_write, atomic_write_text
 from .disturbances import ConstantDisturbance, Disturbance, PhysiologicalTremor, StepDisturbance, ToolForce
-from .exceptions import LapgraspError
+from .exceptions import CompareError
 from .model import Robot, load_robot
 from .references import Constant, Reference, Sinusoid
 from .results import SimulationResult
@@ -61,10 +61,6 @@ from .tremor import BAND, TremorSignal
 
 #: The model scales of the model-error condition (controller's model / plant's).
 MISMATCH = (0.5, 0.75, 1.0, 1.25, 1.5)
-
-
-class CompareError(LapgraspError, ValueError):
-    """A comparison that cannot run as asked."""
 
 
 @dataclass(frozen=True)

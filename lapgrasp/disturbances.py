@@ -19,11 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .exceptions import LapgraspError
-
-
-class DisturbanceError(LapgraspError, ValueError):
-    """A disturbance that cannot be built as asked."""
+from .exceptions import DisturbanceError
 
 
 def _vector(name: str, value: float | Sequence[float] | np.ndarray) -> np.ndarray:

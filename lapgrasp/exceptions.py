@@ -8,6 +8,10 @@ Messages are one line, name the problem and, where there is one, the fix.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .results import SimulationResult
 
 
 class LapgraspError(Exception):
@@ -148,3 +152,59 @@ def _numbers(x) -> str:
         return np.array2string(flat, precision=17, separator=", ", max_line_width=10**9, threshold=10**6)
     except Exception:  # pragma: no cover - only for printing
         return repr(x)
+
+
+class ControllerError(LapgraspError, ValueError):
+    """Gains or options a controller cannot be built with."""
+
+
+class UnstableGainsWarning(LapgraspWarning):
+    """Gains that break Routh-Hurwitz, accepted because the caller allowed it."""
+
+
+class TremorError(LapgraspError, ValueError):
+    """A tremor model that cannot be built as asked."""
+
+
+class StudyError(LapgraspError, ValueError):
+    """A study that cannot run as defined, or a results file that does not belong to it."""
+
+
+class SimulationError(LapgraspError, ValueError):
+    """A simulation that cannot start as asked."""
+
+
+class SimulationDiverged(LapgraspError, FloatingPointError):
+    """The state became non-finite; ``result`` holds the run up to the last finite sample."""
+
+    def __init__(self, message: str, result: SimulationResult):
+        super().__init__(message)
+        self.result = result
+
+
+class ScenarioError(LapgraspError, ValueError):
+    """A scenario file or mapping that cannot be run."""
+
+
+class CompareError(LapgraspError, ValueError):
+    """A comparison that cannot run as asked."""
+
+
+class ViewerError(LapgraspError, RuntimeError):
+    """The viewer cannot start, reach its server, or show what it was given."""
+
+
+class DisturbanceError(LapgraspError, ValueError):
+    """A disturbance that cannot be built as asked."""
+
+
+class ReferenceSpecError(LapgraspError, ValueError):
+    """A reference that cannot be built as asked."""
+
+
+class CodegenCacheWarning(LapgraspWarning):
+    """Generated dynamics could not be cached: they were compiled in memory, and will be again next time."""
+
+
+class TuneError(LapgraspError, ValueError):
+    """A setting the tuner cannot take: it is shown on the page, never raised out of the server."""

@@ -14,25 +14,21 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .exceptions import LapgraspError
+from .exceptions import ReferenceSpecError
 
 ArrayLike = float | Sequence[float] | np.ndarray
-
-
-class ReferenceError(LapgraspError, ValueError):
-    """A reference that cannot be built as asked."""
 
 
 def _vector(name: str, value: ArrayLike, n: int | None = None) -> np.ndarray:
     arr = np.atleast_1d(np.asarray(value, dtype=float))
     if arr.ndim != 1:
-        raise ReferenceError(f"{name} must be a scalar or a vector, got shape {arr.shape}")
+        raise ReferenceSpecError(f"{name} must be a scalar or a vector, got shape {arr.shape}")
     if n is not None and arr.size == 1 and n > 1:
         arr = np.full(n, arr[0])
     if n is not None and arr.size != n:
-        raise ReferenceError(f"{name} has {arr.size} entries; expected {n}")
+        raise ReferenceSpecError(f"{name} has {arr.size} entries; expected {n}")
     if not np.all(np.isfinite(arr)):
-        raise ReferenceError(f"{name} has non-finite entries: {arr}")
+        raise ReferenceSpecError(f"{name} has non-finite entries: {arr}")
     return arr
 
 
@@ -49,7 +45,7 @@ class Reference(ABC):
         scalar ``amplitude``, ``q``, ...), a copy with that number on every joint.
 
         Raises:
-            ReferenceError: the reference is for another number of joints.
+            ReferenceSpecError: the reference is for another number of joints.
         """
         if self.n == n:
             return self
@@ -58,7 +54,7 @@ class Reference(ABC):
             if "n" in {f.name for f in fields(self)}:
                 changes["n"] = n
             return replace(self, **changes)
-        raise ReferenceError(f"the reference has {self.n} joints; the plant has {n}")
+        raise ReferenceSpecError(f"the reference has {self.n} joints; the plant has {n}")
 
     def __call__(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q_d, v_d, a_d)`` at time(s) ``t``."""
@@ -161,7 +157,7 @@ class MinimumJerk(Reference):
         self.goal = _vector("goal", self.goal, self.start.size)
         self.n = self.start.size
         if not (np.isfinite(self.duration) and self.duration > 0):
-            raise ReferenceError(f"duration must be a positive number of seconds, got {self.duration}")
+            raise ReferenceSpecError(f"duration must be a positive number of seconds, got {self.duration}")
 
     def _evaluate(self, t):
         T = float(self.duration)
@@ -196,14 +192,14 @@ class ViaPoints(Reference):
         if pts.ndim == 1:
             pts = pts[:, None]
         if pts.shape[0] != self.times.size or self.times.size < 2:
-            raise ReferenceError(
+            raise ReferenceSpecError(
                 f"via points need at least two times and one point per time; got {self.times.size} times "
                 f"and {pts.shape[0]} points"
             )
         if not np.all(np.diff(self.times) > 0):
-            raise ReferenceError(f"via-point times must increase strictly: {self.times}")
+            raise ReferenceSpecError(f"via-point times must increase strictly: {self.times}")
         if not np.all(np.isfinite(pts)):
-            raise ReferenceError("via points have non-finite entries")
+            raise ReferenceSpecError("via points have non-finite entries")
         self.points = pts
         self.n = pts.shape[1]
         self._spline = CubicSpline(self.times, pts, bc_type="clamped")
@@ -231,10 +227,22 @@ class TremorReference(Reference):
 
     def __post_init__(self) -> None:
         if self.tremor.n != self.base.n:
-            raise ReferenceError(f"the tremor is for {self.tremor.n} joints; the reference has {self.base.n}")
+            raise ReferenceSpecError(f"the tremor is for {self.tremor.n} joints; the reference has {self.base.n}")
         self.n = self.base.n
 
     def _evaluate(self, t):
         q, v, a = self.base(t)
         x, dx, ddx = self.tremor(t)
         return q + x, v + dx, a + ddx
+
+
+def __getattr__(name: str) -> type:
+    """``ReferenceError``, this module's old name for :class:`~lapgrasp.exceptions.ReferenceSpecError`
+    (it shadowed the built-in), with a deprecation warning, for one release."""
+    if name == "ReferenceError":
+        import warnings
+
+        warnings.warn("lapgrasp.references.ReferenceError is now lapgrasp.ReferenceSpecError (the old name "
+                      "shadowed Python's built-in ReferenceError)", DeprecationWarning, stacklevel=2)
+        return ReferenceSpecError
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -87,16 +87,11 @@ from .disturbances import (
     StepDisturbance,
     ToolForce,
 )
-from .exceptions import LapgraspError, OutputError
+from .exceptions import LapgraspError, OutputError, ScenarioError
 from .model import Robot, load_robot
 from .references import Constant, MinimumJerk, Reference, Sinusoid, TremorReference, ViaPoints
 from .results import DEFAULT_BAND, SimulationResult
 from .tremor import TremorSignal
-
-
-class ScenarioError(LapgraspError, ValueError):
-    """A scenario file or mapping that cannot be run."""
-
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -141,9 +136,6 @@ def check_keys(section: str, table: Mapping[str, Any], allowed: set[str], requir
     missing = sorted(required - set(table))
     if missing:
         raise error(f"[{section}] needs {', '.join(map(repr, missing))}")
-
-
-
 
 
 def _number(where: str, value: Any, positive: bool = False) -> float:

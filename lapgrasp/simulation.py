@@ -26,25 +26,14 @@ from . import limits, loop
 from .codegen import inertial_parameters
 from .controllers import Controller
 from .disturbances import Disturbance, NoDisturbance
-from .exceptions import LapgraspError
+from .exceptions import ReferenceSpecError, SimulationDiverged, SimulationError
 from .loop import LoopOptions
 from .model import FRICTION_VELOCITY_SCALE, Robot
-from .references import Reference, ReferenceError, Sinusoid
+from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND, SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
     from .scenarios import Scenario
-
-class SimulationError(LapgraspError, ValueError):
-    """A simulation that cannot start as asked."""
-
-
-class SimulationDiverged(LapgraspError, FloatingPointError):
-    """The state became non-finite; ``result`` holds the run up to the last finite sample."""
-
-    def __init__(self, message: str, result: SimulationResult):
-        super().__init__(message)
-        self.result = result
 
 
 def _steps(duration: float, dt: float, columns: int = 16) -> int:
@@ -135,7 +124,7 @@ def simulate(
                               f"the plant has {robot.joint_names}")
     try:
         reference = reference.for_joints(robot.nq)  # a scalar Sinusoid(amplitude=0.3) moves every joint
-    except ReferenceError as e:
+    except ReferenceSpecError as e:
         raise SimulationError(str(e)) from e
     if robot.nq != robot.nv:
         raise SimulationError(f"joints with nq != nv (continuous or free joints) are not simulated yet: "

@@ -94,17 +94,13 @@ import numpy as np
 from . import limits
 from ._io import finite_number, magnitude, plain_name, show
 from .description import atomic_write
-from .exceptions import LapgraspError, OutputError
+from .exceptions import LapgraspError, OutputError, StudyError
 from .scenarios import Scenario, check_keys, load_scenario
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
-
-
-class StudyError(LapgraspError, ValueError):
-    """A study that cannot run as defined, or a results file that does not belong to it."""
 
 
 STUDY_DIR = Path(__file__).resolve().parent / "studies"
@@ -924,6 +920,7 @@ def _stop(pool) -> None:
             process.terminate()
     for process in processes:
         process.join(2.0)
+
 
 def run_study(
     study: Study,

@@ -20,14 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .exceptions import LapgraspError
+from .exceptions import TremorError
 
 #: The physiological band [Hz] (Wells et al. 2013).
 BAND = (8.0, 12.0)
-
-
-class TremorError(LapgraspError, ValueError):
-    """A tremor model that cannot be built as asked."""
 
 
 @dataclass

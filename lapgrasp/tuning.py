@@ -33,7 +33,7 @@ import numpy as np
 from ._io import atomic_write_text, output_file, plain_name
 from .analysis import ErrorDynamics
 from .controllers import CONTROLLERS, UnstableGainsWarning
-from .exceptions import LapgraspError
+from .exceptions import LapgraspError, TuneError
 from .results import DEFAULT_BAND, SimulationResult
 from .scenarios import Scenario, from_mapping, load_scenario
 from .simulation import SimulationDiverged
@@ -63,10 +63,6 @@ def _require(module: str) -> None:
         importlib.import_module(module)
     except ImportError:
         raise LapgraspError(f"tuning needs {module.replace('_', '-')}: pip install 'lapgrasp[tune]'") from None
-
-
-class TuneError(LapgraspError, ValueError):
-    """A setting the tuner cannot take: it is shown on the page, never raised out of the server."""
 
 
 @dataclass
@@ -619,7 +615,6 @@ def make_document(doc: Any, scenario: Scenario | str, save_dir: str | Path = "."
         replay.text = ("<p>3-D replay: in the page of <code>lapgrasp tune</code>, or "
                        "<code>lapgrasp.viewer.Viewer(robot).record(result)</code> here</p>")
     return session
-
 
 
 def application(scenario: Scenario | str, save_dir: str | Path = ".", replays: ReplayStore | None = None) -> Any:

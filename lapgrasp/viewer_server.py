@@ -39,7 +39,7 @@ import time
 import warnings
 from collections.abc import Sequence
 
-from .exceptions import LapgraspError
+from .exceptions import ViewerError
 
 DEFAULT_HOST = "127.0.0.1"
 #: Where the search for a free port starts when none is given (meshcat's defaults).
@@ -54,10 +54,6 @@ FRAMES = {"url": 1, "wait": 1, "get_scene": 1, "capture_image": 3, "set_transfor
           "delete": 3, "set_property": 3, "set_animation": 3}
 ZMQ_URL_FORM = "tcp://HOST:PORT"
 _ERROR_PREFIX = "lapgrasp viewer: error: "
-
-
-class ViewerError(LapgraspError, RuntimeError):
-    """The viewer cannot start, reach its server, or show what it was given."""
 
 
 # -- addresses -------------------------------------------------------------------

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lapgrasp.references import Constant, MinimumJerk, ReferenceError, Sinusoid, ViaPoints, paper_reference
+from lapgrasp.references import Constant, MinimumJerk, ReferenceSpecError, Sinusoid, ViaPoints, paper_reference
 
 REFERENCES = {
     "paper": paper_reference(),
@@ -66,7 +66,7 @@ def test_via_points_pass_through_their_points():
     (lambda: Constant([[1.0]]), "scalar or a vector"),
 ])
 def test_bad_references_are_rejected(build, needle):
-    with pytest.raises(ReferenceError, match=needle):
+    with pytest.raises(ReferenceSpecError, match=needle):
         build()
 
 

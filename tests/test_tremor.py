@@ -8,7 +8,7 @@ import pytest
 import lapgrasp
 from lapgrasp.analysis import ErrorDynamics, band_attenuation_db
 from lapgrasp.disturbances import DisturbanceError, PhysiologicalTremor
-from lapgrasp.references import ReferenceError, TremorReference, paper_reference
+from lapgrasp.references import ReferenceSpecError, TremorReference, paper_reference
 from lapgrasp.tremor import TremorError, TremorSignal
 
 
@@ -47,7 +47,7 @@ def test_tremor_reference_adds_the_tremor_with_its_derivatives():
     t = np.linspace(0, 5, 11)
     for got, base, extra in zip(ref(t), paper_reference()(t), tremor(t), strict=True):
         np.testing.assert_allclose(got, base + extra, rtol=1e-15, atol=1e-15)
-    with pytest.raises(ReferenceError, match="tremor is for 3 joints"):
+    with pytest.raises(ReferenceSpecError, match="tremor is for 3 joints"):
         TremorReference(paper_reference(), TremorSignal(amplitude=1e-3, n=3))
 
 

@@ -29,13 +29,9 @@ from typing import Any
 import pinocchio as pin
 
 from ..description import replace_atomically
-from ..exceptions import FrameNotFound, LapgraspWarning
+from ..exceptions import CodegenCacheWarning, FrameNotFound
 from .source import CODEGEN_VERSION, choose_forward_method, generate_from_tree
 from .tree import read_tree
-
-
-class CodegenCacheWarning(LapgraspWarning):
-    """Generated dynamics could not be cached: they were compiled in memory, and will be again next time."""
 
 
 def default_cache_dir() -> Path:

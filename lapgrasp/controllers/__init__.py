@@ -54,18 +54,10 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.blas import dsymv
 
-from ..exceptions import LapgraspError
+from ..exceptions import ControllerError, UnstableGainsWarning
 from ..model import Robot
 
 GainLike = float | Sequence[float] | np.ndarray
-
-
-class ControllerError(LapgraspError, ValueError):
-    """Gains or options a controller cannot be built with."""
-
-
-class UnstableGainsWarning(UserWarning):
-    """Gains that break Routh-Hurwitz, accepted because the caller allowed it."""
 
 
 def _gain(name: str, value: GainLike, n: int) -> np.ndarray:
