@@ -44,6 +44,7 @@ from .exceptions import (
     LapgraspWarning,
     LimitExceeded,
     LoopError,
+    MissingExtra,
     ModelError,
     NameNotFound,
     OutputError,
@@ -131,4 +132,5 @@ __all__ = [
     "UnsupportedJoint",
     "UntrustedDescriptionWarning",
     "ViewerError",
+    "MissingExtra",
 ]

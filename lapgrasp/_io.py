@@ -250,6 +250,27 @@ def finite_number(where: str, value: Any, error: type[LapgraspError], positive: 
     return x
 
 
+def require(module: str, extra: str, what: str) -> None:
+    """Import ``module``, which the optional extra ``extra`` installs, or raise
+    :class:`~lapgrasp.exceptions.MissingExtra` saying in one line how to install it.
+
+    Args:
+        module: The module to import (``meshcat``, ``pyarrow``, ...).
+        extra: The extra of lapgrasp that depends on it (``viewer``, ``studies``, ``tune``).
+        what: What needs it, for the message (``"the viewer"``).
+    """
+    import importlib
+
+    from .exceptions import MissingExtra
+
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        package = {"distributed": "dask[distributed]", "tomli_w": "tomli-w"}.get(module, module)
+        raise MissingExtra(f"{what} needs {package}, which is not installed: pip install 'lapgrasp[{extra}]'",
+                           extra) from None
+
+
 def strict_json(value: Any, **kwargs: Any) -> str:
     """``value`` as strict JSON (RFC 8259), which browsers and strict parsers read.
 

@@ -84,6 +84,18 @@ class LoopError(LapgraspError, ValueError):
     the same class and message from ``simulate``, ``simulate_batch``, a controller, a scenario or a study."""
 
 
+class MissingExtra(LapgraspError, ImportError):
+    """A feature whose optional dependencies are not installed; the message names the ``pip install``.
+
+    Attributes:
+        extra: The extra that brings them (``viewer``, ``studies``, ``tune``).
+    """
+
+    def __init__(self, message: str, extra: str):
+        self.extra = extra
+        super().__init__(message)
+
+
 class OutputError(LapgraspError, ValueError):
     """An output path that cannot be written, or would overwrite an input."""
 

@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
+from ._io import require
 from .description import atomic_write_text
 from .studies import MAX_POINTS, Study, StudyError, _first_line, from_mapping, parts_dir, run_rows
 
@@ -31,6 +32,7 @@ def read_results(path: str | Path):
     Raises:
         StudyError: no such file, an unfinished sweep, or a file that is not a study table; one line.
     """
+    require("pyarrow", "studies", "a study report")
     import pyarrow.parquet as pq
 
     path = Path(path)

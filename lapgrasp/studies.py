@@ -92,7 +92,7 @@ from typing import Any
 import numpy as np
 
 from . import limits
-from ._io import finite_number, magnitude, plain_name, show
+from ._io import finite_number, magnitude, plain_name, require, show
 from .description import atomic_write
 from .exceptions import LapgraspError, OutputError, StudyError
 from .scenarios import Scenario, check_keys, load_scenario
@@ -959,6 +959,11 @@ def run_study(
     for label, value in (("workers", workers), ("dask_local", dask_local), ("threads", threads)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise StudyError(f"{label} must be >= 1, got {show(value)}")
+    require("pyarrow", "studies", "a study's results table")
+    if progress:
+        require("tqdm", "studies", "the sweep's progress bar")
+    if scheduler is not None or dask_local is not None:
+        require("distributed", "studies", "a Dask executor")
     client = _connect(check_scheduler(scheduler)) if scheduler is not None else None  # before writing anything
     try:
         store = _Store(out, study)

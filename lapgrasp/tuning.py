@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ._io import atomic_write_text, output_file, plain_name
+from ._io import atomic_write_text, output_file, plain_name, require
 from .analysis import ErrorDynamics
 from .controllers import CONTROLLERS, UnstableGainsWarning
 from .exceptions import LapgraspError, TuneError
@@ -53,16 +53,6 @@ REPLAY_BUDGET = 3_000_000
 RANGES = {"kp": (-2.0, 5.0, "1/s^2"), "kd": (-2.0, 3.0, "1/s"), "ki": (-3.0, 6.0, "1/s^3"),
           "ko": (-1.0, 4.0, "1/s"), "disturbance_scale": (-2.0, 2.0, ""), "model_scale": (-0.5, 0.5, "")}
 TREMOR_MAX = 0.02  # [rad] teleoperation tremor amplitude slider's top
-
-
-def _require(module: str) -> None:
-    """Import ``module`` of the ``tune`` extra, or say in one line how to install it."""
-    import importlib
-
-    try:
-        importlib.import_module(module)
-    except ImportError:
-        raise LapgraspError(f"tuning needs {module.replace('_', '-')}: pip install 'lapgrasp[tune]'") from None
 
 
 @dataclass
@@ -234,7 +224,7 @@ class TuneSession:
         ``name`` is a plain file name (letters, digits, ``. _ + -``), so a page can only write into
         ``folder``.
         """
-        _require("tomli_w")
+        require("tomli_w", "tune", "saving a tuned scenario")
         import tomli_w
 
         stem = plain_name(name[:-5] if name.endswith(".toml") else name, "scenario file name")
@@ -392,7 +382,7 @@ def make_document(doc: Any, scenario: Scenario | str, save_dir: str | Path = "."
     Each document (a browser tab) gets its own :class:`TuneSession`. ``replays`` is where the page's 3-D
     replay is served from (:func:`serve` gives one); without it the page has no replay.
     """
-    _require("bokeh")
+    require("bokeh", "tune", "tuning")
     from bokeh.layouts import column, row
     from bokeh.models import (
         Button,
@@ -619,7 +609,7 @@ def make_document(doc: Any, scenario: Scenario | str, save_dir: str | Path = "."
 
 def application(scenario: Scenario | str, save_dir: str | Path = ".", replays: ReplayStore | None = None) -> Any:
     """The Bokeh application of :func:`make_document` on ``scenario`` (one session per browser tab)."""
-    _require("bokeh")
+    require("bokeh", "tune", "tuning")
     from bokeh.application import Application
     from bokeh.application.handlers.function import FunctionHandler
 
@@ -637,6 +627,7 @@ def serve(scenario: Scenario | str, host: str = DEFAULT_HOST, port: int = DEFAUL
     Returns:
         The ``bokeh.server.server.Server``.
     """
+    require("bokeh", "tune", "tuning")
     from bokeh.server.server import Server
 
     replays = ReplayStore()
@@ -651,6 +642,7 @@ def serve(scenario: Scenario | str, host: str = DEFAULT_HOST, port: int = DEFAUL
 
 def tune(scenario: Scenario | str, notebook_url: str = "localhost:8888") -> None:
     """Show the tuning page inline in Jupyter (Bokeh's notebook support runs its server in the kernel)."""
+    require("bokeh", "tune", "tuning")
     from bokeh.io import output_notebook, show
 
     output_notebook(hide_banner=True)

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from ._io import require
 from .description import atomic_write_text
 from .model import Robot
 from .viewer_server import DEFAULT_HOST, ViewerError, ViewerServer, check_zmq_url
@@ -198,6 +199,7 @@ class Viewer:
     """
 
     def __init__(self, robot: Robot, zmq_url: str | None = None, live: bool = False, host: str = DEFAULT_HOST):
+        require("meshcat", "viewer", "the viewer")
         import meshcat
 
         self.robot = robot

@@ -248,6 +248,10 @@ def check_command(cmd: str, path: bytes, payload: bytes) -> str | None:
 def _bridge_class():
     import base64
 
+    from ._io import require
+
+    require("meshcat", "viewer", "the viewer server")
+
     import tornado.websocket
     import umsgpack
     import zmq
