@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -13,6 +13,25 @@ from .results import SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
+
+
+def has_finite_mark(artist: Any) -> bool:
+    """Whether ``artist`` (a line or a scatter) drew at least one finite point; other artists count as drawn."""
+    if hasattr(artist, "get_xydata"):
+        data = np.asarray(artist.get_xydata(), dtype=float)
+    elif hasattr(artist, "get_offsets"):
+        data = np.asarray(artist.get_offsets(), dtype=float)
+    else:
+        return True
+    return bool(data.size) and bool(np.isfinite(data).all(axis=-1).any())
+
+
+def drawn_legend(ax: Axes, **kwargs: Any) -> None:
+    """``ax.legend(**kwargs)`` of the artists that drew something: no entry without a mark (an artist whose
+    every point is ``inf`` or ``nan`` draws nothing)."""
+    kept = [(h, label) for h, label in zip(*ax.get_legend_handles_labels(), strict=True) if has_finite_mark(h)]
+    if kept:
+        ax.legend([h for h, _ in kept], [label for _, label in kept], **kwargs)
 
 
 def plot_result(result: SimulationResult, title: str | None = None, axes: Sequence[Axes] | None = None,

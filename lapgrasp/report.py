@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 
 from ._io import require
 from .description import atomic_write_text
+from .plots import drawn_legend
 from .studies import MAX_POINTS, Study, StudyError, _first_line, from_mapping, parts_dir, run_rows
 
 PAPER_GAINS = {"paper Fig. 7": (2.4, 4.2, 1.0), "paper Fig. 8": (12.0, 21.0, 5.0)}
@@ -176,7 +177,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
             if metric == "rejection_time":
                 ax.text(0.02, 0.98, f"white: never within {study.band:g} rad", transform=ax.transAxes, va="top",
                         fontsize=7)
-            ax.legend(loc="lower right", fontsize=7)
+            drawn_legend(ax, loc="lower right", fontsize=7)
     fig.savefig(out / "heatmaps.png", dpi=100)
     written.append(out / "heatmaps.png")
 
@@ -185,15 +186,20 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     front = pareto_front(energy, rtime)
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
-    ax.scatter(rtime[np.isfinite(rtime)], energy[np.isfinite(rtime)], s=10, c="0.6", label="points")
+    finite = np.isfinite(rtime) & np.isfinite(energy)
+    ax.scatter(rtime[finite], energy[finite], s=10, c="0.6", label="points")
     order = np.argsort(rtime[front])
     ax.plot(rtime[front][order], energy[front][order], "o-", c="C3", label="Pareto front")
     paper = paper_points(study)
     for row in paper:
         ax.scatter([row["rejection_time"]], [row["control_energy"]], marker="*", s=150, label=row["label"])
+    never = int((~finite).sum()) + sum(1 for row in paper if not np.isfinite(row["rejection_time"]))
+    if never:  # an inf is said, not dropped silently
+        ax.text(0.02, 0.98, f"not drawn: {never} point(s) never within {study.band:g} rad (rejection time inf)",
+                transform=ax.transAxes, va="top", fontsize=8)
     ax.set_xlabel(f"rejection time to {study.band:g} rad [s]")
     ax.set_ylabel("control energy [N²m²s]")
-    ax.legend(fontsize=8)
+    drawn_legend(ax, fontsize=8)
     fig.savefig(out / "pareto.png", dpi=100)
     written.append(out / "pareto.png")
 
@@ -201,7 +207,12 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
     keys = [f"kp_{j0}", f"kd_{j0}", f"ki_{j0}"]
-    ok = df[(df["status"] == "ok") & (df["mismatch"] == df["mismatch"].iloc[0])]
+    # Routh-Hurwitz-unstable gain sets are not lines of a rejection plot: they are said, not drawn
+    ok = df[(df["status"] == "ok") & (df["mismatch"] == df["mismatch"].iloc[0]) & df["stable"]]
+    unstable = df[(df["mismatch"] == df["mismatch"].iloc[0]) & ~df["stable"]].groupby(keys).ngroups
+    if unstable:
+        ax.text(0.02, 0.98, f"not drawn: {unstable} gain set(s) that break Routh-Hurwitz", transform=ax.transAxes,
+                va="top", fontsize=8)
     groups = list(ok.groupby(keys))
     for (kp, kd, ki), group in groups[:: max(1, len(groups) // 8)]:
         group = group.sort_values("disturbance_scale")
@@ -210,7 +221,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     ax.set_xlabel("disturbance magnitude (x the base)")
     ax.set_ylabel("error after settling [rad]")
     ax.set_yscale("log")
-    ax.legend(fontsize=7)
+    drawn_legend(ax, fontsize=7)
     fig.savefig(out / "disturbance.png", dpi=100)
     written.append(out / "disturbance.png")
 

@@ -1,0 +1,57 @@
+"""Figures that tell the truth: every legend entry has a drawn mark, an inf is said, unstable gains are not lines."""
+
+from __future__ import annotations
+
+import pytest
+from matplotlib.figure import Figure
+
+from lapgrasp.cli import main
+from lapgrasp.plots import has_finite_mark
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every Figure lapgrasp saves during the test, by file name."""
+    figures = {}
+    original = Figure.savefig
+
+    def spy(self, fname, *args, **kwargs):
+        figures[str(fname).rsplit("/", 1)[-1]] = self
+        return original(self, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    return figures
+
+
+def _legend_entries_without_marks(fig):
+    missing = []
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        if legend is None:
+            continue
+        handles = dict(zip(ax.get_legend_handles_labels()[1], ax.get_legend_handles_labels()[0], strict=True))
+        for text in legend.get_texts():
+            handle = handles.get(text.get_text())
+            if handle is None or not has_finite_mark(handle):
+                missing.append(text.get_text())
+    return missing
+
+
+def test_a_study_report_draws_what_its_legends_say(tmp_path, saved_figures):
+    # 2 s runs: most points never settle within the band (rejection time inf); ki = 20 breaks Routh-Hurwitz
+    # (kd kp = 4.2 kp <= 20 for kp <= 4.76)
+    study = tmp_path / "s.toml"
+    study.write_text('name = "s"\nbase = "paper-fig7"\nmethod = "grid"\nduration = 2.0\nintegrator = "euler"\n'
+                     '[parameters]\nkp = { values = [0.5, 2.4, 12.0] }\nki = { values = [0.5, 1.0, 20.0] }\n'
+                     'disturbance_scale = { values = [0.5, 1.0] }\n')
+    assert main(["sweep", str(study), "--out", str(tmp_path / "s.parquet"), "--quiet"]) == 0
+    assert main(["report", str(tmp_path / "s.parquet"), "--out", str(tmp_path / "report")]) == 0
+    assert {"pareto.png", "disturbance.png"} <= set(saved_figures)
+    for name, fig in saved_figures.items():
+        assert _legend_entries_without_marks(fig) == [], name
+    notes = [t.get_text() for ax in saved_figures["pareto.png"].axes for t in ax.texts]
+    assert any("never within" in n and "rejection time inf" in n for n in notes), notes
+    lines = [line.get_label() for ax in saved_figures["disturbance.png"].axes for line in ax.get_lines()]
+    assert lines and not any("ki=20" in label and ("kp=0.5" in label or "kp=2.4" in label) for label in lines)
+    notes = [t.get_text() for ax in saved_figures["disturbance.png"].axes for t in ax.texts]
+    assert any("break Routh-Hurwitz" in n for n in notes), notes
