@@ -54,6 +54,7 @@ from .description import atomic_write, atomic_write_text
 from .disturbances import ConstantDisturbance, Disturbance, PhysiologicalTremor, StepDisturbance, ToolForce
 from .exceptions import CompareError
 from .model import Robot, load_robot
+from .plots import drawn_legend, plot_series
 from .references import Constant, Reference, Sinusoid
 from .results import SimulationResult
 from .simulation import simulate
@@ -388,13 +389,12 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
         draw(ax)
         ax.set(xlabel=xlabel, ylabel=ylabel)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        drawn_legend(ax, fontsize=7)
         fig.suptitle(f"{plant.key}: {title}")
         return fig
 
     def constant(ax) -> None:
-        for label, (t, norm) in runs["constant"].items():
-            ax.semilogy(t, np.maximum(norm, 1e-15), label=label)
+        plot_series(ax, [(label, t, norm) for label, (t, norm) in runs["constant"].items()], log=True)
         ax.axhline(plant.band, color="0.5", ls=":", label=f"band {plant.band:g} rad")
 
     def tremor(ax) -> None:
@@ -406,8 +406,8 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
         ax.axvspan(*BAND, color="0.9", zorder=0)
 
     def model_error(ax) -> None:
-        for label, residuals in runs["model"].items():
-            ax.semilogy(list(residuals), np.maximum(list(residuals.values()), 1e-15), "o-", label=label)
+        plot_series(ax, [(label, list(res), list(res.values())) for label, res in runs["model"].items()], log=True,
+                    marker=".")
 
     joint = plant.robot.joint_names[0]
     figs = {
@@ -421,13 +421,12 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
 
     fig = Figure(figsize=(9, 6), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    for label, (t, q0, tau0) in runs["saturation"].items():
-        ax1.plot(t, q0, label=label)
-        ax2.plot(t, tau0, label=label)
+    plot_series(ax1, [(label, t, q0) for label, (t, q0, _) in runs["saturation"].items()])
+    plot_series(ax2, [(label, t, tau0) for label, (t, _, tau0) in runs["saturation"].items()])
     ax1.axhline(plant.step[0], color="k", ls="--", lw=0.8)
     ax1.set_ylabel(f"{joint} [rad]")
     ax2.set(xlabel="t [s]", ylabel="u [N m]")
-    ax1.legend(fontsize=7)
+    drawn_legend(ax1, fontsize=7)
     fig.suptitle(f"{plant.key}: a step beyond the effort limits "
                  f"({np.round(plant.step_robot.effort_limit, 3).tolist()} N m)")
     figs["saturation"] = fig

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from matplotlib.figure import Figure
 
@@ -16,7 +18,10 @@ def saved_figures(monkeypatch):
     original = Figure.savefig
 
     def spy(self, fname, *args, **kwargs):
-        figures[str(fname).rsplit("/", 1)[-1]] = self
+        name = str(fname).rsplit("/", 1)[-1]
+        if name.startswith("."):  # an atomic write's temporary, ".NAME.PID-...": the file it becomes
+            name = name[1:].split(f".{os.getpid()}-")[0]
+        figures[name] = self
         return original(self, fname, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", spy)
@@ -55,3 +60,20 @@ def test_a_study_report_draws_what_its_legends_say(tmp_path, saved_figures):
     assert lines and not any("ki=20" in label and ("kp=0.5" in label or "kp=2.4" in label) for label in lines)
     notes = [t.get_text() for ax in saved_figures["disturbance.png"].axes for t in ax.texts]
     assert any("break Routh-Hurwitz" in n for n in notes), notes
+
+
+def test_compare_figures_mark_coinciding_laws_and_floor_their_log_axes(tmp_path, saved_figures):
+    assert main(["compare", "--short", "--plant", "section5", "--out", str(tmp_path), "--quiet",
+                 "--workers", "1"]) == 0
+    for name, fig in saved_figures.items():
+        assert _legend_entries_without_marks(fig) == [], name
+    constant = saved_figures["section5-constant.png"]
+    labels = [t.get_text() for ax in constant.axes for t in ax.get_legend().get_texts()]
+    # the torque-level integral with and without back-calculation reject the same unsaturated tremor alike
+    assert any("(coincides with integral, torque level)" in label for label in labels), labels
+    for name in ("section5-constant.png", "section5-model-error.png"):
+        for ax in saved_figures[name].axes:
+            assert ax.get_yscale() == "log" and ax.get_ylim()[0] >= 1e-12 / 2, name
+            for line in ax.get_lines():
+                assert min(line.get_ydata()) >= 1e-12, (name, line.get_label())  # round-off is not drawn as signal
+            assert any("round-off below" in t.get_text() for t in ax.get_legend().get_texts()), name
