@@ -228,7 +228,8 @@ class TuneSession:
         import tomli_w
 
         stem = plain_name(name[:-5] if name.endswith(".toml") else name, "scenario file name")
-        path = output_file(Path(folder) / f"{stem}.toml", suffixes=(".toml",), what="scenario file")
+        inputs = [self.scenario.path] if self.scenario.path is not None else []  # never over the base scenario
+        path = output_file(Path(folder) / f"{stem}.toml", inputs=inputs, suffixes=(".toml",), what="scenario file")
         atomic_write_text(path, tomli_w.dumps(_plain(self.spec())))
         load_scenario(path)  # what was written is a scenario lapgrasp runs
         return path

@@ -112,6 +112,10 @@ def test_a_saved_scenario_runs_to_the_same_metrics(tmp_path):
         with pytest.raises(lapgrasp.LapgraspError, match="plain file name"):
             session.save(tmp_path, bad)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tuned.toml"]
+    own = TuneSession(load_scenario(path))  # tuning a scenario file: saving over it is refused, it is kept
+    with pytest.raises(lapgrasp.LapgraspError, match="is also an input"):
+        own.save(tmp_path, "tuned")
+    assert load_scenario(path).run().metrics(session.band) == shown
 
 
 def test_the_observer_is_offered_only_where_it_runs():
