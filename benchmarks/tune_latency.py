@@ -29,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -83,6 +84,8 @@ class TuneServer:
         if self.url is None:
             self.stop()
             raise RuntimeError(f"lapgrasp tune printed no URL: {''.join(self.lines)}")
+        # keep reading what it prints, so a full pipe never blocks the server
+        threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True).start()
 
     def stop(self) -> None:
         self.proc.terminate()

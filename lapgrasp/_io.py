@@ -274,8 +274,9 @@ def require(module: str, extra: str, what: str) -> None:
 def strict_json(value: Any, **kwargs: Any) -> str:
     """``value`` as strict JSON (RFC 8259), which browsers and strict parsers read.
 
-    JSON has no Infinity or NaN: a non-finite number is written as ``null`` (a
-    rejection time that never came is ``inf``, so ``null`` there means "never").
+    JSON has no Infinity or NaN: a non-finite number is written as ``null``. Where a
+    quantity can be either, the field's own documentation says what ``null`` stands for
+    (a rejection time is ``inf`` when the error never settled, ``nan`` when the run diverged).
     numpy scalars and arrays become numbers and lists; any other object its ``str``.
     ``kwargs`` go to :func:`json.dumps`.
     """

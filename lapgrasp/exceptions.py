@@ -91,9 +91,12 @@ class MissingExtra(LapgraspError, ImportError):
         extra: The extra that brings them (``viewer``, ``studies``, ``tune``).
     """
 
-    def __init__(self, message: str, extra: str):
+    def __init__(self, message: str, extra: str = ""):
         self.extra = extra
         super().__init__(message)
+
+    def __reduce__(self):  # across processes (a Dask worker) with its extra
+        return type(self), (str(self), self.extra)
 
 
 class OutputError(LapgraspError, ValueError):

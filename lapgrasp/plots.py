@@ -48,7 +48,8 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
         ax: The axes.
         series: ``(label, x, y)`` in drawing order.
         log: A log y axis, floored at ``floor`` (values below it are drawn at it, and the axis says so).
-        rtol: Two series coincide when their ``y`` agree to this, relative to the larger one's size.
+        rtol: Two series coincide when their ``y`` agree to this times the earlier one's largest ``|y|``
+            (or times ``floor``, if that is larger).
         kwargs: For :meth:`~matplotlib.axes.Axes.plot`.
 
     Returns:
@@ -60,8 +61,8 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
     for i, (label, x, y) in enumerate(series):
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         shown = np.maximum(y, floor) if log else y
-        same = next((other for other, ox, oy in drawn if ox.shape == x.shape and oy.shape == y.shape
-                     and np.allclose(ox, x) and np.allclose(oy, y, rtol=0,
+        same = next((other for other, ox, oy in drawn if ox.shape == x.shape and oy.shape == y.shape and y.size
+                     and np.isfinite(oy).any() and np.allclose(ox, x) and np.allclose(oy, y, rtol=0,
                                                            atol=rtol * max(float(np.nanmax(np.abs(oy))), floor))),
                     None)
         style = dict(kwargs, color=kwargs.get("color", f"C{i % 10}"))

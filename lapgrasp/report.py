@@ -209,7 +209,8 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     keys = [f"kp_{j0}", f"kd_{j0}", f"ki_{j0}"]
     # Routh-Hurwitz-unstable gain sets are not lines of a rejection plot: they are said, not drawn
     ok = df[(df["status"] == "ok") & (df["mismatch"] == df["mismatch"].iloc[0]) & df["stable"]]
-    unstable = df[(df["mismatch"] == df["mismatch"].iloc[0]) & ~df["stable"]].groupby(keys).ngroups
+    ran = df["status"].isin(["ok", "diverged"])  # a failed point is recorded as stable=False too
+    unstable = df[(df["mismatch"] == df["mismatch"].iloc[0]) & ran & ~df["stable"]].groupby(keys).ngroups
     if unstable:
         ax.text(0.02, 0.98, f"not drawn: {unstable} gain set(s) that break Routh-Hurwitz", transform=ax.transAxes,
                 va="top", fontsize=8)

@@ -24,7 +24,7 @@ import secrets
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +40,8 @@ from .simulation import SimulationDiverged
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 5006
-#: Samples per plotted line: min/max decimation keeps every peak of a 30 s run at 1 kHz.
+#: Samples per plotted line at most: every k-th sample (k = 16 for a 30 s run at 1 kHz; faster than 30 Hz
+#: detail is thinned, the tremor's 8-12 Hz is not).
 PLOT_POINTS = 2000
 #: |e| is drawn from this floor up [rad]: below it is round-off, not signal.
 ERROR_FLOOR = 1e-12
@@ -95,6 +96,7 @@ class TuneSession:
         robot, controller, *_ = self.scenario.build()
         self.robot = robot
         self._robots: dict[str, Any] = {}  # the robot, loaded once for every run of this page
+        self._saved: set[Path] = set()  # files this session wrote: saving again may replace them
         self.n = robot.nv
         self.joint_names = list(robot.joint_names)
         cs = self.scenario.spec["controller"]
@@ -106,7 +108,8 @@ class TuneSession:
                       "ko": np.asarray(ko, float).copy()}
         self.model_scale = float(cs.get("model_scale", 1.0))
         tremor = self.scenario.spec["reference"].get("tremor", {})
-        self.tremor_amplitude = float(tremor.get("amplitude", 0.0)) if isinstance(tremor, dict) else 0.0
+        amplitude = tremor.get("amplitude", 0.0) if isinstance(tremor, dict) else 0.0
+        self.tremor_amplitude = float(np.max(np.atleast_1d(np.asarray(amplitude, dtype=float))))  # one slider
         self.band = self.scenario.rejection_band or DEFAULT_BAND
 
     # -- settings ----------------------------------------------------------------
@@ -221,8 +224,9 @@ class TuneSession:
     def save(self, folder: str | Path, name: str) -> Path:
         """Write the current settings as the scenario file ``folder/name.toml``; return its path.
 
-        ``name`` is a plain file name (letters, digits, ``. _ + -``), so a page can only write into
-        ``folder``.
+        ``name`` is a plain file name (no folders, no leading ``.``), so a page can only write into
+        ``folder``; an existing file is refused unless this session wrote it, and never the scenario being
+        tuned. What is written is validated as a scenario first.
         """
         require("tomli_w", "tune", "saving a tuned scenario")
         import tomli_w
@@ -230,8 +234,12 @@ class TuneSession:
         stem = plain_name(name[:-5] if name.endswith(".toml") else name, "scenario file name")
         inputs = [self.scenario.path] if self.scenario.path is not None else []  # never over the base scenario
         path = output_file(Path(folder) / f"{stem}.toml", inputs=inputs, suffixes=(".toml",), what="scenario file")
-        atomic_write_text(path, tomli_w.dumps(_plain(self.spec())))
-        load_scenario(path)  # what was written is a scenario lapgrasp runs
+        if path.exists() and path.resolve() not in self._saved:
+            raise TuneError(f"{path} exists and this page did not write it; choose another name")
+        spec = _plain(self.spec())
+        from_mapping(spec, stem)  # a scenario lapgrasp runs, checked before anything is written
+        atomic_write_text(path, tomli_w.dumps(spec))
+        self._saved.add(path.resolve())
         return path
 
 
@@ -363,7 +371,10 @@ def replay_page(result: SimulationResult) -> str:
     """The self-contained Meshcat replay of ``result`` (about :data:`REPLAY_BUDGET` bytes)."""
     from .viewer import Viewer
 
-    viewer = Viewer(result.robot)
+    # its own Pinocchio data: the page's next run may use the cached robot's while this thread draws
+    robot = result.robot.with_model(result.robot.model)
+    result = replace(result, robot=robot)
+    viewer = Viewer(robot)
     try:
         scene = len(viewer.to_html())
         if scene > REPLAY_BUDGET:  # the meshes alone: a page that size stalls the browser on every run
@@ -521,6 +532,13 @@ def make_document(doc: Any, scenario: Scenario | str, save_dir: str | Path = "."
                 state["notice"] = f"{e} (not applied)"
                 show_readout()
                 return
+            if name in joint_sliders:  # the other view of the same gains follows (value only: no callback)
+                if joint is None:
+                    for s in joint_sliders[name]:
+                        s.value = new
+                else:
+                    shared[name].value = float(np.clip(math.log10(float(np.mean(session.gains[name]))),
+                                                       shared[name].start, shared[name].end))
             update()
         return callback
 
@@ -615,7 +633,8 @@ def application(scenario: Scenario | str, save_dir: str | Path = ".", replays: R
     from bokeh.application.handlers.function import FunctionHandler
 
     if isinstance(scenario, (str, Path)):
-        scenario = load_scenario(scenario)  # a bad one is refused here, before any page asks
+        scenario = load_scenario(scenario)
+    TuneSession(scenario)  # a scenario the tuner cannot take is refused here, before any page asks
     return Application(FunctionHandler(lambda doc: make_document(doc, scenario, save_dir, replays)))
 
 
@@ -633,7 +652,13 @@ def serve(scenario: Scenario | str, host: str = DEFAULT_HOST, port: int = DEFAUL
 
     replays = ReplayStore()
     app = application(scenario, save_dir, replays)
-    origins = [f"{host}:{port}"] + ([f"localhost:{port}"] if host == DEFAULT_HOST else [])
+    if ":" in host:  # its origin allowlist splits host:port on the first ':'
+        raise TuneError(f"--host {host}: the tuning server (Bokeh's) takes IPv4 addresses and host names, not "
+                        "IPv6; use 127.0.0.1 or localhost")
+    if host in ("0.0.0.0", ""):  # every interface: pages come from whatever name reaches it
+        origins = [f"*:{port}"]
+    else:
+        origins = [f"{host}:{port}"] + ([f"localhost:{port}"] if host == DEFAULT_HOST else [])
     server = Server({"/": app}, address=host, port=port, allow_websocket_origin=origins,
                     extra_patterns=[(f"{ReplayStore.PATH}([A-Za-z0-9_-]+)", _replay_handler(replays))],
                     check_unused_sessions_milliseconds=5000, unused_session_lifetime_milliseconds=15000)

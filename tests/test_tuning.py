@@ -118,6 +118,26 @@ def test_a_saved_scenario_runs_to_the_same_metrics(tmp_path):
     assert load_scenario(path).run().metrics(session.band) == shown
 
 
+def test_save_refuses_a_file_it_did_not_write_and_validates_first(tmp_path):
+    session = TuneSession(load_scenario("paper-fig7").with_changes(top={"duration": 1.0}))
+    (tmp_path / "pyproject.toml").write_text("[project]\nname = 'not a scenario'\n")
+    with pytest.raises(TuneError, match="exists and this page did not write it"):
+        session.save(tmp_path, "pyproject")
+    assert (tmp_path / "pyproject.toml").read_text() == "[project]\nname = 'not a scenario'\n"  # untouched
+    first = session.save(tmp_path, "mine")
+    session.set("kp", 5.0)
+    assert session.save(tmp_path, "mine") == first  # its own file: saving again replaces it
+    assert load_scenario(first).spec["controller"]["kp"] == [5.0, 5.0]
+
+
+def test_a_scenario_with_a_per_joint_reference_tremor_is_tunable():
+    base = load_scenario("paper-fig7").with_changes(top={"duration": 1.0},
+                                                   reference={"tremor": {"amplitude": [0.001, 0.004], "seed": 1}})
+    session = TuneSession(base)
+    assert session.tremor_amplitude == 0.004  # one slider: the largest
+    assert session.run().message == ""
+
+
 def test_the_observer_is_offered_only_where_it_runs():
     from lapgrasp.scenarios import from_mapping
 
