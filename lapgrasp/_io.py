@@ -271,29 +271,31 @@ def require(module: str, extra: str, what: str) -> None:
                            extra) from None
 
 
+def builtin(value: Any, null_nonfinite: bool = False) -> Any:
+    """``value`` with numpy arrays and scalars as Python lists and numbers, through dicts, lists and tuples
+    (what JSON and TOML writers take); with ``null_nonfinite``, a float that is not finite becomes ``None``."""
+    import math
+
+    if isinstance(value, dict):
+        return {str(k): builtin(v, null_nonfinite) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [builtin(v, null_nonfinite) for v in value]
+    if hasattr(value, "tolist") and callable(value.tolist):  # numpy arrays and scalars
+        return builtin(value.tolist(), null_nonfinite)
+    if null_nonfinite and isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def strict_json(value: Any, **kwargs: Any) -> str:
     """``value`` as strict JSON (RFC 8259), which browsers and strict parsers read.
 
     JSON has no Infinity or NaN: a non-finite number is written as ``null``. Where a
     quantity can be either, the field's own documentation says what ``null`` stands for
     (a rejection time is ``inf`` when the error never settled, ``nan`` when the run diverged).
-    numpy scalars and arrays become numbers and lists; any other object its ``str``.
+    numpy scalars and arrays become numbers and lists (:func:`builtin`); any other object its ``str``.
     ``kwargs`` go to :func:`json.dumps`.
     """
     import json
-    import math
 
-    def plain(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {str(k): plain(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [plain(v) for v in x]
-        if hasattr(x, "tolist") and callable(x.tolist):  # numpy arrays and scalars
-            return plain(x.tolist())
-        if isinstance(x, float):
-            return x if math.isfinite(x) else None
-        if x is None or isinstance(x, (bool, int, str)):
-            return x
-        return str(x)
-
-    return json.dumps(plain(value), allow_nan=False, **kwargs)
+    return json.dumps(builtin(value, null_nonfinite=True), allow_nan=False, default=str, **kwargs)

@@ -145,7 +145,7 @@ def simulate_batch(
     ratio = _control_ratio(control_dt, dt)
     options = loop.LoopOptions(integrator=integrator, ratio=ratio, saturate=saturate, anti_windup=anti_windup,
                                feedforward=feedforward, tool_force=tool is not None,
-                               lossy=bool(np.any(robot.model.damping) or np.any(robot.model.friction)),
+                               lossy=robot.lossy,
                                backend=backend).validate(cls.law_file)
     momentum = cls.momentum
     N = batch_size(kp, kd, ki, disturbance_scale, amplitude_scale, mismatch, omega, observer_gain, effort_limit)

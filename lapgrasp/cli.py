@@ -183,9 +183,8 @@ def cmd_tune(ns: argparse.Namespace) -> int:
         print(f"lapgrasp tune: warning: --host {ns.host} is not a loopback address: anyone who can reach it can "
               "drive the tuner and save scenario files into --save-dir; omit --host to stay on 127.0.0.1",
               file=sys.stderr, flush=True)
-    host = f"[{ns.host}]" if ":" in ns.host else ns.host
     print(f"lapgrasp tune: {scenario.name}, saving into {save_dir.resolve()}; Ctrl-C stops it; open "
-          f"http://{host}:{ns.port}/", flush=True)
+          f"http://{ns.host}:{ns.port}/", flush=True)
     try:
         server.io_loop.start()
     finally:

@@ -41,7 +41,7 @@ _COINCIDENT = ((0, (6, 3)), (0, (2, 2)), (0, (8, 2, 2, 2)), (0, (1, 3)))
 
 
 def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = False, floor: float = ERROR_FLOOR,
-                rtol: float = 1e-6, **kwargs: Any) -> list[str]:
+                rtol: float = 1e-6, **kwargs: Any) -> None:
     """Draw ``(label, x, y)`` series; one that coincides with an earlier one is dashed, marked, and labelled so.
 
     Args:
@@ -51,14 +51,10 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
         rtol: Two series coincide when their ``y`` agree to this times the earlier one's largest ``|y|``
             (or times ``floor``, if that is larger).
         kwargs: For :meth:`~matplotlib.axes.Axes.plot`.
-
-    Returns:
-        The labels as drawn (``"X (coincides with Y)"`` where it does).
     """
     drawn: list[tuple[str, np.ndarray, np.ndarray]] = []
-    labels = []
     repeats = 0
-    for i, (label, x, y) in enumerate(series):
+    for i, (name, x, y) in enumerate(series):
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         shown = np.maximum(y, floor) if log else y
         same = next((other for other, ox, oy in drawn if ox.shape == x.shape and oy.shape == y.shape and y.size
@@ -66,20 +62,19 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
                                                            atol=rtol * max(float(np.nanmax(np.abs(oy))), floor))),
                     None)
         style = dict(kwargs, color=kwargs.get("color", f"C{i % 10}"))
+        label = name
         if same is not None:
             style.update(ls=_COINCIDENT[repeats % len(_COINCIDENT)], marker="o", markevery=max(1, x.size // 12),
                          markersize=4, markerfacecolor="none", lw=1.6)
             label = f"{label} (coincides with {same})"
             repeats += 1
         ax.plot(x, shown, label=label, **style)
-        drawn.append((label.split(" (coincides with ")[0], x, y))
-        labels.append(label)
+        drawn.append((name, x, y))
     if log:
         ax.set_yscale("log")
         bottom, top = ax.get_ylim()
         ax.set_ylim(max(bottom, floor / 2), top)
         ax.axhline(floor, color="0.7", lw=0.8, ls="-.", label=f"floor {floor:g}: round-off below")
-    return labels
 
 
 def plot_result(result: SimulationResult, title: str | None = None, axes: Sequence[Axes] | None = None,

@@ -115,10 +115,10 @@ def simulate(
     steps = _steps(duration, dt, columns=9 * n + controller.nz)
     ratio = _control_ratio(control_dt, dt)
     tool_frame = disturbance.frame
-    lossy = bool(np.any(robot.model.damping) or np.any(robot.model.friction))
     options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
                           anti_windup=controller.anti_windup, feedforward=controller.feedforward,
-                          tool_force=tool_frame is not None, lossy=lossy, backend=backend).validate(controller.law_file)
+                          tool_force=tool_frame is not None, lossy=robot.lossy,
+                          backend=backend).validate(controller.law_file)
     if controller.robot.joint_names != robot.joint_names:
         raise SimulationError(f"the controller is for joints {controller.robot.joint_names}; "
                               f"the plant has {robot.joint_names}")

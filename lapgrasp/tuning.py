@@ -30,11 +30,12 @@ from typing import Any
 
 import numpy as np
 
-from ._io import atomic_write_text, output_file, plain_name, require
+from ._io import atomic_write_text, builtin, output_file, plain_name, require
 from .analysis import ErrorDynamics
 from .controllers import CONTROLLERS, UnstableGainsWarning
 from .exceptions import LapgraspError, TuneError
-from .results import DEFAULT_BAND, SimulationResult
+from .plots import ERROR_FLOOR
+from .results import SimulationResult
 from .scenarios import Scenario, from_mapping, load_scenario
 from .simulation import SimulationDiverged
 
@@ -43,8 +44,6 @@ DEFAULT_PORT = 5006
 #: Samples per plotted line at most: every k-th sample (k = 16 for a 30 s run at 1 kHz; faster than 30 Hz
 #: detail is thinned, the tremor's 8-12 Hz is not).
 PLOT_POINTS = 2000
-#: |e| is drawn from this floor up [rad]: below it is round-off, not signal.
-ERROR_FLOOR = 1e-12
 #: Seconds without a change before the 3-D replay is rebuilt (it is megabytes; the plots are not).
 REPLAY_IDLE = 0.8
 #: Target size [bytes] of the 3-D replay the page embeds.
@@ -110,7 +109,7 @@ class TuneSession:
         tremor = self.scenario.spec["reference"].get("tremor", {})
         amplitude = tremor.get("amplitude", 0.0) if isinstance(tremor, dict) else 0.0
         self.tremor_amplitude = float(np.max(np.atleast_1d(np.asarray(amplitude, dtype=float))))  # one slider
-        self.band = self.scenario.rejection_band or DEFAULT_BAND
+        self.band = self.scenario.rejection_band  # the scenario's, or the package default
 
     # -- settings ----------------------------------------------------------------
 
@@ -236,22 +235,11 @@ class TuneSession:
         path = output_file(Path(folder) / f"{stem}.toml", inputs=inputs, suffixes=(".toml",), what="scenario file")
         if path.exists() and path.resolve() not in self._saved:
             raise TuneError(f"{path} exists and this page did not write it; choose another name")
-        spec = _plain(self.spec())
+        spec = builtin(self.spec())
         from_mapping(spec, stem)  # a scenario lapgrasp runs, checked before anything is written
         atomic_write_text(path, tomli_w.dumps(spec))
         self._saved.add(path.resolve())
         return path
-
-
-def _plain(value: Any) -> Any:
-    """``value`` with numpy scalars and arrays as Python numbers and lists (what TOML writes)."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 # -- the page -------------------------------------------------------------------
