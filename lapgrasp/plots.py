@@ -40,16 +40,23 @@ ERROR_FLOOR = 1e-12
 _COINCIDENT = ((0, (6, 3)), (0, (2, 2)), (0, (8, 2, 2, 2)), (0, (1, 3)))
 
 
+def _alike(a: np.ndarray, b: np.ndarray, log: bool, tol: float) -> bool:
+    """Whether two drawn series would look the same (see :func:`plot_series`)."""
+    if log:
+        return bool(np.allclose(np.log10(a), np.log10(b), rtol=0, atol=tol, equal_nan=True))
+    return bool(np.allclose(a, b, rtol=0, atol=tol * float(np.nanmax(np.abs(a))), equal_nan=True))
+
+
 def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = False, floor: float = ERROR_FLOOR,
-                rtol: float = 1e-6, **kwargs: Any) -> None:
+                tol: float = 2e-3, **kwargs: Any) -> None:
     """Draw ``(label, x, y)`` series; one that coincides with an earlier one is dashed, marked, and labelled so.
 
     Args:
         ax: The axes.
         series: ``(label, x, y)`` in drawing order.
         log: A log y axis, floored at ``floor`` (values below it are drawn at it, and the axis says so).
-        rtol: Two series coincide when their ``y`` agree to this times the earlier one's largest ``|y|``
-            (or times ``floor``, if that is larger).
+        tol: Two series coincide when they would look alike: their ``y`` agree to ``tol`` times the earlier
+            one's largest ``|y|`` on a linear axis (about a line's width), or to ``tol`` decades on a log axis.
         kwargs: For :meth:`~matplotlib.axes.Axes.plot`.
     """
     drawn: list[tuple[str, np.ndarray, np.ndarray]] = []
@@ -57,9 +64,8 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
     for i, (name, x, y) in enumerate(series):
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         shown = np.maximum(y, floor) if log else y
-        same = next((other for other, ox, oy in drawn if ox.shape == x.shape and oy.shape == y.shape and y.size
-                     and np.isfinite(oy).any() and np.allclose(ox, x) and np.allclose(oy, y, rtol=0,
-                                                           atol=rtol * max(float(np.nanmax(np.abs(oy))), floor))),
+        same = next((other for other, ox, os in drawn if ox.shape == x.shape and os.shape == shown.shape
+                     and shown.size and np.isfinite(os).any() and np.allclose(ox, x) and _alike(os, shown, log, tol)),
                     None)
         style = dict(kwargs, color=kwargs.get("color", f"C{i % 10}"))
         label = name
@@ -69,7 +75,7 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
             label = f"{label} (coincides with {same})"
             repeats += 1
         ax.plot(x, shown, label=label, **style)
-        drawn.append((name, x, y))
+        drawn.append((name, x, shown))
     if log:
         ax.set_yscale("log")
         bottom, top = ax.get_ylim()
