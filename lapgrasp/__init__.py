@@ -13,6 +13,7 @@ or, from a scenario file: ``lapgrasp.simulate(lapgrasp.load_scenario("paper-fig8
 
 from .analysis import ErrorDynamics
 from .controllers import (
+    AdaptiveComputedTorque,
     ComputedTorque,
     ComputedTorqueIntegral,
     ComputedTorqueObserver,
@@ -39,6 +40,7 @@ from .exceptions import (
     DescriptionNotFound,
     DisturbanceError,
     FrameNotFound,
+    IdentificationError,
     JointNotFound,
     LapgraspError,
     LapgraspWarning,
@@ -62,7 +64,8 @@ from .exceptions import (
     ViewerError,
 )
 from .model import JointInfo, Robot, load_robot
-from .references import Constant, MinimumJerk, Sinusoid, TremorReference, ViaPoints, paper_reference
+from .parameters import BaseParameters, Payload
+from .references import Constant, Fourier, MinimumJerk, Sinusoid, TremorReference, ViaPoints, paper_reference
 from .results import SimulationResult
 from .scenarios import Scenario, load_scenario
 from .simulation import simulate
@@ -72,6 +75,11 @@ from .tuning import tune
 __version__ = "0.1.0"
 
 __all__ = [
+    "AdaptiveComputedTorque",
+    "BaseParameters",
+    "Fourier",
+    "IdentificationError",
+    "Payload",
     "ComputedTorque",
     "ComputedTorqueIntegral",
     "ComputedTorqueObserver",

@@ -32,6 +32,7 @@ from .controllers import CONTROLLERS, Controller, ControllerError
 from .disturbances import Disturbance, NoDisturbance
 from .exceptions import ReferenceSpecError
 from .model import FRICTION_VELOCITY_SCALE, Robot
+from .parameters import Payload
 from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND
 from .simulation import SimulationError, _control_ratio, _steps
@@ -109,6 +110,10 @@ def simulate_batch(
     threads: int | None = None,
     record: bool = False,
     backend: str = "compiled",
+    gamma=None,
+    bound_scale: float = 10.0,
+    payload: Payload | None = None,
+    payload_mass=None,
 ) -> BatchResult:
     """Simulate N closed loops of ``robot`` at once.
 
@@ -131,6 +136,11 @@ def simulate_batch(
         threads: numba threads for the batch (default: numba's, one per core).
         record: Keep ``q`` and ``tau`` trajectories (memory: ``T x n x N``).
         backend: ``"compiled"`` or ``"reference"`` (:mod:`lapgrasp.loop`).
+        gamma, bound_scale: The adaptive law's gain and projection box
+            (:class:`~lapgrasp.controllers.AdaptiveComputedTorque`; ``kp`` is then its ``Lambda``,
+            ``kd`` its ``K_D`` [N m s/rad], ``ki`` its ``K_I``), shared by every point.
+        payload: A :class:`~lapgrasp.parameters.Payload` every plant grasps at its ``t0``;
+            ``payload_mass`` [kg], per point, replaces its mass (0: no payload at that point).
 
     Raises:
         SimulationError, ControllerError, LoopError: inconsistent arguments, before any step (LoopError:
@@ -148,13 +158,22 @@ def simulate_batch(
                                lossy=robot.lossy,
                                backend=backend).validate(cls.law_file)
     momentum = cls.momentum
-    N = batch_size(kp, kd, ki, disturbance_scale, amplitude_scale, mismatch, omega, observer_gain, effort_limit)
+    adaptive = bool(getattr(loop.law_module(cls.law_file), "USES_REGRESSOR", False))
+    if adaptive != (gamma is not None):
+        raise ControllerError(f"gamma is the adaptive law's; {cls.__name__} " + ("needs it" if adaptive else
+                                                                              "takes none"))
+    if payload_mass is not None and payload is None:
+        raise SimulationError("payload_mass varies a payload: give payload=Payload(...) too")
+    N = batch_size(kp, kd, ki, disturbance_scale, amplitude_scale, mismatch, omega, observer_gain, effort_limit,
+                   payload_mass)
     KP, KD, KI = (_per_point(name, g, n, N) for name, g in (("kp", kp), ("kd", kd), ("ki", ki)))
     if np.any(KP <= 0) or np.any(KD <= 0):
         raise ControllerError("kp and kd must be > 0 at every point")
     if cls.integral and np.any(KI <= 0):
         raise ControllerError("ki must be > 0 at every point with integral action")
-    if not cls.integral and np.any(KI != 0):
+    if adaptive and np.any(KI < 0):
+        raise ControllerError("ki must be >= 0 at every point of the adaptive law")
+    if not cls.integral and not adaptive and np.any(KI != 0):
         raise ControllerError(f"ki given to {cls.__name__}, which has no integral action")
     if momentum and observer_gain is None:
         raise ControllerError(f"{cls.__name__} needs observer_gain, K_O [1/s]")
@@ -165,7 +184,7 @@ def simulate_batch(
         raise ControllerError("observer_gain must be > 0 1/s at every point")
     if momentum:
         robot._refuse_mimic("the momentum observer (it needs computeCoriolisMatrix)")
-    stable = np.all((KD * KP > KI) if cls.integral else np.ones((n, N), bool), axis=0)
+    stable = np.all((KD * KP > KI) if cls.integral else np.ones((n, N), bool), axis=0)  # adaptive: Lyapunov
     scale_d = _per_point("disturbance_scale", disturbance_scale, n, N)[0]
     s = _per_point("mismatch", mismatch, n, N)[0]
     if np.any(s <= 0):
@@ -174,6 +193,12 @@ def simulate_batch(
     if saturate and not np.all(np.isfinite(LIM) & (LIM > 0)):
         raise ControllerError("saturate=True needs positive, finite effort limits at every point")
     nz = n if (cls.integral or momentum) else 0
+    basis, LP, theta_b = np.zeros(0, np.int64), np.zeros((N, 0)), np.zeros(0)
+    if adaptive:  # the law of one controller, per point: its model is the robot's scaled by the mismatch
+        template = cls(robot, 1.0, 1.0, gamma, bound_scale=bound_scale)
+        basis, theta_b, nz = template.basis, template.theta_b0, template.nz
+        lo, hi = template.bounds
+        LP = np.hstack([np.tile(template.gamma.ravel(), (N, 1)), s[:, None] * lo, s[:, None] * hi])
     if not (np.isfinite(tracking_time) and tracking_time > 0):
         raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
     reference = reference if reference is not None else Sinusoid(0.0, n=n)
@@ -187,8 +212,6 @@ def simulate_batch(
     disturbance.check_size(n)
     steps = _steps(duration, dt, columns=3 * n)
     rk4 = integrator == "rk4"
-    if backend == "reference" and np.any(s != 1.0):
-        raise SimulationError("the reference back-end runs the plant's own model: mismatch must be 1")
     t = np.arange(steps + 1) * dt
     t_mid = t[:-1] + dt / 2
 
@@ -219,9 +242,22 @@ def simulate_batch(
     q_init = np.tile(np.asarray(q0, float), (N, 1)) if q0 is not None else qd0
     v_init = np.tile(np.asarray(v0, float), (N, 1)) if v0 is not None else vd0
     theta = inertial_parameters(robot.model)
-    c_theta = s[:, None] * theta[None, :] if backend == "compiled" else np.zeros((N, 0))
+    c_theta = s[:, None] * theta[None, :]
+    p_payload, k_payload = None, None
+    if payload is not None:
+        masses = np.full(N, payload.mass) if payload_mass is None else \
+            _per_point("payload_mass", payload_mass, n, N)[0]
+        if np.any(masses < 0):
+            raise SimulationError("payload_mass must be >= 0 kg at every point")
+        per_kg = payload.parameters_in(robot.model) / payload.mass  # a payload's parameters scale with its mass
+        p_payload = theta[None, :] + masses[:, None] * per_kg[None, :]
+        k_payload = int(round(payload.t0 / dt))
+        if k_payload > steps:
+            raise SimulationError(f"the payload is grasped at t0 = {payload.t0:g} s, after the run ends")
     # the momentum observer starts at w = M(q0) v0 (the controller's model), so its estimate starts at zero
     z0 = np.zeros((N, nz))
+    if adaptive:
+        z0[:, :basis.size] = s[:, None] * theta_b
     if momentum:
         data = robot.model.createData()
         for j in range(N):
@@ -233,14 +269,14 @@ def simulate_batch(
         KB = 1.0 / (tracking_time * torque_per_state)
     k_settle = int(np.ceil(((0.75 * duration) if t_settle is None else t_settle) / dt - 1e-9))
     shared = loop.Shared(
-        p_theta=theta if backend == "compiled" else np.zeros(0), nz=nz,
+        p_theta=theta, nz=nz, basis=basis, k_payload=k_payload,
         steps=steps, dt=dt, ref=ref, ref_mid=ref_mid, dist=dist, dist_mid=dist_mid, meas=meas,
         damping=np.asarray(robot.model.damping), friction=np.asarray(robot.model.friction),
         inv_eps=1.0 / FRICTION_VELOCITY_SCALE, band=band, k_settle=k_settle, sinusoid=sinusoid,
         phase=reference.phase if sinusoid else None, offset=reference.offset if sinusoid else None)
     points = loop.Points(x0=np.hstack([q_init, v_init, z0]), kp=KP.T, kd=KD.T, ki=KI.T, ko=KO.T, kb=KB.T,
                          lim=LIM.T if saturate else np.full((N, n), np.inf),
-                         dscale=scale_d, c_theta=c_theta, amp=A, omega=W)
+                         dscale=scale_d, c_theta=c_theta, amp=A, omega=W, lp=LP, p_payload=p_payload)
     bound = loop.bind(robot.model, robot.model, tool_id, backend)
     if threads is not None:
         import numba

@@ -10,6 +10,7 @@ meant (nor a file where a folder is), or a place that cannot be written.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -234,6 +235,16 @@ def cmd_compare(ns: argparse.Namespace) -> int:
     from .compare import run_comparison
 
     out = output_folder(ns.out, what="--out")
+    if ns.payload:
+        from .compare_payload import run_payload_comparison
+
+        comparison = run_payload_comparison(short=ns.short, plant_keys=tuple(ns.plant) if ns.plant else None,
+                                            progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)))
+        for path in comparison.write(out):
+            print(f"wrote {path}")
+        print()
+        print(comparison.table())
+        return 0
     comparison = run_comparison(short=ns.short, plant_keys=tuple(ns.plant) if ns.plant else None,
                                 progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)),
                                 workers=ns.workers)
@@ -241,6 +252,49 @@ def cmd_compare(ns: argparse.Namespace) -> int:
         print(f"wrote {path}")
     print()
     print(comparison.table())
+    return 0
+
+
+def cmd_identify(ns: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .identification import MAX_CONDITION, identify_result, noise_curve
+    from .results import SimulationResult
+
+    if len(ns.runs) > 1:
+        raise LapgraspError(f"give one run CSV (got {len(ns.runs)}: {', '.join(ns.runs)}); identify each separately")
+    for name in ns.runs:
+        if not name or not Path(name).is_file():
+            raise LapgraspError(f"{name!r}: no such file; give a result CSV written by `lapgrasp simulate --out`")
+    if ns.max_condition is not None and not (math.isfinite(ns.max_condition) and ns.max_condition >= 1):
+        raise LapgraspError(f"--max-condition must be a finite condition number >= 1, got {ns.max_condition:g}")
+    for flag in ("start", "stop"):
+        value = getattr(ns, flag)
+        if value is not None and not math.isfinite(value):
+            raise LapgraspError(f"--{flag} must be a finite time [s], got {value:g}")
+    runs = [SimulationResult.from_csv(path) for path in ns.runs]
+    files = ["identified.json", "identified.md"] + (["noise.csv", "noise.png"] if ns.noise_curve else [])
+    out = output_folder(ns.out, inputs=[Path(p) for p in ns.runs], files=files, what="--out")
+    run = runs[0]
+    ident = identify_result(run, frame=ns.frame, start=ns.start, stop=ns.stop,
+                            max_condition=MAX_CONDITION if ns.max_condition is None else ns.max_condition)
+    curve = None
+    if ns.noise_curve:
+        curve = noise_curve(run, np.array([0.0, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 3e-2, 1e-1]), frame=ns.frame,
+                            start=ns.start, stop=ns.stop)
+    written = ident.save(out)
+    if curve is not None:
+        from .plots import plot_noise_curve
+
+        lines = ["noise_fraction_of_rms,relative_parameter_error"]
+        lines += [f"{a:.6g},{b:.6g}" for a, b in zip(*curve, strict=True)]
+        atomic_write_text(out / "noise.csv", "\n".join(lines) + "\n")
+        plot_noise_curve(*curve).savefig(out / "noise.png", dpi=110)
+        written += [out / "noise.csv", out / "noise.png"]
+    print(f"{ident.samples} samples over [{ident.start:g}, {ident.stop:g}] s, condition number {ident.condition:.4g}")
+    print(ident.table())
+    for path in written:
+        print(f"wrote {path}")
     return 0
 
 
@@ -270,6 +324,7 @@ EXAMPLES = {
     "report": "lapgrasp report out/gains.parquet --out out/report",
     "paper": "lapgrasp paper --out out/paper",
     "compare": "lapgrasp compare --short --plant section5 --out out/compare",
+    "identify": "lapgrasp identify out/excite/section5-excite.csv --out out/identified",
     "demo": "lapgrasp demo --out out",
 }
 
@@ -358,10 +413,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", action="append", choices=("section5", "grasper"),
                    help="only this plant (repeatable; default both)")
     p.add_argument("--short", action="store_true", help="shorter tremor runs and three model scales (quick look)")
+    p.add_argument("--payload", action="store_true",
+                   help="instead: a payload grasped mid-run, PD, integral, observer and adaptive (payload.md)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="worker processes (default: one per core; 1: this process)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_compare)
+
+    p = _command(sub, "identify", help="least-squares base parameters of a run, beside the URDF's (identification)")
+    p.add_argument("runs", nargs="+", metavar="RUN.csv", help="a result CSV written by `lapgrasp simulate --out`")
+    p.add_argument("--out", required=True, help="output folder: identified.json and identified.md")
+    p.add_argument("--frame", help="identify the payload this frame holds (from the run's grasp on), not the robot")
+    p.add_argument("--start", type=float, help="first time [s] used (default: the run's, or the grasp's)")
+    p.add_argument("--stop", type=float, help="last time [s] used (default: the run's end)")
+    p.add_argument("--max-condition", type=float, help="refuse runs worse conditioned than this (default 1e5)")
+    p.add_argument("--noise-curve", action="store_true",
+                   help="also the parameter error against measurement noise (noise.csv, noise.png)")
+    p.set_defaults(func=cmd_identify)
 
     p = _command(sub, "demo", help="the grasper's summary, then the paper's Section 5 into OUT/paper")
     p.add_argument("--out", default="out", help="output folder")

@@ -198,15 +198,7 @@ class Comparison:
             ("model_error_high", f"model x{MISMATCH[-1]:g}: residual [rad]", "{:.2e}"),
             ("model_error_worst", "worst over model x0.5-1.5 [rad]", "{:.2e}"),
         ]
-        lines = ["| " + " | ".join(title for _, title, _ in cols) + " |",
-                 "|" + "---|" * len(cols)]
-        for r in self.rows:
-            cells = []
-            for key, _, fmt in cols:
-                value = r.get(key)
-                cells.append("n/a" if value is None else fmt.format(value))
-            lines.append("| " + " | ".join(cells) + " |")
-        return "\n".join(lines)
+        return markdown_table(self.rows, cols)
 
     def report(self) -> str:
         """The Markdown report: conditions, the table and how to read it."""
@@ -235,17 +227,31 @@ class Comparison:
 
     def write(self, out_dir: str | Path) -> list[Path]:
         """Write ``compare.md``, ``compare.json`` and the figures into ``out_dir``."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        written = []
-        for p in self.plants:
-            for name, fig in _figures(self, p).items():
-                path = out / f"{p.key}-{name}.png"
-                atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=100))
-                written.append(path)
-        atomic_write_text(out / "compare.json", strict_json(self.rows, indent=1) + "\n")  # inf as null
-        atomic_write_text(out / "compare.md", self.report())
-        return written + [out / "compare.json", out / "compare.md"]
+        figures = {f"{p.key}-{name}": fig for p in self.plants for name, fig in _figures(self, p).items()}
+        return write_outputs(out_dir, figures, "compare", self.rows, self.report())
+
+
+def markdown_table(rows: list[dict[str, Any]], cols: list[tuple[str, str, str]]) -> str:
+    """A Markdown table of ``rows``: ``cols`` are ``(key, title, format)``; a missing value is ``n/a``."""
+    lines = ["| " + " | ".join(title for _, title, _ in cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        lines.append("| " + " | ".join("n/a" if r.get(k) is None else f.format(r[k]) for k, _, f in cols) + " |")
+    return "\n".join(lines)
+
+
+def write_outputs(out_dir: str | Path, figures: dict[str, Any], stem: str, rows: list[dict[str, Any]],
+                  report: str) -> list[Path]:
+    """Write ``<name>.png`` per figure, ``<stem>.json`` (the rows, strict JSON) and ``<stem>.md`` (the report)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, fig in figures.items():
+        path = out / f"{name}.png"
+        atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=100))
+        written.append(path)
+    atomic_write_text(out / f"{stem}.json", strict_json(rows, indent=1) + "\n")  # inf as null
+    atomic_write_text(out / f"{stem}.md", report)
+    return written + [out / f"{stem}.json", out / f"{stem}.md"]
 
 
 def _attenuation(ed: ErrorDynamics, res: SimulationResult, delta: np.ndarray) -> tuple[float, float]:

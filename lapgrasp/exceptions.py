@@ -223,3 +223,7 @@ class CodegenCacheWarning(LapgraspWarning):
 
 class TuneError(LapgraspError, ValueError):
     """A setting the tuner cannot take: it is shown on the page, never raised out of the server."""
+
+
+class IdentificationError(LapgraspError, ValueError):
+    """A run that cannot identify the parameters: too few samples, not exciting, a bad window or file."""

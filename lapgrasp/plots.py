@@ -164,3 +164,24 @@ def plot_error_norms(results: Mapping[str, SimulationResult], title: str = "", b
     ax.grid(True, which="both", alpha=0.3)
     fig.suptitle(title)
     return fig
+
+
+def plot_noise_curve(levels: np.ndarray, errors: np.ndarray) -> Figure:
+    """Identification's relative parameter error against the measurement noise level (log-log).
+
+    The noise-free point (level 0) cannot sit on a log axis: it is drawn as a dashed line and named.
+    """
+    fig = Figure(figsize=(6.0, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    noisy = levels > 0
+    ax.loglog(levels[noisy], np.maximum(errors[noisy], ERROR_FLOOR), "o-", label="with noise")
+    if np.any(~noisy):
+        clean = float(np.max(errors[~noisy]))
+        ax.axhline(max(clean, ERROR_FLOOR), ls="--", color="0.4",
+                   label=f"noise-free: {clean:.2e}" + (" (at the floor)" if clean < ERROR_FLOOR else ""))
+    ax.set_xlabel("noise std / signal RMS (q, v, a, torque)")
+    ax.set_ylabel("||estimate - truth|| / ||truth||")
+    ax.set_title("identification under measurement noise")
+    ax.grid(True, which="both", alpha=0.3)
+    drawn_legend(ax)
+    return fig

@@ -171,6 +171,50 @@ class MinimumJerk(Reference):
 
 
 @dataclass
+class Fourier(Reference):
+    """A periodic excitation: a finite Fourier series per joint (Swevers et al. 1997).
+
+    ``q_j(t) = offset_j + sum_l (a_jl / (w l)) sin(w l t) - (b_jl / (w l)) cos(w l t)``,
+    ``w = 2 pi / period``: velocity and acceleration are analytic, and the
+    trajectory repeats every ``period``. Identification's exciting trajectories
+    are of this form, with coefficients that minimise the regressor's condition
+    number (:func:`lapgrasp.identification.exciting_trajectory`).
+
+    Args:
+        a, b: ``(n, harmonics)`` coefficients [rad/s].
+        period: [s] > 0.
+        offset: [rad] per joint.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    period: float
+    offset: ArrayLike = 0.0
+
+    def __post_init__(self) -> None:
+        self.a = np.atleast_2d(np.asarray(self.a, dtype=float))
+        self.b = np.atleast_2d(np.asarray(self.b, dtype=float))
+        if self.a.ndim != 2 or self.a.shape != self.b.shape or not self.a.size:
+            raise ReferenceSpecError(f"a and b must be (joints, harmonics) of one shape; got {self.a.shape} and "
+                                     f"{self.b.shape}")
+        if not (np.all(np.isfinite(self.a)) and np.all(np.isfinite(self.b))):
+            raise ReferenceSpecError("a and b must be finite")
+        if not (np.isfinite(self.period) and self.period > 0):
+            raise ReferenceSpecError(f"period must be a positive number of seconds, got {self.period}")
+        self.n = self.a.shape[0]
+        self.offset = _vector("offset", self.offset, self.n)
+
+    def _evaluate(self, t):
+        w = 2 * np.pi / float(self.period)
+        wl = w * np.arange(1, self.a.shape[1] + 1)           # (L,)
+        sn, cs = np.sin(t[:, None] * wl), np.cos(t[:, None] * wl)  # (T, L)
+        q = self.offset + (sn / wl) @ self.a.T - (cs / wl) @ self.b.T
+        v = cs @ self.a.T + sn @ self.b.T
+        acc = -(sn * wl) @ self.a.T + (cs * wl) @ self.b.T
+        return q, v, acc
+
+
+@dataclass
 class ViaPoints(Reference):
     """A C2 path through via points: a clamped cubic spline (scipy).
 

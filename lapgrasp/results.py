@@ -177,6 +177,7 @@ class SimulationResult:
             cols[f"q_ref_{name}"] = self.q_ref[:, j]
             cols[f"e_{name}"] = self.error[:, j]
             cols[f"v_{name}"] = self.v[:, j]
+            cols[f"a_{name}"] = self.a[:, j]
             cols[f"tau_{name}"] = self.tau[:, j]
             cols[f"d_{name}"] = self.disturbance[:, j]
         for k, axis in enumerate("xyz"):
@@ -186,7 +187,8 @@ class SimulationResult:
 
     def to_pandas(self) -> pd.DataFrame:
         """A DataFrame with columns ``t`` and, per joint ``J``: ``q_J``, ``q_ref_J``,
-        ``e_J`` (= q_ref - q), ``v_J``, ``tau_J``, ``d_J``; then ``tip_x``..., ``tip_ref_x``...
+        ``e_J`` (= q_ref - q), ``v_J``, ``a_J`` (the plant's acceleration), ``tau_J``, ``d_J``; then
+        ``tip_x``..., ``tip_ref_x``...
         """
         import pandas as pd
 
@@ -229,8 +231,9 @@ class SimulationResult:
     def from_csv(cls, path: str | Path) -> SimulationResult:
         """Read back a result written by :meth:`save` (its CSV and the JSON beside it).
 
-        It carries what the CSV holds (t, q, v, q_ref, e, tau, d, tip paths) and
-        the robot it ran on; accelerations and the integral state are not stored.
+        It carries what the CSV holds (t, q, v, a, q_ref, e, tau, d, tip paths) and
+        the robot it ran on; the integral state is not stored (and ``a`` is NaN from a CSV written
+        by an earlier lapgrasp, which did not store it).
 
         Raises:
             LapgraspError: a missing or malformed file, or columns that do not fit the robot.
@@ -279,7 +282,8 @@ class SimulationResult:
 
         q, q_ref = cols("q_"), cols("q_ref_")
         zeros = np.zeros_like(q)
-        result = cls(t=df["t"].to_numpy(dtype=float), q=q, v=cols("v_"), a=zeros, tau=cols("tau_"), q_ref=q_ref,
+        acc = cols("a_") if all(f"a_{j}" in df for j in names) else np.full_like(q, np.nan)
+        result = cls(t=df["t"].to_numpy(dtype=float), q=q, v=cols("v_"), a=acc, tau=cols("tau_"), q_ref=q_ref,
                      v_ref=zeros, a_ref=zeros, error=q_ref - q, disturbance=cols("d_"), z=np.zeros((len(q), 0)),
                      saturated=np.zeros(q.shape, dtype=bool), joint_names=names, dt=dt,
                      info=info, robot=robot)

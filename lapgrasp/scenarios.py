@@ -42,6 +42,12 @@ Schema (units in brackets; ``?`` marks optional keys)::
     observer_gain = 50.0            # computed-torque-observer only: K_O [1/s], scalar or one per joint
     model_scale = 1.0               # ? > 0: the controller's model has every inertial parameter of the
                                     # robot's times this (a model error; the plant keeps the robot's)
+    model = "identified:DIR/identified.json"  # ? the controller's model from `lapgrasp identify`
+                                    # (a path relative to the current folder)
+    # type = "adaptive-computed-torque" (Slotine-Li, lapgrasp.controllers.adaptive) takes instead:
+    # lambda [1/s], kd [N m s/rad], and gamma (scalar or one per base parameter) or gamma_rate [1/s]
+    # (Gamma whitened along the reference: every parameter direction adapts at that rate),
+    # ? ki [N m/rad], ? bound_scale (the estimate's projection box, default 10)
 
     [reference]
     type = "sinusoid"               # sinusoid | min-jerk | via-points | constant
@@ -51,6 +57,7 @@ Schema (units in brackets; ``?`` marks optional keys)::
     # min-jerk: start, goal [rad], duration [s], t0 [s]
     # via-points: times [s], points [[rad, ...], ...]
     # constant: q [rad]
+    # fourier: a, b [[rad/s, ...] per joint] (harmonics), period [s], ? offset [rad]
     tremor = { amplitude = 0.005, seed = 0 }  # ? teleoperation: tremor [rad] added to any reference,
                                     # keys as the tremor disturbance's (100 um at a 19 mm lever: 5 mrad)
 
@@ -64,6 +71,14 @@ Schema (units in brackets; ``?`` marks optional keys)::
     # tremor (joint torque) and tool-tremor (force at the tool, through J(q)^T):
     # amplitude [N m] per joint, or [N] per axis for tool-tremor; ? slow (same units),
     # seed, band = [8.0, 12.0] [Hz], drift [Hz], modulation; tool-*: ? frame = "tip"
+
+    [payload]                       # ? a load the plant grasps at t0 (the controller's model keeps none)
+    mass = 0.5                      # [kg] > 0
+    frame = "tip"                   # ? the frame that holds it
+    com = [0.0, 0.0, 0.0]           # ? [m] in the frame
+    inertia = [0, 0, 0, 0, 0, 0]    # ? [kg m^2] about the com (Ixx, Ixy, Iyy, Ixz, Iyz, Izz), or 3 x 3;
+    box = [0.01, 0.01, 0.02]        # ?   or a solid box of these sides [m] (not both); neither: a point mass
+    t0 = 1.0                        # ? [s], default 0
 """
 
 from __future__ import annotations
@@ -89,24 +104,31 @@ from .disturbances import (
 )
 from .exceptions import LapgraspError, OutputError, ScenarioError
 from .model import Robot, load_robot
-from .references import Constant, MinimumJerk, Reference, Sinusoid, TremorReference, ViaPoints
+from .parameters import Payload
+from .references import Constant, Fourier, MinimumJerk, Reference, Sinusoid, TremorReference, ViaPoints
 from .results import DEFAULT_BAND, SimulationResult
 from .tremor import TremorSignal
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 _TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band", "backend",
-        "robot", "initial", "controller", "reference", "disturbance"}
+        "robot", "initial", "controller", "reference", "disturbance", "payload"}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
 _INITIAL = {"q", "v"}
 _CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable", "anti_windup", "tracking_time",
-               "observer_gain", "model_scale"}
+               "observer_gain", "model_scale", "model"}
+_ADAPTIVE = {"type", "lambda", "kd", "gamma", "gamma_rate", "ki", "bound_scale", "saturate", "feedforward",
+             "model_scale", "model"}
+_PAYLOAD = {"mass", "com", "inertia", "box", "frame", "t0"}
+#: The prefix of ``[controller] model``: the controller computes with the parameters ``lapgrasp identify`` wrote.
+IDENTIFIED_PREFIX = "identified:"
 _TREMOR = {"amplitude", "slow", "seed", "band", "drift", "modulation"}
 _REFERENCE = {
     "sinusoid": {"type", "amplitude", "omega", "phase", "offset"},
     "min-jerk": {"type", "start", "goal", "duration", "t0"},
     "via-points": {"type", "times", "points"},
     "constant": {"type", "q"},
+    "fourier": {"type", "a", "b", "period", "offset"},
 }
 _DISTURBANCE = {
     "none": {"type"},
@@ -285,38 +307,24 @@ def _build(sc: Scenario) -> tuple:
     cs = spec["controller"]
     ctype = cs["type"]
     cls = CONTROLLERS[ctype]
-    integral = cls.integral
-    if not integral and "ki" in cs:
-        raise ScenarioError(f"[controller] ki is given, but type {ctype!r} has no integral action; "
-                            "use 'computed-torque-integral' or drop ki")
-    if integral and "ki" not in cs:
-        raise ScenarioError(f"[controller] type {ctype!r} needs ki")
-    gains = Gains(_vector("controller.kp", cs["kp"], n), _vector("controller.kd", cs["kd"], n),
-                  _vector("controller.ki", cs.get("ki", 0.0), n))
-    options: dict[str, Any] = {k: _bool(f"controller.{k}", cs[k])
-                               for k in ("saturate", "feedforward", "allow_unstable") if k in cs}
-    if "anti_windup" in cs:
-        options["anti_windup"] = cs["anti_windup"]
-    if "tracking_time" in cs:
-        options["tracking_time"] = _number("controller.tracking_time", cs["tracking_time"], positive=True)
-    if cls.momentum and "observer_gain" not in cs:
-        raise ScenarioError(f"[controller] type {ctype!r} needs observer_gain, K_O [1/s]")
-    if not cls.momentum and "observer_gain" in cs:
-        raise ScenarioError(f"[controller] observer_gain is given, but type {ctype!r} has no observer; "
-                            "use 'computed-torque-observer' or drop observer_gain")
-    if "observer_gain" in cs:
-        options["observer_gain"] = _vector("controller.observer_gain", cs["observer_gain"], n)
-    if not integral and options.pop("allow_unstable", False):
-        raise ScenarioError("[controller] allow_unstable applies to integral controllers only")
     model = robot
+    if "model_scale" in cs and "model" in cs:
+        raise ScenarioError("[controller] give model_scale or model, not both")
     if "model_scale" in cs:
         model = robot.scaled(_number("controller.model_scale", cs["model_scale"], positive=True))
-    controller = cls(model, gains, **options)
-
+    if "model" in cs:
+        model = _controller_model(robot, _text("controller.model", cs["model"]))
     reference = _reference(spec["reference"], n)
+    if ctype == "adaptive-computed-torque":
+        controller = _adaptive(cs, model, n, reference)
+    else:
+        controller = _computed_torque(cs, cls, model, n)
     disturbance = _disturbance(spec.get("disturbance", {"type": "none"}), n)
     if controller.feedforward and not disturbance.measurable:
         raise ScenarioError("[controller] feedforward = true needs [disturbance] measurable = true")
+    payload = _payload(spec["payload"], duration) if "payload" in spec else None
+    if payload is not None:
+        payload.parameters_in(robot.model)  # the frame exists and moves
 
     t = np.arange(int(round(duration / dt)) + 1) * dt
     q_ref = reference(t)[0]
@@ -340,9 +348,91 @@ def _build(sc: Scenario) -> tuple:
     if disturbance.frame is not None:
         robot.frame_id(disturbance.frame)
     kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
-              "q0": q0, "v0": v0, "tip_frame": tip,
+              "q0": q0, "v0": v0, "tip_frame": tip, "payload": payload,
               "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
     return robot, controller, reference, disturbance, kwargs
+
+
+def _computed_torque(cs: Mapping[str, Any], cls: type[Controller], model: Robot, n: int) -> Controller:
+    """A computed-torque law of ``[controller]`` (PD, the integrals, the observer)."""
+    ctype = cs["type"]
+    integral = cls.integral
+    if not integral and "ki" in cs:
+        raise ScenarioError(f"[controller] ki is given, but type {ctype!r} has no integral action; "
+                            "use 'computed-torque-integral' or drop ki")
+    if integral and "ki" not in cs:
+        raise ScenarioError(f"[controller] type {ctype!r} needs ki")
+    gains = Gains(_vector("controller.kp", cs["kp"], n), _vector("controller.kd", cs["kd"], n),
+                  _vector("controller.ki", cs.get("ki", 0.0), n))
+    options: dict[str, Any] = {k: _bool(f"controller.{k}", cs[k])
+                               for k in ("saturate", "feedforward", "allow_unstable") if k in cs}
+    if "anti_windup" in cs:
+        options["anti_windup"] = cs["anti_windup"]
+    if "tracking_time" in cs:
+        options["tracking_time"] = _number("controller.tracking_time", cs["tracking_time"], positive=True)
+    if cls.momentum and "observer_gain" not in cs:
+        raise ScenarioError(f"[controller] type {ctype!r} needs observer_gain, K_O [1/s]")
+    if not cls.momentum and "observer_gain" in cs:
+        raise ScenarioError(f"[controller] observer_gain is given, but type {ctype!r} has no observer; "
+                            "use 'computed-torque-observer' or drop observer_gain")
+    if "observer_gain" in cs:
+        options["observer_gain"] = _vector("controller.observer_gain", cs["observer_gain"], n)
+    if not integral and options.pop("allow_unstable", False):
+        raise ScenarioError("[controller] allow_unstable applies to integral controllers only")
+    return cls(model, gains, **options)
+
+
+def _adaptive(cs: Mapping[str, Any], model: Robot, n: int, reference: Reference) -> Controller:
+    """The adaptive law of ``[controller]``: lambda, kd, gamma or gamma_rate, ? ki, ? bound_scale."""
+    from .controllers import AdaptiveComputedTorque
+    from .parameters import BaseParameters
+
+    if ("gamma" in cs) == ("gamma_rate" in cs):
+        raise ScenarioError("[controller] type 'adaptive-computed-torque' needs gamma or gamma_rate (one of them)")
+    base = BaseParameters.of(model.model)
+    kd = _vector("controller.kd", cs["kd"], n)
+    if "gamma_rate" in cs:
+        gamma = AdaptiveComputedTorque.whitened_gain(
+            model, reference, _number("controller.gamma_rate", cs["gamma_rate"], positive=True), kd, base=base)
+    else:
+        value = cs["gamma"]
+        gamma = _vector("controller.gamma", value if isinstance(value, list) else [value] * base.size, base.size)
+    return AdaptiveComputedTorque(
+        model, _vector("controller.lambda", cs["lambda"], n), kd, gamma,
+        ki=_vector("controller.ki", cs.get("ki", 0.0), n),
+        bound_scale=_number("controller.bound_scale", cs.get("bound_scale", 10.0), positive=True), base=base,
+        **{k: _bool(f"controller.{k}", cs[k]) for k in ("saturate", "feedforward") if k in cs})
+
+
+def _controller_model(robot: Robot, value: str) -> Robot:
+    """``[controller] model``: ``identified:FILE``, the parameters ``lapgrasp identify`` wrote."""
+    from .identification import identified_model
+
+    if not value.startswith(IDENTIFIED_PREFIX) or not value[len(IDENTIFIED_PREFIX):]:
+        raise ScenarioError(f"[controller] model must be '{IDENTIFIED_PREFIX}FILE' (a file `lapgrasp identify` "
+                            f"wrote), got {value!r}")
+    return identified_model(robot, Path(value[len(IDENTIFIED_PREFIX):]))
+
+
+def _payload(ps: Mapping[str, Any], duration: float) -> Payload:
+    """``[payload]``: a point mass, a box, or a mass with its inertia, held by a frame from t0."""
+    if "inertia" in ps and "box" in ps:
+        raise ScenarioError("[payload] give inertia or box, not both")
+    kwargs: dict[str, Any] = {"frame": _text("payload.frame", ps.get("frame", "tip")),
+                              "t0": _number("payload.t0", ps.get("t0", 0.0))}
+    if "com" in ps:
+        kwargs["com"] = tuple(_vector("payload.com", ps["com"], 3))
+    if kwargs["t0"] > duration:
+        raise ScenarioError(f"[payload] t0 = {kwargs['t0']:g} s is after the run ends ({duration:g} s)")
+    mass = _number("payload.mass", ps["mass"])
+    if "box" in ps:
+        return Payload.box(mass, _vector("payload.box", ps["box"], 3), **kwargs)
+    if "inertia" in ps:
+        value = ps["inertia"]
+        rows = value if isinstance(value, list) and value and isinstance(value[0], list) else None
+        kwargs["inertia"] = np.array([_vector(f"payload.inertia[{i}]", r, 3) for i, r in enumerate(rows)]) \
+            if rows is not None else _vector("payload.inertia", value, 6)
+    return Payload(mass, **kwargs)
 
 
 def _initial(where: str, value: Any, n: int) -> np.ndarray | None:
@@ -380,7 +470,24 @@ def _base_reference(rs: Mapping[str, Any], n: int) -> Reference:
             raise ScenarioError("[reference] points must be a list of lists, one per time")
         pts = np.array([_vector(f"reference.points[{i}]", p, n) for i, p in enumerate(points)])
         return ViaPoints(times, pts)
+    if kind == "fourier":
+        for key in ("a", "b", "period"):
+            if key not in rs:
+                raise ScenarioError(f"[reference] type 'fourier' needs {key!r}")
+        a, b = (np.array([_vector(f"reference.{k}[{j}]", row) for j, row in enumerate(_rows(rs[k], k, n))])
+                for k in ("a", "b"))
+        if a.shape != b.shape:
+            raise ScenarioError(f"[reference] a and b must have the same harmonics per joint; got {a.shape} and "
+                                f"{b.shape}")
+        return Fourier(a, b, _number("reference.period", rs["period"], positive=True),
+                       _vector("reference.offset", rs.get("offset", 0.0), n))
     return Constant(_vector("reference.q", rs.get("q", 0.0), n))
+
+
+def _rows(value: Any, key: str, n: int) -> list[list[Any]]:
+    if not isinstance(value, list) or len(value) != n or not all(isinstance(r, list) and r for r in value):
+        raise ScenarioError(f"[reference] {key} must be {n} lists (one per joint) of coefficients per harmonic")
+    return value
 
 
 def _tremor(ds: Mapping[str, Any], n: int, where: str = "disturbance") -> TremorSignal:
@@ -446,8 +553,14 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
     check_keys("robot", spec["robot"], _ROBOT, {"source"})
     if "initial" in spec:
         check_keys("initial", spec["initial"], _INITIAL)
-    check_keys("controller", spec["controller"], _CONTROLLER, {"type", "kp", "kd"})
-    _choice("controller type", spec["controller"]["type"], tuple(CONTROLLERS))
+    check_keys("controller", spec["controller"], set(spec["controller"]), {"type"})
+    ctype = _choice("controller type", spec["controller"]["type"], tuple(CONTROLLERS))
+    if ctype == "adaptive-computed-torque":
+        check_keys("controller", spec["controller"], _ADAPTIVE, {"type", "lambda", "kd"})
+    else:
+        check_keys("controller", spec["controller"], _CONTROLLER, {"type", "kp", "kd"})
+    if "payload" in spec:
+        check_keys("payload", spec["payload"], _PAYLOAD, {"mass"})
     check_keys("reference", spec["reference"], set(spec["reference"]), {"type"})
     rt = _choice("reference type", spec["reference"]["type"], tuple(_REFERENCE))
     check_keys("reference", spec["reference"], _REFERENCE[rt] | {"tremor"})

@@ -33,6 +33,7 @@ from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND, SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
+    from .parameters import Payload
     from .scenarios import Scenario
 
 
@@ -78,6 +79,7 @@ def simulate(
     tip_frame: str | None = None,
     info: dict[str, Any] | None = None,
     backend: str = "compiled",
+    payload: Payload | None = None,
 ) -> SimulationResult:
     """Run the closed loop and return its :class:`SimulationResult`.
 
@@ -100,6 +102,8 @@ def simulate(
             numba on dynamics generated from the Pinocchio model) or
             ``"reference"`` (Pinocchio every step, the executable definition);
             they agree to 1e-12 (``tests/test_loop.py``).
+        payload: A :class:`lapgrasp.parameters.Payload` the plant grasps at ``payload.t0`` (rounded to the
+            sample grid): the plant's model changes then, the controller's does not.
 
     Raises:
         SimulationError: inconsistent arguments, before any step is taken.
@@ -137,6 +141,14 @@ def simulate(
                               "declare it measurable or set feedforward=False")
     frame = tip_frame or default_tip_frame(robot)
     robot.frame_id(frame)
+    p_theta = inertial_parameters(robot.model)
+    p_payload, k_payload = p_theta, None
+    if payload is not None:
+        p_payload = payload.theta_with(robot.model)
+        k_payload = int(round(payload.t0 / dt))
+        if k_payload > steps:
+            raise SimulationError(f"the payload is grasped at t0 = {payload.t0:g} s, after the run ends "
+                                  f"({steps * dt:g} s); lower t0 or lengthen the run")
 
     t = np.arange(steps + 1) * dt
     # a sinusoid is evaluated in the loop, and recorded there; any other reference is sampled here
@@ -169,9 +181,8 @@ def simulate(
     nz = controller.nz
     bound = loop.bind(controller.model, robot.model, tool_id, backend)
     one = np.ones(1)
-    compiled = backend == "compiled"
     shared = loop.Shared(
-        p_theta=inertial_parameters(robot.model) if compiled else np.zeros(0), nz=nz, steps=steps, dt=dt,
+        p_theta=p_theta, nz=nz, steps=steps, dt=dt, basis=controller.basis, k_payload=k_payload,
         ref=np.zeros((1, 3 * n)) if sinusoid else np.hstack(grid), ref_mid=ref_mid, dist=d, dist_mid=dist_mid,
         meas=meas, sinusoid=sinusoid, phase=reference.phase if sinusoid else None,
         offset=reference.offset if sinusoid else None,
@@ -181,9 +192,9 @@ def simulate(
     points = loop.Points(
         x0=np.concatenate([q, v, controller.z])[None], kp=controller.gains.kp[None],
         kd=controller.gains.kd[None], ki=controller.gains.ki[None],
-        ko=controller.ko[None], kb=(controller.kb if nz else np.zeros(n))[None],
+        ko=controller.ko[None], kb=controller.kb[None], lp=controller.law_parameters[None], p_payload=p_payload[None],
         lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
-        dscale=one, c_theta=(inertial_parameters(controller.model) if compiled else np.zeros(0))[None],
+        dscale=one, c_theta=inertial_parameters(controller.model)[None],
         amp=(reference.amplitude if sinusoid else np.zeros(n))[None],
         omega=(reference.omega if sinusoid else np.zeros(n))[None])
     records, met, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
@@ -208,6 +219,9 @@ def simulate(
         "tip_frame": frame,
         "disturbance_bound": disturbance.bound(n),
         "disturbance_frame": tool_frame,
+        "payload": None if payload is None else {"mass": payload.mass, "com": list(payload.com),
+                                                 "inertia": [[float(x) for x in r] for r in payload.inertia],
+                                                 "frame": payload.frame, "t0": k_payload * dt},
     } | (info or {})
     result = SimulationResult(
         t=t[:good], q=Q, v=V, a=A, tau=U, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, error=q_ref - Q, disturbance=d, z=Z,

@@ -71,6 +71,7 @@ Study file (TOML)::
     mismatch = { values = [1.0] }                      # controller inertias x this (model error)
     ko = { values = [20.0, 200.0] }                    # observer laws: K_O [1/s] (ko_<joint> per joint)
     effort_scale = { values = [0.5, 1.0] }             # saturating bases: x the effort limits
+    payload_mass = { values = [0.5, 2.0] }             # bases with a [payload]: its mass [kg]
 """
 
 from __future__ import annotations
@@ -106,6 +107,8 @@ else:  # pragma: no cover
 STUDY_DIR = Path(__file__).resolve().parent / "studies"
 METHODS = ("grid", "random", "lhs")
 SHARED = ("disturbance_scale", "amplitude_scale", "omega", "mismatch", "effort_scale")
+#: Parameters a base scenario may offer: the mass [kg] of its ``[payload]`` (a column only when it has one).
+OPTIONAL = ("payload_mass",)
 #: Per-joint parameters: the gains and the observer gain K_O [1/s] (``ko``, observer laws only).
 GAINS = ("kp", "kd", "ki", "ko")
 _TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size", "duration", "integrator", "band",
@@ -132,6 +135,7 @@ COLUMNS = {
     "kp_<joint>, kd_<joint>, ki_<joint>, ko_<joint>": "the gains the point ran with, per joint [1/s^2, 1/s, 1/s^3]"
                                                       " and the observer gain [1/s] (0 without an observer)",
     "disturbance_scale, amplitude_scale, omega, mismatch, effort_scale": "the point's other parameters",
+    "payload_mass": "the payload's mass [kg] (bases with a [payload] only)",
     "rms_error, max_error, error_after_settling": "[rad], over all joints",
     "rejection_time": "[s] to stay within the band; inf if never",
     "control_energy": "int |u|^2 dt [N^2 m^2 s]",
@@ -374,14 +378,19 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
     _check_points(count, max_points, _COLUMNS, how)
 
     base = _load_base(spec)
-    robot, controller, reference, disturbance, _ = base.build()
+    robot, controller, reference, disturbance, base_kwargs = base.build()
     joints = robot.joint_names
-    allowed = set(GAINS) | set(SHARED) | {f"{g}_{j}" for g in GAINS for j in joints}
+    payload = base_kwargs.get("payload")
+    allowed = set(GAINS) | set(SHARED) | set(OPTIONAL) | {f"{g}_{j}" for g in GAINS for j in joints}
+    if "payload_mass" in params and payload is None:
+        raise StudyError(f"the base scenario {base.name!r} has no [payload]: payload_mass needs one")
+    adaptive = controller.law_file == "adaptive"
     for key in params:
         if key not in allowed:
             hint = " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")"
-            raise StudyError(f"unknown parameter {show(key)}; allowed: {', '.join(GAINS + SHARED)}{hint}")
-    if not controller.integral and any(k == "ki" or k.startswith("ki_") for k in params):
+            names = ", ".join(GAINS + SHARED + OPTIONAL)
+            raise StudyError(f"unknown parameter {show(key)}; allowed: {names}{hint}")
+    if not controller.integral and not adaptive and any(k == "ki" or k.startswith("ki_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
     if not controller.momentum and any(k == "ko" or k.startswith("ko_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no observer: drop ko")
@@ -394,7 +403,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
             raise StudyError(f"[parameters] {key} has negative gains: gains must be > 0")
         if key in ("disturbance_scale",) and min(values) < 0:
             raise StudyError(f"[parameters] {key} must be >= 0")
-        if key in ("mismatch", "amplitude_scale", "omega", "effort_scale") and min(values) <= 0:
+        if key in ("mismatch", "amplitude_scale", "omega", "effort_scale", "payload_mass") and min(values) <= 0:
             raise StudyError(f"[parameters] {key} must be > 0")
 
     if method == "grid":
@@ -420,6 +429,8 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
         if key == "omega":
             default = float(getattr(reference, "omega", np.ones(1))[0]) if hasattr(reference, "omega") else 1.0
         columns[key] = table.get(key, np.full(count, default))
+    if payload is not None:
+        columns["payload_mass"] = table.get("payload_mass", np.full(count, payload.mass))
     return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns), max_points)
 
 
@@ -534,8 +545,14 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
         return rows[[f"{gain}_{j}" for j in joints]].to_numpy(dtype=float).T  # (n, N)
 
     saturate = controller.limit is not None
+    adaptive = controller.law_file == "adaptive"
+    extra: dict[str, Any] = {}
+    if adaptive:
+        extra.update(gamma=controller.gamma, bound_scale=controller.bound_scale)
+    if kwargs.get("payload") is not None:
+        extra.update(payload=kwargs["payload"], payload_mass=rows["payload_mass"].to_numpy(dtype=float))
     result = simulate_batch(
-        robot, type(controller), gains("kp"), gains("kd"), gains("ki") if controller.integral else 0.0,
+        robot, type(controller), gains("kp"), gains("kd"), gains("ki") if controller.integral or adaptive else 0.0,
         reference, disturbance, kwargs["duration"], kwargs["dt"],
         disturbance_scale=rows["disturbance_scale"].to_numpy(dtype=float),
         amplitude_scale=rows["amplitude_scale"].to_numpy(dtype=float),
@@ -547,7 +564,7 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
         saturate=saturate, anti_windup=controller.anti_windup, tracking_time=controller.tracking_time,
         feedforward=controller.feedforward,
         integrator=kwargs["integrator"], control_dt=kwargs["control_dt"], q0=kwargs["q0"], v0=kwargs["v0"],
-        band=study.band, threads=threads, backend=kwargs.get("backend", "compiled"),
+        band=study.band, threads=threads, backend=kwargs.get("backend", "compiled"), **extra,
     )
     out = []
     for i, row in enumerate(rows.to_dict("records")):

@@ -100,6 +100,9 @@ class TuneSession:
         self.joint_names = list(robot.joint_names)
         cs = self.scenario.spec["controller"]
         self.law = cs["type"]
+        if self.law not in self.laws:
+            raise TuneError(f"the tuner's sliders drive the computed-torque laws ({', '.join(self.laws)}); "
+                            f"scenario {self.scenario.name!r} runs {self.law!r}: tune a copy with one of them")
         ko = controller.ko if np.any(controller.ko) else np.full(self.n, 50.0)
         ki = controller.gains.ki if np.any(controller.gains.ki) else np.minimum(
             controller.gains.kp * controller.gains.kd / 4, np.full(self.n, 1.0))
@@ -115,8 +118,10 @@ class TuneSession:
 
     @property
     def laws(self) -> list[str]:
-        """The controller types this plant runs (the observer refuses mimic joints)."""
-        return [name for name, cls in CONTROLLERS.items() if not (cls.momentum and self.robot.has_mimic_joints)]
+        """The computed-torque laws the tuner's gain sliders drive on this plant (the observer refuses mimic
+        joints; the adaptive law's Lambda, K_D and Gamma are not those sliders' gains, so it is not offered)."""
+        return [name for name, cls in CONTROLLERS.items()
+                if cls.law_file != "adaptive" and not (cls.momentum and self.robot.has_mimic_joints)]
 
     def set(self, name: str, value: Any, joint: int | None = None) -> None:
         """Set one setting; a value that cannot be taken raises :class:`TuneError` and changes nothing.

@@ -31,7 +31,10 @@ KINDS = {
     ("report", "results"): "input", ("report", "out"): "output-folder",
     ("paper", "out"): "output-folder",
     ("compare", "out"): "output-folder", ("compare", "plant"): "choice", ("compare", "short"): None,
-    ("compare", "workers"): "count", ("compare", "quiet"): None,
+    ("compare", "workers"): "count", ("compare", "quiet"): None, ("compare", "payload"): None,
+    ("identify", "runs"): "input", ("identify", "out"): "output-folder", ("identify", "frame"): "frame",
+    ("identify", "start"): "time", ("identify", "stop"): "time", ("identify", "max_condition"): "positive",
+    ("identify", "noise_curve"): None,
     ("demo", "out"): "output-folder",
     ("tune", "scenario"): "input", ("tune", "host"): "host", ("tune", "port"): "port",
     ("tune", "save_dir"): "output-folder",
@@ -64,6 +67,7 @@ def place(tmp_path_factory):
     study.write_text('name = "tiny"\nbase = "paper-fig7"\nmethod = "grid"\nduration = 0.05\nintegrator = "euler"\n'
                      '[parameters]\nkp = { values = [1.0, 2.0] }\n')
     assert main(["sweep", str(study), "--out", str(root / "tiny.parquet"), "--quiet"]) == 0
+    assert main(["simulate", "paper-fig6", "--out", str(root / "run")]) == 0
     return root
 
 
@@ -82,6 +86,7 @@ def _valid(command: str, root: Path, out: Path) -> dict[str, list[str]]:
         "compare": {"out": ["--out", str(out)], "short": ["--short"], "plant": ["--plant", "section5"],
                     "quiet": ["--quiet"]},
         "demo": {"out": ["--out", str(out)]},
+        "identify": {"runs": [str(root / "run" / "paper-fig6.csv")], "out": ["--out", str(out)]},
         "tune": {"scenario": ["paper-fig6"], "save_dir": ["--save-dir", str(out)]},  # every case fails first
     }[command]
 
@@ -99,6 +104,8 @@ def _bad_values(kind: str, root: Path) -> list[str]:
         "joints": ["no_such_joint"],
         "xacro-arg": ["noequals", "L1=${1}", "nope=1", "L1=__import__('os')"],
         "choice": ["bogus"],
+        "frame": ["", "nowhere", "base_link"],
+        "time": ["abc", "nan", "inf"],
     }[kind]
 
 

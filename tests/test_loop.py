@@ -10,12 +10,15 @@ runs, on every shipped scenario and for every law and every loop option.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import lapgrasp
 from lapgrasp.compare import _with_effort_limit
 from lapgrasp.loop import LoopError, LoopOptions
+from lapgrasp.parameters import Payload
 from lapgrasp.scenarios import load_scenario, shipped_scenarios
 from lapgrasp.simulation import default_tip_frame
 
@@ -39,6 +42,8 @@ def test_compiled_equals_reference_on_every_shipped_scenario(name):
     robot, controller, reference, disturbance, kwargs = load_scenario(name).build()
     kwargs["duration"] = min(kwargs["duration"], 0.3)
     kwargs.pop("backend")
+    if kwargs.get("payload") is not None:  # grasped within the shortened run
+        kwargs["payload"] = dataclasses.replace(kwargs["payload"], t0=kwargs["duration"] / 2)
     runs = {b: lapgrasp.simulate(robot, controller, reference, disturbance, backend=b, **kwargs)
             for b in ("reference", "compiled")}
     assert _state_gap(runs["reference"], runs["compiled"]) < 1e-12  # [rad, rad/s, N m]
@@ -46,11 +51,12 @@ def test_compiled_equals_reference_on_every_shipped_scenario(name):
 
 
 #: The plants of the differential test: (pole [1/s], dt [s], duration [s], effort limit when saturating [N m],
-#: a constant torque that saturates it [N m], a tool force [N]).
+#: a constant torque that saturates it [N m], a tool force [N], the adaptive law's Gamma).
 PLANTS = {
-    "section5": (5.0, 1e-3, 0.5, 30.0, 40.0, [3.0, -2.0, 1.0]),
-    "grasper": (100.0, 1e-4, 0.02, 1e-4, 2e-4, [0.5, -0.3, 0.2]),  # 5 dof, mimic jaw, joint damping
-    "ur5": (20.0, 1e-3, 0.2, 5.0, 10.0, [20.0, -10.0, 5.0]),
+    "section5": (5.0, 1e-3, 0.5, 30.0, 40.0, [3.0, -2.0, 1.0], 1.0),
+    "grasper": (100.0, 1e-4, 0.02, 1e-4, 2e-4, [0.5, -0.3, 0.2], 1.0),  # 5 dof, mimic jaw (no adaptive law)
+    # a 1.3 rad step with Lambda = 20 1/s asks 2 kN m at first: a Gamma of 1 adapts the UR5 into divergence
+    "ur5": (20.0, 1e-3, 0.2, 5.0, 10.0, [20.0, -10.0, 5.0], 1e-4),
 }
 
 
@@ -62,7 +68,7 @@ def _plant(name: str, section5, grasper) -> lapgrasp.Robot:
     return lapgrasp.load_robot("example-robot-data:ur5")
 
 
-def _variants(robot, pole, dt, duration, lim):
+def _variants(robot, pole, dt, duration, lim, gamma=1.0):
     """Every law under every option on ``robot`` (one compile serves them all: law and options are runtime)."""
     n = robot.nv
     plant = _with_effort_limit(robot, lim)
@@ -73,9 +79,13 @@ def _variants(robot, pole, dt, duration, lim):
         "integral": (lapgrasp.ComputedTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(n, pole))),
         "torque-integral": (lapgrasp.ComputedTorqueTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(n, pole))),
         "observer": (lapgrasp.ComputedTorqueObserver, dict(gains=pd, observer_gain=4 * pole)),
+        # Slotine-Li: K_D = p M_jj(0), so that the sliding variable's pole is near -p; the regressor is
+        # Pinocchio's (reference) or the generated rnea's, column by column (compiled)
+        "adaptive": (lapgrasp.AdaptiveComputedTorque,
+                     dict(lam=pole, kd=pole * np.diag(robot.mass_matrix(robot.neutral())), gamma=gamma)),
     }
-    if robot.has_mimic_joints:  # the observer refuses them: Pinocchio's C(q, v), the reference's, is wrong there
-        del laws["observer"]
+    if robot.has_mimic_joints:  # Pinocchio's C(q, v) and regressor are wrong, or refused, on mimic models
+        del laws["observer"], laws["adaptive"]
     options = {
         "rk4": dict(integrator="rk4"),
         "euler": dict(integrator="euler"),
@@ -85,6 +95,7 @@ def _variants(robot, pole, dt, duration, lim):
         "back-calculation": dict(integrator="euler", saturate=True, anti_windup="back-calculation"),
         "feedforward": dict(integrator="rk4", feedforward=True),
         "tool-force": dict(integrator="rk4", tool=True),
+        "payload": dict(integrator="rk4", payload=True),  # the plant's parameters change mid-run
     }
     for law, (cls, ctor) in laws.items():
         for option, spec in options.items():
@@ -96,6 +107,8 @@ def _variants(robot, pole, dt, duration, lim):
                 if key in spec:
                     ctor_kwargs[key] = spec.pop(key)
             tool = spec.pop("tool", False)
+            if spec.pop("payload", False):  # a tenth of the robot's mass at the tip, half-way through
+                spec["payload"] = Payload(0.1 * robot.total_mass, frame=default_tip_frame(robot), t0=duration / 2)
             yield f"{law}-{option}", plant, cls, ctor_kwargs, base | spec, tool
 
 
@@ -122,18 +135,19 @@ def _run(robot, cls, ctor, sim, tool, backend, d_sat=40.0, force=(3.0, -2.0, 1.0
 @pytest.mark.parametrize("plant", sorted(PLANTS))
 def test_compiled_equals_reference_for_every_law_and_option(plant, section5, grasper):
     """The differential test: every law x every option x {Section 5, mimic grasper, UR5}, whole runs."""
-    pole, dt, duration, lim, d_sat, force = PLANTS[plant]
+    pole, dt, duration, lim, d_sat, force, gamma = PLANTS[plant]
     robot = _plant(plant, section5, grasper)
     worst = {}
-    for label, limited, cls, ctor, sim, tool in _variants(robot, pole, dt, duration, lim):
+    for label, limited, cls, ctor, sim, tool in _variants(robot, pole, dt, duration, lim, gamma):
         ref = _run(limited, cls, ctor, sim, tool, "reference", d_sat, force)
         compiled = _run(limited, cls, ctor, sim, tool, "compiled", d_sat, force)
         worst[label] = _state_gap(ref, compiled)
         if ctor.get("saturate"):
             assert ref.saturated.any(), f"{label}: the variant does not saturate, so it tests nothing"
     assert max(worst.values()) < 1e-12, {k: f"{v:.1e}" for k, v in worst.items() if v >= 1e-12}
-    # 4 laws x 8 options, less anti-windup for the two laws without an integral (and no observer on a mimic model)
-    assert len(worst) == (22 if robot.has_mimic_joints else 28)
+    # 5 laws x 9 options, less anti-windup for the three laws without an integral (no observer or adaptive
+    # law on a mimic model)
+    assert len(worst) == (25 if robot.has_mimic_joints else 39)
 
 
 def test_compiled_runs_the_grasper_with_its_mimic_jaw(grasper):

@@ -69,8 +69,8 @@ def test_load_and_simulate_through_the_public_api():
     result = lapgrasp.simulate(short)
     assert result.t[-1] == pytest.approx(2.0)
     assert result.info["scenario"] == "paper-fig8"
-    assert list(result.to_pandas().columns[:6]) == ["t", "q_joint1", "q_ref_joint1", "e_joint1", "v_joint1",
-                                                    "tau_joint1"]
+    assert list(result.to_pandas().columns[:7]) == ["t", "q_joint1", "q_ref_joint1", "e_joint1", "v_joint1",
+                                                    "a_joint1", "tau_joint1"]
 
 
 def test_scenario_file_round_trip(tmp_path):

@@ -49,13 +49,18 @@ import importlib
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 from scipy.linalg.blas import dsymv
 
 from ..exceptions import ControllerError, UnstableGainsWarning
-from ..model import Robot
+from ..model import FRICTION_VELOCITY_SCALE, Robot
+
+if TYPE_CHECKING:
+    from ..parameters import BaseParameters
+    from ..references import Reference
 
 GainLike = float | Sequence[float] | np.ndarray
 
@@ -179,7 +184,7 @@ class Controller:
                  observer_gain: GainLike | None = None):
         if gains.n != robot.nv:
             raise ControllerError(f"gains are for {gains.n} joints; the robot has {robot.nv} ({robot.joint_names})")
-        gains.validate(integral=self.integral, allow_unstable=allow_unstable)
+        self._validate_gains(gains, allow_unstable)
         momentum = self.momentum
         if momentum:
             if observer_gain is None:
@@ -194,7 +199,7 @@ class Controller:
         else:
             self.ko = np.zeros(robot.nv)
         self.gains = gains
-        self.nz = robot.nv if (self.integral or momentum) else 0
+        self.nz = self._state_size(robot)
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()  # its own: never shared with the plant
@@ -213,12 +218,22 @@ class Controller:
         self.anti_windup = anti_windup
         self.tracking_time = float(tracking_time)
         #: Back-calculation gain per joint, 1 / (T_t g) [integral-state rate per N m].
-        self.kb = np.zeros(self.nz)
+        self.kb = np.zeros(robot.nv)
         if anti_windup == "back-calculation":
             law = importlib.import_module(f"{__name__}.{self.law_file}")
             torque = law.torque_per_state(gains.ki, np.diag(robot.mass_matrix(robot.neutral())))
             self.kb = 1.0 / (self.tracking_time * torque)
         self._control = None
+
+    #: A regressor law's base columns among the model's parameters, and its own parameters (none here).
+    basis: np.ndarray = np.zeros(0, dtype=np.int64)
+    law_parameters: np.ndarray = np.zeros(0)
+
+    def _validate_gains(self, gains: Gains, allow_unstable: bool) -> None:
+        gains.validate(integral=self.integral, allow_unstable=allow_unstable)
+
+    def _state_size(self, robot: Robot) -> int:
+        return robot.nv if (self.integral or self.momentum) else 0
 
     def reset(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> None:
         """Restart the internal state: :meth:`initial_state` at ``(q0, v0)``."""
@@ -253,14 +268,15 @@ class Controller:
             self._control = reference_control(self.model)
         n = self.n
         g = self.gains
-        a_ref, tau, p, ctv, grav, u_raw, u = (np.zeros(n) for _ in range(7))
+        u = np.zeros(n)
         zdot = np.zeros(self.nz)
         lim = self.limit if self.limit is not None else np.full(n, np.inf)
-        self._control(law_index(self.law_file), np.zeros(0), np.asarray(q, float), np.asarray(v, float),
-                      np.asarray(z, float), np.asarray(q_d, float), np.asarray(v_d, float), np.asarray(a_d, float),
-                      np.zeros(n) if d_meas is None else np.asarray(d_meas, float), g.kp, g.kd, g.ki, self.ko,
-                      self.kb if self.nz else np.zeros(n), lim, self.limit is not None, ANTI_WINDUP[self.anti_windup],
-                      d_meas is not None, a_ref, tau, p, ctv, grav, np.zeros((n, n)), u_raw, u, zdot)
+        self._control(law_index(self.law_file), np.zeros(0), self.basis, self.law_parameters, np.asarray(q, float),
+                      np.asarray(v, float), np.asarray(z, float), np.asarray(q_d, float), np.asarray(v_d, float),
+                      np.asarray(a_d, float), np.zeros(n) if d_meas is None else np.asarray(d_meas, float), g.kp,
+                      g.kd, g.ki, self.ko, self.kb, lim, self.limit is not None, ANTI_WINDUP[self.anti_windup],
+                      d_meas is not None, 1.0 / FRICTION_VELOCITY_SCALE, np.zeros((13, n)), np.zeros((n, n)),
+                      np.zeros((n, self.basis.size)), np.zeros(0), u, zdot)
         return u, zdot
 
     def step(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray,
@@ -283,6 +299,24 @@ class Controller:
         if self.momentum:
             parts.append(f"ko={_fmt(self.ko)}")
         return f"{self.name} ({', '.join(parts)})"
+
+
+def _gain_matrix(value: GainLike, n: int) -> np.ndarray:
+    """An adaptation gain: a scalar or ``n`` numbers (a diagonal), or an ``n x n`` symmetric positive-definite
+    matrix."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 2:
+        if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
+            raise ControllerError(f"gamma as a matrix must be {n} x {n} finite numbers (one row per base parameter)")
+        if not np.allclose(arr, arr.T, rtol=1e-12, atol=0):
+            raise ControllerError("gamma as a matrix must be symmetric")
+        if np.linalg.eigvalsh(arr)[0] <= 0:
+            raise ControllerError(f"gamma must be positive definite; its eigenvalues are {np.linalg.eigvalsh(arr)}")
+        return arr.copy()
+    diag = _gain("gamma", value, n)
+    if np.any(diag <= 0):
+        raise ControllerError(f"gamma must be > 0 for every base parameter, got {diag}")
+    return np.diag(diag)
 
 
 def _fmt(x: np.ndarray) -> str:
@@ -347,6 +381,114 @@ class ComputedTorqueObserver(Controller):
     law_file = "observer"  # lapgrasp/controllers/observer.py
 
 
+class AdaptiveComputedTorque(Controller):
+    """Adaptive computed torque (Slotine and Li 1987) in the base parameters, optionally with an integral.
+
+    ``s = e' + Lambda e``, ``u = Y_b(q, v, v_r, a_r) theta_b + K_D s + tau_I``,
+    ``theta_b' = Gamma Y_b^T s`` (kept in a box by projection), ``tau_I' = K_I s``
+    (:mod:`lapgrasp.controllers.adaptive`). The estimate starts at the base
+    parameters of the controller's model; the plant may differ (a payload, a
+    model error), and the law learns the difference.
+
+    Args:
+        robot: The controller's model: its base parameters are the estimate's start and its structure
+            the regressor's (no mimic joints).
+        lam: ``Lambda`` [1/s] > 0, scalar or per joint: ``s = 0`` is ``e' = -Lambda e``.
+        kd: ``K_D`` [N m s/rad] > 0, scalar or per joint.
+        gamma: ``Gamma``, the adaptation gain (``[parameter unit]^2 / (N m s)``): a scalar, one per base
+            parameter (diagonal), or a symmetric positive-definite ``p_b x p_b`` matrix
+            (:meth:`whitened_gain` makes one that adapts every direction at one rate).
+        ki: ``K_I`` [N m/rad] >= 0: a torque integral of ``s`` against a constant disturbance (0: none).
+        bound_scale: The projection box: each base parameter stays within ``bound_scale`` times
+            (its nominal magnitude + the largest nominal one) of its nominal value.
+        base: The base parameters (default :meth:`lapgrasp.parameters.BaseParameters.of` the model).
+        saturate, feedforward: As :class:`Controller`.
+
+    Attributes:
+        base: The :class:`~lapgrasp.parameters.BaseParameters`; ``basis`` its columns.
+        theta_b0: The estimate's start; ``bounds``: ``(lo, hi)``; ``gamma``: per base parameter.
+    """
+
+    name = "adaptive computed torque (Slotine-Li)"
+    integral = False
+    law_file = "adaptive"  # lapgrasp/controllers/adaptive.py
+
+    def __init__(self, robot: Robot, lam: GainLike, kd: GainLike, gamma: GainLike, ki: GainLike = 0.0,
+                 bound_scale: float = 10.0, base: BaseParameters | None = None, saturate: bool = False,
+                 feedforward: bool = False):
+        from ..parameters import BaseParameters, physical_parameters
+
+        self.base = base if base is not None else BaseParameters.of(robot.model)
+        nb = self.base.size
+        if not (np.isfinite(bound_scale) and bound_scale > 0):
+            raise ControllerError(f"bound_scale must be > 0, got {bound_scale}")
+        self.theta_b0 = self.base.base(physical_parameters(robot.model))
+        self.gamma = _gain_matrix(gamma, nb)
+        self.bound_scale = float(bound_scale)
+        r = bound_scale * (np.abs(self.theta_b0) + np.abs(self.theta_b0).max())
+        self.bounds = (self.theta_b0 - r, self.theta_b0 + r)
+        super().__init__(robot, Gains.of(robot.nv, lam, kd, ki), saturate=saturate, feedforward=feedforward)
+        self.basis = np.ascontiguousarray(self.base.index, dtype=np.int64)
+        self.law_parameters = np.concatenate([self.gamma.ravel(), *self.bounds])
+
+    @staticmethod
+    def whitened_gain(robot: Robot, reference: Reference, rate: float, kd: float, duration: float | None = None,
+                      samples: int = 500, base: BaseParameters | None = None) -> np.ndarray:
+        """``Gamma = rate K_D (mean of Y_b^T Y_b along the reference)^-1``: every direction of the parameter
+        error then decays at about ``rate`` [1/s] (``theta~' ~ -Gamma Y^T Y theta~ / K_D``) instead of at
+        rates as far apart as the regressor's eigenvalues (its condition number squared).
+
+        Args:
+            robot, reference: The controller's model and the path it will track (``duration`` of it,
+                default one period of a Fourier reference or 10 s).
+            rate: [1/s] > 0. kd: ``K_D`` [N m s/rad] (a scalar: their mean, if per joint).
+
+        Raises:
+            ControllerError: the reference does not excite every base parameter (a singular mean).
+        """
+        from ..parameters import BaseParameters, stacked_regressor
+
+        base = base if base is not None else BaseParameters.of(robot.model)
+        span = duration if duration is not None else float(getattr(reference, "period", 10.0))
+        W = stacked_regressor(robot.model, *reference(np.linspace(0.0, span, samples, endpoint=False)), base.index)
+        G = W.T @ W / samples
+        cond = np.linalg.cond(G)
+        if not cond < 1e12:
+            raise ControllerError(f"the reference does not excite every base parameter (mean Y^T Y has condition "
+                                  f"number {cond:.3g}); use an exciting reference (type 'fourier')")
+        gamma = rate * float(np.mean(kd)) * np.linalg.inv(G)
+        return 0.5 * (gamma + gamma.T)
+
+    def _validate_gains(self, gains: Gains, allow_unstable: bool) -> None:
+        for name, g in (("lam", gains.kp), ("kd", gains.kd)):
+            if np.any(g <= 0):
+                raise ControllerError(f"{name} must be > 0 for every joint, got {g}")
+        if np.any(gains.ki < 0):
+            raise ControllerError(f"ki must be >= 0 for every joint, got {gains.ki}")
+
+    def _state_size(self, robot: Robot) -> int:
+        robot._refuse_mimic("the adaptive law (Pinocchio's regressor refuses mimic joints)")
+        return self.base.size + robot.nv
+
+    def initial_state(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> np.ndarray:
+        """The nominal base parameters, then ``tau_I = 0``."""
+        return np.concatenate([self.theta_b0, np.zeros(self.n)])
+
+    def estimate(self, z: np.ndarray) -> np.ndarray:
+        """The base-parameter estimates ``theta_b`` of samples of the state ``z``, ``(T, p_b)``."""
+        return np.atleast_2d(np.asarray(z, float))[:, :self.base.size]
+
+    def describe(self) -> str:
+        g = self.gains
+        diag = np.diag(self.gamma)
+        full = np.any(self.gamma - np.diag(diag))
+        parts = [f"lambda={_fmt(g.kp)}", f"kd={_fmt(g.kd)}",
+                 "gamma=full matrix" if full else f"gamma={_fmt(diag)}"]
+        if np.any(g.ki):
+            parts.append(f"ki={_fmt(g.ki)}")
+        return f"{self.name} ({', '.join(parts)}, {self.base.size} base parameters)"
+
+
 def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
     """The disturbance estimate ``r = K_O (M(q) v - w)`` [N m] of a momentum observer, per sample.
 
@@ -370,4 +512,5 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "computed-torque-integral": ComputedTorqueIntegral,
     "computed-torque-torque-integral": ComputedTorqueTorqueIntegral,
     "computed-torque-observer": ComputedTorqueObserver,
+    "adaptive-computed-torque": AdaptiveComputedTorque,
 }

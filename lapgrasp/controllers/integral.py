@@ -9,21 +9,22 @@ The interface is that of :mod:`lapgrasp.controllers.pd`.
 NZ = "nv"
 USES_MASS = False
 USES_MOMENTUM = False
+USES_REGRESSOR = False
 
 
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref):
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref, v_ref):
     """``a_d + K_D e' + K_P e + K_I z`` [rad/s^2]."""
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i]) + ki[i] * z[i]
 
 
-def command(tau, z, ko, p, u):
+def command(tau, z, ko, p, v, v_ref, kd, Y, u):
     """RNEA's torque [N m]."""
     for i in range(tau.shape[0]):
         u[i] = tau[i]
 
 
-def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
     """``z' = q_d - q`` [rad]."""
     for i in range(q.shape[0]):
         zdot[i] = qd[i] - q[i]

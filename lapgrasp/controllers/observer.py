@@ -12,18 +12,19 @@ from . import pd
 NZ = "nv"
 USES_MASS = False
 USES_MOMENTUM = True
+USES_REGRESSOR = False
 
 #: The PD reference acceleration a_d + K_D e' + K_P e [rad/s^2], as computed torque with PD.
 acceleration = pd.acceleration
 
 
-def command(tau, z, ko, p, u):
+def command(tau, z, ko, p, v, v_ref, kd, Y, u):
     """``tau - r`` with ``r = K_O (p - w)`` [N m]."""
     for i in range(tau.shape[0]):
         u[i] = tau[i] - ko[i] * (p[i] - z[i])
 
 
-def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
     """``w' = u + C^T v - g + r`` [N m]."""
     for i in range(q.shape[0]):
         zdot[i] = u[i] + ctv[i] - g[i] + ko[i] * (p[i] - z[i])

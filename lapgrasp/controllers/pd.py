@@ -9,6 +9,12 @@ the law asks, ``M(q)`` (``USES_MASS``) and the momentum terms ``p = M(q) v``,
 ``C(q, v)^T v`` and ``g(q)`` (``USES_MOMENTUM``); it saturates the command and
 applies anti-windup to the rate. Every function writes into its last argument.
 
+A regressor law (``USES_REGRESSOR``, :mod:`lapgrasp.controllers.adaptive`)
+also writes the reference velocity ``v_ref`` in ``acceleration``; the loop then
+gives it, instead of ``tau``, the base regressor ``Y = Y_b(q, v, v_ref, a_ref)``
+(``n x p_b``) and the law's parameters ``lp``. The other laws ignore ``v_ref``,
+``Y`` and ``lp``.
+
 A law with an internal state that anti-windup may act on (``NZ = "nv"`` and an
 integral) also gives ``torque_per_state(ki, mass_diagonal)``, the torque one
 unit of ``z`` commands, which scales back-calculation (plain Python, not compiled).
@@ -18,23 +24,24 @@ To add a law: a new file here with this interface, a class in
 loop finds the file by itself (:data:`lapgrasp.loop.LAWS`).
 """
 
-#: Size of the internal state z: 0, or "nv" (one per joint).
+#: Size of the internal state z: 0, "nv" (one per joint), or "base+nv" (base parameters, then one per joint).
 NZ = 0
 USES_MASS = False
 USES_MOMENTUM = False
+USES_REGRESSOR = False
 
 
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref):
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref, v_ref):
     """The reference acceleration passed to RNEA [rad/s^2]."""
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i])
 
 
-def command(tau, z, ko, p, u):
+def command(tau, z, ko, p, v, v_ref, kd, Y, u):
     """The command before saturation [N m]: here RNEA's torque itself."""
     for i in range(tau.shape[0]):
         u[i] = tau[i]
 
 
-def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
     """The rate of the internal state (none for PD)."""

@@ -10,18 +10,19 @@ from . import pd
 NZ = "nv"
 USES_MASS = True
 USES_MOMENTUM = False
+USES_REGRESSOR = False
 
 #: The PD reference acceleration a_d + K_D e' + K_P e [rad/s^2], as computed torque with PD.
 acceleration = pd.acceleration
 
 
-def command(tau, z, ko, p, u):
+def command(tau, z, ko, p, v, v_ref, kd, Y, u):
     """``tau + tau_I`` [N m]."""
     for i in range(tau.shape[0]):
         u[i] = tau[i] + z[i]
 
 
-def rate(u, q, z, qd, ki, ko, M, p, ctv, g, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
     """``tau_I' = M(q) K_I (q_d - q)`` [N m/s]."""
     n = q.shape[0]
     for i in range(n):

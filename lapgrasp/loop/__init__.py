@@ -149,6 +149,7 @@ def _law_bindings() -> dict[str, Any]:
         "law_rate": lambda law, *args: modules[law].rate(*args),
         "law_uses_mass": lambda law: bool(modules[law].USES_MASS),
         "law_uses_momentum": lambda law: bool(modules[law].USES_MOMENTUM),
+        "law_uses_regressor": lambda law: bool(modules[law].USES_REGRESSOR),
     }
 
 
@@ -165,7 +166,7 @@ def _law_glue() -> str:
         lines.append(f"\n\n@numba.njit(cache=_CACHE{_INLINE})\ndef law_{f}(law, {', '.join(params)}):")
         for i in range(len(LAWS)):
             lines.append(f"    {'if' if i == 0 else 'elif'} law == {i}:\n        _law{i}_{f}({', '.join(params)})")
-    for flag in ("mass", "momentum"):
+    for flag in ("mass", "momentum", "regressor"):
         lines.append(f"\n\n@numba.njit(cache=_CACHE{_INLINE})\ndef law_uses_{flag}(law):")
         flags = [bool(getattr(law_module(name), f"USES_{flag.upper()}")) for name in LAWS]
         lines.append(f"    return {' or '.join(f'law == {i}' for i, v in enumerate(flags) if v) or 'False'}")
@@ -178,31 +179,61 @@ def symmetric_from_upper(upper: np.ndarray) -> np.ndarray:
 
 
 def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int) -> dict[str, Any]:
-    """The loop's dynamics names bound to Pinocchio's own algorithms (a fresh Data each)."""
+    """The loop's dynamics names bound to Pinocchio's own algorithms (a fresh Data each).
+
+    ``theta`` is honoured as the compiled back-end honours it: an empty one, or the model's own, runs on
+    the model; any other (a payload, a study's model error) on a copy that carries it
+    (:func:`lapgrasp.parameters.model_with_parameters`), made once per distinct ``theta``.
+    """
+    from ..codegen import inertial_parameters
     from ..model import forward_dynamics_function
+    from ..parameters import model_with_parameters, modified_regressor
 
-    cdata, pdata = controller_model.createData(), plant_model.createData()
+    def with_theta(model: pin.Model):
+        own = inertial_parameters(model).tobytes()
+        models: dict[bytes, tuple[pin.Model, pin.Data]] = {}
+
+        def of(theta):
+            key = theta.tobytes()
+            if not theta.size or key == own:
+                key = own
+            if key not in models:
+                m = model if key == own else model_with_parameters(model, theta)
+                models[key] = (m, m.createData())
+            return models[key]
+        return of
+
+    c_of, p_of = with_theta(controller_model), with_theta(plant_model)
     forward = forward_dynamics_function(plant_model)
+    rdata = controller_model.createData()
 
-    # theta is the compiled back-end's; Pinocchio reads the parameters from the model these close over
     def c_rnea(theta, q, v, a, tau):
-        tau[:] = pin.rnea(controller_model, cdata, q, v, a)
+        m, d = c_of(theta)
+        tau[:] = pin.rnea(m, d, q, v, a)
 
     def c_crba(theta, q, M):
-        M[:, :] = symmetric_from_upper(pin.crba(controller_model, cdata, q))
+        m, d = c_of(theta)
+        M[:, :] = symmetric_from_upper(pin.crba(m, d, q))
 
     def c_momentum(theta, q, v, p, ctv, g):
-        p[:] = symmetric_from_upper(pin.crba(controller_model, cdata, q)) @ v
-        ctv[:] = pin.computeCoriolisMatrix(controller_model, cdata, q, v).T @ v
-        g[:] = pin.computeGeneralizedGravity(controller_model, cdata, q)
+        m, d = c_of(theta)
+        p[:] = symmetric_from_upper(pin.crba(m, d, q)) @ v
+        ctv[:] = pin.computeCoriolisMatrix(m, d, q, v).T @ v
+        g[:] = pin.computeGeneralizedGravity(m, d, q)
+
+    def c_regressor(basis, unit, q, v, vr, ar, inv_eps, work, Y):  # eps: the model's, as inv_eps is
+        Y[:, :] = modified_regressor(controller_model, rdata, q, v, vr, ar)[:, basis]
 
     def p_aba(theta, q, v, tau, a):
-        a[:] = forward(plant_model, pdata, q, v, tau)
+        m, d = p_of(theta)
+        a[:] = forward(m, d, q, v, tau)
 
     def p_jacobian(theta, q, J):
-        J[:, :] = pin.computeFrameJacobian(plant_model, pdata, q, tool_frame, pin.LOCAL_WORLD_ALIGNED)[:3]
+        m, d = p_of(theta)
+        J[:, :] = pin.computeFrameJacobian(m, d, q, tool_frame, pin.LOCAL_WORLD_ALIGNED)[:3]
 
-    return {"c_rnea": c_rnea, "c_crba": c_crba, "c_momentum": c_momentum, "p_aba": p_aba, "p_jacobian": p_jacobian}
+    return {"c_rnea": c_rnea, "c_crba": c_crba, "c_momentum": c_momentum, "c_regressor": c_regressor,
+            "p_aba": p_aba, "p_jacobian": p_jacobian}
 
 
 @dataclass(frozen=True)
@@ -239,7 +270,7 @@ def reference_control(controller_model: pin.Model) -> Any:
     return _reference_namespace(controller_model, controller_model, 0)["control"]
 
 
-_LOOP_VERSION = "4"
+_LOOP_VERSION = "5"
 # The helpers (and the law glue) are inlined at numba's IR level into integrate, which is compiled
 # without the runtime's reference counting (_nrt=False; run allocates its arrays and calls it once).
 # With counting, each inlined call bound every array argument to a fresh variable, and each binding
@@ -249,7 +280,8 @@ _INLINE = ", inline='always', error_model='numpy'"
 _JIT_OPTIONS = {"integrate": ", _nrt=False, error_model='numpy'", "run": ", error_model='numpy'",
                 "run_batch": ", parallel=True, error_model='numpy'"}
 #: The functions of core.py, compiled in this order (callees first).
-_FUNCTIONS = ("control", "plant", "metrics_sample", "reference_at", "integrate", "run", "run_batch")
+_FUNCTIONS = ("regressor_by_columns", "control", "plant", "metrics_sample", "reference_at", "integrate", "run",
+              "run_batch")
 _LOADED: dict[str, BoundLoop] = {}
 
 
@@ -272,6 +304,7 @@ def _loop_sources() -> tuple[str, str, str, Any]:
     body = _core_body()
     glue = _law_glue()
     jit = "\n".join(f"{fn} = numba.njit(cache=_CACHE{_JIT_OPTIONS.get(fn, _INLINE)})({fn})" for fn in _FUNCTIONS)
+    jit += "\nc_regressor = regressor_by_columns  # the generated rnea, column by column"
     h = hashlib.sha256()
     for part in (_LOOP_VERSION, numba.__version__, body, glue, jit,
                  *(inspect.getsource(law_module(name)) for name in LAWS)):
@@ -373,6 +406,9 @@ class Points:
             (:func:`lapgrasp.codegen.inertial_parameters`; any width on the reference back-end).
         amp, omega: Amplitude and frequency of a sinusoid reference evaluated in the loop, ``(N, n)``
             (used only with ``Shared.sinusoid``).
+        lp: A regressor law's own parameters, ``(N, m)`` (the adaptive law's Gamma and bounds); default none.
+        p_payload: The plant's parameters once it holds a payload (``Shared.k_payload``),
+            ``(N, parameters)``; default the plant's own.
     """
 
     x0: np.ndarray
@@ -386,6 +422,8 @@ class Points:
     c_theta: np.ndarray
     amp: np.ndarray
     omega: np.ndarray
+    lp: np.ndarray | None = None
+    p_payload: np.ndarray | None = None
 
     @property
     def N(self) -> int:  # noqa: N802 - the batch size's usual name
@@ -395,7 +433,8 @@ class Points:
 @dataclass
 class Shared:
     """What every point of a batch shares: the plant's parameters, reference, disturbance, plant losses,
-    metrics band."""
+    metrics band; a regressor law's base columns (``basis``); the sample at which the plant grasps its
+    payload (``k_payload``, default never)."""
 
     p_theta: np.ndarray
     nz: int
@@ -414,6 +453,8 @@ class Shared:
     sinusoid: bool = False
     phase: np.ndarray | None = None
     offset: np.ndarray | None = None
+    basis: np.ndarray | None = None
+    k_payload: int | None = None
 
 
 def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points: Points,
@@ -434,22 +475,31 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     f = np.ascontiguousarray
     phase = shared.phase if shared.phase is not None else np.zeros(n)
     offset = shared.offset if shared.offset is not None else np.zeros(n)
-    args = [law_index(law), f(points.c_theta, float), f(shared.p_theta, float), f(points.x0, float), shared.nz,
-            shared.steps, float(shared.dt), INTEGRATORS[options.integrator], options.ratio, f(shared.ref, float),
-            f(shared.ref_mid, float), bool(shared.sinusoid), f(points.amp, float), f(points.omega, float),
-            f(phase, float), f(offset, float), f(shared.dist, float), f(shared.dist_mid, float),
-            f(points.dscale, float), f(shared.meas, float), f(points.kp, float), f(points.kd, float),
-            f(points.ki, float), f(points.ko, float), f(points.kb, float), f(points.lim, float), options.saturate,
-            ANTI_WINDUP[options.anti_windup], options.feedforward, options.tool_force, options.lossy,
-            f(shared.damping, float), f(shared.friction, float), float(shared.inv_eps), float(shared.band),
-            int(shared.k_settle), bool(record), rec, met]
+    basis = shared.basis if shared.basis is not None else np.zeros(0, dtype=np.int64)
+    lp = points.lp if points.lp is not None else np.zeros((N, 0))
+    p_payload = points.p_payload if points.p_payload is not None else np.tile(shared.p_theta, (N, 1))
+    k_payload = shared.steps + 1 if shared.k_payload is None else int(shared.k_payload)
+    # (value, whether it is per point): run_batch's arguments in order
+    args = [
+        (law_index(law), False), (f(points.c_theta, float), True), (f(shared.p_theta, float), False),
+        (f(points.x0, float), True), (shared.nz, False), (shared.steps, False), (float(shared.dt), False),
+        (INTEGRATORS[options.integrator], False), (options.ratio, False), (f(shared.ref, float), False),
+        (f(shared.ref_mid, float), False), (bool(shared.sinusoid), False), (f(points.amp, float), True),
+        (f(points.omega, float), True), (f(phase, float), False), (f(offset, float), False),
+        (f(shared.dist, float), False), (f(shared.dist_mid, float), False), (f(points.dscale, float), True),
+        (f(shared.meas, float), False), (f(points.kp, float), True), (f(points.kd, float), True),
+        (f(points.ki, float), True), (f(points.ko, float), True), (f(points.kb, float), True),
+        (f(points.lim, float), True), (options.saturate, False), (ANTI_WINDUP[options.anti_windup], False),
+        (options.feedforward, False), (options.tool_force, False), (options.lossy, False),
+        (f(shared.damping, float), False), (f(shared.friction, float), False), (float(shared.inv_eps), False),
+        (float(shared.band), False), (int(shared.k_settle), False), (bool(record), False), (rec, True),
+        (met, True), (f(basis, np.int64), False), (f(lp, float), True), (f(p_payload, float), True),
+        (k_payload, False),
+    ]
     if N == 1:  # the per-point function itself: what run_batch runs for each point
-        per_point = (1, 3, 12, 13, 18, 20, 21, 22, 23, 24, 25, 37, 38)  # c_theta, x0, amp ... lim, rec, met
-        for i in per_point:
-            args[i] = args[i][0]
-        counts[0] = bound.run_one(*args)
+        counts[0] = bound.run_one(*(value[0] if per_point else value for value, per_point in args))
     else:
-        bound.run_batch(*args, counts)
+        bound.run_batch(*(value for value, _ in args), counts)
     return (rec if record else None), met, counts
 
 

@@ -8,10 +8,13 @@ not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
   run time by their index ``law`` in :data:`lapgrasp.loop.LAWS`:
   ``law_acceleration(law, ...)``, ``law_command(law, ...)``,
   ``law_rate(law, ...)``, ``law_uses_mass(law)`` and ``law_uses_momentum(law)``;
-- the controller's model: ``c_rnea(theta, q, v, a, tau)``, ``c_crba(theta, q, M)``
-  and ``c_momentum(theta, q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``);
+- the controller's model: ``c_rnea(theta, q, v, a, tau)``, ``c_crba(theta, q, M)``,
+  ``c_momentum(theta, q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``) and, for a
+  regressor law, ``c_regressor(basis, unit, q, v, v_r, a_r, inv_eps, work, Y)``, the base
+  columns of ``Y(q, v, v_r, a_r)`` (:func:`regressor_by_columns` on the compiled back-end);
 - the plant's model: ``p_aba(theta, q, v, tau, a)`` and ``p_jacobian(theta, q, J)``,
-  the translational rows of the tool frame's world-aligned Jacobian.
+  the translational rows of the tool frame's world-aligned Jacobian. The plant's
+  ``theta`` switches to ``p_payload`` from sample ``k_payload`` on (a grasped payload).
 
 ``theta`` holds a model's inertial parameters and armature
 (:func:`lapgrasp.codegen.inertial_parameters`): the compiled back-end takes them
@@ -47,16 +50,34 @@ AW_CONDITIONAL = 1
 AW_BACK_CALCULATION = 2
 
 
-def control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-            a_ref, tau, p, ctv, g, M, u_raw, u, zdot):
+def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
+            feedforward, inv_eps, scratch, M, Y, unit, u, zdot):
     """The law at one state, on the controller's model ``c_theta``: writes the applied command ``u`` and the
-    rate ``zdot`` of ``z``."""
+    rate ``zdot`` of ``z``.
+
+    A regressor law (``law_uses_regressor``) gets, instead of ``tau = rnea(q, v, a_ref)``, the columns
+    ``Y`` of the base regressor ``Y_b(q, v, v_ref, a_ref)`` (``basis`` names them among the model's
+    parameters; ``unit`` and rows 7-12 of ``scratch`` are its scratch), and ``lp``, the law's own parameters.
+    ``scratch`` (13, n) holds ``a_ref, v_ref, tau, p, ctv, g, u_raw`` and that work: one argument, since
+    CPython passes a call of more than 30 arguments as ``*args``, which numba does not inline.
+    """
     n = q.shape[0]
-    law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, a_ref)  # noqa: F821 - bound by the back-end
-    c_rnea(c_theta, q, v, a_ref, tau)  # noqa: F821
+    a_ref = scratch[0]
+    v_ref = scratch[1]
+    tau = scratch[2]
+    p = scratch[3]
+    ctv = scratch[4]
+    g = scratch[5]
+    u_raw = scratch[6]
+    work = scratch[7:13]
+    law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, a_ref, v_ref)  # noqa: F821 - bound by the back-end
+    if law_uses_regressor(law):  # noqa: F821
+        c_regressor(basis, unit, q, v, v_ref, a_ref, inv_eps, work, Y)  # noqa: F821
+    else:
+        c_rnea(c_theta, q, v, a_ref, tau)  # noqa: F821
     if law_uses_momentum(law):  # noqa: F821
         c_momentum(c_theta, q, v, p, ctv, g)  # noqa: F821
-    law_command(law, tau, z, ko, p, u_raw)  # noqa: F821
+    law_command(law, tau, z, ko, p, v, v_ref, kd, Y, u_raw)  # noqa: F821
     for i in range(n):
         if feedforward:
             u_raw[i] = u_raw[i] - dm[i]
@@ -68,7 +89,7 @@ def control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, satu
         return
     if law_uses_mass(law):  # noqa: F821
         c_crba(c_theta, q, M)  # noqa: F821
-    law_rate(law, u, q, z, qd, ki, ko, M, p, ctv, g, zdot)  # noqa: F821
+    law_rate(law, u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot)  # noqa: F821
     if anti_windup == AW_CONDITIONAL:  # no integrating further into saturation
         for i in range(n):
             if (u_raw[i] - u[i]) * zdot[i] > 0:
@@ -76,6 +97,44 @@ def control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, satu
     elif anti_windup == AW_BACK_CALCULATION:
         for i in range(n):
             zdot[i] += kb[i] * (u[i] - u_raw[i])
+
+
+def regressor_by_columns(basis, unit, q, v, vr, ar, inv_eps, work, Y):
+    """The compiled back-end's ``c_regressor``: column ``b`` of ``Y_b(q, v, v_r, a_r)`` is the model's
+    ``M(q) a_r + C(q, v) v_r + g(q)`` with parameter ``basis[b]`` set to one and the others zero, or, for
+    ``basis[b]`` past the inertial parameters (``unit``'s size), a joint's damping (``v_r``) or
+    friction (``tanh(v / eps)``) column (:func:`lapgrasp.parameters.physical_parameters`).
+
+    ``rnea`` is linear in the parameters, and ``C(q, v) v_r`` is the symmetric bilinear form of
+    ``C(q, v) v`` (Christoffel symbols), so by polarization
+    ``Y e_j = rnea_j(q, 0, a_r) + (rnea_j(q, v + v_r, 0) - rnea_j(q, v - v_r, 0)) / 4``.
+    ``work`` holds six rows of n: zero, ``v + v_r``, ``v - v_r`` and three torques.
+    """
+    n = q.shape[0]
+    P = unit.shape[0]
+    for i in range(n):
+        work[0, i] = 0.0
+        work[1, i] = v[i] + vr[i]
+        work[2, i] = v[i] - vr[i]
+    for j in range(P):
+        unit[j] = 0.0
+    for b in range(basis.shape[0]):
+        col = basis[b]
+        if col >= P:  # a joint loss: damping on v_r, friction on the measured v
+            for i in range(n):
+                Y[i, b] = 0.0
+            if col < P + n:
+                Y[col - P, b] = vr[col - P]
+            else:
+                Y[col - P - n, b] = math.tanh(v[col - P - n] * inv_eps)
+            continue
+        unit[col] = 1.0
+        c_rnea(unit, q, work[0], ar, work[3])  # noqa: F821 - M a_r + g
+        c_rnea(unit, q, work[1], work[0], work[4])  # noqa: F821
+        c_rnea(unit, q, work[2], work[0], work[5])  # noqa: F821
+        for i in range(n):
+            Y[i, b] = work[3, i] + 0.25 * (work[4, i] - work[5, i])
+        unit[col] = 0.0
 
 
 def plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a):
@@ -175,7 +234,8 @@ def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad):
 
 def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
         offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-        tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met):
+        tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp, p_payload,
+        k_payload):
     """Run ``steps`` steps from ``x0 = (q, v, z)``; stream the metrics into ``met``, record into ``rec``.
 
     Args:
@@ -206,6 +266,10 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
             per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact tracking on the
             controller's model, which the feedback energy reads).
         met: The streamed metrics (:data:`MET_SIZE`), written in place.
+        basis, lp: A regressor law's base columns among the controller's parameters (int array) and
+            its own parameters (the adaptive law's Gamma and bounds); empty for the other laws.
+        p_payload, k_payload: The plant's parameters from sample ``k_payload`` on (a grasped payload:
+            the step from sample k on runs on them when ``k >= k_payload``).
 
     Returns:
         The number of samples run: ``steps + 1``, or fewer if the state
@@ -217,14 +281,11 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
     v = x0[n:2 * n].copy()
     z = x0[2 * n:2 * n + nz].copy()
     zr = z.copy()
-    a_ref = np.zeros(n)
-    tau = np.zeros(n)
+    scratch = np.zeros((13, n))  # control's: a_ref, v_ref, tau, p, ctv, g, u_raw, the regressor's work
+    Y = np.zeros((n, basis.shape[0]))
+    unit = np.zeros(c_theta.shape[0])
     uff = np.zeros(n)
-    p = np.zeros(n)
-    ctv = np.zeros(n)
-    g = np.zeros(n)
     M = np.zeros((n, n))
-    u_raw = np.zeros(n)
     u = np.zeros(n)
     zd = np.zeros(nz)
     J = np.zeros((3, n))
@@ -248,16 +309,16 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
     sacc = np.zeros(n)
     return integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
                      offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-                     tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, q, v, z, zr,
-                     a_ref, tau, uff, p, ctv, g, M, u_raw, u, zd, J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa,
-                     szd, su, sdj, scratch_zd, sacc)
+                     tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp,
+                     p_payload, k_payload, q, v, z, zr, scratch, uff, M, Y, unit, u, zd, J, dj, tau_p, a, qd, vd, ad,
+                     d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
 
 
 def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
               offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-              tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, q, v, z, zr, a_ref, tau,
-              uff, p, ctv, g, M, u_raw, u, zd, J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj,
-              scratch_zd, sacc):
+              tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp, p_payload,
+              k_payload, q, v, z, zr, scratch, uff, M, Y, unit, u, zd, J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz,
+              sa, szd, su, sdj, scratch_zd, sacc):
     """The steps of :func:`run` on the state and scratch arrays it allocated (``q, v, z`` hold the initial state).
 
     Nothing here allocates: the compiled back-end compiles this function without numba's reference
@@ -285,13 +346,14 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
                 dm[i] = meas[k, i] * dscale
         # one call site per helper: the compiled back-end inlines each site, and every copy costs compile time
         if ratio == 0 or k % ratio == 0:
-            control(law, c_theta, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-                    a_ref, tau, p, ctv, g, M, u_raw, u, zd)
+            control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
+                    feedforward, inv_eps, scratch, M, Y, unit, u, zd)
             if ratio > 0:
                 for i in range(nz):  # record the z that produced the command being applied
                     zr[i] = z[i]
                     z[i] += hc * zd[i]
-        plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
+        pt = p_theta if k < k_payload else p_payload  # the plant grasps the payload at sample k_payload
+        plant(pt, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
         c_rnea(c_theta, qd, vd, ad, uff)  # noqa: F821 - the torque of exact tracking, for the feedback energy
         metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle)
         if record:
@@ -342,14 +404,14 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
             if ratio == 0:
                 for i in range(nz):
                     sz[s, i] = z[i] + step * (zd[i] if s == 0 else szd[s - 1, i])
-                control(law, c_theta, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate,
-                        anti_windup, feedforward, a_ref, tau, p, ctv, g, M, u_raw, su, scratch_zd)
+                control(law, c_theta, basis, lp, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate,
+                        anti_windup, feedforward, inv_eps, scratch, M, Y, unit, su, scratch_zd)
                 for i in range(nz):
                     szd[s, i] = scratch_zd[i]
             else:
                 for i in range(n):  # a sampled controller's command is held over the step
                     su[i] = u[i]
-            plant(p_theta, sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
+            plant(pt, sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
             for i in range(n):
                 sa[s, i] = sacc[i]
         for i in range(n):
@@ -363,16 +425,18 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
 
 def run_batch(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega,
               phase, offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-              feedforward, tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, counts):
+              feedforward, tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp,
+              p_payload, k_payload, counts):
     """:func:`run` for N points at once, one parallel region: row ``j`` of every per-point array is point j.
 
     Per point: ``c_theta`` (N, parameters), ``x0`` (N, 2 n + nz), ``amp``, ``omega`` (N, n), ``dscale`` (N,),
     ``kp ... lim`` (N, n), ``rec`` (N, steps + 1, width) when ``record`` (else (N, 1, width)),
-    ``met`` (N, MET_SIZE), ``counts`` (N,). Shared: the rest.
+    ``met`` (N, MET_SIZE), ``lp`` (N, law parameters), ``p_payload`` (N, parameters), ``counts`` (N,).
+    Shared: the rest.
     Each point's arithmetic is that of a single :func:`run`, whatever N.
     """
     for j in prange(kp.shape[0]):  # noqa: F821 - numba's prange, or range on the reference back-end
         counts[j] = run(law, c_theta[j], p_theta, x0[j], nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid,
                         amp[j], omega[j], phase, offset, dist, dist_mid, dscale[j], meas, kp[j], kd[j], ki[j], ko[j],
                         kb[j], lim[j], saturate, anti_windup, feedforward, tool_force, lossy, damping, friction,
-                        inv_eps, band, k_settle, record, rec[j], met[j])
+                        inv_eps, band, k_settle, record, rec[j], met[j], basis, lp[j], p_payload[j], k_payload)

@@ -1,0 +1,191 @@
+"""Adaptive computed torque (Slotine-Li) and the grasped payload, on the one loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import lapgrasp
+from lapgrasp.batch import METRICS, simulate_batch
+from lapgrasp.controllers import AdaptiveComputedTorque, ComputedTorque, ControllerError, Gains
+from lapgrasp.parameters import BaseParameters, Payload, modified_regressor, physical_parameters
+from lapgrasp.scenarios import ScenarioError, from_mapping, load_scenario
+from lapgrasp.simulation import SimulationError
+
+
+@pytest.fixture(scope="module")
+def adaptive_run():
+    scenario = load_scenario("section5-payload-adaptive")
+    return scenario, scenario.build()[1], scenario.run()
+
+
+def test_the_law_commands_y_theta_plus_kd_s(section5):
+    """One evaluation against the formula, with Pinocchio's regressor: u = Y_b theta_b + K_D s + tau_I."""
+    c = AdaptiveComputedTorque(section5, lam=[3.0, 4.0], kd=[7.0, 9.0], gamma=[1.0] * 7, ki=[0.5, 0.25])
+    rng = np.random.default_rng(4)
+    q, v, qd, vd, ad = (rng.standard_normal(2) for _ in range(5))
+    z = np.concatenate([c.theta_b0 * 1.1, [0.2, -0.1]])
+    u, zdot = c.evaluate(q, v, z, qd, vd, ad, None)
+    lam, kd = np.array([3.0, 4.0]), np.array([7.0, 9.0])
+    s = (vd - v) + lam * (qd - q)
+    Y = modified_regressor(section5.model, section5.model.createData(), q, v, vd + lam * (qd - q),
+                           ad + lam * (vd - v))[:, c.base.index]
+    np.testing.assert_allclose(u, Y @ z[:7] + kd * s + z[7:], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(zdot[:7], Y.T @ s, rtol=1e-13, atol=1e-13)  # Gamma = I
+    np.testing.assert_allclose(zdot[7:], [0.5, 0.25] * s, rtol=1e-13)
+
+
+def test_adaptive_control_converges_on_the_section5_plant_with_a_payload(adaptive_run):
+    """The issue's numbers: error below 1e-4 rad by 60 s, and the base parameters within 1 % of the truth
+    (the plant's, with its payload), from the URDF's parameters and an exciting reference."""
+    scenario, controller, result = adaptive_run
+    payload = scenario.build()[4]["payload"]
+    assert result.duration == pytest.approx(60.0)
+    e = np.abs(result.error).max(axis=1)
+    assert e[result.t >= 50.0].max() < 1e-4  # [rad], the last 10 s
+    truth = controller.base.base(physical_parameters(result.robot.model, payload.theta_with(result.robot.model)))
+    estimate = controller.estimate(result.z)
+    relative = np.linalg.norm(estimate - truth, axis=1) / np.linalg.norm(truth)
+    assert relative[-1] < 0.01
+    grasp = int(np.searchsorted(result.t, payload.t0))
+    assert relative[grasp] > 0.2, "the payload must move the truth away from the start, or this tests nothing"
+    # the large parameters one by one, within 1 %
+    big = np.abs(truth) > 0.1
+    np.testing.assert_allclose(estimate[-1, big], truth[big], rtol=0.01)
+
+
+def test_pd_keeps_the_payload_error_that_the_adaptive_law_removes(adaptive_run):
+    scenario, _, adaptive = adaptive_run
+    robot, _, reference, disturbance, kwargs = scenario.build()
+    pd = ComputedTorque(robot, Gains.of(2, kp=25.0, kd=10.0))
+    result = lapgrasp.simulate(robot, pd, reference, disturbance, **kwargs)
+    late = result.t >= 50.0
+    assert np.abs(result.error[late]).max() > 0.05  # [rad]: PD on the URDF's model leaves the payload's error
+    assert np.abs(adaptive.error[late]).max() < 1e-4
+    early = result.t < scenario.build()[4]["payload"].t0
+    assert np.abs(result.error[early]).max() < 1e-9  # before the grasp, the model is exact
+
+
+def test_the_payload_changes_the_plant_at_t0_only(section5):
+    """Before t0 the run equals one without payload, bit for bit; after it, the plant has the payload."""
+    c = ComputedTorque(section5, Gains.of(2, kp=25.0, kd=10.0))
+    ref = lapgrasp.paper_reference()
+    plain = lapgrasp.simulate(section5, c, ref, duration=2.0, dt=1e-3)
+    held = lapgrasp.simulate(section5, c, ref, duration=2.0, dt=1e-3, payload=Payload(0.5, t0=1.0))
+    k0 = 1000
+    np.testing.assert_array_equal(held.q[:k0 + 1], plain.q[:k0 + 1])
+    assert np.abs(held.q[-1] - plain.q[-1]).max() > 1e-3
+    # after t0 the recorded acceleration is the payload plant's forward dynamics
+    model = lapgrasp.parameters.model_with_parameters(section5.model, Payload(0.5).theta_with(section5.model))
+    import pinocchio as pin
+
+    k = 1500
+    a = pin.aba(model, model.createData(), held.q[k], held.v[k], held.tau[k])
+    np.testing.assert_allclose(held.a[k], a, rtol=1e-12, atol=1e-12)
+    with pytest.raises(SimulationError, match="after the run ends"):
+        lapgrasp.simulate(section5, c, ref, duration=2.0, dt=1e-3, payload=Payload(0.5, t0=3.0))
+
+
+@pytest.mark.parametrize("backend", ["compiled", "reference"])
+def test_batch_points_equal_single_runs_with_payload_mass_per_point(section5, backend):
+    """The adaptive law in a batch: per-point Lambda, K_D and payload mass, each point its single run."""
+    ref = load_scenario("section5-excite").build()[2]
+    gamma = AdaptiveComputedTorque.whitened_gain(section5, ref, 0.5, 20.0)
+    lam, kd, masses = np.array([5.0, 3.0, 8.0]), np.array([20.0, 15.0, 30.0]), np.array([0.0, 0.5, 2.0])
+    payload = Payload(1.0, t0=0.5)
+    q0, v0, _ = ref(0.0)
+    kwargs = dict(duration=1.0, dt=1e-3, q0=q0, v0=v0)
+    batch = simulate_batch(section5, "adaptive-computed-torque", lam, kd, 0.0, ref, gamma=gamma, payload=payload,
+                           payload_mass=masses, record=True, backend=backend, **kwargs)
+    for i in range(3):
+        c = AdaptiveComputedTorque(section5, lam=lam[i], kd=kd[i], gamma=gamma)
+        single = lapgrasp.simulate(section5, c, ref, payload=Payload(masses[i], t0=0.5) if masses[i] else None,
+                                   backend=backend, **kwargs)
+        np.testing.assert_allclose(batch.q[:, :, i], single.q, rtol=0, atol=1e-12)  # [rad]
+        np.testing.assert_allclose(batch.tau[:, :, i], single.tau, rtol=1e-12, atol=1e-12)
+        m = single.metrics()
+        for key in METRICS:
+            assert batch.metrics[key][i] == pytest.approx(m[key], rel=1e-9, abs=1e-12), key
+
+
+def test_whitened_gain_adapts_every_direction_at_one_rate(section5):
+    ref = load_scenario("section5-excite").build()[2]
+    base = BaseParameters.of(section5.model)
+    t = np.linspace(0, 10, 500, endpoint=False)
+    W = lapgrasp.parameters.stacked_regressor(section5.model, *ref(t), base.index)
+    G = W.T @ W / t.size
+    gamma = AdaptiveComputedTorque.whitened_gain(section5, ref, 0.5, 20.0, base=base)
+    # Gamma G / K_D is 0.5 I: the linearised parameter error decays at 0.5 1/s in every direction
+    np.testing.assert_allclose(gamma @ G / 20.0, 0.5 * np.eye(base.size), rtol=0, atol=1e-9)
+    with pytest.raises(ControllerError, match="does not excite"):
+        AdaptiveComputedTorque.whitened_gain(section5, lapgrasp.Constant([0.1, 0.2]), 0.5, 20.0)
+
+
+def test_bad_adaptive_laws_are_refused(section5, grasper):
+    with pytest.raises(ControllerError, match="positive definite"):
+        AdaptiveComputedTorque(section5, 1.0, 1.0, -np.eye(7))
+    with pytest.raises(ControllerError, match="lam must be > 0"):
+        AdaptiveComputedTorque(section5, 0.0, 1.0, 1.0)
+    with pytest.raises(lapgrasp.exceptions.ModelError, match="mimic"):
+        AdaptiveComputedTorque(grasper, 1.0, 1.0, 1.0)
+    spec = load_scenario("section5-payload-adaptive").spec
+    for change, message in [({"controller": spec["controller"] | {"gamma": 1.0}}, "gamma or gamma_rate"),
+                            ({"controller": spec["controller"] | {"kp": 1.0}}, "unknown key 'kp'"),
+                            ({"payload": {"mass": 0.5, "frame": "nowhere"}}, "nowhere"),
+                            ({"payload": {"mass": -0.5}}, "mass must be > 0"),
+                            ({"payload": {"mass": 0.5, "inertia": [1, 0, -1, 0, 0, 1]}}, "positive semi-definite"),
+                            ({"payload": {"mass": 0.5, "t0": 100.0}}, "after the run ends")]:
+        with pytest.raises(ScenarioError, match=message):
+            from_mapping(spec | change)
+
+
+def test_a_study_varies_the_payload_mass_of_an_adaptive_base():
+    """payload_mass is a study parameter: each point equals the scenario run with that payload."""
+    from lapgrasp.studies import from_mapping as study_from_mapping
+    from lapgrasp.studies import run_rows
+
+    study = study_from_mapping({"name": "payload", "base": "section5-payload-adaptive", "duration": 8.0,
+                                "parameters": {"payload_mass": {"values": [0.25, 1.0]}, "kd": {"values": [20.0]}}})
+    assert list(study.points["payload_mass"]) == [0.25, 1.0]
+    rows = run_rows(study, study.points, threads=1)
+    scenario = load_scenario("section5-payload-adaptive").with_changes(top={"duration": 8.0})
+    for row in rows:
+        single = scenario.with_changes(payload={"mass": row["payload_mass"]}).run()
+        assert row["rms_error"] == pytest.approx(single.metrics(band=study.band)["rms_error"], rel=1e-9)
+    assert rows[1]["rms_error"] > 2 * rows[0]["rms_error"]  # four times the payload: a larger transient
+    with pytest.raises(lapgrasp.StudyError, match="has no \\[payload\\]"):
+        study_from_mapping({"base": "paper-fig7", "parameters": {"payload_mass": {"values": [1.0]}}})
+
+
+def test_with_an_integral_the_estimates_separate_the_disturbance_from_the_payload_slowly():
+    """ki > 0 under a constant torque d: tau_I heads to -d and theta_b to the truth, as V' = -s^T K_D s
+    says, but slowly on this reference, whose gravity columns are nearly a constant (README)."""
+    d = np.array([1.0, 0.5])
+    scenario = load_scenario("section5-payload-adaptive").with_changes(
+        controller={"ki": 20.0}, disturbance={"type": "constant", "value": d.tolist()}, top={"duration": 200.0})
+    robot, controller, reference, disturbance, kwargs = scenario.build()
+    result = lapgrasp.simulate(robot, controller, reference, disturbance, **kwargs)
+    truth = controller.base.base(physical_parameters(robot.model, kwargs["payload"].theta_with(robot.model)))
+    at = {t: int(round(t / 1e-3)) for t in (60.0, 200.0)}
+    gap = {t: np.linalg.norm(result.z[k, 7:] + d) for t, k in at.items()}
+    param = {t: np.linalg.norm(controller.estimate(result.z[k])[0] - truth) for t, k in at.items()}
+    assert gap[200.0] < 0.7 * gap[60.0] and param[200.0] < 0.7 * param[60.0], (gap, param)  # measured: 0.63, 0.63
+
+
+@pytest.mark.parametrize("payload, message", [
+    ('mass = 0.5\nframe = "nowhere"', "nowhere"),
+    ("mass = -0.5", "mass must be > 0"),
+    ("mass = 0.5\ninertia = [1e-4, 0.0, -1e-4, 0.0, 0.0, 1e-4]", "not positive semi-definite"),
+])
+def test_a_bad_payload_is_one_line_and_writes_nothing(tmp_path, capsys, payload, message):
+    from lapgrasp.cli import main
+
+    text = (lapgrasp.scenarios.SCENARIO_DIR / "section5-payload-adaptive.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.split("[payload]")[0] + "[payload]\n" + payload + "\n")
+    out = tmp_path / "out"
+    assert main(["simulate", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+    assert not out.exists() or not any(out.iterdir())
+
