@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -189,3 +191,18 @@ def test_a_bad_payload_is_one_line_and_writes_nothing(tmp_path, capsys, payload,
     assert message in err and err.count("\n") == 1, err
     assert not out.exists() or not any(out.iterdir())
 
+
+def test_compare_payload_ranks_the_laws_on_the_section5_plant(tmp_path):
+    from lapgrasp.cli import main
+
+    assert main(["compare", "--payload", "--short", "--plant", "section5", "--quiet", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "payload.json").read_text())
+    assert {r["payload"] for r in rows} == {0.5, 2.0}  # 0.5 and 2 x the last link's 1 kg
+    for mass in (0.5, 2.0):
+        steady = {r["controller"]: r["steady"] for r in rows if r["payload"] == mass}
+        assert steady["adaptive (Slotine-Li)"] < steady["momentum observer, K_O = 10 p"] < steady["PD (eq. 13)"]
+        assert all(r["before"] < 1e-10 for r in rows if r["payload"] == mass)  # the exact model, before t0
+    adaptive = [r for r in rows if r["controller"].startswith("adaptive")]
+    assert all(r["param_end"] < r["param_t0"] for r in adaptive)
+    assert (tmp_path / "payload-section5.png").is_file()
+    assert "| section5 | 0.5 |" in (tmp_path / "payload.md").read_text()
