@@ -23,6 +23,7 @@ from .description import find_description, render_xacro, validate_urdf_text
 from .exceptions import LapgraspError
 from .loop import BACKENDS
 from .model import Robot, load_robot
+from .results import RUN_FORMATS
 
 DEFAULT_ROBOT = "lapgrasp"
 
@@ -91,11 +92,12 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     from .scenarios import load_scenario
 
     scenario = _with_backend(load_scenario(ns.scenario), ns.backend)  # validated before anything runs
+    suffixes = (".csv", ".json") if ns.format == "csv" else (".parquet",)
     out = output_folder(ns.out, inputs=[p for p in (scenario.path,) if p is not None],
-                        files=[f"{scenario.name}{suffix}" for suffix in (".csv", ".json", ".png", ".md")],
+                        files=[f"{scenario.name}{suffix}" for suffix in (*suffixes, ".png", ".md")],
                         what="--out")
     result = scenario.run()
-    written = result.save(out, scenario.name)
+    written = result.save(out, scenario.name, format=ns.format)
     table = metrics_table({scenario.name: result}, scenario.rejection_band)
     atomic_write_text(out / f"{scenario.name}.md", f"# {scenario.name}\n\n{scenario.description}\n\n{table}\n")
     print(table)
@@ -110,12 +112,12 @@ def _with_backend(scenario, backend: str | None):
 
 
 def _load_target(target: str, backend: str | None = None):
-    """(robot, result, name) of a scenario (name or TOML) or of a saved result (CSV)."""
+    """(robot, result, name) of a scenario (name or TOML) or of a saved result (CSV or Parquet)."""
     from .results import SimulationResult
     from .scenarios import load_scenario
 
-    if target.endswith(".csv"):
-        result = SimulationResult.from_csv(target)  # the sidecar is data: its robot is checked as a literal
+    if target.endswith((".csv", ".parquet")):
+        result = SimulationResult.load(target)  # the sidecar is data: its robot is checked as a literal
         return result.robot, result, Path(target).stem
     scenario = _with_backend(load_scenario(target), backend)
     robot = scenario.build()[0]
@@ -222,8 +224,12 @@ def cmd_paper(ns: argparse.Namespace) -> int:
     from .paper import reproduce
 
     output_folder(ns.out, what="--out")
+    if ns.format == "parquet":
+        from ._io import require
+
+        require("pyarrow", "studies", "Parquet runs")  # before the runs, not after them
     rep = reproduce()
-    for path in rep.write(ns.out):
+    for path in rep.write(ns.out, format=ns.format):
         print(f"wrote {path}")
     print()
     for claim in rep.claims:
@@ -272,7 +278,7 @@ def cmd_identify(ns: argparse.Namespace) -> int:
         value = getattr(ns, flag)
         if value is not None and not math.isfinite(value):
             raise LapgraspError(f"--{flag} must be a finite time [s], got {value:g}")
-    runs = [SimulationResult.from_csv(path) for path in ns.runs]
+    runs = [SimulationResult.load(path) for path in ns.runs]
     files = ["identified.json", "identified.md"] + (["noise.csv", "noise.png"] if ns.noise_curve else [])
     out = output_folder(ns.out, inputs=[Path(p) for p in ns.runs], files=files, what="--out")
     run = runs[0]
@@ -302,7 +308,7 @@ def cmd_demo(ns: argparse.Namespace) -> int:
     output_folder(ns.out, what="--out")
     print(format_summary(load_robot(DEFAULT_ROBOT)))
     print()
-    return cmd_paper(argparse.Namespace(out=str(Path(ns.out) / "paper")))
+    return cmd_paper(argparse.Namespace(out=str(Path(ns.out) / "paper"), format="csv"))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -364,10 +370,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="a shipped scenario name (paper-fig7, ...) or a TOML file")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--backend", choices=BACKENDS, help="the loop's back-end (default: the scenario's, compiled)")
+    p.add_argument("--format", choices=RUN_FORMATS, default="csv",
+                   help="csv (with a .json of what ran) or parquet (one file, what ran inside; needs pyarrow)")
     p.set_defaults(func=cmd_simulate)
 
     p = _command(sub, "view", help="show a scenario or a saved result in the browser, live or as an HTML replay")
-    p.add_argument("target", help="a scenario (name or TOML file) or a result CSV written by `simulate --out`")
+    p.add_argument("target", help="a scenario (name or TOML file) or a run (.csv or .parquet) written by "
+                                  "`simulate --out`")
     p.add_argument("--html", metavar="FILE", help="write a self-contained HTML replay")
     p.add_argument("--live", action="store_true", help="play it in the live viewer")
     p.add_argument("--zmq-url", help="attach to a running `lapgrasp viewer` instead of starting one")
@@ -405,6 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _command(sub, "paper", help="reproduce the paper's Section 5 (Figs. 6-9) into a folder")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--format", choices=RUN_FORMATS, default="csv", help="the runs' files: csv (default) or parquet")
     p.set_defaults(func=cmd_paper)
 
     p = _command(sub, "compare", help="PD, integral laws, anti-windup and the momentum observer side by side: "
@@ -421,7 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     p = _command(sub, "identify", help="least-squares base parameters of a run, beside the URDF's (identification)")
-    p.add_argument("runs", nargs="+", metavar="RUN.csv", help="a result CSV written by `lapgrasp simulate --out`")
+    p.add_argument("runs", nargs="+", metavar="RUN",
+                   help="a run written by `lapgrasp simulate --out` (.csv or .parquet)")
     p.add_argument("--out", required=True, help="output folder: identified.json and identified.md")
     p.add_argument("--frame", help="identify the payload this frame holds (from the run's grasp on), not the robot")
     p.add_argument("--start", type=float, help="first time [s] used (default: the run's, or the grasp's)")

@@ -67,13 +67,14 @@ class Description:
 
     Attributes:
         source: What the user asked for (path or name).
-        urdf_path: The URDF file (rendered from xacro when the source is one).
+        urdf_path: The URDF file (rendered from xacro when the source is one); ``None`` for a robot built
+            from an in-memory Pinocchio model.
         package_dirs: Folders that ``package://`` mesh URIs resolve against.
         args: The xacro arguments used (empty for a URDF).
     """
 
     source: str
-    urdf_path: Path
+    urdf_path: Path | None
     package_dirs: tuple[Path, ...] = ()
     args: Mapping[str, str] = field(default_factory=dict)
 

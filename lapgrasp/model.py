@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -462,8 +463,12 @@ def _full_configuration(model: pin.Model, q_locked: np.ndarray | Mapping[str, fl
     return arr
 
 
+#: The ``source`` of a robot built from an in-memory Pinocchio model (no description on disk).
+IN_MEMORY_PREFIX = "pinocchio-model:"
+
+
 def load_robot(
-    source: str | Path,
+    source: str | Path | pin.Model | Any,
     joints: Sequence[str] | None = None,
     q_locked: np.ndarray | Mapping[str, float] | None = None,
     args: Mapping[str, object] | None = None,
@@ -473,8 +478,12 @@ def load_robot(
     """Load a robot and reduce it to its actuated joints.
 
     Args:
-        source: ``.xacro`` or ``.urdf`` path, ``example-robot-data:NAME``, or a
-            description shipped with lapgrasp (``lapgrasp``, ``section5_two_link``).
+        source: ``.xacro`` or ``.urdf`` path, ``example-robot-data:NAME``, a
+            description shipped with lapgrasp (``lapgrasp``, ``section5_two_link``),
+            a ``pinocchio.Model``, or a ``pinocchio.RobotWrapper`` (its visual and
+            collision models come along). An in-memory model has no file: its
+            runs' sidecars name it ``pinocchio-model:NAME`` and
+            :meth:`SimulationResult.from_csv` needs it back as ``robot=``.
         joints: The joints to keep free, by name. ``None`` keeps every joint.
             Mimic joints follow the joint they mimic.
         q_locked: Where the other joints are locked: a mapping joint name ->
@@ -490,20 +499,32 @@ def load_robot(
         DescriptionNotFound, DescriptionError: the source cannot be used.
         JointNotFound: a name in ``joints``, ``q_locked`` or ``armature`` is unknown.
     """
-    desc = find_description(source, args, package_dirs)
-    path = str(desc.urdf_path)
-    dirs = [str(d) for d in desc.package_dirs]
-    try:
-        full = pin.buildModelFromUrdf(path, mimic=True)
-        visual = pin.buildGeomFromUrdf(full, path, pin.GeometryType.VISUAL, package_dirs=dirs)
-        collision = pin.buildGeomFromUrdf(full, path, pin.GeometryType.COLLISION, package_dirs=dirs)
-    except (RuntimeError, ValueError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        hint = ("; give load_robot(..., package_dirs=[FOLDER]) with the folder that holds the package, or set "
-                "ROS_PACKAGE_PATH") if "package://" in first or "could not be found" in first else ""
-        raise DescriptionError(f"{desc.source}: Pinocchio cannot build the model: {first.rstrip('.')}{hint}") from e
-
-    reflected = _armature_from_transmissions(desc.urdf_path)
+    in_memory = isinstance(source, pin.Model) or isinstance(getattr(source, "model", None), pin.Model)
+    if in_memory:
+        if args:
+            raise ModelError("xacro args apply to xacro sources, not to an in-memory Pinocchio model")
+        wrapper_model = source if isinstance(source, pin.Model) else source.model
+        full = wrapper_model.copy()  # the caller's model is never changed
+        visual = getattr(source, "visual_model", None) or pin.GeometryModel()
+        collision = getattr(source, "collision_model", None) or pin.GeometryModel()
+        visual, collision = visual.copy(), collision.copy()
+        desc = Description(f"{IN_MEMORY_PREFIX}{full.name or 'model'}", None)
+        reflected: dict[str, float] = {}
+    else:
+        desc = find_description(source, args, package_dirs)
+        path = str(desc.urdf_path)
+        dirs = [str(d) for d in desc.package_dirs]
+        try:
+            full = pin.buildModelFromUrdf(path, mimic=True)
+            visual = pin.buildGeomFromUrdf(full, path, pin.GeometryType.VISUAL, package_dirs=dirs)
+            collision = pin.buildGeomFromUrdf(full, path, pin.GeometryType.COLLISION, package_dirs=dirs)
+        except (RuntimeError, ValueError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            hint = ("; give load_robot(..., package_dirs=[FOLDER]) with the folder that holds the package, or set "
+                    "ROS_PACKAGE_PATH") if "package://" in first or "could not be found" in first else ""
+            raise DescriptionError(f"{desc.source}: Pinocchio cannot build the model: {first.rstrip('.')}{hint}") \
+                from e
+        reflected = _armature_from_transmissions(desc.urdf_path)
     reflected.update(armature or {})
     for name, value in reflected.items():
         if not full.existJointName(name):

@@ -85,15 +85,15 @@ tracks the reference exactly without disturbance.
 {claims}
 """
 
-    def write(self, out_dir: str | Path) -> list[Path]:
-        """Write the figures (PNG), a CSV per run and ``metrics.md`` into ``out_dir``."""
+    def write(self, out_dir: str | Path, format: str = "csv") -> list[Path]:  # noqa: A002 - the option
+        """Write the figures (PNG), a run file per run (CSV with its JSON, or Parquet) and ``metrics.md``."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         written = []
         figure_names = {"paper-fig6": "fig6", "paper-fig7": "fig7", "paper-fig8": "fig8",
                         "paper-pd-disturbed": "pd-disturbed"}
         for name, res in self.results.items():
-            written += res.save(out, figure_names.get(name, name))
+            written += res.save(out, figure_names.get(name, name), format=format)
         fig9 = plot_inputs({"(a) high gain, Fig. 8": self.results["paper-fig8"],
                             "(b) low gain, Fig. 7": self.results["paper-fig7"]},
                            "Fig. 9: control inputs of the integral controller")

@@ -12,6 +12,9 @@ import numpy as np
 
 from .exceptions import LapgraspError
 
+#: The formats a run is saved in (:meth:`SimulationResult.save`).
+RUN_FORMATS = ("csv", "parquet")
+
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
     from matplotlib.figure import Figure
@@ -197,41 +200,76 @@ class SimulationResult:
     def to_csv(self, path: str | Path) -> Path:
         """Write the columns of :meth:`to_pandas` as CSV (atomically) and return the path.
 
-        Numbers are written with 17 significant digits: they read back exactly.
+        Each number is written in the shortest form that reads back to the same float (Python's
+        ``repr``, as pandas writes them), not padded to 17 digits.
         """
-        import io
-
         from .description import atomic_write_text
 
-        cols = self.columns()
-        buf = io.StringIO()
-        np.savetxt(buf, np.column_stack(list(cols.values())), fmt="%.17g", delimiter=",",
-                   header=",".join(cols), comments="")
         path = Path(path)
-        atomic_write_text(path, buf.getvalue())
+        atomic_write_text(path, self.to_pandas().to_csv(index=False, lineterminator="\n"))
         return path
 
-    def save(self, out_dir: str | Path, stem: str) -> list[Path]:
-        """Write ``<stem>.csv``, ``<stem>.json`` (what ran, for :meth:`from_csv`) and
-        ``<stem>.png`` (:meth:`plot`) into ``out_dir``. The JSON is strict: a number that is not finite
-        is ``null`` (:func:`lapgrasp._io.strict_json`)."""
+    def to_parquet(self, path: str | Path) -> Path:
+        """Write the columns of :meth:`to_pandas` as Parquet (atomically), what ran inside the file.
+
+        The sidecar's content (:meth:`save`'s JSON) is the file's ``lapgrasp`` metadata, as strict JSON.
+        Needs pyarrow (``pip install 'lapgrasp[studies]'``).
+        """
+        from ._io import require, strict_json
+        from .description import atomic_write
+
+        require("pyarrow", "studies", "Parquet runs")
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pandas(self.to_pandas(), preserve_index=False)
+        meta = dict(table.schema.metadata or {})
+        meta[b"lapgrasp"] = strict_json(self.info | {"dt": self.dt}).encode()
+        table = table.replace_schema_metadata(meta)
+        path = Path(path)
+        atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+        return path
+
+    def save(self, out_dir: str | Path, stem: str, format: str = "csv") -> list[Path]:  # noqa: A002 - the option
+        """Write the run into ``out_dir`` with its figure ``<stem>.png`` (:meth:`plot`).
+
+        ``format="csv"``: ``<stem>.csv`` and ``<stem>.json`` (what ran, for :meth:`load`; strict JSON, a
+        number that is not finite is ``null``, :func:`lapgrasp._io.strict_json`). ``format="parquet"``:
+        one ``<stem>.parquet`` holding both (:meth:`to_parquet`).
+        """
         from ._io import strict_json
         from .description import atomic_write_text
         from .plots import plot_result
 
+        if format not in RUN_FORMATS:
+            raise LapgraspError(f"format {format!r} is unknown; choose one of {', '.join(RUN_FORMATS)}")
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         png = out / f"{stem}.png"
         plot_result(self).savefig(png, dpi=110)  # a plain Figure: no pyplot state kept per saved run
+        if format == "parquet":
+            return [self.to_parquet(out / f"{stem}.parquet"), png]
         meta = out / f"{stem}.json"
         atomic_write_text(meta, strict_json(self.info | {"dt": self.dt}, indent=2) + "\n")  # inf as null
         return [self.to_csv(out / f"{stem}.csv"), meta, png]
 
     @classmethod
-    def from_csv(cls, path: str | Path) -> SimulationResult:
-        """Read back a result written by :meth:`save` (its CSV and the JSON beside it).
+    def load(cls, path: str | Path, robot: Robot | None = None) -> SimulationResult:
+        """Read back a run :meth:`save` wrote: a ``.csv`` (with its ``.json``) or a ``.parquet``."""
+        suffix = Path(path).suffix
+        if suffix not in (".csv", ".parquet"):
+            raise LapgraspError(f"{path}: a saved run is a .csv (with its .json beside it) or a .parquet, "
+                                "written by `lapgrasp simulate --out`")
+        return cls.from_csv(path, robot)
 
-        It carries what the CSV holds (t, q, v, a, q_ref, e, tau, d, tip paths) and
+    @classmethod
+    def from_csv(cls, path: str | Path, robot: Robot | None = None) -> SimulationResult:
+        """Read back a result written by :meth:`save`: its CSV and the JSON beside it, or a Parquet file.
+
+        ``robot``: the robot it ran on, when its sidecar cannot load it (a robot built from an
+        in-memory Pinocchio model, ``pinocchio-model:NAME``); by default the sidecar's.
+
+        It carries what the file holds (t, q, v, a, q_ref, e, tau, d, tip paths) and
         the robot it ran on; the integral state is not stored (and ``a`` is NaN from a CSV written
         by an earlier lapgrasp, which did not store it).
 
@@ -245,17 +283,43 @@ class SimulationResult:
         from .model import load_robot
 
         path = Path(path)
-        meta_path = path.with_suffix(".json")
+        meta_path = path.with_suffix(".json") if path.suffix != ".parquet" else path
         try:
-            info = json.loads(meta_path.read_text(encoding="utf-8"))
-            df = pd.read_csv(path)
+            if path.suffix == ".parquet":
+                from ._io import require
+
+                require("pyarrow", "studies", "Parquet runs")
+                import pyarrow.parquet as pq
+
+                table = pq.read_table(path)
+                raw = (table.schema.metadata or {}).get(b"lapgrasp")
+                if raw is None:
+                    raise ValueError("it has no lapgrasp metadata (not written by `lapgrasp simulate`)")
+                info = json.loads(raw.decode("utf-8"))
+                df = table.to_pandas()
+            else:
+                info = json.loads(meta_path.read_text(encoding="utf-8"))
+                df = pd.read_csv(path)
         except FileNotFoundError as e:
-            raise LapgraspError(f"{e.filename}: no such file; a saved result is a CSV with its .json beside it "
-                                "(written by `lapgrasp simulate --out`)") from e
+            raise LapgraspError(f"{e.filename}: no such file; a saved result is a CSV with its .json beside it, "
+                                "or a .parquet (written by `lapgrasp simulate --out`)") from e
         except (ValueError, OSError, RecursionError) as e:
             raise LapgraspError(f"{path}: not a lapgrasp result: {str(e).splitlines()[0] if str(e) else e!r}") from e
-        source, joints, args, q_locked, dt = _sidecar_robot(info, meta_path)
-        robot = load_robot(source, joints=joints, args=args, q_locked=q_locked)
+        except Exception as e:  # pyarrow's own errors on a file that is not Parquet
+            if type(e).__module__.startswith("pyarrow"):
+                raise LapgraspError(f"{path}: not a Parquet file: {str(e).splitlines()[0]}") from e
+            raise
+        from .model import IN_MEMORY_PREFIX
+
+        if robot is None and isinstance(info, dict) and str(info.get("robot", "")).startswith(IN_MEMORY_PREFIX):
+            raise LapgraspError(f"{meta_path}: the run's robot was an in-memory Pinocchio model "
+                                f"({info['robot']}), which no file describes: load it again and pass it, "
+                                "SimulationResult.from_csv(path, robot=load_robot(model))")
+        if robot is None:
+            source, joints, args, q_locked, dt = _sidecar_robot(info, meta_path)
+            robot = load_robot(source, joints=joints, args=args, q_locked=q_locked)
+        else:
+            dt = _sidecar_dt(info, meta_path)
         names = robot.joint_names
         missing = [c for j in names for c in (f"q_{j}", f"q_ref_{j}", f"tau_{j}", f"d_{j}") if c not in df]
         if missing:
@@ -353,10 +417,16 @@ def _sidecar_robot(info: object, where: Path) -> tuple[str, list[str] | None, di
         q_locked = np.asarray(q_locked, dtype=float)
     else:
         q_locked = None
-    dt = info.get("dt")
+    return source, joints, args, q_locked, _sidecar_dt(info, where)
+
+
+def _sidecar_dt(info: object, where: Path) -> float:
+    """The sample spacing [s] a sidecar records, checked."""
+    dt = info.get("dt") if isinstance(info, dict) else None
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (np.isfinite(dt) and dt > 0):
-        raise bad("dt", "a positive number of seconds")
-    return source, joints, args, q_locked, float(dt)
+        raise LapgraspError(f"{where}: dt must be a positive number of seconds; this sidecar was not written by "
+                            "lapgrasp, or was edited")
+    return float(dt)
 
 
 def metrics_table(results: dict[str, SimulationResult], band: float = DEFAULT_BAND) -> str:

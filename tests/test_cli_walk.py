@@ -22,6 +22,7 @@ KINDS = {
     ("check", "samples"): "count",
     ("urdf", "xacro"): "input", ("urdf", "arg"): "xacro-arg", ("urdf", "output"): "output-file",
     ("simulate", "scenario"): "input", ("simulate", "out"): "output-folder", ("simulate", "backend"): "choice",
+    ("simulate", "format"): "choice", ("paper", "format"): "choice",
     ("view", "target"): "input", ("view", "html"): "output-file", ("view", "live"): None,
     ("view", "zmq_url"): "url", ("view", "speed"): "positive", ("view", "compare"): "input",
     ("view", "backend"): "choice",

@@ -265,3 +265,31 @@ def test_package_uris_resolve_through_package_dirs_and_ros_package_path(tmp_path
     assert Path(found.visual_model.geometryObjects[0].meshPath) == meshes / "tri.stl"
     monkeypatch.setenv("ROS_PACKAGE_PATH", f"{tmp_path / 'stale'}{os.pathsep}{tmp_path / 'ws'}")
     assert Path(lapgrasp.load_robot(str(urdf)).visual_model.geometryObjects[0].meshPath) == meshes / "tri.stl"
+
+
+def test_load_robot_takes_a_pinocchio_model_or_robot_wrapper(section5, tmp_path):
+    """An in-memory model or RobotWrapper is a robot like a URDF's: reduced, simulated, saved, read back."""
+    import pinocchio as pin
+    from pinocchio.robot_wrapper import RobotWrapper
+
+    from lapgrasp.model import IN_MEMORY_PREFIX
+
+    wrapper = RobotWrapper.BuildFromURDF(str(section5.description.urdf_path))
+    robot = lapgrasp.load_robot(wrapper)
+    assert robot.description.source == f"{IN_MEMORY_PREFIX}section5_two_link"
+    assert robot.description.urdf_path is None
+    assert len(robot.visual_model.geometryObjects) == len(section5.visual_model.geometryObjects) > 0
+    q, v, a = np.array([0.3, -0.5]), np.array([0.2, 0.1]), np.array([1.0, -2.0])
+    np.testing.assert_allclose(robot.rnea(q, v, a), section5.rnea(q, v, a), rtol=0, atol=1e-12)
+    sample = pin.buildSampleModelManipulator()
+    arm = lapgrasp.load_robot(sample, joints=[sample.names[1], sample.names[2]])
+    assert arm.nv == 2 and sample.nv == 6  # the caller's model is not reduced in place
+    controller = lapgrasp.ComputedTorque(robot, lapgrasp.Gains.of(2, 4.2, 2.4))
+    result = lapgrasp.simulate(robot, controller, lapgrasp.paper_reference(), duration=0.5)
+    result.save(tmp_path, "run")
+    with pytest.raises(lapgrasp.LapgraspError, match="in-memory Pinocchio model"):
+        lapgrasp.SimulationResult.from_csv(tmp_path / "run.csv")
+    back = lapgrasp.SimulationResult.from_csv(tmp_path / "run.csv", robot=robot)
+    np.testing.assert_array_equal(back.q, result.q)
+    with pytest.raises(lapgrasp.ModelError, match="xacro args"):
+        lapgrasp.load_robot(sample, args={"L1": "1"})

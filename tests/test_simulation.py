@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import cartesian_robot
 
+import lapgrasp
 from lapgrasp.analysis import ErrorDynamics
 from lapgrasp.controllers import ComputedTorque, ComputedTorqueIntegral, ComputedTorqueTorqueIntegral, Gains
 from lapgrasp.disturbances import ConstantDisturbance, FunctionDisturbance, Sensor, StepDisturbance
@@ -152,9 +153,30 @@ def test_result_columns_and_tip(section5, tmp_path):
     import pandas as pd
 
     back = pd.read_csv(path)
-    np.testing.assert_array_equal(back.to_numpy(), df.to_numpy())  # 17 digits: exact
+    np.testing.assert_array_equal(back.to_numpy(), df.to_numpy())  # the shortest repr reads back exactly
+    first = path.read_text().splitlines()[1].split(",")
+    assert first[0] == "0.0" and all(len(x) <= 24 for x in first)  # not padded to 17 digits
     t, q = res
     assert t is res.t and q is res.q
+
+
+def test_a_run_saved_as_parquet_reads_back_exactly_with_what_ran_inside(section5, tmp_path):
+    res = simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4)), paper_reference(), duration=0.5)
+    written = res.save(tmp_path, "run", format="parquet")
+    assert [p.name for p in written] == ["run.parquet", "run.png"]  # no sidecar: the metadata is inside
+    back = lapgrasp.SimulationResult.load(tmp_path / "run.parquet")
+    for name in ("t", "q", "v", "a", "tau", "q_ref", "disturbance"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(res, name), err_msg=name)
+    assert back.info["controller"] == res.info["controller"] and back.dt == res.dt
+    csv = res.save(tmp_path, "same")[0]
+    np.testing.assert_array_equal(lapgrasp.SimulationResult.load(csv).q, back.q)
+    with pytest.raises(lapgrasp.LapgraspError, match="a .csv .* or a .parquet"):
+        lapgrasp.SimulationResult.load(tmp_path / "run.png")
+    (tmp_path / "fake.parquet").write_bytes(b"not parquet at all")
+    with pytest.raises(lapgrasp.LapgraspError, match="not a Parquet file|not a lapgrasp result"):
+        lapgrasp.SimulationResult.load(tmp_path / "fake.parquet")
+    with pytest.raises(lapgrasp.LapgraspError, match="format 'xml' is unknown"):
+        res.save(tmp_path, "bad", format="xml")
 
 
 def test_metrics_of_a_known_trajectory(section5):
