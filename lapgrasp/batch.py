@@ -21,7 +21,7 @@ keeps the trajectories too.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -32,7 +32,7 @@ from .controllers import CONTROLLERS, Controller, ControllerError
 from .disturbances import Disturbance, NoDisturbance
 from .exceptions import ReferenceSpecError
 from .model import FRICTION_VELOCITY_SCALE, Robot
-from .parameters import Payload
+from .parameters import Payload, physical_parameters
 from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND
 from .simulation import SimulationError, _control_ratio, _steps
@@ -140,7 +140,8 @@ def simulate_batch(
             (:class:`~lapgrasp.controllers.AdaptiveComputedTorque`; ``kp`` is then its ``Lambda``,
             ``kd`` its ``K_D`` [N m s/rad], ``ki`` its ``K_I``), shared by every point.
         payload: A :class:`~lapgrasp.parameters.Payload` every plant grasps at its ``t0``;
-            ``payload_mass`` [kg], per point, replaces its mass (0: no payload at that point).
+            ``payload_mass`` [kg], per point, replaces its mass, its com and rotational inertia kept
+            (0: no payload at that point).
 
     Raises:
         SimulationError, ControllerError, LoopError: inconsistent arguments, before any step (LoopError:
@@ -196,9 +197,14 @@ def simulate_batch(
     basis, LP, theta_b = np.zeros(0, np.int64), np.zeros((N, 0)), np.zeros(0)
     if adaptive:  # the law of one controller, per point: its model is the robot's scaled by the mismatch
         template = cls(robot, 1.0, 1.0, gamma, bound_scale=bound_scale)
-        basis, theta_b, nz = template.basis, template.theta_b0, template.nz
-        lo, hi = template.bounds
-        LP = np.hstack([np.tile(template.gamma.ravel(), (N, 1)), s[:, None] * lo, s[:, None] * hi])
+        basis, nz = template.basis, template.nz
+        # as Robot.scaled: the inertial parameters scale, the joint losses do not (base() is linear)
+        inertial = inertial_parameters(robot.model)
+        losses = physical_parameters(robot.model, np.zeros_like(inertial))
+        theta_b = s[:, None] * template.base.base(physical_parameters(robot.model) - losses)[None, :] \
+            + template.base.base(losses)[None, :]
+        r = bound_scale * (np.abs(theta_b) + np.abs(theta_b).max(axis=1, keepdims=True))
+        LP = np.hstack([np.tile(template.gamma.ravel(), (N, 1)), theta_b - r, theta_b + r])
     if not (np.isfinite(tracking_time) and tracking_time > 0):
         raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
     reference = reference if reference is not None else Sinusoid(0.0, n=n)
@@ -249,15 +255,17 @@ def simulate_batch(
             _per_point("payload_mass", payload_mass, n, N)[0]
         if np.any(masses < 0):
             raise SimulationError("payload_mass must be >= 0 kg at every point")
-        per_kg = payload.parameters_in(robot.model) / payload.mass  # a payload's parameters scale with its mass
-        p_payload = theta[None, :] + masses[:, None] * per_kg[None, :]
+        # the payload of each mass, its com and rotational inertia kept (0 kg: none)
+        held = {m: (replace(payload, mass=float(m)).parameters_in(robot.model) if m > 0 else np.zeros_like(theta))
+                for m in np.unique(masses)}
+        p_payload = theta[None, :] + np.array([held[m] for m in masses])
         k_payload = int(round(payload.t0 / dt))
         if k_payload > steps:
             raise SimulationError(f"the payload is grasped at t0 = {payload.t0:g} s, after the run ends")
     # the momentum observer starts at w = M(q0) v0 (the controller's model), so its estimate starts at zero
     z0 = np.zeros((N, nz))
     if adaptive:
-        z0[:, :basis.size] = s[:, None] * theta_b
+        z0[:, :basis.size] = theta_b
     if momentum:
         data = robot.model.createData()
         for j in range(N):

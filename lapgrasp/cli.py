@@ -22,7 +22,7 @@ from ._io import atomic_write_text, output_file, output_folder
 from .description import find_description, render_xacro, validate_urdf_text
 from .exceptions import LapgraspError
 from .loop import BACKENDS
-from .model import Robot, load_robot
+from .model import load_robot
 from .results import RUN_FORMATS
 
 DEFAULT_ROBOT = "lapgrasp"
@@ -38,37 +38,13 @@ def _parse_args_option(items: Sequence[str] | None) -> dict[str, str]:
     return out
 
 
-def format_summary(robot: Robot, samples: int = 256) -> str:
-    """The text ``lapgrasp check`` prints for ``robot``."""
-    lines = [f"robot {robot.name!r} from {robot.description.source}", f"urdf: {robot.description.urdf_path}"]
-    lines.append(f"actuated joints ({robot.nv} of {robot.full_model.nv} dof; nq = {robot.nq}):")
-    header = f"  {'joint':<22}{'type':<16}{'lower':>10}{'upper':>10}{'effort':>9}{'velocity':>10}" \
-             f"{'damping':>10}{'friction':>10}{'armature':>11}"
-    lines.append(header)
-    for j in robot.joints:
-        lines.append(
-            f"  {j.name:<22}{j.kind.removeprefix('JointModel'):<16}{j.lower:>10.4g}{j.upper:>10.4g}"
-            f"{j.effort:>9.4g}{j.velocity:>10.4g}{j.damping:>10.3g}{j.friction:>10.3g}{j.armature:>11.3g}"
-        )
-    lines.append("body masses (links joined by fixed joints merged into the body of their joint):")
-    for name, mass in robot.link_masses().items():
-        if mass > 0:
-            lines.append(f"  {name:<22}{mass * 1e3:>12.4f} g")
-    lines.append(f"  {'total':<22}{robot.total_mass * 1e3:>12.4f} g")
-    lo, hi = robot.mass_matrix_bounds(samples)
-    verdict = f"(ratio {hi / lo:.4g})" if lo > 0 else "(not positive definite: Property 1 fails, give the links mass)"
-    lines.append(
-        f"M(q) eigenvalues over {samples} configurations within the limits (Property 1): "
-        f"alpha1 = {lo:.6g}, alpha2 = {hi:.6g} kg m^2 {verdict}"
-    )
-    return "\n".join(lines)
 
 
 def cmd_check(ns: argparse.Namespace) -> int:
     if ns.samples < 1:
         raise LapgraspError(f"--samples must be >= 1, got {ns.samples}")
     robot = load_robot(ns.source, joints=ns.joints, args=_parse_args_option(ns.arg))
-    print(format_summary(robot, ns.samples))
+    print(robot.summary(ns.samples))
     return 0
 
 
@@ -306,7 +282,7 @@ def cmd_identify(ns: argparse.Namespace) -> int:
 
 def cmd_demo(ns: argparse.Namespace) -> int:
     output_folder(ns.out, what="--out")
-    print(format_summary(load_robot(DEFAULT_ROBOT)))
+    print(load_robot(DEFAULT_ROBOT).summary())
     print()
     return cmd_paper(argparse.Namespace(out=str(Path(ns.out) / "paper"), format="csv"))
 

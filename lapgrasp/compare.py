@@ -149,7 +149,7 @@ def plants(short: bool = False) -> list[Plant]:
               reference=Sinusoid(amplitude=0.5, omega=1.0, phase=[0.0, math.pi / 2]),
               constant=ConstantDisturbance([1.0, 0.5]),
               tremor=PhysiologicalTremor(TremorSignal(amplitude=[1.0, 0.5], slow=[0.2, 0.1], seed=11)),
-              tool_tremor=None, step=np.array([1.0, 0.0]), step_robot=_with_effort_limit(s5, 30.0), dt=1e-3,
+              tool_tremor=None, step=np.array([1.0, 0.0]), step_robot=s5.with_effort_limit(30.0), dt=1e-3,
               duration=15.0, tremor_duration=6.0 if short else 12.0, step_duration=8.0,
               settle=15.0 - 2 * math.pi, band=1e-3),
         # p = 100 1/s as the shipped grasper scenarios; tremor 0.01-0.02 N m, or about 1 N at the tip
@@ -260,12 +260,6 @@ def _attenuation(ed: ErrorDynamics, res: SimulationResult, delta: np.ndarray) ->
     measured = [band_attenuation_db(res.error[skip, j], delta[skip, j], res.dt, BAND) for j in range(delta.shape[1])]
     predicted = [ed.predicted_band_attenuation_db(delta[skip, j], res.dt, BAND) for j in range(delta.shape[1])]
     return float(np.mean(measured)), float(np.mean(predicted))
-
-
-def _with_effort_limit(robot: Robot, limit: float) -> Robot:
-    model = robot.model.copy()
-    model.effortLimit = np.full(robot.nv, limit)
-    return robot.with_model(model)
 
 
 def _overshoot(res: SimulationResult, step: np.ndarray) -> float:

@@ -14,9 +14,9 @@ it, except the adaptive law's, which adapts its base parameters. Compared:
 
 Gains are matched at the plant's bandwidth ``p`` as in :mod:`lapgrasp.compare`.
 The table gives the tracking error before ``t0`` (the last second), just after
-it (the largest over ``t0 .. t0 + 2 / (p / 10)``) and at steady state (the last
-period), the adaptive law's parameter error at ``t0`` and at the end, and the
-torque against the effort limits.
+it (the largest over ``t0 .. t0 + 20 / p``) and at steady state (the run's last
+10 s on the Section 5 plant, 2 s on the wrist), the adaptive law's parameter
+error at ``t0`` and at the end, and the torque against the effort limits.
 """
 
 from __future__ import annotations

@@ -156,21 +156,36 @@ class Identification:
                 raise IdentificationError(f"{path}: {key} must be a {ndim}-D array of finite numbers")
             return arr
 
-        est = numbers("estimate")
-        index = numbers("index").astype(np.int64)
-        names = doc.get("names")
-        if not isinstance(names, list) or not all(isinstance(n, str) for n in names) or len(names) != est.size \
-                or index.size != est.size:
-            raise IdentificationError(f"{path}: names, index and estimate must have one entry per base parameter")
-        frame = doc.get("frame")
-        if frame is not None and not isinstance(frame, str):
-            raise IdentificationError(f"{path}: frame must be a frame name or null")
-        beta = np.asarray(doc.get("beta"), dtype=float).reshape(est.size, -1) if doc.get("beta") else \
-            np.zeros((est.size, 0))
-        return cls(tuple(names), est, numbers("truth", allow_none=True), numbers("std"), numbers("residual_rms"),
-                   float(doc.get("condition", math.nan)), int(doc.get("samples", 0)), float(doc.get("start", 0.0)),
-                   float(doc.get("stop", 0.0)), frame, index, beta,
-                   doc.get("robot") if isinstance(doc.get("robot"), dict) else {})
+        try:
+            est = numbers("estimate")
+            index_f = numbers("index")
+            if not np.all(index_f == np.round(index_f)) or np.any(index_f < 0) or \
+                    np.unique(index_f).size != index_f.size:
+                raise IdentificationError(f"{path}: index must be distinct whole numbers >= 0")
+            index = index_f.astype(np.int64)
+            names = doc.get("names")
+            if not isinstance(names, list) or not all(isinstance(n, str) for n in names) or \
+                    len(names) != est.size or index.size != est.size:
+                raise IdentificationError(f"{path}: names, index and estimate need one entry per base parameter")
+            beta = numbers("beta", 2) if doc.get("beta") else np.zeros((est.size, 0))
+            std, rms = numbers("std"), numbers("residual_rms")
+            truth = numbers("truth", allow_none=True)
+            if beta.shape[0] != est.size or std.size != est.size or (truth is not None and truth.size != est.size):
+                raise IdentificationError(f"{path}: beta, std and truth need one row per base parameter")
+            frame = doc.get("frame")
+            if frame is not None and not isinstance(frame, str):
+                raise IdentificationError(f"{path}: frame must be a frame name or null")
+            robot = doc.get("robot") if isinstance(doc.get("robot"), dict) else {}
+            scalars = [doc.get(k, d) for k, d in (("condition", math.nan), ("samples", 0), ("start", 0.0),
+                                                  ("stop", 0.0))]
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in scalars):
+                raise IdentificationError(f"{path}: condition, samples, start and stop must be numbers")
+        except IdentificationError:
+            raise
+        except (TypeError, ValueError) as e:  # a shape numpy cannot make an array of
+            raise IdentificationError(f"{path}: malformed identification ({e})") from e
+        return cls(tuple(names), est, truth, std, rms, float(scalars[0]), int(scalars[1]), float(scalars[2]),
+                   float(scalars[3]), frame, index, beta, robot)
 
 
 def _frame_map(model: pin.Model, frame: str) -> tuple[int, np.ndarray]:
@@ -228,6 +243,10 @@ def identify(robot: Robot, t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.nd
     if not (q.shape == v.shape == a.shape == tau.shape and q.shape[0] == t.size and q.shape[1] == robot.nv):
         raise IdentificationError(f"t, q, v, a, tau must be {t.size} samples of the robot's {robot.nv} joints")
     keep = _window(t, start, stop)
+    if not keep.any():
+        lo, hi = (t[0] if start is None else start), (t[-1] if stop is None else stop)
+        raise IdentificationError(f"the window [{lo:g}, {hi:g}] s holds no sample of the run "
+                                  f"([{t[0]:g}, {t[-1]:g}] s)")
     t, q, v, a, tau = (x[keep] for x in (t, q, v, a, tau))
     model, data = robot.model, robot.model.createData()
     if frame is None:
@@ -331,9 +350,13 @@ def identified_model(robot: Robot, path: str | Path) -> Robot:
     The columns no motion identifies keep the URDF's values (:meth:`BaseParameters.complete`).
 
     Raises:
-        IdentificationError: the file is for a payload, or for another robot's parameters.
+        IdentificationError: the file is for a payload, for other joints, or for a model with another
+            number of parameters.
     """
     ident = Identification.load(path)
+    joints = ident.robot.get("joints")
+    if joints is not None and list(joints) != robot.joint_names:
+        raise IdentificationError(f"{path} identifies joints {joints}; this robot's are {robot.joint_names}")
     if ident.frame is not None:
         raise IdentificationError(f"{path} identifies a payload at frame {ident.frame!r}; a controller model needs "
                                   "the whole robot's (run `lapgrasp identify` without --frame)")
@@ -376,7 +399,8 @@ def exciting_trajectory(robot: Robot, harmonics: int = 4, period: float = 10.0, 
     t = np.linspace(0.0, period, samples, endpoint=False)
     rng = np.random.default_rng(seed)
     w = 2 * math.pi / period
-    x0 = rng.normal(0.0, 0.25 * w, 2 * n * harmonics) * np.tile(0.5 * (hi - lo), 2 * harmonics)
+    # x is (a, b) x joints x harmonics, flattened: each joint's coefficients scale with its range
+    x0 = rng.normal(0.0, 0.25 * w, 2 * n * harmonics) * np.tile(np.repeat(0.5 * (hi - lo), harmonics), 2)
 
     def unpack(x: np.ndarray) -> Fourier:
         ab = x.reshape(2, n, harmonics)

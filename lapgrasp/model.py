@@ -433,6 +433,47 @@ class Robot:
         model.armature = np.asarray(model.armature) * factor
         return self.with_model(model)
 
+    def summary(self, samples: int = 256) -> str:
+        """What ``lapgrasp check`` prints: source, joints with limits and losses, body masses, and the bounds
+        of M(q)'s eigenvalues over ``samples`` configurations (Property 1)."""
+        lines = [f"robot {self.name!r} from {self.description.source}", f"urdf: {self.description.urdf_path}"]
+        lines.append(f"actuated joints ({self.nv} of {self.full_model.nv} dof; nq = {self.nq}):")
+        header = f"  {'joint':<22}{'type':<16}{'lower':>10}{'upper':>10}{'effort':>9}{'velocity':>10}" \
+                 f"{'damping':>10}{'friction':>10}{'armature':>11}"
+        lines.append(header)
+        for j in self.joints:
+            lines.append(
+                f"  {j.name:<22}{j.kind.removeprefix('JointModel'):<16}{j.lower:>10.4g}{j.upper:>10.4g}"
+                f"{j.effort:>9.4g}{j.velocity:>10.4g}{j.damping:>10.3g}{j.friction:>10.3g}{j.armature:>11.3g}"
+            )
+        lines.append("body masses (links joined by fixed joints merged into the body of their joint):")
+        for name, mass in self.link_masses().items():
+            if mass > 0:
+                lines.append(f"  {name:<22}{mass * 1e3:>12.4f} g")
+        lines.append(f"  {'total':<22}{self.total_mass * 1e3:>12.4f} g")
+        lo, hi = self.mass_matrix_bounds(samples)
+        verdict = f"(ratio {hi / lo:.4g})" if lo > 0 else \
+            "(not positive definite: Property 1 fails, give the links mass)"
+        lines.append(
+            f"M(q) eigenvalues over {samples} configurations within the limits (Property 1): "
+            f"alpha1 = {lo:.6g}, alpha2 = {hi:.6g} kg m^2 {verdict}"
+        )
+        return "\n".join(lines)
+
+    def with_effort_limit(self, limit: float | Sequence[float]) -> Robot:
+        """A copy of this robot whose actuators saturate at ``limit`` [N m, or N], one value or one per joint.
+
+        Raises:
+            ModelError: a limit that is not positive and finite, or the wrong count.
+        """
+        arr = np.broadcast_to(np.asarray(limit, dtype=float), (self.nv,)) if np.ndim(limit) == 0 else \
+            np.asarray(limit, dtype=float)
+        if arr.shape != (self.nv,) or not np.all(np.isfinite(arr) & (arr > 0)):
+            raise ModelError(f"an effort limit is one positive number or {self.nv} (one per joint), got {limit!r}")
+        model = self.model.copy()
+        model.effortLimit = arr.copy()
+        return self.with_model(model)
+
     def with_model(self, model: pin.Model) -> Robot:
         """A copy of this robot whose dynamics use ``model`` (same joints).
 

@@ -17,7 +17,7 @@ smoothing, :data:`lapgrasp.model.FRICTION_VELOCITY_SCALE`).
   has ``v`` in both places, and ``C(q, v) v_r`` is its symmetric bilinear form,
   so three of its calls give it by polarization.
 - :class:`BaseParameters` reduces ``theta`` to the identifiable combinations
-  (a QR decomposition with column pivoting of sampled regressors):
+  (a QR decomposition of sampled regressors, in ``theta``'s column order):
   ``Y theta = Y[:, index] theta_b`` with ``theta_b = theta[index] + beta theta[rest]``.
 - :func:`model_with_parameters` is a Pinocchio model of the same geometry
   with other parameters (an estimate, a payload).
@@ -27,6 +27,7 @@ smoothing, :data:`lapgrasp.model.FRICTION_VELOCITY_SCALE`).
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -205,7 +206,10 @@ def inertia_matrix(value: Sequence[float] | Sequence[Sequence[float]], where: st
         ModelError: the wrong shape, a non-finite entry, an asymmetric matrix, a negative eigenvalue, or
             principal moments that break the triangle inequality (no rigid body has them).
     """
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
     if arr.shape == (6,):
         xx, xy, yy, xz, yz, zz = arr
         arr = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
@@ -243,23 +247,38 @@ class Payload:
     t0: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.mass, (int, float)) and math.isfinite(self.mass) and self.mass > 0):
-            raise ModelError(f"payload mass must be > 0 kg, got {self.mass!r}")
-        com = np.asarray(self.com, float)
+        for name in ("mass", "t0"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise ModelError(f"payload {name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if not self.mass > 0:
+            raise ModelError(f"payload mass must be > 0 kg, got {self.mass:g}")
+        if not isinstance(self.frame, str) or not self.frame:
+            raise ModelError(f"payload frame must be a frame name, got {self.frame!r}")
+        try:
+            com = np.asarray(self.com, float)
+        except (TypeError, ValueError):
+            com = np.zeros(0)
         if com.shape != (3,) or not np.all(np.isfinite(com)):
             raise ModelError(f"payload com must be 3 finite numbers [m] in the frame, got {self.com!r}")
         inertia_matrix(self.inertia, "payload inertia")
-        if not (math.isfinite(self.t0) and self.t0 >= 0):
-            raise ModelError(f"payload t0 must be >= 0 s, got {self.t0!r}")
+        if not self.t0 >= 0:
+            raise ModelError(f"payload t0 must be >= 0 s, got {self.t0:g}")
         object.__setattr__(self, "com", tuple(float(c) for c in com))
-        object.__setattr__(self, "inertia", tuple(map(tuple, inertia_matrix(self.inertia, "payload inertia"))))
+        object.__setattr__(self, "inertia", tuple(tuple(float(x) for x in row)
+                                                  for row in inertia_matrix(self.inertia, "payload inertia")))
 
     @classmethod
     def box(cls, mass: float, size: Sequence[float], **kw: object) -> Payload:
         """A solid box of ``size`` (x, y, z) [m] about its centre."""
-        lx, ly, lz = (float(s) for s in size)
-        if min(lx, ly, lz) < 0:
-            raise ModelError(f"a payload box's sides must be >= 0 m, got {list(size)}")
+        try:
+            sides = np.asarray(size, dtype=float)
+        except (TypeError, ValueError):
+            sides = np.zeros(0)
+        if sides.shape != (3,) or not np.all(np.isfinite(sides) & (sides >= 0)):
+            raise ModelError(f"a payload box is 3 sides >= 0 m (x, y, z), got {size!r}")
+        lx, ly, lz = sides
         k = mass / 12.0
         inertia = np.diag([k * (ly**2 + lz**2), k * (lx**2 + lz**2), k * (lx**2 + ly**2)])
         return cls(mass, inertia=tuple(map(tuple, inertia)), **kw)

@@ -133,7 +133,9 @@ _KEY_PARTS = ("study spec", "base scenario", "robot description", "lapgrasp vers
 COLUMNS = {
     "point": "the point's index in the study",
     "kp_<joint>, kd_<joint>, ki_<joint>, ko_<joint>": "the gains the point ran with, per joint [1/s^2, 1/s, 1/s^3]"
-                                                      " and the observer gain [1/s] (0 without an observer)",
+                                                      " and the observer gain [1/s] (0 without an observer); "
+                                                      "for the adaptive law Lambda [1/s], K_D [N m s/rad] and "
+                                                      "K_I [N m/rad]",
     "disturbance_scale, amplitude_scale, omega, mismatch, effort_scale": "the point's other parameters",
     "payload_mass": "the payload's mass [kg] (bases with a [payload] only)",
     "rms_error, max_error, error_after_settling": "[rad], over all joints",
@@ -382,6 +384,10 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
     joints = robot.joint_names
     payload = base_kwargs.get("payload")
     allowed = set(GAINS) | set(SHARED) | set(OPTIONAL) | {f"{g}_{j}" for g in GAINS for j in joints}
+    if "model" in base.spec["controller"]:
+        raise StudyError(f"the base scenario {base.name!r} gives its controller a model "
+                         f"({base.spec['controller']['model']}); a study runs the robot's own, scaled per point "
+                         "by mismatch: drop [controller] model")
     if "payload_mass" in params and payload is None:
         raise StudyError(f"the base scenario {base.name!r} has no [payload]: payload_mass needs one")
     adaptive = controller.law_file == "adaptive"

@@ -206,3 +206,37 @@ def test_compare_payload_ranks_the_laws_on_the_section5_plant(tmp_path):
     assert all(r["param_end"] < r["param_t0"] for r in adaptive)
     assert (tmp_path / "payload-section5.png").is_file()
     assert "| section5 | 0.5 |" in (tmp_path / "payload.md").read_text()
+
+
+def test_batch_model_error_on_a_lossy_plant_equals_the_scaled_single_run(wrist):
+    """mismatch = s scales the inertial parameters and keeps the joint losses, as Robot.scaled does."""
+    ref = lapgrasp.Sinusoid(amplitude=[0.3, 0.2], omega=np.pi, phase=[0.0, np.pi / 2])
+    base = BaseParameters.of(wrist.model)
+    assert any(name.endswith(".damping") for name in base.names)
+    s = np.array([1.0, 1.5, 0.7])
+    kwargs = dict(duration=0.05, dt=5e-4, q0=np.zeros(2), v0=np.zeros(2))
+    kd = 100.0 * np.diag(wrist.mass_matrix(wrist.neutral()))
+    batch = simulate_batch(wrist, "adaptive-computed-torque", 100.0, kd[:, None], 0.0, ref, gamma=1e-9,
+                           mismatch=s, record=True, **kwargs)
+    for i in range(s.size):
+        single = lapgrasp.simulate(wrist, AdaptiveComputedTorque(wrist.scaled(s[i]), 100.0, kd, 1e-9), ref,
+                                   **kwargs)
+        np.testing.assert_allclose(batch.q[:, :, i], single.q, rtol=0, atol=1e-12)  # [rad]
+        np.testing.assert_allclose(batch.tau[:, :, i], single.tau, rtol=1e-12, atol=1e-15)
+
+
+def test_an_off_centre_payload_in_a_rotated_frame_is_pinocchios_appended_body(section5):
+    """Payload.parameters_in against Pinocchio's appendBodyToJoint, in a frame rotated and offset."""
+    import pinocchio as pin
+
+    model = section5.model.copy()
+    tip = model.frames[model.getFrameId("tip")]
+    joint = tip.parentJoint
+    placement = pin.SE3(pin.utils.rpyToMatrix(0.3, -0.7, 1.1), np.array([0.05, -0.02, 0.01]))
+    model.addFrame(pin.Frame("held", joint, model.getFrameId("tip"), tip.placement * placement, pin.OP_FRAME))
+    payload = Payload(0.3, com=(0.01, 0.02, -0.03), inertia=(2e-4, 1e-5, 3e-4, -2e-5, 0.0, 4e-4), frame="held")
+    appended = model.copy()
+    appended.appendBodyToJoint(joint, pin.Inertia(0.3, np.array(payload.com), np.array(payload.inertia)),
+                               tip.placement * placement)
+    expected = lapgrasp.codegen.inertial_parameters(appended) - lapgrasp.codegen.inertial_parameters(model)
+    np.testing.assert_allclose(payload.parameters_in(model), expected, rtol=0, atol=1e-15)

@@ -149,3 +149,37 @@ def test_identification_reads_its_file_back_as_data(tmp_path, excite_csv):
     (out / "edited.json").write_text(json.dumps(doc))
     with pytest.raises(IdentificationError, match="estimate must be numbers"):
         Identification.load(out / "edited.json")
+
+
+def test_an_identified_payload_plant_becomes_an_exact_controller_model(tmp_path):
+    """Identify the plant after the grasp; PD on that model tracks the payload plant as on an exact model,
+    where PD on the URDF's model does not: the identified parameters are the ones the controller uses."""
+    run = load_scenario("section5-payload-adaptive").with_changes(top={"duration": 15.0}).run()
+    ident = identify_result(run)  # by default from the grasp on
+    assert ident.start == pytest.approx(5.0) and ident.error_norm < 1e-10
+    ident.save(tmp_path)
+    spec = load_scenario("section5-excite").spec
+    base = spec | {"duration": 5.0, "payload": {"mass": 0.5, "t0": 0.0}}
+    urdf = lapgrasp.scenarios.from_mapping(base).run()
+    exact = lapgrasp.scenarios.from_mapping(
+        base | {"controller": spec["controller"] | {"model": f"identified:{tmp_path / 'identified.json'}"}}).run()
+    assert np.abs(urdf.error).max() > 1e-2  # [rad]
+    assert np.abs(exact.error).max() < 1e-9
+
+
+def test_a_window_outside_the_run_and_malformed_files_are_refused(excite_csv, tmp_path):
+    run = SimulationResult.from_csv(excite_csv)
+    with pytest.raises(IdentificationError, match="holds no sample"):
+        identify_result(run, start=50.0, stop=60.0)
+    good = identify_result(run)
+    good.save(tmp_path)
+    doc = json.loads((tmp_path / "identified.json").read_text())
+    for key, value, message in [("beta", [["x"]], "beta|malformed"), ("index", [-1] + doc["index"][1:], "index"),
+                                ("index", [0.5] + doc["index"][1:], "index"), ("condition", "big", "numbers"),
+                                ("std", [1.0], "one row"), ("frame", 3, "frame")]:
+        (tmp_path / "bad.json").write_text(json.dumps(doc | {key: value}))
+        with pytest.raises(IdentificationError, match=message):
+            Identification.load(tmp_path / "bad.json")
+    (tmp_path / "other.json").write_text(json.dumps(doc | {"robot": doc["robot"] | {"joints": ["a", "b"]}}))
+    with pytest.raises(IdentificationError, match="identifies joints"):
+        identified_model(lapgrasp.load_robot("section5_two_link"), tmp_path / "other.json")

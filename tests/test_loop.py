@@ -14,9 +14,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import GRASPER_XACRO, WRIST
 
 import lapgrasp
-from lapgrasp.compare import _with_effort_limit
 from lapgrasp.loop import LoopError, LoopOptions
 from lapgrasp.parameters import Payload
 from lapgrasp.scenarios import load_scenario, shipped_scenarios
@@ -55,6 +55,8 @@ def test_compiled_equals_reference_on_every_shipped_scenario(name):
 PLANTS = {
     "section5": (5.0, 1e-3, 0.5, 30.0, 40.0, [3.0, -2.0, 1.0], 1.0),
     "grasper": (100.0, 1e-4, 0.02, 1e-4, 2e-4, [0.5, -0.3, 0.2], 1.0),  # 5 dof, mimic jaw (no adaptive law)
+    # the wrist: no mimic joint, so the adaptive law runs, with its damping columns in the regressor
+    "wrist": (100.0, 1e-4, 0.02, 1e-4, 2e-4, [0.5, -0.3, 0.2], 1e-9),
     # a 1.3 rad step with Lambda = 20 1/s asks 2 kN m at first: a Gamma of 1 adapts the UR5 into divergence
     "ur5": (20.0, 1e-3, 0.2, 5.0, 10.0, [20.0, -10.0, 5.0], 1e-4),
 }
@@ -65,13 +67,15 @@ def _plant(name: str, section5, grasper) -> lapgrasp.Robot:
         return section5
     if name == "grasper":
         return grasper
+    if name == "wrist":
+        return lapgrasp.load_robot(GRASPER_XACRO, joints=WRIST)
     return lapgrasp.load_robot("example-robot-data:ur5")
 
 
 def _variants(robot, pole, dt, duration, lim, gamma=1.0):
     """Every law under every option on ``robot`` (one compile serves them all: law and options are runtime)."""
     n = robot.nv
-    plant = _with_effort_limit(robot, lim)
+    plant = robot.with_effort_limit(lim)
     base = dict(duration=duration, dt=dt)
     pd = lapgrasp.Gains.of(n, kp=pole**2, kd=2 * pole)
     laws = {

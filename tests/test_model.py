@@ -293,3 +293,14 @@ def test_load_robot_takes_a_pinocchio_model_or_robot_wrapper(section5, tmp_path)
     np.testing.assert_array_equal(back.q, result.q)
     with pytest.raises(lapgrasp.ModelError, match="xacro args"):
         lapgrasp.load_robot(sample, args={"L1": "1"})
+
+
+def test_with_effort_limit_is_a_copy_that_saturates(section5):
+    weak = section5.with_effort_limit(30.0)
+    np.testing.assert_array_equal(weak.effort_limit, [30.0, 30.0])
+    assert section5.effort_limit[0] != 30.0  # the original keeps its URDF limits
+    np.testing.assert_array_equal(section5.with_effort_limit([5.0, 7.0]).effort_limit, [5.0, 7.0])
+    for bad in (0.0, -1.0, float("nan"), [1.0, 2.0, 3.0]):
+        with pytest.raises(lapgrasp.ModelError, match="effort limit"):
+            section5.with_effort_limit(bad)
+    assert "Property 1" in section5.summary(samples=8) and "joint1" in section5.summary(samples=8)

@@ -39,3 +39,16 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     figures = [d for d in shown if d.get("text/plain", "").startswith("<Figure")]
     assert all("image/png" in d for d in figures), f"{path.name} shows figures as text: add %matplotlib inline"
     print(f"{path.name}: {elapsed:.1f} s")
+
+
+def test_notebooks_use_only_the_public_api():
+    """A student copies from the notebooks: no CLI internals, no private names, no model mutated in place."""
+    import re
+
+    for path in NOTEBOOKS:
+        nb = nbformat.read(path, as_version=4)
+        code = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
+        assert "lapgrasp.cli" not in code, path.name
+        assert not re.search(r"from lapgrasp[.\w]* import [^\n]*\b_\w+", code), path.name
+        assert not re.search(r"\.\s*_\w+\(", code), f"{path.name} calls a private method"
+        assert not re.search(r"\.(effortLimit|inertias|armature)\s*(\[.*\])?\s*=", code), f"{path.name} mutates a model"

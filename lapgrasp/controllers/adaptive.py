@@ -4,14 +4,15 @@ With ``e = q_d - q``, the sliding variable ``s = e' + Lambda e``, the reference
 velocity ``v_r = v_d + Lambda e`` and acceleration ``a_r = a_d + Lambda e'``:
 
 - ``u = Y_b(q, v, v_r, a_r) theta_b + K_D s + tau_I``,
-- ``theta_b' = Gamma Y_b^T s`` (``Gamma`` symmetric positive definite), kept inside the box
-  ``[lo, hi]`` by stopping a component at its bound,
+- ``theta_b' = Gamma Y_b^T s`` (``Gamma`` symmetric positive definite); a component at a bound of
+  the box ``[lo, hi]`` stops moving outwards (it may pass the bound by one step's rate),
 - ``tau_I' = K_I s`` (``K_I = 0``: Slotine-Li alone).
 
 ``Y_b`` is the regressor of ``M(q) a_r + C(q, v) v_r + g(q)`` in the base
 parameters (:mod:`lapgrasp.parameters`). With ``V = s^T M s / 2 +
 theta~^T Gamma^-1 theta~ / 2 + (tau_I + d)^T K_I^-1 (tau_I + d) / 2`` and
-``M' = C + C^T``, ``V' = -s^T K_D s`` under a constant torque ``d``: ``s``, and
+``M' = C + C^T``, ``V' = -s^T (K_D + D) s`` under a constant torque ``d`` (``D`` the
+joints' viscous damping, when the base parameters hold it): ``s``, and
 so ``e``, go to zero; the estimate reaches the truth when the reference
 excites every base parameter. With a diagonal ``Gamma`` the projection (zero
 rate at a bound, outwards) keeps ``V' <= -s^T K_D s`` while the truth lies

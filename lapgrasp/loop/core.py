@@ -19,8 +19,8 @@ not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
 ``theta`` holds a model's inertial parameters and armature
 (:func:`lapgrasp.codegen.inertial_parameters`): the compiled back-end takes them
 at run time, so a scaled or mismatched model, or a study's model error per
-point, runs on the same compiled code; the reference back-end ignores it (its
-bindings close over their ``pin.Model``).
+point, runs on the same compiled code; the reference back-end runs a copy of
+its ``pin.Model`` that carries the ``theta`` it is given (one per distinct vector).
 
 The *reference* back-end binds Pinocchio's ``rnea``, ``crba``, ``aba``,
 ``computeCoriolisMatrix``, ``computeGeneralizedGravity`` and
