@@ -159,8 +159,11 @@ def _law_glue() -> str:
     lines = []
     for i, name in enumerate(LAWS):
         lines.append(f"import lapgrasp.controllers.{name} as _law{i}")
+        # a regressor law's arithmetic is called out of line: inlined into every call site of control, its
+        # loops over the base parameters took 15 s of LLVM's time at every cold compile, for one law
+        options = _OUT_OF_LINE if getattr(law_module(name), "USES_REGRESSOR", False) else _INLINE
         for f in _LAW_FUNCTIONS:
-            lines.append(f"_law{i}_{f} = numba.njit(cache=_CACHE{_INLINE})(_law{i}.{f})")
+            lines.append(f"_law{i}_{f} = numba.njit(cache=_CACHE{options})(_law{i}.{f})")
     for f in _LAW_FUNCTIONS:
         params = list(inspect.signature(getattr(law_module(LAWS[0]), f)).parameters)
         lines.append(f"\n\n@numba.njit(cache=_CACHE{_INLINE})\ndef law_{f}(law, {', '.join(params)}):")
@@ -277,7 +280,9 @@ _LOOP_VERSION = "5"
 # took and gave back a reference: two atomic calls per array per call, ~100 a step, 15 times the
 # dynamics' cost. Out of line, a call passes each array as 7 words: ~30 arrays, a few hundred a call.
 _INLINE = ", inline='always', error_model='numpy'"
+_OUT_OF_LINE = ", error_model='numpy'"
 _JIT_OPTIONS = {"integrate": ", _nrt=False, error_model='numpy'", "run": ", error_model='numpy'",
+                "regressor_by_columns": _OUT_OF_LINE,
                 "run_batch": ", parallel=True, error_model='numpy'"}
 #: The functions of core.py, compiled in this order (callees first).
 _FUNCTIONS = ("regressor_by_columns", "control", "plant", "metrics_sample", "reference_at", "integrate", "run",
