@@ -275,7 +275,8 @@ class Controller:
                       np.asarray(v, float), np.asarray(z, float), np.asarray(q_d, float), np.asarray(v_d, float),
                       np.asarray(a_d, float), np.zeros(n) if d_meas is None else np.asarray(d_meas, float), g.kp,
                       g.kd, g.ki, self.ko, self.kb, lim, self.limit is not None, ANTI_WINDUP[self.anti_windup],
-                      d_meas is not None, 1.0 / FRICTION_VELOCITY_SCALE, np.zeros((13, n)), np.zeros((n, n)),
+                      d_meas is not None, 1.0 / FRICTION_VELOCITY_SCALE, np.zeros((7, n)), np.zeros((6, n)),
+                      np.zeros((n, n)),
                       np.zeros((n, self.basis.size)), np.zeros(0), u, zdot)
         return u, zdot
 

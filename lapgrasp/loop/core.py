@@ -51,15 +51,16 @@ AW_BACK_CALCULATION = 2
 
 
 def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-            feedforward, inv_eps, scratch, M, Y, unit, u, zdot):
+            feedforward, inv_eps, scratch, work, M, Y, unit, u, zdot):
     """The law at one state, on the controller's model ``c_theta``: writes the applied command ``u`` and the
     rate ``zdot`` of ``z``.
 
     A regressor law (``law_uses_regressor``) gets, instead of ``tau = rnea(q, v, a_ref)``, the columns
     ``Y`` of the base regressor ``Y_b(q, v, v_ref, a_ref)`` (``basis`` names them among the model's
-    parameters; ``unit`` and rows 7-12 of ``scratch`` are its scratch), and ``lp``, the law's own parameters.
-    ``scratch`` (13, n) holds ``a_ref, v_ref, tau, p, ctv, g, u_raw`` and that work: one argument, since
-    CPython passes a call of more than 30 arguments as ``*args``, which numba does not inline.
+    parameters; ``unit`` and ``work`` (6, n) are its scratch), and ``lp``, the law's own parameters.
+    ``scratch`` (7, n) holds ``a_ref, v_ref, tau, p, ctv, g, u_raw``: one argument, since CPython passes a
+    call of more than 30 arguments as ``*args``, which numba does not inline. (``work`` is an array of its
+    own: a slice of ``scratch`` would be typed non-contiguous, and compile the dynamics a second time.)
     """
     n = q.shape[0]
     a_ref = scratch[0]
@@ -69,7 +70,6 @@ def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb
     ctv = scratch[4]
     g = scratch[5]
     u_raw = scratch[6]
-    work = scratch[7:13]
     law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, a_ref, v_ref)  # noqa: F821 - bound by the back-end
     if law_uses_regressor(law):  # noqa: F821
         c_regressor(basis, unit, q, v, v_ref, a_ref, inv_eps, work, Y)  # noqa: F821
@@ -281,7 +281,8 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
     v = x0[n:2 * n].copy()
     z = x0[2 * n:2 * n + nz].copy()
     zr = z.copy()
-    scratch = np.zeros((13, n))  # control's: a_ref, v_ref, tau, p, ctv, g, u_raw, the regressor's work
+    scratch = np.zeros((7, n))  # control's: a_ref, v_ref, tau, p, ctv, g, u_raw
+    work = np.zeros((6, n))  # the regressor's
     Y = np.zeros((n, basis.shape[0]))
     unit = np.zeros(c_theta.shape[0])
     uff = np.zeros(n)
@@ -310,15 +311,15 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
     return integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
                      offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
                      tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp,
-                     p_payload, k_payload, q, v, z, zr, scratch, uff, M, Y, unit, u, zd, J, dj, tau_p, a, qd, vd, ad,
-                     d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
+                     p_payload, k_payload, q, v, z, zr, scratch, work, uff, M, Y, unit, u, zd, J, dj, tau_p, a, qd, vd,
+                     ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
 
 
 def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
               offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
               tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp, p_payload,
-              k_payload, q, v, z, zr, scratch, uff, M, Y, unit, u, zd, J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz,
-              sa, szd, su, sdj, scratch_zd, sacc):
+              k_payload, q, v, z, zr, scratch, work, uff, M, Y, unit, u, zd, J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv,
+              sz, sa, szd, su, sdj, scratch_zd, sacc):
     """The steps of :func:`run` on the state and scratch arrays it allocated (``q, v, z`` hold the initial state).
 
     Nothing here allocates: the compiled back-end compiles this function without numba's reference
@@ -347,7 +348,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
         # one call site per helper: the compiled back-end inlines each site, and every copy costs compile time
         if ratio == 0 or k % ratio == 0:
             control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-                    feedforward, inv_eps, scratch, M, Y, unit, u, zd)
+                    feedforward, inv_eps, scratch, work, M, Y, unit, u, zd)
             if ratio > 0:
                 for i in range(nz):  # record the z that produced the command being applied
                     zr[i] = z[i]
@@ -405,7 +406,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
                 for i in range(nz):
                     sz[s, i] = z[i] + step * (zd[i] if s == 0 else szd[s - 1, i])
                 control(law, c_theta, basis, lp, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate,
-                        anti_windup, feedforward, inv_eps, scratch, M, Y, unit, su, scratch_zd)
+                        anti_windup, feedforward, inv_eps, scratch, work, M, Y, unit, su, scratch_zd)
                 for i in range(nz):
                     szd[s, i] = scratch_zd[i]
             else:
