@@ -34,11 +34,12 @@ notebooks: $(STAMP) ## Install JupyterLab into .venv/ and open the notebooks
 	$(BIN)/python -m pip install --quiet -e '.[notebooks]'
 	cd notebooks && ../$(BIN)/jupyter lab
 
-notebooks-html: $(STAMP) ## Execute every notebook into out/notebooks/ as HTML
+notebooks-html: $(STAMP) ## Execute every notebook into out/notebooks/ as HTML, with an index.html
 	$(BIN)/python -m pip install --quiet -e '.[notebooks]'
 	mkdir -p out/notebooks
 	LAPGRASP_NOTEBOOK_OUT=$(CURDIR)/out/notebooks $(BIN)/jupyter nbconvert --to html --execute \
 		--ExecutePreprocessor.timeout=600 --output-dir out/notebooks notebooks/*.ipynb
+	$(BIN)/python notebooks/make_index.py out/notebooks
 
 bench: $(STAMP) ## Run the benchmarks and print their tables
 	$(BIN)/python benchmarks/run.py

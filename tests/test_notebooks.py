@@ -52,3 +52,14 @@ def test_notebooks_use_only_the_public_api():
         assert not re.search(r"from lapgrasp[.\w]* import [^\n]*\b_\w+", code), path.name
         assert not re.search(r"\.\s*_\w+\(", code), f"{path.name} calls a private method"
         assert not re.search(r"\.(effortLimit|inertias|armature)\s*(\[.*\])?\s*=", code), f"{path.name} mutates a model"
+
+
+def test_the_html_index_links_every_notebook_with_its_title(tmp_path):
+    import runpy
+
+    index = runpy.run_path(str(NOTEBOOKS[0].parent / "make_index.py"))["write_index"](tmp_path)
+    page = index.read_text(encoding="utf-8")
+    for path in NOTEBOOKS:
+        title = next(line for line in nbformat.read(path, as_version=4).cells[0].source.splitlines()
+                     if line.startswith("#")).lstrip("# ").strip()
+        assert f'href="{path.stem}.html"' in page and title.replace("&", "&amp;") in page, path.name
