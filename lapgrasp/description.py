@@ -29,6 +29,27 @@ narrows what the program itself can reach:
   string constant holding ``__``;
 - a ``.xacro`` from outside lapgrasp's own folder and the working directory
   is loaded with a warning, once, that it runs as code.
+
+While rendering, ``$(find example-robot-data)`` (and the ``package://`` mesh
+URIs of its robots) resolve to the installed example-robot-data wheel when no
+ROS package path provides that package, so a xacro file can include its URDFs
+on a fresh install: ``<xacro:include filename="$(find
+example-robot-data)/robots/panda_description/urdf/panda.urdf"/>``. The
+arguments a file may be given are those it declares and those declared by the
+files it includes by a literal path (relative, or ``$(find PKG)/...``).
+
+xacro cannot delete what an included file declares, so a description may ask
+lapgrasp to, in its own namespace ``xmlns:lapgrasp="https://lapgrasp.dev/urdf"``
+(:data:`LAPGRASP_NS`)::
+
+    <lapgrasp:remove_subtree link="panda_hand"/>
+
+removes, from the rendered URDF before it is validated and cached, the link
+``panda_hand``, every link below it, the joints into those links and the
+``<transmission>``s of those joints; then the ``remove_subtree`` elements
+themselves (:func:`remove_subtrees`). This is data, not code: one link name per
+element, nothing evaluated. It applies to ``.xacro`` sources; a ``.urdf`` that
+holds lapgrasp elements is refused.
 """
 
 from __future__ import annotations
@@ -47,10 +68,13 @@ import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from xml.dom import Node
 from xml.etree.ElementTree import Element, ParseError
+from xml.parsers.expat import ExpatError
 
 import defusedxml
 import defusedxml.ElementTree as safe_et
+import defusedxml.minidom as safe_minidom
 import numpy as np
 
 from . import limits
@@ -59,6 +83,12 @@ from .exceptions import DescriptionError, DescriptionNotFound, NameNotFound, Unt
 
 ERD_PREFIX = "example-robot-data:"
 _ERD_DISTRIBUTION = "example-robot-data"
+#: The ROS package name by which ``$(find ...)`` and ``package://`` name example-robot-data.
+ERD_PACKAGE = "example-robot-data"
+#: The XML namespace of lapgrasp's own elements in a description (``<lapgrasp:remove_subtree .../>``).
+LAPGRASP_NS = "https://lapgrasp.dev/urdf"
+#: What lapgrasp does to xacro's output (:func:`remove_subtrees`); part of the cache key.
+_POSTPROCESSING = "remove_subtree/1"
 
 
 @dataclass(frozen=True)
@@ -161,14 +191,64 @@ def _local(tag: str) -> str:
     return tag.rsplit("}", 1)[-1]
 
 
+def _is_xacro(el: Element, name: str) -> bool:
+    return isinstance(el.tag, str) and _local(el.tag) == name and "xacro" in el.tag
+
+
+_FIND_INCLUDE = re.compile(r"\$\(find\s+([A-Za-z0-9_-]+)\)(/[^$]*)")
+
+
+def _literal_include(spec: str, beside: Path) -> Path | None:
+    """The file a ``<xacro:include filename=...>`` names, if it is a literal path; ``None`` otherwise.
+
+    Literal: a path without ``$`` (relative to the including file, as xacro resolves it), or
+    ``$(find PKG)/rest`` without any other substitution. Globs and expressions are not followed.
+    """
+    spec = spec.strip()
+    if any(c in spec for c in "*?["):
+        return None
+    if "$" not in spec:
+        return (beside / spec).resolve()
+    m = _FIND_INCLUDE.fullmatch(spec)
+    if m is None:
+        return None
+    from xacrodoc import packages
+
+    _register_packages()
+    try:
+        return (Path(packages.get_path(m.group(1))) / m.group(2).lstrip("/")).resolve()
+    except Exception:  # noqa: BLE001 - rospkg and xacrodoc raise their own types; xacro reports it when rendering
+        return None
+
+
 def xacro_arguments(path: str | Path) -> dict[str, str | None]:
-    """The ``<xacro:arg>`` names a xacro file declares, with their defaults."""
-    root = _check_xml(Path(path))
-    return {
-        el.get("name", ""): el.get("default")
-        for el in root.iter()
-        if isinstance(el.tag, str) and _local(el.tag) == "arg" and "xacro" in el.tag
-    }
+    """The ``<xacro:arg>`` names a xacro file declares, with their defaults.
+
+    Arguments declared by the files it includes by a literal path (:func:`_literal_include`) count too:
+    xacro arguments are global, so an included file's are set through the including one. Where two files
+    declare the same argument, the first declaration in document order gives the default, as in xacro.
+    """
+    found: dict[str, str | None] = {}
+    seen: set[Path] = set()
+
+    def scan(file: Path) -> None:
+        file = file.resolve()
+        if file in seen or not file.is_file():
+            return
+        seen.add(file)
+        for el in _check_xml(file).iter():
+            if _is_xacro(el, "arg"):
+                found.setdefault(el.get("name", ""), el.get("default"))
+            elif _is_xacro(el, "include") and el.get("filename"):
+                included = _literal_include(el.get("filename", ""), file.parent)
+                if included is not None:
+                    scan(included)
+
+    path = Path(path)
+    if not path.is_file():
+        _check_xml(path)  # the usual "cannot read" error
+    scan(path)
+    return found
 
 
 # -- xacro arguments: values are data ------------------------------------------
@@ -365,13 +445,39 @@ def render_xacro(path: str | Path, args: Mapping[str, object] | None = None) -> 
     return _render(Path(path), check_xacro_args(path, args))[0]
 
 
+def _register_packages() -> None:
+    """Make ``example-robot-data`` findable by xacrodoc (``$(find ...)``, ``package://``) if nothing else finds it.
+
+    The wheel's share folder has no ``package.xml`` named ``example-robot-data`` (6.0's is
+    ``example_robot_descriptions``), so a package search path (``packages.look_in``) would not find it
+    under the name its URDFs use; the name is mapped to the folder in xacrodoc's package table instead.
+    A package that ROS's own search (``ROS_PACKAGE_PATH``) or an earlier mapping finds is left alone.
+    """
+    from xacrodoc import packages
+
+    try:
+        packages.get_path(ERD_PACKAGE)
+        return
+    except Exception:  # noqa: BLE001 - rospkg and xacrodoc raise their own "not found" types
+        pass
+    try:
+        folder = example_robot_data_share() / "example-robot-data"
+    except DescriptionNotFound:
+        return  # not installed: a $(find example-robot-data) fails in xacro, naming the package
+    packages.update_package_cache({ERD_PACKAGE: folder})
+
+
 def _render(path: Path, str_args: Mapping[str, str]) -> tuple[str, list[Path]]:
-    """URDF text of ``path`` and every file it read (itself and its includes, resolved)."""
+    """URDF text of ``path`` and every file it read (itself and its includes, resolved).
+
+    The text is xacro's output after :func:`remove_subtrees`.
+    """
     import xacro
     from xacrodoc import XacroDoc
 
     _check_xml(path)
     with restricted_xacro():
+        _register_packages()
         xacro.all_includes = []
         xacro.init_stacks(str(path.resolve()))  # relative includes resolve beside the file, not the cwd
         try:
@@ -390,7 +496,100 @@ def _render(path: Path, str_args: Mapping[str, str]) -> tuple[str, list[Path]]:
             xacro.init_stacks(None)
         includes = [Path(f).resolve() for f in xacro.all_includes]
     files = [path.resolve()] + [f for f in dict.fromkeys(includes) if f.is_file() and f != path.resolve()]
-    return text, files
+    return remove_subtrees(text, str(path)), files
+
+
+def _children(parent: object, tag: str) -> list:
+    """The child elements ``<tag>`` (no namespace) of a minidom node."""
+    return [n for n in parent.childNodes
+            if n.nodeType == Node.ELEMENT_NODE and n.namespaceURI is None and n.tagName == tag]
+
+
+def _strip_indentation(node: object) -> None:
+    """Remove the whitespace-only text nodes below a minidom node, so that it pretty-prints afresh."""
+    for child in list(node.childNodes):
+        if child.nodeType == Node.TEXT_NODE and not child.data.strip():
+            node.removeChild(child)
+        elif child.nodeType == Node.ELEMENT_NODE:
+            _strip_indentation(child)
+
+
+def remove_subtrees(text: str, where: str) -> str:
+    """Apply the ``<lapgrasp:remove_subtree link="LINK"/>`` elements of URDF text.
+
+    Each removes ``LINK``, every link below it, the joints into those links and the ``<transmission>``s
+    naming those joints; then the ``remove_subtree`` elements and the ``xmlns`` declaration of
+    :data:`LAPGRASP_NS` go. Subtrees are taken in the tree as written, so one may lie inside another.
+    Text without lapgrasp's namespace is returned unchanged.
+
+    Raises:
+        DescriptionError: a ``remove_subtree`` names no link of the robot, or its root link, or has
+            attributes other than ``link``; a lapgrasp element other than ``remove_subtree``; a joint
+            left in the robot mimics a removed one; or the XML is unsafe or malformed.
+    """
+    if LAPGRASP_NS not in text:
+        return text
+    try:
+        dom = safe_minidom.parseString(text, forbid_dtd=False, forbid_entities=True, forbid_external=True)
+    except defusedxml.DefusedXmlException as e:
+        raise DescriptionError(f"{where}: XML entity declarations are not allowed ({type(e).__name__})") from e
+    except ExpatError as e:
+        raise DescriptionError(f"{where}: malformed XML: {e}") from e
+    root = dom.documentElement
+    requests = list(root.getElementsByTagNameNS(LAPGRASP_NS, "*"))
+    targets: list[str] = []
+    for el in requests:
+        if el.localName != "remove_subtree":
+            raise DescriptionError(f"{where}: <{el.tagName}> is not a lapgrasp element; the only one is "
+                                   '<lapgrasp:remove_subtree link="LINK"/>')
+        names = sorted(el.attributes.keys())
+        if names != ["link"] or not el.getAttribute("link").strip():
+            raise DescriptionError(f'{where}: <{el.tagName}> takes one attribute, link="LINK"; got '
+                                   f"{', '.join(names) or 'none'}")
+        targets.append(el.getAttribute("link").strip())
+
+    links = {el.getAttribute("name"): el for el in _children(root, "link")}
+    joints = _children(root, "joint")
+
+    def link_of(joint: object, end: str) -> str:
+        ends = _children(joint, end)
+        return ends[0].getAttribute("link") if ends else ""
+
+    below: dict[str, list[str]] = {}
+    into = set()
+    for j in joints:
+        below.setdefault(link_of(j, "parent"), []).append(link_of(j, "child"))
+        into.add(link_of(j, "child"))
+    removed_links: set[str] = set()
+    for name in targets:
+        if name not in links:
+            raise DescriptionError(f"{where}: <lapgrasp:remove_subtree link={name!r}/>: the robot has no link "
+                                   f"{name!r}")
+        if name not in into:
+            raise DescriptionError(f"{where}: <lapgrasp:remove_subtree link={name!r}/>: {name!r} is the root "
+                                   "link; removing it would remove the robot")
+        stack = [name]
+        while stack:
+            link = stack.pop()
+            if link not in removed_links:
+                removed_links.add(link)
+                stack.extend(below.get(link, ()))
+    removed_joints = [j for j in joints
+                      if link_of(j, "child") in removed_links or link_of(j, "parent") in removed_links]
+    gone = {j.getAttribute("name") for j in removed_joints}
+    for j in joints:
+        mimic = _children(j, "mimic")
+        if j not in removed_joints and mimic and mimic[0].getAttribute("joint") in gone:
+            raise DescriptionError(f"{where}: joint {j.getAttribute('name')!r} mimics "
+                                   f"{mimic[0].getAttribute('joint')!r}, which remove_subtree removes")
+    transmissions = [tr for tr in _children(root, "transmission")
+                     if any(jt.getAttribute("name") in gone for jt in _children(tr, "joint"))]
+    for node in [links[n] for n in links if n in removed_links] + removed_joints + transmissions + requests:
+        node.parentNode.removeChild(node)
+    for attr in [a for a, v in root.attributes.items() if a.startswith("xmlns:") and v == LAPGRASP_NS]:
+        root.removeAttribute(attr)
+    _strip_indentation(root)
+    return dom.toprettyxml(indent="  ")  # as xacrodoc writes it
 
 
 def _dependencies(files: list[Path]) -> dict[str, object]:
@@ -416,6 +615,7 @@ def _dependencies_unchanged(manifest: Path) -> bool:
 def _cache_key(path: Path, args: Mapping[str, str]) -> str:
     h = hashlib.sha256()
     h.update(importlib.metadata.version("xacrodoc").encode())
+    h.update(_POSTPROCESSING.encode())
     h.update(str(path.resolve()).encode())
     h.update(path.read_bytes())
     for k in sorted(args):
@@ -473,13 +673,18 @@ def validate_urdf_root(root: Element, where: str) -> None:
     many URDFs write for a massless frame, is accepted as no body); inertia tensor positive definite
     with principal moments obeying the triangle inequality
     (``I1 <= I2 + I3``, the condition for a real mass distribution); and every
-    joint ``<limit>``: ``lower <= upper``.
+    joint ``<limit>``: ``lower <= upper``. An element in lapgrasp's namespace (:data:`LAPGRASP_NS`) left in
+    the document is refused: it is applied only when lapgrasp renders a ``.xacro``.
 
     Raises:
         DescriptionError: naming the link or joint and what is wrong.
     """
     if _local(root.tag) != "robot":
         raise DescriptionError(f"{where}: the root element is <{root.tag}>, not <robot>: not a URDF")
+    for el in root.iter():
+        if isinstance(el.tag, str) and el.tag.startswith(f"{{{LAPGRASP_NS}}}"):
+            raise DescriptionError(f"{where}: <lapgrasp:{_local(el.tag)}> is applied only when lapgrasp renders "
+                                   "a .xacro file; give the description as .xacro, or remove the element")
     limits.check_joints(sum(1 for _ in root.iter("joint")), where)
     for link in root.iter("link"):
         name = link.get("name", "?")
