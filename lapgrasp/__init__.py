@@ -19,6 +19,7 @@ from .controllers import (
     ComputedTorqueObserver,
     ComputedTorqueTorqueIntegral,
     Gains,
+    TaskSpaceComputedTorque,
     observer_estimate,
 )
 from .description import Description, find_description, render_xacro
@@ -50,6 +51,7 @@ from .exceptions import (
     ModelError,
     NameNotFound,
     OutputError,
+    PlanError,
     ReferenceFallbackWarning,
     ReferenceSpecError,
     ScenarioError,
@@ -57,6 +59,7 @@ from .exceptions import (
     SimulationError,
     StudyError,
     TremorError,
+    TrocarError,
     TuneError,
     UnstableGainsWarning,
     UnsupportedJoint,
@@ -65,7 +68,17 @@ from .exceptions import (
 )
 from .model import JointInfo, Robot, load_robot
 from .parameters import BaseParameters, Payload
-from .references import Constant, Fourier, MinimumJerk, Sinusoid, TremorReference, ViaPoints, paper_reference
+from .plan import TaskPath, suturing_path
+from .references import (
+    Constant,
+    Fourier,
+    MinimumJerk,
+    Sampled,
+    Sinusoid,
+    TremorReference,
+    ViaPoints,
+    paper_reference,
+)
 from .results import SimulationResult
 from .scenarios import Scenario, load_scenario
 from .simulation import simulate
@@ -141,4 +154,10 @@ __all__ = [
     "UntrustedDescriptionWarning",
     "ViewerError",
     "MissingExtra",
+    "PlanError",
+    "Sampled",
+    "TaskPath",
+    "TaskSpaceComputedTorque",
+    "TrocarError",
+    "suturing_path",
 ]

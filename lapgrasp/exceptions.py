@@ -227,3 +227,30 @@ class TuneError(LapgraspError, ValueError):
 
 class IdentificationError(LapgraspError, ValueError):
     """A run that cannot identify the parameters: too few samples, not exciting, a bad window or file."""
+
+
+class PlanError(LapgraspError, ValueError):
+    """A task-space path (:mod:`lapgrasp.plan`) that cannot be built as asked, or that leaves its insertion-depth
+    range or the body (:meth:`lapgrasp.plan.TaskPath.check`).
+
+    Attributes:
+        time: The first time [s] the path leaves its limits; ``None`` for a path that cannot be built.
+        segment: The name of the segment it happens in.
+        value: The worst value reached in that excursion [m].
+        limit: The limit it crosses [m].
+    """
+
+    def __init__(self, message: str, time: float | None = None, segment: str | None = None,
+                 value: float | None = None, limit: float | None = None):
+        self.time = time
+        self.segment = segment
+        self.value = value
+        self.limit = limit
+        super().__init__(message)
+
+    def __reduce__(self):  # across processes with its attributes
+        return type(self), (str(self), self.time, self.segment, self.value, self.limit)
+
+
+class TrocarError(LapgraspError, ValueError):
+    """An instrument configuration cannot meet its trocar: no inverse kinematics within the joint limits."""

@@ -254,6 +254,60 @@ class ViaPoints(Reference):
         return self._spline(tc), self._spline(tc, 1) * inside, self._spline(tc, 2) * inside
 
 
+#: Quintic Hermite basis in powers of s (rows: q0, h v0, h^2 a0, h^2 a1, h v1, q1; columns: s^0 ... s^5).
+_QUINTIC = np.array([
+    [1, 0, 0, -10, 15, -6],
+    [0, 1, 0, -6, 8, -3],
+    [0, 0, 0.5, -1.5, 1.5, -0.5],
+    [0, 0, 0, 0.5, -1, 0.5],
+    [0, 0, 0, -4, 7, -3],
+    [0, 0, 0, 10, -15, 6],
+])
+
+
+@dataclass
+class Sampled(Reference):
+    """A reference given by its samples ``(q, v, a)`` at times ``t``, between them the quintic Hermite
+    polynomial that meets all three at both ends (C2, exact at the samples).
+
+    Before the first time it holds the first sample's position at rest, after the last the last's.
+
+    Args:
+        t: [s], strictly increasing, at least two. q, v, a: [rad, rad/s, rad/s^2], ``(len(t), n)``.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.t = _vector("t", self.t)
+        arrays = [np.atleast_2d(np.asarray(x, dtype=float)) for x in (self.q, self.v, self.a)]
+        if self.t.size < 2 or any(x.shape != arrays[0].shape or x.shape[0] != self.t.size for x in arrays):
+            raise ReferenceSpecError(f"sampled q, v, a must each be (len(t), n) with at least two times; got "
+                                     f"{[x.shape for x in arrays]} for {self.t.size} times")
+        if not np.all(np.diff(self.t) > 0):
+            raise ReferenceSpecError("sampled times must increase strictly")
+        if not all(np.all(np.isfinite(x)) for x in arrays):
+            raise ReferenceSpecError("sampled q, v, a have non-finite entries")
+        self.q, self.v, self.a = arrays
+        self.n = arrays[0].shape[1]
+
+    def _evaluate(self, t):
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
+        h = (self.t[k + 1] - self.t[k])[:, None]
+        s = np.clip((t - self.t[k]) / h[:, 0], 0.0, 1.0)
+        ends = [self.q[k], h * self.v[k], h * h * self.a[k], h * h * self.a[k + 1], h * self.v[k + 1], self.q[k + 1]]
+        coef = np.einsum("ij,itn->jtn", _QUINTIC, np.stack(ends))  # power coefficients (6, T, n)
+        powers = s[None, :] ** np.arange(6)[:, None]  # (6, T)
+        q = np.einsum("jt,jtn->tn", powers, coef)
+        d1 = np.einsum("jt,jtn->tn", np.arange(1, 6)[:, None] * powers[:5], coef[1:]) / h
+        d2 = np.einsum("jt,jtn->tn", (np.arange(2, 6) * np.arange(1, 5))[:, None] * powers[:4], coef[2:]) / (h * h)
+        inside = ((t >= self.t[0]) & (t <= self.t[-1]))[:, None]
+        return q, d1 * inside, d2 * inside
+
+
 @dataclass
 class TremorReference(Reference):
     """A reference perturbed by the surgeon's hand tremor, as in teleoperation.

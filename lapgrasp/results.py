@@ -50,6 +50,10 @@ class SimulationResult:
             on first use, off the simulation loop.
         exact_tracking_torque: :attr:`tau_ff` as the loop computed it (``simulate`` passes it; without it,
             ``tau_ff`` is computed from the reference on first use).
+        rcm_error: The distance [m] from the trocar to the instrument axis, ``(T,)``, for a run with a
+            remote centre of motion (:mod:`lapgrasp.trocar`); else ``None``.
+
+    A task-space run's :attr:`tip_ref` is its task path; another run's is the tip along the joint reference.
     """
 
     t: np.ndarray
@@ -72,6 +76,7 @@ class SimulationResult:
     robot: Robot | None = field(default=None, repr=False)
     controller_robot: Robot | None = field(default=None, repr=False)
     effort_limit: np.ndarray | None = field(default=None, repr=False)
+    rcm_error: np.ndarray | None = field(default=None, repr=False)
     exact_tracking_torque: InitVar[np.ndarray | None] = None
 
     def __post_init__(self, exact_tracking_torque: np.ndarray | None) -> None:
@@ -186,12 +191,14 @@ class SimulationResult:
         for k, axis in enumerate("xyz"):
             cols[f"tip_{axis}"] = self.tip[:, k]
             cols[f"tip_ref_{axis}"] = self.tip_ref[:, k]
+        if self.rcm_error is not None:
+            cols["rcm_error"] = self.rcm_error
         return cols
 
     def to_pandas(self) -> pd.DataFrame:
         """A DataFrame with columns ``t`` and, per joint ``J``: ``q_J``, ``q_ref_J``,
         ``e_J`` (= q_ref - q), ``v_J``, ``a_J`` (the plant's acceleration), ``tau_J``, ``d_J``; then
-        ``tip_x``..., ``tip_ref_x``...
+        ``tip_x``..., ``tip_ref_x``... [m]; and ``rcm_error`` [m] for a run with a trocar.
         """
         import pandas as pd
 
@@ -353,6 +360,8 @@ class SimulationResult:
                      info=info, robot=robot)
         result.__dict__["tip"] = df[["tip_x", "tip_y", "tip_z"]].to_numpy(dtype=float)
         result.__dict__["tip_ref"] = df[["tip_ref_x", "tip_ref_y", "tip_ref_z"]].to_numpy(dtype=float)
+        if "rcm_error" in df:
+            result.rcm_error = df["rcm_error"].to_numpy(dtype=float)
         return result
 
     # -- plots -------------------------------------------------------------------

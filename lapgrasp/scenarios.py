@@ -27,6 +27,8 @@ Schema (units in brackets; ``?`` marks optional keys)::
     [initial]                       # ? default: on the reference at t = 0
     q = [0.0, 0.0]                  # [rad], or "reference"
     v = [0.0, 0.0]                  # [rad/s], or "reference"
+    solve_ik = false                # ? task-space: start where the inverse kinematics puts the tip at the
+                                    # path's start with the shaft through [rcm] point, from q as the guess
 
     [controller]
     type = "computed-torque-integral"  # computed-torque | computed-torque-integral
@@ -72,6 +74,25 @@ Schema (units in brackets; ``?`` marks optional keys)::
     # amplitude [N m] per joint, or [N] per axis for tool-tremor; ? slow (same units),
     # seed, band = [8.0, 12.0] [Hz], drift [Hz], modulation; tool-*: ? frame = "tip"
 
+    # type = "task-space-computed-torque" (resolved acceleration, lapgrasp.controllers.task_space) takes:
+    # kp, kd, ? ki for the tip (scalar or per world axis [1/s^2, 1/s, 1/s^3]), ? rcm_gains = [kp, kd, ki],
+    # ? orientation = "initial" (hold the tip's initial orientation), ? orientation_gains = [kp, kd, ki],
+    # ? posture_kp, ? posture_kd (the null-space posture on the joint reference), ? damping (least
+    # squares' mu), ? saturate; its [reference] is optional (default: hold the initial posture) and it
+    # needs [task]
+
+    [task]                          # the tip's path (task-space controllers only): lapgrasp.plan
+    type = "suture"                 # suturing_path: approach, a stitch circle, a grasp, a retract
+    entry = [0.0, 0.0, -1.0]        # the entry direction into the body (the abdominal wall's normal)
+    depth = [0.15, 0.2]             # ? [m] the insertion depth's range (tip to trocar)
+    v_max = 0.03                    # ? [m/s] the tip speed limit; ? a_max [m/s^2]
+    radius = 0.01                   # ? [m] the stitch circle; ? tilt [deg] of its plane (default 30)
+    site = [0.5, 0.03, 0.075]       # ? [m] the stitch's centre; ? start [m] the tip at t = 0
+    tremor = { amplitude = 1.5e-4 } # ? teleoperation: hand tremor [m] on the path, keys as [disturbance]'s
+
+    [rcm]                           # ? the trocar: a remote centre of motion (task-space controllers)
+    point = [0.5, 0.0, 0.25]        # [m] in the world; the instrument axis (shaft -> wrist_pitch) stays on it
+
     [payload]                       # ? a load the plant grasps at t0 (the controller's model keeps none)
     mass = 0.5                      # [kg] > 0
     frame = "tip"                   # ? the frame that holds it
@@ -112,13 +133,18 @@ from .tremor import TremorSignal
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 _TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band", "backend",
-        "robot", "initial", "controller", "reference", "disturbance", "payload"}
+        "robot", "initial", "controller", "reference", "disturbance", "payload", "task", "rcm"}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
-_INITIAL = {"q", "v"}
+_INITIAL = {"q", "v", "solve_ik"}
 _CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable", "anti_windup", "tracking_time",
                "observer_gain", "model_scale", "model"}
 _ADAPTIVE = {"type", "lambda", "kd", "gamma", "gamma_rate", "ki", "bound_scale", "saturate", "feedforward",
              "model_scale", "model"}
+_TASK_SPACE = {"type", "kp", "kd", "ki", "rcm_gains", "orientation", "orientation_gains", "posture_kp", "posture_kd",
+               "damping", "saturate", "model_scale", "model"}
+_TASK = {"type", "entry", "depth", "v_max", "a_max", "radius", "tilt", "site", "start", "hover", "retract", "dwell",
+         "tremor"}
+_RCM = {"point"}
 _PAYLOAD = {"mass", "com", "inertia", "box", "frame", "t0"}
 #: The prefix of ``[controller] model``: the controller computes with the parameters ``lapgrasp identify`` wrote.
 IDENTIFIED_PREFIX = "identified:"
@@ -314,11 +340,23 @@ def _build(sc: Scenario) -> tuple:
         model = robot.scaled(_number("controller.model_scale", cs["model_scale"], positive=True))
     if "model" in cs:
         model = _controller_model(robot, _text("controller.model", cs["model"]))
-    reference = _reference(spec["reference"], n)
-    if ctype == "adaptive-computed-torque":
-        controller = _adaptive(cs, model, n, reference)
+    init = spec.get("initial", {})
+    if ctype == "task-space-computed-torque":
+        controller, reference, q_start = _task_space(spec, robot, model, n, duration, dt)
     else:
-        controller = _computed_torque(cs, cls, model, n)
+        for section in ("task", "rcm"):
+            if section in spec:
+                raise ScenarioError(f"[{section}] is for task-space controllers; [controller] type is {ctype!r}")
+        if "solve_ik" in init:
+            raise ScenarioError("[initial] solve_ik is for task-space controllers (type 'task-space-computed-torque')")
+        if "reference" not in spec:
+            raise ScenarioError(f"a scenario needs [reference] for [controller] type {ctype!r}")
+        reference = _reference(spec["reference"], n)
+        q_start = None
+        if ctype == "adaptive-computed-torque":
+            controller = _adaptive(cs, model, n, reference)
+        else:
+            controller = _computed_torque(cs, cls, model, n)
     disturbance = _disturbance(spec.get("disturbance", {"type": "none"}), n)
     if controller.feedforward and not disturbance.measurable:
         raise ScenarioError("[controller] feedforward = true needs [disturbance] measurable = true")
@@ -337,8 +375,7 @@ def _build(sc: Scenario) -> tuple:
             f"[{q_ref[:, j].min():g}, {q_ref[:, j].max():g}] over the run"
         )
 
-    init = spec.get("initial", {})
-    q0 = _initial("initial.q", init.get("q", "reference"), n)
+    q0 = q_start if q_start is not None else _initial("initial.q", init.get("q", "reference"), n)
     v0 = _initial("initial.v", init.get("v", "reference"), n)
     if q0 is not None and np.any((q0 < lo) | (q0 > hi)):
         raise ScenarioError(f"initial.q = {q0.tolist()} is outside the joint limits")
@@ -402,6 +439,104 @@ def _adaptive(cs: Mapping[str, Any], model: Robot, n: int, reference: Reference)
         ki=_vector("controller.ki", cs.get("ki", 0.0), n),
         bound_scale=_number("controller.bound_scale", cs.get("bound_scale", 10.0), positive=True), base=base,
         **{k: _bool(f"controller.{k}", cs[k]) for k in ("saturate", "feedforward") if k in cs})
+
+
+def _task_space(spec: Mapping[str, Any], robot: Robot, model: Robot, n: int, duration: float,
+                dt: float) -> tuple[Controller, Reference, np.ndarray | None]:
+    """The task-space law of ``[controller]``, its path ``[task]``, its trocar ``[rcm]`` and the initial
+    configuration (``[initial] solve_ik``): ``(controller, joint reference, q0 or None)``.
+
+    The path is checked against its depth range and the wall, and resolved into joint space
+    (:func:`lapgrasp.trocar.joint_path`), so that a path that leaves the joint limits or the reachable
+    set through the trocar is refused here, with its time, before anything runs.
+    """
+    from .controllers import TaskSpaceComputedTorque
+    from .exceptions import PlanError, TrocarError
+    from .trocar import joint_path, solve_ik
+
+    cs = spec["controller"]
+    if "task" not in spec:
+        raise ScenarioError("[controller] type 'task-space-computed-torque' needs [task], the tip's path")
+    trocar = None
+    if "rcm" in spec:
+        check_keys("rcm", spec["rcm"], _RCM, {"point"})
+        trocar = _vector("rcm.point", spec["rcm"]["point"], 3)
+    try:
+        path = _task_path(spec["task"], trocar)
+    except PlanError as e:
+        raise ScenarioError(f"[task] {e}") from e
+    init = spec.get("initial", {})
+    q0 = _initial("initial.q", init.get("q", "reference"), n)
+    if _bool("initial.solve_ik", init.get("solve_ik", False)):
+        if q0 is None:
+            raise ScenarioError("[initial] solve_ik = true needs q, the inverse kinematics' first guess [rad]")
+        try:
+            q0 = solve_ik(robot, path(0.0)[0], trocar, q0, tip_frame=spec["robot"].get("tip_frame", "tip")).q
+        except TrocarError as e:
+            raise ScenarioError(f"[initial] solve_ik: {e}") from e
+    if q0 is None:
+        raise ScenarioError("[initial] q is needed for a task-space controller (the posture, or the inverse "
+                            "kinematics' guess with solve_ik = true)")
+    reference = _reference(spec["reference"], n) if "reference" in spec else Constant(q0)
+    gains = {k: _vector(f"controller.{k}", cs[k], 3) for k in ("kp", "kd", "ki") if k in cs}
+    kwargs: dict[str, Any] = {}
+    for key in ("rcm_gains", "orientation_gains"):
+        if key in cs:
+            kwargs[key] = _vector(f"controller.{key}", cs[key], 3)
+    for key in ("posture_kp", "posture_kd"):
+        if key in cs:
+            kwargs[key] = _vector(f"controller.{key}", cs[key], n)
+    if "damping" in cs:
+        kwargs["damping"] = _number("controller.damping", cs["damping"])
+    if "saturate" in cs:
+        kwargs["saturate"] = _bool("controller.saturate", cs["saturate"])
+    tip = spec["robot"].get("tip_frame", "tip")
+    if "orientation" in cs:
+        if cs["orientation"] != "initial":
+            raise ScenarioError(f"[controller] orientation must be \"initial\" (hold the tip's initial "
+                                f"orientation), got {show(cs['orientation'])}")
+        import pinocchio as pin
+
+        data = robot.model.createData()
+        pin.framesForwardKinematics(robot.model, data, q0)
+        kwargs["orientation"] = data.oMf[robot.frame_id(tip)].rotation.copy()
+    controller = TaskSpaceComputedTorque(model, path, rcm=trocar, tip_frame=tip, **gains, **kwargs)
+    if model is not robot:  # the resolution runs on the plant's own model
+        controller_exact = TaskSpaceComputedTorque(robot, path, rcm=trocar, tip_frame=tip, **gains, **kwargs)
+    else:
+        controller_exact = controller
+    try:
+        joint_path(controller_exact, q0, duration, dt)
+    except TrocarError as e:
+        raise ScenarioError(f"[task] {e}") from e
+    return controller, reference, q0
+
+
+def _task_path(ts: Mapping[str, Any], trocar: np.ndarray | None):
+    """``[task]``: the tip's path (:func:`lapgrasp.plan.suturing_path`), with its hand tremor if asked."""
+    from .plan import DEPTH_RANGE, suturing_path
+
+    check_keys("task", ts, _TASK, {"type", "entry"})
+    _choice("task type", ts["type"], ("suture",))
+    if trocar is None:
+        raise ScenarioError("[task] type 'suture' needs [rcm] point, the trocar it enters through")
+    kwargs: dict[str, Any] = {}
+    for key in ("site", "start"):
+        if key in ts:
+            kwargs[key] = _vector(f"task.{key}", ts[key], 3)
+    for key in ("v_max", "a_max", "radius", "hover", "retract", "dwell"):
+        if key in ts:
+            kwargs[key] = _number(f"task.{key}", ts[key], positive=key in ("v_max", "a_max", "radius"))
+    if "tilt" in ts:
+        kwargs["tilt"] = np.radians(_number("task.tilt", ts["tilt"]))
+    depth = _vector("task.depth", ts["depth"], 2) if "depth" in ts else np.array(DEPTH_RANGE)
+    path = suturing_path(trocar, _vector("task.entry", ts["entry"], 3), depth_range=(depth[0], depth[1]), **kwargs)
+    if "tremor" in ts:
+        check_keys("task.tremor", ts["tremor"], _TREMOR, {"amplitude"})
+        signal = _tremor(ts["tremor"], 3, "task.tremor")
+        path = path.with_tremor(signal)
+        path.check(trocar, (depth[0], depth[1]), wall_normal=_vector("task.entry", ts["entry"], 3))
+    return path
 
 
 def _controller_model(robot: Robot, value: str) -> Robot:
@@ -548,7 +683,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
     Raises:
         ScenarioError: naming the first problem found.
     """
-    check_keys("top level", spec, _TOP, {"duration", "dt", "robot", "controller", "reference"})
+    check_keys("top level", spec, _TOP, {"duration", "dt", "robot", "controller"})
     spec = dict(spec)
     check_keys("robot", spec["robot"], _ROBOT, {"source"})
     if "initial" in spec:
@@ -557,13 +692,16 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
     ctype = _choice("controller type", spec["controller"]["type"], tuple(CONTROLLERS))
     if ctype == "adaptive-computed-torque":
         check_keys("controller", spec["controller"], _ADAPTIVE, {"type", "lambda", "kd"})
+    elif ctype == "task-space-computed-torque":
+        check_keys("controller", spec["controller"], _TASK_SPACE, {"type", "kp", "kd"})
     else:
         check_keys("controller", spec["controller"], _CONTROLLER, {"type", "kp", "kd"})
     if "payload" in spec:
         check_keys("payload", spec["payload"], _PAYLOAD, {"mass"})
-    check_keys("reference", spec["reference"], set(spec["reference"]), {"type"})
-    rt = _choice("reference type", spec["reference"]["type"], tuple(_REFERENCE))
-    check_keys("reference", spec["reference"], _REFERENCE[rt] | {"tremor"})
+    if "reference" in spec:
+        check_keys("reference", spec["reference"], set(spec["reference"]), {"type"})
+        rt = _choice("reference type", spec["reference"]["type"], tuple(_REFERENCE))
+        check_keys("reference", spec["reference"], _REFERENCE[rt] | {"tremor"})
     if "disturbance" in spec:
         check_keys("disturbance", spec["disturbance"], set(spec["disturbance"]), {"type"})
         dtype = _choice("disturbance type", spec["disturbance"]["type"], tuple(_DISTURBANCE))

@@ -139,7 +139,7 @@ def simulate(
     if controller.feedforward and not disturbance.measurable:
         raise SimulationError("the controller feeds the disturbance forward, but it is not measurable; "
                               "declare it measurable or set feedforward=False")
-    frame = tip_frame or default_tip_frame(robot)
+    frame = tip_frame or getattr(controller, "tip_frame", None) or default_tip_frame(robot)
     robot.frame_id(frame)
     p_theta = inertial_parameters(robot.model)
     p_payload, k_payload = p_theta, None
@@ -177,9 +177,14 @@ def simulate(
         meas = np.array([disturbance.measure(float(tk), n) for tk in t])
 
     tool_id = robot.frame_id(tool_frame) if tool_frame is not None else 0
+    task = loop.law_module(controller.law_file).USES_TASK
+    tref = tref_mid = None
+    if task:  # a task-space law's reference, sampled as the joint reference is
+        tref = controller.task_reference(t)
+        tref_mid = controller.task_reference(t[:-1] + dt / 2) if rk4 else np.zeros((1, 9))
     controller.reset(q, v)
     nz = controller.nz
-    bound = loop.bind(controller.model, robot.model, tool_id, backend)
+    bound = loop.bind(controller.model, robot.model, tool_id, backend, controller.task_frames)
     one = np.ones(1)
     shared = loop.Shared(
         p_theta=p_theta, nz=nz, steps=steps, dt=dt, basis=controller.basis, k_payload=k_payload,
@@ -188,7 +193,7 @@ def simulate(
         offset=reference.offset if sinusoid else None,
         damping=np.asarray(robot.model.damping),
         friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
-        band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)))
+        band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)), tref=tref, tref_mid=tref_mid)
     points = loop.Points(
         x0=np.concatenate([q, v, controller.z])[None], kp=controller.gains.kp[None],
         kd=controller.gains.kd[None], ki=controller.gains.ki[None],
@@ -229,6 +234,14 @@ def simulate(
         joint_names=robot.joint_names, dt=dt, info=meta, robot=robot, controller_robot=controller.robot,
         effort_limit=controller.limit, exact_tracking_torque=u_ff,
     )
+    if task:  # the tip's reference is the task path itself, and the trocar's error is recorded
+        result.__dict__["tip_ref"] = tref[:good, :3]
+        rcm = getattr(controller, "rcm", None)
+        if rcm is not None:
+            from .trocar import rcm_error
+
+            result.rcm_error = rcm_error(robot, Q, rcm)
+            meta["rcm"] = rcm.tolist()
     if good < steps + 1:
         result.completed = False
         result.message = (f"the state became non-finite, or beyond {loop.core.DIVERGED_STATE:g}, after "

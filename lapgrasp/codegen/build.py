@@ -82,6 +82,7 @@ class CompiledDynamics:
         momentum_terms: ``momentum_terms(theta, q, v, p, ctv, g)``: the three terms of a momentum
             observer at once.
         frames: The compiled frames, in the order asked; ``frame_ids`` their ids.
+        kinematics, task_frame_ids: The task kinematics of the task frames, and their ids.
         source: The generated module's source; path: its file (None when compiled in memory).
         key: The cache key; operations: the operation count of each function.
         loaded_from_cache: Whether numba loaded every function instead of compiling it;
@@ -102,6 +103,10 @@ class CompiledDynamics:
     momentum_terms: Callable = field(repr=False)
     frames: tuple[CompiledFrame, ...]
     forward: str
+    #: ``kinematics(theta, q, v, K)`` of the task frames (``K`` (frames, 6, nv + 5),
+    #: :func:`lapgrasp.codegen.source.kinematics_layout`), or ``None`` without task frames.
+    kinematics: Callable | None = field(repr=False)
+    task_frame_ids: tuple[int, ...]
     source: str = field(repr=False)
     path: Path | None
     key: str
@@ -147,7 +152,7 @@ _BY_GEOMETRY: dict[tuple[str, str | None, str], CompiledDynamics] = {}
 def _signature(dims: Sequence[int]):
     from numba import types
 
-    arrays = {1: types.float64[::1], 2: types.float64[:, ::1]}
+    arrays = {1: types.float64[::1], 2: types.float64[:, ::1], 3: types.float64[:, :, ::1]}
     return types.void(*(arrays[d] for d in dims))
 
 
@@ -222,7 +227,7 @@ def _jit_options(cache: bool) -> dict[str, Any]:
 
 def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_dir: str | Path | None = None,
                      forward: str | None = None, verify: bool = True, samples: int = 20,
-                     seed: int = 0) -> CompiledDynamics:
+                     seed: int = 0, task: Sequence[str | int] = ()) -> CompiledDynamics:
     """Generate ``model``'s dynamics, compile them with numba (or load them from its cache), check them.
 
     A cold compile takes seconds to a minute (numba and LLVM on a few
@@ -243,6 +248,7 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         verify: Compare every function with Pinocchio (:func:`lapgrasp.codegen.verify`), with ``model``'s
             own parameters.
         samples, seed: The random states of that comparison.
+        task: Frame names or ids of the task kinematics (``kinematics``): one function for them all.
 
     Raises:
         UnsupportedJoint: a joint the generator does not cover.
@@ -250,7 +256,7 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
     """
     import numba
 
-    tree = read_tree(model, frames)
+    tree = read_tree(model, frames, task)
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     # the tree (a frozen dataclass of the geometry) names the code: generating it is what costs, not reading it
     geometry = (repr(tree), forward, str(folder))
@@ -283,6 +289,8 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
     wanted = dict(_SCALAR_FUNCTIONS)
     for k in range(len(tree.frames)):
         wanted.update({f"{base}_{k}": dims for base, dims in _FRAME_FUNCTIONS.items()})
+    if tree.task:
+        wanted["kinematics"] = (1, 1, 1, 3)
     dispatchers = {}
     try:
         for fn in wanted:
@@ -317,6 +325,7 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
     result = CompiledDynamics(
         name=tree.name, nq=tree.nq, nv=tree.nv, n_parameters=tree.n_parameters, frames=compiled_frames,
         forward=forward, source=source, path=path, key=key, operations=ops,
+        kinematics=dispatchers.get("kinematics"), task_frame_ids=tuple(f.id for f in tree.task),
         loaded_from_cache=cache and misses == 0, seconds=seconds,
         **{fn: dispatchers[fn] for fn in _SCALAR_FUNCTIONS},
     )

@@ -551,3 +551,29 @@ def frame_classical_acceleration(tree: Tree, frame: Frame, q: Sequence[Ex], v: S
     v_point = vadd(vl, cross(w, r))
     local = vadd(vadd(al, cross(alpha, r)), cross(w, v_point))
     return matvec(O[frame.joint][0], local)
+
+
+def frame_kinematics(tree: Tree, frame: Frame, q: Sequence[Ex], v: Sequence[Ex]):
+    """``(p, R, J, drift)`` of a frame: its world position and rotation, its 6 x nv LOCAL_WORLD_ALIGNED
+    Jacobian (linear rows, then angular) and its drift ``dJ/dt v`` (the classical acceleration of its
+    origin and its angular acceleration at ``a = 0``), Pinocchio's conventions."""
+    zero = [0.0] * tree.nv
+    J: list[list[Ex]] = [[0.0] * tree.nv for _ in range(6)]
+    if frame.joint == 0:
+        return frame.translation, frame.rotation, J, (0.0,) * 6
+    X, chain, O, Rj, p = _frame_world(tree, frame, q)
+    for j in chain:
+        R, o = O[j.id]
+        lin = matvec(R, j.s_linear)
+        ang = matvec(R, j.s_angular)
+        if j.revolute:
+            lin = vadd(lin, cross(ang, vsub(p, o)))
+        for r in range(3):
+            J[r][j.dof] = E.add(J[r][j.dof], E.mul(lin[r], j.scaling))
+            J[3 + r][j.dof] = E.add(J[3 + r][j.dof], E.mul(ang[r], j.scaling))
+    vel, acc = _forward_pass(tree, X, v, zero, ZERO6)
+    (vl, w), (al, alpha) = vel[frame.joint], acc[frame.joint]
+    r = frame.translation
+    v_point = vadd(vl, cross(w, r))
+    linear = matvec(Rj, vadd(vadd(al, cross(alpha, r)), cross(w, v_point)))
+    return p, matmul(Rj, frame.rotation), J, linear + matvec(Rj, alpha)

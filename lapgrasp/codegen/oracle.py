@@ -216,6 +216,8 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
             f.classical_acceleration(theta, q, v, a, ca)
             cp = pin.getFrameClassicalAcceleration(model, data, f.id, pin.LOCAL_WORLD_ALIGNED).linear
             add(f"frame_classical_acceleration[{f.name}]", {"q": q, "v": v, "a": a}, cp, ca)
+        if compiled.kinematics is not None:
+            _check_kinematics(model, data, compiled, theta, q, v, add)
 
     worst: dict[str, float] = {}
     for name, rows in cases.items():
@@ -228,3 +230,29 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
                 raise CodegenMismatch(name, state, expected, actual, err, tol)
             worst[name] = max(worst[name], err)
     return worst
+
+
+def _check_kinematics(model: pin.Model, data: pin.Data, compiled, theta: np.ndarray, q: np.ndarray, v: np.ndarray,
+                      add) -> None:
+    """The task kinematics against Pinocchio's ``oMf``, ``getFrameJacobian`` and the classical and angular
+    accelerations at ``a = 0`` (LOCAL_WORLD_ALIGNED)."""
+    from .source import kinematics_layout
+
+    nv = model.nv
+    ids = compiled.task_frame_ids
+    K = np.zeros((len(ids), 6, nv + 5))
+    compiled.kinematics(theta, q, v, K)
+    pin.forwardKinematics(model, data, q, v, np.zeros(nv))
+    pin.updateFramePlacements(model, data)
+    pin.computeJointJacobians(model, data, q)
+    lay = kinematics_layout(nv)
+    for k, fid in enumerate(ids):
+        name = model.frames[fid].name
+        state = {"q": q, "v": v}
+        add(f"kinematics[{name}].jacobian", state, pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED),
+            K[k, :, :nv])
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        add(f"kinematics[{name}].drift", state, np.concatenate([acc.linear, acc.angular]), K[k, :, lay["drift"]])
+        M = data.oMf[fid]
+        add(f"kinematics[{name}].position", state, M.translation, K[k, :3, lay["position"]])
+        add(f"kinematics[{name}].rotation", state, M.rotation, K[k, :3, lay["rotation"]:lay["rotation"] + 3])

@@ -124,6 +124,8 @@ class Tree:
     joints: tuple[Joint, ...]
     gravity: tuple[Vec3, Vec3]  # linear, angular
     frames: tuple[Frame, ...]
+    #: The frames of the task kinematics (one generated ``kinematics`` function over all of them).
+    task: tuple[Frame, ...] = ()
 
     @property
     def n_parameters(self) -> int:
@@ -188,8 +190,9 @@ def _exactly_unit(axis: Vec3) -> Vec3:
     return axis
 
 
-def read_tree(model: pin.Model, frames=()) -> Tree:
-    """The :class:`Tree` of ``model``, with the frames named (or numbered) in ``frames``.
+def read_tree(model: pin.Model, frames=(), task=()) -> Tree:
+    """The :class:`Tree` of ``model``, with the frames named (or numbered) in ``frames`` and, for the
+    task kinematics, in ``task``.
 
     Raises:
         UnsupportedJoint: a joint type other than revolute, prismatic, continuous or a mimic of those.
@@ -233,6 +236,15 @@ def read_tree(model: pin.Model, frames=()) -> Tree:
             revolute=revolute, axis=axis, unbounded=unbounded, idx_q=int(idx_q), dof=int(dof),
             scaling=scaling, offset=offset,
         ))
+    return Tree(
+        name=model.name, nq=model.nq, nv=model.nv, joints=tuple(joints),
+        gravity=(_vec(model.gravity.linear), _vec(model.gravity.angular)),
+        frames=_frames(model, frames), task=_frames(model, task),
+    )
+
+
+def _frames(model: pin.Model, frames) -> tuple[Frame, ...]:
+    """The :class:`Frame` of each name or id in ``frames``."""
     wanted = []
     for f in frames:
         if isinstance(f, (int, np.integer)):
@@ -246,9 +258,4 @@ def read_tree(model: pin.Model, frames=()) -> Tree:
         fr = model.frames[fid]
         wanted.append(Frame(id=fid, name=fr.name, joint=int(fr.parentJoint), rotation=_mat(fr.placement.rotation),
                             translation=_vec(fr.placement.translation)))
-    g = model.gravity
-    return Tree(
-        name=model.name, nq=model.nq, nv=model.nv, joints=tuple(joints),
-        gravity=(_vec(g.linear), _vec(g.angular)),
-        frames=tuple(wanted),
-    )
+    return tuple(wanted)

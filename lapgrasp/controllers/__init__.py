@@ -249,8 +249,12 @@ class Controller:
             return np.zeros(self.nz)
         return dsymv(1.0, pin.crba(self.model, self.data, np.asarray(q0, float)), np.asarray(v0, float))
 
+    #: A task-space law's frames (ids on the controller's model), in the order its ``K`` holds them.
+    task_frames: tuple[int, ...] = ()
+
     def evaluate(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
-                 a_d: np.ndarray, d_meas: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+                 a_d: np.ndarray, d_meas: np.ndarray | None,
+                 x_ref: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The command and the rate of the internal state.
 
         Args:
@@ -258,26 +262,33 @@ class Controller:
             z: Internal state.
             q_d, v_d, a_d: Reference position, velocity, acceleration.
             d_meas: Measured disturbance [N m] when fed forward, else ``None``.
+            x_ref: A task-space law's task reference ``(x_d, v_d, a_d)`` (9 numbers [m, m/s, m/s^2]).
 
         Returns:
             ``(u, z')``: torque [N m] (saturated if asked) and ``dz/dt``.
         """
-        from ..loop import ANTI_WINDUP, law_index, reference_control
+        from ..loop import ANTI_WINDUP, law_index, law_module, reference_control
 
         if self._control is None:
-            self._control = reference_control(self.model)
+            self._control = reference_control(self.model, self.task_frames)
         n = self.n
         g = self.gains
         u = np.zeros(n)
         zdot = np.zeros(self.nz)
         lim = self.limit if self.limit is not None else np.full(n, np.inf)
+        law = law_module(self.law_file)
+        K = np.zeros((max(len(self.task_frames), 1), 6, n + 5))
+        tw = np.zeros((law.ROWS if law.USES_TASK else 1, max(n, 9)))
+        if law.USES_TASK:
+            if x_ref is None or np.shape(x_ref) != (9,):
+                raise ControllerError("a task-space law needs x_ref, the task reference (x_d, v_d, a_d): 9 numbers")
+            tw[0, :9] = x_ref
         self._control(law_index(self.law_file), np.zeros(0), self.basis, self.law_parameters, np.asarray(q, float),
                       np.asarray(v, float), np.asarray(z, float), np.asarray(q_d, float), np.asarray(v_d, float),
                       np.asarray(a_d, float), np.zeros(n) if d_meas is None else np.asarray(d_meas, float), g.kp,
                       g.kd, g.ki, self.ko, self.kb, lim, self.limit is not None, ANTI_WINDUP[self.anti_windup],
                       d_meas is not None, 1.0 / FRICTION_VELOCITY_SCALE, np.zeros((7, n)), np.zeros((6, n)),
-                      np.zeros((n, n)),
-                      np.zeros((n, self.basis.size)), np.zeros(0), u, zdot)
+                      np.zeros((n, n)), np.zeros((n, self.basis.size)), np.zeros(0), K, tw, u, zdot)
         return u, zdot
 
     def step(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray,
@@ -490,6 +501,133 @@ class AdaptiveComputedTorque(Controller):
         return f"{self.name} ({', '.join(parts)}, {self.base.size} base parameters)"
 
 
+class TaskSpaceComputedTorque(Controller):
+    """Resolved-acceleration computed torque for the tip, with integral action, an optional remote centre of
+    motion and orientation, and a null-space posture (:mod:`lapgrasp.controllers.task_space`).
+
+    ``a_x = x_d'' + K_D (x_d' - x') + K_P (x_d - x) + K_I int(x_d - x)`` for the tip frame, stacked with the
+    two lateral rows of the RCM error (its own PD+I) and, if asked, the orientation rows; solved for the
+    joint acceleration by damped least squares, with a posture PD on the joint reference in the null
+    space; then ``u = rnea(q, v, a)``.
+
+    Args:
+        robot: The controller's model, with the frames ``tip_frame`` and, for the RCM, ``shaft`` and
+            ``wrist_pitch`` (the instrument axis runs from the first's origin to the second's).
+        path: The task reference, a callable ``t -> (x_d, v_d, a_d)``, each ``(T, 3)`` [m, m/s, m/s^2]
+            (:class:`lapgrasp.plan.TaskPath`).
+        kp, kd, ki: The tip's gains [1/s^2, 1/s, 1/s^3], a scalar or one per world axis; ``ki = 0``: PD.
+            Stable iff ``kp, kd > 0`` and ``kd kp > ki`` (Routh-Hurwitz, per axis).
+        rcm: The trocar point [m] in the world, or ``None`` (no RCM rows).
+        rcm_gains: ``(kp, kd, ki)`` of the RCM error; default the tip's (their first entries).
+        orientation: A constant target rotation (3 x 3) of the tip frame in the world, or ``None``.
+        orientation_gains: ``(kp, kd, ki)`` of the orientation error; default the tip's.
+        posture_kp, posture_kd: The null-space posture gains on the joint reference [1/s^2, 1/s].
+        damping: ``mu`` of the damped least squares, >= 0 (0: the exact pseudo-inverse, which fails at a
+            singularity).
+        saturate: As :class:`Controller`.
+    """
+
+    name = "task-space computed torque (resolved acceleration)"
+    integral = False
+    law_file = "task_space"  # lapgrasp/controllers/task_space.py
+
+    def __init__(self, robot: Robot, path, kp: GainLike, kd: GainLike, ki: GainLike = 0.0,
+                 rcm: Sequence[float] | None = None, rcm_gains: Sequence[float] | None = None,
+                 orientation: np.ndarray | None = None, orientation_gains: Sequence[float] | None = None,
+                 posture_kp: GainLike = 25.0, posture_kd: GainLike = 10.0, damping: float = 1e-3,
+                 tip_frame: str = "tip", saturate: bool = False):
+        from . import task_space as law
+
+        if not callable(path):
+            raise ControllerError("path must be a callable t -> (x_d, v_d, a_d), such as lapgrasp.plan.TaskPath")
+        self.path = path
+        self.task_gains = Gains.of(3, kp, kd, ki)
+        self.task_gains.validate(integral=bool(np.any(self.task_gains.ki)))
+        frames = [tip_frame, law.FRAMES[1], law.FRAMES[2]]
+        for name in frames[:1] + (frames[1:] if rcm is not None else []):
+            if not robot.model.existFrame(name):
+                from ..exceptions import FrameNotFound
+
+                raise FrameNotFound(name, [f.name for f in robot.model.frames])
+        if rcm is None and not all(robot.model.existFrame(f) for f in frames[1:]):
+            frames[1:] = [tip_frame, tip_frame]  # no instrument axis: its rows are off anyway
+        self.task_frames = tuple(int(robot.model.getFrameId(f)) for f in frames)
+        self.tip_frame = tip_frame
+        self.rcm = None if rcm is None else _point("rcm", rcm)
+        tip = self.task_gains
+        self.rcm_gains = _triple("rcm_gains", rcm_gains, tip)
+        self.orientation = None if orientation is None else _rotation("orientation", orientation)
+        self.orientation_gains = _triple("orientation_gains", orientation_gains, tip)
+        if not (np.isfinite(damping) and damping >= 0):
+            raise ControllerError(f"damping must be >= 0 (the least squares' mu), got {damping}")
+        self.damping = float(damping)
+        super().__init__(robot, Gains.of(robot.nv, posture_kp, posture_kd), saturate=saturate)
+        lp = np.zeros(law.LP_SIZE)
+        lp[law.LP_KP:law.LP_KP + 3] = tip.kp
+        lp[law.LP_KD:law.LP_KD + 3] = tip.kd
+        lp[law.LP_KI:law.LP_KI + 3] = tip.ki
+        lp[law.LP_RCM_KP:law.LP_RCM_KI + 1] = self.rcm_gains
+        if self.rcm is not None:
+            lp[law.LP_RCM_ON] = 1.0
+            lp[law.LP_TROCAR:law.LP_TROCAR + 3] = self.rcm
+        if self.orientation is not None:
+            lp[law.LP_ORI_ON] = 1.0
+            lp[law.LP_ORI_TARGET:law.LP_ORI_TARGET + 9] = self.orientation.ravel()
+        lp[law.LP_ORI_KP:law.LP_ORI_KI + 1] = self.orientation_gains
+        lp[law.LP_DAMPING] = self.damping
+        self.law_parameters = lp
+
+    def _state_size(self, robot: Robot) -> int:
+        from . import task_space
+
+        return task_space.NZ
+
+    def task_reference(self, t: np.ndarray) -> np.ndarray:
+        """The task reference ``(x_d, v_d, a_d)`` at times ``t``, ``(T, 9)``, checked finite."""
+        x, v, a = (np.atleast_2d(np.asarray(y, float)) for y in self.path(np.asarray(t, float)))
+        out = np.hstack([x, v, a])
+        if out.shape != (np.size(t), 9) or not np.all(np.isfinite(out)):
+            raise ControllerError(f"the task path gave {out.shape} values (or non-finite ones) for {np.size(t)} "
+                                  "times; it must give (x_d, v_d, a_d), each (T, 3), finite")
+        return out
+
+    def describe(self) -> str:
+        g = self.task_gains
+        parts = [f"kp={_fmt(g.kp)}", f"kd={_fmt(g.kd)}"]
+        if np.any(g.ki):
+            parts.append(f"ki={_fmt(g.ki)}")
+        if self.rcm is not None:
+            parts.append("RCM at [" + ", ".join(f"{x:.4g}" for x in self.rcm) + "] m")
+        if self.orientation is not None:
+            parts.append("orientation")
+        return f"{self.name} ({', '.join(parts)}, damping {self.damping:g})"
+
+
+def _point(name: str, value: Sequence[float]) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ControllerError(f"{name} must be a point [x, y, z] in metres, got {value!r}")
+    return arr
+
+
+def _triple(name: str, value: Sequence[float] | None, default: Gains) -> np.ndarray:
+    """``(kp, kd, ki)`` of a sub-task, checked by Routh-Hurwitz; default the tip's first entries."""
+    if value is None:
+        return np.array([default.kp[0], default.kd[0], default.ki[0]])
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ControllerError(f"{name} must be (kp, kd, ki), three numbers, got {value!r}")
+    Gains.of(1, *arr).validate(integral=bool(arr[2]))
+    return arr
+
+
+def _rotation(name: str, value: np.ndarray) -> np.ndarray:
+    R = np.asarray(value, dtype=float)
+    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or not np.linalg.det(R) > 0:
+        raise ControllerError(f"{name} must be a rotation matrix (3 x 3, orthonormal, det +1)")
+    return R
+
+
 def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
     """The disturbance estimate ``r = K_O (M(q) v - w)`` [N m] of a momentum observer, per sample.
 
@@ -514,4 +652,5 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "computed-torque-torque-integral": ComputedTorqueTorqueIntegral,
     "computed-torque-observer": ComputedTorqueObserver,
     "adaptive-computed-torque": AdaptiveComputedTorque,
+    "task-space-computed-torque": TaskSpaceComputedTorque,
 }

@@ -34,9 +34,10 @@ NZ = "base+nv"
 USES_MASS = False
 USES_MOMENTUM = False
 USES_REGRESSOR = True
+USES_TASK = False
 
 
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref, v_ref):
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref):
     """``a_r = a_d + Lambda e'`` [rad/s^2]; ``v_r = v_d + Lambda e`` [rad/s]."""
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kp[i] * (vd[i] - v[i])
@@ -54,7 +55,7 @@ def command(tau, z, ko, p, v, v_ref, kd, Y, u):
         u[i] = x
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
     """``theta_b' = Gamma Y_b^T s`` (projected on ``[lo, hi]``), ``tau_I' = K_I s``."""
     n = v.shape[0]
     nb = Y.shape[1]

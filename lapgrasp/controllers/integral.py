@@ -10,9 +10,10 @@ NZ = "nv"
 USES_MASS = False
 USES_MOMENTUM = False
 USES_REGRESSOR = False
+USES_TASK = False
 
 
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref, v_ref):
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref):
     """``a_d + K_D e' + K_P e + K_I z`` [rad/s^2]."""
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i]) + ki[i] * z[i]
@@ -24,7 +25,7 @@ def command(tau, z, ko, p, v, v_ref, kd, Y, u):
         u[i] = tau[i]
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
     """``z' = q_d - q`` [rad]."""
     for i in range(q.shape[0]):
         zdot[i] = qd[i] - q[i]

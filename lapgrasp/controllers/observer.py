@@ -13,6 +13,7 @@ NZ = "nv"
 USES_MASS = False
 USES_MOMENTUM = True
 USES_REGRESSOR = False
+USES_TASK = False
 
 #: The PD reference acceleration a_d + K_D e' + K_P e [rad/s^2], as computed torque with PD.
 acceleration = pd.acceleration
@@ -24,7 +25,7 @@ def command(tau, z, ko, p, v, v_ref, kd, Y, u):
         u[i] = tau[i] - ko[i] * (p[i] - z[i])
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
     """``w' = u + C^T v - g + r`` [N m]."""
     for i in range(q.shape[0]):
         zdot[i] = u[i] + ctv[i] - g[i] + ko[i] * (p[i] - z[i])

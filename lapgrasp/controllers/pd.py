@@ -15,6 +15,11 @@ gives it, instead of ``tau``, the base regressor ``Y = Y_b(q, v, v_ref, a_ref)``
 (``n x p_b``) and the law's parameters ``lp``. The other laws ignore ``v_ref``,
 ``Y`` and ``lp``.
 
+A task-space law (``USES_TASK``, :mod:`lapgrasp.controllers.task_space`) reads
+``K``, the kinematics of its task frames, and ``tw``, the task work whose row 0
+holds the task reference ``(x_d, v_d, a_d)`` at this instant; the other laws
+ignore both.
+
 A law with an internal state that anti-windup may act on (``NZ = "nv"`` and an
 integral) also gives ``torque_per_state(ki, mass_diagonal)``, the torque one
 unit of ``z`` commands, which scales back-calculation (plain Python, not compiled).
@@ -29,9 +34,10 @@ NZ = 0
 USES_MASS = False
 USES_MOMENTUM = False
 USES_REGRESSOR = False
+USES_TASK = False
 
 
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, a_ref, v_ref):
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref):
     """The reference acceleration passed to RNEA [rad/s^2]."""
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i])
@@ -43,5 +49,5 @@ def command(tau, z, ko, p, v, v_ref, kd, Y, u):
         u[i] = tau[i]
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
     """The rate of the internal state (none for PD)."""

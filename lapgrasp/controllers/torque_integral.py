@@ -11,6 +11,7 @@ NZ = "nv"
 USES_MASS = True
 USES_MOMENTUM = False
 USES_REGRESSOR = False
+USES_TASK = False
 
 #: The PD reference acceleration a_d + K_D e' + K_P e [rad/s^2], as computed torque with PD.
 acceleration = pd.acceleration
@@ -22,7 +23,7 @@ def command(tau, z, ko, p, v, v_ref, kd, Y, u):
         u[i] = tau[i] + z[i]
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot):
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
     """``tau_I' = M(q) K_I (q_d - q)`` [N m/s]."""
     n = q.shape[0]
     for i in range(n):

@@ -106,6 +106,11 @@ def no_jacobian(theta, q, J):
     J[:, :] = 0.0
 
 
+def no_kinematics(theta, q, v, K):
+    """The task kinematics of a loop without task frames: typed like real ones, never called."""
+    K[:, :, :] = 0.0
+
+
 _LAW_FUNCTIONS = ("acceleration", "command", "rate")
 
 
@@ -150,6 +155,7 @@ def _law_bindings() -> dict[str, Any]:
         "law_uses_mass": lambda law: bool(modules[law].USES_MASS),
         "law_uses_momentum": lambda law: bool(modules[law].USES_MOMENTUM),
         "law_uses_regressor": lambda law: bool(modules[law].USES_REGRESSOR),
+        "law_uses_task": lambda law: bool(modules[law].USES_TASK),
     }
 
 
@@ -159,9 +165,11 @@ def _law_glue() -> str:
     lines = []
     for i, name in enumerate(LAWS):
         lines.append(f"import lapgrasp.controllers.{name} as _law{i}")
-        # a regressor law's arithmetic is called out of line: inlined into every call site of control, its
-        # loops over the base parameters took 15 s of LLVM's time at every cold compile, for one law
-        options = _OUT_OF_LINE if getattr(law_module(name), "USES_REGRESSOR", False) else _INLINE
+        # a regressor or task-space law's arithmetic is called out of line: inlined into every call site of
+        # control, the regressor law's loops over the base parameters took 15 s of LLVM's time at every cold
+        # compile, for one law
+        module = law_module(name)
+        options = _OUT_OF_LINE if module.USES_REGRESSOR or module.USES_TASK else _INLINE
         for f in _LAW_FUNCTIONS:
             lines.append(f"_law{i}_{f} = numba.njit(cache=_CACHE{options})(_law{i}.{f})")
     for f in _LAW_FUNCTIONS:
@@ -169,7 +177,7 @@ def _law_glue() -> str:
         lines.append(f"\n\n@numba.njit(cache=_CACHE{_INLINE})\ndef law_{f}(law, {', '.join(params)}):")
         for i in range(len(LAWS)):
             lines.append(f"    {'if' if i == 0 else 'elif'} law == {i}:\n        _law{i}_{f}({', '.join(params)})")
-    for flag in ("mass", "momentum", "regressor"):
+    for flag in ("mass", "momentum", "regressor", "task"):
         lines.append(f"\n\n@numba.njit(cache=_CACHE{_INLINE})\ndef law_uses_{flag}(law):")
         flags = [bool(getattr(law_module(name), f"USES_{flag.upper()}")) for name in LAWS]
         lines.append(f"    return {' or '.join(f'law == {i}' for i, v in enumerate(flags) if v) or 'False'}")
@@ -181,7 +189,8 @@ def symmetric_from_upper(upper: np.ndarray) -> np.ndarray:
     return np.triu(upper) + np.triu(upper, 1).T
 
 
-def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int) -> dict[str, Any]:
+def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
+                       task_frames: tuple[int, ...] = ()) -> dict[str, Any]:
     """The loop's dynamics names bound to Pinocchio's own algorithms (a fresh Data each).
 
     ``theta`` is honoured as the compiled back-end honours it: an empty one, or the model's own, runs on
@@ -235,8 +244,22 @@ def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool
         m, d = p_of(theta)
         J[:, :] = pin.computeFrameJacobian(m, d, q, tool_frame, pin.LOCAL_WORLD_ALIGNED)[:3]
 
+    def c_kinematics(theta, q, v, K):  # codegen.source.kinematics_layout
+        m, d = c_of(theta)
+        nv = m.nv
+        pin.forwardKinematics(m, d, q, v, np.zeros(nv))
+        pin.updateFramePlacements(m, d)
+        pin.computeJointJacobians(m, d, q)
+        for k, fid in enumerate(task_frames):
+            K[k, :, :nv] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+            acc = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+            K[k, :3, nv] = acc.linear
+            K[k, 3:, nv] = acc.angular
+            K[k, :3, nv + 1] = d.oMf[fid].translation
+            K[k, :3, nv + 2:nv + 5] = d.oMf[fid].rotation
+
     return {"c_rnea": c_rnea, "c_crba": c_crba, "c_momentum": c_momentum, "c_regressor": c_regressor,
-            "p_aba": p_aba, "p_jacobian": p_jacobian}
+            "p_aba": p_aba, "p_jacobian": p_jacobian, "c_kinematics": c_kinematics}
 
 
 @dataclass(frozen=True)
@@ -251,29 +274,31 @@ class BoundLoop:
     key: str = ""
 
 
-def _reference_namespace(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int) -> dict[str, Any]:
+def _reference_namespace(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
+                         task_frames: tuple[int, ...] = ()) -> dict[str, Any]:
     """core.py's functions with Pinocchio and the laws' Python bound: the same code objects, new globals."""
     namespace: dict[str, Any] = dict(vars(core))
     namespace.update(_law_bindings())
-    namespace.update(reference_dynamics(controller_model, plant_model, tool_frame))
+    namespace.update(reference_dynamics(controller_model, plant_model, tool_frame, task_frames))
     namespace["prange"] = range
     for name in _FUNCTIONS:
         namespace[name] = types.FunctionType(getattr(core, name).__code__, namespace, name)
     return namespace
 
 
-def _reference_loop(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int) -> BoundLoop:
-    namespace = _reference_namespace(controller_model, plant_model, tool_frame)
+def _reference_loop(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
+                    task_frames: tuple[int, ...] = ()) -> BoundLoop:
+    namespace = _reference_namespace(controller_model, plant_model, tool_frame, task_frames)
     return BoundLoop(namespace["run_batch"], namespace["run"], "reference")
 
 
-def reference_control(controller_model: pin.Model) -> Any:
+def reference_control(controller_model: pin.Model, task_frames: tuple[int, ...] = ()) -> Any:
     """:func:`lapgrasp.loop.core.control` on Pinocchio for ``controller_model``: one evaluation of a law,
     as :meth:`lapgrasp.controllers.Controller.evaluate` gives it."""
-    return _reference_namespace(controller_model, controller_model, 0)["control"]
+    return _reference_namespace(controller_model, controller_model, 0, task_frames)["control"]
 
 
-_LOOP_VERSION = "5"
+_LOOP_VERSION = "6"
 # The helpers (and the law glue) are inlined at numba's IR level into integrate, which is compiled
 # without the runtime's reference counting (_nrt=False; run allocates its arrays and calls it once).
 # With counting, each inlined call bound every array argument to a fresh variable, and each binding
@@ -319,14 +344,15 @@ def _loop_sources() -> tuple[str, str, str, Any]:
 
 
 def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
-                  cache_dir: Path | None = None) -> BoundLoop:
+                  cache_dir: Path | None = None, task_frames: tuple[int, ...] = ()) -> BoundLoop:
     """The loop compiled with numba for the two models, every law in it, from the disk cache when it is there.
 
     The module written is ``core.py`` under a header that binds the generated
     dynamics and dispatches on the law; its name hashes every source that goes
     into it, so an edit to the loop, a law or a model compiles a new one, never
     a stale one. The law and every option are runtime arguments: one compile per
-    pair of models serves them all.
+    pair of models serves them all. ``task_frames`` (a task-space law's) compile the task kinematics
+    into both models' dynamics: the same geometry then stays one module.
     """
     import numba
 
@@ -340,10 +366,12 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     frames = [tool_frame] if tool_frame else []
     # inertial parameters are runtime inputs: models of the same geometry (a scaled or mismatched
     # controller model) share one compiled module, and so one loop
-    cdyn, pdyn = compile_dynamics(controller_model, frames=frames), compile_dynamics(plant_model, frames=frames)
+    task = tuple(int(f) for f in task_frames)
+    cdyn = compile_dynamics(controller_model, frames=frames, task=task)
+    pdyn = compile_dynamics(plant_model, frames=frames, task=task)
     body, glue, jit, static = _loop_sources()
     h = static.copy()
-    for part in (cdyn.key, pdyn.key, str(tool_frame)):
+    for part in (cdyn.key, pdyn.key, str(tool_frame), str(task)):
         h.update(part.encode())
         h.update(b"\0")
     key = h.hexdigest()[:20]
@@ -351,12 +379,13 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
         return _LOADED[key]
     name = f"lapgrasp_loop_{cdyn.name}_{key}"
     header = (f'"""Generated by lapgrasp.loop: the closed loop on {cdyn.name} (do not edit)."""\n'
-              "# Bound before this module runs: c_rnea, c_crba, c_momentum, p_aba, p_jacobian (generated\n"
-              "# dynamics), numba, prange, _CACHE.\n")
+              "# Bound before this module runs: c_rnea, c_crba, c_momentum, c_kinematics, p_aba, p_jacobian\n"
+              "# (generated dynamics), numba, prange, _CACHE.\n")
     source = f"{header}\n{glue}\n{body}\n\n{jit}\n"
     frame = pdyn.frame(tool_frame).jacobian if tool_frame else numba.njit(cache=True)(no_jacobian)
+    kinematics = cdyn.kinematics if task else numba.njit(cache=True)(no_kinematics)
     bindings = {"c_rnea": cdyn.rnea, "c_crba": cdyn.crba, "c_momentum": cdyn.momentum_terms, "p_aba": pdyn.aba,
-                "p_jacobian": frame, "numba": numba, "prange": numba.prange}
+                "p_jacobian": frame, "c_kinematics": kinematics, "numba": numba, "prange": numba.prange}
     folder = Path(cache_dir) if cache_dir else default_cache_dir()
     path = folder / f"{name}.py"
     cache = True
@@ -382,21 +411,23 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     return bound
 
 
-def bind(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int, backend: str) -> BoundLoop:
-    """The loop on the two models, on ``backend`` (every law: :func:`run` takes the law's index).
+def bind(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int, backend: str,
+         task_frames: tuple[int, ...] = ()) -> BoundLoop:
+    """The loop on the two models, on ``backend`` (every law: :func:`run` takes the law's index), with the
+    kinematics of ``task_frames`` (ids on the controller's model) for a task-space law.
 
     A model with a joint the generated dynamics do not cover runs on the
     reference back-end, with one :class:`~lapgrasp.exceptions.ReferenceFallbackWarning`
     naming the joint.
     """
     if backend == "reference":
-        return _reference_loop(controller_model, plant_model, tool_frame)
+        return _reference_loop(controller_model, plant_model, tool_frame, task_frames)
     try:
-        return compiled_loop(controller_model, plant_model, tool_frame)
+        return compiled_loop(controller_model, plant_model, tool_frame, task_frames=task_frames)
     except UnsupportedJoint as e:
         warnings.warn(ReferenceFallbackWarning(f"{e}; running on the reference back-end (Pinocchio every step, "
                                                "slower)"), stacklevel=3)
-        return _reference_loop(controller_model, plant_model, tool_frame)
+        return _reference_loop(controller_model, plant_model, tool_frame, task_frames)
 
 
 @dataclass
@@ -439,7 +470,8 @@ class Points:
 class Shared:
     """What every point of a batch shares: the plant's parameters, reference, disturbance, plant losses,
     metrics band; a regressor law's base columns (``basis``); the sample at which the plant grasps its
-    payload (``k_payload``, default never)."""
+    payload (``k_payload``, default never); a task-space law's reference ``(x_d, v_d, a_d)`` per sample
+    and at the midpoints (``tref``, ``tref_mid``, ``(steps + 1, 9)`` and ``(steps, 9)``)."""
 
     p_theta: np.ndarray
     nz: int
@@ -460,6 +492,8 @@ class Shared:
     offset: np.ndarray | None = None
     basis: np.ndarray | None = None
     k_payload: int | None = None
+    tref: np.ndarray | None = None
+    tref_mid: np.ndarray | None = None
 
 
 def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points: Points,
@@ -484,6 +518,13 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     lp = points.lp if points.lp is not None else np.zeros((N, 0))
     p_payload = points.p_payload if points.p_payload is not None else np.tile(shared.p_theta, (N, 1))
     k_payload = shared.steps + 1 if shared.k_payload is None else int(shared.k_payload)
+    module = law_module(law)
+    n_frames, task_rows = (len(module.FRAMES), module.ROWS) if module.USES_TASK else (0, 0)
+    tref = shared.tref if shared.tref is not None else np.zeros((1, 0))
+    tref_mid = shared.tref_mid if shared.tref_mid is not None else np.zeros((1, tref.shape[1]))
+    if module.USES_TASK and tref.shape != (shared.steps + 1, 9):
+        raise LoopError(f"the task-space law {law!r} needs the task reference per sample, ({shared.steps + 1}, 9); "
+                        f"got {tref.shape}")
     # (value, whether it is per point): run_batch's arguments in order
     args = [
         (law_index(law), False), (f(points.c_theta, float), True), (f(shared.p_theta, float), False),
@@ -499,7 +540,8 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
         (f(shared.damping, float), False), (f(shared.friction, float), False), (float(shared.inv_eps), False),
         (float(shared.band), False), (int(shared.k_settle), False), (bool(record), False), (rec, True),
         (met, True), (f(basis, np.int64), False), (f(lp, float), True), (f(p_payload, float), True),
-        (k_payload, False),
+        (k_payload, False), (f(tref, float), False), (f(tref_mid, float), False), (n_frames, False),
+        (task_rows, False),
     ]
     if N == 1:  # the per-point function itself: what run_batch runs for each point
         counts[0] = bound.run_one(*(value[0] if per_point else value for value, per_point in args))

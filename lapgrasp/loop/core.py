@@ -7,11 +7,14 @@ not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
 - the laws (:mod:`lapgrasp.controllers.pd` gives the interface), chosen at
   run time by their index ``law`` in :data:`lapgrasp.loop.LAWS`:
   ``law_acceleration(law, ...)``, ``law_command(law, ...)``,
-  ``law_rate(law, ...)``, ``law_uses_mass(law)`` and ``law_uses_momentum(law)``;
+  ``law_rate(law, ...)``, ``law_uses_mass(law)``, ``law_uses_momentum(law)``,
+  ``law_uses_regressor(law)`` and ``law_uses_task(law)``;
 - the controller's model: ``c_rnea(theta, q, v, a, tau)``, ``c_crba(theta, q, M)``,
   ``c_momentum(theta, q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``) and, for a
   regressor law, ``c_regressor(basis, unit, q, v, v_r, a_r, inv_eps, work, Y)``, the base
-  columns of ``Y(q, v, v_r, a_r)`` (:func:`regressor_by_columns` on the compiled back-end);
+  columns of ``Y(q, v, v_r, a_r)`` (:func:`regressor_by_columns` on the compiled back-end) and, for a
+  task-space law, ``c_kinematics(theta, q, v, K)``, the kinematics of the task frames
+  (:func:`lapgrasp.codegen.source.kinematics_layout`);
 - the plant's model: ``p_aba(theta, q, v, tau, a)`` and ``p_jacobian(theta, q, J)``,
   the translational rows of the tool frame's world-aligned Jacobian. The plant's
   ``theta`` switches to ``p_payload`` from sample ``k_payload`` on (a grasped payload).
@@ -51,7 +54,7 @@ AW_BACK_CALCULATION = 2
 
 
 def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-            feedforward, inv_eps, scratch, work, M, Y, unit, u, zdot):
+            feedforward, inv_eps, scratch, work, M, Y, unit, K, tw, u, zdot):
     """The law at one state, on the controller's model ``c_theta``: writes the applied command ``u`` and the
     rate ``zdot`` of ``z``.
 
@@ -61,6 +64,8 @@ def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb
     ``scratch`` (7, n) holds ``a_ref, v_ref, tau, p, ctv, g, u_raw``: one argument, since CPython passes a
     call of more than 30 arguments as ``*args``, which numba does not inline. (``work`` is an array of its
     own: a slice of ``scratch`` would be typed non-contiguous, and compile the dynamics a second time.)
+    A task-space law (``law_uses_task``) gets ``K``, the kinematics of its frames at ``(q, v)``, and ``tw``,
+    the task work, whose row 0 holds the task reference (:func:`reference_at` writes it).
     """
     n = q.shape[0]
     a_ref = scratch[0]
@@ -70,7 +75,9 @@ def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb
     ctv = scratch[4]
     g = scratch[5]
     u_raw = scratch[6]
-    law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, a_ref, v_ref)  # noqa: F821 - bound by the back-end
+    if law_uses_task(law):  # noqa: F821 - bound by the back-end
+        c_kinematics(c_theta, q, v, K)  # noqa: F821
+    law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref)  # noqa: F821
     if law_uses_regressor(law):  # noqa: F821
         c_regressor(basis, unit, q, v, v_ref, a_ref, inv_eps, work, Y)  # noqa: F821
     else:
@@ -89,7 +96,7 @@ def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb
         return
     if law_uses_mass(law):  # noqa: F821
         c_crba(c_theta, q, M)  # noqa: F821
-    law_rate(law, u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, zdot)  # noqa: F821
+    law_rate(law, u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot)  # noqa: F821
     if anti_windup == AW_CONDITIONAL:  # no integrating further into saturation
         for i in range(n):
             if (u_raw[i] - u[i]) * zdot[i] > 0:
@@ -215,9 +222,13 @@ def metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle):
         met[MET_SATURATED] += 1
 
 
-def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad):
-    """The reference at row ``row`` of ``ref`` (3 n: q_d, v_d, a_d), or a sinusoid evaluated at ``t``."""
+def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad, tref, tw):
+    """The reference at row ``row`` of ``ref`` (3 n: q_d, v_d, a_d), or a sinusoid evaluated at ``t``; and the
+    task reference, row ``row`` of ``tref`` (x_d, v_d, a_d), into row 0 of ``tw`` (none if ``tref`` has no
+    columns)."""
     n = qd.shape[0]
+    for i in range(tref.shape[1]):
+        tw[0, i] = tref[row, i]
     if sinusoid:
         for i in range(n):
             arg = omega[i] * t + phase[i]
@@ -235,7 +246,7 @@ def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad):
 def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
         offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
         tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp, p_payload,
-        k_payload):
+        k_payload, tref, tref_mid, n_frames, task_rows):
     """Run ``steps`` steps from ``x0 = (q, v, z)``; stream the metrics into ``met``, record into ``rec``.
 
     Args:
@@ -270,6 +281,10 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
             its own parameters (the adaptive law's Gamma and bounds); empty for the other laws.
         p_payload, k_payload: The plant's parameters from sample ``k_payload`` on (a grasped payload:
             the step from sample k on runs on them when ``k >= k_payload``).
+        tref, tref_mid: A task-space law's reference ``(x_d, v_d, a_d)`` per sample ``(steps + 1, 9)`` and at
+            the midpoints (RK4); no columns for the other laws.
+        n_frames, task_rows: The number of task frames ``c_kinematics`` writes and the rows of the law's
+            task work (0 and 0 for the other laws).
 
     Returns:
         The number of samples run: ``steps + 1``, or fewer if the state
@@ -308,18 +323,20 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
     sdj = np.zeros(n)
     scratch_zd = np.zeros(nz)
     sacc = np.zeros(n)
+    K = np.zeros((max(n_frames, 1), 6, n + 5))  # the task kinematics (codegen.source.kinematics_layout)
+    tw = np.zeros((max(task_rows, 1), max(n, 9, tref.shape[1])))
     return integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
                      offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
                      tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp,
-                     p_payload, k_payload, q, v, z, zr, scratch, work, uff, M, Y, unit, u, zd, J, dj, tau_p, a, qd, vd,
-                     ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
+                     p_payload, k_payload, tref, tref_mid, q, v, z, zr, scratch, work, uff, M, Y, unit, K, tw, u, zd, J,
+                     dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
 
 
 def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
               offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
               tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp, p_payload,
-              k_payload, q, v, z, zr, scratch, work, uff, M, Y, unit, u, zd, J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv,
-              sz, sa, szd, su, sdj, scratch_zd, sacc):
+              k_payload, tref, tref_mid, q, v, z, zr, scratch, work, uff, M, Y, unit, K, tw, u, zd, J, dj, tau_p, a, qd,
+              vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc):
     """The steps of :func:`run` on the state and scratch arrays it allocated (``q, v, z`` hold the initial state).
 
     Nothing here allocates: the compiled back-end compiles this function without numba's reference
@@ -339,7 +356,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
     count = 0
     for k in range(steps + 1):
         tk = k * dt
-        reference_at(ref, k, sinusoid, amp, omega, phase, offset, tk, qd, vd, ad)
+        reference_at(ref, k, sinusoid, amp, omega, phase, offset, tk, qd, vd, ad, tref, tw)
         for i in range(nd):
             d[i] = dist[k, i] * dscale
         if feedforward:
@@ -348,7 +365,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
         # one call site per helper: the compiled back-end inlines each site, and every copy costs compile time
         if ratio == 0 or k % ratio == 0:
             control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-                    feedforward, inv_eps, scratch, work, M, Y, unit, u, zd)
+                    feedforward, inv_eps, scratch, work, M, Y, unit, K, tw, u, zd)
             if ratio > 0:
                 for i in range(nz):  # record the z that produced the command being applied
                     zr[i] = z[i]
@@ -398,7 +415,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
             end = s == 2  # the last stage is at the step's end, the others at its midpoint
             row = k + 1 if end else k
             reference_at(ref if end else ref_mid, row, sinusoid, amp, omega, phase, offset,
-                         (k + 1) * dt if end else tk + h2, qd, vd, ad)
+                         (k + 1) * dt if end else tk + h2, qd, vd, ad, tref if end else tref_mid, tw)
             stage_dist = dist if end else dist_mid
             for i in range(nd):
                 d[i] = stage_dist[row, i] * dscale
@@ -406,7 +423,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
                 for i in range(nz):
                     sz[s, i] = z[i] + step * (zd[i] if s == 0 else szd[s - 1, i])
                 control(law, c_theta, basis, lp, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate,
-                        anti_windup, feedforward, inv_eps, scratch, work, M, Y, unit, su, scratch_zd)
+                        anti_windup, feedforward, inv_eps, scratch, work, M, Y, unit, K, tw, su, scratch_zd)
                 for i in range(nz):
                     szd[s, i] = scratch_zd[i]
             else:
@@ -427,7 +444,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
 def run_batch(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega,
               phase, offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
               feedforward, tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp,
-              p_payload, k_payload, counts):
+              p_payload, k_payload, tref, tref_mid, n_frames, task_rows, counts):
     """:func:`run` for N points at once, one parallel region: row ``j`` of every per-point array is point j.
 
     Per point: ``c_theta`` (N, parameters), ``x0`` (N, 2 n + nz), ``amp``, ``omega`` (N, n), ``dscale`` (N,),
@@ -440,4 +457,5 @@ def run_batch(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, 
         counts[j] = run(law, c_theta[j], p_theta, x0[j], nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid,
                         amp[j], omega[j], phase, offset, dist, dist_mid, dscale[j], meas, kp[j], kd[j], ki[j], ko[j],
                         kb[j], lim[j], saturate, anti_windup, feedforward, tool_force, lossy, damping, friction,
-                        inv_eps, band, k_settle, record, rec[j], met[j], basis, lp[j], p_payload[j], k_payload)
+                        inv_eps, band, k_settle, record, rec[j], met[j], basis, lp[j], p_payload[j], k_payload, tref,
+                        tref_mid, n_frames, task_rows)

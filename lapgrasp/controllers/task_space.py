@@ -1,0 +1,226 @@
+"""Resolved-acceleration computed torque in task space, with integral action and a remote centre of motion.
+
+The paper's Section 4.1 tracks a task-space reference ``x = h(q)`` (its eq. 4)
+by resolved acceleration control. Here the task is the tip position, with
+optionally its orientation, stacked with the two lateral components of the
+error of a remote centre of motion (RCM), the trocar that the instrument's
+shaft must pass through:
+
+- tip: ``e = x_d - x``, ``a_x = a_d + K_D e' + K_P e + K_I int(e)``, rows ``J_t a = a_x - J_t' v``;
+- RCM: the point ``p_c`` of the instrument axis (from the ``shaft`` frame's origin ``p_s`` to the
+  ``wrist_pitch`` joint's ``p_w``) nearest the trocar ``p_t``: ``u = (p_w - p_s) / L``,
+  ``lambda = u . (p_t - p_s)``, ``p_c = p_s + lambda u``, ``J_c = J_s + (lambda / L) (J_w - J_s)``.
+  The RCM error ``r = p_t - p_c`` is perpendicular to the axis, and ``r' = -P J_c v`` exactly
+  (``P = I - u u^T``), and ``P r'' = -P (J_c a + J_c' v) - 2 lambda' u'`` exactly, with ``u' = (J_w - J_s) v / L``
+  and ``lambda' = u' . r - u . J_s v`` the insertion rate. Two rows
+  ``B^T J_c a = B^T (-k_D J_c v + k_P r + k_I P int(r) - J_c' v - 2 lambda' u')`` (``B`` two unit vectors
+  perpendicular to ``u``; the solution does not depend on which) give
+  ``P (r'' + k_D r' + k_P r + k_I int(r)) = 0``: the error equation, up to terms of order ``r u'``;
+- orientation (optional): ``e_o = (R_x x R_dx + R_y x R_dy + R_z x R_dz) / 2`` against a constant
+  ``R_d``, rows ``J_w a = K_P e_o - K_D w + K_I int(e_o) - J_w' v``;
+- the stacked rows ``A a = b`` are solved by damped least squares with a null-space posture
+  task ``a_0 = a_d + K_D (v_d - v) + K_P (q_d - q)`` (the joint reference and gains):
+  ``a = a_0 + A^T (A A^T + mu^2 I)^-1 (b - A a_0)``, which is ``A^+ b + (I - A^+ A) a_0`` for ``mu = 0``;
+- then ``u = rnea(q, v, a)``.
+
+On an exact model where ``A`` is square and invertible (``mu = 0``), each task coordinate obeys
+``e'' + K_D e' + K_P e + K_I int(e) = -(J M^-1 d)``: the joint-space error equation of
+:mod:`lapgrasp.controllers.integral`, in task space.
+
+The loop gives the law ``K``, the task kinematics of its three frames (tip, ``shaft``,
+``wrist_pitch``: :func:`lapgrasp.codegen.source.kinematics_layout`), and ``tw``, the task work:
+row 0 the task reference ``(x_d, v_d, a_d)`` at this instant, which the loop writes; rows
+:data:`ROW_A` on the law's scratch. ``lp`` holds the task's gains and geometry (:data:`LP_SIZE` values:
+``LP_*`` below); ``z`` the integrals of the tip, RCM and orientation errors (3 each, world frame).
+The interface is that of :mod:`lapgrasp.controllers.pd`.
+"""
+
+import math
+
+NZ = 9
+USES_MASS = False
+USES_MOMENTUM = False
+USES_REGRESSOR = False
+USES_TASK = True
+
+#: Task frames, in the order of ``K``: the tip, the shaft's origin, the wrist_pitch joint's origin.
+FRAMES = ("tip", "shaft", "wrist_pitch")
+#: The law's parameters ``lp``: tip gains K_P, K_D, K_I (3 each, per world axis), RCM gains, the RCM's
+#: switch and trocar point [m], the orientation's switch, gains and target rotation (row by row), the
+#: damping mu of the least-squares solve.
+LP_KP, LP_KD, LP_KI = 0, 3, 6
+LP_RCM_KP, LP_RCM_KD, LP_RCM_KI, LP_RCM_ON, LP_TROCAR = 9, 10, 11, 12, 13
+LP_ORI_ON, LP_ORI_KP, LP_ORI_KD, LP_ORI_KI, LP_ORI_TARGET = 16, 17, 18, 19, 20
+LP_DAMPING = 29
+LP_SIZE = 30
+#: Rows of ``tw`` (width ``max(n, 9)``): the reference, then the stacked Jacobian (up to 8 rows), its
+#: Gram matrix, the right-hand side, the solution, the errors (tip, RCM, orientation) and a_0.
+ROW_REF, ROW_A, ROW_G, ROW_B, ROW_Y, ROW_ERR, ROW_A0 = 0, 1, 9, 17, 18, 19, 20
+ROWS = 21
+#: The columns of K beyond the Jacobian's nv (codegen.source.kinematics_layout).
+_DRIFT, _POS, _ROT = 0, 1, 2
+
+
+def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref):
+    """The joint acceleration that resolves the stacked task [rad/s^2] (the module docstring)."""
+    n = q.shape[0]
+    dr = n + _DRIFT
+    ps = n + _POS
+    rot = n + _ROT
+    m = 0
+    # the tip's position rows
+    for r in range(3):
+        x = K[0, r, ps]
+        xdot = 0.0
+        for j in range(n):
+            xdot += K[0, r, j] * v[j]
+        e = tw[ROW_REF, r] - x
+        tw[ROW_ERR, r] = e
+        ax = (tw[ROW_REF, 6 + r] + lp[LP_KD + r] * (tw[ROW_REF, 3 + r] - xdot) + lp[LP_KP + r] * e
+              + lp[LP_KI + r] * z[r])
+        for j in range(n):
+            tw[ROW_A + m, j] = K[0, r, j]
+        tw[ROW_B, m] = ax - K[0, r, dr]
+        m += 1
+    if lp[LP_RCM_ON] != 0.0:
+        # the instrument axis, from the shaft's origin to the wrist's
+        ux = K[2, 0, ps] - K[1, 0, ps]
+        uy = K[2, 1, ps] - K[1, 1, ps]
+        uz = K[2, 2, ps] - K[1, 2, ps]
+        length = math.sqrt(ux * ux + uy * uy + uz * uz)
+        ux /= length
+        uy /= length
+        uz /= length
+        lam = (ux * (lp[LP_TROCAR] - K[1, 0, ps]) + uy * (lp[LP_TROCAR + 1] - K[1, 1, ps])
+               + uz * (lp[LP_TROCAR + 2] - K[1, 2, ps]))
+        w = lam / length
+        # r = p_t - p_c; the axis' rate u' = (J_w - J_s) v / L and the insertion rate lambda' = u'.r - u.J_s v
+        zu = ux * z[3] + uy * z[4] + uz * z[5]
+        lam_dot = 0.0
+        for r in range(3):
+            pc = K[1, r, ps] + lam * (ux if r == 0 else (uy if r == 1 else uz))
+            tw[ROW_ERR, 3 + r] = lp[LP_TROCAR + r] - pc
+            udot = 0.0
+            vs = 0.0
+            for j in range(n):
+                udot += (K[2, r, j] - K[1, r, j]) * v[j]
+                vs += K[1, r, j] * v[j]
+            tw[ROW_Y, r] = udot / length  # u', kept for the command below
+            lam_dot += tw[ROW_Y, r] * tw[ROW_ERR, 3 + r] - (ux if r == 0 else (uy if r == 1 else uz)) * vs
+        # the 3-vector of the command: P J_c a = -k_D P J_c v + k_P r + k_I P z - P J_c' v - 2 lambda' u'
+        c0 = 0.0
+        c1 = 0.0
+        c2 = 0.0
+        for r in range(3):
+            e = tw[ROW_ERR, 3 + r]
+            vc = 0.0
+            for j in range(n):
+                vc += (K[1, r, j] + w * (K[2, r, j] - K[1, r, j])) * v[j]
+            pz = z[3 + r] - zu * (ux if r == 0 else (uy if r == 1 else uz))
+            c = (-lp[LP_RCM_KD] * vc + lp[LP_RCM_KP] * e + lp[LP_RCM_KI] * pz
+                 - (K[1, r, dr] + w * (K[2, r, dr] - K[1, r, dr])) - 2.0 * lam_dot * tw[ROW_Y, r])
+            if r == 0:
+                c0 = c
+            elif r == 1:
+                c1 = c
+            else:
+                c2 = c
+        # B: b1 = u x e_k / |.| for the world axis e_k least aligned with u, b2 = u x b1
+        if abs(ux) <= abs(uy) and abs(ux) <= abs(uz):
+            b1x, b1y, b1z = 0.0, uz, -uy  # u x e_x
+        elif abs(uy) <= abs(uz):
+            b1x, b1y, b1z = -uz, 0.0, ux  # u x e_y
+        else:
+            b1x, b1y, b1z = uy, -ux, 0.0  # u x e_z
+        nb = math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
+        b1x /= nb
+        b1y /= nb
+        b1z /= nb
+        b2x = uy * b1z - uz * b1y
+        b2y = uz * b1x - ux * b1z
+        b2z = ux * b1y - uy * b1x
+        for s in range(2):
+            bx = b1x if s == 0 else b2x
+            by = b1y if s == 0 else b2y
+            bz = b1z if s == 0 else b2z
+            for j in range(n):
+                tw[ROW_A + m, j] = (bx * (K[1, 0, j] + w * (K[2, 0, j] - K[1, 0, j]))
+                                    + by * (K[1, 1, j] + w * (K[2, 1, j] - K[1, 1, j]))
+                                    + bz * (K[1, 2, j] + w * (K[2, 2, j] - K[1, 2, j])))
+            tw[ROW_B, m] = bx * c0 + by * c1 + bz * c2
+            m += 1
+    else:
+        for r in range(3):
+            tw[ROW_ERR, 3 + r] = 0.0
+    if lp[LP_ORI_ON] != 0.0:
+        for r in range(3):  # e_o = sum_c R[:, c] x R_d[:, c] / 2
+            r1 = (r + 1) % 3
+            r2 = (r + 2) % 3
+            e = 0.0
+            for c in range(3):
+                e += 0.5 * (K[0, r1, rot + c] * lp[LP_ORI_TARGET + 3 * r2 + c]
+                            - K[0, r2, rot + c] * lp[LP_ORI_TARGET + 3 * r1 + c])
+            tw[ROW_ERR, 6 + r] = e
+        for r in range(3):
+            omega = 0.0
+            for j in range(n):
+                omega += K[0, 3 + r, j] * v[j]
+                tw[ROW_A + m, j] = K[0, 3 + r, j]
+            tw[ROW_B, m] = (lp[LP_ORI_KP] * tw[ROW_ERR, 6 + r] - lp[LP_ORI_KD] * omega + lp[LP_ORI_KI] * z[6 + r]
+                            - K[0, 3 + r, dr])
+            m += 1
+    else:
+        for r in range(3):
+            tw[ROW_ERR, 6 + r] = 0.0
+    # the posture a_0, and the right-hand side b - A a_0
+    for j in range(n):
+        tw[ROW_A0, j] = ad[j] + kd[j] * (vd[j] - v[j]) + kp[j] * (qd[j] - q[j])
+    for i in range(m):
+        x = tw[ROW_B, i]
+        for j in range(n):
+            x -= tw[ROW_A + i, j] * tw[ROW_A0, j]
+        tw[ROW_Y, i] = x
+    # G = A A^T + mu^2 I, factored in place as L L^T (Cholesky), then solved for y
+    mu2 = lp[LP_DAMPING] * lp[LP_DAMPING]
+    for i in range(m):
+        for k in range(i + 1):
+            x = mu2 if i == k else 0.0
+            for j in range(n):
+                x += tw[ROW_A + i, j] * tw[ROW_A + k, j]
+            tw[ROW_G + i, k] = x
+    for i in range(m):
+        for k in range(i + 1):
+            x = tw[ROW_G + i, k]
+            for j in range(k):
+                x -= tw[ROW_G + i, j] * tw[ROW_G + k, j]
+            if i == k:
+                tw[ROW_G + i, i] = math.sqrt(x)  # NaN if A loses rank at mu = 0: the loop then stops
+            else:
+                tw[ROW_G + i, k] = x / tw[ROW_G + k, k]
+    for i in range(m):
+        x = tw[ROW_Y, i]
+        for j in range(i):
+            x -= tw[ROW_G + i, j] * tw[ROW_Y, j]
+        tw[ROW_Y, i] = x / tw[ROW_G + i, i]
+    for i in range(m - 1, -1, -1):
+        x = tw[ROW_Y, i]
+        for j in range(i + 1, m):
+            x -= tw[ROW_G + j, i] * tw[ROW_Y, j]
+        tw[ROW_Y, i] = x / tw[ROW_G + i, i]
+    for j in range(n):
+        x = tw[ROW_A0, j]
+        for i in range(m):
+            x += tw[ROW_A + i, j] * tw[ROW_Y, i]
+        a_ref[j] = x
+
+
+def command(tau, z, ko, p, v, v_ref, kd, Y, u):
+    """RNEA's torque [N m]."""
+    for i in range(tau.shape[0]):
+        u[i] = tau[i]
+
+
+def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
+    """The errors of the tip [m], the RCM [m] and the orientation [rad], as ``acceleration`` left them."""
+    for i in range(9):
+        zdot[i] = tw[ROW_ERR, i]
