@@ -159,7 +159,10 @@ def simulate_batch(
                                lossy=robot.lossy,
                                backend=backend).validate(cls.law_file)
     momentum = cls.momentum
-    adaptive = bool(getattr(loop.law_module(cls.law_file), "USES_REGRESSOR", False))
+    if loop.law_module(cls.law_file).USES_TASK:
+        raise ControllerError(f"{cls.__name__} tracks a task-space path; the batch simulator varies joint-space "
+                              "gains only: run it with lapgrasp.simulate per point")
+    adaptive = bool(loop.law_module(cls.law_file).USES_REGRESSOR)
     if adaptive != (gamma is not None):
         raise ControllerError(f"gamma is the adaptive law's; {cls.__name__} " + ("needs it" if adaptive else
                                                                               "takes none"))

@@ -92,6 +92,10 @@ class JointInfo:
     armature: float
 
 
+#: A joint whose position range is below this [rad or m] stands for a constant (the grasper's spring length).
+STRUCTURAL_RANGE = 1e-3
+
+
 def _armature_from_transmissions(urdf_path: Path) -> dict[str, float]:
     """Reflected rotor inertia ``J_rotor N^2`` per joint from ``<transmission>``s.
 
@@ -446,6 +450,7 @@ class Robot:
                 f"  {j.name:<22}{j.kind.removeprefix('JointModel'):<16}{j.lower:>10.4g}{j.upper:>10.4g}"
                 f"{j.effort:>9.4g}{j.velocity:>10.4g}{j.damping:>10.3g}{j.friction:>10.3g}{j.armature:>11.3g}"
             )
+        lines += self._joint_roles()
         lines.append("body masses (links joined by fixed joints merged into the body of their joint):")
         for name, mass in self.link_masses().items():
             if mass > 0:
@@ -459,6 +464,33 @@ class Robot:
             f"alpha1 = {lo:.6g}, alpha2 = {hi:.6g} kg m^2 {verdict}"
         )
         return "\n".join(lines)
+
+    def _joint_roles(self) -> list[str]:
+        """Lines of :meth:`summary` that sort the joints: with a transmission or without, structural (a range
+        below :data:`STRUCTURAL_RANGE`: a joint that stands for a constant length, to lock), and mimics."""
+        urdf = self.description.urdf_path
+        transmitted: set[str] = set()
+        if urdf is not None:
+            transmitted = {tr.find("joint").get("name", "") for tr in _check_xml(urdf).iter("transmission")
+                           if tr.find("joint") is not None}
+        structural = [j.name for j in self.joints if j.upper - j.lower < STRUCTURAL_RANGE]
+        moving = [j.name for j in self.joints if j.name not in structural]
+        with_tr = [n for n in moving if n in transmitted]
+        lines = []
+        if with_tr and len(with_tr) < len(moving):
+            lines.append(f"  {len(moving)} moving joints = {len(moving) - len(with_tr)} + {len(with_tr)} with a "
+                         f"transmission ({', '.join(with_tr)})")
+        else:
+            lines.append(f"  {len(moving)} moving joints")
+        if structural:
+            lines.append(f"  structural (range below {STRUCTURAL_RANGE:g}, a constant length or angle; lock it by "
+                         f"listing the others as joints): {', '.join(structural)}")
+        model = self.model
+        for jid, primary in zip(list(model.mimicking_joints), list(model.mimicked_joints), strict=True):
+            ex = model.joints[jid].extract()
+            lines.append(f"  mimic: {model.names[jid]} = {float(ex.scaling):g} x {model.names[primary]} + "
+                         f"{float(ex.offset):g}")
+        return lines
 
     def with_effort_limit(self, limit: float | Sequence[float]) -> Robot:
         """A copy of this robot whose actuators saturate at ``limit`` [N m, or N], one value or one per joint.

@@ -387,6 +387,9 @@ def _build(sc: Scenario) -> tuple:
     kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
               "q0": q0, "v0": v0, "tip_frame": tip, "payload": payload,
               "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
+    if "task" in spec:  # the abdominal wall's normal, into the body, for the viewer
+        entry = _vector("task.entry", spec["task"]["entry"], 3)
+        kwargs["info"]["entry"] = (entry / np.linalg.norm(entry)).tolist()
     return robot, controller, reference, disturbance, kwargs
 
 

@@ -383,6 +383,10 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
     robot, controller, reference, disturbance, base_kwargs = base.build()
     joints = robot.joint_names
     payload = base_kwargs.get("payload")
+    if controller.task_frames:
+        raise StudyError(f"the base scenario {base.name!r} runs a task-space law: a study varies joint-space gains "
+                         "through the batch simulator, which does not run task-space laws yet; use a "
+                         "joint-space base scenario")
     allowed = set(GAINS) | set(SHARED) | set(OPTIONAL) | {f"{g}_{j}" for g in GAINS for j in joints}
     if "model" in base.spec["controller"]:
         raise StudyError(f"the base scenario {base.name!r} gives its controller a model "

@@ -119,9 +119,11 @@ class TuneSession:
     @property
     def laws(self) -> list[str]:
         """The computed-torque laws the tuner's gain sliders drive on this plant (the observer refuses mimic
-        joints; the adaptive law's Lambda, K_D and Gamma are not those sliders' gains, so it is not offered)."""
+        joints; the adaptive law's Lambda, K_D and Gamma, and the task-space law's per-axis gains, are not those
+        sliders' gains, so they are not offered)."""
         return [name for name, cls in CONTROLLERS.items()
-                if cls.law_file != "adaptive" and not (cls.momentum and self.robot.has_mimic_joints)]
+                if cls.law_file not in ("adaptive", "task_space")
+                and not (cls.momentum and self.robot.has_mimic_joints)]
 
     def set(self, name: str, value: Any, joint: int | None = None) -> None:
         """Set one setting; a value that cannot be taken raises :class:`TuneError` and changes nothing.

@@ -19,8 +19,8 @@ AMP = np.array([1.0, 0.5, 1.5, 1.0])
 OMEGA = np.array([1.0, 2.0, 0.5, 3.0])
 
 
-@pytest.mark.parametrize("law", [name for name, cls in CONTROLLERS.items()
-                                 if not cls.momentum and cls.law_file != "adaptive"])  # adaptive: test_adaptive
+@pytest.mark.parametrize("law", [name for name, cls in CONTROLLERS.items()  # adaptive: test_adaptive
+                                 if not cls.momentum and cls.law_file not in ("adaptive", "task_space")])
 @pytest.mark.parametrize("integrator, control_dt", [("euler", None), ("rk4", None), ("rk4", 5e-3)])
 def test_batch_equals_single_simulations(section5, law, integrator, control_dt):
     cls = CONTROLLERS[law]

@@ -46,7 +46,13 @@ def test_compiled_equals_reference_on_every_shipped_scenario(name):
         kwargs["payload"] = dataclasses.replace(kwargs["payload"], t0=kwargs["duration"] / 2)
     runs = {b: lapgrasp.simulate(robot, controller, reference, disturbance, backend=b, **kwargs)
             for b in ("reference", "compiled")}
-    assert _state_gap(runs["reference"], runs["compiled"]) < 1e-12  # [rad, rad/s, N m]
+    if controller.task_frames:  # its RCM gain K_P = 6.75e4 1/s^2 turns a 1e-15 m difference into 1e-11 of
+        # the arm's 30 N m: the states are held to 1e-12, the torque to 1e-10 (tests/test_task_space.py)
+        a, b = runs["reference"], runs["compiled"]
+        assert max(np.abs(a.q - b.q).max(), np.abs(a.v - b.v).max(), np.abs(a.z - b.z).max()) < 1e-12
+        assert np.abs(a.tau - b.tau).max() / np.abs(a.tau).max() < 1e-10
+    else:
+        assert _state_gap(runs["reference"], runs["compiled"]) < 1e-12  # [rad, rad/s, N m]
     np.testing.assert_allclose(runs["compiled"].disturbance, runs["reference"].disturbance, rtol=1e-13, atol=1e-15)
 
 

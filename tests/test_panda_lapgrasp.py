@@ -139,6 +139,10 @@ def test_check_names_the_builtin_and_lists_every_joint(capsys):
     assert "actuated joints (12 of 12 dof" in out
     for name in ARM + GRASPER + ["jaw_mimic"]:
         assert f"  {name} " in out, name
+    # the arm's 7 and the grasper's 4 servos; the spring's constant length; the jaw's mimic
+    assert "11 moving joints = 7 + 4 with a transmission (roll, wrist_pitch, wrist_yaw, jaw)" in out
+    assert "lock it by listing the others as joints): spring_elongation" in out
+    assert "mimic: jaw_mimic = -1 x jaw + 0" in out
 
 
 # -- remove_subtree ----------------------------------------------------------------
