@@ -142,6 +142,39 @@ _SCALAR_FUNCTIONS = {  # name -> shapes of the arguments: 1 for a vector, 2 for 
 _FRAME_FUNCTIONS = {"frame_position": (1, 1, 1), "frame_jacobian": (1, 1, 2),
                     "frame_classical_acceleration": (1, 1, 1, 1, 1)}
 
+#: What the closed loop binds (:mod:`lapgrasp.loop`), compiled and checked against Pinocchio when the dynamics
+#: are: ``rnea``, ``crba``, ``aba``, ``momentum_terms``, the frames' Jacobians and the task kinematics. The
+#: other functions compile, and are checked, on their first call (:class:`CheckedOnFirstCall`): on an 11-dof
+#: arm they are a third of a cold compile that the loop never uses.
+EAGER = ("rnea", "crba", "aba", "momentum_terms", "frame_jacobian", "kinematics")
+
+
+def _base_name(fn: str) -> str:
+    """``frame_jacobian`` of ``frame_jacobian_2``: the function's name without its frame's number."""
+    head, _, tail = fn.rpartition("_")
+    return head if tail.isdigit() else fn
+
+
+class CheckedOnFirstCall:
+    """A generated function that numba compiles on its first call, checked against Pinocchio then
+    (:func:`lapgrasp.codegen.verify` of that function alone); afterwards, the compiled function itself.
+
+    Attributes:
+        name: The generated function's name; dispatcher: numba's dispatcher of it.
+    """
+
+    def __init__(self, name: str, dispatcher, check: Callable[[str], object] | None):
+        self.name = name
+        self.dispatcher = dispatcher
+        self._check = check
+
+    def __call__(self, *args):
+        if self._check is not None:
+            check, self._check = self._check, None
+            check(self.name)  # calls this object again: the dispatcher compiles, the results are compared
+        return self.dispatcher(*args)
+
+
 #: Compiled dynamics of this process, by cache key and folder: a second compile_dynamics is free, and so is
 #: one of another model of the same geometry.
 _LOADED: dict[tuple[str, str], CompiledDynamics] = {}
@@ -302,7 +335,8 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
                       CodegenCacheWarning, stacklevel=2)
         cache = False
         dispatchers = {fn: numba.njit(**_jit_options(False))(namespace[fn]) for fn in wanted}
-    warm = cache and all(_index_exists(d) for d in dispatchers.values())
+    eager = {fn: d for fn, d in dispatchers.items() if _base_name(fn) in EAGER}
+    warm = cache and all(_index_exists(d) for d in eager.values())
     if not warm:
         if cache:
             print(f"lapgrasp: compiling dynamics of {label} once; later runs load it from {folder}",
@@ -310,16 +344,24 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         else:
             print(f"lapgrasp: compiling dynamics of {label} in memory, for this process only",
                   file=sys.stderr, flush=True)
-    for fn, dims in wanted.items():
-        dispatchers[fn].compile(_signature(dims))
-    misses = sum(sum(d.stats.cache_misses.values()) for d in dispatchers.values()) if cache else len(wanted)
+    for fn in eager:
+        dispatchers[fn].compile(_signature(wanted[fn]))
+    misses = sum(sum(d.stats.cache_misses.values()) for d in eager.values()) if cache else len(eager)
     if warm and misses:
         print(f"lapgrasp: compiled dynamics of {label}: numba's cache in {folder} did not fit this machine",
               file=sys.stderr, flush=True)
     seconds = time.perf_counter() - t0
+    result: CompiledDynamics | None = None
+
+    def check(fn: str) -> None:
+        if verify:
+            from .oracle import verify as check_against_pinocchio
+
+            check_against_pinocchio(model, result, samples=samples, seed=seed, only={_base_name(fn)})
+    functions = {fn: (d if fn in eager else CheckedOnFirstCall(fn, d, check)) for fn, d in dispatchers.items()}
     compiled_frames = tuple(
-        CompiledFrame(f.name, f.id, dispatchers[f"frame_position_{k}"], dispatchers[f"frame_jacobian_{k}"],
-                      dispatchers[f"frame_classical_acceleration_{k}"])
+        CompiledFrame(f.name, f.id, functions[f"frame_position_{k}"], functions[f"frame_jacobian_{k}"],
+                      functions[f"frame_classical_acceleration_{k}"])
         for k, f in enumerate(tree.frames)
     )
     result = CompiledDynamics(
@@ -327,12 +369,12 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         forward=forward, source=source, path=path, key=key, operations=ops,
         kinematics=dispatchers.get("kinematics"), task_frame_ids=tuple(f.id for f in tree.task),
         loaded_from_cache=cache and misses == 0, seconds=seconds,
-        **{fn: dispatchers[fn] for fn in _SCALAR_FUNCTIONS},
+        **{fn: functions[fn] for fn in _SCALAR_FUNCTIONS},
     )
     if verify:
-        from .oracle import verify as check
+        from .oracle import verify as check_against_pinocchio
 
-        check(model, result, samples=samples, seed=seed)
+        check_against_pinocchio(model, result, samples=samples, seed=seed, only=EAGER)
     if cache:
         _LOADED[memo] = result
         _BY_GEOMETRY[geometry] = result

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,8 +104,9 @@ def _symmetric(M: np.ndarray) -> np.ndarray:
 
 
 def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
-           theta: np.ndarray | None = None) -> dict[str, float]:
-    """Compare every compiled function with Pinocchio on ``samples`` random states.
+           theta: np.ndarray | None = None, only: Collection[str] | None = None) -> dict[str, float]:
+    """Compare every compiled function (or those named in ``only``: ``rnea``, ``frame_jacobian``,
+    ``kinematics``...) with Pinocchio on ``samples`` random states.
 
     The compiled functions run on ``theta`` (default: ``model``'s own
     :func:`inertial_parameters`); Pinocchio on ``model``. Passing another
@@ -150,6 +152,9 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
 
     cases: dict[str, list] = {}  # name -> [(state, expected, actual, tolerance)]
 
+    def want(fn: str) -> bool:
+        return only is None or fn in only
+
     def add(name, state, expected, actual, tol=TOLERANCE, floor=0.0):
         cases.setdefault(name, []).append(
             (state, np.asarray(expected, float).copy(), np.asarray(actual, float).copy(), tol, floor))
@@ -158,34 +163,39 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
         q = random_state(model, tree, rng)
         v, a = rng.normal(size=nv), rng.normal(size=nv)
         out = np.empty(nv)
-        compiled.rnea(theta, q, v, a, out)
-        add("rnea", {"q": q, "v": v, "a": a}, pin.rnea(model, data, q, v, a), out)
+        if want("rnea"):
+            compiled.rnea(theta, q, v, a, out)
+            add("rnea", {"q": q, "v": v, "a": a}, pin.rnea(model, data, q, v, a), out)
         M = np.empty((nv, nv))
-        compiled.crba(theta, q, M)
         Mp = _symmetric(pin.crba(model, data, q))
-        add("crba", {"q": q}, Mp, M)
+        if want("crba"):
+            compiled.crba(theta, q, M)
+            add("crba", {"q": q}, Mp, M)
         g = np.empty(nv)
-        compiled.gravity(theta, q, g)
         gp = pin.computeGeneralizedGravity(model, data, q).copy()
-        add("gravity", {"q": q}, gp, g)
+        if want("gravity"):
+            compiled.gravity(theta, q, g)
+            add("gravity", {"q": q}, gp, g)
         h = np.empty(nv)
-        compiled.nle(theta, q, v, h)
         hp = pin.nonLinearEffects(model, data, q, v).copy()
-        add("nle", {"q": q, "v": v}, hp, h)
-        tau = pin.rnea(model, data, q, v, a).copy()
-        acc = np.empty(nv)
-        compiled.aba(theta, q, v, tau, acc)
-        ap = np.asarray(forward(model, data, q, v, tau)).copy()
-        add("aba", {"q": q, "v": v, "tau": tau}, ap, acc, max(TOLERANCE, nv * np.linalg.cond(Mp) * EPS))
-        b = tau - hp  # backward error: |M a - b| against the terms |M| |a| + |b|
-        terms = np.linalg.norm(Mp, 2) * np.linalg.norm(acc) + np.linalg.norm(b)
-        add("aba (residual)", {"q": q, "v": v, "tau": tau}, b, Mp @ acc,
-            TOLERANCE * terms / max(np.linalg.norm(b), np.finfo(float).tiny))
+        if want("nle"):
+            compiled.nle(theta, q, v, h)
+            add("nle", {"q": q, "v": v}, hp, h)
+        if want("aba"):
+            tau = pin.rnea(model, data, q, v, a).copy()
+            acc = np.empty(nv)
+            compiled.aba(theta, q, v, tau, acc)
+            ap = np.asarray(forward(model, data, q, v, tau)).copy()
+            add("aba", {"q": q, "v": v, "tau": tau}, ap, acc, max(TOLERANCE, nv * np.linalg.cond(Mp) * EPS))
+            b = tau - hp  # backward error: |M a - b| against the terms |M| |a| + |b|
+            terms = np.linalg.norm(Mp, 2) * np.linalg.norm(acc) + np.linalg.norm(b)
+            add("aba (residual)", {"q": q, "v": v, "tau": tau}, b, Mp @ acc,
+                TOLERANCE * terms / max(np.linalg.norm(b), np.finfo(float).tiny))
         mv = np.empty(nv)
-        compiled.mass_times(theta, q, v, mv)
-        add("mass_times", {"q": q, "v": v}, Mp @ v, mv)
+        if want("mass_times"):
+            compiled.mass_times(theta, q, v, mv)
+            add("mass_times", {"q": q, "v": v}, Mp @ v, mv)
         ctv = np.empty(nv)
-        compiled.coriolis_transpose_times(theta, q, v, ctv)
         if um is None:
             C = pin.computeCoriolisMatrix(cmodel, cdata, q, v)
             ref, terms = C.T @ v, np.linalg.norm(C) * np.linalg.norm(v)
@@ -195,28 +205,34 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
             ref, terms = um.G.T @ (C.T @ v_ext), np.linalg.norm(C) * np.linalg.norm(v_ext)
         # relative to |C| |v|, the size of the products C^T v sums: they cancel, and Pinocchio's own C^T v is
         # right to 2e-14 of |C| |v| only (1e-12 of |C^T v| on the grasper's wrist)
-        add("coriolis_transpose_times", {"q": q, "v": v}, ref, ctv, floor=terms)
-        p, c2, g2 = np.empty(nv), np.empty(nv), np.empty(nv)
-        compiled.momentum_terms(theta, q, v, p, c2, g2)
-        add("momentum_terms", {"q": q, "v": v}, np.concatenate([Mp @ v, ref, gp]), np.concatenate([p, c2, g2]),
-            floor=terms)
+        if want("coriolis_transpose_times"):
+            compiled.coriolis_transpose_times(theta, q, v, ctv)
+            add("coriolis_transpose_times", {"q": q, "v": v}, ref, ctv, floor=terms)
+        if want("momentum_terms"):
+            p, c2, g2 = np.empty(nv), np.empty(nv), np.empty(nv)
+            compiled.momentum_terms(theta, q, v, p, c2, g2)
+            add("momentum_terms", {"q": q, "v": v}, np.concatenate([Mp @ v, ref, gp]),
+                np.concatenate([p, c2, g2]), floor=terms)
         if compiled.frames:
             pin.forwardKinematics(model, data, q, v, a)
             pin.updateFramePlacements(model, data)
             pin.computeJointJacobians(model, data, q)
         for f in compiled.frames:
-            pos = np.empty(3)
-            f.position(theta, q, pos)
-            add(f"frame_position[{f.name}]", {"q": q}, data.oMf[f.id].translation, pos)
-            J = np.empty((3, nv))
-            f.jacobian(theta, q, J)
-            Jp = pin.getFrameJacobian(model, data, f.id, pin.LOCAL_WORLD_ALIGNED)[:3]
-            add(f"frame_jacobian[{f.name}]", {"q": q}, Jp, J)
-            ca = np.empty(3)
-            f.classical_acceleration(theta, q, v, a, ca)
-            cp = pin.getFrameClassicalAcceleration(model, data, f.id, pin.LOCAL_WORLD_ALIGNED).linear
-            add(f"frame_classical_acceleration[{f.name}]", {"q": q, "v": v, "a": a}, cp, ca)
-        if compiled.kinematics is not None:
+            if want("frame_position"):
+                pos = np.empty(3)
+                f.position(theta, q, pos)
+                add(f"frame_position[{f.name}]", {"q": q}, data.oMf[f.id].translation, pos)
+            if want("frame_jacobian"):
+                J = np.empty((3, nv))
+                f.jacobian(theta, q, J)
+                Jp = pin.getFrameJacobian(model, data, f.id, pin.LOCAL_WORLD_ALIGNED)[:3]
+                add(f"frame_jacobian[{f.name}]", {"q": q}, Jp, J)
+            if want("frame_classical_acceleration"):
+                ca = np.empty(3)
+                f.classical_acceleration(theta, q, v, a, ca)
+                cp = pin.getFrameClassicalAcceleration(model, data, f.id, pin.LOCAL_WORLD_ALIGNED).linear
+                add(f"frame_classical_acceleration[{f.name}]", {"q": q, "v": v, "a": a}, cp, ca)
+        if compiled.kinematics is not None and want("kinematics"):
             _check_kinematics(model, data, compiled, theta, q, v, add)
 
     worst: dict[str, float] = {}
