@@ -20,7 +20,7 @@ from typing import Any
 from . import limits
 from ._io import atomic_write_text, output_file, output_folder
 from .description import find_description, render_xacro, validate_urdf_text
-from .exceptions import LapgraspError
+from .exceptions import CompareError, LapgraspError
 from .loop import BACKENDS
 from .model import load_robot
 from .results import RUN_FORMATS
@@ -130,6 +130,8 @@ def cmd_view(ns: argparse.Namespace) -> int:
             frames = viewer.record(result, compare)
             path = viewer.save_html(ns.html)
             print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {frames} frames)")
+            if viewer.note:
+                print(f"  {viewer.note}")
         if ns.live:
             print(f"viewer at {viewer.url}")
             viewer.play(result, speed=ns.speed)
@@ -216,7 +218,21 @@ def cmd_paper(ns: argparse.Namespace) -> int:
 def cmd_compare(ns: argparse.Namespace) -> int:
     from .compare import run_comparison
 
+    trocar = bool(ns.plant) and "panda-trocar" in ns.plant
+    if trocar and (ns.payload or len(set(ns.plant)) > 1):
+        raise CompareError("--plant panda-trocar is a comparison of its own (trocar.md): give it alone, "
+                           "without --payload or other plants")
     out = output_folder(ns.out, what="--out")
+    if trocar:
+        from .compare_trocar import run_trocar_comparison
+
+        comparison = run_trocar_comparison(short=ns.short,
+                                           progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)))
+        for path in comparison.write(out):
+            print(f"wrote {path}")
+        print()
+        print(comparison.table())
+        return 0
     if ns.payload:
         from .compare_payload import run_payload_comparison
 
@@ -396,8 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(sub, "compare", help="PD, integral laws, anti-windup and the momentum observer side by side: "
                                        "tremor, saturation, model error")
     p.add_argument("--out", required=True, help="output folder: compare.md, compare.json and figures")
-    p.add_argument("--plant", action="append", choices=("section5", "grasper"),
-                   help="only this plant (repeatable; default both)")
+    p.add_argument("--plant", action="append", choices=("section5", "grasper", "panda-trocar"),
+                   help="only this plant (repeatable; default section5 and grasper); panda-trocar, alone: the "
+                        "joint-space baseline against task-space PD and PD+I through a trocar (trocar.md)")
     p.add_argument("--short", action="store_true", help="shorter tremor runs and three model scales (quick look)")
     p.add_argument("--payload", action="store_true",
                    help="instead: a payload grasped mid-run, PD, integral, observer and adaptive (payload.md)")

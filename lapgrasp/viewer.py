@@ -5,9 +5,14 @@ MeshcatVisualizer) and a :class:`~lapgrasp.results.SimulationResult` over it:
 the actual and desired tip paths as polylines, a translucent ghost at the
 desired configuration, the disturbance torque as an arrow along each joint's
 axis whose length follows its magnitude, and optionally a second result
-beside the first. It records the run as a Meshcat animation (the browser's
-animation controls scrub it), plays it live in real time or at a chosen
-speed, and exports a self-contained HTML replay that opens offline.
+beside the first. For a run through a trocar (a result with an RCM error) it
+also draws the abdominal wall, the trocar's ring, the remote centre of motion
+and the shaft line at the trocar, coloured by the RCM error (:func:`rcm_color`).
+It records the run as a Meshcat animation (the browser's animation controls
+scrub it), plays it live in real time or at a chosen speed, and exports a
+self-contained HTML replay that opens offline; a robot whose visual meshes
+would take the replay past its budget is drawn from its collision meshes
+(``geometry="auto"``).
 
 Every scene command is kept in a scene tree on the client, the way meshcat's
 own server keeps it, so HTML export needs no server; a live viewer also sends
@@ -17,6 +22,7 @@ each command to a server (:mod:`lapgrasp.viewer_server`, loopback only).
 from __future__ import annotations
 
 import html
+import os
 import re
 import time
 import warnings
@@ -47,6 +53,33 @@ DESIRED_COLOR = 0x1C7ED6  # blue: the desired path
 GHOST_RGBA = [0.11, 0.49, 0.84, 0.3]  # the desired configuration, translucent
 ARROW_COLOR = 0xC92A2A  # the disturbance torque
 
+#: How the robot's meshes are drawn: ``"visual"`` (its visual meshes), ``"collision"`` (each visual mesh
+#: replaced by the collision meshes of its link, where it has some) or ``"auto"`` (the visual meshes,
+#: unless :meth:`Viewer.record` finds the replay would exceed its budget: then the large ones are replaced).
+GEOMETRIES = ("auto", "visual", "collision")
+#: A visual mesh file larger than this [bytes] is replaced under ``geometry="auto"`` when the page is too big.
+LARGE_MESH = 100_000
+#: The plain-text legend's box in the page (bottom left, over the scene).
+LEGEND_STYLE = ("position: absolute; left: 8px; bottom: 8px; max-width: calc(100vw - 32px); padding: 3px 8px; "
+                "font: 12px sans-serif; color: #f1f3f5; background: rgba(33, 37, 41, 0.7); border-radius: 4px")
+
+#: The RCM error bands of the shaft line [m]: green below :data:`RCM_GREEN_BELOW`, yellow up to
+#: :data:`RCM_YELLOW_BELOW`, red above (0.05 and 0.1 mm: the trocar's scale, not the tip's).
+RCM_GREEN_BELOW = 5e-5
+RCM_YELLOW_BELOW = 1e-4
+RCM_COLORS = {"green": 0x2F9E44, "yellow": 0xF59F00, "red": 0xE03131}
+WALL_SIZE = 0.3  # [m]: the abdominal wall's square, through the trocar, normal to the entry direction
+WALL_THICKNESS = 0.002  # [m]
+WALL_COLOR, WALL_OPACITY = 0xE599A6, 0.35  # tissue pink, translucent: the instrument shows through it
+RING_RADIUS, RING_TUBE = 0.0065, 0.0012  # [m]: the trocar's ring, around the 8.4 mm shaft
+RING_COLOR = 0x343A40
+RCM_POINT_RADIUS = 0.0025  # [m]: drawn over everything (the shaft passes through it)
+RCM_POINT_COLOR = 0xF8F9FA
+SHAFT_LINE_LENGTH, SHAFT_LINE_RADIUS = 0.06, 0.0048  # [m]: a sleeve around the shaft, centred at the trocar
+#: Where the camera looks from at a run through a trocar (unit, world frame): higher than the side view,
+#: so that the wall is seen from above, not edge-on.
+TROCAR_VIEW = np.array([0.45, -0.8, 0.55]) / np.linalg.norm([0.45, -0.8, 0.55])
+
 
 class SceneWindow:
     """A meshcat window that keeps the scene tree, and sends to a server if given one.
@@ -64,6 +97,8 @@ class SceneWindow:
         from meshcat.servers.tree import SceneTree
 
         self.tree = SceneTree()
+        self.title = "lapgrasp replay"  # the HTML page's title
+        self.legend: list[str] = []  # plain-text lines shown over the scene in the HTML page
         self.zmq_url = None if zmq_url is None else check_zmq_url(zmq_url)
         self.web_url: str | None = None
         self.timeout = timeout
@@ -137,7 +172,7 @@ class SceneWindow:
                                   f"{reply[:200].decode('utf-8', 'replace')}")
 
     def html(self) -> str:
-        """The scene as one self-contained HTML page (meshcat's viewer inlined)."""
+        """The scene as one self-contained HTML page (meshcat's viewer inlined), with its title and legend."""
         from meshcat.servers.tree import walk
         from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
 
@@ -147,10 +182,13 @@ class SceneWindow:
                           ([node.transform] if node.transform else []) + ([node.animation] if node.animation else []):
                 commands.append(create_command(packed))
         script = (Path(VIEWER_ROOT) / "main.min.js").read_text(encoding="utf-8")
+        legend = "".join(f"<div>{html.escape(line)}</div>" for line in self.legend)
         return (
-            "<!DOCTYPE html>\n<html>\n<head><meta charset=utf-8><title>lapgrasp replay</title>\n"
+            f"<!DOCTYPE html>\n<html>\n<head><meta charset=utf-8><title>{html.escape(self.title)}</title>\n"
             "<style>body {margin: 0;} #meshcat-pane {width: 100vw; height: 100vh; overflow: hidden;}</style>\n"
-            "</head>\n<body>\n<div id=\"meshcat-pane\"></div>\n<script>\n" + script + "\n</script>\n<script>\n"
+            "</head>\n<body>\n<div id=\"meshcat-pane\"></div>\n"
+            + (f'<div id="lapgrasp-legend" style="{LEGEND_STYLE}">{legend}</div>\n' if legend else "")
+            + "<script>\n" + script + "\n</script>\n<script>\n"
             "var viewer = new MeshCat.Viewer(document.getElementById(\"meshcat-pane\"));\n"
             + "".join(commands) + "\n</script>\n</body>\n</html>\n"
         )
@@ -162,15 +200,126 @@ class SceneWindow:
             self._socket = None
 
 
-def _align_y(axis: np.ndarray) -> np.ndarray:
-    """A rotation taking the y axis (meshcat's cylinder axis) to unit ``axis``."""
-    y = np.array([0.0, 1.0, 0.0])
-    c = float(y @ axis)
-    if c < -1 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
-    k = np.cross(y, axis)
+def _align(source: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """A rotation taking unit vector ``source`` to unit ``axis``."""
+    c = float(source @ axis)
+    if c < -1 + 1e-12:  # opposite: half a turn about an axis perpendicular to both
+        k = np.cross(source, np.eye(3)[int(np.argmin(np.abs(source)))])
+        k /= np.linalg.norm(k)
+        return 2.0 * np.outer(k, k) - np.eye(3)
+    k = np.cross(source, axis)
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + K + K @ K / (1 + c)
+
+
+def _align_y(axis: np.ndarray) -> np.ndarray:
+    """A rotation taking the y axis (meshcat's cylinder axis) to unit ``axis``."""
+    return _align(np.array([0.0, 1.0, 0.0]), axis)
+
+
+def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def rcm_band(error: float) -> str:
+    """The colour band of an RCM error [m]: ``"green"`` below :data:`RCM_GREEN_BELOW` (0.05 mm),
+    ``"yellow"`` up to :data:`RCM_YELLOW_BELOW` (0.1 mm), ``"red"`` above it or when not finite."""
+    if not np.isfinite(error) or error > RCM_YELLOW_BELOW:
+        return "red"
+    return "green" if error < RCM_GREEN_BELOW else "yellow"
+
+
+def rcm_color(error: float) -> int:
+    """The shaft line's colour (``0xRRGGBB``) for an RCM error [m]: :data:`RCM_COLORS` of :func:`rcm_band`."""
+    return RCM_COLORS[rcm_band(error)]
+
+
+def _band_nodes() -> dict[str, str]:
+    """Band -> the shaft line's child node drawn in its colour, named with its range (so the scale is in the tree)."""
+    lo, hi = RCM_GREEN_BELOW * 1e6, RCM_YELLOW_BELOW * 1e6
+    return {"green": f"green_below_{lo:.0f}um", "yellow": f"yellow_{lo:.0f}_to_{hi:.0f}um",
+            "red": f"red_above_{hi:.0f}um"}
+
+
+def rcm_legend(max_error: float) -> str:
+    """The page's line that states the shaft line's colour scale, and the run's largest RCM error [m]."""
+    lo, hi = RCM_GREEN_BELOW * 1e3, RCM_YELLOW_BELOW * 1e3
+    return (f"shaft line, RCM error: green < {lo:g} mm, yellow {lo:g}-{hi:g} mm, red > {hi:g} mm "
+            f"(max {max_error * 1e3:.3f} mm)")
+
+
+def _name_list(names: Sequence[str]) -> str:
+    """``panda_link0-7`` for names that differ only in a run of consecutive trailing numbers, else joined."""
+    parts = [re.fullmatch(r"(.*?)(\d+)", n) for n in names]
+    if len(names) > 2 and all(parts) and len({m[1] for m in parts}) == 1:
+        numbers = [int(m[2]) for m in parts]
+        if numbers == list(range(numbers[0], numbers[0] + len(numbers))):
+            return f"{parts[0][1]}{numbers[0]}-{numbers[-1]}"
+    return ", ".join(names)
+
+
+def _has_rcm(result: SimulationResult) -> bool:
+    return result.rcm_error is not None and "rcm" in result.info
+
+
+def _entry(result: SimulationResult) -> np.ndarray:
+    """The entry direction (the abdominal wall's normal, into the body), unit: ``info["entry"]``, or else
+    from the trocar towards the tip's mean position, or else straight down."""
+    entry = result.info.get("entry")
+    if entry is None:
+        entry = np.mean(result.tip, axis=0) - np.asarray(result.info["rcm"], dtype=float)
+    entry = np.asarray(entry, dtype=float)
+    norm = float(np.linalg.norm(entry))
+    return entry / norm if norm > 1e-9 else np.array([0.0, 0.0, -1.0])
+
+
+def _torus(radius: float, tube: float):
+    """A three.js torus of ``radius`` and ``tube`` radius [m], in its xy plane (meshcat has none of its own)."""
+    import meshcat.geometry as mg
+
+    class Torus(mg.Geometry):
+        def lower(self, object_data):
+            return {"uuid": self.uuid, "type": "TorusGeometry", "radius": radius, "tube": tube,
+                    "radialSegments": 16, "tubularSegments": 48}
+
+    return Torus()
+
+
+def _mesh_bytes(obj) -> int:
+    """The size [bytes] of a geometry object's mesh file; 0 for a primitive."""
+    path = obj.meshPath
+    return os.path.getsize(path) if path and os.path.isfile(path) else 0
+
+
+def _collision_stand_ins(robot: Robot) -> dict[str, list]:
+    """Visual mesh object name -> the collision mesh objects of its link (the same parent frame)."""
+    by_frame: dict[int, list] = {}
+    for obj in robot.collision_model.geometryObjects:
+        if _mesh_bytes(obj):
+            by_frame.setdefault(obj.parentFrame, []).append(obj)
+    return {obj.name: by_frame[obj.parentFrame] for obj in robot.visual_model.geometryObjects
+            if _mesh_bytes(obj) and obj.parentFrame in by_frame}
+
+
+def _visual_model(robot: Robot, replace: Sequence[str]) -> pin.GeometryModel:
+    """The robot's visual model, each object named in ``replace`` drawn from its link's collision meshes
+    (under the visual object's name, so that it takes the same node; in its colour)."""
+    if not replace:
+        return robot.visual_model
+    stand_ins = _collision_stand_ins(robot)
+    model = pin.GeometryModel()
+    for obj in robot.visual_model.geometryObjects:
+        if obj.name not in replace or obj.name not in stand_ins:
+            model.addGeometryObject(obj.copy())
+            continue
+        for i, c in enumerate(stand_ins[obj.name]):
+            new = c.copy()
+            new.name = obj.name if i == 0 else f"{obj.name}_collision{i}"
+            new.meshColor = obj.meshColor
+            model.addGeometryObject(new)
+    return model
 
 
 def _joint_axis(robot: Robot, joint: str) -> np.ndarray:
@@ -192,17 +341,31 @@ class Viewer:
             Without either, the viewer works offline: recording and HTML export.
         host: Address for the server this viewer starts (127.0.0.1 unless you mean otherwise:
             its ZeroMQ socket is unauthenticated, so another address warns).
+        geometry: ``"auto"`` (the visual meshes, unless :meth:`record` finds the replay would exceed its
+            budget: then each visual mesh over :data:`LARGE_MESH` bytes is drawn from its link's collision
+            meshes, and the page's title and :attr:`note` say which links), ``"visual"`` or ``"collision"``
+            (every visual mesh that has collision meshes on its link). Primitives (the grasper's
+            cylinders and boxes) are always the visual ones.
 
     Raises:
-        ViewerError: ``zmq_url`` is not ``tcp://HOST:PORT``, the server cannot be started, or it
-            does not answer within 5 s.
+        ViewerError: ``geometry`` is none of those, ``zmq_url`` is not ``tcp://HOST:PORT``, the server
+            cannot be started, or it does not answer within 5 s.
     """
 
-    def __init__(self, robot: Robot, zmq_url: str | None = None, live: bool = False, host: str = DEFAULT_HOST):
+    def __init__(self, robot: Robot, zmq_url: str | None = None, live: bool = False, host: str = DEFAULT_HOST,
+                 geometry: str = "auto"):
+        if geometry not in GEOMETRIES:
+            raise ViewerError(f"geometry must be one of {', '.join(map(repr, GEOMETRIES))}, got {geometry!r}")
         require("meshcat", "viewer", "the viewer")
         import meshcat
 
         self.robot = robot
+        self.geometry = geometry
+        #: The links drawn from their collision meshes instead of their visual ones.
+        self.simplified: list[str] = []
+        #: Why ``geometry="auto"`` drew them so (for the command line to print), or "".
+        self.note = ""
+        self._replace: list[str] = []  # the visual geometry objects drawn from collision meshes
         self.server = ViewerServer(host=host) if live and zmq_url is None else None
         try:
             self.window = SceneWindow(zmq_url if zmq_url is not None else
@@ -215,6 +378,11 @@ class Viewer:
             self.vis[node].set_property("visible", False)
         self._robots: dict[str, tuple[Robot, object]] = {}
         self._offsets: dict[str, np.ndarray] = {}  # each drawn robot's shift [m]
+        self._rgba: dict[str, list[float] | None] = {}
+        self._shown: dict[str, np.ndarray] = {}  # each drawn robot's last configuration
+        self._scenario: str | None = None
+        if geometry == "collision":
+            self._use_collision_meshes(list(_collision_stand_ins(robot)))
         self.add_robot("robot", robot)
 
     # -- scene ---------------------------------------------------------------
@@ -226,16 +394,30 @@ class Viewer:
 
     def add_robot(self, name: str, robot: Robot, rgba: Sequence[float] | None = None,
                   offset: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
-        """Draw ``robot`` under node ``name``, optionally in one colour and shifted by ``offset`` [m]."""
+        """Draw ``robot`` under node ``name``, optionally in one colour and shifted by ``offset`` [m].
+
+        Drawing a name again redraws it (in the viewer's current geometry), in the pose it was shown in.
+        """
         from pinocchio.visualize import MeshcatVisualizer
 
-        viz = MeshcatVisualizer(robot.model, robot.collision_model, robot.visual_model)
+        viz = MeshcatVisualizer(robot.model, robot.collision_model, _visual_model(robot, self._replace))
         viz.initViewer(viewer=self.vis)
         viz.loadViewerModel(rootNodeName=name, visual_color=None if rgba is None else list(rgba))
         self.vis[name].set_transform(_translation(offset))
         self._robots[name] = (robot, viz)
         self._offsets[name] = np.asarray(offset, dtype=float)
-        self.display(robot.neutral(), name)
+        self._rgba[name] = None if rgba is None else list(rgba)
+        self.display(self._shown.get(name, robot.neutral()), name)
+
+    def _use_collision_meshes(self, names: Sequence[str]) -> None:
+        """Draw the visual objects ``names`` from their links' collision meshes, in every robot drawn so far."""
+        stand_ins = _collision_stand_ins(self.robot)
+        self._replace = [n for n in names if n in stand_ins]
+        frames = {obj.name: self.robot.model.frames[obj.parentFrame].name
+                  for obj in self.robot.visual_model.geometryObjects}
+        self.simplified = [frames[n] for n in self._replace]
+        for name, (robot, _) in list(self._robots.items()):
+            self.add_robot(name, robot, self._rgba[name], self._offsets[name])
 
     def _placements(self, name: str, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
         """(node, transform) of every visual geometry of robot ``name`` at ``q``."""
@@ -252,19 +434,30 @@ class Viewer:
 
     def display(self, q: np.ndarray, name: str = "robot") -> None:
         """Place robot ``name`` at configuration ``q``."""
-        for node, T in self._placements(name, np.asarray(q, dtype=float)):
+        q = np.asarray(q, dtype=float)
+        for node, T in self._placements(name, q):
             self.vis[node].set_transform(T)
+        self._shown[name] = q
 
-    def look_at(self, target: Sequence[float], distance: float) -> None:
-        """Aim the camera at ``target`` [m] from ``distance`` [m] (from the side, a little above).
+    def look_at(self, target: Sequence[float], distance: float,
+                direction: Sequence[float] = (0.35, -0.92, 0.15)) -> None:
+        """Aim the camera at ``target`` [m] from ``distance`` [m] along ``direction`` (the camera's offset
+        from the target per metre of ``distance``, world frame, z up; default: from the side, a little above).
 
         meshcat's orbit controls always look at the world origin (moving the
         camera node moves the camera, not what it looks at), so the scene is
         shifted to bring ``target`` to the origin instead.
         """
         self.vis.set_transform(_translation(-np.asarray(target, dtype=float)))
-        d = distance * np.array([0.35, -0.92, 0.15])  # world (z up) offset of the camera
+        d = distance * np.asarray(direction, dtype=float)  # world offset of the camera
         self.vis["/Cameras/default/rotated/<object>"].set_property("position", [d[0], d[2], -d[1]])
+
+    def _update_page(self) -> None:
+        """The HTML page's title: the scenario shown, and the links drawn from collision meshes."""
+        title = "lapgrasp replay" + (f": {self._scenario}" if self._scenario else "")
+        if self.simplified:
+            title += f" (collision meshes for {_name_list(self.simplified)})"
+        self.window.title = title
 
     # -- results ---------------------------------------------------------------
 
@@ -273,12 +466,28 @@ class Viewer:
             raise ViewerError(f"the result is for joints {list(result.joint_names)}; the robot has "
                               f"{robot.joint_names}: load the robot the result was simulated on")
 
-    def show_result(self, result: SimulationResult, compare: SimulationResult | None = None, ghost: bool = True,
-                    arrows: bool = True) -> None:
-        """Draw the static overlays of ``result`` (and ``compare`` beside it): tip paths, ghost, arrows."""
+    @staticmethod
+    def _ghost_default(result: SimulationResult) -> bool:
+        """Whether a ghost is drawn unless asked: for joint-space runs. A task-space run's ``q_ref`` is
+        its posture task's reference (the start pose, unless the scenario gives one), not a configuration
+        its path asks for."""
+        return not (result.rcm_error is not None or "entry" in result.info)
+
+    def show_result(self, result: SimulationResult, compare: SimulationResult | None = None,
+                    ghost: bool | None = None, arrows: bool | None = None) -> None:
+        """Draw the static overlays of ``result`` (and ``compare`` beside it): tip paths, ghost, arrows,
+        and for a run through a trocar the wall, the trocar, the RCM and the shaft line.
+
+        Args:
+            ghost: Draw the desired configuration, translucent; default: for joint-space runs only.
+            arrows: Draw the disturbance torque at each joint; default: unless the run is through a trocar
+                (its tremor is a force at the tip, and the wrist's arrows would cover the stitch).
+        """
         import meshcat.geometry as mg
 
         self._check(result, self.robot)
+        ghost = self._ghost_default(result) if ghost is None else ghost
+        arrows = not _has_rcm(result) if arrows is None else arrows
         runs = [("robot", result)]
         if compare is not None:
             self._check(compare, self.robot)
@@ -303,10 +512,56 @@ class Viewer:
                     self.vis[f"{base}/shaft"].set_object(mg.Cylinder(1.0, radius), material)
                     self.vis[f"{base}/head"].set_object(
                         mg.Cylinder(4 * radius, radiusTop=0.0, radiusBottom=2.5 * radius), material)
+            if _has_rcm(res):
+                self._draw_trocar(name, res)
+        rcm_runs = [res for _, res in runs if _has_rcm(res)]
+        self.window.legend = [rcm_legend(max(float(np.max(r.rcm_error)) for r in rcm_runs))] if rcm_runs else []
+        self._scenario = result.info.get("scenario")
+        self._update_page()
         self._frame_camera(result)
 
+    def _draw_trocar(self, name: str, res: SimulationResult) -> None:
+        """The abdominal wall, the trocar's ring and the RCM of run ``name``; its shaft line at the first sample.
+
+        Nodes ``trocar/NAME/wall``, ``.../ring``, ``.../rcm_point`` and ``.../shaft_line``, whose children
+        (one per colour band, named with its range) are shown one at a time.
+        """
+        import meshcat.geometry as mg
+
+        base = f"trocar/{name}"
+        point = np.asarray(res.info["rcm"], dtype=float) + self._offsets[name]
+        normal = _align(np.array([0.0, 0.0, 1.0]), _entry(res))  # the wall's and the ring's z along the entry
+        self.vis[f"{base}/wall"].set_object(
+            mg.Box([WALL_SIZE, WALL_SIZE, WALL_THICKNESS]),
+            mg.MeshLambertMaterial(color=WALL_COLOR, opacity=WALL_OPACITY, depthWrite=False))
+        self.vis[f"{base}/wall"].set_transform(_pose(normal, point))
+        self.vis[f"{base}/ring"].set_object(_torus(RING_RADIUS, RING_TUBE), mg.MeshLambertMaterial(color=RING_COLOR))
+        self.vis[f"{base}/ring"].set_transform(_pose(normal, point))
+        self.vis[f"{base}/rcm_point"].set_object(  # over everything: the shaft passes through it
+            mg.Sphere(RCM_POINT_RADIUS), mg.MeshBasicMaterial(color=RCM_POINT_COLOR, opacity=0.95, depthTest=False))
+        self.vis[f"{base}/rcm_point"].set_transform(_translation(point))
+        for band, node in _band_nodes().items():
+            self.vis[f"{base}/shaft_line/{node}"].set_object(mg.Cylinder(SHAFT_LINE_LENGTH, SHAFT_LINE_RADIUS),
+                                                             mg.MeshLambertMaterial(color=RCM_COLORS[band]))
+        (T,), (band,) = self._shaft_lines(name, res, np.array([0]))
+        self.vis[f"{base}/shaft_line"].set_transform(T)
+        for b, node in _band_nodes().items():
+            self.vis[f"{base}/shaft_line/{node}"].set_property("visible", b == band)
+
+    def _shaft_lines(self, name: str, res: SimulationResult, ks: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """The shaft line's transform at samples ``ks`` (centred where the instrument axis passes the trocar,
+        along it) and its colour band (:func:`rcm_band` of the RCM error)."""
+        from .trocar import axis_points
+
+        ps, pw = axis_points(self.robot, res.q[ks])
+        u = (pw - ps) / np.linalg.norm(pw - ps, axis=1, keepdims=True)
+        trocar = np.asarray(res.info["rcm"], dtype=float)
+        nearest = ps + np.sum((trocar - ps) * u, axis=1, keepdims=True) * u + self._offsets[name]
+        transforms = np.array([_pose(_align_y(uk), ck) for uk, ck in zip(u, nearest, strict=True)])
+        return transforms, [rcm_band(float(e)) for e in res.rcm_error[ks]]
+
     def _region(self, result: SimulationResult) -> tuple[np.ndarray, float]:
-        """Centre and size [m] of what moves: the free joints and both tip paths.
+        """Centre and size [m] of what moves: the free joints and both tip paths (and the trocar).
 
         The camera frames it and the arrows are scaled to it, so the 10 mm wrist
         of the grasper fills the view as the 2 m arm of Section 5 does.
@@ -314,7 +569,10 @@ class Viewer:
         robot = self.robot
         pin.forwardKinematics(robot.model, robot.data, result.q[0])
         joints = np.array([robot.data.oMi[robot.joint_id(j)].translation for j in robot.joint_names])
-        points = np.vstack([joints, result.tip, result.tip_ref])
+        points = [joints, result.tip, result.tip_ref]
+        if _has_rcm(result):
+            points.append(np.asarray(result.info["rcm"], dtype=float)[None])
+        points = np.vstack(points)
         lo, hi = points.min(axis=0), points.max(axis=0)
         return 0.5 * (lo + hi), max(float(np.linalg.norm(hi - lo)), 1e-3)
 
@@ -327,7 +585,11 @@ class Viewer:
             shift = self._offsets["robot_b"]
             center = center + 0.5 * shift
             size += float(np.linalg.norm(shift))
-        self.look_at(center, 1.1 * size if size > 0.5 else 4.0 * size)  # small scenes: stand back from the near plane
+        distance = 1.1 * size if size > 0.5 else 4.0 * size  # small scenes: stand back from the near plane
+        if _has_rcm(result):  # closer, and from higher up
+            self.look_at(center, 0.8 * distance, direction=TROCAR_VIEW)
+        else:
+            self.look_at(center, distance)
 
     def _arrow_transforms(self, name: str, res: SimulationResult, k: int, scale: float, radius: float):
         """(node, shaft transform, head transform, length) of each joint's disturbance arrow at sample ``k``."""
@@ -342,11 +604,8 @@ class Viewer:
             axis = np.sign(d or 1.0) * (oMi.rotation @ _joint_axis(robot, joint))
             R = _align_y(axis)
             origin = oMi.translation + offset
-            shaft = np.eye(4)
-            shaft[:3, :3], shaft[:3, 3] = R, origin + axis * length / 2
-            head = np.eye(4)
-            head[:3, :3], head[:3, 3] = R, origin + axis * (length + 2 * radius)
-            out.append((f"disturbance/{name}/{joint}", shaft, head, length))
+            out.append((f"disturbance/{name}/{joint}", _pose(R, origin + axis * length / 2),
+                        _pose(R, origin + axis * (length + 2 * radius)), length))
         return out
 
     def _arrow_size(self, results: Sequence[SimulationResult]) -> tuple[float, float]:
@@ -359,36 +618,60 @@ class Viewer:
         step = max(1, int(round(1.0 / (fps * result.dt))))
         return np.arange(0, result.t.size, step)
 
+    def _animated_nodes(self, runs, ghost: bool, arrows: bool) -> int:
+        """How many nodes each animation frame moves."""
+        return sum(len(self._robots[n][1].visual_model.geometryObjects) * (2 if ghost else 1) +
+                   (2 * len(self.robot.joint_names) if arrows else 0) + (2 if _has_rcm(r) else 0) for n, r in runs)
+
     def record(self, result: SimulationResult, compare: SimulationResult | None = None, fps: float | None = None,
-               ghost: bool = True, arrows: bool = True, budget: int = HTML_BUDGET) -> int:
+               ghost: bool | None = None, arrows: bool | None = None, budget: int = HTML_BUDGET) -> int:
         """Record ``result`` (and ``compare`` beside it) as a Meshcat animation.
 
         Args:
             fps: Frames per simulated second; default: as many as fit ``budget``, from 10 to 30
                 (a robot whose meshes alone exceed the budget gets 10, with a warning).
-            budget: Target size [bytes] of the HTML replay, used to subsample frames.
+            ghost: Draw and animate the desired configuration; default: for joint-space runs only.
+            arrows: Draw and animate the disturbance torques; default: unless the run is through a trocar.
+            budget: Target size [bytes] of the HTML replay, used to subsample frames, and under
+                ``geometry="auto"`` to choose between the visual and the collision meshes.
 
         Returns:
             The number of animation frames.
         """
         import meshcat.animation
 
+        ghost = self._ghost_default(result) if ghost is None else ghost
+        arrows = not _has_rcm(result) if arrows is None else arrows
         self.show_result(result, compare, ghost, arrows)
         runs = [("robot", result)] + ([("robot_b", compare)] if compare is not None else [])
-        nodes = sum(len(self._robots[n][1].visual_model.geometryObjects) * (2 if ghost else 1) +
-                    (2 * len(self.robot.joint_names) if arrows else 0) for n, _ in runs)
+        per_node = 260  # [bytes] per node and frame: position + quaternion, msgpack then base64
+        base = len(self.window.html())
+        estimate = base + per_node * self._animated_nodes(runs, ghost, arrows) * (fps or MIN_FPS) * result.duration
+        if self.geometry == "auto" and not self._replace and estimate > budget:
+            visual = {obj.name: obj for obj in self.robot.visual_model.geometryObjects}
+            large = [n for n in _collision_stand_ins(self.robot) if _mesh_bytes(visual[n]) > LARGE_MESH]
+            if large:
+                self._use_collision_meshes(large)
+                self.note = (f"{_name_list(self.simplified)} drawn from collision meshes: the visual ones make a "
+                             f"{base / 1e6:.0f} MB page (Viewer(robot, geometry='visual') keeps them)")
+                self._update_page()
+                base = len(self.window.html())
+        per_frame = per_node * self._animated_nodes(runs, ghost, arrows)
         if fps is None:
-            per_frame = 260 * nodes  # [bytes]: position + quaternion per node, msgpack then base64
-            base = len(self.window.html())
             # below 10 fps the per-part interpolation of poses pulls the links apart between frames
             fps = float(np.clip((budget - base) / max(per_frame * result.duration, 1.0), MIN_FPS, 30.0))
             if base + per_frame * fps * result.duration > budget:
+                hint = ("; Viewer(robot, geometry='collision') draws the collision meshes"
+                        if self.geometry == "visual" and _collision_stand_ins(self.robot) else "")
                 warnings.warn(f"the scene alone takes {base / 1e6:.1f} MB (meshes): the replay will exceed "
-                              f"{budget / 1e6:.1f} MB at {MIN_FPS:g} frames per second", UserWarning, stacklevel=2)
+                              f"{budget / 1e6:.1f} MB at {MIN_FPS:g} frames per second{hint}", UserWarning,
+                              stacklevel=2)
         frames = self._frames(result, fps)
         rate = 1.0 / (frames[1] - frames[0]) / result.dt if frames.size > 1 else fps
         anim = meshcat.animation.Animation(default_framerate=rate)
         scale, radius = self._arrow_size([r for _, r in runs])
+        lines = {name: self._shaft_lines(name, res, frames) for name, res in runs if _has_rcm(res)}
+        bands = _band_nodes()
         for i, k in enumerate(frames):
             with anim.at_frame(self.vis, i) as frame:
                 for name, res in runs:
@@ -398,24 +681,36 @@ class Viewer:
                         for node, T in self._placements(f"ghost_{name}", res.q_ref[k]):
                             frame[node].set_transform(T)
                     if arrows:
-                        for base, shaft, head, length in self._arrow_transforms(name, res, k, scale, radius):
-                            frame[f"{base}/shaft"].set_transform(shaft)
-                            frame[f"{base}/shaft"].set_property("scale", "vector3", [1.0, length, 1.0])
-                            frame[f"{base}/head"].set_transform(head)
+                        for base_node, shaft, head, length in self._arrow_transforms(name, res, k, scale, radius):
+                            frame[f"{base_node}/shaft"].set_transform(shaft)
+                            frame[f"{base_node}/shaft"].set_property("scale", "vector3", [1.0, length, 1.0])
+                            frame[f"{base_node}/head"].set_transform(head)
+                    if name in lines:
+                        transforms, band = lines[name]
+                        frame[f"trocar/{name}/shaft_line"].set_transform(transforms[i])
+                        if i == 0 or i == frames.size - 1 or band[i] != band[i - 1]:  # discrete: keys at changes
+                            for b, node in bands.items():
+                                frame[f"trocar/{name}/shaft_line/{node}"].set_property("visible", "boolean",
+                                                                                       b == band[i])
         self.vis.set_animation(anim, play=True, repetitions=1)
         return int(frames.size)
 
-    def play(self, result: SimulationResult, speed: float = 1.0, fps: float = 30.0, ghost: bool = True,
-             arrows: bool = True) -> None:
+    def play(self, result: SimulationResult, speed: float = 1.0, fps: float = 30.0, ghost: bool | None = None,
+             arrows: bool | None = None) -> None:
         """Play ``result`` live, ``speed`` times real time (needs a live viewer)."""
         if self.window.zmq_url is None:
             raise ViewerError("play() needs a live viewer: Viewer(robot, live=True) or zmq_url=...")
         if not speed > 0:
             raise ViewerError(f"speed must be > 0, got {speed}")
+        ghost = self._ghost_default(result) if ghost is None else ghost
+        arrows = not _has_rcm(result) if arrows is None else arrows
         self.show_result(result, None, ghost, arrows)
         scale, radius = self._arrow_size([result])
+        frames = self._frames(result, fps)
+        lines = self._shaft_lines("robot", result, frames) if _has_rcm(result) else None
+        shown = None
         start = time.monotonic()
-        for k in self._frames(result, fps):
+        for i, k in enumerate(frames):
             self.display(result.q[k])
             if ghost:
                 self.display(result.q_ref[k], "ghost_robot")
@@ -423,6 +718,12 @@ class Viewer:
                 for base, shaft, head, length in self._arrow_transforms("robot", result, k, scale, radius):
                     self.vis[f"{base}/shaft"].set_transform(shaft @ np.diag([1.0, length, 1.0, 1.0]))
                     self.vis[f"{base}/head"].set_transform(head)
+            if lines is not None:
+                self.vis["trocar/robot/shaft_line"].set_transform(lines[0][i])
+                if lines[1][i] != shown:
+                    shown = lines[1][i]
+                    for b, node in _band_nodes().items():
+                        self.vis[f"trocar/robot/shaft_line/{node}"].set_property("visible", b == shown)
             wait = start + result.t[k] / speed - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
@@ -455,7 +756,7 @@ class Viewer:
         """Disconnect, and stop the server this viewer started."""
         if getattr(self, "window", None) is not None:
             self.window.close()
-        if self.server is not None:
+        if getattr(self, "server", None) is not None:
             self.server.stop()
 
     def __enter__(self) -> Viewer:

@@ -430,12 +430,19 @@ def test_saved_result_round_trips_for_the_viewer(tmp_path, capsys):
     assert back.joint_names == ["wrist_pitch", "wrist_yaw"]
 
 
-def test_mesh_robots_replay_with_enough_frames_and_a_size_warning():
+def test_mesh_robots_replay_with_enough_frames_and_a_size_warning(recwarn):
     result = lapgrasp.load_scenario("ur5-tremor").with_changes(top={"duration": 2.0}).run()
-    viewer = Viewer(result.robot)
-    with pytest.warns(UserWarning, match="the scene alone takes .* MB \\(meshes\\)"):
+    viewer = Viewer(result.robot, geometry="visual")  # its visual meshes, whatever the page's size
+    with pytest.warns(UserWarning, match="the scene alone takes .* MB \\(meshes\\): .* geometry='collision'"):
         frames = viewer.record(result, ghost=False, arrows=False)
     assert frames >= 20  # 10 per simulated second at the least
+    assert viewer.simplified == []
+    recwarn.clear()
+    auto = Viewer(result.robot)  # geometry="auto": the large visual meshes give way to the collision ones
+    frames = auto.record(result, ghost=False, arrows=False)
+    assert not [w for w in recwarn if "the scene alone takes" in str(w.message)]
+    assert len(auto.to_html()) < 4.5e6 and frames >= 20  # [bytes]: HTML_BUDGET; [frames]: 10 per second
+    assert "shoulder_link" in auto.simplified and "collision meshes for" in auto.window.title
 
 
 def test_live_play_paces_the_run_and_leaves_the_last_pose(arm, fig8_short):
