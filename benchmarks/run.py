@@ -225,6 +225,26 @@ def measure(source, joints, ns) -> dict:
     return row
 
 
+def trocar_figures(repeats: int, short: float = 0.25) -> dict:
+    """The task-space law through a trocar (panda-trocar-suture: 11 dof, RCM, 1 kHz sampled control, RK4 at
+    0.5 ms), per plant step: simulate() on the compiled back-end over the whole 11 s run, and the reference
+    back-end over its first ``short`` seconds; with the largest state difference between the two."""
+    robot, controller, reference, disturbance, kw = lapgrasp.load_scenario("panda-trocar-suture").build()
+    kw = dict(kw)
+    kw.pop("backend")
+
+    def sim(backend="compiled", duration=kw["duration"]):
+        return simulate(robot, controller, reference, disturbance, backend=backend, **dict(kw, duration=duration))
+
+    sim()  # compiles or loads the loop; not timed
+    steps = int(round(kw["duration"] / kw["dt"]))
+    compiled_s, compiled = best_of(sim, repeats)
+    ref_s, ref = best_of(lambda: sim("reference", short), 1)
+    n = len(ref.t)
+    return {"dt": kw["dt"], "steps": steps, "sim": compiled_s / steps, "ref": ref_s / (n - 1),
+            "gap": float(max(np.abs(ref.q - compiled.q[:n]).max(), np.abs(ref.v - compiled.v[:n]).max()))}
+
+
 def study_seconds(points: int, duration: float, threads: int) -> float:
     """Wall time [s] of run_study over ``points`` random gain sets x ``duration`` s x 1 kHz on the Section 5
     plant (the paper's Fig. 7 scenario, semi-implicit Euler), in this process."""
@@ -370,6 +390,7 @@ def main(argv=None) -> int:
         _, source, joints = PLANTS[key]
         rows[key] = measure(source, joints, ns)
     study = (ns.study_points, ns.study_seconds, study_seconds(ns.study_points, ns.study_seconds, ns.threads))
+    trocar = trocar_figures(ns.repeats)
 
     steps = ns.steps
     print(f"lapgrasp benchmark: integral computed torque, dt = {DT * 1e3:g} ms, best of {ns.repeats}; "
@@ -401,6 +422,12 @@ def main(argv=None) -> int:
     points, seconds, wall = study
     print(f"study: {points:,} gain sets x {seconds:g} s x 1 kHz (paper-fig7, random kp, ki, kd, semi-implicit "
           f"Euler, run_study in process on {ns.threads} threads): {wall:.1f} s wall")
+    print()
+    print(f"task space through a trocar (panda-trocar-suture, 11 dof, tip + RCM rows, RK4 at "
+          f"{trocar['dt'] * 1e3:g} ms, 1 kHz sampled): simulate() {us(trocar['sim'])} us/step compiled over "
+          f"{trocar['steps']:,} steps, "
+          f"{us(trocar['ref'], 1)} us/step on the reference back-end ({trocar['ref'] / trocar['sim']:.0f}x); "
+          f"|state difference| {trocar['gap']:.1e}")
     print()
     print("targets:")
     for what, ok, why in targets(rows, study, ns):

@@ -49,7 +49,9 @@ def test_compiled_equals_reference_on_every_shipped_scenario(name):
     if controller.task_frames:  # its RCM gain K_P = 6.75e4 1/s^2 turns a 1e-15 m difference into 1e-11 of
         # the arm's 30 N m: the states are held to 1e-12, the torque to 1e-10 (tests/test_task_space.py)
         a, b = runs["reference"], runs["compiled"]
-        assert max(np.abs(a.q - b.q).max(), np.abs(a.v - b.v).max(), np.abs(a.z - b.z).max()) < 1e-12
+        # the wrist's joints reach 7 rad/s: velocities relative to their size, as the torques are
+        assert max(np.abs(a.q - b.q).max(), np.abs(a.v - b.v).max() / max(1.0, np.abs(a.v).max()),
+                   np.abs(a.z - b.z).max()) < 1e-12
         assert np.abs(a.tau - b.tau).max() / np.abs(a.tau).max() < 1e-10
     else:
         assert _state_gap(runs["reference"], runs["compiled"]) < 1e-12  # [rad, rad/s, N m]

@@ -159,9 +159,10 @@ def test_both_back_ends_agree_on_the_task_space_law(suture):
         runs = {b: lapgrasp.simulate(robot, ctl, reference, disturbance, backend=b, **k)
                 for b in ("reference", "compiled")}
         a, b = runs["reference"], runs["compiled"]
-        states = max(np.abs(a.q - b.q).max(), np.abs(a.v - b.v).max(), np.abs(a.z - b.z).max(),
-                     np.abs(a.tip - b.tip).max(), np.abs(a.rcm_error - b.rcm_error).max())
-        assert states < 1e-12, (label, states)  # [rad, rad/s, m s, m]: the states and the task
+        states = max(np.abs(a.q - b.q).max(), np.abs(a.v - b.v).max() / max(1.0, np.abs(a.v).max()),
+                     np.abs(a.z - b.z).max(), np.abs(a.tip - b.tip).max(), np.abs(a.rcm_error - b.rcm_error).max())
+        # [rad, rad/s relative to the wrist's 7 rad/s, m s, m]: the states and the task
+        assert states < 1e-12, (label, states)
         # the torque is the stiff gains times those states: K_P = 6.75e4 1/s^2 of the RCM turns a 1e-15 m
         # difference into 1e-10 m/s^2, some 1e-11 of the arm's 30 N m
         torque = np.abs(a.tau - b.tau).max() / np.abs(a.tau).max()
@@ -232,3 +233,52 @@ def test_sampled_reference_is_exact_at_its_samples_and_smooth_between():
     np.testing.assert_allclose(qm[:, 0], np.sin(3 * tm), rtol=0, atol=1e-10)
     np.testing.assert_allclose(vm[:, 0], 3 * np.cos(3 * tm), rtol=0, atol=1e-8)
     np.testing.assert_allclose(am[:, 0], -9 * np.sin(3 * tm), rtol=0, atol=1e-5)
+
+
+def test_the_batch_simulator_and_studies_refuse_a_task_space_law_by_name(suture, tmp_path):
+    from lapgrasp.batch import simulate_batch
+    from lapgrasp.studies import load_study
+
+    robot = suture[0]
+    with pytest.raises(lapgrasp.ControllerError, match="task-space path; the batch simulator"):
+        simulate_batch(robot, "task-space-computed-torque", 1.0, 1.0)
+    study = tmp_path / "s.toml"
+    study.write_text(f'base = "{SCENARIO}"\nmethod = "grid"\n[parameters]\nmismatch = {{ values = [0.9, 1.1] }}\n')
+    with pytest.raises(lapgrasp.StudyError, match="runs a task-space law"):
+        load_study(study)
+
+
+def test_cli_simulate_writes_the_tip_and_rcm_columns(tmp_path):
+    import pandas as pd
+
+    from lapgrasp.cli import main
+
+    assert main(["simulate", SCENARIO, "--out", str(tmp_path)]) == 0
+    df = pd.read_csv(tmp_path / f"{SCENARIO}.csv")
+    for name in ("tip_x", "tip_y", "tip_z", "tip_ref_x", "tip_ref_y", "tip_ref_z", "rcm_error"):
+        assert name in df, name
+    assert df["rcm_error"].max() < 1e-4  # [m]
+    back = lapgrasp.SimulationResult.load(tmp_path / f"{SCENARIO}.csv")
+    np.testing.assert_allclose(back.rcm_error, df["rcm_error"].to_numpy(), rtol=0, atol=0)
+
+
+def test_cli_compare_panda_trocar_tabulates_joint_space_against_task_space(tmp_path, capsys):
+    import json
+
+    from lapgrasp.cli import main
+
+    assert main(["compare", "--plant", "panda-trocar", "--plant", "section5", "--out", str(tmp_path / "no")]) == 2
+    assert "--plant panda-trocar is a comparison of its own" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()  # refused before anything was written
+    assert main(["compare", "--plant", "panda-trocar", "--short", "--quiet", "--out", str(tmp_path)]) == 0
+    rows = {(r["condition"], r["controller"]): r for r in json.loads((tmp_path / "trocar.json").read_text())}
+    assert len(rows) == 9 and (tmp_path / "trocar.md").is_file() and (tmp_path / "panda-trocar.png").is_file()
+    for condition in ("tremor force", "constant force"):  # the RCM rows hold the trocar tighter than joint space
+        assert rows[(condition, "task-space PD+I")]["rcm_max_mm"] < 0.1
+        assert rows[(condition, "joint-space baseline")]["rcm_max_mm"] > rows[(condition, "task-space PD+I")][
+            "rcm_max_mm"]
+    assert rows[("constant force", "task-space PD+I")]["tip_max_mm"] < 0.1  # the integral rejects it
+    assert rows[("constant force", "task-space PD")]["tip_max_mm"] > 0.1  # PD keeps its offset
+    tremor = rows[("tremor force", "task-space PD+I")]
+    assert abs(tremor["band_db"] - tremor["band_db_predicted"]) < 0.5  # [dB]: the transfer function holds
+    assert all(r["peak_torque_fraction"] <= 1 + 1e-12 for r in rows.values())
