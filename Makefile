@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
 .DEFAULT_GOAL := help
-.PHONY: help venv demo test lint bench viewer notebooks notebooks-html clean
+.PHONY: help venv demo test lint bench viewer notebooks notebooks-html schema clean
 
 help: ## List the targets
 	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
@@ -33,6 +33,9 @@ viewer: $(STAMP) ## Serve the Meshcat viewer on 127.0.0.1 and print its URL
 notebooks: $(STAMP) ## Install JupyterLab into .venv/ and open the notebooks
 	$(BIN)/python -m pip install --quiet -e '.[notebooks]'
 	cd notebooks && ../$(BIN)/jupyter lab
+
+schema: $(STAMP) ## Write docs/schema.md, the scenario types declared beside their classes
+	$(BIN)/python -c "from lapgrasp.schema import reference_document; print(reference_document(), end='')" > docs/schema.md
 
 notebooks-html: $(STAMP) ## Execute every notebook into out/notebooks/ as HTML, with an index.html
 	$(BIN)/python -m pip install --quiet -e '.[notebooks]'

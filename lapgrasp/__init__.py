@@ -70,6 +70,7 @@ from .model import JointInfo, Robot, load_robot
 from .parameters import BaseParameters, Payload
 from .plan import TaskPath, suturing_path
 from .references import (
+    Chirp,
     Constant,
     Fourier,
     MinimumJerk,
@@ -154,6 +155,7 @@ __all__ = [
     "UntrustedDescriptionWarning",
     "ViewerError",
     "MissingExtra",
+    "Chirp",
     "PlanError",
     "Sampled",
     "TaskPath",

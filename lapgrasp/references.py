@@ -3,6 +3,10 @@
 Every reference maps a time ``t`` [s] (a float or an array of times) to
 ``(q, v, a)``: position [rad], velocity [rad/s] and acceleration [rad/s^2],
 each of shape ``(n,)`` for a float and ``(len(t), n)`` for an array.
+
+A reference a scenario can name declares its ``TOML_TYPE`` and ``KEYS``
+(:mod:`lapgrasp.schema`) here, beside its class: the scenario reader finds it
+in :data:`REFERENCES`, so a new type is one class.
 """
 
 from __future__ import annotations
@@ -10,11 +14,13 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .exceptions import ReferenceSpecError
+from .schema import Key, read_keys, registry
 
 ArrayLike = float | Sequence[float] | np.ndarray
 
@@ -39,6 +45,19 @@ class Reference(ABC):
     n: int
     #: The per-joint parameters, for :meth:`for_joints` (empty: the reference does not broadcast).
     _PER_JOINT: tuple[str, ...] = ()
+    #: The name a scenario's ``[reference] type`` gives this class (``None``: not in scenarios).
+    TOML_TYPE: ClassVar[str | None] = None
+    #: Its keys in a scenario (:class:`lapgrasp.schema.Key`), in the order of its arguments.
+    KEYS: ClassVar[dict[str, Key]] = {}
+
+    @classmethod
+    def from_table(cls, table: dict[str, Any], n: int, section: str = "reference") -> Reference:
+        """The reference a scenario's ``[reference]`` table describes, for ``n`` joints.
+
+        Raises:
+            ScenarioError: an unknown or missing key, or a value of the wrong kind.
+        """
+        return cls(**read_keys(section, cls.KEYS, table, n))
 
     def for_joints(self, n: int) -> Reference:
         """This reference for ``n`` joints: itself, or, if every per-joint parameter is one number (a
@@ -92,6 +111,9 @@ class Sinusoid(Reference):
     n: int = 0
 
     _PER_JOINT = ("amplitude", "omega", "phase", "offset")
+    TOML_TYPE = "sinusoid"
+    KEYS = {"amplitude": Key("amplitude per joint", "rad", 0.0), "omega": Key("angular frequency", "rad/s", 1.0),
+            "phase": Key("phase", "rad", 0.0), "offset": Key("offset", "rad", 0.0)}
 
     def __post_init__(self) -> None:
         sizes = [np.size(x) for x in (self.amplitude, self.omega, self.phase, self.offset)] + [self.n or 1]
@@ -121,6 +143,8 @@ class Constant(Reference):
     q: ArrayLike
 
     _PER_JOINT = ("q",)
+    TOML_TYPE = "constant"
+    KEYS = {"q": Key("the set-point", "rad", 0.0)}
 
     def __post_init__(self) -> None:
         self.q = _vector("q", self.q)
@@ -151,6 +175,10 @@ class MinimumJerk(Reference):
     t0: float = 0.0
 
     _PER_JOINT = ("start", "goal")
+    TOML_TYPE = "min-jerk"
+    KEYS = {"start": Key("where the move starts", "rad"), "goal": Key("where it ends", "rad"),
+            "duration": Key("how long it takes, > 0", "s", kind="positive"),
+            "t0": Key("when it starts", "s", 0.0, kind="number")}
 
     def __post_init__(self) -> None:
         self.start = _vector("start", self.start)
@@ -191,6 +219,11 @@ class Fourier(Reference):
     period: float
     offset: ArrayLike = 0.0
 
+    TOML_TYPE = "fourier"
+    KEYS = {"a": Key("sine coefficients, one list per joint of one per harmonic", "rad/s", kind="joint-rows"),
+            "b": Key("cosine coefficients, likewise", "rad/s", kind="joint-rows"),
+            "period": Key("the period, > 0", "s", kind="positive"), "offset": Key("offset per joint", "rad", 0.0)}
+
     def __post_init__(self) -> None:
         self.a = np.atleast_2d(np.asarray(self.a, dtype=float))
         self.b = np.atleast_2d(np.asarray(self.b, dtype=float))
@@ -229,6 +262,20 @@ class ViaPoints(Reference):
     times: ArrayLike
     points: Sequence[Sequence[float]] | np.ndarray
     _spline: CubicSpline = field(init=False, repr=False)
+
+    TOML_TYPE = "via-points"
+    KEYS = {"times": Key("the via points' times, increasing", "s", kind="vector"),
+            "points": Key("one list of joint positions per time", "rad", kind="rows")}
+
+    @classmethod
+    def from_table(cls, table: dict[str, Any], n: int, section: str = "reference") -> ViaPoints:
+        kwargs = read_keys(section, cls.KEYS, table, n)
+        if kwargs["points"].shape[1] != n:
+            from .exceptions import ScenarioError
+
+            raise ScenarioError(f"{section}.points[0] has {kwargs['points'].shape[1]} entries; the robot has {n} "
+                                "free joints")
+        return cls(**kwargs)
 
     def __post_init__(self) -> None:
         self.times = _vector("times", self.times)
@@ -309,6 +356,64 @@ class Sampled(Reference):
 
 
 @dataclass
+class Chirp(Reference):
+    """A linear frequency sweep per joint: ``q = offset + amplitude sin(phi(t))``.
+
+    ``phi(t) = 2 pi (f0 tau + (f1 - f0) tau^2 / (2 duration))`` for ``tau = t - t0`` in
+    ``[0, duration]``: the frequency ``phi' / (2 pi)`` rises linearly from ``f0`` to ``f1`` [Hz], then
+    stays at ``f1``; before ``t0`` the reference holds ``offset``. Velocity and acceleration are analytic
+    (``a = amplitude (phi'' cos phi - phi'^2 sin phi)``). A chirp excites a loop over a band of
+    frequencies in one run: the measured frequency response of the tracking error.
+
+    Args:
+        amplitude, offset: [rad] per joint.
+        f0, f1: Start and end frequency [Hz], >= 0.
+        duration: The sweep's length [s], > 0.
+        t0: Its start [s].
+    """
+
+    amplitude: ArrayLike
+    f0: float
+    f1: float
+    duration: float
+    offset: ArrayLike = 0.0
+    t0: float = 0.0
+
+    _PER_JOINT = ("amplitude", "offset")
+    TOML_TYPE = "chirp"
+    KEYS = {"amplitude": Key("amplitude per joint", "rad"), "f0": Key("start frequency, >= 0", "Hz", kind="number"),
+            "f1": Key("end frequency, >= 0", "Hz", kind="number"),
+            "duration": Key("the sweep's length, > 0", "s", kind="positive"),
+            "offset": Key("offset per joint", "rad", 0.0), "t0": Key("when the sweep starts", "s", 0.0, kind="number")}
+
+    def __post_init__(self) -> None:
+        n = max(np.size(self.amplitude), np.size(self.offset))
+        self.amplitude = _vector("amplitude", self.amplitude, n)
+        self.offset = _vector("offset", self.offset, n)
+        self.n = n
+        for name in ("f0", "f1"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ReferenceSpecError(f"{name} must be a frequency >= 0 Hz, got {getattr(self, name)}")
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ReferenceSpecError(f"duration must be a positive number of seconds, got {self.duration}")
+        if not np.isfinite(self.t0):
+            raise ReferenceSpecError(f"t0 must be a finite time, got {self.t0}")
+
+    def _evaluate(self, t):
+        T, f0, f1 = float(self.duration), float(self.f0), float(self.f1)
+        tau = np.clip(t - self.t0, 0.0, None)
+        sweep = np.minimum(tau, T)  # the sweep's own time; past it the frequency stays f1
+        phi = 2 * np.pi * (f0 * sweep + (f1 - f0) * sweep**2 / (2 * T) + f1 * (tau - sweep))
+        dphi = 2 * np.pi * (f0 + (f1 - f0) * sweep / T)
+        ddphi = np.where((tau > 0) & (tau < T), 2 * np.pi * (f1 - f0) / T, 0.0)
+        started = (t >= self.t0)[:, None]
+        sn, cs = np.sin(phi)[:, None], np.cos(phi)[:, None]
+        A = self.amplitude
+        return (self.offset + A * sn, A * cs * dphi[:, None] * started,
+                A * (cs * ddphi[:, None] - sn * dphi[:, None] ** 2) * started)
+
+
+@dataclass
 class TremorReference(Reference):
     """A reference perturbed by the surgeon's hand tremor, as in teleoperation.
 
@@ -332,6 +437,11 @@ class TremorReference(Reference):
         q, v, a = self.base(t)
         x, dx, ddx = self.tremor(t)
         return q + x, v + dx, a + ddx
+
+
+def references() -> dict[str, type[Reference]]:
+    """Every reference a scenario can name, by its ``TOML_TYPE`` (subclasses anywhere, once imported)."""
+    return registry(Reference)
 
 
 def __getattr__(name: str) -> type:

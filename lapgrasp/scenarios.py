@@ -51,8 +51,9 @@ Schema (units in brackets; ``?`` marks optional keys)::
     # (Gamma whitened along the reference: every parameter direction adapts at that rate),
     # ? ki [N m/rad], ? bound_scale (the estimate's projection box, default 10)
 
-    [reference]
-    type = "sinusoid"               # sinusoid | min-jerk | via-points | constant
+    [reference]                     # ? for a task-space controller (default: hold the initial posture)
+    # every type's keys, units and defaults: docs/schema.md (generated from the classes, lapgrasp.references)
+    type = "sinusoid"               # sinusoid | min-jerk | via-points | constant | fourier | chirp
     amplitude = 0.5                 # sinusoid: [rad]; omega [rad/s]; phase [rad]; offset [rad]
     omega = 1.0
     phase = [0.0, 1.5707963267948966]
@@ -60,6 +61,7 @@ Schema (units in brackets; ``?`` marks optional keys)::
     # via-points: times [s], points [[rad, ...], ...]
     # constant: q [rad]
     # fourier: a, b [[rad/s, ...] per joint] (harmonics), period [s], ? offset [rad]
+    # chirp: amplitude [rad], f0, f1 [Hz], duration [s], ? offset [rad], ? t0 [s]
     tremor = { amplitude = 0.005, seed = 0 }  # ? teleoperation: tremor [rad] added to any reference,
                                     # keys as the tremor disturbance's (100 um at a 19 mm lever: 5 mrad)
 
@@ -126,7 +128,7 @@ from .disturbances import (
 from .exceptions import LapgraspError, OutputError, ScenarioError
 from .model import Robot, load_robot
 from .parameters import Payload
-from .references import Constant, Fourier, MinimumJerk, Reference, Sinusoid, TremorReference, ViaPoints
+from .references import Constant, Reference, TremorReference, references
 from .results import DEFAULT_BAND, SimulationResult
 from .tremor import TremorSignal
 
@@ -149,13 +151,9 @@ _PAYLOAD = {"mass", "com", "inertia", "box", "frame", "t0"}
 #: The prefix of ``[controller] model``: the controller computes with the parameters ``lapgrasp identify`` wrote.
 IDENTIFIED_PREFIX = "identified:"
 _TREMOR = {"amplitude", "slow", "seed", "band", "drift", "modulation"}
-_REFERENCE = {
-    "sinusoid": {"type", "amplitude", "omega", "phase", "offset"},
-    "min-jerk": {"type", "start", "goal", "duration", "t0"},
-    "via-points": {"type", "times", "points"},
-    "constant": {"type", "q"},
-    "fourier": {"type", "a", "b", "period", "offset"},
-}
+#: The reference types, by name: every :class:`~lapgrasp.references.Reference` that declares its ``TOML_TYPE``
+#: and ``KEYS`` (:mod:`lapgrasp.schema`); a new one is a class there, not an edit here.
+_REFERENCE = {name: {"type", *cls.KEYS} for name, cls in references().items()}
 _DISTURBANCE = {
     "none": {"type"},
     "constant": {"type", "value", "measurable", "sensor"},
@@ -588,44 +586,8 @@ def _reference(rs: Mapping[str, Any], n: int) -> Reference:
 
 
 def _base_reference(rs: Mapping[str, Any], n: int) -> Reference:
-    kind = rs["type"]
-    if kind == "sinusoid":
-        return Sinusoid(_vector("reference.amplitude", rs.get("amplitude", 0.0), n),
-                        _vector("reference.omega", rs.get("omega", 1.0), n),
-                        _vector("reference.phase", rs.get("phase", 0.0), n),
-                        _vector("reference.offset", rs.get("offset", 0.0), n))
-    if kind == "min-jerk":
-        for key in ("start", "goal", "duration"):
-            if key not in rs:
-                raise ScenarioError(f"[reference] type 'min-jerk' needs {key!r}")
-        return MinimumJerk(_vector("reference.start", rs["start"], n), _vector("reference.goal", rs["goal"], n),
-                           _number("reference.duration", rs["duration"], positive=True),
-                           _number("reference.t0", rs.get("t0", 0.0)))
-    if kind == "via-points":
-        times = _vector("reference.times", rs.get("times", []))
-        points = rs.get("points", [])
-        if not isinstance(points, list) or not all(isinstance(p, list) for p in points):
-            raise ScenarioError("[reference] points must be a list of lists, one per time")
-        pts = np.array([_vector(f"reference.points[{i}]", p, n) for i, p in enumerate(points)])
-        return ViaPoints(times, pts)
-    if kind == "fourier":
-        for key in ("a", "b", "period"):
-            if key not in rs:
-                raise ScenarioError(f"[reference] type 'fourier' needs {key!r}")
-        a, b = (np.array([_vector(f"reference.{k}[{j}]", row) for j, row in enumerate(_rows(rs[k], k, n))])
-                for k in ("a", "b"))
-        if a.shape != b.shape:
-            raise ScenarioError(f"[reference] a and b must have the same harmonics per joint; got {a.shape} and "
-                                f"{b.shape}")
-        return Fourier(a, b, _number("reference.period", rs["period"], positive=True),
-                       _vector("reference.offset", rs.get("offset", 0.0), n))
-    return Constant(_vector("reference.q", rs.get("q", 0.0), n))
-
-
-def _rows(value: Any, key: str, n: int) -> list[list[Any]]:
-    if not isinstance(value, list) or len(value) != n or not all(isinstance(r, list) and r for r in value):
-        raise ScenarioError(f"[reference] {key} must be {n} lists (one per joint) of coefficients per harmonic")
-    return value
+    """``[reference]`` without its tremor: the class of its ``type`` reads its own keys."""
+    return references()[rs["type"]].from_table({k: v for k, v in rs.items() if k != "tremor"}, n)
 
 
 def _tremor(ds: Mapping[str, Any], n: int, where: str = "disturbance") -> TremorSignal:

@@ -1,0 +1,165 @@
+"""The keys of a scenario's tables, declared beside the classes they build, and read from TOML as data.
+
+A class that a scenario names by its TOML type declares, in its own module:
+
+- ``TOML_TYPE``: the name ``type = "..."`` gives it;
+- ``KEYS``: its keys, each a :class:`Key` with its meaning, unit, default and kind;
+- ``from_table(table, n)``: the object, from a validated table (the default reads every key by its kind,
+  :func:`read_keys`, and passes them to the class).
+
+:func:`registry` collects the subclasses of a base that declare a type, so that adding one (a chirp
+reference, say) is one class: the scenario reader, its checks and the generated schema reference
+(:func:`markdown`, ``docs/schema.md``, written by ``make schema``) follow from it. Values are parsed as
+literals, never evaluated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ._io import finite_number, show
+from .exceptions import ScenarioError
+
+#: A key without a default: the table must give it.
+REQUIRED = object()
+
+#: The kinds a key's value can be: a number, a per-joint vector (a scalar applies to every joint), a vector of
+#: any length, a list of per-joint rows, a string, a boolean.
+KINDS = ("number", "positive", "joints", "vector", "rows", "joint-rows", "text", "bool")
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of a table.
+
+    Attributes:
+        doc: What it is, in a few words. unit: Its unit (``"rad"``, ``"s"``, ``""``).
+        default: Its value when absent, or :data:`REQUIRED`.
+        kind: One of :data:`KINDS`: how it is read (``joints``: a scalar or one per joint).
+    """
+
+    doc: str
+    unit: str = ""
+    default: Any = REQUIRED
+    kind: str = "joints"
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+
+def number(where: str, value: Any, positive: bool = False) -> float:
+    """A finite number (an int or float, not a bool), or a :class:`ScenarioError` naming ``where``."""
+    return finite_number(where, value, ScenarioError, positive)
+
+
+def vector(where: str, value: Any, n: int | None = None) -> np.ndarray:
+    """A list of finite numbers, or one number; with ``n``, one number stands for all ``n`` entries."""
+    items = value if isinstance(value, list) else [value]
+    arr = np.array([number(f"{where}[{i}]" if isinstance(value, list) else where, x) for i, x in enumerate(items)])
+    if n is not None:
+        if arr.size == 1 and not isinstance(value, list):
+            return np.full(n, arr[0])
+        if arr.size != n:
+            raise ScenarioError(f"{where} has {arr.size} entries; the robot has {n} free joints")
+    return arr
+
+
+def rows(where: str, value: Any, n: int | None = None) -> np.ndarray:
+    """A list of lists of finite numbers, one row per entry (``n`` rows if given), all of one length."""
+    if not isinstance(value, list) or not value or not all(isinstance(r, list) and r for r in value):
+        raise ScenarioError(f"{where} must be a list of lists of numbers" + (f", {n} of them" if n else ""))
+    if n is not None and len(value) != n:
+        raise ScenarioError(f"{where} must have {n} lists (one per joint), got {len(value)}")
+    out = [vector(f"{where}[{i}]", r) for i, r in enumerate(value)]
+    if len({r.size for r in out}) != 1:
+        raise ScenarioError(f"{where}: every list must have the same length")
+    return np.array(out)
+
+
+def read_key(where: str, key: Key, value: Any, n: int) -> Any:
+    """The value of one key, read by its kind."""
+    if key.kind == "number":
+        return number(where, value)
+    if key.kind == "positive":
+        return number(where, value, positive=True)
+    if key.kind == "joints":
+        return vector(where, value, n)
+    if key.kind == "vector":
+        return vector(where, value)
+    if key.kind == "rows":
+        return rows(where, value)
+    if key.kind == "joint-rows":
+        return rows(where, value, n)
+    if key.kind == "bool":
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{where} must be true or false, got {show(value)}")
+        return value
+    if not isinstance(value, str) or "\0" in value:
+        raise ScenarioError(f"{where} must be a string without NUL characters, got {show(value)}")
+    return value
+
+
+def read_keys(section: str, keys: Mapping[str, Key], table: Mapping[str, Any], n: int) -> dict[str, Any]:
+    """Every key of ``keys`` from ``table`` (its default when absent), as keyword arguments.
+
+    Raises:
+        ScenarioError: an unknown key, a missing required one, or a value of the wrong kind.
+    """
+    unknown = sorted(set(table) - set(keys) - {"type"})
+    if unknown:
+        raise ScenarioError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} in "
+                            f"[{section}]; allowed: {', '.join(sorted(set(keys) | {'type'}))}")
+    out = {}
+    for name, key in keys.items():
+        if name in table:
+            out[name] = read_key(f"{section}.{name}", key, table[name], n)
+        elif key.required:
+            raise ScenarioError(f"[{section}] type {table.get('type')!r} needs {name!r} ({key.doc})")
+        else:
+            out[name] = key.default
+    return out
+
+
+def registry(base: type) -> dict[str, type]:
+    """Every subclass of ``base`` (at any depth) that declares a ``TOML_TYPE``, by that name."""
+    out: dict[str, type] = {}
+    todo = list(base.__subclasses__())
+    while todo:
+        cls = todo.pop(0)
+        todo += cls.__subclasses__()
+        name = cls.__dict__.get("TOML_TYPE")
+        if name:
+            if name in out and out[name] is not cls:
+                raise TypeError(f"TOML type {name!r} is declared by {out[name].__name__} and {cls.__name__}")
+            out[name] = cls
+    return dict(sorted(out.items()))
+
+
+def markdown(section: str, base: type) -> str:
+    """The schema reference of one table: every type ``base``'s registry holds, its keys, units and defaults."""
+    lines = [f"## [{section}]", ""]
+    for name, cls in registry(base).items():
+        summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        lines += [f"### type = \"{name}\"", "", f"{summary} (`{cls.__module__}.{cls.__name__}`)", "",
+                  "| key | meaning | unit | default |", "|---|---|---|---|"]
+        for key_name, key in cls.KEYS.items():
+            default = "required" if key.required else f"`{key.default!r}`"
+            lines.append(f"| `{key_name}` | {key.doc} | {key.unit or '-'} | {default} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def reference_document() -> str:
+    """``docs/schema.md``: the scenario tables whose types are declared beside their classes."""
+    from .references import Reference
+
+    return ("# Scenario schema: the declared types\n\n"
+            "Generated from the classes by `make schema` (`lapgrasp.schema.reference_document`; a test checks that "
+            "it is current). The other tables and keys are described in `lapgrasp/scenarios.py`'s docstring.\n\n"
+            "Any reference also takes `tremor = { amplitude = ..., seed = ... }`: hand tremor [rad] added to it "
+            "(teleoperation), with the keys of the tremor disturbance.\n\n" + markdown("reference", Reference))
