@@ -372,6 +372,10 @@ def replay_page(result: SimulationResult) -> str:
     viewer = Viewer(robot)
     try:
         scene = len(viewer.to_html())
+        if scene > REPLAY_BUDGET:  # an arm's visual meshes: draw it from its collision meshes, as `view` may
+            viewer.close()
+            viewer = Viewer(robot, geometry="collision")
+            scene = len(viewer.to_html())
         if scene > REPLAY_BUDGET:  # the meshes alone: a page that size stalls the browser on every run
             raise TuneError(f"the scene's meshes alone take {scene / 1e6:.1f} MB, over the "
                             f"{REPLAY_BUDGET / 1e6:.0f} MB a tuning page embeds: lapgrasp view SCENARIO --html "

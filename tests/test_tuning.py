@@ -328,3 +328,11 @@ def test_the_latency_measurement_times_real_updates(browser, server):
     """benchmarks/tune_latency.py's measurement (make bench reports the figures): each move is a new run."""
     times = measure(browser, server.url, moves=3)
     assert len(times) == 3 and all(0 < data <= painted for data, painted in times), times
+
+
+def test_an_arm_whose_visual_meshes_pass_the_budget_is_replayed_from_its_collision_meshes():
+    from lapgrasp.tuning import REPLAY_BUDGET, replay_page
+
+    res = load_scenario("panda-tremor").with_changes(top={"duration": 0.5}).run()
+    page = replay_page(res)  # the Panda's visual meshes alone are 10 MB
+    assert len(page) <= REPLAY_BUDGET * 1.05  # [bytes]: the page fits what a tuning page embeds
