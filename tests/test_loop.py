@@ -53,9 +53,12 @@ def test_compiled_equals_reference_on_every_shipped_scenario(name):
         assert max(np.abs(a.q - b.q).max(), np.abs(a.v - b.v).max() / max(1.0, np.abs(a.v).max()),
                    np.abs(a.z - b.z).max()) < 1e-12
         assert np.abs(a.tau - b.tau).max() / np.abs(a.tau).max() < 1e-10
+        # the tip force through J(q)^T at those states: to 1e-13 of its largest joint torque
+        np.testing.assert_allclose(b.disturbance, a.disturbance, rtol=0, atol=1e-13 * np.abs(a.disturbance).max())
     else:
         assert _state_gap(runs["reference"], runs["compiled"]) < 1e-12  # [rad, rad/s, N m]
-    np.testing.assert_allclose(runs["compiled"].disturbance, runs["reference"].disturbance, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(runs["compiled"].disturbance, runs["reference"].disturbance, rtol=1e-13,
+                                   atol=1e-15)
 
 
 #: The plants of the differential test: (pole [1/s], dt [s], duration [s], effort limit when saturating [N m],

@@ -101,11 +101,6 @@ def _choice(option: str, value: Any, choices: Any, tail: str = "") -> None:
                         + (f" {tail}" if tail else ""))
 
 
-def no_jacobian(theta, q, J):
-    """The tool Jacobian of a loop without a tool force: typed like a real one, never called."""
-    J[:, :] = 0.0
-
-
 def no_kinematics(theta, q, v, K):
     """The task kinematics of a loop without task frames: typed like real ones, never called."""
     K[:, :, :] = 0.0
@@ -363,7 +358,10 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
         # the cores from everything else on a shared machine (and from the next chunk's own work)
         numba.config.THREADING_LAYER = "workqueue"
 
-    frames = [tool_frame] if tool_frame else []
+    if not tool_frame:  # no tool force: bind the tip's Jacobian all the same (it is never called, the flag being
+        # a runtime value), so that runs with and without a tool force at the tip share one compiled loop
+        tool_frame = default_tool_frame(plant_model)
+    frames = [tool_frame]
     # inertial parameters are runtime inputs: models of the same geometry (a scaled or mismatched
     # controller model) share one compiled module, and so one loop
     task = tuple(int(f) for f in task_frames)
@@ -382,7 +380,7 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
               "# Bound before this module runs: c_rnea, c_crba, c_momentum, c_kinematics, p_aba, p_jacobian\n"
               "# (generated dynamics), numba, prange, _CACHE.\n")
     source = f"{header}\n{glue}\n{body}\n\n{jit}\n"
-    frame = pdyn.frame(tool_frame).jacobian if tool_frame else numba.njit(cache=True)(no_jacobian)
+    frame = pdyn.frame(tool_frame).jacobian
     kinematics = cdyn.kinematics if task else numba.njit(cache=True)(no_kinematics)
     bindings = {"c_rnea": cdyn.rnea, "c_crba": cdyn.crba, "c_momentum": cdyn.momentum_terms, "p_aba": pdyn.aba,
                 "p_jacobian": frame, "c_kinematics": kinematics, "numba": numba, "prange": numba.prange}
@@ -409,6 +407,12 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     bound = BoundLoop(module.run_batch, module.run, "compiled", key)
     _LOADED[key] = bound
     return bound
+
+
+def default_tool_frame(model: pin.Model) -> int:
+    """The frame a compiled loop binds the tool Jacobian of when no tool force names one: ``tip`` if the model
+    has it, else its last frame (:func:`lapgrasp.simulation.default_tip_frame`'s choice)."""
+    return int(model.getFrameId("tip")) if model.existFrame("tip") else model.nframes - 1
 
 
 def bind(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int, backend: str,
