@@ -14,6 +14,11 @@ self-contained HTML replay that opens offline; a robot whose visual meshes
 would take the replay past its budget is drawn from its collision meshes
 (``geometry="auto"``).
 
+The replay page says what it shows: a heading with the scenario and the
+controller, the run's metrics (:func:`metrics_line`), a legend of the colours
+and of the arrows' scale, and a play button, a time slider and the replay's
+time under the scene. ``FILE.html#bare`` shows the scene alone (for a figure).
+
 Every scene command is kept in a scene tree on the client, the way meshcat's
 own server keeps it, so HTML export needs no server; a live viewer also sends
 each command to a server (:mod:`lapgrasp.viewer_server`, loopback only).
@@ -28,7 +33,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -52,6 +57,22 @@ ACTUAL_COLOR = 0xE8590C  # orange: the tip's actual path
 DESIRED_COLOR = 0x1C7ED6  # blue: the desired path
 GHOST_RGBA = [0.11, 0.49, 0.84, 0.3]  # the desired configuration, translucent
 ARROW_COLOR = 0xC92A2A  # the disturbance torque
+#: three.js material properties of the ghost's parts: it writes no depth (its own parts and the robot behind
+#: it show through), and its depth is pushed back by 1024 steps of a 24-bit depth buffer, 0.3 % of the
+#: camera's distance with the near plane at :data:`NEAR_PLANE` of it (about a pixel of a 600-pixel-high view
+#: of the framed scene), so that where it is within that of the robot (a run that tracks) the robot is drawn,
+#: not a flicker or a band of both surfaces (z-fighting): the ghost shows where the run is off its path.
+GHOST_MATERIAL = {"depthWrite": False, "polygonOffset": True, "polygonOffsetFactor": 1.0,
+                  "polygonOffsetUnits": 1024.0}
+#: Parts drawn in a colour of their own, by link: the grasper's second jaw in a darker gold than the first
+#: (the URDF gives both one colour), so that the closed pair reads as two jaws, not one block.
+PART_COLORS = {"jaw_2": [0.55, 0.36, 0.06, 1.0]}
+#: The camera's distance from the centre of what moves, per metre of its size (:meth:`Viewer._region`):
+#: the size then spans about 60 % of the view's height (meshcat's camera sees 75 degrees vertically).
+FRAME_DISTANCE = 1.1
+#: The camera's near clipping plane, per metre of its distance from its target: small scenes (the 20 mm
+#: wrist) are framed as closely as large ones, and the depth buffer's resolution follows the scene's scale.
+NEAR_PLANE = 0.02
 
 #: How the robot's meshes are drawn: ``"visual"`` (its visual meshes), ``"collision"`` (each visual mesh
 #: replaced by the collision meshes of its link, where it has some) or ``"auto"`` (the visual meshes,
@@ -59,9 +80,27 @@ ARROW_COLOR = 0xC92A2A  # the disturbance torque
 GEOMETRIES = ("auto", "visual", "collision")
 #: A visual mesh file larger than this [bytes] is replaced under ``geometry="auto"`` when the page is too big.
 LARGE_MESH = 100_000
-#: The plain-text legend's box in the page (bottom left, over the scene).
-LEGEND_STYLE = ("position: absolute; left: 8px; bottom: 8px; max-width: calc(100vw - 32px); padding: 3px 8px; "
-                "font: 12px sans-serif; color: #f1f3f5; background: rgba(33, 37, 41, 0.7); border-radius: 4px")
+#: The page's style: the heading and metrics (top left, clear of meshcat's "Open Controls" at the top right),
+#: the legend (bottom left) and the replay's controls (along the bottom), over the scene; ``#bare`` hides them
+#: and meshcat's own controls.
+PAGE_STYLE = """body {margin: 0;} #meshcat-pane {width: 100vw; height: 100vh; overflow: hidden;}
+.lg-box {position: absolute; box-sizing: border-box; padding: 4px 8px; font: 12px/1.45 sans-serif; color: #f1f3f5;
+  background: rgba(33, 37, 41, 0.78); border-radius: 4px;}
+#lapgrasp-header {left: 8px; top: 8px; max-width: calc(100vw - 270px);}
+#lapgrasp-header .lg-run {font-size: 13px; font-weight: bold;}
+#lapgrasp-legend {left: 8px; bottom: 44px; max-width: min(560px, calc(100vw - 16px));}
+#lapgrasp-controls {left: 8px; right: 8px; bottom: 8px; display: flex; align-items: center; gap: 10px;}
+#lapgrasp-controls button {font: bold 12px sans-serif; min-width: 64px; padding: 2px 8px; cursor: pointer;}
+#lapgrasp-slider {flex: 1; min-width: 80px; margin: 0;}
+#lapgrasp-time {font: 13px monospace; white-space: pre;}
+.lg-sw {display: inline-block; vertical-align: middle; margin: 0 6px 0 0; background: var(--c);}
+.lg-line {width: 20px; height: 3px;}
+.lg-block {width: 11px; height: 11px; border-radius: 2px;}
+.lg-ghost {width: 11px; height: 11px; border-radius: 2px; opacity: 0.55; outline: 1px solid var(--c);}
+.lg-arrow {width: 13px; height: 3px; margin-right: 13px; position: relative;}
+.lg-arrow::after {content: ""; position: absolute; left: 13px; top: -4px; border-left: 8px solid var(--c);
+  border-top: 5.5px solid transparent; border-bottom: 5.5px solid transparent;}
+body.lapgrasp-bare .lg-box, body.lapgrasp-bare .dg.main {display: none !important;}"""
 
 #: The RCM error bands of the shaft line [m]: green below :data:`RCM_GREEN_BELOW`, yellow up to
 #: :data:`RCM_YELLOW_BELOW`, red above (0.05 and 0.1 mm: the trocar's scale, not the tip's).
@@ -81,6 +120,59 @@ SHAFT_LINE_LENGTH, SHAFT_LINE_RADIUS = 0.06, 0.0048  # [m]: a sleeve around the 
 TROCAR_VIEW = np.array([0.45, -0.8, 0.55]) / np.linalg.norm([0.45, -0.8, 0.55])
 
 
+class Swatch(NamedTuple):
+    """A colour mark in the page's legend: ``kind`` ``"line"`` (a path), ``"block"``, ``"ghost"`` (translucent)
+    or ``"arrow"``, in ``color`` (``0xRRGGBB``)."""
+
+    kind: str
+    color: int
+
+
+def _css(color: int) -> str:
+    return f"#{int(color):06x}"
+
+
+#: The replay's controls: a play/pause button, a time slider and the replay's time, driving meshcat's
+#: animator (``viewer.animator``: ``play``, ``pause``, ``seek``, ``time``, ``duration``); %T0% is the run's start.
+CONTROLS_SCRIPT = """(function () {
+  var a = viewer.animator, t0 = %T0%, shown = "", label = "";
+  var slider = document.getElementById("lapgrasp-slider");
+  var button = document.getElementById("lapgrasp-play");
+  var readout = document.getElementById("lapgrasp-time");
+  function s(t) { return (t0 + t).toFixed(2) + " s"; }
+  button.addEventListener("click", function () {
+    if (a.playing) { a.pause(); return; }
+    if (a.time >= a.duration - 1e-6) { a.seek(0); a.display_progress(0); }  // from the end: again from the start
+    a.play();
+  });
+  slider.addEventListener("input", function () {  // scrubbing pauses, and shows that time
+    var t = Math.min(parseFloat(slider.value), a.duration);
+    if (a.playing) { a.pause(); }
+    a.seek(t);
+    a.display_progress(t);
+  });
+  function tick() {
+    if (String(a.duration) !== slider.max) { slider.max = String(a.duration); }
+    if (parseFloat(slider.value) !== a.time) { slider.value = String(a.time); }
+    var text = a.duration > 0 ? "t = " + s(a.time) + " / " + s(a.duration) : "t = (loading)";
+    if (text !== shown) { readout.textContent = shown = text; }
+    var now = a.playing ? "\u275a\u275a pause" : "\u25b6 play";
+    if (now !== label) { button.textContent = label = now; }
+    requestAnimationFrame(tick);
+  }
+  tick();
+})();
+"""
+
+#: Shows the scene alone (no heading, legend or controls) when the page's address ends in ``#bare``.
+BARE_SCRIPT = """(function () {
+  function bare() { document.body.classList.toggle("lapgrasp-bare", location.hash === "#bare"); }
+  bare();
+  window.addEventListener("hashchange", bare);
+})();
+"""
+
+
 class SceneWindow:
     """A meshcat window that keeps the scene tree, and sends to a server if given one.
 
@@ -98,7 +190,16 @@ class SceneWindow:
 
         self.tree = SceneTree()
         self.title = "lapgrasp replay"  # the HTML page's title
-        self.legend: list[str] = []  # plain-text lines shown over the scene in the HTML page
+        #: Lines of the page's heading, over the scene at the top left: (text, kind) pairs, kind ``"run"``
+        #: (the scenario, in bold), ``"controller"`` or ``"metrics"`` (each line's class is ``lg-KIND``).
+        self.heading: list[tuple[str, str]] = []
+        #: Lines of the legend, at the bottom left: each a text, or a list of texts and :class:`Swatch` marks.
+        self.legend: list[str | list[str | Swatch]] = []
+        #: The start [s] of the animation the page replays (the time its controls show is this plus meshcat's
+        #: animation time), or ``None`` for a page without an animation (no controls).
+        self.t0: float | None = None
+        #: Applied to each command's data before it is kept and sent (the ghost's material), or ``None``.
+        self.rewrite = None
         self.zmq_url = None if zmq_url is None else check_zmq_url(zmq_url)
         self.web_url: str | None = None
         self.timeout = timeout
@@ -148,6 +249,8 @@ class SceneWindow:
         from meshcat.servers.tree import find_node
 
         data = command.lower()
+        if self.rewrite is not None:
+            data = self.rewrite(data)
         kind, path = data["type"], [p for p in data["path"].split("/") if p]
         packed = umsgpack.packb(data)
         if kind == "set_transform":
@@ -182,16 +285,37 @@ class SceneWindow:
                           ([node.transform] if node.transform else []) + ([node.animation] if node.animation else []):
                 commands.append(create_command(packed))
         script = (Path(VIEWER_ROOT) / "main.min.js").read_text(encoding="utf-8")
-        legend = "".join(f"<div>{html.escape(line)}</div>" for line in self.legend)
+        t0 = float(self.t0) if self.t0 is not None and np.isfinite(self.t0) else 0.0  # a number, into the script
+        controls = "" if self.t0 is None else CONTROLS_SCRIPT.replace("%T0%", repr(t0))
         return (
             f"<!DOCTYPE html>\n<html>\n<head><meta charset=utf-8><title>{html.escape(self.title)}</title>\n"
-            "<style>body {margin: 0;} #meshcat-pane {width: 100vw; height: 100vh; overflow: hidden;}</style>\n"
-            "</head>\n<body>\n<div id=\"meshcat-pane\"></div>\n"
-            + (f'<div id="lapgrasp-legend" style="{LEGEND_STYLE}">{legend}</div>\n' if legend else "")
+            f"<style>\n{PAGE_STYLE}\n</style>\n</head>\n<body>\n<div id=\"meshcat-pane\"></div>\n"
+            + self._overlays() + "<script>\n" + BARE_SCRIPT + "</script>\n"
             + "<script>\n" + script + "\n</script>\n<script>\n"
             "var viewer = new MeshCat.Viewer(document.getElementById(\"meshcat-pane\"));\n"
-            + "".join(commands) + "\n</script>\n</body>\n</html>\n"
+            + "".join(commands) + "\n</script>\n"
+            + (f"<script>\n{controls}</script>\n" if controls else "") + "</body>\n</html>\n"
         )
+
+    def _overlays(self) -> str:
+        """The heading, the legend and the replay's controls, as HTML over the scene."""
+        out = ""
+        if self.heading:
+            lines = "".join(f'<div class="lg-{kind}">{html.escape(text)}</div>' for text, kind in self.heading)
+            out += f'<div id="lapgrasp-header" class="lg-box">{lines}</div>\n'
+        if self.legend:
+            rows = []
+            for line in self.legend:
+                parts = [line] if isinstance(line, str) else line
+                rows.append("<div>" + "".join(
+                    f'<span class="lg-sw lg-{p.kind}" style="--c: {_css(p.color)}"></span>' if isinstance(p, Swatch)
+                    else html.escape(p) for p in parts) + "</div>")
+            out += f'<div id="lapgrasp-legend" class="lg-box">{"".join(rows)}</div>\n'
+        if self.t0 is not None:
+            out += ('<div id="lapgrasp-controls" class="lg-box"><button id="lapgrasp-play" type="button">'
+                    '\u25b6 play</button><input id="lapgrasp-slider" type="range" min="0" max="0" step="any" '
+                    'value="0" aria-label="replay time"><span id="lapgrasp-time">t = (loading)</span></div>\n')
+        return out
 
     def close(self) -> None:
         """Close the connection to the server."""
@@ -243,11 +367,46 @@ def _band_nodes() -> dict[str, str]:
             "red": f"red_above_{hi:.0f}um"}
 
 
-def rcm_legend(max_error: float) -> str:
-    """The page's line that states the shaft line's colour scale, and the run's largest RCM error [m]."""
+def _rcm_legend_entry() -> list[str | Swatch]:
+    """The legend's line of the shaft line's colour scale, each band with its colour."""
     lo, hi = RCM_GREEN_BELOW * 1e3, RCM_YELLOW_BELOW * 1e3
-    return (f"shaft line, RCM error: green < {lo:g} mm, yellow {lo:g}-{hi:g} mm, red > {hi:g} mm "
-            f"(max {max_error * 1e3:.3f} mm)")
+    return ["shaft line at the trocar, RCM error: ", Swatch("block", RCM_COLORS["green"]), f"green < {lo:g} mm, ",
+            Swatch("block", RCM_COLORS["yellow"]), f"yellow {lo:g}-{hi:g} mm, ",
+            Swatch("block", RCM_COLORS["red"]), f"red > {hi:g} mm"]
+
+
+def rcm_legend(max_error: float | None = None) -> str:
+    """The legend's line that states the shaft line's colour scale (as text), and the run's largest RCM error
+    [m] if given (the page's metrics line states it)."""
+    text = "".join(p for p in _rcm_legend_entry() if isinstance(p, str))
+    return text if max_error is None else f"{text} (max {max_error * 1e3:.3f} mm)"
+
+
+def _task_space(result: SimulationResult) -> bool:
+    """Whether ``result`` is a task-space run (its ``q_ref`` is a posture reference, not a path)."""
+    return result.rcm_error is not None or "entry" in result.info
+
+
+def metrics_line(result: SimulationResult) -> str:
+    """The page's line of the run's metrics (:meth:`~lapgrasp.results.SimulationResult.metrics`, 4 significant
+    digits): the RMS and the largest joint error, the peak torque; for a task-space run the tip's largest error
+    (its joint error is from the posture reference), and for a run through a trocar its largest RCM error."""
+    m = result.metrics()
+    error = "posture error" if _task_space(result) else "joint error"
+    parts = [f"{error} RMS {m['rms_error']:.4g} rad, max {m['max_error']:.4g} rad",
+             f"peak torque {m['peak_torque']:.4g} N m"]
+    if _task_space(result) and len(result.tip):
+        parts.append(f"max tip error {float(np.max(np.linalg.norm(result.tip - result.tip_ref, axis=1))) * 1e3:.4g} mm")
+    if result.rcm_error is not None and result.rcm_error.size:
+        parts.append(f"max RCM error {float(np.max(result.rcm_error)) * 1e3:.4g} mm")
+    return " \u00b7 ".join(parts)
+
+
+def _length(metres: float) -> str:
+    """A length for the page: in mm below 1 cm, in cm below 1 m, else in m (3 significant digits)."""
+    if metres < 0.01:
+        return f"{metres * 1e3:.3g} mm"
+    return f"{metres * 1e2:.3g} cm" if metres < 1.0 else f"{metres:.3g} m"
 
 
 def _name_list(names: Sequence[str]) -> str:
@@ -305,14 +464,20 @@ def _collision_stand_ins(robot: Robot) -> dict[str, list]:
 
 def _visual_model(robot: Robot, replace: Sequence[str]) -> pin.GeometryModel:
     """The robot's visual model, each object named in ``replace`` drawn from its link's collision meshes
-    (under the visual object's name, so that it takes the same node; in its colour)."""
-    if not replace:
+    (under the visual object's name, so that it takes the same node; in its colour), each object on a link
+    of :data:`PART_COLORS` in that colour."""
+    link = {obj.name: robot.model.frames[obj.parentFrame].name for obj in robot.visual_model.geometryObjects}
+    recolor = {name for name, frame in link.items() if frame in PART_COLORS}
+    if not replace and not recolor:
         return robot.visual_model
     stand_ins = _collision_stand_ins(robot)
     model = pin.GeometryModel()
     for obj in robot.visual_model.geometryObjects:
         if obj.name not in replace or obj.name not in stand_ins:
-            model.addGeometryObject(obj.copy())
+            new = obj.copy()
+            if obj.name in recolor:
+                new.meshColor = np.array(PART_COLORS[link[obj.name]], dtype=float)
+            model.addGeometryObject(new)
             continue
         for i, c in enumerate(stand_ins[obj.name]):
             new = c.copy()
@@ -379,8 +544,10 @@ class Viewer:
         self._robots: dict[str, tuple[Robot, object]] = {}
         self._offsets: dict[str, np.ndarray] = {}  # each drawn robot's shift [m]
         self._rgba: dict[str, list[float] | None] = {}
+        self._materials: dict[str, dict | None] = {}
         self._shown: dict[str, np.ndarray] = {}  # each drawn robot's last configuration
         self._scenario: str | None = None
+        self._controller: str | None = None
         if geometry == "collision":
             self._use_collision_meshes(list(_collision_stand_ins(robot)))
         self.add_robot("robot", robot)
@@ -393,8 +560,11 @@ class Viewer:
         return self.window.web_url
 
     def add_robot(self, name: str, robot: Robot, rgba: Sequence[float] | None = None,
-                  offset: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+                  offset: Sequence[float] = (0.0, 0.0, 0.0), material: dict | None = None) -> None:
         """Draw ``robot`` under node ``name``, optionally in one colour and shifted by ``offset`` [m].
+
+        Args:
+            material: three.js material properties given to every part (the ghost's :data:`GHOST_MATERIAL`).
 
         Drawing a name again redraws it (in the viewer's current geometry), in the pose it was shown in.
         """
@@ -402,11 +572,25 @@ class Viewer:
 
         viz = MeshcatVisualizer(robot.model, robot.collision_model, _visual_model(robot, self._replace))
         viz.initViewer(viewer=self.vis)
-        viz.loadViewerModel(rootNodeName=name, visual_color=None if rgba is None else list(rgba))
+        if material:
+            prefix = f"/meshcat/{name}/"
+
+            def rewrite(data):
+                if data.get("type") == "set_object" and str(data.get("path", "")).startswith(prefix):
+                    for m in data["object"].get("materials", []):
+                        m.update(material)
+                return data
+
+            self.window.rewrite = rewrite
+        try:
+            viz.loadViewerModel(rootNodeName=name, visual_color=None if rgba is None else list(rgba))
+        finally:
+            self.window.rewrite = None
         self.vis[name].set_transform(_translation(offset))
         self._robots[name] = (robot, viz)
         self._offsets[name] = np.asarray(offset, dtype=float)
         self._rgba[name] = None if rgba is None else list(rgba)
+        self._materials[name] = dict(material) if material else None
         self.display(self._shown.get(name, robot.neutral()), name)
 
     def _use_collision_meshes(self, names: Sequence[str]) -> None:
@@ -417,7 +601,7 @@ class Viewer:
                   for obj in self.robot.visual_model.geometryObjects}
         self.simplified = [frames[n] for n in self._replace]
         for name, (robot, _) in list(self._robots.items()):
-            self.add_robot(name, robot, self._rgba[name], self._offsets[name])
+            self.add_robot(name, robot, self._rgba[name], self._offsets[name], self._materials[name])
 
     def _placements(self, name: str, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
         """(node, transform) of every visual geometry of robot ``name`` at ``q``."""
@@ -446,15 +630,19 @@ class Viewer:
 
         meshcat's orbit controls always look at the world origin (moving the
         camera node moves the camera, not what it looks at), so the scene is
-        shifted to bring ``target`` to the origin instead.
+        shifted to bring ``target`` to the origin instead. The near clipping
+        plane is put at :data:`NEAR_PLANE` of ``distance``.
         """
         self.vis.set_transform(_translation(-np.asarray(target, dtype=float)))
         d = distance * np.asarray(direction, dtype=float)  # world offset of the camera
-        self.vis["/Cameras/default/rotated/<object>"].set_property("position", [d[0], d[2], -d[1]])
+        camera = self.vis["/Cameras/default/rotated/<object>"]
+        camera.set_property("position", [d[0], d[2], -d[1]])
+        camera.set_property("near", float(NEAR_PLANE * distance))
 
     def _update_page(self) -> None:
-        """The HTML page's title: the scenario shown, and the links drawn from collision meshes."""
-        title = "lapgrasp replay" + (f": {self._scenario}" if self._scenario else "")
+        """The HTML page's title: the scenario shown, its controller, and the links drawn from collision meshes."""
+        named = ", ".join(x for x in (self._scenario, self._controller) if x)
+        title = "lapgrasp replay" + (f": {named}" if named else "")
         if self.simplified:
             title += f" (collision meshes for {_name_list(self.simplified)})"
         self.window.title = title
@@ -471,7 +659,7 @@ class Viewer:
         """Whether a ghost is drawn unless asked: for joint-space runs. A task-space run's ``q_ref`` is
         its posture task's reference (the start pose, unless the scenario gives one), not a configuration
         its path asks for."""
-        return not (result.rcm_error is not None or "entry" in result.info)
+        return not _task_space(result)
 
     def show_result(self, result: SimulationResult, compare: SimulationResult | None = None,
                     ghost: bool | None = None, arrows: bool | None = None) -> None:
@@ -502,7 +690,7 @@ class Viewer:
             if ghost:
                 ghost_name = f"ghost_{name}"
                 if ghost_name not in self._robots:
-                    self.add_robot(ghost_name, self.robot, rgba=GHOST_RGBA, offset=offset)
+                    self.add_robot(ghost_name, self.robot, rgba=GHOST_RGBA, offset=offset, material=GHOST_MATERIAL)
                 self.display(res.q_ref[0], ghost_name)
             if arrows:
                 radius = self._arrow_size([res])[1]
@@ -514,11 +702,34 @@ class Viewer:
                         mg.Cylinder(4 * radius, radiusTop=0.0, radiusBottom=2.5 * radius), material)
             if _has_rcm(res):
                 self._draw_trocar(name, res)
-        rcm_runs = [res for _, res in runs if _has_rcm(res)]
-        self.window.legend = [rcm_legend(max(float(np.max(r.rcm_error)) for r in rcm_runs))] if rcm_runs else []
+        self.window.legend = self._legend(runs, ghost, arrows)
+        self.window.heading = []
+        for name, res in runs:
+            where = {"robot": " (left)", "robot_b": " (right)"}[name] if compare is not None else ""
+            self.window.heading += [(f"{res.info.get('scenario') or 'a saved run'}{where}", "run"),
+                                    (f"controller: {res.info.get('controller') or 'not recorded'}", "controller"),
+                                    (metrics_line(res), "metrics")]
         self._scenario = result.info.get("scenario")
+        self._controller = result.info.get("controller")
         self._update_page()
         self._frame_camera(result)
+
+    def _legend(self, runs, ghost: bool, arrows: bool) -> list[list[str | Swatch]]:
+        """The page's legend of what :meth:`show_result` drew for ``runs`` ((name, result) pairs)."""
+        legend: list[list[str | Swatch]] = [[Swatch("line", ACTUAL_COLOR), "actual tip path"],
+                                            [Swatch("line", DESIRED_COLOR), "desired tip path"]]
+        if ghost:
+            legend.append([Swatch("ghost", DESIRED_COLOR), "ghost: the desired configuration (translucent)"])
+        if arrows:
+            scale = self._arrow_size([r for _, r in runs])[0]
+            peak = max(float(np.max(np.abs(r.disturbance))) for _, r in runs)
+            text = (f"disturbance torque, along each joint's axis: {0.01 / scale:.3g} N m per cm of arrow "
+                    f"(peak {peak:.3g} N m: {_length(peak * scale)})" if scale > 0 else
+                    "disturbance torque, along each joint's axis: none in this run")
+            legend.append([Swatch("arrow", ARROW_COLOR), text])
+        if any(_has_rcm(r) for _, r in runs):
+            legend.append(_rcm_legend_entry())
+        return legend
 
     def _draw_trocar(self, name: str, res: SimulationResult) -> None:
         """The abdominal wall, the trocar's ring and the RCM of run ``name``; its shaft line at the first sample.
@@ -585,7 +796,7 @@ class Viewer:
             shift = self._offsets["robot_b"]
             center = center + 0.5 * shift
             size += float(np.linalg.norm(shift))
-        distance = 1.1 * size if size > 0.5 else 4.0 * size  # small scenes: stand back from the near plane
+        distance = FRAME_DISTANCE * size  # the near plane follows it (look_at): the 20 mm wrist as the 2 m arm
         if _has_rcm(result):  # closer, and from higher up
             self.look_at(center, 0.8 * distance, direction=TROCAR_VIEW)
         else:
@@ -643,6 +854,7 @@ class Viewer:
         ghost = self._ghost_default(result) if ghost is None else ghost
         arrows = not _has_rcm(result) if arrows is None else arrows
         self.show_result(result, compare, ghost, arrows)
+        self.window.t0 = float(result.t[0])  # the page's controls show the run's time
         runs = [("robot", result)] + ([("robot_b", compare)] if compare is not None else [])
         per_node = 260  # [bytes] per node and frame: position + quaternion, msgpack then base64
         base = len(self.window.html())

@@ -374,8 +374,9 @@ def test_exported_replay_shows_the_robot_moving_with_both_paths(chromium, tmp_pa
     empty = SceneWindow()
     (tmp_path / "empty.html").write_text(empty.html())
     blank = screenshot(chromium, (tmp_path / "empty.html").as_uri(), tmp_path / "empty.png")
-    early = screenshot(chromium, html.as_uri(), tmp_path / "early.png", virtual_ms=1000)
-    late = screenshot(chromium, html.as_uri(), tmp_path / "late.png", virtual_ms=6000)
+    # the scene alone (#bare hides the page's heading, legend and controls, whose marks have the paths' colours)
+    early = screenshot(chromium, html.as_uri() + "#bare", tmp_path / "early.png", virtual_ms=1000)
+    late = screenshot(chromium, html.as_uri() + "#bare", tmp_path / "late.png", virtual_ms=6000)
     assert warm_pixels(early).sum() > 200  # the orange link and the orange actual path
     assert (np.abs(early - blank).sum(axis=2) > 30).sum() > 2000  # far from an empty scene
     moved = (np.abs(early - late).sum(axis=2) > 30).sum()
@@ -400,7 +401,7 @@ def test_grasper_replay_shows_the_instrument(chromium, tmp_path):
     viewer = Viewer(result.robot)
     viewer.record(result)
     path = viewer.save_html(tmp_path / "grasper.html")
-    img = screenshot(chromium, path.as_uri(), tmp_path / "grasper.png")
+    img = screenshot(chromium, path.as_uri() + "#bare", tmp_path / "grasper.png")  # the scene alone
     assert warm_pixels(img).sum() > 100  # the gold jaws
 
 

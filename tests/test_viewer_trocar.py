@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -65,8 +66,14 @@ def test_the_replay_is_under_5_mb_and_draws_the_wall_ring_rcm_and_shaft_line(tro
     assert frames >= 10  # [frames]: at least MIN_FPS over the simulated second
     assert viewer.simplified == [f"panda_link{i}" for i in range(8)]  # the arm's .dae meshes, not the grasper's
     page = path.read_text()
-    assert "<title>lapgrasp replay: panda-trocar-suture (collision meshes for panda_link0-7)</title>" in page
-    assert "shaft line, RCM error: green &lt; 0.05 mm, yellow 0.05-0.1 mm, red &gt; 0.1 mm" in page
+    controller = trocar.info["controller"]
+    assert controller.startswith("task-space")
+    assert (f"<title>lapgrasp replay: panda-trocar-suture, {controller} "
+            "(collision meshes for panda_link0-7)</title>") in page
+    assert viewer_module.rcm_legend() == ("shaft line at the trocar, RCM error: green < 0.05 mm, yellow 0.05-0.1 mm, "
+                                          "red > 0.1 mm")
+    rcm_line = viewer.window.legend[-1]  # the colour of each band beside its range
+    assert [p.color for p in rcm_line if isinstance(p, viewer_module.Swatch)] == [RCM_COLORS[b] for b in BANDS]
 
     point, entry = np.array(trocar.info["rcm"]), viewer_module._entry(trocar)
     np.testing.assert_allclose(entry, [0.0, 0.0, -1.0], atol=1e-12)  # the scenario's entry, straight down
@@ -121,7 +128,7 @@ def test_without_an_entry_the_wall_faces_the_tip(trocar):
     assert viewer_module._entry(bare) @ np.array([0.0, 0.0, -1.0]) > 0.9  # the tip is below the trocar, within 25 deg
 
 
-def test_the_page_shows_the_arm_the_instrument_and_the_wall(chromium, replay, tmp_path):
+def test_the_page_shows_the_arm_the_instrument_and_the_wall(chromium, trocar, replay, tmp_path):
     from PIL import Image
     from playwright.sync_api import sync_playwright  # a test dependency: installed wherever the tests are
 
@@ -137,13 +144,23 @@ def test_the_page_shows_the_arm_the_instrument_and_the_wall(chromium, replay, tm
             page.wait_for_function("() => { const c = document.querySelector('canvas'); "
                                    "return c.width > 0 && c.height > 0; }", timeout=30_000)
             page.wait_for_timeout(1500)  # [ms]: the scene parsed and drawn, the animation under way
+            page.screenshot(path=str(tmp_path / "trocar-page.png"))  # as a colleague sees it
+            legend = page.inner_text("#lapgrasp-legend")
+            header = page.inner_text("#lapgrasp-header")
+            page.evaluate("() => document.body.classList.add('lapgrasp-bare')")  # the scene alone, for its pixels
+            page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
             shot = tmp_path / "trocar.png"
             page.screenshot(path=str(shot))
-            legend = page.inner_text("#lapgrasp-legend")
         finally:
             browser.close()
     assert not errors, errors  # every object parsed (the torus is three.js's own, not meshcat's)
-    assert "green < 0.05 mm" in legend
+    assert "shaft line at the trocar, RCM error: green < 0.05 mm, yellow 0.05-0.1 mm, red > 0.1 mm" in legend
+    assert "actual tip path" in legend and "ghost" not in legend and "disturbance" not in legend  # none drawn
+    assert header.splitlines()[:2] == ["panda-trocar-suture", f"controller: {trocar.info['controller']}"]
+    printed = re.search(r"max RCM error (\S+) mm", header)[1]
+    assert float(printed) == float(f"{np.max(trocar.rcm_error) * 1e3:.4g}")  # [mm]: to the printed 4 digits
+    tip = re.search(r"max tip error (\S+) mm", header)[1]
+    assert float(tip) == float(f"{np.max(np.linalg.norm(trocar.tip - trocar.tip_ref, axis=1)) * 1e3:.4g}")
     img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
     background = np.median(img, axis=1, keepdims=True)  # a vertical gradient: one colour per row
