@@ -223,29 +223,18 @@ def cmd_compare(ns: argparse.Namespace) -> int:
         raise CompareError("--plant panda-trocar is a comparison of its own (trocar.md): give it alone, "
                            "without --payload or other plants")
     out = output_folder(ns.out, what="--out")
+    progress = None if ns.quiet else (lambda line: print(line, file=sys.stderr))
+    plants = tuple(ns.plant) if ns.plant else None
     if trocar:
         from .compare_trocar import run_trocar_comparison
 
-        comparison = run_trocar_comparison(short=ns.short,
-                                           progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)))
-        for path in comparison.write(out):
-            print(f"wrote {path}")
-        print()
-        print(comparison.table())
-        return 0
-    if ns.payload:
+        comparison = run_trocar_comparison(short=ns.short, progress=progress)
+    elif ns.payload:
         from .compare_payload import run_payload_comparison
 
-        comparison = run_payload_comparison(short=ns.short, plant_keys=tuple(ns.plant) if ns.plant else None,
-                                            progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)))
-        for path in comparison.write(out):
-            print(f"wrote {path}")
-        print()
-        print(comparison.table())
-        return 0
-    comparison = run_comparison(short=ns.short, plant_keys=tuple(ns.plant) if ns.plant else None,
-                                progress=None if ns.quiet else (lambda line: print(line, file=sys.stderr)),
-                                workers=ns.workers)
+        comparison = run_payload_comparison(short=ns.short, plant_keys=plants, progress=progress)
+    else:
+        comparison = run_comparison(short=ns.short, plant_keys=plants, progress=progress, workers=ns.workers)
     for path in comparison.write(out):
         print(f"wrote {path}")
     print()

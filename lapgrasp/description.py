@@ -529,12 +529,8 @@ def remove_subtrees(text: str, where: str) -> str:
     """
     if LAPGRASP_NS not in text:
         return text
-    try:
-        dom = safe_minidom.parseString(text, forbid_dtd=False, forbid_entities=True, forbid_external=True)
-    except defusedxml.DefusedXmlException as e:
-        raise DescriptionError(f"{where}: XML entity declarations are not allowed ({type(e).__name__})") from e
-    except ExpatError as e:
-        raise DescriptionError(f"{where}: malformed XML: {e}") from e
+    dom = _parse_safely(where, lambda: safe_minidom.parseString(text, forbid_dtd=False, forbid_entities=True,
+                                                                forbid_external=True), ExpatError)
     root = dom.documentElement
     requests = list(root.getElementsByTagNameNS(LAPGRASP_NS, "*"))
     targets: list[str] = []
@@ -735,14 +731,20 @@ def validate_urdf_root(root: Element, where: str) -> None:
             )
 
 
-def validate_urdf_text(text: str, where: str) -> None:
-    """:func:`validate_urdf_root` on URDF text (parsed safely)."""
+def _parse_safely(where: str, parse, malformed: type[Exception]):
+    """``parse()`` (a defusedxml parser), with its refusals and syntax errors as :class:`DescriptionError`."""
     try:
-        root = safe_et.fromstring(text, forbid_dtd=False, forbid_entities=True, forbid_external=True)
+        return parse()
     except defusedxml.DefusedXmlException as e:
         raise DescriptionError(f"{where}: XML entity declarations are not allowed ({type(e).__name__})") from e
-    except ParseError as e:
+    except malformed as e:
         raise DescriptionError(f"{where}: malformed XML: {e}") from e
+
+
+def validate_urdf_text(text: str, where: str) -> None:
+    """:func:`validate_urdf_root` on URDF text (parsed safely)."""
+    root = _parse_safely(where, lambda: safe_et.fromstring(text, forbid_dtd=False, forbid_entities=True,
+                                                           forbid_external=True), ParseError)
     validate_urdf_root(root, where)
 
 

@@ -113,8 +113,8 @@ from typing import Any
 
 import numpy as np
 
-from . import loop
-from ._io import finite_number, plain_name, read_toml, show
+from . import loop, schema
+from ._io import plain_name, read_toml, show
 from .controllers import CONTROLLERS, Controller, Gains
 from .disturbances import (
     ConstantDisturbance,
@@ -184,19 +184,9 @@ def check_keys(section: str, table: Mapping[str, Any], allowed: set[str], requir
         raise error(f"[{section}] needs {', '.join(map(repr, missing))}")
 
 
-def _number(where: str, value: Any, positive: bool = False) -> float:
-    return finite_number(where, value, ScenarioError, positive)
-
-
-def _vector(where: str, value: Any, n: int | None = None) -> np.ndarray:
-    items = value if isinstance(value, list) else [value]
-    arr = np.array([_number(f"{where}[{i}]" if isinstance(value, list) else where, x) for i, x in enumerate(items)])
-    if n is not None:
-        if arr.size == 1 and not isinstance(value, list):
-            return np.full(n, arr[0])
-        if arr.size != n:
-            raise ScenarioError(f"{where} has {arr.size} entries; the robot has {n} free joints")
-    return arr
+#: The parse helpers every table shares (:mod:`lapgrasp.schema`).
+_number = schema.number
+_vector = schema.vector
 
 
 def _seed(where: str, value: Any) -> int:

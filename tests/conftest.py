@@ -90,6 +90,21 @@ def chromium() -> str:
     return exe
 
 
+#: Debian's chromium headless with WebGL in software (SwiftShader): what Meshcat's pages need.
+CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+
+
+@pytest.fixture(scope="module")
+def browser(chromium):
+    """Playwright's Chromium driving Debian's chromium, for one test module."""
+    from playwright.sync_api import sync_playwright  # a test dependency: installed wherever the tests are
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
 def screenshot(chromium: str, url: str, path: Path, virtual_ms: int = 3000, size=(640, 480)):
     """Render ``url`` headless after ``virtual_ms`` of virtual time; the PNG as an RGB int array."""
     import subprocess

@@ -25,7 +25,7 @@ from lapgrasp.scenarios import load_scenario
 from lapgrasp.tuning import TuneError, TuneSession, _slider_value
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from tune_latency import CHROMIUM_ARGS, TuneServer, measure, open_page  # noqa: E402
+from tune_latency import TuneServer, measure, open_page  # noqa: E402
 
 # -- the session ---------------------------------------------------------------------
 
@@ -165,16 +165,6 @@ def _listening(port: int) -> list[str]:
             if int(hexport, 16) == port and fields[3] == "0A":  # LISTEN
                 out.append(host)
     return out
-
-
-@pytest.fixture(scope="module")
-def browser(chromium):
-    from playwright.sync_api import sync_playwright  # a test dependency: installed wherever the tests are
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

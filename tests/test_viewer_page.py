@@ -13,20 +13,9 @@ import pytest
 import lapgrasp
 from lapgrasp.viewer import ACTUAL_COLOR, ARROW_COLOR, DESIRED_COLOR, HTML_BUDGET, Viewer
 
-CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 VIEWPORT = {"width": 800, "height": 600}
 READOUT = re.compile(r"^t = (\d+\.\d\d) s / (\d+\.\d\d) s$")
 METRICS = re.compile(r"joint error RMS (\S+) rad, max (\S+) rad \u00b7 peak torque (\S+) N m")
-
-
-@pytest.fixture(scope="module")
-def browser(chromium):
-    from playwright.sync_api import sync_playwright  # a test dependency: installed wherever the tests are
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 def _replay(result, path):

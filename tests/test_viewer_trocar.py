@@ -7,12 +7,12 @@ import re
 
 import numpy as np
 import pytest
+from conftest import CHROMIUM_ARGS
 
 import lapgrasp
 from lapgrasp import viewer as viewer_module
 from lapgrasp.viewer import RCM_COLORS, RCM_GREEN_BELOW, RCM_YELLOW_BELOW, Viewer, ViewerError, rcm_band, rcm_color
 
-CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 BANDS = {"green": "green_below_50um", "yellow": "yellow_50_to_100um", "red": "red_above_100um"}
 
 
