@@ -118,7 +118,7 @@ def _band_db(e: np.ndarray, x: np.ndarray, dt: float) -> float:
 def run_trocar_comparison(short: bool = False, progress: Any = None,
                           conditions: tuple[str, ...] = CONDITIONS) -> TrocarComparison:
     """Every controller under every condition (or those of :data:`CONDITIONS` named). ``short``: the first
-    4 s of the path only."""
+    2.5 s of the path only."""
     unknown = [c for c in conditions if c not in CONDITIONS]
     if unknown:
         from .exceptions import CompareError
@@ -129,7 +129,7 @@ def run_trocar_comparison(short: bool = False, progress: Any = None,
     kw = dict(kw)
     kw.pop("backend", None)
     if short:
-        kw["duration"] = 4.0
+        kw["duration"] = 2.5
     dt, duration = kw["dt"], kw["duration"]
     g = task_pid.task_gains
     pole = float(g.kd[0] / 3)

@@ -300,7 +300,7 @@ def test_continuous_unaligned_prismatic_branching_and_affine_mimic_joints(tmp_pa
     assert kinds["spin"] == "JointModelRUBZ" and kinds["wheel"] == "JointModelRevoluteUnboundedUnaligned"
     assert kinds["slide"] == "JointModelPrismaticUnaligned" and kinds["finger_m"] == "JointModelMimic"
     assert (robot.nq, nv) == (9, 7)
-    dyn = compile_dynamics(model, frames=["tip", "l3b"], cache_dir=tmp_path / "cache")
+    dyn = compile_dynamics(model, frames=["tip", "l3b"])  # the session's cache: a module named by its source
     theta = inertial_parameters(model)
     for q, v, a in states(robot, 8, seed=3):
         assert np.isclose(q[0] ** 2 + q[1] ** 2, 1.0)  # the (cos, sin) of "spin"

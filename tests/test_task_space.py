@@ -126,6 +126,7 @@ def test_integral_action_rejects_a_constant_1_n_tip_force_to_within_0_1_mm(ki):
     changes = {"disturbance": {"type": "tool-force", "value": [0.6, -0.8, 0.0]}}  # 1 N, lateral
     spec = {k: (dict(v) if isinstance(v, dict) else v) for k, v in sc.spec.items()}
     spec["disturbance"] = changes["disturbance"]
+    spec["duration"] = 3.0  # the claim is from the first second on: two seconds of the path show it
     if ki is None:
         del spec["controller"]["ki"]
     res = lapgrasp.scenarios.from_mapping(spec, SCENARIO).run()
