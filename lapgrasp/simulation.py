@@ -237,10 +237,12 @@ def simulate(
     if task:  # the tip's reference is the task path itself, and the trocar's error is recorded
         result.__dict__["tip_ref"] = tref[:good, :3]
         rcm = getattr(controller, "rcm", None)
-        if rcm is not None:
-            from .trocar import rcm_error
+        if rcm is not None:  # the tip and the instrument axis in one kinematics pass
+            from .trocar import AXIS_FRAMES, distance_to_axis, frame_points
 
-            result.rcm_error = rcm_error(robot, Q, rcm)
+            tip, ps, pw = frame_points(robot, Q, (frame, *AXIS_FRAMES))
+            result.__dict__["tip"] = tip
+            result.rcm_error = distance_to_axis(ps, pw, rcm)
             meta["rcm"] = rcm.tolist()
     if good < steps + 1:
         result.completed = False

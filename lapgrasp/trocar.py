@@ -20,37 +20,43 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .controllers.task_space import FRAMES
 from .exceptions import TrocarError
 from .model import Robot
 
-#: The frames that carry the instrument axis: its start, and the wrist it ends at.
-AXIS_FRAMES = ("shaft", "wrist_pitch")
+#: The frames that carry the instrument axis, as the task-space law reads them: its start, and the wrist.
+AXIS_FRAMES = FRAMES[1:]
 
 
-def _axis_ids(robot: Robot) -> tuple[int, int]:
-    return robot.frame_id(AXIS_FRAMES[0]), robot.frame_id(AXIS_FRAMES[1])
+def frame_points(robot: Robot, q: np.ndarray, frames: tuple[str, ...]) -> tuple[np.ndarray, ...]:
+    """The world positions [m] of ``frames`` per configuration, each ``(T, 3)``: one kinematics pass."""
+    qs = np.atleast_2d(np.asarray(q, float))
+    ids = [robot.frame_id(f) for f in frames]
+    data = robot.model.createData()
+    out = np.empty((len(ids), len(qs), 3))
+    for k, qk in enumerate(qs):
+        pin.framesForwardKinematics(robot.model, data, qk)
+        for i, fid in enumerate(ids):
+            out[i, k] = data.oMf[fid].translation
+    return tuple(out)
 
 
 def axis_points(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The instrument axis' two points ``(p_s, p_w)`` [m] per configuration, each ``(T, 3)``."""
-    qs = np.atleast_2d(np.asarray(q, float))
-    s, w = _axis_ids(robot)
-    data = robot.model.createData()
-    ps, pw = np.empty((len(qs), 3)), np.empty((len(qs), 3))
-    for k, qk in enumerate(qs):
-        pin.framesForwardKinematics(robot.model, data, qk)
-        ps[k] = data.oMf[s].translation
-        pw[k] = data.oMf[w].translation
+    ps, pw = frame_points(robot, q, AXIS_FRAMES)
     return ps, pw
+
+
+def distance_to_axis(ps: np.ndarray, pw: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """The distance [m] from ``point`` to the line through ``ps`` and ``pw``, per sample ``(T,)``."""
+    u = (pw - ps) / np.linalg.norm(pw - ps, axis=1, keepdims=True)
+    r = np.asarray(point, float) - ps
+    return np.linalg.norm(r - np.sum(r * u, axis=1, keepdims=True) * u, axis=1)
 
 
 def rcm_error(robot: Robot, q: np.ndarray, point: np.ndarray) -> np.ndarray:
     """The distance [m] from the trocar ``point`` to the instrument axis, per configuration ``(T,)``."""
-    ps, pw = axis_points(robot, q)
-    u = (pw - ps) / np.linalg.norm(pw - ps, axis=1, keepdims=True)
-    r = np.asarray(point, float) - ps
-    lateral = r - np.sum(r * u, axis=1, keepdims=True) * u
-    return np.linalg.norm(lateral, axis=1)
+    return distance_to_axis(*axis_points(robot, q), point)
 
 
 def insertion_depth(robot: Robot, q: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -98,7 +104,7 @@ def solve_ik(robot: Robot, tip: np.ndarray, trocar: np.ndarray | None, q_guess: 
     q = robot.check_configuration(q_guess, "q_guess").copy()
     q_home = q.copy()
     fid = robot.frame_id(tip_frame)
-    s, w = _axis_ids(robot) if trocar is not None else (fid, fid)
+    s, w = (robot.frame_id(AXIS_FRAMES[0]), robot.frame_id(AXIS_FRAMES[1])) if trocar is not None else (fid, fid)
     target = np.asarray(tip, float)
     lo, hi = robot.lower, robot.upper
     for it in range(max_iterations + 1):

@@ -108,10 +108,10 @@ def test_task_error_obeys_the_joint_space_error_dynamics_where_the_task_is_exact
 
 def test_the_shipped_suture_holds_the_rcm_under_the_1_n_tremor_force(suture):
     robot, controller, reference, disturbance, kw = suture
-    assert disturbance.bound(3) is not None
     res = lapgrasp.simulate(robot, controller, reference, disturbance, **kw)
     assert res.completed
-    assert float(np.linalg.norm(disturbance.bound(3))) <= 1.0  # [N]: the tremor force is at most 1 N
+    assert 0.9 < float(np.linalg.norm(disturbance.bound(3))) <= 1.0  # [N]: the tremor force is at most 1 N
+    np.testing.assert_allclose(res.tip, robot.frame_positions(res.q, "tip"), rtol=0, atol=1e-15)  # [m]
     assert res.rcm_error.max() < 1e-4  # [m]: 0.1 mm, over the whole suturing run
     cols = res.columns()
     for name in ("tip_x", "tip_y", "tip_z", "tip_ref_x", "tip_ref_y", "tip_ref_z", "rcm_error"):
