@@ -12,7 +12,8 @@ the slider does when released). Each move is timed in the page, with
 
 The moves start once the page's first 3-D replay is in, and are 0.3 s apart,
 inside the page's 0.8 s replay debounce, so no replay is rebuilt between them
-(one is after the last). The browser's 2-D
+(one is after the last); the page takes the replay down at the first move,
+since it shows the settings before it. The browser's 2-D
 canvas is rasterised on the CPU (``--disable-accelerated-2d-canvas``):
 SwiftShader's emulation of a GPU canvas takes about 0.6 s a frame here, which
 no desktop browser does. The browser and the server share this machine's

@@ -84,7 +84,7 @@ def batch_size(*values) -> int:
 
 def simulate_batch(
     robot: Robot,
-    controller_type: str | type[Controller],
+    controller_type: str | type[Controller] | Controller,
     kp, kd, ki=0.0,
     reference: Reference | None = None,
     disturbance: Disturbance | None = None,
@@ -114,14 +114,19 @@ def simulate_batch(
     bound_scale: float = 10.0,
     payload: Payload | None = None,
     payload_mass=None,
+    rcm_gains=None,
 ) -> BatchResult:
     """Simulate N closed loops of ``robot`` at once.
 
     Args:
         robot: The plant (and, scaled by ``mismatch``, every controller's model).
-        controller_type: A controller class or its scenario name (``computed-torque-integral``...).
+        controller_type: A controller class or its scenario name (``computed-torque-integral``...); for a
+            task-space law, a configured :class:`~lapgrasp.controllers.TaskSpaceComputedTorque`, whose path,
+            trocar, orientation, posture gains and damping every point shares.
         kp, kd, ki, observer_gain: Gains, each a scalar, ``(N,)`` per point, ``(n, 1)``
-            per joint or ``(n, N)``; N is the largest last dimension of the per-point arguments.
+            per joint or ``(n, N)``; N is the largest last dimension of the per-point arguments. For a
+            task-space law, the tip's gains per world axis (``(3, 1)``, ``(3, N)``...; ``ki = 0``: PD), and
+            ``rcm_gains`` its RCM's ``(kp, kd, ki)``, ``(3,)`` or ``(3, N)`` (default the template's).
         reference: Shared by all points; a :class:`~lapgrasp.references.Sinusoid` may be
             varied per point by ``amplitude_scale`` and ``omega`` [rad/s].
         disturbance: The base disturbance (a joint torque or a tool force),
@@ -143,11 +148,18 @@ def simulate_batch(
             ``payload_mass`` [kg], per point, replaces its mass, its com and rotational inertia kept
             (0: no payload at that point).
 
+    A task-space law's metrics add :data:`lapgrasp.loop.TASK_METRICS`, the tip and RCM errors [m] measured on
+    each point's plant as the loop runs (its joint metrics are against the posture reference).
+
     Raises:
         SimulationError, ControllerError, LoopError: inconsistent arguments, before any step (LoopError:
             the loop's options, :class:`lapgrasp.loop.LoopOptions`, as on every path).
     """
-    cls = CONTROLLERS[controller_type] if isinstance(controller_type, str) else controller_type
+    template = controller_type if isinstance(controller_type, Controller) else None
+    if template is not None:
+        cls = type(template)
+    else:
+        cls = CONTROLLERS[controller_type] if isinstance(controller_type, str) else controller_type
     if robot.nq != robot.nv:
         raise SimulationError("the batch simulator needs nq == nv")
     n = robot.nv
@@ -159,9 +171,18 @@ def simulate_batch(
                                lossy=robot.lossy,
                                backend=backend).validate(cls.law_file)
     momentum = cls.momentum
-    if loop.law_module(cls.law_file).USES_TASK:
-        raise ControllerError(f"{cls.__name__} tracks a task-space path; the batch simulator varies joint-space "
-                              "gains only: run it with lapgrasp.simulate per point")
+    task = bool(loop.law_module(cls.law_file).USES_TASK)
+    if task and template is None:
+        raise ControllerError(f"{cls.__name__} tracks a task-space path: give simulate_batch a configured "
+                              f"{cls.__name__} (its path and trocar), not its class or name")
+    if template is not None and not task:
+        raise ControllerError(f"give simulate_batch the class of {cls.__name__} (or its name), not an instance: "
+                              "only a task-space law's instance carries what every point shares")
+    if template is not None and template.robot.joint_names != robot.joint_names:
+        raise SimulationError(f"the controller is for joints {template.robot.joint_names}; "
+                              f"the plant has {robot.joint_names}")
+    if rcm_gains is not None and not task:
+        raise ControllerError(f"rcm_gains are a task-space law's; {cls.__name__} has no RCM")
     adaptive = bool(loop.law_module(cls.law_file).USES_REGRESSOR)
     if adaptive != (gamma is not None):
         raise ControllerError(f"gamma is the adaptive law's; {cls.__name__} " + ("needs it" if adaptive else
@@ -169,15 +190,16 @@ def simulate_batch(
     if payload_mass is not None and payload is None:
         raise SimulationError("payload_mass varies a payload: give payload=Payload(...) too")
     N = batch_size(kp, kd, ki, disturbance_scale, amplitude_scale, mismatch, omega, observer_gain, effort_limit,
-                   payload_mass)
-    KP, KD, KI = (_per_point(name, g, n, N) for name, g in (("kp", kp), ("kd", kd), ("ki", ki)))
+                   payload_mass, rcm_gains)
+    rows = 3 if task else n  # a task-space law's gains are the tip's, per world axis
+    KP, KD, KI = (_per_point(name, g, rows, N) for name, g in (("kp", kp), ("kd", kd), ("ki", ki)))
     if np.any(KP <= 0) or np.any(KD <= 0):
         raise ControllerError("kp and kd must be > 0 at every point")
     if cls.integral and np.any(KI <= 0):
         raise ControllerError("ki must be > 0 at every point with integral action")
-    if adaptive and np.any(KI < 0):
-        raise ControllerError("ki must be >= 0 at every point of the adaptive law")
-    if not cls.integral and not adaptive and np.any(KI != 0):
+    if (adaptive or task) and np.any(KI < 0):
+        raise ControllerError(f"ki must be >= 0 at every point of {cls.__name__}")
+    if not cls.integral and not adaptive and not task and np.any(KI != 0):
         raise ControllerError(f"ki given to {cls.__name__}, which has no integral action")
     if momentum and observer_gain is None:
         raise ControllerError(f"{cls.__name__} needs observer_gain, K_O [1/s]")
@@ -188,7 +210,7 @@ def simulate_batch(
         raise ControllerError("observer_gain must be > 0 1/s at every point")
     if momentum:
         robot._refuse_mimic("the momentum observer (it needs computeCoriolisMatrix)")
-    stable = np.all((KD * KP > KI) if cls.integral else np.ones((n, N), bool), axis=0)  # adaptive: Lyapunov
+    stable = np.all((KD * KP > KI) if cls.integral or task else np.ones((n, N), bool), axis=0)  # adaptive: Lyapunov
     scale_d = _per_point("disturbance_scale", disturbance_scale, n, N)[0]
     s = _per_point("mismatch", mismatch, n, N)[0]
     if np.any(s <= 0):
@@ -208,6 +230,21 @@ def simulate_batch(
             + template.base.base(losses)[None, :]
         r = bound_scale * (np.abs(theta_b) + np.abs(theta_b).max(axis=1, keepdims=True))
         LP = np.hstack([np.tile(template.gamma.ravel(), (N, 1)), theta_b - r, theta_b + r])
+    if task:  # the template's parameters, its tip and RCM gains per point; the posture gains are the joint ones
+        law = loop.law_module(cls.law_file)
+        RCM = _per_point("rcm_gains", template.rcm_gains[:, None] if rcm_gains is None else rcm_gains, 3, N)
+        if np.any(RCM[:2] <= 0) or np.any(RCM[2] < 0):
+            raise ControllerError("rcm_gains must be (kp > 0, kd > 0, ki >= 0) at every point")
+        if template.rcm is not None:
+            stable &= RCM[1] * RCM[0] > RCM[2]
+        LP = np.tile(template.law_parameters, (N, 1))
+        LP[:, law.LP_KP:law.LP_KP + 3] = KP.T
+        LP[:, law.LP_KD:law.LP_KD + 3] = KD.T
+        LP[:, law.LP_KI:law.LP_KI + 3] = KI.T
+        LP[:, law.LP_RCM_KP:law.LP_RCM_KI + 1] = RCM.T
+        KP, KD = (np.tile(g[:, None], (1, N)) for g in (template.gains.kp, template.gains.kd))
+        KI = np.zeros((n, N))
+        nz = template.nz
     if not (np.isfinite(tracking_time) and tracking_time > 0):
         raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
     reference = reference if reference is not None else Sinusoid(0.0, n=n)
@@ -278,17 +315,22 @@ def simulate_batch(
         law = loop.law_module(cls.law_file)
         torque_per_state = law.torque_per_state(KI, np.diag(robot.mass_matrix(robot.neutral()))[:, None]) * s[None, :]
         KB = 1.0 / (tracking_time * torque_per_state)
+    tref = tref_mid = None
+    if task:  # the task path, sampled as simulate samples it
+        tref = template.task_reference(t)
+        tref_mid = template.task_reference(t_mid) if rk4 else np.zeros((1, 9))
     k_settle = int(np.ceil(((0.75 * duration) if t_settle is None else t_settle) / dt - 1e-9))
     shared = loop.Shared(
         p_theta=theta, nz=nz, basis=basis, k_payload=k_payload,
         steps=steps, dt=dt, ref=ref, ref_mid=ref_mid, dist=dist, dist_mid=dist_mid, meas=meas,
         damping=np.asarray(robot.model.damping), friction=np.asarray(robot.model.friction),
         inv_eps=1.0 / FRICTION_VELOCITY_SCALE, band=band, k_settle=k_settle, sinusoid=sinusoid,
-        phase=reference.phase if sinusoid else None, offset=reference.offset if sinusoid else None)
+        phase=reference.phase if sinusoid else None, offset=reference.offset if sinusoid else None,
+        tref=tref, tref_mid=tref_mid)
     points = loop.Points(x0=np.hstack([q_init, v_init, z0]), kp=KP.T, kd=KD.T, ki=KI.T, ko=KO.T, kb=KB.T,
                          lim=LIM.T if saturate else np.full((N, n), np.inf),
                          dscale=scale_d, c_theta=c_theta, amp=A, omega=W, lp=LP, p_payload=p_payload)
-    bound = loop.bind(robot.model, robot.model, tool_id, backend)
+    bound = loop.bind(robot.model, robot.model, tool_id, backend, template.task_frames if task else ())
     if threads is not None:
         import numba
 
@@ -299,7 +341,7 @@ def simulate_batch(
     finally:
         if threads is not None:
             numba.set_num_threads(saved)
-    metrics = loop.finish_metrics(met, counts, n, dt, steps)
+    metrics = loop.finish_metrics(met, counts, n, dt, steps, task=task)
     diverged = np.isnan(metrics["rms_error"])
     first_bad = np.where(met[:, loop.core.MET_DIVERGED] >= 0, met[:, loop.core.MET_DIVERGED], counts)
     diverged_at = np.where(diverged, first_bad * dt, math.nan)

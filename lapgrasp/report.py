@@ -5,9 +5,15 @@
 - ``heatmaps.png``: rejection time and control energy over (k_p, k_i), one
   column per k_d, with the Routh-Hurwitz boundary k_d k_p = k_i drawn;
 - ``pareto.png``: energy against rejection time, the non-dominated points marked;
-- ``disturbance.png``: error after settling against disturbance magnitude at several gains;
+- ``disturbance.png``: error after settling against disturbance magnitude at several gains (or, in a study
+  that holds the disturbance, against the first of model error, effort scale and amplitude that it varies);
 - ``report.md``: the best gains found beside the paper's Fig. 7 and Fig. 8 gains,
   run on the same base scenario, with rejection time and energy side by side.
+
+A study of a task-space base (``trocar-gains``) is judged by the tip's error after settling [m] where a
+joint-space one is by its rejection time: the heatmaps are over the tip's (k_p, k_i), the Pareto front is
+energy against that error, and the best gains are the shipped scenario's beside the best found (the
+paper's joint gains mean nothing for the arm's tip).
 """
 
 from __future__ import annotations
@@ -22,7 +28,17 @@ from matplotlib.figure import Figure
 from ._io import require
 from .description import atomic_write_text
 from .plots import drawn_legend
-from .studies import MAX_POINTS, Study, StudyError, _first_line, from_mapping, parts_dir, run_rows
+from .studies import (
+    MAX_POINTS,
+    RCM_GAINS,
+    TASK_AXES,
+    Study,
+    StudyError,
+    _first_line,
+    from_mapping,
+    parts_dir,
+    run_rows,
+)
 
 PAPER_GAINS = {"paper Fig. 7": (2.4, 4.2, 1.0), "paper Fig. 8": (12.0, 21.0, 5.0)}
 
@@ -65,6 +81,11 @@ def read_results(path: str | Path):
                          f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}")
     return study, table.to_pandas()
 
+
+#: The robustness figure's x axes, in order of preference: the first the study varies is drawn.
+ROBUSTNESS = {"disturbance_scale": "disturbance magnitude (x the base)",
+              "mismatch": "model error: the controller's inertial parameters (x the plant's)",
+              "effort_scale": "effort limits (x the base)", "amplitude_scale": "reference amplitude (x the base)"}
 
 REQUIRED = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "peak_torque",
             "stable", "diverged", "status", "reason")
@@ -136,13 +157,36 @@ def paper_points(study: Study) -> list[dict]:
     return out
 
 
+def base_point(study: Study) -> list[dict]:
+    """The base scenario's own gains, nominal parameters, as the study runs it."""
+    row = dict(study.points.iloc[0].to_dict(), disturbance_scale=1.0, amplitude_scale=1.0, mismatch=1.0,
+               effort_scale=1.0)
+    controller = study.base.build()[1]
+    g = controller.task_gains
+    for k, axis in enumerate(TASK_AXES):
+        row.update({f"kp_{axis}": g.kp[k], f"kd_{axis}": g.kd[k], f"ki_{axis}": g.ki[k]})
+    if controller.rcm is not None:
+        row.update(dict(zip(RCM_GAINS, controller.rcm_gains, strict=True)))
+    if "payload_mass" in row:
+        row["payload_mass"] = study.base.build()[4]["payload"].mass
+    row["point"] = -1
+    import pandas as pd
+
+    out = run_rows(study, pd.DataFrame([row]), threads=2)
+    out[0]["label"] = f"{study.base.name} (base)"
+    return out
+
+
 def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     """Write the report of the study table ``results`` into ``out_dir``."""
     study, df = read_results(results)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    joints = study.base.build()[0].joint_names
-    j0 = joints[0]
+    task = study.task_space
+    j0 = TASK_AXES[0] if task else study.base.build()[0].joint_names[0]
+    # what a gain set is judged by: the rejection time (joint space) or the tip's settled error (task space)
+    primary, primary_label = (("tip_error_after_settling", "tip error after settling [m]") if task else
+                              ("rejection_time", f"rejection time to {study.band:g} rad [s]"))
     if not (df["status"] == "ok").any():
         return _nothing_succeeded(study, df, out)
     nominal = _nominal(df)
@@ -155,7 +199,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     for col, kd in enumerate(kds):
         sub = nominal[nominal[f"kd_{j0}"] == kd]
         kps, kis = np.sort(sub[f"kp_{j0}"].unique()), np.sort(sub[f"ki_{j0}"].unique())
-        for row, (metric, label) in enumerate((("rejection_time", "rejection time [s]"),
+        for row, (metric, label) in enumerate(((primary, primary_label.replace(f" to {study.band:g} rad", "")),
                                                ("control_energy", "energy [N²m²s]"))):
             grid = sub.pivot_table(index=f"ki_{j0}", columns=f"kp_{j0}", values=metric, aggfunc="mean")
             grid = grid.reindex(index=kis, columns=kps)
@@ -166,13 +210,23 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
             norm = LogNorm(positive.min(), positive.max()) if positive.size and positive.min() > 0 else None
             mesh = ax.pcolormesh(kps, kis, shown, shading="nearest", norm=norm, cmap="viridis")
             fig.colorbar(mesh, ax=ax, label=label)
-            kp_line = np.geomspace(kps.min(), kps.max(), 50)
-            ax.plot(kp_line, kd * kp_line, "r--", lw=1.5, label="Routh-Hurwitz: k_d k_p = k_i")
             ax.set_xscale("log")
-            ax.set_yscale("log")
-            ax.set_ylim(kis.min() / 1.2, kis.max() * 1.2)
-            ax.set_xlabel("k_p [1/s²]")
-            ax.set_ylabel("k_i [1/s³]")
+            if kis.min() > 0:
+                ax.set_yscale("log")
+                ax.set_ylim(kis.min() / 1.2, kis.max() * 1.2)
+            else:  # k_i = 0 (PD) among the points: linear through zero, logarithmic beyond the least k_i > 0
+                lin = float(kis[kis > 0].min()) if (kis > 0).any() else 1.0
+                ax.set_yscale("symlog", linthresh=lin)
+                ax.set_ylim(-0.5 * lin, max(kis.max(), lin) * 1.2)
+            kp_line = np.geomspace(kps.min(), kps.max(), 50)
+            inside = kd * kp_line <= ax.get_ylim()[1]
+            if inside.any():  # drawn where it is in view, and said where it is not
+                ax.plot(kp_line[inside], kd * kp_line[inside], "r--", lw=1.5, label="Routh-Hurwitz: k_d k_p = k_i")
+            else:
+                ax.text(0.98, 0.02, "Routh-Hurwitz boundary k_d k_p = k_i above the view: every cell stable",
+                        transform=ax.transAxes, ha="right", fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+            ax.set_xlabel("tip k_p [1/s²]" if task else "k_p [1/s²]")
+            ax.set_ylabel("tip k_i [1/s³]" if task else "k_i [1/s³]")
             ax.set_title(f"{label.split(' [')[0]}, k_d = {kd:g}", fontsize=10)
             if metric == "rejection_time":
                 ax.text(0.02, 0.98, f"white: never within {study.band:g} rad", transform=ax.transAxes, va="top",
@@ -182,7 +236,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     written.append(out / "heatmaps.png")
 
     # Pareto front
-    energy, rtime = nominal["control_energy"].to_numpy(), nominal["rejection_time"].to_numpy()
+    energy, rtime = nominal["control_energy"].to_numpy(), nominal[primary].to_numpy()
     front = pareto_front(energy, rtime)
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
@@ -190,37 +244,47 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     ax.scatter(rtime[finite], energy[finite], s=10, c="0.6", label="points")
     order = np.argsort(rtime[front])
     ax.plot(rtime[front][order], energy[front][order], "o-", c="C3", label="Pareto front")
-    paper = paper_points(study)
+    paper = base_point(study) if task else paper_points(study)
     for row in paper:
-        ax.scatter([row["rejection_time"]], [row["control_energy"]], marker="*", s=150, label=row["label"])
-    never = int((~finite).sum()) + sum(1 for row in paper if not np.isfinite(row["rejection_time"]))
+        ax.scatter([row[primary]], [row["control_energy"]], marker="*", s=150, label=row["label"])
+    never = int((~finite).sum()) + sum(1 for row in paper if not np.isfinite(row[primary]))
     if never:  # an inf is said, not dropped silently
         ax.text(0.02, 0.98, f"not drawn: {never} point(s) never within {study.band:g} rad (rejection time inf)",
                 transform=ax.transAxes, va="top", fontsize=8)
-    ax.set_xlabel(f"rejection time to {study.band:g} rad [s]")
+    if task:
+        ax.set_xscale("log")
+    ax.set_xlabel(primary_label)
     ax.set_ylabel("control energy [N²m²s]")
     drawn_legend(ax, fontsize=8)
     fig.savefig(out / "pareto.png", dpi=100)
     written.append(out / "pareto.png")
 
-    # error against disturbance magnitude at several gains
+    # the settled error against the disturbance magnitude (or, in a study that holds it, the first of the
+    # model error, effort scale or amplitude that it varies), the other parameters nominal, at several gains
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
     keys = [f"kp_{j0}", f"kd_{j0}", f"ki_{j0}"]
+    varied = [k for k in ROBUSTNESS if df[k].nunique() > 1]
+    x_key = varied[0] if varied else next(iter(ROBUSTNESS))
+    held = np.ones(len(df), bool)
+    for key in ROBUSTNESS:
+        if key != x_key:
+            values = df[key].to_numpy()
+            held &= values == values[np.argmin(np.abs(values - 1.0))]
     # Routh-Hurwitz-unstable gain sets are not lines of a rejection plot: they are said, not drawn
-    ok = df[(df["status"] == "ok") & (df["mismatch"] == df["mismatch"].iloc[0]) & df["stable"]]
+    ok = df[(df["status"] == "ok") & held & df["stable"]]
     ran = df["status"].isin(["ok", "diverged"])  # a failed point is recorded as stable=False too
-    unstable = df[(df["mismatch"] == df["mismatch"].iloc[0]) & ran & ~df["stable"]].groupby(keys).ngroups
+    unstable = df[held & ran & ~df["stable"]].groupby(keys).ngroups
     if unstable:
         ax.text(0.02, 0.98, f"not drawn: {unstable} gain set(s) that break Routh-Hurwitz", transform=ax.transAxes,
                 va="top", fontsize=8)
+    settled = "tip_error_after_settling" if task else "error_after_settling"
     groups = list(ok.groupby(keys))
     for (kp, kd, ki), group in groups[:: max(1, len(groups) // 8)]:
-        group = group.sort_values("disturbance_scale")
-        ax.plot(group["disturbance_scale"], group["error_after_settling"], "o-", label=f"kp={kp:.3g} kd={kd:.3g} "
-                f"ki={ki:.3g}")
-    ax.set_xlabel("disturbance magnitude (x the base)")
-    ax.set_ylabel("error after settling [rad]")
+        group = group.sort_values(x_key)
+        ax.plot(group[x_key], group[settled], "o-", label=f"kp={kp:.3g} kd={kd:.3g} ki={ki:.3g}")
+    ax.set_xlabel(ROBUSTNESS[x_key])
+    ax.set_ylabel("tip error after settling [m]" if task else "error after settling [rad]")
     ax.set_yscale("log")
     drawn_legend(ax, fontsize=7)
     fig.savefig(out / "disturbance.png", dpi=100)
@@ -229,19 +293,30 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     # the best gains beside the paper's
     energy_cap = max(row["control_energy"] for row in paper)
     candidates = nominal[(nominal["control_energy"] <= energy_cap) & nominal["stable"]]
-    finite = candidates[np.isfinite(candidates["rejection_time"])]
-    best = (finite.sort_values(["rejection_time", "control_energy"]) if len(finite)
+    finite = candidates[np.isfinite(candidates[primary])]
+    best = (finite.sort_values([primary, "control_energy"]) if len(finite)
             else candidates.sort_values("error_after_settling")).head(1)
-    lines = [f"# Study {study.name}: {_counts(df)}", "",
-             f"Base scenario: {study.base.name}; rejection band {study.band:g} rad; nominal disturbance, "
-             "amplitude and model.", "",
-             "| gains | k_p | k_d | k_i | rejection time [s] | energy [N²m²s] | peak torque [N m] "
-             "| error after settling [rad] |",
-             "|---|---|---|---|---|---|---|---|"]
+    if task:
+        lines = [f"# Study {study.name}: {_counts(df)}", "",
+                 f"Base scenario: {study.base.name}; the tip's gains on every axis; nominal disturbance and "
+                 "model; errors measured on the plant as the loop ran.", "",
+                 "| gains | tip k_p | k_d | k_i | tip RMS error [mm] | tip error after settling [mm] | "
+                 "RCM max error [mm] | energy [N²m²s] | peak torque [N m] |",
+                 "|---|---|---|---|---|---|---|---|---|"]
+    else:
+        lines = [f"# Study {study.name}: {_counts(df)}", "",
+                 f"Base scenario: {study.base.name}; rejection band {study.band:g} rad; nominal disturbance, "
+                 "amplitude and model.", "",
+                 "| gains | k_p | k_d | k_i | rejection time [s] | energy [N²m²s] | peak torque [N m] "
+                 "| error after settling [rad] |",
+                 "|---|---|---|---|---|---|---|---|"]
 
     def line(label, row):
-        return (f"| {label} | {row[f'kp_{j0}']:.4g} | {row[f'kd_{j0}']:.4g} | {row[f'ki_{j0}']:.4g} | "
-                f"{row['rejection_time']:.4g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} | "
+        gains = f"| {label} | {row[f'kp_{j0}']:.4g} | {row[f'kd_{j0}']:.4g} | {row[f'ki_{j0}']:.4g} | "
+        if task:
+            return (gains + f"{1e3 * row['tip_rms_error']:.4g} | {1e3 * row['tip_error_after_settling']:.4g} | "
+                    f"{1e3 * row['rcm_max_error']:.3g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} |")
+        return (gains + f"{row['rejection_time']:.4g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} | "
                 f"{row['error_after_settling']:.3g} |")
 
     for row in paper:

@@ -162,6 +162,9 @@ class SimulationResult:
         """The scalar metrics of the run, by the arithmetic the closed loop streams for studies
         (:func:`lapgrasp.loop.core.metrics_sample`, one definition for one run or N).
 
+        A task-space run (``info["task_space"]``) adds :data:`lapgrasp.loop.TASK_METRICS`: the tip error
+        ``|x_d - x|`` and the RCM error [m], RMS, max and (the tip's) max after settling.
+
         Args:
             band: Band [rad] for the rejection time.
             t_settle: From when the error counts as settled [s]; default: the
@@ -171,9 +174,12 @@ class SimulationResult:
 
         t_settle = self.t[0] + 0.75 * self.duration if t_settle is None else t_settle
         k_settle = int(np.searchsorted(self.t, t_settle - 1e-9 * self.dt, side="left"))
-        # the error as recorded (q_ref - q, what the loop streams as e), so the metrics read what plots show
+        # the error as recorded (q_ref - q, what the loop streams as e), so the metrics read what plots show;
+        # a task-space run's tip and RCM errors too
+        task = bool(self.info.get("task_space"))
         return metrics_of(np.zeros_like(self.error), self.v, self.error, self.tau, self.tau_ff, self.effort_limit,
-                          self.dt, band, k_settle)
+                          self.dt, band, k_settle, tip_error=self.tip_ref - self.tip if task else None,
+                          rcm_error=self.rcm_error if task else None)
 
     # -- tables ----------------------------------------------------------------
 

@@ -234,15 +234,15 @@ def simulate(
         joint_names=robot.joint_names, dt=dt, info=meta, robot=robot, controller_robot=controller.robot,
         effort_limit=controller.limit, exact_tracking_torque=u_ff,
     )
-    if task:  # the tip's reference is the task path itself, and the trocar's error is recorded
+    if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant
+        measured = rec[:, 9 * n + nz:9 * n + nz + loop.core.TASK_RECORD]
         result.__dict__["tip_ref"] = tref[:good, :3]
+        if frame == controller.tip_frame:  # the task's tip (another frame's is computed when asked for)
+            result.__dict__["tip"] = measured[:, :3].copy()
+        meta["task_space"] = True
         rcm = getattr(controller, "rcm", None)
-        if rcm is not None:  # the tip and the instrument axis in one kinematics pass
-            from .trocar import AXIS_FRAMES, distance_to_axis, frame_points
-
-            tip, ps, pw = frame_points(robot, Q, (frame, *AXIS_FRAMES))
-            result.__dict__["tip"] = tip
-            result.rcm_error = distance_to_axis(ps, pw, rcm)
+        if rcm is not None:
+            result.rcm_error = measured[:, 3].copy()
             meta["rcm"] = rcm.tolist()
     if good < steps + 1:
         result.completed = False

@@ -72,6 +72,15 @@ Study file (TOML)::
     ko = { values = [20.0, 200.0] }                    # observer laws: K_O [1/s] (ko_<joint> per joint)
     effort_scale = { values = [0.5, 1.0] }             # saturating bases: x the effort limits
     payload_mass = { values = [0.5, 2.0] }             # bases with a [payload]: its mass [kg]
+
+A task-space base (``trocar-gains``: ``panda-trocar-suture``) varies its tip's gains instead, on every world
+axis or one (``kp_x``, ``kd_y``, ``ki_z``; ``ki = 0`` is PD), and its RCM's::
+
+    rcm_kp = { values = [40000.0, 67500.0] }           # bases with an [rcm]: the RCM's gains
+    rcm_kd = { values = [450.0] }
+    rcm_ki = { values = [3375000.0] }
+
+and its table adds the tip and RCM errors measured as the loop ran (:data:`lapgrasp.loop.TASK_METRICS`).
 """
 
 from __future__ import annotations
@@ -109,8 +118,13 @@ METHODS = ("grid", "random", "lhs")
 SHARED = ("disturbance_scale", "amplitude_scale", "omega", "mismatch", "effort_scale")
 #: Parameters a base scenario may offer: the mass [kg] of its ``[payload]`` (a column only when it has one).
 OPTIONAL = ("payload_mass",)
-#: Per-joint parameters: the gains and the observer gain K_O [1/s] (``ko``, observer laws only).
+#: Per-joint parameters: the gains and the observer gain K_O [1/s] (``ko``, observer laws only). A task-space
+#: base's gains are its tip's, per world axis (``kp_x``...), with no ``ko``.
 GAINS = ("kp", "kd", "ki", "ko")
+#: The world axes a task-space base's tip gains are per.
+TASK_AXES = ("x", "y", "z")
+#: A task-space base's RCM gains (bases with an ``[rcm]`` only), one each.
+RCM_GAINS = ("rcm_kp", "rcm_kd", "rcm_ki")
 _TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size", "duration", "integrator", "band",
         "parameters"}
 _RANGE = {"values", "min", "max", "count", "log"}
@@ -136,6 +150,8 @@ COLUMNS = {
                                                       " and the observer gain [1/s] (0 without an observer); "
                                                       "for the adaptive law Lambda [1/s], K_D [N m s/rad] and "
                                                       "K_I [N m/rad]",
+    "kp_x, kd_x, ki_x, ... (task-space bases)": "the tip's gains per world axis [1/s^2, 1/s, 1/s^3]",
+    "rcm_kp, rcm_kd, rcm_ki": "a task-space base's RCM gains [1/s^2, 1/s, 1/s^3] (bases with an [rcm])",
     "disturbance_scale, amplitude_scale, omega, mismatch, effort_scale": "the point's other parameters",
     "payload_mass": "the payload's mass [kg] (bases with a [payload] only)",
     "rms_error, max_error, error_after_settling": "[rad], over all joints",
@@ -144,7 +160,9 @@ COLUMNS = {
     "feedback_energy": "int |u - u_ff|^2 dt [N^2 m^2 s], u_ff the torque of exact tracking",
     "peak_torque": "[N m]",
     "saturated_fraction": "fraction of samples with a command at its limit",
-    "stable": "Routh-Hurwitz k_d k_p > k_i at every joint",
+    "tip_rms_error, tip_max_error, tip_error_after_settling, rcm_rms_error, rcm_max_error":
+        "a task-space base's tip error |x_d - x| and RCM error [m], measured on the plant as the loop runs",
+    "stable": "Routh-Hurwitz k_d k_p > k_i at every joint (a task-space base: every tip axis and the RCM)",
     "diverged": "the state became non-finite",
     "status": "ok, diverged or failed",
     "reason": "why a point failed or diverged",
@@ -244,6 +262,11 @@ class Study:
         A results file belongs to one key.
         """
         return _hash("\0".join(f"{k}={v}" for k, v in self.key_parts.items()).encode())
+
+    @cached_property
+    def task_space(self) -> bool:
+        """Whether the base scenario runs a task-space law (gains per tip axis, task metrics)."""
+        return bool(self.base.build()[1].task_frames)
 
     @property
     def chunk_size(self) -> int:
@@ -381,13 +404,13 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
 
     base = _load_base(spec)
     robot, controller, reference, disturbance, base_kwargs = base.build()
-    joints = robot.joint_names
+    task = bool(controller.task_frames)
+    joints = list(TASK_AXES) if task else robot.joint_names  # what the gain columns are per
+    gain_names = GAINS[:3] if task else GAINS
     payload = base_kwargs.get("payload")
-    if controller.task_frames:
-        raise StudyError(f"the base scenario {base.name!r} runs a task-space law: a study varies joint-space gains "
-                         "through the batch simulator, which does not run task-space laws yet; use a "
-                         "joint-space base scenario")
-    allowed = set(GAINS) | set(SHARED) | set(OPTIONAL) | {f"{g}_{j}" for g in GAINS for j in joints}
+    rcm = task and controller.rcm is not None
+    allowed = set(gain_names) | set(SHARED) | set(OPTIONAL) | {f"{g}_{j}" for g in gain_names for j in joints} \
+        | (set(RCM_GAINS) if rcm else set())
     if "model" in base.spec["controller"]:
         raise StudyError(f"the base scenario {base.name!r} gives its controller a model "
                          f"({base.spec['controller']['model']}); a study runs the robot's own, scaled per point "
@@ -397,10 +420,12 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
     adaptive = controller.law_file == "adaptive"
     for key in params:
         if key not in allowed:
-            hint = " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")"
-            names = ", ".join(GAINS + SHARED + OPTIONAL)
+            hint = (" (a task-space base's gains are its tip's, kp_<axis> per axis x, y, z)" if task else
+                    " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")")
+            names = ", ".join(gain_names + (RCM_GAINS if rcm else ()) + SHARED + OPTIONAL)
             raise StudyError(f"unknown parameter {show(key)}; allowed: {names}{hint}")
-    if not controller.integral and not adaptive and any(k == "ki" or k.startswith("ki_") for k in params):
+    if not controller.integral and not adaptive and not task and any(k == "ki" or k.startswith("ki_")
+                                                                     for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
     if not controller.momentum and any(k == "ko" or k.startswith("ko_") for k in params):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no observer: drop ko")
@@ -409,7 +434,7 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
                          "[controller] saturate = true")
     for key, axis in axes.items():
         values = axis["values"] if "values" in axis else [axis["min"], axis["max"]]
-        if (key in GAINS or key[:2] in GAINS) and min(values) < 0:
+        if (key in GAINS or key[:2] in GAINS or key in RCM_GAINS) and min(values) < 0:
             raise StudyError(f"[parameters] {key} has negative gains: gains must be > 0")
         if key in ("disturbance_scale",) and min(values) < 0:
             raise StudyError(f"[parameters] {key} must be >= 0")
@@ -427,13 +452,16 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
 
         u = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(seed)).random(count)
         table = {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
-    g = controller.gains
+    g = controller.task_gains if task else controller.gains
     columns: dict[str, np.ndarray] = {"point": np.arange(count)}
-    for gain in GAINS:
+    for gain in gain_names:
         base_values = controller.ko if gain == "ko" else getattr(g, gain)
         for j, joint in enumerate(joints):
             per_joint = table.get(f"{gain}_{joint}", table.get(gain))
             columns[f"{gain}_{joint}"] = per_joint if per_joint is not None else np.full(count, base_values[j])
+    if rcm:
+        for key, value in zip(RCM_GAINS, controller.rcm_gains, strict=True):
+            columns[key] = table.get(key, np.full(count, float(value)))
     for key in SHARED:
         default = 1.0
         if key == "omega":
@@ -523,7 +551,7 @@ def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict
             except Exception as e:  # noqa: BLE001 - recorded, never raised
                 row = single.iloc[0].to_dict()
                 row["point"] = int(row["point"])  # a row of floats made it one
-                row.update({m: math.nan for m in _metric_names()})
+                row.update({m: math.nan for m in _metric_names(study)})
                 row.update(stable=False, diverged=False, status="failed",
                            reason=f"{type(e).__name__}: {e}".splitlines()[0][:300])
                 out.append(row)
@@ -535,10 +563,13 @@ def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict
     return out
 
 
-def _metric_names() -> tuple[str, ...]:
+def _metric_names(study: Study) -> tuple[str, ...]:
+    """The metric columns of ``study``'s table: :data:`lapgrasp.batch.METRICS`, and a task-space base's
+    :data:`lapgrasp.loop.TASK_METRICS`."""
     from .batch import METRICS
+    from .loop import TASK_METRICS
 
-    return METRICS
+    return METRICS + (TASK_METRICS if study.task_space else ())
 
 
 def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
@@ -549,20 +580,24 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
     from .batch import simulate_batch
 
     robot, controller, reference, disturbance, kwargs = study.base.build()
-    joints = robot.joint_names
+    task = bool(controller.task_frames)
+    joints = TASK_AXES if task else robot.joint_names
 
     def gains(gain: str) -> np.ndarray:
-        return rows[[f"{gain}_{j}" for j in joints]].to_numpy(dtype=float).T  # (n, N)
+        return rows[[f"{gain}_{j}" for j in joints]].to_numpy(dtype=float).T  # (n, N), or (3, N) for a task
 
     saturate = controller.limit is not None
     adaptive = controller.law_file == "adaptive"
     extra: dict[str, Any] = {}
     if adaptive:
         extra.update(gamma=controller.gamma, bound_scale=controller.bound_scale)
+    if task and controller.rcm is not None:
+        extra.update(rcm_gains=rows[list(RCM_GAINS)].to_numpy(dtype=float).T)
     if kwargs.get("payload") is not None:
         extra.update(payload=kwargs["payload"], payload_mass=rows["payload_mass"].to_numpy(dtype=float))
-    result = simulate_batch(
-        robot, type(controller), gains("kp"), gains("kd"), gains("ki") if controller.integral or adaptive else 0.0,
+    result = simulate_batch(  # a task-space law is given whole: its path and trocar are every point's
+        robot, controller if task else type(controller), gains("kp"), gains("kd"),
+        gains("ki") if controller.integral or adaptive or task else 0.0,
         reference, disturbance, kwargs["duration"], kwargs["dt"],
         disturbance_scale=rows["disturbance_scale"].to_numpy(dtype=float),
         amplitude_scale=rows["amplitude_scale"].to_numpy(dtype=float),
@@ -625,7 +660,7 @@ class _Store:
         self.params = params
         self.schema = pa.schema(
             [("point", pa.int64())] + [(c, pa.float64()) for c in params]
-            + [(m, pa.float64()) for m in _metric_names()]
+            + [(m, pa.float64()) for m in _metric_names(study)]
             + [("stable", pa.bool_()), ("diverged", pa.bool_()), ("status", pa.string()), ("reason", pa.string()),
                ("run_time", pa.float64())],
             metadata=self.meta)

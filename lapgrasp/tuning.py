@@ -522,6 +522,11 @@ def make_document(doc: Any, scenario: Scenario | str, save_dir: str | Path = "."
         show_readout()
         state["changed"] = time.monotonic()
         state["replay_dirty"] = True
+        if replays is not None and 'class="replay"' in replay.text:
+            # the replay is of the settings before this change: taken down until the sliders rest, so the
+            # page never shows an old run's motion beside the new plots (nor draws its 3-D scene meanwhile)
+            replay.text = (f'<p class="replay-pending">3-D replay of this run after {REPLAY_IDLE:g} s without '
+                           'a change</p>')
 
     def changed(name: str, joint: int | None = None):
         def callback(attr, old, new) -> None:

@@ -111,7 +111,9 @@ def test_the_shipped_suture_holds_the_rcm_under_the_1_n_tremor_force(suture):
     res = lapgrasp.simulate(robot, controller, reference, disturbance, **kw)
     assert res.completed
     assert 0.9 < float(np.linalg.norm(disturbance.bound(3))) <= 1.0  # [N]: the tremor force is at most 1 N
+    # the loop measured the tip and the RCM error on the generated kinematics; Pinocchio's frames agree
     np.testing.assert_allclose(res.tip, robot.frame_positions(res.q, "tip"), rtol=0, atol=1e-15)  # [m]
+    np.testing.assert_allclose(res.rcm_error, rcm_error(robot, res.q, controller.rcm), rtol=0, atol=1e-15)  # [m]
     assert res.rcm_error.max() < 1e-4  # [m]: 0.1 mm, over the whole suturing run
     cols = res.columns()
     for name in ("tip_x", "tip_y", "tip_z", "tip_ref_x", "tip_ref_y", "tip_ref_z", "rcm_error"):
@@ -236,17 +238,70 @@ def test_sampled_reference_is_exact_at_its_samples_and_smooth_between():
     np.testing.assert_allclose(am[:, 0], -9 * np.sin(3 * tm), rtol=0, atol=1e-5)
 
 
-def test_the_batch_simulator_and_studies_refuse_a_task_space_law_by_name(suture, tmp_path):
+def test_a_batch_of_task_space_points_equals_simulate_point_by_point(suture):
+    """Two points of different tip and RCM gains (PD+I, and PD) in one parallel batch: every metric, the task
+    ones streamed by the loop among them, equals that point's own simulation's, to 1e-12 relative."""
     from lapgrasp.batch import simulate_batch
-    from lapgrasp.studies import load_study
 
-    robot = suture[0]
-    with pytest.raises(lapgrasp.ControllerError, match="task-space path; the batch simulator"):
+    robot, controller, reference, disturbance, kw = suture
+    kw = dict(kw, duration=0.3)
+    kw.pop("backend")
+    with pytest.raises(lapgrasp.ControllerError, match="give simulate_batch a configured TaskSpaceComputedTorque"):
         simulate_batch(robot, "task-space-computed-torque", 1.0, 1.0)
-    study = tmp_path / "s.toml"
-    study.write_text(f'base = "{SCENARIO}"\nmethod = "grid"\n[parameters]\nmismatch = {{ values = [0.9, 1.1] }}\n')
-    with pytest.raises(lapgrasp.StudyError, match="runs a task-space law"):
-        load_study(study)
+    tip = [(7500.0, 150.0, 125000.0), (5000.0, 120.0, 0.0)]
+    rcm = [tuple(controller.rcm_gains), (40000.0, 400.0, 1e6)]
+    batch = simulate_batch(robot, controller, *(np.array(g) for g in zip(*tip, strict=True)), reference, disturbance,
+                           kw["duration"], kw["dt"], rcm_gains=np.array(rcm).T, saturate=True,
+                           effort_limit=controller.limit[:, None], control_dt=kw["control_dt"], q0=kw["q0"],
+                           v0=kw["v0"], integrator=kw["integrator"])
+    assert set(lapgrasp.loop.TASK_METRICS) <= set(batch.metrics)
+    assert batch.stable.all() and not batch.diverged.any()
+    for j, ((kp, kd, ki), rcm_gains) in enumerate(zip(tip, rcm, strict=True)):
+        single = TaskSpaceComputedTorque(robot, controller.path, kp, kd, ki, rcm=controller.rcm, rcm_gains=rcm_gains,
+                                         posture_kp=controller.gains.kp, posture_kd=controller.gains.kd,
+                                         damping=controller.damping, saturate=True)
+        m = lapgrasp.simulate(robot, single, reference, disturbance, **kw).metrics()
+        assert set(m) == set(batch.metrics)
+        for name, value in m.items():
+            np.testing.assert_allclose(batch.metrics[name][j], value, rtol=1e-12, atol=0, err_msg=name)
+    assert batch.metrics["tip_max_error"][0] != batch.metrics["tip_max_error"][1]  # the points differ
+    rcm_max = batch.metrics["rcm_max_error"]
+    assert 0 < rcm_max[0] < 1e-4 < rcm_max[1]  # [m]: the scenario's RCM pole at -150 1/s holds the trocar to
+    # 0.1 mm; the softer RCM gains of the second point let it drift further
+
+
+def test_a_study_of_the_trocar_gains_runs_and_reports(tmp_path):
+    """The shipped trocar-gains study: its columns are the tip's gains per axis and the RCM's, its table has
+    the task metrics, a point equals the batch run of its gains, and the report judges by the tip error."""
+    from lapgrasp.report import write_report
+    from lapgrasp.studies import from_mapping, load_study, run_study
+
+    shipped = load_study("trocar-gains")
+    assert {"kp_x", "kd_z", "ki_y", "rcm_kp", "rcm_ki"} <= set(shipped.points.columns)
+    assert not any(c.startswith("ko_") for c in shipped.points.columns)
+    spec = dict(shipped.spec, duration=0.5, chunk_size=2,
+                parameters={"ki": {"values": [0.0, 125000.0]}, "rcm_kd": {"values": [300.0, 450.0]}})
+    study = from_mapping(spec, "trocar-small")
+    out = tmp_path / "t.parquet"
+    df = run_study(study, out)  # in this process
+    assert len(df) == 4 and (df["status"] == "ok").all()
+    for name in lapgrasp.loop.TASK_METRICS:
+        assert df[name].notna().all(), name
+    assert (df["rcm_max_error"] < 1e-4).all()  # [m]
+    pd_row = df[(df["ki_x"] == 0.0) & (df["rcm_kd"] == 450.0)].iloc[0]
+    robot, controller, reference, disturbance, kw = study.base.build()
+    single = TaskSpaceComputedTorque(robot, controller.path, controller.task_gains.kp, controller.task_gains.kd, 0.0,
+                                     rcm=controller.rcm, rcm_gains=controller.rcm_gains,
+                                     posture_kp=controller.gains.kp, posture_kd=controller.gains.kd,
+                                     damping=controller.damping, saturate=True)
+    kw = dict(kw, duration=0.5)
+    m = lapgrasp.simulate(robot, single, reference, disturbance, **kw).metrics(band=study.band)
+    for name in ("tip_rms_error", "rcm_max_error", "peak_torque"):
+        np.testing.assert_allclose(pd_row[name], m[name], rtol=1e-12, atol=0, err_msg=name)
+    written = write_report(out, tmp_path / "report")
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "tip RMS error [mm]" in text and "panda-trocar-suture (base)" in text
+    assert {p.name for p in written} == {"heatmaps.png", "pareto.png", "disturbance.png", "report.md"}
 
 
 def test_cli_simulate_writes_the_tip_and_rcm_columns(tmp_path):

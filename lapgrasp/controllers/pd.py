@@ -18,7 +18,9 @@ gives it, instead of ``tau``, the base regressor ``Y = Y_b(q, v, v_ref, a_ref)``
 A task-space law (``USES_TASK``, :mod:`lapgrasp.controllers.task_space`) reads
 ``K``, the kinematics of its task frames, and ``tw``, the task work whose row 0
 holds the task reference ``(x_d, v_d, a_d)`` at this instant; the other laws
-ignore both.
+ignore both. It also gives ``output(K, lp, y)``, the task it measures (the tip's
+position and the RCM error) from the plant's kinematics at a sample, which the
+loop streams into its task metrics and records.
 
 A law with an internal state that anti-windup may act on (``NZ = "nv"`` and an
 integral) also gives ``torque_per_state(ki, mass_diagonal)``, the torque one

@@ -32,7 +32,8 @@ The loop gives the law ``K``, the task kinematics of its three frames (tip, ``sh
 row 0 the task reference ``(x_d, v_d, a_d)`` at this instant, which the loop writes; rows
 :data:`ROW_A` on the law's scratch. ``lp`` holds the task's gains and geometry (:data:`LP_SIZE` values:
 ``LP_*`` below); ``z`` the integrals of the tip, RCM and orientation errors (3 each, world frame).
-The interface is that of :mod:`lapgrasp.controllers.pd`.
+The interface is that of :mod:`lapgrasp.controllers.pd`, plus :func:`output`, the measured task, which the
+loop streams into its task metrics and records.
 """
 
 import math
@@ -224,3 +225,27 @@ def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
     """The errors of the tip [m], the RCM [m] and the orientation [rad], as ``acceleration`` left them."""
     for i in range(9):
         zdot[i] = tw[ROW_ERR, i]
+
+
+def output(K, lp, y):
+    """The measured task at the state ``K`` was computed at: ``y[0:3]`` the tip's position [m], ``y[3]`` the
+    RCM error [m], the distance from the trocar to the instrument axis (``nan`` without an RCM)."""
+    ps = K.shape[2] - 5 + _POS
+    for r in range(3):
+        y[r] = K[0, r, ps]
+    if lp[LP_RCM_ON] == 0.0:
+        y[3] = math.nan
+        return
+    # r = (p_t - p_s) - ((p_t - p_s) . u) u, u the unit axis from the shaft's origin to the wrist's
+    lu = 0.0
+    lt = 0.0
+    for r in range(3):
+        u = K[2, r, ps] - K[1, r, ps]
+        lu += u * u
+        lt += u * (lp[LP_TROCAR + r] - K[1, r, ps])
+    lam = lt / lu
+    d2 = 0.0
+    for r in range(3):
+        e = lp[LP_TROCAR + r] - K[1, r, ps] - lam * (K[2, r, ps] - K[1, r, ps])
+        d2 += e * e
+    y[3] = math.sqrt(d2)

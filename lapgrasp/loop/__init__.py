@@ -107,6 +107,8 @@ def no_kinematics(theta, q, v, K):
 
 
 _LAW_FUNCTIONS = ("acceleration", "command", "rate")
+#: A task-space law's one more function: ``output(K, lp, y)``, the measured task (tip position, RCM error).
+_TASK_FUNCTION = "output"
 
 
 def _discover_laws() -> tuple[str, ...]:
@@ -119,6 +121,9 @@ def _discover_laws() -> tuple[str, ...]:
     for info in pkgutil.iter_modules(controllers.__path__):
         module = importlib.import_module(f"lapgrasp.controllers.{info.name}")
         if all(callable(getattr(module, f, None)) for f in _LAW_FUNCTIONS):
+            if getattr(module, "USES_TASK", False) and not callable(getattr(module, _TASK_FUNCTION, None)):
+                raise LoopError(f"the task-space law lapgrasp/controllers/{info.name}.py has no "
+                                f"{_TASK_FUNCTION}(K, lp, y), the measured task the loop streams; define it")
             names.append(info.name)
     return tuple(sorted(names))
 
@@ -151,6 +156,7 @@ def _law_bindings() -> dict[str, Any]:
         "law_uses_momentum": lambda law: bool(modules[law].USES_MOMENTUM),
         "law_uses_regressor": lambda law: bool(modules[law].USES_REGRESSOR),
         "law_uses_task": lambda law: bool(modules[law].USES_TASK),
+        "law_task_output": lambda law, *args: modules[law].output(*args),
     }
 
 
@@ -165,13 +171,19 @@ def _law_glue() -> str:
         # compile, for one law
         module = law_module(name)
         options = _OUT_OF_LINE if module.USES_REGRESSOR or module.USES_TASK else _INLINE
-        for f in _LAW_FUNCTIONS:
+        for f in _LAW_FUNCTIONS + ((_TASK_FUNCTION,) if module.USES_TASK else ()):
             lines.append(f"_law{i}_{f} = numba.njit(cache=_CACHE{options})(_law{i}.{f})")
     for f in _LAW_FUNCTIONS:
         params = list(inspect.signature(getattr(law_module(LAWS[0]), f)).parameters)
         lines.append(f"\n\n@numba.njit(cache=_CACHE{_INLINE})\ndef law_{f}(law, {', '.join(params)}):")
         for i in range(len(LAWS)):
             lines.append(f"    {'if' if i == 0 else 'elif'} law == {i}:\n        _law{i}_{f}({', '.join(params)})")
+    task_laws = [i for i, name in enumerate(LAWS) if law_module(name).USES_TASK]
+    lines.append(f"\n\n@numba.njit(cache=_CACHE{_INLINE})\ndef law_task_output(law, K, lp, y):")
+    for k, i in enumerate(task_laws):
+        lines.append(f"    {'if' if k == 0 else 'elif'} law == {i}:\n        _law{i}_{_TASK_FUNCTION}(K, lp, y)")
+    if not task_laws:
+        lines.append("    pass")
     for flag in ("mass", "momentum", "regressor", "task"):
         lines.append(f"\n\n@numba.njit(cache=_CACHE{_INLINE})\ndef law_uses_{flag}(law):")
         flags = [bool(getattr(law_module(name), f"USES_{flag.upper()}")) for name in LAWS]
@@ -239,22 +251,31 @@ def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool
         m, d = p_of(theta)
         J[:, :] = pin.computeFrameJacobian(m, d, q, tool_frame, pin.LOCAL_WORLD_ALIGNED)[:3]
 
-    def c_kinematics(theta, q, v, K):  # codegen.source.kinematics_layout
-        m, d = c_of(theta)
-        nv = m.nv
-        pin.forwardKinematics(m, d, q, v, np.zeros(nv))
-        pin.updateFramePlacements(m, d)
-        pin.computeJointJacobians(m, d, q)
-        for k, fid in enumerate(task_frames):
-            K[k, :, :nv] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-            acc = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-            K[k, :3, nv] = acc.linear
-            K[k, 3:, nv] = acc.angular
-            K[k, :3, nv + 1] = d.oMf[fid].translation
-            K[k, :3, nv + 2:nv + 5] = d.oMf[fid].rotation
+    def kinematics_of(of):
+        def kinematics(theta, q, v, K):  # codegen.source.kinematics_layout
+            m, d = of(theta)
+            _frame_kinematics(m, d, q, v, task_frames, K)
+        return kinematics
 
     return {"c_rnea": c_rnea, "c_crba": c_crba, "c_momentum": c_momentum, "c_regressor": c_regressor,
-            "p_aba": p_aba, "p_jacobian": p_jacobian, "c_kinematics": c_kinematics}
+            "p_aba": p_aba, "p_jacobian": p_jacobian, "c_kinematics": kinematics_of(c_of),
+            "p_kinematics": kinematics_of(p_of)}
+
+
+def _frame_kinematics(m: pin.Model, d: pin.Data, q: np.ndarray, v: np.ndarray, task_frames: tuple[int, ...],
+                      K: np.ndarray) -> None:
+    """The task kinematics of ``task_frames`` at ``(q, v)`` into ``K`` (codegen.source.kinematics_layout)."""
+    nv = m.nv
+    pin.forwardKinematics(m, d, q, v, np.zeros(nv))
+    pin.updateFramePlacements(m, d)
+    pin.computeJointJacobians(m, d, q)
+    for k, fid in enumerate(task_frames):
+        K[k, :, :nv] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        acc = pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        K[k, :3, nv] = acc.linear
+        K[k, 3:, nv] = acc.angular
+        K[k, :3, nv + 1] = d.oMf[fid].translation
+        K[k, :3, nv + 2:nv + 5] = d.oMf[fid].rotation
 
 
 @dataclass(frozen=True)
@@ -305,7 +326,8 @@ _JIT_OPTIONS = {"integrate": ", _nrt=False, error_model='numpy'", "run": ", erro
                 "regressor_by_columns": _OUT_OF_LINE,
                 "run_batch": ", parallel=True, error_model='numpy'"}
 #: The functions of core.py, compiled in this order (callees first).
-_FUNCTIONS = ("regressor_by_columns", "control", "plant", "metrics_sample", "reference_at", "integrate", "run",
+_FUNCTIONS = ("regressor_by_columns", "control", "plant", "metrics_sample", "task_metrics_sample", "task_sample",
+              "reference_at", "integrate", "run",
               "run_batch")
 _LOADED: dict[str, BoundLoop] = {}
 
@@ -377,13 +399,14 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
         return _LOADED[key]
     name = f"lapgrasp_loop_{cdyn.name}_{key}"
     header = (f'"""Generated by lapgrasp.loop: the closed loop on {cdyn.name} (do not edit)."""\n'
-              "# Bound before this module runs: c_rnea, c_crba, c_momentum, c_kinematics, p_aba, p_jacobian\n"
-              "# (generated dynamics), numba, prange, _CACHE.\n")
+              "# Bound before this module runs: c_rnea, c_crba, c_momentum, c_kinematics, p_aba, p_jacobian,\n"
+              "# p_kinematics (generated dynamics), numba, prange, _CACHE.\n")
     source = f"{header}\n{glue}\n{body}\n\n{jit}\n"
     frame = pdyn.frame(tool_frame).jacobian
-    kinematics = cdyn.kinematics if task else numba.njit(cache=True)(no_kinematics)
+    none = numba.njit(cache=True)(no_kinematics)
     bindings = {"c_rnea": cdyn.rnea, "c_crba": cdyn.crba, "c_momentum": cdyn.momentum_terms, "p_aba": pdyn.aba,
-                "p_jacobian": frame, "c_kinematics": kinematics, "numba": numba, "prange": numba.prange}
+                "p_jacobian": frame, "c_kinematics": cdyn.kinematics if task else none,
+                "p_kinematics": pdyn.kinematics if task else none, "numba": numba, "prange": numba.prange}
     folder = Path(cache_dir) if cache_dir else default_cache_dir()
     path = folder / f"{name}.py"
     cache = True
@@ -505,13 +528,15 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     """Run N closed loops (N = 1 for a single simulation) in one call of :func:`lapgrasp.loop.core.run_batch`.
 
     Returns:
-        ``(records, metrics, counts)``: records ``(N, steps + 1, 9 n + nz)`` if
-        ``record`` else ``None``; the streamed metrics ``(N, MET_SIZE)``; the
+        ``(records, metrics, counts)``: records ``(N, steps + 1, 9 n + nz)`` (a task-space law: ``+ 4``, the
+        tip and the RCM error) if ``record`` else ``None``; the streamed metrics ``(N, MET_SIZE)``; the
         samples each point ran (fewer than ``steps + 1`` if it diverged).
     """
     n = points.kp.shape[1]
     N = points.N
-    width = 9 * n + shared.nz  # q, v, a, u, z, d, q_d, v_d, a_d, u_ff
+    module = law_module(law)
+    # q, v, a, u, z, d, q_d, v_d, a_d, u_ff, and a task-space law's tip and RCM error
+    width = 9 * n + shared.nz + (core.TASK_RECORD if module.USES_TASK else 0)
     rec = np.full((N, shared.steps + 1 if record else 1, width), math.nan)
     met = np.zeros((N, core.MET_SIZE))
     counts = np.zeros(N, dtype=np.int64)
@@ -522,7 +547,6 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     lp = points.lp if points.lp is not None else np.zeros((N, 0))
     p_payload = points.p_payload if points.p_payload is not None else np.tile(shared.p_theta, (N, 1))
     k_payload = shared.steps + 1 if shared.k_payload is None else int(shared.k_payload)
-    module = law_module(law)
     n_frames, task_rows = (len(module.FRAMES), module.ROWS) if module.USES_TASK else (0, 0)
     tref = shared.tref if shared.tref is not None else np.zeros((1, 0))
     tref_mid = shared.tref_mid if shared.tref_mid is not None else np.zeros((1, tref.shape[1]))
@@ -554,10 +578,12 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     return (rec if record else None), met, counts
 
 
-def finish_metrics(met: np.ndarray, counts: np.ndarray, n: int, dt: float, steps: int) -> dict[str, np.ndarray]:
+def finish_metrics(met: np.ndarray, counts: np.ndarray, n: int, dt: float, steps: int,
+                   task: bool = False) -> dict[str, np.ndarray]:
     """The metrics of :meth:`lapgrasp.results.SimulationResult.metrics` from the streamed sums, per point.
 
-    A point that diverged gets ``nan``.
+    ``task``: the run's law is a task-space one; its :data:`TASK_METRICS` follow. A point that diverged gets
+    ``nan``, and so do the RCM's metrics of a run without an RCM.
     """
     samples = counts.astype(float)
     last_out = met[:, core.MET_LAST_OUT]
@@ -573,18 +599,36 @@ def finish_metrics(met: np.ndarray, counts: np.ndarray, n: int, dt: float, steps
         "peak_torque": met[:, core.MET_PEAK],
         "saturated_fraction": met[:, core.MET_SATURATED] / samples,
     }
+    if task:
+        rcm = met[:, core.MET_RCM_MAX] >= 0
+        out |= {
+            "tip_rms_error": np.sqrt(met[:, core.MET_TIP_SQ] / samples),
+            "tip_max_error": met[:, core.MET_TIP_MAX],
+            "tip_error_after_settling": met[:, core.MET_TIP_SETTLED],
+            "rcm_rms_error": np.where(rcm, np.sqrt(met[:, core.MET_RCM_SQ] / samples), math.nan),
+            "rcm_max_error": np.where(rcm, met[:, core.MET_RCM_MAX], math.nan),
+        }
     return {k: np.where(diverged, math.nan, v) for k, v in out.items()}
 
 
-def _metrics_of_samples(q, v, qd, u, uff, lim, saturate, dt, band, k_settle, met):
-    """:func:`lapgrasp.loop.core.metrics_sample` over recorded samples: a run's metrics, after the fact."""
+#: A task-space run's metrics past the joint ones: the tip error |x_d - x| and the RCM error, in metres.
+TASK_METRICS = ("tip_rms_error", "tip_max_error", "tip_error_after_settling", "rcm_rms_error", "rcm_max_error")
+
+
+def _metrics_of_samples(q, v, qd, u, uff, lim, saturate, dt, band, k_settle, tip_error, rcm, met):
+    """:func:`lapgrasp.loop.core.metrics_sample` over recorded samples: a run's metrics, after the fact (and
+    :func:`~lapgrasp.loop.core.task_metrics_sample` over ``tip_error`` and ``rcm`` if they have rows)."""
     for i in range(MET_SIZE):  # noqa: F821 - core's names: this function runs with core's globals
         met[i] = 0.0
     met[MET_LAST_OUT] = -1.0  # noqa: F821
     met[MET_DIVERGED] = -1.0  # noqa: F821
     met[MET_NONFINITE] = -1.0  # noqa: F821
+    met[MET_RCM_MAX] = -1.0  # noqa: F821
     for k in range(q.shape[0]):
         metrics_sample(met, k, dt, qd[k], q[k], v[k], u[k], uff[k], lim, saturate, band, k_settle)  # noqa: F821
+        if tip_error.shape[0] > 0:
+            task_metrics_sample(met, k, tip_error[k, 0], tip_error[k, 1], tip_error[k, 2], rcm[k],  # noqa: F821
+                                k_settle)
 
 
 @functools.lru_cache(maxsize=1)
@@ -592,13 +636,14 @@ def _compiled_metrics():
     import numba
 
     namespace = dict(vars(core))
-    namespace["metrics_sample"] = numba.njit(types.FunctionType(core.metrics_sample.__code__, namespace,
-                                                                "metrics_sample"))
+    for name in ("metrics_sample", "task_metrics_sample"):
+        namespace[name] = numba.njit(types.FunctionType(getattr(core, name).__code__, namespace, name))
     return numba.njit(types.FunctionType(_metrics_of_samples.__code__, namespace, "metrics_of_samples"))
 
 
 def metrics_of(q: np.ndarray, v: np.ndarray, q_ref: np.ndarray, tau: np.ndarray, tau_ff: np.ndarray,
-               limit: np.ndarray | None, dt: float, band: float, k_settle: int) -> dict[str, float]:
+               limit: np.ndarray | None, dt: float, band: float, k_settle: int,
+               tip_error: np.ndarray | None = None, rcm_error: np.ndarray | None = None) -> dict[str, float]:
     """The metrics of recorded samples ``(T, n)``, by the same arithmetic the loop streams (one definition).
 
     Args:
@@ -606,13 +651,18 @@ def metrics_of(q: np.ndarray, v: np.ndarray, q_ref: np.ndarray, tau: np.ndarray,
         tau, tau_ff: The applied torque and the torque of exact tracking [N m].
         limit: The effort limits the run saturated at, or ``None``.
         dt: The sample spacing [s]; band: the rejection band [rad]; k_settle: the first settled sample.
+        tip_error, rcm_error: A task-space run's tip error ``x_d - x`` ``(T, 3)`` and RCM error ``(T,)``
+            [m] (``None`` for no RCM): its :data:`TASK_METRICS` follow.
     """
     f = np.ascontiguousarray
     n = q.shape[1]
     met = np.zeros((1, core.MET_SIZE))
     saturate = limit is not None
     lim = f(limit if saturate else np.full(n, np.inf), float)
+    task = tip_error is not None
+    tip = f(tip_error if task else np.zeros((0, 3)), float)
+    rcm = f(rcm_error if rcm_error is not None else np.full(tip.shape[0], math.nan), float)
     _compiled_metrics()(f(q, float), f(v, float), f(q_ref, float), f(tau, float), f(tau_ff, float), lim, saturate,
-                        float(dt), float(band), int(k_settle), met[0])
-    out = finish_metrics(met, np.array([q.shape[0]]), n, dt, q.shape[0] - 1)
+                        float(dt), float(band), int(k_settle), tip, rcm, met[0])
+    out = finish_metrics(met, np.array([q.shape[0]]), n, dt, q.shape[0] - 1, task=task)
     return {key: float(value[0]) for key, value in out.items()}

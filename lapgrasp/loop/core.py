@@ -15,8 +15,10 @@ not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
   columns of ``Y(q, v, v_r, a_r)`` (:func:`regressor_by_columns` on the compiled back-end) and, for a
   task-space law, ``c_kinematics(theta, q, v, K)``, the kinematics of the task frames
   (:func:`lapgrasp.codegen.source.kinematics_layout`);
-- the plant's model: ``p_aba(theta, q, v, tau, a)`` and ``p_jacobian(theta, q, J)``,
-  the translational rows of the tool frame's world-aligned Jacobian. The plant's
+- the plant's model: ``p_aba(theta, q, v, tau, a)``, ``p_jacobian(theta, q, J)``,
+  the translational rows of the tool frame's world-aligned Jacobian, and, for a task-space law,
+  ``p_kinematics``, the plant's task kinematics, on which ``law_task_output(law, K, lp, y)`` measures
+  the task (the tip and the RCM error) that the loop streams into its task metrics. The plant's
   ``theta`` switches to ``p_payload`` from sample ``k_payload`` on (a grasped payload).
 
 ``theta`` holds a model's inertial parameters and armature
@@ -175,7 +177,15 @@ MET_PREV_U2 = 8
 MET_PREV_F2 = 9
 MET_DIVERGED = 10   # first sample with a non-finite error or state, or beyond DIVERGED_STATE (-1: none)
 MET_NONFINITE = 11  # first sample with a non-finite q, v or error (-1: none): a run's records end before it
-MET_SIZE = 12
+# a task-space law's task, measured on the plant (task_sample): the tip error |x_d - x| [m] and the RCM error [m]
+MET_TIP_SQ = 12     # sum of |e_tip|^2 over samples
+MET_TIP_MAX = 13    # max |e_tip|
+MET_TIP_SETTLED = 14  # max |e_tip| from the settling sample on
+MET_RCM_SQ = 15     # sum of the RCM error^2
+MET_RCM_MAX = 16    # max RCM error (-1: no RCM)
+MET_SIZE = 17
+#: The columns a task-space run records past the joint ones: the tip x, y, z [m] and the RCM error [m].
+TASK_RECORD = 4
 
 
 def metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle):
@@ -220,6 +230,32 @@ def metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle):
     met[MET_PREV_F2] = f2
     if sat:
         met[MET_SATURATED] += 1
+
+
+def task_metrics_sample(met, k, ex, ey, ez, rcm, k_settle):
+    """Fold the tip error ``(ex, ey, ez)`` [m] and the RCM error ``rcm`` [m] (``nan``: no RCM) of sample ``k``
+    into ``met``: the same arithmetic for one run, N, or recorded samples."""
+    e2 = ex * ex + ey * ey + ez * ez
+    if not math.isfinite(e2):
+        return  # the joint metrics have recorded the divergence
+    e = math.sqrt(e2)
+    met[MET_TIP_SQ] += e2
+    if e > met[MET_TIP_MAX]:
+        met[MET_TIP_MAX] = e
+    if k >= k_settle and e > met[MET_TIP_SETTLED]:
+        met[MET_TIP_SETTLED] = e
+    if math.isfinite(rcm):
+        met[MET_RCM_SQ] += rcm * rcm
+        if rcm > met[MET_RCM_MAX]:
+            met[MET_RCM_MAX] = rcm
+
+
+def task_sample(law, p_theta, q, v, K, lp, tref, k, y, met, k_settle):
+    """A task-space law's task at sample ``k``, measured on the plant: ``y`` the tip [m] and the RCM error [m]
+    (``law_task_output``), folded into ``met`` against the task reference row ``k``."""
+    p_kinematics(p_theta, q, v, K)  # noqa: F821 - bound by the back-end
+    law_task_output(law, K, lp, y)  # noqa: F821
+    task_metrics_sample(met, k, tref[k, 0] - y[0], tref[k, 1] - y[1], tref[k, 2] - y[2], y[3], k_settle)
 
 
 def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad, tref, tw):
@@ -273,9 +309,10 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
         saturate, anti_windup, feedforward, tool_force, lossy: The options.
         damping, friction, inv_eps: The plant's joint losses.
         band, k_settle: The rejection band [rad] and the first sample that counts as settled.
-        record: Whether to write ``rec`` ``(steps + 1, 9 n + nz)``: ``q, v, a, u, z, d, q_d, v_d, a_d, u_ff``
-            per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact tracking on the
-            controller's model, which the feedback energy reads).
+        record: Whether to write ``rec`` ``(steps + 1, 9 n + nz (+ TASK_RECORD))``: ``q, v, a, u, z, d, q_d,
+            v_d, a_d, u_ff`` per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact
+            tracking on the controller's model, which the feedback energy reads) and, for a task-space law,
+            the tip's position and the RCM error (:func:`task_sample`).
         met: The streamed metrics (:data:`MET_SIZE`), written in place.
         basis, lp: A regressor law's base columns among the controller's parameters (int array) and
             its own parameters (the adaptive law's Gamma and bounds); empty for the other laws.
@@ -325,18 +362,19 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
     sacc = np.zeros(n)
     K = np.zeros((max(n_frames, 1), 6, n + 5))  # the task kinematics (codegen.source.kinematics_layout)
     tw = np.zeros((max(task_rows, 1), max(n, 9, tref.shape[1])))
+    y = np.zeros(TASK_RECORD)
     return integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
                      offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
                      tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp,
-                     p_payload, k_payload, tref, tref_mid, q, v, z, zr, scratch, work, uff, M, Y, unit, K, tw, u, zd, J,
-                     dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
+                     p_payload, k_payload, tref, tref_mid, q, v, z, zr, scratch, work, uff, M, Y, unit, K, tw, y, u, zd,
+                     J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
 
 
 def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
               offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
               tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp, p_payload,
-              k_payload, tref, tref_mid, q, v, z, zr, scratch, work, uff, M, Y, unit, K, tw, u, zd, J, dj, tau_p, a, qd,
-              vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc):
+              k_payload, tref, tref_mid, q, v, z, zr, scratch, work, uff, M, Y, unit, K, tw, y, u, zd, J, dj, tau_p, a,
+              qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc):
     """The steps of :func:`run` on the state and scratch arrays it allocated (``q, v, z`` hold the initial state).
 
     Nothing here allocates: the compiled back-end compiles this function without numba's reference
@@ -349,6 +387,8 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
     met[MET_LAST_OUT] = -1.0
     met[MET_DIVERGED] = -1.0
     met[MET_NONFINITE] = -1.0
+    met[MET_RCM_MAX] = -1.0
+    task = law_uses_task(law)  # noqa: F821
     hc = dt * max(ratio, 1)
     h2 = dt / 2
     h3 = dt / 3
@@ -374,6 +414,8 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
         plant(pt, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
         c_rnea(c_theta, qd, vd, ad, uff)  # noqa: F821 - the torque of exact tracking, for the feedback energy
         metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle)
+        if task:
+            task_sample(law, pt, q, v, K, lp, tref, k, y, met, k_settle)
         if record:
             for i in range(n):
                 rec[k, i] = q[i]
@@ -387,6 +429,9 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
                 rec[k, 8 * n + nz + i] = uff[i]
             for i in range(nz):
                 rec[k, 4 * n + i] = z[i] if ratio == 0 else zr[i]
+            if task:
+                for i in range(TASK_RECORD):
+                    rec[k, 9 * n + nz + i] = y[i]
         count = k + 1
         if k == steps:
             break
