@@ -16,15 +16,12 @@ import numpy as np
 
 from .analysis import ErrorDynamics, delta_along
 from .description import atomic_write_text
-from .plots import plot_error_norms, plot_inputs
-from .results import SimulationResult, metrics_table
+from .plots import plot_error_norms, plot_inputs, shared_limits
+from .results import DEFAULT_BAND, SimulationResult, metrics_table
 from .scenarios import Scenario, load_scenario
 
 PAPER_SCENARIOS = ("paper-fig6", "paper-fig7", "paper-fig8", "paper-pd-disturbed")
 TORQUE_INTEGRAL = "computed-torque-torque-integral"
-#: Band [rad] for the rejection time of the paper's runs: their transients are
-#: tenths of a radian.
-PAPER_BAND = 0.01
 
 
 @dataclass
@@ -70,7 +67,7 @@ run starts at rest at q = 0, on the reference q_d = 0.5 [sin t, cos t].
 
 ## Metrics
 
-{metrics_table(self.results, PAPER_BAND)}
+{metrics_table(self.results, DEFAULT_BAND)}
 
 "Error after settling" is the largest error over the last quarter of the
 run; "feedback energy" is the integral of |u - u_ff|², u_ff the torque that
@@ -92,8 +89,14 @@ tracks the reference exactly without disturbance.
         written = []
         figure_names = {"paper-fig6": "fig6", "paper-fig7": "fig7", "paper-fig8": "fig8",
                         "paper-pd-disturbed": "pd-disturbed"}
+        # Figs. 7 and 8 set side by side: their error and torque axes share one scale
+        compared = ("paper-fig7", "paper-fig8")
+        shared = shared_limits([self.results[k] for k in compared])
         for name, res in self.results.items():
-            written += res.save(out, figure_names.get(name, name), format=format)
+            together = name in compared
+            other = "Fig. 8" if name == "paper-fig7" else "Fig. 7"
+            written += res.save(out, figure_names.get(name, name), format=format, shared=shared if together else None,
+                                note=f"error and torque axes shared with {other}" if together else "")
         fig9 = plot_inputs({"(a) high gain, Fig. 8": self.results["paper-fig8"],
                             "(b) low gain, Fig. 7": self.results["paper-fig7"]},
                            "Fig. 9: control inputs of the integral controller")
@@ -102,7 +105,7 @@ tracks the reference exactly without disturbance.
         residual = plot_error_norms(
             {k: v for k, v in self.results.items() if k != "paper-fig6"},
             "Integral in acceleration space (the paper's) vs torque space, under d = [1, 0.5] N m",
-            band=PAPER_BAND)
+            band=DEFAULT_BAND)
         residual.savefig(out / "residual.png", dpi=110)
         written.append(out / "residual.png")
         atomic_write_text(out / "metrics.md", self.report())
@@ -165,10 +168,10 @@ def reproduce() -> PaperReproduction:
         f"{res7:.3g} rad (Fig. 7), {res8:.3g} rad (Fig. 8)",
         t7 < res7 and t8 < res8 and t8 < 2e-3))
 
-    rt7 = r["paper-fig7"].rejection_time(0.05)
-    rt8 = r["paper-fig8"].rejection_time(0.05)
+    rt7 = r["paper-fig7"].rejection_time(DEFAULT_BAND)
+    rt8 = r["paper-fig8"].rejection_time(DEFAULT_BAND)
     claims.append(Claim("Fig. 8's high gains reject the disturbance faster than Fig. 7's",
-                        f"time to stay within 0.05 rad: {rt7:.2f} s (Fig. 7) vs {rt8:.2f} s (Fig. 8), "
+                        f"time to stay within {DEFAULT_BAND:g} rad: {rt7:.2f} s (Fig. 7) vs {rt8:.2f} s (Fig. 8), "
                         f"ratio {rt7 / rt8:.2f}; residual {res7 / res8:.1f}x smaller", rt8 < rt7))
 
     f7, f8 = r["paper-fig7"], r["paper-fig8"]

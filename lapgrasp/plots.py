@@ -84,7 +84,8 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
 
 
 def plot_result(result: SimulationResult, title: str | None = None, axes: Sequence[Axes] | None = None,
-                pyplot: bool = False) -> Figure:
+                pyplot: bool = False, shared: Mapping[str, tuple[float, float]] | None = None,
+                note: str = "") -> Figure:
     """q and q_d per joint, the error, and the torque, like the paper's Figs. 6-8.
 
     Args:
@@ -95,6 +96,9 @@ def plot_result(result: SimulationResult, title: str | None = None, axes: Sequen
         pyplot: Make the new figure through pyplot, so that ``fig.show()`` and ``plt.show()`` work from a
             script; otherwise it is a plain :class:`~matplotlib.figure.Figure` that only ``savefig`` needs
             (no global state: what lapgrasp's own outputs use).
+        shared: y limits ``{"error": (lo, hi), "torque": (lo, hi)}`` shared with other figures (see
+            :func:`shared_limits`), so that figures set side by side compare at a glance; ``note`` says with
+            which, under the title.
 
     Raises:
         LapgraspError: ``axes`` of another count.
@@ -130,23 +134,40 @@ def plot_result(result: SimulationResult, title: str | None = None, axes: Sequen
     axes[n + 1].set_ylabel("u [N m]")
     axes[n + 1].legend(loc="upper right", fontsize=8)
     axes[n + 1].set_xlabel("t [s]")
-    fig.suptitle(title or result.info.get("description") or result.info.get("scenario", ""))
+    for key, ax in (("error", axes[n]), ("torque", axes[n + 1])):
+        if shared and key in shared:
+            ax.set_ylim(*shared[key])
+    heading = title or result.info.get("description") or result.info.get("scenario", "")
+    fig.suptitle(f"{heading}\n{note}" if note else heading, fontsize=11 if note else None)
     return fig
+
+
+def shared_limits(results: Sequence[SimulationResult], margin: float = 0.05) -> dict[str, tuple[float, float]]:
+    """The error and torque y limits that hold every run of ``results`` (``margin`` of the span added each side),
+    for :func:`plot_result`'s ``shared``."""
+    out = {}
+    for key, attr in (("error", "error"), ("torque", "tau")):
+        lo = min(float(np.min(getattr(r, attr))) for r in results)
+        hi = max(float(np.max(getattr(r, attr))) for r in results)
+        pad = margin * (hi - lo) or 1.0
+        out[key] = (lo - pad, hi + pad)
+    return out
 
 
 def plot_inputs(results: Mapping[str, SimulationResult], title: str = "") -> Figure:
     """Control inputs of several runs, one panel each (the paper's Fig. 9)."""
     fig = Figure(figsize=(9, 3 * len(results)), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(len(results), 1, sharex=True))
+    axes = np.atleast_1d(fig.subplots(len(results), 1, sharex=True, sharey=True))  # one torque scale
     for ax, (label, res) in zip(axes, results.items(), strict=True):
         for j, name in enumerate(res.joint_names):
             ax.plot(res.t, res.tau[:, j], label=f"$u$ {name}")
         ax.set_title(f"{label}: energy {res.control_energy():.4g} N$^2$m$^2$s, "
-                     f"feedback energy {res.feedback_energy():.4g}, peak {res.peak_torque():.3g} N m", fontsize=9)
+                     f"feedback energy {res.feedback_energy():.4g} N$^2$m$^2$s, peak {res.peak_torque():.3g} N m",
+                     fontsize=9)
         ax.set_ylabel("u [N m]")
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(title)
+    fig.suptitle(f"{title} (one torque axis for all panels)" if len(results) > 1 else title)
     return fig
 
 

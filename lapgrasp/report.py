@@ -204,12 +204,23 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
             grid = sub.pivot_table(index=f"ki_{j0}", columns=f"kp_{j0}", values=metric, aggfunc="mean")
             grid = grid.reindex(index=kis, columns=kps)
             values = grid.to_numpy(dtype=float)
-            shown = np.where(np.isfinite(values), values, np.nan)
+            # Routh-Hurwitz-unstable and diverged cells are not in the colour scale: marked, not coloured
+            unstable, diverged = (sub.assign(flag=flag.astype(float)).pivot_table(
+                index=f"ki_{j0}", columns=f"kp_{j0}", values="flag", aggfunc="max")
+                .reindex(index=kis, columns=kps).fillna(0.0).to_numpy(dtype=float) > 0
+                for flag in (~sub["stable"].astype(bool), sub["status"] == "diverged"))
+            shown = np.where(np.isfinite(values) & ~unstable & ~diverged, values, np.nan)
             ax = axes[row, col]
+            K_P, K_I = np.meshgrid(kps, kis)
+            for mask, marker, what in ((unstable, "x", "Routh-Hurwitz unstable (not in the colour scale)"),
+                                       (diverged & ~unstable, "+", "diverged (not in the colour scale)")):
+                if mask.any():
+                    ax.scatter(K_P[mask], K_I[mask], marker=marker, c="k", s=40, zorder=3, label=what)
             positive = shown[np.isfinite(shown) & (shown > 0)]
             norm = LogNorm(positive.min(), positive.max()) if positive.size and positive.min() > 0 else None
             mesh = ax.pcolormesh(kps, kis, shown, shading="nearest", norm=norm, cmap="viridis")
-            fig.colorbar(mesh, ax=ax, label=label)
+            if np.isfinite(shown).any():  # a colour bar of no cell would be a scale of nothing
+                fig.colorbar(mesh, ax=ax, label=label)
             ax.set_xscale("log")
             if kis.min() > 0:
                 ax.set_yscale("log")
@@ -219,12 +230,15 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
                 ax.set_yscale("symlog", linthresh=lin)
                 ax.set_ylim(-0.5 * lin, max(kis.max(), lin) * 1.2)
             kp_line = np.geomspace(kps.min(), kps.max(), 50)
-            inside = kd * kp_line <= ax.get_ylim()[1]
+            low, high = ax.get_ylim()
+            inside = (kd * kp_line <= high) & (kd * kp_line >= low)
             if inside.any():  # drawn where it is in view, and said where it is not
                 ax.plot(kp_line[inside], kd * kp_line[inside], "r--", lw=1.5, label="Routh-Hurwitz: k_d k_p = k_i")
             else:
-                ax.text(0.98, 0.02, "Routh-Hurwitz boundary k_d k_p = k_i above the view: every cell stable",
-                        transform=ax.transAxes, ha="right", fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+                where = "above the view: every cell stable" if kd * kps.min() > high else \
+                    "below the view: every cell with k_i > 0 unstable"
+                ax.text(0.98, 0.02, f"Routh-Hurwitz boundary k_d k_p = k_i {where}", transform=ax.transAxes,
+                        ha="right", fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
             ax.set_xlabel("tip k_p [1/s²]" if task else "k_p [1/s²]")
             ax.set_ylabel("tip k_i [1/s³]" if task else "k_i [1/s³]")
             ax.set_title(f"{label.split(' [')[0]}, k_d = {kd:g}", fontsize=10)

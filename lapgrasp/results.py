@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import InitVar, dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -21,8 +21,11 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .model import Robot
 
-#: Default band [rad] within which the error counts as rejected.
-DEFAULT_BAND = 1e-3
+#: The one default band [rad] within which the error counts as rejected (the rejection time), 0.01 rad
+#: (0.57 deg; the paper's transients are tenths of a radian): ``metrics()``, scenario tables, the paper's table
+#: and claims, studies and the tuning page use it unless a scenario (``rejection_band``) or a study (``band``)
+#: sets its own, and each table says which it used.
+DEFAULT_BAND = 0.01
 
 
 @dataclass
@@ -243,12 +246,14 @@ class SimulationResult:
         atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
         return path
 
-    def save(self, out_dir: str | Path, stem: str, format: str = "csv") -> list[Path]:  # noqa: A002 - the option
+    def save(self, out_dir: str | Path, stem: str, format: str = "csv",  # noqa: A002 - the option
+             shared: Mapping[str, tuple[float, float]] | None = None, note: str = "") -> list[Path]:
         """Write the run into ``out_dir`` with its figure ``<stem>.png`` (:meth:`plot`).
 
         ``format="csv"``: ``<stem>.csv`` and ``<stem>.json`` (what ran, for :meth:`load`; strict JSON, a
         number that is not finite is ``null``, :func:`lapgrasp._io.strict_json`). ``format="parquet"``:
-        one ``<stem>.parquet`` holding both (:meth:`to_parquet`).
+        one ``<stem>.parquet`` holding both (:meth:`to_parquet`). ``shared`` and ``note``: the figure's
+        shared axis limits and what it shares them with (:func:`lapgrasp.plots.plot_result`).
         """
         from ._io import strict_json
         from .description import atomic_write_text
@@ -259,7 +264,7 @@ class SimulationResult:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         png = out / f"{stem}.png"
-        plot_result(self).savefig(png, dpi=110)  # a plain Figure: no pyplot state kept per saved run
+        plot_result(self, shared=shared, note=note).savefig(png, dpi=110)  # a plain Figure: no pyplot state
         if format == "parquet":
             return [self.to_parquet(out / f"{stem}.parquet"), png]
         meta = out / f"{stem}.json"

@@ -15,7 +15,7 @@ Schema (units in brackets; ``?`` marks optional keys)::
     integrator = "rk4"              # ? "rk4" (default) or "euler"
     backend = "compiled"            # ? "compiled" (default) or "reference" (lapgrasp.loop)
     control_rate = 1000.0           # ? [Hz]: sampled controller; absent: continuous time
-    rejection_band = 0.001          # ? [rad], for the rejection-time metric
+    rejection_band = 0.01           # ? [rad], for the rejection-time metric (default 0.01)
 
     [robot]
     source = "section5_two_link"    # path, example-robot-data:NAME, or shipped name

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
+from matplotlib.collections import QuadMesh
 from matplotlib.figure import Figure
 
 from lapgrasp.cli import main
@@ -60,6 +62,14 @@ def test_a_study_report_draws_what_its_legends_say(tmp_path, saved_figures):
     assert lines and not any("ki=20" in label and ("kp=0.5" in label or "kp=2.4" in label) for label in lines)
     notes = [t.get_text() for ax in saved_figures["disturbance.png"].axes for t in ax.texts]
     assert any("break Routh-Hurwitz" in n for n in notes), notes
+    # the heatmaps: the unstable cells (k_i = 20 at k_p = 0.5 and 2.4) are marked and out of the colour scale
+    heat = saved_figures["heatmaps.png"]
+    marks = [c for ax in heat.axes for c in ax.collections if c.get_label().startswith("Routh-Hurwitz unstable")]
+    assert len(marks) == 2 and all(len(c.get_offsets()) == 2 for c in marks)  # both panels, two cells each
+    energy = next(c for ax in heat.axes if ax.get_title().startswith("energy") for c in ax.collections
+                  if isinstance(c, QuadMesh))
+    cells = np.ma.filled(np.ma.asarray(energy.get_array(), dtype=float).reshape(3, 3), np.nan)  # (k_i, k_p)
+    assert np.isnan(cells[2, :2]).all() and np.isfinite(cells[2, 2]) and np.isfinite(cells[:2]).all(), cells
 
 
 def test_compare_figures_mark_coinciding_laws_and_floor_their_log_axes(tmp_path, saved_figures):

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from PIL import Image
 
 from lapgrasp.paper import PAPER_SCENARIOS, predicted_error, reproduce
+from lapgrasp.results import DEFAULT_BAND
 
 
 @pytest.fixture(scope="module")
@@ -41,13 +44,29 @@ def test_integral_action_and_its_residual(reproduction):
 
 def test_high_gains_reject_faster_and_cost_more(reproduction):
     f7, f8 = reproduction.results["paper-fig7"], reproduction.results["paper-fig8"]
-    assert f8.rejection_time(0.05) < 0.6 * f7.rejection_time(0.05)
+    assert f8.rejection_time(DEFAULT_BAND) < 0.6 * f7.rejection_time(DEFAULT_BAND)
     assert f8.peak_torque() > 1.5 * f7.peak_torque()
     assert f8.feedback_energy() > 1.2 * f7.feedback_energy()
 
 
-def test_outputs_are_written(reproduction, tmp_path):
+def test_outputs_are_written(reproduction, tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    figures = {}
+    original = Figure.savefig
+
+    def spy(self, fname, *args, **kwargs):
+        figures[Path(fname).name.split(".png")[0].lstrip(".")[:4]] = self  # fig7, fig8, fig9 (atomic writes too)
+        return original(self, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
     written = reproduction.write(tmp_path)
+    # Figs. 7 and 8 compare on one error and one torque scale (their last two panels), and say so; Fig. 9's
+    # two panels share one torque axis
+    for panel in (-2, -1):
+        assert figures["fig7"].axes[panel].get_ylim() == figures["fig8"].axes[panel].get_ylim()
+    assert "shared with Fig. 8" in figures["fig7"].get_suptitle()
+    assert figures["fig9"].axes[0].get_ylim() == figures["fig9"].axes[1].get_ylim()
     names = {p.name for p in written}
     for stem in ("fig6", "fig7", "fig8", "pd-disturbed"):
         assert f"{stem}.png" in names and f"{stem}.csv" in names

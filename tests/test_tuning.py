@@ -21,6 +21,7 @@ import pytest
 import lapgrasp
 from lapgrasp.analysis import ErrorDynamics
 from lapgrasp.controllers import CONTROLLERS
+from lapgrasp.results import DEFAULT_BAND
 from lapgrasp.scenarios import load_scenario
 from lapgrasp.tuning import TuneError, TuneSession, _slider_value
 
@@ -213,7 +214,7 @@ def _column(page, source: str, column: str) -> list[float]:
 def test_the_page_loads_and_moving_ki_changes_metrics_and_error(browser, server):
     page = _open(browser, server.url)
     assert "lapgrasp tune: paper-fig7" in page.inner_text("h2")
-    assert _readout(page)["band"] == ("0.001", 1e-3)
+    assert _readout(page)["band"] == ("0.01", DEFAULT_BAND)  # the one default band, stated on the page
     assert "RMS error" in page.inner_text(".slick-viewport")  # the table, as drawn
     before, error_before = _metrics(page), _column(page, "run", "e1")
     _set(page, "ki", math.log10(3.0))
