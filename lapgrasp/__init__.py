@@ -31,6 +31,7 @@ from .disturbances import (
     Sensor,
     StepDisturbance,
     ToolForce,
+    ToolTremor,
 )
 from .exceptions import (
     CodegenCacheWarning,
@@ -116,6 +117,7 @@ __all__ = [
     "Sinusoid",
     "StepDisturbance",
     "ToolForce",
+    "ToolTremor",
     "TremorReference",
     "TremorSignal",
     "ViaPoints",

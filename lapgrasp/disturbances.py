@@ -14,12 +14,15 @@ integrator stage.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
 from .exceptions import DisturbanceError
+from .schema import Key, read_keys
+from .tremor import TremorSignal
 
 
 def _vector(name: str, value: float | Sequence[float] | np.ndarray) -> np.ndarray:
@@ -46,6 +49,12 @@ class Sensor:
     delay: float = 0.0
     seed: int = 0
     _rng: np.random.Generator = field(init=False, repr=False)
+    #: Its keys in a scenario's ``[disturbance.sensor]``.
+    KEYS: ClassVar[dict[str, Key]] = {
+        "noise_std": Key("standard deviation of the measurement noise", "N m", 0.0, "number"),
+        "delay": Key("measurement delay", "s", 0.0, "number"),
+        "seed": Key("seed of the noise", "", 0, "seed"),
+    }
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
@@ -78,6 +87,22 @@ class Disturbance(ABC):
     sensor: Sensor | None = None
     #: The frame a tool force acts at; ``None`` for a joint torque.
     frame: str | None = None
+    #: The name a scenario's ``[disturbance] type`` gives this class (``None``: not in scenarios).
+    TOML_TYPE: ClassVar[str | None] = None
+    #: Its keys in a scenario (:class:`lapgrasp.schema.Key`), in the order of its arguments.
+    KEYS: ClassVar[dict[str, Key]] = {}
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> Disturbance:
+        """The disturbance a scenario's ``[disturbance]`` table describes, for ``n`` joints.
+
+        Raises:
+            ScenarioError: an unknown or missing key, or a value of the wrong kind.
+        """
+        kwargs = read_keys(section, cls.KEYS, table, n)
+        if kwargs.get("sensor") is not None:
+            kwargs["sensor"] = Sensor(**read_keys(f"{section}.sensor", Sensor.KEYS, kwargs["sensor"], n))
+        return cls(**kwargs)
 
     @abstractmethod
     def torque(self, t: float, n: int) -> np.ndarray:
@@ -110,6 +135,8 @@ class Disturbance(ABC):
 class NoDisturbance(Disturbance):
     """``d = 0``."""
 
+    TOML_TYPE = "none"
+
     def torque(self, t, n):
         return np.zeros(n)
 
@@ -132,6 +159,10 @@ class ConstantDisturbance(Disturbance):
     value: float | Sequence[float] | np.ndarray
     measurable: bool = False
     sensor: Sensor | None = None
+    TOML_TYPE = "constant"
+    KEYS = {"value": Key("the torque per joint", "N m"),
+            "measurable": Key("whether a sensor reports it (feed-forward)", "", False, "bool"),
+            "sensor": Key("how it is measured: [disturbance.sensor] below", "", None, "table")}
 
     def __post_init__(self) -> None:
         self.value = _vector("disturbance value", self.value)
@@ -162,6 +193,8 @@ class StepDisturbance(ConstantDisturbance):
     """A constant torque switched on at ``t0`` [s] (zero before)."""
 
     t0: float = 0.0
+    TOML_TYPE = "step"
+    KEYS = ConstantDisturbance.KEYS | {"t0": Key("when it switches on", "s", 0.0, "number")}
 
     def torque(self, t, n):
         return self._sized(n).copy() if t >= self.t0 else np.zeros(n)
@@ -208,6 +241,12 @@ class PhysiologicalTremor(Disturbance):
     signal: object
     measurable: bool = False
     sensor: Sensor | None = None
+    TOML_TYPE = "tremor"
+    KEYS = TremorSignal.KEYS
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> PhysiologicalTremor:
+        return cls(TremorSignal.from_table(table, n, section))
 
     def _check(self, n: int) -> None:
         if self.signal.n != n:
@@ -248,6 +287,14 @@ class ToolForce(Disturbance):
     force: object
     frame: str = "tip"
     _signal: bool = field(init=False, repr=False)  # a TremorSignal (else a constant vector)
+    TOML_TYPE = "tool-force"
+    KEYS = {"value": Key("the force along world x, y, z", "N", kind="vector"),
+            "frame": Key("the frame it acts at", "", "tip", "text")}
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> ToolForce:
+        kwargs = read_keys(section, cls.KEYS, table, 3)
+        return cls(kwargs["value"], kwargs["frame"])
 
     def __post_init__(self) -> None:
         self._signal = hasattr(self.force, "bound")
@@ -288,3 +335,26 @@ class ToolForce(Disturbance):
     def bound(self, n):
         """A bound of ``||F(t)||_2`` [N] (the torque's depends on the pose)."""
         return float(np.linalg.norm(self.force.bound() if self._signal else self.force))
+
+
+@dataclass
+class ToolTremor(ToolForce):
+    """Hand tremor as a force [N] at a frame of the tool: a tool force that is a 3-axis tremor signal.
+
+    A :class:`ToolForce` whose force is a :class:`lapgrasp.tremor.TremorSignal` of 3 components.
+    """
+
+    TOML_TYPE = "tool-tremor"
+    KEYS = {"frame": ToolForce.KEYS["frame"]} | TremorSignal.KEYS
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> ToolTremor:
+        kwargs = read_keys(section, cls.KEYS, table, 3)
+        return cls(TremorSignal.from_keys(section, kwargs), kwargs["frame"])
+
+
+def disturbances() -> dict[str, type[Disturbance]]:
+    """Every disturbance a scenario can name, by its ``TOML_TYPE`` (:func:`lapgrasp.schema.registry`)."""
+    from .schema import registry
+
+    return registry(Disturbance)

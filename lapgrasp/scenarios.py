@@ -116,15 +116,7 @@ import numpy as np
 from . import loop, schema
 from ._io import plain_name, read_toml, show
 from .controllers import CONTROLLERS, Controller, Gains
-from .disturbances import (
-    ConstantDisturbance,
-    Disturbance,
-    NoDisturbance,
-    PhysiologicalTremor,
-    Sensor,
-    StepDisturbance,
-    ToolForce,
-)
+from .disturbances import Disturbance, disturbances
 from .exceptions import LapgraspError, OutputError, ScenarioError
 from .model import Robot, load_robot
 from .parameters import Payload
@@ -150,19 +142,12 @@ _RCM = {"point"}
 _PAYLOAD = {"mass", "com", "inertia", "box", "frame", "t0"}
 #: The prefix of ``[controller] model``: the controller computes with the parameters ``lapgrasp identify`` wrote.
 IDENTIFIED_PREFIX = "identified:"
-_TREMOR = {"amplitude", "slow", "seed", "band", "drift", "modulation"}
 #: The reference types, by name: every :class:`~lapgrasp.references.Reference` that declares its ``TOML_TYPE``
 #: and ``KEYS`` (:mod:`lapgrasp.schema`); a new one is a class there, not an edit here.
 _REFERENCE = {name: {"type", *cls.KEYS} for name, cls in references().items()}
-_DISTURBANCE = {
-    "none": {"type"},
-    "constant": {"type", "value", "measurable", "sensor"},
-    "step": {"type", "value", "t0", "measurable", "sensor"},
-    "tremor": {"type"} | _TREMOR,
-    "tool-tremor": {"type", "frame"} | _TREMOR,
-    "tool-force": {"type", "value", "frame"},
-}
-_SENSOR = {"noise_std", "delay", "seed"}
+#: The disturbance types, by name: every :class:`~lapgrasp.disturbances.Disturbance` that declares its
+#: ``TOML_TYPE`` and ``KEYS``; a new one is a class there, not an edit here.
+_DISTURBANCE = {name: {"type", *cls.KEYS} for name, cls in disturbances().items()}
 
 
 def shipped_scenarios() -> dict[str, Path]:
@@ -187,12 +172,6 @@ def check_keys(section: str, table: Mapping[str, Any], allowed: set[str], requir
 #: The parse helpers every table shares (:mod:`lapgrasp.schema`).
 _number = schema.number
 _vector = schema.vector
-
-
-def _seed(where: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0 or value >= 2**63:
-        raise ScenarioError(f"{where} must be a whole number from 0 to 2^63 - 1, got {show(value)}")
-    return value
 
 
 def _text(where: str, value: Any) -> str:
@@ -523,8 +502,7 @@ def _task_path(ts: Mapping[str, Any], trocar: np.ndarray | None):
     depth = _vector("task.depth", ts["depth"], 2) if "depth" in ts else np.array(DEPTH_RANGE)
     path = suturing_path(trocar, _vector("task.entry", ts["entry"], 3), depth_range=(depth[0], depth[1]), **kwargs)
     if "tremor" in ts:
-        check_keys("task.tremor", ts["tremor"], _TREMOR, {"amplitude"})
-        signal = _tremor(ts["tremor"], 3, "task.tremor")
+        signal = TremorSignal.from_table(_table("task.tremor", ts["tremor"]), 3, "task.tremor")
         path = path.with_tremor(signal)
         path.check(trocar, (depth[0], depth[1]), wall_normal=_vector("task.entry", ts["entry"], 3))
     return path
@@ -571,8 +549,8 @@ def _reference(rs: Mapping[str, Any], n: int) -> Reference:
     base = _base_reference(rs, n)
     if "tremor" not in rs:
         return base
-    check_keys("reference.tremor", rs["tremor"], _TREMOR, {"amplitude"})
-    return TremorReference(base, _tremor(rs["tremor"], n, "reference.tremor"))
+    return TremorReference(base, TremorSignal.from_table(_table("reference.tremor", rs["tremor"]), n,
+                                                         "reference.tremor"))
 
 
 def _base_reference(rs: Mapping[str, Any], n: int) -> Reference:
@@ -580,55 +558,16 @@ def _base_reference(rs: Mapping[str, Any], n: int) -> Reference:
     return references()[rs["type"]].from_table({k: v for k, v in rs.items() if k != "tremor"}, n)
 
 
-def _tremor(ds: Mapping[str, Any], n: int, where: str = "disturbance") -> TremorSignal:
-    if "amplitude" not in ds:
-        raise ScenarioError(f"[{where}] {'type ' + repr(ds['type']) if 'type' in ds else 'tremor'} needs amplitude")
-    kwargs: dict[str, Any] = {"amplitude": _vector(f"{where}.amplitude", ds["amplitude"], n),
-                              "slow": _vector(f"{where}.slow", ds.get("slow", 0.0), n),
-                              "seed": _seed(f"{where}.seed", ds.get("seed", 0))}
-    for key in ("drift", "modulation"):
-        if key in ds:
-            kwargs[key] = _number(f"{where}.{key}", ds[key])
-    if "band" in ds:
-        band = _vector(f"{where}.band", ds["band"])
-        if band.size != 2:
-            raise ScenarioError(f"{where}.band must be [f_lo, f_hi] in Hz, got {ds['band']!r}")
-        kwargs["band"] = (float(band[0]), float(band[1]))
-    try:
-        return TremorSignal(**kwargs)
-    except LapgraspError as e:
-        raise ScenarioError(f"[{where}] {e}") from e
+def _table(section: str, value: Any) -> Mapping[str, Any]:
+    """``value`` if it is a table, else a :class:`ScenarioError` naming ``[section]``."""
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"[{section}] must be a table, got {type(value).__name__}")
+    return value
 
 
 def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
-    kind = ds["type"]
-    if kind == "none":
-        return NoDisturbance()
-    if kind == "tremor":
-        return PhysiologicalTremor(_tremor(ds, n))
-    frame = ds.get("frame", "tip")
-    if not isinstance(frame, str):
-        raise ScenarioError(f"disturbance.frame must be a frame name, got {frame!r}")
-    if kind == "tool-tremor":
-        return ToolForce(_tremor(ds, 3), frame)
-    if kind == "tool-force":
-        if "value" not in ds:
-            raise ScenarioError("[disturbance] type 'tool-force' needs value, [N] along world x, y, z")
-        return ToolForce(_vector("disturbance.value", ds["value"], 3), frame)
-    if "value" not in ds:
-        raise ScenarioError(f"[disturbance] type {kind!r} needs value")
-    value = _vector("disturbance.value", ds["value"], n)
-    measurable = _bool("disturbance.measurable", ds.get("measurable", False))
-    sensor = None
-    if "sensor" in ds:
-        ss = ds["sensor"]
-        check_keys("disturbance.sensor", ss, _SENSOR)
-        sensor = Sensor(_number("disturbance.sensor.noise_std", ss.get("noise_std", 0.0)),
-                        _number("disturbance.sensor.delay", ss.get("delay", 0.0)),
-                        _seed("disturbance.sensor.seed", ss.get("seed", 0)))
-    if kind == "step":
-        return StepDisturbance(value, measurable, sensor, _number("disturbance.t0", ds.get("t0", 0.0)))
-    return ConstantDisturbance(value, measurable, sensor)
+    """The disturbance of ``[disturbance]``, built by the class its type names (:func:`disturbances`)."""
+    return disturbances()[ds["type"]].from_table(ds, n)
 
 
 def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | None = None,

@@ -28,8 +28,9 @@ from .exceptions import ScenarioError
 REQUIRED = object()
 
 #: The kinds a key's value can be: a number, a per-joint vector (a scalar applies to every joint), a vector of
-#: any length, a list of per-joint rows, a string, a boolean.
-KINDS = ("number", "positive", "joints", "vector", "rows", "joint-rows", "text", "bool")
+#: any length, a list of per-joint rows, a string, a boolean, a seed (a whole number from 0 to 2^63 - 1), a
+#: sub-table (read by the class that declares it).
+KINDS = ("number", "positive", "joints", "vector", "rows", "joint-rows", "text", "bool", "seed", "table")
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,14 @@ def read_key(where: str, key: Key, value: Any, n: int) -> Any:
         if not isinstance(value, bool):
             raise ScenarioError(f"{where} must be true or false, got {show(value)}")
         return value
+    if key.kind == "seed":
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2 ** 63:
+            raise ScenarioError(f"{where} must be a whole number from 0 to 2^63 - 1, got {show(value)}")
+        return value
+    if key.kind == "table":
+        if not isinstance(value, Mapping):
+            raise ScenarioError(f"[{where}] must be a table, got {type(value).__name__}")
+        return value
     if not isinstance(value, str) or "\0" in value:
         raise ScenarioError(f"{where} must be a string without NUL characters, got {show(value)}")
     return value
@@ -119,7 +128,8 @@ def read_keys(section: str, keys: Mapping[str, Key], table: Mapping[str, Any], n
         if name in table:
             out[name] = read_key(f"{section}.{name}", key, table[name], n)
         elif key.required:
-            raise ScenarioError(f"[{section}] type {table.get('type')!r} needs {name!r} ({key.doc})")
+            kind = f" type {table['type']!r}" if "type" in table else ""
+            raise ScenarioError(f"[{section}]{kind} needs {name!r} ({key.doc})")
         else:
             out[name] = key.default
     return out
@@ -146,20 +156,32 @@ def markdown(section: str, base: type) -> str:
     for name, cls in registry(base).items():
         summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
         lines += [f"### type = \"{name}\"", "", f"{summary} (`{cls.__module__}.{cls.__name__}`)", "",
-                  "| key | meaning | unit | default |", "|---|---|---|---|"]
-        for key_name, key in cls.KEYS.items():
-            default = "required" if key.required else f"`{key.default!r}`"
-            lines.append(f"| `{key_name}` | {key.doc} | {key.unit or '-'} | {default} |")
-        lines.append("")
+                  *keys_table(cls.KEYS), ""]
     return "\n".join(lines)
+
+
+def keys_table(keys: Mapping[str, Key]) -> list[str]:
+    """The Markdown rows of ``keys``: meaning, unit, default."""
+    lines = ["| key | meaning | unit | default |", "|---|---|---|---|"]
+    for key_name, key in keys.items():
+        default = "required" if key.required else f"`{key.default!r}`"
+        lines.append(f"| `{key_name}` | {key.doc} | {key.unit or '-'} | {default} |")
+    return lines
 
 
 def reference_document() -> str:
     """``docs/schema.md``: the scenario tables whose types are declared beside their classes."""
+    from .disturbances import Disturbance, Sensor
     from .references import Reference
+    from .tremor import TremorSignal
 
     return ("# Scenario schema: the declared types\n\n"
             "Generated from the classes by `make schema` (`lapgrasp.schema.reference_document`; a test checks that "
             "it is current). The other tables and keys are described in `lapgrasp/scenarios.py`'s docstring.\n\n"
             "Any reference also takes `tremor = { amplitude = ..., seed = ... }`: hand tremor [rad] added to it "
-            "(teleoperation), with the keys of the tremor disturbance.\n\n" + markdown("reference", Reference))
+            "(teleoperation), with the keys of the tremor disturbance.\n\n" + markdown("reference", Reference)
+            + "\n" + markdown("disturbance", Disturbance) + "\n"
+            + "\n".join(["## Hand tremor (`type = \"tremor\"`, `\"tool-tremor\"`, and `tremor = { ... }` of a "
+                         "reference or a task path)", "", f"`{TremorSignal.__module__}.TremorSignal`", "",
+                         *keys_table(TremorSignal.KEYS), "", "## [disturbance.sensor]", "",
+                         f"`{Sensor.__module__}.Sensor`", "", *keys_table(Sensor.KEYS), ""]))

@@ -16,11 +16,14 @@ be added to a reference (teleoperation) that needs ``q, v, a``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
-from .exceptions import TremorError
+from .exceptions import ScenarioError, TremorError
+from .schema import Key, read_keys
 
 #: The physiological band [Hz] (Wells et al. 2013).
 BAND = (8.0, 12.0)
@@ -52,6 +55,37 @@ class TremorSignal:
     slow_rate: float = 0.1
     seed: int = 0
     _p: dict = field(init=False, repr=False)
+    #: Its keys in a scenario (a tremor disturbance, a tool tremor, a reference's or a task path's ``tremor``).
+    KEYS: ClassVar[dict[str, Key]] = {
+        "amplitude": Key("amplitude A0 per joint (or axis), in the unit of what it perturbs", "N m, rad, N or m"),
+        "slow": Key("a slow bounded drift D per joint", "as amplitude", 0.0),
+        "seed": Key("seed of the frequency and the phases", "", 0, "seed"),
+        "band": Key("the band [f_lo, f_hi] the frequency stays in", "Hz", list(BAND), "vector"),
+        "drift": Key("largest excursion of the frequency around its centre", "Hz", 1.5, "number"),
+        "modulation": Key("depth m of the amplitude modulation, in [0, 1)", "", 0.3, "number"),
+    }
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> TremorSignal:
+        """The tremor a scenario table describes, for ``n`` joints (or 3 axes of a force or a path).
+
+        Raises:
+            ScenarioError: an unknown or missing key, a value of the wrong kind, or a tremor it cannot be.
+        """
+        return cls.from_keys(section, read_keys(section, cls.KEYS, table, n))
+
+    @classmethod
+    def from_keys(cls, section: str, keys: Mapping[str, Any]) -> TremorSignal:
+        """The tremor of :data:`KEYS` already read (``keys`` may hold other keys of its table: they are left)."""
+        kwargs = {name: keys[name] for name in cls.KEYS}
+        band = np.atleast_1d(kwargs["band"])
+        if band.size != 2:
+            raise ScenarioError(f"{section}.band must be [f_lo, f_hi] in Hz, got {list(band)}")
+        kwargs["band"] = (float(band[0]), float(band[1]))
+        try:
+            return cls(**kwargs)
+        except TremorError as e:
+            raise ScenarioError(f"[{section}] {e}") from e
 
     def __post_init__(self) -> None:
         amp = np.atleast_1d(np.asarray(self.amplitude, dtype=float))
