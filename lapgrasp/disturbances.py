@@ -21,7 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .exceptions import DisturbanceError
-from .schema import Key, read_keys
+from .schema import Declared, Key, read_keys
 from .tremor import TremorSignal
 
 
@@ -75,8 +75,9 @@ class Sensor:
         return d
 
 
-class Disturbance(ABC):
-    """Base class: a torque ``d(t)`` [N m] added to the plant's input.
+class Disturbance(ABC, Declared):
+    """Base class: a torque ``d(t)`` [N m] added to the plant's input (a scenario's ``[disturbance]``:
+    :class:`lapgrasp.schema.Declared`).
 
     Attributes:
         measurable: Whether a controller may read it (through ``sensor``).
@@ -87,22 +88,7 @@ class Disturbance(ABC):
     sensor: Sensor | None = None
     #: The frame a tool force acts at; ``None`` for a joint torque.
     frame: str | None = None
-    #: The name a scenario's ``[disturbance] type`` gives this class (``None``: not in scenarios).
-    TOML_TYPE: ClassVar[str | None] = None
-    #: Its keys in a scenario (:class:`lapgrasp.schema.Key`), in the order of its arguments.
-    KEYS: ClassVar[dict[str, Key]] = {}
-
-    @classmethod
-    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> Disturbance:
-        """The disturbance a scenario's ``[disturbance]`` table describes, for ``n`` joints.
-
-        Raises:
-            ScenarioError: an unknown or missing key, or a value of the wrong kind.
-        """
-        kwargs = read_keys(section, cls.KEYS, table, n)
-        if kwargs.get("sensor") is not None:
-            kwargs["sensor"] = Sensor(**read_keys(f"{section}.sensor", Sensor.KEYS, kwargs["sensor"], n))
-        return cls(**kwargs)
+    SECTION = "disturbance"
 
     @abstractmethod
     def torque(self, t: float, n: int) -> np.ndarray:
@@ -163,6 +149,14 @@ class ConstantDisturbance(Disturbance):
     KEYS = {"value": Key("the torque per joint", "N m"),
             "measurable": Key("whether a sensor reports it (feed-forward)", "", False, "bool"),
             "sensor": Key("how it is measured: [disturbance.sensor] below", "", None, "table")}
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ConstantDisturbance:
+        section = section or cls.SECTION
+        kwargs = read_keys(section, cls.KEYS, table, n)
+        if kwargs["sensor"] is not None:  # its own table, [disturbance.sensor]
+            kwargs["sensor"] = Sensor(**read_keys(f"{section}.sensor", Sensor.KEYS, kwargs["sensor"], n))
+        return cls(**kwargs)
 
     def __post_init__(self) -> None:
         self.value = _vector("disturbance value", self.value)
@@ -245,8 +239,8 @@ class PhysiologicalTremor(Disturbance):
     KEYS = TremorSignal.KEYS
 
     @classmethod
-    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> PhysiologicalTremor:
-        return cls(TremorSignal.from_table(table, n, section))
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> PhysiologicalTremor:
+        return cls(TremorSignal.from_table(table, n, section or cls.SECTION))
 
     def _check(self, n: int) -> None:
         if self.signal.n != n:
@@ -292,8 +286,8 @@ class ToolForce(Disturbance):
             "frame": Key("the frame it acts at", "", "tip", "text")}
 
     @classmethod
-    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> ToolForce:
-        kwargs = read_keys(section, cls.KEYS, table, 3)
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ToolForce:
+        kwargs = read_keys(section or cls.SECTION, cls.KEYS, table, 3)
         return cls(kwargs["value"], kwargs["frame"])
 
     def __post_init__(self) -> None:
@@ -348,9 +342,9 @@ class ToolTremor(ToolForce):
     KEYS = {"frame": ToolForce.KEYS["frame"]} | TremorSignal.KEYS
 
     @classmethod
-    def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> ToolTremor:
-        kwargs = read_keys(section, cls.KEYS, table, 3)
-        return cls(TremorSignal.from_keys(section, kwargs), kwargs["frame"])
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ToolTremor:
+        kwargs = read_keys(section or cls.SECTION, cls.KEYS, table, 3)
+        return cls(TremorSignal.from_keys(section or cls.SECTION, kwargs), kwargs["frame"])
 
 
 def disturbances() -> dict[str, type[Disturbance]]:

@@ -14,13 +14,13 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .exceptions import ReferenceSpecError
-from .schema import Key, read_keys, registry
+from .schema import Declared, Key, read_keys, registry
 
 ArrayLike = float | Sequence[float] | np.ndarray
 
@@ -38,26 +38,14 @@ def _vector(name: str, value: ArrayLike, n: int | None = None) -> np.ndarray:
     return arr
 
 
-class Reference(ABC):
-    """Base class: a desired joint trajectory."""
+class Reference(ABC, Declared):
+    """Base class: a desired joint trajectory (a scenario's ``[reference]``: :class:`lapgrasp.schema.Declared`)."""
 
     #: Number of joints.
     n: int
     #: The per-joint parameters, for :meth:`for_joints` (empty: the reference does not broadcast).
     _PER_JOINT: tuple[str, ...] = ()
-    #: The name a scenario's ``[reference] type`` gives this class (``None``: not in scenarios).
-    TOML_TYPE: ClassVar[str | None] = None
-    #: Its keys in a scenario (:class:`lapgrasp.schema.Key`), in the order of its arguments.
-    KEYS: ClassVar[dict[str, Key]] = {}
-
-    @classmethod
-    def from_table(cls, table: dict[str, Any], n: int, section: str = "reference") -> Reference:
-        """The reference a scenario's ``[reference]`` table describes, for ``n`` joints.
-
-        Raises:
-            ScenarioError: an unknown or missing key, or a value of the wrong kind.
-        """
-        return cls(**read_keys(section, cls.KEYS, table, n))
+    SECTION = "reference"
 
     def for_joints(self, n: int) -> Reference:
         """This reference for ``n`` joints: itself, or, if every per-joint parameter is one number (a
@@ -268,7 +256,8 @@ class ViaPoints(Reference):
             "points": Key("one list of joint positions per time", "rad", kind="rows")}
 
     @classmethod
-    def from_table(cls, table: dict[str, Any], n: int, section: str = "reference") -> ViaPoints:
+    def from_table(cls, table: dict[str, Any], n: int, section: str | None = None) -> ViaPoints:
+        section = section or cls.SECTION
         kwargs = read_keys(section, cls.KEYS, table, n)
         if kwargs["points"].shape[1] != n:
             from .exceptions import ScenarioError

@@ -1,6 +1,7 @@
 """The keys of a scenario's tables, declared beside the classes they build, and read from TOML as data.
 
-A class that a scenario names by its TOML type declares, in its own module:
+A class that a scenario names by its TOML type (a :class:`Declared`: a reference, a disturbance) declares, in
+its own module:
 
 - ``TOML_TYPE``: the name ``type = "..."`` gives it;
 - ``KEYS``: its keys, each a :class:`Key` with its meaning, unit, default and kind;
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -133,6 +134,29 @@ def read_keys(section: str, keys: Mapping[str, Key], table: Mapping[str, Any], n
         else:
             out[name] = key.default
     return out
+
+
+class Declared:
+    """A class a scenario's table names by ``type``: its ``TOML_TYPE``, its ``KEYS`` and :meth:`from_table`.
+
+    ``SECTION`` is the table's name (``reference``, ``disturbance``), for messages.
+    """
+
+    #: The name a scenario's ``type = "..."`` gives this class (``None``: not in scenarios).
+    TOML_TYPE: ClassVar[str | None] = None
+    #: Its keys in a scenario (:class:`Key`), in the order of its arguments.
+    KEYS: ClassVar[dict[str, Key]] = {}
+    #: The scenario table it is read from.
+    SECTION: ClassVar[str] = ""
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> Any:
+        """The object a scenario's table describes, for ``n`` joints (every key read by its kind).
+
+        Raises:
+            ScenarioError: an unknown or missing key, or a value of the wrong kind.
+        """
+        return cls(**read_keys(section or cls.SECTION, cls.KEYS, table, n))
 
 
 def registry(base: type) -> dict[str, type]:
