@@ -195,7 +195,7 @@ def measure(source, joints, ns) -> dict:
 
     def sim(backend="compiled", integrator="euler", n_steps=steps):
         return simulate(robot, controller, reference, disturbance, duration=n_steps * DT, dt=DT,
-                        integrator=integrator, backend=backend)
+                        integrator=integrator, backend=backend, start="reference")  # where the plain loop starts
 
     row: dict = {}
     sim()  # compiles or loads the loop; not timed

@@ -35,7 +35,7 @@ from .model import FRICTION_VELOCITY_SCALE, Robot
 from .parameters import Payload, physical_parameters
 from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND
-from .simulation import SimulationError, _control_ratio, _steps
+from .simulation import DEFAULT_START, SimulationError, _control_ratio, _steps, initial_state
 
 #: Metric names of :class:`BatchResult`, in the order of the study table.
 METRICS = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
@@ -105,6 +105,7 @@ def simulate_batch(
     control_dt: float | None = None,
     q0: np.ndarray | None = None,
     v0: np.ndarray | None = None,
+    start: str = DEFAULT_START,
     band: float = DEFAULT_BAND,
     t_settle: float | None = None,
     threads: int | None = None,
@@ -134,8 +135,8 @@ def simulate_batch(
         mismatch: Scale of the controller's inertial parameters against the plant's, per point.
         effort_limit: Effort limits [N m] (like the gains; default the robot's), with ``saturate``.
         anti_windup, tracking_time, feedforward: As the controllers' options.
-        integrator, control_dt, q0, v0: As :func:`lapgrasp.simulation.simulate`
-            (``q0``/``v0`` shared; default: each point's reference at t = 0).
+        integrator, control_dt, q0, v0, start: As :func:`lapgrasp.simulation.simulate` (``q0``/``v0``
+            shared; default by ``start``: at rest, or each point's own reference at t = 0).
         band: Band [rad] of the rejection time; t_settle: start [s] of "after settling"
             (default: the last quarter).
         threads: numba threads for the batch (default: numba's, one per core).
@@ -285,8 +286,8 @@ def simulate_batch(
             disturbance.sensor.reset()
         meas = np.array([disturbance.measure(float(tk), n) for tk in t])
 
-    q_init = np.tile(np.asarray(q0, float), (N, 1)) if q0 is not None else qd0
-    v_init = np.tile(np.asarray(v0, float), (N, 1)) if v0 is not None else vd0
+    q_init, v_init = initial_state(start, n, qd0, vd0, None if q0 is None else np.tile(np.asarray(q0, float), (N, 1)),
+                                   None if v0 is None else np.tile(np.asarray(v0, float), (N, 1)))
     theta = inertial_parameters(robot.model)
     c_theta = s[:, None] * theta[None, :]
     p_payload, k_payload = None, None

@@ -24,8 +24,8 @@ Schema (units in brackets; ``?`` marks optional keys)::
     args = { L1 = 0.35 }            # ? xacro arguments
     tip_frame = "tip"               # ?
 
-    [initial]                       # ? default: on the reference at t = 0
-    q = [0.0, 0.0]                  # [rad], or "reference"
+    [initial]                       # ? default: at rest, q = 0 and v = 0 (as simulate() starts)
+    q = [0.0, 0.0]                  # [rad], or "reference" (the reference's at t = 0)
     v = [0.0, 0.0]                  # [rad/s], or "reference"
     solve_ik = false                # ? task-space: start where the inverse kinematics puts the tip at the
                                     # path's start with the shaft through [rcm] point, from q as the guess
@@ -122,6 +122,7 @@ from .model import Robot, load_robot
 from .parameters import Payload
 from .references import Constant, Reference, TremorReference, references
 from .results import DEFAULT_BAND, SimulationResult
+from .simulation import DEFAULT_START
 from .tremor import TremorSignal
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -342,8 +343,10 @@ def _build(sc: Scenario) -> tuple:
             f"[{q_ref[:, j].min():g}, {q_ref[:, j].max():g}] over the run"
         )
 
-    q0 = q_start if q_start is not None else _initial("initial.q", init.get("q", "reference"), n)
-    v0 = _initial("initial.v", init.get("v", "reference"), n)
+    # absent: at rest (the one default start, DEFAULT_START); "reference": on the reference at t = 0
+    q0 = q_start if q_start is not None else _initial("initial.q", init.get("q", 0.0), n)
+    v0 = _initial("initial.v", init.get("v", 0.0), n)
+    start = "reference" if "reference" in (init.get("q"), init.get("v")) else DEFAULT_START
     if q0 is not None and np.any((q0 < lo) | (q0 > hi)):
         raise ScenarioError(f"initial.q = {q0.tolist()} is outside the joint limits")
     tip = rs.get("tip_frame")
@@ -352,7 +355,7 @@ def _build(sc: Scenario) -> tuple:
     if disturbance.frame is not None:
         robot.frame_id(disturbance.frame)
     kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
-              "q0": q0, "v0": v0, "tip_frame": tip, "payload": payload,
+              "q0": q0, "v0": v0, "start": start, "tip_frame": tip, "payload": payload,
               "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
     if "task" in spec:  # the abdominal wall's normal, into the body, for the viewer
         entry = _vector("task.entry", spec["task"]["entry"], 3)

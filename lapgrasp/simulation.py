@@ -59,6 +59,25 @@ def _control_ratio(control_dt: float | None, dt: float) -> int:
     return ratio
 
 
+#: Where a run starts when no ``q0``/``v0`` is given: ``"rest"`` (q = 0, v = 0, as python-control's initial
+#: state and a scenario without ``[initial]``) or ``"reference"`` (the reference's q and v at t = 0).
+STARTS = ("rest", "reference")
+#: The default start, stated once: :func:`simulate`, :func:`lapgrasp.batch.simulate_batch` and scenarios.
+DEFAULT_START = "rest"
+
+
+def initial_state(start: str, n: int, reference_q: np.ndarray, reference_v: np.ndarray,
+                  q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(q0, v0)``: as given, else at rest (zeros) or on the reference (``reference_q``, ``reference_v``), by
+    ``start``; each of the same leading shape as the reference's values."""
+    if start not in STARTS:
+        raise SimulationError(f"start {start!r} is unknown; choose one of {', '.join(STARTS)}")
+    on = start == "reference"
+    q = (reference_q if on else np.zeros_like(reference_q)) if q0 is None else q0
+    v = (reference_v if on else np.zeros_like(reference_v)) if v0 is None else v0
+    return q, v
+
+
 def default_tip_frame(robot: Robot) -> str:
     """``tip`` if the robot has such a frame, else its last frame."""
     return "tip" if robot.model.existFrame("tip") else robot.model.frames[len(robot.model.frames) - 1].name
@@ -76,6 +95,7 @@ def simulate(
     control_dt: float | None = None,
     q0: np.ndarray | None = None,
     v0: np.ndarray | None = None,
+    start: str = DEFAULT_START,
     tip_frame: str | None = None,
     info: dict[str, Any] | None = None,
     backend: str = "compiled",
@@ -95,7 +115,9 @@ def simulate(
         integrator: ``"rk4"`` or ``"euler"`` (semi-implicit).
         control_dt: Period [s] of a sampled controller (a multiple of ``dt``);
             ``None`` for a continuous-time controller.
-        q0, v0: Initial state; default: the reference's at t = 0.
+        q0, v0: Initial state; default by ``start``.
+        start: Without ``q0``/``v0``: ``"rest"`` (default, :data:`DEFAULT_START`: q = 0, v = 0, as
+            python-control and scenario files start) or ``"reference"`` (the reference's q and v at t = 0).
         tip_frame: Frame whose position is recorded; default :func:`default_tip_frame`.
         info: Extra entries for ``result.info``.
         backend: The one loop of :mod:`lapgrasp.loop` on ``"compiled"`` (default:
@@ -154,8 +176,9 @@ def simulate(
     # a sinusoid is evaluated in the loop, and recorded there; any other reference is sampled here
     sinusoid = type(reference) is Sinusoid
     grid = reference(t[:1]) if sinusoid else reference(t)
-    q = robot.check_configuration(grid[0][0] if q0 is None else q0, "q0")
-    v = np.array(grid[1][0] if v0 is None else v0, dtype=float)
+    q, v = initial_state(start, n, np.asarray(grid[0][0], float), np.asarray(grid[1][0], float), q0, v0)
+    q = robot.check_configuration(q, "q0" if q0 is not None else f"q0 (start = {start!r})")
+    v = np.array(v, dtype=float)
     if v.shape != (n,) or not np.all(np.isfinite(v)):
         raise SimulationError(f"v0 must be {n} finite numbers, got {v}")
 

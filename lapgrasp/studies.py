@@ -609,6 +609,7 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
         saturate=saturate, anti_windup=controller.anti_windup, tracking_time=controller.tracking_time,
         feedforward=controller.feedforward,
         integrator=kwargs["integrator"], control_dt=kwargs["control_dt"], q0=kwargs["q0"], v0=kwargs["v0"],
+        start=kwargs["start"],
         band=study.band, threads=threads, backend=kwargs.get("backend", "compiled"), **extra,
     )
     out = []

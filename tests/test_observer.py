@@ -84,9 +84,10 @@ def test_sampled_observer_converges_to_the_continuous_one_at_first_order(section
     # a sampled controller (zero-order hold, forward-Euler observer) differs by O(control_dt)
     ctl = ComputedTorqueObserver(section5, Gains.of(2, kp=12.0, kd=7.0), observer_gain=20.0)
     ref, dist = paper_reference(), ConstantDisturbance(D)
-    cont = lapgrasp.simulate(section5, ctl, ref, dist, duration=5.0, dt=2.5e-4)
-    gaps = [np.abs(lapgrasp.simulate(section5, ctl, ref, dist, duration=5.0, dt=2.5e-4, control_dt=h).error
-                   - cont.error).max() for h in (2e-3, 1e-3)]
+    # on the reference from t = 0, so the gap is the sampling's alone, not a start-up transient's
+    cont = lapgrasp.simulate(section5, ctl, ref, dist, duration=5.0, dt=2.5e-4, start="reference")
+    gaps = [np.abs(lapgrasp.simulate(section5, ctl, ref, dist, duration=5.0, dt=2.5e-4, control_dt=h,
+                                     start="reference").error - cont.error).max() for h in (2e-3, 1e-3)]
     assert gaps[0] / gaps[1] == pytest.approx(2.0, rel=0.1)
     assert gaps[1] < 1e-4  # [rad]
 

@@ -9,6 +9,7 @@ import pytest
 from PIL import Image
 
 from lapgrasp.paper import PAPER_SCENARIOS, predicted_error, reproduce
+from lapgrasp.plots import has_finite_mark
 from lapgrasp.results import DEFAULT_BAND
 
 
@@ -56,7 +57,7 @@ def test_outputs_are_written(reproduction, tmp_path, monkeypatch):
     original = Figure.savefig
 
     def spy(self, fname, *args, **kwargs):
-        figures[Path(fname).name.split(".png")[0].lstrip(".")[:4]] = self  # fig7, fig8, fig9 (atomic writes too)
+        figures[Path(fname).name.lstrip(".").split(".png")[0]] = self  # its stem (an atomic write's too)
         return original(self, fname, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", spy)
@@ -67,6 +68,11 @@ def test_outputs_are_written(reproduction, tmp_path, monkeypatch):
         assert figures["fig7"].axes[panel].get_ylim() == figures["fig8"].axes[panel].get_ylim()
     assert "shared with Fig. 8" in figures["fig7"].get_suptitle()
     assert figures["fig9"].axes[0].get_ylim() == figures["fig9"].axes[1].get_ylim()
+    for name, fig in figures.items():  # no legend entry without a drawn mark
+        for ax in fig.axes:
+            if ax.get_legend() is not None:
+                handles, labels = ax.get_legend_handles_labels()
+                assert all(has_finite_mark(h) for h in handles), (name, labels)
     names = {p.name for p in written}
     for stem in ("fig6", "fig7", "fig8", "pd-disturbed"):
         assert f"{stem}.png" in names and f"{stem}.csv" in names

@@ -261,7 +261,7 @@ def test_the_saved_scenario_reproduces_the_shown_metrics(browser, server, tmp_pa
     page.wait_for_function(f"() => ({MODEL})('saved').text.includes('data-path')", timeout=60000)
     path = Path(page.locator(".saved").get_attribute("data-path"))
     assert path.name == "from-the-page.toml"
-    rerun = load_scenario(path).run().metrics(1e-3)
+    rerun = load_scenario(path).run().metrics(DEFAULT_BAND)  # the page's band
     for key, value in shown.items():  # the page's exact numbers, not its rounded text
         assert rerun[key] == value or (math.isnan(rerun[key]) and math.isnan(value)), key
     page.close()
