@@ -28,16 +28,18 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
 from .codegen import PER_BODY, inertial_parameters
-from .exceptions import FrameNotFound, ModelError
+from .exceptions import FrameNotFound, ModelError, ScenarioError
 from .model import FRICTION_VELOCITY_SCALE
+from .schema import Key, read_key, read_keys
 
 #: Names of the 10 dynamic parameters of a body, in Pinocchio's order.
 BODY_PARAMETERS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
@@ -245,6 +247,40 @@ class Payload:
     inertia: tuple[tuple[float, ...], ...] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     frame: str = "tip"
     t0: float = 0.0
+    #: Its keys in a scenario's ``[payload]`` (``inertia`` or ``box``, not both).
+    KEYS: ClassVar[dict[str, Key]] = {
+        "mass": Key("its mass, > 0", "kg", kind="number"),
+        "com": Key("its centre of mass in the frame", "m", [0.0, 0.0, 0.0], "vector"),
+        "inertia": Key("its inertia about the com in the frame's axes: 3 rows of 3, or [ixx, ixy, iyy, ixz, iyz, "
+                       "izz] (absent: a point mass)", "kg m^2", None, "rows"),
+        "box": Key("instead of inertia: a solid box of these sides (x, y, z) about the com", "m", None, "vector"),
+        "frame": Key("the frame that holds it", "", "tip", "text"),
+        "t0": Key("when it is grasped", "s", 0.0, "number"),
+    }
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], section: str = "payload") -> Payload:
+        """The payload a scenario's ``[payload]`` describes: a point mass, a box, or a mass with its inertia.
+
+        Raises:
+            ScenarioError: an unknown, missing or ill-formed key; ModelError: a payload it cannot be.
+        """
+        if "inertia" in table and "box" in table:
+            raise ScenarioError(f"[{section}] give inertia or box, not both")
+        plain = {k: v for k, v in cls.KEYS.items() if k != "inertia"}
+        kwargs = read_keys(section, plain, {k: v for k, v in table.items() if k != "inertia"}, 3)
+        for name in ("com", "box"):
+            if kwargs[name] is not None and np.size(kwargs[name]) != 3:
+                raise ScenarioError(f"{section}.{name} must be 3 numbers (x, y, z) [m], got {table[name]!r}")
+        kwargs["com"] = tuple(kwargs["com"])
+        box = kwargs.pop("box")
+        if box is not None:
+            return cls.box(kwargs.pop("mass"), box, **kwargs)
+        if "inertia" in table:
+            value = table["inertia"]
+            as_rows = isinstance(value, list) and value and isinstance(value[0], list)
+            kwargs["inertia"] = read_key(f"{section}.inertia", Key("", kind="rows" if as_rows else "vector"), value, 3)
+        return cls(kwargs.pop("mass"), **kwargs)
 
     def __post_init__(self) -> None:
         for name in ("mass", "t0"):

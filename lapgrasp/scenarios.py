@@ -140,7 +140,7 @@ _TASK_SPACE = {"type", "kp", "kd", "ki", "rcm_gains", "orientation", "orientatio
 _TASK = {"type", "entry", "depth", "v_max", "a_max", "radius", "tilt", "site", "start", "hover", "retract", "dwell",
          "tremor"}
 _RCM = {"point"}
-_PAYLOAD = {"mass", "com", "inertia", "box", "frame", "t0"}
+_PAYLOAD = set(Payload.KEYS)
 #: The prefix of ``[controller] model``: the controller computes with the parameters ``lapgrasp identify`` wrote.
 IDENTIFIED_PREFIX = "identified:"
 #: The reference types, by name: every :class:`~lapgrasp.references.Reference` that declares its ``TOML_TYPE``
@@ -522,24 +522,11 @@ def _controller_model(robot: Robot, value: str) -> Robot:
 
 
 def _payload(ps: Mapping[str, Any], duration: float) -> Payload:
-    """``[payload]``: a point mass, a box, or a mass with its inertia, held by a frame from t0."""
-    if "inertia" in ps and "box" in ps:
-        raise ScenarioError("[payload] give inertia or box, not both")
-    kwargs: dict[str, Any] = {"frame": _text("payload.frame", ps.get("frame", "tip")),
-                              "t0": _number("payload.t0", ps.get("t0", 0.0))}
-    if "com" in ps:
-        kwargs["com"] = tuple(_vector("payload.com", ps["com"], 3))
-    if kwargs["t0"] > duration:
-        raise ScenarioError(f"[payload] t0 = {kwargs['t0']:g} s is after the run ends ({duration:g} s)")
-    mass = _number("payload.mass", ps["mass"])
-    if "box" in ps:
-        return Payload.box(mass, _vector("payload.box", ps["box"], 3), **kwargs)
-    if "inertia" in ps:
-        value = ps["inertia"]
-        rows = value if isinstance(value, list) and value and isinstance(value[0], list) else None
-        kwargs["inertia"] = np.array([_vector(f"payload.inertia[{i}]", r, 3) for i, r in enumerate(rows)]) \
-            if rows is not None else _vector("payload.inertia", value, 6)
-    return Payload(mass, **kwargs)
+    """``[payload]`` (:meth:`lapgrasp.parameters.Payload.from_table`), grasped before the run ends."""
+    payload = Payload.from_table(ps)
+    if payload.t0 > duration:
+        raise ScenarioError(f"[payload] t0 = {payload.t0:g} s is after the run ends ({duration:g} s)")
+    return payload
 
 
 def _initial(where: str, value: Any, n: int) -> np.ndarray | None:

@@ -196,6 +196,7 @@ def keys_table(keys: Mapping[str, Key]) -> list[str]:
 def reference_document() -> str:
     """``docs/schema.md``: the scenario tables whose types are declared beside their classes."""
     from .disturbances import Disturbance, Sensor
+    from .parameters import Payload
     from .references import Reference
     from .tremor import TremorSignal
 
@@ -208,4 +209,6 @@ def reference_document() -> str:
             + "\n".join(["## Hand tremor (`type = \"tremor\"`, `\"tool-tremor\"`, and `tremor = { ... }` of a "
                          "reference or a task path)", "", f"`{TremorSignal.__module__}.TremorSignal`", "",
                          *keys_table(TremorSignal.KEYS), "", "## [disturbance.sensor]", "",
-                         f"`{Sensor.__module__}.Sensor`", "", *keys_table(Sensor.KEYS), ""]))
+                         f"`{Sensor.__module__}.Sensor`", "", *keys_table(Sensor.KEYS), "", "## [payload]", "",
+                         f"A load the frame grasps at t0 (`{Payload.__module__}.Payload`)", "",
+                         *keys_table(Payload.KEYS), ""]))
