@@ -184,6 +184,8 @@ def simulate_batch(
                               f"the plant has {robot.joint_names}")
     if rcm_gains is not None and not task:
         raise ControllerError(f"rcm_gains are a task-space law's; {cls.__name__} has no RCM")
+    if rcm_gains is not None and np.ndim(rcm_gains) == 1:  # (kp, kd, ki) for every point, not one per point
+        rcm_gains = np.asarray(rcm_gains, dtype=float)[:, None]
     adaptive = bool(loop.law_module(cls.law_file).USES_REGRESSOR)
     if adaptive != (gamma is not None):
         raise ControllerError(f"gamma is the adaptive law's; {cls.__name__} " + ("needs it" if adaptive else

@@ -276,7 +276,8 @@ def _plants_by_key(short: bool) -> dict[str, Plant]:
 def _run_one(plant_key: str, kind_index: int, short: bool) -> tuple[dict[str, Any], dict[str, Any]]:
     """Every condition for one controller on one plant: its table row and the curves of its figures."""
     plant, kind = _plants_by_key(short)[plant_key], KINDS[kind_index]
-    robot, p, common = plant.robot, plant.pole, {"dt": plant.dt}
+    # on the reference from t = 0: the comparison is of disturbance rejection, not of a start-up transient
+    robot, p, common = plant.robot, plant.pole, {"dt": plant.dt, "start": "reference"}
     controller = kind.build(robot, p)
     row: dict[str, Any] = {"plant": plant.key, "controller": kind.label, "describe": controller.describe()}
     curves: dict[str, Any] = {}

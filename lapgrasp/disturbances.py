@@ -282,7 +282,7 @@ class ToolForce(Disturbance):
     frame: str = "tip"
     _signal: bool = field(init=False, repr=False)  # a TremorSignal (else a constant vector)
     TOML_TYPE = "tool-force"
-    KEYS = {"value": Key("the force along world x, y, z", "N", kind="vector"),
+    KEYS = {"value": Key("the force along world x, y, z", "N", kind="xyz"),
             "frame": Key("the frame it acts at", "", "tip", "text")}
 
     @classmethod

@@ -250,10 +250,10 @@ class Payload:
     #: Its keys in a scenario's ``[payload]`` (``inertia`` or ``box``, not both).
     KEYS: ClassVar[dict[str, Key]] = {
         "mass": Key("its mass, > 0", "kg", kind="number"),
-        "com": Key("its centre of mass in the frame", "m", [0.0, 0.0, 0.0], "vector"),
+        "com": Key("its centre of mass in the frame", "m", [0.0, 0.0, 0.0], "xyz"),
         "inertia": Key("its inertia about the com in the frame's axes: 3 rows of 3, or [ixx, ixy, iyy, ixz, iyz, "
                        "izz] (absent: a point mass)", "kg m^2", None, "rows"),
-        "box": Key("instead of inertia: a solid box of these sides (x, y, z) about the com", "m", None, "vector"),
+        "box": Key("instead of inertia: a solid box of these sides (x, y, z) about the com", "m", None, "xyz"),
         "frame": Key("the frame that holds it", "", "tip", "text"),
         "t0": Key("when it is grasped", "s", 0.0, "number"),
     }
@@ -269,9 +269,6 @@ class Payload:
             raise ScenarioError(f"[{section}] give inertia or box, not both")
         plain = {k: v for k, v in cls.KEYS.items() if k != "inertia"}
         kwargs = read_keys(section, plain, {k: v for k, v in table.items() if k != "inertia"}, 3)
-        for name in ("com", "box"):
-            if kwargs[name] is not None and np.size(kwargs[name]) != 3:
-                raise ScenarioError(f"{section}.{name} must be 3 numbers (x, y, z) [m], got {table[name]!r}")
         kwargs["com"] = tuple(kwargs["com"])
         box = kwargs.pop("box")
         if box is not None:

@@ -91,9 +91,10 @@ REQUIRED = ("rms_error", "max_error", "error_after_settling", "rejection_time", 
             "stable", "diverged", "status", "reason")
 
 
-def _nominal(df):
-    """The points that succeeded at the nominal disturbance, amplitude and model (or the nearest present)."""
-    ok = df[df["status"] == "ok"]
+def _nominal(df, ok_only: bool = True):
+    """The points that succeeded (``ok_only``; else every point) at the nominal disturbance, amplitude and model
+    (or the nearest present)."""
+    ok = df[df["status"] == "ok"] if ok_only else df
     mask = np.ones(len(ok), bool)
     for key in ("disturbance_scale", "amplitude_scale", "mismatch"):
         values = ok[key].to_numpy()
@@ -190,6 +191,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     if not (df["status"] == "ok").any():
         return _nothing_succeeded(study, df, out)
     nominal = _nominal(df)
+    nominal_all = _nominal(df, ok_only=False)  # the diverged and failed too, for the heatmaps' marks
     written = []
 
     # heatmaps over (kp, ki) per kd
@@ -205,10 +207,12 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
             grid = grid.reindex(index=kis, columns=kps)
             values = grid.to_numpy(dtype=float)
             # Routh-Hurwitz-unstable and diverged cells are not in the colour scale: marked, not coloured
-            unstable, diverged = (sub.assign(flag=flag.astype(float)).pivot_table(
+            every = nominal_all[nominal_all[f"kd_{j0}"] == kd]
+            unstable, diverged = (every.assign(flag=flag.astype(float)).pivot_table(
                 index=f"ki_{j0}", columns=f"kp_{j0}", values="flag", aggfunc="max")
                 .reindex(index=kis, columns=kps).fillna(0.0).to_numpy(dtype=float) > 0
-                for flag in (~sub["stable"].astype(bool), sub["status"] == "diverged"))
+                for flag in ((every["status"] != "failed") & ~every["stable"].astype(bool),
+                             every["status"] == "diverged"))
             shown = np.where(np.isfinite(values) & ~unstable & ~diverged, values, np.nan)
             ax = axes[row, col]
             K_P, K_I = np.meshgrid(kps, kis)

@@ -28,10 +28,11 @@ from .exceptions import ScenarioError
 #: A key without a default: the table must give it.
 REQUIRED = object()
 
-#: The kinds a key's value can be: a number, a per-joint vector (a scalar applies to every joint), a vector of
-#: any length, a list of per-joint rows, a string, a boolean, a seed (a whole number from 0 to 2^63 - 1), a
-#: sub-table (read by the class that declares it).
-KINDS = ("number", "positive", "joints", "vector", "rows", "joint-rows", "text", "bool", "seed", "table")
+#: The kinds a key's value can be: a number, a per-joint vector (a scalar applies to every joint), a point or
+#: a vector in x, y, z (a scalar applies to all three), a vector of any length, a list of per-joint rows, a
+#: string, a boolean, a seed (a whole number from 0 to 2^63 - 1), a sub-table (read by the class that declares
+#: it).
+KINDS = ("number", "positive", "joints", "xyz", "vector", "rows", "joint-rows", "text", "bool", "seed", "table")
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,13 @@ def read_key(where: str, key: Key, value: Any, n: int) -> Any:
         return number(where, value, positive=True)
     if key.kind == "joints":
         return vector(where, value, n)
+    if key.kind == "xyz":
+        arr = vector(where, value)
+        if arr.size == 1 and not isinstance(value, list):
+            return np.full(3, arr[0])
+        if arr.size != 3:
+            raise ScenarioError(f"{where} must be 3 numbers (x, y, z), or one for all three, got {show(value)}")
+        return arr
     if key.kind == "vector":
         return vector(where, value)
     if key.kind == "rows":

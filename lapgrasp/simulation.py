@@ -163,6 +163,9 @@ def simulate(
                               "declare it measurable or set feedforward=False")
     frame = tip_frame or getattr(controller, "tip_frame", None) or default_tip_frame(robot)
     robot.frame_id(frame)
+    if controller.task_frames and frame != controller.tip_frame:
+        raise SimulationError(f"a task-space run records its task's tip, frame {controller.tip_frame!r} (its "
+                              f"tip_ref is that frame's path); tip_frame={frame!r} is another: drop tip_frame")
     p_theta = inertial_parameters(robot.model)
     p_payload, k_payload = p_theta, None
     if payload is not None:
@@ -260,8 +263,7 @@ def simulate(
     if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant
         measured = rec[:, 9 * n + nz:9 * n + nz + loop.core.TASK_RECORD]
         result.__dict__["tip_ref"] = tref[:good, :3]
-        if frame == controller.tip_frame:  # the task's tip (another frame's is computed when asked for)
-            result.__dict__["tip"] = measured[:, :3].copy()
+        result.__dict__["tip"] = measured[:, :3].copy()
         meta["task_space"] = True
         rcm = getattr(controller, "rcm", None)
         if rcm is not None:

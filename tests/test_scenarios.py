@@ -168,3 +168,18 @@ def test_tremor_disturbances_and_a_teleoperated_reference_from_a_file():
         np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(disturbance.torques(t, 2),
                                   lapgrasp.TremorSignal(amplitude=[0.02, 0.01], seed=4)(t)[0])
+
+
+def test_one_number_stands_for_x_y_and_z():
+    """A point or a vector in x, y, z takes one number for all three, as the scenario reader always did."""
+    spec = dict(load_scenario("section5-payload-adaptive").spec)
+    spec["payload"] = {"mass": 0.5, "box": 0.02, "com": 0.01}
+    payload = from_mapping(spec).build()[4]["payload"]
+    assert payload.com == (0.01, 0.01, 0.01)
+    assert payload == lapgrasp.Payload.box(0.5, [0.02, 0.02, 0.02], com=(0.01, 0.01, 0.01))
+    spec = dict(load_scenario("grasper-tremor").spec)
+    spec["disturbance"] = {"type": "tool-force", "value": 1.0}
+    np.testing.assert_array_equal(from_mapping(spec).build()[3].force, [1.0, 1.0, 1.0])
+    spec["disturbance"] = {"type": "tool-force", "value": [1.0, 2.0]}
+    with pytest.raises(ScenarioError, match=r"disturbance.value must be 3 numbers \(x, y, z\), or one for all"):
+        from_mapping(spec)

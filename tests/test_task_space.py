@@ -265,6 +265,15 @@ def test_a_batch_of_task_space_points_equals_simulate_point_by_point(suture):
         for name, value in m.items():
             np.testing.assert_allclose(batch.metrics[name][j], value, rtol=1e-12, atol=0, err_msg=name)
     assert batch.metrics["tip_max_error"][0] != batch.metrics["tip_max_error"][1]  # the points differ
+    shared = simulate_batch(robot, controller, np.array([7500.0, 5000.0]), 150.0, 0.0, reference, disturbance,
+                            0.05, kw["dt"], rcm_gains=tuple(controller.rcm_gains), q0=kw["q0"], v0=kw["v0"])
+    per_point = simulate_batch(robot, controller, np.array([7500.0, 5000.0]), 150.0, 0.0, reference, disturbance,
+                               0.05, kw["dt"], rcm_gains=np.tile(controller.rcm_gains[:, None], (1, 2)), q0=kw["q0"],
+                               v0=kw["v0"])
+    for name, value in shared.metrics.items():  # (kp, kd, ki) for every point is the same as one per point
+        np.testing.assert_array_equal(value, per_point.metrics[name], err_msg=name)
+    with pytest.raises(lapgrasp.SimulationError, match="records its task's tip"):
+        lapgrasp.simulate(robot, controller, reference, disturbance, **dict(kw, tip_frame="shaft"))
     rcm_max = batch.metrics["rcm_max_error"]
     assert 0 < rcm_max[0] < 1e-4 < rcm_max[1]  # [m]: the scenario's RCM pole at -150 1/s holds the trocar to
     # 0.1 mm; the softer RCM gains of the second point let it drift further
