@@ -21,7 +21,7 @@ venv: $(STAMP) ## Create .venv/ and install lapgrasp into it (done on demand by 
 demo: $(STAMP) ## Run the main job on built-in defaults
 	$(BIN)/lapgrasp demo --out out
 
-test: $(STAMP) ## Run the whole test suite
+test: $(STAMP) lint ## Lint, then run the whole test suite
 	$(BIN)/python -m pytest
 
 lint: $(STAMP) ## Lint with ruff

@@ -82,7 +82,7 @@ from .references import (
     paper_reference,
 )
 from .results import SimulationResult
-from .scenarios import Scenario, load_scenario
+from .scenarios import Scenario, Setup, load_scenario
 from .simulation import simulate
 from .tremor import TremorSignal
 from .tuning import tune
@@ -109,6 +109,7 @@ __all__ = [
     "NoDisturbance",
     "PhysiologicalTremor",
     "Scenario",
+    "Setup",
     "ScenarioError",
     "Sensor",
     "SimulationDiverged",

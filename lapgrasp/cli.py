@@ -96,7 +96,7 @@ def _load_target(target: str, backend: str | None = None):
         result = SimulationResult.load(target)  # the sidecar is data: its robot is checked as a literal
         return result.robot, result, Path(target).stem
     scenario = _with_backend(load_scenario(target), backend)
-    robot = scenario.build()[0]
+    robot = scenario.build().robot
     return robot, None, scenario
 
 

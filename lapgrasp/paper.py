@@ -46,7 +46,7 @@ class PaperReproduction:
         rows = ["| scenario | k_p | k_d | k_i | poles of s³+k_d s²+k_p s+k_i [1/s] | Routh-Hurwitz | "
                 "slowest decay e^(-r t), r [1/s] | final value per unit delta |", "|" + "---|" * 8]
         for name, sc in self.scenarios.items():
-            g = sc.build()[1].gains
+            g = sc.build().controller.gains
             ed = ErrorDynamics(float(g.kp[0]), float(g.kd[0]), float(g.ki[0]))
             poles = ", ".join(_complex(p) for p in ed.poles())
             rows.append(f"| {name} | {ed.kp:g} | {ed.kd:g} | {ed.ki:g} | {poles} | "
@@ -120,8 +120,8 @@ def _complex(p: complex) -> str:
 def predicted_error(sc: Scenario, res: SimulationResult) -> np.ndarray:
     """The error the linear error dynamics predict along a run, ``(T, n)``: exact
     when the controller's model is the plant's."""
-    gains = sc.build()[1].gains
-    delta = delta_along(sc.build()[0], res.q, res.disturbance)
+    gains = sc.build().controller.gains
+    delta = delta_along(sc.build().robot, res.q, res.disturbance)
     return np.stack([
         ErrorDynamics(float(gains.kp[j]), float(gains.kd[j]), float(gains.ki[j])).forced_response(
             res.t, delta[:, j], res.error[0, j], res.v_ref[0, j] - res.v[0, j])
@@ -147,7 +147,7 @@ def reproduce() -> PaperReproduction:
 
     pd, pd_sc = r["paper-pd-disturbed"], scenarios["paper-pd-disturbed"]
     tail = pd.t >= 0.75 * pd.duration
-    quasi = -delta_along(pd_sc.build()[0], pd.q, pd.disturbance)[tail] / pd_sc.build()[1].gains.kp
+    quasi = -delta_along(pd_sc.build().robot, pd.q, pd.disturbance)[tail] / pd_sc.build().controller.gains.kp
     exact = predicted_error(pd_sc, pd)
     dev_quasi = float(np.max(np.abs(pd.error[tail] - quasi)) / np.max(np.abs(quasi)))
     dev_exact = float(np.max(np.abs(pd.error - exact)))

@@ -143,7 +143,7 @@ def paper_points(study: Study) -> list[dict]:
     """The paper's Fig. 7 and Fig. 8 gains run on the study's base scenario, nominal parameters."""
     import pandas as pd
 
-    joints = study.base.build()[0].joint_names
+    joints = study.base.build().robot.joint_names
     base_row = study.points.iloc[0].to_dict()
     rows = []
     for label, (kp, kd, ki) in PAPER_GAINS.items():
@@ -162,14 +162,14 @@ def base_point(study: Study) -> list[dict]:
     """The base scenario's own gains, nominal parameters, as the study runs it."""
     row = dict(study.points.iloc[0].to_dict(), disturbance_scale=1.0, amplitude_scale=1.0, mismatch=1.0,
                effort_scale=1.0)
-    controller = study.base.build()[1]
+    controller = study.base.build().controller
     g = controller.task_gains
     for k, axis in enumerate(TASK_AXES):
         row.update({f"kp_{axis}": g.kp[k], f"kd_{axis}": g.kd[k], f"ki_{axis}": g.ki[k]})
     if controller.rcm is not None:
         row.update(dict(zip(RCM_GAINS, controller.rcm_gains, strict=True)))
     if "payload_mass" in row:
-        row["payload_mass"] = study.base.build()[4]["payload"].mass
+        row["payload_mass"] = study.base.build().settings["payload"].mass
     row["point"] = -1
     import pandas as pd
 
@@ -184,7 +184,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     task = study.task_space
-    j0 = TASK_AXES[0] if task else study.base.build()[0].joint_names[0]
+    j0 = TASK_AXES[0] if task else study.base.build().robot.joint_names[0]
     # what a gain set is judged by: the rejection time (joint space) or the tip's settled error (task space)
     primary, primary_label = (("tip_error_after_settling", "tip error after settling [m]") if task else
                               ("rejection_time", f"rejection time to {study.band:g} rad [s]"))

@@ -109,7 +109,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -194,6 +194,19 @@ def _bool(where: str, value: Any) -> bool:
     return value
 
 
+class Setup(NamedTuple):
+    """What a scenario builds: the objects of one run and the keyword arguments of
+    :func:`lapgrasp.simulation.simulate` (``duration``, ``dt``, ``integrator``, ``control_dt``, ``backend``,
+    ``q0``, ``v0``, ``start``, ``tip_frame``, ``payload``, ``info``). A tuple too: ``robot, controller, *_ =
+    scenario.build()``."""
+
+    robot: Robot
+    controller: Controller
+    reference: Reference
+    disturbance: Disturbance
+    settings: dict[str, Any]
+
+
 @dataclass
 class Scenario:
     """A validated scenario; :meth:`build` makes its objects, :meth:`run` simulates it.
@@ -211,7 +224,7 @@ class Scenario:
     spec: dict[str, Any]
     path: Path | None = None
     robots: dict[str, Robot] | None = field(default=None, repr=False)
-    _built: tuple | None = field(default=None, init=False, repr=False)
+    _built: Setup | None = field(default=None, init=False, repr=False)
 
     @property
     def duration(self) -> float:
@@ -228,22 +241,22 @@ class Scenario:
         """Band [rad] of the rejection-time metric."""
         return float(self.spec.get("rejection_band", DEFAULT_BAND))
 
-    def build(self) -> tuple[Robot, Controller, Reference, Disturbance, dict[str, Any]]:
-        """``(robot, controller, reference, disturbance, simulate_kwargs)``, validated.
+    def build(self) -> Setup:
+        """The :class:`Setup`, ``(robot, controller, reference, disturbance, settings)``, validated.
 
         Raises:
             ScenarioError: any inconsistency, before anything runs.
         """
         if self._built is None:
-            self._built = _build(self)
+            self._built = Setup(*_build(self))
         return self._built
 
     def run(self) -> SimulationResult:
         """Simulate the scenario."""
         from .simulation import simulate
 
-        robot, controller, reference, disturbance, kwargs = self.build()
-        return simulate(robot, controller, reference, disturbance, **kwargs)
+        setup = self.build()
+        return simulate(setup.robot, setup.controller, setup.reference, setup.disturbance, **setup.settings)
 
     def with_changes(self, **sections: Mapping[str, Any]) -> Scenario:
         """A copy with keys of sections replaced: ``with_changes(controller={"ki": 2.0})``.

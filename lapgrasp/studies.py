@@ -243,7 +243,7 @@ class Study:
     @cached_property
     def key_parts(self) -> dict[str, str]:
         """A hash of each thing the numbers depend on: see :data:`_KEY_PARTS` and the module docstring."""
-        desc = self.base.build()[0].description
+        desc = self.base.build().robot.description
         try:
             urdf = Path(desc.urdf_path).read_bytes()
         except OSError as e:
@@ -266,7 +266,7 @@ class Study:
     @cached_property
     def task_space(self) -> bool:
         """Whether the base scenario runs a task-space law (gains per tip axis, task metrics)."""
-        return bool(self.base.build()[1].task_frames)
+        return bool(self.base.build().controller.task_frames)
 
     @property
     def chunk_size(self) -> int:

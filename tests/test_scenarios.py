@@ -63,6 +63,15 @@ def test_paper_scenarios_use_the_printed_numbers(name, cls, kp, kd, ki, d):
     np.testing.assert_array_equal(disturbance.torque(1.0, 2), expected)
 
 
+def test_build_gives_a_named_setup_that_unpacks_as_before():
+    setup = load_scenario("paper-fig8").build()
+    assert isinstance(setup, lapgrasp.Setup)
+    robot, controller, reference, disturbance, settings = setup
+    assert (robot, controller, reference, disturbance, settings) == (setup.robot, setup.controller, setup.reference,
+                                                                     setup.disturbance, setup.settings)
+    assert isinstance(setup.controller, lapgrasp.ComputedTorqueIntegral) and setup.settings["start"] == "rest"
+
+
 def test_load_and_simulate_through_the_public_api():
     scenario = lapgrasp.load_scenario("paper-fig8")
     short = scenario.with_changes(top={"duration": 2.0})
