@@ -617,6 +617,38 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
     return scenario
 
 
+def json_schema() -> dict[str, Any]:
+    """A JSON Schema of scenario files (``docs/scenario.schema.json``, written by ``make schema``), for editors
+    that check TOML against one: the declared types' keys with their kinds, units and defaults
+    (:mod:`lapgrasp.schema`), and the names of the other tables' keys. :func:`from_mapping` stays the judge:
+    it checks what a schema cannot (sizes per joint, limits, Routh-Hurwitz).
+    """
+    def names(keys: set[str], required: set[str] = frozenset()) -> dict[str, Any]:
+        return {"type": "object", "properties": {k: {} for k in sorted(keys)}, "required": sorted(required),
+                "additionalProperties": False}
+
+    reference = schema.json_types(Reference)
+    for option in reference["oneOf"]:  # any reference may carry hand tremor (teleoperation)
+        option["properties"]["tremor"] = schema.json_table(TremorSignal.KEYS)
+    controller = names(_CONTROLLER | _ADAPTIVE | _TASK_SPACE, {"type"})
+    controller["properties"]["type"] = {"enum": sorted(CONTROLLERS)}
+    top = names(_TOP, {"duration", "dt", "robot", "controller"})
+    top["properties"] |= {
+        "name": {"type": "string"}, "description": {"type": "string"},
+        "duration": {"type": "number", "exclusiveMinimum": 0, "description": "simulated time [s]"},
+        "dt": {"type": "number", "exclusiveMinimum": 0, "description": "plant step [s]"},
+        "integrator": {"enum": sorted(loop.INTEGRATORS)}, "backend": {"enum": list(loop.BACKENDS)},
+        "control_rate": {"type": "number", "exclusiveMinimum": 0, "description": "sampled control [Hz]"},
+        "rejection_band": {"type": "number", "exclusiveMinimum": 0, "default": DEFAULT_BAND,
+                           "description": "band of the rejection time [rad]"},
+        "robot": names(_ROBOT, {"source"}), "initial": names(_INITIAL), "controller": controller,
+        "reference": reference, "disturbance": schema.json_types(Disturbance),
+        "payload": schema.json_table(Payload.KEYS), "task": names(_TASK), "rcm": names(_RCM, {"point"}),
+    }
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "lapgrasp scenario",
+            "description": "A lapgrasp scenario file (TOML); generated from the classes by `make schema`.", **top}
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a scenario by shipped name (``paper-fig7``) or from a TOML file.
 

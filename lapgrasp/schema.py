@@ -220,3 +220,39 @@ def reference_document() -> str:
                          f"`{Sensor.__module__}.Sensor`", "", *keys_table(Sensor.KEYS), "", "## [payload]", "",
                          f"A load the frame grasps at t0 (`{Payload.__module__}.Payload`)", "",
                          *keys_table(Payload.KEYS), ""]))
+
+
+def json_type(key: Key) -> dict[str, Any]:
+    """The JSON Schema of one key's value, by its kind (TOML's values are JSON's, for editors that validate TOML
+    against a JSON Schema)."""
+    number = {"type": "number"}
+    numbers = {"type": "array", "items": number, "minItems": 1}
+    kinds: dict[str, dict[str, Any]] = {
+        "number": number, "positive": {"type": "number", "exclusiveMinimum": 0},
+        "joints": {"anyOf": [number, numbers]},
+        "xyz": {"anyOf": [number, {"type": "array", "items": number, "minItems": 3, "maxItems": 3}]},
+        "vector": {"anyOf": [number, numbers]}, "rows": {"type": "array", "items": numbers, "minItems": 1},
+        "joint-rows": {"type": "array", "items": numbers, "minItems": 1}, "text": {"type": "string"},
+        "bool": {"type": "boolean"}, "seed": {"type": "integer", "minimum": 0, "maximum": 2 ** 63 - 1},
+        "table": {"type": "object"},
+    }
+    out = dict(kinds[key.kind])
+    out["description"] = key.doc + (f" [{key.unit}]" if key.unit else "")
+    if not key.required and key.default is not None:
+        out["default"] = list(key.default) if isinstance(key.default, tuple) else key.default
+    return out
+
+
+def json_table(keys: Mapping[str, Key], type_name: str | None = None) -> dict[str, Any]:
+    """The JSON Schema of a table of declared ``keys`` (with ``type = type_name`` when it has a type)."""
+    properties = {name: json_type(key) for name, key in keys.items()}
+    required = [name for name, key in keys.items() if key.required]
+    if type_name is not None:
+        properties = {"type": {"const": type_name}} | properties
+        required = ["type", *required]
+    return {"type": "object", "properties": properties, "required": required, "additionalProperties": False}
+
+
+def json_types(base: type) -> dict[str, Any]:
+    """One of the tables the declared types of ``base`` describe (``[reference]``, ``[disturbance]``)."""
+    return {"oneOf": [json_table(cls.KEYS, name) for name, cls in registry(base).items()]}

@@ -19,6 +19,31 @@ def test_the_generated_schema_reference_is_current():
     assert DOC.read_text(encoding="utf-8") == reference_document(), "run `make schema` and commit docs/schema.md"
 
 
+def test_the_json_schema_is_current_and_every_shipped_scenario_passes_it():
+    """docs/scenario.schema.json, for editors: generated from the classes, a valid JSON Schema, passed by every
+    shipped scenario, and failed by a misspelt key, a wrong type name and a value of the wrong kind."""
+    import json
+
+    import jsonschema
+    import tomllib
+
+    from lapgrasp.scenarios import json_schema, shipped_scenarios
+
+    schema = json_schema()
+    path = DOC.with_name("scenario.schema.json")
+    assert path.read_text(encoding="utf-8") == json.dumps(schema, indent=1) + "\n", "run `make schema`"
+    jsonschema.Draft202012Validator.check_schema(schema)
+    validator = jsonschema.Draft202012Validator(schema)
+    for name, scenario in shipped_scenarios().items():
+        assert not list(validator.iter_errors(tomllib.loads(scenario.read_text()))), name
+    base = tomllib.loads(shipped_scenarios()["paper-fig7"].read_text())
+    for section, key, value in (("disturbance", "valu", 1.0), ("disturbance", "type", "constnat"),
+                                ("disturbance", "measurable", "yes"), ("robot", "sourse", "x"), ("top", "dtt", 1.0)):
+        bad = json.loads(json.dumps(base))
+        (bad if section == "top" else bad[section])[key] = value
+        assert list(validator.iter_errors(bad)), (section, key)
+
+
 def test_every_reference_type_is_found_by_its_class():
     assert set(references()) == {"chirp", "constant", "fourier", "min-jerk", "sinusoid", "via-points"}
     assert references()["chirp"] is Chirp
