@@ -34,9 +34,10 @@ notebooks: $(STAMP) ## Install JupyterLab into .venv/ and open the notebooks
 	$(BIN)/python -m pip install --quiet -e '.[notebooks]'
 	cd notebooks && ../$(BIN)/jupyter lab
 
-schema: $(STAMP) ## Write docs/schema.md and docs/scenario.schema.json from the classes that declare the keys
+schema: $(STAMP) ## Write docs/schema.md and the scenario and study JSON Schemas from the declared keys
 	$(BIN)/python -c "from lapgrasp.schema import reference_document; print(reference_document(), end='')" > docs/schema.md
 	$(BIN)/python -c "import json; from lapgrasp.scenarios import json_schema; print(json.dumps(json_schema(), indent=1))" > docs/scenario.schema.json
+	$(BIN)/python -c "import json; from lapgrasp.studies import json_schema; print(json.dumps(json_schema(), indent=1))" > docs/study.schema.json
 
 notebooks-html: $(STAMP) ## Execute every notebook into out/notebooks/ as HTML, with an index.html
 	$(BIN)/python -m pip install --quiet -e '.[notebooks]'

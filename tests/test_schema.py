@@ -44,6 +44,28 @@ def test_the_json_schema_is_current_and_every_shipped_scenario_passes_it():
         assert list(validator.iter_errors(bad)), (section, key)
 
 
+def test_the_study_json_schema_is_current_and_every_shipped_study_passes_it():
+    import json
+
+    import jsonschema
+    import tomllib
+
+    from lapgrasp.studies import _TOP, json_schema, shipped_studies
+
+    schema = json_schema()
+    assert DOC.with_name("study.schema.json").read_text(encoding="utf-8") == json.dumps(schema, indent=1) + "\n"
+    assert set(schema["properties"]) == _TOP  # every key the study reader takes, and no other
+    jsonschema.Draft202012Validator.check_schema(schema)
+    validator = jsonschema.Draft202012Validator(schema)
+    for name, study in shipped_studies().items():
+        assert not list(validator.iter_errors(tomllib.loads(study.read_text()))), name
+    for bad in ({"base": "paper-fig7", "parameters": {"kpp": {"values": [1.0]}}},
+                {"base": "paper-fig7", "parameters": {"kp_joint1": {"min": 1.0}}},
+                {"base": "paper-fig7", "parameters": {"ki": {"values": [1.0], "step": 2}}},
+                {"parameters": {"kp": {"values": [1.0]}}}):
+        assert list(validator.iter_errors(bad)), bad
+
+
 def test_every_reference_type_is_found_by_its_class():
     assert set(references()) == {"chirp", "constant", "fourier", "min-jerk", "sinusoid", "via-points"}
     assert references()["chirp"] is Chirp
