@@ -28,9 +28,10 @@ if TYPE_CHECKING:  # pragma: no cover
 DEFAULT_BAND = 0.01
 
 
-@dataclass
+@dataclass(frozen=True)
 class SimulationResult:
-    """Sampled trajectories of one run, at the plant's steps.
+    """Sampled trajectories of one run, at the plant's steps: frozen (``dataclasses.replace`` makes a changed
+    copy; the arrays themselves are the caller's to leave alone).
 
     Unpacks as ``t, q = result`` (python-control's convention).
 
@@ -368,11 +369,10 @@ class SimulationResult:
         result = cls(t=df["t"].to_numpy(dtype=float), q=q, v=cols("v_"), a=acc, tau=cols("tau_"), q_ref=q_ref,
                      v_ref=zeros, a_ref=zeros, error=q_ref - q, disturbance=cols("d_"), z=np.zeros((len(q), 0)),
                      saturated=np.zeros(q.shape, dtype=bool), joint_names=names, dt=dt,
-                     info=info, robot=robot)
-        result.__dict__["tip"] = df[["tip_x", "tip_y", "tip_z"]].to_numpy(dtype=float)
+                     info=info, robot=robot,
+                     rcm_error=df["rcm_error"].to_numpy(dtype=float) if "rcm_error" in df else None)
+        result.__dict__["tip"] = df[["tip_x", "tip_y", "tip_z"]].to_numpy(dtype=float)  # cached_property's values
         result.__dict__["tip_ref"] = df[["tip_ref_x", "tip_ref_y", "tip_ref_z"]].to_numpy(dtype=float)
-        if "rcm_error" in df:
-            result.rcm_error = df["rcm_error"].to_numpy(dtype=float)
         return result
 
     # -- plots -------------------------------------------------------------------

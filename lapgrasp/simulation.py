@@ -254,25 +254,24 @@ def simulate(
                                                  "inertia": [[float(x) for x in r] for r in payload.inertia],
                                                  "frame": payload.frame, "t0": k_payload * dt},
     } | (info or {})
+    rcm = getattr(controller, "rcm", None) if task else None
+    measured = rec[:, 9 * n + nz:9 * n + nz + loop.core.TASK_RECORD] if task else None
+    if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant
+        meta["task_space"] = True
+        if rcm is not None:
+            meta["rcm"] = rcm.tolist()
+    message = "" if good == steps + 1 else (f"the state became non-finite, or beyond {loop.core.DIVERGED_STATE:g}, "
+                                            f"after t = {t[max(good - 1, 0)]:.6g} s")
     result = SimulationResult(
         t=t[:good], q=Q, v=V, a=A, tau=U, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, error=q_ref - Q, disturbance=d, z=Z,
-        saturated=saturated,
-        joint_names=robot.joint_names, dt=dt, info=meta, robot=robot, controller_robot=controller.robot,
-        effort_limit=controller.limit, exact_tracking_torque=u_ff,
+        saturated=saturated, joint_names=robot.joint_names, dt=dt, info=meta, completed=not message,
+        message=message, robot=robot, controller_robot=controller.robot, effort_limit=controller.limit,
+        rcm_error=measured[:, 3].copy() if rcm is not None else None, exact_tracking_torque=u_ff,
     )
-    if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant
-        measured = rec[:, 9 * n + nz:9 * n + nz + loop.core.TASK_RECORD]
+    if task:  # cached_property's values: computed here, not on first use
         result.__dict__["tip_ref"] = tref[:good, :3]
         result.__dict__["tip"] = measured[:, :3].copy()
-        meta["task_space"] = True
-        rcm = getattr(controller, "rcm", None)
-        if rcm is not None:
-            result.rcm_error = measured[:, 3].copy()
-            meta["rcm"] = rcm.tolist()
-    if good < steps + 1:
-        result.completed = False
-        result.message = (f"the state became non-finite, or beyond {loop.core.DIVERGED_STATE:g}, after "
-                          f"t = {t[max(good - 1, 0)]:.6g} s")
+    if not result.completed:
         raise SimulationDiverged(
             f"simulation diverged: {result.message}; lower dt, use rk4, or check the gains "
             "(the partial result is in .result)", result)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -181,13 +182,16 @@ def test_a_run_saved_as_parquet_reads_back_exactly_with_what_ran_inside(section5
 
 def test_metrics_of_a_known_trajectory(section5):
     res = simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4)), paper_reference(), duration=1.0)
-    res.error = np.zeros_like(res.error)
-    res.error[:500] = 0.1
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.error = np.zeros_like(res.error)  # a result is frozen: replace() makes a changed copy
+    error = np.zeros_like(res.error)
+    error[:500] = 0.1
+    res = dataclasses.replace(res, error=error)
     assert res.rejection_time(0.05) == pytest.approx(0.5, abs=1e-12)
     assert res.rms_error() == pytest.approx([np.sqrt(0.01 * 500 / 1001)] * 2, rel=1e-12)
-    res.tau = np.ones_like(res.tau)
+    res = dataclasses.replace(res, tau=np.ones_like(res.tau))
     assert res.control_energy() == pytest.approx(2.0, rel=1e-12)  # |u|^2 = 2 over 1 s
-    res.error[-1] = 1.0
+    error[-1] = 1.0
     assert res.rejection_time(0.05) == np.inf
 
 
