@@ -81,7 +81,7 @@ from .references import (
     ViaPoints,
     paper_reference,
 )
-from .results import SimulationResult
+from .results import RunInfo, SimulationResult
 from .scenarios import Scenario, Setup, load_scenario
 from .simulation import simulate
 from .tremor import TremorSignal
@@ -114,6 +114,7 @@ __all__ = [
     "Sensor",
     "SimulationDiverged",
     "SimulationError",
+    "RunInfo",
     "SimulationResult",
     "Sinusoid",
     "StepDisturbance",

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
-from dataclasses import InitVar, dataclass, field
+from dataclasses import InitVar, dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,6 +29,73 @@ DEFAULT_BAND = 0.01
 
 
 @dataclass(frozen=True)
+class RunInfo(Mapping[str, Any]):
+    """What ran, typed: the robot, the controller, the integrator, the scenario; and any other entries a caller
+    gave (``extra``). It reads as the mapping it was (``info["controller"]``, ``info.get("rcm")``, ``"rcm" in
+    info``, ``dict(info)``), holding the keys whose value is set, and it is what a run's JSON sidecar stores.
+
+    Attributes:
+        robot: The robot description's source; robot_args: its xacro arguments; q_locked: the locked joints'
+            positions; joints: the simulated joints.
+        controller: The controller's description; integrator: ``"rk4"`` or ``"euler"``; control_dt: the
+            sampled controller's period [s] (``None``: continuous).
+        tip_frame: The recorded tip's frame; disturbance_bound: a bound of ``|d|`` [N m, or N for a tool
+            force]; disturbance_frame: a tool force's frame; payload: the grasped payload, as a table.
+        scenario, description, rejection_band: The scenario's name, description and band [rad].
+        task_space: A task-space run; rcm: its trocar [m]; entry: the abdominal wall's normal, into the body.
+        extra: Every other entry.
+    """
+
+    robot: str | None = None
+    robot_args: dict[str, Any] | None = None
+    q_locked: list[float] | None = None
+    joints: list[str] | None = None
+    controller: str | None = None
+    integrator: str | None = None
+    control_dt: float | None = None
+    tip_frame: str | None = None
+    disturbance_bound: float | None = None
+    disturbance_frame: str | None = None
+    payload: dict[str, Any] | None = None
+    scenario: str | None = None
+    description: str | None = None
+    rejection_band: float | None = None
+    task_space: bool | None = None
+    rcm: list[float] | None = None
+    entry: list[float] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, value: Mapping[str, Any] | RunInfo | None) -> RunInfo:
+        """``value`` as a RunInfo: its known keys typed, the others in ``extra``."""
+        if isinstance(value, RunInfo):
+            return value
+        known = {f.name for f in fields(cls)} - {"extra"}
+        items = dict(value or {})
+        return cls(**{k: v for k, v in items.items() if k in known},
+                   extra={k: v for k, v in items.items() if k not in known})
+
+    def _items(self) -> dict[str, Any]:
+        own = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        return {k: v for k, v in own.items() if v is not None} | self.extra
+
+    def __getitem__(self, key: str) -> Any:
+        items = self._items()
+        if key not in items:
+            raise KeyError(key)
+        return items[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._items())
+
+    def __len__(self) -> int:
+        return len(self._items())
+
+    def __or__(self, other: Mapping[str, Any]) -> dict[str, Any]:
+        return self._items() | dict(other)
+
+
+@dataclass(frozen=True)
 class SimulationResult:
     """Sampled trajectories of one run, at the plant's steps: frozen (``dataclasses.replace`` makes a changed
     copy; the arrays themselves are the caller's to leave alone).
@@ -46,7 +113,8 @@ class SimulationResult:
         saturated: Whether each joint's command was at its limit, ``(T, n)``.
         joint_names: Names of the controlled joints.
         dt: Plant step [s].
-        info: What ran: scenario, robot, controller, integrator, control period.
+        info: What ran (:class:`RunInfo`: robot, controller, integrator, control period, scenario...); a
+            mapping given is read into it.
         completed: False when the run stopped early (see ``message``).
         effort_limit: The limits [N m] the controller saturated at (``None``: it did not).
         robot: The plant; controller_robot: the controller's model. Both are
@@ -74,7 +142,7 @@ class SimulationResult:
     saturated: np.ndarray
     joint_names: list[str]
     dt: float
-    info: dict[str, Any] = field(default_factory=dict)
+    info: RunInfo = field(default_factory=RunInfo)
     completed: bool = True
     message: str = ""
     robot: Robot | None = field(default=None, repr=False)
@@ -84,6 +152,7 @@ class SimulationResult:
     exact_tracking_torque: InitVar[np.ndarray | None] = None
 
     def __post_init__(self, exact_tracking_torque: np.ndarray | None) -> None:
+        object.__setattr__(self, "info", RunInfo.of(self.info))  # a mapping given is read into its types
         if exact_tracking_torque is not None:
             self.__dict__["tau_ff"] = exact_tracking_torque  # where cached_property keeps its value
 
@@ -369,7 +438,7 @@ class SimulationResult:
         result = cls(t=df["t"].to_numpy(dtype=float), q=q, v=cols("v_"), a=acc, tau=cols("tau_"), q_ref=q_ref,
                      v_ref=zeros, a_ref=zeros, error=q_ref - q, disturbance=cols("d_"), z=np.zeros((len(q), 0)),
                      saturated=np.zeros(q.shape, dtype=bool), joint_names=names, dt=dt,
-                     info=info, robot=robot,
+                     info={k: v for k, v in info.items() if k != "dt"}, robot=robot,  # dt is the result's own
                      rcm_error=df["rcm_error"].to_numpy(dtype=float) if "rcm_error" in df else None)
         result.__dict__["tip"] = df[["tip_x", "tip_y", "tip_z"]].to_numpy(dtype=float)  # cached_property's values
         result.__dict__["tip_ref"] = df[["tip_ref_x", "tip_ref_y", "tip_ref_z"]].to_numpy(dtype=float)

@@ -169,6 +169,11 @@ def test_a_run_saved_as_parquet_reads_back_exactly_with_what_ran_inside(section5
     for name in ("t", "q", "v", "a", "tau", "q_ref", "disturbance"):
         np.testing.assert_array_equal(getattr(back, name), getattr(res, name), err_msg=name)
     assert back.info["controller"] == res.info["controller"] and back.dt == res.dt
+    # what ran is typed (RunInfo), reads as the mapping it was, and comes back from the file the same
+    assert isinstance(back.info, lapgrasp.RunInfo) and back.info.integrator == res.info.integrator == "rk4"
+    assert {k: v for k, v in back.info.items() if k != "disturbance_bound"} == \
+        {k: v for k, v in res.info.items() if k != "disturbance_bound"}  # the bound: inf, stored as null
+    assert "rcm" not in res.info and res.info.get("rcm") is None and dict(res.info)["joints"] == ["joint1", "joint2"]
     csv = res.save(tmp_path, "same")[0]
     np.testing.assert_array_equal(lapgrasp.SimulationResult.load(csv).q, back.q)
     with pytest.raises(lapgrasp.LapgraspError, match="a .csv .* or a .parquet"):
