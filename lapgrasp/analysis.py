@@ -176,14 +176,16 @@ class ErrorDynamics:
     def predicted_band_attenuation_db(self, delta: np.ndarray, dt: float, band: tuple[float, float]) -> float:
         """The band attenuation :func:`band_attenuation_db` predicts for ``delta`` [rad/s^2] sampled at ``dt``:
         ``|G|^2`` weighted by ``delta``'s own spectrum over the band."""
-        f, s_dd = _psd(delta, dt)
+        f, s_dd = psd(delta, dt)
         inside = (f >= band[0]) & (f <= band[1])
         g2 = np.abs(self.frequency_response(f[inside])) ** 2
         open_loop = s_dd[inside] / (2 * np.pi * f[inside]) ** 4
         return float(10 * np.log10(np.sum(g2 * s_dd[inside]) / np.sum(open_loop)))
 
 
-def _psd(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def psd(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(f, S)``: Welch's one-sided power spectral density of ``x`` sampled every ``dt`` [s], at 0.25 Hz
+    resolution where the record allows (f in Hz, S in x's unit squared per Hz)."""
     nperseg = min(len(x), int(round(4.0 / dt)))  # 0.25 Hz resolution where the run allows
     return signal.welch(np.asarray(x, dtype=float), fs=1.0 / dt, nperseg=nperseg, detrend="constant")
 
@@ -195,8 +197,8 @@ def band_attenuation_db(error: np.ndarray, delta: np.ndarray, dt: float, band: t
     error's power against the power the free plant's response to ``delta``
     would have, as :meth:`ErrorDynamics.attenuation_db`.
     """
-    f, s_ee = _psd(error, dt)
-    _, s_dd = _psd(delta, dt)
+    f, s_ee = psd(error, dt)
+    _, s_dd = psd(delta, dt)
     inside = (f >= band[0]) & (f <= band[1])
     return float(10 * np.log10(np.sum(s_ee[inside]) / np.sum(s_dd[inside] / (2 * np.pi * f[inside]) ** 4)))
 

@@ -35,7 +35,7 @@ from .model import FRICTION_VELOCITY_SCALE, Robot
 from .parameters import Payload, physical_parameters
 from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND
-from .simulation import DEFAULT_START, SimulationError, _control_ratio, _steps, initial_state
+from .simulation import DEFAULT_START, SimulationError, control_ratio, initial_state, step_count
 
 #: Metric names of :class:`BatchResult`, in the order of the study table.
 METRICS = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
@@ -166,7 +166,7 @@ def simulate_batch(
     n = robot.nv
     disturbance = disturbance or NoDisturbance()
     tool = disturbance.frame
-    ratio = _control_ratio(control_dt, dt)
+    ratio = control_ratio(control_dt, dt)
     options = loop.LoopOptions(integrator=integrator, ratio=ratio, saturate=saturate, anti_windup=anti_windup,
                                feedforward=feedforward, tool_force=tool is not None,
                                lossy=robot.lossy,
@@ -259,7 +259,7 @@ def simulate_batch(
         raise SimulationError("feedforward needs a measurable disturbance")
     tool_id = robot.frame_id(tool) if tool is not None else 0
     disturbance.check_size(n)
-    steps = _steps(duration, dt, columns=3 * n)
+    steps = step_count(duration, dt, columns=3 * n)
     rk4 = integrator == "rk4"
     t = np.arange(steps + 1) * dt
     t_mid = t[:-1] + dt / 2

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from ._io import strict_json
-from .analysis import ErrorDynamics, _psd, band_attenuation_db, delta_along
+from .analysis import ErrorDynamics, band_attenuation_db, delta_along, psd
 from .controllers import (
     ComputedTorque,
     ComputedTorqueIntegral,
@@ -293,8 +293,8 @@ def _run_one(plant_key: str, kind_index: int, short: bool) -> tuple[dict[str, An
     row["tremor_db"], row["tremor_db_predicted"] = _attenuation(ed, res, delta)
     row["tremor_rms"] = float(np.sqrt(np.mean(res.error[res.t >= 0.5] ** 2)))
     skip = res.t >= 0.5
-    f, s_ee = _psd(res.error[skip, 0], res.dt)
-    _, s_dd = _psd(delta[skip, 0], res.dt)
+    f, s_ee = psd(res.error[skip, 0], res.dt)
+    _, s_dd = psd(delta[skip, 0], res.dt)
     keep = (f > 0.5) & (f < 40)
     curves["tremor"] = (f[keep], s_ee[keep], np.abs(ed.frequency_response(f[keep])) ** 2 * s_dd[keep],
                         s_dd[keep] / (2 * np.pi * f[keep]) ** 4)

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from .analysis import ErrorDynamics, _psd, band_attenuation_db
+from .analysis import ErrorDynamics, band_attenuation_db, psd
 from .compare import markdown_table, write_outputs
 from .controllers import ComputedTorqueTorqueIntegral, Controller, Gains, TaskSpaceComputedTorque
 from .disturbances import ToolForce
@@ -109,8 +109,8 @@ def task_delta(robot, q: np.ndarray, force: np.ndarray, frame: str = "tip") -> n
 
 
 def _band_db(e: np.ndarray, x: np.ndarray, dt: float) -> float:
-    f, see = _psd(e, dt)
-    _, sxx = _psd(x, dt)
+    f, see = psd(e, dt)
+    _, sxx = psd(x, dt)
     inside = (f >= BAND[0]) & (f <= BAND[1])
     return float(10 * np.log10(np.sum(see[inside]) / np.sum(sxx[inside])))
 

@@ -172,7 +172,7 @@ def resolve_example_robot(name: str) -> Path:
     raise NameNotFound("example-robot-data robot", name, sorted(robots))
 
 
-def _check_xml(path: Path) -> Element:
+def check_xml(path: Path) -> Element:
     """Parse ``path`` safely: no entity declarations, no external references."""
     try:
         return safe_et.parse(str(path), forbid_dtd=False, forbid_entities=True, forbid_external=True).getroot()
@@ -236,7 +236,7 @@ def xacro_arguments(path: str | Path) -> dict[str, str | None]:
         if file in seen or not file.is_file():
             return
         seen.add(file)
-        for el in _check_xml(file).iter():
+        for el in check_xml(file).iter():
             if _is_xacro(el, "arg"):
                 found.setdefault(el.get("name", ""), el.get("default"))
             elif _is_xacro(el, "include") and el.get("filename"):
@@ -246,7 +246,7 @@ def xacro_arguments(path: str | Path) -> dict[str, str | None]:
 
     path = Path(path)
     if not path.is_file():
-        _check_xml(path)  # the usual "cannot read" error
+        check_xml(path)  # the usual "cannot read" error
     scan(path)
     return found
 
@@ -475,7 +475,7 @@ def _render(path: Path, str_args: Mapping[str, str]) -> tuple[str, list[Path]]:
     import xacro
     from xacrodoc import XacroDoc
 
-    _check_xml(path)
+    check_xml(path)
     with restricted_xacro():
         _register_packages()
         xacro.all_includes = []
@@ -790,7 +790,7 @@ def _find_description(source: str | Path, args: Mapping[str, object] | None) -> 
             path = resolve_example_robot(text[len(ERD_PREFIX):])
         except NameNotFound as e:
             raise DescriptionNotFound(str(e)) from e
-        validate_urdf_root(_check_xml(path), str(path))
+        validate_urdf_root(check_xml(path), str(path))
         share = example_robot_data_share()
         return Description(text, path, (share,))
     path = Path(text)
@@ -801,12 +801,12 @@ def _find_description(source: str | Path, args: Mapping[str, object] | None) -> 
         raise DescriptionNotFound(
             f"{text}: no such file; give a .urdf or .xacro path, example-robot-data:NAME, or one of: {known}"
         )
-    _check_xml(path)
+    check_xml(path)
     if path.name.endswith(".xacro"):
         _warn_if_untrusted(path)
         str_args = check_xacro_args(path, args)
         return Description(text, rendered_urdf(path, str_args), (path.parent.resolve(),), str_args)
     if args:
         raise DescriptionError(f"{path}: xacro arguments only apply to .xacro sources")
-    validate_urdf_root(_check_xml(path), str(path))
+    validate_urdf_root(check_xml(path), str(path))
     return Description(text, path.resolve(), (path.parent.resolve(),))

@@ -30,7 +30,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dposv
 
-from .description import Description, _check_xml, find_description
+from .description import Description, check_xml, find_description
 from .exceptions import DescriptionError, FrameNotFound, JointNotFound, ModelError
 
 #: Velocity [rad/s or m/s] over which Coulomb friction is smoothed (tanh).
@@ -104,7 +104,7 @@ def _armature_from_transmissions(urdf_path: Path) -> dict[str, float]:
     transmission has no rotor inertia get none.
     """
     armature: dict[str, float] = {}
-    for tr in _check_xml(urdf_path).iter("transmission"):
+    for tr in check_xml(urdf_path).iter("transmission"):
         joint = tr.find("joint")
         actuator = tr.find("actuator")
         if joint is None or actuator is None:
@@ -471,7 +471,7 @@ class Robot:
         urdf = self.description.urdf_path
         transmitted: set[str] = set()
         if urdf is not None:
-            transmitted = {tr.find("joint").get("name", "") for tr in _check_xml(urdf).iter("transmission")
+            transmitted = {tr.find("joint").get("name", "") for tr in check_xml(urdf).iter("transmission")
                            if tr.find("joint") is not None}
         structural = [j.name for j in self.joints if j.upper - j.lower < STRUCTURAL_RANGE]
         moving = [j.name for j in self.joints if j.name not in structural]

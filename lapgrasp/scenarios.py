@@ -122,7 +122,7 @@ from .model import Robot, load_robot
 from .parameters import Payload
 from .references import Constant, Reference, TremorReference, references
 from .results import DEFAULT_BAND, SimulationResult
-from .simulation import DEFAULT_START
+from .simulation import DEFAULT_START, control_ratio, simulate, step_count
 from .tremor import TremorSignal
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -253,8 +253,6 @@ class Scenario:
 
     def run(self) -> SimulationResult:
         """Simulate the scenario."""
-        from .simulation import simulate
-
         setup = self.build()
         return simulate(setup.robot, setup.controller, setup.reference, setup.disturbance, **setup.settings)
 
@@ -273,12 +271,10 @@ class Scenario:
 
 
 def _build(sc: Scenario) -> tuple:
-    from .simulation import _control_ratio, _steps
-
     spec = sc.spec
     duration = _number("duration", spec.get("duration"), positive=True)
     dt = _number("dt", spec.get("dt"), positive=True)
-    _steps(duration, dt)
+    step_count(duration, dt)
     # the loop's own check (the same message as simulate's); from_mapping names the scenario
     options = loop.LoopOptions(integrator=spec.get("integrator", "rk4"),
                                backend=spec.get("backend", "compiled")).validate()
@@ -287,7 +283,7 @@ def _build(sc: Scenario) -> tuple:
     if "control_rate" in spec:
         control_dt = 1.0 / _number("control_rate", spec["control_rate"], positive=True)
         try:
-            _control_ratio(control_dt, dt)
+            control_ratio(control_dt, dt)
         except LapgraspError as e:
             raise ScenarioError(f"control_rate: {e}") from e
     if "rejection_band" in spec:

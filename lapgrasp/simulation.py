@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .scenarios import Scenario
 
 
-def _steps(duration: float, dt: float, columns: int = 16) -> int:
+def step_count(duration: float, dt: float, columns: int = 16) -> int:
     """Plant steps in ``duration``, refused beyond :func:`lapgrasp.limits.check_steps` before any allocation."""
     if not (np.isfinite(dt) and dt > 0):
         raise SimulationError(f"dt must be a positive number of seconds, got {dt}")
@@ -50,7 +50,9 @@ def _steps(duration: float, dt: float, columns: int = 16) -> int:
     return steps
 
 
-def _control_ratio(control_dt: float | None, dt: float) -> int:
+def control_ratio(control_dt: float | None, dt: float) -> int:
+    """Plant steps per control period (0: continuous-time control), or a :class:`SimulationError` unless
+    ``control_dt`` is a whole multiple of ``dt``."""
     if control_dt is None:
         return 0
     ratio = int(round(control_dt / dt))
@@ -138,8 +140,8 @@ def simulate(
         raise SimulationError("simulate() needs (robot, controller, reference, ...) or a Scenario")
     disturbance = disturbance or NoDisturbance()
     n = robot.nv
-    steps = _steps(duration, dt, columns=9 * n + controller.nz)
-    ratio = _control_ratio(control_dt, dt)
+    steps = step_count(duration, dt, columns=9 * n + controller.nz)
+    ratio = control_ratio(control_dt, dt)
     tool_frame = disturbance.frame
     options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
                           anti_windup=controller.anti_windup, feedforward=controller.feedforward,
