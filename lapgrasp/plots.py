@@ -9,10 +9,11 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .exceptions import LapgraspError
-from .results import SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
+
+    from .results import SimulationResult  # results draws with plots: the names for annotations only
 
 
 def has_finite_mark(artist: Any) -> bool:

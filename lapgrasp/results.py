@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .exceptions import LapgraspError
+from .plots import plot_result
 
 #: The formats a run is saved in (:meth:`SimulationResult.save`).
 RUN_FORMATS = ("csv", "parquet")
@@ -327,7 +328,6 @@ class SimulationResult:
         """
         from ._io import strict_json
         from .description import atomic_write_text
-        from .plots import plot_result
 
         if format not in RUN_FORMATS:
             raise LapgraspError(f"format {format!r} is unknown; choose one of {', '.join(RUN_FORMATS)}")
@@ -457,7 +457,6 @@ class SimulationResult:
         Returns:
             The figure drawn on.
         """
-        from .plots import plot_result
 
         return plot_result(self, title, axes=ax, pyplot=ax is None)
 
