@@ -18,7 +18,7 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -272,11 +272,11 @@ def require(module: str, extra: str, what: str) -> None:
 
 
 def builtin(value: Any, null_nonfinite: bool = False) -> Any:
-    """``value`` with numpy arrays and scalars as Python lists and numbers, through dicts, lists and tuples
+    """``value`` with numpy arrays and scalars as Python lists and numbers, through mappings, lists and tuples
     (what JSON and TOML writers take); with ``null_nonfinite``, a float that is not finite becomes ``None``."""
     import math
 
-    if isinstance(value, dict):
+    if isinstance(value, Mapping):  # a dict, or a mapping such as a run's RunInfo
         return {str(k): builtin(v, null_nonfinite) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [builtin(v, null_nonfinite) for v in value]

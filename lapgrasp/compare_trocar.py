@@ -30,7 +30,7 @@ tremor must be filtered out of the surgeon's command, not rejected by the loop).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -166,7 +166,7 @@ def run_trocar_comparison(short: bool = False, progress: Any = None,
             res = simulate(robot, controller, reference, disturbance, **kw)
             nominal = task_pid.path(res.t)[0]
             if label == "joint-space baseline":  # a joint-space law knows no trocar: measure it
-                res = replace(res, rcm_error=rcm_error(robot, res.q, task_pid.rcm))
+                res = res.with_changes(rcm_error=rcm_error(robot, res.q, task_pid.rcm))
             e = (nominal if teleop else path(res.t)[0]) - res.tip  # teleoperation: against the intended path
             norm = np.linalg.norm(e, axis=1)
             late = res.t >= 1.0  # after the start

@@ -39,7 +39,7 @@ import scipy.linalg
 from .codegen import PER_BODY, inertial_parameters
 from .exceptions import FrameNotFound, ModelError, ScenarioError
 from .model import FRICTION_VELOCITY_SCALE
-from .schema import Key, read_key, read_keys
+from .schema import Key, read_keys
 
 #: Names of the 10 dynamic parameters of a body, in Pinocchio's order.
 BODY_PARAMETERS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
@@ -252,7 +252,7 @@ class Payload:
         "mass": Key("its mass, > 0", "kg", kind="number"),
         "com": Key("its centre of mass in the frame", "m", [0.0, 0.0, 0.0], "xyz"),
         "inertia": Key("its inertia about the com in the frame's axes: 3 rows of 3, or [ixx, ixy, iyy, ixz, iyz, "
-                       "izz] (absent: a point mass)", "kg m^2", None, "rows"),
+                       "izz] (absent: a point mass)", "kg m^2", None, "inertia"),
         "box": Key("instead of inertia: a solid box of these sides (x, y, z) about the com", "m", None, "xyz"),
         "frame": Key("the frame that holds it", "", "tip", "text"),
         "t0": Key("when it is grasped", "s", 0.0, "number"),
@@ -267,16 +267,14 @@ class Payload:
         """
         if "inertia" in table and "box" in table:
             raise ScenarioError(f"[{section}] give inertia or box, not both")
-        plain = {k: v for k, v in cls.KEYS.items() if k != "inertia"}
-        kwargs = read_keys(section, plain, {k: v for k, v in table.items() if k != "inertia"}, 3)
+        kwargs = read_keys(section, cls.KEYS, table, 3)
         kwargs["com"] = tuple(kwargs["com"])
         box = kwargs.pop("box")
         if box is not None:
+            kwargs.pop("inertia")
             return cls.box(kwargs.pop("mass"), box, **kwargs)
-        if "inertia" in table:
-            value = table["inertia"]
-            as_rows = isinstance(value, list) and value and isinstance(value[0], list)
-            kwargs["inertia"] = read_key(f"{section}.inertia", Key("", kind="rows" if as_rows else "vector"), value, 3)
+        if kwargs["inertia"] is None:  # a point mass
+            kwargs.pop("inertia")
         return cls(kwargs.pop("mass"), **kwargs)
 
     def __post_init__(self) -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
-from dataclasses import InitVar, dataclass, field, fields
+from dataclasses import InitVar, dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,7 +29,7 @@ if TYPE_CHECKING:  # pragma: no cover
 DEFAULT_BAND = 0.01
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # equality is the mapping's: a RunInfo equals the dict of its entries
 class RunInfo(Mapping[str, Any]):
     """What ran, typed: the robot, the controller, the integrator, the scenario; and any other entries a caller
     gave (``extra``). It reads as the mapping it was (``info["controller"]``, ``info.get("rcm")``, ``"rcm" in
@@ -65,20 +65,22 @@ class RunInfo(Mapping[str, Any]):
     rcm: list[float] | None = None
     entry: list[float] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    #: The typed entries that were given, ``None`` values included (an unset one is absent from the mapping).
+    given: frozenset[str] = field(default=frozenset(), repr=False)
 
     @classmethod
     def of(cls, value: Mapping[str, Any] | RunInfo | None) -> RunInfo:
         """``value`` as a RunInfo: its known keys typed, the others in ``extra``."""
         if isinstance(value, RunInfo):
             return value
-        known = {f.name for f in fields(cls)} - {"extra"}
+        known = {f.name for f in fields(cls)} - {"extra", "given"}
         items = dict(value or {})
-        return cls(**{k: v for k, v in items.items() if k in known},
-                   extra={k: v for k, v in items.items() if k not in known})
+        typed = {k: v for k, v in items.items() if k in known}
+        return cls(**typed, extra={k: v for k, v in items.items() if k not in known}, given=frozenset(typed))
 
     def _items(self) -> dict[str, Any]:
-        own = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
-        return {k: v for k, v in own.items() if v is not None} | self.extra
+        own = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("extra", "given")}
+        return {k: v for k, v in own.items() if v is not None or k in self.given} | self.extra
 
     def __getitem__(self, key: str) -> Any:
         items = self._items()
@@ -95,10 +97,13 @@ class RunInfo(Mapping[str, Any]):
     def __or__(self, other: Mapping[str, Any]) -> dict[str, Any]:
         return self._items() | dict(other)
 
+    def __ror__(self, other: Mapping[str, Any]) -> dict[str, Any]:
+        return dict(other) | self._items()
+
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Sampled trajectories of one run, at the plant's steps: frozen (``dataclasses.replace`` makes a changed
+    """Sampled trajectories of one run, at the plant's steps: frozen (:meth:`with_changes` makes a changed
     copy; the arrays themselves are the caller's to leave alone).
 
     Unpacks as ``t, q = result`` (python-control's convention).
@@ -185,6 +190,19 @@ class SimulationResult:
 
     def __iter__(self) -> Iterator[np.ndarray]:
         return iter((self.t, self.q))
+
+    #: What the values computed on first use (or given by the run) depend on, for :meth:`with_changes`.
+    _CACHED = {"tau_ff": ("q_ref", "v_ref", "a_ref", "robot", "controller_robot"), "tip": ("q", "robot", "info"),
+               "tip_ref": ("q_ref", "robot", "info")}
+
+    def with_changes(self, **changes: Any) -> SimulationResult:
+        """A copy with ``changes`` (as :func:`dataclasses.replace`), keeping what the run computed (``tau_ff``
+        from the loop, a task-space run's tip paths) unless a change touches what it depends on."""
+        new = replace(self, **changes)
+        for name, inputs in self._CACHED.items():
+            if name in self.__dict__ and not set(inputs) & set(changes):
+                new.__dict__[name] = self.__dict__[name]  # where cached_property keeps its value
+        return new
 
     @property
     def duration(self) -> float:

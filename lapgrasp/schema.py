@@ -30,9 +30,10 @@ REQUIRED = object()
 
 #: The kinds a key's value can be: a number, a per-joint vector (a scalar applies to every joint), a point or
 #: a vector in x, y, z (a scalar applies to all three), a vector of any length, a list of per-joint rows, a
-#: string, a boolean, a seed (a whole number from 0 to 2^63 - 1), a sub-table (read by the class that declares
-#: it).
-KINDS = ("number", "positive", "joints", "xyz", "vector", "rows", "joint-rows", "text", "bool", "seed", "table")
+#: rotational inertia (3 rows of 3, or Pinocchio's 6 numbers ixx, ixy, iyy, ixz, iyz, izz), a string, a
+#: boolean, a seed (a whole number from 0 to 2^63 - 1), a sub-table (read by the class that declares it).
+KINDS = ("number", "positive", "joints", "xyz", "vector", "rows", "joint-rows", "inertia", "text", "bool", "seed",
+         "table")
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,10 @@ def read_key(where: str, key: Key, value: Any, n: int) -> Any:
         return rows(where, value)
     if key.kind == "joint-rows":
         return rows(where, value, n)
+    if key.kind == "inertia":
+        if isinstance(value, list) and value and isinstance(value[0], list):
+            return rows(where, value, 3)
+        return vector(where, value, 6)
     if key.kind == "bool":
         if not isinstance(value, bool):
             raise ScenarioError(f"{where} must be true or false, got {show(value)}")
@@ -258,6 +263,8 @@ def json_type(key: Key) -> dict[str, Any]:
         "xyz": {"anyOf": [number, {"type": "array", "items": number, "minItems": 3, "maxItems": 3}]},
         "vector": {"anyOf": [number, numbers]}, "rows": {"type": "array", "items": numbers, "minItems": 1},
         "joint-rows": {"type": "array", "items": numbers, "minItems": 1}, "text": {"type": "string"},
+        "inertia": {"anyOf": [{"type": "array", "items": numbers, "minItems": 3, "maxItems": 3},
+                              {"type": "array", "items": number, "minItems": 6, "maxItems": 6}]},
         "bool": {"type": "boolean"}, "seed": {"type": "integer", "minimum": 0, "maximum": 2 ** 63 - 1},
         "table": {"type": "object"},
     }

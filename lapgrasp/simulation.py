@@ -255,7 +255,7 @@ def simulate(
         "payload": None if payload is None else {"mass": payload.mass, "com": list(payload.com),
                                                  "inertia": [[float(x) for x in r] for r in payload.inertia],
                                                  "frame": payload.frame, "t0": k_payload * dt},
-    } | (info or {})
+    } | dict(info or {})
     rcm = getattr(controller, "rcm", None) if task else None
     measured = rec[:, 9 * n + nz:9 * n + nz + loop.core.TASK_RECORD] if task else None
     if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant

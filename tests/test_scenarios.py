@@ -70,6 +70,8 @@ def test_build_gives_a_named_setup_that_unpacks_as_before():
     assert (robot, controller, reference, disturbance, settings) == (setup.robot, setup.controller, setup.reference,
                                                                      setup.disturbance, setup.settings)
     assert isinstance(setup.controller, lapgrasp.ComputedTorqueIntegral) and setup.settings["start"] == "rest"
+    assert isinstance(setup.robot, lapgrasp.Robot) and isinstance(setup.reference, lapgrasp.Sinusoid)
+    assert isinstance(setup.disturbance, lapgrasp.ConstantDisturbance) and setup.settings["duration"] == 30.0
 
 
 def test_load_and_simulate_through_the_public_api():

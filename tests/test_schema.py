@@ -36,6 +36,11 @@ def test_the_json_schema_is_current_and_every_shipped_scenario_passes_it():
     validator = jsonschema.Draft202012Validator(schema)
     for name, scenario in shipped_scenarios().items():
         assert not list(validator.iter_errors(tomllib.loads(scenario.read_text()))), name
+    payload = tomllib.loads(shipped_scenarios()["section5-payload-adaptive"].read_text())
+    for inertia in ([1e-4, 0.0, 1e-4, 0.0, 0.0, 1e-4], [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 1e-4]]):
+        payload["payload"] = {"mass": 0.5, "inertia": inertia}  # both forms the reader takes pass the schema
+        assert not list(validator.iter_errors(payload)), inertia
+        from_mapping(payload)
     base = tomllib.loads(shipped_scenarios()["paper-fig7"].read_text())
     for section, key, value in (("disturbance", "valu", 1.0), ("disturbance", "type", "constnat"),
                                 ("disturbance", "measurable", "yes"), ("robot", "sourse", "x"), ("top", "dtt", 1.0)):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -174,6 +175,8 @@ def test_a_run_saved_as_parquet_reads_back_exactly_with_what_ran_inside(section5
     assert {k: v for k, v in back.info.items() if k != "disturbance_bound"} == \
         {k: v for k, v in res.info.items() if k != "disturbance_bound"}  # the bound: inf, stored as null
     assert "rcm" not in res.info and res.info.get("rcm") is None and dict(res.info)["joints"] == ["joint1", "joint2"]
+    assert res.info == dict(res.info) and res.info["control_dt"] is None  # a given None stays: continuous control
+    assert json.loads(lapgrasp._io.strict_json(res.info))["controller"] == res.info["controller"]
     csv = res.save(tmp_path, "same")[0]
     np.testing.assert_array_equal(lapgrasp.SimulationResult.load(csv).q, back.q)
     with pytest.raises(lapgrasp.LapgraspError, match="a .csv .* or a .parquet"):
@@ -188,13 +191,15 @@ def test_a_run_saved_as_parquet_reads_back_exactly_with_what_ran_inside(section5
 def test_metrics_of_a_known_trajectory(section5):
     res = simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4)), paper_reference(), duration=1.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
-        res.error = np.zeros_like(res.error)  # a result is frozen: replace() makes a changed copy
+        res.error = np.zeros_like(res.error)  # a result is frozen: with_changes() makes a changed copy
     error = np.zeros_like(res.error)
     error[:500] = 0.1
-    res = dataclasses.replace(res, error=error)
+    kept = res.with_changes(message="a note")  # keeps the loop's tau_ff; an error change leaves it too
+    assert kept.tau_ff is res.tau_ff and kept.message == "a note" and res.message == ""
+    res = res.with_changes(error=error)
     assert res.rejection_time(0.05) == pytest.approx(0.5, abs=1e-12)
     assert res.rms_error() == pytest.approx([np.sqrt(0.01 * 500 / 1001)] * 2, rel=1e-12)
-    res = dataclasses.replace(res, tau=np.ones_like(res.tau))
+    res = res.with_changes(tau=np.ones_like(res.tau))
     assert res.control_energy() == pytest.approx(2.0, rel=1e-12)  # |u|^2 = 2 over 1 s
     error[-1] = 1.0
     assert res.rejection_time(0.05) == np.inf
