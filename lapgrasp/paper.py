@@ -179,7 +179,7 @@ def reproduce() -> PaperReproduction:
         "Fig. 9: high gains cost more control effort (the paper's 'non-optimality')",
         f"peak torque {f8.peak_torque():.1f} vs {f7.peak_torque():.1f} N m "
         f"(x{f8.peak_torque() / f7.peak_torque():.2f}); "
-        f"feedback energy {f8.feedback_energy():.1f} vs {f7.feedback_energy():.1f} "
+        f"feedback energy {f8.feedback_energy():.1f} vs {f7.feedback_energy():.1f} N²m²s "
         f"(x{f8.feedback_energy() / f7.feedback_energy():.2f}); total energy "
         f"x{f8.control_energy() / f7.control_energy():.3f}, dominated by gravity compensation",
         f8.peak_torque() > f7.peak_torque() and f8.feedback_energy() > f7.feedback_energy()))
