@@ -35,7 +35,7 @@ from .model import FRICTION_VELOCITY_SCALE, Robot
 from .parameters import Payload, physical_parameters
 from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND
-from .simulation import DEFAULT_START, SimulationError, control_ratio, initial_state, step_count
+from .simulation import DEFAULT_START, SimulationError, control_ratio, start_state, step_count
 
 #: Metric names of :class:`BatchResult`, in the order of the study table.
 METRICS = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
@@ -288,7 +288,7 @@ def simulate_batch(
             disturbance.sensor.reset()
         meas = np.array([disturbance.measure(float(tk), n) for tk in t])
 
-    q_init, v_init = initial_state(start, n, qd0, vd0, None if q0 is None else np.tile(np.asarray(q0, float), (N, 1)),
+    q_init, v_init = start_state(start, qd0, vd0, None if q0 is None else np.tile(np.asarray(q0, float), (N, 1)),
                                    None if v0 is None else np.tile(np.asarray(v0, float), (N, 1)))
     theta = inertial_parameters(robot.model)
     c_theta = s[:, None] * theta[None, :]

@@ -139,43 +139,38 @@ def pareto_front(energy: np.ndarray, time: np.ndarray) -> np.ndarray:
     return mask
 
 
-def paper_points(study: Study) -> list[dict]:
-    """The paper's Fig. 7 and Fig. 8 gains run on the study's base scenario, nominal parameters."""
+def _run_nominal(study: Study, gains: dict[str, dict[str, float]]) -> list[dict]:
+    """Rows of ``gains`` (by label: the gain columns each sets) run on the study's base at nominal disturbance,
+    amplitude, model, effort limits and payload, as the study runs a point; each row carries its ``label``."""
     import pandas as pd
 
-    joints = study.base.build().robot.joint_names
-    base_row = study.points.iloc[0].to_dict()
-    rows = []
-    for label, (kp, kd, ki) in PAPER_GAINS.items():
-        row = dict(base_row, disturbance_scale=1.0, amplitude_scale=1.0, mismatch=1.0)
-        for j in joints:
-            row.update({f"kp_{j}": kp, f"kd_{j}": kd, f"ki_{j}": ki})
-        row["point"], row["label"] = -1, label
-        rows.append(row)
-    out = run_rows(study, pd.DataFrame(rows).drop(columns="label"), threads=2)
-    for row, label in zip(out, PAPER_GAINS, strict=True):
+    nominal = dict(study.points.iloc[0].to_dict(), disturbance_scale=1.0, amplitude_scale=1.0, mismatch=1.0,
+                   effort_scale=1.0, point=-1)
+    if "payload_mass" in nominal:
+        nominal["payload_mass"] = study.base.build().settings["payload"].mass
+    out = run_rows(study, pd.DataFrame([nominal | g for g in gains.values()]), threads=2)
+    for row, label in zip(out, gains, strict=True):
         row["label"] = label
     return out
 
 
+def paper_points(study: Study) -> list[dict]:
+    """The paper's Fig. 7 and Fig. 8 gains run on the study's base scenario, nominal parameters."""
+    joints = study.base.build().robot.joint_names
+    return _run_nominal(study, {label: {f"{g}_{j}": x for j in joints for g, x in zip(("kp", "kd", "ki"), gains,
+                                                                                       strict=True)}
+                                for label, gains in PAPER_GAINS.items()})
+
+
 def base_point(study: Study) -> list[dict]:
-    """The base scenario's own gains, nominal parameters, as the study runs it."""
-    row = dict(study.points.iloc[0].to_dict(), disturbance_scale=1.0, amplitude_scale=1.0, mismatch=1.0,
-               effort_scale=1.0)
+    """A task-space base scenario's own tip and RCM gains, nominal parameters, as the study runs them."""
     controller = study.base.build().controller
     g = controller.task_gains
-    for k, axis in enumerate(TASK_AXES):
-        row.update({f"kp_{axis}": g.kp[k], f"kd_{axis}": g.kd[k], f"ki_{axis}": g.ki[k]})
+    gains = {f"{name}_{axis}": float(getattr(g, name)[k]) for k, axis in enumerate(TASK_AXES)
+             for name in ("kp", "kd", "ki")}
     if controller.rcm is not None:
-        row.update(dict(zip(RCM_GAINS, controller.rcm_gains, strict=True)))
-    if "payload_mass" in row:
-        row["payload_mass"] = study.base.build().settings["payload"].mass
-    row["point"] = -1
-    import pandas as pd
-
-    out = run_rows(study, pd.DataFrame([row]), threads=2)
-    out[0]["label"] = f"{study.base.name} (base)"
-    return out
+        gains |= dict(zip(RCM_GAINS, map(float, controller.rcm_gains), strict=True))
+    return _run_nominal(study, {f"{study.base.name} (base)": gains})
 
 
 def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
@@ -248,7 +243,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
             ax.set_title(f"{label.split(' [')[0]}, k_d = {kd:g}", fontsize=10)
             if metric == "rejection_time":
                 ax.text(0.02, 0.98, f"white: never within {study.band:g} rad", transform=ax.transAxes, va="top",
-                        fontsize=7)
+                        fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
             drawn_legend(ax, loc="lower right", fontsize=7)
     fig.savefig(out / "heatmaps.png", dpi=100)
     written.append(out / "heatmaps.png")

@@ -33,7 +33,8 @@ DEFAULT_BAND = 0.01
 class RunInfo(Mapping[str, Any]):
     """What ran, typed: the robot, the controller, the integrator, the scenario; and any other entries a caller
     gave (``extra``). It reads as the mapping it was (``info["controller"]``, ``info.get("rcm")``, ``"rcm" in
-    info``, ``dict(info)``), holding the keys whose value is set, and it is what a run's JSON sidecar stores.
+    info``, ``dict(info)``, equal to the dict of its entries), holding the keys that are set or were given
+    (``None`` included), and it is what a run's JSON sidecar stores.
 
     Attributes:
         robot: The robot description's source; robot_args: its xacro arguments; q_locked: the locked joints'
@@ -475,7 +476,6 @@ class SimulationResult:
         Returns:
             The figure drawn on.
         """
-
         return plot_result(self, title, axes=ax, pyplot=ax is None)
 
 

@@ -68,7 +68,7 @@ STARTS = ("rest", "reference")
 DEFAULT_START = "rest"
 
 
-def initial_state(start: str, n: int, reference_q: np.ndarray, reference_v: np.ndarray,
+def start_state(start: str, reference_q: np.ndarray, reference_v: np.ndarray,
                   q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(q0, v0)``: as given, else at rest (zeros) or on the reference (``reference_q``, ``reference_v``), by
     ``start``; each of the same leading shape as the reference's values."""
@@ -181,7 +181,7 @@ def simulate(
     # a sinusoid is evaluated in the loop, and recorded there; any other reference is sampled here
     sinusoid = type(reference) is Sinusoid
     grid = reference(t[:1]) if sinusoid else reference(t)
-    q, v = initial_state(start, n, np.asarray(grid[0][0], float), np.asarray(grid[1][0], float), q0, v0)
+    q, v = start_state(start, np.asarray(grid[0][0], float), np.asarray(grid[1][0], float), q0, v0)
     q = robot.check_configuration(q, "q0" if q0 is not None else f"q0 (start = {start!r})")
     v = np.array(v, dtype=float)
     if v.shape != (n,) or not np.all(np.isfinite(v)):
