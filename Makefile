@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
+RUFF := $(BIN)/ruff check lapgrasp tests benchmarks
 
 .DEFAULT_GOAL := help
 .PHONY: help venv demo test lint bench viewer notebooks notebooks-html schema clean
@@ -21,11 +22,16 @@ venv: $(STAMP) ## Create .venv/ and install lapgrasp into it (done on demand by 
 demo: $(STAMP) ## Run the main job on built-in defaults
 	$(BIN)/lapgrasp demo --out out
 
-test: $(STAMP) lint ## Lint, then run the whole test suite
-	$(BIN)/python -m pytest
+# mypy runs on the second core while pytest runs (its output is printed after the tests); either failing fails
+test: $(STAMP) ## Lint (ruff, then mypy --strict alongside the tests), and run the whole test suite
+	$(RUFF)
+	@mkdir -p .mypy_cache; ($(BIN)/mypy > .mypy_cache/make-test.log 2>&1; echo $$? > .mypy_cache/make-test.rc) & \
+	$(BIN)/python -m pytest; rc=$$?; wait; echo "mypy --strict:"; cat .mypy_cache/make-test.log; \
+	test "$$(cat .mypy_cache/make-test.rc)" = 0 && exit $$rc || exit 1
 
-lint: $(STAMP) ## Lint with ruff
-	$(BIN)/ruff check lapgrasp tests benchmarks
+lint: $(STAMP) ## Lint with ruff, then type-check the package with mypy --strict
+	$(RUFF)
+	$(BIN)/mypy
 
 viewer: $(STAMP) ## Serve the Meshcat viewer on 127.0.0.1 and print its URL
 	$(BIN)/lapgrasp viewer
@@ -51,5 +57,5 @@ bench: $(STAMP) ## Run the benchmarks and print their tables
 	$(BIN)/python benchmarks/tune_latency.py
 
 clean: ## Remove the virtual environment, caches and generated output
-	rm -rf $(VENV) out .pytest_cache .ruff_cache
+	rm -rf $(VENV) out .pytest_cache .ruff_cache .mypy_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -46,7 +46,11 @@ def _alive(pid: int) -> bool:
 
 
 def remove_stale_temporaries(path: Path) -> list[Path]:
-    """Remove the temporaries of ``path`` left by writers that are no longer running; return them."""
+    """Remove the temporaries of ``path`` left by writers that are no longer running; return them.
+
+    Args:
+        path: The output file whose temporaries (``.NAME.PID-*.tmp.SUFFIX`` beside it) are looked for.
+    """
     removed = []
     for tmp in path.parent.glob(f".{path.name}.*{_TMP_MARK}{path.suffix}"):
         pid_text = tmp.name[len(path.name) + 2:].split("-", 1)[0]
@@ -60,6 +64,10 @@ def replace_atomically(tmp: str | Path, path: Path) -> None:
     """Move the finished temporary file ``tmp`` onto ``path``, with the mode a plain write would give.
 
     ``mkstemp`` creates files readable by their owner only; outputs are meant to be shared.
+
+    Args:
+        tmp: The complete temporary file, in ``path``'s folder.
+        path: The output it becomes.
     """
     mask = os.umask(0)
     os.umask(mask)
@@ -75,6 +83,10 @@ def atomic_write(path: Path, write: Callable[[str], object]) -> None:
     that choose a format by it (matplotlib's ``savefig``), and carries this
     process's id, so that the next write removes it if this process dies
     before finishing (:func:`remove_stale_temporaries`).
+
+    Args:
+        path: The file to write (its folder is created if missing).
+        write: Writes the whole file at the path it is given.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -91,7 +103,12 @@ def atomic_write(path: Path, write: Callable[[str], object]) -> None:
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (:func:`atomic_write`)."""
+    """Write ``text`` to ``path`` atomically (:func:`atomic_write`).
+
+    Args:
+        path: The file to write.
+        text: Its content, written as UTF-8.
+    """
     atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
@@ -163,10 +180,10 @@ def output_folder(path: str | Path, *, inputs: Iterable[str | Path] = (), files:
     if out.exists() and not out.is_dir():
         raise OutputError(f"{what} {out} is a file; give a folder (it is created if missing)")
     _writable_ancestor(out)
-    inputs = [Path(p) for p in inputs]
+    input_paths = [Path(p) for p in inputs]
     for name in files:
         target = out / name
-        for inp in inputs:
+        for inp in input_paths:
             if _same(target, inp):
                 raise OutputError(f"{what} {out} would overwrite the input {inp} with {name}; choose another folder")
         if target.is_dir():
@@ -176,6 +193,10 @@ def output_folder(path: str | Path, *, inputs: Iterable[str | Path] = (), files:
 
 def plain_name(value: object, where: str) -> str:
     """``value`` as a plain file name (no folders, no hidden or special names), for names that become files.
+
+    Args:
+        value: The name read from a file or the command line.
+        where: Where it was read, for the message.
 
     Raises:
         OutputError: naming ``where`` and what is wrong.
@@ -190,11 +211,14 @@ def plain_name(value: object, where: str) -> str:
     return value
 
 
-def read_toml(path: str | Path) -> dict:
+def read_toml(path: str | Path) -> dict[str, Any]:
     """The parsed TOML file ``path``, or one :class:`LapgraspError` line for any file that is not one.
 
     Refused: unreadable files, files over :data:`MAX_TOML_BYTES`, text that is
     not UTF-8, invalid TOML, and nesting too deep to parse.
+
+    Args:
+        path: The TOML file.
     """
     path = Path(path)
     try:
@@ -216,7 +240,11 @@ def read_toml(path: str | Path) -> dict:
 
 
 def magnitude(n: int) -> str:
-    """``n`` written for a person: ``20,000,000``, or ``10^400`` past what digits help with."""
+    """``n`` written for a person: ``20,000,000``, or ``10^400`` past what digits help with.
+
+    Args:
+        n: The whole number (its sign is dropped).
+    """
     n = abs(int(n))
     if n < 10 ** 15:
         return f"{n:,}"
@@ -224,7 +252,12 @@ def magnitude(n: int) -> str:
 
 
 def show(value: Any, limit: int = 60) -> str:
-    """``repr(value)`` for a one-line message: short, and safe for huge integers and deep nests."""
+    """``repr(value)`` for a one-line message: short, and safe for huge integers and deep nests.
+
+    Args:
+        value: Any value, as read from a file.
+        limit: The longest text returned [characters]; longer ends in ``...``.
+    """
     if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
         return f"an integer of about {magnitude(value)}"
     try:
@@ -235,8 +268,15 @@ def show(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-def finite_number(where: str, value: Any, error: type[LapgraspError], positive: bool = False) -> float:
-    """``value`` as a finite float (a TOML int or float, not a bool), or ``error`` naming ``where``."""
+def finite_number(where: str, value: Any, error: type[LapgraspError], *, positive: bool = False) -> float:
+    """``value`` as a finite float (a TOML int or float, not a bool), or ``error`` naming ``where``.
+
+    Args:
+        where: The value's place in the file, for the message (``setup.duration``).
+        value: The value read.
+        error: The exception class raised for a value that is not a finite number.
+        positive: Also refuse values <= 0.
+    """
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise error(f"{where} must be a finite number, got {show(value)}")
     try:
@@ -251,13 +291,15 @@ def finite_number(where: str, value: Any, error: type[LapgraspError], positive: 
 
 
 def require(module: str, extra: str, what: str) -> None:
-    """Import ``module``, which the optional extra ``extra`` installs, or raise
-    :class:`~lapgrasp.exceptions.MissingExtra` saying in one line how to install it.
+    """Import ``module``, which the optional extra ``extra`` installs, or say in one line how to install it.
 
     Args:
         module: The module to import (``meshcat``, ``pyarrow``, ...).
         extra: The extra of lapgrasp that depends on it (``viewer``, ``studies``, ``tune``).
         what: What needs it, for the message (``"the viewer"``).
+
+    Raises:
+        MissingExtra: ``module`` is not installed; the message names the ``pip install``.
     """
     import importlib
 
@@ -271,17 +313,23 @@ def require(module: str, extra: str, what: str) -> None:
                            extra) from None
 
 
-def builtin(value: Any, null_nonfinite: bool = False) -> Any:
-    """``value`` with numpy arrays and scalars as Python lists and numbers, through mappings, lists and tuples
-    (what JSON and TOML writers take); with ``null_nonfinite``, a float that is not finite becomes ``None``."""
+def builtin(value: Any, *, null_nonfinite: bool = False) -> Any:
+    """``value`` with numpy arrays and scalars as Python lists and numbers, through mappings, lists and tuples.
+
+    That is what JSON and TOML writers take.
+
+    Args:
+        value: The value to convert.
+        null_nonfinite: A float that is not finite becomes ``None``.
+    """
     import math
 
     if isinstance(value, Mapping):  # a dict, or a mapping such as a run's RunInfo
-        return {str(k): builtin(v, null_nonfinite) for k, v in value.items()}
+        return {str(k): builtin(v, null_nonfinite=null_nonfinite) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [builtin(v, null_nonfinite) for v in value]
+        return [builtin(v, null_nonfinite=null_nonfinite) for v in value]
     if hasattr(value, "tolist") and callable(value.tolist):  # numpy arrays and scalars
-        return builtin(value.tolist(), null_nonfinite)
+        return builtin(value.tolist(), null_nonfinite=null_nonfinite)
     if null_nonfinite and isinstance(value, float) and not math.isfinite(value):
         return None
     return value
@@ -294,7 +342,10 @@ def strict_json(value: Any, **kwargs: Any) -> str:
     quantity can be either, the field's own documentation says what ``null`` stands for
     (a rejection time is ``inf`` when the error never settled, ``nan`` when the run diverged).
     numpy scalars and arrays become numbers and lists (:func:`builtin`); any other object its ``str``.
-    ``kwargs`` go to :func:`json.dumps`.
+
+    Args:
+        value: The value to write.
+        kwargs: Passed to :func:`json.dumps` (``indent``, ``sort_keys``...).
     """
     import json
 

@@ -29,10 +29,17 @@ poles of the PD loop and the observer's own at ``-k_o``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from scipy import signal
 from scipy.linalg import expm
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from ._typing import FloatArray
+    from .model import Robot
 
 
 @dataclass(frozen=True)
@@ -104,20 +111,29 @@ class ErrorDynamics:
         """``e(inf)`` [rad] under a constant ``delta`` [rad/s^2] (final-value theorem, eq. 12).
 
         ``nan`` if the loop is unstable (the theorem does not apply).
+
+        Args:
+            delta: The constant disturbance acceleration [rad/s^2].
         """
         if not self.routh_hurwitz():
             return float("nan")
         return 0.0 if self.rejects_constants else -delta / self.kp
 
-    def frequency_response(self, frequency_hz: np.ndarray | float) -> np.ndarray:
-        """``E(j w)/Delta(j w)`` at ``frequency_hz`` [Hz] (complex)."""
+    def frequency_response(self, frequency_hz: np.ndarray | float) -> NDArray[np.complex128]:
+        """``E(j w)/Delta(j w)`` at ``frequency_hz`` [Hz] (complex).
+
+        Args:
+            frequency_hz: The frequencies [Hz].
+        """
         w = 2 * np.pi * np.atleast_1d(np.asarray(frequency_hz, dtype=float))
         _, h = signal.freqs(self.numerator, self.denominator, worN=w)
-        return h
+        return cast("NDArray[np.complex128]", h)
 
     def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """``x' = A x + B delta`` with ``x = [int(e), e, e']`` (or ``[e, e']`` for PD,
-        ``[rho, e, e']`` with an observer, ``rho`` its estimate of ``delta``)."""
+        """``x' = A x + B delta`` with ``x = [int(e), e, e']``.
+
+        For PD ``x = [e, e']``; with an observer ``x = [rho, e, e']``, ``rho`` its estimate of ``delta``.
+        """
         if self.ko != 0:
             A = np.array([[-self.ko, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, -self.kp, -self.kd]])
             return A, np.array([self.ko, 0.0, -1.0])
@@ -127,8 +143,15 @@ class ErrorDynamics:
         return A, np.array([0.0, 0.0, -1.0])
 
     def response(self, t: np.ndarray, delta: float, e0: float = 0.0, de0: float = 0.0) -> np.ndarray:
-        """Exact ``e(t)`` [rad] from ``e(0) = e0``, ``e'(0) = de0``, ``int(e)(0) = 0``
-        (or ``rho(0) = 0``) under a constant ``delta``, by the matrix exponential.
+        """Exact ``e(t)`` [rad] under a constant ``delta``, by the matrix exponential.
+
+        From ``e(0) = e0``, ``e'(0) = de0``, ``int(e)(0) = 0`` (or ``rho(0) = 0``).
+
+        Args:
+            t: The times [s], evenly spaced.
+            delta: The constant disturbance acceleration [rad/s^2].
+            e0: The initial error [rad].
+            de0: The initial error rate [rad/s].
         """
         A, B = self.state_matrices()
         m = A.shape[0]
@@ -154,6 +177,12 @@ class ErrorDynamics:
         With exact cancellation this is exact for any ``delta``, including
         ``(M(q(t))^-1 d)_j`` along a run (scipy's ``lsim``, linear
         interpolation of ``delta`` between samples).
+
+        Args:
+            t: The times [s].
+            delta: The disturbance acceleration at ``t`` [rad/s^2].
+            e0: The initial error [rad].
+            de0: The initial error rate [rad/s].
         """
         A, B = self.state_matrices()
         m = A.shape[0]
@@ -169,13 +198,23 @@ class ErrorDynamics:
         Relative to the plant without feedback (``e'' = -delta``, ``1/s^2``):
         ``20 log10 |(j w)^2 E(j w)/Delta(j w)|``. 0 dB: the error is what the
         free plant would do; below: the loop attenuates.
+
+        Args:
+            frequency_hz: The frequencies [Hz].
         """
         w = 2 * np.pi * np.atleast_1d(np.asarray(frequency_hz, dtype=float))
         return 20 * np.log10(np.abs(w**2 * self.frequency_response(frequency_hz)))
 
     def predicted_band_attenuation_db(self, delta: np.ndarray, dt: float, band: tuple[float, float]) -> float:
-        """The band attenuation :func:`band_attenuation_db` predicts for ``delta`` [rad/s^2] sampled at ``dt``:
-        ``|G|^2`` weighted by ``delta``'s own spectrum over the band."""
+        """The band attenuation :func:`band_attenuation_db` predicts for ``delta`` [rad/s^2] sampled at ``dt``.
+
+        ``|G|^2`` weighted by ``delta``'s own spectrum over the band.
+
+        Args:
+            delta: The disturbance acceleration [rad/s^2], one sample every ``dt``.
+            dt: The sampling period [s].
+            band: ``(f_lo, f_hi)`` [Hz].
+        """
         f, s_dd = psd(delta, dt)
         inside = (f >= band[0]) & (f <= band[1])
         g2 = np.abs(self.frequency_response(f[inside])) ** 2
@@ -184,10 +223,17 @@ class ErrorDynamics:
 
 
 def psd(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(f, S)``: Welch's one-sided power spectral density of ``x`` sampled every ``dt`` [s], at 0.25 Hz
-    resolution where the record allows (f in Hz, S in x's unit squared per Hz)."""
+    """``(f, S)``: Welch's one-sided power spectral density of ``x`` sampled every ``dt`` [s].
+
+    At 0.25 Hz resolution where the record allows (f in Hz, S in x's unit squared per Hz).
+
+    Args:
+        x: The samples.
+        dt: The sampling period [s].
+    """
     nperseg = min(len(x), int(round(4.0 / dt)))  # 0.25 Hz resolution where the run allows
-    return signal.welch(np.asarray(x, dtype=float), fs=1.0 / dt, nperseg=nperseg, detrend="constant")
+    return cast("tuple[FloatArray, FloatArray]",
+                signal.welch(np.asarray(x, dtype=float), fs=1.0 / dt, nperseg=nperseg, detrend="constant"))
 
 
 def band_attenuation_db(error: np.ndarray, delta: np.ndarray, dt: float, band: tuple[float, float]) -> float:
@@ -196,6 +242,12 @@ def band_attenuation_db(error: np.ndarray, delta: np.ndarray, dt: float, band: t
     ``10 log10( int_band S_ee / int_band S_delta_delta / (2 pi f)^4 )``: the
     error's power against the power the free plant's response to ``delta``
     would have, as :meth:`ErrorDynamics.attenuation_db`.
+
+    Args:
+        error: One joint's tracking error [rad], one sample every ``dt``.
+        delta: Its disturbance acceleration [rad/s^2], at the same samples.
+        dt: The sampling period [s].
+        band: ``(f_lo, f_hi)`` [Hz].
     """
     f, s_ee = psd(error, dt)
     _, s_dd = psd(delta, dt)
@@ -203,22 +255,37 @@ def band_attenuation_db(error: np.ndarray, delta: np.ndarray, dt: float, band: t
     return float(10 * np.log10(np.sum(s_ee[inside]) / np.sum(s_dd[inside] / (2 * np.pi * f[inside]) ** 4)))
 
 
-def delta_along(robot, q: np.ndarray, d: np.ndarray) -> np.ndarray:
+def delta_along(robot: Robot, q: np.ndarray, d: np.ndarray) -> np.ndarray:
     """``delta = M(q)^-1 d`` [rad/s^2] at every sample of a run: ``q`` and ``d`` of shape ``(T, n)``.
 
     The input of the error dynamics per joint; ``M`` is ``robot``'s (the plant's).
+
+    Args:
+        robot: The plant's model.
+        q: The configurations ``(T, n)`` [rad].
+        d: The disturbance torques ``(T, n)`` [N m].
     """
     masses = np.array([robot.mass_matrix(qk) for qk in np.asarray(q, dtype=float)])
     return np.linalg.solve(masses, np.asarray(d, dtype=float)[..., None])[..., 0]
 
 
 def triple_pole_gains(pole: float) -> tuple[float, float, float]:
-    """``(kp, kd, ki)`` placing all three error poles at ``-pole`` [1/s]."""
+    """``(kp, kd, ki)`` placing all three error poles at ``-pole`` [1/s].
+
+    Args:
+        pole: The poles' magnitude [1/s].
+    """
     return 3 * pole**2, 3 * pole, pole**3
 
 
 def summarize(kp: float, kd: float, ki: float = 0.0) -> dict[str, object]:
-    """Poles, Routh-Hurwitz verdict, decay rate and final value of one joint's loop."""
+    """Poles, Routh-Hurwitz verdict, decay rate and final value of one joint's loop.
+
+    Args:
+        kp: [1/s^2].
+        kd: [1/s].
+        ki: [1/s^3] (0 for PD).
+    """
     ed = ErrorDynamics(kp, kd, ki)
     return {
         "kp": kp, "kd": kd, "ki": ki,

@@ -15,7 +15,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from . import limits
 from ._io import atomic_write_text, output_file, output_folder
@@ -24,6 +24,14 @@ from .exceptions import CompareError, LapgraspError
 from .loop import BACKENDS
 from .model import load_robot
 from .results import RUN_FORMATS
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .compare import Comparison
+    from .compare_payload import PayloadComparison
+    from .compare_trocar import TrocarComparison
+    from .model import Robot
+    from .results import SimulationResult
+    from .scenarios import Scenario
 
 DEFAULT_ROBOT = "lapgrasp"
 
@@ -41,6 +49,11 @@ def _parse_args_option(items: Sequence[str] | None) -> dict[str, str]:
 
 
 def cmd_check(ns: argparse.Namespace) -> int:
+    """``lapgrasp check``: validate a robot description and print its summary.
+
+    Args:
+        ns: The parsed command line.
+    """
     if ns.samples < 1:
         raise LapgraspError(f"--samples must be >= 1, got {ns.samples}")
     robot = load_robot(ns.source, joints=ns.joints, args=_parse_args_option(ns.arg))
@@ -49,6 +62,11 @@ def cmd_check(ns: argparse.Namespace) -> int:
 
 
 def cmd_urdf(ns: argparse.Namespace) -> int:
+    """``lapgrasp urdf``: render a xacro file to URDF.
+
+    Args:
+        ns: The parsed command line.
+    """
     path = Path(ns.xacro)
     args = _parse_args_option(ns.arg)
     output = output_file(ns.output, inputs=[path], what="-o")
@@ -57,13 +75,18 @@ def cmd_urdf(ns: argparse.Namespace) -> int:
         raise LapgraspError(f"{path}: not a .xacro file; a URDF needs no rendering")
     text = render_xacro(path, args)
     validate_urdf_text(text, str(path))
-    output_file(output, inputs=[path, desc.urdf_path], what="-o")
+    output_file(output, inputs=[p for p in (path, desc.urdf_path) if p is not None], what="-o")
     atomic_write_text(output, text)
     print(f"wrote {ns.output}")
     return 0
 
 
 def cmd_simulate(ns: argparse.Namespace) -> int:
+    """``lapgrasp simulate``: run a scenario; write its figure, CSV and metrics.
+
+    Args:
+        ns: The parsed command line.
+    """
     from .results import metrics_table
     from .scenarios import load_scenario
 
@@ -82,25 +105,38 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     return 0
 
 
-def _with_backend(scenario, backend: str | None):
+def _with_backend(scenario: Scenario, backend: str | None) -> Scenario:
     """``scenario`` on ``backend`` (``--backend``) if given."""
     return scenario if backend is None else scenario.with_changes(top={"backend": backend})
 
 
-def _load_target(target: str, backend: str | None = None):
-    """(robot, result, name) of a scenario (name or TOML) or of a saved result (CSV or Parquet)."""
+def _load_target(target: str, backend: str | None = None) -> tuple[Robot, SimulationResult | Scenario]:
+    """``(robot, run)`` of a saved result (CSV or Parquet: the run is the result) or of a scenario (to run)."""
     from .results import SimulationResult
     from .scenarios import load_scenario
 
     if target.endswith((".csv", ".parquet")):
         result = SimulationResult.load(target)  # the sidecar is data: its robot is checked as a literal
-        return result.robot, result, Path(target).stem
+        assert result.robot is not None  # a loaded result carries the robot it ran on
+        return result.robot, result
     scenario = _with_backend(load_scenario(target), backend)
     robot = scenario.build().robot
-    return robot, None, scenario
+    return robot, scenario
+
+
+def _result_of(run: SimulationResult | Scenario) -> SimulationResult:
+    """``run`` if it is a result, else the result of running the scenario."""
+    from .results import SimulationResult
+
+    return run if isinstance(run, SimulationResult) else run.run()
 
 
 def cmd_view(ns: argparse.Namespace) -> int:
+    """``lapgrasp view``: show a scenario or a saved result in the browser, live or as an HTML replay.
+
+    Args:
+        ns: The parsed command line.
+    """
     from .viewer import Viewer
 
     if not ns.html and not ns.live:
@@ -118,13 +154,10 @@ def cmd_view(ns: argparse.Namespace) -> int:
         inputs = [Path(t) for t in (ns.target, ns.compare) if t]
         inputs += [t.with_suffix(".json") for t in inputs if t.suffix == ".csv"]
         ns.html = output_file(ns.html, inputs=inputs, suffixes=(".html",), what="--html")
-    robot, result, what = _load_target(ns.target, ns.backend)
-    compare = None
-    if ns.compare is not None:
-        _, compare, other = _load_target(ns.compare, ns.backend)
-    result = result if result is not None else what.run()
-    if ns.compare is not None and compare is None:
-        compare = other.run()
+    robot, run = _load_target(ns.target, ns.backend)
+    other = _load_target(ns.compare, ns.backend)[1] if ns.compare is not None else None
+    result = _result_of(run)
+    compare = _result_of(other) if other is not None else None
     with Viewer(robot, zmq_url=ns.zmq_url, live=ns.live) as viewer:
         if ns.html:
             frames = viewer.record(result, compare)
@@ -143,6 +176,11 @@ def cmd_view(ns: argparse.Namespace) -> int:
 
 
 def cmd_viewer(ns: argparse.Namespace) -> int:
+    """``lapgrasp viewer``: serve the Meshcat viewer.
+
+    Args:
+        ns: The parsed command line.
+    """
     from .viewer_server import serve
 
     argv = ["--host", ns.host] + (["--port", str(ns.port)] if ns.port else []) + \
@@ -151,6 +189,11 @@ def cmd_viewer(ns: argparse.Namespace) -> int:
 
 
 def cmd_tune(ns: argparse.Namespace) -> int:
+    """``lapgrasp tune``: tune a scenario's gains in the browser.
+
+    Args:
+        ns: The parsed command line.
+    """
     from .scenarios import load_scenario
     from .tuning import serve
     from .viewer_server import is_loopback
@@ -174,6 +217,11 @@ def cmd_tune(ns: argparse.Namespace) -> int:
 
 
 def cmd_sweep(ns: argparse.Namespace) -> int:
+    """``lapgrasp sweep``: run a gain study into a Parquet table (resumable).
+
+    Args:
+        ns: The parsed command line.
+    """
     from .studies import load_study, run_study
 
     study = load_study(ns.study)  # validated whole before anything runs
@@ -188,6 +236,11 @@ def cmd_sweep(ns: argparse.Namespace) -> int:
 
 
 def cmd_report(ns: argparse.Namespace) -> int:
+    """``lapgrasp report``: heatmaps, Pareto front and best gains of a study table.
+
+    Args:
+        ns: The parsed command line.
+    """
     from .report import write_report
 
     if not ns.results or Path(ns.results).is_dir():
@@ -199,6 +252,11 @@ def cmd_report(ns: argparse.Namespace) -> int:
 
 
 def cmd_paper(ns: argparse.Namespace) -> int:
+    """``lapgrasp paper``: reproduce the paper's Section 5 (Figs. 6-9) into a folder.
+
+    Args:
+        ns: The parsed command line.
+    """
     from .paper import reproduce
 
     output_folder(ns.out, what="--out")
@@ -216,6 +274,11 @@ def cmd_paper(ns: argparse.Namespace) -> int:
 
 
 def cmd_compare(ns: argparse.Namespace) -> int:
+    """``lapgrasp compare``: the laws side by side (tremor, saturation, model error, a payload, a trocar).
+
+    Args:
+        ns: The parsed command line.
+    """
     from .compare import run_comparison
 
     trocar = bool(ns.plant) and "panda-trocar" in ns.plant
@@ -225,6 +288,7 @@ def cmd_compare(ns: argparse.Namespace) -> int:
     out = output_folder(ns.out, what="--out")
     progress = None if ns.quiet else (lambda line: print(line, file=sys.stderr))
     plants = tuple(ns.plant) if ns.plant else None
+    comparison: Comparison | PayloadComparison | TrocarComparison
     if trocar:
         from .compare_trocar import run_trocar_comparison
 
@@ -243,6 +307,11 @@ def cmd_compare(ns: argparse.Namespace) -> int:
 
 
 def cmd_identify(ns: argparse.Namespace) -> int:
+    """``lapgrasp identify``: least-squares base parameters of a run, beside the URDF's.
+
+    Args:
+        ns: The parsed command line.
+    """
     import numpy as np
 
     from .identification import MAX_CONDITION, identify_result, noise_curve
@@ -286,6 +355,11 @@ def cmd_identify(ns: argparse.Namespace) -> int:
 
 
 def cmd_demo(ns: argparse.Namespace) -> int:
+    """``lapgrasp demo``: the grasper's summary, then the paper's Section 5 into ``OUT/paper``.
+
+    Args:
+        ns: The parsed command line.
+    """
     output_folder(ns.out, what="--out")
     print(load_robot(DEFAULT_ROBOT).summary())
     print()
@@ -295,7 +369,7 @@ def cmd_demo(ns: argparse.Namespace) -> int:
 class _Parser(argparse.ArgumentParser):
     """argparse, with its errors on one line (``lapgrasp CMD: error: ...``) like every other error."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
 
 
@@ -318,11 +392,14 @@ EXAMPLES = {
 
 def _command(sub: Any, name: str, help: str) -> argparse.ArgumentParser:  # noqa: A002 - argparse's own name
     """A subcommand whose ``--help`` describes it and shows its example from :data:`EXAMPLES`."""
-    return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
-                          epilog=f"example:\n  {EXAMPLES[name]}", formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser: argparse.ArgumentParser = sub.add_parser(
+        name, help=help, description=help[0].upper() + help[1:] + ".", epilog=f"example:\n  {EXAMPLES[name]}",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    return parser
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``lapgrasp`` command's parser: the limits' options and every subcommand."""
     from . import __version__
 
     parser = _Parser(prog="lapgrasp", description="lapgrasp: computed-torque control of a laparoscopic grasper, "
@@ -431,7 +508,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``lapgrasp`` console script."""
+    """Entry point of the ``lapgrasp`` console script.
+
+    Args:
+        argv: The arguments (default: the process's).
+
+    Returns:
+        The exit status: 0, 2 for an error, 130 when interrupted.
+    """
     parser = build_parser()
     ns = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = ns.func
@@ -460,11 +544,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _interrupted(e: BaseException) -> bool:
     """Whether ``e`` was raised while a KeyboardInterrupt was being handled."""
     seen = set()
-    while e is not None and id(e) not in seen:
-        if isinstance(e, KeyboardInterrupt):
+    cause: BaseException | None = e
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
             return True
-        seen.add(id(e))
-        e = e.__cause__ or e.__context__
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
     return False
 
 

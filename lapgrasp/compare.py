@@ -34,13 +34,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._io import strict_json
+from ._io import atomic_write, atomic_write_text, strict_json
 from .analysis import ErrorDynamics, band_attenuation_db, delta_along, psd
 from .controllers import (
     ComputedTorque,
@@ -50,7 +50,6 @@ from .controllers import (
     Controller,
     Gains,
 )
-from .description import atomic_write, atomic_write_text
 from .disturbances import ConstantDisturbance, Disturbance, PhysiologicalTremor, StepDisturbance, ToolForce
 from .exceptions import CompareError
 from .model import Robot, load_robot
@@ -60,19 +59,34 @@ from .results import SimulationResult
 from .simulation import simulate
 from .tremor import BAND, TremorSignal
 
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ._typing import FloatArray
+
 #: The model scales of the model-error condition (controller's model / plant's).
 MISMATCH = (0.5, 0.75, 1.0, 1.25, 1.5)
 
 
 @dataclass(frozen=True)
 class ControllerKind:
-    """One row of the comparison: how to build the controller at bandwidth ``p``."""
+    """One row of the comparison: how to build the controller at bandwidth ``p``.
+
+    Attributes:
+        label: The row's name in the table and the legends.
+        build: ``build(robot, p)``, the controller on ``robot`` with its gains matched at ``p`` [1/s].
+    """
 
     label: str
     build: Callable[[Robot, float], Controller]
 
     def error_dynamics(self, controller: Controller) -> ErrorDynamics:
-        """The joint-0 error transfer function on the nominal model."""
+        """The joint-0 error transfer function on the nominal model.
+
+        Args:
+            controller: A controller :attr:`build` made.
+        """
         g = controller.gains
         return ErrorDynamics(float(g.kp[0]), float(g.kd[0]), float(g.ki[0]), float(controller.ko[0]))
 
@@ -125,7 +139,7 @@ class Plant:
     constant: Disturbance
     tremor: Disturbance
     tool_tremor: Disturbance | None
-    step: np.ndarray
+    step: FloatArray
     step_robot: Robot
     dt: float
     duration: float
@@ -135,11 +149,12 @@ class Plant:
     band: float
 
 
-def plants(short: bool = False) -> list[Plant]:
+def plants(*, short: bool = False) -> list[Plant]:
     """The Section 5 plant and the realistic grasper's wrist, with their conditions.
 
-    ``short`` cuts the tremor runs to a few seconds, so the spectra average
-    less (tests and notebooks); the other runs are as long either way.
+    Args:
+        short: Cut the tremor runs to a few seconds, so the spectra average less (tests and notebooks);
+            the other runs are as long either way.
     """
     s5 = load_robot("section5_two_link")
     wrist = load_robot("lapgrasp", joints=["wrist_pitch", "wrist_yaw"])
@@ -226,35 +241,58 @@ class Comparison:
         return "\n".join(lines)
 
     def write(self, out_dir: str | Path) -> list[Path]:
-        """Write ``compare.md``, ``compare.json`` and the figures into ``out_dir``."""
+        """Write ``compare.md``, ``compare.json`` and the figures into ``out_dir``.
+
+        Args:
+            out_dir: The folder written into.
+
+        Returns:
+            The paths written.
+        """
         figures = {f"{p.key}-{name}": fig for p in self.plants for name, fig in _figures(self, p).items()}
         return write_outputs(out_dir, figures, "compare", self.rows, self.report())
 
 
 def markdown_table(rows: list[dict[str, Any]], cols: list[tuple[str, str, str]]) -> str:
-    """A Markdown table of ``rows``: ``cols`` are ``(key, title, format)``; a missing value is ``n/a``."""
+    """A Markdown table of ``rows``; a missing value is ``n/a``.
+
+    Args:
+        rows: One dict per table row.
+        cols: ``(key, title, format)`` per column: the row's key, the header, a :meth:`str.format` string.
+    """
     lines = ["| " + " | ".join(title for _, title, _ in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         lines.append("| " + " | ".join("n/a" if r.get(k) is None else f.format(r[k]) for k, _, f in cols) + " |")
     return "\n".join(lines)
 
 
-def write_outputs(out_dir: str | Path, figures: dict[str, Any], stem: str, rows: list[dict[str, Any]],
+def write_outputs(out_dir: str | Path, figures: dict[str, Figure], stem: str, rows: list[dict[str, Any]],
                   report: str) -> list[Path]:
-    """Write ``<name>.png`` per figure, ``<stem>.json`` (the rows, strict JSON) and ``<stem>.md`` (the report)."""
+    """Write ``<name>.png`` per figure, ``<stem>.json`` (the rows, strict JSON) and ``<stem>.md`` (the report).
+
+    Args:
+        out_dir: The folder written into (made if missing).
+        figures: The figures by file name, without ``.png``.
+        stem: The name of the JSON and Markdown files.
+        rows: The rows of numbers (``inf`` and ``nan`` are written as ``null``).
+        report: The Markdown report.
+
+    Returns:
+        The paths written: the figures, then the JSON, then the Markdown.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, fig in figures.items():
         path = out / f"{name}.png"
-        atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=100))
+        atomic_write(path, partial(fig.savefig, dpi=100))
         written.append(path)
     atomic_write_text(out / f"{stem}.json", strict_json(rows, indent=1) + "\n")  # inf as null
     atomic_write_text(out / f"{stem}.md", report)
     return written + [out / f"{stem}.json", out / f"{stem}.md"]
 
 
-def _attenuation(ed: ErrorDynamics, res: SimulationResult, delta: np.ndarray) -> tuple[float, float]:
+def _attenuation(ed: ErrorDynamics, res: SimulationResult, delta: FloatArray) -> tuple[float, float]:
     """Joint-averaged band attenuation [dB] of a run whose ``delta = M^-1 d`` is given, measured and predicted."""
     skip = res.t >= 0.5  # leave the start-up transient out of the spectra
     measured = [band_attenuation_db(res.error[skip, j], delta[skip, j], res.dt, BAND) for j in range(delta.shape[1])]
@@ -262,22 +300,23 @@ def _attenuation(ed: ErrorDynamics, res: SimulationResult, delta: np.ndarray) ->
     return float(np.mean(measured)), float(np.mean(predicted))
 
 
-def _overshoot(res: SimulationResult, step: np.ndarray) -> float:
+def _overshoot(res: SimulationResult, step: FloatArray) -> float:
     """Largest excursion of the stepped joint (the first) past its target [rad]."""
     return float(max(0.0, np.max((res.q[:, 0] - res.q_ref[:, 0]) * np.sign(step[0]))))
 
 
 @lru_cache(maxsize=2)
-def _plants_by_key(short: bool) -> dict[str, Plant]:
+def _plants_by_key(*, short: bool) -> dict[str, Plant]:
     """The plants, built once per process (worker processes build their own)."""
-    return {p.key: p for p in plants(short)}
+    return {p.key: p for p in plants(short=short)}
 
 
-def _run_one(plant_key: str, kind_index: int, short: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+def _run_one(plant_key: str, kind_index: int, *, short: bool) -> tuple[dict[str, Any], dict[str, Any]]:
     """Every condition for one controller on one plant: its table row and the curves of its figures."""
-    plant, kind = _plants_by_key(short)[plant_key], KINDS[kind_index]
+    plant, kind = _plants_by_key(short=short)[plant_key], KINDS[kind_index]
     # on the reference from t = 0: the comparison is of disturbance rejection, not of a start-up transient
-    robot, p, common = plant.robot, plant.pole, {"dt": plant.dt, "start": "reference"}
+    robot, p = plant.robot, plant.pole
+    common: dict[str, Any] = {"dt": plant.dt, "start": "reference"}
     controller = kind.build(robot, p)
     row: dict[str, Any] = {"plant": plant.key, "controller": kind.label, "describe": controller.describe()}
     curves: dict[str, Any] = {}
@@ -328,7 +367,7 @@ def _run_one(plant_key: str, kind_index: int, short: bool) -> tuple[dict[str, An
     return row, curves
 
 
-def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = None,
+def run_comparison(*, short: bool = False, plant_keys: tuple[str, ...] | None = None,
                    progress: Callable[[str], None] | None = None, workers: int | None = None) -> Comparison:
     """Run every controller under every condition on each plant.
 
@@ -344,19 +383,19 @@ def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = Non
     """
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise CompareError(f"workers must be an integer >= 1, got {workers!r}")
-    selected = list(_plants_by_key(short).values())
+    selected = list(_plants_by_key(short=short).values())
     known = [p.key for p in selected]
     if plant_keys is not None:
         unknown = sorted(set(plant_keys) - set(known))
         if unknown:
             raise CompareError(f"unknown plant {', '.join(map(repr, unknown))}; choose from {', '.join(known)}")
         selected = [p for p in selected if p.key in plant_keys]
-    tasks = [(p.key, i, short) for p in selected for i in range(len(KINDS))]
+    tasks = [(p.key, i) for p in selected for i in range(len(KINDS))]
     say = progress or (lambda line: None)
     done: dict[tuple[str, int], tuple[dict[str, Any], dict[str, Any]]] = {}
     if workers is None or workers == 1:
         for task in tasks:
-            done[task[:2]] = _run_one(*task)
+            done[task] = _run_one(*task, short=short)
             say(f"{task[0]}: {KINDS[task[1]].label}")
     else:
         import multiprocessing
@@ -365,13 +404,13 @@ def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = Non
         # spawned, not forked: numba's worker threads do not survive a fork of a process that has started them
         spawn = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=spawn) as pool:
-            futures = {pool.submit(_run_one, *task): task for task in tasks}
+            futures = {pool.submit(_run_one, *task, short=short): task for task in tasks}
             for future in as_completed(futures):
                 task = futures[future]
-                done[task[:2]] = future.result()
+                done[task] = future.result()
                 say(f"{task[0]}: {KINDS[task[1]].label}")
     comparison = Comparison(plants=selected)
-    for key, index, _ in tasks:  # rows in table order, whatever order the workers finished in
+    for key, index in tasks:  # rows in table order, whatever order the workers finished in
         row, curves = done[key, index]
         comparison.rows.append(row)
         for condition, curve in curves.items():
@@ -379,26 +418,26 @@ def run_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = Non
     return comparison
 
 
-def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
+def _figures(comparison: Comparison, plant: Plant) -> dict[str, Figure]:
     from matplotlib.figure import Figure
 
     runs = comparison.runs[plant.key]
 
-    def panel(title: str, xlabel: str, ylabel: str, draw: Callable[[Any], None]) -> Figure:
+    def panel(title: str, xlabel: str, ylabel: str, draw: Callable[[Axes], None]) -> Figure:
         fig = Figure(figsize=(9, 4.5), layout="constrained")
         ax = fig.subplots()
         draw(ax)
         ax.set(xlabel=xlabel, ylabel=ylabel)
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(visible=True, which="both", alpha=0.3)
         drawn_legend(ax, fontsize=7)
         fig.suptitle(f"{plant.key}: {title}")
         return fig
 
-    def constant(ax) -> None:
+    def constant(ax: Axes) -> None:
         plot_series(ax, [(label, t, norm) for label, (t, norm) in runs["constant"].items()], log=True)
         ax.axhline(plant.band, color="0.5", ls=":", label=f"band {plant.band:g} rad")
 
-    def tremor(ax) -> None:
+    def tremor(ax: Axes) -> None:
         for i, (label, (f, s_ee, s_predicted, _)) in enumerate(runs["tremor"].items()):
             ax.semilogy(f, s_ee, color=f"C{i}", label=label)
             ax.semilogy(f, s_predicted, color=f"C{i}", ls="--", lw=0.8)
@@ -406,7 +445,7 @@ def _figures(comparison: Comparison, plant: Plant) -> dict[str, Any]:
         ax.semilogy(f, s_open, color="k", lw=1.2, label="no feedback")
         ax.axvspan(*BAND, color="0.9", zorder=0)
 
-    def model_error(ax) -> None:
+    def model_error(ax: Axes) -> None:
         plot_series(ax, [(label, list(res), list(res.values())) for label, res in runs["model"].items()], log=True,
                     marker=".")
 

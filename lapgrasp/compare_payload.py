@@ -22,8 +22,7 @@ error at ``t0`` and at the end, and the torque against the effort limits.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 
@@ -43,13 +42,38 @@ from .references import Reference
 from .scenarios import load_scenario
 from .simulation import simulate
 
+if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+    from pathlib import Path
+
+    from matplotlib.figure import Figure
+
+    from ._typing import FloatArray
+
+#: One controller's curves: time [s], ``max_j |e_j|`` [rad], the relative parameter error (adaptive law only).
+Curve: TypeAlias = "tuple[FloatArray, FloatArray, FloatArray | None]"
+
 #: Payload masses, as multiples of the mass of the last link's body.
 MASS_FACTORS = (0.5, 2.0)
 
 
 @dataclass(frozen=True)
 class PayloadPlant:
-    """A plant of the comparison: its robot, bandwidth, reference and timing."""
+    """A plant of the comparison: its robot, bandwidth, reference and timing.
+
+    Attributes:
+        key: The plant's name in the table and the figure's file name.
+        title: What the plant is, for the report.
+        robot: The plant (the controllers' model is its URDF's, without payload).
+        pole: The bandwidth ``p`` [1/s] the gains are matched at.
+        reference: The exciting trajectory tracked.
+        dt: The integration step [s].
+        t0: When the payload is grasped [s].
+        duration: The run's length [s].
+        steady: The run's last seconds the steady error is taken over [s].
+        control_dt: The controller's period [s] (default: every step).
+        adapt_rate: The adaptive law's whitened rate [1/s] (default p / 10).
+    """
 
     key: str
     title: str
@@ -70,8 +94,12 @@ class PayloadPlant:
         return float(self.robot.model.inertias[self.robot.model.njoints - 1].mass)
 
 
-def payload_plants(short: bool = False) -> list[PayloadPlant]:
-    """The two plants, on the shipped exciting trajectories. ``short`` halves the adapting time."""
+def payload_plants(*, short: bool = False) -> list[PayloadPlant]:
+    """The two plants, on the shipped exciting trajectories.
+
+    Args:
+        short: Shorter runs (about half the adapting time), for tests and notebooks.
+    """
     s5 = load_scenario("section5-excite").build()
     wrist = load_scenario("grasper-excite").build()
     return [
@@ -85,7 +113,14 @@ def payload_plants(short: bool = False) -> list[PayloadPlant]:
 
 
 def controllers(plant: PayloadPlant) -> dict[str, Controller]:
-    """The four laws at the plant's bandwidth, on the URDF's model (no payload)."""
+    """The four laws at the plant's bandwidth, on the URDF's model (no payload).
+
+    Args:
+        plant: The plant.
+
+    Returns:
+        The controllers by their label in the table.
+    """
     r, p = plant.robot, plant.pole
     m_avg = float(np.mean(np.diag(r.mass_matrix(r.neutral()))))
     kd_adaptive = p * m_avg
@@ -103,10 +138,16 @@ def controllers(plant: PayloadPlant) -> dict[str, Controller]:
 
 @dataclass
 class PayloadComparison:
-    """Rows of metrics and the curves of the figures, per plant and payload."""
+    """Rows of metrics and the curves of the figures, per plant and payload.
+
+    Attributes:
+        rows: One row of metrics per plant, payload and controller (the table's and ``payload.json``'s).
+        curves: ``curves[plant][payload mass [kg]][controller]``, the figures' curves.
+        plants: The plants run.
+    """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
-    curves: dict[str, dict[str, Any]] = field(default_factory=dict)
+    curves: dict[str, dict[float, dict[str, Curve]]] = field(default_factory=dict)
     plants: list[PayloadPlant] = field(default_factory=list)
 
     def table(self) -> str:
@@ -135,16 +176,29 @@ class PayloadComparison:
         return "\n".join(lines)
 
     def write(self, out_dir: str | Path) -> list[Path]:
-        """Write ``payload.md``, ``payload.json`` and ``payload-<plant>.png`` into ``out_dir``."""
+        """Write ``payload.md``, ``payload.json`` and ``payload-<plant>.png`` into ``out_dir``.
+
+        Args:
+            out_dir: The folder written into.
+
+        Returns:
+            The paths written.
+        """
         figures = {f"payload-{p.key}": _figure(self, p) for p in self.plants}
         return write_outputs(out_dir, figures, "payload", self.rows, self.report())
 
 
-def run_payload_comparison(short: bool = False, plant_keys: tuple[str, ...] | None = None,
-                           progress: Any = None) -> PayloadComparison:
-    """Every controller on every plant under each payload."""
+def run_payload_comparison(*, short: bool = False, plant_keys: tuple[str, ...] | None = None,
+                           progress: Callable[[str], object] | None = None) -> PayloadComparison:
+    """Every controller on every plant under each payload.
+
+    Args:
+        short: Shorter runs (see :func:`payload_plants`).
+        plant_keys: The plants to run, by key (default: both).
+        progress: Called with a line per run done (e.g. ``print``); none when ``None``.
+    """
     out = PayloadComparison()
-    for plant in payload_plants(short):
+    for plant in payload_plants(short=short):
         if plant_keys and plant.key not in plant_keys:
             continue
         out.plants.append(plant)
@@ -152,7 +206,7 @@ def run_payload_comparison(short: bool = False, plant_keys: tuple[str, ...] | No
         after = 20.0 / plant.pole
         for factor in MASS_FACTORS:
             payload = Payload(factor * plant.last_link_mass, frame="tip", t0=plant.t0)
-            curves: dict[str, Any] = {}
+            curves: dict[str, Curve] = {}
             for label, controller in controllers(plant).items():
                 q0, v0, _ = plant.reference(0.0)
                 res = simulate(plant.robot, controller, plant.reference, duration=plant.duration, dt=plant.dt,
@@ -183,7 +237,7 @@ def run_payload_comparison(short: bool = False, plant_keys: tuple[str, ...] | No
     return out
 
 
-def _figure(comparison: PayloadComparison, plant: PayloadPlant) -> Any:
+def _figure(comparison: PayloadComparison, plant: PayloadPlant) -> Figure:
     from matplotlib.figure import Figure
 
     masses = list(comparison.curves[plant.key])
@@ -202,8 +256,8 @@ def _figure(comparison: PayloadComparison, plant: PayloadPlant) -> Any:
         ax_p.axvline(plant.t0, color="k", ls=":", lw=0.8, label="grasp")
         ax_p.set(xlabel="t [s]", ylabel="||theta_b - truth|| / ||truth||",
                  title=f"payload {mass:.4g} kg: adaptive law's parameter error")
-        ax_p.grid(True, which="both", alpha=0.3)
-        ax_e.grid(True, which="both", alpha=0.3)
+        ax_p.grid(visible=True, which="both", alpha=0.3)
+        ax_e.grid(visible=True, which="both", alpha=0.3)
         drawn_legend(ax_p, fontsize=7)
     fig.suptitle(f"{plant.key}: {plant.title}")
     return fig

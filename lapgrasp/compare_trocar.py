@@ -31,8 +31,7 @@ tremor must be filtered out of the surgeon's command, not rejected by the loop).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 
@@ -40,12 +39,26 @@ from .analysis import ErrorDynamics, band_attenuation_db, psd
 from .compare import markdown_table, write_outputs
 from .controllers import ComputedTorqueTorqueIntegral, Controller, Gains, TaskSpaceComputedTorque
 from .disturbances import ToolForce
-from .plan import tip_tremor
+from .exceptions import CompareError
+from .plan import TaskPath, tip_tremor
 from .plots import drawn_legend, plot_series
 from .scenarios import load_scenario
 from .simulation import simulate
 from .tremor import BAND
 from .trocar import joint_path, rcm_error
+
+if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+    from pathlib import Path
+
+    from matplotlib.figure import Figure
+
+    from ._typing import FloatArray
+    from .model import Robot
+    from .references import Reference
+
+#: One controller's curves: time [s], the tip's error norm [m], the RCM error [m].
+Curve: TypeAlias = "tuple[FloatArray, FloatArray, FloatArray]"
 
 SCENARIO = "panda-trocar-suture"
 #: The constant force of the constant-force condition [N], lateral to the entry direction.
@@ -58,10 +71,16 @@ CONTROLLERS = ("joint-space baseline", "task-space PD", "task-space PD+I")
 
 @dataclass
 class TrocarComparison:
-    """Rows of metrics and the curves of the figure."""
+    """Rows of metrics and the curves of the figure.
+
+    Attributes:
+        rows: One row of metrics per condition and controller (the table's and ``trocar.json``'s).
+        curves: ``curves[condition][controller]``, the figure's curves.
+        settings: The run's settings the report states (timing, gains, the trocar).
+    """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
-    curves: dict[str, dict[str, Any]] = field(default_factory=dict)
+    curves: dict[str, dict[str, Curve]] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
 
     def table(self) -> str:
@@ -74,6 +93,7 @@ class TrocarComparison:
         return markdown_table(self.rows, cols)
 
     def report(self) -> str:
+        """The Markdown report: the scenario, the gains, how to read the table, the table."""
         s = self.settings
         lines = ["# Through a trocar: the joint-space baseline against task-space PD and PD+I", "",
                  f"Scenario `{SCENARIO}`: the Panda with the grasper, the suturing path ({s['path_duration']:.3g} s, "
@@ -90,13 +110,29 @@ class TrocarComparison:
         return "\n".join(lines)
 
     def write(self, out_dir: str | Path) -> list[Path]:
-        """Write ``trocar.md``, ``trocar.json`` and ``panda-trocar.png`` into ``out_dir``."""
+        """Write ``trocar.md``, ``trocar.json`` and ``panda-trocar.png`` into ``out_dir``.
+
+        Args:
+            out_dir: The folder written into.
+
+        Returns:
+            The paths written.
+        """
         return write_outputs(out_dir, {"panda-trocar": _figure(self)}, "trocar", self.rows, self.report())
 
 
-def task_delta(robot, q: np.ndarray, force: np.ndarray, frame: str = "tip") -> np.ndarray:
-    """``delta = J M^-1 J^T F`` [m/s^2] along a run: the tip acceleration a force ``F`` [N] at ``frame``
-    gives the plant, the input of the tip's error dynamics, ``(T, 3)``."""
+def task_delta(robot: Robot, q: FloatArray, force: FloatArray, frame: str = "tip") -> FloatArray:
+    """``delta = J M^-1 J^T F`` [m/s^2] along a run, ``(T, 3)``.
+
+    It is the tip acceleration a force ``F`` [N] at ``frame`` gives the plant, the input of the tip's error
+    dynamics.
+
+    Args:
+        robot: The plant.
+        q: Its configurations along the run, ``(T, nq)``.
+        force: The force ``F`` [N] at each sample, in the world frame, ``(T, 3)``.
+        frame: The frame the force acts at (and whose acceleration ``delta`` is).
+    """
     import pinocchio as pin
 
     model, data = robot.model, robot.model.createData()
@@ -108,24 +144,34 @@ def task_delta(robot, q: np.ndarray, force: np.ndarray, frame: str = "tip") -> n
     return out
 
 
-def _band_db(e: np.ndarray, x: np.ndarray, dt: float) -> float:
+def _band_db(e: FloatArray, x: FloatArray, dt: float) -> float:
     f, see = psd(e, dt)
     _, sxx = psd(x, dt)
     inside = (f >= BAND[0]) & (f <= BAND[1])
     return float(10 * np.log10(np.sum(see[inside]) / np.sum(sxx[inside])))
 
 
-def run_trocar_comparison(short: bool = False, progress: Any = None,
+def run_trocar_comparison(*, short: bool = False, progress: Callable[[str], object] | None = None,
                           conditions: tuple[str, ...] = CONDITIONS) -> TrocarComparison:
-    """Every controller under every condition (or those of :data:`CONDITIONS` named). ``short``: the first
-    2.5 s of the path only."""
+    """Every controller under every condition (or those of :data:`CONDITIONS` named).
+
+    Args:
+        short: The first 2.5 s of the path only.
+        progress: Called with a line per run done (e.g. ``print``); none when ``None``.
+        conditions: The conditions to run, a part of :data:`CONDITIONS`.
+
+    Raises:
+        CompareError: An unknown condition, before anything runs.
+    """
     unknown = [c for c in conditions if c not in CONDITIONS]
     if unknown:
-        from .exceptions import CompareError
-
         raise CompareError(f"unknown condition {unknown[0]!r}; choose from {', '.join(CONDITIONS)}")
     sc = load_scenario(SCENARIO)
     robot, task_pid, posture, tremor_force, kw = sc.build()
+    if (not isinstance(task_pid, TaskSpaceComputedTorque) or task_pid.rcm is None
+            or not isinstance(task_pid.path, TaskPath) or not isinstance(tremor_force, ToolForce)):
+        raise CompareError(f"scenario {SCENARIO!r} must have a task-space law on a planned path with a trocar, "
+                           "and a tool force")
     kw = dict(kw)
     kw.pop("backend", None)
     if short:
@@ -133,7 +179,7 @@ def run_trocar_comparison(short: bool = False, progress: Any = None,
     dt, duration = kw["dt"], kw["duration"]
     g = task_pid.task_gains
     pole = float(g.kd[0] / 3)
-    common = dict(rcm=task_pid.rcm, rcm_gains=task_pid.rcm_gains, posture_kp=task_pid.gains.kp,
+    common: dict[str, Any] = dict(rcm=task_pid.rcm, rcm_gains=task_pid.rcm_gains, posture_kp=task_pid.gains.kp,
                   posture_kd=task_pid.gains.kd, damping=task_pid.damping, saturate=True)
     teleop_path = task_pid.path.with_tremor(tip_tremor(TELEOP_AMPLITUDE, seed=7))
     resolved = {"nominal": joint_path(task_pid, kw["q0"], duration, dt)}
@@ -149,10 +195,10 @@ def run_trocar_comparison(short: bool = False, progress: Any = None,
     for condition in conditions:
         teleop = condition == "teleoperation tremor"
         path = teleop_path if teleop else task_pid.path
-        disturbance = (tremor_force if condition == "tremor force" else
+        disturbance: ToolForce = (tremor_force if condition == "tremor force" else
                        ToolForce(list(CONSTANT_FORCE), "tip") if condition == "constant force" else
                        ToolForce([0.0, 0.0, 0.0], "tip"))
-        laws: dict[str, tuple[Controller, Any, ErrorDynamics]] = {
+        laws: dict[str, tuple[Controller, Reference, ErrorDynamics]] = {
             "joint-space baseline": (ComputedTorqueTorqueIntegral(robot, joint_gains, saturate=True),
                                      resolved["teleoperation" if teleop else "nominal"],
                                      ErrorDynamics(float(g.kp[0]), float(g.kd[0]), float(g.ki[0]))),
@@ -167,9 +213,14 @@ def run_trocar_comparison(short: bool = False, progress: Any = None,
             nominal = task_pid.path(res.t)[0]
             if label == "joint-space baseline":  # a joint-space law knows no trocar: measure it
                 res = res.with_changes(rcm_error=rcm_error(robot, res.q, task_pid.rcm))
+            rcm = res.rcm_error
+            if rcm is None:  # a task-space law with a trocar records it
+                raise CompareError(f"{label} recorded no RCM error")
             e = (nominal if teleop else path(res.t)[0]) - res.tip  # teleoperation: against the intended path
             norm = np.linalg.norm(e, axis=1)
             late = res.t >= 1.0  # after the start
+            measured: float | None
+            predicted: float | None
             if teleop:
                 x = teleop_path(res.t)[0] - nominal  # the tremor on the path
                 measured = float(np.mean([_band_db((res.tip - nominal)[late, i], x[late, i], dt) for i in range(3)]))
@@ -186,18 +237,18 @@ def run_trocar_comparison(short: bool = False, progress: Any = None,
             j = int(np.argmax(fraction))
             row = {"condition": condition, "controller": label,
                    "tip_rms_mm": float(np.sqrt(np.mean(norm[late] ** 2)) * 1e3),
-                   "tip_max_mm": float(norm[late].max() * 1e3), "rcm_max_mm": float(res.rcm_error.max() * 1e3),
+                   "tip_max_mm": float(norm[late].max() * 1e3), "rcm_max_mm": float(rcm.max() * 1e3),
                    "band_db": measured, "band_db_predicted": predicted,
                    "peak_torque_fraction": float(fraction[j]), "peak_joint": robot.joint_names[j]}
             out.rows.append(row)
-            out.curves[condition][label] = (res.t, norm, res.rcm_error)
+            out.curves[condition][label] = (res.t, norm, rcm)
             if progress:
                 progress(f"{condition}, {label}: tip max {row['tip_max_mm']:.3g} mm, RCM max "
                          f"{row['rcm_max_mm']:.3g} mm")
     return out
 
 
-def _figure(comparison: TrocarComparison) -> Any:
+def _figure(comparison: TrocarComparison) -> Figure:
     from matplotlib.figure import Figure
 
     conditions = list(comparison.curves)
@@ -214,7 +265,7 @@ def _figure(comparison: TrocarComparison) -> Any:
         ax_r.set(xlabel="t [s]", ylabel="RCM error [mm]", title=f"{condition}: distance of the trocar to the shaft")
         ax_r.axhline(0.1, color="k", ls=":", lw=0.8, label="0.1 mm")
         for ax in (ax_t, ax_r):
-            ax.grid(True, which="both", alpha=0.3)
+            ax.grid(visible=True, which="both", alpha=0.3)
             drawn_legend(ax, fontsize=7)
     s = comparison.settings
     fig.suptitle(f"{SCENARIO}: joint space against task space (tip triple pole -{s['pole']:g} 1/s, "

@@ -65,10 +65,12 @@ import os
 import re
 import threading
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from xml.dom import Node
+from types import CodeType
+from typing import Any, TypeVar, cast
+from xml.dom import Node, minidom
 from xml.etree.ElementTree import Element, ParseError
 from xml.parsers.expat import ExpatError
 
@@ -78,7 +80,9 @@ import defusedxml.minidom as safe_minidom
 import numpy as np
 
 from . import limits
-from ._io import atomic_write, atomic_write_text, replace_atomically  # noqa: F401 - re-exported
+from ._io import atomic_write as atomic_write  # re-exported: lapgrasp.description.atomic_write
+from ._io import atomic_write_text as atomic_write_text
+from ._io import replace_atomically as replace_atomically
 from .exceptions import DescriptionError, DescriptionNotFound, NameNotFound, UntrustedDescriptionWarning
 
 ERD_PREFIX = "example-robot-data:"
@@ -119,7 +123,7 @@ def data_dir() -> Path:
 
 
 def builtin_descriptions() -> dict[str, Path]:
-    """lapgrasp's own descriptions by name (file name less ``.urdf.xacro``)."""
+    """The descriptions lapgrasp ships, by name (file name less ``.urdf.xacro``)."""
     return {p.name.removesuffix(".urdf.xacro"): p for p in sorted(data_dir().glob("*.urdf.xacro"))}
 
 
@@ -162,8 +166,12 @@ def example_robot_data_robots() -> dict[str, Path]:
 def resolve_example_robot(name: str) -> Path:
     """The URDF path of example-robot-data robot ``name``.
 
-    ``name`` is a file stem; ``NAME_robot`` is tried too, so ``ur5`` finds
-    ``ur5_robot.urdf`` as example-robot-data's own loaders do.
+    Args:
+        name: A file stem; ``NAME_robot`` is tried too, so ``ur5`` finds
+            ``ur5_robot.urdf`` as example-robot-data's own loaders do.
+
+    Raises:
+        NameNotFound: no such robot, listing those there are.
     """
     robots = example_robot_data_robots()
     for stem in (name, f"{name}_robot"):
@@ -173,9 +181,17 @@ def resolve_example_robot(name: str) -> Path:
 
 
 def check_xml(path: Path) -> Element:
-    """Parse ``path`` safely: no entity declarations, no external references."""
+    """Parse ``path`` safely: no entity declarations, no external references.
+
+    Args:
+        path: The XML file.
+
+    Returns:
+        Its root element.
+    """
     try:
-        return safe_et.parse(str(path), forbid_dtd=False, forbid_entities=True, forbid_external=True).getroot()
+        root = safe_et.parse(str(path), forbid_dtd=False, forbid_entities=True, forbid_external=True).getroot()
+        return cast(Element, root)
     except defusedxml.DefusedXmlException as e:
         raise DescriptionError(
             f"{path}: XML entity declarations are not allowed in robot descriptions ({type(e).__name__}); "
@@ -227,6 +243,9 @@ def xacro_arguments(path: str | Path) -> dict[str, str | None]:
     Arguments declared by the files it includes by a literal path (:func:`_literal_include`) count too:
     xacro arguments are global, so an included file's are set through the including one. Where two files
     declare the same argument, the first declaration in document order gives the default, as in xacro.
+
+    Args:
+        path: The xacro file.
     """
     found: dict[str, str | None] = {}
     seen: set[Path] = set()
@@ -315,6 +334,10 @@ def check_xacro_args(path: str | Path, args: Mapping[str, object] | None) -> dic
     string of letters, digits and ``. _ + -``. Anything else would be pasted
     into a ``${...}`` expression and run.
 
+    Args:
+        path: The xacro file that declares the arguments.
+        args: The arguments' values, by name.
+
     Raises:
         DescriptionError: naming the argument and what it must be.
     """
@@ -345,7 +368,7 @@ _BANNED_ATTRIBUTES = frozenset({"format", "format_map", "mro"})
 _XACRO_LOCK = threading.RLock()
 
 
-def check_expression(expr: str) -> object:
+def check_expression(expr: str) -> CodeType:
     """Compile a xacro expression after refusing what could reach Python's internals.
 
     Refused: names and attributes starting with ``_``; frame, generator and
@@ -353,6 +376,9 @@ def check_expression(expr: str) -> object:
     constants holding ``__``; the ``python`` namespace (its ``type`` and
     ``vars`` reach ``object.__subclasses__``); and builtins other than
     arithmetic and conversions (``exec``, ``open``, ``getattr``, ...).
+
+    Args:
+        expr: The expression's text (what ``${...}`` or ``$(eval ...)`` holds).
 
     Returns:
         The compiled code object.
@@ -392,14 +418,15 @@ def restricted_xacro() -> Iterator[None]:
     import xacro
     from xacro import substitution_args
 
-    def safe_eval(expr, globals, locals=None):  # noqa: A002 - xacro's signature
+    def safe_eval(expr: str, globals: dict[str, Any],  # noqa: A002 - xacro's signature
+                  locals: Mapping[str, Any] | None = None) -> Any:
         code = check_expression(expr)
         globals.update(__builtins__={})
         return eval(code, globals, locals)  # noqa: S307 - checked above, no builtins
 
     original_eval = substitution_args._eval
 
-    def substitution_eval(expr, context):
+    def substitution_eval(expr: str, context: Any) -> Any:
         check_expression(expr)
         return original_eval(expr, context)
 
@@ -485,7 +512,7 @@ def _render(path: Path, str_args: Mapping[str, str]) -> tuple[str, list[Path]]:
         except DescriptionError as e:
             raise DescriptionError(f"{path}: {e}") from e
         except Exception as e:  # xacro raises many types; report them alike
-            refused = e
+            refused: BaseException | None = e
             while refused is not None and not isinstance(refused, DescriptionError):
                 refused = getattr(refused, "exc", None) or refused.__cause__ or refused.__context__
             if refused is not None:
@@ -499,18 +526,18 @@ def _render(path: Path, str_args: Mapping[str, str]) -> tuple[str, list[Path]]:
     return remove_subtrees(text, str(path)), files
 
 
-def _children(parent: object, tag: str) -> list:
-    """The child elements ``<tag>`` (no namespace) of a minidom node."""
+def _children(parent: minidom.Element, tag: str) -> list[minidom.Element]:
+    """The child elements ``<tag>`` (no namespace) of a minidom element."""
     return [n for n in parent.childNodes
-            if n.nodeType == Node.ELEMENT_NODE and n.namespaceURI is None and n.tagName == tag]
+            if isinstance(n, minidom.Element) and n.namespaceURI is None and n.tagName == tag]
 
 
-def _strip_indentation(node: object) -> None:
-    """Remove the whitespace-only text nodes below a minidom node, so that it pretty-prints afresh."""
+def _strip_indentation(node: minidom.Element) -> None:
+    """Remove the whitespace-only text nodes below a minidom element, so that it pretty-prints afresh."""
     for child in list(node.childNodes):
-        if child.nodeType == Node.TEXT_NODE and not child.data.strip():
+        if isinstance(child, minidom.Text) and child.nodeType == Node.TEXT_NODE and not child.data.strip():
             node.removeChild(child)
-        elif child.nodeType == Node.ELEMENT_NODE:
+        elif isinstance(child, minidom.Element):
             _strip_indentation(child)
 
 
@@ -522,6 +549,10 @@ def remove_subtrees(text: str, where: str) -> str:
     :data:`LAPGRASP_NS` go. Subtrees are taken in the tree as written, so one may lie inside another.
     Text without lapgrasp's namespace is returned unchanged.
 
+    Args:
+        text: The URDF text (xacro's output).
+        where: The description, named in messages.
+
     Raises:
         DescriptionError: a ``remove_subtree`` names no link of the robot, or its root link, or has
             attributes other than ``link``; a lapgrasp element other than ``remove_subtree``; a joint
@@ -529,25 +560,16 @@ def remove_subtrees(text: str, where: str) -> str:
     """
     if LAPGRASP_NS not in text:
         return text
-    dom = _parse_safely(where, lambda: safe_minidom.parseString(text, forbid_dtd=False, forbid_entities=True,
-                                                                forbid_external=True), ExpatError)
+    dom: minidom.Document = _parse_safely(
+        where, lambda: safe_minidom.parseString(text, forbid_dtd=False, forbid_entities=True, forbid_external=True),
+        ExpatError)
     root = dom.documentElement
-    requests = list(root.getElementsByTagNameNS(LAPGRASP_NS, "*"))
-    targets: list[str] = []
-    for el in requests:
-        if el.localName != "remove_subtree":
-            raise DescriptionError(f"{where}: <{el.tagName}> is not a lapgrasp element; the only one is "
-                                   '<lapgrasp:remove_subtree link="LINK"/>')
-        names = sorted(el.attributes.keys())
-        if names != ["link"] or not el.getAttribute("link").strip():
-            raise DescriptionError(f'{where}: <{el.tagName}> takes one attribute, link="LINK"; got '
-                                   f"{', '.join(names) or 'none'}")
-        targets.append(el.getAttribute("link").strip())
-
+    assert root is not None  # a parsed document has its root element
+    requests, targets = _subtree_requests(root, where)
     links = {el.getAttribute("name"): el for el in _children(root, "link")}
     joints = _children(root, "joint")
 
-    def link_of(joint: object, end: str) -> str:
+    def link_of(joint: minidom.Element, end: str) -> str:
         ends = _children(joint, end)
         return ends[0].getAttribute("link") if ends else ""
 
@@ -581,11 +603,29 @@ def remove_subtrees(text: str, where: str) -> str:
     transmissions = [tr for tr in _children(root, "transmission")
                      if any(jt.getAttribute("name") in gone for jt in _children(tr, "joint"))]
     for node in [links[n] for n in links if n in removed_links] + removed_joints + transmissions + requests:
-        node.parentNode.removeChild(node)
+        parent = node.parentNode
+        assert parent is not None  # each is in the document
+        parent.removeChild(node)
     for attr in [a for a, v in root.attributes.items() if a.startswith("xmlns:") and v == LAPGRASP_NS]:
         root.removeAttribute(attr)
     _strip_indentation(root)
     return dom.toprettyxml(indent="  ")  # as xacrodoc writes it
+
+
+def _subtree_requests(root: minidom.Element, where: str) -> tuple[list[minidom.Element], list[str]]:
+    """The lapgrasp elements of a URDF document and the links their ``remove_subtree``s name, checked."""
+    requests = list(root.getElementsByTagNameNS(LAPGRASP_NS, "*"))
+    targets: list[str] = []
+    for el in requests:
+        if el.localName != "remove_subtree":
+            raise DescriptionError(f"{where}: <{el.tagName}> is not a lapgrasp element; the only one is "
+                                   '<lapgrasp:remove_subtree link="LINK"/>')
+        names = sorted(el.attributes.keys())
+        if names != ["link"] or not el.getAttribute("link").strip():
+            raise DescriptionError(f'{where}: <{el.tagName}> takes one attribute, link="LINK"; got '
+                                   f"{', '.join(names) or 'none'}")
+        targets.append(el.getAttribute("link").strip())
+    return requests, targets
 
 
 def _dependencies(files: list[Path]) -> dict[str, object]:
@@ -628,6 +668,10 @@ def rendered_urdf(path: str | Path, args: Mapping[str, object] | None = None) ->
     ``${...}``) has the same hash and the environment variables named by
     ``$(env ...)``/``$(optenv ...)`` have the same values, as recorded in a
     manifest beside it. Both are written atomically.
+
+    Args:
+        path: The xacro file.
+        args: Its arguments (literals: :func:`check_xacro_args`).
     """
     path = Path(path)
     str_args = check_xacro_args(path, args)
@@ -671,6 +715,10 @@ def validate_urdf_root(root: Element, where: str) -> None:
     (``I1 <= I2 + I3``, the condition for a real mass distribution); and every
     joint ``<limit>``: ``lower <= upper``. An element in lapgrasp's namespace (:data:`LAPGRASP_NS`) left in
     the document is refused: it is applied only when lapgrasp renders a ``.xacro``.
+
+    Args:
+        root: The URDF's root element.
+        where: The description, named in messages.
 
     Raises:
         DescriptionError: naming the link or joint and what is wrong.
@@ -731,7 +779,10 @@ def validate_urdf_root(root: Element, where: str) -> None:
             )
 
 
-def _parse_safely(where: str, parse, malformed: type[Exception]):
+_Parsed = TypeVar("_Parsed")
+
+
+def _parse_safely(where: str, parse: Callable[[], _Parsed], malformed: type[Exception]) -> _Parsed:
     """``parse()`` (a defusedxml parser), with its refusals and syntax errors as :class:`DescriptionError`."""
     try:
         return parse()
@@ -742,9 +793,14 @@ def _parse_safely(where: str, parse, malformed: type[Exception]):
 
 
 def validate_urdf_text(text: str, where: str) -> None:
-    """:func:`validate_urdf_root` on URDF text (parsed safely)."""
-    root = _parse_safely(where, lambda: safe_et.fromstring(text, forbid_dtd=False, forbid_entities=True,
-                                                           forbid_external=True), ParseError)
+    """:func:`validate_urdf_root` on URDF text (parsed safely).
+
+    Args:
+        text: The URDF text.
+        where: The description, named in messages.
+    """
+    root: Element = _parse_safely(where, lambda: safe_et.fromstring(text, forbid_dtd=False, forbid_entities=True,
+                                                                    forbid_external=True), ParseError)
     validate_urdf_root(root, where)
 
 

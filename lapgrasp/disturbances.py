@@ -16,13 +16,17 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 
 from .exceptions import DisturbanceError
 from .schema import Declared, Key, read_keys
 from .tremor import TremorSignal
+
+if TYPE_CHECKING:
+    from ._typing import FloatArray
+    from .model import Robot
 
 
 def _vector(name: str, value: float | Sequence[float] | np.ndarray) -> np.ndarray:
@@ -68,7 +72,13 @@ class Sensor:
         self._rng = np.random.default_rng(self.seed)
 
     def read(self, disturbance: Disturbance, t: float, n: int) -> np.ndarray:
-        """The measurement of ``disturbance`` at time ``t``."""
+        """The measurement of ``disturbance`` at time ``t``.
+
+        Args:
+            disturbance: The disturbance measured.
+            t: The time [s].
+            n: The plant's number of velocity coordinates.
+        """
         d = disturbance.torque(t - self.delay, n) if t >= self.delay else np.zeros(n)
         if self.noise_std > 0:
             d = d + self._rng.normal(0.0, self.noise_std, n)
@@ -76,8 +86,9 @@ class Sensor:
 
 
 class Disturbance(ABC, Declared):
-    """Base class: a torque ``d(t)`` [N m] added to the plant's input (a scenario's ``[disturbance]``:
-    :class:`lapgrasp.schema.Declared`).
+    """Base class: a torque ``d(t)`` [N m] added to the plant's input.
+
+    A scenario's ``[disturbance]`` (:class:`lapgrasp.schema.Declared`).
 
     Attributes:
         measurable: Whether a controller may read it (through ``sensor``).
@@ -92,18 +103,36 @@ class Disturbance(ABC, Declared):
 
     @abstractmethod
     def torque(self, t: float, n: int) -> np.ndarray:
-        """``d(t)`` [N m] for a plant with ``n`` velocity coordinates."""
+        """``d(t)`` [N m] for a plant with ``n`` velocity coordinates.
+
+        Args:
+            t: The time [s].
+            n: The plant's number of velocity coordinates.
+        """
 
     def torques(self, t: np.ndarray, n: int) -> np.ndarray:
-        """``d`` at every time of ``t`` [s], shape ``(len(t), n)``."""
+        """``d`` at every time of ``t`` [s], shape ``(len(t), n)``.
+
+        Args:
+            t: The times [s].
+            n: The plant's number of velocity coordinates.
+        """
         return np.array([self.torque(float(tk), n) for tk in t]).reshape(len(t), n)
 
     def bound(self, n: int) -> float:
-        """An upper bound of ``||d(t)||_2`` over all time (the paper's eq. 6)."""
+        """An upper bound of ``||d(t)||_2`` over all time (the paper's eq. 6).
+
+        Args:
+            n: The plant's number of velocity coordinates.
+        """
         return float("inf")
 
     def measure(self, t: float, n: int) -> np.ndarray:
         """What the controller reads at time ``t``.
+
+        Args:
+            t: The time [s].
+            n: The plant's number of velocity coordinates.
 
         Raises:
             DisturbanceError: if the disturbance is not measurable.
@@ -113,7 +142,11 @@ class Disturbance(ABC, Declared):
         return (self.sensor or Sensor()).read(self, t, n)
 
     def check_size(self, n: int) -> None:
-        """Raise unless the disturbance applies to ``n`` joints."""
+        """Raise unless the disturbance applies to ``n`` joints.
+
+        Args:
+            n: The plant's number of velocity coordinates.
+        """
         self.torque(0.0, n)
 
 
@@ -123,13 +156,16 @@ class NoDisturbance(Disturbance):
 
     TOML_TYPE = "none"
 
-    def torque(self, t, n):
+    def torque(self, t: float, n: int) -> np.ndarray:
+        """Zero, ``(n,)``."""
         return np.zeros(n)
 
-    def torques(self, t, n):
+    def torques(self, t: np.ndarray, n: int) -> np.ndarray:
+        """Zero, ``(len(t), n)``."""
         return np.zeros((len(t), n))
 
-    def bound(self, n):
+    def bound(self, n: int) -> float:
+        """Zero."""
         return 0.0
 
 
@@ -147,11 +183,21 @@ class ConstantDisturbance(Disturbance):
     sensor: Sensor | None = None
     TOML_TYPE = "constant"
     KEYS = {"value": Key("the torque per joint", "N m"),
-            "measurable": Key("whether a sensor reports it (feed-forward)", "", False, "bool"),
+            "measurable": Key("whether a sensor reports it (feed-forward)", "", default=False, kind="bool"),
             "sensor": Key("how it is measured: [disturbance.sensor] below", "", None, "table")}
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ConstantDisturbance:
+        """The disturbance a scenario's table describes, with its ``sensor`` sub-table.
+
+        Args:
+            table: The table read.
+            n: The number of joints.
+            section: The table's name for the messages (default :data:`SECTION`).
+
+        Raises:
+            ScenarioError: an unknown or missing key, or a value of the wrong kind.
+        """
         section = section or cls.SECTION
         kwargs = read_keys(section, cls.KEYS, table, n)
         if kwargs["sensor"] is not None:  # its own table, [disturbance.sensor]
@@ -162,23 +208,27 @@ class ConstantDisturbance(Disturbance):
         self.value = _vector("disturbance value", self.value)
 
     def _sized(self, n: int) -> np.ndarray:
-        if self.value.size == 1:
-            return np.full(n, self.value[0])
-        if self.value.size != n:
-            raise DisturbanceError(f"disturbance value has {self.value.size} entries; the plant has {n} joints")
-        return self.value
+        value = cast("FloatArray", self.value)  # a vector, by __post_init__
+        if value.size == 1:
+            return np.full(n, value[0])
+        if value.size != n:
+            raise DisturbanceError(f"disturbance value has {value.size} entries; the plant has {n} joints")
+        return value
 
-    def torque(self, t, n):
+    def torque(self, t: float, n: int) -> np.ndarray:
+        """The value on every joint, ``(n,)`` [N m]."""
         return self._sized(n).copy()
 
-    def torques(self, t, n):
+    def torques(self, t: np.ndarray, n: int) -> np.ndarray:
+        """The value at every time it is on, ``(len(t), n)`` [N m]."""
         on = np.asarray(t) >= self._t_on()
-        return on[:, None] * self._sized(n)
+        return cast("FloatArray", on[:, None] * self._sized(n))
 
     def _t_on(self) -> float:
         return -np.inf
 
-    def bound(self, n):
+    def bound(self, n: int) -> float:
+        """``||value||_2`` [N m]."""
         return float(np.linalg.norm(self._sized(n)))
 
 
@@ -190,7 +240,8 @@ class StepDisturbance(ConstantDisturbance):
     TOML_TYPE = "step"
     KEYS = ConstantDisturbance.KEYS | {"t0": Key("when it switches on", "s", 0.0, "number")}
 
-    def torque(self, t, n):
+    def torque(self, t: float, n: int) -> np.ndarray:
+        """The value on every joint from ``t0`` on, zero before, ``(n,)`` [N m]."""
         return self._sized(n).copy() if t >= self.t0 else np.zeros(n)
 
     def _t_on(self) -> float:
@@ -211,13 +262,15 @@ class FunctionDisturbance(Disturbance):
     measurable: bool = False
     sensor: Sensor | None = None
 
-    def torque(self, t, n):
+    def torque(self, t: float, n: int) -> np.ndarray:
+        """``fn(t)`` [N m], checked to be ``n`` entries."""
         d = np.asarray(self.fn(t), dtype=float).reshape(-1)
         if d.size != n:
             raise DisturbanceError(f"disturbance function returned {d.size} entries; the plant has {n} joints")
         return d
 
-    def bound(self, n):
+    def bound(self, n: int) -> float:
+        """``bound_value``."""
         return self.bound_value
 
 
@@ -232,7 +285,7 @@ class PhysiologicalTremor(Disturbance):
         measurable, sensor: See :class:`Disturbance`.
     """
 
-    signal: object
+    signal: TremorSignal
     measurable: bool = False
     sensor: Sensor | None = None
     TOML_TYPE = "tremor"
@@ -240,21 +293,34 @@ class PhysiologicalTremor(Disturbance):
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> PhysiologicalTremor:
+        """The tremor a scenario's table describes (:meth:`lapgrasp.tremor.TremorSignal.from_table`).
+
+        Args:
+            table: The table read.
+            n: The number of joints.
+            section: The table's name for the messages (default :data:`SECTION`).
+
+        Raises:
+            ScenarioError: an unknown or missing key, a value of the wrong kind, or a tremor it cannot be.
+        """
         return cls(TremorSignal.from_table(table, n, section or cls.SECTION))
 
     def _check(self, n: int) -> None:
         if self.signal.n != n:
             raise DisturbanceError(f"the tremor is for {self.signal.n} joints; the plant has {n}")
 
-    def torque(self, t, n):
+    def torque(self, t: float, n: int) -> np.ndarray:
+        """The tremor ``x(t)`` [N m], ``(n,)``."""
         self._check(n)
         return self.signal(float(t))[0]
 
-    def torques(self, t, n):
+    def torques(self, t: np.ndarray, n: int) -> np.ndarray:
+        """The tremor at every time of ``t`` [N m], ``(len(t), n)``."""
         self._check(n)
         return self.signal(np.asarray(t, dtype=float))[0]
 
-    def bound(self, n):
+    def bound(self, n: int) -> float:
+        """``||A0 (1 + m) + D||_2`` [N m], the norm of the tremor's bound per joint."""
         self._check(n)
         return float(np.linalg.norm(self.signal.bound()))
 
@@ -278,7 +344,7 @@ class ToolForce(Disturbance):
         DisturbanceError: a force of other than 3 components; asking to measure it.
     """
 
-    force: object
+    force: TremorSignal | float | Sequence[float] | np.ndarray
     frame: str = "tip"
     _signal: bool = field(init=False, repr=False)  # a TremorSignal (else a constant vector)
     TOML_TYPE = "tool-force"
@@ -287,48 +353,81 @@ class ToolForce(Disturbance):
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ToolForce:
+        """The constant tool force a scenario's table describes.
+
+        Args:
+            table: The table read.
+            n: The number of joints (unused: the force has 3 components whatever the plant).
+            section: The table's name for the messages (default :data:`SECTION`).
+
+        Raises:
+            ScenarioError: an unknown or missing key, or a value of the wrong kind.
+        """
         kwargs = read_keys(section or cls.SECTION, cls.KEYS, table, 3)
         return cls(kwargs["value"], kwargs["frame"])
 
     def __post_init__(self) -> None:
         self._signal = hasattr(self.force, "bound")
         if self._signal:
-            if self.force.n != 3:
-                raise DisturbanceError(f"a tool force has 3 components (x, y, z); the tremor has {self.force.n}")
+            signal = cast("TremorSignal", self.force)
+            if signal.n != 3:
+                raise DisturbanceError(f"a tool force has 3 components (x, y, z); the tremor has {signal.n}")
         else:
-            self.force = _vector("tool force", self.force)
-            if self.force.size != 3:
-                raise DisturbanceError(f"a tool force has 3 components (x, y, z) [N], got {self.force.size}")
+            force = _vector("tool force", cast("float | Sequence[float] | np.ndarray", self.force))
+            self.force = force
+            if force.size != 3:
+                raise DisturbanceError(f"a tool force has 3 components (x, y, z) [N], got {force.size}")
         if not isinstance(self.frame, str) or not self.frame:
             raise DisturbanceError(f"a tool force needs a frame name, got {self.frame!r}")
 
     def forces(self, t: np.ndarray) -> np.ndarray:
-        """``F`` [N] at every time of ``t``, shape ``(len(t), 3)``."""
+        """``F`` [N] at every time of ``t``, shape ``(len(t), 3)``.
+
+        Args:
+            t: The times [s].
+        """
         t = np.asarray(t, dtype=float)
         if self._signal:
-            return self.force(t)[0]
-        return np.broadcast_to(self.force, (t.size, 3)).copy()
+            return cast("TremorSignal", self.force)(t)[0]
+        return np.broadcast_to(cast("FloatArray", self.force), (t.size, 3)).copy()
 
-    def torque_at(self, robot, q: np.ndarray, t: float) -> np.ndarray:
-        """``J(q)^T F(t)`` [N m] on ``robot`` at ``q``."""
+    def torque_at(self, robot: Robot, q: np.ndarray, t: float) -> np.ndarray:
+        """``J(q)^T F(t)`` [N m] on ``robot`` at ``q``.
+
+        Args:
+            robot: The plant, with the frame.
+            q: Its configuration [rad].
+            t: The time [s].
+        """
         import pinocchio as pin
 
         J = pin.computeFrameJacobian(robot.model, robot.data, np.asarray(q, float), robot.frame_id(self.frame),
                                      pin.LOCAL_WORLD_ALIGNED)
-        return J[:3].T @ self.forces(np.array([t]))[0]
+        return cast("FloatArray", J[:3].T @ self.forces(np.array([t]))[0])
 
-    def torque(self, t, n):
+    def torque(self, t: float, n: int) -> np.ndarray:
+        """Refused: the joint torque depends on ``q`` (:meth:`torque_at`).
+
+        Raises:
+            DisturbanceError: always.
+        """
         raise DisturbanceError("a tool force's joint torque depends on q; use torque_at(robot, q, t)")
 
     def check_size(self, n: int) -> None:
         """Any plant: the force maps through its Jacobian."""
 
-    def measure(self, t, n):
+    def measure(self, t: float, n: int) -> np.ndarray:
+        """Refused: a tool force is not measurable.
+
+        Raises:
+            DisturbanceError: always.
+        """
         raise DisturbanceError("a tool force is not measurable here; feed forward joint torques only")
 
-    def bound(self, n):
+    def bound(self, n: int) -> float:
         """A bound of ``||F(t)||_2`` [N] (the torque's depends on the pose)."""
-        return float(np.linalg.norm(self.force.bound() if self._signal else self.force))
+        force = cast("TremorSignal", self.force).bound() if self._signal else cast("FloatArray", self.force)
+        return float(np.linalg.norm(force))
 
 
 @dataclass
@@ -343,6 +442,16 @@ class ToolTremor(ToolForce):
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ToolTremor:
+        """The tool tremor a scenario's table describes (3 axes, whatever the plant).
+
+        Args:
+            table: The table read.
+            n: The number of joints (unused: the force has 3 components whatever the plant).
+            section: The table's name for the messages (default :data:`SECTION`).
+
+        Raises:
+            ScenarioError: an unknown or missing key, a value of the wrong kind, or a tremor it cannot be.
+        """
         kwargs = read_keys(section or cls.SECTION, cls.KEYS, table, 3)
         return cls(TremorSignal.from_keys(section or cls.SECTION, kwargs), kwargs["frame"])
 
@@ -351,4 +460,5 @@ def disturbances() -> dict[str, type[Disturbance]]:
     """Every disturbance a scenario can name, by its ``TOML_TYPE`` (:func:`lapgrasp.schema.registry`)."""
     from .schema import registry
 
-    return registry(Disturbance)
+    return registry(Disturbance)  # type: ignore[type-abstract]  # only its subclasses are read (python/mypy#4717)
+

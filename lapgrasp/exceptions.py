@@ -11,6 +11,7 @@ from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # pragma: no cover
+    from ._typing import ArrayLike, FloatArray
     from .results import SimulationResult
 
 
@@ -39,7 +40,7 @@ class NameNotFound(LapgraspError, KeyError):
         valid: The names that exist.
     """
 
-    def __init__(self, kind: str, name: str, valid: Iterable[str]):
+    def __init__(self, kind: str, name: str, valid: Iterable[str]) -> None:
         self.kind = kind
         self.name = name
         self.valid = list(valid)
@@ -50,21 +51,34 @@ class NameNotFound(LapgraspError, KeyError):
 
 
 class JointNotFound(NameNotFound):
-    """A joint name that the model does not have."""
+    """A joint name that the model does not have.
 
-    def __init__(self, name: str, valid: Iterable[str]):
+    Args:
+        name: The name asked for.
+        valid: The joint names that exist.
+    """
+
+    def __init__(self, name: str, valid: Iterable[str]) -> None:
         super().__init__("joint", name, valid)
 
 
 class FrameNotFound(NameNotFound):
-    """A frame name that the model does not have."""
+    """A frame name that the model does not have.
 
-    def __init__(self, name: str, valid: Iterable[str]):
+    Args:
+        name: The name asked for.
+        valid: The frame names that exist.
+    """
+
+    def __init__(self, name: str, valid: Iterable[str]) -> None:
         super().__init__("frame", name, valid)
 
 
 class LimitExceeded(LapgraspError, ValueError):
     """A request beyond one of lapgrasp's resource limits (:mod:`lapgrasp.limits`).
+
+    Args:
+        message: What was asked, the limit and how to raise it, on one line.
 
     Attributes:
         limit: The limit's name (``max_steps``, ``max_points``, ``max_joints``).
@@ -72,7 +86,7 @@ class LimitExceeded(LapgraspError, ValueError):
         maximum: The limit in force.
     """
 
-    def __init__(self, message: str, limit: str, value: float, maximum: float):
+    def __init__(self, message: str, limit: str, value: float, maximum: float) -> None:
         self.limit = limit
         self.value = value
         self.maximum = maximum
@@ -80,22 +94,27 @@ class LimitExceeded(LapgraspError, ValueError):
 
 
 class LoopError(LapgraspError, ValueError):
-    """Closed-loop options that do not exist or do not fit together (:class:`lapgrasp.loop.LoopOptions`):
-    the same class and message from ``simulate``, ``simulate_batch``, a controller, a scenario or a study."""
+    """Closed-loop options that do not exist or do not fit together (:class:`lapgrasp.loop.LoopOptions`).
+
+    The same class and message come from ``simulate``, ``simulate_batch``, a controller, a scenario or a study.
+    """
 
 
 class MissingExtra(LapgraspError, ImportError):
     """A feature whose optional dependencies are not installed; the message names the ``pip install``.
 
+    Args:
+        message: The line naming the ``pip install``.
+
     Attributes:
         extra: The extra that brings them (``viewer``, ``studies``, ``tune``).
     """
 
-    def __init__(self, message: str, extra: str = ""):
+    def __init__(self, message: str, extra: str = "") -> None:
         self.extra = extra
         super().__init__(message)
 
-    def __reduce__(self):  # across processes (a Dask worker) with its extra
+    def __reduce__(self) -> tuple[type[MissingExtra], tuple[str, str]]:  # to a Dask worker with its extra
         return type(self), (str(self), self.extra)
 
 
@@ -108,8 +127,10 @@ class LapgraspWarning(UserWarning):
 
 
 class ReferenceFallbackWarning(LapgraspWarning):
-    """A model the compiled back-end cannot run (a joint the generated dynamics do not cover): it runs on the
-    reference back-end instead."""
+    """A model the compiled back-end cannot run: it runs on the reference back-end instead.
+
+    The model has a joint the generated dynamics do not cover.
+    """
 
 
 class UntrustedDescriptionWarning(LapgraspWarning):
@@ -122,9 +143,12 @@ class UnsupportedJoint(ModelError):
     Attributes:
         joint: The joint's name.
         kind: Pinocchio's short name of its type (``JointModelFreeFlyer``...).
+
+    Args:
+        reason: Why it is not covered, when there is more to say.
     """
 
-    def __init__(self, joint: str, kind: str, reason: str = ""):
+    def __init__(self, joint: str, kind: str, reason: str = "") -> None:
         self.joint = joint
         self.kind = kind
         detail = f": {reason}" if reason else ""
@@ -142,10 +166,12 @@ class CodegenMismatch(ModelError):
         function: The generated function ("rnea", "crba", ...).
         state: The inputs it was evaluated at, by name (``q``, ``v``...).
         expected, actual: Pinocchio's result and the generated one.
-        error: ``|actual - expected| / |expected|`` (with an absolute floor); tolerance: its bound.
+        error: ``|actual - expected| / |expected|`` (with an absolute floor).
+        tolerance: Its bound.
     """
 
-    def __init__(self, function: str, state: dict, expected, actual, error: float, tolerance: float):
+    def __init__(self, function: str, state: dict[str, FloatArray], expected: ArrayLike, actual: ArrayLike,
+                 error: float, tolerance: float) -> None:
         self.function = function
         self.state = state
         self.expected = expected
@@ -159,7 +185,7 @@ class CodegenMismatch(ModelError):
         )
 
 
-def _numbers(x) -> str:
+def _numbers(x: ArrayLike) -> str:
     try:
         import numpy as np
 
@@ -190,9 +216,14 @@ class SimulationError(LapgraspError, ValueError):
 
 
 class SimulationDiverged(LapgraspError, FloatingPointError):
-    """The state became non-finite; ``result`` holds the run up to the last finite sample."""
+    """The state became non-finite; ``result`` holds the run up to the last finite sample.
 
-    def __init__(self, message: str, result: SimulationResult):
+    Args:
+        message: When it diverged, and what to try.
+        result: The run up to the last finite sample.
+    """
+
+    def __init__(self, message: str, result: SimulationResult) -> None:
         super().__init__(message)
         self.result = result
 
@@ -230,8 +261,12 @@ class IdentificationError(LapgraspError, ValueError):
 
 
 class PlanError(LapgraspError, ValueError):
-    """A task-space path (:mod:`lapgrasp.plan`) that cannot be built as asked, or that leaves its insertion-depth
-    range or the body (:meth:`lapgrasp.plan.TaskPath.check`).
+    """A task-space path (:mod:`lapgrasp.plan`) that cannot be built as asked, or that leaves its limits.
+
+    The limits are its insertion-depth range and the body (:meth:`lapgrasp.plan.TaskPath.check`).
+
+    Args:
+        message: The problem, on one line.
 
     Attributes:
         time: The first time [s] the path leaves its limits; ``None`` for a path that cannot be built.
@@ -241,14 +276,15 @@ class PlanError(LapgraspError, ValueError):
     """
 
     def __init__(self, message: str, time: float | None = None, segment: str | None = None,
-                 value: float | None = None, limit: float | None = None):
+                 value: float | None = None, limit: float | None = None) -> None:
         self.time = time
         self.segment = segment
         self.value = value
         self.limit = limit
         super().__init__(message)
 
-    def __reduce__(self):  # across processes with its attributes
+    def __reduce__(self) -> tuple[type[PlanError], tuple[str, float | None, str | None, float | None, float | None]]:
+        # across processes with its attributes
         return type(self), (str(self), self.time, self.segment, self.value, self.limit)
 
 

@@ -25,7 +25,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -33,7 +33,6 @@ import pinocchio as pin
 from ._io import strict_json
 from .codegen import PER_BODY
 from .exceptions import IdentificationError, LapgraspError
-from .model import Robot
 from .parameters import (
     BODY_PARAMETERS,
     BaseParameters,
@@ -43,6 +42,11 @@ from .parameters import (
     stacked_regressor,
 )
 from .references import Fourier
+
+if TYPE_CHECKING:
+    from ._typing import FloatArray
+    from .model import Robot
+    from .results import SimulationResult
 
 #: A run whose base regressor has a larger condition number does not identify the parameters.
 MAX_CONDITION = 1e5
@@ -81,12 +85,14 @@ class Identification:
 
     @property
     def relative_error(self) -> np.ndarray | None:
-        """``|estimate - truth| / max(|truth|, 1e-3 max |truth|)`` per base parameter: relative to the
-        parameter itself, or, for one that is (nearly) zero, to a thousandth of the largest."""
+        """``|estimate - truth| / max(|truth|, 1e-3 max |truth|)`` per base parameter (``None``: no truth).
+
+        Relative to the parameter itself, or, for one that is (nearly) zero, to a thousandth of the largest.
+        """
         if self.truth is None:
             return None
         scale = np.maximum(np.abs(self.truth), 1e-3 * np.abs(self.truth).max())
-        return np.abs(self.estimate - self.truth) / scale
+        return cast("FloatArray", np.abs(self.estimate - self.truth) / scale)
 
     @property
     def error_norm(self) -> float | None:
@@ -107,6 +113,7 @@ class Identification:
         return "\n".join([head, *rows])
 
     def to_dict(self) -> dict[str, Any]:
+        """Its fields as JSON data (lists and numbers), as ``identified.json`` stores them."""
         return {"kind": "lapgrasp-identification", "frame": self.frame, "names": list(self.names),
                 "estimate": self.estimate.tolist(), "truth": None if self.truth is None else self.truth.tolist(),
                 "std": self.std.tolist(), "residual_rms": self.residual_rms.tolist(), "condition": self.condition,
@@ -114,7 +121,14 @@ class Identification:
                 "beta": self.beta.tolist(), "robot": self.robot}
 
     def save(self, out_dir: str | Path) -> list[Path]:
-        """Write ``identified.json`` (strict JSON) and ``identified.md`` (the table) into ``out_dir``."""
+        """Write ``identified.json`` (strict JSON) and ``identified.md`` (the table) into ``out_dir``.
+
+        Args:
+            out_dir: The directory (made if missing).
+
+        Returns:
+            The two files' paths.
+        """
         from ._io import atomic_write_text
 
         out = Path(out_dir)
@@ -132,6 +146,9 @@ class Identification:
     def load(cls, path: str | Path) -> Identification:
         """Read ``identified.json`` back, as data (numbers and names only).
 
+        Args:
+            path: The file.
+
         Raises:
             IdentificationError: not a file written by :meth:`save`, or edited into something else.
         """
@@ -144,10 +161,8 @@ class Identification:
         if not isinstance(doc, dict) or doc.get("kind") != "lapgrasp-identification":
             raise IdentificationError(f"{path}: not written by `lapgrasp identify` (no kind 'lapgrasp-identification')")
 
-        def numbers(key: str, ndim: int = 1, allow_none: bool = False) -> np.ndarray | None:
+        def numbers(key: str, ndim: int = 1) -> FloatArray:
             value = doc.get(key)
-            if value is None and allow_none:
-                return None
             try:
                 arr = np.asarray(value, dtype=float)
             except (TypeError, ValueError) as e:
@@ -169,13 +184,14 @@ class Identification:
                 raise IdentificationError(f"{path}: names, index and estimate need one entry per base parameter")
             beta = numbers("beta", 2) if doc.get("beta") else np.zeros((est.size, 0))
             std, rms = numbers("std"), numbers("residual_rms")
-            truth = numbers("truth", allow_none=True)
+            truth = None if doc.get("truth") is None else numbers("truth")
             if beta.shape[0] != est.size or std.size != est.size or (truth is not None and truth.size != est.size):
                 raise IdentificationError(f"{path}: beta, std and truth need one row per base parameter")
             frame = doc.get("frame")
             if frame is not None and not isinstance(frame, str):
                 raise IdentificationError(f"{path}: frame must be a frame name or null")
-            robot = doc.get("robot") if isinstance(doc.get("robot"), dict) else {}
+            robot_doc = doc.get("robot")
+            robot: dict[str, Any] = robot_doc if isinstance(robot_doc, dict) else {}
             scalars = [doc.get(k, d) for k, d in (("condition", math.nan), ("samples", 0), ("start", 0.0),
                                                   ("stop", 0.0))]
             if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in scalars):
@@ -201,8 +217,8 @@ def _frame_map(model: pin.Model, frame: str) -> tuple[int, np.ndarray]:
     # the map of dynamic parameters under a placement is linear: columns from differences about a valid inertia
     base = np.array([1.0, 0, 0, 0, 1.0, 0, 1.0, 0, 0, 1.0])
 
-    def moved(pi: np.ndarray) -> np.ndarray:
-        return f.placement.act(pin.Inertia.FromDynamicParameters(pi)).toDynamicParameters()
+    def moved(pi: np.ndarray) -> FloatArray:
+        return cast("FloatArray", f.placement.act(pin.Inertia.FromDynamicParameters(pi)).toDynamicParameters())
 
     X = np.column_stack([moved(base + e) - moved(base) for e in np.eye(PER_BODY)])
     return joint, X
@@ -224,11 +240,15 @@ def identify(robot: Robot, t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.nd
 
     Args:
         robot: The robot that ran (its structure; its parameters are the truth unless ``truth_theta``).
-        t, q, v, a: Time [s], position, velocity and the plant's acceleration.
+        t: Time [s], ``(T,)``.
+        q: Position [rad].
+        v: Velocity [rad/s].
+        a: The plant's acceleration [rad/s^2].
         tau: The joint torque the plant was given (command + disturbance) [N m]; its joint losses are
             parameters (on a robot that has any), or, with ``frame``, known.
         frame: Identify only the payload this frame holds, on top of ``robot``'s known parameters.
-        start, stop: The window of samples used [s] (default: the whole run).
+        start: The start of the window of samples used [s] (default: the run's).
+        stop: The end of the window [s] (default: the run's).
         truth_theta: The plant's :func:`~lapgrasp.parameters.physical_parameters` (default the robot's):
             the truth beside the estimates.
         truth_payload: With ``frame``: the payload the run held, the truth for its estimates.
@@ -303,18 +323,37 @@ def identify(robot: Robot, t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.nd
                           frame, np.asarray(index, np.int64), np.asarray(beta, float), info)
 
 
-def identify_result(result: Any, frame: str | None = None, start: float | None = None, stop: float | None = None,
-                    max_condition: float = MAX_CONDITION) -> Identification:
+def _run_robot(result: SimulationResult) -> Robot:
+    """The plant of a run, or an :class:`IdentificationError` for a result that has none."""
+    if result.robot is None:
+        raise IdentificationError("the run has no robot to identify (build the result with its robot, or read "
+                                  "it back with SimulationResult.from_csv)")
+    return result.robot
+
+
+def identify_result(result: SimulationResult, frame: str | None = None, start: float | None = None,
+                    stop: float | None = None, max_condition: float = MAX_CONDITION) -> Identification:
     """:func:`identify` on a :class:`~lapgrasp.results.SimulationResult` (or one read back by ``from_csv``).
 
     The truth is the plant of the window: with the run's payload (its sidecar's ``payload``) once it is
     held. On a run with a payload the default window starts at the grasp (the plant as the run leaves
     it); one that spans the grasp is refused: the plant's parameters change within it.
+
+    Args:
+        result: The run, with its robot and its accelerations.
+        frame: Identify only the payload this frame holds (``None``: the whole robot).
+        start: The start of the window [s] (default: the run's, or the payload's grasp).
+        stop: The end of the window [s] (default: the run's).
+        max_condition: Refuse a run whose base regressor is worse conditioned than this.
+
+    Raises:
+        IdentificationError: a run without accelerations or a robot, a malformed payload record, a window
+            that spans the grasp, or what :func:`identify` refuses.
     """
     if np.isnan(result.a).any():
         raise IdentificationError("the run holds no accelerations (a CSV from before the a_J columns); "
                                   "run it again with `lapgrasp simulate --out`")
-    robot = result.robot
+    robot = _run_robot(result)
     payload = result.info.get("payload")
     held = None
     if payload:
@@ -349,6 +388,10 @@ def identified_model(robot: Robot, path: str | Path) -> Robot:
 
     The columns no motion identifies keep the URDF's values (:meth:`BaseParameters.complete`).
 
+    Args:
+        robot: The robot whose model to change.
+        path: The ``identified.json`` :meth:`Identification.save` wrote.
+
     Raises:
         IdentificationError: the file is for a payload, for other joints, or for a model with another
             number of parameters.
@@ -382,6 +425,16 @@ def exciting_trajectory(robot: Robot, harmonics: int = 4, period: float = 10.0, 
     (Nelder-Mead from a seeded start), with a penalty that keeps the path within the joint limits
     (shrunk by ``margin`` of their range) and, if given, ``|v| <= max_velocity``. The offset is the
     middle of each joint's range (0 for an unbounded joint, which then swings within +-pi/2).
+
+    Args:
+        robot: The robot to excite.
+        harmonics: The Fourier series' harmonics per joint.
+        period: Its period [s].
+        samples: The points of one period the condition number is computed over.
+        seed: The seed of the start.
+        iterations: The most Nelder-Mead iterations.
+        margin: The fraction of each joint's range kept clear at both ends.
+        max_velocity: The largest joint speed [rad/s], or ``None`` (no bound).
 
     Returns:
         ``(reference, condition)``.
@@ -426,7 +479,7 @@ def exciting_trajectory(robot: Robot, harmonics: int = 4, period: float = 10.0, 
     return ref, float(np.linalg.cond(stacked_regressor(model, *ref(t), base.index)))
 
 
-def noise_curve(result: Any, levels: np.ndarray, seed: int = 0, frame: str | None = None,
+def noise_curve(result: SimulationResult, levels: np.ndarray, seed: int = 0, frame: str | None = None,
                 start: float | None = None, stop: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Identification's error as measurement noise grows: ``(levels, relative error)``.
 
@@ -434,8 +487,20 @@ def noise_curve(result: Any, levels: np.ndarray, seed: int = 0, frame: str | Non
     ``q``, ``v``, ``a`` and torque (one seeded draw per level), and the relative error of the base
     parameters against the truth, ``||estimate - truth|| / ||truth||``, is recorded. Level 0 is the
     noise-free run.
+
+    Args:
+        result: The run, with its robot and its accelerations.
+        levels: The noise levels, fractions of each signal's RMS.
+        seed: The seed of the noise.
+        frame: Identify only the payload this frame holds (``None``: the whole robot).
+        start: The start of the window [s] (default as :func:`identify_result`).
+        stop: The end of the window [s].
+
+    Raises:
+        IdentificationError: the run's truth is unknown, or what :func:`identify_result` refuses.
     """
     base = identify_result(result, frame=frame, start=start, stop=stop)
+    robot = _run_robot(result)
     if base.truth is None:
         raise IdentificationError("the run's truth is unknown here (a payload not on this frame): no curve")
     rng = np.random.default_rng(seed)
@@ -446,7 +511,8 @@ def noise_curve(result: Any, levels: np.ndarray, seed: int = 0, frame: str | Non
             x = getattr(result, name)
             rms = np.sqrt(np.mean(x**2, axis=0))
             noisy[name] = x + level * rms * rng.standard_normal(x.shape)
-        ident = identify(result.robot, result.t, noisy["q"], noisy["v"], noisy["a"],
+        ident = identify(robot, result.t, noisy["q"], noisy["v"], noisy["a"],
+
                          noisy["tau"] + result.disturbance, frame=frame, start=base.start, stop=base.stop,
                          max_condition=math.inf)
         errors.append(float(np.linalg.norm(ident.estimate - base.truth) / np.linalg.norm(base.truth)))

@@ -40,15 +40,23 @@ def _from_env(name: str) -> int:
 
 
 def get(name: str) -> int:
-    """The limit ``name`` in force (``max_steps``, ``max_points`` or ``max_joints``)."""
+    """The limit ``name`` in force (``max_steps``, ``max_points`` or ``max_joints``).
+
+    Args:
+        name: The limit's name.
+    """
     return _current.get(name) or _from_env(name)
 
 
 def set_limits(**values: int | None) -> None:
     """Set limits for this process (``None`` restores the default).
 
+    Args:
+        values: New limits by name (``max_steps=10**8``), each a whole number >= 1 or ``None``.
+
     Raises:
-        KeyError: an unknown limit name. ValueError: a limit below 1.
+        KeyError: An unknown limit name.
+        ValueError: A limit below 1.
     """
     for name, value in values.items():
         if name not in DEFAULTS:
@@ -63,7 +71,11 @@ def set_limits(**values: int | None) -> None:
 
 @contextlib.contextmanager
 def raised(**values: int) -> Iterator[None]:
-    """Set limits for the duration of a ``with`` block."""
+    """Set limits for the duration of a ``with`` block.
+
+    Args:
+        values: The limits to raise by name, as :func:`set_limits` takes them.
+    """
     saved = dict(_current)
     set_limits(**values)
     try:
@@ -83,11 +95,21 @@ def _check(name: str, value: float, what: str, cost: str = "") -> None:
 
 
 def check_steps(steps: float, columns: int) -> None:
-    """Refuse a run of ``steps`` plant steps recording ``columns`` floats per step beyond ``max_steps``."""
+    """Refuse a run of ``steps`` plant steps recording ``columns`` floats per step beyond ``max_steps``.
+
+    Args:
+        steps: The number of plant steps of the run.
+        columns: The floats recorded per step (for the memory estimate in the message).
+    """
     _check("max_steps", steps, "the number of simulation steps",
            f"about {steps * max(columns, 1) * 8 / 1e9:.3g} GB of results")
 
 
 def check_joints(joints: int, where: str) -> None:
-    """Refuse a description with more than ``max_joints`` joints, before Pinocchio parses it."""
+    """Refuse a description with more than ``max_joints`` joints, before Pinocchio parses it.
+
+    Args:
+        joints: The number of ``<joint>`` elements in the description.
+        where: The description, named in the message.
+    """
     _check("max_joints", joints, f"{where}: the number of <joint> elements")

@@ -1,5 +1,4 @@
-"""The robot model: Pinocchio's model and data, with the dynamics terms the
-controllers use.
+"""The robot model: Pinocchio's model and data, with the dynamics terms the controllers use.
 
 ``load_robot(source, joints=...)`` is the single entry point: it resolves the
 description (:mod:`lapgrasp.description`), builds Pinocchio's kinematic,
@@ -24,7 +23,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -32,6 +31,15 @@ from scipy.linalg.lapack import dposv
 
 from .description import Description, check_xml, find_description
 from .exceptions import DescriptionError, FrameNotFound, JointNotFound, ModelError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+    from typing import TypeAlias
+
+    from ._typing import FloatArray
+
+    #: Forward dynamics ``f(model, data, q, v, tau) -> a``.
+    ForwardDynamics: TypeAlias = Callable[[pin.Model, pin.Data, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 #: Velocity [rad/s or m/s] over which Coulomb friction is smoothed (tanh).
 FRICTION_VELOCITY_SCALE = 1e-3
@@ -48,18 +56,22 @@ def _forward_dynamics_by_solve(model: pin.Model, data: pin.Data, q: np.ndarray, 
     _, a, info = dposv(M, tau - pin.nonLinearEffects(model, data, q, v), lower=0)
     if info != 0:
         raise ModelError(f"M(q) is not positive definite at q = {np.asarray(q).tolist()} (LAPACK info {info})")
-    return a
+    return cast("FloatArray", a)
 
 
-def forward_dynamics_function(model: pin.Model):
+def forward_dynamics_function(model: pin.Model) -> ForwardDynamics:
     """The forward dynamics ``f(model, data, q, v, tau) -> a`` to use on ``model``.
 
     Pinocchio's ABA, except on models with mimic joints, which Pinocchio 4.1's
     ABA refuses: there CRBA, RNEA and a dense solve give the same ``a``.
+
+    Args:
+        model: The Pinocchio model.
     """
     if any(model.joints[i].nv == 0 for i in range(1, model.njoints)):
         return _forward_dynamics_by_solve
-    return pin.aba
+    aba: ForwardDynamics = pin.aba  # Pinocchio's, untyped
+    return aba
 
 
 @dataclass(frozen=True)
@@ -69,11 +81,15 @@ class JointInfo:
     Attributes:
         name: Joint name.
         kind: Pinocchio's short name of the joint model (``JointModelRZ``...).
-        idx_q: First index in ``q``; ``idx_v``: first index in ``v``.
+        idx_q: First index in ``q``.
+        idx_v: First index in ``v``.
+        nq: Size in ``q``.
+        nv: Size in ``v``.
         lower, upper: Position limits [rad] or [m] (``-inf``/``inf`` if none).
         effort: Torque or force limit [N m] or [N].
         velocity: Velocity limit [rad/s] or [m/s].
-        damping: Viscous damping [N m s/rad]; friction: Coulomb friction [N m].
+        damping: Viscous damping [N m s/rad].
+        friction: Coulomb friction [N m].
         armature: Reflected rotor inertia [kg m^2].
     """
 
@@ -187,12 +203,12 @@ class Robot:
     @property
     def nq(self) -> int:
         """Size of the configuration ``q``."""
-        return self.model.nq
+        return int(self.model.nq)
 
     @property
     def nv(self) -> int:
         """Size of the velocity ``v`` (and of ``a``, ``tau``)."""
-        return self.model.nv
+        return int(self.model.nv)
 
     @property
     def joint_names(self) -> list[str]:
@@ -207,6 +223,9 @@ class Robot:
     def joint(self, name: str) -> JointInfo:
         """The actuated joint called ``name``.
 
+        Args:
+            name: The joint's name.
+
         Raises:
             JointNotFound: listing the valid names.
         """
@@ -216,20 +235,30 @@ class Robot:
         raise JointNotFound(name, self.joint_names)
 
     def joint_id(self, name: str) -> int:
-        """Pinocchio's index of joint ``name`` in the reduced model."""
+        """Pinocchio's index of joint ``name`` in the reduced model.
+
+        Args:
+            name: The joint's name.
+
+        Raises:
+            JointNotFound: listing the valid names.
+        """
         if not self.model.existJointName(name):
             raise JointNotFound(name, list(self.model.names)[1:])
-        return self.model.getJointId(name)
+        return int(self.model.getJointId(name))
 
     def frame_id(self, name: str) -> int:
         """Pinocchio's index of frame ``name``.
+
+        Args:
+            name: The frame's name.
 
         Raises:
             FrameNotFound: listing the valid names.
         """
         if not self.model.existFrame(name):
             raise FrameNotFound(name, self.frame_names)
-        return self.model.getFrameId(name)
+        return int(self.model.getFrameId(name))
 
     # -- limits and joint losses -------------------------------------------
 
@@ -274,17 +303,25 @@ class Robot:
         ``-damping * v - friction * tanh(v / FRICTION_VELOCITY_SCALE)``: Coulomb
         friction smoothed over 1 mrad/s so a fixed-step integrator does not
         chatter at rest. Pinocchio's ``aba`` and ``rnea`` ignore both terms.
+
+        Args:
+            v: Joint velocity [rad/s], ``(nv,)``.
         """
-        return -self.model.damping * v - self.model.friction * np.tanh(v / FRICTION_VELOCITY_SCALE)
+        return cast("FloatArray", -self.model.damping * v - self.model.friction * np.tanh(v / FRICTION_VELOCITY_SCALE))
 
     # -- configurations ----------------------------------------------------
 
     def neutral(self) -> np.ndarray:
         """Pinocchio's neutral configuration of the reduced model."""
-        return pin.neutral(self.model)
+        return cast("FloatArray", pin.neutral(self.model))
 
     def check_configuration(self, q: np.ndarray, what: str = "q") -> np.ndarray:
-        """``q`` as a float array of size ``nq``, or a :class:`ModelError`."""
+        """``q`` as a float array of size ``nq``, or a :class:`ModelError`.
+
+        Args:
+            q: The configuration.
+            what: How the caller names it in messages.
+        """
         q = np.asarray(q, dtype=float)
         if q.shape != (self.nq,):
             raise ModelError(f"{what} has shape {q.shape}; this model needs ({self.nq},) for joints {self.joint_names}")
@@ -296,7 +333,13 @@ class Robot:
         """``count`` configurations drawn uniformly within the joint limits.
 
         Joints without finite limits (continuous) are drawn over a full turn.
-        Returns an array of shape ``(count, nq)``.
+
+        Args:
+            count: How many.
+            seed: The random generator's seed.
+
+        Returns:
+            An array of shape ``(count, nq)``.
         """
         rng = np.random.default_rng(seed)
         out = np.empty((count, self.nq))
@@ -316,19 +359,32 @@ class Robot:
     # -- dynamics ------------------------------------------------------------
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """M(q) [kg m^2] by CRBA, full and symmetric (armature included)."""
-        M = pin.crba(self.model, self.data, q).copy()
+        """M(q) [kg m^2] by CRBA, full and symmetric (armature included).
+
+        Args:
+            q: The configuration.
+        """
+        M: FloatArray = pin.crba(self.model, self.data, q).copy()
         lower = np.tril_indices(self.nv, -1)
         M[lower] = M.T[lower]  # crba fills the upper triangle
         return M
 
     def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """C(q, v) v + g(q) [N m] by RNEA."""
-        return pin.nonLinearEffects(self.model, self.data, q, v).copy()
+        """C(q, v) v + g(q) [N m] by RNEA.
+
+        Args:
+            q: The configuration.
+            v: The velocity [rad/s].
+        """
+        return cast("FloatArray", pin.nonLinearEffects(self.model, self.data, q, v).copy())
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
-        """g(q) [N m]."""
-        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+        """g(q) [N m].
+
+        Args:
+            q: The configuration.
+        """
+        return cast("FloatArray", pin.computeGeneralizedGravity(self.model, self.data, q).copy())
 
     @property
     def has_mimic_joints(self) -> bool:
@@ -346,20 +402,35 @@ class Robot:
     def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C(q, v) [N m s/rad], Pinocchio's choice, for which dM/dt - 2C is skew.
 
+        Args:
+            q: The configuration.
+            v: The velocity [rad/s].
+
         Raises:
             ModelError: on a model with mimic joints, where Pinocchio's result is wrong.
         """
         self._refuse_mimic("computeCoriolisMatrix")
-        return pin.computeCoriolisMatrix(self.model, self.data, q, v).copy()
+        return cast("FloatArray", pin.computeCoriolisMatrix(self.model, self.data, q, v).copy())
 
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """Inverse dynamics: tau = M(q) a + C(q, v) v + g(q) [N m]."""
-        return pin.rnea(self.model, self.data, q, v, a).copy()
+        """Inverse dynamics: tau = M(q) a + C(q, v) v + g(q) [N m].
+
+        Args:
+            q: The configuration.
+            v: The velocity [rad/s].
+            a: The acceleration [rad/s^2].
+        """
+        return cast("FloatArray", pin.rnea(self.model, self.data, q, v, a).copy())
 
     def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Forward dynamics: a = M(q)^-1 (tau - C(q, v) v - g(q)) [rad/s^2].
 
         By ABA, or by :func:`forward_dynamics_function`'s fallback on models with mimic joints.
+
+        Args:
+            q: The configuration.
+            v: The velocity [rad/s].
+            tau: The joint torque [N m].
         """
         return forward_dynamics_function(self.model)(self.model, self.data, q, v, tau)
 
@@ -369,24 +440,39 @@ class Robot:
         Armature is not one of the inertial parameters: ``rnea`` adds
         ``armature * a`` on top of ``Y @ theta``.
 
+        Args:
+            q: The configuration.
+            v: The velocity [rad/s].
+            a: The acceleration [rad/s^2].
+
         Raises:
             ModelError: on a model with mimic joints, which Pinocchio's regressor refuses.
         """
         self._refuse_mimic("computeJointTorqueRegressor")
-        return pin.computeJointTorqueRegressor(self.model, self.data, q, v, a).copy()
+        return cast("FloatArray", pin.computeJointTorqueRegressor(self.model, self.data, q, v, a).copy())
 
     def dynamic_parameters(self) -> np.ndarray:
         """Pinocchio's 10 inertial parameters per body, stacked (``theta`` of eq. 3)."""
         return np.concatenate([self.model.inertias[i].toDynamicParameters() for i in range(1, self.model.njoints)])
 
     def frame_position(self, q: np.ndarray, frame: str = "tip") -> np.ndarray:
-        """Position [m] of ``frame`` in the world at configuration ``q``."""
+        """Position [m] of ``frame`` in the world at configuration ``q``.
+
+        Args:
+            q: The configuration.
+            frame: The frame's name.
+        """
         fid = self.frame_id(frame)
         pin.framesForwardKinematics(self.model, self.data, q)
-        return self.data.oMf[fid].translation.copy()
+        return cast("FloatArray", self.data.oMf[fid].translation.copy())
 
     def frame_positions(self, qs: np.ndarray, frame: str = "tip") -> np.ndarray:
-        """Positions [m] of ``frame`` along a trajectory ``qs`` of shape ``(T, nq)``."""
+        """Positions [m] of ``frame`` along a trajectory ``qs``, ``(T, 3)``.
+
+        Args:
+            qs: The configurations, ``(T, nq)``.
+            frame: The frame's name.
+        """
         fid = self.frame_id(frame)
         out = np.empty((len(qs), 3))
         for k, q in enumerate(qs):
@@ -414,6 +500,10 @@ class Robot:
 
         The paper's Property 1 (eq. 2), estimated from ``samples``
         configurations drawn within the joint limits.
+
+        Args:
+            samples: The number of configurations (:meth:`sample_configurations`).
+            seed: Their random generator's seed.
         """
         lo, hi = np.inf, -np.inf
         for q in self.sample_configurations(samples, seed):
@@ -427,6 +517,9 @@ class Robot:
         Masses, first moments, rotational inertias and the armature all scale,
         so ``M``, ``C`` and ``g`` (and ``rnea``) scale by ``factor``. The joint
         losses and limits are kept.
+
+        Args:
+            factor: The scale, > 0.
         """
         if not (np.isfinite(factor) and factor > 0):
             raise ModelError(f"a model scale must be > 0, got {factor}")
@@ -438,8 +531,13 @@ class Robot:
         return self.with_model(model)
 
     def summary(self, samples: int = 256) -> str:
-        """What ``lapgrasp check`` prints: source, joints with limits and losses, body masses, and the bounds
-        of M(q)'s eigenvalues over ``samples`` configurations (Property 1)."""
+        """What ``lapgrasp check`` prints: source, joints with limits and losses, body masses, bounds of M(q).
+
+        The bounds are those of M(q)'s eigenvalues over sampled configurations (Property 1).
+
+        Args:
+            samples: The number of configurations the bounds are taken over.
+        """
         lines = [f"robot {self.name!r} from {self.description.source}", f"urdf: {self.description.urdf_path}"]
         lines.append(f"actuated joints ({self.nv} of {self.full_model.nv} dof; nq = {self.nq}):")
         header = f"  {'joint':<22}{'type':<16}{'lower':>10}{'upper':>10}{'effort':>9}{'velocity':>10}" \
@@ -466,13 +564,15 @@ class Robot:
         return "\n".join(lines)
 
     def _joint_roles(self) -> list[str]:
-        """Lines of :meth:`summary` that sort the joints: with a transmission or without, structural (a range
-        below :data:`STRUCTURAL_RANGE`: a joint that stands for a constant length, to lock), and mimics."""
+        """Lines of :meth:`summary` that sort the joints: with a transmission or without, structural, and mimics.
+
+        A structural joint has a range below :data:`STRUCTURAL_RANGE`: it stands for a constant length, to lock.
+        """
         urdf = self.description.urdf_path
         transmitted: set[str] = set()
         if urdf is not None:
-            transmitted = {tr.find("joint").get("name", "") for tr in check_xml(urdf).iter("transmission")
-                           if tr.find("joint") is not None}
+            transmitted = {joint.get("name", "") for tr in check_xml(urdf).iter("transmission")
+                           if (joint := tr.find("joint")) is not None}
         structural = [j.name for j in self.joints if j.upper - j.lower < STRUCTURAL_RANGE]
         moving = [j.name for j in self.joints if j.name not in structural]
         with_tr = [n for n in moving if n in transmitted]
@@ -495,6 +595,9 @@ class Robot:
     def with_effort_limit(self, limit: float | Sequence[float]) -> Robot:
         """A copy of this robot whose actuators saturate at ``limit`` [N m, or N], one value or one per joint.
 
+        Args:
+            limit: The limit, one value or one per joint.
+
         Raises:
             ModelError: a limit that is not positive and finite, or the wrong count.
         """
@@ -510,6 +613,9 @@ class Robot:
         """A copy of this robot whose dynamics use ``model`` (same joints).
 
         Used to give a controller a model that differs from the plant's.
+
+        Args:
+            model: A Pinocchio model with this robot's ``nq`` and ``nv``.
         """
         if model.nq != self.nq or model.nv != self.nv:
             raise ModelError(f"model has nq={model.nq}, nv={model.nv}; this robot has nq={self.nq}, nv={self.nv}")
@@ -518,7 +624,7 @@ class Robot:
 
 
 def _full_configuration(model: pin.Model, q_locked: np.ndarray | Mapping[str, float] | None) -> np.ndarray:
-    q = pin.neutral(model)
+    q: FloatArray = pin.neutral(model)
     if q_locked is None:
         return q
     if isinstance(q_locked, Mapping):
@@ -572,12 +678,11 @@ def load_robot(
         DescriptionNotFound, DescriptionError: the source cannot be used.
         JointNotFound: a name in ``joints``, ``q_locked`` or ``armature`` is unknown.
     """
-    in_memory = isinstance(source, pin.Model) or isinstance(getattr(source, "model", None), pin.Model)
-    if in_memory:
+    given = source if isinstance(source, pin.Model) else getattr(source, "model", None)  # a RobotWrapper's
+    if isinstance(given, pin.Model):
         if args:
             raise ModelError("xacro args apply to xacro sources, not to an in-memory Pinocchio model")
-        wrapper_model = source if isinstance(source, pin.Model) else source.model
-        full = wrapper_model.copy()  # the caller's model is never changed
+        full = given.copy()  # the caller's model is never changed
         visual = getattr(source, "visual_model", None) or pin.GeometryModel()
         collision = getattr(source, "collision_model", None) or pin.GeometryModel()
         visual, collision = visual.copy(), collision.copy()
@@ -585,6 +690,7 @@ def load_robot(
         reflected: dict[str, float] = {}
     else:
         desc = find_description(source, args, package_dirs)
+        assert desc.urdf_path is not None  # a description found is a file
         path = str(desc.urdf_path)
         dirs = [str(d) for d in desc.package_dirs]
         try:
@@ -624,8 +730,8 @@ def load_robot(
     to_lock = []
     for jid in range(1, full.njoints):
         jm = full.joints[jid]
-        name = primary_of_v.get(jm.idx_v) if jm.nv == 0 else full.names[jid]
-        if name not in keep:
+        owner = primary_of_v.get(jm.idx_v) if jm.nv == 0 else full.names[jid]
+        if owner not in keep:
             to_lock.append(jid)
     if to_lock:
         model, (visual, collision) = pin.buildReducedModel(full, [visual, collision], to_lock, q_full)

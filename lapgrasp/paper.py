@@ -1,5 +1,6 @@
-"""The paper's Section 5 reproduced: Figs. 6-9, the analysis behind them, and
-what the text does not say.
+"""The paper's Section 5 reproduced: Figs. 6-9 and the analysis behind them.
+
+It also finds what the text does not say.
 
 :func:`reproduce` runs the shipped ``paper-*`` scenarios, plus the same
 disturbed runs with the torque-level integral, and checks the paper's claims
@@ -11,14 +12,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._io import atomic_write_text
 from .analysis import ErrorDynamics, delta_along
-from .description import atomic_write_text
 from .plots import plot_error_norms, plot_inputs, shared_limits
 from .results import DEFAULT_BAND, SimulationResult, metrics_table
 from .scenarios import Scenario, load_scenario
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ._typing import FloatArray
 
 PAPER_SCENARIOS = ("paper-fig6", "paper-fig7", "paper-fig8", "paper-pd-disturbed")
 TORQUE_INTEGRAL = "computed-torque-torque-integral"
@@ -26,7 +31,13 @@ TORQUE_INTEGRAL = "computed-torque-torque-integral"
 
 @dataclass
 class Claim:
-    """One claim of the paper (or finding of ours), and whether the run bears it out."""
+    """One claim of the paper (or finding of ours), and whether the run bears it out.
+
+    Attributes:
+        text: The claim.
+        evidence: The numbers that bear it out, or not.
+        holds: Whether they do.
+    """
 
     text: str
     evidence: str
@@ -35,7 +46,13 @@ class Claim:
 
 @dataclass
 class PaperReproduction:
-    """The runs, their analysis, and the claims checked."""
+    """The runs, their analysis, and the claims checked.
+
+    Attributes:
+        scenarios: The scenarios run, by name.
+        results: Their runs, by the same names.
+        claims: The claims checked, in the report's order.
+    """
 
     scenarios: dict[str, Scenario]
     results: dict[str, SimulationResult]
@@ -83,7 +100,16 @@ tracks the reference exactly without disturbance.
 """
 
     def write(self, out_dir: str | Path, format: str = "csv") -> list[Path]:  # noqa: A002 - the option
-        """Write the figures (PNG), a run file per run (CSV with its JSON, or Parquet) and ``metrics.md``."""
+        """Write the figures (PNG), a run file per run (CSV with its JSON, or Parquet) and ``metrics.md``.
+
+        Args:
+            out_dir: The folder written into (made if missing).
+            format: The run files' format, ``"csv"`` or ``"parquet"`` (see
+                :meth:`~lapgrasp.results.SimulationResult.save`).
+
+        Returns:
+            The paths written.
+        """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         written = []
@@ -117,9 +143,15 @@ def _complex(p: complex) -> str:
     return f"{p.real:.3f}" if abs(p.imag) < 1e-12 else f"{p.real:.3f}{p.imag:+.3f}j"
 
 
-def predicted_error(sc: Scenario, res: SimulationResult) -> np.ndarray:
-    """The error the linear error dynamics predict along a run, ``(T, n)``: exact
-    when the controller's model is the plant's."""
+def predicted_error(sc: Scenario, res: SimulationResult) -> FloatArray:
+    """The error the linear error dynamics predict along a run, ``(T, n)`` [rad].
+
+    It is exact when the controller's model is the plant's.
+
+    Args:
+        sc: The scenario run (its gains and robot).
+        res: Its run (the joint trajectory, the disturbance and the initial error).
+    """
     gains = sc.build().controller.gains
     delta = delta_along(sc.build().robot, res.q, res.disturbance)
     return np.stack([

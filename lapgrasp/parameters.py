@@ -30,7 +30,7 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 import pinocchio as pin
@@ -41,13 +41,22 @@ from .exceptions import FrameNotFound, ModelError, ScenarioError
 from .model import FRICTION_VELOCITY_SCALE
 from .schema import Key, read_keys
 
+if TYPE_CHECKING:
+    from ._typing import FloatArray
+
 #: Names of the 10 dynamic parameters of a body, in Pinocchio's order.
 BODY_PARAMETERS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 
 
 def parameter_names(model: pin.Model) -> list[str]:
-    """``joint.m``, ``joint.mcx``, ... for each body, then ``joint.armature``, ``joint.damping`` and
-    ``joint.friction`` per velocity index (:func:`physical_parameters`' order)."""
+    """The names of :func:`physical_parameters`' entries, in its order.
+
+    ``joint.m``, ``joint.mcx``, ... for each body, then ``joint.armature``, ``joint.damping`` and
+    ``joint.friction`` per velocity index.
+
+    Args:
+        model: The Pinocchio model.
+    """
     names = [f"{model.names[j]}.{p}" for j in range(1, model.njoints) for p in BODY_PARAMETERS]
     by_v = {model.joints[j].idx_v: model.names[j] for j in range(1, model.njoints) if model.joints[j].nv == 1}
     return names + [f"{by_v.get(i, f'v{i}')}.{kind}" for kind in ("armature", "damping", "friction")
@@ -55,7 +64,12 @@ def parameter_names(model: pin.Model) -> list[str]:
 
 
 def physical_parameters(model: pin.Model, inertial: np.ndarray | None = None) -> np.ndarray:
-    """The regressor's parameter vector: :func:`inertial_parameters` (or ``inertial``), damping, friction."""
+    """The regressor's parameter vector: :func:`inertial_parameters` (or ``inertial``), damping, friction.
+
+    Args:
+        model: The Pinocchio model, with its joints' damping and friction.
+        inertial: The bodies' and armature's parameters, or ``None`` (the model's own).
+    """
     theta = inertial_parameters(model) if inertial is None else np.asarray(inertial, float)
     return np.concatenate([theta, np.asarray(model.damping, float), np.asarray(model.friction, float)])
 
@@ -67,8 +81,18 @@ def _refuse_mimic(model: pin.Model, what: str) -> None:
 
 
 def full_regressor(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """``Y(q, v, a)`` over :func:`physical_parameters`: Pinocchio's regressor, then ``diag(a)`` for the
-    armature, ``diag(v)`` for the damping and ``diag(tanh(v / eps))`` for the friction."""
+    """``Y(q, v, a)`` over :func:`physical_parameters`.
+
+    Pinocchio's regressor, then ``diag(a)`` for the armature, ``diag(v)`` for the damping and
+    ``diag(tanh(v / eps))`` for the friction.
+
+    Args:
+        model: The Pinocchio model.
+        data: Its data, as workspace.
+        q: The configuration [rad].
+        v: The velocity [rad/s].
+        a: The acceleration [rad/s^2].
+    """
     Y = pin.computeJointTorqueRegressor(model, data, q, v, a)
     v = np.asarray(v, float)
     return np.hstack([Y, np.diag(np.asarray(a, float)), np.diag(v), np.diag(np.tanh(v / FRICTION_VELOCITY_SCALE))])
@@ -84,6 +108,17 @@ def modified_regressor(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.nd
     ``R(q, 0, a_r) + (R(q, v + v_r, 0) - R(q, v - v_r, 0)) / 4`` is its rigid-body part. The damping
     multiplies ``v_r`` (it then adds ``D s`` of damping to the sliding dynamics); the friction reads the
     measured ``v``.
+
+    Args:
+        model: The Pinocchio model, without mimic joints.
+        data: Its data, as workspace.
+        q: The configuration [rad].
+        v: The measured velocity [rad/s].
+        v_r: The reference velocity [rad/s].
+        a_r: The reference acceleration [rad/s^2].
+
+    Raises:
+        ModelError: the model has mimic joints.
     """
     _refuse_mimic(model, "the modified regressor")
     zero = np.zeros(model.nv)
@@ -96,6 +131,10 @@ def modified_regressor(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.nd
 
 def model_with_parameters(model: pin.Model, theta: np.ndarray) -> pin.Model:
     """A copy of ``model`` whose bodies and armature carry ``theta`` (:func:`inertial_parameters`'s layout).
+
+    Args:
+        model: The Pinocchio model whose geometry to keep.
+        theta: The bodies' and armature's parameters.
 
     Raises:
         ModelError: ``theta`` has the wrong size or a non-finite entry, or a body has zero mass and a
@@ -139,18 +178,26 @@ class BaseParameters:
     condition: float
 
     @classmethod
-    def of(cls, model: pin.Model, samples: int = 64, seed: int = 0, tol: float = 1e-8,
+    def of(cls, model: pin.Model, samples: int = 64, seed: int = 0, tol: float = 1e-8, *,
            losses: bool | None = None) -> BaseParameters:
         """The base parameters of ``model`` from ``samples`` random states (a QR decomposition).
-
-        ``losses``: whether the joints' damping and friction are parameters (default: when the model has
-        any); without them, their columns are left out.
 
         Configurations are drawn within the joint limits (where finite, else in [-pi, pi]),
         velocities and accelerations from a standard normal, all from ``seed``. The QR decomposition
         keeps the columns in ``theta``'s order, so a column is independent when it is not a combination
         of the columns before it (``|R_jj| > tol`` times the largest): each body's own parameters come
         before the armature, which folds into the rotational inertia it adds to.
+
+        Args:
+            model: The Pinocchio model, without mimic joints.
+            samples: The number of random states.
+            seed: The seed of the states.
+            tol: A column is independent when ``|R_jj|`` exceeds this times the largest.
+            losses: Whether the joints' damping and friction are parameters (default: when the model has
+                any); without them, their columns are left out.
+
+        Raises:
+            ModelError: the model has mimic joints, or its regressor is zero.
         """
         _refuse_mimic(model, "the base parameters")
         rng = np.random.default_rng(seed)
@@ -185,15 +232,23 @@ class BaseParameters:
         return int(self.index.size)
 
     def base(self, theta: np.ndarray) -> np.ndarray:
-        """``theta[index] + beta @ theta[rest]``: the base parameters of the full ``theta``."""
+        """``theta[index] + beta @ theta[rest]``: the base parameters of the full ``theta``.
+
+        Args:
+            theta: The full parameters (:func:`physical_parameters`' layout).
+        """
         theta = np.asarray(theta, float)
-        return theta[self.index] + self.beta @ theta[self.rest]
+        return cast("FloatArray", theta[self.index] + self.beta @ theta[self.rest])
 
     def complete(self, theta_b: np.ndarray, like: np.ndarray) -> np.ndarray:
         """A full ``theta`` with base parameters ``theta_b``, keeping ``like``'s unidentifiable columns.
 
         ``base(complete(theta_b, like)) == theta_b``: the dynamics are those of ``theta_b``, and the
         columns no motion can tell apart keep the values of ``like`` (the URDF's, say).
+
+        Args:
+            theta_b: The base parameters.
+            like: A full ``theta`` whose unidentifiable columns to keep.
         """
         like = np.asarray(like, float)
         out = like.copy()
@@ -203,6 +258,10 @@ class BaseParameters:
 
 def inertia_matrix(value: Sequence[float] | Sequence[Sequence[float]], where: str) -> np.ndarray:
     """A 3 x 3 rotational inertia [kg m^2] from 6 numbers (Ixx, Ixy, Iyy, Ixz, Iyz, Izz) or a 3 x 3 list.
+
+    Args:
+        value: The 6 numbers, or 3 rows of 3 [kg m^2].
+        where: What it is, for the messages.
 
     Raises:
         ModelError: the wrong shape, a non-finite entry, an asymmetric matrix, a negative eigenvalue, or
@@ -262,6 +321,10 @@ class Payload:
     def from_table(cls, table: Mapping[str, Any], section: str = "payload") -> Payload:
         """The payload a scenario's ``[payload]`` describes: a point mass, a box, or a mass with its inertia.
 
+        Args:
+            table: The ``[payload]`` table read.
+            section: The table's name, for the messages.
+
         Raises:
             ScenarioError: an unknown, missing or ill-formed key; ModelError: a payload it cannot be.
         """
@@ -301,8 +364,17 @@ class Payload:
                                                   for row in inertia_matrix(self.inertia, "payload inertia")))
 
     @classmethod
-    def box(cls, mass: float, size: Sequence[float], **kw: object) -> Payload:
-        """A solid box of ``size`` (x, y, z) [m] about its centre."""
+    def box(cls, mass: float, size: Sequence[float], **kw: Any) -> Payload:
+        """A solid box of ``size`` (x, y, z) [m] about its centre.
+
+        Args:
+            mass: [kg] > 0.
+            size: The sides (x, y, z) [m], >= 0.
+            **kw: The other fields of :class:`Payload` (``com``, ``frame``, ``t0``).
+
+        Raises:
+            ModelError: the sides are not 3 numbers >= 0, or a payload it cannot be.
+        """
         try:
             sides = np.asarray(size, dtype=float)
         except (TypeError, ValueError):
@@ -316,6 +388,9 @@ class Payload:
 
     def parameters_in(self, model: pin.Model) -> np.ndarray:
         """The change of ``model``'s ``theta`` the payload makes: on the body of the frame's parent joint.
+
+        Args:
+            model: The Pinocchio model that has the frame.
 
         Raises:
             FrameNotFound: no such frame. ModelError: the frame is fixed to the world (nothing would feel it).
@@ -333,13 +408,26 @@ class Payload:
         return delta
 
     def theta_with(self, model: pin.Model) -> np.ndarray:
-        """``model``'s parameters with the payload held."""
-        return inertial_parameters(model) + self.parameters_in(model)
+        """``model``'s parameters with the payload held.
+
+        Args:
+            model: The Pinocchio model that has the frame.
+        """
+        theta: FloatArray = inertial_parameters(model) + self.parameters_in(model)
+        return theta
 
 
 def stacked_regressor(model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.ndarray,
                       columns: np.ndarray | slice | None = None) -> np.ndarray:
-    """:func:`full_regressor` of every sample ``(T, n)``, stacked into ``(T n, columns)`` (identification's W)."""
+    """:func:`full_regressor` of every sample ``(T, n)``, stacked into ``(T n, columns)`` (identification's W).
+
+    Args:
+        model: The Pinocchio model.
+        q: The configurations ``(T, n)`` [rad].
+        v: The velocities ``(T, n)`` [rad/s].
+        a: The accelerations ``(T, n)`` [rad/s^2].
+        columns: The regressor's columns to keep, or ``None`` (all).
+    """
     data = model.createData()
     cols = slice(None) if columns is None else columns
     return np.vstack([full_regressor(model, data, qk, vk, ak)[:, cols] for qk, vk, ak in zip(q, v, a, strict=True)])

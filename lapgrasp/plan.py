@@ -39,7 +39,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 
@@ -47,6 +47,10 @@ from . import limits
 from .exceptions import NameNotFound, PlanError
 from .tremor import TremorSignal
 
+if TYPE_CHECKING:
+    from ._typing import FloatArray
+
+#: What a point or a direction may be given as; ``__post_init__`` makes it an array.
 ArrayLike = float | Sequence[float] | np.ndarray
 
 #: Default tip speed limit [m/s]. Surgical tip speeds are of the order of 10-50 mm/s; motion-analysis studies of
@@ -91,19 +95,21 @@ def _profile_inverse(s: np.ndarray) -> np.ndarray:
         mid = 0.5 * (lo + hi)
         below = _profile(mid)[0] < s
         lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    return 0.5 * (lo + hi)
+    return cast("FloatArray", 0.5 * (lo + hi))
 
 
 def _acceleration_factor(turn: float) -> float:
-    """``P = max_tau sqrt(s''^2 + turn^2 s'^4)``: the peak acceleration of a minimum-jerk move along an arc of
-    length L and radius r, ``turn = L / r`` (0 for a line), is ``P L / T^2``: tangential ``L s'' / T^2`` and
-    centripetal ``(L s' / T)^2 / r``."""
+    """``P = max_tau sqrt(s''^2 + turn^2 s'^4)``, the peak acceleration of a minimum-jerk move in units of L / T^2.
+
+    The move is along an arc of length L and radius r, ``turn = L / r`` (0 for a line): its peak acceleration
+    is ``P L / T^2``, tangential ``L s'' / T^2`` and centripetal ``(L s' / T)^2 / r``.
+    """
     if turn == 0:
         return PEAK_ACCELERATION_FACTOR
 
-    def f(tau):
+    def f(tau: np.ndarray) -> np.ndarray:
         _, ds, dds = _profile(tau)
-        return np.hypot(dds, turn * ds**2)
+        return cast("FloatArray", np.hypot(dds, turn * ds**2))
 
     grid = np.linspace(0.0, 1.0, 2001)
     k = int(np.argmax(f(grid)))
@@ -172,11 +178,13 @@ def _unit(name: str, value: ArrayLike) -> np.ndarray:
 
 
 def _perpendicular(u: np.ndarray) -> np.ndarray:
-    """A unit vector normal to the unit ``u``: the world axis least aligned with ``u``, made orthogonal to it
-    (x for a vertical ``u``)."""
+    """A unit vector normal to the unit ``u``: the world axis least aligned with ``u``, made orthogonal to it.
+
+    That is x for a vertical ``u``.
+    """
     axis = np.eye(3)[int(np.argmin(np.abs(u)))]
     w = axis - (axis @ u) * u
-    return w / np.linalg.norm(w)
+    return cast("FloatArray", w / np.linalg.norm(w))
 
 
 def _duration(name: str, value: float) -> float:
@@ -249,19 +257,26 @@ class Segment(ABC):
         return 0.0
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(x, v, a)`` of shape ``(len(t), 3)`` at the times ``t`` [s] (1-D); the start before ``t0``, the end
-        after ``t1``, at rest."""
+        """``(x, v, a)`` of shape ``(len(t), 3)`` at the times ``t`` [s] (1-D).
+
+        The start before ``t0``, the end after ``t1``, at rest.
+
+        Args:
+            t: The times [s], 1-D.
+        """
         tau = np.clip((np.asarray(t, dtype=float) - self.t0) / self.duration, 0.0, 1.0)
         s, ds, dds = _profile(tau)  # s' and s'' vanish at tau = 0 and 1: at rest outside [t0, t1]
         return self._evaluate(s[:, None], ds[:, None] / self.duration, dds[:, None] / self.duration**2)
 
     @abstractmethod
-    def _evaluate(self, s, ds, dds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _evaluate(self, s: FloatArray, ds: FloatArray, dds: FloatArray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x, v, a)`` from the profile ``s`` and its time derivatives, each ``(T, 1)``."""
 
     def _critical_times(self, trocar: np.ndarray, normal: np.ndarray) -> np.ndarray:
-        """Times inside the segment where the depth ``|x - trocar|`` or the wall distance ``(x - trocar) . normal``
-        may be extreme (the ends aside)."""
+        """Times inside the segment where the depth or the wall distance may be extreme (the ends aside).
+
+        The depth is ``|x - trocar|``, the wall distance ``(x - trocar) . normal``.
+        """
         return np.empty(0)
 
 
@@ -282,26 +297,33 @@ class Line(Segment):
 
     @property
     def start(self) -> np.ndarray:
-        return self.start_point
+        """The tip at ``t0``: ``start_point`` [m]."""
+        return cast("FloatArray", self.start_point)  # a point, by __post_init__
 
     @property
     def end(self) -> np.ndarray:
-        return self.start_point + (self.goal - self.start_point) * 1.0  # the formula at s = 1, bit for bit
+        """The tip at ``t1``: ``goal`` [m]."""
+        start, goal = cast("FloatArray", self.start_point), cast("FloatArray", self.goal)
+        return start + (goal - start) * 1.0  # the formula at s = 1, bit for bit
 
     @property
     def length(self) -> float:
-        return float(np.linalg.norm(self.goal - self.start_point))
+        """``|goal - start_point|`` [m]."""
+        return float(np.linalg.norm(cast("FloatArray", self.goal) - cast("FloatArray", self.start_point)))
 
     @property
     def peak_acceleration(self) -> float:
+        """``10 / sqrt(3) L / T^2`` [m/s^2]."""
         return PEAK_ACCELERATION_FACTOR * self.length / self.duration**2
 
-    def _evaluate(self, s, ds, dds):
-        delta = self.goal - self.start_point
-        return self.start_point + delta * s, delta * ds, delta * dds
+    def _evaluate(self, s: FloatArray, ds: FloatArray, dds: FloatArray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        start = cast("FloatArray", self.start_point)
+        delta = cast("FloatArray", self.goal) - start
+        return start + delta * s, delta * ds, delta * dds
 
-    def _critical_times(self, trocar, normal):
-        delta, w = self.goal - self.start_point, self.start_point - trocar
+    def _critical_times(self, trocar: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        start = cast("FloatArray", self.start_point)
+        delta, w = cast("FloatArray", self.goal) - start, start - trocar
         s = -(w @ delta) / (delta @ delta)  # the closest point to the trocar; the wall distance is linear in s
         if not 0 < s < 1:
             return np.empty(0)
@@ -358,34 +380,39 @@ class Arc(Segment):
     @property
     def radius(self) -> float:
         """[m]."""
-        return float(np.linalg.norm(self.start_point - self.centre))
+        return float(np.linalg.norm(cast("FloatArray", self.start_point) - cast("FloatArray", self.centre)))
 
     @property
     def start(self) -> np.ndarray:
-        return self.start_point
+        """The tip at ``t0``: ``start_point`` [m]."""
+        return cast("FloatArray", self.start_point)  # a point, by __post_init__
 
     @property
     def end(self) -> np.ndarray:
-        return self._evaluate(np.ones((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))[0][0]
+        """The tip at ``t1``, ``angle`` along the circle [m]."""
+        x: FloatArray = self._evaluate(np.ones((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))[0][0]
+        return x
 
     @property
     def length(self) -> float:
+        """``r |angle|`` [m]."""
         return self.radius * abs(self.angle)
 
     @property
     def peak_acceleration(self) -> float:
+        """``P L / T^2`` [m/s^2], the centripetal acceleration included (:func:`min_jerk_duration`)."""
         return _acceleration_factor(abs(self.angle)) * self.length / self.duration**2
 
-    def _evaluate(self, s, ds, dds):
+    def _evaluate(self, s: FloatArray, ds: FloatArray, dds: FloatArray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         theta, dtheta, ddtheta = self.angle * s, self.angle * ds, self.angle * dds
         c, sn, r = np.cos(theta), np.sin(theta), self.radius
         radial = c * self._e1 + sn * self._e2
         tangent = -sn * self._e1 + c * self._e2
         return self.centre + r * radial, r * dtheta * tangent, r * ddtheta * tangent - r * dtheta**2 * radial
 
-    def _critical_times(self, trocar, normal):
+    def _critical_times(self, trocar: np.ndarray, normal: np.ndarray) -> np.ndarray:
         # depth^2 and wall distance are both  A + B cos(theta) + C sin(theta)  along the arc
-        w, r = self.centre - trocar, self.radius
+        w, r = cast("FloatArray", self.centre) - trocar, self.radius
         theta = np.concatenate([_stationary_angles(w @ self._e1, w @ self._e2, self.angle),
                                 _stationary_angles(r * normal @ self._e1, r * normal @ self._e2, self.angle)])
         return self.t0 + self.duration * _profile_inverse(theta / self.angle)
@@ -404,19 +431,22 @@ class Dwell(Segment):
 
     @property
     def start(self) -> np.ndarray:
-        return self.point
+        """``point`` [m]."""
+        return cast("FloatArray", self.point)  # a point, by __post_init__
 
     @property
     def end(self) -> np.ndarray:
-        return self.point
+        """``point`` [m]."""
+        return cast("FloatArray", self.point)
 
     @property
     def length(self) -> float:
+        """Zero."""
         return 0.0
 
-    def _evaluate(self, s, ds, dds):
+    def _evaluate(self, s: FloatArray, ds: FloatArray, dds: FloatArray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         zeros = np.zeros((s.shape[0], 3))
-        return self.point + zeros, zeros, zeros.copy()
+        return cast("FloatArray", self.point) + zeros, zeros, zeros.copy()
 
 
 @dataclass
@@ -502,12 +532,31 @@ class TaskPath:
     @classmethod
     def start_at(cls, point: ArrayLike, *, v_max: float = V_MAX, a_max: float | None = None,
                  min_duration: float = 0.0, t0: float = 0.0) -> TaskPath:
-        """An empty path resting at ``point`` [m] from ``t0`` [s]; the limits apply to what is added to it."""
+        """An empty path resting at ``point`` [m] from ``t0`` [s]; the limits apply to what is added to it.
+
+        Args:
+            point: The tip [m].
+            v_max: Tip speed limit [m/s].
+            a_max: Tip acceleration limit [m/s^2], or ``None`` for none.
+            min_duration: ``T_min`` [s] of the segments added.
+            t0: Start time [s].
+        """
         return cls(start=point, v_max=v_max, a_max=a_max, min_duration=min_duration, t0=t0)
 
     def line_to(self, goal: ArrayLike, *, name: str | None = None, min_duration: float | None = None) -> TaskPath:
-        """This path, then a straight move to ``goal`` [m] in ``T = max(T_min, 15/8 L / v_max, sqrt(5.7735 L /
-        a_max))``, ``T_min`` = ``min_duration`` or the path's."""
+        """This path, then a straight move to ``goal`` [m].
+
+        It takes ``T = max(T_min, 15/8 L / v_max, sqrt(5.7735 L / a_max))``, ``T_min`` = ``min_duration`` or the
+        path's.
+
+        Args:
+            goal: Where the tip goes [m].
+            name: The segment's name (default ``line <i>``).
+            min_duration: ``T_min`` [s] (default the path's).
+
+        Raises:
+            PlanError: ``goal`` is not a point, or is where the path already is.
+        """
         goal = _point("goal", goal)
         length = float(np.linalg.norm(goal - self.end))
         name = name or f"line {len(self.segments)}"
@@ -518,9 +567,22 @@ class TaskPath:
 
     def arc(self, centre: ArrayLike, normal: ArrayLike, angle: float = 2 * math.pi, *, name: str | None = None,
             min_duration: float | None = None) -> TaskPath:
-        """This path, then an arc of ``angle`` [rad] (default a full circle) about ``centre`` [m], in the plane
-        through it normal to ``normal``, from the path's end, which must lie in that plane. Timed like
-        :meth:`line_to` on the arc length ``L = r |angle|``, the acceleration limit including ``v^2 / r``."""
+        """This path, then an arc of ``angle`` [rad] (default a full circle) about ``centre`` [m].
+
+        The arc lies in the plane through ``centre`` normal to ``normal``, from the path's end, which must lie in
+        that plane. Timed like :meth:`line_to` on the arc length ``L = r |angle|``, the acceleration limit
+        including ``v^2 / r``.
+
+        Args:
+            centre: The circle's centre [m].
+            normal: The plane's normal (any length).
+            angle: [rad], non-zero; ``2 pi`` is a full circle.
+            name: The segment's name (default ``arc <i>``).
+            min_duration: ``T_min`` [s] (default the path's).
+
+        Raises:
+            PlanError: the arc cannot be made (see :class:`Arc`).
+        """
         name = name or f"arc {len(self.segments)}"
         radius = float(np.linalg.norm(self.end - _point("centre", centre)))
         length = radius * abs(angle) if isinstance(angle, int | float) and math.isfinite(angle) else 0.0
@@ -530,13 +592,27 @@ class TaskPath:
                                 start_point=self.end, angle=angle))
 
     def dwell(self, duration: float, *, name: str | None = None) -> TaskPath:
-        """This path, then a hold of ``duration`` [s] at its end."""
+        """This path, then a hold of ``duration`` [s] at its end.
+
+        Args:
+            duration: [s], > 0.
+            name: The segment's name (default ``dwell <i>``).
+        """
         name = name or f"dwell {len(self.segments)}"
         return self._append(Dwell(name=name, t0=self.end_time, duration=duration, point=self.end))
 
     def through(self, points: Sequence[ArrayLike], *, dwell: float = 0.0, names: Sequence[str] | None = None
                 ) -> TaskPath:
-        """This path, then straight moves through the via ``points`` [m] in turn, resting ``dwell`` [s] at each."""
+        """This path, then straight moves through the via ``points`` [m] in turn, resting ``dwell`` [s] at each.
+
+        Args:
+            points: The via points [m].
+            dwell: The rest at each [s], >= 0 (0: none).
+            names: One segment name per point (default ``line <i>``).
+
+        Raises:
+            PlanError: names that are not one per point, a negative dwell, or a move :meth:`line_to` refuses.
+        """
         points = list(points)
         if names is not None and len(names) != len(points):
             raise PlanError(f"through: {len(names)} names for {len(points)} points; give one name per point")
@@ -551,8 +627,11 @@ class TaskPath:
         return path
 
     def with_tremor(self, signal: TremorSignal | None) -> TaskPath:
-        """This path with ``signal`` (a 3-D :class:`~lapgrasp.tremor.TremorSignal` [m], e.g. :func:`tip_tremor`)
-        added to x, v and a: the teleoperated reference. ``None`` removes the tremor.
+        """This path with ``signal`` added to x, v and a: the teleoperated reference.
+
+        Args:
+            signal: A 3-D :class:`~lapgrasp.tremor.TremorSignal` [m], e.g. :func:`tip_tremor`; ``None`` removes
+                the tremor.
 
         Raises:
             PlanError: a signal that is not 3-D, or larger than :data:`TREMOR_BOUND_LIMIT` per axis.
@@ -575,7 +654,7 @@ class TaskPath:
     @property
     def end(self) -> np.ndarray:
         """The tip at the end [m]."""
-        return self.segments[-1].end if self.segments else self.start
+        return self.segments[-1].end if self.segments else cast("FloatArray", self.start)
 
     @property
     def end_time(self) -> float:
@@ -610,6 +689,9 @@ class TaskPath:
     def segment(self, name: str) -> Segment:
         """The segment called ``name``.
 
+        Args:
+            name: The segment's name.
+
         Raises:
             NameNotFound: no segment has that name.
         """
@@ -619,7 +701,11 @@ class TaskPath:
         raise NameNotFound("segment", name, [seg.name for seg in self.segments])
 
     def segment_at(self, t: float) -> Segment | None:
-        """The segment running at time ``t`` [s] (the later one at a boundary); ``None`` for an empty path."""
+        """The segment running at time ``t`` [s] (the later one at a boundary); ``None`` for an empty path.
+
+        Args:
+            t: The time [s].
+        """
         if not self.segments:
             return None
         i = int(np.searchsorted(self.times, t, side="right")) - 1
@@ -628,8 +714,10 @@ class TaskPath:
     # -- evaluating -------------------------------------------------------------------------------------------
 
     def __call__(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(x, v, a)`` at time(s) ``t`` [s]: [m], [m/s], [m/s^2], each ``(3,)`` for a float and ``(len(t), 3)``
-        for an array; the tremor included."""
+        """``(x, v, a)`` at time(s) ``t`` [s]: [m], [m/s], [m/s^2], the tremor included.
+
+        Each is ``(3,)`` for a float and ``(len(t), 3)`` for an array.
+        """
         t_arr = np.asarray(t, dtype=float)
         times = np.atleast_1d(t_arr).ravel()
         x, v, a = self._nominal(times)
@@ -641,18 +729,27 @@ class TaskPath:
         return x, v, a
 
     def to_array(self, t: float | np.ndarray) -> np.ndarray:
-        """``[x, v, a]`` side by side: shape ``(len(t), 9)`` (``(1, 9)`` for a float)."""
+        """``[x, v, a]`` side by side: shape ``(len(t), 9)`` (``(1, 9)`` for a float).
+
+        Args:
+            t: The time(s) [s].
+        """
         return np.hstack(self(np.atleast_1d(np.asarray(t, dtype=float))))
 
     def depth(self, trocar: ArrayLike, t: float | np.ndarray) -> np.ndarray:
-        """The insertion depth ``|x(t) - trocar|`` [m] at time(s) ``t``, the tremor included."""
+        """The insertion depth ``|x(t) - trocar|`` [m] at time(s) ``t``, the tremor included.
+
+        Args:
+            trocar: The trocar point [m].
+            t: The time(s) [s].
+        """
         x = self(t)[0]
-        return np.linalg.norm(x - _point("trocar", trocar), axis=-1)
+        return cast("FloatArray", np.linalg.norm(x - _point("trocar", trocar), axis=-1))
 
     def _nominal(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self.segments:
             zeros = np.zeros((t.size, 3))
-            return self.start + zeros, zeros, zeros.copy()
+            return cast("FloatArray", self.start) + zeros, zeros, zeros.copy()
         x, v, a = (np.empty((t.size, 3)) for _ in range(3))
         which = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.segments) - 1)
         for i, seg in enumerate(self.segments):
@@ -718,11 +815,15 @@ class TaskPath:
                          depth_max_time=float(t[hi]), wall_clearance=float(wall[near]),
                          wall_clearance_time=float(t[near]), margin=margin, samples=int(t.size))
 
-    def _depth_and_wall(self, t, trocar, normal):
+    def _depth_and_wall(self, t: np.ndarray, trocar: np.ndarray,
+                        normal: np.ndarray) -> tuple[FloatArray, FloatArray]:
+        """The tremor-free path's depth ``|x - trocar|`` and wall distance ``(x - trocar) . normal`` [m] at ``t``."""
         rel = self._nominal(np.atleast_1d(t))[0] - trocar
-        return np.linalg.norm(rel, axis=1), rel @ normal
+        return cast("FloatArray", np.linalg.norm(rel, axis=1)), rel @ normal
 
-    def _refuse(self, t, i, what, values, limit, sign, *, trocar, normal, margin):
+    def _refuse(self, t: np.ndarray, i: int, what: str, values: np.ndarray, limit: float, sign: float, *,
+                trocar: np.ndarray, normal: np.ndarray, margin: float) -> None:
+        """Raise the :class:`PlanError` of the first crossing of a limit, at sample ``i`` of ``t``."""
         if i == 0:
             t_cross = float(t[0])
         else:  # bisect between the last sample inside and the first outside
@@ -737,26 +838,29 @@ class TaskPath:
         stop = i + (back[0] if back.size else values.size - i)
         worst = i + int(np.argmin(sign * values[i:stop]))
         seg = self.segment_at(t_cross)
-        where = f"t = {t_cross:.4f} s, in segment {seg.name!r} ({seg.t0:.3f}-{seg.t1:.3f} s)"
+        if seg is None:  # a path without segments rests at its start
+            where, moved = f"t = {t_cross:.4f} s, at the start of a path without segments", "the start"
+        else:
+            where = f"t = {t_cross:.4f} s, in segment {seg.name!r} ({seg.t0:.3f}-{seg.t1:.3f} s)"
+            moved = f"the via point(s) of {seg.name!r}"
         tremor = f" (the limit tightened by the tremor's worst case, {margin:.3g} m)" if margin else ""
         value = float(values[worst])
         reach = f"reaches {value:.6f} m at t = {t[worst]:.4f} s"
         if what == "depth_max":
             message = (f"the insertion depth |x - trocar| exceeds d_max = {limit:.6f} m{tremor} from {where}: "
-                       f"it {reach}; move the via point(s) of {seg.name!r} closer to the trocar, or widen depth_range")
+                       f"it {reach}; move {moved} closer to the trocar, or widen depth_range")
         elif what == "depth_min":
             message = (f"the insertion depth |x - trocar| falls below d_min = {limit:.6f} m{tremor} from {where}: "
-                       f"it {reach}; move the via point(s) of {seg.name!r} deeper, away from the trocar, or widen "
-                       "depth_range")
+                       f"it {reach}; move {moved} deeper, away from the trocar, or widen depth_range")
         else:
             message = (f"the tip crosses the abdominal wall (the plane through the trocar, normal "
                        f"{np.round(normal, 6).tolist()} into the body) from {where}: its distance inside the wall "
-                       f"{reach}, below the limit {limit:.6f} m{tremor}; move the via point(s) of {seg.name!r} into "
-                       "the body, along the entry direction, or check that wall_normal points into the body")
-        raise PlanError(message, time=t_cross, segment=seg.name, value=value, limit=limit)
+                       f"{reach}, below the limit {limit:.6f} m{tremor}; move {moved} into the body, along the entry "
+                       "direction, or check that wall_normal points into the body")
+        raise PlanError(message, time=t_cross, segment=None if seg is None else seg.name, value=value, limit=limit)
 
 
-def _depth_range(depth_range) -> tuple[float, float]:
+def _depth_range(depth_range: tuple[float, float]) -> tuple[float, float]:
     try:
         d_min, d_max = (float(d) for d in depth_range)
     except (TypeError, ValueError):
@@ -766,7 +870,7 @@ def _depth_range(depth_range) -> tuple[float, float]:
     return d_min, d_max
 
 
-def _check_tremor(signal) -> None:
+def _check_tremor(signal: TremorSignal) -> None:
     if getattr(signal, "n", None) != 3 or not callable(getattr(signal, "bound", None)):
         raise PlanError(f"the tremor must be a TremorSignal with n = 3, one per axis in m (e.g. tip_tremor()), got "
                         f"{signal!r:.80}")
@@ -777,7 +881,7 @@ def _check_tremor(signal) -> None:
                         f"e.g. amplitude={TIP_TREMOR_AMPLITUDE})")
 
 
-def tip_tremor(amplitude: float | ArrayLike = TIP_TREMOR_AMPLITUDE, *, seed: int = 0, **options) -> TremorSignal:
+def tip_tremor(amplitude: float | ArrayLike = TIP_TREMOR_AMPLITUDE, *, seed: int = 0, **options: Any) -> TremorSignal:
     """Physiological hand tremor at the instrument tip, one component per world axis [m].
 
     A :class:`~lapgrasp.tremor.TremorSignal` with ``n = 3``: 8-12 Hz, drifting, amplitude-modulated. The default
@@ -787,7 +891,7 @@ def tip_tremor(amplitude: float | ArrayLike = TIP_TREMOR_AMPLITUDE, *, seed: int
     Args:
         amplitude: ``A0`` [m], one value or one per axis.
         seed: Seed of the frequencies and phases.
-        options: Further :class:`~lapgrasp.tremor.TremorSignal` arguments (``band``, ``modulation``, ...).
+        **options: Further :class:`~lapgrasp.tremor.TremorSignal` arguments (``band``, ``modulation``, ...).
     """
     return TremorSignal(amplitude=amplitude, n=3, seed=seed, **options)
 
@@ -828,8 +932,11 @@ def suturing_path(trocar: ArrayLike, entry_direction: ArrayLike, *, start: Array
         stitch_angle: [rad], non-zero.
         grasp: Where the tip grasps after the stitch [m].
         retract: How far the tip withdraws along the shaft at the end [m], >= 0 (0: no retract).
-        dwell, grasp_dwell: [s], >= 0 (0: no dwell).
-        v_max: Tip speed limit [m/s] (:data:`V_MAX`). a_max: [m/s^2] or ``None``.
+        dwell: The aim before the descent [s], >= 0 (0: no dwell).
+        grasp_dwell: The grasp [s], >= 0 (0: no dwell).
+        v_max: Tip speed limit [m/s] (:data:`V_MAX`).
+        a_max: Tip acceleration limit [m/s^2] or ``None``.
+
         min_duration: The shortest move [s].
         depth_range: ``(d_min, d_max)`` [m] to check against, with the wall; ``None`` checks the wall only.
         t0: Start time [s].

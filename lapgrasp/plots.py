@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -13,11 +13,16 @@ from .exceptions import LapgraspError
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
 
+    from ._typing import FloatArray
     from .results import SimulationResult  # results draws with plots: the names for annotations only
 
 
 def has_finite_mark(artist: Any) -> bool:
-    """Whether ``artist`` (a line or a scatter) drew at least one finite point; other artists count as drawn."""
+    """Whether ``artist`` (a line or a scatter) drew at least one finite point; other artists count as drawn.
+
+    Args:
+        artist: A matplotlib artist (a legend handle).
+    """
     if hasattr(artist, "get_xydata"):
         data = np.asarray(artist.get_xydata(), dtype=float)
     elif hasattr(artist, "get_offsets"):
@@ -28,8 +33,14 @@ def has_finite_mark(artist: Any) -> bool:
 
 
 def drawn_legend(ax: Axes, **kwargs: Any) -> None:
-    """``ax.legend(**kwargs)`` of the artists that drew something: no entry without a mark (an artist whose
-    every point is ``inf`` or ``nan`` draws nothing)."""
+    """``ax.legend(**kwargs)`` of the artists that drew something: no entry without a mark.
+
+    An artist whose every point is ``inf`` or ``nan`` draws nothing, and gets no entry.
+
+    Args:
+        ax: The axes.
+        kwargs: For :meth:`~matplotlib.axes.Axes.legend`.
+    """
     kept = [(h, label) for h, label in zip(*ax.get_legend_handles_labels(), strict=True) if has_finite_mark(h)]
     if kept:
         ax.legend([h for h, _ in kept], [label for _, label in kept], **kwargs)
@@ -41,14 +52,14 @@ ERROR_FLOOR = 1e-12
 _COINCIDENT = ((0, (6, 3)), (0, (2, 2)), (0, (8, 2, 2, 2)), (0, (1, 3)))
 
 
-def _alike(a: np.ndarray, b: np.ndarray, log: bool, tol: float) -> bool:
+def _alike(a: FloatArray, b: FloatArray, *, log: bool, tol: float) -> bool:
     """Whether two drawn series would look the same (see :func:`plot_series`)."""
     if log:
         return bool(np.allclose(np.log10(a), np.log10(b), rtol=0, atol=tol, equal_nan=True))
     return bool(np.allclose(a, b, rtol=0, atol=tol * float(np.nanmax(np.abs(a))), equal_nan=True))
 
 
-def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = False, floor: float = ERROR_FLOOR,
+def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], *, log: bool = False, floor: float = ERROR_FLOOR,
                 tol: float = 2e-3, **kwargs: Any) -> None:
     """Draw ``(label, x, y)`` series; one that coincides with an earlier one is dashed, marked, and labelled so.
 
@@ -56,18 +67,19 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
         ax: The axes.
         series: ``(label, x, y)`` in drawing order.
         log: A log y axis, floored at ``floor`` (values below it are drawn at it, and the axis says so).
+        floor: The floor of a log axis, in the unit of ``y`` (default :data:`ERROR_FLOOR`).
         tol: Two series coincide when they would look alike: their ``y`` agree to ``tol`` times the earlier
             one's largest ``|y|`` on a linear axis (about a line's width), or to ``tol`` decades on a log axis.
         kwargs: For :meth:`~matplotlib.axes.Axes.plot`.
     """
-    drawn: list[tuple[str, np.ndarray, np.ndarray]] = []
+    drawn: list[tuple[str, FloatArray, FloatArray]] = []
     repeats = 0
     for i, (name, x, y) in enumerate(series):
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         shown = np.maximum(y, floor) if log else y
         same = next((other for other, ox, os in drawn if ox.shape == x.shape and os.shape == shown.shape
-                     and shown.size and np.isfinite(os).any() and np.allclose(ox, x) and _alike(os, shown, log, tol)),
-                    None)
+                     and shown.size and np.isfinite(os).any() and np.allclose(ox, x)
+                     and _alike(os, shown, log=log, tol=tol)), None)
         style = dict(kwargs, color=kwargs.get("color", f"C{i % 10}"))
         label = name
         if same is not None:
@@ -84,10 +96,10 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], log: bool = Fa
         ax.axhline(floor, color="0.7", lw=0.8, ls="-.", label=f"floor {floor:g}: round-off below")
 
 
-def plot_result(result: SimulationResult, title: str | None = None, axes: Sequence[Axes] | None = None,
+def plot_result(result: SimulationResult, title: str | None = None, axes: Sequence[Axes] | None = None, *,
                 pyplot: bool = False, shared: Mapping[str, tuple[float, float]] | None = None,
                 note: str = "") -> Figure:
-    """q and q_d per joint, the error, and the torque, like the paper's Figs. 6-8.
+    """Draw q and q_d per joint, the error, and the torque, like the paper's Figs. 6-8.
 
     Args:
         result: The run.
@@ -100,6 +112,10 @@ def plot_result(result: SimulationResult, title: str | None = None, axes: Sequen
         shared: y limits ``{"error": (lo, hi), "torque": (lo, hi)}`` shared with other figures (see
             :func:`shared_limits`), so that figures set side by side compare at a glance; ``note`` says with
             which, under the title.
+        note: A line under the title (e.g. which figures share the limits); none when empty.
+
+    Returns:
+        The figure drawn into (the new one, or the one holding ``axes``).
 
     Raises:
         LapgraspError: ``axes`` of another count.
@@ -119,7 +135,7 @@ def plot_result(result: SimulationResult, title: str | None = None, axes: Sequen
         if len(axes) != n + 2:
             raise LapgraspError(f"plot needs {n + 2} axes ({n} joints, the error, the torque), got {len(axes)}: "
                                 f"plt.subplots({n + 2}, 1, sharex=True) makes them")
-        fig = axes[0].figure
+        fig = cast("Figure", axes[0].figure)  # a SubFigure's axes would give their SubFigure, same drawing API
     for j, name in enumerate(result.joint_names):
         ax = axes[j]
         ax.plot(result.t, result.q_ref[:, j], "k--", lw=1.2, label=r"$q_d$")
@@ -144,8 +160,15 @@ def plot_result(result: SimulationResult, title: str | None = None, axes: Sequen
 
 
 def shared_limits(results: Sequence[SimulationResult], margin: float = 0.05) -> dict[str, tuple[float, float]]:
-    """The error and torque y limits that hold every run of ``results`` (``margin`` of the span added each side),
-    for :func:`plot_result`'s ``shared``."""
+    """The error and torque y limits that hold every run of ``results``, for :func:`plot_result`'s ``shared``.
+
+    Args:
+        results: The runs.
+        margin: The fraction of each span added on each side.
+
+    Returns:
+        ``{"error": (lo, hi), "torque": (lo, hi)}`` [rad], [N m].
+    """
     out = {}
     for key, attr in (("error", "error"), ("torque", "tau")):
         lo = min(float(np.min(getattr(r, attr))) for r in results)
@@ -156,7 +179,15 @@ def shared_limits(results: Sequence[SimulationResult], margin: float = 0.05) -> 
 
 
 def plot_inputs(results: Mapping[str, SimulationResult], title: str = "") -> Figure:
-    """Control inputs of several runs, one panel each (the paper's Fig. 9)."""
+    """Control inputs of several runs, one panel each (the paper's Fig. 9).
+
+    Args:
+        results: The runs, by the label of their panel.
+        title: The figure's title.
+
+    Returns:
+        A plain :class:`~matplotlib.figure.Figure`.
+    """
     fig = Figure(figsize=(9, 3 * len(results)), layout="constrained")
     axes = np.atleast_1d(fig.subplots(len(results), 1, sharex=True, sharey=True))  # one torque scale
     for ax, (label, res) in zip(axes, results.items(), strict=True):
@@ -173,7 +204,16 @@ def plot_inputs(results: Mapping[str, SimulationResult], title: str = "") -> Fig
 
 
 def plot_error_norms(results: Mapping[str, SimulationResult], title: str = "", band: float | None = None) -> Figure:
-    """``max_j |e_j(t)|`` of several runs on a log scale."""
+    """``max_j |e_j(t)|`` of several runs on a log scale.
+
+    Args:
+        results: The runs, by their legend label.
+        title: The figure's title.
+        band: A horizontal line at this error [rad] (e.g. a tolerance band); none when ``None``.
+
+    Returns:
+        A plain :class:`~matplotlib.figure.Figure`.
+    """
     fig = Figure(figsize=(9, 4), layout="constrained")
     ax = fig.subplots()
     for label, res in results.items():
@@ -183,15 +223,22 @@ def plot_error_norms(results: Mapping[str, SimulationResult], title: str = "", b
     ax.set_xlabel("t [s]")
     ax.set_ylabel(r"$\max_j |e_j|$ [rad]")
     ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
+    ax.grid(visible=True, which="both", alpha=0.3)
     fig.suptitle(title)
     return fig
 
 
-def plot_noise_curve(levels: np.ndarray, errors: np.ndarray) -> Figure:
+def plot_noise_curve(levels: FloatArray, errors: FloatArray) -> Figure:
     """Identification's relative parameter error against the measurement noise level (log-log).
 
     The noise-free point (level 0) cannot sit on a log axis: it is drawn as a dashed line and named.
+
+    Args:
+        levels: Noise std over signal RMS, one per point (0 for the noise-free run).
+        errors: ``||estimate - truth|| / ||truth||`` at each level.
+
+    Returns:
+        A plain :class:`~matplotlib.figure.Figure`.
     """
     fig = Figure(figsize=(6.0, 4.0), layout="constrained")
     ax = fig.add_subplot()
@@ -204,6 +251,6 @@ def plot_noise_curve(levels: np.ndarray, errors: np.ndarray) -> Figure:
     ax.set_xlabel("noise std / signal RMS (q, v, a, torque)")
     ax.set_ylabel("||estimate - truth|| / ||truth||")
     ax.set_title("identification under measurement noise")
-    ax.grid(True, which="both", alpha=0.3)
+    ax.grid(visible=True, which="both", alpha=0.3)
     drawn_legend(ax)
     return fig

@@ -12,9 +12,9 @@ in :data:`REFERENCES`, so a new type is one class.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
-from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -22,6 +22,11 @@ from scipy.interpolate import CubicSpline
 from .exceptions import ReferenceSpecError
 from .schema import Declared, Key, read_keys, registry
 
+if TYPE_CHECKING:
+    from ._typing import FloatArray
+    from .tremor import TremorSignal
+
+#: What a reference's per-joint parameter may be given as; ``__post_init__`` makes it a vector of ``n``.
 ArrayLike = float | Sequence[float] | np.ndarray
 
 
@@ -48,8 +53,12 @@ class Reference(ABC, Declared):
     SECTION = "reference"
 
     def for_joints(self, n: int) -> Reference:
-        """This reference for ``n`` joints: itself, or, if every per-joint parameter is one number (a
-        scalar ``amplitude``, ``q``, ...), a copy with that number on every joint.
+        """This reference for ``n`` joints: itself, or a copy with each per-joint parameter on every joint.
+
+        The copy is made if every per-joint parameter is one number (a scalar ``amplitude``, ``q``, ...).
+
+        Args:
+            n: The number of joints.
 
         Raises:
             ReferenceSpecError: the reference is for another number of joints.
@@ -57,7 +66,10 @@ class Reference(ABC, Declared):
         if self.n == n:
             return self
         if self.n == 1 and self._PER_JOINT:
-            changes = {k: np.full(n, float(np.asarray(getattr(self, k)).ravel()[0])) for k in self._PER_JOINT}
+            if not is_dataclass(self):  # the copy is dataclasses.replace's
+                raise TypeError(f"{type(self).__name__} has per-joint parameters (_PER_JOINT): it must be a dataclass")
+            changes: dict[str, Any] = {k: np.full(n, float(np.asarray(getattr(self, k)).ravel()[0]))
+                                       for k in self._PER_JOINT}
             if "n" in {f.name for f in fields(self)}:
                 changes["n"] = n
             return replace(self, **changes)
@@ -72,7 +84,7 @@ class Reference(ABC, Declared):
         return q, v, a
 
     @abstractmethod
-    def _evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(q, v, a)`` of shape ``(len(t), n)`` at the times ``t`` (1-D)."""
 
 
@@ -112,11 +124,11 @@ class Sinusoid(Reference):
         self.phase = _vector("phase", self.phase, n)
         self.offset = _vector("offset", self.offset, n)
 
-    def _evaluate(self, t):
-        arg = np.outer(t, self.omega) + self.phase
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        amplitude, omega = cast("FloatArray", self.amplitude), cast("FloatArray", self.omega)  # by __post_init__
+        arg = np.outer(t, omega) + self.phase
         s, c = np.sin(arg), np.cos(arg)
-        return (self.offset + self.amplitude * s, self.amplitude * self.omega * c,
-                -self.amplitude * self.omega**2 * s)
+        return (self.offset + amplitude * s, amplitude * omega * c, -amplitude * omega**2 * s)
 
 
 def paper_reference() -> Sinusoid:
@@ -138,7 +150,7 @@ class Constant(Reference):
         self.q = _vector("q", self.q)
         self.n = self.q.size
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         zeros = np.zeros((t.size, self.n))
         return np.broadcast_to(self.q, (t.size, self.n)).copy(), zeros, zeros.copy()
 
@@ -175,15 +187,16 @@ class MinimumJerk(Reference):
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ReferenceSpecError(f"duration must be a positive number of seconds, got {self.duration}")
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        start = cast("FloatArray", self.start)  # a vector, by __post_init__
         T = float(self.duration)
         tau = np.clip((t - self.t0) / T, 0.0, 1.0)[:, None]
         inside = ((t >= self.t0) & (t <= self.t0 + T))[:, None]
         s = tau**3 * (10 - 15 * tau + 6 * tau**2)
         ds = 30 * tau**2 * (1 - tau) ** 2 / T * inside
         dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T**2 * inside
-        delta = self.goal - self.start
-        return self.start + delta * s, delta * ds, delta * dds
+        delta = cast("FloatArray", self.goal) - start
+        return start + delta * s, delta * ds, delta * dds
 
 
 @dataclass
@@ -225,7 +238,7 @@ class Fourier(Reference):
         self.n = self.a.shape[0]
         self.offset = _vector("offset", self.offset, self.n)
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         w = 2 * np.pi / float(self.period)
         wl = w * np.arange(1, self.a.shape[1] + 1)           # (L,)
         sn, cs = np.sin(t[:, None] * wl), np.cos(t[:, None] * wl)  # (T, L)
@@ -256,7 +269,17 @@ class ViaPoints(Reference):
             "points": Key("one list of joint positions per time", "rad", kind="rows")}
 
     @classmethod
-    def from_table(cls, table: dict[str, Any], n: int, section: str | None = None) -> ViaPoints:
+    def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ViaPoints:
+        """The via points a scenario's table describes, for ``n`` joints.
+
+        Args:
+            table: The table read.
+            n: The number of joints, the points' length.
+            section: The table's name for the messages (default :data:`SECTION`).
+
+        Raises:
+            ScenarioError: an unknown or missing key, a value of the wrong kind, or points of another length.
+        """
         section = section or cls.SECTION
         kwargs = read_keys(section, cls.KEYS, table, n)
         if kwargs["points"].shape[1] != n:
@@ -284,9 +307,10 @@ class ViaPoints(Reference):
         self.n = pts.shape[1]
         self._spline = CubicSpline(self.times, pts, bc_type="clamped")
 
-    def _evaluate(self, t):
-        tc = np.clip(t, self.times[0], self.times[-1])
-        inside = ((t >= self.times[0]) & (t <= self.times[-1]))[:, None]
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        times = cast("FloatArray", self.times)  # a vector, by __post_init__
+        tc = np.clip(t, times[0], times[-1])
+        inside = ((t >= times[0]) & (t <= times[-1]))[:, None]
         return self._spline(tc), self._spline(tc, 1) * inside, self._spline(tc, 2) * inside
 
 
@@ -303,13 +327,16 @@ _QUINTIC = np.array([
 
 @dataclass
 class Sampled(Reference):
-    """A reference given by its samples ``(q, v, a)`` at times ``t``, between them the quintic Hermite
-    polynomial that meets all three at both ends (C2, exact at the samples).
+    """A reference given by its samples ``(q, v, a)`` at times ``t``, between them quintic Hermite polynomials.
 
+    Between two samples, the polynomial meets all three at both ends (C2, exact at the samples).
     Before the first time it holds the first sample's position at rest, after the last the last's.
 
     Args:
-        t: [s], strictly increasing, at least two. q, v, a: [rad, rad/s, rad/s^2], ``(len(t), n)``.
+        t: [s], strictly increasing, at least two.
+        q: [rad], ``(len(t), n)``.
+        v: [rad/s], ``(len(t), n)``.
+        a: [rad/s^2], ``(len(t), n)``.
     """
 
     t: np.ndarray
@@ -330,7 +357,7 @@ class Sampled(Reference):
         self.q, self.v, self.a = arrays
         self.n = arrays[0].shape[1]
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
         h = (self.t[k + 1] - self.t[k])[:, None]
         s = np.clip((t - self.t[k]) / h[:, 0], 0.0, 1.0)
@@ -388,7 +415,7 @@ class Chirp(Reference):
         if not np.isfinite(self.t0):
             raise ReferenceSpecError(f"t0 must be a finite time, got {self.t0}")
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         T, f0, f1 = float(self.duration), float(self.f0), float(self.f1)
         tau = np.clip(t - self.t0, 0.0, None)
         sweep = np.minimum(tau, T)  # the sweep's own time; past it the frequency stays f1
@@ -397,7 +424,7 @@ class Chirp(Reference):
         ddphi = np.where((tau > 0) & (tau < T), 2 * np.pi * (f1 - f0) / T, 0.0)
         started = (t >= self.t0)[:, None]
         sn, cs = np.sin(phi)[:, None], np.cos(phi)[:, None]
-        A = self.amplitude
+        A = cast("FloatArray", self.amplitude)  # a vector, by __post_init__
         return (self.offset + A * sn, A * cs * dphi[:, None] * started,
                 A * (cs * ddphi[:, None] - sn * dphi[:, None] ** 2) * started)
 
@@ -415,14 +442,14 @@ class TremorReference(Reference):
     """
 
     base: Reference
-    tremor: object
+    tremor: TremorSignal
 
     def __post_init__(self) -> None:
         if self.tremor.n != self.base.n:
             raise ReferenceSpecError(f"the tremor is for {self.tremor.n} joints; the reference has {self.base.n}")
         self.n = self.base.n
 
-    def _evaluate(self, t):
+    def _evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         q, v, a = self.base(t)
         x, dx, ddx = self.tremor(t)
         return q + x, v + dx, a + ddx
@@ -430,12 +457,17 @@ class TremorReference(Reference):
 
 def references() -> dict[str, type[Reference]]:
     """Every reference a scenario can name, by its ``TOML_TYPE`` (subclasses anywhere, once imported)."""
-    return registry(Reference)
+    return registry(Reference)  # type: ignore[type-abstract]  # only its subclasses are read (python/mypy#4717)
 
 
 def __getattr__(name: str) -> type:
-    """``ReferenceError``, this module's old name for :class:`~lapgrasp.exceptions.ReferenceSpecError`
-    (it shadowed the built-in), with a deprecation warning, for one release."""
+    """``ReferenceError``, this module's old name for :class:`~lapgrasp.exceptions.ReferenceSpecError`.
+
+    The old name shadowed the built-in; it is given with a deprecation warning, for one release.
+
+    Args:
+        name: The attribute asked for.
+    """
     if name == "ReferenceError":
         import warnings
 

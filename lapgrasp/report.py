@@ -20,31 +20,43 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from ._io import require
-from .description import atomic_write_text
+from ._io import atomic_write_text, require
+from .controllers import TaskSpaceComputedTorque
+from .exceptions import StudyError
 from .plots import drawn_legend
 from .studies import (
     MAX_POINTS,
     RCM_GAINS,
     TASK_AXES,
     Study,
-    StudyError,
     _first_line,
     from_mapping,
     parts_dir,
     run_rows,
 )
 
+if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Mapping
+
+    import pandas as pd
+    from matplotlib.axes import Axes
+
+    from ._typing import BoolArray, FloatArray
+
 PAPER_GAINS = {"paper Fig. 7": (2.4, 4.2, 1.0), "paper Fig. 8": (12.0, 21.0, 5.0)}
 
 
-def read_results(path: str | Path):
+def read_results(path: str | Path) -> tuple[Study, pd.DataFrame]:
     """``(study, table)`` of a results file written by :func:`lapgrasp.studies.run_study`.
+
+    Args:
+        path: The study's Parquet table.
 
     Raises:
         StudyError: no such file, an unfinished sweep, or a file that is not a study table; one line.
@@ -91,9 +103,11 @@ REQUIRED = ("rms_error", "max_error", "error_after_settling", "rejection_time", 
             "stable", "diverged", "status", "reason")
 
 
-def _nominal(df, ok_only: bool = True):
-    """The points that succeeded (``ok_only``; else every point) at the nominal disturbance, amplitude and model
-    (or the nearest present)."""
+def _nominal(df: pd.DataFrame, *, ok_only: bool = True) -> pd.DataFrame:
+    """The points that succeeded (``ok_only``; else every point) at the nominal conditions.
+
+    Nominal: the nominal disturbance, amplitude and model (or the nearest present).
+    """
     ok = df[df["status"] == "ok"] if ok_only else df
     mask = np.ones(len(ok), bool)
     for key in ("disturbance_scale", "amplitude_scale", "mismatch"):
@@ -103,12 +117,12 @@ def _nominal(df, ok_only: bool = True):
     return ok[mask]
 
 
-def _counts(df) -> str:
+def _counts(df: pd.DataFrame) -> str:
     return (f"{len(df)} points ({int((df['status'] == 'ok').sum())} ok, {int((df['status'] == 'diverged').sum())} "
             f"diverged, {int((df['status'] == 'failed').sum())} failed)")
 
 
-def _nothing_succeeded(study: Study, df, out: Path) -> list[Path]:
+def _nothing_succeeded(study: Study, df: pd.DataFrame, out: Path) -> list[Path]:
     """The report of a study no point of which succeeded: what happened, and no figures of nothing."""
     lines = [f"# Study {study.name}: {_counts(df)}", "",
              f"No point succeeded, so there are no heatmaps, Pareto front or best gains to show. Base scenario: "
@@ -126,8 +140,13 @@ def _nothing_succeeded(study: Study, df, out: Path) -> list[Path]:
     return [out / "report.md"]
 
 
-def pareto_front(energy: np.ndarray, time: np.ndarray) -> np.ndarray:
-    """Mask of the points no other point beats in both energy and rejection time."""
+def pareto_front(energy: FloatArray, time: FloatArray) -> BoolArray:
+    """Mask of the points no other point beats in both energy and rejection time.
+
+    Args:
+        energy: The points' control energy [N²m²s].
+        time: Their rejection time [s] (or, in a task-space study, the tip's error after settling [m]).
+    """
     finite = np.isfinite(energy) & np.isfinite(time)
     idx = np.flatnonzero(finite)
     order = idx[np.lexsort((energy[idx], time[idx]))]
@@ -139,9 +158,12 @@ def pareto_front(energy: np.ndarray, time: np.ndarray) -> np.ndarray:
     return mask
 
 
-def _run_nominal(study: Study, gains: dict[str, dict[str, float]]) -> list[dict]:
-    """Rows of ``gains`` (by label: the gain columns each sets) run on the study's base at nominal disturbance,
-    amplitude, model, effort limits and payload, as the study runs a point; each row carries its ``label``."""
+def _run_nominal(study: Study, gains: dict[str, dict[str, float]]) -> list[dict[str, Any]]:
+    """Rows of ``gains`` (by label: the gain columns each sets) run on the study's base, nominal parameters.
+
+    They run at the nominal disturbance, amplitude, model, effort limits and payload, as the study runs a point;
+    each row carries its ``label``.
+    """
     import pandas as pd
 
     nominal = dict(study.points.iloc[0].to_dict(), disturbance_scale=1.0, amplitude_scale=1.0, mismatch=1.0,
@@ -154,17 +176,36 @@ def _run_nominal(study: Study, gains: dict[str, dict[str, float]]) -> list[dict]
     return out
 
 
-def paper_points(study: Study) -> list[dict]:
-    """The paper's Fig. 7 and Fig. 8 gains run on the study's base scenario, nominal parameters."""
+def paper_points(study: Study) -> list[dict[str, Any]]:
+    """The paper's Fig. 7 and Fig. 8 gains run on the study's base scenario, nominal parameters.
+
+    Args:
+        study: The study (its base scenario and how it runs a point).
+
+    Returns:
+        One result row per gain set, with its ``label``.
+    """
     joints = study.base.build().robot.joint_names
     return _run_nominal(study, {label: {f"{g}_{j}": x for j in joints for g, x in zip(("kp", "kd", "ki"), gains,
                                                                                        strict=True)}
                                 for label, gains in PAPER_GAINS.items()})
 
 
-def base_point(study: Study) -> list[dict]:
-    """A task-space base scenario's own tip and RCM gains, nominal parameters, as the study runs them."""
+def base_point(study: Study) -> list[dict[str, Any]]:
+    """A task-space base scenario's own tip and RCM gains, nominal parameters, as the study runs them.
+
+    Args:
+        study: A study of a task-space base scenario.
+
+    Returns:
+        One result row, with its ``label``.
+
+    Raises:
+        StudyError: The base scenario's law is not task-space.
+    """
     controller = study.base.build().controller
+    if not isinstance(controller, TaskSpaceComputedTorque):
+        raise StudyError(f"{study.base.name}: a base point needs a task-space law, not {type(controller).__name__}")
     g = controller.task_gains
     gains = {f"{name}_{axis}": float(getattr(g, name)[k]) for k, axis in enumerate(TASK_AXES)
              for name in ("kp", "kd", "ki")}
@@ -174,7 +215,18 @@ def base_point(study: Study) -> list[dict]:
 
 
 def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write the report of the study table ``results`` into ``out_dir``."""
+    """Write the report of the study table ``results`` into ``out_dir``.
+
+    Args:
+        results: The study's Parquet table, as :func:`lapgrasp.studies.run_study` writes it.
+        out_dir: The folder written into (made if missing).
+
+    Returns:
+        The paths written: the three figures and ``report.md``; ``report.md`` alone when no point succeeded.
+
+    Raises:
+        StudyError: ``results`` is no finished study table (see :func:`read_results`).
+    """
     study, df = read_results(results)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -189,7 +241,29 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     nominal_all = _nominal(df, ok_only=False)  # the diverged and failed too, for the heatmaps' marks
     written = []
 
-    # heatmaps over (kp, ki) per kd
+    fig = _heatmaps(study, nominal, nominal_all, j0, primary, primary_label, task=task)
+    fig.savefig(out / "heatmaps.png", dpi=100)
+    written.append(out / "heatmaps.png")
+
+    front = pareto_front(nominal["control_energy"].to_numpy(), nominal[primary].to_numpy())
+    paper = base_point(study) if task else paper_points(study)
+    fig = _pareto(study, nominal, front, paper, primary, primary_label, task=task)
+    fig.savefig(out / "pareto.png", dpi=100)
+    written.append(out / "pareto.png")
+
+    _robustness(df, j0, task=task).savefig(out / "disturbance.png", dpi=100)
+    written.append(out / "disturbance.png")
+
+    lines = _best_gains(study, df, nominal, paper, j0, primary, task=task)
+    lines += ["", f"Pareto front: {int(front.sum())} of {len(nominal)} nominal points.", ""]
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    written.append(out / "report.md")
+    return written
+
+
+def _heatmaps(study: Study, nominal: pd.DataFrame, nominal_all: pd.DataFrame, j0: str, primary: str,
+              primary_label: str, *, task: bool) -> Figure:
+    """Heatmaps of ``primary`` and the control energy over (k_p, k_i), one column per k_d."""
     kds = sorted(nominal[f"kd_{j0}"].unique())
     fig = Figure(figsize=(5 * len(kds), 8), layout="constrained")
     axes = np.atleast_2d(fig.subplots(2, len(kds), squeeze=False))
@@ -201,13 +275,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
             grid = sub.pivot_table(index=f"ki_{j0}", columns=f"kp_{j0}", values=metric, aggfunc="mean")
             grid = grid.reindex(index=kis, columns=kps)
             values = grid.to_numpy(dtype=float)
-            # Routh-Hurwitz-unstable and diverged cells are not in the colour scale: marked, not coloured
-            every = nominal_all[nominal_all[f"kd_{j0}"] == kd]
-            unstable, diverged = (every.assign(flag=flag.astype(float)).pivot_table(
-                index=f"ki_{j0}", columns=f"kp_{j0}", values="flag", aggfunc="max")
-                .reindex(index=kis, columns=kps).fillna(0.0).to_numpy(dtype=float) > 0
-                for flag in ((every["status"] != "failed") & ~every["stable"].astype(bool),
-                             every["status"] == "diverged"))
+            unstable, diverged = _cell_flags(nominal_all[nominal_all[f"kd_{j0}"] == kd], j0, kps, kis)
             shown = np.where(np.isfinite(values) & ~unstable & ~diverged, values, np.nan)
             ax = axes[row, col]
             K_P, K_I = np.meshgrid(kps, kis)
@@ -221,23 +289,8 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
             if np.isfinite(shown).any():  # a colour bar of no cell would be a scale of nothing
                 fig.colorbar(mesh, ax=ax, label=label)
             ax.set_xscale("log")
-            if kis.min() > 0:
-                ax.set_yscale("log")
-                ax.set_ylim(kis.min() / 1.2, kis.max() * 1.2)
-            else:  # k_i = 0 (PD) among the points: linear through zero, logarithmic beyond the least k_i > 0
-                lin = float(kis[kis > 0].min()) if (kis > 0).any() else 1.0
-                ax.set_yscale("symlog", linthresh=lin)
-                ax.set_ylim(-0.5 * lin, max(kis.max(), lin) * 1.2)
-            kp_line = np.geomspace(kps.min(), kps.max(), 50)
-            low, high = ax.get_ylim()
-            inside = (kd * kp_line <= high) & (kd * kp_line >= low)
-            if inside.any():  # drawn where it is in view, and said where it is not
-                ax.plot(kp_line[inside], kd * kp_line[inside], "r--", lw=1.5, label="Routh-Hurwitz: k_d k_p = k_i")
-            else:
-                where = "above the view: every cell stable" if kd * kps.min() > high else \
-                    "below the view: every cell with k_i > 0 unstable"
-                ax.text(0.98, 0.02, f"Routh-Hurwitz boundary k_d k_p = k_i {where}", transform=ax.transAxes,
-                        ha="right", fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+            _k_i_axis(ax, kis)
+            _routh_hurwitz_boundary(ax, kd, kps)
             ax.set_xlabel("tip k_p [1/s²]" if task else "k_p [1/s²]")
             ax.set_ylabel("tip k_i [1/s³]" if task else "k_i [1/s³]")
             ax.set_title(f"{label.split(' [')[0]}, k_d = {kd:g}", fontsize=10)
@@ -245,19 +298,57 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
                 ax.text(0.02, 0.98, f"white: never within {study.band:g} rad", transform=ax.transAxes, va="top",
                         fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
             drawn_legend(ax, loc="lower right", fontsize=7)
-    fig.savefig(out / "heatmaps.png", dpi=100)
-    written.append(out / "heatmaps.png")
+    return fig
 
-    # Pareto front
+
+def _cell_flags(every: pd.DataFrame, j0: str, kps: FloatArray, kis: FloatArray) -> tuple[BoolArray, BoolArray]:
+    """The (k_i, k_p) cells of one k_d that are Routh-Hurwitz unstable, and those that diverged.
+
+    Those cells are not in the colour scale: they are marked, not coloured.
+    """
+    unstable, diverged = (every.assign(flag=flag.astype(float)).pivot_table(
+        index=f"ki_{j0}", columns=f"kp_{j0}", values="flag", aggfunc="max")
+        .reindex(index=kis, columns=kps).fillna(0.0).to_numpy(dtype=float) > 0
+        for flag in ((every["status"] != "failed") & ~every["stable"].astype(bool),
+                     every["status"] == "diverged"))
+    return unstable, diverged
+
+
+def _k_i_axis(ax: Axes, kis: FloatArray) -> None:
+    """The k_i axis: logarithmic, or linear through zero and logarithmic beyond when k_i = 0 is among ``kis``."""
+    if kis.min() > 0:
+        ax.set_yscale("log")
+        ax.set_ylim(kis.min() / 1.2, kis.max() * 1.2)
+    else:  # k_i = 0 (PD) among the points: linear through zero, logarithmic beyond the least k_i > 0
+        lin = float(kis[kis > 0].min()) if (kis > 0).any() else 1.0
+        ax.set_yscale("symlog", linthresh=lin)
+        ax.set_ylim(-0.5 * lin, max(kis.max(), lin) * 1.2)
+
+
+def _routh_hurwitz_boundary(ax: Axes, kd: float, kps: FloatArray) -> None:
+    """The boundary ``k_i = k_d k_p``, drawn where it is in view and said where it is not."""
+    kp_line = np.geomspace(kps.min(), kps.max(), 50)
+    low, high = ax.get_ylim()
+    inside = (kd * kp_line <= high) & (kd * kp_line >= low)
+    if inside.any():  # drawn where it is in view, and said where it is not
+        ax.plot(kp_line[inside], kd * kp_line[inside], "r--", lw=1.5, label="Routh-Hurwitz: k_d k_p = k_i")
+    else:
+        where = "above the view: every cell stable" if kd * kps.min() > high else \
+            "below the view: every cell with k_i > 0 unstable"
+        ax.text(0.98, 0.02, f"Routh-Hurwitz boundary k_d k_p = k_i {where}", transform=ax.transAxes,
+                ha="right", fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+
+
+def _pareto(study: Study, nominal: pd.DataFrame, front: BoolArray, paper: list[dict[str, Any]], primary: str,
+            primary_label: str, *, task: bool) -> Figure:
+    """Energy against ``primary``: the points, the Pareto ``front``, and the ``paper`` (or base) gains."""
     energy, rtime = nominal["control_energy"].to_numpy(), nominal[primary].to_numpy()
-    front = pareto_front(energy, rtime)
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
     finite = np.isfinite(rtime) & np.isfinite(energy)
     ax.scatter(rtime[finite], energy[finite], s=10, c="0.6", label="points")
     order = np.argsort(rtime[front])
     ax.plot(rtime[front][order], energy[front][order], "o-", c="C3", label="Pareto front")
-    paper = base_point(study) if task else paper_points(study)
     for row in paper:
         ax.scatter([row[primary]], [row["control_energy"]], marker="*", s=150, label=row["label"])
     never = int((~finite).sum()) + sum(1 for row in paper if not np.isfinite(row[primary]))
@@ -269,11 +360,15 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     ax.set_xlabel(primary_label)
     ax.set_ylabel("control energy [N²m²s]")
     drawn_legend(ax, fontsize=8)
-    fig.savefig(out / "pareto.png", dpi=100)
-    written.append(out / "pareto.png")
+    return fig
 
-    # the settled error against the disturbance magnitude (or, in a study that holds it, the first of the
-    # model error, effort scale or amplitude that it varies), the other parameters nominal, at several gains
+
+def _robustness(df: pd.DataFrame, j0: str, *, task: bool) -> Figure:
+    """The settled error against the first parameter of :data:`ROBUSTNESS` the study varies, at several gains.
+
+    The disturbance magnitude (or, in a study that holds it, the first of the model error, effort scale or
+    amplitude that it varies) is on the x axis, the other parameters nominal.
+    """
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
     keys = [f"kp_{j0}", f"kd_{j0}", f"ki_{j0}"]
@@ -300,10 +395,12 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     ax.set_ylabel("tip error after settling [m]" if task else "error after settling [rad]")
     ax.set_yscale("log")
     drawn_legend(ax, fontsize=7)
-    fig.savefig(out / "disturbance.png", dpi=100)
-    written.append(out / "disturbance.png")
+    return fig
 
-    # the best gains beside the paper's
+
+def _best_gains(study: Study, df: pd.DataFrame, nominal: pd.DataFrame, paper: list[dict[str, Any]], j0: str,
+                primary: str, *, task: bool) -> list[str]:
+    """The report's heading and its table: the best gains found beside the ``paper``'s (or the base's)."""
     energy_cap = max(row["control_energy"] for row in paper)
     candidates = nominal[(nominal["control_energy"] <= energy_cap) & nominal["stable"]]
     finite = candidates[np.isfinite(candidates[primary])]
@@ -323,20 +420,18 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
                  "| gains | k_p | k_d | k_i | rejection time [s] | energy [N²m²s] | peak torque [N m] "
                  "| error after settling [rad] |",
                  "|---|---|---|---|---|---|---|---|"]
-
-    def line(label, row):
-        gains = f"| {label} | {row[f'kp_{j0}']:.4g} | {row[f'kd_{j0}']:.4g} | {row[f'ki_{j0}']:.4g} | "
-        if task:
-            return (gains + f"{1e3 * row['tip_rms_error']:.4g} | {1e3 * row['tip_error_after_settling']:.4g} | "
-                    f"{1e3 * row['rcm_max_error']:.3g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} |")
-        return (gains + f"{row['rejection_time']:.4g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} | "
-                f"{row['error_after_settling']:.3g} |")
-
     for row in paper:
-        lines.append(line(row["label"], row))
+        lines.append(_gains_line(row["label"], row, j0, task=task))
     for row in best.to_dict("records"):
-        lines.append(line(f"best found (energy <= {energy_cap:.5g})", row))
-    lines += ["", f"Pareto front: {int(front.sum())} of {len(nominal)} nominal points.", ""]
-    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
-    written.append(out / "report.md")
-    return written
+        lines.append(_gains_line(f"best found (energy <= {energy_cap:.5g})", row, j0, task=task))
+    return lines
+
+
+def _gains_line(label: str, row: Mapping[str, Any], j0: str, *, task: bool) -> str:
+    """One row of the report's table: a gain set ``row`` named ``label``, and what it achieved."""
+    gains = f"| {label} | {row[f'kp_{j0}']:.4g} | {row[f'kd_{j0}']:.4g} | {row[f'ki_{j0}']:.4g} | "
+    if task:
+        return (gains + f"{1e3 * row['tip_rms_error']:.4g} | {1e3 * row['tip_error_after_settling']:.4g} | "
+                f"{1e3 * row['rcm_max_error']:.3g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} |")
+    return (gains + f"{row['rejection_time']:.4g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} | "
+            f"{row['error_after_settling']:.3g} |")

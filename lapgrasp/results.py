@@ -6,7 +6,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import InitVar, dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -20,6 +20,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
     from matplotlib.figure import Figure
 
+    from ._typing import FloatArray
     from .model import Robot
 
 #: The one default band [rad] within which the error counts as rejected (the rejection time), 0.01 rad
@@ -31,21 +32,30 @@ DEFAULT_BAND = 0.01
 
 @dataclass(frozen=True, eq=False)  # equality is the mapping's: a RunInfo equals the dict of its entries
 class RunInfo(Mapping[str, Any]):
-    """What ran, typed: the robot, the controller, the integrator, the scenario; and any other entries a caller
-    gave (``extra``). It reads as the mapping it was (``info["controller"]``, ``info.get("rcm")``, ``"rcm" in
+    """What ran, typed: the robot, the controller, the integrator, the scenario; and any other entries (``extra``).
+
+    It reads as the mapping it was (``info["controller"]``, ``info.get("rcm")``, ``"rcm" in
     info``, ``dict(info)``, equal to the dict of its entries), holding the keys that are set or were given
     (``None`` included), and it is what a run's JSON sidecar stores.
 
     Attributes:
-        robot: The robot description's source; robot_args: its xacro arguments; q_locked: the locked joints'
-            positions; joints: the simulated joints.
-        controller: The controller's description; integrator: ``"rk4"`` or ``"euler"``; control_dt: the
-            sampled controller's period [s] (``None``: continuous).
-        tip_frame: The recorded tip's frame; disturbance_bound: a bound of ``|d|`` [N m, or N for a tool
-            force]; disturbance_frame: a tool force's frame; payload: the grasped payload, as a table.
+        robot: The robot description's source.
+        robot_args: Its xacro arguments.
+        q_locked: The locked joints' positions.
+        joints: The simulated joints.
+        controller: The controller's description.
+        integrator: ``"rk4"`` or ``"euler"``.
+        control_dt: The sampled controller's period [s] (``None``: continuous).
+        tip_frame: The recorded tip's frame.
+        disturbance_bound: A bound of ``|d|`` [N m, or N for a tool force].
+        disturbance_frame: A tool force's frame.
+        payload: The grasped payload, as a table.
         scenario, description, rejection_band: The scenario's name, description and band [rad].
-        task_space: A task-space run; rcm: its trocar [m]; entry: the abdominal wall's normal, into the body.
+        task_space: A task-space run.
+        rcm: Its trocar [m].
+        entry: The abdominal wall's normal, into the body.
         extra: Every other entry.
+        given: The typed entries that were given, ``None`` values included.
     """
 
     robot: str | None = None
@@ -71,7 +81,11 @@ class RunInfo(Mapping[str, Any]):
 
     @classmethod
     def of(cls, value: Mapping[str, Any] | RunInfo | None) -> RunInfo:
-        """``value`` as a RunInfo: its known keys typed, the others in ``extra``."""
+        """``value`` as a RunInfo: its known keys typed, the others in ``extra``.
+
+        Args:
+            value: A run's info as a mapping (a sidecar's, a caller's), a RunInfo (returned as it is) or ``None``.
+        """
         if isinstance(value, RunInfo):
             return value
         known = {f.name for f in fields(cls)} - {"extra", "given"}
@@ -104,8 +118,9 @@ class RunInfo(Mapping[str, Any]):
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Sampled trajectories of one run, at the plant's steps: frozen (:meth:`with_changes` makes a changed
-    copy; the arrays themselves are the caller's to leave alone).
+    """Sampled trajectories of one run, at the plant's steps: frozen.
+
+    :meth:`with_changes` makes a changed copy; the arrays themselves are the caller's to leave alone.
 
     Unpacks as ``t, q = result`` (python-control's convention).
 
@@ -123,8 +138,10 @@ class SimulationResult:
         info: What ran (:class:`RunInfo`: robot, controller, integrator, control period, scenario...); a
             mapping given is read into it.
         completed: False when the run stopped early (see ``message``).
+        message: Why it stopped early (empty for a completed run).
         effort_limit: The limits [N m] the controller saturated at (``None``: it did not).
-        robot: The plant; controller_robot: the controller's model. Both are
+        robot: The plant.
+        controller_robot: The controller's model. Both are
             used to compute :attr:`tip`, :attr:`tip_ref` and :attr:`tau_ff`
             on first use, off the simulation loop.
         exact_tracking_torque: :attr:`tau_ff` as the loop computed it (``simulate`` passes it; without it,
@@ -175,8 +192,9 @@ class SimulationResult:
 
     @cached_property
     def tau_ff(self) -> np.ndarray:
-        """``rnea(q_ref, v_ref, a_ref)`` on the controller's model [N m], ``(T, n)``: the
-        torque that tracks the reference exactly without disturbance, so that
+        """``rnea(q_ref, v_ref, a_ref)`` on the controller's model [N m], ``(T, n)``.
+
+        The torque that tracks the reference exactly without disturbance, so that
         ``tau - tau_ff`` is what feedback and disturbance rejection cost.
         """
         robot = self.controller_robot or self.robot
@@ -197,8 +215,14 @@ class SimulationResult:
                "tip_ref": ("q_ref", "robot", "info")}
 
     def with_changes(self, **changes: Any) -> SimulationResult:
-        """A copy with ``changes`` (as :func:`dataclasses.replace`), keeping what the run computed (``tau_ff``
-        from the loop, a task-space run's tip paths) unless a change touches what it depends on."""
+        """A copy with ``changes`` (as :func:`dataclasses.replace`), keeping what the run computed.
+
+        What the run computed (``tau_ff`` from the loop, a task-space run's tip paths) is kept unless a change
+        touches what it depends on.
+
+        Args:
+            changes: New values of fields, by name.
+        """
         new = replace(self, **changes)
         for name, inputs in self._CACHED.items():
             if name in self.__dict__ and not set(inputs) & set(changes):
@@ -214,24 +238,31 @@ class SimulationResult:
 
     def error_norm(self) -> np.ndarray:
         """``max_j |e_j(t)|`` [rad], shape ``(T,)``."""
-        return np.max(np.abs(self.error), axis=1)
+        return cast("FloatArray", np.max(np.abs(self.error), axis=1))
 
     def rms_error(self) -> np.ndarray:
         """RMS of the error over time, per joint [rad]."""
-        return np.sqrt(np.mean(self.error**2, axis=0))
+        return cast("FloatArray", np.sqrt(np.mean(self.error**2, axis=0)))
 
     def max_error(self) -> float:
         """Largest error of any joint at any time [rad]."""
         return self.metrics()["max_error"]
 
     def error_after(self, t_settle: float) -> float:
-        """Largest error of any joint from ``t_settle`` [s] on [rad] (0 if no sample is that late)."""
+        """Largest error of any joint from ``t_settle`` [s] on [rad] (0 if no sample is that late).
+
+        Args:
+            t_settle: From when [s].
+        """
         return self.metrics(t_settle=t_settle)["error_after_settling"]
 
     def rejection_time(self, band: float = DEFAULT_BAND) -> float:
         """First time [s] after which every joint's error stays within ``band`` [rad].
 
         ``inf`` if the error is outside the band at the end of the run.
+
+        Args:
+            band: The band [rad].
         """
         return self.metrics(band=band)["rejection_time"]
 
@@ -252,8 +283,9 @@ class SimulationResult:
         return self.metrics()["saturated_fraction"]
 
     def metrics(self, band: float = DEFAULT_BAND, t_settle: float | None = None) -> dict[str, float]:
-        """The scalar metrics of the run, by the arithmetic the closed loop streams for studies
-        (:func:`lapgrasp.loop.core.metrics_sample`, one definition for one run or N).
+        """The scalar metrics of the run, by the arithmetic the closed loop streams for studies.
+
+        That is :func:`lapgrasp.loop.core.metrics_sample`, one definition for one run or N.
 
         A task-space run (``info["task_space"]``) adds :data:`lapgrasp.loop.TASK_METRICS`: the tip error
         ``|x_d - x|`` and the RCM error [m], RMS, max and (the tip's) max after settling.
@@ -295,7 +327,9 @@ class SimulationResult:
         return cols
 
     def to_pandas(self) -> pd.DataFrame:
-        """A DataFrame with columns ``t`` and, per joint ``J``: ``q_J``, ``q_ref_J``,
+        """A DataFrame of the run, one row per sample.
+
+        Its columns are ``t`` and, per joint ``J``: ``q_J``, ``q_ref_J``,
         ``e_J`` (= q_ref - q), ``v_J``, ``a_J`` (the plant's acceleration), ``tau_J``, ``d_J``; then
         ``tip_x``..., ``tip_ref_x``... [m]; and ``rcm_error`` [m] for a run with a trocar.
         """
@@ -308,8 +342,11 @@ class SimulationResult:
 
         Each number is written in the shortest form that reads back to the same float (Python's
         ``repr``, as pandas writes them), not padded to 17 digits.
+
+        Args:
+            path: The CSV file to write.
         """
-        from .description import atomic_write_text
+        from ._io import atomic_write_text
 
         path = Path(path)
         atomic_write_text(path, self.to_pandas().to_csv(index=False, lineterminator="\n"))
@@ -320,9 +357,11 @@ class SimulationResult:
 
         The sidecar's content (:meth:`save`'s JSON) is the file's ``lapgrasp`` metadata, as strict JSON.
         Needs pyarrow (``pip install 'lapgrasp[studies]'``).
+
+        Args:
+            path: The Parquet file to write.
         """
-        from ._io import require, strict_json
-        from .description import atomic_write
+        from ._io import atomic_write, require, strict_json
 
         require("pyarrow", "studies", "Parquet runs")
         import pyarrow as pa
@@ -340,13 +379,19 @@ class SimulationResult:
              shared: Mapping[str, tuple[float, float]] | None = None, note: str = "") -> list[Path]:
         """Write the run into ``out_dir`` with its figure ``<stem>.png`` (:meth:`plot`).
 
-        ``format="csv"``: ``<stem>.csv`` and ``<stem>.json`` (what ran, for :meth:`load`; strict JSON, a
-        number that is not finite is ``null``, :func:`lapgrasp._io.strict_json`). ``format="parquet"``:
-        one ``<stem>.parquet`` holding both (:meth:`to_parquet`). ``shared`` and ``note``: the figure's
-        shared axis limits and what it shares them with (:func:`lapgrasp.plots.plot_result`).
+        Args:
+            out_dir: The folder (created if missing).
+            stem: The files' name without suffix.
+            format: ``"csv"``: ``<stem>.csv`` and ``<stem>.json`` (what ran, for :meth:`load`; strict JSON, a
+                number that is not finite is ``null``, :func:`lapgrasp._io.strict_json`). ``"parquet"``:
+                one ``<stem>.parquet`` holding both (:meth:`to_parquet`).
+            shared: The figure's shared axis limits (:func:`lapgrasp.plots.plot_result`).
+            note: What the figure shares them with.
+
+        Returns:
+            The files written.
         """
-        from ._io import strict_json
-        from .description import atomic_write_text
+        from ._io import atomic_write_text, strict_json
 
         if format not in RUN_FORMATS:
             raise LapgraspError(f"format {format!r} is unknown; choose one of {', '.join(RUN_FORMATS)}")
@@ -362,7 +407,12 @@ class SimulationResult:
 
     @classmethod
     def load(cls, path: str | Path, robot: Robot | None = None) -> SimulationResult:
-        """Read back a run :meth:`save` wrote: a ``.csv`` (with its ``.json``) or a ``.parquet``."""
+        """Read back a run :meth:`save` wrote: a ``.csv`` (with its ``.json``) or a ``.parquet``.
+
+        Args:
+            path: The run's ``.csv`` or ``.parquet`` file.
+            robot: The robot it ran on, as :meth:`from_csv` takes it.
+        """
         suffix = Path(path).suffix
         if suffix not in (".csv", ".parquet"):
             raise LapgraspError(f"{path}: a saved run is a .csv (with its .json beside it) or a .parquet, "
@@ -373,49 +423,23 @@ class SimulationResult:
     def from_csv(cls, path: str | Path, robot: Robot | None = None) -> SimulationResult:
         """Read back a result written by :meth:`save`: its CSV and the JSON beside it, or a Parquet file.
 
-        ``robot``: the robot it ran on, when its sidecar cannot load it (a robot built from an
-        in-memory Pinocchio model, ``pinocchio-model:NAME``); by default the sidecar's.
-
         It carries what the file holds (t, q, v, a, q_ref, e, tau, d, tip paths) and
         the robot it ran on; the integral state is not stored (and ``a`` is NaN from a CSV written
         by an earlier lapgrasp, which did not store it).
 
+        Args:
+            path: The run's ``.csv`` (its ``.json`` beside it) or ``.parquet`` file.
+            robot: The robot it ran on, when its sidecar cannot load it (a robot built from an
+                in-memory Pinocchio model, ``pinocchio-model:NAME``); by default the sidecar's.
+
         Raises:
             LapgraspError: a missing or malformed file, or columns that do not fit the robot.
         """
-        import json
-
-        import pandas as pd
-
         from .model import load_robot
 
         path = Path(path)
         meta_path = path.with_suffix(".json") if path.suffix != ".parquet" else path
-        try:
-            if path.suffix == ".parquet":
-                from ._io import require
-
-                require("pyarrow", "studies", "Parquet runs")
-                import pyarrow.parquet as pq
-
-                table = pq.read_table(path)
-                raw = (table.schema.metadata or {}).get(b"lapgrasp")
-                if raw is None:
-                    raise ValueError("it has no lapgrasp metadata (not written by `lapgrasp simulate`)")
-                info = json.loads(raw.decode("utf-8"))
-                df = table.to_pandas()
-            else:
-                info = json.loads(meta_path.read_text(encoding="utf-8"))
-                df = pd.read_csv(path)
-        except FileNotFoundError as e:
-            raise LapgraspError(f"{e.filename}: no such file; a saved result is a CSV with its .json beside it, "
-                                "or a .parquet (written by `lapgrasp simulate --out`)") from e
-        except (ValueError, OSError, RecursionError) as e:
-            raise LapgraspError(f"{path}: not a lapgrasp result: {str(e).splitlines()[0] if str(e) else e!r}") from e
-        except Exception as e:  # pyarrow's own errors on a file that is not Parquet
-            if type(e).__module__.startswith("pyarrow"):
-                raise LapgraspError(f"{path}: not a Parquet file: {str(e).splitlines()[0]}") from e
-            raise
+        info, df = _read_run(path, meta_path)
         from .model import IN_MEMORY_PREFIX
 
         if robot is None and isinstance(info, dict) and str(info.get("robot", "")).startswith(IN_MEMORY_PREFIX):
@@ -448,8 +472,8 @@ class SimulationResult:
         if np.any(np.diff(df["t"].to_numpy(dtype=float)) <= 0):
             raise LapgraspError(f"{path}: its times t do not increase")
 
-        def cols(prefix: str) -> np.ndarray:
-            return df[[f"{prefix}{j}" for j in names]].to_numpy(dtype=float)
+        def cols(prefix: str) -> FloatArray:
+            return cast("FloatArray", df[[f"{prefix}{j}" for j in names]].to_numpy(dtype=float))
 
         q, q_ref = cols("q_"), cols("q_ref_")
         zeros = np.zeros_like(q)
@@ -457,7 +481,8 @@ class SimulationResult:
         result = cls(t=df["t"].to_numpy(dtype=float), q=q, v=cols("v_"), a=acc, tau=cols("tau_"), q_ref=q_ref,
                      v_ref=zeros, a_ref=zeros, error=q_ref - q, disturbance=cols("d_"), z=np.zeros((len(q), 0)),
                      saturated=np.zeros(q.shape, dtype=bool), joint_names=names, dt=dt,
-                     info={k: v for k, v in info.items() if k != "dt"}, robot=robot,  # dt is the result's own
+                     info=RunInfo.of({k: v for k, v in info.items() if k != "dt"}),  # dt is the result's own
+                     robot=robot,
                      rcm_error=df["rcm_error"].to_numpy(dtype=float) if "rcm_error" in df else None)
         result.__dict__["tip"] = df[["tip_x", "tip_y", "tip_z"]].to_numpy(dtype=float)  # cached_property's values
         result.__dict__["tip_ref"] = df[["tip_ref_x", "tip_ref_y", "tip_ref_z"]].to_numpy(dtype=float)
@@ -477,6 +502,36 @@ class SimulationResult:
             The figure drawn on.
         """
         return plot_result(self, title, axes=ax, pyplot=ax is None)
+
+
+def _read_run(path: Path, meta_path: Path) -> tuple[Any, pd.DataFrame]:
+    """A saved run's sidecar (as parsed JSON, unchecked) and its table; any failure as one LapgraspError line."""
+    import json
+
+    import pandas as pd
+
+    try:
+        if path.suffix == ".parquet":
+            from ._io import require
+
+            require("pyarrow", "studies", "Parquet runs")
+            import pyarrow.parquet as pq
+
+            table = pq.read_table(path)
+            raw = (table.schema.metadata or {}).get(b"lapgrasp")
+            if raw is None:
+                raise ValueError("it has no lapgrasp metadata (not written by `lapgrasp simulate`)")
+            return json.loads(raw.decode("utf-8")), table.to_pandas()
+        return json.loads(meta_path.read_text(encoding="utf-8")), pd.read_csv(path)
+    except FileNotFoundError as e:
+        raise LapgraspError(f"{e.filename}: no such file; a saved result is a CSV with its .json beside it, "
+                            "or a .parquet (written by `lapgrasp simulate --out`)") from e
+    except (ValueError, OSError, RecursionError) as e:
+        raise LapgraspError(f"{path}: not a lapgrasp result: {str(e).splitlines()[0] if str(e) else e!r}") from e
+    except Exception as e:  # pyarrow's own errors on a file that is not Parquet
+        if type(e).__module__.startswith("pyarrow"):
+            raise LapgraspError(f"{path}: not a Parquet file: {str(e).splitlines()[0]}") from e
+        raise
 
 
 def _sidecar_robot(info: object, where: Path) -> tuple[str, list[str] | None, dict[str, Any] | None,
@@ -536,7 +591,12 @@ def _sidecar_dt(info: object, where: Path) -> float:
 
 
 def metrics_table(results: dict[str, SimulationResult], band: float = DEFAULT_BAND) -> str:
-    """A Markdown table of :meth:`SimulationResult.metrics` of several runs."""
+    """A Markdown table of :meth:`SimulationResult.metrics` of several runs.
+
+    Args:
+        results: The runs, by the name their row shows.
+        band: The band [rad] of the rejection time.
+    """
     head = ("| run | controller | RMS error [rad] | max error [rad] | error after settling [rad] | "
             f"rejection time to {band:g} rad [s] | energy [N²m²s] | feedback energy [N²m²s] | "
             "peak torque [N m] | saturated |")

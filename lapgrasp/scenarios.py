@@ -107,9 +107,10 @@ Schema (units in brackets; ``?`` marks optional keys)::
 from __future__ import annotations
 
 from collections.abc import Mapping
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -124,6 +125,9 @@ from .references import Constant, Reference, TremorReference, references
 from .results import DEFAULT_BAND, SimulationResult
 from .simulation import DEFAULT_START, control_ratio, simulate, step_count
 from .tremor import TremorSignal
+
+if TYPE_CHECKING:
+    from .plan import TaskPath
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -156,9 +160,17 @@ def shipped_scenarios() -> dict[str, Path]:
     return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
 
 
-def check_keys(section: str, table: Mapping[str, Any], allowed: set[str], required: set[str] = frozenset(),
-               error: type[LapgraspError] = ScenarioError) -> None:
-    """Raise ``error`` naming unknown keys (and the allowed ones) or missing ones of ``[section]``."""
+def check_keys(section: str, table: Mapping[str, Any], allowed: AbstractSet[str],
+               required: AbstractSet[str] = frozenset(), error: type[LapgraspError] = ScenarioError) -> None:
+    """Raise ``error`` naming unknown keys (and the allowed ones) or missing ones of ``[section]``.
+
+    Args:
+        section: The table's name, for the messages.
+        table: The table read.
+        allowed: The keys it may have.
+        required: The keys it must have.
+        error: The exception class to raise.
+    """
     if not isinstance(table, Mapping):
         raise error(f"[{section}] must be a table, got {type(table).__name__}")
     unknown = sorted(set(table) - allowed)
@@ -195,10 +207,12 @@ def _bool(where: str, value: Any) -> bool:
 
 
 class Setup(NamedTuple):
-    """What a scenario builds: the objects of one run and the keyword arguments of
-    :func:`lapgrasp.simulation.simulate` (``duration``, ``dt``, ``integrator``, ``control_dt``, ``backend``,
-    ``q0``, ``v0``, ``start``, ``tip_frame``, ``payload``, ``info``). A tuple too: ``robot, controller, *_ =
-    scenario.build()``."""
+    """What a scenario builds: the objects of one run and the keyword arguments of its simulation.
+
+    ``settings`` are those of :func:`lapgrasp.simulation.simulate` (``duration``, ``dt``, ``integrator``,
+    ``control_dt``, ``backend``, ``q0``, ``v0``, ``start``, ``tip_frame``, ``payload``, ``info``). A tuple
+    too: ``robot, controller, *_ = scenario.build()``.
+    """
 
     robot: Robot
     controller: Controller
@@ -260,6 +274,12 @@ class Scenario:
         """A copy with keys of sections replaced: ``with_changes(controller={"ki": 2.0})``.
 
         Top-level keys are given as ``top={"duration": 5.0}``.
+
+        Args:
+            **sections: The changed keys of each section, by its name (``top``: the top level's).
+
+        Raises:
+            ScenarioError: the changed scenario is not valid.
         """
         spec = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.spec.items()}
         for section, changes in sections.items():
@@ -270,15 +290,51 @@ class Scenario:
         return from_mapping(spec, self.name, self.path)
 
 
-def _build(sc: Scenario) -> tuple:
+def _build(sc: Scenario) -> tuple[Robot, Controller, Reference, Disturbance, dict[str, Any]]:
+    """The objects of ``sc`` and :func:`~lapgrasp.simulation.simulate`'s keyword arguments, checked."""
     spec = sc.spec
+    duration, dt, integrator, backend, control_dt = _run_settings(spec)
+    rs = spec["robot"]
+    robot = _load_robot_section(sc)
+    n = robot.nv
+    controller, reference, q_start = _controller_and_reference(spec, robot, duration, dt)
+    disturbance = _disturbance(spec.get("disturbance", {"type": "none"}), n)
+    if controller.feedforward and not disturbance.measurable:
+        raise ScenarioError("[controller] feedforward = true needs [disturbance] measurable = true")
+    payload = _payload(spec["payload"], duration) if "payload" in spec else None
+    if payload is not None:
+        payload.parameters_in(robot.model)  # the frame exists and moves
+    _check_reference_limits(robot, reference, duration, dt)
+
+    # absent: at rest (the one default start, DEFAULT_START); "reference": on the reference at t = 0
+    init = spec.get("initial", {})
+    q0 = q_start if q_start is not None else _initial("initial.q", init.get("q", 0.0), n)
+    v0 = _initial("initial.v", init.get("v", 0.0), n)
+    start = "reference" if "reference" in (init.get("q"), init.get("v")) else DEFAULT_START
+    if q0 is not None and np.any((q0 < robot.lower) | (q0 > robot.upper)):
+        raise ScenarioError(f"initial.q = {q0.tolist()} is outside the joint limits")
+    tip = rs.get("tip_frame")
+    if tip is not None:
+        robot.frame_id(_text("robot.tip_frame", tip))
+    if disturbance.frame is not None:
+        robot.frame_id(disturbance.frame)
+    kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
+              "q0": q0, "v0": v0, "start": start, "tip_frame": tip, "payload": payload,
+              "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
+    if "task" in spec:  # the abdominal wall's normal, into the body, for the viewer
+        entry = _vector("task.entry", spec["task"]["entry"], 3)
+        kwargs["info"]["entry"] = (entry / np.linalg.norm(entry)).tolist()
+    return robot, controller, reference, disturbance, kwargs
+
+
+def _run_settings(spec: Mapping[str, Any]) -> tuple[float, float, str, str, float | None]:
+    """The top level's ``(duration, dt, integrator, backend, control_dt)``, checked (``rejection_band`` too)."""
     duration = _number("duration", spec.get("duration"), positive=True)
     dt = _number("dt", spec.get("dt"), positive=True)
     step_count(duration, dt)
     # the loop's own check (the same message as simulate's); from_mapping names the scenario
     options = loop.LoopOptions(integrator=spec.get("integrator", "rk4"),
                                backend=spec.get("backend", "compiled")).validate()
-    integrator, backend = options.integrator, options.backend
     control_dt = None
     if "control_rate" in spec:
         control_dt = 1.0 / _number("control_rate", spec["control_rate"], positive=True)
@@ -288,8 +344,12 @@ def _build(sc: Scenario) -> tuple:
             raise ScenarioError(f"control_rate: {e}") from e
     if "rejection_band" in spec:
         _number("rejection_band", spec["rejection_band"], positive=True)
+    return duration, dt, options.integrator, options.backend, control_dt
 
-    rs = spec["robot"]
+
+def _load_robot_section(sc: Scenario) -> Robot:
+    """The robot of ``[robot]``, or the one ``sc.robots`` already holds for that section."""
+    rs = sc.spec["robot"]
     joints = rs.get("joints")
     if joints is not None and (not isinstance(joints, list) or not all(isinstance(j, str) for j in joints)):
         raise ScenarioError(f"[robot] joints must be a list of names, got {joints!r}")
@@ -305,8 +365,13 @@ def _build(sc: Scenario) -> tuple:
         robot = load_robot(_text("robot.source", rs["source"]), joints=joints, q_locked=locked, args=args)
         if sc.robots is not None:
             sc.robots[key] = robot
-    n = robot.nv
+    return robot
 
+
+def _controller_and_reference(spec: Mapping[str, Any], robot: Robot, duration: float,
+                              dt: float) -> tuple[Controller, Reference, np.ndarray | None]:
+    """``[controller]`` on its model, its joint reference and, for a task-space law, the initial configuration."""
+    n = robot.nv
     cs = spec["controller"]
     ctype = cs["type"]
     cls = CONTROLLERS[ctype]
@@ -317,30 +382,23 @@ def _build(sc: Scenario) -> tuple:
         model = robot.scaled(_number("controller.model_scale", cs["model_scale"], positive=True))
     if "model" in cs:
         model = _controller_model(robot, _text("controller.model", cs["model"]))
-    init = spec.get("initial", {})
     if ctype == "task-space-computed-torque":
-        controller, reference, q_start = _task_space(spec, robot, model, n, duration, dt)
-    else:
-        for section in ("task", "rcm"):
-            if section in spec:
-                raise ScenarioError(f"[{section}] is for task-space controllers; [controller] type is {ctype!r}")
-        if "solve_ik" in init:
-            raise ScenarioError("[initial] solve_ik is for task-space controllers (type 'task-space-computed-torque')")
-        if "reference" not in spec:
-            raise ScenarioError(f"a scenario needs [reference] for [controller] type {ctype!r}")
-        reference = _reference(spec["reference"], n)
-        q_start = None
-        if ctype == "adaptive-computed-torque":
-            controller = _adaptive(cs, model, n, reference)
-        else:
-            controller = _computed_torque(cs, cls, model, n)
-    disturbance = _disturbance(spec.get("disturbance", {"type": "none"}), n)
-    if controller.feedforward and not disturbance.measurable:
-        raise ScenarioError("[controller] feedforward = true needs [disturbance] measurable = true")
-    payload = _payload(spec["payload"], duration) if "payload" in spec else None
-    if payload is not None:
-        payload.parameters_in(robot.model)  # the frame exists and moves
+        return _task_space(spec, robot, model, n, duration, dt)
+    for section in ("task", "rcm"):
+        if section in spec:
+            raise ScenarioError(f"[{section}] is for task-space controllers; [controller] type is {ctype!r}")
+    if "solve_ik" in spec.get("initial", {}):
+        raise ScenarioError("[initial] solve_ik is for task-space controllers (type 'task-space-computed-torque')")
+    if "reference" not in spec:
+        raise ScenarioError(f"a scenario needs [reference] for [controller] type {ctype!r}")
+    reference = _reference(spec["reference"], n)
+    if ctype == "adaptive-computed-torque":
+        return _adaptive(cs, model, n, reference), reference, None
+    return _computed_torque(cs, cls, model, n), reference, None
 
+
+def _check_reference_limits(robot: Robot, reference: Reference, duration: float, dt: float) -> None:
+    """Refuse a joint reference that leaves the joint limits at a plant step of the run."""
     t = np.arange(int(round(duration / dt)) + 1) * dt
     q_ref = reference(t)[0]
     lo, hi = robot.lower, robot.upper
@@ -351,25 +409,6 @@ def _build(sc: Scenario) -> tuple:
             f"the reference leaves the limits [{lo[j]:g}, {hi[j]:g}] of joint {robot.joint_names[j]!r}: it spans "
             f"[{q_ref[:, j].min():g}, {q_ref[:, j].max():g}] over the run"
         )
-
-    # absent: at rest (the one default start, DEFAULT_START); "reference": on the reference at t = 0
-    q0 = q_start if q_start is not None else _initial("initial.q", init.get("q", 0.0), n)
-    v0 = _initial("initial.v", init.get("v", 0.0), n)
-    start = "reference" if "reference" in (init.get("q"), init.get("v")) else DEFAULT_START
-    if q0 is not None and np.any((q0 < lo) | (q0 > hi)):
-        raise ScenarioError(f"initial.q = {q0.tolist()} is outside the joint limits")
-    tip = rs.get("tip_frame")
-    if tip is not None:
-        robot.frame_id(_text("robot.tip_frame", tip))
-    if disturbance.frame is not None:
-        robot.frame_id(disturbance.frame)
-    kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
-              "q0": q0, "v0": v0, "start": start, "tip_frame": tip, "payload": payload,
-              "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
-    if "task" in spec:  # the abdominal wall's normal, into the body, for the viewer
-        entry = _vector("task.entry", spec["task"]["entry"], 3)
-        kwargs["info"]["entry"] = (entry / np.linalg.norm(entry)).tolist()
-    return robot, controller, reference, disturbance, kwargs
 
 
 def _computed_torque(cs: Mapping[str, Any], cls: type[Controller], model: Robot, n: int) -> Controller:
@@ -425,16 +464,16 @@ def _adaptive(cs: Mapping[str, Any], model: Robot, n: int, reference: Reference)
 
 def _task_space(spec: Mapping[str, Any], robot: Robot, model: Robot, n: int, duration: float,
                 dt: float) -> tuple[Controller, Reference, np.ndarray | None]:
-    """The task-space law of ``[controller]``, its path ``[task]``, its trocar ``[rcm]`` and the initial
-    configuration (``[initial] solve_ik``): ``(controller, joint reference, q0 or None)``.
+    """The task-space law of ``[controller]`` with its path, its trocar and its initial configuration.
 
+    ``(controller, joint reference, q0 or None)``, from ``[task]``, ``[rcm]`` and ``[initial] solve_ik``.
     The path is checked against its depth range and the wall, and resolved into joint space
     (:func:`lapgrasp.trocar.joint_path`), so that a path that leaves the joint limits or the reachable
     set through the trocar is refused here, with its time, before anything runs.
     """
     from .controllers import TaskSpaceComputedTorque
     from .exceptions import PlanError, TrocarError
-    from .trocar import joint_path, solve_ik
+    from .trocar import joint_path
 
     cs = spec["controller"]
     if "task" not in spec:
@@ -447,41 +486,10 @@ def _task_space(spec: Mapping[str, Any], robot: Robot, model: Robot, n: int, dur
         path = _task_path(spec["task"], trocar)
     except PlanError as e:
         raise ScenarioError(f"[task] {e}") from e
-    init = spec.get("initial", {})
-    q0 = _initial("initial.q", init.get("q", "reference"), n)
-    if _bool("initial.solve_ik", init.get("solve_ik", False)):
-        if q0 is None:
-            raise ScenarioError("[initial] solve_ik = true needs q, the inverse kinematics' first guess [rad]")
-        try:
-            q0 = solve_ik(robot, path(0.0)[0], trocar, q0, tip_frame=spec["robot"].get("tip_frame", "tip")).q
-        except TrocarError as e:
-            raise ScenarioError(f"[initial] solve_ik: {e}") from e
-    if q0 is None:
-        raise ScenarioError("[initial] q is needed for a task-space controller (the posture, or the inverse "
-                            "kinematics' guess with solve_ik = true)")
+    q0 = _task_start(spec, robot, path, trocar, n)
     reference = _reference(spec["reference"], n) if "reference" in spec else Constant(q0)
-    gains = {k: _vector(f"controller.{k}", cs[k], 3) for k in ("kp", "kd", "ki") if k in cs}
-    kwargs: dict[str, Any] = {}
-    for key in ("rcm_gains", "orientation_gains"):
-        if key in cs:
-            kwargs[key] = _vector(f"controller.{key}", cs[key], 3)
-    for key in ("posture_kp", "posture_kd"):
-        if key in cs:
-            kwargs[key] = _vector(f"controller.{key}", cs[key], n)
-    if "damping" in cs:
-        kwargs["damping"] = _number("controller.damping", cs["damping"])
-    if "saturate" in cs:
-        kwargs["saturate"] = _bool("controller.saturate", cs["saturate"])
     tip = spec["robot"].get("tip_frame", "tip")
-    if "orientation" in cs:
-        if cs["orientation"] != "initial":
-            raise ScenarioError(f"[controller] orientation must be \"initial\" (hold the tip's initial "
-                                f"orientation), got {show(cs['orientation'])}")
-        import pinocchio as pin
-
-        data = robot.model.createData()
-        pin.framesForwardKinematics(robot.model, data, q0)
-        kwargs["orientation"] = data.oMf[robot.frame_id(tip)].rotation.copy()
+    gains, kwargs = _task_space_options(cs, robot, q0, n, tip)
     controller = TaskSpaceComputedTorque(model, path, rcm=trocar, tip_frame=tip, **gains, **kwargs)
     if model is not robot:  # the resolution runs on the plant's own model
         controller_exact = TaskSpaceComputedTorque(robot, path, rcm=trocar, tip_frame=tip, **gains, **kwargs)
@@ -494,7 +502,55 @@ def _task_space(spec: Mapping[str, Any], robot: Robot, model: Robot, n: int, dur
     return controller, reference, q0
 
 
-def _task_path(ts: Mapping[str, Any], trocar: np.ndarray | None):
+def _task_start(spec: Mapping[str, Any], robot: Robot, path: TaskPath, trocar: np.ndarray | None,
+                n: int) -> np.ndarray:
+    """A task-space run's initial configuration: ``[initial] q``, or with ``solve_ik`` the IK's from it."""
+    from .exceptions import TrocarError
+    from .trocar import solve_ik
+
+    init = spec.get("initial", {})
+    q0 = _initial("initial.q", init.get("q", "reference"), n)
+    if _bool("initial.solve_ik", init.get("solve_ik", False)):
+        if q0 is None:
+            raise ScenarioError("[initial] solve_ik = true needs q, the inverse kinematics' first guess [rad]")
+        try:
+            q0 = solve_ik(robot, path(0.0)[0], trocar, q0, tip_frame=spec["robot"].get("tip_frame", "tip")).q
+        except TrocarError as e:
+            raise ScenarioError(f"[initial] solve_ik: {e}") from e
+    if q0 is None:
+        raise ScenarioError("[initial] q is needed for a task-space controller (the posture, or the inverse "
+                            "kinematics' guess with solve_ik = true)")
+    return q0
+
+
+def _task_space_options(cs: Mapping[str, Any], robot: Robot, q0: np.ndarray, n: int,
+                        tip: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``[controller]``'s keyword arguments of the task-space law: ``(tip gains, the other options)``."""
+    gains = {k: _vector(f"controller.{k}", cs[k], 3) for k in ("kp", "kd", "ki") if k in cs}
+    kwargs: dict[str, Any] = {}
+    for key in ("rcm_gains", "orientation_gains"):
+        if key in cs:
+            kwargs[key] = _vector(f"controller.{key}", cs[key], 3)
+    for key in ("posture_kp", "posture_kd"):
+        if key in cs:
+            kwargs[key] = _vector(f"controller.{key}", cs[key], n)
+    if "damping" in cs:
+        kwargs["damping"] = _number("controller.damping", cs["damping"])
+    if "saturate" in cs:
+        kwargs["saturate"] = _bool("controller.saturate", cs["saturate"])
+    if "orientation" in cs:
+        if cs["orientation"] != "initial":
+            raise ScenarioError(f"[controller] orientation must be \"initial\" (hold the tip's initial "
+                                f"orientation), got {show(cs['orientation'])}")
+        import pinocchio as pin
+
+        data = robot.model.createData()
+        pin.framesForwardKinematics(robot.model, data, q0)
+        kwargs["orientation"] = data.oMf[robot.frame_id(tip)].rotation.copy()
+    return gains, kwargs
+
+
+def _task_path(ts: Mapping[str, Any], trocar: np.ndarray | None) -> TaskPath:
     """``[task]``: the tip's path (:func:`lapgrasp.plan.suturing_path`), with its hand tremor if asked."""
     from .plan import DEPTH_RANGE, suturing_path
 
@@ -554,7 +610,8 @@ def _reference(rs: Mapping[str, Any], n: int) -> Reference:
 
 def _base_reference(rs: Mapping[str, Any], n: int) -> Reference:
     """``[reference]`` without its tremor: the class of its ``type`` reads its own keys."""
-    return references()[rs["type"]].from_table({k: v for k, v in rs.items() if k != "tremor"}, n)
+    reference: Reference = references()[rs["type"]].from_table({k: v for k, v in rs.items() if k != "tremor"}, n)
+    return reference
 
 
 def _table(section: str, value: Any) -> Mapping[str, Any]:
@@ -566,12 +623,19 @@ def _table(section: str, value: Any) -> Mapping[str, Any]:
 
 def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
     """The disturbance of ``[disturbance]``, built by the class its type names (:func:`disturbances`)."""
-    return disturbances()[ds["type"]].from_table(ds, n)
+    disturbance: Disturbance = disturbances()[ds["type"]].from_table(ds, n)
+    return disturbance
 
 
 def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | None = None,
                  robots: dict[str, Robot] | None = None) -> Scenario:
     """Validate a scenario mapping (the parsed TOML) and build its objects (``robots``: see :class:`Scenario`).
+
+    Args:
+        spec: The parsed TOML.
+        name: The scenario's name when ``spec`` gives none.
+        path: The file it came from, if any.
+        robots: Robots already loaded, by their ``[robot]`` section (see :class:`Scenario`).
 
     Raises:
         ScenarioError: naming the first problem found.
@@ -614,12 +678,14 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
 
 
 def json_schema() -> dict[str, Any]:
-    """A JSON Schema of scenario files (``docs/scenario.schema.json``, written by ``make schema``), for editors
-    that check TOML against one: the declared types' keys with their kinds, units and defaults
+    """A JSON Schema of scenario files (``docs/scenario.schema.json``, written by ``make schema``).
+
+    For editors that check TOML against one: the declared types' keys with their kinds, units and defaults
     (:mod:`lapgrasp.schema`), and the names of the other tables' keys. :func:`from_mapping` stays the judge:
     it checks what a schema cannot (sizes per joint, limits, Routh-Hurwitz).
     """
-    def names(keys: set[str], required: set[str] = frozenset()) -> dict[str, Any]:
+
+    def names(keys: AbstractSet[str], required: AbstractSet[str] = frozenset()) -> dict[str, Any]:
         return {"type": "object", "properties": {k: {} for k in sorted(keys)}, "required": sorted(required),
                 "additionalProperties": False}
 
@@ -647,6 +713,9 @@ def json_schema() -> dict[str, Any]:
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a scenario by shipped name (``paper-fig7``) or from a TOML file.
+
+    Args:
+        name_or_path: A shipped scenario's name, or a TOML file's path.
 
     Raises:
         ScenarioError: unknown name, unreadable or invalid file.

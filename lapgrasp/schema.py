@@ -18,12 +18,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 
 from ._io import finite_number, show
 from .exceptions import ScenarioError
+
+if TYPE_CHECKING:
+    from ._typing import FloatArray
 
 #: A key without a default: the table must give it.
 REQUIRED = object()
@@ -53,16 +56,29 @@ class Key:
 
     @property
     def required(self) -> bool:
+        """Whether the table must give it (it has no default)."""
         return self.default is REQUIRED
 
 
-def number(where: str, value: Any, positive: bool = False) -> float:
-    """A finite number (an int or float, not a bool), or a :class:`ScenarioError` naming ``where``."""
-    return finite_number(where, value, ScenarioError, positive)
+def number(where: str, value: Any, *, positive: bool = False) -> float:
+    """A finite number (an int or float, not a bool), or a :class:`ScenarioError` naming ``where``.
+
+    Args:
+        where: The value's place in the file, for the message.
+        value: The value read.
+        positive: Also refuse values <= 0.
+    """
+    return finite_number(where, value, ScenarioError, positive=positive)
 
 
-def vector(where: str, value: Any, n: int | None = None) -> np.ndarray:
-    """A list of finite numbers, or one number; with ``n``, one number stands for all ``n`` entries."""
+def vector(where: str, value: Any, n: int | None = None) -> FloatArray:
+    """A list of finite numbers, or one number; with ``n``, one number stands for all ``n`` entries.
+
+    Args:
+        where: The value's place in the file, for the messages.
+        value: The value read.
+        n: The number of entries it must have, or ``None`` (any).
+    """
     items = value if isinstance(value, list) else [value]
     arr = np.array([number(f"{where}[{i}]" if isinstance(value, list) else where, x) for i, x in enumerate(items)])
     if n is not None:
@@ -73,8 +89,14 @@ def vector(where: str, value: Any, n: int | None = None) -> np.ndarray:
     return arr
 
 
-def rows(where: str, value: Any, n: int | None = None) -> np.ndarray:
-    """A list of lists of finite numbers, one row per entry (``n`` rows if given), all of one length."""
+def rows(where: str, value: Any, n: int | None = None) -> FloatArray:
+    """A list of lists of finite numbers, one row per entry (``n`` rows if given), all of one length.
+
+    Args:
+        where: The value's place in the file, for the messages.
+        value: The value read.
+        n: The number of rows it must have, or ``None`` (any).
+    """
     if not isinstance(value, list) or not value or not all(isinstance(r, list) and r for r in value):
         raise ScenarioError(f"{where} must be a list of lists of numbers" + (f", {n} of them" if n else ""))
     if n is not None and len(value) != n:
@@ -86,7 +108,17 @@ def rows(where: str, value: Any, n: int | None = None) -> np.ndarray:
 
 
 def read_key(where: str, key: Key, value: Any, n: int) -> Any:
-    """The value of one key, read by its kind."""
+    """The value of one key, read by its kind.
+
+    Args:
+        where: The key's place in the file, for the messages (``reference.amplitude``).
+        key: The key's declaration.
+        value: The value read.
+        n: The number of joints.
+
+    Raises:
+        ScenarioError: a value of the wrong kind.
+    """
     if key.kind == "number":
         return number(where, value)
     if key.kind == "positive":
@@ -94,12 +126,7 @@ def read_key(where: str, key: Key, value: Any, n: int) -> Any:
     if key.kind == "joints":
         return vector(where, value, n)
     if key.kind == "xyz":
-        arr = vector(where, value)
-        if arr.size == 1 and not isinstance(value, list):
-            return np.full(3, arr[0])
-        if arr.size != 3:
-            raise ScenarioError(f"{where} must be 3 numbers (x, y, z), or one for all three, got {show(value)}")
-        return arr
+        return _xyz(where, value)
     if key.kind == "vector":
         return vector(where, value)
     if key.kind == "rows":
@@ -110,6 +137,21 @@ def read_key(where: str, key: Key, value: Any, n: int) -> Any:
         if isinstance(value, list) and value and isinstance(value[0], list):
             return rows(where, value, 3)
         return vector(where, value, 6)
+    return _literal(where, key, value)
+
+
+def _xyz(where: str, value: Any) -> FloatArray:
+    """A point or a vector in x, y, z (one number stands for all three)."""
+    arr = vector(where, value)
+    if arr.size == 1 and not isinstance(value, list):
+        return np.full(3, arr[0])
+    if arr.size != 3:
+        raise ScenarioError(f"{where} must be 3 numbers (x, y, z), or one for all three, got {show(value)}")
+    return arr
+
+
+def _literal(where: str, key: Key, value: Any) -> Any:
+    """A value of a kind that is not numbers (a boolean, a seed, a sub-table, a string), checked."""
     if key.kind == "bool":
         if not isinstance(value, bool):
             raise ScenarioError(f"{where} must be true or false, got {show(value)}")
@@ -130,6 +172,12 @@ def read_key(where: str, key: Key, value: Any, n: int) -> Any:
 def read_keys(section: str, keys: Mapping[str, Key], table: Mapping[str, Any], n: int) -> dict[str, Any]:
     """Every key of ``keys`` from ``table`` (its default when absent), as keyword arguments.
 
+    Args:
+        section: The table's name, for the messages.
+        keys: The keys it may have.
+        table: The table read.
+        n: The number of joints.
+
     Raises:
         ScenarioError: an unknown key, a missing required one, or a value of the wrong kind.
     """
@@ -137,7 +185,7 @@ def read_keys(section: str, keys: Mapping[str, Key], table: Mapping[str, Any], n
     if unknown:
         raise ScenarioError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} in "
                             f"[{section}]; allowed: {', '.join(sorted(set(keys) | {'type'}))}")
-    out = {}
+    out: dict[str, Any] = {}
     for name, key in keys.items():
         if name in table:
             out[name] = read_key(f"{section}.{name}", key, table[name], n)
@@ -166,16 +214,31 @@ class Declared:
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> Any:
         """The object a scenario's table describes, for ``n`` joints (every key read by its kind).
 
+        Args:
+            table: The table read.
+            n: The number of joints.
+            section: The table's name for the messages (default :data:`SECTION`).
+
         Raises:
             ScenarioError: an unknown or missing key, or a value of the wrong kind.
         """
         return cls(**read_keys(section or cls.SECTION, cls.KEYS, table, n))
 
 
-def registry(base: type) -> dict[str, type]:
-    """Every subclass of ``base`` (at any depth) that declares a ``TOML_TYPE``, by that name."""
-    out: dict[str, type] = {}
-    todo = list(base.__subclasses__())
+_D = TypeVar("_D", bound=Declared)
+
+
+def registry(base: type[_D]) -> dict[str, type[_D]]:
+    """Every subclass of ``base`` (at any depth) that declares a ``TOML_TYPE``, by that name.
+
+    Args:
+        base: The class whose subclasses to collect.
+
+    Raises:
+        TypeError: two classes declare the same type.
+    """
+    out: dict[str, type[_D]] = {}
+    todo: list[type[_D]] = list(base.__subclasses__())
     while todo:
         cls = todo.pop(0)
         todo += cls.__subclasses__()
@@ -187,8 +250,13 @@ def registry(base: type) -> dict[str, type]:
     return dict(sorted(out.items()))
 
 
-def markdown(section: str, base: type) -> str:
-    """The schema reference of one table: every type ``base``'s registry holds, its keys, units and defaults."""
+def markdown(section: str, base: type[Declared]) -> str:
+    """The schema reference of one table: every type ``base``'s registry holds, its keys, units and defaults.
+
+    Args:
+        section: The table's name (``reference``).
+        base: The class whose declared subclasses the table's types are.
+    """
     lines = [f"## [{section}]", ""]
     for name, cls in registry(base).items():
         summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
@@ -198,7 +266,11 @@ def markdown(section: str, base: type) -> str:
 
 
 def keys_table(keys: Mapping[str, Key]) -> list[str]:
-    """The Markdown rows of ``keys``: meaning, unit, default."""
+    """The Markdown rows of ``keys``: meaning, unit, default.
+
+    Args:
+        keys: The keys of a table.
+    """
     lines = ["| key | meaning | unit | default |", "|---|---|---|---|"]
     for key_name, key in keys.items():
         default = "required" if key.required else f"`{key.default!r}`"
@@ -253,8 +325,13 @@ def study_document() -> str:
 
 
 def json_type(key: Key) -> dict[str, Any]:
-    """The JSON Schema of one key's value, by its kind (TOML's values are JSON's, for editors that validate TOML
-    against a JSON Schema)."""
+    """The JSON Schema of one key's value, by its kind.
+
+    TOML's values are JSON's, for editors that validate TOML against a JSON Schema.
+
+    Args:
+        key: The key's declaration.
+    """
     number = {"type": "number"}
     numbers = {"type": "array", "items": number, "minItems": 1}
     kinds: dict[str, dict[str, Any]] = {
@@ -276,7 +353,12 @@ def json_type(key: Key) -> dict[str, Any]:
 
 
 def json_table(keys: Mapping[str, Key], type_name: str | None = None) -> dict[str, Any]:
-    """The JSON Schema of a table of declared ``keys`` (with ``type = type_name`` when it has a type)."""
+    """The JSON Schema of a table of declared ``keys`` (with ``type = type_name`` when it has a type).
+
+    Args:
+        keys: The table's keys.
+        type_name: Its ``type``, or ``None`` (a table without one).
+    """
     properties = {name: json_type(key) for name, key in keys.items()}
     required = [name for name, key in keys.items() if key.required]
     if type_name is not None:
@@ -285,6 +367,10 @@ def json_table(keys: Mapping[str, Key], type_name: str | None = None) -> dict[st
     return {"type": "object", "properties": properties, "required": required, "additionalProperties": False}
 
 
-def json_types(base: type) -> dict[str, Any]:
-    """One of the tables the declared types of ``base`` describe (``[reference]``, ``[disturbance]``)."""
+def json_types(base: type[Declared]) -> dict[str, Any]:
+    """One of the tables the declared types of ``base`` describe (``[reference]``, ``[disturbance]``).
+
+    Args:
+        base: The class whose declared subclasses the table's types are.
+    """
     return {"oneOf": [json_table(cls.KEYS, name) for name, cls in registry(base).items()]}

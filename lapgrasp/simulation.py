@@ -18,27 +18,34 @@ deterministic.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from . import limits, loop
 from .codegen import inertial_parameters
-from .controllers import Controller
-from .disturbances import Disturbance, NoDisturbance
+from .controllers import Controller, TaskSpaceComputedTorque
+from .disturbances import Disturbance, NoDisturbance, ToolForce
 from .exceptions import ReferenceSpecError, SimulationDiverged, SimulationError
 from .loop import LoopOptions
 from .model import FRICTION_VELOCITY_SCALE, Robot
 from .references import Reference, Sinusoid
-from .results import DEFAULT_BAND, SimulationResult
+from .results import DEFAULT_BAND, RunInfo, SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
+    from ._typing import FloatArray
     from .parameters import Payload
     from .scenarios import Scenario
 
 
 def step_count(duration: float, dt: float, columns: int = 16) -> int:
-    """Plant steps in ``duration``, refused beyond :func:`lapgrasp.limits.check_steps` before any allocation."""
+    """Plant steps in ``duration``, refused beyond :func:`lapgrasp.limits.check_steps` before any allocation.
+
+    Args:
+        duration: Simulated time [s], a whole number of steps.
+        dt: Plant step [s].
+        columns: Floats recorded per step, for the memory estimate of the limit's message.
+    """
     if not (np.isfinite(dt) and dt > 0):
         raise SimulationError(f"dt must be a positive number of seconds, got {dt}")
     if not (np.isfinite(duration) and duration > 0):
@@ -51,8 +58,15 @@ def step_count(duration: float, dt: float, columns: int = 16) -> int:
 
 
 def control_ratio(control_dt: float | None, dt: float) -> int:
-    """Plant steps per control period (0: continuous-time control), or a :class:`SimulationError` unless
-    ``control_dt`` is a whole multiple of ``dt``."""
+    """Plant steps per control period (0: continuous-time control).
+
+    Args:
+        control_dt: Period [s] of a sampled controller, a whole multiple of ``dt``; ``None``: continuous time.
+        dt: Plant step [s].
+
+    Raises:
+        SimulationError: ``control_dt`` is not a whole multiple of ``dt``.
+    """
     if control_dt is None:
         return 0
     ratio = int(round(control_dt / dt))
@@ -70,8 +84,15 @@ DEFAULT_START = "rest"
 
 def start_state(start: str, reference_q: np.ndarray, reference_v: np.ndarray,
                   q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``(q0, v0)``: as given, else at rest (zeros) or on the reference (``reference_q``, ``reference_v``), by
-    ``start``; each of the same leading shape as the reference's values."""
+    """``(q0, v0)``: as given, else at rest (zeros) or on the reference, by ``start``.
+
+    Args:
+        start: ``"rest"`` or ``"reference"`` (:data:`STARTS`).
+        reference_q: The reference's position at t = 0 [rad], ``(n,)`` or one row per point.
+        reference_v: The reference's velocity at t = 0 [rad/s], of the same shape.
+        q0: The initial position given, if any; each of the same leading shape as the reference's values.
+        v0: The initial velocity given, if any.
+    """
     if start not in STARTS:
         raise SimulationError(f"start {start!r} is unknown; choose one of {', '.join(STARTS)}")
     on = start == "reference"
@@ -81,7 +102,11 @@ def start_state(start: str, reference_q: np.ndarray, reference_v: np.ndarray,
 
 
 def default_tip_frame(robot: Robot) -> str:
-    """``tip`` if the robot has such a frame, else its last frame."""
+    """``tip`` if the robot has such a frame, else its last frame.
+
+    Args:
+        robot: The plant.
+    """
     return "tip" if robot.model.existFrame("tip") else robot.model.frames[len(robot.model.frames) - 1].name
 
 
@@ -117,7 +142,8 @@ def simulate(
         integrator: ``"rk4"`` or ``"euler"`` (semi-implicit).
         control_dt: Period [s] of a sampled controller (a multiple of ``dt``);
             ``None`` for a continuous-time controller.
-        q0, v0: Initial state; default by ``start``.
+        q0: Initial position [rad]; default by ``start``.
+        v0: Initial velocity [rad/s]; default by ``start``.
         start: Without ``q0``/``v0``: ``"rest"`` (default, :data:`DEFAULT_START`: q = 0, v = 0, as
             python-control and scenario files start) or ``"reference"`` (the reference's q and v at t = 0).
         tip_frame: Frame whose position is recorded; default :func:`default_tip_frame`.
@@ -134,7 +160,7 @@ def simulate(
         LoopError: an unknown integrator or back-end (:class:`lapgrasp.loop.LoopOptions`), as on every path.
         SimulationDiverged: the state became non-finite (carries the partial result).
     """
-    if controller is None and hasattr(robot, "build"):
+    if controller is None and not isinstance(robot, Robot) and hasattr(robot, "build"):
         return robot.run()  # a Scenario
     if not isinstance(robot, Robot) or controller is None or reference is None:
         raise SimulationError("simulate() needs (robot, controller, reference, ...) or a Scenario")
@@ -147,6 +173,134 @@ def simulate(
                           anti_windup=controller.anti_windup, feedforward=controller.feedforward,
                           tool_force=tool_frame is not None, lossy=robot.lossy,
                           backend=backend).validate(controller.law_file)
+    reference = _check_plant(robot, controller, reference, disturbance)
+    frame = _recorded_frame(robot, controller, tip_frame)
+    p_theta = inertial_parameters(robot.model)
+    p_payload, k_payload = _payload_parameters(payload, robot, p_theta, dt, steps)
+
+    t = np.arange(steps + 1, dtype=float) * dt
+    # a sinusoid is evaluated in the loop, and recorded there; any other reference is sampled here
+    sine = reference if type(reference) is Sinusoid else None
+    grid = reference(t[:1]) if sine is not None else reference(t)
+    q, v = start_state(start, np.asarray(grid[0][0], float), np.asarray(grid[1][0], float), q0, v0)
+    q = robot.check_configuration(q, "q0" if q0 is not None else f"q0 (start = {start!r})")
+    v = np.array(v, dtype=float)
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise SimulationError(f"v0 must be {n} finite numbers, got {v}")
+
+    t_mid = t[:-1] + dt / 2 if integrator == "rk4" else None
+    d, dist_mid, meas = disturbance_samples(disturbance, n, t, t_mid, feedforward=controller.feedforward)
+    ref_mid = np.hstack(reference(t_mid)) if t_mid is not None and sine is None else np.zeros((1, 3 * n))
+    tool_id = robot.frame_id(tool_frame) if tool_frame is not None else 0
+    task = loop.law_module(controller.law_file).USES_TASK
+    tref = tref_mid = None
+    if task:  # a task-space law's reference, sampled as the joint reference is
+        tref, tref_mid = _task_reference(controller, t, t_mid)
+    controller.reset(q, v)
+    nz = controller.nz
+    bound = loop.bind(controller.model, robot.model, tool_id, backend, controller.task_frames)
+    one = np.ones(1)
+    shared = loop.Shared(
+        p_theta=p_theta, nz=nz, steps=steps, dt=dt, basis=controller.basis, k_payload=k_payload,
+        ref=np.zeros((1, 3 * n)) if sine is not None else np.hstack(grid), ref_mid=ref_mid, dist=d,
+        dist_mid=dist_mid, meas=meas, sinusoid=sine is not None,
+        phase=np.asarray(sine.phase) if sine is not None else None,
+        offset=np.asarray(sine.offset) if sine is not None else None,
+        damping=np.asarray(robot.model.damping),
+        friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
+        band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)), tref=tref, tref_mid=tref_mid)
+    points = loop.Points(
+        x0=np.concatenate([q, v, controller.z])[None], kp=controller.gains.kp[None],
+        kd=controller.gains.kd[None], ki=controller.gains.ki[None],
+        ko=controller.ko[None], kb=controller.kb[None], lp=controller.law_parameters[None], p_payload=p_payload[None],
+        lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
+        dscale=one, c_theta=inertial_parameters(controller.model)[None],
+        amp=np.asarray(sine.amplitude if sine is not None else np.zeros(n))[None],
+        omega=np.asarray(sine.omega if sine is not None else np.zeros(n))[None])
+    records, met, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
+    assert records is not None  # recorded: record=True
+    # the result ends before the first non-finite sample, as the loop's metrics saw it
+    nonfinite = int(met[0, loop.core.MET_NONFINITE])
+    good = nonfinite if nonfinite >= 0 else int(counts[0])
+    rec = records[0, :good]
+    Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
+    Z = rec[:, 4 * n:4 * n + nz]
+    d = rec[:, 4 * n + nz:5 * n + nz]  # the joint torque the plant felt
+    q_ref, v_ref, a_ref, u_ff = (rec[:, (5 + i) * n + nz:(6 + i) * n + nz] for i in range(4))
+    measured = rec[:, 9 * n + nz:9 * n + nz + loop.core.TASK_RECORD]  # a task-space law's tip and RCM error
+    limit = controller.limit
+    saturated = (np.abs(U) >= limit * (1 - 1e-12)) if limit is not None else np.zeros((good, n), bool)
+    meta = {
+        "robot": robot.description.source,
+        "robot_args": dict(robot.description.args),
+        "q_locked": robot.q_locked.tolist(),
+        "joints": robot.joint_names,
+        "controller": controller.describe(),
+        "integrator": integrator,
+        "control_dt": control_dt,
+        "tip_frame": frame,
+        "disturbance_bound": disturbance.bound(n),
+        "disturbance_frame": tool_frame,
+        "payload": _payload_table(payload, k_payload, dt),
+    } | dict(info or {})
+    rcm = getattr(controller, "rcm", None) if task else None
+    if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant
+        meta["task_space"] = True
+        if rcm is not None:
+            meta["rcm"] = rcm.tolist()
+    message = "" if good == steps + 1 else (f"the state became non-finite, or beyond {loop.core.DIVERGED_STATE:g}, "
+                                            f"after t = {t[max(good - 1, 0)]:.6g} s")
+    result = SimulationResult(
+        t=t[:good], q=Q, v=V, a=A, tau=U, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, error=q_ref - Q, disturbance=d, z=Z,
+        saturated=saturated, joint_names=robot.joint_names, dt=dt, info=RunInfo.of(meta), completed=not message,
+        message=message, robot=robot, controller_robot=controller.robot, effort_limit=controller.limit,
+        rcm_error=measured[:, 3].copy() if rcm is not None else None, exact_tracking_torque=u_ff,
+    )
+    if tref is not None:  # a task-space run: cached_property's values, computed here, not on first use
+        result.__dict__["tip_ref"] = tref[:good, :3]
+        result.__dict__["tip"] = measured[:, :3].copy()
+    if not result.completed:
+        raise SimulationDiverged(
+            f"simulation diverged: {result.message}; lower dt, use rk4, or check the gains "
+            "(the partial result is in .result)", result)
+    return result
+
+
+def disturbance_samples(disturbance: Disturbance, n: int, t: FloatArray, t_mid: FloatArray | None, *,
+                        feedforward: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """What the loop reads of a disturbance: its values at ``t`` and ``t_mid``, and what a sensor measured.
+
+    A tool force enters as F(t) [N], ``(T, 3)``: the loop maps it through J(q)^T at every stage. Any other
+    disturbance enters as its joint torque d(t) [N m], ``(T, n)``.
+
+    Args:
+        disturbance: The disturbance; a tool force is one with a ``frame``.
+        n: The plant's velocity coordinates.
+        t: The sample times [s].
+        t_mid: The midpoints of the steps [s] (RK4); ``None``: not sampled.
+        feedforward: Also read the sensor at ``t`` (reset first) for the controller's feed-forward.
+
+    Returns:
+        ``(dist, dist_mid, meas)``; ``dist_mid`` and ``meas`` are one row of zeros where not sampled.
+    """
+    def inputs(times: FloatArray) -> FloatArray:
+        if disturbance.frame is not None:  # a disturbance with a frame is a tool force
+            return np.asarray(cast(ToolForce, disturbance).forces(times), float)
+        return np.asarray(disturbance.torques(times, n), float)
+
+    dist = inputs(t)
+    dist_mid = inputs(t_mid) if t_mid is not None else np.zeros((1, dist.shape[1]))
+    meas = np.zeros((1, n))
+    if feedforward:
+        if disturbance.sensor is not None:
+            disturbance.sensor.reset()
+        meas = np.array([disturbance.measure(float(tk), n) for tk in t])
+    return dist, dist_mid, meas
+
+
+def _check_plant(robot: Robot, controller: Controller, reference: Reference, disturbance: Disturbance) -> Reference:
+    """Refuse a controller, reference or disturbance that does not fit ``robot``; the reference for its joints."""
+    n = robot.nv
     if controller.robot.joint_names != robot.joint_names:
         raise SimulationError(f"the controller is for joints {controller.robot.joint_names}; "
                               f"the plant has {robot.joint_names}")
@@ -163,118 +317,45 @@ def simulate(
     if controller.feedforward and not disturbance.measurable:
         raise SimulationError("the controller feeds the disturbance forward, but it is not measurable; "
                               "declare it measurable or set feedforward=False")
-    frame = tip_frame or getattr(controller, "tip_frame", None) or default_tip_frame(robot)
+    return reference
+
+
+def _recorded_frame(robot: Robot, controller: Controller, tip_frame: str | None) -> str:
+    """The frame whose position a run records: ``tip_frame``, else the controller's tip, else the default."""
+    own = getattr(controller, "tip_frame", None)  # a task-space law's tip
+    frame: str = tip_frame or own or default_tip_frame(robot)
     robot.frame_id(frame)
-    if controller.task_frames and frame != controller.tip_frame:
-        raise SimulationError(f"a task-space run records its task's tip, frame {controller.tip_frame!r} (its "
+    if controller.task_frames and frame != own:
+        raise SimulationError(f"a task-space run records its task's tip, frame {own!r} (its "
                               f"tip_ref is that frame's path); tip_frame={frame!r} is another: drop tip_frame")
-    p_theta = inertial_parameters(robot.model)
-    p_payload, k_payload = p_theta, None
-    if payload is not None:
-        p_payload = payload.theta_with(robot.model)
-        k_payload = int(round(payload.t0 / dt))
-        if k_payload > steps:
-            raise SimulationError(f"the payload is grasped at t0 = {payload.t0:g} s, after the run ends "
-                                  f"({steps * dt:g} s); lower t0 or lengthen the run")
+    return frame
 
-    t = np.arange(steps + 1) * dt
-    # a sinusoid is evaluated in the loop, and recorded there; any other reference is sampled here
-    sinusoid = type(reference) is Sinusoid
-    grid = reference(t[:1]) if sinusoid else reference(t)
-    q, v = start_state(start, np.asarray(grid[0][0], float), np.asarray(grid[1][0], float), q0, v0)
-    q = robot.check_configuration(q, "q0" if q0 is not None else f"q0 (start = {start!r})")
-    v = np.array(v, dtype=float)
-    if v.shape != (n,) or not np.all(np.isfinite(v)):
-        raise SimulationError(f"v0 must be {n} finite numbers, got {v}")
 
-    rk4 = integrator == "rk4"
-    # a tool force enters as F(t); the loop maps it through J(q)^T at every stage
-    inputs = disturbance.forces if tool_frame is not None else (lambda times: disturbance.torques(times, n))
-    d = np.asarray(inputs(t), float)
-    ref_mid = np.zeros((1, 3 * n))
-    dist_mid = np.zeros((1, d.shape[1]))
-    if rk4:
-        t_mid = t[:-1] + dt / 2
-        dist_mid = np.asarray(inputs(t_mid), float)
-        if not sinusoid:
-            ref_mid = np.hstack(reference(t_mid))
-    meas = np.zeros((1, n))
-    if controller.feedforward:
-        if disturbance.sensor is not None:
-            disturbance.sensor.reset()
-        meas = np.array([disturbance.measure(float(tk), n) for tk in t])
+def _payload_parameters(payload: Payload | None, robot: Robot, p_theta: FloatArray, dt: float,
+                        steps: int) -> tuple[FloatArray, int | None]:
+    """The plant's parameters once it holds ``payload``, and the sample it grasps it at (``None``: never)."""
+    if payload is None:
+        return p_theta, None
+    p_payload = payload.theta_with(robot.model)
+    k_payload = int(round(payload.t0 / dt))
+    if k_payload > steps:
+        raise SimulationError(f"the payload is grasped at t0 = {payload.t0:g} s, after the run ends "
+                              f"({steps * dt:g} s); lower t0 or lengthen the run")
+    return p_payload, k_payload
 
-    tool_id = robot.frame_id(tool_frame) if tool_frame is not None else 0
-    task = loop.law_module(controller.law_file).USES_TASK
-    tref = tref_mid = None
-    if task:  # a task-space law's reference, sampled as the joint reference is
-        tref = controller.task_reference(t)
-        tref_mid = controller.task_reference(t[:-1] + dt / 2) if rk4 else np.zeros((1, 9))
-    controller.reset(q, v)
-    nz = controller.nz
-    bound = loop.bind(controller.model, robot.model, tool_id, backend, controller.task_frames)
-    one = np.ones(1)
-    shared = loop.Shared(
-        p_theta=p_theta, nz=nz, steps=steps, dt=dt, basis=controller.basis, k_payload=k_payload,
-        ref=np.zeros((1, 3 * n)) if sinusoid else np.hstack(grid), ref_mid=ref_mid, dist=d, dist_mid=dist_mid,
-        meas=meas, sinusoid=sinusoid, phase=reference.phase if sinusoid else None,
-        offset=reference.offset if sinusoid else None,
-        damping=np.asarray(robot.model.damping),
-        friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
-        band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)), tref=tref, tref_mid=tref_mid)
-    points = loop.Points(
-        x0=np.concatenate([q, v, controller.z])[None], kp=controller.gains.kp[None],
-        kd=controller.gains.kd[None], ki=controller.gains.ki[None],
-        ko=controller.ko[None], kb=controller.kb[None], lp=controller.law_parameters[None], p_payload=p_payload[None],
-        lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
-        dscale=one, c_theta=inertial_parameters(controller.model)[None],
-        amp=(reference.amplitude if sinusoid else np.zeros(n))[None],
-        omega=(reference.omega if sinusoid else np.zeros(n))[None])
-    records, met, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
-    # the result ends before the first non-finite sample, as the loop's metrics saw it
-    nonfinite = int(met[0, loop.core.MET_NONFINITE])
-    good = nonfinite if nonfinite >= 0 else int(counts[0])
-    rec = records[0, :good]
-    Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
-    Z = rec[:, 4 * n:4 * n + nz]
-    d = rec[:, 4 * n + nz:5 * n + nz]  # the joint torque the plant felt
-    q_ref, v_ref, a_ref, u_ff = (rec[:, (5 + i) * n + nz:(6 + i) * n + nz] for i in range(4))
-    limit = controller.limit
-    saturated = (np.abs(U) >= limit * (1 - 1e-12)) if limit is not None else np.zeros((good, n), bool)
-    meta = {
-        "robot": robot.description.source,
-        "robot_args": dict(robot.description.args),
-        "q_locked": robot.q_locked.tolist(),
-        "joints": robot.joint_names,
-        "controller": controller.describe(),
-        "integrator": integrator,
-        "control_dt": control_dt,
-        "tip_frame": frame,
-        "disturbance_bound": disturbance.bound(n),
-        "disturbance_frame": tool_frame,
-        "payload": None if payload is None else {"mass": payload.mass, "com": list(payload.com),
-                                                 "inertia": [[float(x) for x in r] for r in payload.inertia],
-                                                 "frame": payload.frame, "t0": k_payload * dt},
-    } | dict(info or {})
-    rcm = getattr(controller, "rcm", None) if task else None
-    measured = rec[:, 9 * n + nz:9 * n + nz + loop.core.TASK_RECORD] if task else None
-    if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant
-        meta["task_space"] = True
-        if rcm is not None:
-            meta["rcm"] = rcm.tolist()
-    message = "" if good == steps + 1 else (f"the state became non-finite, or beyond {loop.core.DIVERGED_STATE:g}, "
-                                            f"after t = {t[max(good - 1, 0)]:.6g} s")
-    result = SimulationResult(
-        t=t[:good], q=Q, v=V, a=A, tau=U, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, error=q_ref - Q, disturbance=d, z=Z,
-        saturated=saturated, joint_names=robot.joint_names, dt=dt, info=meta, completed=not message,
-        message=message, robot=robot, controller_robot=controller.robot, effort_limit=controller.limit,
-        rcm_error=measured[:, 3].copy() if rcm is not None else None, exact_tracking_torque=u_ff,
-    )
-    if task:  # cached_property's values: computed here, not on first use
-        result.__dict__["tip_ref"] = tref[:good, :3]
-        result.__dict__["tip"] = measured[:, :3].copy()
-    if not result.completed:
-        raise SimulationDiverged(
-            f"simulation diverged: {result.message}; lower dt, use rk4, or check the gains "
-            "(the partial result is in .result)", result)
-    return result
+
+def _payload_table(payload: Payload | None, k_payload: int | None, dt: float) -> dict[str, Any] | None:
+    """The payload as a run's info records it, grasped at sample ``k_payload``."""
+    if payload is None or k_payload is None:
+        return None
+    return {"mass": payload.mass, "com": list(payload.com), "inertia": [[float(x) for x in r] for r in payload.inertia],
+            "frame": payload.frame, "t0": k_payload * dt}
+
+
+def _task_reference(controller: Controller, t: FloatArray,
+                    t_mid: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+    """A task-space law's reference ``(x_d, v_d, a_d)`` at ``t`` and ``t_mid`` (one row of zeros without)."""
+    law = cast(TaskSpaceComputedTorque, controller)  # a law that uses a task reference is one
+    tref = law.task_reference(t)
+    tref_mid = law.task_reference(t_mid) if t_mid is not None else np.zeros((1, 9))
+    return tref, tref_mid

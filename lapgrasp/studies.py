@@ -97,15 +97,27 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from . import limits
-from ._io import finite_number, magnitude, plain_name, require, show
-from .description import atomic_write
+from ._io import atomic_write, finite_number, magnitude, plain_name, require, show
 from .exceptions import LapgraspError, OutputError, StudyError
 from .scenarios import Scenario, check_keys, load_scenario
+
+if TYPE_CHECKING:  # pragma: no cover
+    import multiprocessing.context
+    from concurrent.futures import Future, ProcessPoolExecutor
+
+    import pandas as pd
+    from distributed import Client
+    from filelock import BaseFileLock
+
+    from ._typing import FloatArray
+    from .controllers import AdaptiveComputedTorque, Controller, TaskSpaceComputedTorque
+    from .parameters import Payload
+    from .references import Reference
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -189,9 +201,11 @@ PARAMETERS = {
 
 
 def json_schema() -> dict[str, Any]:
-    """A JSON Schema of study files (``docs/study.schema.json``, written by ``make schema``), for editors:
-    the top-level keys and every parameter a study may vary, each a list of values or a range.
-    :func:`from_mapping` stays the judge (the base's joints and law decide which gains exist)."""
+    """A JSON Schema of study files (``docs/study.schema.json``, written by ``make schema``), for editors.
+
+    It gives the top-level keys and every parameter a study may vary, each a list of values or a range.
+    :func:`from_mapping` stays the judge (the base's joints and law decide which gains exist).
+    """
     number = {"type": "number"}
     axis = {"type": "object", "additionalProperties": False,
             "properties": {"values": {"type": "array", "items": number, "minItems": 1}, "min": number,
@@ -233,8 +247,8 @@ def _first_line(e: BaseException) -> str:
     return text.splitlines()[0][:300] if text else type(e).__name__
 
 
-def _number(where: str, value: Any, positive: bool = False) -> float:
-    return finite_number(where, value, StudyError, positive)
+def _number(where: str, value: Any, *, positive: bool = False) -> float:
+    return finite_number(where, value, StudyError, positive=positive)
 
 
 def _integer(where: str, value: Any, lo: int, hi: int | None = None, what: str = "") -> int:
@@ -261,7 +275,12 @@ def _hash(data: bytes) -> str:
 
 
 def estimate_bytes(points: int, columns: int) -> int:
-    """Rough memory [bytes] of a study of ``points`` points whose tables have ``columns`` columns."""
+    """Rough memory [bytes] of a study of ``points`` points whose tables have ``columns`` columns.
+
+    Args:
+        points: The study's points.
+        columns: Its tables' columns.
+    """
     return points * columns * _BYTES_PER_CELL
 
 
@@ -296,6 +315,8 @@ class Study:
     def key_parts(self) -> dict[str, str]:
         """A hash of each thing the numbers depend on: see :data:`_KEY_PARTS` and the module docstring."""
         desc = self.base.build().robot.description
+        if desc.urdf_path is None:  # a robot from an in-memory model: no file to key the numbers by
+            raise StudyError(f"the base scenario's robot {desc.source} has no description file")
         try:
             urdf = Path(desc.urdf_path).read_bytes()
         except OSError as e:
@@ -322,14 +343,20 @@ class Study:
 
     @property
     def chunk_size(self) -> int:
+        """Points per unit of work (``chunk_size``, default 256)."""
         return int(self.spec.get("chunk_size", 256))
 
     @property
     def band(self) -> float:
+        """The rejection band [rad]: the study's ``band``, else the base scenario's."""
         return float(self.spec.get("band", self.base.rejection_band))
 
     def chunks(self, skip: Iterable[int] = ()) -> list[list[int]]:
-        """Point ids still to run, in chunks of ``chunk_size``."""
+        """Point ids still to run, in chunks of ``chunk_size``.
+
+        Args:
+            skip: The ids of points already run.
+        """
         done = set(skip)
         todo = [int(p) for p in self.points["point"] if int(p) not in done]
         return [todo[i:i + self.chunk_size] for i in range(0, len(todo), self.chunk_size)]
@@ -365,20 +392,20 @@ def _axis_size(axis: Mapping[str, Any]) -> int:
     return len(axis["values"]) if "values" in axis else axis["count"]
 
 
-def _grid_values(axis: Mapping[str, Any]) -> np.ndarray:
+def _grid_values(axis: Mapping[str, Any]) -> FloatArray:
     if "values" in axis:
         return np.asarray(axis["values"], dtype=float)
     lo, hi, count = axis["min"], axis["max"], axis["count"]
-    return np.geomspace(lo, hi, count) if axis["log"] else np.linspace(lo, hi, count)
+    return cast("FloatArray", np.geomspace(lo, hi, count) if axis["log"] else np.linspace(lo, hi, count))
 
 
 def _scale(axis: Mapping[str, Any], u: np.ndarray) -> np.ndarray:
     """Map unit samples ``u`` into the axis (a value list takes the nearest index)."""
     if "values" in axis:
         values = np.asarray(axis["values"], dtype=float)
-        return values[np.minimum((u * len(values)).astype(int), len(values) - 1)]
+        return cast("FloatArray", values[np.minimum((u * len(values)).astype(int), len(values) - 1)])
     lo, hi = axis["min"], axis["max"]
-    return np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if axis["log"] else lo + u * (hi - lo)
+    return cast("FloatArray", np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))) if axis["log"] else lo + u * (hi - lo))
 
 
 def _load_base(spec: Mapping[str, Any]) -> Scenario:
@@ -416,6 +443,30 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
         raise StudyError(f"a study is a table of keys, got {type(spec).__name__}")
     spec = dict(spec)
     max_points = _integer("max_points", limits.get("max_points") if max_points is None else max_points, 1)
+    method, seed = _check_top(spec, max_points)
+    axes = _parameter_axes(spec, method)
+    count, how = _point_count(spec, axes, method)
+    _check_points(count, max_points, _COLUMNS, how)
+
+    base = _load_base(spec)
+    robot, controller, reference, disturbance, base_kwargs = base.build()
+    task = bool(controller.task_frames)
+    task_law = cast("TaskSpaceComputedTorque", controller) if task else None  # a task-space law is one
+    joints = list(TASK_AXES) if task else robot.joint_names  # what the gain columns are per
+    gain_names = GAINS[:3] if task else GAINS
+    payload: Payload | None = base_kwargs.get("payload")
+    rcm = task_law is not None and task_law.rcm is not None
+    _check_parameters(base, controller, axes, joints=joints, gain_names=gain_names, task=task, rcm=rcm,
+                      payload=payload)
+    _check_values(axes)
+    table = _sample(axes, method, count, seed)
+    columns = _columns(table, count, controller, task_law, reference, payload, joints=joints, gain_names=gain_names,
+                       rcm=rcm)
+    return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns), max_points)
+
+
+def _check_top(spec: Mapping[str, Any], max_points: int) -> tuple[str, int]:
+    """Check a study's keys but its parameters; its method and seed."""
     check_keys("study", spec, _TOP, error=StudyError)
     for key in ("name", "description", "integrator"):
         if key in spec and not isinstance(spec[key], str):
@@ -437,53 +488,60 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
         _number("duration", spec["duration"], positive=True)
     if "band" in spec:
         _number("band", spec["band"], positive=True)
+    return method, seed
+
+
+def _parameter_axes(spec: Mapping[str, Any], method: str) -> dict[str, dict[str, Any]]:
+    """The study's ``[parameters]``, each axis checked (:func:`_axis`), in the file's order."""
     params = spec.get("parameters", {})
     if not isinstance(params, Mapping):
         raise StudyError(f"[parameters] must be a table of parameters to vary, got {show(params)}")
     if not params:
         raise StudyError("[parameters] must name at least one parameter to vary")
-    axes = {key: _axis(key, value, method) for key, value in params.items()}
-    names = list(axes)
-    if method == "grid":
-        count = math.prod(_axis_size(axes[k]) for k in names)
-        how = " x ".join(f"{magnitude(_axis_size(axes[k]))} {k}" for k in names)
-    else:
-        samples = spec.get("samples")
-        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-            raise StudyError(f"method {method!r} needs samples = N >= 1, got {show(samples)}")
-        count, how = samples, "samples"
-    _check_points(count, max_points, _COLUMNS, how)
+    return {key: _axis(key, value, method) for key, value in params.items()}
 
-    base = _load_base(spec)
-    robot, controller, reference, disturbance, base_kwargs = base.build()
-    task = bool(controller.task_frames)
-    joints = list(TASK_AXES) if task else robot.joint_names  # what the gain columns are per
-    gain_names = GAINS[:3] if task else GAINS
-    payload = base_kwargs.get("payload")
-    rcm = task and controller.rcm is not None
+
+def _point_count(spec: Mapping[str, Any], axes: Mapping[str, Mapping[str, Any]], method: str) -> tuple[int, str]:
+    """The study's number of points, and how it comes about (for the limit's message)."""
+    if method == "grid":
+        count = math.prod(_axis_size(axes[k]) for k in axes)
+        return count, " x ".join(f"{magnitude(_axis_size(axes[k]))} {k}" for k in axes)
+    samples = spec.get("samples")
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise StudyError(f"method {method!r} needs samples = N >= 1, got {show(samples)}")
+    return samples, "samples"
+
+
+def _check_parameters(base: Scenario, controller: Controller, axes: Mapping[str, Any], *, joints: list[str],
+                      gain_names: tuple[str, ...], task: bool, rcm: bool, payload: Payload | None) -> None:
+    """Refuse a parameter the base scenario does not have, or cannot vary."""
     allowed = set(gain_names) | set(SHARED) | set(OPTIONAL) | {f"{g}_{j}" for g in gain_names for j in joints} \
         | (set(RCM_GAINS) if rcm else set())
     if "model" in base.spec["controller"]:
         raise StudyError(f"the base scenario {base.name!r} gives its controller a model "
                          f"({base.spec['controller']['model']}); a study runs the robot's own, scaled per point "
                          "by mismatch: drop [controller] model")
-    if "payload_mass" in params and payload is None:
+    if "payload_mass" in axes and payload is None:
         raise StudyError(f"the base scenario {base.name!r} has no [payload]: payload_mass needs one")
     adaptive = controller.law_file == "adaptive"
-    for key in params:
+    for key in axes:
         if key not in allowed:
             hint = (" (a task-space base's gains are its tip's, kp_<axis> per axis x, y, z)" if task else
                     " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")")
             names = ", ".join(gain_names + (RCM_GAINS if rcm else ()) + SHARED + OPTIONAL)
             raise StudyError(f"unknown parameter {show(key)}; allowed: {names}{hint}")
     if not controller.integral and not adaptive and not task and any(k == "ki" or k.startswith("ki_")
-                                                                     for k in params):
+                                                                     for k in axes):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
-    if not controller.momentum and any(k == "ko" or k.startswith("ko_") for k in params):
+    if not controller.momentum and any(k == "ko" or k.startswith("ko_") for k in axes):
         raise StudyError(f"the base controller ({type(controller).__name__}) has no observer: drop ko")
-    if controller.limit is None and "effort_scale" in params:
+    if controller.limit is None and "effort_scale" in axes:
         raise StudyError(f"the base scenario {base.name!r} does not saturate: effort_scale needs "
                          "[controller] saturate = true")
+
+
+def _check_values(axes: Mapping[str, Mapping[str, Any]]) -> None:
+    """Refuse negative gains and scales, and scales, frequencies and masses that are not positive."""
     for key, axis in axes.items():
         values = axis["values"] if "values" in axis else [axis["min"], axis["max"]]
         if (key in GAINS or key[:2] in GAINS or key in RCM_GAINS) and min(values) < 0:
@@ -493,26 +551,35 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
         if key in ("mismatch", "amplitude_scale", "omega", "effort_scale", "payload_mass") and min(values) <= 0:
             raise StudyError(f"[parameters] {key} must be > 0")
 
+
+def _sample(axes: Mapping[str, Mapping[str, Any]], method: str, count: int, seed: int) -> dict[str, FloatArray]:
+    """The values of each parameter at every point: on the grid, at random, or by Latin hypercube."""
+    names = list(axes)
     if method == "grid":
         mesh = np.meshgrid(*[_grid_values(axes[k]) for k in names], indexing="ij")
-        table = {k: m.reshape(-1) for k, m in zip(names, mesh, strict=True)}
-    elif method == "random":
+        return {k: m.reshape(-1) for k, m in zip(names, mesh, strict=True)}
+    if method == "random":
         u = np.random.default_rng(seed).random((count, len(names)))
-        table = {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
     else:
         from scipy.stats import qmc
 
         u = qmc.LatinHypercube(d=len(names), seed=np.random.default_rng(seed)).random(count)
-        table = {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
-    g = controller.task_gains if task else controller.gains
+    return {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
+
+
+def _columns(table: Mapping[str, FloatArray], count: int, controller: Controller,
+             task_law: TaskSpaceComputedTorque | None, reference: Reference, payload: Payload | None, *,
+             joints: list[str], gain_names: tuple[str, ...], rcm: bool) -> dict[str, np.ndarray]:
+    """The points' table: each parameter per point, a varied one from ``table``, the others the base's."""
+    g = task_law.task_gains if task_law is not None else controller.gains
     columns: dict[str, np.ndarray] = {"point": np.arange(count)}
     for gain in gain_names:
         base_values = controller.ko if gain == "ko" else getattr(g, gain)
         for j, joint in enumerate(joints):
             per_joint = table.get(f"{gain}_{joint}", table.get(gain))
             columns[f"{gain}_{joint}"] = per_joint if per_joint is not None else np.full(count, base_values[j])
-    if rcm:
-        for key, value in zip(RCM_GAINS, controller.rcm_gains, strict=True):
+    if rcm and task_law is not None:
+        for key, value in zip(RCM_GAINS, task_law.rcm_gains, strict=True):
             columns[key] = table.get(key, np.full(count, float(value)))
     for key in SHARED:
         default = 1.0
@@ -521,13 +588,14 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
         columns[key] = table.get(key, np.full(count, default))
     if payload is not None:
         columns["payload_mass"] = table.get("payload_mass", np.full(count, payload.mass))
-    return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns), max_points)
+    return columns
 
 
 def load_study(name_or_path: str | Path, max_points: int | None = None) -> Study:
     """Load a study by shipped name or from a TOML file.
 
     Args:
+        name_or_path: A shipped study's name (:func:`shipped_studies`) or a study file.
         max_points: The most points it may have (:data:`MAX_POINTS` unless raised).
 
     Raises:
@@ -571,6 +639,9 @@ def run_chunk(spec: Mapping[str, Any], ids: list[int], threads: int = 1, max_poi
     """Run the points ``ids`` of the study ``spec`` (a worker's entry: the spec pickles, a Study need not).
 
     Args:
+        spec: The study's validated mapping (:attr:`Study.spec`).
+        ids: The points to run.
+        threads: Threads for the batch (:func:`lapgrasp.batch.simulate_batch`).
         max_points: The limit the sweep's study was validated against.
         key: The sweep's :attr:`Study.key`: a worker whose files or lapgrasp differ refuses rather
             than compute other numbers.
@@ -588,6 +659,11 @@ def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict
 
     A chunk that fails as a whole is rerun point by point, so one bad point is
     recorded as failed with its reason and the others still run.
+
+    Args:
+        study: The study.
+        ids: The points to run.
+        threads: Threads for the batch (:func:`lapgrasp.batch.simulate_batch`).
     """
     rows = study.points.set_index("point").loc[ids].reset_index()
     start = time.perf_counter()
@@ -616,18 +692,25 @@ def run_study_chunk(study: Study, ids: list[int], threads: int = 1) -> list[dict
 
 
 def _metric_names(study: Study) -> tuple[str, ...]:
-    """The metric columns of ``study``'s table: :data:`lapgrasp.batch.METRICS`, and a task-space base's
-    :data:`lapgrasp.loop.TASK_METRICS`."""
+    """The metric columns of ``study``'s table.
+
+    They are :data:`lapgrasp.batch.METRICS`, and a task-space base's :data:`lapgrasp.loop.TASK_METRICS`.
+    """
     from .batch import METRICS
     from .loop import TASK_METRICS
 
     return METRICS + (TASK_METRICS if study.task_space else ())
 
 
-def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
+def run_rows(study: Study, rows: pd.DataFrame, threads: int) -> list[dict[str, Any]]:
     """Run the points ``rows`` (a table like ``study.points``) as one batch; one result row per point.
 
     Raises whatever the batch raises; :func:`run_chunk` is the caller that never does.
+
+    Args:
+        study: The study.
+        rows: The points, a table like ``study.points``.
+        threads: Threads for the batch (:func:`lapgrasp.batch.simulate_batch`).
     """
     from .batch import simulate_batch
 
@@ -635,15 +718,17 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
     task = bool(controller.task_frames)
     joints = TASK_AXES if task else robot.joint_names
 
-    def gains(gain: str) -> np.ndarray:
-        return rows[[f"{gain}_{j}" for j in joints]].to_numpy(dtype=float).T  # (n, N), or (3, N) for a task
+    def gains(gain: str) -> FloatArray:
+        return cast("FloatArray", rows[[f"{gain}_{j}" for j in joints]].to_numpy(dtype=float).T)  # (n, N), (3, N)
 
-    saturate = controller.limit is not None
+    limit = controller.limit
+    saturate = limit is not None
     adaptive = controller.law_file == "adaptive"
     extra: dict[str, Any] = {}
     if adaptive:
-        extra.update(gamma=controller.gamma, bound_scale=controller.bound_scale)
-    if task and controller.rcm is not None:
+        adaptive_law = cast("AdaptiveComputedTorque", controller)  # the adaptive law's class
+        extra.update(gamma=adaptive_law.gamma, bound_scale=adaptive_law.bound_scale)
+    if task and cast("TaskSpaceComputedTorque", controller).rcm is not None:  # a task-space law is one
         extra.update(rcm_gains=rows[list(RCM_GAINS)].to_numpy(dtype=float).T)
     if kwargs.get("payload") is not None:
         extra.update(payload=kwargs["payload"], payload_mass=rows["payload_mass"].to_numpy(dtype=float))
@@ -656,8 +741,8 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
         omega=rows["omega"].to_numpy(dtype=float) if hasattr(reference, "omega") else None,
         mismatch=rows["mismatch"].to_numpy(dtype=float),
         observer_gain=gains("ko") if controller.momentum else None,
-        effort_limit=controller.limit[:, None] * rows["effort_scale"].to_numpy(dtype=float)[None, :]
-        if saturate else None,
+        effort_limit=limit[:, None] * rows["effort_scale"].to_numpy(dtype=float)[None, :]
+        if limit is not None else None,
         saturate=saturate, anti_windup=controller.anti_windup, tracking_time=controller.tracking_time,
         feedforward=controller.feedforward,
         integrator=kwargs["integrator"], control_dt=kwargs["control_dt"], q0=kwargs["q0"], v0=kwargs["v0"],
@@ -678,13 +763,21 @@ def run_rows(study: Study, rows, threads: int) -> list[dict[str, Any]]:
 
 
 def parts_dir(out: str | Path) -> Path:
-    """The folder of finished chunks of a sweep into ``out`` still running or interrupted: ``OUT.parts``."""
+    """The folder of finished chunks of a sweep into ``out`` still running or interrupted: ``OUT.parts``.
+
+    Args:
+        out: The sweep's results table.
+    """
     out = Path(out)
     return out.with_name(out.name + ".parts")
 
 
 def lock_path(out: str | Path) -> Path:
-    """The lock file of a sweep into ``out``: ``OUT.lock``."""
+    """The lock file of a sweep into ``out``: ``OUT.lock``.
+
+    Args:
+        out: The sweep's results table.
+    """
     out = Path(out)
     return out.with_name(out.name + ".lock")
 
@@ -722,7 +815,8 @@ class _Store:
 
     # the lock
 
-    def acquire(self):
+    def acquire(self) -> BaseFileLock:
+        """Take the sweep's lock (``OUT.lock``) or refuse at once; the lock, to release."""
         from filelock import FileLock, Timeout
 
         try:
@@ -742,7 +836,7 @@ class _Store:
         also = f" and {self.parts}" if self.parts.exists() else ""
         return StudyError(f"{self.out}: {what}; choose another --out or delete it{also} to start again")
 
-    def _read(self, path: Path):
+    def _read(self, path: Path) -> Any:  # a pyarrow Table
         import pyarrow.parquet as pq
 
         try:
@@ -829,7 +923,7 @@ class _Store:
         self.tables = tables
         return set(rows["point"].tolist())
 
-    def _check_rows(self, rows) -> None:
+    def _check_rows(self, rows: pd.DataFrame) -> None:
         ids = rows["point"].to_numpy()
         count = len(self.study.points)
         values, counts = np.unique(ids, return_counts=True)
@@ -865,7 +959,7 @@ class _Store:
         self.tables.append(table)
         self.pending = True
 
-    def finish(self):
+    def finish(self) -> pd.DataFrame:
         """Write OUT (if it lacks rows), remove ``OUT.parts``; the table as a pandas DataFrame."""
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -886,14 +980,17 @@ class _Store:
 _SCHEDULER = re.compile(r"(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})")
 
 
-def check_scheduler(address: Any) -> str:
+def check_scheduler(address: object) -> str:
     """``address`` if it is a Dask scheduler address, ``tcp://HOST:PORT`` or ``tls://HOST:PORT``.
+
+    Args:
+        address: The address given (``--scheduler``).
 
     Raises:
         StudyError: anything else.
     """
     match = _SCHEDULER.fullmatch(address) if isinstance(address, str) else None
-    if match is None or not 1 <= int(match[3]) <= 65535:
+    if not isinstance(address, str) or match is None or not 1 <= int(match[3]) <= 65535:
         raise StudyError(f"--scheduler {show(address)} is not a Dask scheduler address; give tcp://HOST:PORT "
                          "(or tls://HOST:PORT), PORT from 1 to 65535")
     return address
@@ -912,18 +1009,19 @@ def _identify(address: str, timeout: float) -> Any:
     import asyncio
     import threading
 
-    from distributed.comm import connect
+    from distributed.comm.core import connect
     from distributed.security import Security
 
-    async def ask():
-        comm = await connect(address, timeout=timeout, **Security().get_connection_args("client"))
+    async def ask() -> Any:
+        args = Security().get_connection_args("client")
+        comm = await connect(address, timeout=timeout, **args)
         try:
             await comm.write({"op": "identity", "reply": True})
             return await comm.read()
         finally:
             comm.abort()
 
-    async def bounded():
+    async def bounded() -> Any:
         try:  # Dask's own timeout covers connecting; this one, a server that then says nothing
             return await asyncio.wait_for(ask(), timeout + 0.5)
         except asyncio.TimeoutError:
@@ -947,7 +1045,7 @@ def _identify(address: str, timeout: float) -> Any:
     return outcome["reply"]
 
 
-def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT):
+def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT) -> Client:
     """A Client of the Dask scheduler at ``scheduler``, or a one-line StudyError within ``timeout`` s."""
     from distributed import Client
 
@@ -969,7 +1067,8 @@ def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT):
         raise StudyError(f"{scheduler} answered, but as {show(kind or type(reply).__name__, 40)}, not as a Dask "
                          "scheduler; give the scheduler's address")
     try:
-        return Client(scheduler, timeout=max(timeout - (time.monotonic() - start), 1.0))  # the default client
+        return Client(
+            scheduler, timeout=max(timeout - (time.monotonic() - start), 1.0))  # the default client
     except (OSError, TimeoutError) as e:
         raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {_first_line(e)}"
                          ) from e
@@ -983,11 +1082,16 @@ def _cpus() -> int:
 
 
 def worker_count(requested: int, chunks: int) -> int:
-    """Workers worth starting: no more than the chunks to run or the CPUs."""
+    """Workers worth starting: no more than the chunks to run or the CPUs.
+
+    Args:
+        requested: The workers asked for.
+        chunks: The chunks to run.
+    """
     return max(1, min(requested, chunks, _cpus()))
 
 
-def _spawn():
+def _spawn() -> multiprocessing.context.SpawnContext:
     import multiprocessing
 
     return multiprocessing.get_context("spawn")
@@ -1000,7 +1104,8 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_processes(chunks, spec, threads, study: Study, workers: int, collect) -> None:
+def _run_processes(chunks: list[list[int]], spec: dict[str, Any], threads: int, study: Study, workers: int,
+                   collect: Callable[[list[dict[str, Any]]], None]) -> None:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     # spawned, not forked: numba's worker threads do not survive a fork of a process that has started them
@@ -1009,7 +1114,7 @@ def _run_processes(chunks, spec, threads, study: Study, workers: int, collect) -
     try:
         futures = [pool.submit(run_chunk, spec, ids, threads, study.max_points, study.key, study.name)
                    for ids in chunks]
-        collected = set()
+        collected: set[Future[list[dict[str, Any]]]] = set()
         try:
             for future in as_completed(futures):
                 collected.add(future)
@@ -1026,7 +1131,7 @@ def _run_processes(chunks, spec, threads, study: Study, workers: int, collect) -
     pool.shutdown(wait=True)
 
 
-def _stop(pool) -> None:
+def _stop(pool: ProcessPoolExecutor) -> None:
     """Cancel a process pool's pending work and stop its workers now: a chunk in flight may take minutes."""
     processes = list((getattr(pool, "_processes", None) or {}).values())  # terminate_workers() is 3.14's
     pool.shutdown(wait=False, cancel_futures=True)
@@ -1047,7 +1152,7 @@ def run_study(
     threads: int | None = None,
     progress: bool = False,
     on_chunk: Callable[[int], None] | None = None,
-):
+) -> pd.DataFrame:
     """Run the unfinished points of ``study`` into the Parquet file ``out``; return the table.
 
     Finished chunks go to ``OUT.parts/`` as they come, and ``out`` is written
@@ -1055,6 +1160,8 @@ def run_study(
     ``OUT.lock`` is held throughout.
 
     Args:
+        study: The study.
+        out: The results table to write (a ``.parquet`` file).
         workers: Local worker processes (``None``: run in this process); at most one per chunk and per CPU.
         scheduler: A Dask scheduler address (``tcp://HOST:PORT``); it must answer within
             :data:`SCHEDULER_TIMEOUT` seconds.
@@ -1096,8 +1203,9 @@ def run_study(
             client.close(timeout=2)
 
 
-def _execute(study: Study, store: _Store, chunks: list[list[int]], *, workers, client, dask_local, threads,
-             progress, on_chunk) -> None:
+def _execute(study: Study, store: _Store, chunks: list[list[int]], *, workers: int | None, client: Client | None,
+             dask_local: int | None, threads: int | None, progress: bool,
+             on_chunk: Callable[[int], None] | None) -> None:
     bar = None
     if progress:
         from tqdm import tqdm
@@ -1119,26 +1227,16 @@ def _execute(study: Study, store: _Store, chunks: list[list[int]], *, workers, c
     spec = study.spec  # as validated: the key hashes it, and each worker checks the key
     cluster = None
     try:
-        if client is not None or dask_local is not None:
-            if dask_local is not None:
-                from distributed import Client, LocalCluster
+        if dask_local is not None:
+            from distributed import Client, LocalCluster
 
-                cluster = LocalCluster(n_workers=worker_count(dask_local, len(chunks)), threads_per_worker=1,
-                                       processes=True, host="127.0.0.1", dashboard_address=None)
-                client = Client(cluster.scheduler_address, timeout=SCHEDULER_TIMEOUT)  # ours: no probe needed
-            from distributed import as_completed
-
-            futures = [client.submit(run_chunk, spec, ids, threads or 1, study.max_points, study.key, study.name,
-                                     pure=False, retries=3) for ids in chunks]
-            try:
-                for future in as_completed(futures):
-                    collect(future.result())
-            except BaseException:
-                try:
-                    client.cancel(futures)
-                except Exception:  # noqa: BLE001, S110 - the client may be the thing that broke
-                    pass
-                raise
+            cluster = LocalCluster(
+                n_workers=worker_count(dask_local, len(chunks)), threads_per_worker=1, processes=True,
+                host="127.0.0.1", dashboard_address=None)
+            client = Client(cluster.scheduler_address,
+                            timeout=SCHEDULER_TIMEOUT)  # ours: no probe needed
+        if client is not None:
+            _run_dask(client, chunks, spec, threads or 1, study, collect)
         elif workers is not None:
             _run_processes(chunks, spec, threads or 1, study, worker_count(workers, len(chunks)), collect)
         else:
@@ -1151,3 +1249,21 @@ def _execute(study: Study, store: _Store, chunks: list[list[int]], *, workers, c
             if client is not None:
                 client.close(timeout=2)
             cluster.close(timeout=2)
+
+
+def _run_dask(client: Client, chunks: list[list[int]], spec: dict[str, Any], threads: int, study: Study,
+              collect: Callable[[list[dict[str, Any]]], None]) -> None:
+    """Run the chunks on the Dask cluster of ``client``; cancel those pending if interrupted."""
+    from distributed import as_completed
+
+    futures = [client.submit(run_chunk, spec, ids, threads, study.max_points, study.key, study.name,
+                             pure=False, retries=3) for ids in chunks]
+    try:
+        for future in as_completed(futures):
+            collect(future.result())
+    except BaseException:
+        try:
+            client.cancel(futures)
+        except Exception:  # noqa: BLE001, S110 - the client may be the thing that broke
+            pass
+        raise

@@ -16,14 +16,17 @@ be added to a reference (teleoperation) that needs ``q, v, a``.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from .exceptions import ScenarioError, TremorError
 from .schema import Key, read_keys
+
+if TYPE_CHECKING:
+    from ._typing import FloatArray
 
 #: The physiological band [Hz] (Wells et al. 2013).
 BAND = (8.0, 12.0)
@@ -44,17 +47,17 @@ class TremorSignal:
         seed: Seed of ``f0`` and the phases: the same seed gives the same signal.
     """
 
-    amplitude: float | np.ndarray
+    amplitude: float | Sequence[float] | np.ndarray
     n: int = 0
     band: tuple[float, float] = BAND
     drift: float = 1.5
     drift_rate: float = 0.2
     modulation: float = 0.3
     modulation_rate: float = 0.5
-    slow: float | np.ndarray = 0.0
+    slow: float | Sequence[float] | np.ndarray = 0.0
     slow_rate: float = 0.1
     seed: int = 0
-    _p: dict = field(init=False, repr=False)
+    _p: dict[str, FloatArray] = field(init=False, repr=False)
     #: Its keys in a scenario (a tremor disturbance, a tool tremor, a reference's or a task path's ``tremor``).
     KEYS: ClassVar[dict[str, Key]] = {
         "amplitude": Key("amplitude A0 per joint (or axis), in the unit of what it perturbs", "N m, rad, N or m"),
@@ -69,6 +72,11 @@ class TremorSignal:
     def from_table(cls, table: Mapping[str, Any], n: int, section: str = "disturbance") -> TremorSignal:
         """The tremor a scenario table describes, for ``n`` joints (or 3 axes of a force or a path).
 
+        Args:
+            table: The tremor's keys, as :data:`KEYS` names them.
+            n: The number of joints (or axes).
+            section: The table's name in the messages.
+
         Raises:
             ScenarioError: an unknown or missing key, a value of the wrong kind, or a tremor it cannot be.
         """
@@ -76,7 +84,15 @@ class TremorSignal:
 
     @classmethod
     def from_keys(cls, section: str, keys: Mapping[str, Any]) -> TremorSignal:
-        """The tremor of :data:`KEYS` already read (``keys`` may hold other keys of its table: they are left)."""
+        """The tremor of :data:`KEYS` already read (``keys`` may hold other keys of its table: they are left).
+
+        Args:
+            section: The table's name in the messages.
+            keys: The values :func:`lapgrasp.schema.read_keys` read.
+
+        Raises:
+            ScenarioError: a band that is not two frequencies, or a tremor it cannot be.
+        """
         kwargs = {name: keys[name] for name in cls.KEYS}
         band = np.atleast_1d(kwargs["band"])
         if band.size != 2:
@@ -124,7 +140,11 @@ class TremorSignal:
         return self._p["A0"] * (1 + self.modulation) + self._p["D"]
 
     def frequency(self, t: np.ndarray) -> np.ndarray:
-        """The instantaneous frequency ``f(t)`` [Hz], shape ``(len(t), n)``."""
+        """The instantaneous frequency ``f(t)`` [Hz], shape ``(len(t), n)``.
+
+        Args:
+            t: The times ``(T,)`` [s].
+        """
         p = self._p
         return p["f0"] + p["df"] * np.sin(2 * np.pi * self.drift_rate * np.asarray(t)[:, None] + p["psi"])
 

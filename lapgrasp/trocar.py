@@ -16,20 +16,32 @@ the check that a path stays reachable and within the joint limits).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import pinocchio as pin
 
 from .controllers.task_space import FRAMES
 from .exceptions import TrocarError
-from .model import Robot
+
+if TYPE_CHECKING:
+    from ._typing import FloatArray
+    from .controllers import TaskSpaceComputedTorque
+    from .model import Robot
+    from .references import Sampled
 
 #: The frames that carry the instrument axis, as the task-space law reads them: its start, and the wrist.
 AXIS_FRAMES = FRAMES[1:]
 
 
 def frame_points(robot: Robot, q: np.ndarray, frames: tuple[str, ...]) -> tuple[np.ndarray, ...]:
-    """The world positions [m] of ``frames`` per configuration, each ``(T, 3)``: one kinematics pass."""
+    """The world positions [m] of ``frames`` per configuration, each ``(T, 3)``: one kinematics pass.
+
+    Args:
+        robot: The model that has the frames.
+        q: One configuration ``(nq,)`` or one per row ``(T, nq)`` [rad].
+        frames: The frames' names.
+    """
     qs = np.atleast_2d(np.asarray(q, float))
     ids = [robot.frame_id(f) for f in frames]
     data = robot.model.createData()
@@ -42,28 +54,51 @@ def frame_points(robot: Robot, q: np.ndarray, frames: tuple[str, ...]) -> tuple[
 
 
 def axis_points(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The instrument axis' two points ``(p_s, p_w)`` [m] per configuration, each ``(T, 3)``."""
+    """The instrument axis' two points ``(p_s, p_w)`` [m] per configuration, each ``(T, 3)``.
+
+    Args:
+        robot: The arm and instrument, with the frames of :data:`AXIS_FRAMES`.
+        q: One configuration ``(nq,)`` or one per row ``(T, nq)`` [rad].
+    """
     ps, pw = frame_points(robot, q, AXIS_FRAMES)
     return ps, pw
 
 
 def distance_to_axis(ps: np.ndarray, pw: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """The distance [m] from ``point`` to the line through ``ps`` and ``pw``, per sample ``(T,)``."""
+    """The distance [m] from ``point`` to the line through ``ps`` and ``pw``, per sample ``(T,)``.
+
+    Args:
+        ps: One point of the line per sample, ``(T, 3)`` [m].
+        pw: Another point of the line per sample, ``(T, 3)`` [m].
+        point: The point ``(3,)`` [m].
+    """
     u = (pw - ps) / np.linalg.norm(pw - ps, axis=1, keepdims=True)
     r = np.asarray(point, float) - ps
-    return np.linalg.norm(r - np.sum(r * u, axis=1, keepdims=True) * u, axis=1)
+    return cast("FloatArray", np.linalg.norm(r - np.sum(r * u, axis=1, keepdims=True) * u, axis=1))
 
 
 def rcm_error(robot: Robot, q: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """The distance [m] from the trocar ``point`` to the instrument axis, per configuration ``(T,)``."""
+    """The distance [m] from the trocar ``point`` to the instrument axis, per configuration ``(T,)``.
+
+    Args:
+        robot: The arm and instrument, with the frames of :data:`AXIS_FRAMES`.
+        q: One configuration ``(nq,)`` or one per row ``(T, nq)`` [rad].
+        point: The trocar point ``(3,)`` [m].
+    """
     return distance_to_axis(*axis_points(robot, q), point)
 
 
 def insertion_depth(robot: Robot, q: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """How far the wrist is past the trocar along the instrument axis [m], per configuration ``(T,)``."""
+    """How far the wrist is past the trocar along the instrument axis [m], per configuration ``(T,)``.
+
+    Args:
+        robot: The arm and instrument, with the frames of :data:`AXIS_FRAMES`.
+        q: One configuration ``(nq,)`` or one per row ``(T, nq)`` [rad].
+        point: The trocar point ``(3,)`` [m].
+    """
     ps, pw = axis_points(robot, q)
     u = (pw - ps) / np.linalg.norm(pw - ps, axis=1, keepdims=True)
-    return np.sum((pw - np.asarray(point, float)) * u, axis=1)
+    return cast("FloatArray", np.sum((pw - np.asarray(point, float)) * u, axis=1))
 
 
 @dataclass(frozen=True)
@@ -91,9 +126,15 @@ def solve_ik(robot: Robot, tip: np.ndarray, trocar: np.ndarray | None, q_guess: 
     ``q_guess`` in the null space, clipped to the joint limits at every step.
 
     Args:
-        robot: The arm and instrument; tip: [m]; trocar: [m] (``None``: the tip alone).
-        q_guess: Where to start, and the posture the redundancy stays near.
-        tol: The residual [m] to reach; damping: the least squares' mu; posture_weight: the null-space pull.
+        robot: The arm and instrument.
+        tip: The tip's target position [m].
+        trocar: The trocar point [m] (``None``: the tip alone).
+        q_guess: Where to start, and the posture the redundancy stays near [rad].
+        tip_frame: The frame that is to reach ``tip``.
+        tol: The residual [m] to reach.
+        max_iterations: The most Gauss-Newton steps to take.
+        damping: The least squares' mu.
+        posture_weight: The null-space pull towards ``q_guess``.
 
     Raises:
         TrocarError: no configuration within the joint limits meets the targets to ``tol`` (it names
@@ -153,15 +194,25 @@ def _perpendicular(u: np.ndarray) -> np.ndarray:
 REACH_TOLERANCE = 1e-4
 
 
-def joint_path(controller, q0: np.ndarray, duration: float, dt: float, trocar: np.ndarray | None = None,
-               tolerance: float = REACH_TOLERANCE):
-    """The task path of a task-space ``controller`` resolved into joint space, checked, as a
-    :class:`lapgrasp.references.Sampled` reference at ``dt / 2`` (every sample and midpoint of a run at ``dt``).
+def joint_path(controller: TaskSpaceComputedTorque, q0: np.ndarray, duration: float, dt: float,
+               trocar: np.ndarray | None = None, tolerance: float = REACH_TOLERANCE) -> Sampled:
+    """The task path of a task-space ``controller`` resolved into joint space, checked.
+
+    The result is a :class:`lapgrasp.references.Sampled` reference at ``dt / 2`` (every sample and
+    midpoint of a run at ``dt``).
 
     The resolution is the controller's own law on its own model, without disturbance, from ``q0`` at
     rest: on an exact model the plant's acceleration is the law's, so the joints follow the second-order
     closed-loop inverse kinematics of the stacked task (tip, RCM, posture in the null space) exactly.
     The joint-space baseline tracks this reference, so it asks for the same path.
+
+    Args:
+        controller: The task-space controller, its path and its trocar (``rcm``).
+        q0: The initial configuration [rad], at rest.
+        duration: How long the path runs [s].
+        dt: The control period [s] of the run the reference is for.
+        trocar: Unused: the trocar is the controller's ``rcm``.
+        tolerance: The tip or RCM error [m] beyond which the path counts as unreachable.
 
     Raises:
         TrocarError: the path leaves the joint limits (naming the time and the joint), or leaves the

@@ -26,18 +26,29 @@ import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ._io import atomic_write_text, builtin, output_file, plain_name, require
 from .analysis import ErrorDynamics
-from .controllers import CONTROLLERS, UnstableGainsWarning
-from .exceptions import LapgraspError, TuneError
+from .controllers import CONTROLLERS
+from .exceptions import LapgraspError, SimulationDiverged, TuneError, UnstableGainsWarning
 from .plots import ERROR_FLOOR
 from .results import SimulationResult
 from .scenarios import Scenario, from_mapping, load_scenario
-from .simulation import SimulationDiverged
+
+if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+
+    from bokeh.application import Application
+    from bokeh.document import Document
+    from bokeh.models.widgets.sliders import Slider
+    from bokeh.plotting import figure
+    from bokeh.server.server import Server
+    from tornado.web import RequestHandler
+
+    from ._typing import FloatArray
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 5006
@@ -70,7 +81,7 @@ class Outcome:
 
     result: SimulationResult | None
     metrics: dict[str, float]
-    poles: list[np.ndarray]
+    poles: list[FloatArray]
     stable: bool
     message: str = ""
     seconds: float = 0.0
@@ -86,7 +97,7 @@ class TuneSession:
 
     scenario: Scenario
     law: str = field(init=False)
-    gains: dict[str, np.ndarray] = field(init=False)
+    gains: dict[str, FloatArray] = field(init=False)
     disturbance_scale: float = 1.0
     tremor_amplitude: float = 0.0
     model_scale: float = 1.0
@@ -118,9 +129,11 @@ class TuneSession:
 
     @property
     def laws(self) -> list[str]:
-        """The computed-torque laws the tuner's gain sliders drive on this plant (the observer refuses mimic
-        joints; the adaptive law's Lambda, K_D and Gamma, and the task-space law's per-axis gains, are not those
-        sliders' gains, so they are not offered)."""
+        """The computed-torque laws the tuner's gain sliders drive on this plant.
+
+        The observer refuses mimic joints; the adaptive law's Lambda, K_D and Gamma, and the task-space law's
+        per-axis gains, are not those sliders' gains, so they are not offered.
+        """
         return [name for name, cls in CONTROLLERS.items()
                 if cls.law_file not in ("adaptive", "task_space")
                 and not (cls.momentum and self.robot.has_mimic_joints)]
@@ -132,6 +145,10 @@ class TuneSession:
             name: ``law``, ``kp``, ``kd``, ``ki``, ``ko``, ``disturbance_scale``, ``tremor_amplitude`` or
                 ``model_scale``.
             value: The new value (a gain for one joint, or for all when ``joint`` is ``None``).
+            joint: The joint a gain is set for, or ``None`` for all of them.
+
+        Raises:
+            TuneError: An unknown setting or joint, or a value out of range.
         """
         if name == "law":
             if value not in self.laws:
@@ -144,9 +161,9 @@ class TuneSession:
                 raise TuneError(f"tremor_amplitude must be between 0 and 1 rad, got {x:g}")
             self.tremor_amplitude = x
             return
-        lo, hi, unit = RANGES.get(name, (None, None, None))
-        if lo is None:
+        if name not in RANGES:
             raise TuneError(f"no setting {name!r}; settings: law, {', '.join(RANGES)}, tremor_amplitude")
+        lo, hi, unit = RANGES[name]
         if not 10.0 ** (lo - 3) <= x <= 10.0 ** (hi + 3):
             raise TuneError(f"{name} = {x:g} {unit} is outside [{10.0 ** (lo - 3):g}, {10.0 ** (hi + 3):g}]")
         if name in self.gains:
@@ -277,7 +294,7 @@ def _slider_value(name: str, value: Any) -> float:
     lo, hi, _ = RANGES[name]
     if not lo - 3 <= x <= hi + 3:  # log10 of the setting: beyond it, 10**x overflows or is meaningless
         raise TuneError(f"{name}: 10^{x:g} is outside [10^{lo - 3:g}, 10^{hi + 3:g}]")
-    return 10.0 ** x
+    return float(10.0 ** x)
 
 
 def _run_columns(session: TuneSession, result: SimulationResult | None) -> dict[str, Any]:
@@ -297,11 +314,18 @@ def _run_columns(session: TuneSession, result: SimulationResult | None) -> dict[
     return cols
 
 
-def readout_rows(outcome: Outcome, runs: int, law: str, band: float, notice: str = "") -> dict[str, list]:
+def readout_rows(outcome: Outcome, runs: int, law: str, band: float, notice: str = "") -> dict[str, list[Any]]:
     """The rows of the page's readout table: the run, what went wrong, Routh-Hurwitz, then the metrics.
 
     Columns: ``quantity``, ``text`` (as shown), ``unit``, ``value`` (the exact number, ``nan`` where none),
     ``key`` (the metric's name in :meth:`SimulationResult.metrics`) and ``color``.
+
+    Args:
+        outcome: The run shown.
+        runs: How many runs the page has made (this one's number).
+        law: The controller's name.
+        band: The rejection band [rad].
+        notice: A setting that was not applied, and why; ``""`` when none.
     """
     red, green, black = "#c00000", "#007000", "#000000"
     simulated = outcome.result.t[-1] if outcome.result is not None and outcome.result.t.size else 0.0
@@ -329,12 +353,18 @@ class ReplayStore:
 
     PATH = "/replay/"
 
-    def __init__(self, size: int = 16):
+    def __init__(self, size: int = 16) -> None:
         self.size = size
         self.pages: dict[str, str] = {}
 
     def put(self, tab: str, run: int, page: str) -> str:
-        """Keep ``page`` as tab ``tab``'s replay of run ``run``; return its URL path."""
+        """Keep ``page`` as tab ``tab``'s replay of run ``run``; return its URL path.
+
+        Args:
+            tab: The browser tab's token.
+            run: The run's number on that page.
+            page: The replay's HTML.
+        """
         for key in [k for k in self.pages if k.startswith(f"{tab}-")]:
             del self.pages[key]
         while len(self.pages) >= self.size:
@@ -344,7 +374,7 @@ class ReplayStore:
         return f"{self.PATH}{key}"
 
 
-def _replay_handler(store: ReplayStore) -> Any:
+def _replay_handler(store: ReplayStore) -> type[RequestHandler]:
     from tornado.web import HTTPError, RequestHandler
 
     class ReplayHandler(RequestHandler):
@@ -363,9 +393,18 @@ _REPLAYS = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lapgrasp-replay
 
 
 def replay_page(result: SimulationResult) -> str:
-    """The self-contained Meshcat replay of ``result`` (about :data:`REPLAY_BUDGET` bytes)."""
+    """The self-contained Meshcat replay of ``result`` (about :data:`REPLAY_BUDGET` bytes).
+
+    Args:
+        result: A run that carries its robot.
+
+    Raises:
+        TuneError: A run without its robot, or a scene too large to embed.
+    """
     from .viewer import Viewer
 
+    if result.robot is None:
+        raise TuneError("a run without its robot has no replay: simulate it, or load it with its robot")
     # its own Pinocchio data: the page's next run may use the cached robot's while this thread draws
     robot = result.robot.with_model(result.robot.model)
     result = replace(result, robot=robot)
@@ -386,267 +425,352 @@ def replay_page(result: SimulationResult) -> str:
         viewer.close()
 
 
-def make_document(doc: Any, scenario: Scenario | str, save_dir: str | Path = ".",
+def make_document(doc: Document, scenario: Scenario | str, save_dir: str | Path = ".",
                   replays: ReplayStore | None = None) -> TuneSession:
     """Build the tuning page of ``scenario`` into the Bokeh document ``doc``; return its session.
 
-    Each document (a browser tab) gets its own :class:`TuneSession`. ``replays`` is where the page's 3-D
-    replay is served from (:func:`serve` gives one); without it the page has no replay.
+    Each document (a browser tab) gets its own :class:`TuneSession`.
+
+    Args:
+        doc: The Bokeh document of one browser tab.
+        scenario: The base scenario, or its name or file.
+        save_dir: The folder the page's "Save scenario" writes into.
+        replays: Where the page's 3-D replay is served from (:func:`serve` gives one); without it the page
+            has no replay.
     """
     require("bokeh", "tune", "tuning")
-    from bokeh.layouts import column, row
-    from bokeh.models import (
-        Button,
-        Checkbox,
-        ColumnDataSource,
-        CustomJSTickFormatter,
-        DataTable,
-        Div,
-        HTMLTemplateFormatter,
-        Legend,
-        Select,
-        Slider,
-        Span,
-        TableColumn,
-        TextInput,
-    )
-    from bokeh.plotting import figure
-
     base = load_scenario(scenario) if isinstance(scenario, (str, Path)) else scenario
-    session = TuneSession(base)
-    n, names = session.n, session.joint_names
-    state: dict[str, Any] = {"runs": 0, "changed": time.monotonic(), "replay_dirty": True, "outcome": None,
-                             "notice": "", "building": False}
-    log_format = CustomJSTickFormatter(code="return Number(Math.pow(10, tick).toPrecision(3)).toString()")
+    return _TunePage(doc, TuneSession(base), save_dir, replays).session
 
-    title = Div(text=f"<h2>lapgrasp tune: {html.escape(base.name)}</h2>"
-                     f"<p>{html.escape(base.description)}</p>", name="title")
-    # a table, not a Div, for what changes on every run: a Div whose text changes re-lays the whole page out
-    # (100 ms and more a run in a browser without a GPU)
-    readout_source = ColumnDataSource(readout_rows(Outcome(None, {}, [], True), 0, session.law, session.band),
-                                      name="readout")
-    cell = HTMLTemplateFormatter(template='<span style="color:<%= color %>"><%- value %></span>')
-    readout = DataTable(source=readout_source, index_position=None, width=530, height=330, name="readout_table",
-                        columns=[TableColumn(field="quantity", title="", width=130),
-                                 TableColumn(field="text", title="this run", width=320, formatter=cell),
-                                 TableColumn(field="unit", title="unit", width=80)])
-    saved = Div(text="", name="saved", width=330, height=60)
-    law = Select(title="controller", value=session.law, options=session.laws, name="law")
-    per_joint = Checkbox(label="gains per joint", active=False, name="per_joint")
 
-    def log_slider(name: str, label: str, value: float, visible: bool = True) -> Slider:
+class _TunePage:
+    """One tuning page: its widgets and plots, and the callbacks that drive its session."""
+
+    def __init__(self, doc: Document, session: TuneSession, save_dir: str | Path,
+                 replays: ReplayStore | None) -> None:
+        self.doc, self.session, self.save_dir, self.replays = doc, session, save_dir, replays
+        self.base = session.scenario
+        self.n, self.names = session.n, session.joint_names
+        self.runs = 0
+        self.changed = time.monotonic()
+        self.replay_dirty = True
+        self.outcome: Outcome | None = None
+        self.notice = ""
+        self.building = False
+        self._widgets()
+        self._plots()
+        self._connect()
+        self.tab = secrets.token_urlsafe(8)
+        self.show_gains()
+        self.update()
+        self._layout()
+
+    # -- building ----------------------------------------------------------------
+
+    def _widgets(self) -> None:
+        """The controls, the readout and the data sources."""
+        from bokeh.models import ColumnDataSource, CustomJSTickFormatter
+        from bokeh.models.widgets.buttons import Button
+        from bokeh.models.widgets.inputs import Checkbox, Select, TextInput
+        from bokeh.models.widgets.markups import Div
+        from bokeh.models.widgets.sliders import Slider
+        from bokeh.models.widgets.tables import DataTable, HTMLTemplateFormatter, TableColumn
+
+        session, base = self.session, self.base
+        self.log_format = CustomJSTickFormatter(code="return Number(Math.pow(10, tick).toPrecision(3)).toString()")
+        self.title = Div(text=f"<h2>lapgrasp tune: {html.escape(base.name)}</h2>"
+                              f"<p>{html.escape(base.description)}</p>", name="title")
+        # a table, not a Div, for what changes on every run: a Div whose text changes re-lays the whole page out
+        # (100 ms and more a run in a browser without a GPU)
+        self.readout_source = ColumnDataSource(readout_rows(Outcome(None, {}, [], stable=True), 0, session.law,
+                                                            session.band), name="readout")
+        cell = HTMLTemplateFormatter(template='<span style="color:<%= color %>"><%- value %></span>')
+        self.readout = DataTable(source=self.readout_source, index_position=None, width=530, height=330,
+                                 name="readout_table",
+                                 columns=[TableColumn(field="quantity", title="", width=130),
+                                          TableColumn(field="text", title="this run", width=320, formatter=cell),
+                                          TableColumn(field="unit", title="unit", width=80)])
+        self.saved = Div(text="", name="saved", width=330, height=60)
+        laws: list[str | tuple[Any, str]] = list(session.laws)  # bokeh's options may be (value, label) too
+        self.law = Select(title="controller", value=session.law, options=laws, name="law")
+        self.per_joint = Checkbox(label="gains per joint", active=False, name="per_joint")
+        self.labels = {"kp": "k_p", "kd": "k_d", "ki": "k_i", "ko": "observer gain K_O"}
+        self.shared = {g: self._log_slider(g, self.labels[g], float(session.gains[g][0])) for g in self.labels}
+        self.joint_sliders = {g: [self._log_slider(f"{g}_{j}", f"{self.labels[g]} {self.names[j]}",
+                                                   float(session.gains[g][j]), visible=False)
+                                  for j in range(self.n)] for g in self.labels}
+        self.scale = self._log_slider("disturbance_scale", "disturbance scale", session.disturbance_scale)
+        self.mismatch = self._log_slider("model_scale", "controller model scale (mismatch)", session.model_scale)
+        self.tremor = Slider(title="teleoperation tremor on the reference [rad]", start=0.0, end=TREMOR_MAX,
+                             step=1e-4, value=min(session.tremor_amplitude, TREMOR_MAX), name="tremor_amplitude",
+                             format="0.0000")
+        self.pin_button = Button(label="Compare with this run", name="pin")
+        self.pin_note = Div(text="a pinned run is drawn thick, dashed and pale under the next runs", width=330)
+        self.unpin_button = Button(label="Clear comparison", name="unpin")
+        self.save_name = TextInput(title=f"save as (in {Path(self.save_dir).resolve()})", value=f"{base.name}-tuned",
+                                   name="save_name")
+        self.save_button = Button(label="Save scenario", button_type="success", name="save")
+        self.replay = Div(text="", name="replay", width=520, height=420)
+        self.run_source = ColumnDataSource(_run_columns(session, None), name="run")
+        self.pinned = ColumnDataSource(_run_columns(session, None), name="pinned")
+        self.poles_source = ColumnDataSource({"re": [], "im": [], "joint": []}, name="poles")
+
+    def _log_slider(self, name: str, label: str, value: float, *, visible: bool = True) -> Slider:
+        """A slider of log10 of the setting ``name``, over its :data:`RANGES`."""
+        from bokeh.models.widgets.sliders import Slider
+
         lo, hi, unit = RANGES[name.split("_")[0] if name[:2] in ("kp", "kd", "ki", "ko") else name]
         return Slider(title=f"{label} [{unit}]" if unit else label, start=lo, end=hi, step=0.01,
-                      value=float(np.clip(math.log10(value), lo, hi)), format=log_format, name=name,
+                      value=float(np.clip(math.log10(value), lo, hi)), format=self.log_format, name=name,
                       visible=visible)
 
-    labels = {"kp": "k_p", "kd": "k_d", "ki": "k_i", "ko": "observer gain K_O"}
-    shared = {g: log_slider(g, labels[g], float(session.gains[g][0])) for g in labels}
-    joint_sliders = {g: [log_slider(f"{g}_{j}", f"{labels[g]} {names[j]}", float(session.gains[g][j]), False)
-                         for j in range(n)] for g in labels}
-    scale = log_slider("disturbance_scale", "disturbance scale", session.disturbance_scale)
-    mismatch = log_slider("model_scale", "controller model scale (mismatch)", session.model_scale)
-    tremor = Slider(title="teleoperation tremor on the reference [rad]", start=0.0, end=TREMOR_MAX, step=1e-4,
-                    value=min(session.tremor_amplitude, TREMOR_MAX), name="tremor_amplitude", format="0.0000")
-    pin_button = Button(label="Compare with this run", name="pin")
-    pin_note = Div(text="a pinned run is drawn thick, dashed and pale under the next runs", width=330)
-    unpin_button = Button(label="Clear comparison", name="unpin")
-    save_name = TextInput(title=f"save as (in {Path(save_dir).resolve()})", value=f"{base.name}-tuned",
-                          name="save_name")
-    save_button = Button(label="Save scenario", button_type="success", name="save")
-    replay = Div(text="", name="replay", width=520, height=420)
+    def _plots(self) -> None:
+        """The plots of ``q``, the error (linear and log), the torque against its limits, and the poles."""
+        from bokeh.models.annotations.geometry import Span
+        from bokeh.plotting import figure
 
-    run_source = ColumnDataSource(_run_columns(session, None), name="run")
-    pinned = ColumnDataSource(_run_columns(session, None), name="pinned")
-    poles_source = ColumnDataSource({"re": [], "im": [], "joint": []}, name="poles")
+        session, run_source, pinned = self.session, self.run_source, self.pinned
+        self.fig_q = fig_q = _time_plot("q and q_d", "[rad]")
+        self.fig_e = fig_e = _time_plot("error e = q_d - q", "[rad]")
+        self.fig_log = fig_log = _time_plot(f"|e| on a log axis, floored at {ERROR_FLOOR:g} rad", "|e| [rad]",
+                                            y_axis_type="log")
+        limits = np.asarray(session.robot.effort_limit, float)
+        bounded = bool(np.any(np.isfinite(limits) & (limits > 0)))
+        self.fig_u = fig_u = _time_plot("torque u" + (", dashed: effort limits" if bounded else " (no effort limits)"),
+                                        "[N m]")
+        fig_e.x_range = fig_log.x_range = fig_u.x_range = fig_q.x_range
+        for j in range(self.n):
+            c = _COLORS[j % len(_COLORS)]
+            label = self.names[j]
+            fig_q.line("t", f"q{j}", source=run_source, color=c, legend_label=f"q {label}")
+            fig_q.line("t", f"qd{j}", source=run_source, color=c, line_dash="dotted", legend_label=f"q_d {label}")
+            fig_e.line("t", f"e{j}", source=run_source, color=c, legend_label=label)
+            fig_log.line("t", f"ae{j}", source=run_source, color=c, legend_label=label)
+            fig_u.line("t", f"u{j}", source=run_source, color=c, legend_label=label)
+            for f, col in ((fig_q, f"q{j}"), (fig_e, f"e{j}"), (fig_log, f"ae{j}"), (fig_u, f"u{j}")):
+                f.line("t", col, source=pinned, color=c, alpha=0.45, line_width=3, line_dash="dashed")
+            limit = float(session.robot.effort_limit[j])
+            if math.isfinite(limit) and limit > 0:
+                for sign in (1.0, -1.0):
+                    fig_u.add_layout(Span(location=sign * limit, dimension="width", line_color=c,
+                                          line_dash="dashed", line_alpha=0.6))
+        # bokeh's stubs leave figure's own options (tools, axis labels, axis types) out of its __init__
+        self.fig_poles = figure(title="error-dynamics poles [1/s]", height=300, width=360,  # type: ignore[call-arg]
+                                x_axis_label="Re", y_axis_label="Im", tools="pan,box_zoom,wheel_zoom,reset")
+        self.fig_poles.scatter("re", "im", source=self.poles_source, size=9, marker="x", line_width=2,
+                               color="#333333")
+        self.fig_poles.add_layout(Span(location=0.0, dimension="height", line_color="#c00000", line_dash="dashed"))
 
-    def plot(title: str, y_label: str, **kwargs) -> Any:
-        f = figure(title=title, height=230, width=640, x_axis_label="t [s]", y_axis_label=y_label,
-                   tools="pan,box_zoom,wheel_zoom,reset,save", **kwargs)
-        f.add_layout(Legend(click_policy="hide", label_text_font_size="8pt"), "right")
-        return f
+    def _connect(self) -> None:
+        """Wire the controls to the session."""
+        for g in self.labels:
+            self.shared[g].on_change("value_throttled", self.slider_changed(g))
+            for j, s in enumerate(self.joint_sliders[g]):
+                s.on_change("value_throttled", self.slider_changed(g, j))
+        for name, s in (("disturbance_scale", self.scale), ("model_scale", self.mismatch),
+                        ("tremor_amplitude", self.tremor)):
+            s.on_change("value_throttled", self.slider_changed(name))
+        self.law.on_change("value", self.law_changed)
+        self.per_joint.on_change("active", lambda attr, old, new: self.show_gains())
+        self.pin_button.on_click(self.pin)
+        self.unpin_button.on_click(self.unpin)
+        self.save_button.on_click(self.save)
 
-    fig_q = plot("q and q_d", "[rad]")
-    fig_e = plot("error e = q_d - q", "[rad]")
-    fig_log = plot(f"|e| on a log axis, floored at {ERROR_FLOOR:g} rad", "|e| [rad]", y_axis_type="log")
-    limits = np.asarray(session.robot.effort_limit, float)
-    bounded = bool(np.any(np.isfinite(limits) & (limits > 0)))
-    fig_u = plot("torque u" + (", dashed: effort limits" if bounded else " (no effort limits)"), "[N m]")
-    fig_e.x_range = fig_log.x_range = fig_u.x_range = fig_q.x_range
-    for j in range(n):
-        c = _COLORS[j % len(_COLORS)]
-        label = names[j]
-        fig_q.line("t", f"q{j}", source=run_source, color=c, legend_label=f"q {label}")
-        fig_q.line("t", f"qd{j}", source=run_source, color=c, line_dash="dotted", legend_label=f"q_d {label}")
-        fig_e.line("t", f"e{j}", source=run_source, color=c, legend_label=label)
-        fig_log.line("t", f"ae{j}", source=run_source, color=c, legend_label=label)
-        fig_u.line("t", f"u{j}", source=run_source, color=c, legend_label=label)
-        for f, col in ((fig_q, f"q{j}"), (fig_e, f"e{j}"), (fig_log, f"ae{j}"), (fig_u, f"u{j}")):
-            f.line("t", col, source=pinned, color=c, alpha=0.45, line_width=3, line_dash="dashed")
-        limit = float(session.robot.effort_limit[j])
-        if math.isfinite(limit) and limit > 0:
-            for sign in (1.0, -1.0):
-                fig_u.add_layout(Span(location=sign * limit, dimension="width", line_color=c, line_dash="dashed",
-                                      line_alpha=0.6))
-    fig_poles = figure(title="error-dynamics poles [1/s]", height=300, width=360, x_axis_label="Re",
-                       y_axis_label="Im", tools="pan,box_zoom,wheel_zoom,reset")
-    fig_poles.scatter("re", "im", source=poles_source, size=9, marker="x", line_width=2, color="#333333")
-    fig_poles.add_layout(Span(location=0.0, dimension="height", line_color="#c00000", line_dash="dashed"))
+    def _layout(self) -> None:
+        """Lay the page out into the document, with the replay's periodic check if it has a replay."""
+        from bokeh.layouts import column, row
 
-    def show_gains() -> None:
-        momentum = CONTROLLERS[session.law].momentum
-        integral = CONTROLLERS[session.law].integral
-        split = bool(per_joint.active)
-        for g in labels:
+        labels, joint_sliders = self.labels, self.joint_sliders
+        controls = column(self.law, self.per_joint, *self.shared.values(),
+                          *(s for g in labels for s in joint_sliders[g]), self.scale, self.mismatch, self.tremor,
+                          row(self.pin_button, self.unpin_button), self.pin_note, self.save_name, self.save_button,
+                          self.saved, width=340)
+        plots = column(self.fig_q, self.fig_e, self.fig_log, self.fig_u)
+        side = column(self.readout, self.fig_poles, self.replay)
+        self.doc.add_root(column(self.title, row(controls, plots, side)))
+        self.doc.title = f"lapgrasp tune: {self.base.name}"
+        if self.replays is not None:
+            self.doc.add_periodic_callback(self.refresh_replay, 250)
+        else:
+            self.replay.text = ("<p>3-D replay: in the page of <code>lapgrasp tune</code>, or "
+                                "<code>lapgrasp.viewer.Viewer(robot).record(result)</code> here</p>")
+
+    # -- callbacks ---------------------------------------------------------------
+
+    def show_gains(self) -> None:
+        """Show the sliders of the law's gains: shared, or per joint."""
+        momentum = CONTROLLERS[self.session.law].momentum
+        integral = CONTROLLERS[self.session.law].integral
+        split = bool(self.per_joint.active)
+        for g in self.labels:
             wanted = (g != "ki" or integral) and (g != "ko" or momentum)
-            shared[g].visible = wanted and not split
-            for s in joint_sliders[g]:
+            self.shared[g].visible = wanted and not split
+            for s in self.joint_sliders[g]:
                 s.visible = wanted and split
 
-    def show_readout() -> None:
-        readout_source.data = readout_rows(state["outcome"], state["runs"], session.law, session.band,
-                                           state["notice"])
+    def show_readout(self) -> None:
+        """Show the last run's readout, with the notice of a setting not applied."""
+        if self.outcome is None:  # before the first run (the page makes one at once): nothing to show
+            return
+        self.readout_source.data = readout_rows(self.outcome, self.runs, self.session.law, self.session.band,
+                                                self.notice)
 
-    def update() -> None:
-        outcome = session.run()
-        state["outcome"] = outcome
-        state["runs"] += 1
-        run_source.data = _run_columns(session, outcome.result)
-        re, im, joint = [], [], []
+    def update(self) -> None:
+        """Run the session's settings and show the run."""
+        outcome = self.session.run()
+        self.outcome = outcome
+        self.runs += 1
+        self.run_source.data = _run_columns(self.session, outcome.result)
+        re: list[float] = []
+        im: list[float] = []
+        joint: list[str] = []
         for j, p in enumerate(outcome.poles):
             re += p.real.tolist()
             im += p.imag.tolist()
-            joint += [names[j]] * p.size
-        poles_source.data = {"re": re, "im": im, "joint": joint}
-        state["notice"] = ""
-        show_readout()
-        state["changed"] = time.monotonic()
-        state["replay_dirty"] = True
-        if replays is not None and 'class="replay"' in replay.text:
+            joint += [self.names[j]] * p.size
+        self.poles_source.data = {"re": re, "im": im, "joint": joint}
+        self.notice = ""
+        self.show_readout()
+        self.changed = time.monotonic()
+        self.replay_dirty = True
+        if self.replays is not None and 'class="replay"' in self.replay.text:
             # the replay is of the settings before this change: taken down until the sliders rest, so the
             # page never shows an old run's motion beside the new plots (nor draws its 3-D scene meanwhile)
-            replay.text = (f'<p class="replay-pending">3-D replay of this run after {REPLAY_IDLE:g} s without '
-                           'a change</p>')
+            self.replay.text = (f'<p class="replay-pending">3-D replay of this run after {REPLAY_IDLE:g} s '
+                                'without a change</p>')
 
-    def changed(name: str, joint: int | None = None):
-        def callback(attr, old, new) -> None:
+    def slider_changed(self, name: str, joint: int | None = None) -> Callable[[str, Any, Any], None]:
+        """The callback of the slider of setting ``name`` (of one ``joint``, or of all when ``None``)."""
+        def callback(attr: str, old: Any, new: Any) -> None:
             try:
-                session.set(name, _slider_value(name, new), joint)
+                self.session.set(name, _slider_value(name, new), joint)
             except TuneError as e:
-                state["notice"] = f"{e} (not applied)"
-                show_readout()
+                self.notice = f"{e} (not applied)"
+                self.show_readout()
                 return
-            if name in joint_sliders:  # the other view of the same gains follows (value only: no callback)
+            if name in self.joint_sliders:  # the other view of the same gains follows (value only: no callback)
                 if joint is None:
-                    for s in joint_sliders[name]:
+                    for s in self.joint_sliders[name]:
                         s.value = new
                 else:
-                    shared[name].value = float(np.clip(math.log10(float(np.mean(session.gains[name]))),
-                                                       shared[name].start, shared[name].end))
-            update()
+                    shared = self.shared[name]
+                    shared.value = float(np.clip(math.log10(float(np.mean(self.session.gains[name]))),
+                                                 shared.start, shared.end))
+            self.update()
         return callback
 
-    def law_changed(attr, old, new) -> None:
+    def law_changed(self, attr: str, old: Any, new: Any) -> None:
+        """Take the law chosen, and run it."""
         try:
-            session.set("law", new)
+            self.session.set("law", new)
         except TuneError as e:
-            state["notice"] = f"{e} (not applied)"
-            show_readout()
+            self.notice = f"{e} (not applied)"
+            self.show_readout()
             return
-        show_gains()
-        update()
+        self.show_gains()
+        self.update()
 
-    for g in labels:
-        shared[g].on_change("value_throttled", changed(g))
-        for j, s in enumerate(joint_sliders[g]):
-            s.on_change("value_throttled", changed(g, j))
-    for s in (scale, mismatch, tremor):
-        s.on_change("value_throttled", changed(s.name))
-    law.on_change("value", law_changed)
-    per_joint.on_change("active", lambda attr, old, new: show_gains())
+    def pin(self) -> None:
+        """Pin the current run: it is drawn under the next ones."""
+        self.pinned.data = dict(self.run_source.data)
 
-    def pin() -> None:
-        pinned.data = dict(run_source.data)
+    def unpin(self) -> None:
+        """Clear the pinned run."""
+        self.pinned.data = _run_columns(self.session, None)
 
-    def unpin() -> None:
-        pinned.data = _run_columns(session, None)
-
-    def save() -> None:
+    def save(self) -> None:
+        """Save the settings as a scenario file, and say where (or why not)."""
         try:
-            path = session.save(save_dir, save_name.value)
+            path = self.session.save(self.save_dir, self.save_name.value)
         except (LapgraspError, OSError) as e:
-            saved.text = f'<p style="color:#c00000">not saved: {html.escape(str(e))}</p>'
+            self.saved.text = f'<p style="color:#c00000">not saved: {html.escape(str(e))}</p>'
             return
-        saved.text = (f'<p class="saved" data-path="{html.escape(str(path))}">saved {html.escape(str(path))}: '
-                      f"<code>lapgrasp simulate {html.escape(str(path))}</code> runs it</p>")
+        self.saved.text = (f'<p class="saved" data-path="{html.escape(str(path))}">saved '
+                           f'{html.escape(str(path))}: <code>lapgrasp simulate {html.escape(str(path))}</code> '
+                           "runs it</p>")
 
-    pin_button.on_click(pin)
-    unpin_button.on_click(unpin)
-    save_button.on_click(save)
-
-    tab = secrets.token_urlsafe(8)
-
-    def refresh_replay() -> None:
-        outcome = state["outcome"]
-        if state["building"] or not state["replay_dirty"] or time.monotonic() - state["changed"] < REPLAY_IDLE:
+    def refresh_replay(self) -> None:
+        """Rebuild the 3-D replay once the settings have rested :data:`REPLAY_IDLE` seconds."""
+        outcome, replays = self.outcome, self.replays
+        if replays is None:  # no store to serve it from (the page then never calls this)
             return
-        state["replay_dirty"] = False
+        if self.building or not self.replay_dirty or time.monotonic() - self.changed < REPLAY_IDLE:
+            return
+        self.replay_dirty = False
         if outcome is None or outcome.result is None or outcome.result.t.size < 2:
-            replay.text = "<p>no run to replay</p>"
+            self.replay.text = "<p>no run to replay</p>"
             return
-        state["building"] = True
-        run = state["runs"]
+        self.building = True
+        run, result = self.runs, outcome.result
 
         def build() -> None:  # off the server's loop: a replay takes most of a second to record
             try:
-                url = replays.put(tab, run, replay_page(outcome.result))
+                url = replays.put(self.tab, run, replay_page(result))
                 text = (f'<iframe class="replay" data-run="{run}" src="{url}" '
                         'style="width:500px;height:400px;border:1px solid #ccc"></iframe>')
             except Exception as e:  # noqa: BLE001 - shown on the page; the server lives on
                 text = f'<p style="color:#c00000">no replay: {html.escape(str(e))}</p>'
 
             def show() -> None:
-                replay.text = text
-                state["building"] = False
+                self.replay.text = text
+                self.building = False
 
-            doc.add_next_tick_callback(show)
+            self.doc.add_next_tick_callback(show)
 
         _REPLAYS.submit(build)
 
-    show_gains()
-    update()
-    controls = column(law, per_joint, *shared.values(), *(s for g in labels for s in joint_sliders[g]), scale,
-                      mismatch, tremor, row(pin_button, unpin_button), pin_note, save_name, save_button, saved,
-                      width=340)
-    plots = column(fig_q, fig_e, fig_log, fig_u)
-    side = column(readout, fig_poles, replay)
-    doc.add_root(column(title, row(controls, plots, side)))
-    doc.title = f"lapgrasp tune: {base.name}"
-    if replays is not None:
-        doc.add_periodic_callback(refresh_replay, 250)
-    else:
-        replay.text = ("<p>3-D replay: in the page of <code>lapgrasp tune</code>, or "
-                       "<code>lapgrasp.viewer.Viewer(robot).record(result)</code> here</p>")
-    return session
+
+def _time_plot(title: str, y_label: str, **kwargs: Any) -> figure:
+    """A plot over time of the page, its legend on the right (a click hides a line)."""
+    from bokeh.models.annotations.legends import Legend
+    from bokeh.plotting import figure
+
+    # bokeh's stubs leave figure's own options (tools, axis labels, axis types) out of its __init__
+    f = figure(title=title, height=230, width=640, x_axis_label="t [s]",  # type: ignore[call-arg]
+               y_axis_label=y_label, tools="pan,box_zoom,wheel_zoom,reset,save", **kwargs)
+    f.add_layout(Legend(click_policy="hide", label_text_font_size="8pt"), "right")
+    return f
 
 
-def application(scenario: Scenario | str, save_dir: str | Path = ".", replays: ReplayStore | None = None) -> Any:
-    """The Bokeh application of :func:`make_document` on ``scenario`` (one session per browser tab)."""
+def application(scenario: Scenario | str, save_dir: str | Path = ".",
+                replays: ReplayStore | None = None) -> Application:
+    """The Bokeh application of :func:`make_document` on ``scenario`` (one session per browser tab).
+
+    Args:
+        scenario: The base scenario, or its name or file.
+        save_dir: The folder the pages save scenarios into.
+        replays: Where the pages' 3-D replays are served from; none without it.
+
+    Raises:
+        TuneError: A scenario the tuner cannot take, before any page asks for it.
+    """
     require("bokeh", "tune", "tuning")
     from bokeh.application import Application
     from bokeh.application.handlers.function import FunctionHandler
 
-    if isinstance(scenario, (str, Path)):
-        scenario = load_scenario(scenario)
-    TuneSession(scenario)  # a scenario the tuner cannot take is refused here, before any page asks
-    return Application(FunctionHandler(lambda doc: make_document(doc, scenario, save_dir, replays)))
+    base = load_scenario(scenario) if isinstance(scenario, (str, Path)) else scenario
+    TuneSession(base)  # a scenario the tuner cannot take is refused here, before any page asks
+
+    def page(doc: Document) -> None:
+        make_document(doc, base, save_dir, replays)
+
+    return Application(FunctionHandler(page))
 
 
 def serve(scenario: Scenario | str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-          save_dir: str | Path = ".") -> Any:
+          save_dir: str | Path = ".") -> Server:
     """Start the tuning server on ``host:port`` (not yet serving: call ``server.io_loop.start()``).
 
     The page is at ``http://host:port/``; each tab's 3-D replay at ``/replay/<tab>-<run>``.
+
+    Args:
+        scenario: The base scenario, or its name or file.
+        host: The address served on (IPv4 or a host name; ``0.0.0.0`` for every interface).
+        port: The port served on.
+        save_dir: The folder the pages save scenarios into.
+
+    Raises:
+        TuneError: An IPv6 ``host``, or a scenario the tuner cannot take.
 
     Returns:
         The ``bokeh.server.server.Server``.
@@ -671,7 +795,12 @@ def serve(scenario: Scenario | str, host: str = DEFAULT_HOST, port: int = DEFAUL
 
 
 def tune(scenario: Scenario | str, notebook_url: str = "localhost:8888") -> None:
-    """Show the tuning page inline in Jupyter (Bokeh's notebook support runs its server in the kernel)."""
+    """Show the tuning page inline in Jupyter (Bokeh's notebook support runs its server in the kernel).
+
+    Args:
+        scenario: The base scenario, or its name or file.
+        notebook_url: The Jupyter server's ``host:port``, which the page's websocket comes from.
+    """
     require("bokeh", "tune", "tuning")
     from bokeh.io import output_notebook, show
 

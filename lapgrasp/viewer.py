@@ -33,17 +33,23 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import numpy as np
 import pinocchio as pin
 
-from ._io import require
-from .description import atomic_write_text
+from ._io import atomic_write_text, require
+from .exceptions import ViewerError
 from .model import Robot
-from .viewer_server import DEFAULT_HOST, ViewerError, ViewerServer, check_zmq_url
+from .viewer_server import DEFAULT_HOST, ViewerServer, check_zmq_url
 
 if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+
+    import zmq
+    from IPython.display import HTML
+
+    from ._typing import ArrayLike, FloatArray, IntArray
     from .results import SimulationResult
 
 #: Largest self-contained replay written by default [bytes].
@@ -121,8 +127,12 @@ TROCAR_VIEW = np.array([0.45, -0.8, 0.55]) / np.linalg.norm([0.45, -0.8, 0.55])
 
 
 class Swatch(NamedTuple):
-    """A colour mark in the page's legend: ``kind`` ``"line"`` (a path), ``"block"``, ``"ghost"`` (translucent)
-    or ``"arrow"``, in ``color`` (``0xRRGGBB``)."""
+    """A colour mark in the page's legend.
+
+    Attributes:
+        kind: ``"line"`` (a path), ``"block"``, ``"ghost"`` (translucent) or ``"arrow"``.
+        color: Its colour, ``0xRRGGBB``.
+    """
 
     kind: str
     color: int
@@ -185,7 +195,7 @@ class SceneWindow:
             ``timeout``, or it answers with something other than its web address.
     """
 
-    def __init__(self, zmq_url: str | None = None, timeout: float = CONNECT_TIMEOUT):
+    def __init__(self, zmq_url: str | None = None, timeout: float = CONNECT_TIMEOUT) -> None:
         from meshcat.servers.tree import SceneTree
 
         self.tree = SceneTree()
@@ -199,11 +209,11 @@ class SceneWindow:
         #: animation time), or ``None`` for a page without an animation (no controls).
         self.t0: float | None = None
         #: Applied to each command's data before it is kept and sent (the ghost's material), or ``None``.
-        self.rewrite = None
+        self.rewrite: Callable[[dict[str, Any]], dict[str, Any]] | None = None
         self.zmq_url = None if zmq_url is None else check_zmq_url(zmq_url)
         self.web_url: str | None = None
         self.timeout = timeout
-        self._socket = None
+        self._socket: zmq.Socket[bytes] | None = None
         if zmq_url is not None:
             self._connect()
             reply = self._request([b"url"])
@@ -221,9 +231,11 @@ class SceneWindow:
     def _connect(self) -> None:
         import zmq
 
+        if self.zmq_url is None:  # an offline window: no server to connect to
+            raise ViewerError("this scene window is offline: give it a zmq_url to connect to a viewer server")
         if self._socket is not None:
             self._socket.close(linger=0)
-        socket = zmq.Context.instance().socket(zmq.REQ)
+        socket: zmq.Socket[bytes] = zmq.Context.instance().socket(zmq.REQ)
         socket.setsockopt(zmq.LINGER, 0)
         socket.setsockopt(zmq.RCVTIMEO, int(self.timeout * 1000))
         socket.setsockopt(zmq.SNDTIMEO, int(self.timeout * 1000))
@@ -234,6 +246,8 @@ class SceneWindow:
     def _request(self, frames: list[bytes]) -> bytes:
         import zmq
 
+        if self._socket is None:  # closed: by close(), or after a request timed out
+            raise ViewerError(f"the connection to the viewer server at {self.zmq_url} is closed")
         try:
             self._socket.send_multipart(frames)
             return self._socket.recv()
@@ -243,8 +257,15 @@ class SceneWindow:
             raise ViewerError(f"no viewer server answered at {self.zmq_url} within {self.timeout:g} s; "
                               "start one with `lapgrasp viewer` or let the viewer start its own") from e
 
-    def send(self, command) -> None:
-        """Record ``command`` in the scene tree and forward it to the server, if any."""
+    def send(self, command: Any) -> None:
+        """Record ``command`` in the scene tree and forward it to the server, if any.
+
+        Args:
+            command: A meshcat command (``meshcat.commands.SetObject``, ...): what it ``lower()``-s to is kept.
+
+        Raises:
+            ViewerError: The server refused the command, or did not answer in time.
+        """
         import umsgpack
         from meshcat.servers.tree import find_node
 
@@ -324,7 +345,7 @@ class SceneWindow:
             self._socket = None
 
 
-def _align(source: np.ndarray, axis: np.ndarray) -> np.ndarray:
+def _align(source: FloatArray, axis: FloatArray) -> FloatArray:
     """A rotation taking unit vector ``source`` to unit ``axis``."""
     c = float(source @ axis)
     if c < -1 + 1e-12:  # opposite: half a turn about an axis perpendicular to both
@@ -333,30 +354,40 @@ def _align(source: np.ndarray, axis: np.ndarray) -> np.ndarray:
         return 2.0 * np.outer(k, k) - np.eye(3)
     k = np.cross(source, axis)
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + K + K @ K / (1 + c)
+    return cast("FloatArray", np.eye(3) + K + K @ K / (1 + c))
 
 
-def _align_y(axis: np.ndarray) -> np.ndarray:
+def _align_y(axis: FloatArray) -> FloatArray:
     """A rotation taking the y axis (meshcat's cylinder axis) to unit ``axis``."""
     return _align(np.array([0.0, 1.0, 0.0]), axis)
 
 
-def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+def _pose(R: FloatArray, p: ArrayLike) -> FloatArray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, p
     return T
 
 
 def rcm_band(error: float) -> str:
-    """The colour band of an RCM error [m]: ``"green"`` below :data:`RCM_GREEN_BELOW` (0.05 mm),
-    ``"yellow"`` up to :data:`RCM_YELLOW_BELOW` (0.1 mm), ``"red"`` above it or when not finite."""
+    """The colour band of an RCM error [m].
+
+    ``"green"`` below :data:`RCM_GREEN_BELOW` (0.05 mm), ``"yellow"`` up to :data:`RCM_YELLOW_BELOW` (0.1 mm),
+    ``"red"`` above it or when not finite.
+
+    Args:
+        error: The RCM error [m].
+    """
     if not np.isfinite(error) or error > RCM_YELLOW_BELOW:
         return "red"
     return "green" if error < RCM_GREEN_BELOW else "yellow"
 
 
 def rcm_color(error: float) -> int:
-    """The shaft line's colour (``0xRRGGBB``) for an RCM error [m]: :data:`RCM_COLORS` of :func:`rcm_band`."""
+    """The shaft line's colour (``0xRRGGBB``) for an RCM error [m]: :data:`RCM_COLORS` of :func:`rcm_band`.
+
+    Args:
+        error: The RCM error [m].
+    """
     return RCM_COLORS[rcm_band(error)]
 
 
@@ -376,8 +407,12 @@ def _rcm_legend_entry() -> list[str | Swatch]:
 
 
 def rcm_legend(max_error: float | None = None) -> str:
-    """The legend's line that states the shaft line's colour scale (as text), and the run's largest RCM error
-    [m] if given (the page's metrics line states it)."""
+    """The legend's line that states the shaft line's colour scale (as text).
+
+    Args:
+        max_error: The run's largest RCM error [m], stated after the scale; none when ``None`` (the page's
+            metrics line states it).
+    """
     text = "".join(p for p in _rcm_legend_entry() if isinstance(p, str))
     return text if max_error is None else f"{text} (max {max_error * 1e3:.3f} mm)"
 
@@ -388,9 +423,14 @@ def _task_space(result: SimulationResult) -> bool:
 
 
 def metrics_line(result: SimulationResult) -> str:
-    """The page's line of the run's metrics (:meth:`~lapgrasp.results.SimulationResult.metrics`, 4 significant
-    digits): the RMS and the largest joint error, the peak torque; for a task-space run the tip's largest error
-    (its joint error is from the posture reference), and for a run through a trocar its largest RCM error."""
+    """The page's line of the run's metrics (:meth:`~lapgrasp.results.SimulationResult.metrics`, 4 digits).
+
+    It gives the RMS and the largest joint error, the peak torque; for a task-space run the tip's largest error
+    (its joint error is from the posture reference), and for a run through a trocar its largest RCM error.
+
+    Args:
+        result: The run.
+    """
     m = result.metrics()
     error = "posture error" if _task_space(result) else "joint error"
     parts = [f"{error} RMS {m['rms_error']:.4g} rad, max {m['max_error']:.4g} rad",
@@ -411,8 +451,8 @@ def _length(metres: float) -> str:
 
 def _name_list(names: Sequence[str]) -> str:
     """``panda_link0-7`` for names that differ only in a run of consecutive trailing numbers, else joined."""
-    parts = [re.fullmatch(r"(.*?)(\d+)", n) for n in names]
-    if len(names) > 2 and all(parts) and len({m[1] for m in parts}) == 1:
+    parts = [m for m in (re.fullmatch(r"(.*?)(\d+)", n) for n in names) if m is not None]
+    if len(names) > 2 and len(parts) == len(names) and len({m[1] for m in parts}) == 1:
         numbers = [int(m[2]) for m in parts]
         if numbers == list(range(numbers[0], numbers[0] + len(numbers))):
             return f"{parts[0][1]}{numbers[0]}-{numbers[-1]}"
@@ -423,9 +463,11 @@ def _has_rcm(result: SimulationResult) -> bool:
     return result.rcm_error is not None and "rcm" in result.info
 
 
-def _entry(result: SimulationResult) -> np.ndarray:
-    """The entry direction (the abdominal wall's normal, into the body), unit: ``info["entry"]``, or else
-    from the trocar towards the tip's mean position, or else straight down."""
+def _entry(result: SimulationResult) -> FloatArray:
+    """The entry direction (the abdominal wall's normal, into the body), unit.
+
+    It is ``info["entry"]``, or else from the trocar towards the tip's mean position, or else straight down.
+    """
     entry = result.info.get("entry")
     if entry is None:
         entry = np.mean(result.tip, axis=0) - np.asarray(result.info["rcm"], dtype=float)
@@ -434,27 +476,27 @@ def _entry(result: SimulationResult) -> np.ndarray:
     return entry / norm if norm > 1e-9 else np.array([0.0, 0.0, -1.0])
 
 
-def _torus(radius: float, tube: float):
+def _torus(radius: float, tube: float) -> Any:
     """A three.js torus of ``radius`` and ``tube`` radius [m], in its xy plane (meshcat has none of its own)."""
     import meshcat.geometry as mg
 
-    class Torus(mg.Geometry):
-        def lower(self, object_data):
+    class Torus(mg.Geometry):  # type: ignore[misc]  # meshcat ships no types: its Geometry is Any to mypy
+        def lower(self, object_data: Any) -> dict[str, Any]:
             return {"uuid": self.uuid, "type": "TorusGeometry", "radius": radius, "tube": tube,
                     "radialSegments": 16, "tubularSegments": 48}
 
     return Torus()
 
 
-def _mesh_bytes(obj) -> int:
+def _mesh_bytes(obj: pin.GeometryObject) -> int:
     """The size [bytes] of a geometry object's mesh file; 0 for a primitive."""
     path = obj.meshPath
     return os.path.getsize(path) if path and os.path.isfile(path) else 0
 
 
-def _collision_stand_ins(robot: Robot) -> dict[str, list]:
+def _collision_stand_ins(robot: Robot) -> dict[str, list[pin.GeometryObject]]:
     """Visual mesh object name -> the collision mesh objects of its link (the same parent frame)."""
-    by_frame: dict[int, list] = {}
+    by_frame: dict[int, list[pin.GeometryObject]] = {}
     for obj in robot.collision_model.geometryObjects:
         if _mesh_bytes(obj):
             by_frame.setdefault(obj.parentFrame, []).append(obj)
@@ -463,9 +505,11 @@ def _collision_stand_ins(robot: Robot) -> dict[str, list]:
 
 
 def _visual_model(robot: Robot, replace: Sequence[str]) -> pin.GeometryModel:
-    """The robot's visual model, each object named in ``replace`` drawn from its link's collision meshes
-    (under the visual object's name, so that it takes the same node; in its colour), each object on a link
-    of :data:`PART_COLORS` in that colour."""
+    """The robot's visual model, each object named in ``replace`` drawn from its link's collision meshes.
+
+    The stand-ins take the visual object's name, so that they take the same node, and its colour; each object
+    on a link of :data:`PART_COLORS` is drawn in that colour.
+    """
     link = {obj.name: robot.model.frames[obj.parentFrame].name for obj in robot.visual_model.geometryObjects}
     recolor = {name for name, frame in link.items() if frame in PART_COLORS}
     if not replace and not recolor:
@@ -487,7 +531,7 @@ def _visual_model(robot: Robot, replace: Sequence[str]) -> pin.GeometryModel:
     return model
 
 
-def _joint_axis(robot: Robot, joint: str) -> np.ndarray:
+def _joint_axis(robot: Robot, joint: str) -> FloatArray:
     kind = robot.model.joints[robot.joint_id(joint)].shortname()
     for letter, axis in (("X", [1.0, 0, 0]), ("Y", [0, 1.0, 0]), ("Z", [0, 0, 1.0])):
         if kind.endswith(letter):
@@ -517,8 +561,8 @@ class Viewer:
             cannot be started, or it does not answer within 5 s.
     """
 
-    def __init__(self, robot: Robot, zmq_url: str | None = None, live: bool = False, host: str = DEFAULT_HOST,
-                 geometry: str = "auto"):
+    def __init__(self, robot: Robot, zmq_url: str | None = None, *, live: bool = False, host: str = DEFAULT_HOST,
+                 geometry: str = "auto") -> None:
         if geometry not in GEOMETRIES:
             raise ViewerError(f"geometry must be one of {', '.join(map(repr, GEOMETRIES))}, got {geometry!r}")
         require("meshcat", "viewer", "the viewer")
@@ -534,18 +578,18 @@ class Viewer:
         self.server = ViewerServer(host=host) if live and zmq_url is None else None
         try:
             self.window = SceneWindow(zmq_url if zmq_url is not None else
-                                      self.server.zmq_url if self.server else None)
+                                      self.server.zmq_url if self.server is not None else None)
         except ViewerError:
             self.close()
             raise
         self.vis = meshcat.Visualizer(window=self.window)
         for node in ("/Grid", "/Axes"):  # metres-wide grid and axes dwarf a 10 mm wrist
-            self.vis[node].set_property("visible", False)
-        self._robots: dict[str, tuple[Robot, object]] = {}
-        self._offsets: dict[str, np.ndarray] = {}  # each drawn robot's shift [m]
+            self.vis[node].set_property("visible", value=False)
+        self._robots: dict[str, tuple[Robot, Any]] = {}  # each drawn robot and its MeshcatVisualizer
+        self._offsets: dict[str, FloatArray] = {}  # each drawn robot's shift [m]
         self._rgba: dict[str, list[float] | None] = {}
-        self._materials: dict[str, dict | None] = {}
-        self._shown: dict[str, np.ndarray] = {}  # each drawn robot's last configuration
+        self._materials: dict[str, dict[str, Any] | None] = {}
+        self._shown: dict[str, FloatArray] = {}  # each drawn robot's last configuration
         self._scenario: str | None = None
         self._controller: str | None = None
         if geometry == "collision":
@@ -560,13 +604,17 @@ class Viewer:
         return self.window.web_url
 
     def add_robot(self, name: str, robot: Robot, rgba: Sequence[float] | None = None,
-                  offset: Sequence[float] = (0.0, 0.0, 0.0), material: dict | None = None) -> None:
+                  offset: ArrayLike = (0.0, 0.0, 0.0), material: dict[str, Any] | None = None) -> None:
         """Draw ``robot`` under node ``name``, optionally in one colour and shifted by ``offset`` [m].
 
-        Args:
-            material: three.js material properties given to every part (the ghost's :data:`GHOST_MATERIAL`).
-
         Drawing a name again redraws it (in the viewer's current geometry), in the pose it was shown in.
+
+        Args:
+            name: The robot's node in the scene.
+            robot: The robot to draw.
+            rgba: One colour for every part, ``[r, g, b, a]`` in [0, 1]; default: the meshes' own.
+            offset: Its shift [m] in the world frame.
+            material: three.js material properties given to every part (the ghost's :data:`GHOST_MATERIAL`).
         """
         from pinocchio.visualize import MeshcatVisualizer
 
@@ -575,7 +623,7 @@ class Viewer:
         if material:
             prefix = f"/meshcat/{name}/"
 
-            def rewrite(data):
+            def rewrite(data: dict[str, Any]) -> dict[str, Any]:
                 if data.get("type") == "set_object" and str(data.get("path", "")).startswith(prefix):
                     for m in data["object"].get("materials", []):
                         m.update(material)
@@ -603,7 +651,7 @@ class Viewer:
         for name, (robot, _) in list(self._robots.items()):
             self.add_robot(name, robot, self._rgba[name], self._offsets[name], self._materials[name])
 
-    def _placements(self, name: str, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
+    def _placements(self, name: str, q: FloatArray) -> list[tuple[str, FloatArray]]:
         """(node, transform) of every visual geometry of robot ``name`` at ``q``."""
         from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
 
@@ -616,22 +664,31 @@ class Viewer:
             out.append((viz.getViewerNodeName(obj, pin.GeometryType.VISUAL), T))
         return out
 
-    def display(self, q: np.ndarray, name: str = "robot") -> None:
-        """Place robot ``name`` at configuration ``q``."""
+    def display(self, q: ArrayLike, name: str = "robot") -> None:
+        """Place robot ``name`` at configuration ``q``.
+
+        Args:
+            q: The configuration, ``(nq,)``.
+            name: The robot's node (:meth:`add_robot`).
+        """
         q = np.asarray(q, dtype=float)
         for node, T in self._placements(name, q):
             self.vis[node].set_transform(T)
         self._shown[name] = q
 
-    def look_at(self, target: Sequence[float], distance: float,
-                direction: Sequence[float] = (0.35, -0.92, 0.15)) -> None:
-        """Aim the camera at ``target`` [m] from ``distance`` [m] along ``direction`` (the camera's offset
-        from the target per metre of ``distance``, world frame, z up; default: from the side, a little above).
+    def look_at(self, target: ArrayLike, distance: float, direction: ArrayLike = (0.35, -0.92, 0.15)) -> None:
+        """Aim the camera at ``target`` [m] from ``distance`` [m] along ``direction``.
 
         meshcat's orbit controls always look at the world origin (moving the
         camera node moves the camera, not what it looks at), so the scene is
         shifted to bring ``target`` to the origin instead. The near clipping
         plane is put at :data:`NEAR_PLANE` of ``distance``.
+
+        Args:
+            target: What the camera looks at [m], world frame.
+            distance: The camera's distance from it [m].
+            direction: The camera's offset from the target per metre of ``distance``, world frame, z up;
+                default: from the side, a little above.
         """
         self.vis.set_transform(_translation(-np.asarray(target, dtype=float)))
         d = distance * np.asarray(direction, dtype=float)  # world offset of the camera
@@ -656,17 +713,23 @@ class Viewer:
 
     @staticmethod
     def _ghost_default(result: SimulationResult) -> bool:
-        """Whether a ghost is drawn unless asked: for joint-space runs. A task-space run's ``q_ref`` is
-        its posture task's reference (the start pose, unless the scenario gives one), not a configuration
-        its path asks for."""
+        """Whether a ghost is drawn unless asked: for joint-space runs.
+
+        A task-space run's ``q_ref`` is its posture task's reference (the start pose, unless the scenario
+        gives one), not a configuration its path asks for.
+        """
         return not _task_space(result)
 
-    def show_result(self, result: SimulationResult, compare: SimulationResult | None = None,
+    def show_result(self, result: SimulationResult, compare: SimulationResult | None = None, *,
                     ghost: bool | None = None, arrows: bool | None = None) -> None:
-        """Draw the static overlays of ``result`` (and ``compare`` beside it): tip paths, ghost, arrows,
-        and for a run through a trocar the wall, the trocar, the RCM and the shaft line.
+        """Draw the static overlays of ``result`` (and ``compare`` beside it).
+
+        They are the tip paths, the ghost, the arrows, and for a run through a trocar the wall, the trocar,
+        the RCM and the shaft line.
 
         Args:
+            result: The run.
+            compare: A second run, drawn on a second robot beside the first; none when ``None``.
             ghost: Draw the desired configuration, translucent; default: for joint-space runs only.
             arrows: Draw the disturbance torque at each joint; default: unless the run is through a trocar
                 (its tremor is a force at the tip, and the wrist's arrows would cover the stitch).
@@ -676,7 +739,7 @@ class Viewer:
         self._check(result, self.robot)
         ghost = self._ghost_default(result) if ghost is None else ghost
         arrows = not _has_rcm(result) if arrows is None else arrows
-        runs = [("robot", result)]
+        runs: list[tuple[str, SimulationResult]] = [("robot", result)]
         if compare is not None:
             self._check(compare, self.robot)
             if "robot_b" not in self._robots:
@@ -702,7 +765,7 @@ class Viewer:
                         mg.Cylinder(4 * radius, radiusTop=0.0, radiusBottom=2.5 * radius), material)
             if _has_rcm(res):
                 self._draw_trocar(name, res)
-        self.window.legend = self._legend(runs, ghost, arrows)
+        self.window.legend = self._legend(runs, ghost=ghost, arrows=arrows)
         self.window.heading = []
         for name, res in runs:
             where = {"robot": " (left)", "robot_b": " (right)"}[name] if compare is not None else ""
@@ -714,9 +777,10 @@ class Viewer:
         self._update_page()
         self._frame_camera(result)
 
-    def _legend(self, runs, ghost: bool, arrows: bool) -> list[list[str | Swatch]]:
+    def _legend(self, runs: Sequence[tuple[str, SimulationResult]], *, ghost: bool,
+                arrows: bool) -> list[str | list[str | Swatch]]:
         """The page's legend of what :meth:`show_result` drew for ``runs`` ((name, result) pairs)."""
-        legend: list[list[str | Swatch]] = [[Swatch("line", ACTUAL_COLOR), "actual tip path"],
+        legend: list[str | list[str | Swatch]] = [[Swatch("line", ACTUAL_COLOR), "actual tip path"],
                                             [Swatch("line", DESIRED_COLOR), "desired tip path"]]
         if ghost:
             legend.append([Swatch("ghost", DESIRED_COLOR), "ghost: the desired configuration (translucent)"])
@@ -759,11 +823,15 @@ class Viewer:
         for b, node in _band_nodes().items():
             self.vis[f"{base}/shaft_line/{node}"].set_property("visible", b == band)
 
-    def _shaft_lines(self, name: str, res: SimulationResult, ks: np.ndarray) -> tuple[np.ndarray, list[str]]:
-        """The shaft line's transform at samples ``ks`` (centred where the instrument axis passes the trocar,
-        along it) and its colour band (:func:`rcm_band` of the RCM error)."""
+    def _shaft_lines(self, name: str, res: SimulationResult, ks: IntArray) -> tuple[FloatArray, list[str]]:
+        """The shaft line's transform at samples ``ks``, and its colour band (:func:`rcm_band` of the RCM error).
+
+        The line is centred where the instrument axis passes the trocar, along it.
+        """
         from .trocar import axis_points
 
+        if res.rcm_error is None:
+            raise ViewerError("a shaft line needs a run through a trocar: this one has no RCM error")
         ps, pw = axis_points(self.robot, res.q[ks])
         u = (pw - ps) / np.linalg.norm(pw - ps, axis=1, keepdims=True)
         trocar = np.asarray(res.info["rcm"], dtype=float)
@@ -771,7 +839,7 @@ class Viewer:
         transforms = np.array([_pose(_align_y(uk), ck) for uk, ck in zip(u, nearest, strict=True)])
         return transforms, [rcm_band(float(e)) for e in res.rcm_error[ks]]
 
-    def _region(self, result: SimulationResult) -> tuple[np.ndarray, float]:
+    def _region(self, result: SimulationResult) -> tuple[FloatArray, float]:
         """Centre and size [m] of what moves: the free joints and both tip paths (and the trocar).
 
         The camera frames it and the arrows are scaled to it, so the 10 mm wrist
@@ -780,10 +848,10 @@ class Viewer:
         robot = self.robot
         pin.forwardKinematics(robot.model, robot.data, result.q[0])
         joints = np.array([robot.data.oMi[robot.joint_id(j)].translation for j in robot.joint_names])
-        points = [joints, result.tip, result.tip_ref]
+        parts = [joints, result.tip, result.tip_ref]
         if _has_rcm(result):
-            points.append(np.asarray(result.info["rcm"], dtype=float)[None])
-        points = np.vstack(points)
+            parts.append(np.asarray(result.info["rcm"], dtype=float)[None])
+        points = np.vstack(parts)
         lo, hi = points.min(axis=0), points.max(axis=0)
         return 0.5 * (lo + hi), max(float(np.linalg.norm(hi - lo)), 1e-3)
 
@@ -802,7 +870,8 @@ class Viewer:
         else:
             self.look_at(center, distance)
 
-    def _arrow_transforms(self, name: str, res: SimulationResult, k: int, scale: float, radius: float):
+    def _arrow_transforms(self, name: str, res: SimulationResult, k: int, scale: float,
+                          radius: float) -> list[tuple[str, FloatArray, FloatArray, float]]:
         """(node, shaft transform, head transform, length) of each joint's disturbance arrow at sample ``k``."""
         robot = self.robot
         pin.forwardKinematics(robot.model, robot.data, res.q[k])
@@ -825,20 +894,22 @@ class Viewer:
         peak = max(float(np.max(np.abs(r.disturbance))) for r in results)
         return (0.3 * extent / peak if peak > 0 else 0.0), 0.01 * extent
 
-    def _frames(self, result: SimulationResult, fps: float) -> np.ndarray:
+    def _frames(self, result: SimulationResult, fps: float) -> IntArray:
         step = max(1, int(round(1.0 / (fps * result.dt))))
         return np.arange(0, result.t.size, step)
 
-    def _animated_nodes(self, runs, ghost: bool, arrows: bool) -> int:
+    def _animated_nodes(self, runs: Sequence[tuple[str, SimulationResult]], *, ghost: bool, arrows: bool) -> int:
         """How many nodes each animation frame moves."""
         return sum(len(self._robots[n][1].visual_model.geometryObjects) * (2 if ghost else 1) +
                    (2 * len(self.robot.joint_names) if arrows else 0) + (2 if _has_rcm(r) else 0) for n, r in runs)
 
     def record(self, result: SimulationResult, compare: SimulationResult | None = None, fps: float | None = None,
-               ghost: bool | None = None, arrows: bool | None = None, budget: int = HTML_BUDGET) -> int:
+               *, ghost: bool | None = None, arrows: bool | None = None, budget: int = HTML_BUDGET) -> int:
         """Record ``result`` (and ``compare`` beside it) as a Meshcat animation.
 
         Args:
+            result: The run.
+            compare: A second run, recorded on a second robot beside the first; none when ``None``.
             fps: Frames per simulated second; default: as many as fit ``budget``, from 10 to 30
                 (a robot whose meshes alone exceed the budget gets 10, with a warning).
             ghost: Draw and animate the desired configuration; default: for joint-space runs only.
@@ -853,22 +924,18 @@ class Viewer:
 
         ghost = self._ghost_default(result) if ghost is None else ghost
         arrows = not _has_rcm(result) if arrows is None else arrows
-        self.show_result(result, compare, ghost, arrows)
+        self.show_result(result, compare, ghost=ghost, arrows=arrows)
         self.window.t0 = float(result.t[0])  # the page's controls show the run's time
-        runs = [("robot", result)] + ([("robot_b", compare)] if compare is not None else [])
+        runs: list[tuple[str, SimulationResult]] = [("robot", result)]
+        if compare is not None:
+            runs.append(("robot_b", compare))
         per_node = 260  # [bytes] per node and frame: position + quaternion, msgpack then base64
         base = len(self.window.html())
-        estimate = base + per_node * self._animated_nodes(runs, ghost, arrows) * (fps or MIN_FPS) * result.duration
+        estimate = (base + per_node * self._animated_nodes(runs, ghost=ghost, arrows=arrows) * (fps or MIN_FPS)
+                    * result.duration)
         if self.geometry == "auto" and not self._replace and estimate > budget:
-            visual = {obj.name: obj for obj in self.robot.visual_model.geometryObjects}
-            large = [n for n in _collision_stand_ins(self.robot) if _mesh_bytes(visual[n]) > LARGE_MESH]
-            if large:
-                self._use_collision_meshes(large)
-                self.note = (f"{_name_list(self.simplified)} drawn from collision meshes: the visual ones make a "
-                             f"{base / 1e6:.0f} MB page (Viewer(robot, geometry='visual') keeps them)")
-                self._update_page()
-                base = len(self.window.html())
-        per_frame = per_node * self._animated_nodes(runs, ghost, arrows)
+            base = self._simplify_large_meshes(base)
+        per_frame = per_node * self._animated_nodes(runs, ghost=ghost, arrows=arrows)
         if fps is None:
             # below 10 fps the per-part interpolation of poses pulls the links apart between frames
             fps = float(np.clip((budget - base) / max(per_frame * result.duration, 1.0), MIN_FPS, 30.0))
@@ -907,20 +974,50 @@ class Viewer:
         self.vis.set_animation(anim, play=True, repetitions=1)
         return int(frames.size)
 
-    def play(self, result: SimulationResult, speed: float = 1.0, fps: float = 30.0, ghost: bool | None = None,
+    def _simplify_large_meshes(self, base: int) -> int:
+        """Draw the visual meshes over :data:`LARGE_MESH` from collision meshes, and say so in :attr:`note`.
+
+        Args:
+            base: The size [bytes] of the page without its animation, with the visual meshes.
+
+        Returns:
+            That size with the meshes drawn now (``base`` when none was replaced).
+        """
+        visual = {obj.name: obj for obj in self.robot.visual_model.geometryObjects}
+        large = [n for n in _collision_stand_ins(self.robot) if _mesh_bytes(visual[n]) > LARGE_MESH]
+        if not large:
+            return base
+        self._use_collision_meshes(large)
+        self.note = (f"{_name_list(self.simplified)} drawn from collision meshes: the visual ones make a "
+                     f"{base / 1e6:.0f} MB page (Viewer(robot, geometry='visual') keeps them)")
+        self._update_page()
+        return len(self.window.html())
+
+    def play(self, result: SimulationResult, speed: float = 1.0, fps: float = 30.0, *, ghost: bool | None = None,
              arrows: bool | None = None) -> None:
-        """Play ``result`` live, ``speed`` times real time (needs a live viewer)."""
+        """Play ``result`` live, ``speed`` times real time (needs a live viewer).
+
+        Args:
+            result: The run.
+            speed: How many times real time, > 0.
+            fps: Frames per simulated second.
+            ghost: Draw and move the desired configuration; default: for joint-space runs only.
+            arrows: Draw and move the disturbance torques; default: unless the run is through a trocar.
+
+        Raises:
+            ViewerError: An offline viewer, or a ``speed`` that is not > 0.
+        """
         if self.window.zmq_url is None:
             raise ViewerError("play() needs a live viewer: Viewer(robot, live=True) or zmq_url=...")
         if not speed > 0:
             raise ViewerError(f"speed must be > 0, got {speed}")
         ghost = self._ghost_default(result) if ghost is None else ghost
         arrows = not _has_rcm(result) if arrows is None else arrows
-        self.show_result(result, None, ghost, arrows)
+        self.show_result(result, None, ghost=ghost, arrows=arrows)
         scale, radius = self._arrow_size([result])
         frames = self._frames(result, fps)
         lines = self._shaft_lines("robot", result, frames) if _has_rcm(result) else None
-        shown = None
+        shown: str | None = None
         start = time.monotonic()
         for i, k in enumerate(frames):
             self.display(result.q[k])
@@ -947,38 +1044,49 @@ class Viewer:
         return self.window.html()
 
     def save_html(self, path: str | Path) -> Path:
-        """Write :meth:`to_html` to ``path`` (atomically)."""
+        """Write :meth:`to_html` to ``path`` (atomically); return the path.
+
+        Args:
+            path: The HTML file to write.
+        """
         path = Path(path)
         atomic_write_text(path, self.to_html())
         return path
 
-    def jupyter_cell(self, height: int = 420):
-        """The viewer inline in a notebook: the live page, or the scene as a self-contained frame."""
+    def jupyter_cell(self, height: int = 420) -> HTML:
+        """The viewer inline in a notebook: the live page, or the scene as a self-contained frame.
+
+        Args:
+            height: The frame's height [pixels] (it can be resized).
+        """
         from IPython.display import HTML
 
         page = self.url if self.url else self.to_html()  # the server's URL is its own text: escaped too
         src = f'{"src" if self.url else "srcdoc"}="{html.escape(page, quote=True)}"'
-        return HTML(f'<div style="height: {int(height)}px; width: 100%; resize: both; overflow: hidden">'
-                    f'<iframe {src} style="width: 100%; height: 100%; border: none"></iframe></div>')
+        return HTML(  # type: ignore[no-untyped-call]  # IPython's HTML.__init__ has no annotations
+            f'<div style="height: {int(height)}px; width: 100%; resize: both; overflow: hidden">'
+            f'<iframe {src} style="width: 100%; height: 100%; border: none"></iframe></div>')
 
     def _repr_html_(self) -> str:
-        return self.jupyter_cell().data
+        return cast(str, self.jupyter_cell().data)
 
     def close(self) -> None:
         """Disconnect, and stop the server this viewer started."""
-        if getattr(self, "window", None) is not None:
-            self.window.close()
-        if getattr(self, "server", None) is not None:
-            self.server.stop()
+        window: SceneWindow | None = getattr(self, "window", None)  # a viewer whose __init__ failed has none
+        if window is not None:
+            window.close()
+        server: ViewerServer | None = getattr(self, "server", None)
+        if server is not None:
+            server.stop()
 
     def __enter__(self) -> Viewer:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
-def _translation(offset: Sequence[float]) -> np.ndarray:
+def _translation(offset: ArrayLike) -> FloatArray:
     T = np.eye(4)
     T[:3, 3] = offset
     return T

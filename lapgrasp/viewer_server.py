@@ -38,6 +38,7 @@ import threading
 import time
 import warnings
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from .exceptions import ViewerError
 
@@ -68,12 +69,20 @@ def _ipv6(host: str) -> bool:
 
 
 def zmq_url(host: str, port: int) -> str:
-    """The ZeroMQ address of ``host``:``port`` (an IPv6 address in brackets)."""
+    """The ZeroMQ address of ``host``:``port`` (an IPv6 address in brackets).
+
+    Args:
+        host: An address or a host name.
+        port: The port.
+    """
     return f"tcp://[{host}]:{port}" if _ipv6(host) else f"tcp://{host}:{port}"
 
 
 def check_zmq_url(url: str) -> str:
     """``url`` if it is a ZeroMQ address ``tcp://HOST:PORT`` a client can connect to.
+
+    Args:
+        url: The address to check.
 
     Raises:
         ViewerError: another form (``ipc://``, no port, a port out of 1-65535, a wildcard host).
@@ -89,8 +98,14 @@ def check_zmq_url(url: str) -> str:
 
 
 def is_loopback(host: str, addresses: Sequence[str] = ()) -> bool:
-    """Whether ``host`` keeps the viewer on this machine: 127.0.0.0/8, ::1, ``localhost``,
-    or a name whose resolved ``addresses`` are all loopback."""
+    """Whether ``host`` keeps the viewer on this machine.
+
+    It does for 127.0.0.0/8, ::1, ``localhost``, or a name whose resolved ``addresses`` are all loopback.
+
+    Args:
+        host: An address or a host name.
+        addresses: The addresses ``host`` resolves to (:func:`check_address`), for a name.
+    """
     if host.lower().rstrip(".") == "localhost":
         return True
     try:
@@ -104,7 +119,12 @@ def is_loopback(host: str, addresses: Sequence[str] = ()) -> bool:
 
 
 def exposure_warning(host: str, addresses: Sequence[str] = ()) -> str | None:
-    """The one-line warning for a server on ``host``, or ``None`` if ``host`` is loopback."""
+    """The one-line warning for a server on ``host``, or ``None`` if ``host`` is loopback.
+
+    Args:
+        host: An address or a host name.
+        addresses: The addresses ``host`` resolves to, for a name (see :func:`is_loopback`).
+    """
     if is_loopback(host, addresses):
         return None
     try:
@@ -116,7 +136,7 @@ def exposure_warning(host: str, addresses: Sequence[str] = ()) -> str | None:
             "is exposed too; omit --host to keep the viewer on 127.0.0.1")
 
 
-def _probe(host: str, port: int, family: int = socket.AF_UNSPEC) -> None:
+def _probe(host: str, port: int, family: socket.AddressFamily = socket.AF_UNSPEC) -> None:
     """Bind ``host``:``port`` the way tornado will (SO_REUSEADDR, every address of a name), then let go."""
     from tornado.netutil import bind_sockets
 
@@ -129,7 +149,8 @@ def check_address(host: str, port: int | None = None, zmq_port: int | None = Non
 
     Args:
         host: Must resolve to an address of this machine.
-        port, zmq_port: ``None`` or 0 (take the first free port), else 1-65535 and free on ``host``.
+        port: The web port: ``None`` or 0 (take the first free port), else 1-65535 and free on ``host``.
+        zmq_port: The ZeroMQ port, as ``port``.
 
     Returns:
         The addresses ``host`` resolves to.
@@ -153,7 +174,7 @@ def check_address(host: str, port: int | None = None, zmq_port: int | None = Non
     except (socket.gaierror, UnicodeError) as e:
         raise ViewerError(f"--host {host} does not resolve ({getattr(e, 'strerror', None) or e}): give one of "
                           "this machine's addresses, or omit --host for 127.0.0.1") from e
-    addresses = sorted({info[4][0] for info in infos})
+    addresses = sorted({str(info[4][0]) for info in infos})
     try:
         _probe(host, 0)
     except OSError as e:
@@ -181,11 +202,11 @@ def check_address(host: str, port: int | None = None, zmq_port: int | None = Non
 # -- requests ----------------------------------------------------------------------
 
 
-def _number(x) -> bool:
+def _number(x: object) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _check_payload(cmd: str, data: dict) -> str | None:
+def _check_payload(cmd: str, data: dict[Any, Any]) -> str | None:
     import umsgpack
 
     if cmd == "set_transform":
@@ -220,6 +241,11 @@ def check_command(cmd: str, path: bytes, payload: bytes) -> str | None:
     The payload must be one MessagePack map whose ``type`` is ``cmd`` and whose
     ``path`` is the path frame (the browser acts on the payload, the server's
     scene tree on the frames), with the fields ``cmd`` needs.
+
+    Args:
+        cmd: The command frame, decoded.
+        path: The path frame.
+        payload: The payload frame.
     """
     import umsgpack
 
@@ -244,150 +270,194 @@ def check_command(cmd: str, path: bytes, payload: bytes) -> str | None:
     return None if problem is None else f"the payload is malformed: {problem}"
 
 
-@functools.cache
-def _bridge_class():
-    import base64
+if TYPE_CHECKING:  # pragma: no cover
+    class _MeshcatBridge:
+        """What :class:`_Loopback` uses of meshcat's ``ZMQWebSocketBridge`` (meshcat ships no types)."""
 
+        host: str
+        web_url: str
+        zmq_url: str
+        context: Any  # a zmq.Context
+        zmq_stream: Any  # a ZMQStream
+        websocket_pool: set[Any]
+        ioloop: Any  # tornado's IOLoop
+
+        def __init__(self, zmq_url: str | None = None, host: str = DEFAULT_HOST, port: int | None = None) -> None:
+            ...
+
+        def make_app(self) -> Any:
+            ...
+
+        def handle_zmq(self, frames: list[bytes]) -> None:
+            ...
+
+        def run(self) -> None:
+            ...
+else:
+    _MeshcatBridge = object  # at run time the bridge's own class comes after _Loopback (_bridge_class)
+
+
+class _Loopback(_MeshcatBridge):
+    """meshcat's bridge, listening on ``host`` only and answering every request exactly once.
+
+    A REP socket cannot receive until it has answered, so a request left
+    unanswered stops the server for every client: malformed requests get
+    ``error: ...``, and a ``wait`` or ``capture_image`` that no browser
+    serves gets one after :attr:`browser_timeout` seconds.
+
+    The methods over meshcat's ``ZMQWebSocketBridge``, which :func:`_bridge_class` puts after them
+    (meshcat is imported only when a server starts).
+    """
+
+    browser_timeout = BROWSER_TIMEOUT
+    addresses: list[str]  # what ``host`` resolves to (:func:`check_address`)
+    _serial = 0  # requests received
+    _awaiting = False  # the last one is not answered yet
+    _capture: int | None = None  # the request whose image a browser is to send
+
+    def make_app(self) -> Any:
+        app = super().make_app()
+        listen = app.listen
+
+        def listen_on_host(port: int, **kwargs: Any) -> Any:
+            kwargs.setdefault("address", self.host)
+            return listen(port, **kwargs)
+
+        app.listen = listen_on_host
+        return app
+
+    def setup_zmq(self, url: str) -> tuple[Any, Any, str]:
+        import zmq
+        from zmq.eventloop.zmqstream import ZMQStream
+
+        url = zmq_url(self.host, int(url.rsplit(":", 1)[1]))  # meshcat writes tcp://::1:6000
+        sock = self.context.socket(zmq.REP)
+        sock.setsockopt(zmq.LINGER, 0)
+        # A ZAP domain makes libzmq refuse the legacy ZMTP 1.0/2.0 handshake, under which any bytes (a port
+        # scan, an HTTP request) are read as a peer's identity and messages, after which the next client's
+        # reply went astray. No ZAP handler runs, so ZMTP 3 clients (every pyzmq) connect as before.
+        sock.setsockopt(zmq.ZAP_DOMAIN, b"lapgrasp-viewer")
+        if _ipv6(self.host):
+            sock.setsockopt(zmq.IPV6, 1)
+        try:
+            sock.bind(url)
+        except zmq.ZMQError:
+            sock.close()
+            raise
+        stream = ZMQStream(sock)
+        stream.on_recv(self.handle_zmq)
+        return sock, stream, url
+
+    # -- answering ------------------------------------------------------
+
+    def _reply(self, data: bytes) -> None:
+        if self._awaiting:  # a second answer would be out of turn on a REP socket
+            self._awaiting, self._capture = False, None
+            # through the stream, which then looks for the next request: a plain socket send from a
+            # timer can swallow ZeroMQ's edge-triggered wake-up, and the next request waits forever
+            self.zmq_stream.send(data)
+
+    def _refuse(self, why: str) -> None:
+        print(f"lapgrasp viewer: refused a request: {why}", file=sys.stderr, flush=True)
+        self._reply(b"error: " + why.encode())
+
+    def handle_zmq(self, frames: list[bytes]) -> None:
+        self._serial += 1
+        self._awaiting = True
+        try:
+            self._handle(frames)
+        except Exception as e:  # a request no check foresaw still gets its answer
+            self._refuse(f"the server failed on it ({type(e).__name__}: {str(e)[:120]})")
+
+    def _handle(self, frames: list[bytes]) -> None:
+        try:
+            cmd = frames[0].decode("ascii")
+        except UnicodeDecodeError:
+            self._refuse("the command frame is not ASCII text")
+            return
+        if cmd not in FRAMES:
+            self._refuse(f"unknown command {cmd[:40]!r}; the server knows {', '.join(FRAMES)}")
+            return
+        if len(frames) != FRAMES[cmd]:
+            self._refuse(f"{cmd} takes {FRAMES[cmd]} frame(s), got {len(frames)}")
+            return
+        if cmd == "url":
+            self._reply(self.web_url.encode())
+        elif cmd == "get_scene":
+            super().handle_zmq(frames)  # meshcat's page of the scene tree; it answers
+            self._awaiting = False
+        elif cmd in ("wait", "capture_image"):
+            deadline = time.monotonic() + self.browser_timeout
+            self._when_browser(self._serial, deadline, cmd)
+        else:
+            problem = check_command(cmd, frames[1], frames[2])
+            if problem is not None:
+                self._refuse(f"{cmd} {frames[1][:80]!r}: {problem}")
+                return
+            super().handle_zmq(frames)  # meshcat's scene tree and forwarding; it answers "ok"
+            self._awaiting = False
+
+    def _when_browser(self, serial: int, deadline: float, cmd: str) -> None:
+        import umsgpack
+
+        if serial != self._serial or not self._awaiting:
+            return
+        if not self.websocket_pool:
+            if time.monotonic() < deadline:
+                self.ioloop.call_later(0.1, self._when_browser, serial, deadline, cmd)
+            else:
+                self._reply(f"error: no browser opened {self.web_url} within {self.browser_timeout:g} s"
+                            .encode())
+        elif cmd == "wait":
+            self._reply(b"ok")
+        else:  # the browser's answer comes back through send_image
+            self._capture = serial
+            self.forward_to_websockets([b"capture_image", b"", umsgpack.packb({"type": "capture_image"})])
+            self.ioloop.call_later(self.browser_timeout, self._capture_timeout, serial)
+
+    def _capture_timeout(self, serial: int) -> None:
+        if self._capture == serial == self._serial:
+            self._reply(f"error: no browser sent an image within {self.browser_timeout:g} s".encode())
+
+    def send_image(self, data: str) -> None:
+        import base64
+
+        if self._capture is None or self._capture != self._serial:
+            return  # an image nobody asked for (any page visitor can send one)
+        try:
+            image = base64.b64decode(data.split(",", 1)[1], validate=True)
+        except Exception:
+            self._reply(b"error: the browser's image is not a base64 data URL")
+            return
+        self._reply(image)
+
+    def forward_to_websockets(self, frames: list[bytes]) -> None:
+        import tornado.websocket
+
+        for websocket in list(self.websocket_pool):
+            try:
+                websocket.write_message(frames[-1], binary=True)
+            except tornado.websocket.WebSocketClosedError:
+                pass  # closing: its on_close drops it from the pool
+
+
+@functools.cache
+def _bridge_class() -> type[_Loopback]:
+    """The loopback bridge's class: :class:`_Loopback` over meshcat's ``ZMQWebSocketBridge``."""
     from ._io import require
 
     require("meshcat", "viewer", "the viewer server")
 
-    import tornado.websocket
-    import umsgpack
-    import zmq
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
-    from zmq.eventloop.zmqstream import ZMQStream
 
-    class LoopbackBridge(ZMQWebSocketBridge):
-        """meshcat's bridge, listening on ``host`` only and answering every request exactly once.
-
-        A REP socket cannot receive until it has answered, so a request left
-        unanswered stops the server for every client: malformed requests get
-        ``error: ...``, and a ``wait`` or ``capture_image`` that no browser
-        serves gets one after :attr:`browser_timeout` seconds.
-        """
-
-        browser_timeout = BROWSER_TIMEOUT
-        _serial = 0  # requests received
-        _awaiting = False  # the last one is not answered yet
-        _capture: int | None = None  # the request whose image a browser is to send
-
-        def make_app(self):
-            app = super().make_app()
-            listen = app.listen
-
-            def listen_on_host(port, **kwargs):
-                kwargs.setdefault("address", self.host)
-                return listen(port, **kwargs)
-
-            app.listen = listen_on_host
-            return app
-
-        def setup_zmq(self, url):
-            url = zmq_url(self.host, int(url.rsplit(":", 1)[1]))  # meshcat writes tcp://::1:6000
-            sock = self.context.socket(zmq.REP)
-            sock.setsockopt(zmq.LINGER, 0)
-            # A ZAP domain makes libzmq refuse the legacy ZMTP 1.0/2.0 handshake, under which any bytes (a port
-            # scan, an HTTP request) are read as a peer's identity and messages, after which the next client's
-            # reply went astray. No ZAP handler runs, so ZMTP 3 clients (every pyzmq) connect as before.
-            sock.setsockopt(zmq.ZAP_DOMAIN, b"lapgrasp-viewer")
-            if _ipv6(self.host):
-                sock.setsockopt(zmq.IPV6, 1)
-            try:
-                sock.bind(url)
-            except zmq.ZMQError:
-                sock.close()
-                raise
-            stream = ZMQStream(sock)
-            stream.on_recv(self.handle_zmq)
-            return sock, stream, url
-
-        # -- answering ------------------------------------------------------
-
-        def _reply(self, data: bytes) -> None:
-            if self._awaiting:  # a second answer would be out of turn on a REP socket
-                self._awaiting, self._capture = False, None
-                # through the stream, which then looks for the next request: a plain socket send from a
-                # timer can swallow ZeroMQ's edge-triggered wake-up, and the next request waits forever
-                self.zmq_stream.send(data)
-
-        def _refuse(self, why: str) -> None:
-            print(f"lapgrasp viewer: refused a request: {why}", file=sys.stderr, flush=True)
-            self._reply(b"error: " + why.encode())
-
-        def handle_zmq(self, frames):
-            self._serial += 1
-            self._awaiting = True
-            try:
-                self._handle(frames)
-            except Exception as e:  # a request no check foresaw still gets its answer
-                self._refuse(f"the server failed on it ({type(e).__name__}: {str(e)[:120]})")
-
-        def _handle(self, frames) -> None:
-            try:
-                cmd = frames[0].decode("ascii")
-            except UnicodeDecodeError:
-                return self._refuse("the command frame is not ASCII text")
-            if cmd not in FRAMES:
-                return self._refuse(f"unknown command {cmd[:40]!r}; the server knows {', '.join(FRAMES)}")
-            if len(frames) != FRAMES[cmd]:
-                return self._refuse(f"{cmd} takes {FRAMES[cmd]} frame(s), got {len(frames)}")
-            if cmd == "url":
-                self._reply(self.web_url.encode())
-            elif cmd == "get_scene":
-                super().handle_zmq(frames)  # meshcat's page of the scene tree; it answers
-                self._awaiting = False
-            elif cmd in ("wait", "capture_image"):
-                deadline = time.monotonic() + self.browser_timeout
-                self._when_browser(self._serial, deadline, cmd)
-            else:
-                problem = check_command(cmd, frames[1], frames[2])
-                if problem is not None:
-                    return self._refuse(f"{cmd} {frames[1][:80]!r}: {problem}")
-                super().handle_zmq(frames)  # meshcat's scene tree and forwarding; it answers "ok"
-                self._awaiting = False
-
-        def _when_browser(self, serial: int, deadline: float, cmd: str) -> None:
-            if serial != self._serial or not self._awaiting:
-                return
-            if not self.websocket_pool:
-                if time.monotonic() < deadline:
-                    self.ioloop.call_later(0.1, self._when_browser, serial, deadline, cmd)
-                else:
-                    self._reply(f"error: no browser opened {self.web_url} within {self.browser_timeout:g} s"
-                                .encode())
-            elif cmd == "wait":
-                self._reply(b"ok")
-            else:  # the browser's answer comes back through send_image
-                self._capture = serial
-                self.forward_to_websockets([b"capture_image", b"", umsgpack.packb({"type": "capture_image"})])
-                self.ioloop.call_later(self.browser_timeout, self._capture_timeout, serial)
-
-        def _capture_timeout(self, serial: int) -> None:
-            if self._capture == serial == self._serial:
-                self._reply(f"error: no browser sent an image within {self.browser_timeout:g} s".encode())
-
-        def send_image(self, data):
-            if self._capture is None or self._capture != self._serial:
-                return  # an image nobody asked for (any page visitor can send one)
-            try:
-                image = base64.b64decode(data.split(",", 1)[1], validate=True)
-            except Exception:
-                return self._reply(b"error: the browser's image is not a base64 data URL")
-            self._reply(image)
-
-        def forward_to_websockets(self, frames):
-            for websocket in list(self.websocket_pool):
-                try:
-                    websocket.write_message(frames[-1], binary=True)
-                except tornado.websocket.WebSocketClosedError:
-                    pass  # closing: its on_close drops it from the pool
+    class LoopbackBridge(_Loopback, ZMQWebSocketBridge):  # type: ignore[misc]  # meshcat's class is Any to mypy
+        __doc__ = _Loopback.__doc__
 
     return LoopbackBridge
 
 
 def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int | None = None,
-                browser_timeout: float = BROWSER_TIMEOUT):
+                browser_timeout: float = BROWSER_TIMEOUT) -> _Loopback:
     """Meshcat's ZMQ-websocket bridge with its web server bound to ``host``.
 
     Args:
@@ -420,7 +490,14 @@ def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int
 
 
 def serve(argv: Sequence[str] | None = None) -> int:
-    """Run a viewer server in the foreground until interrupted."""
+    """Run a viewer server in the foreground until interrupted.
+
+    Args:
+        argv: The command line's arguments (default: ``sys.argv[1:]``).
+
+    Returns:
+        The exit status: 0, or 2 for an address refused.
+    """
     parser = argparse.ArgumentParser(prog="lapgrasp viewer", description="Serve the Meshcat viewer on loopback.")
     parser.add_argument("--host", default=DEFAULT_HOST,
                         help="address to listen on (default 127.0.0.1; another address exposes the viewer: "
@@ -467,7 +544,7 @@ class ViewerServer:
     """
 
     def __init__(self, host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int | None = None,
-                 timeout: float = 10.0, browser_timeout: float = BROWSER_TIMEOUT):
+                 timeout: float = 10.0, browser_timeout: float = BROWSER_TIMEOUT) -> None:
         addresses = check_address(host, port, zmq_port)
         if not browser_timeout > 0:
             raise ViewerError(f"browser_timeout must be > 0 s, got {browser_timeout}")
@@ -531,7 +608,7 @@ class ViewerServer:
     def __enter__(self) -> ViewerServer:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 

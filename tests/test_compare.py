@@ -68,7 +68,7 @@ def test_findings(compared):
 
 def test_worker_processes_give_the_numbers_of_this_process(compared):
     _, rows = compared  # the command ran in worker processes (one per core)
-    row, _ = _run_one("grasper", len(KINDS) - 1, False)
+    row, _ = _run_one("grasper", len(KINDS) - 1, short=False)
     assert json.loads(json.dumps(row)) == rows[("grasper", OBS10)]
 
 

@@ -24,8 +24,8 @@ with ``dM/dt = C + C^T`` and ``C v = nle - g`` (Pinocchio's
 ``computeCoriolisMatrix``): ``C^T v`` is the same for all of them.
 """
 
-from ..exceptions import CodegenMismatch, UnsupportedJoint
-from .build import CodegenCacheWarning, CompiledDynamics, CompiledFrame, compile_dynamics, default_cache_dir
+from ..exceptions import CodegenCacheWarning, CodegenMismatch, UnsupportedJoint
+from .build import CompiledDynamics, CompiledFrame, compile_dynamics, default_cache_dir
 from .oracle import TOLERANCE, verify
 from .source import CODEGEN_VERSION, choose_forward_method, generate, operation_counts
 from .tree import PER_BODY, inertial_parameters

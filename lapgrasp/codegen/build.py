@@ -24,14 +24,23 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pinocchio as pin
 
-from ..description import replace_atomically
+from .._io import replace_atomically
 from ..exceptions import CodegenCacheWarning, FrameNotFound
 from .source import CODEGEN_VERSION, choose_forward_method, generate_from_tree
 from .tree import read_tree
+
+if TYPE_CHECKING:
+    from types import ModuleType
+
+    from .tree import Tree
+
+#: A compiled generated function (numba's dispatcher, or a :class:`CheckedOnFirstCall`): it writes its
+#: result into its last argument(s), float64 arrays, and returns None.
+Compiled = Callable[..., None]
 
 
 def default_cache_dir() -> Path:
@@ -57,9 +66,9 @@ class CompiledFrame:
 
     name: str
     id: int
-    position: Callable
-    jacobian: Callable
-    classical_acceleration: Callable
+    position: Compiled
+    jacobian: Compiled
+    classical_acceleration: Compiled
 
 
 @dataclass(frozen=True)
@@ -93,19 +102,19 @@ class CompiledDynamics:
     nq: int
     nv: int
     n_parameters: int
-    rnea: Callable = field(repr=False)
-    crba: Callable = field(repr=False)
-    gravity: Callable = field(repr=False)
-    nle: Callable = field(repr=False)
-    aba: Callable = field(repr=False)
-    mass_times: Callable = field(repr=False)
-    coriolis_transpose_times: Callable = field(repr=False)
-    momentum_terms: Callable = field(repr=False)
+    rnea: Compiled = field(repr=False)
+    crba: Compiled = field(repr=False)
+    gravity: Compiled = field(repr=False)
+    nle: Compiled = field(repr=False)
+    aba: Compiled = field(repr=False)
+    mass_times: Compiled = field(repr=False)
+    coriolis_transpose_times: Compiled = field(repr=False)
+    momentum_terms: Compiled = field(repr=False)
     frames: tuple[CompiledFrame, ...]
     forward: str
     #: ``kinematics(theta, q, v, K)`` of the task frames (``K`` (frames, 6, nv + 5),
     #: :func:`lapgrasp.codegen.source.kinematics_layout`), or ``None`` without task frames.
-    kinematics: Callable | None = field(repr=False)
+    kinematics: Compiled | None = field(repr=False)
     task_frame_ids: tuple[int, ...]
     source: str = field(repr=False)
     path: Path | None
@@ -116,14 +125,19 @@ class CompiledDynamics:
 
     @property
     def frame_ids(self) -> tuple[int, ...]:
+        """The Pinocchio ids of the compiled frames, in their order."""
         return tuple(f.id for f in self.frames)
 
     @property
     def frame_names(self) -> tuple[str, ...]:
+        """The names of the compiled frames, in their order."""
         return tuple(f.name for f in self.frames)
 
     def frame(self, which: str | int) -> CompiledFrame:
         """The compiled frame of that name or Pinocchio id.
+
+        Args:
+            which: The frame's name or Pinocchio id.
 
         Raises:
             FrameNotFound: not one of the frames compiled.
@@ -156,23 +170,30 @@ def _base_name(fn: str) -> str:
 
 
 class CheckedOnFirstCall:
-    """A generated function that numba compiles on its first call, checked against Pinocchio then
-    (:func:`lapgrasp.codegen.verify` of that function alone); afterwards, the compiled function itself.
+    """A generated function that numba compiles on its first call, and checks against Pinocchio then.
+
+    The check is :func:`lapgrasp.codegen.verify` of that function alone;
+    afterwards, a call is one of the compiled function itself.
 
     Attributes:
         name: The generated function's name; dispatcher: numba's dispatcher of it.
     """
 
-    def __init__(self, name: str, dispatcher, check: Callable[[str], object] | None):
+    def __init__(self, name: str, dispatcher: Any, check: Callable[[str], object] | None) -> None:
         self.name = name
         self.dispatcher = dispatcher
         self._check = check
 
-    def __call__(self, *args):
+    def __call__(self, *args: Any) -> None:
+        """Run the compiled function on ``args``, compiling and checking it first if this is the first call.
+
+        Args:
+            args: The generated function's arguments, float64 arrays (``theta`` first, the outputs last).
+        """
         if self._check is not None:
             check, self._check = self._check, None
             check(self.name)  # calls this object again: the dispatcher compiles, the results are compared
-        return self.dispatcher(*args)
+        self.dispatcher(*args)  # a generated function returns nothing: it writes into its outputs
 
 
 #: Compiled dynamics of this process, by cache key and folder: a second compile_dynamics is free, and so is
@@ -182,7 +203,8 @@ _LOADED: dict[tuple[str, str], CompiledDynamics] = {}
 _BY_GEOMETRY: dict[tuple[str, str | None, str], CompiledDynamics] = {}
 
 
-def _signature(dims: Sequence[int]):
+def _signature(dims: Sequence[int]) -> Any:
+    """Numba's signature of a generated function: C-contiguous float64 arrays of ``dims`` dimensions, no result."""
     from numba import types
 
     arrays = {1: types.float64[::1], 2: types.float64[:, ::1], 3: types.float64[:, :, ::1]}
@@ -235,17 +257,20 @@ def _write_module(folder: Path, name: str, source: str) -> Path:
     return path
 
 
-def _import(path: Path, name: str):
+def _import(path: Path, name: str) -> ModuleType:
+    """The module ``name`` of the file ``path``: the one imported before, or a fresh import."""
     if name in sys.modules and getattr(sys.modules[name], "__file__", None) == str(path):
         return sys.modules[name]
     spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:  # pragma: no cover - a .py file always has a source loader
+        raise ImportError(f"cannot import the generated module {path}")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
 
 
-def _index_exists(dispatcher) -> bool:
+def _index_exists(dispatcher: Any) -> bool:
     """Whether numba's cache has an index for ``dispatcher`` (numba's layout; False if it changed)."""
     try:
         return os.path.exists(dispatcher._cache._cache_file._index_path)
@@ -253,13 +278,84 @@ def _index_exists(dispatcher) -> bool:
         return False
 
 
-def _jit_options(cache: bool) -> dict[str, Any]:
+def _jit_options(*, cache: bool) -> dict[str, Any]:
     # error_model="numpy": 1/D of a singular M gives inf, as numpy does, instead of a Python exception check
     return {"cache": cache, "nogil": True, "error_model": "numpy"}
 
 
+def _load_source(folder: Path, name: str, source: str) -> tuple[dict[str, Any], Path | None, bool]:
+    """The generated module's namespace, its file and whether numba may cache beside it.
+
+    The module is written to ``folder`` and imported from there; if that fails, ``source`` is
+    executed in memory, with a :class:`CodegenCacheWarning` (at :func:`compile_dynamics`' caller).
+    """
+    try:
+        path = _write_module(folder, name, source)
+        return vars(_import(path, name)), path, True
+    except OSError as e:
+        warnings.warn(f"lapgrasp: cannot cache generated dynamics in {folder} ({e.strerror or e}); compiling them "
+                      "in memory, again in every process. Set LAPGRASP_CACHE to a writable folder.",
+                      CodegenCacheWarning, stacklevel=3)
+        namespace: dict[str, Any] = {"__name__": name}
+        exec(compile(source, f"<lapgrasp generated dynamics {name}>", "exec"), namespace)  # noqa: S102
+        return namespace, None, False
+
+
+def _wanted(tree: Tree) -> dict[str, tuple[int, ...]]:
+    """The generated functions to compile, each with the dimensions of its arguments (:func:`_signature`)."""
+    wanted = dict(_SCALAR_FUNCTIONS)
+    for k in range(len(tree.frames)):
+        wanted.update({f"{base}_{k}": dims for base, dims in _FRAME_FUNCTIONS.items()})
+    if tree.task:
+        wanted["kinematics"] = (1, 1, 1, 3)
+    return wanted
+
+
+def _dispatchers(namespace: dict[str, Any], wanted: dict[str, tuple[int, ...]], path: Path | None, *,
+                 cache: bool) -> tuple[dict[str, Any], bool]:
+    """Numba's dispatchers of the ``wanted`` functions of ``namespace``, and whether they cache.
+
+    If numba finds no writable cache location beside ``path``, they compile in memory, with a
+    :class:`CodegenCacheWarning` (at :func:`compile_dynamics`' caller).
+    """
+    import numba
+
+    dispatchers = {}
+    try:
+        for fn in wanted:
+            dispatchers[fn] = numba.njit(**_jit_options(cache=cache))(namespace[fn])
+    except RuntimeError as e:  # numba found no writable cache location
+        if not cache:
+            raise
+        warnings.warn(f"lapgrasp: numba cannot cache beside {path} ({e}); compiling in memory",
+                      CodegenCacheWarning, stacklevel=3)
+        cache = False
+        dispatchers = {fn: numba.njit(**_jit_options(cache=False))(namespace[fn]) for fn in wanted}
+    return dispatchers, cache
+
+
+def _compile_eager(eager: dict[str, Any], wanted: dict[str, tuple[int, ...]], label: str, folder: Path, *,
+                   cache: bool) -> int:
+    """Compile (or load from numba's cache) the ``eager`` dispatchers, saying so on stderr; the cache misses."""
+    warm = cache and all(_index_exists(d) for d in eager.values())
+    if not warm:
+        if cache:
+            print(f"lapgrasp: compiling dynamics of {label} once; later runs load it from {folder}",
+                  file=sys.stderr, flush=True)
+        else:
+            print(f"lapgrasp: compiling dynamics of {label} in memory, for this process only",
+                  file=sys.stderr, flush=True)
+    for fn in eager:
+        eager[fn].compile(_signature(wanted[fn]))
+    misses: int = sum(sum(d.stats.cache_misses.values()) for d in eager.values()) if cache else len(eager)
+    if warm and misses:
+        print(f"lapgrasp: compiled dynamics of {label}: numba's cache in {folder} did not fit this machine",
+              file=sys.stderr, flush=True)
+    return misses
+
+
 def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_dir: str | Path | None = None,
-                     forward: str | None = None, verify: bool = True, samples: int = 20,
+                     forward: str | None = None, *, verify: bool = True, samples: int = 20,
                      seed: int = 0, task: Sequence[str | int] = ()) -> CompiledDynamics:
     """Generate ``model``'s dynamics, compile them with numba (or load them from its cache), check them.
 
@@ -280,15 +376,14 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         forward: ``"aba"`` or ``"ldlt"`` for ``aba``; default: the one with fewer operations.
         verify: Compare every function with Pinocchio (:func:`lapgrasp.codegen.verify`), with ``model``'s
             own parameters.
-        samples, seed: The random states of that comparison.
+        samples: The number of random states of that comparison.
+        seed: The seed of their random generator.
         task: Frame names or ids of the task kinematics (``kinematics``): one function for them all.
 
     Raises:
         UnsupportedJoint: a joint the generator does not cover.
         CodegenMismatch: the compiled functions differ from Pinocchio's.
     """
-    import numba
-
     tree = read_tree(model, frames, task)
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     # the tree (a frozen dataclass of the geometry) names the code: generating it is what costs, not reading it
@@ -305,51 +400,11 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
     name = _module_name(tree.name, key)
     label = f"{tree.name!r} ({tree.nv} dof)"
     t0 = time.perf_counter()
-    path: Path | None
-    try:
-        path = _write_module(folder, name, source)
-        module = _import(path, name)
-        namespace = vars(module)
-        cache = True
-    except OSError as e:
-        warnings.warn(f"lapgrasp: cannot cache generated dynamics in {folder} ({e.strerror or e}); compiling them "
-                      "in memory, again in every process. Set LAPGRASP_CACHE to a writable folder.",
-                      CodegenCacheWarning, stacklevel=2)
-        path, cache = None, False
-        namespace = {"__name__": name}
-        exec(compile(source, f"<lapgrasp generated dynamics {name}>", "exec"), namespace)  # noqa: S102
-
-    wanted = dict(_SCALAR_FUNCTIONS)
-    for k in range(len(tree.frames)):
-        wanted.update({f"{base}_{k}": dims for base, dims in _FRAME_FUNCTIONS.items()})
-    if tree.task:
-        wanted["kinematics"] = (1, 1, 1, 3)
-    dispatchers = {}
-    try:
-        for fn in wanted:
-            dispatchers[fn] = numba.njit(**_jit_options(cache))(namespace[fn])
-    except RuntimeError as e:  # numba found no writable cache location
-        if not cache:
-            raise
-        warnings.warn(f"lapgrasp: numba cannot cache beside {path} ({e}); compiling in memory",
-                      CodegenCacheWarning, stacklevel=2)
-        cache = False
-        dispatchers = {fn: numba.njit(**_jit_options(False))(namespace[fn]) for fn in wanted}
+    namespace, path, cache = _load_source(folder, name, source)
+    wanted = _wanted(tree)
+    dispatchers, cache = _dispatchers(namespace, wanted, path, cache=cache)
     eager = {fn: d for fn, d in dispatchers.items() if _base_name(fn) in EAGER}
-    warm = cache and all(_index_exists(d) for d in eager.values())
-    if not warm:
-        if cache:
-            print(f"lapgrasp: compiling dynamics of {label} once; later runs load it from {folder}",
-                  file=sys.stderr, flush=True)
-        else:
-            print(f"lapgrasp: compiling dynamics of {label} in memory, for this process only",
-                  file=sys.stderr, flush=True)
-    for fn in eager:
-        dispatchers[fn].compile(_signature(wanted[fn]))
-    misses = sum(sum(d.stats.cache_misses.values()) for d in eager.values()) if cache else len(eager)
-    if warm and misses:
-        print(f"lapgrasp: compiled dynamics of {label}: numba's cache in {folder} did not fit this machine",
-              file=sys.stderr, flush=True)
+    misses = _compile_eager(eager, wanted, label, folder, cache=cache)
     seconds = time.perf_counter() - t0
     result: CompiledDynamics | None = None
 
@@ -357,6 +412,7 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         if verify:
             from .oracle import verify as check_against_pinocchio
 
+            assert result is not None  # bound below, before any function can be called
             check_against_pinocchio(model, result, samples=samples, seed=seed, only={_base_name(fn)})
     functions = {fn: (d if fn in eager else CheckedOnFirstCall(fn, d, check)) for fn, d in dispatchers.items()}
     compiled_frames = tuple(

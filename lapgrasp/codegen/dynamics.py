@@ -33,13 +33,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from . import expr as E
-from .tree import Frame, Joint, Tree
+from .tree import Frame, Joint, Tree, Vec3
 
 Ex = E.Expr
 V3 = tuple[Ex, Ex, Ex]
 M3 = tuple[V3, V3, V3]
 Motion = tuple[V3, V3]  # (linear, angular)
 Force = tuple[V3, V3]
+#: ``liMi`` (or ``oMi``) by joint id: the rotation and translation of each joint's frame.
+Placements = dict[int, tuple[M3, V3]]
 
 ZERO3: V3 = (0.0, 0.0, 0.0)
 ZERO6: Motion = (ZERO3, ZERO3)
@@ -49,26 +51,61 @@ IDENTITY: M3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 def vadd(a: V3, b: V3) -> V3:
+    """``a + b``.
+
+    Args:
+        a: A 3-vector.
+        b: Another.
+    """
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
 def vsub(a: V3, b: V3) -> V3:
+    """``a - b``.
+
+    Args:
+        a: A 3-vector.
+        b: The 3-vector subtracted.
+    """
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
 def vscale(a: V3, s: Ex) -> V3:
+    """``a s``.
+
+    Args:
+        a: A 3-vector.
+        s: A scalar.
+    """
     return (E.mul(a[0], s), E.mul(a[1], s), E.mul(a[2], s))
 
 
 def vneg(a: V3) -> V3:
+    """``-a``.
+
+    Args:
+        a: A 3-vector.
+    """
     return (E.neg(a[0]), E.neg(a[1]), E.neg(a[2]))
 
 
 def vdot(a: V3, b: V3) -> Ex:
+    """``a . b``.
+
+    Args:
+        a: A 3-vector.
+        b: Another.
+    """
     return E.dot(a, b)
 
 
 def cross(a: V3, b: V3) -> V3:
+    """``a x b``.
+
+    Args:
+        a: A 3-vector.
+        b: Another.
+    """
     return (
         E.sub(E.mul(a[1], b[2]), E.mul(a[2], b[1])),
         E.sub(E.mul(a[2], b[0]), E.mul(a[0], b[2])),
@@ -77,46 +114,101 @@ def cross(a: V3, b: V3) -> V3:
 
 
 def matvec(R: M3, x: V3) -> V3:
+    """``R x``.
+
+    Args:
+        R: A 3 x 3 matrix, by rows.
+        x: A 3-vector.
+    """
     return (E.dot(R[0], x), E.dot(R[1], x), E.dot(R[2], x))
 
 
 def matTvec(R: M3, x: V3) -> V3:
+    """``R^T x``.
+
+    Args:
+        R: A 3 x 3 matrix, by rows.
+        x: A 3-vector.
+    """
     return tuple(E.dot((R[0][j], R[1][j], R[2][j]), x) for j in range(3))  # type: ignore[return-value]
 
 
 def matmul(A: M3, B: M3) -> M3:
+    """``A B``.
+
+    Args:
+        A: A 3 x 3 matrix, by rows.
+        B: Another.
+    """
     cols = [(B[0][j], B[1][j], B[2][j]) for j in range(3)]
     return tuple(tuple(E.dot(A[i], cols[j]) for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
 def matmul_t(A: M3, B: M3) -> M3:
-    """``A B^T``."""
+    """``A B^T``.
+
+    Args:
+        A: A 3 x 3 matrix, by rows.
+        B: Another.
+    """
     return tuple(tuple(E.dot(A[i], B[j]) for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
 def transpose(A: M3) -> M3:
+    """``A^T``.
+
+    Args:
+        A: A 3 x 3 matrix, by rows.
+    """
     return tuple(tuple(A[j][i] for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
 def madd(A: M3, B: M3) -> M3:
+    """``A + B``.
+
+    Args:
+        A: A 3 x 3 matrix, by rows.
+        B: Another.
+    """
     return tuple(tuple(E.add(A[i][j], B[i][j]) for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
 def msub(A: M3, B: M3) -> M3:
+    """``A - B``.
+
+    Args:
+        A: A 3 x 3 matrix, by rows.
+        B: The matrix subtracted.
+    """
     return tuple(tuple(E.sub(A[i][j], B[i][j]) for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
 def skew(p: V3) -> M3:
+    """``[p]x``, the matrix of ``x -> p x x``.
+
+    Args:
+        p: A 3-vector.
+    """
     return ((0.0, E.neg(p[2]), p[1]), (p[2], 0.0, E.neg(p[0])), (E.neg(p[1]), p[0], 0.0))
 
 
-def symmetric(A: M3) -> M3:
-    """``A``'s upper triangle mirrored: one node per pair of symmetric entries."""
+def symmetric(A: Sequence[Sequence[Ex]]) -> M3:
+    """``A``'s upper triangle mirrored: one node per pair of symmetric entries.
+
+    Args:
+        A: A 3 x 3 matrix, by rows; only its upper triangle is read.
+    """
     return tuple(tuple(A[min(i, j)][max(i, j)] for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
-def sandwich(R: M3, A: M3, sym: bool) -> M3:
-    """``R A R^T``; for a symmetric ``A`` only the upper triangle is computed."""
+def sandwich(R: M3, A: M3, *, sym: bool) -> M3:
+    """``R A R^T``; for a symmetric ``A`` only the upper triangle is computed.
+
+    Args:
+        R: A 3 x 3 matrix, by rows (a rotation).
+        A: Another.
+        sym: Whether ``A`` is symmetric.
+    """
     X = matmul(R, A)
     if not sym:
         return matmul_t(X, R)
@@ -127,58 +219,119 @@ def sandwich(R: M3, A: M3, sym: bool) -> M3:
 
 
 def act_inv_motion(R: M3, p: V3, m: Motion) -> Motion:
-    """A motion at the parent's frame expressed in the child's, ``(R, p)`` the child's placement."""
+    """A motion at the parent's frame expressed in the child's, ``(R, p)`` the child's placement.
+
+    Args:
+        R: The rotation of the child's frame in the parent's.
+        p: The origin of the child's frame in the parent's.
+        m: The motion (linear, angular), in the parent's frame.
+    """
     lin, ang = m
     return matTvec(R, vsub(lin, cross(p, ang))), matTvec(R, ang)
 
 
 def act_force(R: M3, p: V3, f: Force) -> Force:
-    """A force in the child's frame expressed in the parent's."""
+    """A force in the child's frame expressed in the parent's.
+
+    Args:
+        R: The rotation of the child's frame in the parent's.
+        p: The origin of the child's frame in the parent's.
+        f: The force (linear, angular), in the child's frame.
+    """
     lin = matvec(R, f[0])
     return lin, vadd(matvec(R, f[1]), cross(p, lin))
 
 
 def motion_cross(v: Motion, m: Motion) -> Motion:
-    """``v x m``."""
+    """``v x m``.
+
+    Args:
+        v: A motion (linear, angular).
+        m: Another.
+    """
     return vadd(cross(v[1], m[0]), cross(v[0], m[1])), cross(v[1], m[1])
 
 
 def force_cross(v: Motion, f: Force) -> Force:
-    """``v x* f``."""
+    """``v x* f``.
+
+    Args:
+        v: A motion (linear, angular).
+        f: A force (linear, angular).
+    """
     return cross(v[1], f[0]), vadd(cross(v[1], f[1]), cross(v[0], f[0]))
 
 
 def madd6(a: Motion, b: Motion) -> Motion:
+    """``a + b`` of spatial vectors.
+
+    Args:
+        a: A spatial vector (linear, angular).
+        b: Another.
+    """
     return vadd(a[0], b[0]), vadd(a[1], b[1])
 
 
 def mscale6(a: Motion, s: Ex) -> Motion:
+    """``a s`` of a spatial vector.
+
+    Args:
+        a: A spatial vector (linear, angular).
+        s: A scalar.
+    """
     return vscale(a[0], s), vscale(a[1], s)
 
 
 def sdot(s: Motion, f: Force) -> Ex:
-    """``S^T f``."""
+    """``S^T f``.
+
+    Args:
+        s: A motion (linear, angular), a joint's subspace ``S``.
+        f: A force (linear, angular).
+    """
     return E.add(vdot(s[0], f[0]), vdot(s[1], f[1]))
 
 
 class RigidInertia:
-    """``(m, h = m c, I_o)``: a body's inertia about its frame's origin."""
+    """``(m, h = m c, I_o)``: a body's inertia about its frame's origin.
 
-    def __init__(self, m: Ex, h: V3, io: M3):
+    Attributes:
+        m: The mass.
+        h: The first moment ``m c``, ``c`` the centre of mass.
+        io: The rotational inertia about the frame's origin.
+    """
+
+    def __init__(self, m: Ex, h: V3, io: M3) -> None:
         self.m, self.h, self.io = m, h, io
 
     @classmethod
     def of(cls, tree: Tree, theta: Sequence[Ex], j: Joint) -> RigidInertia:
-        """Joint ``j``'s body from its 10 parameters in ``theta`` (Pinocchio's dynamic parameters)."""
+        """Joint ``j``'s body from its 10 parameters in ``theta`` (Pinocchio's dynamic parameters).
+
+        Args:
+            tree: The model's geometry.
+            theta: The inertial parameters (:func:`lapgrasp.codegen.tree.inertial_parameters`).
+            j: The joint carrying the body.
+        """
         m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = theta[tree.body_parameters(j)]
         return cls(m, (hx, hy, hz), ((ixx, ixy, ixz), (ixy, iyy, iyz), (ixz, iyz, izz)))
 
     def times(self, v: Motion) -> Force:
+        """``I v``: the body's momentum at velocity ``v`` (or the force that gives it acceleration ``v``).
+
+        Args:
+            v: A motion (linear, angular), in the body's frame.
+        """
         lin, ang = v
         return vsub(vscale(lin, self.m), cross(self.h, ang)), vadd(matvec(self.io, ang), cross(self.h, lin))
 
     def to_parent(self, R: M3, p: V3) -> RigidInertia:
-        """This inertia, of a body whose frame is at ``(R, p)``, about the parent's origin and in its axes."""
+        """This inertia, of a body whose frame is at ``(R, p)``, about the parent's origin and in its axes.
+
+        Args:
+            R: The rotation of the body's frame in the parent's.
+            p: The origin of the body's frame in the parent's.
+        """
         rh = matvec(R, self.h)
         h = vadd(rh, vscale(p, self.m))
         P, RH = skew(p), skew(rh)
@@ -195,22 +348,43 @@ class RigidInertia:
 
 
 class ArticulatedInertia:
-    """A symmetric 6x6 inertia in blocks: ``f = A lin + B ang``, ``n = B^T lin + C ang``."""
+    """A symmetric 6x6 inertia in blocks: ``f = A lin + B ang``, ``n = B^T lin + C ang``.
 
-    def __init__(self, A: M3, B: M3, C: M3):
+    Attributes:
+        A: The linear block (symmetric).
+        B: The coupling block.
+        C: The angular block (symmetric).
+    """
+
+    def __init__(self, A: M3, B: M3, C: M3) -> None:
         self.A, self.B, self.C = A, B, C
 
     @classmethod
     def of(cls, r: RigidInertia) -> ArticulatedInertia:
+        """The rigid inertia ``r`` as a 6 x 6 one.
+
+        Args:
+            r: A body's inertia.
+        """
         m = r.m
         return cls(((m, 0.0, 0.0), (0.0, m, 0.0), (0.0, 0.0, m)), vskew_neg(r.h), r.io)
 
     def times(self, v: Motion) -> Force:
+        """``IA v``.
+
+        Args:
+            v: A motion (linear, angular).
+        """
         lin, ang = v
         return vadd(matvec(self.A, lin), matvec(self.B, ang)), vadd(matTvec(self.B, lin), matvec(self.C, ang))
 
     def minus_outer(self, u: Force, ud: Force) -> ArticulatedInertia:
-        """``IA - ud u^T`` for ``ud = u D^-1`` (symmetric)."""
+        """``IA - ud u^T`` for ``ud = u D^-1`` (symmetric).
+
+        Args:
+            u: The force ``U = IA S``.
+            ud: ``U D^-1``.
+        """
         ul, ua = u
         dl, da = ud
         A = symmetric(tuple(tuple(E.sub(self.A[i][j], E.mul(dl[i], ul[j])) if j >= i else 0.0 for j in range(3))
@@ -221,7 +395,12 @@ class ArticulatedInertia:
         return ArticulatedInertia(A, B, C)  # type: ignore[arg-type]
 
     def to_parent(self, R: M3, p: V3) -> ArticulatedInertia:
-        """``X^T IA X`` for ``X`` the motion transform from the parent's frame to the child's."""
+        """``X^T IA X`` for ``X`` the motion transform from the parent's frame to the child's.
+
+        Args:
+            R: The rotation of the child's frame in the parent's.
+            p: The origin of the child's frame in the parent's.
+        """
         A = sandwich(R, self.A, sym=True)
         B = sandwich(R, self.B, sym=False)
         C = sandwich(R, self.C, sym=True)
@@ -239,21 +418,25 @@ class ArticulatedInertia:
 
 
 def vskew_neg(h: V3) -> M3:
-    """``-[h]x``."""
+    """``-[h]x``.
+
+    Args:
+        h: A 3-vector.
+    """
     return skew(vneg(h))
 
 
 # -- joints ---------------------------------------------------------------------------
 
 
-def _rotation(axis: V3, c: Ex, s: Ex) -> M3:
+def _rotation(axis: Vec3, c: Ex, s: Ex) -> M3:
     """The rotation by the angle of cosine ``c`` and sine ``s`` about a unit ``axis``."""
     nonzero = [k for k in range(3) if axis[k] != 0.0]
     if len(nonzero) == 1 and abs(axis[nonzero[0]]) == 1.0:  # about +-x, +-y, +-z: no rounding of 1 - c
         k = nonzero[0]
         sk = s if axis[k] > 0 else E.neg(s)
         i, j = (k + 1) % 3, (k + 2) % 3
-        R = [[0.0] * 3 for _ in range(3)]
+        R: list[list[Ex]] = [[0.0] * 3 for _ in range(3)]
         R[k][k] = 1.0
         R[i][i], R[j][j] = c, c
         R[i][j], R[j][i] = E.neg(sk), sk
@@ -272,12 +455,22 @@ def _rotation(axis: V3, c: Ex, s: Ex) -> M3:
 
 
 def joint_coordinate(j: Joint, x: Sequence[Ex]) -> Ex:
-    """The joint's rate from a tangent vector ``x`` (``v`` or ``a``): ``scaling * x[dof]``."""
+    """The joint's rate from a tangent vector ``x`` (``v`` or ``a``): ``scaling * x[dof]``.
+
+    Args:
+        j: The joint.
+        x: A tangent vector of the model (nv).
+    """
     return E.mul(x[j.dof], j.scaling)
 
 
 def joint_motion(j: Joint, q: Sequence[Ex]) -> tuple[M3, V3]:
-    """The joint's own transform ``(R_J(q), p_J(q))``."""
+    """The joint's own transform ``(R_J(q), p_J(q))``.
+
+    Args:
+        j: The joint.
+        q: The configuration (nq).
+    """
     if j.unbounded:
         return _rotation(j.axis, q[j.idx_q], q[j.idx_q + 1]), ZERO3
     theta = E.add(E.mul(q[j.idx_q], j.scaling), j.offset)
@@ -286,8 +479,13 @@ def joint_motion(j: Joint, q: Sequence[Ex]) -> tuple[M3, V3]:
     return IDENTITY, vscale(j.axis, theta)
 
 
-def placements(tree: Tree, q: Sequence[Ex]) -> dict[int, tuple[M3, V3]]:
-    """``liMi`` of every joint: its placement in the parent's frame times its motion."""
+def placements(tree: Tree, q: Sequence[Ex]) -> Placements:
+    """``liMi`` of every joint: its placement in the parent's frame times its motion.
+
+    Args:
+        tree: The model's geometry.
+        q: The configuration (nq).
+    """
     out = {}
     for j in tree.joints:
         Rj, pj = joint_motion(j, q)
@@ -296,9 +494,15 @@ def placements(tree: Tree, q: Sequence[Ex]) -> dict[int, tuple[M3, V3]]:
     return out
 
 
-def world_placements(tree: Tree, X: dict[int, tuple[M3, V3]], needed: set[int] | None = None) -> dict:
-    """``oMi`` of the joints in ``needed`` (and their ancestors), by ``oMi = oMparent liMi``."""
-    out: dict[int, tuple[M3, V3]] = {}
+def world_placements(tree: Tree, X: Placements, needed: set[int] | None = None) -> Placements:
+    """``oMi`` of the joints in ``needed`` (and their ancestors), by ``oMi = oMparent liMi``.
+
+    Args:
+        tree: The model's geometry.
+        X: ``liMi`` of every joint (:func:`placements`).
+        needed: The joint ids wanted, their ancestors included; None for all.
+    """
+    out: Placements = {}
     for j in tree.joints:
         if needed is not None and j.id not in needed:
             continue
@@ -312,13 +516,19 @@ def world_placements(tree: Tree, X: dict[int, tuple[M3, V3]], needed: set[int] |
 
 
 def subspace(j: Joint) -> Motion:
+    """The joint's motion subspace ``S`` (linear, angular), in its frame.
+
+    Args:
+        j: The joint.
+    """
     return j.s_linear, j.s_angular
 
 
 # -- algorithms -----------------------------------------------------------------------
 
 
-def _forward_pass(tree: Tree, X, v: Sequence[Ex], a: Sequence[Ex], a0: Motion):
+def _forward_pass(tree: Tree, X: Placements, v: Sequence[Ex], a: Sequence[Ex],
+                  a0: Motion) -> tuple[dict[int, Motion], dict[int, Motion]]:
     """Velocities and accelerations of every body, in its own frame."""
     vel: dict[int, Motion] = {}
     acc: dict[int, Motion] = {}
@@ -344,7 +554,7 @@ def _minus_gravity(tree: Tree) -> Motion:
     return vneg(lin), vneg(ang)
 
 
-def _accumulate_up(tree: Tree, X, f: dict[int, Force]) -> dict[int, Force]:
+def _accumulate_up(tree: Tree, X: Placements, f: dict[int, Force]) -> dict[int, Force]:
     """``f_parent += X.act(f_i)`` from the leaves up; returns the totals."""
     f = dict(f)
     for j in reversed(tree.joints):
@@ -364,13 +574,28 @@ def _project(tree: Tree, per_joint: dict[int, Ex]) -> list[Ex]:
 
 
 def armature(tree: Tree, theta: Sequence[Ex], k: int) -> Ex:
-    """The armature of velocity index ``k``."""
+    """The armature of velocity index ``k``.
+
+    Args:
+        tree: The model's geometry.
+        theta: The inertial parameters (:func:`lapgrasp.codegen.tree.inertial_parameters`).
+        k: The velocity index.
+    """
     return theta[tree.armature_offset + k]
 
 
-def rnea(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: Sequence[Ex], a: Sequence[Ex],
+def rnea(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: Sequence[Ex], a: Sequence[Ex], *,
          gravity: bool = True) -> list[Ex]:
-    """``tau = M(q) a + C(q, v) v + g(q)``, armature included (``+ armature * a``)."""
+    """``tau = M(q) a + C(q, v) v + g(q)``, armature included (``+ armature * a``).
+
+    Args:
+        tree: The model's geometry.
+        theta: The inertial parameters (:func:`lapgrasp.codegen.tree.inertial_parameters`).
+        q: The configuration (nq).
+        v: The velocity (nv).
+        a: The acceleration (nv).
+        gravity: Whether to include ``g(q)`` (without it, ``M(q) a + C(q, v) v``).
+    """
     X = placements(tree, q)
     vel, acc = _forward_pass(tree, X, v, a, _minus_gravity(tree) if gravity else ZERO6)
     f = {}
@@ -388,6 +613,12 @@ def coriolis_transpose_times(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v
     With ``H_i`` the momentum of the subtree of joint ``i`` and ``v_i`` its
     body's velocity, ``dT/dq_i = -S_i^T (v_i x* H_i)``: one forward and one
     backward pass, as for RNEA.
+
+    Args:
+        tree: The model's geometry.
+        theta: The inertial parameters (:func:`lapgrasp.codegen.tree.inertial_parameters`).
+        q: The configuration (nq).
+        v: The velocity (nv).
     """
     X = placements(tree, q)
     vel, _ = _forward_pass(tree, X, v, [0.0] * tree.nv, ZERO6)
@@ -396,19 +627,25 @@ def coriolis_transpose_times(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v
 
 
 def crba(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex]) -> list[list[Ex]]:
-    """The full symmetric ``M(q)``, armature on the diagonal."""
+    """The full symmetric ``M(q)``, armature on the diagonal.
+
+    Args:
+        tree: The model's geometry.
+        theta: The inertial parameters (:func:`lapgrasp.codegen.tree.inertial_parameters`).
+        q: The configuration (nq).
+    """
     X = placements(tree, q)
     Ic = {j.id: RigidInertia.of(tree, theta, j) for j in tree.joints}
     ext: dict[tuple[int, int], Ex] = {}
     for j in reversed(tree.joints):
         F = Ic[j.id].times(subspace(j))
         ext[j.id, j.id] = sdot(subspace(j), F)
-        k = j
-        while k.parent > 0:
-            R, p = X[k.id]
+        up = j
+        while up.parent > 0:
+            R, p = X[up.id]
             F = act_force(R, p, F)
-            k = tree.joint(k.parent)
-            ext[k.id, j.id] = ext[j.id, k.id] = sdot(subspace(k), F)
+            up = tree.joint(up.parent)
+            ext[up.id, j.id] = ext[j.id, up.id] = sdot(subspace(up), F)
         if j.parent > 0:
             R, p = X[j.id]
             Ic[j.parent] = Ic[j.parent] + Ic[j.id].to_parent(R, p)
@@ -428,7 +665,18 @@ def crba(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex]) -> list[list[Ex]]:
 
 
 def aba(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: Sequence[Ex], tau: Sequence[Ex]) -> list[Ex]:
-    """Featherstone's articulated-body algorithm: ``a = M(q)^-1 (tau - h(q, v))``. No mimic joints."""
+    """Featherstone's articulated-body algorithm: ``a = M(q)^-1 (tau - h(q, v))``. No mimic joints.
+
+    Args:
+        tree: The model's geometry.
+        theta: The inertial parameters (:func:`lapgrasp.codegen.tree.inertial_parameters`).
+        q: The configuration (nq).
+        v: The velocity (nv).
+        tau: The generalized forces (nv).
+
+    Raises:
+        ValueError: ``tree`` has mimic joints.
+    """
     if tree.has_mimic:
         raise ValueError("ABA does not apply to mimic joints; solve with the mass matrix")
     X = placements(tree, q)
@@ -477,6 +725,10 @@ def ldlt_solve(M: Sequence[Sequence[Ex]], b: Sequence[Ex]) -> list[Ex]:
     Factored in that order, a kinematic tree's M has no fill-in: entries
     that are structurally zero (joints on different branches) stay zero and
     their terms are never generated.
+
+    Args:
+        M: A symmetric positive definite n x n matrix, by rows.
+        b: The right-hand side (n).
     """
     n = len(b)
     H = [list(row) for row in M]
@@ -501,7 +753,15 @@ def ldlt_solve(M: Sequence[Sequence[Ex]], b: Sequence[Ex]) -> list[Ex]:
 
 def forward_dynamics_ldlt(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: Sequence[Ex],
                           tau: Sequence[Ex]) -> list[Ex]:
-    """``M(q)^-1 (tau - h(q, v))`` with the generated CRBA and RNEA."""
+    """``M(q)^-1 (tau - h(q, v))`` with the generated CRBA and RNEA.
+
+    Args:
+        tree: The model's geometry.
+        theta: The inertial parameters (:func:`lapgrasp.codegen.tree.inertial_parameters`).
+        q: The configuration (nq).
+        v: The velocity (nv).
+        tau: The generalized forces (nv).
+    """
     M = crba(tree, theta, q)
     h = rnea(tree, theta, q, v, [0.0] * tree.nv)
     return ldlt_solve(M, [E.sub(tau[k], h[k]) for k in range(tree.nv)])
@@ -510,7 +770,8 @@ def forward_dynamics_ldlt(tree: Tree, theta: Sequence[Ex], q: Sequence[Ex], v: S
 # -- frames ---------------------------------------------------------------------------
 
 
-def _frame_world(tree: Tree, frame: Frame, q: Sequence[Ex]):
+def _frame_world(tree: Tree, frame: Frame, q: Sequence[Ex]) -> tuple[Placements, list[Joint], Placements, M3, V3]:
+    """``liMi``, the frame's chain of joints, their ``oMi``, and the frame's world rotation and position."""
     X = placements(tree, q)
     chain = tree.chain(frame.joint)
     O = world_placements(tree, X, {j.id for j in chain})
@@ -521,12 +782,24 @@ def _frame_world(tree: Tree, frame: Frame, q: Sequence[Ex]):
 
 
 def frame_position(tree: Tree, frame: Frame, q: Sequence[Ex]) -> V3:
-    """The frame's origin in the world."""
+    """The frame's origin in the world.
+
+    Args:
+        tree: The model's geometry.
+        frame: The frame.
+        q: The configuration (nq).
+    """
     return _frame_world(tree, frame, q)[4]
 
 
 def frame_jacobian(tree: Tree, frame: Frame, q: Sequence[Ex]) -> list[list[Ex]]:
-    """The 3 x nv translational rows of the frame's LOCAL_WORLD_ALIGNED Jacobian."""
+    """The 3 x nv translational rows of the frame's LOCAL_WORLD_ALIGNED Jacobian.
+
+    Args:
+        tree: The model's geometry.
+        frame: The frame.
+        q: The configuration (nq).
+    """
     _, chain, O, _, pf = _frame_world(tree, frame, q)
     J: list[list[Ex]] = [[0.0] * tree.nv for _ in range(3)]
     for j in chain:
@@ -541,7 +814,15 @@ def frame_jacobian(tree: Tree, frame: Frame, q: Sequence[Ex]) -> list[list[Ex]]:
 
 def frame_classical_acceleration(tree: Tree, frame: Frame, q: Sequence[Ex], v: Sequence[Ex],
                                  a: Sequence[Ex]) -> V3:
-    """The acceleration of the frame's origin in the world, ``J a + dJ/dt v`` (Pinocchio's "classical")."""
+    """The acceleration of the frame's origin in the world, ``J a + dJ/dt v`` (Pinocchio's "classical").
+
+    Args:
+        tree: The model's geometry.
+        frame: The frame.
+        q: The configuration (nq).
+        v: The velocity (nv).
+        a: The acceleration (nv).
+    """
     if frame.joint == 0:
         return ZERO3
     X, _, O, _, _ = _frame_world(tree, frame, q)
@@ -553,10 +834,20 @@ def frame_classical_acceleration(tree: Tree, frame: Frame, q: Sequence[Ex], v: S
     return matvec(O[frame.joint][0], local)
 
 
-def frame_kinematics(tree: Tree, frame: Frame, q: Sequence[Ex], v: Sequence[Ex]):
-    """``(p, R, J, drift)`` of a frame: its world position and rotation, its 6 x nv LOCAL_WORLD_ALIGNED
-    Jacobian (linear rows, then angular) and its drift ``dJ/dt v`` (the classical acceleration of its
-    origin and its angular acceleration at ``a = 0``), Pinocchio's conventions."""
+def frame_kinematics(tree: Tree, frame: Frame, q: Sequence[Ex],
+                     v: Sequence[Ex]) -> tuple[V3, M3, list[list[Ex]], tuple[Ex, ...]]:
+    """``(p, R, J, drift)`` of a frame, in Pinocchio's conventions.
+
+    Its world position and rotation, its 6 x nv LOCAL_WORLD_ALIGNED Jacobian
+    (linear rows, then angular) and its drift ``dJ/dt v`` (the classical
+    acceleration of its origin and its angular acceleration at ``a = 0``).
+
+    Args:
+        tree: The model's geometry.
+        frame: The frame.
+        q: The configuration (nq).
+        v: The velocity (nv).
+    """
     zero = [0.0] * tree.nv
     J: list[list[Ex]] = [[0.0] * tree.nv for _ in range(6)]
     if frame.joint == 0:
@@ -568,9 +859,9 @@ def frame_kinematics(tree: Tree, frame: Frame, q: Sequence[Ex], v: Sequence[Ex])
         ang = matvec(R, j.s_angular)
         if j.revolute:
             lin = vadd(lin, cross(ang, vsub(p, o)))
-        for r in range(3):
-            J[r][j.dof] = E.add(J[r][j.dof], E.mul(lin[r], j.scaling))
-            J[3 + r][j.dof] = E.add(J[3 + r][j.dof], E.mul(ang[r], j.scaling))
+        for row in range(3):
+            J[row][j.dof] = E.add(J[row][j.dof], E.mul(lin[row], j.scaling))
+            J[3 + row][j.dof] = E.add(J[3 + row][j.dof], E.mul(ang[row], j.scaling))
     vel, acc = _forward_pass(tree, X, v, zero, ZERO6)
     (vl, w), (al, alpha) = vel[frame.joint], acc[frame.joint]
     r = frame.translation

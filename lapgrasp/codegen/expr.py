@@ -18,17 +18,28 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, cast
+
+if TYPE_CHECKING:
+    from typing_extensions import TypeIs
 
 #: Operations a node can be; ``var`` nodes read an argument array.
 ARITHMETIC = ("add", "sub", "mul", "div", "neg", "cos", "sin", "sqrt")
 
 
 class Node:
-    """One operation of a :class:`Graph` on earlier nodes or constants."""
+    """One operation of a :class:`Graph` on earlier nodes or constants.
+
+    Attributes:
+        graph: The graph the node belongs to.
+        id: Its index in ``graph.nodes``, which orders it after its arguments.
+        op: One of :data:`ARITHMETIC`, or ``var``.
+        args: Its operands (expressions), or a ``var`` node's ``(array name, index)``.
+    """
 
     __slots__ = ("graph", "id", "op", "args", "__weakref__")
 
-    def __init__(self, graph: Graph, id_: int, op: str, args: tuple):
+    def __init__(self, graph: Graph, id_: int, op: str, args: tuple[Any, ...]) -> None:
         self.graph = graph
         self.id = id_
         self.op = op
@@ -73,9 +84,15 @@ class Graph:
 
     def __init__(self) -> None:
         self.nodes: list[Node] = []
-        self._index: dict[tuple, Node] = {}
+        self._index: dict[tuple[str, tuple[Any, ...]], Node] = {}
 
-    def node(self, op: str, args: tuple) -> Node:
+    def node(self, op: str, args: tuple[Any, ...]) -> Node:
+        """The node of ``op`` on ``args``: the existing one if it was built before, else a new one.
+
+        Args:
+            op: One of :data:`ARITHMETIC`, or ``var``.
+            args: The operands (nodes or constants), or a ``var`` node's ``(array name, index)``.
+        """
         key = (op, tuple(a.id if isinstance(a, Node) else ("c", a) for a in args)) if op != "var" else (op, args)
         found = self._index.get(key)
         if found is None:
@@ -85,11 +102,21 @@ class Graph:
         return found
 
     def var(self, array: str, index: int) -> Node:
-        """The entry ``array[index]`` of an argument."""
+        """The entry ``array[index]`` of an argument.
+
+        Args:
+            array: The argument's name in the generated function.
+            index: The entry's index.
+        """
         return self.node("var", (array, index))
 
 
-def is_const(x: Expr) -> bool:
+def is_const(x: Expr) -> TypeIs[float]:
+    """Whether ``x`` is a constant (a number) rather than a :class:`Node`.
+
+    Args:
+        x: An expression.
+    """
     return not isinstance(x, Node)
 
 
@@ -105,19 +132,30 @@ def _ordered(a: Node, b: Node) -> tuple[Node, Node]:
 
 
 def neg(a: Expr) -> Expr:
+    """``-a``, as ``x`` for ``a = -x`` and ``y - x`` for ``a = x - y``.
+
+    Args:
+        a: An expression.
+    """
     if is_const(a):
         return -a
     if a.op == "neg":
-        return a.args[0]
+        return cast(Node, a.args[0])  # a neg node's operand is a node: neg folds constants
     if a.op == "sub":
         return a.graph.node("sub", (a.args[1], a.args[0]))
     return a.graph.node("neg", (a,))
 
 
 def add(a: Expr, b: Expr) -> Expr:
-    if is_const(a) and is_const(b):
-        return a + b
+    """``a + b``, zero terms dropped and negations turned into subtractions.
+
+    Args:
+        a: A term.
+        b: The other term.
+    """
     if is_const(a):
+        if is_const(b):
+            return a + b
         a, b = b, a
     # now a is a node
     if is_const(b):
@@ -136,9 +174,15 @@ def add(a: Expr, b: Expr) -> Expr:
 
 
 def sub(a: Expr, b: Expr) -> Expr:
-    if is_const(a) and is_const(b):
-        return a - b
+    """``a - b``, zero terms dropped, negations folded in, ``0`` for ``x - x``.
+
+    Args:
+        a: The minuend.
+        b: The subtrahend.
+    """
     if is_const(b):
+        if is_const(a):
+            return a - b
         if b == 0.0:
             return a
         if b < 0.0:
@@ -162,9 +206,15 @@ def sub(a: Expr, b: Expr) -> Expr:
 
 
 def mul(a: Expr, b: Expr) -> Expr:
-    if is_const(a) and is_const(b):
-        return a * b
+    """``a * b``, ``0`` for a zero factor, unit factors dropped, signs moved out of the product.
+
+    Args:
+        a: A factor.
+        b: The other factor.
+    """
     if is_const(a):
+        if is_const(b):
+            return a * b
         a, b = b, a
     # now a is a node
     if is_const(b):
@@ -180,18 +230,24 @@ def mul(a: Expr, b: Expr) -> Expr:
             return neg(a.graph.node("mul", (a, -b)))
         return a.graph.node("mul", (a, b))
     sign = 1
-    if a.op == "neg":
-        a, sign = a.args[0], -sign
+    if a.op == "neg":  # a neg node's operand is a node: neg folds constants
+        a, sign = cast(Node, a.args[0]), -sign
     if b.op == "neg":
-        b, sign = b.args[0], -sign
+        b, sign = cast(Node, b.args[0]), -sign
     n = a.graph.node("mul", _ordered(a, b))
     return n if sign > 0 else neg(n)
 
 
 def div(a: Expr, b: Expr) -> Expr:
-    if is_const(a) and is_const(b):
-        return a / b
+    """``a / b``, ``a`` for ``b = 1``, ``0`` for ``a = 0``, signs moved out of the quotient.
+
+    Args:
+        a: The dividend.
+        b: The divisor.
+    """
     if is_const(b):
+        if is_const(a):
+            return a / b
         if b == 1.0:
             return a
         return _graph(a).node("div", (a, b))
@@ -201,20 +257,30 @@ def div(a: Expr, b: Expr) -> Expr:
     if not is_const(a) and a.op == "neg":
         a, sign = a.args[0], -sign
     if b.op == "neg":
-        b, sign = b.args[0], -sign
+        b, sign = cast(Node, b.args[0]), -sign
     n = b.graph.node("div", (a, b))
     return n if sign > 0 else neg(n)
 
 
 def cos(a: Expr) -> Expr:
+    """``cos(a)``, with ``cos(-x)`` as ``cos(x)``.
+
+    Args:
+        a: The angle [rad].
+    """
     if is_const(a):
         return math.cos(a)
     if a.op == "neg":  # cos is even, exactly, in IEEE libms
-        a = a.args[0]
+        a = cast(Node, a.args[0])
     return a.graph.node("cos", (a,))
 
 
 def sin(a: Expr) -> Expr:
+    """``sin(a)``, with ``sin(-x)`` as ``-sin(x)``.
+
+    Args:
+        a: The angle [rad].
+    """
     if is_const(a):
         return math.sin(a)
     if a.op == "neg":  # sin is odd
@@ -223,13 +289,23 @@ def sin(a: Expr) -> Expr:
 
 
 def sqrt(a: Expr) -> Expr:
+    """``sqrt(a)``.
+
+    Args:
+        a: An expression, non-negative where it is evaluated.
+    """
     if is_const(a):
         return math.sqrt(a)
     return a.graph.node("sqrt", (a,))
 
 
 def dot(xs: Iterable[Expr], ys: Iterable[Expr]) -> Expr:
-    """``sum(x * y)``, left to right, zero terms dropped."""
+    """``sum(x * y)``, left to right, zero terms dropped.
+
+    Args:
+        xs: The first factors.
+        ys: The second factors, as many.
+    """
     total: Expr = 0.0
     for x, y in zip(xs, ys, strict=True):
         total = add(total, mul(x, y))
@@ -264,12 +340,20 @@ def _const(c: float) -> str:
 
 
 def docstring_text(text: str) -> str:
-    """``text`` safe inside a triple-quoted docstring (model and frame names come from URDFs)."""
+    """``text`` safe inside a triple-quoted docstring (model and frame names come from URDFs).
+
+    Args:
+        text: The text to escape.
+    """
     return text.replace("\\", "\\\\").replace('"', '\\"')
 
 
 def reachable(outputs: Sequence[Expr]) -> list[Node]:
-    """The nodes ``outputs`` depend on, in an order where arguments come first."""
+    """The nodes ``outputs`` depend on, in an order where arguments come first.
+
+    Args:
+        outputs: The expressions to compute.
+    """
     seen: set[int] = set()
     stack = [o for o in outputs if isinstance(o, Node)]
     found: list[Node] = []
@@ -286,12 +370,20 @@ def reachable(outputs: Sequence[Expr]) -> list[Node]:
 
 
 def count_operations(outputs: Sequence[Expr]) -> int:
-    """Arithmetic operations and function calls computing ``outputs`` (array reads excluded)."""
+    """Arithmetic operations and function calls computing ``outputs`` (array reads excluded).
+
+    Args:
+        outputs: The expressions to compute.
+    """
     return sum(1 for n in reachable(outputs) if n.op != "var")
 
 
 def emit(fn: Function) -> tuple[str, int]:
-    """The Python source of ``fn`` (straight-line, one assignment per operation) and its operation count."""
+    """The Python source of ``fn`` (straight-line, one assignment per operation) and its operation count.
+
+    Args:
+        fn: The function to write.
+    """
     exprs = [o.expr for o in fn.outputs]
     nodes = reachable(exprs)
     names: dict[int, str] = {}

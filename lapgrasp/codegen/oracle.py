@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
 from ..exceptions import CodegenMismatch
 from .tree import Tree, inertial_parameters, read_tree
+
+if TYPE_CHECKING:
+    from .._typing import ArrayLike, FloatArray
+    from .build import CompiledDynamics
+
+    #: One comparison: the state, Pinocchio's result, the generated one, the tolerance and the floor of the
+    #: denominator.
+    _Row = tuple[dict[str, FloatArray], FloatArray, FloatArray, float, float]
+    #: :meth:`_Comparisons.add` with its default tolerance and floor: ``add(name, state, expected, actual)``.
+    _Add = Callable[[str, dict[str, FloatArray], ArrayLike, ArrayLike], None]
 
 #: Relative agreement every generated function must reach.
 TOLERANCE = 1e-13
@@ -19,10 +30,17 @@ FLOOR = 1e-3
 EPS = float(np.finfo(float).eps)
 
 
-def random_state(model: pin.Model, tree: Tree, rng: np.random.Generator) -> np.ndarray:
-    """A configuration within the joint limits (a full turn where there are none; unit (cos, sin) for
-    continuous joints)."""
-    q = pin.neutral(model)
+def random_state(model: pin.Model, tree: Tree, rng: np.random.Generator) -> FloatArray:
+    """A configuration within the joint limits.
+
+    A full turn where there are none; unit (cos, sin) for continuous joints.
+
+    Args:
+        model: The Pinocchio model.
+        tree: Its geometry (:func:`lapgrasp.codegen.tree.read_tree`).
+        rng: The random generator.
+    """
+    q: FloatArray = pin.neutral(model)
     lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
     for j in tree.joints:
         if j.mimic:
@@ -47,6 +65,9 @@ def base_at_origin(model: pin.Model) -> pin.Model:
     from the origin brings terms m |p|^2 far larger than C: on the grasper's
     wrist, 46 cm down the shaft, its C^T v is right to 1e-11 only. At the
     origin it is right to 1e-15.
+
+    Args:
+        model: The Pinocchio model (not modified: a copy is returned).
     """
     m = model.copy()
     for j in range(1, m.njoints):
@@ -60,11 +81,16 @@ class Unmimicked:
     """A mimic model with its mimic joints freed: ``q_ext = expand_q(q)``, ``v_ext = G v``."""
 
     model: pin.Model
-    G: np.ndarray
+    G: FloatArray
     tree: Tree
 
-    def expand_q(self, q: np.ndarray) -> np.ndarray:
-        out = []
+    def expand_q(self, q: FloatArray) -> FloatArray:
+        """The configuration ``q_ext`` of the freed model: each mimic joint's own coordinate from ``q``'s.
+
+        Args:
+            q: A configuration of the mimic model (nq).
+        """
+        out: list[ArrayLike] = []
         for j in self.tree.joints:
             if j.mimic:
                 out.append([j.scaling * q[j.idx_q] + j.offset])
@@ -79,6 +105,9 @@ def unmimicked(model: pin.Model) -> Unmimicked:
     With the constraint ``v_ext = G v`` (constant G), ``M = G^T M_ext G`` and
     ``C = G^T C_ext G`` satisfies both ``dM/dt = C + C^T`` and ``C v = h - g``:
     ``C^T v = G^T C_ext^T v_ext``, from Pinocchio's C of a model without mimic joints.
+
+    Args:
+        model: A Pinocchio model with mimic joints.
     """
     tree = read_tree(model)
     ext = pin.Model()
@@ -99,14 +128,45 @@ def unmimicked(model: pin.Model) -> Unmimicked:
     return Unmimicked(ext, G, tree)
 
 
-def _symmetric(M: np.ndarray) -> np.ndarray:
+def _symmetric(M: FloatArray) -> FloatArray:
     return np.triu(M) + np.triu(M, 1).T
 
 
-def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
-           theta: np.ndarray | None = None, only: Collection[str] | None = None) -> dict[str, float]:
-    """Compare every compiled function (or those named in ``only``: ``rnea``, ``frame_jacobian``,
-    ``kinematics``...) with Pinocchio on ``samples`` random states.
+class _Comparisons:
+    """The comparisons :func:`verify` makes, by function, in the order they are first made."""
+
+    def __init__(self, only: Collection[str] | None) -> None:
+        self.only = only
+        self.rows: dict[str, list[_Row]] = {}
+
+    def want(self, fn: str) -> bool:
+        """Whether to check the generated function ``fn`` (``rnea``, ``frame_jacobian``...)."""
+        return self.only is None or fn in self.only
+
+    def add(self, name: str, state: dict[str, FloatArray], expected: ArrayLike, actual: ArrayLike,
+            tol: float | np.floating[Any] = TOLERANCE, floor: float | np.floating[Any] = 0.0) -> None:
+        """Record a comparison of ``name``'s result ``actual`` with Pinocchio's ``expected`` at ``state``."""
+        self.rows.setdefault(name, []).append(
+            (state, np.asarray(expected, float).copy(), np.asarray(actual, float).copy(), float(tol), float(floor)))
+
+    def worst(self) -> dict[str, float]:
+        """The largest relative error of each function; raises :class:`CodegenMismatch` at the first too large."""
+        worst: dict[str, float] = {}
+        for name, rows in self.rows.items():
+            scale = max(float(np.linalg.norm(e)) for _, e, _, _, _ in rows)
+            worst[name] = 0.0
+            for state, expected, actual, tol, floor in rows:
+                denom = max(float(np.linalg.norm(expected)), FLOOR * scale, floor, np.finfo(float).tiny)
+                err = float(np.linalg.norm(actual - expected)) / denom
+                if not err <= tol:  # also catches NaN
+                    raise CodegenMismatch(name, state, expected, actual, err, tol)
+                worst[name] = max(worst[name], err)
+        return worst
+
+
+def verify(model: pin.Model, compiled: CompiledDynamics, samples: int = 20, seed: int = 0,
+           theta: FloatArray | None = None, only: Collection[str] | None = None) -> dict[str, float]:
+    """Compare every compiled function (or those named in ``only``) with Pinocchio on ``samples`` random states.
 
     The compiled functions run on ``theta`` (default: ``model``'s own
     :func:`inertial_parameters`); Pinocchio on ``model``. Passing another
@@ -127,10 +187,19 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
     the accuracy any solve of ``M a = b`` has, and by its residual
     ``|M a + h - tau| / (|M| |a| + |tau - h|)`` to :data:`TOLERANCE`.
 
+    Args:
+        model: The Pinocchio model the functions were compiled for (or one of the same geometry).
+        compiled: The compiled dynamics (:func:`lapgrasp.codegen.compile_dynamics`).
+        samples: The number of random states.
+        seed: The seed of their random generator.
+        theta: The inertial parameters the compiled functions run on; default ``model``'s own.
+        only: The functions to check, by name: ``rnea``, ``frame_jacobian``, ``kinematics``...; default all.
+
     Returns:
         The largest relative error of each function over the samples.
 
     Raises:
+        ValueError: ``theta`` of the wrong length.
         CodegenMismatch: the first disagreement, with the state and both results.
     """
     from ..model import forward_dynamics_function
@@ -149,114 +218,126 @@ def verify(model: pin.Model, compiled, samples: int = 20, seed: int = 0,
     else:
         um, cmodel = None, base_at_origin(model)
     cdata = cmodel.createData()
-
-    cases: dict[str, list] = {}  # name -> [(state, expected, actual, tolerance)]
-
-    def want(fn: str) -> bool:
-        return only is None or fn in only
-
-    def add(name, state, expected, actual, tol=TOLERANCE, floor=0.0):
-        cases.setdefault(name, []).append(
-            (state, np.asarray(expected, float).copy(), np.asarray(actual, float).copy(), tol, floor))
-
+    cases = _Comparisons(only)
     for _ in range(samples):
         q = random_state(model, tree, rng)
         v, a = rng.normal(size=nv), rng.normal(size=nv)
-        out = np.empty(nv)
-        if want("rnea"):
-            compiled.rnea(theta, q, v, a, out)
-            add("rnea", {"q": q, "v": v, "a": a}, pin.rnea(model, data, q, v, a), out)
-        M = np.empty((nv, nv))
-        Mp = _symmetric(pin.crba(model, data, q))
-        if want("crba"):
-            compiled.crba(theta, q, M)
-            add("crba", {"q": q}, Mp, M)
-        g = np.empty(nv)
-        gp = pin.computeGeneralizedGravity(model, data, q).copy()
-        if want("gravity"):
-            compiled.gravity(theta, q, g)
-            add("gravity", {"q": q}, gp, g)
-        h = np.empty(nv)
-        hp = pin.nonLinearEffects(model, data, q, v).copy()
-        if want("nle"):
-            compiled.nle(theta, q, v, h)
-            add("nle", {"q": q, "v": v}, hp, h)
-        if want("aba"):
-            tau = pin.rnea(model, data, q, v, a).copy()
-            acc = np.empty(nv)
-            compiled.aba(theta, q, v, tau, acc)
-            ap = np.asarray(forward(model, data, q, v, tau)).copy()
-            add("aba", {"q": q, "v": v, "tau": tau}, ap, acc, max(TOLERANCE, nv * np.linalg.cond(Mp) * EPS))
-            b = tau - hp  # backward error: |M a - b| against the terms |M| |a| + |b|
-            terms = np.linalg.norm(Mp, 2) * np.linalg.norm(acc) + np.linalg.norm(b)
-            add("aba (residual)", {"q": q, "v": v, "tau": tau}, b, Mp @ acc,
-                TOLERANCE * terms / max(np.linalg.norm(b), np.finfo(float).tiny))
-        mv = np.empty(nv)
-        if want("mass_times"):
-            compiled.mass_times(theta, q, v, mv)
-            add("mass_times", {"q": q, "v": v}, Mp @ v, mv)
-        ctv = np.empty(nv)
-        if um is None:
-            C = pin.computeCoriolisMatrix(cmodel, cdata, q, v)
-            ref, terms = C.T @ v, np.linalg.norm(C) * np.linalg.norm(v)
-        else:
-            v_ext = um.G @ v
-            C = pin.computeCoriolisMatrix(cmodel, cdata, um.expand_q(q), v_ext)
-            ref, terms = um.G.T @ (C.T @ v_ext), np.linalg.norm(C) * np.linalg.norm(v_ext)
-        # relative to |C| |v|, the size of the products C^T v sums: they cancel, and Pinocchio's own C^T v is
-        # right to 2e-14 of |C| |v| only (1e-12 of |C^T v| on the grasper's wrist)
-        if want("coriolis_transpose_times"):
-            compiled.coriolis_transpose_times(theta, q, v, ctv)
-            add("coriolis_transpose_times", {"q": q, "v": v}, ref, ctv, floor=terms)
-        if want("momentum_terms"):
-            p, c2, g2 = np.empty(nv), np.empty(nv), np.empty(nv)
-            compiled.momentum_terms(theta, q, v, p, c2, g2)
-            add("momentum_terms", {"q": q, "v": v}, np.concatenate([Mp @ v, ref, gp]),
-                np.concatenate([p, c2, g2]), floor=terms)
-        if compiled.frames:
-            pin.forwardKinematics(model, data, q, v, a)
-            pin.updateFramePlacements(model, data)
-            pin.computeJointJacobians(model, data, q)
-        for f in compiled.frames:
-            if want("frame_position"):
-                pos = np.empty(3)
-                f.position(theta, q, pos)
-                add(f"frame_position[{f.name}]", {"q": q}, data.oMf[f.id].translation, pos)
-            if want("frame_jacobian"):
-                J = np.empty((3, nv))
-                f.jacobian(theta, q, J)
-                Jp = pin.getFrameJacobian(model, data, f.id, pin.LOCAL_WORLD_ALIGNED)[:3]
-                add(f"frame_jacobian[{f.name}]", {"q": q}, Jp, J)
-            if want("frame_classical_acceleration"):
-                ca = np.empty(3)
-                f.classical_acceleration(theta, q, v, a, ca)
-                cp = pin.getFrameClassicalAcceleration(model, data, f.id, pin.LOCAL_WORLD_ALIGNED).linear
-                add(f"frame_classical_acceleration[{f.name}]", {"q": q, "v": v, "a": a}, cp, ca)
-        if compiled.kinematics is not None and want("kinematics"):
-            _check_kinematics(model, data, compiled, theta, q, v, add)
-
-    worst: dict[str, float] = {}
-    for name, rows in cases.items():
-        scale = max(float(np.linalg.norm(e)) for _, e, _, _, _ in rows)
-        worst[name] = 0.0
-        for state, expected, actual, tol, floor in rows:
-            denom = max(float(np.linalg.norm(expected)), FLOOR * scale, floor, np.finfo(float).tiny)
-            err = float(np.linalg.norm(actual - expected)) / denom
-            if not err <= tol:  # also catches NaN
-                raise CodegenMismatch(name, state, expected, actual, err, tol)
-            worst[name] = max(worst[name], err)
-    return worst
+        Mp, gp = _check_dynamics(model, data, compiled, theta, q, v, a, forward, cases)
+        _check_coriolis(cmodel, cdata, um, compiled, theta, q, v, Mp, gp, cases)
+        _check_frames(model, data, compiled, theta, q, v, a, cases)
+        if compiled.kinematics is not None and cases.want("kinematics"):
+            _check_kinematics(model, data, compiled, theta, q, v, cases.add)
+    return cases.worst()
 
 
-def _check_kinematics(model: pin.Model, data: pin.Data, compiled, theta: np.ndarray, q: np.ndarray, v: np.ndarray,
-                      add) -> None:
-    """The task kinematics against Pinocchio's ``oMf``, ``getFrameJacobian`` and the classical and angular
-    accelerations at ``a = 0`` (LOCAL_WORLD_ALIGNED)."""
+def _check_dynamics(model: pin.Model, data: pin.Data, compiled: CompiledDynamics, theta: FloatArray, q: FloatArray,
+                    v: FloatArray, a: FloatArray, forward: Callable[..., Any],
+                    cases: _Comparisons) -> tuple[FloatArray, FloatArray]:
+    """``rnea``, ``crba``, ``gravity``, ``nle``, ``aba`` and ``mass_times`` at one state; Pinocchio's M and g."""
+    nv = model.nv
+    add, want = cases.add, cases.want
+    out = np.empty(nv)
+    if want("rnea"):
+        compiled.rnea(theta, q, v, a, out)
+        add("rnea", {"q": q, "v": v, "a": a}, pin.rnea(model, data, q, v, a), out)
+    M = np.empty((nv, nv))
+    Mp = _symmetric(pin.crba(model, data, q))
+    if want("crba"):
+        compiled.crba(theta, q, M)
+        add("crba", {"q": q}, Mp, M)
+    g = np.empty(nv)
+    gp: FloatArray = pin.computeGeneralizedGravity(model, data, q).copy()
+    if want("gravity"):
+        compiled.gravity(theta, q, g)
+        add("gravity", {"q": q}, gp, g)
+    h = np.empty(nv)
+    hp = pin.nonLinearEffects(model, data, q, v).copy()
+    if want("nle"):
+        compiled.nle(theta, q, v, h)
+        add("nle", {"q": q, "v": v}, hp, h)
+    if want("aba"):
+        tau = pin.rnea(model, data, q, v, a).copy()
+        acc = np.empty(nv)
+        compiled.aba(theta, q, v, tau, acc)
+        ap = np.asarray(forward(model, data, q, v, tau)).copy()
+        add("aba", {"q": q, "v": v, "tau": tau}, ap, acc, max(TOLERANCE, nv * np.linalg.cond(Mp) * EPS))
+        b = tau - hp  # backward error: |M a - b| against the terms |M| |a| + |b|
+        terms = np.linalg.norm(Mp, 2) * np.linalg.norm(acc) + np.linalg.norm(b)
+        add("aba (residual)", {"q": q, "v": v, "tau": tau}, b, Mp @ acc,
+            TOLERANCE * terms / max(np.linalg.norm(b), np.finfo(float).tiny))
+    mv = np.empty(nv)
+    if want("mass_times"):
+        compiled.mass_times(theta, q, v, mv)
+        add("mass_times", {"q": q, "v": v}, Mp @ v, mv)
+    return Mp, gp
+
+
+def _check_coriolis(cmodel: pin.Model, cdata: pin.Data, um: Unmimicked | None, compiled: CompiledDynamics,
+                    theta: FloatArray, q: FloatArray, v: FloatArray, Mp: FloatArray, gp: FloatArray,
+                    cases: _Comparisons) -> None:
+    """``coriolis_transpose_times`` and ``momentum_terms`` at one state, against ``cmodel``'s C.
+
+    ``cmodel`` is the base-at-origin model, or that of the model without its mimic constraint ``um``.
+    """
+    nv = len(v)
+    ctv = np.empty(nv)
+    if um is None:
+        C = pin.computeCoriolisMatrix(cmodel, cdata, q, v)
+        ref, terms = C.T @ v, np.linalg.norm(C) * np.linalg.norm(v)
+    else:
+        v_ext = um.G @ v
+        C = pin.computeCoriolisMatrix(cmodel, cdata, um.expand_q(q), v_ext)
+        ref, terms = um.G.T @ (C.T @ v_ext), np.linalg.norm(C) * np.linalg.norm(v_ext)
+    # relative to |C| |v|, the size of the products C^T v sums: they cancel, and Pinocchio's own C^T v is
+    # right to 2e-14 of |C| |v| only (1e-12 of |C^T v| on the grasper's wrist)
+    if cases.want("coriolis_transpose_times"):
+        compiled.coriolis_transpose_times(theta, q, v, ctv)
+        cases.add("coriolis_transpose_times", {"q": q, "v": v}, ref, ctv, floor=terms)
+    if cases.want("momentum_terms"):
+        p, c2, g2 = np.empty(nv), np.empty(nv), np.empty(nv)
+        compiled.momentum_terms(theta, q, v, p, c2, g2)
+        cases.add("momentum_terms", {"q": q, "v": v}, np.concatenate([Mp @ v, ref, gp]),
+                  np.concatenate([p, c2, g2]), floor=terms)
+
+
+def _check_frames(model: pin.Model, data: pin.Data, compiled: CompiledDynamics, theta: FloatArray, q: FloatArray,
+                  v: FloatArray, a: FloatArray, cases: _Comparisons) -> None:
+    """Each compiled frame's position, Jacobian and classical acceleration at one state."""
+    nv = model.nv
+    add, want = cases.add, cases.want
+    if compiled.frames:
+        pin.forwardKinematics(model, data, q, v, a)
+        pin.updateFramePlacements(model, data)
+        pin.computeJointJacobians(model, data, q)
+    for f in compiled.frames:
+        if want("frame_position"):
+            pos = np.empty(3)
+            f.position(theta, q, pos)
+            add(f"frame_position[{f.name}]", {"q": q}, data.oMf[f.id].translation, pos)
+        if want("frame_jacobian"):
+            J = np.empty((3, nv))
+            f.jacobian(theta, q, J)
+            Jp = pin.getFrameJacobian(model, data, f.id, pin.LOCAL_WORLD_ALIGNED)[:3]
+            add(f"frame_jacobian[{f.name}]", {"q": q}, Jp, J)
+        if want("frame_classical_acceleration"):
+            ca = np.empty(3)
+            f.classical_acceleration(theta, q, v, a, ca)
+            cp = pin.getFrameClassicalAcceleration(model, data, f.id, pin.LOCAL_WORLD_ALIGNED).linear
+            add(f"frame_classical_acceleration[{f.name}]", {"q": q, "v": v, "a": a}, cp, ca)
+
+
+def _check_kinematics(model: pin.Model, data: pin.Data, compiled: CompiledDynamics, theta: FloatArray,
+                      q: FloatArray, v: FloatArray, add: _Add) -> None:
+    """The task kinematics against Pinocchio's ``oMf``, ``getFrameJacobian`` and accelerations at ``a = 0``.
+
+    The accelerations are the classical and the angular one, all LOCAL_WORLD_ALIGNED.
+    """
     from .source import kinematics_layout
 
     nv = model.nv
     ids = compiled.task_frame_ids
     K = np.zeros((len(ids), 6, nv + 5))
+    assert compiled.kinematics is not None  # verify checks the kinematics of models with task frames only
     compiled.kinematics(theta, q, v, K)
     pin.forwardKinematics(model, data, q, v, np.zeros(nv))
     pin.updateFramePlacements(model, data)

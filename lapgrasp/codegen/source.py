@@ -20,12 +20,15 @@ KINEMATICS_EXTRA = 5
 
 
 def kinematics_layout(nv: int) -> dict[str, int]:
-    """Where the generated ``kinematics(theta, q, v, K)`` writes, in each frame's block ``K[k]`` (6 x (nv + 5)):
+    """Where the generated ``kinematics(theta, q, v, K)`` writes, in each frame's block ``K[k]`` (6 x (nv + 5)).
 
     - ``K[k, :, :nv]``: the LOCAL_WORLD_ALIGNED Jacobian, linear rows 0-2, angular rows 3-5;
     - ``K[k, :, drift]``: ``dJ/dt v``, the classical acceleration of the origin and the angular one at ``a = 0``;
     - ``K[k, :3, position]``: the origin in the world;
     - ``K[k, :3, rotation + c]``: column ``c`` of the frame's rotation in the world.
+
+    Args:
+        nv: The model's number of velocities.
     """
     return {"drift": nv, "position": nv + 1, "rotation": nv + 2}
 
@@ -54,6 +57,12 @@ def choose_forward_method(tree: Tree) -> str:
     while ABA moves a full 6 x 6 articulated inertia through every joint.
     Measured (benchmarks/codegen.py), the 2-DOF plants run both in 26-31 ns,
     UR5 in 227 ns by L^T D L against 294 ns by ABA.
+
+    Args:
+        tree: The model's geometry.
+
+    Returns:
+        ``"aba"`` or ``"ldlt"``.
     """
     if tree.has_mimic:
         return "ldlt"
@@ -64,12 +73,21 @@ def choose_forward_method(tree: Tree) -> str:
     return min(FORWARD_METHODS, key=lambda m: (ops[m], m != "aba"))
 
 
-def _forward(tree: Tree, method: str, theta, q, v, tau) -> list[E.Expr]:
+def _forward(tree: Tree, method: str, theta: Sequence[E.Expr], q: Sequence[E.Expr], v: Sequence[E.Expr],
+             tau: Sequence[E.Expr]) -> list[E.Expr]:
     return D.aba(tree, theta, q, v, tau) if method == "aba" else D.forward_dynamics_ldlt(tree, theta, q, v, tau)
 
 
 def functions(tree: Tree, forward: str | None = None) -> list[E.Function]:
-    """The generated functions of ``tree``, as expression graphs."""
+    """The generated functions of ``tree``, as expression graphs.
+
+    Args:
+        tree: The model's geometry.
+        forward: ``"aba"`` or ``"ldlt"`` for ``aba``; by default the one with fewer operations.
+
+    Raises:
+        ValueError: an unknown ``forward``, or ``"aba"`` on a model with mimic joints.
+    """
     forward = forward or choose_forward_method(tree)
     if forward not in FORWARD_METHODS:
         raise ValueError(f"forward must be one of {FORWARD_METHODS}, got {forward!r}")
@@ -140,7 +158,12 @@ def functions(tree: Tree, forward: str | None = None) -> list[E.Function]:
 
 
 def generate_from_tree(tree: Tree, forward: str | None = None) -> tuple[str, dict[str, int]]:
-    """The module source and the operation count of each function."""
+    """The module source and the operation count of each function.
+
+    Args:
+        tree: The model's geometry.
+        forward: ``"aba"`` or ``"ldlt"`` for ``aba``; by default the one with fewer operations.
+    """
     forward = forward or choose_forward_method(tree)
     fns = functions(tree, forward)
     bodies, ops = [], {}
@@ -189,6 +212,7 @@ def generate(model: pin.Model, frames: Sequence[str | int] = (), forward: str | 
         frames: Frame names or ids to generate kinematics of.
         forward: ``"aba"`` or ``"ldlt"``; by default the one with fewer operations
             (:func:`choose_forward_method`).
+        task: Frame names or ids of the task kinematics (``kinematics``): one function for them all.
 
     Raises:
         UnsupportedJoint: naming the first joint of another type.
@@ -201,7 +225,11 @@ _OP = re.compile(r"^    t\d+ = ", re.M)
 
 
 def operation_counts(source: str) -> dict[str, int]:
-    """Arithmetic operations (and cos/sin calls) of each function of a generated ``source``."""
+    """Arithmetic operations (and cos/sin calls) of each function of a generated ``source``.
+
+    Args:
+        source: A module written by :func:`generate`.
+    """
     counts: dict[str, int] = {}
     starts = [(m.group(1), m.start()) for m in _DEF.finditer(source)] + [("", len(source))]
     for (name, start), (_, end) in zip(starts, starts[1:], strict=False):

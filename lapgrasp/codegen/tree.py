@@ -15,12 +15,17 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import pinocchio as pin
 
 from ..exceptions import FrameNotFound, ModelError, UnsupportedJoint
+
+if TYPE_CHECKING:
+    from .._typing import ArrayLike, FloatArray
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -43,7 +48,7 @@ SNAP = 4 * np.finfo(float).eps
 PER_BODY = 10
 
 
-def inertial_parameters(model: pin.Model) -> np.ndarray:
+def inertial_parameters(model: pin.Model) -> FloatArray:
     """The runtime inputs ``theta`` of the generated dynamics of ``model``.
 
     For joints 1 .. njoints - 1 in order, the 10 dynamic parameters of the body
@@ -51,6 +56,12 @@ def inertial_parameters(model: pin.Model) -> np.ndarray:
     and the rotational inertia about the joint frame's origin, Ixx, Ixy,
     Iyy, Ixz, Iyz, Izz, in the joint frame), then the armature per velocity
     index (nv). A float64 array of ``10 (njoints - 1) + nv``.
+
+    Args:
+        model: The Pinocchio model.
+
+    Raises:
+        ModelError: a non-finite inertial parameter or armature.
     """
     parts = [np.asarray(model.inertias[i].toDynamicParameters(), dtype=float).ravel() for i in range(1, model.njoints)]
     parts.append(np.asarray(model.armature, dtype=float).ravel())
@@ -92,14 +103,17 @@ class Joint:
 
     @property
     def mimic(self) -> bool:
+        """Whether it is a mimic joint."""
         return self.kind.startswith("JointModelMimic")
 
     @property
     def s_linear(self) -> Vec3:
+        """The linear part of its motion subspace S: ``axis`` for a prismatic joint, else zero."""
         return (0.0, 0.0, 0.0) if self.revolute else self.axis
 
     @property
     def s_angular(self) -> Vec3:
+        """The angular part of its motion subspace S: ``axis`` for a revolute joint, else zero."""
         return self.axis if self.revolute else (0.0, 0.0, 0.0)
 
 
@@ -133,7 +147,11 @@ class Tree:
         return PER_BODY * len(self.joints) + self.nv
 
     def body_parameters(self, j: Joint) -> slice:
-        """Where joint ``j``'s body is in ``theta``."""
+        """Where joint ``j``'s body is in ``theta``.
+
+        Args:
+            j: A joint of the tree.
+        """
         return slice(PER_BODY * (j.id - 1), PER_BODY * j.id)
 
     @property
@@ -142,14 +160,24 @@ class Tree:
         return PER_BODY * len(self.joints)
 
     def joint(self, jid: int) -> Joint:
+        """The joint of Pinocchio index ``jid``.
+
+        Args:
+            jid: The joint's Pinocchio index (1 .. njoints - 1).
+        """
         return self.joints[jid - 1]
 
     @property
     def has_mimic(self) -> bool:
+        """Whether any joint is a mimic joint."""
         return any(j.mimic for j in self.joints)
 
     def chain(self, jid: int) -> list[Joint]:
-        """The joints from ``jid`` up to the root, ``jid`` first."""
+        """The joints from ``jid`` up to the root, ``jid`` first.
+
+        Args:
+            jid: The Pinocchio index of the joint to start from (0, the world, gives none).
+        """
         out = []
         while jid > 0:
             j = self.joint(jid)
@@ -165,18 +193,20 @@ def _snap(x: float) -> float:
     return float(x)
 
 
-def _mat(a, snap: bool = False) -> Mat3:
+def _mat(a: ArrayLike, *, snap: bool = False) -> Mat3:
     rows = np.asarray(a, dtype=float).tolist()  # Python floats, the same values (read on every bind: kept cheap)
-    return tuple(tuple(_snap(x) if snap else x for x in row) for row in rows)
+    return cast(Mat3, tuple(tuple(_snap(x) if snap else x for x in row) for row in rows))  # a 3 x 3 matrix
 
 
-def _vec(a) -> Vec3:
+def _vec(a: ArrayLike) -> Vec3:
     return tuple(np.asarray(a, dtype=float).ravel().tolist())
 
 
-def _motion_axis(model: pin.Model, jid: int, scaling: float = 1.0, q: np.ndarray | None = None) -> tuple[Vec3, Vec3]:
-    """The joint's motion subspace S (linear, angular) in its frame, as Pinocchio computes it (at ``q``,
-    default the neutral configuration)."""
+def _motion_axis(model: pin.Model, jid: int, scaling: float = 1.0, q: FloatArray | None = None) -> tuple[Vec3, Vec3]:
+    """The joint's motion subspace S (linear, angular) in its frame, as Pinocchio computes it.
+
+    It is computed at ``q``, by default the neutral configuration.
+    """
     jm = model.joints[jid]
     jd = jm.createData()
     jm.calc(jd, pin.neutral(model) if q is None else q)
@@ -190,9 +220,13 @@ def _exactly_unit(axis: Vec3) -> Vec3:
     return axis
 
 
-def read_tree(model: pin.Model, frames=(), task=()) -> Tree:
-    """The :class:`Tree` of ``model``, with the frames named (or numbered) in ``frames`` and, for the
-    task kinematics, in ``task``.
+def read_tree(model: pin.Model, frames: Iterable[str | int] = (), task: Iterable[str | int] = ()) -> Tree:
+    """The :class:`Tree` of ``model``, with the frames of ``frames`` and those of the task kinematics.
+
+    Args:
+        model: The (reduced) Pinocchio model.
+        frames: Frame names or ids to generate kinematics of.
+        task: Frame names or ids of the task kinematics (one generated function for them all).
 
     Raises:
         UnsupportedJoint: a joint type other than revolute, prismatic, continuous or a mimic of those.
@@ -243,7 +277,7 @@ def read_tree(model: pin.Model, frames=(), task=()) -> Tree:
     )
 
 
-def _frames(model: pin.Model, frames) -> tuple[Frame, ...]:
+def _frames(model: pin.Model, frames: Iterable[str | int]) -> tuple[Frame, ...]:
     """The :class:`Frame` of each name or id in ``frames``."""
     wanted = []
     for f in frames:

@@ -59,13 +59,16 @@ from ..exceptions import ControllerError, UnstableGainsWarning
 from ..model import FRICTION_VELOCITY_SCALE, Robot
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from .._typing import ArrayLike, BoolArray, FloatArray, IntArray
     from ..parameters import BaseParameters
     from ..references import Reference
 
 GainLike = float | Sequence[float] | np.ndarray
 
 
-def _gain(name: str, value: GainLike, n: int) -> np.ndarray:
+def _gain(name: str, value: GainLike, n: int) -> FloatArray:
     arr = np.atleast_1d(np.asarray(value, dtype=float))
     if arr.ndim != 1 or arr.size not in (1, n):
         raise ControllerError(f"{name} has {arr.size} entries; give one scalar or {n} (one per joint)")
@@ -79,16 +82,25 @@ class Gains:
     """Diagonal gains per joint (the paper's eq. 10, one value per joint).
 
     Attributes:
-        kp: [1/s^2]; kd: [1/s]; ki: [1/s^3] (zero for PD).
+        kp: ``K_P`` per joint [1/s^2].
+        kd: ``K_D`` per joint [1/s].
+        ki: ``K_I`` per joint [1/s^3] (zero for PD).
     """
 
-    kp: np.ndarray
-    kd: np.ndarray
-    ki: np.ndarray
+    kp: FloatArray
+    kd: FloatArray
+    ki: FloatArray
 
     @classmethod
     def of(cls, n: int, kp: GainLike, kd: GainLike, ki: GainLike = 0.0) -> Gains:
-        """Gains for ``n`` joints from scalars or per-joint sequences."""
+        """Gains for ``n`` joints from scalars or per-joint sequences.
+
+        Args:
+            n: The number of joints.
+            kp: ``K_P`` [1/s^2], a scalar or one per joint.
+            kd: ``K_D`` [1/s], a scalar or one per joint.
+            ki: ``K_I`` [1/s^3], a scalar or one per joint (zero for PD).
+        """
         return cls(_gain("kp", kp, n), _gain("kd", kd, n), _gain("ki", ki, n))
 
     @classmethod
@@ -97,6 +109,10 @@ class Gains:
 
         ``(s + p)^3 = s^3 + 3p s^2 + 3p^2 s + p^3``: the error decays as
         ``e^(-p t)`` (times a polynomial), with no oscillation.
+
+        Args:
+            n: The number of joints.
+            pole: ``p`` [1/s] > 0.
         """
         if not pole > 0:
             raise ControllerError(f"pole must be > 0 1/s, got {pole}")
@@ -107,7 +123,7 @@ class Gains:
         """Number of joints."""
         return self.kp.size
 
-    def routh_hurwitz(self) -> np.ndarray:
+    def routh_hurwitz(self) -> BoolArray:
         """Per joint, whether ``s^3 + k_d s^2 + k_p s + k_i`` is Hurwitz.
 
         With ``k_i = 0`` (PD) the polynomial is ``s (s^2 + k_d s + k_p)``: the
@@ -117,8 +133,13 @@ class Gains:
         with_i = pd & (self.ki > 0) & (self.kd * self.kp > self.ki)
         return np.where(self.ki == 0, pd, with_i)
 
-    def validate(self, integral: bool, allow_unstable: bool = False) -> None:
+    def validate(self, *, integral: bool, allow_unstable: bool = False) -> None:
         """Raise (or warn, if allowed) unless the gains give a stable loop.
+
+        Args:
+            integral: The law has integral action: ``ki`` must be > 0 and pass Routh-Hurwitz (else zero).
+            allow_unstable: Warn (:class:`~lapgrasp.exceptions.UnstableGainsWarning`) instead of raising
+                when ``k_d k_p <= k_i``.
 
         Raises:
             ControllerError: non-positive gains, or ``k_d k_p <= k_i``.
@@ -179,12 +200,12 @@ class Controller:
     #: The law's file under ``lapgrasp/controllers/``, which the closed loop (:mod:`lapgrasp.loop`) runs.
     law_file: str
 
-    def __init__(self, robot: Robot, gains: Gains, saturate: bool = False, feedforward: bool = False,
+    def __init__(self, robot: Robot, gains: Gains, *, saturate: bool = False, feedforward: bool = False,
                  allow_unstable: bool = False, anti_windup: str | None = None, tracking_time: float = 0.05,
-                 observer_gain: GainLike | None = None):
+                 observer_gain: GainLike | None = None) -> None:
         if gains.n != robot.nv:
             raise ControllerError(f"gains are for {gains.n} joints; the robot has {robot.nv} ({robot.joint_names})")
-        self._validate_gains(gains, allow_unstable)
+        self._validate_gains(gains, allow_unstable=allow_unstable)
         momentum = self.momentum
         if momentum:
             if observer_gain is None:
@@ -207,7 +228,7 @@ class Controller:
         self.saturate = bool(saturate)
         self.feedforward = bool(feedforward)
         self.limit = robot.effort_limit if saturate else None
-        if saturate and not np.all(np.isfinite(self.limit) & (self.limit > 0)):
+        if self.limit is not None and not np.all(np.isfinite(self.limit) & (self.limit > 0)):
             raise ControllerError(f"saturate=True needs positive, finite effort limits; the robot has {self.limit}")
         self.z = np.zeros(self.nz)
         from ..loop import LoopOptions  # the loop discovers the law files of this package as it loads
@@ -223,44 +244,57 @@ class Controller:
             law = importlib.import_module(f"{__name__}.{self.law_file}")
             torque = law.torque_per_state(gains.ki, np.diag(robot.mass_matrix(robot.neutral())))
             self.kb = 1.0 / (self.tracking_time * torque)
-        self._control = None
+        self._control: Callable[..., None] | None = None  # the loop's control on Pinocchio, at the first evaluate
 
     #: A regressor law's base columns among the model's parameters, and its own parameters (none here).
-    basis: np.ndarray = np.zeros(0, dtype=np.int64)
-    law_parameters: np.ndarray = np.zeros(0)
+    basis: IntArray = np.zeros(0, dtype=np.int64)
+    law_parameters: FloatArray = np.zeros(0)
 
-    def _validate_gains(self, gains: Gains, allow_unstable: bool) -> None:
+    def _validate_gains(self, gains: Gains, *, allow_unstable: bool) -> None:
         gains.validate(integral=self.integral, allow_unstable=allow_unstable)
 
     def _state_size(self, robot: Robot) -> int:
         return robot.nv if (self.integral or self.momentum) else 0
 
-    def reset(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> None:
-        """Restart the internal state: :meth:`initial_state` at ``(q0, v0)``."""
+    def reset(self, q0: FloatArray | None = None, v0: FloatArray | None = None) -> None:
+        """Restart the internal state: :meth:`initial_state` at ``(q0, v0)``.
+
+        Args:
+            q0: The initial position [rad], or ``None``.
+            v0: The initial velocity [rad/s], or ``None``.
+        """
         self.z = self.initial_state(q0, v0)
 
-    def initial_state(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> np.ndarray:
+    def initial_state(self, q0: FloatArray | None = None, v0: FloatArray | None = None) -> FloatArray:
         """The internal state at the start of a run from ``(q0, v0)``.
 
         Zero for an integral; ``M(q0) v0`` for the momentum observer, so that its
         estimate starts at zero (zero too when ``v0`` is not given).
+
+        Args:
+            q0: The initial position [rad], or ``None``.
+            v0: The initial velocity [rad/s], or ``None``.
         """
         if not self.momentum or v0 is None or q0 is None:
             return np.zeros(self.nz)
-        return dsymv(1.0, pin.crba(self.model, self.data, np.asarray(q0, float)), np.asarray(v0, float))
+        p: FloatArray = dsymv(1.0, pin.crba(self.model, self.data, np.asarray(q0, float)), np.asarray(v0, float))
+        return p
 
     #: A task-space law's frames (ids on the controller's model), in the order its ``K`` holds them.
     task_frames: tuple[int, ...] = ()
 
-    def evaluate(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
-                 a_d: np.ndarray, d_meas: np.ndarray | None,
-                 x_ref: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(self, q: FloatArray, v: FloatArray, z: FloatArray, q_d: FloatArray, v_d: FloatArray,
+                 a_d: FloatArray, d_meas: FloatArray | None,
+                 x_ref: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
         """The command and the rate of the internal state.
 
         Args:
-            q, v: Measured position [rad] and velocity [rad/s].
+            q: Measured position [rad].
+            v: Measured velocity [rad/s].
             z: Internal state.
-            q_d, v_d, a_d: Reference position, velocity, acceleration.
+            q_d: Reference position [rad].
+            v_d: Reference velocity [rad/s].
+            a_d: Reference acceleration [rad/s^2].
             d_meas: Measured disturbance [N m] when fed forward, else ``None``.
             x_ref: A task-space law's task reference ``(x_d, v_d, a_d)`` (9 numbers [m, m/s, m/s^2]).
 
@@ -291,11 +325,23 @@ class Controller:
                       np.zeros((n, n)), np.zeros((n, self.basis.size)), np.zeros(0), K, tw, u, zdot)
         return u, zdot
 
-    def step(self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray,
-             dt: float, d_meas: np.ndarray | None = None) -> np.ndarray:
+    def step(self, q: FloatArray, v: FloatArray, q_d: FloatArray, v_d: FloatArray, a_d: FloatArray,
+             dt: float, d_meas: FloatArray | None = None) -> FloatArray:
         """Run one sample of a sampled controller and advance its state by ``dt`` [s].
 
         The integral is advanced by forward Euler, as a digital controller does.
+
+        Args:
+            q: Measured position [rad].
+            v: Measured velocity [rad/s].
+            q_d: Reference position [rad].
+            v_d: Reference velocity [rad/s].
+            a_d: Reference acceleration [rad/s^2].
+            dt: The sample period [s].
+            d_meas: Measured disturbance [N m] when fed forward, else ``None``.
+
+        Returns:
+            The torque [N m] to hold until the next sample.
         """
         u, zdot = self.evaluate(q, v, self.z, q_d, v_d, a_d, d_meas)
         if self.nz:
@@ -313,9 +359,11 @@ class Controller:
         return f"{self.name} ({', '.join(parts)})"
 
 
-def _gain_matrix(value: GainLike, n: int) -> np.ndarray:
-    """An adaptation gain: a scalar or ``n`` numbers (a diagonal), or an ``n x n`` symmetric positive-definite
-    matrix."""
+def _gain_matrix(value: GainLike, n: int) -> FloatArray:
+    """An adaptation gain, as a matrix.
+
+    From a scalar or ``n`` numbers (a diagonal), or an ``n x n`` symmetric positive-definite matrix.
+    """
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 2:
         if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
@@ -331,7 +379,7 @@ def _gain_matrix(value: GainLike, n: int) -> np.ndarray:
     return np.diag(diag)
 
 
-def _fmt(x: np.ndarray) -> str:
+def _fmt(x: FloatArray) -> str:
     return f"{x[0]:g}" if np.all(x == x[0]) else "[" + ", ".join(f"{v:g}" for v in x) + "]"
 
 
@@ -426,8 +474,8 @@ class AdaptiveComputedTorque(Controller):
     law_file = "adaptive"  # lapgrasp/controllers/adaptive.py
 
     def __init__(self, robot: Robot, lam: GainLike, kd: GainLike, gamma: GainLike, ki: GainLike = 0.0,
-                 bound_scale: float = 10.0, base: BaseParameters | None = None, saturate: bool = False,
-                 feedforward: bool = False):
+                 bound_scale: float = 10.0, base: BaseParameters | None = None, *, saturate: bool = False,
+                 feedforward: bool = False) -> None:
         from ..parameters import BaseParameters, physical_parameters
 
         self.base = base if base is not None else BaseParameters.of(robot.model)
@@ -444,16 +492,23 @@ class AdaptiveComputedTorque(Controller):
         self.law_parameters = np.concatenate([self.gamma.ravel(), *self.bounds])
 
     @staticmethod
-    def whitened_gain(robot: Robot, reference: Reference, rate: float, kd: float, duration: float | None = None,
-                      samples: int = 500, base: BaseParameters | None = None) -> np.ndarray:
-        """``Gamma = rate K_D (mean of Y_b^T Y_b along the reference)^-1``: every direction of the parameter
-        error then decays at about ``rate`` [1/s] (``theta~' ~ -Gamma Y^T Y theta~ / K_D``) instead of at
-        rates as far apart as the regressor's eigenvalues (its condition number squared).
+    def whitened_gain(robot: Robot, reference: Reference, rate: float, kd: GainLike, duration: float | None = None,
+                      samples: int = 500, base: BaseParameters | None = None) -> FloatArray:
+        """``Gamma = rate K_D (mean of Y_b^T Y_b along the reference)^-1``, an adaptation gain.
+
+        Every direction of the parameter error then decays at about ``rate`` [1/s]
+        (``theta~' ~ -Gamma Y^T Y theta~ / K_D``) instead of at rates as far apart as the regressor's
+        eigenvalues (its condition number squared).
 
         Args:
-            robot, reference: The controller's model and the path it will track (``duration`` of it,
-                default one period of a Fourier reference or 10 s).
-            rate: [1/s] > 0. kd: ``K_D`` [N m s/rad] (a scalar: their mean, if per joint).
+            robot: The controller's model.
+            reference: The path it will track (``duration`` of it).
+            rate: [1/s] > 0.
+            kd: ``K_D`` [N m s/rad] (a scalar: their mean, if per joint).
+            duration: The span of ``reference`` averaged over [s]; default one period of a Fourier reference,
+                or 10 s.
+            samples: The number of instants of the mean.
+            base: The base parameters (default :meth:`lapgrasp.parameters.BaseParameters.of` the model).
 
         Raises:
             ControllerError: the reference does not excite every base parameter (a singular mean).
@@ -471,7 +526,7 @@ class AdaptiveComputedTorque(Controller):
         gamma = rate * float(np.mean(kd)) * np.linalg.inv(G)
         return 0.5 * (gamma + gamma.T)
 
-    def _validate_gains(self, gains: Gains, allow_unstable: bool) -> None:
+    def _validate_gains(self, gains: Gains, *, allow_unstable: bool) -> None:
         for name, g in (("lam", gains.kp), ("kd", gains.kd)):
             if np.any(g <= 0):
                 raise ControllerError(f"{name} must be > 0 for every joint, got {g}")
@@ -482,15 +537,25 @@ class AdaptiveComputedTorque(Controller):
         robot._refuse_mimic("the adaptive law (Pinocchio's regressor refuses mimic joints)")
         return self.base.size + robot.nv
 
-    def initial_state(self, q0: np.ndarray | None = None, v0: np.ndarray | None = None) -> np.ndarray:
-        """The nominal base parameters, then ``tau_I = 0``."""
+    def initial_state(self, q0: FloatArray | None = None, v0: FloatArray | None = None) -> FloatArray:
+        """The nominal base parameters, then ``tau_I = 0``.
+
+        Args:
+            q0: The initial position [rad] (unused: the start does not depend on it).
+            v0: The initial velocity [rad/s] (unused).
+        """
         return np.concatenate([self.theta_b0, np.zeros(self.n)])
 
-    def estimate(self, z: np.ndarray) -> np.ndarray:
-        """The base-parameter estimates ``theta_b`` of samples of the state ``z``, ``(T, p_b)``."""
+    def estimate(self, z: FloatArray) -> FloatArray:
+        """The base-parameter estimates ``theta_b`` of samples of the state ``z``, ``(T, p_b)``.
+
+        Args:
+            z: Samples of the law's state, ``(T, p_b + n)`` (or one sample).
+        """
         return np.atleast_2d(np.asarray(z, float))[:, :self.base.size]
 
     def describe(self) -> str:
+        """One line naming the controller and its gains."""
         g = self.gains
         diag = np.diag(self.gamma)
         full = np.any(self.gamma - np.diag(diag))
@@ -502,8 +567,9 @@ class AdaptiveComputedTorque(Controller):
 
 
 class TaskSpaceComputedTorque(Controller):
-    """Resolved-acceleration computed torque for the tip, with integral action, an optional remote centre of
-    motion and orientation, and a null-space posture (:mod:`lapgrasp.controllers.task_space`).
+    """Resolved-acceleration computed torque for the tip (:mod:`lapgrasp.controllers.task_space`).
+
+    With integral action, an optional remote centre of motion and orientation, and a null-space posture.
 
     ``a_x = x_d'' + K_D (x_d' - x') + K_P (x_d - x) + K_I int(x_d - x)`` for the tip frame, stacked with the
     two lateral rows of the RCM error (its own PD+I) and, if asked, the orientation rows; solved for the
@@ -524,6 +590,7 @@ class TaskSpaceComputedTorque(Controller):
         posture_kp, posture_kd: The null-space posture gains on the joint reference [1/s^2, 1/s].
         damping: ``mu`` of the damped least squares, >= 0 (0: the exact pseudo-inverse, which fails at a
             singularity).
+        tip_frame: The name of the tip's frame on ``robot``.
         saturate: As :class:`Controller`.
     """
 
@@ -531,11 +598,12 @@ class TaskSpaceComputedTorque(Controller):
     integral = False
     law_file = "task_space"  # lapgrasp/controllers/task_space.py
 
-    def __init__(self, robot: Robot, path, kp: GainLike, kd: GainLike, ki: GainLike = 0.0,
-                 rcm: Sequence[float] | None = None, rcm_gains: Sequence[float] | None = None,
-                 orientation: np.ndarray | None = None, orientation_gains: Sequence[float] | None = None,
+    def __init__(self, robot: Robot, path: Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]],
+                 kp: GainLike, kd: GainLike, ki: GainLike = 0.0,
+                 rcm: ArrayLike | None = None, rcm_gains: ArrayLike | None = None,
+                 orientation: ArrayLike | None = None, orientation_gains: ArrayLike | None = None,
                  posture_kp: GainLike = 25.0, posture_kd: GainLike = 10.0, damping: float = 1e-3,
-                 tip_frame: str = "tip", saturate: bool = False):
+                 tip_frame: str = "tip", *, saturate: bool = False) -> None:
         from . import task_space as law
 
         if not callable(path):
@@ -582,8 +650,12 @@ class TaskSpaceComputedTorque(Controller):
 
         return task_space.NZ
 
-    def task_reference(self, t: np.ndarray) -> np.ndarray:
-        """The task reference ``(x_d, v_d, a_d)`` at times ``t``, ``(T, 9)``, checked finite."""
+    def task_reference(self, t: ArrayLike) -> FloatArray:
+        """The task reference ``(x_d, v_d, a_d)`` at times ``t``, ``(T, 9)``, checked finite.
+
+        Args:
+            t: The times [s].
+        """
         x, v, a = (np.atleast_2d(np.asarray(y, float)) for y in self.path(np.asarray(t, float)))
         out = np.hstack([x, v, a])
         if out.shape != (np.size(t), 9) or not np.all(np.isfinite(out)):
@@ -592,6 +664,7 @@ class TaskSpaceComputedTorque(Controller):
         return out
 
     def describe(self) -> str:
+        """One line naming the controller, its gains and its tasks."""
         g = self.task_gains
         parts = [f"kp={_fmt(g.kp)}", f"kd={_fmt(g.kd)}"]
         if np.any(g.ki):
@@ -603,14 +676,14 @@ class TaskSpaceComputedTorque(Controller):
         return f"{self.name} ({', '.join(parts)}, damping {self.damping:g})"
 
 
-def _point(name: str, value: Sequence[float]) -> np.ndarray:
+def _point(name: str, value: ArrayLike) -> FloatArray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ControllerError(f"{name} must be a point [x, y, z] in metres, got {value!r}")
     return arr
 
 
-def _triple(name: str, value: Sequence[float] | None, default: Gains) -> np.ndarray:
+def _triple(name: str, value: ArrayLike | None, default: Gains) -> FloatArray:
     """``(kp, kd, ki)`` of a sub-task, checked by Routh-Hurwitz; default the tip's first entries."""
     if value is None:
         return np.array([default.kp[0], default.kd[0], default.ki[0]])
@@ -621,19 +694,21 @@ def _triple(name: str, value: Sequence[float] | None, default: Gains) -> np.ndar
     return arr
 
 
-def _rotation(name: str, value: np.ndarray) -> np.ndarray:
+def _rotation(name: str, value: ArrayLike) -> FloatArray:
     R = np.asarray(value, dtype=float)
     if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or not np.linalg.det(R) > 0:
         raise ControllerError(f"{name} must be a rotation matrix (3 x 3, orthonormal, det +1)")
     return R
 
 
-def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
+def observer_estimate(controller: Controller, q: FloatArray, v: FloatArray, z: FloatArray) -> FloatArray:
     """The disturbance estimate ``r = K_O (M(q) v - w)`` [N m] of a momentum observer, per sample.
 
     Args:
         controller: A controller with a momentum law (:class:`ComputedTorqueObserver`).
-        q, v, z: Samples of position, velocity and the observer state (a result's ``q, v, z``), shape ``(T, n)``.
+        q: Samples of position [rad] (a result's ``q``), shape ``(T, n)``.
+        v: Samples of velocity [rad/s] (a result's ``v``), shape ``(T, n)``.
+        z: Samples of the observer state (a result's ``z``), shape ``(T, n)``.
 
     Raises:
         ControllerError: the controller has no observer.
@@ -643,7 +718,8 @@ def observer_estimate(controller: Controller, q: np.ndarray, v: np.ndarray, z: n
     q, v, z = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, z))
     model, data = controller.model, controller.data
     mv = np.array([dsymv(1.0, pin.crba(model, data, qk), vk) for qk, vk in zip(q, v, strict=True)])
-    return controller.ko * (mv - z)
+    r: FloatArray = controller.ko * (mv - z)
+    return r
 
 
 CONTROLLERS: dict[str, type[Controller]] = {

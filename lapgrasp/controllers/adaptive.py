@@ -30,6 +30,13 @@ then ``tau_I`` (n).
 The interface is that of :mod:`lapgrasp.controllers.pd`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .._typing import FloatArray
+
 NZ = "base+nv"
 USES_MASS = False
 USES_MOMENTUM = False
@@ -37,15 +44,47 @@ USES_REGRESSOR = True
 USES_TASK = False
 
 
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref):
-    """``a_r = a_d + Lambda e'`` [rad/s^2]; ``v_r = v_d + Lambda e`` [rad/s]."""
+def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray,
+                 kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray, K: FloatArray, tw: FloatArray,
+                 a_ref: FloatArray, v_ref: FloatArray) -> None:
+    """``a_r = a_d + Lambda e'`` [rad/s^2]; ``v_r = v_d + Lambda e`` [rad/s].
+
+    Args:
+        q: Position [rad].
+        v: Velocity [rad/s].
+        z: ``theta_b`` (``p_b``), then ``tau_I`` (n); unused here.
+        qd: Reference position [rad].
+        vd: Reference velocity [rad/s].
+        ad: Reference acceleration [rad/s^2].
+        kp: ``Lambda`` per joint [1/s].
+        kd: ``K_D`` per joint [N m s/rad]; unused here.
+        ki: ``K_I`` per joint [N m/rad]; unused here.
+        lp: ``Gamma`` (``p_b x p_b``, row by row), then ``lo`` and ``hi`` (``p_b`` each); unused here.
+        K: A task-space law's task kinematics; unused here.
+        tw: A task-space law's task work (row 0: the task reference); unused here.
+        a_ref: Written: ``a_r`` [rad/s^2].
+        v_ref: Written: ``v_r`` [rad/s].
+    """
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kp[i] * (vd[i] - v[i])
         v_ref[i] = vd[i] + kp[i] * (qd[i] - q[i])
 
 
-def command(tau, z, ko, p, v, v_ref, kd, Y, u):
-    """``Y_b theta_b + K_D s + tau_I`` [N m], ``s = v_r - v``."""
+def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
+            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+    """``Y_b theta_b + K_D s + tau_I`` [N m], ``s = v_r - v``.
+
+    Args:
+        tau: ``rnea(q, v, a_ref)`` [N m]; unused here.
+        z: ``theta_b`` (``p_b``), then ``tau_I`` (n).
+        ko: ``K_O`` per joint [1/s]; unused here.
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
+        v: Velocity [rad/s].
+        v_ref: The reference velocity ``v_r`` [rad/s].
+        kd: ``K_D`` per joint [N m s/rad].
+        Y: The base regressor ``Y_b(q, v, v_r, a_r)``, ``(n, p_b)``.
+        u: Written: the command before saturation [N m].
+    """
     n = v.shape[0]
     nb = Y.shape[1]
     for i in range(n):
@@ -55,8 +94,29 @@ def command(tau, z, ko, p, v, v_ref, kd, Y, u):
         u[i] = x
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
-    """``theta_b' = Gamma Y_b^T s`` (projected on ``[lo, hi]``), ``tau_I' = K_I s``."""
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
+         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
+         tw: FloatArray, zdot: FloatArray) -> None:
+    """``theta_b' = Gamma Y_b^T s`` (projected on ``[lo, hi]``), ``tau_I' = K_I s``.
+
+    Args:
+        u: The command as applied, after saturation [N m]; unused here.
+        q: Position [rad]; unused here.
+        v: Velocity [rad/s].
+        z: ``theta_b`` (``p_b``), then ``tau_I`` (n).
+        qd: Reference position [rad]; unused here.
+        ki: ``K_I`` per joint [N m/rad].
+        ko: ``K_O`` per joint [1/s]; unused here.
+        M: ``M(q)`` (``USES_MASS``); unused here.
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
+        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``); unused here.
+        g: ``g(q)`` [N m] (``USES_MOMENTUM``); unused here.
+        Y: The base regressor ``Y_b(q, v, v_r, a_r)``, ``(n, p_b)``.
+        v_ref: The reference velocity ``v_r`` [rad/s].
+        lp: ``Gamma`` (``p_b x p_b``, row by row), then ``lo`` and ``hi`` (``p_b`` each).
+        tw: A task-space law's task work (row 0: the task reference); unused here.
+        zdot: Written: the rate of ``z``.
+    """
     n = v.shape[0]
     nb = Y.shape[1]
     off = nb * nb

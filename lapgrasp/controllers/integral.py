@@ -6,6 +6,13 @@ only where ``M`` is (see the package docstring of :mod:`lapgrasp.controllers`).
 The interface is that of :mod:`lapgrasp.controllers.pd`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .._typing import FloatArray
+
 NZ = "nv"
 USES_MASS = False
 USES_MOMENTUM = False
@@ -13,24 +20,82 @@ USES_REGRESSOR = False
 USES_TASK = False
 
 
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref):
-    """``a_d + K_D e' + K_P e + K_I z`` [rad/s^2]."""
+def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray,
+                 kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray, K: FloatArray, tw: FloatArray,
+                 a_ref: FloatArray, v_ref: FloatArray) -> None:
+    """``a_d + K_D e' + K_P e + K_I z`` [rad/s^2].
+
+    Args:
+        q: Position [rad].
+        v: Velocity [rad/s].
+        z: The integral of the error ``q_d - q`` [rad s].
+        qd: Reference position [rad].
+        vd: Reference velocity [rad/s].
+        ad: Reference acceleration [rad/s^2].
+        kp: ``K_P`` per joint [1/s^2].
+        kd: ``K_D`` per joint [1/s].
+        ki: ``K_I`` per joint [1/s^3].
+        lp: A regressor or task-space law's own parameters; unused here.
+        K: A task-space law's task kinematics; unused here.
+        tw: A task-space law's task work (row 0: the task reference); unused here.
+        a_ref: Written: the reference acceleration [rad/s^2].
+        v_ref: Written by a regressor law: the reference velocity [rad/s]; unused here.
+    """
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i]) + ki[i] * z[i]
 
 
-def command(tau, z, ko, p, v, v_ref, kd, Y, u):
-    """RNEA's torque [N m]."""
+def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
+            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+    """RNEA's torque [N m].
+
+    Args:
+        tau: ``rnea(q, v, a_ref)`` [N m].
+        z: The integral of the error ``q_d - q`` [rad s]; unused here.
+        ko: ``K_O`` per joint [1/s]; unused here.
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
+        v: Velocity [rad/s]; unused here.
+        v_ref: A regressor law's reference velocity [rad/s]; unused here.
+        kd: ``K_D`` per joint [1/s]; unused here.
+        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
+        u: Written: the command before saturation [N m].
+    """
     for i in range(tau.shape[0]):
         u[i] = tau[i]
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
-    """``z' = q_d - q`` [rad]."""
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
+         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
+         tw: FloatArray, zdot: FloatArray) -> None:
+    """``z' = q_d - q`` [rad].
+
+    Args:
+        u: The command as applied, after saturation [N m]; unused here.
+        q: Position [rad].
+        v: Velocity [rad/s]; unused here.
+        z: The integral of the error ``q_d - q`` [rad s]; unused here.
+        qd: Reference position [rad].
+        ki: ``K_I`` per joint [1/s^3]; unused here.
+        ko: ``K_O`` per joint [1/s]; unused here.
+        M: ``M(q)`` (``USES_MASS``); unused here.
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
+        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``); unused here.
+        g: ``g(q)`` [N m] (``USES_MOMENTUM``); unused here.
+        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
+        v_ref: A regressor law's reference velocity [rad/s]; unused here.
+        lp: A regressor or task-space law's own parameters; unused here.
+        tw: A task-space law's task work (row 0: the task reference); unused here.
+        zdot: Written: the rate of ``z``.
+    """
     for i in range(q.shape[0]):
         zdot[i] = qd[i] - q[i]
 
 
-def torque_per_state(ki, mass_diagonal):
-    """Torque [N m] one unit of ``z`` commands, per joint: ``k_i M_jj(q)`` (back-calculation's scale)."""
+def torque_per_state(ki: FloatArray, mass_diagonal: FloatArray) -> FloatArray:
+    """Torque [N m] one unit of ``z`` commands, per joint: ``k_i M_jj(q)`` (back-calculation's scale).
+
+    Args:
+        ki: ``K_I`` per joint [1/s^3].
+        mass_diagonal: ``M_jj(q)`` per joint [kg m^2].
+    """
     return ki * mass_diagonal

@@ -7,7 +7,14 @@ saturation), so the estimate stays right while saturated.
 The interface is that of :mod:`lapgrasp.controllers.pd`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 from . import pd
+
+if TYPE_CHECKING:
+    from .._typing import FloatArray
 
 NZ = "nv"
 USES_MASS = False
@@ -19,13 +26,47 @@ USES_TASK = False
 acceleration = pd.acceleration
 
 
-def command(tau, z, ko, p, v, v_ref, kd, Y, u):
-    """``tau - r`` with ``r = K_O (p - w)`` [N m]."""
+def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
+            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+    """``tau - r`` with ``r = K_O (p - w)`` [N m].
+
+    Args:
+        tau: ``rnea(q, v, a_ref)`` [N m].
+        z: The observer state ``w`` [N m s].
+        ko: ``K_O`` per joint [1/s].
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``).
+        v: Velocity [rad/s]; unused here.
+        v_ref: A regressor law's reference velocity [rad/s]; unused here.
+        kd: ``K_D`` per joint [1/s]; unused here.
+        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
+        u: Written: the command before saturation [N m].
+    """
     for i in range(tau.shape[0]):
         u[i] = tau[i] - ko[i] * (p[i] - z[i])
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
-    """``w' = u + C^T v - g + r`` [N m]."""
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
+         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
+         tw: FloatArray, zdot: FloatArray) -> None:
+    """``w' = u + C^T v - g + r`` [N m].
+
+    Args:
+        u: The command as applied, after saturation [N m].
+        q: Position [rad].
+        v: Velocity [rad/s]; unused here.
+        z: The observer state ``w`` [N m s].
+        qd: Reference position [rad]; unused here.
+        ki: ``K_I`` per joint [1/s^3]; unused here.
+        ko: ``K_O`` per joint [1/s].
+        M: ``M(q)`` (``USES_MASS``); unused here.
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``).
+        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``).
+        g: ``g(q)`` [N m] (``USES_MOMENTUM``).
+        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
+        v_ref: A regressor law's reference velocity [rad/s]; unused here.
+        lp: A regressor or task-space law's own parameters; unused here.
+        tw: A task-space law's task work (row 0: the task reference); unused here.
+        zdot: Written: the rate of ``z``.
+    """
     for i in range(q.shape[0]):
         zdot[i] = u[i] + ctv[i] - g[i] + ko[i] * (p[i] - z[i])

@@ -36,7 +36,13 @@ The interface is that of :mod:`lapgrasp.controllers.pd`, plus :func:`output`, th
 loop streams into its task metrics and records.
 """
 
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .._typing import FloatArray
 
 NZ = 9
 USES_MASS = False
@@ -62,8 +68,28 @@ ROWS = 21
 _DRIFT, _POS, _ROT = 0, 1, 2
 
 
-def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref):
-    """The joint acceleration that resolves the stacked task [rad/s^2] (the module docstring)."""
+def acceleration(  # noqa: C901 - a numba-compiled law, kept in one piece for speed
+        q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray, kp: FloatArray,
+        kd: FloatArray, ki: FloatArray, lp: FloatArray, K: FloatArray, tw: FloatArray, a_ref: FloatArray,
+        v_ref: FloatArray) -> None:
+    """The joint acceleration that resolves the stacked task [rad/s^2] (the module docstring).
+
+    Args:
+        q: Position [rad].
+        v: Velocity [rad/s].
+        z: The integrals of the tip, RCM and orientation errors (3 each, world frame).
+        qd: Reference position [rad].
+        vd: Reference velocity [rad/s].
+        ad: Reference acceleration [rad/s^2].
+        kp: The null-space posture's ``K_P`` per joint [1/s^2].
+        kd: The null-space posture's ``K_D`` per joint [1/s].
+        ki: ``K_I`` per joint [1/s^3]; unused here.
+        lp: The task's gains and geometry (:data:`LP_SIZE` values, ``LP_*``).
+        K: The task kinematics of :data:`FRAMES`.
+        tw: The task work (:data:`ROWS` rows): row 0 the task reference, the others the law's scratch.
+        a_ref: Written: the reference acceleration [rad/s^2].
+        v_ref: Written by a regressor law: the reference velocity [rad/s]; unused here.
+    """
     n = q.shape[0]
     dr = n + _DRIFT
     ps = n + _POS
@@ -215,21 +241,63 @@ def acceleration(q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref):
         a_ref[j] = x
 
 
-def command(tau, z, ko, p, v, v_ref, kd, Y, u):
-    """RNEA's torque [N m]."""
+def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
+            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+    """RNEA's torque [N m].
+
+    Args:
+        tau: ``rnea(q, v, a_ref)`` [N m].
+        z: The integrals of the tip, RCM and orientation errors (3 each, world frame); unused here.
+        ko: ``K_O`` per joint [1/s]; unused here.
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
+        v: Velocity [rad/s]; unused here.
+        v_ref: A regressor law's reference velocity [rad/s]; unused here.
+        kd: The null-space posture's ``K_D`` per joint [1/s]; unused here.
+        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
+        u: Written: the command before saturation [N m].
+    """
     for i in range(tau.shape[0]):
         u[i] = tau[i]
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
-    """The errors of the tip [m], the RCM [m] and the orientation [rad], as ``acceleration`` left them."""
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
+         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
+         tw: FloatArray, zdot: FloatArray) -> None:
+    """The errors of the tip [m], the RCM [m] and the orientation [rad], as ``acceleration`` left them.
+
+    Args:
+        u: The command as applied, after saturation [N m]; unused here.
+        q: Position [rad]; unused here.
+        v: Velocity [rad/s]; unused here.
+        z: The integrals of the tip, RCM and orientation errors (3 each, world frame); unused here.
+        qd: Reference position [rad]; unused here.
+        ki: ``K_I`` per joint [1/s^3]; unused here.
+        ko: ``K_O`` per joint [1/s]; unused here.
+        M: ``M(q)`` (``USES_MASS``); unused here.
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
+        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``); unused here.
+        g: ``g(q)`` [N m] (``USES_MOMENTUM``); unused here.
+        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
+        v_ref: A regressor law's reference velocity [rad/s]; unused here.
+        lp: The task's gains and geometry (:data:`LP_SIZE` values, ``LP_*``); unused here.
+        tw: The task work (:data:`ROWS` rows): row 0 the task reference, the others the law's scratch.
+        zdot: Written: the rate of ``z``.
+    """
     for i in range(9):
         zdot[i] = tw[ROW_ERR, i]
 
 
-def output(K, lp, y):
-    """The measured task at the state ``K`` was computed at: ``y[0:3]`` the tip's position [m], ``y[3]`` the
-    RCM error [m], the distance from the trocar to the instrument axis (``nan`` without an RCM)."""
+def output(K: FloatArray, lp: FloatArray, y: FloatArray) -> None:
+    """The measured task at the state ``K`` was computed at.
+
+    ``y[0:3]`` the tip's position [m], ``y[3]`` the RCM error [m], the distance from the trocar to the
+    instrument axis (``nan`` without an RCM).
+
+    Args:
+        K: The plant's task kinematics of :data:`FRAMES` at the sample.
+        lp: The task's gains and geometry (:data:`LP_SIZE` values, ``LP_*``).
+        y: Written: the tip's position ``y[0:3]`` [m] and the RCM error ``y[3]`` [m].
+    """
     ps = K.shape[2] - 5 + _POS
     for r in range(3):
         y[r] = K[0, r, ps]

@@ -5,7 +5,14 @@
 The interface is that of :mod:`lapgrasp.controllers.pd`.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 from . import pd
+
+if TYPE_CHECKING:
+    from .._typing import FloatArray
 
 NZ = "nv"
 USES_MASS = True
@@ -17,14 +24,48 @@ USES_TASK = False
 acceleration = pd.acceleration
 
 
-def command(tau, z, ko, p, v, v_ref, kd, Y, u):
-    """``tau + tau_I`` [N m]."""
+def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
+            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+    """``tau + tau_I`` [N m].
+
+    Args:
+        tau: ``rnea(q, v, a_ref)`` [N m].
+        z: The integral torque ``tau_I`` [N m].
+        ko: ``K_O`` per joint [1/s]; unused here.
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
+        v: Velocity [rad/s]; unused here.
+        v_ref: A regressor law's reference velocity [rad/s]; unused here.
+        kd: ``K_D`` per joint [1/s]; unused here.
+        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
+        u: Written: the command before saturation [N m].
+    """
     for i in range(tau.shape[0]):
         u[i] = tau[i] + z[i]
 
 
-def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
-    """``tau_I' = M(q) K_I (q_d - q)`` [N m/s]."""
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
+         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
+         tw: FloatArray, zdot: FloatArray) -> None:
+    """``tau_I' = M(q) K_I (q_d - q)`` [N m/s].
+
+    Args:
+        u: The command as applied, after saturation [N m]; unused here.
+        q: Position [rad].
+        v: Velocity [rad/s]; unused here.
+        z: The integral torque ``tau_I`` [N m]; unused here.
+        qd: Reference position [rad].
+        ki: ``K_I`` per joint [1/s^3].
+        ko: ``K_O`` per joint [1/s]; unused here.
+        M: ``M(q)`` (``USES_MASS``).
+        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
+        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``); unused here.
+        g: ``g(q)`` [N m] (``USES_MOMENTUM``); unused here.
+        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
+        v_ref: A regressor law's reference velocity [rad/s]; unused here.
+        lp: A regressor or task-space law's own parameters; unused here.
+        tw: A task-space law's task work (row 0: the task reference); unused here.
+        zdot: Written: the rate of ``z``.
+    """
     n = q.shape[0]
     for i in range(n):
         s = 0.0
@@ -33,6 +74,11 @@ def rate(u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot):
         zdot[i] = s
 
 
-def torque_per_state(ki, mass_diagonal):
-    """Torque [N m] one unit of ``z`` commands, per joint: 1, ``z`` is a torque (back-calculation's scale)."""
+def torque_per_state(ki: FloatArray, mass_diagonal: FloatArray) -> FloatArray:
+    """Torque [N m] one unit of ``z`` commands, per joint: 1, ``z`` is a torque (back-calculation's scale).
+
+    Args:
+        ki: ``K_I`` per joint [1/s^3].
+        mass_diagonal: ``M_jj(q)`` per joint [kg m^2]; unused here.
+    """
     return 1.0 + 0.0 * ki

@@ -32,7 +32,7 @@ import types
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -40,6 +40,25 @@ import pinocchio as pin
 from .._io import show
 from ..exceptions import LoopError, ReferenceFallbackWarning, UnsupportedJoint
 from . import core
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Collection
+
+    from .._typing import FloatArray, IntArray
+
+    # _metrics_of_samples runs with core's globals (_compiled_metrics): these names are core's
+    from .core import (
+        MET_DIVERGED,
+        MET_LAST_OUT,
+        MET_NONFINITE,
+        MET_RCM_MAX,
+        MET_SIZE,
+        metrics_sample,
+        task_metrics_sample,
+    )
+
+    #: A model's (model, data) for the parameters ``theta`` (:func:`reference_dynamics`).
+    _ModelOf = Callable[[FloatArray], tuple[pin.Model, pin.Data]]
 
 BACKENDS = ("compiled", "reference")
 INTEGRATORS = {"euler": core.EULER, "rk4": core.RK4}
@@ -94,15 +113,22 @@ class LoopOptions:
         return self
 
 
-def _choice(option: str, value: Any, choices: Any, tail: str = "") -> None:
+def _choice(option: str, value: Any, choices: Collection[str], tail: str = "") -> None:
     """Refuse ``value`` unless it is one of the names ``choices``, in the one message every path gives."""
     if not isinstance(value, str) or value not in choices:
         raise LoopError(f"{option} {show(value)} is unknown; choose one of {', '.join(choices)}"
                         + (f" {tail}" if tail else ""))
 
 
-def no_kinematics(theta, q, v, K):
-    """The task kinematics of a loop without task frames: typed like real ones, never called."""
+def no_kinematics(theta: FloatArray, q: FloatArray, v: FloatArray, K: FloatArray) -> None:
+    """The task kinematics of a loop without task frames: typed like real ones, never called.
+
+    Args:
+        theta: The model's inertial parameters.
+        q: Position [rad].
+        v: Velocity [rad/s].
+        K: Written: the task kinematics, zero.
+    """
     K[:, :, :] = 0.0
 
 
@@ -133,14 +159,22 @@ LAWS: tuple[str, ...] = _discover_laws()
 
 
 def law_index(name: str) -> int:
-    """The loop's index of the law file ``name`` (``"pd"``, ``"integral"``, ...)."""
+    """The loop's index of the law file ``name`` (``"pd"``, ``"integral"``, ...).
+
+    Args:
+        name: The law file's name under ``lapgrasp/controllers/``.
+    """
     if name not in LAWS:
         raise LoopError(f"no law file {name!r} under lapgrasp/controllers/; laws: {', '.join(LAWS)}")
     return LAWS.index(name)
 
 
 def law_module(name: str) -> types.ModuleType:
-    """The law file ``lapgrasp.controllers.<name>``."""
+    """The law file ``lapgrasp.controllers.<name>``.
+
+    Args:
+        name: The law file's name (``"pd"``, ``"integral"``, ...).
+    """
     law_index(name)
     return importlib.import_module(f"lapgrasp.controllers.{name}")
 
@@ -191,28 +225,39 @@ def _law_glue() -> str:
     return "\n".join(lines) + "\n"
 
 
-def symmetric_from_upper(upper: np.ndarray) -> np.ndarray:
-    """M from CRBA's upper triangle, the one every Pinocchio version fills."""
-    return np.triu(upper) + np.triu(upper, 1).T
+def symmetric_from_upper(upper: FloatArray) -> FloatArray:
+    """M from CRBA's upper triangle, the one every Pinocchio version fills.
+
+    Args:
+        upper: ``(n, n)``, of which the upper triangle is read.
+    """
+    M: FloatArray = np.triu(upper) + np.triu(upper, 1).T
+    return M
 
 
 def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
-                       task_frames: tuple[int, ...] = ()) -> dict[str, Any]:
+                       task_frames: tuple[int, ...] = ()) -> dict[str, Callable[..., None]]:
     """The loop's dynamics names bound to Pinocchio's own algorithms (a fresh Data each).
 
     ``theta`` is honoured as the compiled back-end honours it: an empty one, or the model's own, runs on
     the model; any other (a payload, a study's model error) on a copy that carries it
     (:func:`lapgrasp.parameters.model_with_parameters`), made once per distinct ``theta``.
+
+    Args:
+        controller_model: The controller's model (``c_*``).
+        plant_model: The plant's model (``p_*``).
+        tool_frame: The frame of ``p_jacobian``.
+        task_frames: The frames of ``c_kinematics`` and ``p_kinematics``.
     """
     from ..codegen import inertial_parameters
     from ..model import forward_dynamics_function
     from ..parameters import model_with_parameters, modified_regressor
 
-    def with_theta(model: pin.Model):
+    def with_theta(model: pin.Model) -> _ModelOf:
         own = inertial_parameters(model).tobytes()
         models: dict[bytes, tuple[pin.Model, pin.Data]] = {}
 
-        def of(theta):
+        def of(theta: FloatArray) -> tuple[pin.Model, pin.Data]:
             key = theta.tobytes()
             if not theta.size or key == own:
                 key = own
@@ -226,33 +271,37 @@ def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool
     forward = forward_dynamics_function(plant_model)
     rdata = controller_model.createData()
 
-    def c_rnea(theta, q, v, a, tau):
+    def c_rnea(theta: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray, tau: FloatArray) -> None:
         m, d = c_of(theta)
         tau[:] = pin.rnea(m, d, q, v, a)
 
-    def c_crba(theta, q, M):
+    def c_crba(theta: FloatArray, q: FloatArray, M: FloatArray) -> None:
         m, d = c_of(theta)
         M[:, :] = symmetric_from_upper(pin.crba(m, d, q))
 
-    def c_momentum(theta, q, v, p, ctv, g):
+    def c_momentum(theta: FloatArray, q: FloatArray, v: FloatArray, p: FloatArray, ctv: FloatArray,
+                   g: FloatArray) -> None:
         m, d = c_of(theta)
         p[:] = symmetric_from_upper(pin.crba(m, d, q)) @ v
         ctv[:] = pin.computeCoriolisMatrix(m, d, q, v).T @ v
         g[:] = pin.computeGeneralizedGravity(m, d, q)
 
-    def c_regressor(basis, unit, q, v, vr, ar, inv_eps, work, Y):  # eps: the model's, as inv_eps is
+    def c_regressor(basis: IntArray, unit: FloatArray, q: FloatArray, v: FloatArray, vr: FloatArray,
+                    ar: FloatArray, inv_eps: float, work: FloatArray, Y: FloatArray) -> None:
+        # eps: the model's, as inv_eps is
         Y[:, :] = modified_regressor(controller_model, rdata, q, v, vr, ar)[:, basis]
 
-    def p_aba(theta, q, v, tau, a):
+    def p_aba(theta: FloatArray, q: FloatArray, v: FloatArray, tau: FloatArray, a: FloatArray) -> None:
         m, d = p_of(theta)
         a[:] = forward(m, d, q, v, tau)
 
-    def p_jacobian(theta, q, J):
+    def p_jacobian(theta: FloatArray, q: FloatArray, J: FloatArray) -> None:
         m, d = p_of(theta)
         J[:, :] = pin.computeFrameJacobian(m, d, q, tool_frame, pin.LOCAL_WORLD_ALIGNED)[:3]
 
-    def kinematics_of(of):
-        def kinematics(theta, q, v, K):  # codegen.source.kinematics_layout
+    def kinematics_of(of: _ModelOf) -> Callable[[FloatArray, FloatArray, FloatArray, FloatArray], None]:
+        def kinematics(theta: FloatArray, q: FloatArray, v: FloatArray, K: FloatArray) -> None:
+            # codegen.source.kinematics_layout
             m, d = of(theta)
             _frame_kinematics(m, d, q, v, task_frames, K)
         return kinematics
@@ -262,8 +311,8 @@ def reference_dynamics(controller_model: pin.Model, plant_model: pin.Model, tool
             "p_kinematics": kinematics_of(p_of)}
 
 
-def _frame_kinematics(m: pin.Model, d: pin.Data, q: np.ndarray, v: np.ndarray, task_frames: tuple[int, ...],
-                      K: np.ndarray) -> None:
+def _frame_kinematics(m: pin.Model, d: pin.Data, q: FloatArray, v: FloatArray, task_frames: tuple[int, ...],
+                      K: FloatArray) -> None:
     """The task kinematics of ``task_frames`` at ``(q, v)`` into ``K`` (codegen.source.kinematics_layout)."""
     nv = m.nv
     pin.forwardKinematics(m, d, q, v, np.zeros(nv))
@@ -280,12 +329,20 @@ def _frame_kinematics(m: pin.Model, d: pin.Data, q: np.ndarray, v: np.ndarray, t
 
 @dataclass(frozen=True)
 class BoundLoop:
-    """The loop with its names bound: ``run_batch`` is :func:`lapgrasp.loop.core.run_batch`, ``run_one``
-    :func:`lapgrasp.loop.core.run` (what ``run_batch`` runs per point, without a parallel region, so
-    a single simulation does not compile one)."""
+    """The loop with its names bound.
 
-    run_batch: Any
-    run_one: Any
+    ``run_batch`` is :func:`lapgrasp.loop.core.run_batch`, ``run_one`` :func:`lapgrasp.loop.core.run` (what
+    ``run_batch`` runs per point, without a parallel region, so a single simulation does not compile one).
+
+    Attributes:
+        run_batch: :func:`lapgrasp.loop.core.run_batch`, bound.
+        run_one: :func:`lapgrasp.loop.core.run`, bound.
+        backend: ``"compiled"`` or ``"reference"``.
+        key: The compiled module's key (the hash of its sources); empty on the reference back-end.
+    """
+
+    run_batch: Callable[..., None]
+    run_one: Callable[..., int]
     backend: str
     key: str = ""
 
@@ -308,10 +365,17 @@ def _reference_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fr
     return BoundLoop(namespace["run_batch"], namespace["run"], "reference")
 
 
-def reference_control(controller_model: pin.Model, task_frames: tuple[int, ...] = ()) -> Any:
-    """:func:`lapgrasp.loop.core.control` on Pinocchio for ``controller_model``: one evaluation of a law,
-    as :meth:`lapgrasp.controllers.Controller.evaluate` gives it."""
-    return _reference_namespace(controller_model, controller_model, 0, task_frames)["control"]
+def reference_control(controller_model: pin.Model, task_frames: tuple[int, ...] = ()) -> Callable[..., None]:
+    """:func:`lapgrasp.loop.core.control` on Pinocchio for ``controller_model``: one evaluation of a law.
+
+    As :meth:`lapgrasp.controllers.Controller.evaluate` gives it.
+
+    Args:
+        controller_model: The controller's model.
+        task_frames: A task-space law's frames (ids on ``controller_model``).
+    """
+    control: Callable[..., None] = _reference_namespace(controller_model, controller_model, 0, task_frames)["control"]
+    return control
 
 
 _LOOP_VERSION = "6"
@@ -332,11 +396,15 @@ _FUNCTIONS = ("regressor_by_columns", "control", "plant", "metrics_sample", "tas
 _LOADED: dict[str, BoundLoop] = {}
 
 
+#: core.py's first statement, which must open a module: the generated header carries it.
+_FUTURE = "from __future__ import annotations\n"
+
+
 def _core_body() -> str:
-    """core.py without its module docstring, to paste under a generated header."""
+    """core.py without its module docstring and its ``__future__`` import, to paste under a generated header."""
     source = inspect.getsource(core)
     tree_start = source.index('"""', 3) + 3  # after the closing quotes of the docstring
-    return source[tree_start:]
+    return source[tree_start:].replace(_FUTURE, "", 1)
 
 
 @functools.lru_cache(maxsize=1)
@@ -370,6 +438,13 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     a stale one. The law and every option are runtime arguments: one compile per
     pair of models serves them all. ``task_frames`` (a task-space law's) compile the task kinematics
     into both models' dynamics: the same geometry then stays one module.
+
+    Args:
+        controller_model: The controller's model.
+        plant_model: The plant's model.
+        tool_frame: The frame of the tool force's Jacobian (0: :func:`default_tool_frame`).
+        cache_dir: Where the module is written (default :func:`lapgrasp.codegen.default_cache_dir`).
+        task_frames: A task-space law's frames (ids on the controller's model).
     """
     import numba
 
@@ -378,7 +453,8 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     if "NUMBA_THREADING_LAYER" not in os.environ:
         # numba's own work queue: its idle threads block; OpenMP's spin after each parallel region, taking
         # the cores from everything else on a shared machine (and from the next chunk's own work)
-        numba.config.THREADING_LAYER = "workqueue"
+        # numba.config sets its options in a function, through globals(): the type checker sees none
+        numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]
 
     if not tool_frame:  # no tool force: bind the tip's Jacobian all the same (it is never called, the flag being
         # a runtime value), so that runs with and without a tool force at the tip share one compiled loop
@@ -398,7 +474,7 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     if key in _LOADED:
         return _LOADED[key]
     name = f"lapgrasp_loop_{cdyn.name}_{key}"
-    header = (f'"""Generated by lapgrasp.loop: the closed loop on {cdyn.name} (do not edit)."""\n'
+    header = (f'"""Generated by lapgrasp.loop: the closed loop on {cdyn.name} (do not edit)."""\n{_FUTURE}'
               "# Bound before this module runs: c_rnea, c_crba, c_momentum, c_kinematics, p_aba, p_jacobian,\n"
               "# p_kinematics (generated dynamics), numba, prange, _CACHE.\n")
     source = f"{header}\n{glue}\n{body}\n\n{jit}\n"
@@ -421,6 +497,8 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
     module.__dict__.update(bindings, _CACHE=cache, __file__=str(path) if cache else f"<{name}>")
     if cache:
         spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:  # never for a .py path: its loader is the source loader
+            raise LoopError(f"cannot load the compiled loop {path}")
         module = importlib.util.module_from_spec(spec)
         module.__dict__.update(bindings, _CACHE=True)
         sys.modules[name] = module
@@ -433,19 +511,32 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
 
 
 def default_tool_frame(model: pin.Model) -> int:
-    """The frame a compiled loop binds the tool Jacobian of when no tool force names one: ``tip`` if the model
-    has it, else its last frame (:func:`lapgrasp.simulation.default_tip_frame`'s choice)."""
+    """The frame a compiled loop binds the tool Jacobian of when no tool force names one.
+
+    ``tip`` if the model has it, else its last frame (:func:`lapgrasp.simulation.default_tip_frame`'s choice).
+
+    Args:
+        model: The plant's model.
+    """
     return int(model.getFrameId("tip")) if model.existFrame("tip") else model.nframes - 1
 
 
 def bind(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int, backend: str,
          task_frames: tuple[int, ...] = ()) -> BoundLoop:
-    """The loop on the two models, on ``backend`` (every law: :func:`run` takes the law's index), with the
-    kinematics of ``task_frames`` (ids on the controller's model) for a task-space law.
+    """The loop on the two models, on ``backend`` (every law: :func:`run` takes the law's index).
+
+    With the kinematics of ``task_frames`` (ids on the controller's model) for a task-space law.
 
     A model with a joint the generated dynamics do not cover runs on the
     reference back-end, with one :class:`~lapgrasp.exceptions.ReferenceFallbackWarning`
     naming the joint.
+
+    Args:
+        controller_model: The controller's model.
+        plant_model: The plant's model.
+        tool_frame: The frame of the tool force's Jacobian (0: :func:`default_tool_frame`).
+        backend: ``"compiled"`` or ``"reference"``.
+        task_frames: A task-space law's frames (ids on the controller's model).
     """
     if backend == "reference":
         return _reference_loop(controller_model, plant_model, tool_frame, task_frames)
@@ -474,58 +565,93 @@ class Points:
             ``(N, parameters)``; default the plant's own.
     """
 
-    x0: np.ndarray
-    kp: np.ndarray
-    kd: np.ndarray
-    ki: np.ndarray
-    ko: np.ndarray
-    kb: np.ndarray
-    lim: np.ndarray
-    dscale: np.ndarray
-    c_theta: np.ndarray
-    amp: np.ndarray
-    omega: np.ndarray
-    lp: np.ndarray | None = None
-    p_payload: np.ndarray | None = None
+    x0: FloatArray
+    kp: FloatArray
+    kd: FloatArray
+    ki: FloatArray
+    ko: FloatArray
+    kb: FloatArray
+    lim: FloatArray
+    dscale: FloatArray
+    c_theta: FloatArray
+    amp: FloatArray
+    omega: FloatArray
+    lp: FloatArray | None = None
+    p_payload: FloatArray | None = None
 
     @property
     def N(self) -> int:  # noqa: N802 - the batch size's usual name
-        return self.kp.shape[0]
+        """The number of points."""
+        return int(self.kp.shape[0])
 
 
 @dataclass
 class Shared:
-    """What every point of a batch shares: the plant's parameters, reference, disturbance, plant losses,
-    metrics band; a regressor law's base columns (``basis``); the sample at which the plant grasps its
-    payload (``k_payload``, default never); a task-space law's reference ``(x_d, v_d, a_d)`` per sample
-    and at the midpoints (``tref``, ``tref_mid``, ``(steps + 1, 9)`` and ``(steps, 9)``)."""
+    """What every point of a batch shares.
 
-    p_theta: np.ndarray
+    The plant's parameters, reference, disturbance, plant losses, metrics band; a regressor law's base
+    columns (``basis``); the sample at which the plant grasps its payload (``k_payload``, default never); a
+    task-space law's reference ``(x_d, v_d, a_d)`` per sample and at the midpoints (``tref``, ``tref_mid``,
+    ``(steps + 1, 9)`` and ``(steps, 9)``).
+
+    Attributes:
+        p_theta: The plant's inertial parameters (:func:`lapgrasp.codegen.inertial_parameters`).
+        nz: Size of the law's internal state.
+        steps: Number of plant steps.
+        dt: The length of a step [s].
+        ref: The joint reference ``(q_d, v_d, a_d)`` per sample, ``(steps + 1, 3 n)``.
+        ref_mid: The joint reference at the midpoints, ``(steps, 3 n)`` (RK4).
+        dist: The disturbance per sample: a joint torque (n) [N m] or, with a tool force, a world force (3) [N].
+        dist_mid: The disturbance at the midpoints (RK4).
+        meas: The measured disturbance per sample (feed-forward), ``(steps + 1, n)`` [N m].
+        damping: The plant's viscous damping per joint [N m s/rad].
+        friction: The plant's Coulomb friction per joint [N m].
+        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
+        band: The rejection band of the metrics [rad].
+        k_settle: The first sample that counts as settled.
+        sinusoid: Evaluate the reference ``offset + amp sin(omega t + phase)`` in the loop instead of ``ref``.
+        phase: The sinusoid's phase per joint [rad]; default zero.
+        offset: The sinusoid's offset per joint [rad]; default zero.
+        basis: A regressor law's base columns among the controller's parameters; default none.
+        k_payload: The sample at which the plant grasps its payload; default never.
+        tref: A task-space law's reference ``(x_d, v_d, a_d)`` per sample, ``(steps + 1, 9)``.
+        tref_mid: The task reference at the midpoints, ``(steps, 9)``.
+    """
+
+    p_theta: FloatArray
     nz: int
     steps: int
     dt: float
-    ref: np.ndarray
-    ref_mid: np.ndarray
-    dist: np.ndarray
-    dist_mid: np.ndarray
-    meas: np.ndarray
-    damping: np.ndarray
-    friction: np.ndarray
+    ref: FloatArray
+    ref_mid: FloatArray
+    dist: FloatArray
+    dist_mid: FloatArray
+    meas: FloatArray
+    damping: FloatArray
+    friction: FloatArray
     inv_eps: float
     band: float
     k_settle: int
     sinusoid: bool = False
-    phase: np.ndarray | None = None
-    offset: np.ndarray | None = None
-    basis: np.ndarray | None = None
+    phase: FloatArray | None = None
+    offset: FloatArray | None = None
+    basis: IntArray | None = None
     k_payload: int | None = None
-    tref: np.ndarray | None = None
-    tref_mid: np.ndarray | None = None
+    tref: FloatArray | None = None
+    tref_mid: FloatArray | None = None
 
 
-def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points: Points,
-        record: bool = False) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points: Points, *,
+        record: bool = False) -> tuple[FloatArray | None, FloatArray, IntArray]:
     """Run N closed loops (N = 1 for a single simulation) in one call of :func:`lapgrasp.loop.core.run_batch`.
+
+    Args:
+        bound: The loop on the two models (:func:`bind`).
+        law: The law file (``"pd"``, ``"integral"``, ...).
+        options: The loop's options, validated.
+        shared: What every point shares.
+        points: What varies from point to point.
+        record: Record every sample of every point.
 
     Returns:
         ``(records, metrics, counts)``: records ``(N, steps + 1, 9 n + nz)`` (a task-space law: ``+ 4``, the
@@ -554,7 +680,7 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
         raise LoopError(f"the task-space law {law!r} needs the task reference per sample, ({shared.steps + 1}, 9); "
                         f"got {tref.shape}")
     # (value, whether it is per point): run_batch's arguments in order
-    args = [
+    args: list[tuple[Any, bool]] = [
         (law_index(law), False), (f(points.c_theta, float), True), (f(shared.p_theta, float), False),
         (f(points.x0, float), True), (shared.nz, False), (shared.steps, False), (float(shared.dt), False),
         (INTEGRATORS[options.integrator], False), (options.ratio, False), (f(shared.ref, float), False),
@@ -578,12 +704,19 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     return (rec if record else None), met, counts
 
 
-def finish_metrics(met: np.ndarray, counts: np.ndarray, n: int, dt: float, steps: int,
-                   task: bool = False) -> dict[str, np.ndarray]:
+def finish_metrics(met: FloatArray, counts: IntArray, n: int, dt: float, steps: int, *,
+                   task: bool = False) -> dict[str, FloatArray]:
     """The metrics of :meth:`lapgrasp.results.SimulationResult.metrics` from the streamed sums, per point.
 
-    ``task``: the run's law is a task-space one; its :data:`TASK_METRICS` follow. A point that diverged gets
-    ``nan``, and so do the RCM's metrics of a run without an RCM.
+    A point that diverged gets ``nan``, and so do the RCM's metrics of a run without an RCM.
+
+    Args:
+        met: The streamed metrics, ``(N, MET_SIZE)``.
+        counts: The samples each point ran, ``(N,)``.
+        n: The number of joints.
+        dt: The sample spacing [s].
+        steps: The number of plant steps of the run.
+        task: The run's law is a task-space one; its :data:`TASK_METRICS` follow.
     """
     samples = counts.astype(float)
     last_out = met[:, core.MET_LAST_OUT]
@@ -615,44 +748,55 @@ def finish_metrics(met: np.ndarray, counts: np.ndarray, n: int, dt: float, steps
 TASK_METRICS = ("tip_rms_error", "tip_max_error", "tip_error_after_settling", "rcm_rms_error", "rcm_max_error")
 
 
-def _metrics_of_samples(q, v, qd, u, uff, lim, saturate, dt, band, k_settle, tip_error, rcm, met):
-    """:func:`lapgrasp.loop.core.metrics_sample` over recorded samples: a run's metrics, after the fact (and
-    :func:`~lapgrasp.loop.core.task_metrics_sample` over ``tip_error`` and ``rcm`` if they have rows)."""
-    for i in range(MET_SIZE):  # noqa: F821 - core's names: this function runs with core's globals
+def _metrics_of_samples(q: FloatArray, v: FloatArray, qd: FloatArray, u: FloatArray, uff: FloatArray,
+                        lim: FloatArray, saturate: bool,  # noqa: FBT001 - numba-compiled, called positionally
+                        dt: float, band: float, k_settle: int, tip_error: FloatArray, rcm: FloatArray,
+                        met: FloatArray) -> None:
+    """:func:`lapgrasp.loop.core.metrics_sample` over recorded samples: a run's metrics, after the fact.
+
+    And :func:`~lapgrasp.loop.core.task_metrics_sample` over ``tip_error`` and ``rcm`` if they have rows.
+    """
+    for i in range(MET_SIZE):  # core's names: this function runs with core's globals
         met[i] = 0.0
-    met[MET_LAST_OUT] = -1.0  # noqa: F821
-    met[MET_DIVERGED] = -1.0  # noqa: F821
-    met[MET_NONFINITE] = -1.0  # noqa: F821
-    met[MET_RCM_MAX] = -1.0  # noqa: F821
+    met[MET_LAST_OUT] = -1.0
+    met[MET_DIVERGED] = -1.0
+    met[MET_NONFINITE] = -1.0
+    met[MET_RCM_MAX] = -1.0
     for k in range(q.shape[0]):
-        metrics_sample(met, k, dt, qd[k], q[k], v[k], u[k], uff[k], lim, saturate, band, k_settle)  # noqa: F821
+        metrics_sample(met, k, dt, qd[k], q[k], v[k], u[k], uff[k], lim, saturate, band, k_settle)
         if tip_error.shape[0] > 0:
-            task_metrics_sample(met, k, tip_error[k, 0], tip_error[k, 1], tip_error[k, 2], rcm[k],  # noqa: F821
-                                k_settle)
+            task_metrics_sample(met, k, tip_error[k, 0], tip_error[k, 1], tip_error[k, 2], rcm[k], k_settle)
 
 
 @functools.lru_cache(maxsize=1)
-def _compiled_metrics():
+def _compiled_metrics() -> Callable[..., None]:
     import numba
 
     namespace = dict(vars(core))
     for name in ("metrics_sample", "task_metrics_sample"):
         namespace[name] = numba.njit(types.FunctionType(getattr(core, name).__code__, namespace, name))
-    return numba.njit(types.FunctionType(_metrics_of_samples.__code__, namespace, "metrics_of_samples"))
+    # numba's stubs resolve njit(function) to njit(signature), which returns a decorator (Signature is Any there)
+    return cast("Callable[..., None]",
+                numba.njit(types.FunctionType(_metrics_of_samples.__code__, namespace, "metrics_of_samples")))
 
 
-def metrics_of(q: np.ndarray, v: np.ndarray, q_ref: np.ndarray, tau: np.ndarray, tau_ff: np.ndarray,
-               limit: np.ndarray | None, dt: float, band: float, k_settle: int,
-               tip_error: np.ndarray | None = None, rcm_error: np.ndarray | None = None) -> dict[str, float]:
+def metrics_of(q: FloatArray, v: FloatArray, q_ref: FloatArray, tau: FloatArray, tau_ff: FloatArray,
+               limit: FloatArray | None, dt: float, band: float, k_settle: int,
+               tip_error: FloatArray | None = None, rcm_error: FloatArray | None = None) -> dict[str, float]:
     """The metrics of recorded samples ``(T, n)``, by the same arithmetic the loop streams (one definition).
 
     Args:
-        q, v, q_ref: Position, velocity and reference [rad, rad/s] (the error is ``q_ref - q``).
-        tau, tau_ff: The applied torque and the torque of exact tracking [N m].
+        q: Position [rad].
+        v: Velocity [rad/s].
+        q_ref: Reference position [rad] (the error is ``q_ref - q``).
+        tau: The applied torque [N m].
+        tau_ff: The torque of exact tracking [N m].
         limit: The effort limits the run saturated at, or ``None``.
-        dt: The sample spacing [s]; band: the rejection band [rad]; k_settle: the first settled sample.
-        tip_error, rcm_error: A task-space run's tip error ``x_d - x`` ``(T, 3)`` and RCM error ``(T,)``
-            [m] (``None`` for no RCM): its :data:`TASK_METRICS` follow.
+        dt: The sample spacing [s].
+        band: The rejection band [rad].
+        k_settle: The first settled sample.
+        tip_error: A task-space run's tip error ``x_d - x`` ``(T, 3)`` [m]: its :data:`TASK_METRICS` follow.
+        rcm_error: A task-space run's RCM error ``(T,)`` [m] (``None`` for no RCM).
     """
     f = np.ascontiguousarray
     n = q.shape[1]

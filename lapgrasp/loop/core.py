@@ -41,9 +41,76 @@ feed-forward of a measured disturbance, joint damping and friction, and a
 disturbance that is a joint torque or a force at the tool frame.
 """
 
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    # lapgrasp.loop pastes this file's body into a generated module: the imports are absolute
+    from lapgrasp._typing import FloatArray, IntArray
+
+    # The names each back-end binds (lapgrasp.loop), declared for the type checker only: at run time
+    # they stay undefined here, and nothing shadows the bindings.
+    def law_acceleration(law: int, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray,
+                         ad: FloatArray, kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray,
+                         K: FloatArray, tw: FloatArray, a_ref: FloatArray, v_ref: FloatArray) -> None:
+        """Law ``law``'s :func:`lapgrasp.controllers.pd.acceleration`."""
+
+    def law_command(law: int, tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray,
+                    v_ref: FloatArray, kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+        """Law ``law``'s :func:`lapgrasp.controllers.pd.command`."""
+
+    def law_rate(law: int, u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray,
+                 ki: FloatArray, ko: FloatArray, M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray,
+                 Y: FloatArray, v_ref: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
+        """Law ``law``'s :func:`lapgrasp.controllers.pd.rate`."""
+
+    def law_task_output(law: int, K: FloatArray, lp: FloatArray, y: FloatArray) -> None:
+        """Law ``law``'s :func:`lapgrasp.controllers.task_space.output` (a task-space law's)."""
+
+    def law_uses_mass(law: int) -> bool:
+        """Law ``law``'s ``USES_MASS``."""
+
+    def law_uses_momentum(law: int) -> bool:
+        """Law ``law``'s ``USES_MOMENTUM``."""
+
+    def law_uses_regressor(law: int) -> bool:
+        """Law ``law``'s ``USES_REGRESSOR``."""
+
+    def law_uses_task(law: int) -> bool:
+        """Law ``law``'s ``USES_TASK``."""
+
+    def c_rnea(theta: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray, tau: FloatArray) -> None:
+        """The controller's ``tau = M(q) a + C(q, v) v + g(q)`` [N m]."""
+
+    def c_crba(theta: FloatArray, q: FloatArray, M: FloatArray) -> None:
+        """The controller's ``M(q)``, full."""
+
+    def c_momentum(theta: FloatArray, q: FloatArray, v: FloatArray, p: FloatArray, ctv: FloatArray,
+                   g: FloatArray) -> None:
+        """The controller's ``p = M(q) v``, ``ctv = C(q, v)^T v`` and ``g(q)``."""
+
+    def c_regressor(basis: IntArray, unit: FloatArray, q: FloatArray, v: FloatArray, vr: FloatArray,
+                    ar: FloatArray, inv_eps: float, work: FloatArray, Y: FloatArray) -> None:
+        """The controller's base regressor columns ``Y`` (:func:`regressor_by_columns`)."""
+
+    def c_kinematics(theta: FloatArray, q: FloatArray, v: FloatArray, K: FloatArray) -> None:
+        """The controller's task kinematics (:func:`lapgrasp.codegen.source.kinematics_layout`)."""
+
+    def p_aba(theta: FloatArray, q: FloatArray, v: FloatArray, tau: FloatArray, a: FloatArray) -> None:
+        """The plant's forward dynamics ``a`` [rad/s^2] under ``tau``."""
+
+    def p_jacobian(theta: FloatArray, q: FloatArray, J: FloatArray) -> None:
+        """The translational rows of the tool frame's world-aligned Jacobian on the plant."""
+
+    def p_kinematics(theta: FloatArray, q: FloatArray, v: FloatArray, K: FloatArray) -> None:
+        """The plant's task kinematics (:func:`lapgrasp.codegen.source.kinematics_layout`)."""
+
+    def prange(stop: int) -> range:
+        """Numba's parallel ``range`` (``range`` itself on the reference back-end)."""
 
 EULER = 0
 RK4 = 1
@@ -55,10 +122,15 @@ AW_CONDITIONAL = 1
 AW_BACK_CALCULATION = 2
 
 
-def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-            feedforward, inv_eps, scratch, work, M, Y, unit, K, tw, u, zdot):
-    """The law at one state, on the controller's model ``c_theta``: writes the applied command ``u`` and the
-    rate ``zdot`` of ``z``.
+def control(law: int, c_theta: FloatArray, basis: IntArray, lp: FloatArray, q: FloatArray, v: FloatArray,
+            z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray, dm: FloatArray, kp: FloatArray,
+            kd: FloatArray, ki: FloatArray, ko: FloatArray, kb: FloatArray, lim: FloatArray,
+            saturate: bool, anti_windup: int, feedforward: bool,  # noqa: FBT001 - numba-compiled, called positionally
+            inv_eps: float, scratch: FloatArray, work: FloatArray, M: FloatArray, Y: FloatArray, unit: FloatArray,
+            K: FloatArray, tw: FloatArray, u: FloatArray, zdot: FloatArray) -> None:
+    """The law at one state, on the controller's model ``c_theta``.
+
+    Writes the applied command ``u`` and the rate ``zdot`` of ``z``.
 
     A regressor law (``law_uses_regressor``) gets, instead of ``tau = rnea(q, v, a_ref)``, the columns
     ``Y`` of the base regressor ``Y_b(q, v, v_ref, a_ref)`` (``basis`` names them among the model's
@@ -68,6 +140,38 @@ def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb
     own: a slice of ``scratch`` would be typed non-contiguous, and compile the dynamics a second time.)
     A task-space law (``law_uses_task``) gets ``K``, the kinematics of its frames at ``(q, v)``, and ``tw``,
     the task work, whose row 0 holds the task reference (:func:`reference_at` writes it).
+
+    Args:
+        law: The law's index in :data:`lapgrasp.loop.LAWS`.
+        c_theta: The controller's inertial parameters (:func:`lapgrasp.codegen.inertial_parameters`).
+        basis: A regressor law's base columns among the model's parameters.
+        lp: The law's own parameters.
+        q: Position [rad].
+        v: Velocity [rad/s].
+        z: The law's internal state.
+        qd: Reference position [rad].
+        vd: Reference velocity [rad/s].
+        ad: Reference acceleration [rad/s^2].
+        dm: The measured disturbance [N m], subtracted from the command with ``feedforward``.
+        kp: The law's position gain per joint.
+        kd: The law's velocity gain per joint.
+        ki: The law's integral gain per joint.
+        ko: Observer gain per joint [1/s].
+        kb: Back-calculation gain per joint.
+        lim: Effort limits per joint [N m].
+        saturate: Clip the command at ``lim``.
+        anti_windup: :data:`AW_NONE`, :data:`AW_CONDITIONAL` or :data:`AW_BACK_CALCULATION`.
+        feedforward: Subtract ``dm`` from the command.
+        inv_eps: ``1 / eps`` of the friction column ``tanh(v / eps)`` [s/rad].
+        scratch: ``(7, n)``: ``a_ref, v_ref, tau, p, ctv, g, u_raw``.
+        work: ``(6, n)``: the regressor's work.
+        M: ``(n, n)``: ``M(q)``, written for a law that uses it.
+        Y: ``(n, p_b)``: the base regressor's columns, written for a regressor law.
+        unit: The regressor's parameter vector (the size of the model's parameters).
+        K: The task kinematics of the law's frames.
+        tw: The task work.
+        u: Written: the applied command [N m].
+        zdot: Written: the rate of ``z``.
     """
     n = q.shape[0]
     a_ref = scratch[0]
@@ -77,16 +181,16 @@ def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb
     ctv = scratch[4]
     g = scratch[5]
     u_raw = scratch[6]
-    if law_uses_task(law):  # noqa: F821 - bound by the back-end
-        c_kinematics(c_theta, q, v, K)  # noqa: F821
-    law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref)  # noqa: F821
-    if law_uses_regressor(law):  # noqa: F821
-        c_regressor(basis, unit, q, v, v_ref, a_ref, inv_eps, work, Y)  # noqa: F821
+    if law_uses_task(law):  # bound by the back-end
+        c_kinematics(c_theta, q, v, K)
+    law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref)
+    if law_uses_regressor(law):
+        c_regressor(basis, unit, q, v, v_ref, a_ref, inv_eps, work, Y)
     else:
-        c_rnea(c_theta, q, v, a_ref, tau)  # noqa: F821
-    if law_uses_momentum(law):  # noqa: F821
-        c_momentum(c_theta, q, v, p, ctv, g)  # noqa: F821
-    law_command(law, tau, z, ko, p, v, v_ref, kd, Y, u_raw)  # noqa: F821
+        c_rnea(c_theta, q, v, a_ref, tau)
+    if law_uses_momentum(law):
+        c_momentum(c_theta, q, v, p, ctv, g)
+    law_command(law, tau, z, ko, p, v, v_ref, kd, Y, u_raw)
     for i in range(n):
         if feedforward:
             u_raw[i] = u_raw[i] - dm[i]
@@ -96,9 +200,9 @@ def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb
         u[i] = x
     if z.shape[0] == 0:
         return
-    if law_uses_mass(law):  # noqa: F821
-        c_crba(c_theta, q, M)  # noqa: F821
-    law_rate(law, u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot)  # noqa: F821
+    if law_uses_mass(law):
+        c_crba(c_theta, q, M)
+    law_rate(law, u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot)
     if anti_windup == AW_CONDITIONAL:  # no integrating further into saturation
         for i in range(n):
             if (u_raw[i] - u[i]) * zdot[i] > 0:
@@ -108,16 +212,29 @@ def control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb
             zdot[i] += kb[i] * (u[i] - u_raw[i])
 
 
-def regressor_by_columns(basis, unit, q, v, vr, ar, inv_eps, work, Y):
-    """The compiled back-end's ``c_regressor``: column ``b`` of ``Y_b(q, v, v_r, a_r)`` is the model's
-    ``M(q) a_r + C(q, v) v_r + g(q)`` with parameter ``basis[b]`` set to one and the others zero, or, for
-    ``basis[b]`` past the inertial parameters (``unit``'s size), a joint's damping (``v_r``) or
-    friction (``tanh(v / eps)``) column (:func:`lapgrasp.parameters.physical_parameters`).
+def regressor_by_columns(basis: IntArray, unit: FloatArray, q: FloatArray, v: FloatArray, vr: FloatArray,
+                         ar: FloatArray, inv_eps: float, work: FloatArray, Y: FloatArray) -> None:
+    """The compiled back-end's ``c_regressor``: the base regressor ``Y_b(q, v, v_r, a_r)``, column by column.
+
+    Column ``b`` is the model's ``M(q) a_r + C(q, v) v_r + g(q)`` with parameter ``basis[b]`` set to one and
+    the others zero, or, for ``basis[b]`` past the inertial parameters (``unit``'s size), a joint's damping
+    (``v_r``) or friction (``tanh(v / eps)``) column (:func:`lapgrasp.parameters.physical_parameters`).
 
     ``rnea`` is linear in the parameters, and ``C(q, v) v_r`` is the symmetric bilinear form of
     ``C(q, v) v`` (Christoffel symbols), so by polarization
     ``Y e_j = rnea_j(q, 0, a_r) + (rnea_j(q, v + v_r, 0) - rnea_j(q, v - v_r, 0)) / 4``.
     ``work`` holds six rows of n: zero, ``v + v_r``, ``v - v_r`` and three torques.
+
+    Args:
+        basis: The base columns among the model's parameters (inertial ones, then damping, then friction).
+        unit: Scratch of the size of the model's inertial parameters.
+        q: Position [rad].
+        v: Velocity [rad/s].
+        vr: Reference velocity ``v_r`` [rad/s].
+        ar: Reference acceleration ``a_r`` [rad/s^2].
+        inv_eps: ``1 / eps`` of the friction column ``tanh(v / eps)`` [s/rad].
+        work: ``(6, n)`` scratch.
+        Y: Written: ``(n, basis size)``, the columns.
     """
     n = q.shape[0]
     P = unit.shape[0]
@@ -138,19 +255,39 @@ def regressor_by_columns(basis, unit, q, v, vr, ar, inv_eps, work, Y):
                 Y[col - P - n, b] = math.tanh(v[col - P - n] * inv_eps)
             continue
         unit[col] = 1.0
-        c_rnea(unit, q, work[0], ar, work[3])  # noqa: F821 - M a_r + g
-        c_rnea(unit, q, work[1], work[0], work[4])  # noqa: F821
-        c_rnea(unit, q, work[2], work[0], work[5])  # noqa: F821
+        c_rnea(unit, q, work[0], ar, work[3])  # M a_r + g
+        c_rnea(unit, q, work[1], work[0], work[4])
+        c_rnea(unit, q, work[2], work[0], work[5])
         for i in range(n):
             Y[i, b] = work[3, i] + 0.25 * (work[4, i] - work[5, i])
         unit[col] = 0.0
 
 
-def plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a):
-    """The plant's acceleration ``a`` under ``u`` and the disturbance ``d``; ``dj`` the joint torque it felt."""
+def plant(p_theta: FloatArray, q: FloatArray, v: FloatArray, u: FloatArray, d: FloatArray,
+          tool_force: bool, lossy: bool,  # noqa: FBT001 - numba-compiled, called positionally
+          damping: FloatArray, friction: FloatArray, inv_eps: float, J: FloatArray, dj: FloatArray,
+          tau_p: FloatArray, a: FloatArray) -> None:
+    """The plant's acceleration ``a`` under ``u`` and the disturbance ``d``; ``dj`` the joint torque it felt.
+
+    Args:
+        p_theta: The plant's inertial parameters.
+        q: Position [rad].
+        v: Velocity [rad/s].
+        u: The applied command [N m].
+        d: The disturbance: a joint torque (n) [N m] or, with ``tool_force``, a world force (3) [N].
+        tool_force: ``d`` is a force at the tool frame, felt through ``J(q)^T``.
+        lossy: Apply the joint damping and friction.
+        damping: Viscous damping per joint [N m s/rad].
+        friction: Coulomb friction per joint [N m].
+        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
+        J: ``(3, n)`` scratch: the tool frame's translational Jacobian.
+        dj: Written: the joint torque of the disturbance [N m].
+        tau_p: Written: the torque the plant feels [N m].
+        a: Written: the acceleration [rad/s^2].
+    """
     n = q.shape[0]
     if tool_force:  # J(q)^T F, the world-aligned translational Jacobian of the tool frame
-        p_jacobian(p_theta, q, J)  # noqa: F821
+        p_jacobian(p_theta, q, J)
         for i in range(n):
             dj[i] = J[0, i] * d[0] + J[1, i] * d[1] + J[2, i] * d[2]
     else:
@@ -161,7 +298,7 @@ def plant(p_theta, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J,
         if lossy:
             x = x - damping[i] * v[i] - friction[i] * math.tanh(v[i] * inv_eps)
         tau_p[i] = x
-    p_aba(p_theta, q, v, tau_p, a)  # noqa: F821
+    p_aba(p_theta, q, v, tau_p, a)
 
 
 #: Slots of the streamed metrics of one run (see :func:`metrics_sample`).
@@ -188,8 +325,26 @@ MET_SIZE = 17
 TASK_RECORD = 4
 
 
-def metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle):
-    """Fold sample ``k`` into the streamed metrics ``met``: the same arithmetic for one run or N."""
+def metrics_sample(met: FloatArray, k: int, dt: float, qd: FloatArray, q: FloatArray, v: FloatArray,
+                   u: FloatArray, uff: FloatArray, lim: FloatArray,
+                   saturate: bool,  # noqa: FBT001 - numba-compiled, called positionally
+                   band: float, k_settle: int) -> None:
+    """Fold sample ``k`` into the streamed metrics ``met``: the same arithmetic for one run or N.
+
+    Args:
+        met: The streamed metrics (:data:`MET_SIZE`), updated in place.
+        k: The sample's index.
+        dt: The sample spacing [s].
+        qd: Reference position [rad].
+        q: Position [rad].
+        v: Velocity [rad/s].
+        u: The applied command [N m].
+        uff: The torque of exact tracking [N m].
+        lim: Effort limits [N m].
+        saturate: Count the samples at a limit.
+        band: The rejection band [rad].
+        k_settle: The first sample that counts as settled.
+    """
     n = q.shape[0]
     emax = 0.0
     finite = True
@@ -232,9 +387,20 @@ def metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle):
         met[MET_SATURATED] += 1
 
 
-def task_metrics_sample(met, k, ex, ey, ez, rcm, k_settle):
-    """Fold the tip error ``(ex, ey, ez)`` [m] and the RCM error ``rcm`` [m] (``nan``: no RCM) of sample ``k``
-    into ``met``: the same arithmetic for one run, N, or recorded samples."""
+def task_metrics_sample(met: FloatArray, k: int, ex: float, ey: float, ez: float, rcm: float, k_settle: int) -> None:
+    """Fold a sample's tip error and RCM error into ``met``.
+
+    The same arithmetic for one run, N, or recorded samples.
+
+    Args:
+        met: The streamed metrics (:data:`MET_SIZE`), updated in place.
+        k: The sample's index.
+        ex: The tip error along x [m].
+        ey: The tip error along y [m].
+        ez: The tip error along z [m].
+        rcm: The RCM error [m] (``nan``: no RCM).
+        k_settle: The first sample that counts as settled.
+    """
     e2 = ex * ex + ey * ey + ez * ez
     if not math.isfinite(e2):
         return  # the joint metrics have recorded the divergence
@@ -250,18 +416,55 @@ def task_metrics_sample(met, k, ex, ey, ez, rcm, k_settle):
             met[MET_RCM_MAX] = rcm
 
 
-def task_sample(law, p_theta, q, v, K, lp, tref, k, y, met, k_settle):
-    """A task-space law's task at sample ``k``, measured on the plant: ``y`` the tip [m] and the RCM error [m]
-    (``law_task_output``), folded into ``met`` against the task reference row ``k``."""
-    p_kinematics(p_theta, q, v, K)  # noqa: F821 - bound by the back-end
-    law_task_output(law, K, lp, y)  # noqa: F821
+def task_sample(law: int, p_theta: FloatArray, q: FloatArray, v: FloatArray, K: FloatArray, lp: FloatArray,
+                tref: FloatArray, k: int, y: FloatArray, met: FloatArray, k_settle: int) -> None:
+    """A task-space law's task at sample ``k``, measured on the plant, folded into ``met``.
+
+    ``y`` is the tip [m] and the RCM error [m] (``law_task_output``), folded against the task reference row ``k``.
+
+    Args:
+        law: The law's index in :data:`lapgrasp.loop.LAWS`.
+        p_theta: The plant's inertial parameters.
+        q: Position [rad].
+        v: Velocity [rad/s].
+        K: Scratch: the plant's task kinematics.
+        lp: The law's own parameters.
+        tref: The task reference ``(x_d, v_d, a_d)`` per sample.
+        k: The sample's index.
+        y: Written: the tip [m] and the RCM error [m] (:data:`TASK_RECORD`).
+        met: The streamed metrics, updated in place.
+        k_settle: The first sample that counts as settled.
+    """
+    p_kinematics(p_theta, q, v, K)  # bound by the back-end
+    law_task_output(law, K, lp, y)
     task_metrics_sample(met, k, tref[k, 0] - y[0], tref[k, 1] - y[1], tref[k, 2] - y[2], y[3], k_settle)
 
 
-def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad, tref, tw):
-    """The reference at row ``row`` of ``ref`` (3 n: q_d, v_d, a_d), or a sinusoid evaluated at ``t``; and the
+def reference_at(ref: FloatArray, row: int,
+                 sinusoid: bool,  # noqa: FBT001 - numba-compiled, called positionally
+                 amp: FloatArray, omega: FloatArray, phase: FloatArray, offset: FloatArray, t: float,
+                 qd: FloatArray, vd: FloatArray, ad: FloatArray, tref: FloatArray, tw: FloatArray) -> None:
+    """The joint reference and the task reference at one instant.
+
+    The reference at row ``row`` of ``ref`` (3 n: q_d, v_d, a_d), or a sinusoid evaluated at ``t``; and the
     task reference, row ``row`` of ``tref`` (x_d, v_d, a_d), into row 0 of ``tw`` (none if ``tref`` has no
-    columns)."""
+    columns).
+
+    Args:
+        ref: ``(q_d, v_d, a_d)`` per row.
+        row: The row of ``ref`` and ``tref``.
+        sinusoid: Evaluate ``offset + amp sin(omega t + phase)`` instead of reading ``ref``.
+        amp: The sinusoid's amplitude per joint [rad].
+        omega: Its frequency per joint [rad/s].
+        phase: Its phase per joint [rad].
+        offset: Its offset per joint [rad].
+        t: The time [s].
+        qd: Written: reference position [rad].
+        vd: Written: reference velocity [rad/s].
+        ad: Written: reference acceleration [rad/s^2].
+        tref: The task reference ``(x_d, v_d, a_d)`` per row (no columns: none).
+        tw: The task work; row 0 written.
+    """
     n = qd.shape[0]
     for i in range(tref.shape[1]):
         tw[0, i] = tref[row, i]
@@ -279,49 +482,77 @@ def reference_at(ref, row, sinusoid, amp, omega, phase, offset, t, qd, vd, ad, t
             ad[i] = ref[row, 2 * n + i]
 
 
-def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
-        offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-        tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp, p_payload,
-        k_payload, tref, tref_mid, n_frames, task_rows):
+def run(law: int, c_theta: FloatArray, p_theta: FloatArray, x0: FloatArray, nz: int, steps: int, dt: float,
+        integrator: int, ratio: int, ref: FloatArray, ref_mid: FloatArray,
+        sinusoid: bool,  # noqa: FBT001 - numba-compiled, called positionally
+        amp: FloatArray, omega: FloatArray, phase: FloatArray, offset: FloatArray, dist: FloatArray,
+        dist_mid: FloatArray, dscale: float, meas: FloatArray, kp: FloatArray, kd: FloatArray, ki: FloatArray,
+        ko: FloatArray, kb: FloatArray, lim: FloatArray,
+        saturate: bool, anti_windup: int, feedforward: bool,  # noqa: FBT001 - numba-compiled, called positionally
+        tool_force: bool, lossy: bool,  # noqa: FBT001 - numba-compiled, called positionally
+        damping: FloatArray, friction: FloatArray, inv_eps: float, band: float, k_settle: int,
+        record: bool,  # noqa: FBT001 - numba-compiled, called positionally
+        rec: FloatArray, met: FloatArray, basis: IntArray, lp: FloatArray, p_payload: FloatArray, k_payload: int,
+        tref: FloatArray, tref_mid: FloatArray, n_frames: int, task_rows: int) -> int:
     """Run ``steps`` steps from ``x0 = (q, v, z)``; stream the metrics into ``met``, record into ``rec``.
 
     Args:
         law: The law's index in :data:`lapgrasp.loop.LAWS`.
-        c_theta, p_theta: The controller's and the plant's inertial parameters.
+        c_theta: The controller's inertial parameters.
+        p_theta: The plant's inertial parameters.
         x0: Initial ``q`` (n), ``v`` (n), ``z`` (nz), concatenated.
         nz: Size of the law's internal state.
-        steps, dt: Number of plant steps and their length [s].
+        steps: Number of plant steps.
+        dt: The length of a step [s].
         integrator: :data:`EULER` (semi-implicit) or :data:`RK4`.
         ratio: 0 for a continuous-time controller, else the controller samples
             every ``ratio`` steps, holding ``u`` and advancing ``z`` by forward
             Euler over its period.
-        ref, ref_mid: ``(q_d, v_d, a_d)`` per sample ``(steps + 1, 3 n)`` and at
-            the midpoints ``(steps, 3 n)`` (RK4); ignored when ``sinusoid``.
-        sinusoid, amp, omega, phase, offset: Instead, the reference
-            ``offset + amp sin(omega t + phase)``, evaluated in the loop (a study
+        ref: ``(q_d, v_d, a_d)`` per sample ``(steps + 1, 3 n)``; ignored when ``sinusoid``.
+        ref_mid: ``(q_d, v_d, a_d)`` at the midpoints ``(steps, 3 n)`` (RK4); ignored when ``sinusoid``.
+        sinusoid: Instead, the reference ``offset + amp sin(omega t + phase)``, evaluated in the loop (a study
             varies amplitude and frequency per point).
-        dist, dist_mid: The disturbance per sample and at the midpoints: a joint
-            torque (n) or, with ``tool_force``, a world force (3) at the tool
-            frame; ``dscale`` multiplies it (and ``meas``).
+        amp: The sinusoid's amplitude per joint [rad].
+        omega: The sinusoid's frequency per joint [rad/s].
+        phase: The sinusoid's phase per joint [rad].
+        offset: The sinusoid's offset per joint [rad].
+        dist: The disturbance per sample: a joint torque (n) or, with ``tool_force``, a world force (3) at the
+            tool frame.
+        dist_mid: The disturbance at the midpoints (RK4).
+        dscale: The factor of ``dist``, ``dist_mid`` and ``meas``.
         meas: The measured disturbance per sample (feed-forward), ``(steps + 1, n)``.
-        kp, kd, ki, ko, kb, lim: Gains, observer gain, back-calculation gain and
-            effort limits per joint.
-        saturate, anti_windup, feedforward, tool_force, lossy: The options.
-        damping, friction, inv_eps: The plant's joint losses.
-        band, k_settle: The rejection band [rad] and the first sample that counts as settled.
+        kp: Position gain per joint.
+        kd: Velocity gain per joint.
+        ki: Integral gain per joint.
+        ko: Observer gain per joint [1/s].
+        kb: Back-calculation gain per joint.
+        lim: Effort limits per joint [N m].
+        saturate: Clip the command at ``lim``.
+        anti_windup: :data:`AW_NONE`, :data:`AW_CONDITIONAL` or :data:`AW_BACK_CALCULATION`.
+        feedforward: Subtract the measured disturbance from the command.
+        tool_force: The disturbance is a world force at the tool frame.
+        lossy: The plant has joint damping and friction.
+        damping: The plant's viscous damping per joint [N m s/rad].
+        friction: The plant's Coulomb friction per joint [N m].
+        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
+        band: The rejection band [rad].
+        k_settle: The first sample that counts as settled.
         record: Whether to write ``rec`` ``(steps + 1, 9 n + nz (+ TASK_RECORD))``: ``q, v, a, u, z, d, q_d,
             v_d, a_d, u_ff`` per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact
             tracking on the controller's model, which the feedback energy reads) and, for a task-space law,
             the tip's position and the RCM error (:func:`task_sample`).
+        rec: The records, written when ``record``.
         met: The streamed metrics (:data:`MET_SIZE`), written in place.
-        basis, lp: A regressor law's base columns among the controller's parameters (int array) and
-            its own parameters (the adaptive law's Gamma and bounds); empty for the other laws.
-        p_payload, k_payload: The plant's parameters from sample ``k_payload`` on (a grasped payload:
-            the step from sample k on runs on them when ``k >= k_payload``).
-        tref, tref_mid: A task-space law's reference ``(x_d, v_d, a_d)`` per sample ``(steps + 1, 9)`` and at
-            the midpoints (RK4); no columns for the other laws.
-        n_frames, task_rows: The number of task frames ``c_kinematics`` writes and the rows of the law's
-            task work (0 and 0 for the other laws).
+        basis: A regressor law's base columns among the controller's parameters; empty for the other laws.
+        lp: A law's own parameters (the adaptive law's Gamma and bounds); empty for the other laws.
+        p_payload: The plant's parameters from sample ``k_payload`` on (a grasped payload).
+        k_payload: The sample from which the plant runs on ``p_payload`` (the step from sample k runs on them
+            when ``k >= k_payload``).
+        tref: A task-space law's reference ``(x_d, v_d, a_d)`` per sample ``(steps + 1, 9)``; no columns for
+            the other laws.
+        tref_mid: The task reference at the midpoints (RK4).
+        n_frames: The number of task frames ``c_kinematics`` writes (0 for the other laws).
+        task_rows: The rows of the law's task work (0 for the other laws).
 
     Returns:
         The number of samples run: ``steps + 1``, or fewer if the state
@@ -370,15 +601,110 @@ def run(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mi
                      J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
 
 
-def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
-              offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-              tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp, p_payload,
-              k_payload, tref, tref_mid, q, v, z, zr, scratch, work, uff, M, Y, unit, K, tw, y, u, zd, J, dj, tau_p, a,
-              qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc):
+def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for speed (every helper inlined)
+        law: int, c_theta: FloatArray, p_theta: FloatArray, nz: int, steps: int, dt: float, integrator: int,
+        ratio: int, ref: FloatArray, ref_mid: FloatArray,
+        sinusoid: bool,  # noqa: FBT001 - numba-compiled, called positionally
+        amp: FloatArray, omega: FloatArray, phase: FloatArray, offset: FloatArray, dist: FloatArray,
+        dist_mid: FloatArray, dscale: float, meas: FloatArray, kp: FloatArray, kd: FloatArray, ki: FloatArray,
+        ko: FloatArray, kb: FloatArray, lim: FloatArray,
+        saturate: bool, anti_windup: int, feedforward: bool,  # noqa: FBT001 - numba-compiled, called positionally
+        tool_force: bool, lossy: bool,  # noqa: FBT001 - numba-compiled, called positionally
+        damping: FloatArray, friction: FloatArray, inv_eps: float, band: float, k_settle: int,
+        record: bool,  # noqa: FBT001 - numba-compiled, called positionally
+        rec: FloatArray, met: FloatArray, basis: IntArray, lp: FloatArray, p_payload: FloatArray, k_payload: int,
+        tref: FloatArray, tref_mid: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, zr: FloatArray,
+        scratch: FloatArray, work: FloatArray, uff: FloatArray, M: FloatArray, Y: FloatArray, unit: FloatArray,
+        K: FloatArray, tw: FloatArray, y: FloatArray, u: FloatArray, zd: FloatArray, J: FloatArray, dj: FloatArray,
+        tau_p: FloatArray, a: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray, d: FloatArray,
+        dm: FloatArray, sq: FloatArray, sv: FloatArray, sz: FloatArray, sa: FloatArray, szd: FloatArray,
+        su: FloatArray, sdj: FloatArray, scratch_zd: FloatArray, sacc: FloatArray) -> int:
     """The steps of :func:`run` on the state and scratch arrays it allocated (``q, v, z`` hold the initial state).
 
     Nothing here allocates: the compiled back-end compiles this function without numba's reference
     counting and inlines every helper into it, so a step is the arithmetic and the dynamics alone.
+
+    Args:
+        law: The law's index.
+        c_theta: The controller's inertial parameters.
+        p_theta: The plant's inertial parameters.
+        nz: Size of the law's internal state.
+        steps: Number of plant steps.
+        dt: The length of a step [s].
+        integrator: :data:`EULER` or :data:`RK4`.
+        ratio: The controller's period in steps (0: continuous).
+        ref: The joint reference per sample.
+        ref_mid: The joint reference at the midpoints.
+        sinusoid: Evaluate a sinusoid reference instead.
+        amp: The sinusoid's amplitude per joint [rad].
+        omega: The sinusoid's frequency per joint [rad/s].
+        phase: The sinusoid's phase per joint [rad].
+        offset: The sinusoid's offset per joint [rad].
+        dist: The disturbance per sample.
+        dist_mid: The disturbance at the midpoints.
+        dscale: The factor of the disturbance.
+        meas: The measured disturbance per sample.
+        kp: Position gain per joint.
+        kd: Velocity gain per joint.
+        ki: Integral gain per joint.
+        ko: Observer gain per joint [1/s].
+        kb: Back-calculation gain per joint.
+        lim: Effort limits per joint [N m].
+        saturate: Clip the command at ``lim``.
+        anti_windup: The anti-windup mode (``AW_*``).
+        feedforward: Subtract the measured disturbance from the command.
+        tool_force: The disturbance is a world force at the tool frame.
+        lossy: The plant has joint damping and friction.
+        damping: The plant's viscous damping per joint [N m s/rad].
+        friction: The plant's Coulomb friction per joint [N m].
+        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
+        band: The rejection band [rad].
+        k_settle: The first sample that counts as settled.
+        record: Whether to write ``rec``.
+        rec: The records.
+        met: The streamed metrics.
+        basis: A regressor law's base columns.
+        lp: The law's own parameters.
+        p_payload: The plant's parameters from sample ``k_payload`` on.
+        k_payload: The sample the plant grasps its payload at.
+        tref: The task reference per sample.
+        tref_mid: The task reference at the midpoints.
+        q: The position [rad], initial, then stepped.
+        v: The velocity [rad/s], initial, then stepped.
+        z: The law's internal state, initial, then stepped.
+        zr: The state that produced the command held (a sampled controller).
+        scratch: :func:`control`'s ``(7, n)``.
+        work: The regressor's ``(6, n)``.
+        uff: The torque of exact tracking [N m].
+        M: ``M(q)``, ``(n, n)``.
+        Y: The base regressor's columns.
+        unit: The regressor's parameter vector.
+        K: The task kinematics.
+        tw: The task work.
+        y: The measured task (:func:`task_sample`).
+        u: The applied command [N m].
+        zd: The rate of ``z``.
+        J: The tool frame's translational Jacobian.
+        dj: The joint torque of the disturbance [N m].
+        tau_p: The torque the plant feels [N m].
+        a: The acceleration [rad/s^2].
+        qd: The reference position [rad].
+        vd: The reference velocity [rad/s].
+        ad: The reference acceleration [rad/s^2].
+        d: The disturbance at the instant.
+        dm: The measured disturbance at the instant [N m].
+        sq: RK4 stages' positions, ``(3, n)``.
+        sv: RK4 stages' velocities, ``(3, n)``.
+        sz: RK4 stages' internal states, ``(3, nz)``.
+        sa: RK4 stages' accelerations, ``(3, n)``.
+        szd: RK4 stages' rates of ``z``, ``(3, nz)``.
+        su: A stage's command.
+        sdj: A stage's felt disturbance.
+        scratch_zd: A stage's rate of ``z``.
+        sacc: A stage's acceleration.
+
+    Returns:
+        The number of samples run (:func:`run`).
     """
     n = q.shape[0]
     nd = d.shape[0]
@@ -388,7 +714,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
     met[MET_DIVERGED] = -1.0
     met[MET_NONFINITE] = -1.0
     met[MET_RCM_MAX] = -1.0
-    task = law_uses_task(law)  # noqa: F821
+    task = law_uses_task(law)
     hc = dt * max(ratio, 1)
     h2 = dt / 2
     h3 = dt / 3
@@ -412,7 +738,7 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
                     z[i] += hc * zd[i]
         pt = p_theta if k < k_payload else p_payload  # the plant grasps the payload at sample k_payload
         plant(pt, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
-        c_rnea(c_theta, qd, vd, ad, uff)  # noqa: F821 - the torque of exact tracking, for the feedback energy
+        c_rnea(c_theta, qd, vd, ad, uff)  # the torque of exact tracking, for the feedback energy
         metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle)
         if task:
             task_sample(law, pt, q, v, K, lp, tref, k, y, met, k_settle)
@@ -486,10 +812,19 @@ def integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_
     return count
 
 
-def run_batch(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega,
-              phase, offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-              feedforward, tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp,
-              p_payload, k_payload, tref, tref_mid, n_frames, task_rows, counts):
+def run_batch(law: int, c_theta: FloatArray, p_theta: FloatArray, x0: FloatArray, nz: int, steps: int, dt: float,
+              integrator: int, ratio: int, ref: FloatArray, ref_mid: FloatArray,
+              sinusoid: bool,  # noqa: FBT001 - numba-compiled, called positionally
+              amp: FloatArray, omega: FloatArray, phase: FloatArray, offset: FloatArray, dist: FloatArray,
+              dist_mid: FloatArray, dscale: FloatArray, meas: FloatArray, kp: FloatArray, kd: FloatArray,
+              ki: FloatArray, ko: FloatArray, kb: FloatArray, lim: FloatArray,
+              saturate: bool, anti_windup: int, feedforward: bool,  # noqa: FBT001 - numba-compiled, called positionally
+              tool_force: bool, lossy: bool,  # noqa: FBT001 - numba-compiled, called positionally
+              damping: FloatArray, friction: FloatArray, inv_eps: float, band: float, k_settle: int,
+              record: bool,  # noqa: FBT001 - numba-compiled, called positionally
+              rec: FloatArray, met: FloatArray, basis: IntArray, lp: FloatArray, p_payload: FloatArray,
+              k_payload: int, tref: FloatArray, tref_mid: FloatArray, n_frames: int, task_rows: int,
+              counts: IntArray) -> None:
     """:func:`run` for N points at once, one parallel region: row ``j`` of every per-point array is point j.
 
     Per point: ``c_theta`` (N, parameters), ``x0`` (N, 2 n + nz), ``amp``, ``omega`` (N, n), ``dscale`` (N,),
@@ -497,8 +832,58 @@ def run_batch(law, c_theta, p_theta, x0, nz, steps, dt, integrator, ratio, ref, 
     ``met`` (N, MET_SIZE), ``lp`` (N, law parameters), ``p_payload`` (N, parameters), ``counts`` (N,).
     Shared: the rest.
     Each point's arithmetic is that of a single :func:`run`, whatever N.
+
+    Args:
+        law: The law's index in :data:`lapgrasp.loop.LAWS`.
+        c_theta: Per point: the controller's inertial parameters, ``(N, parameters)``.
+        p_theta: The plant's inertial parameters.
+        x0: Per point: the initial ``(q, v, z)``, ``(N, 2 n + nz)``.
+        nz: Size of the law's internal state.
+        steps: Number of plant steps.
+        dt: The length of a step [s].
+        integrator: :data:`EULER` or :data:`RK4`.
+        ratio: The controller's period in steps (0: continuous).
+        ref: The joint reference per sample.
+        ref_mid: The joint reference at the midpoints.
+        sinusoid: Evaluate a sinusoid reference instead.
+        amp: Per point: the sinusoid's amplitude [rad], ``(N, n)``.
+        omega: Per point: the sinusoid's frequency [rad/s], ``(N, n)``.
+        phase: The sinusoid's phase per joint [rad].
+        offset: The sinusoid's offset per joint [rad].
+        dist: The disturbance per sample.
+        dist_mid: The disturbance at the midpoints.
+        dscale: Per point: the factor of the disturbance, ``(N,)``.
+        meas: The measured disturbance per sample.
+        kp: Per point: position gain, ``(N, n)``.
+        kd: Per point: velocity gain, ``(N, n)``.
+        ki: Per point: integral gain, ``(N, n)``.
+        ko: Per point: observer gain [1/s], ``(N, n)``.
+        kb: Per point: back-calculation gain, ``(N, n)``.
+        lim: Per point: effort limits [N m], ``(N, n)``.
+        saturate: Clip the command at ``lim``.
+        anti_windup: The anti-windup mode (``AW_*``).
+        feedforward: Subtract the measured disturbance from the command.
+        tool_force: The disturbance is a world force at the tool frame.
+        lossy: The plant has joint damping and friction.
+        damping: The plant's viscous damping per joint [N m s/rad].
+        friction: The plant's Coulomb friction per joint [N m].
+        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
+        band: The rejection band [rad].
+        k_settle: The first sample that counts as settled.
+        record: Whether to write ``rec``.
+        rec: Per point: the records, ``(N, steps + 1, width)`` (``(N, 1, width)`` unless ``record``).
+        met: Per point: the streamed metrics, ``(N, MET_SIZE)``.
+        basis: A regressor law's base columns.
+        lp: Per point: the law's own parameters, ``(N, law parameters)``.
+        p_payload: Per point: the plant's parameters once it holds a payload, ``(N, parameters)``.
+        k_payload: The sample the plant grasps its payload at.
+        tref: The task reference per sample.
+        tref_mid: The task reference at the midpoints.
+        n_frames: The number of task frames.
+        task_rows: The rows of the law's task work.
+        counts: Written per point: the number of samples run, ``(N,)``.
     """
-    for j in prange(kp.shape[0]):  # noqa: F821 - numba's prange, or range on the reference back-end
+    for j in prange(kp.shape[0]):  # numba's prange, or range on the reference back-end
         counts[j] = run(law, c_theta[j], p_theta, x0[j], nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid,
                         amp[j], omega[j], phase, offset, dist, dist_mid, dscale[j], meas, kp[j], kd[j], ki[j], ko[j],
                         kb[j], lim[j], saturate, anti_windup, feedforward, tool_force, lossy, damping, friction,
