@@ -47,8 +47,10 @@ class ErrorDynamics:
     """The error dynamics of one joint under computed torque.
 
     Args:
-        kp: [1/s^2]; kd: [1/s]; ki: [1/s^3] (0 for PD); ko: observer gain [1/s]
-            (0 without an observer; not with ``ki``).
+        kp: Proportional gain [1/s^2].
+        kd: Derivative gain [1/s].
+        ki: Integral gain [1/s^3], default 0 (PD).
+        ko: Momentum-observer gain [1/s], default 0 (no observer). Not with ``ki``.
     """
 
     kp: float

@@ -126,7 +126,10 @@ class Plant:
         step: The reference [rad] of the saturation run, which starts at rest at zero: the first
             joint steps, the others hold.
         step_robot: The plant of the saturation run (its effort limits may be lower).
-        dt: Plant step [s]; duration, tremor_duration, step_duration: run lengths [s].
+        dt: Plant step [s].
+        duration: Length [s] of the constant-disturbance and model-error runs.
+        tremor_duration: Length [s] of the tremor and tool-tremor runs.
+        step_duration: Length [s] of the saturation run.
         settle: Residuals are measured over ``t >= settle`` [s] (a whole period of the reference).
         band: Band [rad] of the rejection and settling times.
     """

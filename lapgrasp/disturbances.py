@@ -234,7 +234,13 @@ class ConstantDisturbance(Disturbance):
 
 @dataclass
 class StepDisturbance(ConstantDisturbance):
-    """A constant torque switched on at ``t0`` [s] (zero before)."""
+    """A constant torque switched on at ``t0`` [s] (zero before).
+
+    Attributes:
+        value: [N m] per joint (a scalar applies to all).
+        measurable, sensor: See :class:`Disturbance`.
+        t0: When it switches on [s], default 0.
+    """
 
     t0: float = 0.0
     TOML_TYPE = "step"
@@ -255,6 +261,7 @@ class FunctionDisturbance(Disturbance):
     Args:
         fn: The function; it must return a vector of the plant's size.
         bound_value: A known bound of ``||d||_2``, if any (default: unknown, inf).
+        measurable, sensor: See :class:`Disturbance`.
     """
 
     fn: Callable[[float], Sequence[float] | np.ndarray]
@@ -435,6 +442,10 @@ class ToolTremor(ToolForce):
     """Hand tremor as a force [N] at a frame of the tool: a tool force that is a 3-axis tremor signal.
 
     A :class:`ToolForce` whose force is a :class:`lapgrasp.tremor.TremorSignal` of 3 components.
+
+    Attributes:
+        force: The tremor, a :class:`lapgrasp.tremor.TremorSignal` of 3 components [N] (world x, y, z).
+        frame: The frame it acts at (default ``tip``).
     """
 
     TOML_TYPE = "tool-tremor"

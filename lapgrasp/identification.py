@@ -63,7 +63,8 @@ class Identification:
         std: Standard errors of the estimates (from the residual variance).
         residual_rms: RMS residual torque per joint [N m].
         condition: Condition number of the stacked base regressor.
-        samples: Samples used; ``start``, ``stop``: their time window [s].
+        samples: Samples used.
+        start, stop: Times of the first and last sample used [s].
         frame: ``None`` for the whole robot's parameters, else the frame whose payload was identified.
         index, beta: The base parameters' columns (:class:`~lapgrasp.parameters.BaseParameters`).
         robot: What the run's sidecar named (source, joints, args, q_locked), so the model can be rebuilt.

@@ -282,7 +282,13 @@ class Segment(ABC):
 
 @dataclass(kw_only=True)
 class Line(Segment):
-    """A straight move ``x = start + (goal - start) s(tau)`` [m]."""
+    """A straight move ``x = start + (goal - start) s(tau)`` [m].
+
+    Attributes:
+        name, t0, duration: See :class:`Segment`.
+        start_point: The tip at ``t0`` [m].
+        goal: The tip at ``t1`` [m], not ``start_point``.
+    """
 
     start_point: ArrayLike
     goal: ArrayLike
@@ -339,6 +345,7 @@ class Arc(Segment):
     The arc length is ``r |angle| s(tau)``; ``v = r theta' t_hat``, ``a = r theta'' t_hat - r theta'^2 e_r``.
 
     Args:
+        name, t0, duration: See :class:`Segment`.
         centre: [m].
         normal: The plane's normal (any length; made exactly orthogonal to ``start_point - centre``).
         start_point: [m], on the circle: within 1e-9 rad of the plane through the centre.
@@ -420,7 +427,12 @@ class Arc(Segment):
 
 @dataclass(kw_only=True)
 class Dwell(Segment):
-    """Hold ``point`` [m] for ``duration`` (a grasp, a pause to aim)."""
+    """Hold ``point`` [m] for ``duration`` (a grasp, a pause to aim).
+
+    Attributes:
+        name, t0, duration: See :class:`Segment`.
+        point: Where the tip rests [m].
+    """
 
     point: ArrayLike
     kind: ClassVar[str] = "dwell"
@@ -454,8 +466,10 @@ class PathCheck:
     """What :meth:`TaskPath.check` found on a path it accepted (extremes of the tremor-free path).
 
     Attributes:
-        depth_min, depth_max: Extremes of ``|x - trocar|`` [m]; depth_min_time, depth_max_time: where [s].
-        wall_clearance: The least ``(x - trocar) . n`` [m], the tip's distance inside the wall; wall_clearance_time.
+        depth_min, depth_max: Extremes of ``|x - trocar|`` [m].
+        depth_min_time, depth_max_time: When the path reaches them [s].
+        wall_clearance: The least ``(x - trocar) . n`` [m], the tip's distance inside the wall.
+        wall_clearance_time: When the path reaches it [s].
         margin: The tremor's worst-case displacement [m] the limits were tightened by (0 without tremor).
         samples: How many times were evaluated.
     """

@@ -138,7 +138,11 @@ def paper_reference() -> Sinusoid:
 
 @dataclass
 class Constant(Reference):
-    """Hold ``q`` [rad]: a set-point."""
+    """Hold ``q`` [rad]: a set-point.
+
+    Attributes:
+        q: The set-point [rad] per joint.
+    """
 
     q: ArrayLike
 

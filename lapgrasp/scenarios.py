@@ -209,9 +209,18 @@ def _bool(where: str, value: Any) -> bool:
 class Setup(NamedTuple):
     """What a scenario builds: the objects of one run and the keyword arguments of its simulation.
 
-    ``settings`` are those of :func:`lapgrasp.simulation.simulate` (``duration``, ``dt``, ``integrator``,
-    ``control_dt``, ``backend``, ``q0``, ``v0``, ``start``, ``tip_frame``, ``payload``, ``info``). A tuple
-    too: ``robot, controller, *_ = scenario.build()``.
+    A tuple too: ``robot, controller, *_ = scenario.build()``.
+
+    Attributes:
+        robot: The plant, from ``[robot]``.
+        controller: The controller, from ``[controller]``.
+        reference: The joint reference it tracks, from ``[reference]`` (or, for the task-space law, ``[task]``
+            resolved into joint space).
+        disturbance: The disturbance, from ``[disturbance]`` (:class:`~lapgrasp.disturbances.NoDisturbance`
+            when absent).
+        settings: The keyword arguments of :func:`lapgrasp.simulation.simulate` (``duration``, ``dt``,
+            ``integrator``, ``control_dt``, ``backend``, ``q0``, ``v0``, ``start``, ``tip_frame``,
+            ``payload``, ``info``).
     """
 
     robot: Robot

@@ -44,7 +44,8 @@ class Key:
     """One key of a table.
 
     Attributes:
-        doc: What it is, in a few words. unit: Its unit (``"rad"``, ``"s"``, ``""``).
+        doc: What it is, in a few words.
+        unit: Its unit (``"rad"``, ``"s"``; ``""``, the default, for none).
         default: Its value when absent, or :data:`REQUIRED`.
         kind: One of :data:`KINDS`: how it is read (``joints``: a scalar or one per joint).
     """

@@ -42,8 +42,10 @@ class TremorSignal:
         band: ``(f_lo, f_hi)`` [Hz] the frequency stays in.
         drift: Largest excursion [Hz] of the frequency around ``f0`` (clipped to the band).
         drift_rate: ``f_drift`` [Hz], how fast the frequency drifts.
-        modulation: ``m`` in [0, 1), the depth of amplitude modulation, at ``modulation_rate`` [Hz].
-        slow: ``D`` per joint, a slow bounded drift at ``slow_rate`` [Hz].
+        modulation: ``m`` in [0, 1), the depth of amplitude modulation, at ``modulation_rate``.
+        modulation_rate: ``f_am`` [Hz], the frequency of the amplitude modulation, default 0.5.
+        slow: ``D`` per joint, a slow bounded drift at ``slow_rate`` (units of ``amplitude``).
+        slow_rate: ``f_slow`` [Hz], the frequency of the slow drift, default 0.1.
         seed: Seed of ``f0`` and the phases: the same seed gives the same signal.
     """
 

@@ -106,7 +106,8 @@ class IKSolution:
     """A configuration from :func:`solve_ik` and how well it meets the targets.
 
     Attributes:
-        q: The configuration [rad]; iterations: Gauss-Newton steps taken.
+        q: The configuration [rad].
+        iterations: Gauss-Newton steps taken.
         tip_error, rcm_error: The remaining tip distance and RCM error [m].
     """
 

@@ -93,14 +93,25 @@ class TuneSession:
 
     Args:
         scenario: The base scenario (its robot, reference, disturbance and settings).
+        disturbance_scale: The factor on the disturbance's ``value``, ``amplitude`` and ``slow``, default 1.
+
+    Attributes:
+        law: The controller law, the scenario's at first.
+        gains: ``kp``, ``kd``, ``ki``, ``ko`` per joint, the scenario's at first.
+        tremor_amplitude: The amplitude [rad] of the tremor added to the reference (0: none); at first the
+            scenario's ``[reference.tremor]`` amplitude (its largest entry; 0 without).
+        model_scale: The factor on the controller model's inertial parameters (1: the exact model); at first
+            the scenario's ``[controller] model_scale`` (1 without).
+
+    The settings that start from the scenario change through :meth:`set`, as the page's sliders do.
     """
 
     scenario: Scenario
     law: str = field(init=False)
     gains: dict[str, FloatArray] = field(init=False)
     disturbance_scale: float = 1.0
-    tremor_amplitude: float = 0.0
-    model_scale: float = 1.0
+    tremor_amplitude: float = field(init=False)
+    model_scale: float = field(init=False)
 
     def __post_init__(self) -> None:
         robot, controller, *_ = self.scenario.build()
@@ -250,6 +261,10 @@ class TuneSession:
         ``name`` is a plain file name (no folders, no leading ``.``), so a page can only write into
         ``folder``; an existing file is refused unless this session wrote it, and never the scenario being
         tuned. What is written is validated as a scenario first.
+
+        Args:
+            folder: The folder to write into.
+            name: The file's name, with or without ``.toml``.
         """
         require("tomli_w", "tune", "saving a tuned scenario")
         import tomli_w
@@ -349,6 +364,9 @@ class ReplayStore:
     """The latest replay page of each tuning page, served at ``/replay/<token>`` by :func:`serve`.
 
     Bounded: one page per browser tab, the oldest tabs' dropped beyond ``size``.
+
+    Args:
+        size: The most pages kept, default 16.
     """
 
     PATH = "/replay/"

@@ -81,21 +81,27 @@ class CompiledDynamics:
     float64 values.
 
     Attributes:
-        name, nq, nv: The model's name and sizes; n_parameters: the length of ``theta``.
+        name, nq, nv: The model's name and sizes.
+        n_parameters: The length of ``theta``.
         rnea: ``rnea(theta, q, v, a, tau)``: ``tau = M(q) a + C(q, v) v + g(q)``, armature included.
         crba: ``crba(theta, q, M)``: the full symmetric ``M(q)`` (``nv x nv``), armature on the diagonal.
-        gravity: ``gravity(theta, q, g)``; nle: ``nle(theta, q, v, h)`` with ``h = C(q, v) v + g(q)``.
-        aba: ``aba(theta, q, v, tau, a)``: forward dynamics, by ``forward`` ("aba" or "ldlt").
+        gravity: ``gravity(theta, q, g)``: ``g(q)``.
+        nle: ``nle(theta, q, v, h)`` with ``h = C(q, v) v + g(q)``.
+        aba: ``aba(theta, q, v, tau, a)``: forward dynamics, by ``forward``.
         mass_times: ``mass_times(theta, q, v, out)``: ``M(q) v``.
         coriolis_transpose_times: ``coriolis_transpose_times(theta, q, v, out)``: ``C(q, v)^T v``.
         momentum_terms: ``momentum_terms(theta, q, v, p, ctv, g)``: the three terms of a momentum
             observer at once.
         frames: The compiled frames, in the order asked; ``frame_ids`` their ids.
+        forward: How ``aba`` is computed: ``"aba"`` (the articulated-body algorithm) or ``"ldlt"``
+            (CRBA + RNEA + an L^T D L solve).
         kinematics, task_frame_ids: The task kinematics of the task frames, and their ids.
-        source: The generated module's source; path: its file (None when compiled in memory).
-        key: The cache key; operations: the operation count of each function.
-        loaded_from_cache: Whether numba loaded every function instead of compiling it;
-            seconds: how long import and compilation (or loading) took.
+        source: The generated module's source.
+        path: Its file (``None`` when compiled in memory).
+        key: The cache key (a hash of the source, numba's version and the generator's).
+        operations: The operation count of each function, by name.
+        loaded_from_cache: Whether numba loaded every function instead of compiling it.
+        seconds: How long import and compilation (or loading) took [s].
     """
 
     name: str
@@ -176,7 +182,13 @@ class CheckedOnFirstCall:
     afterwards, a call is one of the compiled function itself.
 
     Attributes:
-        name: The generated function's name; dispatcher: numba's dispatcher of it.
+        name: The generated function's name.
+        dispatcher: Numba's dispatcher of it, compiled on its first call.
+
+    Args:
+        name, dispatcher: The attributes above.
+        check: Called once, with ``name``, on the first call: it compares the function with Pinocchio
+            (and calls this object again, which compiles it). ``None``: no check.
     """
 
     def __init__(self, name: str, dispatcher: Any, check: Callable[[str], object] | None) -> None:

@@ -33,6 +33,7 @@ class Node:
     Attributes:
         graph: The graph the node belongs to.
         id: Its index in ``graph.nodes``, which orders it after its arguments.
+        id_: The constructor's name of ``id``.
         op: One of :data:`ARITHMETIC`, or ``var``.
         args: Its operands (expressions), or a ``var`` node's ``(array name, index)``.
     """
@@ -317,7 +318,12 @@ def dot(xs: Iterable[Expr], ys: Iterable[Expr]) -> Expr:
 
 @dataclass(frozen=True)
 class Output:
-    """``target = expr`` at the end of a function, ``target`` like ``tau[2]`` or ``M[0, 1]``."""
+    """``target = expr`` at the end of a function, ``target`` like ``tau[2]`` or ``M[0, 1]``.
+
+    Attributes:
+        target: The output entry assigned, as source text (``tau[2]``, ``M[0, 1]``).
+        expr: Its value: a node of the graph, or a constant.
+    """
 
     target: str
     expr: Expr
@@ -325,7 +331,14 @@ class Output:
 
 @dataclass(frozen=True)
 class Function:
-    """A generated function: its name, argument names, docstring and outputs."""
+    """A generated function: its name, argument names, docstring and outputs.
+
+    Attributes:
+        name: The function's name in the generated module (``rnea``, ``crba``...).
+        args: Its argument names, in order: ``theta`` first, the output arrays last.
+        doc: Its docstring's text (escaped when written: :func:`docstring_text`).
+        outputs: The assignments it ends with, in order.
+    """
 
     name: str
     args: tuple[str, ...]

@@ -78,7 +78,13 @@ def base_at_origin(model: pin.Model) -> pin.Model:
 
 @dataclass(frozen=True)
 class Unmimicked:
-    """A mimic model with its mimic joints freed: ``q_ext = expand_q(q)``, ``v_ext = G v``."""
+    """A mimic model with its mimic joints freed: ``q_ext = expand_q(q)``, ``v_ext = G v``.
+
+    Attributes:
+        model: The freed Pinocchio model: each mimic joint a revolute or prismatic joint of its own.
+        G: The constant map ``v_ext = G v``, shape ``(nv_ext, nv)``.
+        tree: The :class:`~lapgrasp.codegen.tree.Tree` of the mimic model.
+    """
 
     model: pin.Model
     G: FloatArray

@@ -76,10 +76,13 @@ class Joint:
     """One joint of the tree, with the body it carries.
 
     Attributes:
-        id: Pinocchio's joint index; ``parent`` its parent's (0 for the world).
+        id: Pinocchio's joint index.
+        name: Pinocchio's joint name.
         kind: Pinocchio's short name of the type (``JointModelMimic<JointModelRY>`` for a mimic).
-        rotation, translation: The joint's placement in its parent's frame.
+        parent: Its parent's joint index (0 for the world).
+        rotation, translation: The joint's placement in its parent's frame (translation [m]).
         revolute: Whether it turns about ``axis`` (else it slides along it).
+        axis: The unit axis of its motion, in its own frame.
         unbounded: A continuous joint, ``q[idx_q:idx_q + 2]`` = (cos, sin).
         idx_q, dof: Where its coordinate is read in ``q`` and ``v``.
         scaling, offset: 1 and 0, or a mimic joint's affine map of the coordinate.
@@ -119,7 +122,15 @@ class Joint:
 
 @dataclass(frozen=True)
 class Frame:
-    """A frame to generate kinematics of: its name and id, its joint, its placement there."""
+    """A frame to generate kinematics of: its name and id, its joint, its placement there.
+
+    Attributes:
+        id: Pinocchio's frame id.
+        name: Pinocchio's frame name.
+        joint: The index of the joint it is attached to (its ``parentJoint``).
+        rotation: Its orientation in that joint's frame, a 3 x 3 matrix by rows.
+        translation: Its position in that joint's frame [m].
+    """
 
     id: int
     name: str
@@ -130,7 +141,17 @@ class Frame:
 
 @dataclass(frozen=True)
 class Tree:
-    """The model's geometry: joints in Pinocchio's order (parents first), sizes, gravity, frames."""
+    """The model's geometry: joints in Pinocchio's order (parents first), sizes, gravity, frames.
+
+    Attributes:
+        name: The model's name.
+        nq, nv: The model's configuration and velocity sizes.
+        joints: Its joints, in Pinocchio's order (the world, index 0, is not one).
+        gravity: The model's gravity, ``(linear, angular)`` [m/s^2, rad/s^2].
+        frames: The frames to generate kinematics of, in the order asked.
+        task: The frames of the task kinematics (one generated ``kinematics`` function over all of them),
+            default none.
+    """
 
     name: str
     nq: int
