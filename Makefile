@@ -41,7 +41,7 @@ notebooks: $(STAMP) ## Install JupyterLab into .venv/ and open the notebooks
 	cd notebooks && ../$(BIN)/jupyter lab
 
 schema: $(STAMP) ## Write docs/schema.md and the scenario and study JSON Schemas from the declared keys
-	$(BIN)/python -c "from lapgrasp.schema import reference_document; print(reference_document(), end='')" > docs/schema.md
+	$(BIN)/python -c "from lapgrasp.schema_docs import reference_document; print(reference_document(), end='')" > docs/schema.md
 	$(BIN)/python -c "import json; from lapgrasp.scenarios import json_schema; print(json.dumps(json_schema(), indent=1))" > docs/scenario.schema.json
 	$(BIN)/python -c "import json; from lapgrasp.studies import json_schema; print(json.dumps(json_schema(), indent=1))" > docs/study.schema.json
 

@@ -11,6 +11,7 @@ The main flow reads as a sentence::
 or, from a scenario file: ``lapgrasp.simulate(lapgrasp.load_scenario("paper-fig8"))``.
 """
 
+from ._version import __version__ as __version__  # re-exported
 from .analysis import ErrorDynamics
 from .controllers import (
     AdaptiveComputedTorque,
@@ -86,8 +87,6 @@ from .scenarios import Scenario, Setup, load_scenario
 from .simulation import simulate
 from .tremor import TremorSignal
 from .tuning import tune
-
-__version__ = "0.1.0"
 
 __all__ = [
     "AdaptiveComputedTorque",

@@ -350,3 +350,13 @@ def strict_json(value: Any, **kwargs: Any) -> str:
     import json
 
     return json.dumps(builtin(value, null_nonfinite=True), allow_nan=False, default=str, **kwargs)
+
+
+def first_line(e: BaseException) -> str:
+    """The first line of an error's message (its type's name if it has none), for one-line errors.
+
+    Args:
+        e: The error.
+    """
+    text = str(e).strip()
+    return text.splitlines()[0][:300] if text else type(e).__name__

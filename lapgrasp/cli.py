@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 from . import limits
 from ._io import atomic_write_text, output_file, output_folder
+from ._version import __version__
 from .description import find_description, render_xacro, validate_urdf_text
 from .exceptions import CompareError, LapgraspError
 from .loop import BACKENDS
@@ -26,9 +27,9 @@ from .model import load_robot
 from .results import RUN_FORMATS
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .compare import Comparison
-    from .compare_payload import PayloadComparison
-    from .compare_trocar import TrocarComparison
+    from .experiments.compare import Comparison
+    from .experiments.compare_payload import PayloadComparison
+    from .experiments.compare_trocar import TrocarComparison
     from .model import Robot
     from .results import SimulationResult
     from .scenarios import Scenario
@@ -144,7 +145,7 @@ def cmd_view(ns: argparse.Namespace) -> int:
     if not ns.speed > 0 or ns.speed == float("inf"):
         raise LapgraspError(f"--speed must be a finite number > 0, got {ns.speed}")
     if ns.zmq_url is not None:
-        from .viewer_server import check_zmq_url
+        from .viewer.server import check_zmq_url
 
         try:
             check_zmq_url(ns.zmq_url)  # before the run, not after it
@@ -181,7 +182,7 @@ def cmd_viewer(ns: argparse.Namespace) -> int:
     Args:
         ns: The parsed command line.
     """
-    from .viewer_server import serve
+    from .viewer.server import serve
 
     argv = ["--host", ns.host] + (["--port", str(ns.port)] if ns.port else []) + \
         (["--zmq-port", str(ns.zmq_port)] if ns.zmq_port else [])
@@ -196,7 +197,7 @@ def cmd_tune(ns: argparse.Namespace) -> int:
     """
     from .scenarios import load_scenario
     from .tuning import serve
-    from .viewer_server import is_loopback
+    from .viewer.server import is_loopback
 
     scenario = load_scenario(ns.scenario)  # validated whole before the server starts
     if not 1 <= ns.port <= 65535:
@@ -241,7 +242,7 @@ def cmd_report(ns: argparse.Namespace) -> int:
     Args:
         ns: The parsed command line.
     """
-    from .report import write_report
+    from .experiments.report import write_report
 
     if not ns.results or Path(ns.results).is_dir():
         raise LapgraspError(f"{ns.results!r} is not a results table; give the .parquet file `lapgrasp sweep` wrote")
@@ -257,7 +258,7 @@ def cmd_paper(ns: argparse.Namespace) -> int:
     Args:
         ns: The parsed command line.
     """
-    from .paper import reproduce
+    from .experiments.paper import reproduce
 
     output_folder(ns.out, what="--out")
     if ns.format == "parquet":
@@ -279,7 +280,7 @@ def cmd_compare(ns: argparse.Namespace) -> int:
     Args:
         ns: The parsed command line.
     """
-    from .compare import run_comparison
+    from .experiments.compare import run_comparison
 
     trocar = bool(ns.plant) and "panda-trocar" in ns.plant
     if trocar and (ns.payload or len(set(ns.plant)) > 1):
@@ -290,11 +291,11 @@ def cmd_compare(ns: argparse.Namespace) -> int:
     plants = tuple(ns.plant) if ns.plant else None
     comparison: Comparison | PayloadComparison | TrocarComparison
     if trocar:
-        from .compare_trocar import run_trocar_comparison
+        from .experiments.compare_trocar import run_trocar_comparison
 
         comparison = run_trocar_comparison(short=ns.short, progress=progress)
     elif ns.payload:
-        from .compare_payload import run_payload_comparison
+        from .experiments.compare_payload import run_payload_comparison
 
         comparison = run_payload_comparison(short=ns.short, plant_keys=plants, progress=progress)
     else:
@@ -400,8 +401,6 @@ def _command(sub: Any, name: str, help: str) -> argparse.ArgumentParser:  # noqa
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``lapgrasp`` command's parser: the limits' options and every subcommand."""
-    from . import __version__
-
     parser = _Parser(prog="lapgrasp", description="lapgrasp: computed-torque control of a laparoscopic grasper, "
                      "simulated and shown in the browser. `lapgrasp COMMAND --help` describes each command.")
     parser.add_argument("--version", action="version", version=f"lapgrasp {__version__}")

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, cast
 import numpy as np
 
 from .exceptions import DisturbanceError
-from .schema import Declared, Key, read_keys
+from .schema import Declared, Key, read_keys, registry
 from .tremor import TremorSignal
 
 if TYPE_CHECKING:
@@ -469,7 +469,5 @@ class ToolTremor(ToolForce):
 
 def disturbances() -> dict[str, type[Disturbance]]:
     """Every disturbance a scenario can name, by its ``TOML_TYPE`` (:func:`lapgrasp.schema.registry`)."""
-    from .schema import registry
-
     return registry(Disturbance)  # type: ignore[type-abstract]  # only its subclasses are read (python/mypy#4717)
 

@@ -102,7 +102,8 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from . import limits
-from ._io import atomic_write, finite_number, magnitude, plain_name, require, show
+from ._io import atomic_write, finite_number, first_line, magnitude, plain_name, require, show
+from ._version import __version__
 from .exceptions import LapgraspError, OutputError, StudyError
 from .scenarios import Scenario, check_keys, load_scenario
 
@@ -241,12 +242,6 @@ def shipped_studies() -> dict[str, Path]:
     return {p.stem: p for p in sorted(STUDY_DIR.glob("*.toml"))}
 
 
-def _first_line(e: BaseException) -> str:
-    """The first line of an error's message (its type's name if it has none), for one-line errors."""
-    text = str(e).strip()
-    return text.splitlines()[0][:300] if text else type(e).__name__
-
-
 def _number(where: str, value: Any, *, positive: bool = False) -> float:
     return finite_number(where, value, StudyError, positive=positive)
 
@@ -260,8 +255,6 @@ def _integer(where: str, value: Any, lo: int, hi: int | None = None, what: str =
 
 
 def _lapgrasp_version() -> str:
-    from . import __version__  # lapgrasp/__init__ is loaded before any of its modules is
-
     return __version__
 
 
@@ -423,7 +416,7 @@ def _load_base(spec: Mapping[str, Any]) -> Scenario:
         raise StudyError(f"base: {e}" if step == "load" else f"{e}") from e
     except (OSError, ValueError, TypeError, KeyError, OverflowError, RecursionError, MemoryError) as e:
         # a scenario file shaped in a way its parser did not foresee: still one line
-        raise StudyError(f"base {show(name)}: cannot {step} it ({type(e).__name__}: {_first_line(e)})") from e
+        raise StudyError(f"base {show(name)}: cannot {step} it ({type(e).__name__}: {first_line(e)})") from e
 
 
 def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int | None = None) -> Study:
@@ -844,7 +837,7 @@ class _Store:
         except Exception as e:  # noqa: BLE001 - any unreadable file
             hint = "delete it to run its chunk again" if path.parent == self.parts else \
                 "move it away or choose another --out"
-            raise StudyError(f"{path}: not a readable Parquet file ({_first_line(e)}); {hint}") from e
+            raise StudyError(f"{path}: not a readable Parquet file ({first_line(e)}); {hint}") from e
         self._check_key(table.schema.metadata or {})
         names = set(table.schema.names)
         if names != set(self.schema.names):
@@ -854,7 +847,7 @@ class _Store:
         try:
             return table.select(self.schema.names).cast(self.schema)
         except Exception as e:  # noqa: BLE001 - pyarrow's cast errors
-            raise self._refuse(f"{path.name} has columns of other types ({_first_line(e)})") from e
+            raise self._refuse(f"{path.name} has columns of other types ({first_line(e)})") from e
 
     def _check_key(self, meta: Mapping[bytes, bytes]) -> None:
         key = meta.get(b"lapgrasp_study_key", b"").decode(errors="replace")
@@ -1057,7 +1050,7 @@ def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT) -> Client:
         raise StudyError(f"{scheduler} accepted the connection but did not answer as a Dask scheduler within "
                          f"{probe:g} s; is it one?") from e
     except OSError as e:
-        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {probe:g} s: {_first_line(e)}"
+        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {probe:g} s: {first_line(e)}"
                          ) from e
     except Exception as e:  # noqa: BLE001 - whatever a stranger's bytes make Dask's decoder raise
         raise StudyError(f"{scheduler} answered with bytes that are not a Dask message ({type(e).__name__} "
@@ -1070,7 +1063,7 @@ def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT) -> Client:
         return Client(
             scheduler, timeout=max(timeout - (time.monotonic() - start), 1.0))  # the default client
     except (OSError, TimeoutError) as e:
-        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {_first_line(e)}"
+        raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {first_line(e)}"
                          ) from e
 
 

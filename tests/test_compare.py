@@ -7,7 +7,7 @@ import json
 import pytest
 
 from lapgrasp.cli import main
-from lapgrasp.compare import KINDS, CompareError, _run_one, run_comparison
+from lapgrasp.experiments.compare import KINDS, CompareError, _run_one, run_comparison
 
 PD, ACC, TORQUE, BACKCALC, OBS, OBS10 = (k.label for k in KINDS)
 

@@ -18,6 +18,7 @@ import re
 import pytest
 
 import lapgrasp
+from lapgrasp._moved import MOVED
 
 SECTIONS = ("Args", "Arguments", "Keyword Args", "Keyword Arguments", "Attributes", "Parameters")
 HEADER = re.compile(rf"^(\s*)({'|'.join(SECTIONS)}):\s*$")
@@ -58,10 +59,10 @@ def parameters(function) -> list[str]:
 
 
 def public_modules() -> list[str]:
-    """lapgrasp and every submodule without a leading underscore in its name."""
+    """lapgrasp and every submodule without a leading underscore in its name (not the old names of moved ones)."""
     names = ["lapgrasp"]
     for info in pkgutil.walk_packages(lapgrasp.__path__, "lapgrasp."):
-        if not any(part.startswith("_") for part in info.name.split(".")):
+        if not any(part.startswith("_") for part in info.name.split(".")) and info.name not in MOVED:
             names.append(info.name)
     return names
 

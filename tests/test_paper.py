@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from lapgrasp.paper import PAPER_SCENARIOS, predicted_error, reproduce
+from lapgrasp.experiments.paper import PAPER_SCENARIOS, predicted_error, reproduce
 from lapgrasp.plots import has_finite_mark
 from lapgrasp.results import DEFAULT_BAND
 

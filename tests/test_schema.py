@@ -10,7 +10,7 @@ import pytest
 import lapgrasp
 from lapgrasp.references import Chirp, references
 from lapgrasp.scenarios import from_mapping, load_scenario
-from lapgrasp.schema import reference_document
+from lapgrasp.schema_docs import reference_document
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "schema.md"
 

@@ -25,7 +25,7 @@ import lapgrasp
 import lapgrasp.studies as studies
 from lapgrasp.cli import main
 from lapgrasp.description import render_xacro
-from lapgrasp.report import pareto_front, write_report
+from lapgrasp.experiments.report import pareto_front, write_report
 from lapgrasp.studies import (
     MAX_POINTS,
     StudyError,

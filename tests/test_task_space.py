@@ -282,7 +282,7 @@ def test_a_batch_of_task_space_points_equals_simulate_point_by_point(suture):
 def test_a_study_of_the_trocar_gains_runs_and_reports(tmp_path):
     """The shipped trocar-gains study: its columns are the tip's gains per axis and the RCM's, its table has
     the task metrics, a point equals the batch run of its gains, and the report judges by the tip error."""
-    from lapgrasp.report import write_report
+    from lapgrasp.experiments.report import write_report
     from lapgrasp.studies import from_mapping, load_study, run_study
 
     shipped = load_study("trocar-gains")

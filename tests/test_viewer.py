@@ -13,10 +13,10 @@ import pytest
 from conftest import GRASPER_XACRO, SECTION5_XACRO, screenshot, warm_pixels
 
 import lapgrasp
-from lapgrasp import viewer_server
 from lapgrasp.cli import main
 from lapgrasp.viewer import SceneWindow, Viewer
-from lapgrasp.viewer_server import ViewerError, ViewerServer, check_address, check_zmq_url, exposure_warning
+from lapgrasp.viewer import server as viewer_server
+from lapgrasp.viewer.server import ViewerError, ViewerServer, check_address, check_zmq_url, exposure_warning
 
 
 @pytest.fixture(scope="module")

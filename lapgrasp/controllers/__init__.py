@@ -56,6 +56,7 @@ import pinocchio as pin
 from scipy.linalg.blas import dsymv
 
 from ..exceptions import ControllerError, UnstableGainsWarning
+from ..loop import ANTI_WINDUP, LoopOptions, law_index, law_module, reference_control
 from ..model import FRICTION_VELOCITY_SCALE, Robot
 
 if TYPE_CHECKING:
@@ -231,8 +232,6 @@ class Controller:
         if self.limit is not None and not np.all(np.isfinite(self.limit) & (self.limit > 0)):
             raise ControllerError(f"saturate=True needs positive, finite effort limits; the robot has {self.limit}")
         self.z = np.zeros(self.nz)
-        from ..loop import LoopOptions  # the loop discovers the law files of this package as it loads
-
         LoopOptions(saturate=self.saturate, anti_windup=anti_windup).validate(self.law_file)
         if not (np.isfinite(tracking_time) and tracking_time > 0):
             raise ControllerError(f"tracking_time must be > 0 s, got {tracking_time}")
@@ -301,8 +300,6 @@ class Controller:
         Returns:
             ``(u, z')``: torque [N m] (saturated if asked) and ``dz/dt``.
         """
-        from ..loop import ANTI_WINDUP, law_index, law_module, reference_control
-
         if self._control is None:
             self._control = reference_control(self.model, self.task_frames)
         n = self.n

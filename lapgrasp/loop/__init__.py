@@ -141,10 +141,9 @@ def _discover_laws() -> tuple[str, ...]:
     """The law files under ``lapgrasp/controllers/``: every module there with the law interface, by name."""
     import pkgutil
 
-    from .. import controllers
-
     names = []
-    for info in pkgutil.iter_modules(controllers.__path__):
+    # by path: the law files are the loop's source (controllers/__init__.py, the Controller classes, imports the loop)
+    for info in pkgutil.iter_modules([str(Path(__file__).resolve().parent.parent / "controllers")]):
         module = importlib.import_module(f"lapgrasp.controllers.{info.name}")
         if all(callable(getattr(module, f, None)) for f in _LAW_FUNCTIONS):
             if getattr(module, "USES_TASK", False) and not callable(getattr(module, _TASK_FUNCTION, None)):

@@ -21,7 +21,7 @@ time under the scene. ``FILE.html#bare`` shows the scene alone (for a figure).
 
 Every scene command is kept in a scene tree on the client, the way meshcat's
 own server keeps it, so HTML export needs no server; a live viewer also sends
-each command to a server (:mod:`lapgrasp.viewer_server`, loopback only).
+each command to a server (:mod:`lapgrasp.viewer.server`, loopback only).
 """
 
 from __future__ import annotations
@@ -38,10 +38,10 @@ from typing import TYPE_CHECKING, Any, NamedTuple, cast
 import numpy as np
 import pinocchio as pin
 
-from ._io import atomic_write_text, require
-from .exceptions import ViewerError
-from .model import Robot
-from .viewer_server import DEFAULT_HOST, ViewerServer, check_zmq_url
+from .._io import atomic_write_text, require
+from ..exceptions import ViewerError
+from ..model import Robot
+from .server import DEFAULT_HOST, ViewerServer, check_zmq_url
 
 if TYPE_CHECKING:  # pragma: no cover
     from collections.abc import Callable
@@ -49,8 +49,8 @@ if TYPE_CHECKING:  # pragma: no cover
     import zmq
     from IPython.display import HTML
 
-    from ._typing import ArrayLike, FloatArray, IntArray
-    from .results import SimulationResult
+    from .._typing import ArrayLike, FloatArray, IntArray
+    from ..results import SimulationResult
 
 #: Largest self-contained replay written by default [bytes].
 HTML_BUDGET = 4_500_000
@@ -828,7 +828,7 @@ class Viewer:
 
         The line is centred where the instrument axis passes the trocar, along it.
         """
-        from .trocar import axis_points
+        from ..trocar import axis_points
 
         if res.rcm_error is None:
             raise ViewerError("a shaft line needs a run through a trocar: this one has no RCM error")

@@ -1,0 +1,436 @@
+"""Reports of a gain study: heatmaps, the Pareto front, and the best gains.
+
+:func:`write_report` reads a study's Parquet table and writes
+
+- ``heatmaps.png``: rejection time and control energy over (k_p, k_i), one
+  column per k_d, with the Routh-Hurwitz boundary k_d k_p = k_i drawn;
+- ``pareto.png``: energy against rejection time, the non-dominated points marked;
+- ``disturbance.png``: error after settling against disturbance magnitude at several gains (or, in a study
+  that holds the disturbance, against the first of model error, effort scale and amplitude that it varies);
+- ``report.md``: the best gains found beside the paper's Fig. 7 and Fig. 8 gains,
+  run on the same base scenario, with rejection time and energy side by side.
+
+A study of a task-space base (``trocar-gains``) is judged by the tip's error after settling [m] where a
+joint-space one is by its rejection time: the heatmaps are over the tip's (k_p, k_i), the Pareto front is
+energy against that error, and the best gains are the shipped scenario's beside the best found (the
+paper's joint gains mean nothing for the arm's tip).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
+
+from .._io import atomic_write_text, first_line, require
+from ..controllers import TaskSpaceComputedTorque
+from ..exceptions import StudyError
+from ..plots import drawn_legend
+from ..studies import (
+    MAX_POINTS,
+    RCM_GAINS,
+    TASK_AXES,
+    Study,
+    from_mapping,
+    parts_dir,
+    run_rows,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Mapping
+
+    import pandas as pd
+    from matplotlib.axes import Axes
+
+    from .._typing import BoolArray, FloatArray
+
+PAPER_GAINS = {"paper Fig. 7": (2.4, 4.2, 1.0), "paper Fig. 8": (12.0, 21.0, 5.0)}
+
+
+def read_results(path: str | Path) -> tuple[Study, pd.DataFrame]:
+    """``(study, table)`` of a results file written by :func:`lapgrasp.studies.run_study`.
+
+    Args:
+        path: The study's Parquet table.
+
+    Raises:
+        StudyError: no such file, an unfinished sweep, or a file that is not a study table; one line.
+    """
+    require("pyarrow", "studies", "a study report")
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if not path.is_file():
+        parts = parts_dir(path)
+        if not path.exists() and parts.is_dir():
+            raise StudyError(f"{path} is unfinished: its finished chunks are in {parts}; rerun the same "
+                             f"`lapgrasp sweep STUDY --out {path}` to finish it")
+        raise StudyError(f"{path}: no such results file; run `lapgrasp sweep STUDY --out {path}` first")
+    try:
+        table = pq.read_table(path)
+    except Exception as e:  # noqa: BLE001 - pyarrow raises many types on a file that is not Parquet
+        raise StudyError(f"{path}: not a lapgrasp study table: not a readable Parquet file ({first_line(e)})") from e
+    meta = table.schema.metadata or {}
+    try:
+        spec = json.loads(meta[b"lapgrasp_study"])
+    except KeyError:
+        raise StudyError(f"{path}: not a lapgrasp study table (no study in its metadata); "
+                         "give a table written by `lapgrasp sweep`") from None
+    except ValueError as e:
+        raise StudyError(f"{path}: not a lapgrasp study table (its study metadata is not JSON: {e})") from e
+    if not isinstance(spec, dict):
+        raise StudyError(f"{path}: not a lapgrasp study table (its study metadata is not a table of keys)")
+    name = meta.get(b"lapgrasp_study_name", str(spec.get("name", "study")).encode()).decode(errors="replace")
+    study = from_mapping(spec, name, max_points=max(MAX_POINTS, table.num_rows))
+    missing = [c for c in (*study.points.columns, *REQUIRED) if c not in table.schema.names]
+    if missing:
+        raise StudyError(f"{path}: not a lapgrasp study table of {study.name!r}: it lacks the columns "
+                         f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}")
+    return study, table.to_pandas()
+
+
+#: The robustness figure's x axes, in order of preference: the first the study varies is drawn.
+ROBUSTNESS = {"disturbance_scale": "disturbance magnitude (x the base)",
+              "mismatch": "model error: the controller's inertial parameters (x the plant's)",
+              "effort_scale": "effort limits (x the base)", "amplitude_scale": "reference amplitude (x the base)"}
+
+REQUIRED = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "peak_torque",
+            "stable", "diverged", "status", "reason")
+
+
+def _nominal(df: pd.DataFrame, *, ok_only: bool = True) -> pd.DataFrame:
+    """The points that succeeded (``ok_only``; else every point) at the nominal conditions.
+
+    Nominal: the nominal disturbance, amplitude and model (or the nearest present).
+    """
+    ok = df[df["status"] == "ok"] if ok_only else df
+    mask = np.ones(len(ok), bool)
+    for key in ("disturbance_scale", "amplitude_scale", "mismatch"):
+        values = ok[key].to_numpy()
+        if values.size:
+            mask &= values == values[np.argmin(np.abs(values - 1.0))]
+    return ok[mask]
+
+
+def _counts(df: pd.DataFrame) -> str:
+    return (f"{len(df)} points ({int((df['status'] == 'ok').sum())} ok, {int((df['status'] == 'diverged').sum())} "
+            f"diverged, {int((df['status'] == 'failed').sum())} failed)")
+
+
+def _nothing_succeeded(study: Study, df: pd.DataFrame, out: Path) -> list[Path]:
+    """The report of a study no point of which succeeded: what happened, and no figures of nothing."""
+    lines = [f"# Study {study.name}: {_counts(df)}", "",
+             f"No point succeeded, so there are no heatmaps, Pareto front or best gains to show. Base scenario: "
+             f"{study.base.name}; rejection band {study.band:g} rad.", ""]
+    reasons = df["reason"].fillna("").astype(str).str.replace(r"[0-9.e+-]+ s$", "N s", regex=True)
+    common = reasons[reasons != ""].value_counts().head(5)
+    if len(common):
+        lines += ["| status | reason | points |", "|---|---|---|"]
+        for reason, n in common.items():
+            status = df.loc[reasons == reason, "status"].iloc[0]
+            lines.append(f"| {status} | {reason.replace('|', '/')} | {n} |")
+        lines.append("")
+    lines.append("Lower the gains or the disturbance, or shorten the step of the base scenario, and sweep again.")
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    return [out / "report.md"]
+
+
+def pareto_front(energy: FloatArray, time: FloatArray) -> BoolArray:
+    """Mask of the points no other point beats in both energy and rejection time.
+
+    Args:
+        energy: The points' control energy [N²m²s].
+        time: Their rejection time [s] (or, in a task-space study, the tip's error after settling [m]).
+    """
+    finite = np.isfinite(energy) & np.isfinite(time)
+    idx = np.flatnonzero(finite)
+    order = idx[np.lexsort((energy[idx], time[idx]))]
+    mask = np.zeros(energy.size, bool)
+    best = np.inf
+    for i in order:
+        if energy[i] < best:
+            mask[i], best = True, energy[i]
+    return mask
+
+
+def _run_nominal(study: Study, gains: dict[str, dict[str, float]]) -> list[dict[str, Any]]:
+    """Rows of ``gains`` (by label: the gain columns each sets) run on the study's base, nominal parameters.
+
+    They run at the nominal disturbance, amplitude, model, effort limits and payload, as the study runs a point;
+    each row carries its ``label``.
+    """
+    import pandas as pd
+
+    nominal = dict(study.points.iloc[0].to_dict(), disturbance_scale=1.0, amplitude_scale=1.0, mismatch=1.0,
+                   effort_scale=1.0, point=-1)
+    if "payload_mass" in nominal:
+        nominal["payload_mass"] = study.base.build().settings["payload"].mass
+    out = run_rows(study, pd.DataFrame([nominal | g for g in gains.values()]), threads=2)
+    for row, label in zip(out, gains, strict=True):
+        row["label"] = label
+    return out
+
+
+def paper_points(study: Study) -> list[dict[str, Any]]:
+    """The paper's Fig. 7 and Fig. 8 gains run on the study's base scenario, nominal parameters.
+
+    Args:
+        study: The study (its base scenario and how it runs a point).
+
+    Returns:
+        One result row per gain set, with its ``label``.
+    """
+    joints = study.base.build().robot.joint_names
+    return _run_nominal(study, {label: {f"{g}_{j}": x for j in joints for g, x in zip(("kp", "kd", "ki"), gains,
+                                                                                       strict=True)}
+                                for label, gains in PAPER_GAINS.items()})
+
+
+def base_point(study: Study) -> list[dict[str, Any]]:
+    """A task-space base scenario's own tip and RCM gains, nominal parameters, as the study runs them.
+
+    Args:
+        study: A study of a task-space base scenario.
+
+    Returns:
+        One result row, with its ``label``.
+
+    Raises:
+        StudyError: The base scenario's law is not task-space.
+    """
+    controller = study.base.build().controller
+    if not isinstance(controller, TaskSpaceComputedTorque):
+        raise StudyError(f"{study.base.name}: a base point needs a task-space law, not {type(controller).__name__}")
+    g = controller.task_gains
+    gains = {f"{name}_{axis}": float(getattr(g, name)[k]) for k, axis in enumerate(TASK_AXES)
+             for name in ("kp", "kd", "ki")}
+    if controller.rcm is not None:
+        gains |= dict(zip(RCM_GAINS, map(float, controller.rcm_gains), strict=True))
+    return _run_nominal(study, {f"{study.base.name} (base)": gains})
+
+
+def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
+    """Write the report of the study table ``results`` into ``out_dir``.
+
+    Args:
+        results: The study's Parquet table, as :func:`lapgrasp.studies.run_study` writes it.
+        out_dir: The folder written into (made if missing).
+
+    Returns:
+        The paths written: the three figures and ``report.md``; ``report.md`` alone when no point succeeded.
+
+    Raises:
+        StudyError: ``results`` is no finished study table (see :func:`read_results`).
+    """
+    study, df = read_results(results)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    task = study.task_space
+    j0 = TASK_AXES[0] if task else study.base.build().robot.joint_names[0]
+    # what a gain set is judged by: the rejection time (joint space) or the tip's settled error (task space)
+    primary, primary_label = (("tip_error_after_settling", "tip error after settling [m]") if task else
+                              ("rejection_time", f"rejection time to {study.band:g} rad [s]"))
+    if not (df["status"] == "ok").any():
+        return _nothing_succeeded(study, df, out)
+    nominal = _nominal(df)
+    nominal_all = _nominal(df, ok_only=False)  # the diverged and failed too, for the heatmaps' marks
+    written = []
+
+    fig = _heatmaps(study, nominal, nominal_all, j0, primary, primary_label, task=task)
+    fig.savefig(out / "heatmaps.png", dpi=100)
+    written.append(out / "heatmaps.png")
+
+    front = pareto_front(nominal["control_energy"].to_numpy(), nominal[primary].to_numpy())
+    paper = base_point(study) if task else paper_points(study)
+    fig = _pareto(study, nominal, front, paper, primary, primary_label, task=task)
+    fig.savefig(out / "pareto.png", dpi=100)
+    written.append(out / "pareto.png")
+
+    _robustness(df, j0, task=task).savefig(out / "disturbance.png", dpi=100)
+    written.append(out / "disturbance.png")
+
+    lines = _best_gains(study, df, nominal, paper, j0, primary, task=task)
+    lines += ["", f"Pareto front: {int(front.sum())} of {len(nominal)} nominal points.", ""]
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    written.append(out / "report.md")
+    return written
+
+
+def _heatmaps(study: Study, nominal: pd.DataFrame, nominal_all: pd.DataFrame, j0: str, primary: str,
+              primary_label: str, *, task: bool) -> Figure:
+    """Heatmaps of ``primary`` and the control energy over (k_p, k_i), one column per k_d."""
+    kds = sorted(nominal[f"kd_{j0}"].unique())
+    fig = Figure(figsize=(5 * len(kds), 8), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(2, len(kds), squeeze=False))
+    for col, kd in enumerate(kds):
+        sub = nominal[nominal[f"kd_{j0}"] == kd]
+        kps, kis = np.sort(sub[f"kp_{j0}"].unique()), np.sort(sub[f"ki_{j0}"].unique())
+        for row, (metric, label) in enumerate(((primary, primary_label.replace(f" to {study.band:g} rad", "")),
+                                               ("control_energy", "energy [N²m²s]"))):
+            grid = sub.pivot_table(index=f"ki_{j0}", columns=f"kp_{j0}", values=metric, aggfunc="mean")
+            grid = grid.reindex(index=kis, columns=kps)
+            values = grid.to_numpy(dtype=float)
+            unstable, diverged = _cell_flags(nominal_all[nominal_all[f"kd_{j0}"] == kd], j0, kps, kis)
+            shown = np.where(np.isfinite(values) & ~unstable & ~diverged, values, np.nan)
+            ax = axes[row, col]
+            K_P, K_I = np.meshgrid(kps, kis)
+            for mask, marker, what in ((unstable, "x", "Routh-Hurwitz unstable (not in the colour scale)"),
+                                       (diverged & ~unstable, "+", "diverged (not in the colour scale)")):
+                if mask.any():
+                    ax.scatter(K_P[mask], K_I[mask], marker=marker, c="k", s=40, zorder=3, label=what)
+            positive = shown[np.isfinite(shown) & (shown > 0)]
+            norm = LogNorm(positive.min(), positive.max()) if positive.size and positive.min() > 0 else None
+            mesh = ax.pcolormesh(kps, kis, shown, shading="nearest", norm=norm, cmap="viridis")
+            if np.isfinite(shown).any():  # a colour bar of no cell would be a scale of nothing
+                fig.colorbar(mesh, ax=ax, label=label)
+            ax.set_xscale("log")
+            _k_i_axis(ax, kis)
+            _routh_hurwitz_boundary(ax, kd, kps)
+            ax.set_xlabel("tip k_p [1/s²]" if task else "k_p [1/s²]")
+            ax.set_ylabel("tip k_i [1/s³]" if task else "k_i [1/s³]")
+            ax.set_title(f"{label.split(' [')[0]}, k_d = {kd:g}", fontsize=10)
+            if metric == "rejection_time":
+                ax.text(0.02, 0.98, f"white: never within {study.band:g} rad", transform=ax.transAxes, va="top",
+                        fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+            drawn_legend(ax, loc="lower right", fontsize=7)
+    return fig
+
+
+def _cell_flags(every: pd.DataFrame, j0: str, kps: FloatArray, kis: FloatArray) -> tuple[BoolArray, BoolArray]:
+    """The (k_i, k_p) cells of one k_d that are Routh-Hurwitz unstable, and those that diverged.
+
+    Those cells are not in the colour scale: they are marked, not coloured.
+    """
+    unstable, diverged = (every.assign(flag=flag.astype(float)).pivot_table(
+        index=f"ki_{j0}", columns=f"kp_{j0}", values="flag", aggfunc="max")
+        .reindex(index=kis, columns=kps).fillna(0.0).to_numpy(dtype=float) > 0
+        for flag in ((every["status"] != "failed") & ~every["stable"].astype(bool),
+                     every["status"] == "diverged"))
+    return unstable, diverged
+
+
+def _k_i_axis(ax: Axes, kis: FloatArray) -> None:
+    """The k_i axis: logarithmic, or linear through zero and logarithmic beyond when k_i = 0 is among ``kis``."""
+    if kis.min() > 0:
+        ax.set_yscale("log")
+        ax.set_ylim(kis.min() / 1.2, kis.max() * 1.2)
+    else:  # k_i = 0 (PD) among the points: linear through zero, logarithmic beyond the least k_i > 0
+        lin = float(kis[kis > 0].min()) if (kis > 0).any() else 1.0
+        ax.set_yscale("symlog", linthresh=lin)
+        ax.set_ylim(-0.5 * lin, max(kis.max(), lin) * 1.2)
+
+
+def _routh_hurwitz_boundary(ax: Axes, kd: float, kps: FloatArray) -> None:
+    """The boundary ``k_i = k_d k_p``, drawn where it is in view and said where it is not."""
+    kp_line = np.geomspace(kps.min(), kps.max(), 50)
+    low, high = ax.get_ylim()
+    inside = (kd * kp_line <= high) & (kd * kp_line >= low)
+    if inside.any():  # drawn where it is in view, and said where it is not
+        ax.plot(kp_line[inside], kd * kp_line[inside], "r--", lw=1.5, label="Routh-Hurwitz: k_d k_p = k_i")
+    else:
+        where = "above the view: every cell stable" if kd * kps.min() > high else \
+            "below the view: every cell with k_i > 0 unstable"
+        ax.text(0.98, 0.02, f"Routh-Hurwitz boundary k_d k_p = k_i {where}", transform=ax.transAxes,
+                ha="right", fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+
+
+def _pareto(study: Study, nominal: pd.DataFrame, front: BoolArray, paper: list[dict[str, Any]], primary: str,
+            primary_label: str, *, task: bool) -> Figure:
+    """Energy against ``primary``: the points, the Pareto ``front``, and the ``paper`` (or base) gains."""
+    energy, rtime = nominal["control_energy"].to_numpy(), nominal[primary].to_numpy()
+    fig = Figure(figsize=(7, 5), layout="constrained")
+    ax = fig.subplots()
+    finite = np.isfinite(rtime) & np.isfinite(energy)
+    ax.scatter(rtime[finite], energy[finite], s=10, c="0.6", label="points")
+    order = np.argsort(rtime[front])
+    ax.plot(rtime[front][order], energy[front][order], "o-", c="C3", label="Pareto front")
+    for row in paper:
+        ax.scatter([row[primary]], [row["control_energy"]], marker="*", s=150, label=row["label"])
+    never = int((~finite).sum()) + sum(1 for row in paper if not np.isfinite(row[primary]))
+    if never:  # an inf is said, not dropped silently
+        ax.text(0.02, 0.98, f"not drawn: {never} point(s) never within {study.band:g} rad (rejection time inf)",
+                transform=ax.transAxes, va="top", fontsize=8)
+    if task:
+        ax.set_xscale("log")
+    ax.set_xlabel(primary_label)
+    ax.set_ylabel("control energy [N²m²s]")
+    drawn_legend(ax, fontsize=8)
+    return fig
+
+
+def _robustness(df: pd.DataFrame, j0: str, *, task: bool) -> Figure:
+    """The settled error against the first parameter of :data:`ROBUSTNESS` the study varies, at several gains.
+
+    The disturbance magnitude (or, in a study that holds it, the first of the model error, effort scale or
+    amplitude that it varies) is on the x axis, the other parameters nominal.
+    """
+    fig = Figure(figsize=(7, 5), layout="constrained")
+    ax = fig.subplots()
+    keys = [f"kp_{j0}", f"kd_{j0}", f"ki_{j0}"]
+    varied = [k for k in ROBUSTNESS if df[k].nunique() > 1]
+    x_key = varied[0] if varied else next(iter(ROBUSTNESS))
+    held = np.ones(len(df), bool)
+    for key in ROBUSTNESS:
+        if key != x_key:
+            values = df[key].to_numpy()
+            held &= values == values[np.argmin(np.abs(values - 1.0))]
+    # Routh-Hurwitz-unstable gain sets are not lines of a rejection plot: they are said, not drawn
+    ok = df[(df["status"] == "ok") & held & df["stable"]]
+    ran = df["status"].isin(["ok", "diverged"])  # a failed point is recorded as stable=False too
+    unstable = df[held & ran & ~df["stable"]].groupby(keys).ngroups
+    if unstable:
+        ax.text(0.02, 0.98, f"not drawn: {unstable} gain set(s) that break Routh-Hurwitz", transform=ax.transAxes,
+                va="top", fontsize=8)
+    settled = "tip_error_after_settling" if task else "error_after_settling"
+    groups = list(ok.groupby(keys))
+    for (kp, kd, ki), group in groups[:: max(1, len(groups) // 8)]:
+        group = group.sort_values(x_key)
+        ax.plot(group[x_key], group[settled], "o-", label=f"kp={kp:.3g} kd={kd:.3g} ki={ki:.3g}")
+    ax.set_xlabel(ROBUSTNESS[x_key])
+    ax.set_ylabel("tip error after settling [m]" if task else "error after settling [rad]")
+    ax.set_yscale("log")
+    drawn_legend(ax, fontsize=7)
+    return fig
+
+
+def _best_gains(study: Study, df: pd.DataFrame, nominal: pd.DataFrame, paper: list[dict[str, Any]], j0: str,
+                primary: str, *, task: bool) -> list[str]:
+    """The report's heading and its table: the best gains found beside the ``paper``'s (or the base's)."""
+    energy_cap = max(row["control_energy"] for row in paper)
+    candidates = nominal[(nominal["control_energy"] <= energy_cap) & nominal["stable"]]
+    finite = candidates[np.isfinite(candidates[primary])]
+    best = (finite.sort_values([primary, "control_energy"]) if len(finite)
+            else candidates.sort_values("error_after_settling")).head(1)
+    if task:
+        lines = [f"# Study {study.name}: {_counts(df)}", "",
+                 f"Base scenario: {study.base.name}; the tip's gains on every axis; nominal disturbance and "
+                 "model; errors measured on the plant as the loop ran.", "",
+                 "| gains | tip k_p | k_d | k_i | tip RMS error [mm] | tip error after settling [mm] | "
+                 "RCM max error [mm] | energy [N²m²s] | peak torque [N m] |",
+                 "|---|---|---|---|---|---|---|---|---|"]
+    else:
+        lines = [f"# Study {study.name}: {_counts(df)}", "",
+                 f"Base scenario: {study.base.name}; rejection band {study.band:g} rad; nominal disturbance, "
+                 "amplitude and model.", "",
+                 "| gains | k_p | k_d | k_i | rejection time [s] | energy [N²m²s] | peak torque [N m] "
+                 "| error after settling [rad] |",
+                 "|---|---|---|---|---|---|---|---|"]
+    for row in paper:
+        lines.append(_gains_line(row["label"], row, j0, task=task))
+    for row in best.to_dict("records"):
+        lines.append(_gains_line(f"best found (energy <= {energy_cap:.5g})", row, j0, task=task))
+    return lines
+
+
+def _gains_line(label: str, row: Mapping[str, Any], j0: str, *, task: bool) -> str:
+    """One row of the report's table: a gain set ``row`` named ``label``, and what it achieved."""
+    gains = f"| {label} | {row[f'kp_{j0}']:.4g} | {row[f'kd_{j0}']:.4g} | {row[f'ki_{j0}']:.4g} | "
+    if task:
+        return (gains + f"{1e3 * row['tip_rms_error']:.4g} | {1e3 * row['tip_error_after_settling']:.4g} | "
+                f"{1e3 * row['rcm_max_error']:.3g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} |")
+    return (gains + f"{row['rejection_time']:.4g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} | "
+            f"{row['error_after_settling']:.3g} |")
