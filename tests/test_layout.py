@@ -123,8 +123,10 @@ def test_no_module_imports_the_package_root():
 
 
 def test_no_module_imports_another_modules_private_names():
+    # the package's private modules (_io, _typing, _version, _moved) are shared by design; their names are public
     private = [(name, module, imported) for name in MODULES for module, imported in imports(name)
-               if imported.startswith("_") and module != name and not imported.startswith("__")]
+               if imported.startswith("_") and not imported.startswith("__") and module != name
+               and f"{module}.{imported}" not in MODULES]
     assert private == []
 
 

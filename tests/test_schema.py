@@ -55,7 +55,7 @@ def test_the_study_json_schema_is_current_and_every_shipped_study_passes_it():
     import jsonschema
     import tomllib
 
-    from lapgrasp.studies import _TOP, json_schema, shipped_studies
+    from lapgrasp.studies.spec import _TOP, json_schema, shipped_studies
 
     schema = json_schema()
     assert DOC.with_name("study.schema.json").read_text(encoding="utf-8") == json.dumps(schema, indent=1) + "\n"

@@ -232,7 +232,7 @@ def test_each_chunk_is_a_file_of_its_own_and_the_table_is_written_once(tmp_path)
 def test_a_kill_after_the_table_is_written_but_before_the_parts_are_removed_is_harmless(tmp_path, monkeypatch):
     study = load_study(_small(tmp_path))
     out = tmp_path / "s.parquet"
-    monkeypatch.setattr(studies.shutil, "rmtree", lambda *args, **kwargs: None)
+    monkeypatch.setattr(studies.store.shutil, "rmtree", lambda *args, **kwargs: None)
     first = run_study(study, out)
     monkeypatch.undo()
     assert len(_chunk_files(out)) == 2 and out.exists()
@@ -250,7 +250,7 @@ def test_a_failing_point_is_recorded_and_the_others_still_run(tmp_path, monkeypa
             raise RuntimeError("no luck at point 1\nand a second line")
         return run_rows(study, rows, threads)
 
-    monkeypatch.setattr(studies, "run_rows", fails_at_point_1)
+    monkeypatch.setattr(studies.executors, "run_rows", fails_at_point_1)
     table = run_study(load_study(_small(tmp_path, kp=[1.0, 2.0, 3.0], chunk=3)), tmp_path / "s.parquet")
     assert table["status"].tolist() == ["ok", "failed", "ok"]
     assert table.loc[1, "reason"] == "RuntimeError: no luck at point 1"
@@ -303,7 +303,7 @@ def test_the_key_covers_lapgrasp_version_and_unfinished_chunks_are_checked_too(t
         run_study(load_study(study_file), out, on_chunk=_stop_after(1))
     assert len(_chunk_files(out)) == 1 and not out.exists()
     old = lapgrasp.__version__
-    monkeypatch.setattr(lapgrasp, "__version__", "9.9.9")
+    monkeypatch.setattr(lapgrasp._version, "__version__", "9.9.9")
     with pytest.raises(StudyError, match=re.escape(
             f"{out}: the lapgrasp version ({old} then, 9.9.9 now) changed since this table was started (study "
             f"spec, base scenario, robot description unchanged); choose another --out or delete it and "
@@ -550,12 +550,12 @@ def test_workers_are_capped_at_the_chunks_and_the_cpus(tmp_path, monkeypatch):
             super().__init__(max_workers, **kwargs)
 
     monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Recording)
-    monkeypatch.setattr(studies, "_cpus", lambda: 64)
+    monkeypatch.setattr(studies.executors, "_cpus", lambda: 64)
     study = from_mapping({"base": "paper-fig7", "chunk_size": 2, "duration": 0.2, "integrator": "euler",
                           "parameters": {"kp": {"values": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]}}})  # 3 chunks, no name
     assert len(run_study(study, tmp_path / "s.parquet", workers=64)) == 6
     assert started == [3]
-    monkeypatch.setattr(studies, "_cpus", lambda: 2)
+    monkeypatch.setattr(studies.executors, "_cpus", lambda: 2)
     assert worker_count(64, 3) == 2 and worker_count(1, 3) == 1 and worker_count(4, 0) == 1
 
 
