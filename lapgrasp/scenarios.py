@@ -116,7 +116,7 @@ import numpy as np
 
 from . import loop, schema
 from ._io import plain_name, read_toml, show
-from .controllers import CONTROLLERS, Controller, Gains
+from .controllers import CONTROLLERS, Controller
 from .disturbances import Disturbance, disturbances
 from .exceptions import LapgraspError, OutputError, ScenarioError
 from .model import Robot, load_robot
@@ -135,12 +135,6 @@ _TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "
         "robot", "initial", "controller", "reference", "disturbance", "payload", "task", "rcm"}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
 _INITIAL = {"q", "v", "solve_ik"}
-_CONTROLLER = {"type", "kp", "kd", "ki", "saturate", "feedforward", "allow_unstable", "anti_windup", "tracking_time",
-               "observer_gain", "model_scale", "model"}
-_ADAPTIVE = {"type", "lambda", "kd", "gamma", "gamma_rate", "ki", "bound_scale", "saturate", "feedforward",
-             "model_scale", "model"}
-_TASK_SPACE = {"type", "kp", "kd", "ki", "rcm_gains", "orientation", "orientation_gains", "posture_kp", "posture_kd",
-               "damping", "saturate", "model_scale", "model"}
 _TASK = {"type", "entry", "depth", "v_max", "a_max", "radius", "tilt", "site", "start", "hover", "retract", "dwell",
          "tremor"}
 _RCM = {"point"}
@@ -401,9 +395,7 @@ def _controller_and_reference(spec: Mapping[str, Any], robot: Robot, duration: f
     if "reference" not in spec:
         raise ScenarioError(f"a scenario needs [reference] for [controller] type {ctype!r}")
     reference = _reference(spec["reference"], n)
-    if ctype == "adaptive-computed-torque":
-        return _adaptive(cs, model, n, reference), reference, None
-    return _computed_torque(cs, cls, model, n), reference, None
+    return cls.from_table(cs, model, reference=reference), reference, None
 
 
 def _check_reference_limits(robot: Robot, reference: Reference, duration: float, dt: float) -> None:
@@ -420,55 +412,8 @@ def _check_reference_limits(robot: Robot, reference: Reference, duration: float,
         )
 
 
-def _computed_torque(cs: Mapping[str, Any], cls: type[Controller], model: Robot, n: int) -> Controller:
-    """A computed-torque law of ``[controller]`` (PD, the integrals, the observer)."""
-    ctype = cs["type"]
-    integral = cls.integral
-    if not integral and "ki" in cs:
-        raise ScenarioError(f"[controller] ki is given, but type {ctype!r} has no integral action; "
-                            "use 'computed-torque-integral' or drop ki")
-    if integral and "ki" not in cs:
-        raise ScenarioError(f"[controller] type {ctype!r} needs ki")
-    gains = Gains(_vector("controller.kp", cs["kp"], n), _vector("controller.kd", cs["kd"], n),
-                  _vector("controller.ki", cs.get("ki", 0.0), n))
-    options: dict[str, Any] = {k: _bool(f"controller.{k}", cs[k])
-                               for k in ("saturate", "feedforward", "allow_unstable") if k in cs}
-    if "anti_windup" in cs:
-        options["anti_windup"] = cs["anti_windup"]
-    if "tracking_time" in cs:
-        options["tracking_time"] = _number("controller.tracking_time", cs["tracking_time"], positive=True)
-    if cls.momentum and "observer_gain" not in cs:
-        raise ScenarioError(f"[controller] type {ctype!r} needs observer_gain, K_O [1/s]")
-    if not cls.momentum and "observer_gain" in cs:
-        raise ScenarioError(f"[controller] observer_gain is given, but type {ctype!r} has no observer; "
-                            "use 'computed-torque-observer' or drop observer_gain")
-    if "observer_gain" in cs:
-        options["observer_gain"] = _vector("controller.observer_gain", cs["observer_gain"], n)
-    if not integral and options.pop("allow_unstable", False):
-        raise ScenarioError("[controller] allow_unstable applies to integral controllers only")
-    return cls(model, gains, **options)
 
 
-def _adaptive(cs: Mapping[str, Any], model: Robot, n: int, reference: Reference) -> Controller:
-    """The adaptive law of ``[controller]``: lambda, kd, gamma or gamma_rate, ? ki, ? bound_scale."""
-    from .controllers import AdaptiveComputedTorque
-    from .parameters import BaseParameters
-
-    if ("gamma" in cs) == ("gamma_rate" in cs):
-        raise ScenarioError("[controller] type 'adaptive-computed-torque' needs gamma or gamma_rate (one of them)")
-    base = BaseParameters.of(model.model)
-    kd = _vector("controller.kd", cs["kd"], n)
-    if "gamma_rate" in cs:
-        gamma = AdaptiveComputedTorque.whitened_gain(
-            model, reference, _number("controller.gamma_rate", cs["gamma_rate"], positive=True), kd, base=base)
-    else:
-        value = cs["gamma"]
-        gamma = _vector("controller.gamma", value if isinstance(value, list) else [value] * base.size, base.size)
-    return AdaptiveComputedTorque(
-        model, _vector("controller.lambda", cs["lambda"], n), kd, gamma,
-        ki=_vector("controller.ki", cs.get("ki", 0.0), n),
-        bound_scale=_number("controller.bound_scale", cs.get("bound_scale", 10.0), positive=True), base=base,
-        **{k: _bool(f"controller.{k}", cs[k]) for k in ("saturate", "feedforward") if k in cs})
 
 
 def _task_space(spec: Mapping[str, Any], robot: Robot, model: Robot, n: int, duration: float,
@@ -498,12 +443,10 @@ def _task_space(spec: Mapping[str, Any], robot: Robot, model: Robot, n: int, dur
     q0 = _task_start(spec, robot, path, trocar, n)
     reference = _reference(spec["reference"], n) if "reference" in spec else Constant(q0)
     tip = spec["robot"].get("tip_frame", "tip")
-    gains, kwargs = _task_space_options(cs, robot, q0, n, tip)
-    controller = TaskSpaceComputedTorque(model, path, rcm=trocar, tip_frame=tip, **gains, **kwargs)
-    if model is not robot:  # the resolution runs on the plant's own model
-        controller_exact = TaskSpaceComputedTorque(robot, path, rcm=trocar, tip_frame=tip, **gains, **kwargs)
-    else:
-        controller_exact = controller
+    controller = TaskSpaceComputedTorque.from_table(cs, model, path=path, rcm=trocar, tip_frame=tip, q0=q0)
+    # the resolution into joint space runs on the plant's own model
+    controller_exact = TaskSpaceComputedTorque.from_table(cs, robot, path=path, rcm=trocar, tip_frame=tip,
+                                                          q0=q0) if model is not robot else controller
     try:
         joint_path(controller_exact, q0, duration, dt)
     except TrocarError as e:
@@ -532,31 +475,6 @@ def _task_start(spec: Mapping[str, Any], robot: Robot, path: TaskPath, trocar: n
     return q0
 
 
-def _task_space_options(cs: Mapping[str, Any], robot: Robot, q0: np.ndarray, n: int,
-                        tip: str) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``[controller]``'s keyword arguments of the task-space law: ``(tip gains, the other options)``."""
-    gains = {k: _vector(f"controller.{k}", cs[k], 3) for k in ("kp", "kd", "ki") if k in cs}
-    kwargs: dict[str, Any] = {}
-    for key in ("rcm_gains", "orientation_gains"):
-        if key in cs:
-            kwargs[key] = _vector(f"controller.{key}", cs[key], 3)
-    for key in ("posture_kp", "posture_kd"):
-        if key in cs:
-            kwargs[key] = _vector(f"controller.{key}", cs[key], n)
-    if "damping" in cs:
-        kwargs["damping"] = _number("controller.damping", cs["damping"])
-    if "saturate" in cs:
-        kwargs["saturate"] = _bool("controller.saturate", cs["saturate"])
-    if "orientation" in cs:
-        if cs["orientation"] != "initial":
-            raise ScenarioError(f"[controller] orientation must be \"initial\" (hold the tip's initial "
-                                f"orientation), got {show(cs['orientation'])}")
-        import pinocchio as pin
-
-        data = robot.model.createData()
-        pin.framesForwardKinematics(robot.model, data, q0)
-        kwargs["orientation"] = data.oMf[robot.frame_id(tip)].rotation.copy()
-    return gains, kwargs
 
 
 def _task_path(ts: Mapping[str, Any], trocar: np.ndarray | None) -> TaskPath:
@@ -656,12 +574,10 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
         check_keys("initial", spec["initial"], _INITIAL)
     check_keys("controller", spec["controller"], set(spec["controller"]), {"type"})
     ctype = _choice("controller type", spec["controller"]["type"], tuple(CONTROLLERS))
-    if ctype == "adaptive-computed-torque":
-        check_keys("controller", spec["controller"], _ADAPTIVE, {"type", "lambda", "kd"})
-    elif ctype == "task-space-computed-torque":
-        check_keys("controller", spec["controller"], _TASK_SPACE, {"type", "kp", "kd"})
-    else:
-        check_keys("controller", spec["controller"], _CONTROLLER, {"type", "kp", "kd"})
+    law = CONTROLLERS[ctype]  # its keys are declared beside it (lapgrasp.controllers)
+    law.refuse_foreign(spec["controller"])
+    check_keys("controller", spec["controller"], {"type", *law.KEYS})
+    schema.require_keys("controller", law.KEYS, spec["controller"])
     if "payload" in spec:
         check_keys("payload", spec["payload"], _PAYLOAD, {"mass"})
     if "reference" in spec:
@@ -701,8 +617,7 @@ def json_schema() -> dict[str, Any]:
     reference = schema.json_types(Reference)
     for option in reference["oneOf"]:  # any reference may carry hand tremor (teleoperation)
         option["properties"]["tremor"] = schema.json_table(TremorSignal.KEYS)
-    controller = names(_CONTROLLER | _ADAPTIVE | _TASK_SPACE, {"type"})
-    controller["properties"]["type"] = {"enum": sorted(CONTROLLERS)}
+    controller = schema.json_types(Controller)
     top = names(_TOP, {"duration", "dt", "robot", "controller"})
     top["properties"] |= {
         "name": {"type": "string"}, "description": {"type": "string"},

@@ -1,12 +1,13 @@
 """The keys of a scenario's tables, declared beside the classes they build, and read from TOML as data.
 
-A class that a scenario names by its TOML type (a :class:`Declared`: a reference, a disturbance) declares, in
-its own module:
+A class that a scenario names by its TOML type (a :class:`Typed`: a reference, a disturbance, a controller
+law) declares, in its own module:
 
 - ``TOML_TYPE``: the name ``type = "..."`` gives it;
 - ``KEYS``: its keys, each a :class:`Key` with its meaning, unit, default and kind;
-- ``from_table(table, n)``: the object, from a validated table (the default reads every key by its kind,
-  :func:`read_keys`, and passes them to the class).
+- ``from_table(table, ...)``: the object, from a validated table. :class:`Declared`'s, for references and
+  disturbances, reads every key by its kind (:func:`read_keys`) for ``n`` joints and passes them to the
+  class; a controller law's takes its model too (:meth:`lapgrasp.controllers.Controller.from_table`).
 
 :func:`registry` collects the subclasses of a base that declare a type, so that adding one (a chirp
 reference, say) is one class: the scenario reader, its checks and the generated schema reference
@@ -186,22 +187,34 @@ def read_keys(section: str, keys: Mapping[str, Key], table: Mapping[str, Any], n
     if unknown:
         raise ScenarioError(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} in "
                             f"[{section}]; allowed: {', '.join(sorted(set(keys) | {'type'}))}")
-    out: dict[str, Any] = {}
+    require_keys(section, keys, table)
+    return {name: read_key(f"{section}.{name}", key, table[name], n) if name in table else key.default
+            for name, key in keys.items()}
+
+
+def require_keys(section: str, keys: Mapping[str, Key], table: Mapping[str, Any]) -> None:
+    """Refuse a table that lacks a key it must have, naming the first one and what it is.
+
+    Args:
+        section: The table's name, for the message.
+        keys: The keys it may have.
+        table: The table read.
+
+    Raises:
+        ScenarioError: ``[section] type 'X' needs 'key' (its meaning)``.
+    """
     for name, key in keys.items():
-        if name in table:
-            out[name] = read_key(f"{section}.{name}", key, table[name], n)
-        elif key.required:
+        if key.required and name not in table:
             kind = f" type {table['type']!r}" if "type" in table else ""
             raise ScenarioError(f"[{section}]{kind} needs {name!r} ({key.doc})")
-        else:
-            out[name] = key.default
-    return out
 
 
-class Declared:
-    """A class a scenario's table names by ``type``: its ``TOML_TYPE``, its ``KEYS`` and :meth:`from_table`.
+class Typed:
+    """A class a scenario's table names by ``type``: its ``TOML_TYPE`` and its ``KEYS``.
 
-    ``SECTION`` is the table's name (``reference``, ``disturbance``), for messages.
+    ``SECTION`` is the table's name (``reference``, ``disturbance``, ``controller``), for messages. Each
+    declaring class reads its table with a ``from_table`` of its own arguments (:class:`Declared`'s for
+    the tables that need only the number of joints).
     """
 
     #: The name a scenario's ``type = "..."`` gives this class (``None``: not in scenarios).
@@ -210,6 +223,10 @@ class Declared:
     KEYS: ClassVar[dict[str, Key]] = {}
     #: The scenario table it is read from.
     SECTION: ClassVar[str] = ""
+
+
+class Declared(Typed):
+    """A :class:`Typed` class whose table, and the number of joints, is all it needs: :meth:`from_table`."""
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> Any:
@@ -226,7 +243,7 @@ class Declared:
         return cls(**read_keys(section or cls.SECTION, cls.KEYS, table, n))
 
 
-_D = TypeVar("_D", bound=Declared)
+_D = TypeVar("_D", bound=Typed)
 
 
 def registry(base: type[_D]) -> dict[str, type[_D]]:
@@ -251,7 +268,7 @@ def registry(base: type[_D]) -> dict[str, type[_D]]:
     return dict(sorted(out.items()))
 
 
-def markdown(section: str, base: type[Declared]) -> str:
+def markdown(section: str, base: type[Typed]) -> str:
     """The schema reference of one table: every type ``base``'s registry holds, its keys, units and defaults.
 
     Args:
@@ -322,7 +339,7 @@ def json_table(keys: Mapping[str, Key], type_name: str | None = None) -> dict[st
     return {"type": "object", "properties": properties, "required": required, "additionalProperties": False}
 
 
-def json_types(base: type[Declared]) -> dict[str, Any]:
+def json_types(base: type[Typed]) -> dict[str, Any]:
     """One of the tables the declared types of ``base`` describe (``[reference]``, ``[disturbance]``).
 
     Args:

@@ -6,6 +6,7 @@ Schema (:func:`lapgrasp.studies.json_schema`), so it sits above both; a test che
 
 from __future__ import annotations
 
+from .controllers import Controller
 from .disturbances import Disturbance, Sensor
 from .parameters import Payload
 from .references import Reference
@@ -22,6 +23,7 @@ def reference_document() -> str:
             "Any reference also takes `tremor = { amplitude = ..., seed = ... }`: hand tremor [rad] added to it "
             "(teleoperation), with the keys of the tremor disturbance.\n\n" + markdown("reference", Reference)
             + "\n" + markdown("disturbance", Disturbance) + "\n"
+            + markdown("controller", Controller) + "\n"
             + "\n".join(["## Hand tremor (`type = \"tremor\"`, `\"tool-tremor\"`, and `tremor = { ... }` of a "
                          "reference or a task path)", "", f"`{TremorSignal.__module__}.TremorSignal`", "",
                          *keys_table(TremorSignal.KEYS), "", "## [disturbance.sensor]", "",

@@ -120,7 +120,7 @@ def test_scenario_file_round_trip(tmp_path):
     ({"reference__amplitude": 4.0}, "the reference leaves the limits \\[-3.14159, 3.14159\\] of joint 'joint1'"),
     ({"controller__type": "lqr"}, "controller type 'lqr' is unknown"),
     ({"controller__ki": 11.0}, "Routh-Hurwitz"),  # kd kp = 10.08
-    ({"controller__ki": None}, "needs ki"),
+    ({"controller__ki": None}, "needs 'ki' \\(K_I per joint"),
     ({"controller__type": "computed-torque"}, "ki is given, but type 'computed-torque'"),
     ({"controller__feedforward": True}, "feedforward = true needs \\[disturbance\\] measurable = true"),
     ({"controller__saturate": "yes"}, "controller.saturate must be true or false"),
@@ -136,7 +136,8 @@ def test_scenario_file_round_trip(tmp_path):
     ({"initial": {"q": [9.0, 0.0]}}, "outside the joint limits"),
     ({"robot": None}, "needs 'robot'"),
     ({"controller__observer_gain": 5.0}, "observer_gain is given, but type 'computed-torque-integral' has no obs"),
-    ({"controller": {"type": "computed-torque-observer", "kp": 1.0, "kd": 1.0}}, "needs observer_gain"),
+    ({"controller": {"type": "computed-torque-observer", "kp": 1.0, "kd": 1.0}},
+     "needs 'observer_gain' \\(K_O per joint"),
     ({"controller": {"type": "computed-torque-observer", "kp": 1.0, "kd": 1.0, "observer_gain": -1.0}},
      "observer_gain must be > 0"),
     ({"disturbance": {"type": "tremor"}}, "type 'tremor' needs 'amplitude'"),

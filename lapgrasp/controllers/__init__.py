@@ -55,15 +55,17 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.blas import dsymv
 
-from ..exceptions import ControllerError, UnstableGainsWarning
+from ..exceptions import ControllerError, ScenarioError, UnstableGainsWarning
 from ..loop import ANTI_WINDUP, LoopOptions, law_index, law_module, reference_control
 from ..model import FRICTION_VELOCITY_SCALE, Robot
+from ..parameters import BaseParameters, physical_parameters, stacked_regressor
+from ..schema import Key, Typed, read_keys, registry
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
+    from collections.abc import Callable, Mapping
+    from typing import Any
 
     from .._typing import ArrayLike, BoolArray, FloatArray, IntArray
-    from ..parameters import BaseParameters
     from ..references import Reference
 
 GainLike = float | Sequence[float] | np.ndarray
@@ -165,8 +167,43 @@ class Gains:
             warnings.warn(msg, UnstableGainsWarning, stacklevel=3)
 
 
-class Controller:
+#: ``[controller]`` keys of every law that choose the model it computes with; the scenario reads them and
+#: builds that model (:meth:`lapgrasp.model.Robot.scaled`, :func:`lapgrasp.identification.identified_model`).
+MODEL_KEYS = {
+    "model_scale": Key("factor on the controller model's inertial parameters (model error; 1: the exact model)",
+                       "", 1.0, "positive"),
+    "model": Key("`identified:FILE`: compute with the parameters `lapgrasp identify` wrote (not with model_scale)",
+                 "", None, "text"),
+}
+_PD_KEYS = {"kp": Key("K_P per joint", "1/s^2"), "kd": Key("K_D per joint", "1/s")}
+_OPTION_KEYS = {
+    "saturate": Key("clip the command at the robot's effort limits", default=False, kind="bool"),
+    "feedforward": Key("subtract the measured disturbance (needs [disturbance] measurable = true)", default=False,
+                       kind="bool"),
+    "anti_windup": Key('with saturate: "conditional" or "back-calculation" (none if absent)', default=None,
+                       kind="text"),
+    "tracking_time": Key("T_t of back-calculation", "s", 0.05, "positive"),
+}
+_INTEGRAL_KEYS = {
+    "ki": Key("K_I per joint (Routh-Hurwitz: k_d k_p > k_i)", "1/s^3"),
+    "allow_unstable": Key("accept Routh-Hurwitz-unstable gains, with a warning", default=False, kind="bool"),
+}
+#: What a key means to a law that does not take it: the hint its refusal gives.
+_ELSEWHERE = {
+    "ki": "[controller] ki is given, but type {type!r} has no integral action; use 'computed-torque-integral' or "
+          "drop ki",
+    "observer_gain": "[controller] observer_gain is given, but type {type!r} has no observer; use "
+                     "'computed-torque-observer' or drop observer_gain",
+    "allow_unstable": "[controller] allow_unstable applies to integral controllers only",
+}
+
+
+class Controller(Typed):
     """Base class of lapgrasp's controllers: a :class:`Law` with validated gains.
+
+    A law a scenario names (``[controller] type``) declares its ``TOML_TYPE`` and ``KEYS``
+    (:class:`lapgrasp.schema.Typed`); :meth:`from_table` builds it from the table, and :data:`CONTROLLERS`
+    is the registry built from the classes.
 
     Args:
         robot: The model the controller computes with. It may differ from the
@@ -194,12 +231,52 @@ class Controller:
         limit: Effort limits [N m] if ``saturate``, else ``None``.
     """
 
+    SECTION = "controller"
+    KEYS = _PD_KEYS | _OPTION_KEYS | MODEL_KEYS
     name: str = "controller"
     integral: bool = False
     #: Whether the law reads a momentum observer's terms (and takes ``observer_gain``).
     momentum: bool = False
     #: The law's file under ``lapgrasp/controllers/``, which the closed loop (:mod:`lapgrasp.loop`) runs.
     law_file: str
+
+    @classmethod
+    def refuse_foreign(cls, table: Mapping[str, Any]) -> None:
+        """Refuse the keys that other laws take, naming the law that does (before any other check).
+
+        Args:
+            table: The scenario's ``[controller]`` table.
+
+        Raises:
+            ScenarioError: a key of another law (``ki`` for PD, ``observer_gain`` without an observer).
+        """
+        for key, message in _ELSEWHERE.items():
+            if key in table and key not in cls.KEYS:
+                raise ScenarioError(message.format(type=table.get("type", cls.TOML_TYPE)))
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], model: Robot, *,
+                   reference: Reference | None = None) -> Controller:
+        """The law a scenario's ``[controller]`` describes, computing with ``model``.
+
+        Every key is read by its kind (:func:`lapgrasp.schema.read_keys`); :data:`MODEL_KEYS` chose
+        ``model`` already.
+
+        Args:
+            table: The ``[controller]`` table.
+            model: The model the law computes with (the plant's, scaled or identified).
+            reference: The joint reference (the adaptive law's ``gamma_rate`` whitens along it).
+
+        Raises:
+            ScenarioError: a missing, unknown or ill-typed key.
+            ControllerError: gains the law refuses (sizes, Routh-Hurwitz).
+        """
+        cls.refuse_foreign(table)
+        args = read_keys(cls.SECTION, cls.KEYS, table, model.nv)
+        for key in MODEL_KEYS:
+            args.pop(key)
+        gains = Gains(args.pop("kp"), args.pop("kd"), args.pop("ki", np.zeros(model.nv)))
+        return cls(model, gains, **args)
 
     def __init__(self, robot: Robot, gains: Gains, *, saturate: bool = False, feedforward: bool = False,
                  allow_unstable: bool = False, anti_windup: str | None = None, tracking_time: float = 0.05,
@@ -388,6 +465,7 @@ class ComputedTorque(Controller):
     Args: as :class:`Controller`; ``gains.ki`` must be zero.
     """
 
+    TOML_TYPE = "computed-torque"
     name = "computed torque, PD (eq. 13)"
     integral = False
     law_file = "pd"  # lapgrasp/controllers/pd.py
@@ -401,6 +479,8 @@ class ComputedTorqueIntegral(Controller):
     Args: as :class:`Controller`; the gains are validated by Routh-Hurwitz.
     """
 
+    TOML_TYPE = "computed-torque-integral"
+    KEYS = _PD_KEYS | _INTEGRAL_KEYS | _OPTION_KEYS | MODEL_KEYS
     name = "computed torque + integral, acceleration level (eq. 7-8)"
     integral = True
     law_file = "integral"  # lapgrasp/controllers/integral.py
@@ -415,6 +495,8 @@ class ComputedTorqueTorqueIntegral(Controller):
     Args: as :class:`Controller`; the gains are validated by Routh-Hurwitz.
     """
 
+    TOML_TYPE = "computed-torque-torque-integral"
+    KEYS = _PD_KEYS | _INTEGRAL_KEYS | _OPTION_KEYS | MODEL_KEYS
     name = "computed torque + integral, torque level"
     integral = True
     law_file = "torque_integral"  # lapgrasp/controllers/torque_integral.py
@@ -432,6 +514,8 @@ class ComputedTorqueObserver(Controller):
     ``gains.ki`` must be zero.
     """
 
+    TOML_TYPE = "computed-torque-observer"
+    KEYS = _PD_KEYS | {"observer_gain": Key("K_O per joint, the observer's rate", "1/s")} | _OPTION_KEYS | MODEL_KEYS
     name = "computed torque + momentum observer"
     integral = False
     momentum = True
@@ -466,15 +550,58 @@ class AdaptiveComputedTorque(Controller):
         theta_b0: The estimate's start; ``bounds``: ``(lo, hi)``; ``gamma``: per base parameter.
     """
 
+    TOML_TYPE = "adaptive-computed-torque"
+    KEYS = {
+        "lambda": Key("Lambda per joint: s = e' + Lambda e", "1/s"),
+        "kd": Key("K_D per joint", "N m s/rad"),
+        "gamma": Key("the adaptation gain: one number, or one per base parameter (this or gamma_rate)", "", None,
+                     "vector"),
+        "gamma_rate": Key("a whitened gain that adapts every direction at this rate along the reference (this or "
+                          "gamma)", "1/s", None, "positive"),
+        "ki": Key("K_I per joint: a torque integral of s (0: none)", "N m/rad", 0.0),
+        "bound_scale": Key("the projection box, in nominal magnitudes", "", 10.0, "positive"),
+        "saturate": _OPTION_KEYS["saturate"],
+        "feedforward": _OPTION_KEYS["feedforward"],
+    } | MODEL_KEYS
     name = "adaptive computed torque (Slotine-Li)"
     integral = False
     law_file = "adaptive"  # lapgrasp/controllers/adaptive.py
 
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], model: Robot, *,
+                   reference: Reference | None = None) -> Controller:
+        """The adaptive law of a scenario's ``[controller]``: ``lambda``, ``kd``, ``gamma`` or ``gamma_rate``, ...
+
+        Args:
+            table: The ``[controller]`` table.
+            model: The model the law computes with: its base parameters are the estimate's start.
+            reference: The joint reference, which ``gamma_rate`` whitens the gain along.
+
+        Raises:
+            ScenarioError: neither or both of ``gamma`` and ``gamma_rate``, or a bad key.
+        """
+        cls.refuse_foreign(table)
+        if ("gamma" in table) == ("gamma_rate" in table):
+            raise ScenarioError(f"[controller] type {cls.TOML_TYPE!r} needs gamma or gamma_rate (one of them)")
+        args = read_keys(cls.SECTION, cls.KEYS, table, model.nv)
+        base = BaseParameters.of(model.model)
+        if args["gamma_rate"] is not None:
+            if reference is None:
+                raise ControllerError("gamma_rate whitens the gain along the joint reference: pass reference=")
+            gamma = cls.whitened_gain(model, reference, args["gamma_rate"], args["kd"], base=base)
+        else:
+            gamma = args["gamma"]
+            if gamma.size == 1 and not isinstance(table["gamma"], list):
+                gamma = np.full(base.size, gamma[0])
+            elif gamma.size != base.size:
+                raise ScenarioError(f"controller.gamma has {gamma.size} entries; the model has {base.size} base "
+                                    "parameters (or give one number for all)")
+        return cls(model, args["lambda"], args["kd"], gamma, ki=args["ki"], bound_scale=args["bound_scale"],
+                   base=base, saturate=args["saturate"], feedforward=args["feedforward"])
+
     def __init__(self, robot: Robot, lam: GainLike, kd: GainLike, gamma: GainLike, ki: GainLike = 0.0,
                  bound_scale: float = 10.0, base: BaseParameters | None = None, *, saturate: bool = False,
                  feedforward: bool = False) -> None:
-        from ..parameters import BaseParameters, physical_parameters
-
         self.base = base if base is not None else BaseParameters.of(robot.model)
         nb = self.base.size
         if not (np.isfinite(bound_scale) and bound_scale > 0):
@@ -510,8 +637,6 @@ class AdaptiveComputedTorque(Controller):
         Raises:
             ControllerError: the reference does not excite every base parameter (a singular mean).
         """
-        from ..parameters import BaseParameters, stacked_regressor
-
         base = base if base is not None else BaseParameters.of(robot.model)
         span = duration if duration is not None else float(getattr(reference, "period", 10.0))
         W = stacked_regressor(robot.model, *reference(np.linspace(0.0, span, samples, endpoint=False)), base.index)
@@ -591,9 +716,58 @@ class TaskSpaceComputedTorque(Controller):
         saturate: As :class:`Controller`.
     """
 
+    TOML_TYPE = "task-space-computed-torque"
+    KEYS = {
+        "kp": Key("the tip's K_P, one number or one per world axis", "1/s^2", kind="xyz"),
+        "kd": Key("the tip's K_D", "1/s", kind="xyz"),
+        "ki": Key("the tip's K_I (0: PD)", "1/s^3", 0.0, "xyz"),
+        "rcm_gains": Key("(kp, kd, ki) of the RCM error; default the tip's", "1/s^2, 1/s, 1/s^3", None, "vector"),
+        "orientation": Key('"initial": hold the tip\'s initial orientation (none if absent)', "", None, "text"),
+        "orientation_gains": Key("(kp, kd, ki) of the orientation error; default the tip's", "1/s^2, 1/s, 1/s^3",
+                                 None, "vector"),
+        "posture_kp": Key("the null-space posture's K_P per joint", "1/s^2", 25.0),
+        "posture_kd": Key("the null-space posture's K_D per joint", "1/s", 10.0),
+        "damping": Key("mu of the damped least squares (0: the exact pseudo-inverse)", "", 1e-3, "number"),
+        "saturate": _OPTION_KEYS["saturate"],
+    } | MODEL_KEYS
     name = "task-space computed torque (resolved acceleration)"
     integral = False
     law_file = "task_space"  # lapgrasp/controllers/task_space.py
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], model: Robot, *, reference: Reference | None = None,
+                   path: Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]] | None = None,
+                   rcm: ArrayLike | None = None, tip_frame: str = "tip",
+                   q0: ArrayLike | None = None) -> TaskSpaceComputedTorque:
+        """The task-space law of a scenario's ``[controller]``, on the path and trocar of its ``[task]``, ``[rcm]``.
+
+        Args:
+            table: The ``[controller]`` table.
+            model: The model the law computes with.
+            reference: Unused: the posture's reference is the loop's joint reference.
+            path: The tip's path (``[task]``, :class:`lapgrasp.plan.TaskPath`).
+            rcm: The trocar point [m] (``[rcm] point``), or ``None``.
+            tip_frame: The tip's frame (``[robot] tip_frame``).
+            q0: The initial configuration [rad], where ``orientation = "initial"`` reads the tip's rotation.
+
+        Raises:
+            ScenarioError: a bad key, or ``orientation`` other than ``"initial"``.
+        """
+        cls.refuse_foreign(table)
+        args = read_keys(cls.SECTION, cls.KEYS, table, model.nv)
+        for key in MODEL_KEYS:
+            args.pop(key)
+        if path is None:
+            raise ControllerError("a task-space law needs path, the tip's reference t -> (x_d, v_d, a_d)")
+        orientation = args.pop("orientation")
+        if orientation is not None:
+            if orientation != "initial" or q0 is None:
+                raise ScenarioError(f'[controller] orientation must be "initial" (hold the tip\'s initial '
+                                    f"orientation), got {orientation!r}")
+            data = model.model.createData()
+            pin.framesForwardKinematics(model.model, data, np.asarray(q0, dtype=float))
+            orientation = data.oMf[model.frame_id(tip_frame)].rotation.copy()
+        return cls(model, path, rcm=rcm, tip_frame=tip_frame, orientation=orientation, **args)
 
     def __init__(self, robot: Robot, path: Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]],
                  kp: GainLike, kd: GainLike, ki: GainLike = 0.0,
@@ -719,11 +893,6 @@ def observer_estimate(controller: Controller, q: FloatArray, v: FloatArray, z: F
     return r
 
 
-CONTROLLERS: dict[str, type[Controller]] = {
-    "computed-torque": ComputedTorque,
-    "computed-torque-integral": ComputedTorqueIntegral,
-    "computed-torque-torque-integral": ComputedTorqueTorqueIntegral,
-    "computed-torque-observer": ComputedTorqueObserver,
-    "adaptive-computed-torque": AdaptiveComputedTorque,
-    "task-space-computed-torque": TaskSpaceComputedTorque,
-}
+#: Every law a scenario can name, by its ``TOML_TYPE``: the registry built from the classes (a new law is a new
+#: class; the scenario reader, its checks and the generated schema follow).
+CONTROLLERS: dict[str, type[Controller]] = registry(Controller)

@@ -16,7 +16,7 @@ unchecked (the page acts on the payload's own ``type``, ``set_control``'s
 an error for a malformed one, and forwards only payloads that are the command
 they claim to be (:func:`check_command`).
 
-Run it with ``lapgrasp viewer`` or ``python -m lapgrasp.viewer.server``; from
+Run it with ``lapgrasp viewer`` or ``python -m lapgrasp.viewer``; from
 Python, :class:`ViewerServer` starts one in a subprocess and stops it.
 """
 
@@ -550,7 +550,7 @@ class ViewerServer:
             raise ViewerError(f"browser_timeout must be > 0 s, got {browser_timeout}")
         if (warning := exposure_warning(host, addresses)) is not None:
             warnings.warn(warning, UserWarning, stacklevel=2)
-        cmd = [sys.executable, "-m", "lapgrasp.viewer.server", "--host", host,
+        cmd = [sys.executable, "-m", "lapgrasp.viewer", "--host", host,
                "--browser-timeout", repr(float(browser_timeout))]
         if port is not None:
             cmd += ["--port", str(port)]
@@ -611,6 +611,3 @@ class ViewerServer:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-
-if __name__ == "__main__":
-    sys.exit(serve())
