@@ -31,6 +31,7 @@ changes nothing while no joint saturates.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -57,6 +58,7 @@ from ..plots import drawn_legend, plot_series
 from ..references import Constant, Reference, Sinusoid
 from ..results import SimulationResult
 from ..simulation import simulate
+from ..studies.executors import map_processes
 from ..tremor import BAND, TremorSignal
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -401,17 +403,11 @@ def run_comparison(*, short: bool = False, plant_keys: tuple[str, ...] | None = 
             done[task] = _run_one(*task, short=short)
             say(f"{task[0]}: {KINDS[task[1]].label}")
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        def collect(task: tuple[Any, ...], result: tuple[dict[str, Any], dict[str, Any]]) -> None:
+            done[task[0], task[1]] = result
+            say(f"{task[0]}: {KINDS[task[1]].label}")
 
-        # spawned, not forked: numba's worker threads do not survive a fork of a process that has started them
-        spawn = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=spawn) as pool:
-            futures = {pool.submit(_run_one, *task, short=short): task for task in tasks}
-            for future in as_completed(futures):
-                task = futures[future]
-                done[task] = future.result()
-                say(f"{task[0]}: {KINDS[task[1]].label}")
+        map_processes(functools.partial(_run_one, short=short), tasks, workers, collect)  # the studies' executor
     comparison = Comparison(plants=selected)
     for key, index in tasks:  # rows in table order, whatever order the workers finished in
         row, curves = done[key, index]

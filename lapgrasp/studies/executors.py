@@ -7,9 +7,9 @@ import os
 import re
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 from .._io import first_line, require, show
 from ..exceptions import StudyError
@@ -26,10 +26,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from .._typing import FloatArray
     from ..controllers import AdaptiveComputedTorque, TaskSpaceComputedTorque
 
-if sys.version_info >= (3, 11):
-    pass
-else:  # pragma: no cover
-    pass
+#: What a task of :func:`map_processes` returns.
+_R = TypeVar("_R")
+
 
 
 
@@ -283,31 +282,48 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_processes(chunks: list[list[int]], spec: dict[str, Any], threads: int, study: Study, workers: int,
-                   collect: Callable[[list[dict[str, Any]]], None]) -> None:
+def map_processes(function: Callable[..., _R], tasks: Sequence[tuple[Any, ...]], workers: int,
+                  collect: Callable[[tuple[Any, ...], _R], None]) -> None:
+    """Run ``function(*task)`` for every task in ``workers`` spawned processes, collecting each as it finishes.
+
+    Studies and the experiments share it. Spawned, not forked: numba's worker threads do not survive a fork
+    of a process that has started them. Ctrl-C is the parent's: it stops the workers at once, after
+    collecting the tasks that finished meanwhile; any error stops them too, and is raised.
+
+    Args:
+        function: A module-level function (or a :func:`functools.partial` of one): it is pickled.
+        tasks: Its positional arguments, one tuple per call.
+        workers: The processes to start (at most one per task).
+        collect: Called in this process with ``(task, result)`` in the order the tasks finish.
+    """
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    # spawned, not forked: numba's worker threads do not survive a fork of a process that has started them
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint, mp_context=_spawn())
-    futures = []
+    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(tasks))), initializer=_ignore_sigint,
+                               mp_context=_spawn())
+    futures: dict[Future[_R], tuple[Any, ...]] = {}
     try:
-        futures = [pool.submit(run_chunk, spec, ids, threads, study.max_points, study.key, study.name)
-                   for ids in chunks]
-        collected: set[Future[list[dict[str, Any]]]] = set()
+        futures = {pool.submit(function, *task): task for task in tasks}
+        collected: set[Future[_R]] = set()
         try:
             for future in as_completed(futures):
                 collected.add(future)
-                collect(future.result())
+                collect(futures[future], future.result())
         except KeyboardInterrupt:
-            for future in futures:  # keep the chunks that finished meanwhile: a write each, milliseconds
+            for future, task in futures.items():  # keep what finished meanwhile: a write each, milliseconds
                 if future not in collected and future.done() and not future.cancelled() \
                         and future.exception() is None:
-                    collect(future.result())
+                    collect(task, future.result())
             raise
     except BaseException:
         _stop(pool)
         raise
     pool.shutdown(wait=True)
+
+
+def _run_processes(chunks: list[list[int]], spec: dict[str, Any], threads: int, study: Study, workers: int,
+                   collect: Callable[[list[dict[str, Any]]], None]) -> None:
+    tasks = [(spec, ids, threads, study.max_points, study.key, study.name) for ids in chunks]
+    map_processes(run_chunk, tasks, workers, lambda _task, rows: collect(rows))
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
