@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 from matplotlib.figure import Figure
 
+from ._moved import keywords_were_positional
 from .exceptions import LapgraspError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -59,6 +60,7 @@ def _alike(a: FloatArray, b: FloatArray, *, log: bool, tol: float) -> bool:
     return bool(np.allclose(a, b, rtol=0, atol=tol * float(np.nanmax(np.abs(a))), equal_nan=True))
 
 
+@keywords_were_positional
 def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], *, log: bool = False, floor: float = ERROR_FLOOR,
                 tol: float = 2e-3, **kwargs: Any) -> None:
     """Draw ``(label, x, y)`` series; one that coincides with an earlier one is dashed, marked, and labelled so.
@@ -96,6 +98,7 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], *, log: bool =
         ax.axhline(floor, color="0.7", lw=0.8, ls="-.", label=f"floor {floor:g}: round-off below")
 
 
+@keywords_were_positional
 def plot_result(result: SimulationResult, title: str | None = None, axes: Sequence[Axes] | None = None, *,
                 pyplot: bool = False, shared: Mapping[str, tuple[float, float]] | None = None,
                 note: str = "") -> Figure:

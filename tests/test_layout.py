@@ -140,3 +140,34 @@ def test_an_old_module_name_warns_and_is_the_moved_module(old):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the new name is quiet
         importlib.import_module(MOVED[old])
+
+
+def test_keyword_only_arguments_given_by_position_still_work_with_a_warning():
+    from lapgrasp._moved import keywords_were_positional
+
+    @keywords_were_positional
+    def f(a, b=0, *, flag=False, other=None):
+        return a, b, flag, other
+
+    assert f(1, 2, flag=True) == (1, 2, True, None)  # by keyword: quiet
+    with pytest.warns(DeprecationWarning, match=r"f\(\): pass flag, other by keyword"):
+        assert f(1, 2, True, "x") == (1, 2, True, "x")
+    with pytest.raises(TypeError):  # more than it ever took: Python's own error
+        f(1, 2, True, "x", 5)
+    import inspect
+
+    assert list(inspect.signature(f).parameters) == ["a", "b", "flag", "other"]  # help() shows the new signature
+
+
+def test_the_public_functions_whose_booleans_became_keyword_only_accept_them_by_position_for_now():
+    from lapgrasp.controllers import Gains
+
+    gains = Gains.of(2, 1.0, 2.0, 0.5)
+    with pytest.warns(DeprecationWarning, match="pass integral, allow_unstable by keyword"):
+        gains.validate(True, False)
+    from conftest import SECTION5_XACRO
+
+    robot = lapgrasp.load_robot(SECTION5_XACRO)
+    with pytest.warns(DeprecationWarning, match="pass saturate by keyword"):
+        controller = lapgrasp.ComputedTorque(robot, Gains.of(2, 100.0, 20.0), True)
+    assert controller.saturate and controller.limit is not None

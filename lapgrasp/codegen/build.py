@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import pinocchio as pin
 
 from .._io import replace_atomically
+from .._moved import keywords_were_positional
 from ..exceptions import CodegenCacheWarning, FrameNotFound
 from .source import CODEGEN_VERSION, choose_forward_method, generate_from_tree
 from .tree import read_tree
@@ -366,6 +367,7 @@ def _compile_eager(eager: dict[str, Any], wanted: dict[str, tuple[int, ...]], la
     return misses
 
 
+@keywords_were_positional
 def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_dir: str | Path | None = None,
                      forward: str | None = None, *, verify: bool = True, samples: int = 20,
                      seed: int = 0, task: Sequence[str | int] = ()) -> CompiledDynamics:

@@ -55,6 +55,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.blas import dsymv
 
+from .._moved import keywords_were_positional
 from ..exceptions import ControllerError, ScenarioError, UnstableGainsWarning
 from ..loop import ANTI_WINDUP, LoopOptions, law_index, law_module, reference_control
 from ..model import FRICTION_VELOCITY_SCALE, Robot
@@ -136,6 +137,7 @@ class Gains:
         with_i = pd & (self.ki > 0) & (self.kd * self.kp > self.ki)
         return np.where(self.ki == 0, pd, with_i)
 
+    @keywords_were_positional
     def validate(self, *, integral: bool, allow_unstable: bool = False) -> None:
         """Raise (or warn, if allowed) unless the gains give a stable loop.
 
@@ -278,6 +280,7 @@ class Controller(Typed):
         gains = Gains(args.pop("kp"), args.pop("kd"), args.pop("ki", np.zeros(model.nv)))
         return cls(model, gains, **args)
 
+    @keywords_were_positional
     def __init__(self, robot: Robot, gains: Gains, *, saturate: bool = False, feedforward: bool = False,
                  allow_unstable: bool = False, anti_windup: str | None = None, tracking_time: float = 0.05,
                  observer_gain: GainLike | None = None) -> None:
@@ -599,6 +602,7 @@ class AdaptiveComputedTorque(Controller):
         return cls(model, args["lambda"], args["kd"], gamma, ki=args["ki"], bound_scale=args["bound_scale"],
                    base=base, saturate=args["saturate"], feedforward=args["feedforward"])
 
+    @keywords_were_positional
     def __init__(self, robot: Robot, lam: GainLike, kd: GainLike, gamma: GainLike, ki: GainLike = 0.0,
                  bound_scale: float = 10.0, base: BaseParameters | None = None, *, saturate: bool = False,
                  feedforward: bool = False) -> None:
@@ -769,6 +773,7 @@ class TaskSpaceComputedTorque(Controller):
             orientation = data.oMf[model.frame_id(tip_frame)].rotation.copy()
         return cls(model, path, rcm=rcm, tip_frame=tip_frame, orientation=orientation, **args)
 
+    @keywords_were_positional
     def __init__(self, robot: Robot, path: Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]],
                  kp: GainLike, kd: GainLike, ki: GainLike = 0.0,
                  rcm: ArrayLike | None = None, rcm_gains: ArrayLike | None = None,

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 
+from .._moved import keywords_were_positional
 from ..controllers import (
     AdaptiveComputedTorque,
     ComputedTorque,
@@ -94,6 +95,7 @@ class PayloadPlant:
         return float(self.robot.model.inertias[self.robot.model.njoints - 1].mass)
 
 
+@keywords_were_positional
 def payload_plants(*, short: bool = False) -> list[PayloadPlant]:
     """The two plants, on the shipped exciting trajectories.
 
@@ -188,6 +190,7 @@ class PayloadComparison:
         return write_outputs(out_dir, figures, "payload", self.rows, self.report())
 
 
+@keywords_were_positional
 def run_payload_comparison(*, short: bool = False, plant_keys: tuple[str, ...] | None = None,
                            progress: Callable[[str], object] | None = None) -> PayloadComparison:
     """Every controller on every plant under each payload.

@@ -39,6 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._io import atomic_write_text, require
+from .._moved import keywords_were_positional
 from ..exceptions import ViewerError
 from ..model import Robot
 from .server import DEFAULT_HOST, ViewerServer, check_zmq_url
@@ -561,6 +562,7 @@ class Viewer:
             cannot be started, or it does not answer within 5 s.
     """
 
+    @keywords_were_positional
     def __init__(self, robot: Robot, zmq_url: str | None = None, *, live: bool = False, host: str = DEFAULT_HOST,
                  geometry: str = "auto") -> None:
         if geometry not in GEOMETRIES:
@@ -720,6 +722,7 @@ class Viewer:
         """
         return not _task_space(result)
 
+    @keywords_were_positional
     def show_result(self, result: SimulationResult, compare: SimulationResult | None = None, *,
                     ghost: bool | None = None, arrows: bool | None = None) -> None:
         """Draw the static overlays of ``result`` (and ``compare`` beside it).
@@ -903,6 +906,7 @@ class Viewer:
         return sum(len(self._robots[n][1].visual_model.geometryObjects) * (2 if ghost else 1) +
                    (2 * len(self.robot.joint_names) if arrows else 0) + (2 if _has_rcm(r) else 0) for n, r in runs)
 
+    @keywords_were_positional
     def record(self, result: SimulationResult, compare: SimulationResult | None = None, fps: float | None = None,
                *, ghost: bool | None = None, arrows: bool | None = None, budget: int = HTML_BUDGET) -> int:
         """Record ``result`` (and ``compare`` beside it) as a Meshcat animation.
@@ -993,6 +997,7 @@ class Viewer:
         self._update_page()
         return len(self.window.html())
 
+    @keywords_were_positional
     def play(self, result: SimulationResult, speed: float = 1.0, fps: float = 30.0, *, ghost: bool | None = None,
              arrows: bool | None = None) -> None:
         """Play ``result`` live, ``speed`` times real time (needs a live viewer).
