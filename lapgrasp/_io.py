@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import sys
 import tempfile
 from collections.abc import Callable, Iterable, Mapping
@@ -360,3 +361,21 @@ def first_line(e: BaseException) -> str:
     """
     text = str(e).strip()
     return text.splitlines()[0][:300] if text else type(e).__name__
+
+
+#: Library arguments whose command-line flags are the same words: a message names one in backticks
+#: (```zmq_port```), and the command line says ``--zmq-port`` (:func:`command_line`).
+CLI_ARGUMENTS = ("host", "port", "zmq_port", "browser_timeout", "scheduler", "workers", "dask_local", "out")
+_ARGUMENT = re.compile(r"`(" + "|".join(CLI_ARGUMENTS) + r")`")
+
+
+def command_line(message: str) -> str:
+    """A library message as the command line says it: each backticked argument becomes its flag.
+
+    Library messages name library arguments (```zmq_port``` of :class:`lapgrasp.viewer.server.ViewerServer`);
+    the command line's user typed ``--zmq-port``.
+
+    Args:
+        message: The library's message.
+    """
+    return _ARGUMENT.sub(lambda m: "--" + m[1].replace("_", "-"), message)

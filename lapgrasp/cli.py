@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from . import limits
-from ._io import atomic_write_text, output_file, output_folder
+from ._io import atomic_write_text, command_line, output_file, output_folder
 from ._version import __version__
 from .description import find_description, render_xacro, validate_urdf_text
 from .exceptions import CompareError, LapgraspError
@@ -533,7 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"lapgrasp {ns.command}: interrupted", file=sys.stderr)
             return 130
         if isinstance(e, LapgraspError):
-            print(f"lapgrasp {ns.command}: error: {_one_line(e)}", file=sys.stderr)
+            print(f"lapgrasp {ns.command}: error: {command_line(_one_line(e))}", file=sys.stderr)
         else:  # a full disk, a file that vanished: what the system said, on one line
             where = f"{e.filename}: " if e.filename else ""
             print(f"lapgrasp {ns.command}: error: {where}{e.strerror or e}", file=sys.stderr)

@@ -799,7 +799,7 @@ def serve(scenario: Scenario | str, host: str = DEFAULT_HOST, port: int = DEFAUL
     replays = ReplayStore()
     app = application(scenario, save_dir, replays)
     if ":" in host:  # its origin allowlist splits host:port on the first ':'
-        raise TuneError(f"--host {host}: the tuning server (Bokeh's) takes IPv4 addresses and host names, not "
+        raise TuneError(f"`host` {host}: the tuning server (Bokeh's) takes IPv4 addresses and host names, not "
                         "IPv6; use 127.0.0.1 or localhost")
     if host in ("0.0.0.0", ""):  # every interface: pages come from whatever name reaches it
         origins = [f"*:{port}"]

@@ -186,7 +186,7 @@ def test_rerun_skips_finished_points_and_another_study_is_refused(tiny, tmp_path
     other.write_text(TINY.format(duration=2.0))  # the study's duration is the base scenario's too
     with pytest.raises(StudyError, match=re.escape(
             f"{out}: the study spec and the base scenario 'paper-fig7' changed since this table was started "
-            "(robot description, lapgrasp version unchanged); choose another --out or delete it to start again")):
+            "(robot description, lapgrasp version unchanged); choose another `out` or delete it to start again")):
         run_study(load_study(other), out)
     assert out.stat().st_mtime_ns == before
 
@@ -271,7 +271,7 @@ def test_the_key_covers_the_base_scenario_as_resolved(tmp_path):
     _scenario(tmp_path, value="[2.0, 0.5]")  # the same study file, another base disturbance
     with pytest.raises(StudyError, match=re.escape(
             f"{out}: the base scenario 'my-base' changed since this table was started (study spec, robot "
-            "description, lapgrasp version unchanged); choose another --out or delete it to start again")):
+            "description, lapgrasp version unchanged); choose another `out` or delete it to start again")):
         run_study(load_study(study_file), out)
     _scenario(tmp_path)  # put back: the table is its own again
     assert run_study(load_study(study_file), out)["point"].tolist() == [0, 1]
@@ -306,7 +306,7 @@ def test_the_key_covers_lapgrasp_version_and_unfinished_chunks_are_checked_too(t
     monkeypatch.setattr(lapgrasp._version, "__version__", "9.9.9")
     with pytest.raises(StudyError, match=re.escape(
             f"{out}: the lapgrasp version ({old} then, 9.9.9 now) changed since this table was started (study "
-            f"spec, base scenario, robot description unchanged); choose another --out or delete it and "
+            f"spec, base scenario, robot description unchanged); choose another `out` or delete it and "
             f"{parts_dir(out)} to start again")):
         run_study(load_study(study_file), out)
     monkeypatch.undo()
@@ -331,7 +331,7 @@ def test_rows_that_are_not_points_of_the_study_are_refused(tmp_path):
     rewrite(pd.concat([changed, frame.iloc[[0]].assign(point=7)]))
     with pytest.raises(StudyError, match=re.escape(
             f"{out}: 2 rows are not points of this study: 1 with point ids the study does not have (7); "
-            "1 whose parameters differ from the study's points (1); choose another --out or delete it")):
+            "1 whose parameters differ from the study's points (1); choose another `out` or delete it")):
         run_study(load_study(study_file), out)
     rewrite(pd.concat([frame, frame.iloc[[2, 3]]]))
     with pytest.raises(StudyError, match=re.escape("2 point ids appear more than once (2, 3)")):
@@ -340,7 +340,7 @@ def test_rows_that_are_not_points_of_the_study_are_refused(tmp_path):
     parts_dir(out).mkdir()  # a chunk that repeats a point of the table with other numbers
     rewrite(frame.iloc[[0]].assign(run_time=1.0), parts_dir(out) / "chunk-00000000.parquet")
     with pytest.raises(StudyError, match=re.escape(
-            f"1 point ids appear more than once (0); choose another --out or delete it and {parts_dir(out)}")):
+            f"1 point ids appear more than once (0); choose another `out` or delete it and {parts_dir(out)}")):
         run_study(load_study(study_file), out)
 
 
@@ -356,7 +356,7 @@ def test_a_second_writer_is_refused_at_once(tmp_path):
         start = time.monotonic()
         with pytest.raises(StudyError, match=re.escape(
                 f"{out} is being written by another sweep (lock {lock_path(out)}); wait for it or choose another "
-                "--out")):
+                "`out`")):
             run_study(load_study(study_file), out)
         assert time.monotonic() - start < 2.0  # [s]: at once, not after waiting
         assert not out.exists() and not parts_dir(out).exists()
@@ -678,3 +678,12 @@ def _scaled(disturbance, factor: float):
     forces = disturbance.forces
     object.__setattr__(scaled, "forces", lambda t: factor * forces(t))
     return scaled
+
+
+
+def test_library_messages_name_the_library_argument(tmp_path):
+    study_file = _small(tmp_path)
+    folder = tmp_path / "a-folder.parquet"  # a folder named as a table
+    folder.mkdir()
+    with pytest.raises(StudyError, match=re.escape(f"`out` {folder} is a folder; give the path of the table")):
+        run_study(load_study(study_file), folder)

@@ -58,10 +58,10 @@ def test_server_listens_on_loopback_only():
 def test_busy_port_is_reported_and_default_port_moves_on():
     with ViewerServer() as first:
         web, zmq_port = _port(first.web_url), _port(first.zmq_url)
-        with pytest.raises(ViewerError, match=rf"^web port {web} \(--port\) is busy on 127.0.0.1: choose another "
-                                              "--port, or omit it"):
+        with pytest.raises(ViewerError, match=rf"^web port {web} \(`port`\) is busy on 127.0.0.1: choose another "
+                                              "`port`, or omit it"):
             ViewerServer(port=web)
-        with pytest.raises(ViewerError, match=rf"^ZeroMQ port {zmq_port} \(--zmq-port\) is busy on 127.0.0.1"):
+        with pytest.raises(ViewerError, match=rf"^ZeroMQ port {zmq_port} \(`zmq_port`\) is busy on 127.0.0.1"):
             ViewerServer(zmq_port=zmq_port)
         with ViewerServer() as second:
             assert _port(second.web_url) != _port(first.web_url)
@@ -210,7 +210,7 @@ def test_a_host_off_loopback_warns_that_the_command_socket_is_open():
                             ("myhost", ()), ("myhost", ["127.0.1.1", "10.0.0.2"])):
         warning = exposure_warning(host, addresses)
         assert warning is not None and "\n" not in warning, host
-        assert f"--host {host} " in warning and "unauthenticated" in warning
+        assert f"`host` {host} " in warning and "unauthenticated" in warning
         assert "can drive the viewer" in warning and "web page is exposed" in warning
     assert "every interface" in exposure_warning("0.0.0.0")
 
@@ -246,14 +246,14 @@ def test_port_zero_takes_a_free_port_and_loopback_prints_no_warning(recwarn):
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({"port": -1}, r"^web port -1 \(--port\) is out of range: choose 1-65535, or 0 or nothing to take the first "
+    ({"port": -1}, r"^web port -1 \(`port`\) is out of range: choose 1-65535, or 0 or nothing to take the first "
                    r"free port from 7000$"),
-    ({"port": 65536}, r"^web port 65536 \(--port\) is out of range"),
-    ({"zmq_port": 70000}, r"^ZeroMQ port 70000 \(--zmq-port\) is out of range: .* from 6000$"),
-    ({"port": 7005, "zmq_port": 7005}, r"^--port and --zmq-port are both 7005"),
-    ({"host": ""}, r"^--host '' is empty, which would listen on every interface"),
-    ({"host": "192.0.2.1"}, r"^--host 192.0.2.1 is not an address of this machine \(.*\): give one of its "
-                            r"addresses .*, or omit --host for 127.0.0.1$"),  # TEST-NET-1: never local
+    ({"port": 65536}, r"^web port 65536 \(`port`\) is out of range"),
+    ({"zmq_port": 70000}, r"^ZeroMQ port 70000 \(`zmq_port`\) is out of range: .* from 6000$"),
+    ({"port": 7005, "zmq_port": 7005}, r"^`port` and `zmq_port` are both 7005"),
+    ({"host": ""}, r"^`host` '' is empty, which would listen on every interface"),
+    ({"host": "192.0.2.1"}, r"^`host` 192.0.2.1 is not an address of this machine \(.*\): give one of its "
+                            r"addresses .*, or omit `host` for 127.0.0.1$"),  # TEST-NET-1: never local
 ])
 def test_bad_addresses_are_refused_before_anything_starts(kwargs, message, capsys):
     with pytest.raises(ViewerError, match=message):
@@ -272,7 +272,7 @@ def test_the_server_process_reports_what_it_refused(monkeypatch):
     with ViewerServer() as first:
         # skip this process's own check: the subprocess's message must come back as the error
         monkeypatch.setattr(viewer_server, "check_address", lambda *args: ["127.0.0.1"])
-        with pytest.raises(ViewerError, match=rf"^web port {_port(first.web_url)} \(--port\) is busy"):
+        with pytest.raises(ViewerError, match=rf"^web port {_port(first.web_url)} \(`port`\) is busy"):
             ViewerServer(port=_port(first.web_url))
 
 
@@ -461,3 +461,15 @@ def test_live_play_paces_the_run_and_leaves_the_last_pose(arm, fig8_short):
         sent = umsgpack.unpackb(find_node(viewer.window.tree, path).transform)
     assert elapsed >= 0.95 * short.t[last] / 2.0  # [s]: paced at twice real time, not dumped at once
     np.testing.assert_allclose(np.array(sent["matrix"]).reshape(4, 4).T, expected, atol=1e-6)
+
+
+def test_the_command_line_names_its_flags_where_the_library_names_its_arguments(capsys):
+    from lapgrasp._io import command_line
+
+    assert command_line("`port` and `zmq_port` are both 7005; see `ip addr`") == \
+        "--port and --zmq-port are both 7005; see `ip addr`"
+    with pytest.raises(ViewerError, match=r"^`port` and `zmq_port` are both 7005"):
+        check_address("127.0.0.1", 7005, 7005)
+    assert main(["viewer", "--port", "7005", "--zmq-port", "7005"]) == 2
+    err = capsys.readouterr().err
+    assert "--port and --zmq-port are both 7005" in err and "`" not in err

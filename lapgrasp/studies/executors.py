@@ -169,7 +169,7 @@ def check_scheduler(address: object) -> str:
     """
     match = _SCHEDULER.fullmatch(address) if isinstance(address, str) else None
     if not isinstance(address, str) or match is None or not 1 <= int(match[3]) <= 65535:
-        raise StudyError(f"--scheduler {show(address)} is not a Dask scheduler address; give tcp://HOST:PORT "
+        raise StudyError(f"`scheduler` {show(address)} is not a Dask scheduler address; give tcp://HOST:PORT "
                          "(or tls://HOST:PORT), PORT from 1 to 65535")
     return address
 
@@ -372,7 +372,7 @@ def run_study(
     """
     out = Path(out)
     if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
-        raise StudyError("choose one of --workers, --scheduler and --dask-local")
+        raise StudyError("choose one of `workers`, `scheduler` and `dask_local`")
     for label, value in (("workers", workers), ("dask_local", dask_local), ("threads", threads)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise StudyError(f"{label} must be >= 1, got {show(value)}")

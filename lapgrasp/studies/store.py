@@ -91,7 +91,7 @@ class Store:
             lock.acquire()
         except Timeout:
             raise StudyError(f"{self.out} is being written by another sweep (lock {self.lock}); wait for it or "
-                             "choose another --out") from None
+                             "choose another `out`") from None
         except OSError as e:
             raise StudyError(f"cannot write beside {self.out}: {e.strerror or e}") from e
         return lock
@@ -100,7 +100,7 @@ class Store:
 
     def _refuse(self, what: str) -> StudyError:
         also = f" and {self.parts}" if self.parts.exists() else ""
-        return StudyError(f"{self.out}: {what}; choose another --out or delete it{also} to start again")
+        return StudyError(f"{self.out}: {what}; choose another `out` or delete it{also} to start again")
 
     def _read(self, path: Path) -> Any:  # a pyarrow Table
         import pyarrow.parquet as pq
@@ -109,7 +109,7 @@ class Store:
             table = pq.read_table(path)
         except Exception as e:  # noqa: BLE001 - any unreadable file
             hint = "delete it to run its chunk again" if path.parent == self.parts else \
-                "move it away or choose another --out"
+                "move it away or choose another `out`"
             raise StudyError(f"{path}: not a readable Parquet file ({first_line(e)}); {hint}") from e
         self._check_key(table.schema.metadata or {})
         names = set(table.schema.names)
@@ -147,7 +147,7 @@ class Store:
         same = [k for k in KEY_PARTS if k not in changed]
         raise StudyError(f"{self.out}: {text} changed since this table was started"
                          + (f" ({', '.join(same)} unchanged)" if same else "")
-                         + "; choose another --out or delete it"
+                         + "; choose another `out` or delete it"
                          + (f" and {self.parts}" if self.parts.exists() else "") + " to start again")
 
     def _clean(self) -> None:
@@ -163,7 +163,7 @@ class Store:
         import pandas as pd
 
         if self.out.is_dir():
-            raise StudyError(f"--out {self.out} is a folder; give the path of the table (a .parquet file)")
+            raise StudyError(f"`out` {self.out} is a folder; give the path of the table (a .parquet file)")
         if self.parts.exists() and not self.parts.is_dir():
             raise StudyError(f"{self.parts} is a file, where this sweep keeps its finished chunks; move it away")
         self._clean()

@@ -40,6 +40,7 @@ import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from .._io import command_line
 from ..exceptions import ViewerError
 
 DEFAULT_HOST = "127.0.0.1"
@@ -131,9 +132,9 @@ def exposure_warning(host: str, addresses: Sequence[str] = ()) -> str | None:
         where = "every interface of this machine" if ipaddress.ip_address(host).is_unspecified else host
     except ValueError:
         where = host
-    return (f"--host {host} is not a loopback address: the ZeroMQ command socket is unauthenticated, so anyone "
+    return (f"`host` {host} is not a loopback address: the ZeroMQ command socket is unauthenticated, so anyone "
             f"who can reach {where} can drive the viewer (draw, replace or delete anything), and the web page "
-            "is exposed too; omit --host to keep the viewer on 127.0.0.1")
+            "is exposed too; omit `host` to keep the viewer on 127.0.0.1")
 
 
 def _probe(host: str, port: int, family: socket.AddressFamily = socket.AF_UNSPEC) -> None:
@@ -158,32 +159,32 @@ def check_address(host: str, port: int | None = None, zmq_port: int | None = Non
     Raises:
         ViewerError: one line naming the port or host at fault and the fix.
     """
-    for name, option, value, first in (("web port", "--port", port, DEFAULT_WEB_PORT),
-                                       ("ZeroMQ port", "--zmq-port", zmq_port, DEFAULT_ZMQ_PORT)):
+    for name, option, value, first in (("web port", "`port`", port, DEFAULT_WEB_PORT),
+                                       ("ZeroMQ port", "`zmq_port`", zmq_port, DEFAULT_ZMQ_PORT)):
         if value is not None and (not isinstance(value, int) or isinstance(value, bool) or
                                   not 0 <= value <= 65535):
             raise ViewerError(f"{name} {value!r} ({option}) is out of range: choose 1-65535, or 0 or nothing "
                               f"to take the first free port from {first}")
     if port and port == zmq_port:
-        raise ViewerError(f"--port and --zmq-port are both {port}: give them different ports, or omit one")
+        raise ViewerError(f"`port` and `zmq_port` are both {port}: give them different ports, or omit one")
     if not isinstance(host, str) or not host.strip():
-        raise ViewerError(f"--host {host!r} is empty, which would listen on every interface: give an address "
+        raise ViewerError(f"`host` {host!r} is empty, which would listen on every interface: give an address "
                           "(127.0.0.1, the default, keeps the viewer on this machine)")
     try:
         infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
     except (socket.gaierror, UnicodeError) as e:
-        raise ViewerError(f"--host {host} does not resolve ({getattr(e, 'strerror', None) or e}): give one of "
-                          "this machine's addresses, or omit --host for 127.0.0.1") from e
+        raise ViewerError(f"`host` {host} does not resolve ({getattr(e, 'strerror', None) or e}): give one of "
+                          "this machine's addresses, or omit `host` for 127.0.0.1") from e
     addresses = sorted({str(info[4][0]) for info in infos})
     try:
         _probe(host, 0)
     except OSError as e:
-        raise ViewerError(f"--host {host} is not an address of this machine ({e.strerror or e}): give one of "
-                          "its addresses (`ip addr` lists them), or omit --host for 127.0.0.1") from e
+        raise ViewerError(f"`host` {host} is not an address of this machine ({e.strerror or e}): give one of "
+                          "its addresses (`ip addr` lists them), or omit `host` for 127.0.0.1") from e
     zmq_family = socket.AF_INET6 if _ipv6(host) else socket.AF_INET  # ZeroMQ binds a name's first IPv4 address
     for name, option, value, first, family in (
-            ("web port", "--port", port, DEFAULT_WEB_PORT, socket.AF_UNSPEC),
-            ("ZeroMQ port", "--zmq-port", zmq_port, DEFAULT_ZMQ_PORT, zmq_family)):
+            ("web port", "`port`", port, DEFAULT_WEB_PORT, socket.AF_UNSPEC),
+            ("ZeroMQ port", "`zmq_port`", zmq_port, DEFAULT_ZMQ_PORT, zmq_family)):
         if not value:
             continue
         try:
@@ -479,7 +480,7 @@ def make_bridge(host: str = DEFAULT_HOST, port: int | None = None, zmq_port: int
                                  port=port)
     except OSError as e:  # taken between the check and the bind
         raise ViewerError(f"cannot listen on {host} (web port {port or 'from 7000'}): {e.strerror}; the port "
-                          "is busy. Choose another --port, or omit it to take a free one") from e
+                          "is busy. Choose another `port`, or omit it to take a free one") from e
     except Exception as e:  # zmq.error.ZMQError for a busy ZeroMQ port
         raise ViewerError(f"cannot start the viewer server on {host}: {e}") from e
     bridge.browser_timeout = browser_timeout
@@ -513,10 +514,10 @@ def serve(argv: Sequence[str] | None = None) -> int:
     try:
         bridge = make_bridge(ns.host, ns.port, ns.zmq_port, ns.browser_timeout)
     except ViewerError as e:
-        print(f"{_ERROR_PREFIX}{e}", file=sys.stderr)
+        print(f"{_ERROR_PREFIX}{command_line(str(e))}", file=sys.stderr)
         return 2
     if (warning := exposure_warning(ns.host, getattr(bridge, "addresses", ()))) is not None:
-        print(f"lapgrasp viewer: warning: {warning}", file=sys.stderr, flush=True)
+        print(f"lapgrasp viewer: warning: {command_line(warning)}", file=sys.stderr, flush=True)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
     try:
