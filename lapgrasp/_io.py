@@ -212,29 +212,35 @@ def plain_name(value: object, where: str) -> str:
     return value
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """The parsed TOML file ``path``, or one :class:`LapgraspError` line for any file that is not one.
+def read_toml(path: str | Path, *, what: str = "TOML file of lapgrasp's", max_bytes: int = MAX_TOML_BYTES,
+              error: type[LapgraspError] = LapgraspError) -> dict[str, Any]:
+    """The parsed TOML file ``path``, or one ``error`` line for any file that is not one.
 
-    Refused: unreadable files, files over :data:`MAX_TOML_BYTES`, text that is
-    not UTF-8, invalid TOML, and nesting too deep to parse.
+    The one TOML reader of scenarios and studies. Refused: unreadable files, files over ``max_bytes``, text
+    that is not UTF-8, invalid TOML, and nesting too deep to parse.
 
     Args:
         path: The TOML file.
+        what: What the file should be, for the messages (``"scenario file"``, ``"study file"``).
+        max_bytes: The largest file read [bytes].
+        error: The exception class to raise.
     """
     path = Path(path)
     try:
-        if path.stat().st_size > MAX_TOML_BYTES:
-            raise LapgraspError(f"{path}: {path.stat().st_size} bytes is too large for a TOML file of lapgrasp's "
-                                f"(at most {MAX_TOML_BYTES})")
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise LapgraspError(f"{path}: not valid TOML: {e}") from e
-    except UnicodeDecodeError as e:
-        raise LapgraspError(f"{path}: not a text file (not UTF-8 at byte {e.start})") from e
-    except RecursionError:
-        raise LapgraspError(f"{path}: nested too deeply to be a TOML file of lapgrasp's") from None
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise error(f"{path}: {size:,} bytes is too large for a {what} (at most {max_bytes:,}); is it one?")
+        data = path.read_bytes()
     except OSError as e:
-        raise LapgraspError(f"{path}: cannot read: {e.strerror or e}") from e
+        raise error(f"{path}: cannot read: {e.strerror or e}") from e
+    try:
+        return tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not UTF-8 text (byte {e.start}); a {what} is TOML") from e
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {str(e).splitlines()[0]}") from e
+    except RecursionError:
+        raise error(f"{path}: nested too deeply to be a {what}") from None
 
 
 # -- values read from files: one set of helpers for scenarios and studies ---------------------------

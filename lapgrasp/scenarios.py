@@ -651,8 +651,4 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if text not in shipped:
             raise ScenarioError(f"{text}: no such scenario file or shipped scenario; shipped: {', '.join(shipped)}")
         path = shipped[text]
-    try:
-        spec = read_toml(path)
-    except LapgraspError as e:
-        raise ScenarioError(str(e)) from e
-    return from_mapping(spec, path.stem, path)
+    return from_mapping(read_toml(path, what="scenario file", error=ScenarioError), path.stem, path)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -15,7 +14,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from .. import _version, limits
-from .._io import finite_number, first_line, magnitude, plain_name, show
+from .._io import finite_number, first_line, magnitude, plain_name, read_toml, show
 from ..exceptions import LapgraspError, OutputError, StudyError
 from ..scenarios import Scenario, check_keys, load_scenario
 
@@ -26,11 +25,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..controllers import Controller, TaskSpaceComputedTorque
     from ..parameters import Payload
     from ..references import Reference
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 
 
@@ -513,22 +507,7 @@ def load_study(name_or_path: str | Path, max_points: int | None = None) -> Study
         if text not in shipped:
             raise StudyError(f"{show(text, 200)}: no such study file or shipped study; shipped: {', '.join(shipped)}")
         path = shipped[text]
-    try:
-        size = path.stat().st_size
-        if size > MAX_STUDY_FILE_BYTES:
-            raise StudyError(f"{path}: {size:,} bytes is too large for a study file (at most "
-                             f"{MAX_STUDY_FILE_BYTES:,}); is it one?")
-        data = path.read_bytes()
-    except OSError as e:
-        raise StudyError(f"{path}: cannot read: {e.strerror or e}") from e
-    try:
-        spec = tomllib.loads(data.decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise StudyError(f"{path}: not UTF-8 text (byte {e.start}); a study file is TOML") from e
-    except tomllib.TOMLDecodeError as e:
-        raise StudyError(f"{path}: not valid TOML: {str(e).splitlines()[0]}") from e
-    except RecursionError as e:
-        raise StudyError(f"{path}: not a study: its values are nested too deeply to read") from e
+    spec = read_toml(path, what="study file", max_bytes=MAX_STUDY_FILE_BYTES, error=StudyError)
     return from_mapping(spec, path.stem, max_points=max_points)
 
 
