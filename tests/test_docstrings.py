@@ -4,7 +4,8 @@ Public: a name in a public module's ``__all__`` (a module whose name has no lead
 without ``__all__``, every name without a leading underscore that the module defines; and the public methods of
 such a class. A parameter is documented when it names an entry of the docstring's Google-style ``Args:`` (or
 ``Attributes:``, for a class's fields) section: ``name: ...``, ``name (type): ...``, or one entry for several,
-``q0, v0: ...``. An override may rest on the method it overrides. A class's constructor parameters may be
+``q0, v0: ...``. An override may rest on the method it overrides, and a law file's function on the law
+interface's (``lapgrasp.controllers.pd``). A class's constructor parameters may be
 documented by the class or by ``__init__``. ``self``, ``cls``, ``*args`` and ``**kwargs`` need no entry.
 """
 
@@ -84,10 +85,24 @@ def callables() -> dict[str, tuple[object, set[str]]]:
                 continue
             where = f"{obj.__module__}.{obj.__qualname__}" if hasattr(obj, "__qualname__") else f"{name}.{attr}"
             if inspect.isfunction(obj):
-                found[where] = (obj, documented(obj.__doc__))
+                found[where] = (obj, documented(obj.__doc__) | interface(name, attr))
             elif inspect.isclass(obj):
                 found.update(members(obj, where))
     return found
+
+
+def interface(module: str, name: str) -> set[str]:
+    """What the law interface documents for a law file's function (``lapgrasp.controllers.pd``'s entries).
+
+    The interface's arguments are documented once, in ``pd.py``; each other law documents those it uses.
+    """
+    from lapgrasp.loop import LAWS
+
+    law = module.rpartition(".")[2]
+    if module.rpartition(".")[0] != "lapgrasp.controllers" or law not in LAWS or law == "pd":
+        return set()
+    pd = importlib.import_module("lapgrasp.controllers.pd")
+    return documented(getattr(getattr(pd, name, None), "__doc__", None))
 
 
 def members(cls: type, where: str) -> dict[str, tuple[object, set[str]]]:

@@ -11,11 +11,13 @@ import pytest
 
 import lapgrasp
 from lapgrasp import exceptions
+from lapgrasp._moved import MOVED
 
 
 def _modules():
     for info in pkgutil.walk_packages(lapgrasp.__path__, "lapgrasp."):
-        if info.name != "lapgrasp.__main__":  # importing it runs the command line
+        # importing a __main__ runs a command line (lapgrasp's, the viewer's); an old name only warns
+        if info.name.rpartition(".")[2] != "__main__" and info.name not in MOVED:
             yield importlib.import_module(info.name)
 
 

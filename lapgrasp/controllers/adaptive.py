@@ -52,16 +52,10 @@ def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd
     Args:
         q: Position [rad].
         v: Velocity [rad/s].
-        z: ``theta_b`` (``p_b``), then ``tau_I`` (n); unused here.
         qd: Reference position [rad].
         vd: Reference velocity [rad/s].
         ad: Reference acceleration [rad/s^2].
         kp: ``Lambda`` per joint [1/s].
-        kd: ``K_D`` per joint [N m s/rad]; unused here.
-        ki: ``K_I`` per joint [N m/rad]; unused here.
-        lp: ``Gamma`` (``p_b x p_b``, row by row), then ``lo`` and ``hi`` (``p_b`` each); unused here.
-        K: A task-space law's task kinematics; unused here.
-        tw: A task-space law's task work (row 0: the task reference); unused here.
         a_ref: Written: ``a_r`` [rad/s^2].
         v_ref: Written: ``v_r`` [rad/s].
     """
@@ -75,10 +69,7 @@ def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: Fl
     """``Y_b theta_b + K_D s + tau_I`` [N m], ``s = v_r - v``.
 
     Args:
-        tau: ``rnea(q, v, a_ref)`` [N m]; unused here.
         z: ``theta_b`` (``p_b``), then ``tau_I`` (n).
-        ko: ``K_O`` per joint [1/s]; unused here.
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
         v: Velocity [rad/s].
         v_ref: The reference velocity ``v_r`` [rad/s].
         kd: ``K_D`` per joint [N m s/rad].
@@ -100,21 +91,12 @@ def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatAr
     """``theta_b' = Gamma Y_b^T s`` (projected on ``[lo, hi]``), ``tau_I' = K_I s``.
 
     Args:
-        u: The command as applied, after saturation [N m]; unused here.
-        q: Position [rad]; unused here.
         v: Velocity [rad/s].
         z: ``theta_b`` (``p_b``), then ``tau_I`` (n).
-        qd: Reference position [rad]; unused here.
         ki: ``K_I`` per joint [N m/rad].
-        ko: ``K_O`` per joint [1/s]; unused here.
-        M: ``M(q)`` (``USES_MASS``); unused here.
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
-        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``); unused here.
-        g: ``g(q)`` [N m] (``USES_MOMENTUM``); unused here.
         Y: The base regressor ``Y_b(q, v, v_r, a_r)``, ``(n, p_b)``.
         v_ref: The reference velocity ``v_r`` [rad/s].
         lp: ``Gamma`` (``p_b x p_b``, row by row), then ``lo`` and ``hi`` (``p_b`` each).
-        tw: A task-space law's task work (row 0: the task reference); unused here.
         zdot: Written: the rate of ``z``.
     """
     n = v.shape[0]

@@ -35,11 +35,7 @@ def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd
         kp: ``K_P`` per joint [1/s^2].
         kd: ``K_D`` per joint [1/s].
         ki: ``K_I`` per joint [1/s^3].
-        lp: A regressor or task-space law's own parameters; unused here.
-        K: A task-space law's task kinematics; unused here.
-        tw: A task-space law's task work (row 0: the task reference); unused here.
         a_ref: Written: the reference acceleration [rad/s^2].
-        v_ref: Written by a regressor law: the reference velocity [rad/s]; unused here.
     """
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i]) + ki[i] * z[i]
@@ -51,13 +47,6 @@ def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: Fl
 
     Args:
         tau: ``rnea(q, v, a_ref)`` [N m].
-        z: The integral of the error ``q_d - q`` [rad s]; unused here.
-        ko: ``K_O`` per joint [1/s]; unused here.
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
-        v: Velocity [rad/s]; unused here.
-        v_ref: A regressor law's reference velocity [rad/s]; unused here.
-        kd: ``K_D`` per joint [1/s]; unused here.
-        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
         u: Written: the command before saturation [N m].
     """
     for i in range(tau.shape[0]):
@@ -70,21 +59,8 @@ def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatAr
     """``z' = q_d - q`` [rad].
 
     Args:
-        u: The command as applied, after saturation [N m]; unused here.
         q: Position [rad].
-        v: Velocity [rad/s]; unused here.
-        z: The integral of the error ``q_d - q`` [rad s]; unused here.
         qd: Reference position [rad].
-        ki: ``K_I`` per joint [1/s^3]; unused here.
-        ko: ``K_O`` per joint [1/s]; unused here.
-        M: ``M(q)`` (``USES_MASS``); unused here.
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
-        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``); unused here.
-        g: ``g(q)`` [N m] (``USES_MOMENTUM``); unused here.
-        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
-        v_ref: A regressor law's reference velocity [rad/s]; unused here.
-        lp: A regressor or task-space law's own parameters; unused here.
-        tw: A task-space law's task work (row 0: the task reference); unused here.
         zdot: Written: the rate of ``z``.
     """
     for i in range(q.shape[0]):

@@ -35,10 +35,6 @@ def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: Fl
         z: The observer state ``w`` [N m s].
         ko: ``K_O`` per joint [1/s].
         p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``).
-        v: Velocity [rad/s]; unused here.
-        v_ref: A regressor law's reference velocity [rad/s]; unused here.
-        kd: ``K_D`` per joint [1/s]; unused here.
-        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
         u: Written: the command before saturation [N m].
     """
     for i in range(tau.shape[0]):
@@ -53,19 +49,11 @@ def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatAr
     Args:
         u: The command as applied, after saturation [N m].
         q: Position [rad].
-        v: Velocity [rad/s]; unused here.
         z: The observer state ``w`` [N m s].
-        qd: Reference position [rad]; unused here.
-        ki: ``K_I`` per joint [1/s^3]; unused here.
         ko: ``K_O`` per joint [1/s].
-        M: ``M(q)`` (``USES_MASS``); unused here.
         p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``).
         ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``).
         g: ``g(q)`` [N m] (``USES_MOMENTUM``).
-        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
-        v_ref: A regressor law's reference velocity [rad/s]; unused here.
-        lp: A regressor or task-space law's own parameters; unused here.
-        tw: A task-space law's task work (row 0: the task reference); unused here.
         zdot: Written: the rate of ``z``.
     """
     for i in range(q.shape[0]):

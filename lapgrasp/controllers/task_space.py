@@ -83,12 +83,10 @@ def acceleration(  # noqa: C901 - a numba-compiled law, kept in one piece for sp
         ad: Reference acceleration [rad/s^2].
         kp: The null-space posture's ``K_P`` per joint [1/s^2].
         kd: The null-space posture's ``K_D`` per joint [1/s].
-        ki: ``K_I`` per joint [1/s^3]; unused here.
         lp: The task's gains and geometry (:data:`LP_SIZE` values, ``LP_*``).
         K: The task kinematics of :data:`FRAMES`.
         tw: The task work (:data:`ROWS` rows): row 0 the task reference, the others the law's scratch.
         a_ref: Written: the reference acceleration [rad/s^2].
-        v_ref: Written by a regressor law: the reference velocity [rad/s]; unused here.
     """
     n = q.shape[0]
     dr = n + _DRIFT
@@ -247,13 +245,6 @@ def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: Fl
 
     Args:
         tau: ``rnea(q, v, a_ref)`` [N m].
-        z: The integrals of the tip, RCM and orientation errors (3 each, world frame); unused here.
-        ko: ``K_O`` per joint [1/s]; unused here.
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
-        v: Velocity [rad/s]; unused here.
-        v_ref: A regressor law's reference velocity [rad/s]; unused here.
-        kd: The null-space posture's ``K_D`` per joint [1/s]; unused here.
-        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
         u: Written: the command before saturation [N m].
     """
     for i in range(tau.shape[0]):
@@ -266,20 +257,6 @@ def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatAr
     """The errors of the tip [m], the RCM [m] and the orientation [rad], as ``acceleration`` left them.
 
     Args:
-        u: The command as applied, after saturation [N m]; unused here.
-        q: Position [rad]; unused here.
-        v: Velocity [rad/s]; unused here.
-        z: The integrals of the tip, RCM and orientation errors (3 each, world frame); unused here.
-        qd: Reference position [rad]; unused here.
-        ki: ``K_I`` per joint [1/s^3]; unused here.
-        ko: ``K_O`` per joint [1/s]; unused here.
-        M: ``M(q)`` (``USES_MASS``); unused here.
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
-        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``); unused here.
-        g: ``g(q)`` [N m] (``USES_MOMENTUM``); unused here.
-        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
-        v_ref: A regressor law's reference velocity [rad/s]; unused here.
-        lp: The task's gains and geometry (:data:`LP_SIZE` values, ``LP_*``); unused here.
         tw: The task work (:data:`ROWS` rows): row 0 the task reference, the others the law's scratch.
         zdot: Written: the rate of ``z``.
     """

@@ -31,12 +31,6 @@ def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: Fl
     Args:
         tau: ``rnea(q, v, a_ref)`` [N m].
         z: The integral torque ``tau_I`` [N m].
-        ko: ``K_O`` per joint [1/s]; unused here.
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
-        v: Velocity [rad/s]; unused here.
-        v_ref: A regressor law's reference velocity [rad/s]; unused here.
-        kd: ``K_D`` per joint [1/s]; unused here.
-        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
         u: Written: the command before saturation [N m].
     """
     for i in range(tau.shape[0]):
@@ -49,21 +43,10 @@ def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatAr
     """``tau_I' = M(q) K_I (q_d - q)`` [N m/s].
 
     Args:
-        u: The command as applied, after saturation [N m]; unused here.
         q: Position [rad].
-        v: Velocity [rad/s]; unused here.
-        z: The integral torque ``tau_I`` [N m]; unused here.
         qd: Reference position [rad].
         ki: ``K_I`` per joint [1/s^3].
-        ko: ``K_O`` per joint [1/s]; unused here.
         M: ``M(q)`` (``USES_MASS``).
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``); unused here.
-        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``); unused here.
-        g: ``g(q)`` [N m] (``USES_MOMENTUM``); unused here.
-        Y: A regressor law's base regressor ``Y_b(q, v, v_ref, a_ref)``, ``(n, p_b)``; unused here.
-        v_ref: A regressor law's reference velocity [rad/s]; unused here.
-        lp: A regressor or task-space law's own parameters; unused here.
-        tw: A task-space law's task work (row 0: the task reference); unused here.
         zdot: Written: the rate of ``z``.
     """
     n = q.shape[0]
@@ -79,6 +62,6 @@ def torque_per_state(ki: FloatArray, mass_diagonal: FloatArray) -> FloatArray:
 
     Args:
         ki: ``K_I`` per joint [1/s^3].
-        mass_diagonal: ``M_jj(q)`` per joint [kg m^2]; unused here.
+        mass_diagonal: ``M_jj(q)`` per joint [kg m^2]; unused here (the state is a torque already).
     """
     return 1.0 + 0.0 * ki
