@@ -373,6 +373,7 @@ def first_line(e: BaseException) -> str:
 #: (```zmq_port```), and the command line says ``--zmq-port`` (:func:`command_line`).
 CLI_ARGUMENTS = ("host", "port", "zmq_port", "browser_timeout", "scheduler", "workers", "dask_local", "out")
 _ARGUMENT = re.compile(r"`(" + "|".join(CLI_ARGUMENTS) + r")`")
+_FLAG = re.compile(r"(?<![\w-])--(" + "|".join(a.replace("_", "-") for a in CLI_ARGUMENTS) + r")(?![\w-])")
 
 
 def command_line(message: str) -> str:
@@ -385,3 +386,14 @@ def command_line(message: str) -> str:
         message: The library's message.
     """
     return _ARGUMENT.sub(lambda m: "--" + m[1].replace("_", "-"), message)
+
+
+def library_words(message: str) -> str:
+    """The inverse of :func:`command_line`: each flag of :data:`CLI_ARGUMENTS` back to its backticked argument.
+
+    For a message a command-line process wrote that the library passes on (the viewer server's).
+
+    Args:
+        message: The command line's message.
+    """
+    return _FLAG.sub(lambda m: f"`{m[1].replace('-', '_')}`", message)

@@ -171,3 +171,24 @@ def test_the_public_functions_whose_booleans_became_keyword_only_accept_them_by_
     with pytest.warns(DeprecationWarning, match="pass saturate by keyword"):
         controller = lapgrasp.ComputedTorque(robot, Gains.of(2, 100.0, 20.0), True)
     assert controller.saturate and controller.limit is not None
+
+
+def test_the_old_viewer_server_name_still_runs_as_a_script():
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-m", "lapgrasp.viewer_server", "--help"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0 and "--zmq-port" in done.stdout, done.stderr
+
+
+def test_a_warning_inside_a_shimmed_function_points_at_its_caller(tmp_path):
+    import pinocchio as pin
+
+    from lapgrasp.codegen import compile_dynamics
+    from lapgrasp.exceptions import CodegenCacheWarning
+
+    folder = tmp_path / "not-a-folder"
+    folder.write_text("a file where the cache would go")
+    with pytest.warns(CodegenCacheWarning) as caught:
+        compile_dynamics(pin.buildSampleModelManipulator(), cache_dir=folder, verify=False)
+    assert caught[0].filename == __file__

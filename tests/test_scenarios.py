@@ -195,3 +195,19 @@ def test_one_number_stands_for_x_y_and_z():
     spec["disturbance"] = {"type": "tool-force", "value": [1.0, 2.0]}
     with pytest.raises(ScenarioError, match=r"disturbance.value must be 3 numbers \(x, y, z\), or one for all"):
         from_mapping(spec)
+
+
+def test_controller_keys_read_as_they_did_before_they_moved_beside_their_classes():
+    # allow_unstable = false says nothing, so every computed-torque law takes it; true needs an integral
+    pd = load_scenario("paper-fig6").with_changes(controller={"allow_unstable": False}).build().controller
+    assert not pd.integral
+    with pytest.raises(ScenarioError, match="allow_unstable applies to integral controllers only"):
+        load_scenario("paper-fig6").with_changes(controller={"allow_unstable": True})
+    # the task law's triples take one number for kp, kd and ki; orientation names its one value
+    short = {"duration": 0.05}
+    controller = load_scenario("panda-trocar-suture").with_changes(
+        top=short, controller={"rcm_gains": 400.0}).build().controller
+    assert controller.rcm_gains.tolist() == [400.0] * 3
+    with pytest.raises(ScenarioError, match=r'orientation must be "initial" \(hold the tip\'s initial orientation\), '
+                                            r"got True"):
+        load_scenario("panda-trocar-suture").with_changes(top=short, controller={"orientation": True})

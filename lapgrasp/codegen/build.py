@@ -308,7 +308,7 @@ def _load_source(folder: Path, name: str, source: str) -> tuple[dict[str, Any], 
     except OSError as e:
         warnings.warn(f"lapgrasp: cannot cache generated dynamics in {folder} ({e.strerror or e}); compiling them "
                       "in memory, again in every process. Set LAPGRASP_CACHE to a writable folder.",
-                      CodegenCacheWarning, stacklevel=3)
+                      CodegenCacheWarning, stacklevel=4)  # past the keyword shim
         namespace: dict[str, Any] = {"__name__": name}
         exec(compile(source, f"<lapgrasp generated dynamics {name}>", "exec"), namespace)  # noqa: S102
         return namespace, None, False
@@ -341,7 +341,7 @@ def _dispatchers(namespace: dict[str, Any], wanted: dict[str, tuple[int, ...]], 
         if not cache:
             raise
         warnings.warn(f"lapgrasp: numba cannot cache beside {path} ({e}); compiling in memory",
-                      CodegenCacheWarning, stacklevel=3)
+                      CodegenCacheWarning, stacklevel=4)  # past the keyword shim
         cache = False
         dispatchers = {fn: numba.njit(**_jit_options(cache=False))(namespace[fn]) for fn in wanted}
     return dispatchers, cache

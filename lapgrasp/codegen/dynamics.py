@@ -36,6 +36,9 @@ from . import expr as E
 from .tree import Frame, Joint, Tree, Vec3
 
 Ex = E.Expr
+# Fixed-length tuples, 3 and 3 x 3. A tuple built by a generator (tuple(... for j in range(3))) is
+# tuple[Ex, ...] to mypy, so the helpers that build one say `type: ignore[return-value]`: the length is 3 by
+# construction.
 V3 = tuple[Ex, Ex, Ex]
 M3 = tuple[V3, V3, V3]
 Motion = tuple[V3, V3]  # (linear, angular)

@@ -55,6 +55,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.blas import dsymv
 
+from .._io import show
 from .._moved import keywords_were_positional
 from ..exceptions import ControllerError, ScenarioError, UnstableGainsWarning
 from ..loop import ANTI_WINDUP, LoopOptions, law_index, law_module, reference_control
@@ -185,11 +186,10 @@ _OPTION_KEYS = {
     "anti_windup": Key('with saturate: "conditional" or "back-calculation" (none if absent)', default=None,
                        kind="text"),
     "tracking_time": Key("T_t of back-calculation", "s", 0.05, "positive"),
+    "allow_unstable": Key("accept Routh-Hurwitz-unstable gains, with a warning (integral laws)", default=False,
+                          kind="bool"),
 }
-_INTEGRAL_KEYS = {
-    "ki": Key("K_I per joint (Routh-Hurwitz: k_d k_p > k_i)", "1/s^3"),
-    "allow_unstable": Key("accept Routh-Hurwitz-unstable gains, with a warning", default=False, kind="bool"),
-}
+_INTEGRAL_KEYS = {"ki": Key("K_I per joint (Routh-Hurwitz: k_d k_p > k_i)", "1/s^3")}
 #: What a key means to a law that does not take it: the hint its refusal gives.
 _ELSEWHERE = {
     "ki": "[controller] ki is given, but type {type!r} has no integral action; use 'computed-torque-integral' or "
@@ -255,6 +255,8 @@ class Controller(Typed):
         for key, message in _ELSEWHERE.items():
             if key in table and key not in cls.KEYS:
                 raise ScenarioError(message.format(type=table.get("type", cls.TOML_TYPE)))
+        if table.get("allow_unstable") is True and not cls.integral:  # false says nothing: it is accepted
+            raise ScenarioError(_ELSEWHERE["allow_unstable"])
 
     @classmethod
     def from_table(cls, table: Mapping[str, Any], model: Robot, *,
@@ -725,10 +727,11 @@ class TaskSpaceComputedTorque(Controller):
         "kp": Key("the tip's K_P, one number or one per world axis", "1/s^2", kind="xyz"),
         "kd": Key("the tip's K_D", "1/s", kind="xyz"),
         "ki": Key("the tip's K_I (0: PD)", "1/s^3", 0.0, "xyz"),
-        "rcm_gains": Key("(kp, kd, ki) of the RCM error; default the tip's", "1/s^2, 1/s, 1/s^3", None, "vector"),
+        "rcm_gains": Key("(kp, kd, ki) of the RCM error, or one number for all three; default the tip's",
+                          "1/s^2, 1/s, 1/s^3", None, "vector"),
         "orientation": Key('"initial": hold the tip\'s initial orientation (none if absent)', "", None, "text"),
-        "orientation_gains": Key("(kp, kd, ki) of the orientation error; default the tip's", "1/s^2, 1/s, 1/s^3",
-                                 None, "vector"),
+        "orientation_gains": Key("(kp, kd, ki) of the orientation error, or one number for all three; default the "
+                                 "tip's", "1/s^2, 1/s, 1/s^3", None, "vector"),
         "posture_kp": Key("the null-space posture's K_P per joint", "1/s^2", 25.0),
         "posture_kd": Key("the null-space posture's K_D per joint", "1/s", 10.0),
         "damping": Key("mu of the damped least squares (0: the exact pseudo-inverse)", "", 1e-3, "number"),
@@ -758,16 +761,21 @@ class TaskSpaceComputedTorque(Controller):
             ScenarioError: a bad key, or ``orientation`` other than ``"initial"``.
         """
         cls.refuse_foreign(table)
+        if "orientation" in table and table["orientation"] != "initial":
+            raise ScenarioError(f'[controller] orientation must be "initial" (hold the tip\'s initial orientation), '
+                                f"got {show(table['orientation'])}")
         args = read_keys(cls.SECTION, cls.KEYS, table, model.nv)
         for key in MODEL_KEYS:
             args.pop(key)
+        for key in ("rcm_gains", "orientation_gains"):  # one number stands for kp, kd and ki
+            if key in table and not isinstance(table[key], list):
+                args[key] = np.full(3, args[key][0])
         if path is None:
             raise ControllerError("a task-space law needs path, the tip's reference t -> (x_d, v_d, a_d)")
         orientation = args.pop("orientation")
         if orientation is not None:
-            if orientation != "initial" or q0 is None:
-                raise ScenarioError(f'[controller] orientation must be "initial" (hold the tip\'s initial '
-                                    f"orientation), got {orientation!r}")
+            if q0 is None:
+                raise ControllerError('orientation = "initial" needs q0, the configuration whose tip rotation to hold')
             data = model.model.createData()
             pin.framesForwardKinematics(model.model, data, np.asarray(q0, dtype=float))
             orientation = data.oMf[model.frame_id(tip_frame)].rotation.copy()

@@ -948,7 +948,7 @@ class Viewer:
                         if self.geometry == "visual" and _collision_stand_ins(self.robot) else "")
                 warnings.warn(f"the scene alone takes {base / 1e6:.1f} MB (meshes): the replay will exceed "
                               f"{budget / 1e6:.1f} MB at {MIN_FPS:g} frames per second{hint}", UserWarning,
-                              stacklevel=2)
+                              stacklevel=3)  # the caller of record(), past the keyword shim
         frames = self._frames(result, fps)
         rate = 1.0 / (frames[1] - frames[0]) / result.dt if frames.size > 1 else fps
         anim = meshcat.animation.Animation(default_framerate=rate)

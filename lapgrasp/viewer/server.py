@@ -40,7 +40,7 @@ import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from .._io import command_line
+from .._io import command_line, library_words
 from ..exceptions import ViewerError
 
 DEFAULT_HOST = "127.0.0.1"
@@ -569,7 +569,8 @@ class ViewerServer:
         while time.monotonic() < deadline and not (self.zmq_url and self.web_url):
             if self.process.poll() is not None:
                 err = self.process.stderr.read().strip().splitlines() if self.process.stderr else []
-                raise ViewerError(next((e[len(_ERROR_PREFIX):] for e in reversed(err) if e.startswith(_ERROR_PREFIX)),
+                raise ViewerError(next((library_words(e[len(_ERROR_PREFIX):]) for e in reversed(err)
+                                        if e.startswith(_ERROR_PREFIX)),
                                        f"the viewer server exited at start: {err[-1] if err else 'no message'}"))
             for line in list(lines):
                 if m := re.match(r"zmq_url=(\S+)", line):
