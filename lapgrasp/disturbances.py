@@ -190,13 +190,7 @@ class ConstantDisturbance(Disturbance):
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ConstantDisturbance:
         """The disturbance a scenario's table describes, with its ``sensor`` sub-table.
 
-        Args:
-            table: The table read.
-            n: The number of joints.
-            section: The table's name for the messages (default :data:`SECTION`).
-
-        Raises:
-            ScenarioError: an unknown or missing key, or a value of the wrong kind.
+        The arguments and errors are :meth:`lapgrasp.schema.Declared.from_table`'s.
         """
         section = section or cls.SECTION
         kwargs = read_keys(section, cls.KEYS, table, n)
@@ -302,13 +296,8 @@ class PhysiologicalTremor(Disturbance):
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> PhysiologicalTremor:
         """The tremor a scenario's table describes (:meth:`lapgrasp.tremor.TremorSignal.from_table`).
 
-        Args:
-            table: The table read.
-            n: The number of joints.
-            section: The table's name for the messages (default :data:`SECTION`).
-
-        Raises:
-            ScenarioError: an unknown or missing key, a value of the wrong kind, or a tremor it cannot be.
+        The arguments are :meth:`lapgrasp.schema.Declared.from_table`'s; a tremor it cannot be is a
+        :class:`~lapgrasp.exceptions.ScenarioError` too.
         """
         return cls(TremorSignal.from_table(table, n, section or cls.SECTION))
 
