@@ -351,13 +351,8 @@ class ToolForce(Disturbance):
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ToolForce:
         """The constant tool force a scenario's table describes.
 
-        Args:
-            table: The table read.
-            n: The number of joints (unused: the force has 3 components whatever the plant).
-            section: The table's name for the messages (default :data:`SECTION`).
-
-        Raises:
-            ScenarioError: an unknown or missing key, or a value of the wrong kind.
+        The arguments and errors are :meth:`lapgrasp.schema.Declared.from_table`'s; ``n`` is unused (the force
+        has 3 components whatever the plant).
         """
         kwargs = read_keys(section or cls.SECTION, cls.KEYS, table, 3)
         return cls(kwargs["value"], kwargs["frame"])
@@ -444,13 +439,8 @@ class ToolTremor(ToolForce):
     def from_table(cls, table: Mapping[str, Any], n: int, section: str | None = None) -> ToolTremor:
         """The tool tremor a scenario's table describes (3 axes, whatever the plant).
 
-        Args:
-            table: The table read.
-            n: The number of joints (unused: the force has 3 components whatever the plant).
-            section: The table's name for the messages (default :data:`SECTION`).
-
-        Raises:
-            ScenarioError: an unknown or missing key, a value of the wrong kind, or a tremor it cannot be.
+        The arguments and errors are :meth:`lapgrasp.schema.Declared.from_table`'s; ``n`` is unused (the force
+        has 3 components whatever the plant).
         """
         kwargs = read_keys(section or cls.SECTION, cls.KEYS, table, 3)
         return cls(TremorSignal.from_keys(section or cls.SECTION, kwargs), kwargs["frame"])
