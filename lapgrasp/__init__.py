@@ -35,7 +35,7 @@ from .disturbances import (
     ToolTremor,
 )
 from .exceptions import (
-    CodegenCacheWarning,
+    CacheWarning,
     CodegenMismatch,
     CompareError,
     ControllerError,
@@ -65,6 +65,7 @@ from .exceptions import (
     TuneError,
     UnstableGainsWarning,
     UnsupportedJoint,
+    UntrustedCache,
     UntrustedDescriptionWarning,
     ViewerError,
 )
@@ -141,7 +142,7 @@ __all__ = [
     "find_description",
     "load_robot",
     "render_xacro",
-    "CodegenCacheWarning",
+    "CacheWarning",
     "CodegenMismatch",
     "CompareError",
     "DisturbanceError",
@@ -155,6 +156,7 @@ __all__ = [
     "TuneError",
     "UnstableGainsWarning",
     "UnsupportedJoint",
+    "UntrustedCache",
     "UntrustedDescriptionWarning",
     "ViewerError",
     "MissingExtra",

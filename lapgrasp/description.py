@@ -55,14 +55,18 @@ holds lapgrasp elements is refused.
 from __future__ import annotations
 
 import ast
+import atexit
 import builtins
 import contextlib
+import functools
 import hashlib
 import importlib.metadata
 import json
 import math
 import os
 import re
+import shutil
+import tempfile
 import threading
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -79,11 +83,17 @@ import defusedxml.ElementTree as safe_et
 import defusedxml.minidom as safe_minidom
 import numpy as np
 
-from . import limits
+from . import _cache, limits
 from ._io import atomic_write as atomic_write  # re-exported: lapgrasp.description.atomic_write
 from ._io import atomic_write_text as atomic_write_text
 from ._io import replace_atomically as replace_atomically
-from .exceptions import DescriptionError, DescriptionNotFound, NameNotFound, UntrustedDescriptionWarning
+from .exceptions import (
+    CacheWarning,
+    DescriptionError,
+    DescriptionNotFound,
+    NameNotFound,
+    UntrustedDescriptionWarning,
+)
 
 ERD_PREFIX = "example-robot-data:"
 _ERD_DISTRIBUTION = "example-robot-data"
@@ -128,10 +138,8 @@ def builtin_descriptions() -> dict[str, Path]:
 
 
 def cache_dir() -> Path:
-    """Where rendered xacro files are cached: ``$LAPGRASP_CACHE`` or ``~/.cache/lapgrasp``."""
-    root = os.environ.get("LAPGRASP_CACHE")
-    path = Path(root) if root else Path.home() / ".cache" / "lapgrasp"
-    return path / "urdf"
+    """Where rendered xacro files are cached: ``$LAPGRASP_CACHE/urdf`` or ``~/.cache/lapgrasp/urdf``."""
+    return _cache.folder("urdf")
 
 
 def example_robot_data_share() -> Path:
@@ -272,8 +280,9 @@ def xacro_arguments(path: str | Path) -> dict[str, str | None]:
 
 # -- xacro arguments: values are data ------------------------------------------
 
-#: A plain string argument: what a name, a mesh stem or a colour can need, and nothing xacro would evaluate.
-_PLAIN_ARG = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,255}")
+#: A plain string argument: what a name, a mesh stem, a colour or a relative folder (``.``) can need, and nothing
+#: xacro would evaluate: 1 to 256 ASCII letters, digits and ``. _ + -``, any of them first, as the refusal says.
+_PLAIN_ARG = re.compile(r"[A-Za-z0-9_.+-]{1,256}")
 _BOOLEANS = {"true": "true", "false": "false", "True": "true", "False": "false"}
 
 
@@ -639,12 +648,19 @@ def _dependencies(files: list[Path]) -> dict[str, object]:
     return {"files": hashes, "env": {k: os.environ.get(k) for k in sorted(names)}}
 
 
-def _dependencies_unchanged(manifest: Path) -> bool:
+def _dependencies_unchanged(manifest: Path, target: Path) -> bool:
+    """Whether ``target``, a cached rendering, is the one ``manifest`` recorded, from the same inputs.
+
+    The manifest must name at least one input (the xacro file itself) and hold the hash of the
+    rendered URDF: an edited rendering, or a manifest that lists nothing, is rendered again.
+    """
     try:
         recorded = json.loads(manifest.read_text(encoding="utf-8"))
         files = [Path(f) for f in recorded["files"]]
-        return all(f.is_file() for f in files) and _dependencies(files) == recorded
-    except (OSError, ValueError, KeyError, TypeError):
+        if not files or recorded.get("urdf") != hashlib.sha256(target.read_bytes()).hexdigest():
+            return False
+        return all(f.is_file() for f in files) and {**_dependencies(files), "urdf": recorded["urdf"]} == recorded
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return False
 
 
@@ -667,24 +683,53 @@ def rendered_urdf(path: str | Path, args: Mapping[str, object] | None = None) ->
     read (includes by any route: relative, ``$(find ...)``, ``$(arg ...)``,
     ``${...}``) has the same hash and the environment variables named by
     ``$(env ...)``/``$(optenv ...)`` have the same values, as recorded in a
-    manifest beside it. Both are written atomically.
+    manifest beside it, and while the rendering itself still has the hash the
+    manifest recorded (a manifest that names no input is invalid). Both are
+    written atomically, into a folder that only this user can write
+    (:func:`lapgrasp._cache.ensure_folder`); if it cannot be written, into a
+    temporary folder of this process's, with a :class:`CacheWarning`.
 
     Args:
         path: The xacro file.
         args: Its arguments (literals: :func:`check_xacro_args`).
+
+    Raises:
+        UntrustedCache: another user can write the cache folder.
     """
     path = Path(path)
     str_args = check_xacro_args(path, args)
-    stem = path.name.removesuffix(".xacro").removesuffix(".urdf")
-    target = cache_dir() / f"{stem}-{_cache_key(path, str_args)}.urdf"
+    stem = "".join(c if c.isascii() and (c.isalnum() or c in "-_.") else "_" for c in
+                   path.name.removesuffix(".xacro").removesuffix(".urdf"))[:48]
+    name = f"{stem}-{_cache_key(path, str_args)}.urdf"
+    try:
+        folder = _cache.ensure_folder(cache_dir())
+    except OSError as e:
+        folder = _memory_folder(cache_dir(), e)
+    target = folder / name
     manifest = target.with_suffix(".deps.json")
-    if target.is_file() and _dependencies_unchanged(manifest):
+    if target.is_file() and _dependencies_unchanged(manifest, target):
         return target
     text, files = _render(path, str_args)
     validate_urdf_text(text, str(path))
+    deps = {**_dependencies(files), "urdf": hashlib.sha256(text.encode("utf-8")).hexdigest()}
     atomic_write_text(target, text)
-    atomic_write_text(manifest, json.dumps(_dependencies(files), indent=1, sort_keys=True) + "\n")
+    atomic_write_text(manifest, json.dumps(deps, indent=1, sort_keys=True) + "\n")
     return target
+
+
+@functools.lru_cache(maxsize=1)
+def _process_folder() -> Path:
+    folder = Path(tempfile.mkdtemp(prefix="lapgrasp-urdf-"))  # 0700, this process's alone
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return folder
+
+
+def _memory_folder(wanted: Path, e: OSError) -> Path:
+    """A private temporary folder for this process's renderings, with a warning, when ``wanted`` fails."""
+    warnings.warn(f"lapgrasp: cannot cache rendered xacro in {wanted} ({e.strerror or e}); rendering it again "
+                  f"in every process. Set {_cache.ENV} to a writable folder of your own.",
+                  CacheWarning, stacklevel=4)
+    return _process_folder()
 
 
 def _floats(el: Element, attr: str, path: str, what: str) -> np.ndarray:

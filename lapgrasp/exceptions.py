@@ -248,8 +248,27 @@ class ReferenceSpecError(LapgraspError, ValueError):
     """A reference that cannot be built as asked."""
 
 
-class CodegenCacheWarning(LapgraspWarning):
-    """Generated dynamics could not be cached: they were compiled in memory, and will be again next time."""
+class UntrustedCache(LapgraspError, ValueError):
+    """A cache folder, a file in it or a folder above it that another user could write: lapgrasp will not use it.
+
+    Args:
+        message: The problem and the fix, on one line.
+        path: The path that failed the check.
+
+    Attributes:
+        path: The path that failed the check.
+    """
+
+    def __init__(self, message: str, path: str = "") -> None:
+        self.path = path
+        super().__init__(message)
+
+    def __reduce__(self) -> tuple[type[UntrustedCache], tuple[str, str]]:
+        return type(self), (str(self), self.path)
+
+
+class CacheWarning(LapgraspWarning):
+    """The cache could not be written: generated dynamics were compiled, or xacro rendered, for this process only."""
 
 
 class TuneError(LapgraspError, ValueError):

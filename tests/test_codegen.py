@@ -23,7 +23,7 @@ from conftest import GRASPER_XACRO, REPO, SECTION5_XACRO, WRIST
 
 import lapgrasp
 from lapgrasp.codegen import (
-    CodegenCacheWarning,
+    CacheWarning,
     compile_dynamics,
     generate,
     inertial_parameters,
@@ -445,7 +445,7 @@ def test_second_process_loads_the_compiled_code(tmp_path, capfd):
     err = capfd.readouterr().err
     assert "lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) once; later runs load it from" in err
     assert not cold.loaded_from_cache and cold.path.parent == folder and cold.path.is_file()
-    assert cold.path.stem.startswith("lapgrasp_dynamics_section5_two_link_")
+    assert cold.path.stem == f"lapgrasp_dynamics_{cold.key[:24]}"  # a hash: no name of the model's in a file name
     t0 = time.perf_counter()
     same = compile_dynamics(perturbed(robot.model), frames=["tip"], cache_dir=folder)
     memo_seconds = time.perf_counter() - t0
@@ -481,7 +481,7 @@ def test_unwritable_cache_warns_once_and_still_works(tmp_path, section5, capfd):
     assert "lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) in memory, for this process only" in \
         capfd.readouterr().err
     ours = [w for w in caught if issubclass(w.category, LapgraspWarning)]
-    assert len(ours) == 1 and issubclass(ours[0].category, CodegenCacheWarning)
+    assert len(ours) == 1 and issubclass(ours[0].category, CacheWarning)
     assert "compiling them in memory" in str(ours[0].message)
     assert dyn.path is None and not dyn.loaded_from_cache
     q, v, a = next(states(section5))
@@ -495,7 +495,7 @@ def test_read_only_cache_folder_warns(tmp_path, section5):
     folder.mkdir()
     folder.chmod(0o500)
     try:
-        with pytest.warns(CodegenCacheWarning):
+        with pytest.warns(CacheWarning):
             compile_dynamics(section5.model, cache_dir=folder)
     finally:
         folder.chmod(0o700)

@@ -185,10 +185,10 @@ def test_a_warning_inside_a_shimmed_function_points_at_its_caller(tmp_path):
     import pinocchio as pin
 
     from lapgrasp.codegen import compile_dynamics
-    from lapgrasp.exceptions import CodegenCacheWarning
+    from lapgrasp.exceptions import CacheWarning
 
     folder = tmp_path / "not-a-folder"
     folder.write_text("a file where the cache would go")
-    with pytest.warns(CodegenCacheWarning) as caught:
+    with pytest.warns(CacheWarning) as caught:
         compile_dynamics(pin.buildSampleModelManipulator(), cache_dir=folder, verify=False)
     assert caught[0].filename == __file__

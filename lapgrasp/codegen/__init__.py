@@ -24,7 +24,7 @@ with ``dM/dt = C + C^T`` and ``C v = nle - g`` (Pinocchio's
 ``computeCoriolisMatrix``): ``C^T v`` is the same for all of them.
 """
 
-from ..exceptions import CodegenCacheWarning, CodegenMismatch, UnsupportedJoint
+from ..exceptions import CacheWarning, CodegenMismatch, UnsupportedJoint
 from .build import CompiledDynamics, CompiledFrame, compile_dynamics, default_cache_dir
 from .oracle import TOLERANCE, verify
 from .source import CODEGEN_VERSION, choose_forward_method, generate, operation_counts
@@ -33,7 +33,7 @@ from .tree import PER_BODY, inertial_parameters
 __all__ = [
     "CODEGEN_VERSION",
     "TOLERANCE",
-    "CodegenCacheWarning",
+    "CacheWarning",
     "CodegenMismatch",
     "PER_BODY",
     "CompiledDynamics",

@@ -1,24 +1,25 @@
 """Compiling generated dynamics with numba, once per model geometry and machine.
 
 The generated source is written to a cache folder as a module whose name is
-a sha256 key of the source, numba's version and :data:`CODEGEN_VERSION`. The
-source holds the geometry only (the inertial parameters are the runtime
-argument ``theta``), so models that differ in masses, inertias or armature
-share the key and the compiled module. It
-is imported from there and its functions are compiled with
-``numba.njit(cache=True)``, so numba keeps the machine code beside it (in
-``__pycache__``) and a later process loads it instead of compiling. The
-module file is written once (atomically) and never rewritten: numba's cache
-is keyed by the source file's modification time.
+a sha256 key of the source, numba's version and :data:`CODEGEN_VERSION`
+(nothing the model calls itself reaches the file name or the source: names
+are data). The source holds the geometry only (the inertial parameters are the runtime argument ``theta``), so models
+that differ in masses, inertias or armature share the key and the compiled
+module. The module is executed from the source generated in this process,
+never from the file (:func:`lapgrasp._cache.load_module`), and its functions
+are compiled with ``numba.njit(cache=True)``, so numba keeps the machine code
+beside it (in ``__pycache__``) and a later process loads it instead of
+compiling. The cache folder and numba's are checked first
+(:mod:`lapgrasp._cache`): only this user may write them. The module file is
+written only when it differs: numba's cache is keyed by the source file's
+modification time.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import os
 import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -28,15 +29,15 @@ from typing import TYPE_CHECKING, Any
 
 import pinocchio as pin
 
-from .._io import replace_atomically
+from .._cache import ENV as CACHE_ENV
+from .._cache import check_numba_caches, ensure_folder, load_module
+from .._cache import folder as cache_folder
 from .._moved import keywords_were_positional
-from ..exceptions import CodegenCacheWarning, FrameNotFound
+from ..exceptions import CacheWarning, FrameNotFound
 from .source import CODEGEN_VERSION, choose_forward_method, generate_from_tree
 from .tree import read_tree
 
 if TYPE_CHECKING:
-    from types import ModuleType
-
     from .tree import Tree
 
 #: A compiled generated function (numba's dispatcher, or a :class:`CheckedOnFirstCall`): it writes its
@@ -45,9 +46,8 @@ Compiled = Callable[..., None]
 
 
 def default_cache_dir() -> Path:
-    """``$LAPGRASP_CACHE/codegen``, or ``~/.cache/lapgrasp/codegen``."""
-    root = os.environ.get("LAPGRASP_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "lapgrasp") / "codegen"
+    """``$LAPGRASP_CACHE/codegen``, or ``~/.cache/lapgrasp/codegen`` (:func:`lapgrasp._cache.folder`)."""
+    return cache_folder("codegen")
 
 
 @dataclass(frozen=True)
@@ -234,55 +234,6 @@ def _cache_key(source: str) -> str:
     return h.hexdigest()
 
 
-def _module_name(tree_name: str, key: str) -> str:
-    stem = "".join(c if c.isalnum() else "_" for c in tree_name.lower())[:32] or "model"
-    return f"lapgrasp_dynamics_{stem}_{key[:24]}"
-
-
-def _write_module(folder: Path, name: str, source: str) -> Path:
-    """The module file, written once: a rewrite would change its time stamp and void numba's cache.
-
-    Written to a temporary file, then hard-linked into place, which fails if
-    another process got there first (its file, the same text, is kept).
-    """
-    path = folder / f"{name}.py"
-    if path.is_file() and path.read_text(encoding="utf-8") == source:
-        return path
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(source)
-        if path.exists():  # not our text (an older generator's?): replace it
-            replace_atomically(tmp, path)
-            return path
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        try:
-            os.link(tmp, path)
-        except FileExistsError:
-            pass
-        except OSError:  # a file system without hard links
-            replace_atomically(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return path
-
-
-def _import(path: Path, name: str) -> ModuleType:
-    """The module ``name`` of the file ``path``: the one imported before, or a fresh import."""
-    if name in sys.modules and getattr(sys.modules[name], "__file__", None) == str(path):
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:  # pragma: no cover - a .py file always has a source loader
-        raise ImportError(f"cannot import the generated module {path}")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 def _index_exists(dispatcher: Any) -> bool:
     """Whether numba's cache has an index for ``dispatcher`` (numba's layout; False if it changed)."""
     try:
@@ -299,19 +250,22 @@ def _jit_options(*, cache: bool) -> dict[str, Any]:
 def _load_source(folder: Path, name: str, source: str) -> tuple[dict[str, Any], Path | None, bool]:
     """The generated module's namespace, its file and whether numba may cache beside it.
 
-    The module is written to ``folder`` and imported from there; if that fails, ``source`` is
-    executed in memory, with a :class:`CodegenCacheWarning` (at :func:`compile_dynamics`' caller).
+    The module is written to ``folder`` (checked: :func:`lapgrasp._cache.ensure_folder`) and executed
+    from ``source`` (:func:`lapgrasp._cache.load_module`); if the folder cannot be written, it lives in
+    memory, with a :class:`CacheWarning` (at :func:`compile_dynamics`' caller).
+
+    Raises:
+        UntrustedCache: another user can write the folder.
     """
     try:
-        path = _write_module(folder, name, source)
-        return vars(_import(path, name)), path, True
+        folder = ensure_folder(folder)
+        path = folder / f"{name}.py"
+        return vars(load_module(path, name, source)), path, True
     except OSError as e:
         warnings.warn(f"lapgrasp: cannot cache generated dynamics in {folder} ({e.strerror or e}); compiling them "
-                      "in memory, again in every process. Set LAPGRASP_CACHE to a writable folder.",
-                      CodegenCacheWarning, stacklevel=4)  # past the keyword shim
-        namespace: dict[str, Any] = {"__name__": name}
-        exec(compile(source, f"<lapgrasp generated dynamics {name}>", "exec"), namespace)  # noqa: S102
-        return namespace, None, False
+                      f"in memory, again in every process. Set {CACHE_ENV} to a writable folder.",
+                      CacheWarning, stacklevel=4)  # past the keyword shim
+        return vars(load_module(None, name, source)), None, False
 
 
 def _wanted(tree: Tree) -> dict[str, tuple[int, ...]]:
@@ -329,7 +283,7 @@ def _dispatchers(namespace: dict[str, Any], wanted: dict[str, tuple[int, ...]], 
     """Numba's dispatchers of the ``wanted`` functions of ``namespace``, and whether they cache.
 
     If numba finds no writable cache location beside ``path``, they compile in memory, with a
-    :class:`CodegenCacheWarning` (at :func:`compile_dynamics`' caller).
+    :class:`CacheWarning` (at :func:`compile_dynamics`' caller).
     """
     import numba
 
@@ -341,7 +295,7 @@ def _dispatchers(namespace: dict[str, Any], wanted: dict[str, tuple[int, ...]], 
         if not cache:
             raise
         warnings.warn(f"lapgrasp: numba cannot cache beside {path} ({e}); compiling in memory",
-                      CodegenCacheWarning, stacklevel=4)  # past the keyword shim
+                      CacheWarning, stacklevel=4)  # past the keyword shim
         cache = False
         dispatchers = {fn: numba.njit(**_jit_options(cache=False))(namespace[fn]) for fn in wanted}
     return dispatchers, cache
@@ -386,7 +340,7 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
         frames: Frame names or ids whose position, Jacobian and acceleration to compile.
         cache_dir: Where the generated module and numba's cache live
             (default :func:`default_cache_dir`). If it cannot be written, the
-            functions are compiled in memory, with a :class:`CodegenCacheWarning`.
+            functions are compiled in memory, with a :class:`CacheWarning`.
         forward: ``"aba"`` or ``"ldlt"`` for ``aba``; default: the one with fewer operations.
         verify: Compare every function with Pinocchio (:func:`lapgrasp.codegen.verify`), with ``model``'s
             own parameters.
@@ -411,12 +365,14 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
     if memo in _LOADED:
         _BY_GEOMETRY[geometry] = _LOADED[memo]
         return _LOADED[memo]
-    name = _module_name(tree.name, key)
+    name = f"lapgrasp_dynamics_{key[:24]}"  # a hash: names from the model never reach a file name
     label = f"{tree.name!r} ({tree.nv} dof)"
     t0 = time.perf_counter()
     namespace, path, cache = _load_source(folder, name, source)
     wanted = _wanted(tree)
     dispatchers, cache = _dispatchers(namespace, wanted, path, cache=cache)
+    if cache:  # before numba reads an index: it unpickles them
+        check_numba_caches(dispatchers.values())
     eager = {fn: d for fn, d in dispatchers.items() if _base_name(fn) in EAGER}
     misses = _compile_eager(eager, wanted, label, folder, cache=cache)
     seconds = time.perf_counter() - t0
