@@ -6,18 +6,29 @@ STAMP := $(VENV)/.installed-stamp
 RUFF := $(BIN)/ruff check lapgrasp tests benchmarks
 
 .DEFAULT_GOAL := help
-.PHONY: help venv demo test lint bench viewer notebooks notebooks-html schema clean
+.PHONY: help venv lock demo test lint bench viewer notebooks notebooks-html schema clean
 
 help: ## List the targets
 	@grep -hE '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
 
-$(STAMP): pyproject.toml
+# Every package of the dev venv, tools included, pinned for Python 3.10-3.13 on every OS (uv's universal
+# resolution); `make lock` updates it on purpose. pyproject.toml keeps ranges for `pip install lapgrasp`.
+LOCK := requirements.lock
+UV_VERSION := 0.13.15
+
+$(STAMP): pyproject.toml $(LOCK)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
-venv: $(STAMP) ## Create .venv/ and install lapgrasp into it (done on demand by the others)
+venv: $(STAMP) ## Create .venv/ and install the locked packages and lapgrasp into it (done on demand by the others)
+
+lock: ## Update requirements.lock to the newest releases that pyproject.toml's ranges allow
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet uv==$(UV_VERSION)
+	printf 'hatchling\n' | $(BIN)/uv pip compile pyproject.toml - --extra dev --universal --python-version 3.10 \
+		--upgrade --quiet --custom-compile-command 'make lock' -o $(LOCK)
 
 demo: $(STAMP) ## Run the main job on built-in defaults
 	$(BIN)/lapgrasp demo --out out

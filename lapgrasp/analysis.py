@@ -205,7 +205,8 @@ class ErrorDynamics:
             frequency_hz: The frequencies [Hz].
         """
         w = 2 * np.pi * np.atleast_1d(np.asarray(frequency_hz, dtype=float))
-        return 20 * np.log10(np.abs(w**2 * self.frequency_response(frequency_hz)))
+        db: np.ndarray = 20 * np.log10(np.abs(w**2 * self.frequency_response(frequency_hz)))
+        return db
 
     def predicted_band_attenuation_db(self, delta: np.ndarray, dt: float, band: tuple[float, float]) -> float:
         """The band attenuation :func:`band_attenuation_db` predicts for ``delta`` [rad/s^2] sampled at ``dt``.

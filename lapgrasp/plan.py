@@ -174,7 +174,8 @@ def _unit(name: str, value: ArrayLike) -> np.ndarray:
     norm = float(np.linalg.norm(arr))
     if norm < 1e-12:
         raise PlanError(f"{name} must be a non-zero direction, got {value!r}")
-    return arr / norm
+    unit: np.ndarray = arr / norm
+    return unit
 
 
 def _perpendicular(u: np.ndarray) -> np.ndarray:
@@ -333,7 +334,8 @@ class Line(Segment):
         s = -(w @ delta) / (delta @ delta)  # the closest point to the trocar; the wall distance is linear in s
         if not 0 < s < 1:
             return np.empty(0)
-        return self.t0 + self.duration * _profile_inverse(np.array([s]))
+        times: np.ndarray = self.t0 + self.duration * _profile_inverse(np.array([s]))
+        return times
 
 
 @dataclass(kw_only=True)
@@ -422,7 +424,8 @@ class Arc(Segment):
         w, r = cast("FloatArray", self.centre) - trocar, self.radius
         theta = np.concatenate([_stationary_angles(w @ self._e1, w @ self._e2, self.angle),
                                 _stationary_angles(r * normal @ self._e1, r * normal @ self._e2, self.angle)])
-        return self.t0 + self.duration * _profile_inverse(theta / self.angle)
+        times: np.ndarray = self.t0 + self.duration * _profile_inverse(theta / self.angle)
+        return times
 
 
 @dataclass(kw_only=True)

@@ -148,7 +148,8 @@ class TremorSignal:
             t: The times ``(T,)`` [s].
         """
         p = self._p
-        return p["f0"] + p["df"] * np.sin(2 * np.pi * self.drift_rate * np.asarray(t)[:, None] + p["psi"])
+        f: np.ndarray = p["f0"] + p["df"] * np.sin(2 * np.pi * self.drift_rate * np.asarray(t)[:, None] + p["psi"])
+        return f
 
     def __call__(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x, x', x'')`` at time(s) ``t`` [s]: shapes ``(n,)`` or ``(len(t), n)``."""
