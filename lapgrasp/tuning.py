@@ -13,6 +13,10 @@ against its limits, the metrics, the error-dynamics poles with the
 Routh-Hurwitz verdict, a pinned comparison and the 3-D replay), and
 :func:`serve` serves it on loopback: ``lapgrasp tune SCENARIO``. In Jupyter,
 :func:`tune` shows the same page inline.
+
+The server answers only its own pages (a ``Host`` and ``Origin`` among its own
+names, else 403), a page request builds no session until the page's websocket
+reports it drawn, and at most :data:`DEFAULT_MAX_SESSIONS` tabs hold one.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import copy
 import html
 import math
 import secrets
+import socket
+import sys
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -45,13 +51,18 @@ if TYPE_CHECKING:  # pragma: no cover
     from bokeh.document import Document
     from bokeh.models.widgets.sliders import Slider
     from bokeh.plotting import figure
-    from bokeh.server.server import Server
+    from bokeh.server.server import BaseServer
+    from bokeh.server.tornado import BokehTornado
     from tornado.web import RequestHandler
 
     from ._typing import FloatArray
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 5006
+#: Tuning pages a server holds at once (each is a scenario and its runs, about 22 MB): its ``max_sessions``,
+#: ``lapgrasp tune --max-sessions``. A page past it shows one line saying so; a closed page's place is free
+#: again once the server drops its session (about 20 s after).
+DEFAULT_MAX_SESSIONS = 8
 #: Samples per plotted line at most: every k-th sample (k = 16 for a 30 s run at 1 kHz; faster than 30 Hz
 #: detail is thinned, the tremor's 8-12 Hz is not).
 PLOT_POINTS = 2000
@@ -750,66 +761,201 @@ def _time_plot(title: str, y_label: str, **kwargs: Any) -> figure:
     return f
 
 
-def application(scenario: Scenario | str, save_dir: str | Path = ".",
-                replays: ReplayStore | None = None) -> Application:
+def application(scenario: Scenario | str, save_dir: str | Path = ".", replays: ReplayStore | None = None,
+                max_sessions: int = DEFAULT_MAX_SESSIONS) -> Application:
     """The Bokeh application of :func:`make_document` on ``scenario`` (one session per browser tab).
+
+    Bokeh runs the page's function for every page request, an HTTP GET that any web page can make: it only
+    shows "connecting". The tab's :class:`TuneSession` (a scenario build and a run) is made once BokehJS
+    reports the page drawn over its websocket, which opens only from a page of the server itself
+    (:func:`serve`), and only while fewer than ``max_sessions`` tabs hold one. A tab past them says so in
+    one line, and starts by itself once a place is free (a closed tab's about 20 s after it closed).
 
     Args:
         scenario: The base scenario, or its name or file.
         save_dir: The folder the pages save scenarios into.
         replays: Where the pages' 3-D replays are served from; none without it.
+        max_sessions: The most tabs with a session at once (:data:`DEFAULT_MAX_SESSIONS`).
 
     Raises:
-        TuneError: A scenario the tuner cannot take, before any page asks for it.
+        TuneError: A scenario the tuner cannot take, before any page asks for it, or ``max_sessions`` < 1.
     """
     require("bokeh", "tune", "tuning")
     from bokeh.application import Application
     from bokeh.application.handlers.function import FunctionHandler
 
+    limit = _check_max_sessions(max_sessions)
     base = load_scenario(scenario) if isinstance(scenario, (str, Path)) else scenario
     TuneSession(base)  # a scenario the tuner cannot take is refused here, before any page asks
+    live: set[Document] = set()  # the tabs holding a session, until Bokeh drops it
 
     def page(doc: Document) -> None:
-        make_document(doc, base, save_dir, replays)
+        from bokeh.events import DocumentReady
+        from bokeh.models.widgets.markups import Div
+
+        status = Div(text=f"<p>lapgrasp tune: {html.escape(base.name)}: connecting to the server</p>",
+                     name="status")
+        doc.add_root(status)
+        doc.title = f"lapgrasp tune: {base.name}"
+        waiting: list[Any] = []  # the periodic retry of a tab past the limit
+
+        def start() -> None:
+            if doc in live or len(live) >= limit:
+                return
+            for callback in waiting:
+                doc.remove_periodic_callback(callback)
+            waiting.clear()
+            live.add(doc)
+            doc.on_session_destroyed(lambda context: live.discard(doc))
+            doc.remove_root(status)
+            try:
+                make_document(doc, base, save_dir, replays)
+            except BaseException:
+                live.discard(doc)
+                raise
+
+        def ready(event: Any) -> None:  # sent by the page over its websocket, once it is drawn
+            if doc in live or waiting:
+                return
+            start()
+            if doc not in live:
+                status.text = f'<p class="session-limit" style="color:#c00000">{html.escape(_full(limit))}</p>'
+                waiting.append(doc.add_periodic_callback(start, 2000))
+
+        doc.on_event(DocumentReady, ready)
 
     return Application(FunctionHandler(page))
 
 
+def _check_max_sessions(max_sessions: Any) -> int:
+    """``max_sessions`` if it is a whole number >= 1, or a :class:`TuneError`."""
+    if isinstance(max_sessions, bool) or not isinstance(max_sessions, int) or max_sessions < 1:
+        raise TuneError(f"`max_sessions` must be a whole number >= 1, got {max_sessions!r}: the tabs the tuning "
+                        f"server holds at once (default {DEFAULT_MAX_SESSIONS})")
+    return max_sessions
+
+
+def _full(limit: int) -> str:
+    """The one line a tab past the server's ``limit`` shows."""
+    return (f"lapgrasp tune: this server already holds {limit} tuning page{'s' * (limit != 1)}, its limit: this "
+            "one starts by itself about 20 s after another closes, or restart the server with a larger "
+            "--max-sessions (`max_sessions`)")
+
+
+def websocket_origins(host: str, port: int) -> list[str]:
+    """The origins (``name:port``) whose pages may open the tuning server's websocket on ``host``:``port``.
+
+    The server's own names (:func:`lapgrasp.viewer.server.own_names`): loopback only for a loopback
+    ``host``; for ``0.0.0.0`` also this machine's host name, its fully qualified name and their
+    addresses. Never a wildcard, so a page of another site, or of a name rebound to this machine,
+    gets no session.
+
+    Args:
+        host: The address served on (IPv4 or a host name).
+        port: The port served on.
+    """
+    from .viewer.server import own_names
+
+    return [name for name in own_names(host, port) if not name.startswith("[")]  # Bokeh's list takes no IPv6
+
+
 def serve(scenario: Scenario | str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-          save_dir: str | Path = ".") -> Server:
+          save_dir: str | Path = ".", max_sessions: int = DEFAULT_MAX_SESSIONS) -> BaseServer:
     """Start the tuning server on ``host:port`` (not yet serving: call ``server.io_loop.start()``).
 
-    The page is at ``http://host:port/``; each tab's 3-D replay at ``/replay/<tab>-<run>``.
+    The page is at ``http://host:port/``; each tab's 3-D replay at ``/replay/<tab>-<run>``. Every request
+    whose ``Host``, or ``Origin`` when it has one, is not one of the server's own names
+    (:func:`websocket_origins`) is refused with 403, before Bokeh sees it: pages of other sites, and
+    names rebound to this machine (DNS rebinding), get no session.
 
     Args:
         scenario: The base scenario, or its name or file.
         host: The address served on (IPv4 or a host name; ``0.0.0.0`` for every interface).
-        port: The port served on.
+        port: The port served on, 1-65535.
         save_dir: The folder the pages save scenarios into.
+        max_sessions: The most tabs with a session at once (:data:`DEFAULT_MAX_SESSIONS`).
 
     Raises:
-        TuneError: An IPv6 ``host``, or a scenario the tuner cannot take.
+        TuneError: An IPv6 ``host``, a ``port`` out of range, ``max_sessions`` < 1, or a scenario the tuner
+            cannot take.
 
     Returns:
-        The ``bokeh.server.server.Server``.
+        The ``bokeh.server.server.BaseServer``.
     """
     require("bokeh", "tune", "tuning")
-    from bokeh.server.server import Server
+    from bokeh.resources import server_url
+    from bokeh.server.server import BaseServer
+    from bokeh.server.util import bind_sockets
+    from tornado.httpserver import HTTPServer
+    from tornado.ioloop import IOLoop
 
-    replays = ReplayStore()
-    app = application(scenario, save_dir, replays)
+    from .viewer.server import own_names
+
     if ":" in host:  # its origin allowlist splits host:port on the first ':'
         raise TuneError(f"`host` {host}: the tuning server (Bokeh's) takes IPv4 addresses and host names, not "
                         "IPv6; use 127.0.0.1 or localhost")
-    if host in ("0.0.0.0", ""):  # every interface: pages come from whatever name reaches it
-        origins = [f"*:{port}"]
-    else:
-        origins = [f"{host}:{port}"] + ([f"localhost:{port}"] if host == DEFAULT_HOST else [])
-    server = Server({"/": app}, address=host, port=port, allow_websocket_origin=origins,
-                    extra_patterns=[(f"{ReplayStore.PATH}([A-Za-z0-9_-]+)", _replay_handler(replays))],
-                    check_unused_sessions_milliseconds=5000, unused_session_lifetime_milliseconds=15000)
+    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+        raise TuneError(f"`port` must be between 1 and 65535, got {port!r}: choose a free port (default "
+                        f"{DEFAULT_PORT})")
+    replays = ReplayStore()
+    app = application(scenario, save_dir, replays, max_sessions)
+    sockets, port = bind_sockets(host, port)
+    try:
+        page = (f"http://{DEFAULT_HOST}:{port}/ here, or http://{socket.gethostname()}:{port}/"
+                if host in ("", "0.0.0.0") else f"http://{host}:{port}/")
+        tornado_app = _guarded_tornado()(
+            {"/": app}, names=frozenset(own_names(host, port)), page=page,
+            extra_websocket_origins=websocket_origins(host, port), absolute_url=server_url(host or None, port),
+            extra_patterns=[(f"{ReplayStore.PATH}([A-Za-z0-9_-]+)", _replay_handler(replays))],
+            check_unused_sessions_milliseconds=5000, unused_session_lifetime_milliseconds=15000)
+        http = HTTPServer(tornado_app)
+        http.add_sockets(sockets)
+    except BaseException:
+        for sock in sockets:
+            sock.close()
+        raise
+    server = BaseServer(IOLoop.current(), tornado_app, http)
     server.start()
     return server
+
+
+def _guarded_tornado() -> type[BokehTornado]:
+    """Bokeh's tornado application, answering 403 to a request from no page of the server.
+
+    Bokeh checks a websocket's ``Origin`` against its list, but tornado lets a handshake through unchecked
+    when the ``Origin`` names the ``Host`` it was sent to, which is what a page of a name rebound to this
+    machine sends: so every request's ``Host`` and ``Origin`` are checked here first.
+    """
+    from bokeh.server.tornado import BokehTornado
+    from tornado.httputil import HTTPServerRequest
+    from tornado.web import RequestHandler
+
+    from .viewer.server import foreign_request
+
+    class Refused(RequestHandler):
+        def initialize(self, why: str, page: str) -> None:
+            self.why, self.page = why, page
+
+        def prepare(self) -> None:
+            print(f"lapgrasp tune: refused a request: {self.request.method} {self.request.path[:80]!r}: "
+                  f"{self.why}", file=sys.stderr, flush=True)
+            self.set_status(403)
+            self.set_header("Content-Type", "text/plain; charset=utf-8")
+            self.finish(f"lapgrasp tune: refused: {self.why}; open {self.page} (pages of other sites, and names "
+                        "rebound to this machine, cannot use the tuner)\n")
+
+    class GuardedTornado(BokehTornado):
+        def __init__(self, *args: Any, names: frozenset[str], page: str, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.names, self.page = names, page  # its own name:port forms (lower case), and where its page is
+
+        def find_handler(self, request: HTTPServerRequest, **kwargs: Any) -> Any:
+            why = foreign_request(request.headers, self.names)
+            if why is not None:
+                return self.get_handler_delegate(request, Refused, {"why": why, "page": self.page})
+            return super().find_handler(request, **kwargs)
+
+    return GuardedTornado
 
 
 def tune(scenario: Scenario | str, notebook_url: str = "localhost:8888") -> None:

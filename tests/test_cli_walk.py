@@ -38,7 +38,7 @@ KINDS = {
     ("identify", "noise_curve"): None,
     ("demo", "out"): "output-folder",
     ("tune", "scenario"): "input", ("tune", "host"): "host", ("tune", "port"): "port",
-    ("tune", "save_dir"): "output-folder",
+    ("tune", "save_dir"): "output-folder", ("tune", "max_sessions"): "count",
 }
 
 

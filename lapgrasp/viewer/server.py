@@ -16,6 +16,12 @@ unchecked (the page acts on the payload's own ``type``, ``set_control``'s
 an error for a malformed one, and forwards only payloads that are the command
 they claim to be (:func:`check_command`).
 
+Its web server answers only its own pages: a request (the websocket's
+handshake included) whose ``Host``, or ``Origin`` when it has one, is not one
+of the server's own names (:func:`own_names`) gets 403. meshcat's websocket
+took any ``Origin`` that named the ``Host`` it was sent to, which is what a
+page of another site's name rebound to 127.0.0.1 sends (DNS rebinding).
+
 Run it with ``lapgrasp viewer`` or ``python -m lapgrasp.viewer``; from
 Python, :class:`ViewerServer` starts one in a subprocess and stops it.
 """
@@ -36,8 +42,9 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.parse
 import warnings
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from typing import TYPE_CHECKING, Any
 
 from .._io import command_line, library_words
@@ -136,6 +143,106 @@ def exposure_warning(host: str, addresses: Sequence[str] = ()) -> str | None:
             f"who can reach {where} can drive the viewer (draw, replace or delete anything), and the web page "
             "is exposed too; omit `host` to keep the viewer on 127.0.0.1")
 
+
+def _resolve(name: str) -> list[str]:
+    """The addresses ``name`` resolves to (none when it does not)."""
+    try:
+        infos = socket.getaddrinfo(name, None, type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError):
+        return []
+    return list(dict.fromkeys(str(info[4][0]).split("%")[0] for info in infos))
+
+
+def _primary_address() -> list[str]:
+    """This machine's address on its default route, if it has one (a UDP ``connect`` sends nothing)."""
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.connect(("192.0.2.1", 9))  # TEST-NET-1: only the route is looked up
+            return [str(s.getsockname()[0])]
+    except OSError:
+        return []
+
+
+def _interface_addresses() -> list[str]:
+    """The addresses of this machine's network interfaces, where the system lists them (Linux)."""
+    out: list[str] = []
+    if not sys.platform.startswith("linux"):
+        return out
+    import fcntl
+    import struct
+
+    try:
+        interfaces = [name for _, name in socket.if_nameindex()]
+    except OSError:
+        interfaces = []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for name in interfaces:
+            try:  # SIOCGIFADDR: the interface's IPv4 address
+                packed = fcntl.ioctl(s.fileno(), 0x8915, struct.pack("256s", name.encode()[:15]))
+            except OSError:  # no IPv4 address
+                continue
+            out.append(socket.inet_ntoa(packed[20:24]))
+    try:
+        with open("/proc/net/if_inet6") as f:  # one line per IPv6 address: 32 hex digits first
+            out += [str(ipaddress.IPv6Address(int(line.split()[0], 16))) for line in f if line.strip()]
+    except (OSError, ValueError, IndexError):
+        pass
+    return out
+
+
+def own_names(host: str, port: int) -> list[str]:
+    """The ``name:port`` forms by which a browser reaches a server on ``host``:``port``: its own origins.
+
+    A server accepts a request's ``Host`` and ``Origin`` only among these, so a page of another site,
+    or one whose name was rebound to this machine (DNS rebinding), is refused. Never a wildcard:
+
+    - ``host`` itself and the addresses it resolves to;
+    - a loopback ``host`` (127.0.0.1, the default): also ``127.0.0.1`` and ``localhost``;
+    - every interface (``0.0.0.0``, ``::`` or empty): also those, this machine's host name, its fully
+      qualified name, their addresses, its interfaces' addresses and its address on the default route.
+
+    IPv6 addresses are in brackets (``[::1]:7000``), as a ``Host`` header writes them.
+
+    Args:
+        host: The address or name the server listens on.
+        port: The port it listens on.
+    """
+    try:
+        unspecified = ipaddress.ip_address(host).is_unspecified
+    except ValueError:
+        unspecified = not host.strip()
+    names = [host, *_resolve(host)] if host.strip() else []
+    if unspecified or is_loopback(host, names[1:]):
+        names += ["127.0.0.1", "localhost"] + (["::1"] if _ipv6(host) else [])
+    if unspecified:
+        for name in dict.fromkeys((socket.gethostname(), socket.getfqdn())):
+            names += [name, *_resolve(name)]
+        names += _primary_address() + _interface_addresses()
+    out = (f"[{n}]:{port}" if _ipv6(n) else f"{n}:{port}" for n in names if n and "*" not in n)
+    return list(dict.fromkeys(name.lower() for name in out))
+
+
+def foreign_request(headers: Any, names: Collection[str]) -> str | None:
+    """Why a request with these headers is not from a page of this server, or ``None`` if it is.
+
+    Its ``Host`` must be one of ``names`` (:func:`own_names`), and so must its ``Origin`` when it has one
+    (a browser sends it on every websocket handshake and cross-site request) as ``http://`` or ``https://``.
+
+    Args:
+        headers: The request's headers (a mapping; tornado's ``HTTPHeaders`` ignore case).
+        names: The server's own ``name:port`` forms, lower case.
+    """
+    host = str(headers.get("Host") or "").strip().lower()
+    if host not in names:
+        return f"its Host {host[:80]!r} is not this server's"
+    for key in ("Origin", "Sec-WebSocket-Origin"):  # the second: old drafts of the websocket protocol
+        origin = headers.get(key)
+        if origin is None:
+            continue
+        parts = urllib.parse.urlsplit(str(origin).strip())
+        if parts.scheme not in ("http", "https") or parts.netloc.lower() not in names:
+            return f"its {key} {str(origin)[:80]!r} is not this server's"
+    return None
 
 def _probe(host: str, port: int, family: socket.AddressFamily = socket.AF_UNSPEC) -> None:
     """Bind ``host``:``port`` the way tornado will (SO_REUSEADDR, every address of a name), then let go."""
@@ -312,6 +419,7 @@ class _Loopback(_MeshcatBridge):
 
     browser_timeout = BROWSER_TIMEOUT
     addresses: list[str]  # what ``host`` resolves to (:func:`check_address`)
+    names: frozenset[str] = frozenset()  # its own ``name:port`` forms (:func:`own_names`), once listening
     _serial = 0  # requests received
     _awaiting = False  # the last one is not answered yet
     _capture: int | None = None  # the request whose image a browser is to send
@@ -322,10 +430,22 @@ class _Loopback(_MeshcatBridge):
 
         def listen_on_host(port: int, **kwargs: Any) -> Any:
             kwargs.setdefault("address", self.host)
-            return listen(port, **kwargs)
+            server = listen(port, **kwargs)
+            self.names = frozenset(own_names(self.host, port))  # the port it took
+            return server
 
         app.listen = listen_on_host
+        # before meshcat's routes: every request, the websocket's handshake included, is checked first
+        app.default_router.rules.insert(0, _guard_rule(self))
         return app
+
+    def refusal(self, headers: Any) -> str | None:
+        """Why a request with these headers is refused (:func:`foreign_request`), or ``None``.
+
+        Args:
+            headers: The request's headers.
+        """
+        return foreign_request(headers, self.names)
 
     def setup_zmq(self, url: str) -> tuple[Any, Any, str]:
         import zmq
@@ -441,6 +561,28 @@ class _Loopback(_MeshcatBridge):
             except tornado.websocket.WebSocketClosedError:
                 pass  # closing: its on_close drops it from the pool
 
+
+def _guard_rule(bridge: _Loopback) -> Any:
+    """The tornado rule, first of the bridge's, that answers 403 to a request from no page of the bridge."""
+    from tornado.httputil import HTTPServerRequest
+    from tornado.routing import Matcher, Rule
+    from tornado.web import RequestHandler
+
+    class Foreign(Matcher):
+        def match(self, request: HTTPServerRequest) -> dict[str, Any] | None:
+            return None if bridge.refusal(request.headers) is None else {}
+
+    class Refused(RequestHandler):
+        def prepare(self) -> None:
+            why = bridge.refusal(self.request.headers) or "it comes from no page of this server"
+            print(f"lapgrasp viewer: refused a request: {self.request.method} {self.request.path[:80]!r}: {why}",
+                  file=sys.stderr, flush=True)
+            self.set_status(403)
+            self.set_header("Content-Type", "text/plain; charset=utf-8")
+            self.finish(f"lapgrasp viewer: refused: {why}; open {bridge.web_url} on this machine (pages of "
+                        "other sites, and names rebound to this machine, cannot use the viewer)\n")
+
+    return Rule(Foreign(), Refused)
 
 @functools.cache
 def _bridge_class() -> type[_Loopback]:
