@@ -6,6 +6,13 @@ half-written file and a failed write leaves the old file as it was. The
 temporary name carries the writer's process id; a write removes the
 temporaries that writers no longer alive left behind (a SIGKILL mid-write).
 
+Files that belong together (a run's CSV, JSON, figure and table) are written
+inside :func:`write_together`: every one to its temporary first, and only
+when all are complete are they moved onto their targets, so a failure (a
+full disk, a file-size limit) leaves the previous set whole, never half old
+and half new. A write that fails raises :class:`~lapgrasp.exceptions.OutputError`
+naming the file, not its temporary.
+
 :func:`output_file` and :func:`output_folder` check a command's outputs
 before it does any work: not an input, not a folder where a file is meant
 (nor a file where a folder is), a suffix that fits, and a place this process
@@ -14,12 +21,15 @@ may write.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import errno
 import math
 import os
 import re
 import sys
 import tempfile
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +86,184 @@ def replace_atomically(tmp: str | Path, path: Path) -> None:
     os.replace(tmp, path)
 
 
+#: What to do about a write that failed with this errno, for the message.
+_WRITE_FIXES = {
+    errno.ENOSPC: "free some space on its disk and run again",
+    errno.EDQUOT: "free some of your disk quota and run again",
+    errno.EFBIG: "it is larger than the file-size limit (ulimit -f) or the file system allows: raise the limit "
+                 "or write elsewhere",
+    errno.EACCES: "choose a folder you can write to",
+    errno.EPERM: "choose a folder you can write to",
+    errno.EROFS: "the file system is read-only: choose another folder",
+}
+
+
+def _temporary(path: Path) -> str:
+    """A new empty temporary file beside ``path``, named for :func:`remove_stale_temporaries`."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}-",
+                               suffix=f"{_TMP_MARK}{path.suffix}")
+    os.close(fd)
+    return tmp
+
+
+def _second_name(path: Path) -> str:
+    """A temporary name beside ``path`` for its present content: a hard link (no copy), else a copy."""
+    import shutil
+
+    name = _temporary(path)
+    os.unlink(name)
+    try:
+        os.link(path, name, follow_symlinks=False)
+    except OSError:  # a file system without hard links
+        shutil.copy2(path, name, follow_symlinks=False)
+    return name
+
+
+class WriteSet:
+    """Files written together, all or nothing (:func:`write_together` makes one and commits it).
+
+    Each :meth:`stage` writes one file to a temporary beside it; :meth:`commit`
+    moves them all onto their targets once every one is complete, and
+    :meth:`discard` removes them, leaving the targets as they were.
+    """
+
+    def __init__(self) -> None:
+        self._staged: dict[Path, str] = {}  # target -> its complete temporary, in the order staged
+
+    @property
+    def paths(self) -> list[Path]:
+        """The files staged so far, in order."""
+        return list(self._staged)
+
+    def stage(self, path: Path, write: Callable[[str], object]) -> Path:
+        """Have ``write(tmp)`` write ``path``'s temporary now; ``path`` itself changes at :meth:`commit`.
+
+        Args:
+            path: The file to write (its folder is created if missing).
+            write: Writes the whole file at the path it is given.
+
+        Raises:
+            OutputError: the write failed with an OSError (a full disk, a file-size limit), naming ``path``.
+        """
+        path = Path(path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            remove_stale_temporaries(path)
+            tmp = _temporary(path)
+        except OSError as e:
+            raise self._failed(path, e) from e
+        try:
+            write(tmp)
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o666 & ~mask)  # mkstemp's files are the owner's only; outputs are meant to be shared
+        except BaseException as e:
+            Path(tmp).unlink(missing_ok=True)
+            if isinstance(e, OSError):  # pyarrow's and PIL's write errors are OSErrors too
+                raise self._failed(path, e) from e
+            raise
+        previous = self._staged.pop(path, None)
+        if previous is not None:  # staged twice: the later write is the file
+            Path(previous).unlink(missing_ok=True)
+        self._staged[path] = tmp
+        return path
+
+    def _failed(self, path: Path, e: OSError, *, moving: bool = False) -> OutputError:
+        code = e.errno  # pyarrow's strerror is its own sentence ("Error writing bytes to file. Detail: ...")
+        reason = os.strerror(code) if code else e.strerror or first_line(e)
+        fix = _WRITE_FIXES.get(code or 0, "check the folder and run again")
+        others = [p.name for p in self._staged if p != path]
+        if others:
+            kept = f"; no file of this set was replaced ({', '.join([*others, path.name])} keep what they held)"
+        else:
+            kept = "; the previous file keeps what it held"
+        verb = "cannot replace it with its finished temporary" if moving else "cannot write it"
+        return OutputError(f"{path}: {verb}: {reason}{kept}; {fix}")
+
+    def commit(self) -> list[Path]:
+        """Move every staged file onto its target; on any failure put every target back as it was.
+
+        Returns:
+            The files written, in the order staged.
+
+        Raises:
+            OutputError: a move failed (the targets are restored, the temporaries removed), naming the file.
+        """
+        backups: dict[Path, str] = {}  # target -> a second name of its previous content, while moving
+        done: list[Path] = []
+        current: Path | None = None
+        try:
+            for path in self._staged:  # keep what is there reachable, so that a failed move can be undone
+                current = path
+                if os.path.lexists(path):
+                    backups[path] = _second_name(path)
+            for path, tmp in self._staged.items():
+                current = path
+                os.replace(tmp, path)
+                done.append(path)
+        except BaseException as e:
+            error = self._failed(current, e, moving=True) if isinstance(e, OSError) and current else None
+            for path in reversed(done):  # undo: each target as it was
+                with contextlib.suppress(OSError):
+                    if path in backups:
+                        os.replace(backups.pop(path), path)
+                    else:
+                        os.unlink(path)
+            self.discard()
+            for old in backups.values():
+                Path(old).unlink(missing_ok=True)
+            if error is not None:
+                raise error from e
+            raise
+        for old in backups.values():
+            Path(old).unlink(missing_ok=True)
+        written = list(self._staged)
+        self._staged.clear()
+        return written
+
+    def discard(self) -> None:
+        """Remove every staged temporary: the targets stay as they were."""
+        for tmp in self._staged.values():
+            Path(tmp).unlink(missing_ok=True)
+        self._staged.clear()
+
+
+_WRITE_SET: contextvars.ContextVar[WriteSet | None] = contextvars.ContextVar("lapgrasp_write_set", default=None)
+
+
+@contextlib.contextmanager
+def write_together() -> Iterator[WriteSet]:
+    """Write every file of the block all or nothing: each :func:`atomic_write` in it waits for the block's end.
+
+    Inside the block, each write goes to a temporary beside its target; when
+    the block ends without an error, they are all moved onto their targets. If
+    any write fails, or the block raises, no target is touched and the
+    temporaries are removed. A block inside another joins it: the outermost
+    block moves the files. It holds for this thread (a :mod:`contextvars`
+    variable).
+
+    Yields:
+        The set, whose :attr:`WriteSet.paths` are the files staged so far.
+
+    Raises:
+        OutputError: a write or a move failed, naming the file; the previous files are all as they were.
+    """
+    outer = _WRITE_SET.get()
+    if outer is not None:
+        yield outer
+        return
+    files = WriteSet()
+    token = _WRITE_SET.set(files)
+    try:
+        yield files
+    except BaseException:
+        files.discard()
+        raise
+    finally:
+        _WRITE_SET.reset(token)
+    files.commit()
+
+
 def atomic_write(path: Path, write: Callable[[str], object]) -> None:
     """Have ``write(tmp)`` write a temporary file beside ``path``, then move it onto ``path``.
 
@@ -83,24 +271,22 @@ def atomic_write(path: Path, write: Callable[[str], object]) -> None:
     writing fails. The temporary name keeps ``path``'s suffix, for writers
     that choose a format by it (matplotlib's ``savefig``), and carries this
     process's id, so that the next write removes it if this process dies
-    before finishing (:func:`remove_stale_temporaries`).
+    before finishing (:func:`remove_stale_temporaries`). Inside
+    :func:`write_together`, the move waits for the block's end, with the others'.
 
     Args:
         path: The file to write (its folder is created if missing).
         write: Writes the whole file at the path it is given.
+
+    Raises:
+        OutputError: the write failed with an OSError (a full disk, a file-size limit), naming ``path``.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}-",
-                               suffix=f"{_TMP_MARK}{path.suffix}")
-    os.close(fd)
-    try:
-        write(tmp)
-        replace_atomically(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    files = _WRITE_SET.get()
+    if files is not None:
+        files.stage(Path(path), write)
+        return
+    with write_together() as alone:
+        alone.stage(Path(path), write)
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -241,6 +427,95 @@ def read_toml(path: str | Path, *, what: str = "TOML file of lapgrasp's", max_by
         raise error(f"{path}: not valid TOML: {str(e).splitlines()[0]}") from e
     except RecursionError:
         raise error(f"{path}: nested too deeply to be a {what}") from None
+
+
+# -- run files and tables read: sized before they are parsed ------------------------------------------
+
+
+def read_parquet(path: str | Path) -> Any:
+    """The Parquet file ``path`` as a pyarrow Table, once its footer says it fits the limits.
+
+    What the file says of itself is checked before any data is decompressed: the
+    footer's size (``max_json_bytes``: it holds the metadata, lapgrasp's JSON
+    among it), then its rows x columns (``max_cells``). A file of 50,000,000
+    rows of one constant compresses to a few MB, and would take GB to read.
+    Needs pyarrow. Its own errors (a file that is not Parquet) are raised as they are.
+
+    Args:
+        path: The file.
+
+    Raises:
+        LimitExceeded: the footer or the table is over a limit; the message names the file and how to raise it.
+    """
+    import pyarrow.parquet as pq
+
+    from . import limits
+
+    path = Path(path)
+    with open(path, "rb") as f:  # a Parquet file ends with its footer's length and b"PAR1"
+        size = f.seek(0, os.SEEK_END)
+        tail = b""
+        if size >= 12:
+            f.seek(size - 8)
+            tail = f.read(8)
+    if tail[4:] == b"PAR1":  # else not Parquet: pyarrow says so below
+        limits.check_json_bytes(int.from_bytes(tail[:4], "little"), str(path), "Parquet footer (its metadata)")
+    with pq.ParquetFile(path) as parquet:  # reads the footer alone
+        meta = parquet.metadata
+        limits.check_cells(int(meta.num_rows), int(meta.num_columns), str(path))
+        return parquet.read()
+
+
+def check_csv(path: str | Path) -> None:
+    r"""Refuse the CSV file ``path`` if its rows x columns are over ``max_cells``, before it is parsed.
+
+    Each value takes at least a byte (its separator), so a file no larger than
+    the limit in bytes passes at once; a larger one's lines are counted
+    (streamed, a MB at a time; ``\n``, ``\r\n`` or ``\r``, as pandas reads them)
+    against its header's columns.
+
+    Args:
+        path: The file.
+
+    Raises:
+        LimitExceeded: naming the file, its rows and columns, and how to raise the limit.
+        OSError: it cannot be read.
+    """
+    from . import limits
+
+    path = Path(path)
+    if path.stat().st_size <= limits.get("max_cells"):
+        return
+    ends = re.compile(rb"\r\n|\r|\n")
+    with open(path, "rb") as f:
+        chunk = f.read(1 << 24)  # the header is in there, or it is the whole line of a file of one row
+        first = ends.search(chunk)
+        columns = chunk[:first.start() if first else len(chunk)].count(b",") + 1
+        lines, last = 0, b""
+        while chunk:  # a \r\n split across two chunks counts twice: a line too many at most
+            lines += chunk.count(b"\n") + chunk.count(b"\r") - chunk.count(b"\r\n")
+            last = chunk[-1:]
+            chunk = f.read(1 << 20)
+        lines += last not in (b"\n", b"\r", b"")  # a last line without its end
+    limits.check_cells(max(lines - 1, 0), columns, str(path))  # the header is no row
+
+
+def read_json_text(path: str | Path) -> str:
+    """The text of the JSON file ``path``, once its size is within ``max_json_bytes``.
+
+    Args:
+        path: The file.
+
+    Raises:
+        LimitExceeded: naming the file, its size and how to raise the limit.
+        OSError: it cannot be read; UnicodeDecodeError: it is not UTF-8.
+    """
+    from . import limits
+
+    path = Path(path)
+    with open(path, "rb") as f:
+        limits.check_json_bytes(os.fstat(f.fileno()).st_size, str(path))
+        return f.read().decode("utf-8")
 
 
 # -- values read from files: one set of helpers for scenarios and studies ---------------------------

@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 import pinocchio as pin
 
-from ._io import strict_json
+from ._io import read_json_text, strict_json
 from .codegen import PER_BODY
-from .exceptions import IdentificationError, LapgraspError
+from .exceptions import IdentificationError, LapgraspError, LimitExceeded
 from .parameters import (
     BODY_PARAMETERS,
     BaseParameters,
@@ -127,20 +127,26 @@ class Identification:
         Args:
             out_dir: The directory (made if missing).
 
+        Both or neither (:func:`lapgrasp._io.write_together`): a failure leaves the previous pair as it was.
+
         Returns:
             The two files' paths.
+
+        Raises:
+            OutputError: a file could not be written (named); neither was replaced.
         """
-        from ._io import atomic_write_text
+        from ._io import atomic_write_text, write_together
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         js, md = out / "identified.json", out / "identified.md"
-        atomic_write_text(js, strict_json(self.to_dict(), indent=2) + "\n")
         what = "the whole robot" if self.frame is None else f"the payload held by frame {self.frame!r}"
-        atomic_write_text(md, f"# Identified base parameters of {what}\n\n"
-                              f"{self.samples} samples over [{self.start:g}, {self.stop:g}] s; condition number "
-                              f"{self.condition:.4g}; residual RMS {np.array2string(self.residual_rms, precision=3)}"
-                              f" N m.\n\n{self.table()}\n")
+        with write_together():
+            atomic_write_text(js, strict_json(self.to_dict(), indent=2) + "\n")
+            atomic_write_text(md, f"# Identified base parameters of {what}\n\n"
+                                  f"{self.samples} samples over [{self.start:g}, {self.stop:g}] s; condition number "
+                                  f"{self.condition:.4g}; residual RMS "
+                                  f"{np.array2string(self.residual_rms, precision=3)} N m.\n\n{self.table()}\n")
         return [js, md]
 
     @classmethod
@@ -152,11 +158,14 @@ class Identification:
 
         Raises:
             IdentificationError: not a file written by :meth:`save`, or edited into something else.
+            LimitExceeded: a file over ``max_json_bytes``, refused before it is parsed.
         """
         path = Path(path)
         try:
-            doc = json.loads(path.read_text(encoding="utf-8"),
+            doc = json.loads(read_json_text(path),  # sized first (lapgrasp.limits: max_json_bytes)
                              parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"non-JSON constant {c}")))
+        except LimitExceeded:  # a ValueError too: said as it is
+            raise
         except (OSError, ValueError, RecursionError) as e:
             raise IdentificationError(f"{path}: cannot read an identification: {e}") from e
         if not isinstance(doc, dict) or doc.get("kind") != "lapgrasp-identification":

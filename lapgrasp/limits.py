@@ -8,8 +8,14 @@ laptop; raise one for a run that needs it:
 - from Python: ``lapgrasp.limits.set_limits(max_steps=10**8)``, or
   ``with lapgrasp.limits.raised(max_steps=10**8): ...``;
 - from the shell: ``lapgrasp --max-steps 100000000 simulate ...`` (also
-  ``--max-points`` and ``--max-joints``), or the environment variables
-  ``LAPGRASP_MAX_STEPS``, ``LAPGRASP_MAX_POINTS``, ``LAPGRASP_MAX_JOINTS``.
+  ``--max-points``, ``--max-joints``, ``--max-cells`` and ``--max-json-bytes``), or the
+  environment variables ``LAPGRASP_MAX_STEPS``, ``LAPGRASP_MAX_POINTS``, ``LAPGRASP_MAX_JOINTS``,
+  ``LAPGRASP_MAX_CELLS``, ``LAPGRASP_MAX_JSON_BYTES``.
+
+Files are data from whoever wrote them: a run or study table read from a file
+is checked against ``max_cells`` (rows x columns) from what the file says of
+itself (a Parquet file's footer, a CSV's size and line count) before anything
+is decompressed or parsed, and a JSON document against ``max_json_bytes``.
 """
 
 from __future__ import annotations
@@ -20,9 +26,12 @@ from collections.abc import Iterator
 
 from .exceptions import LimitExceeded
 
-#: The limits in force unless raised: steps per run, points per study, joints per model.
-DEFAULTS = {"max_steps": 5_000_000, "max_points": 200_000, "max_joints": 500}
-_HOW = {"max_steps": "--max-steps", "max_points": "--max-points", "max_joints": "--max-joints"}
+#: The limits in force unless raised: steps per run, points per study, joints per model, values in a table read
+#: from a file (200,000,000 float64 are 1.6 GB; a 2-dof run of the most steps is 105,000,000), and the size of a
+#: JSON document read (a run's sidecar is a few kB).
+DEFAULTS = {"max_steps": 5_000_000, "max_points": 200_000, "max_joints": 500, "max_cells": 200_000_000,
+            "max_json_bytes": 64_000_000}
+_HOW = {name: "--" + name.replace("_", "-") for name in DEFAULTS}
 _current: dict[str, int] = {}
 
 
@@ -40,7 +49,7 @@ def _from_env(name: str) -> int:
 
 
 def get(name: str) -> int:
-    """The limit ``name`` in force (``max_steps``, ``max_points`` or ``max_joints``).
+    """The limit ``name`` in force (a name of :data:`DEFAULTS`: ``max_steps``, ``max_points``...).
 
     Args:
         name: The limit's name.
@@ -113,3 +122,27 @@ def check_joints(joints: int, where: str) -> None:
         where: The description, named in the message.
     """
     _check("max_joints", joints, f"{where}: the number of <joint> elements")
+
+
+def check_cells(rows: int, columns: int, where: str) -> None:
+    """Refuse a table of ``rows`` x ``columns`` values beyond ``max_cells``, before it is read.
+
+    Args:
+        rows: The table's rows, as its file says.
+        columns: Its columns.
+        where: The file, named in the message.
+    """
+    cells = rows * columns
+    _check("max_cells", cells, f"{where}: the number of values in its table ({rows:,} rows x {columns:,} columns)",
+           f"about {cells * 8 / 1e9:.3g} GB in memory")
+
+
+def check_json_bytes(size: int, where: str, what: str = "JSON") -> None:
+    """Refuse a JSON document of ``size`` bytes beyond ``max_json_bytes``, before it is parsed.
+
+    Args:
+        size: Its size [bytes].
+        where: The file, named in the message.
+        what: What in the file is that size, for the message (a Parquet file's footer, which holds its metadata).
+    """
+    _check("max_json_bytes", size, f"{where}: the size of its {what} [bytes]", "lapgrasp writes a few kB")

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from .exceptions import LapgraspError
+from .exceptions import LapgraspError, LimitExceeded
 from .plots import plot_result
 
 #: The formats a run is saved in (:meth:`SimulationResult.save`).
@@ -388,22 +388,34 @@ class SimulationResult:
             shared: The figure's shared axis limits (:func:`lapgrasp.plots.plot_result`).
             note: What the figure shares them with.
 
+        The files are written all or nothing (:func:`lapgrasp._io.write_together`): each to a temporary
+        beside it, moved onto the old ones only when all are complete, so a failure (a full disk, a file-size
+        limit) leaves a previous run of the same name whole. Inside a caller's ``write_together`` block they
+        join its set (``lapgrasp simulate`` adds the ``.md``).
+
         Returns:
             The files written.
+
+        Raises:
+            OutputError: a file could not be written (named); no file of the set was replaced.
         """
-        from ._io import atomic_write_text, strict_json
+        from functools import partial
+
+        from ._io import atomic_write, atomic_write_text, strict_json, write_together
 
         if format not in RUN_FORMATS:
             raise LapgraspError(f"format {format!r} is unknown; choose one of {', '.join(RUN_FORMATS)}")
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         png = out / f"{stem}.png"
-        plot_result(self, shared=shared, note=note).savefig(png, dpi=110)  # a plain Figure: no pyplot state
-        if format == "parquet":
-            return [self.to_parquet(out / f"{stem}.parquet"), png]
-        meta = out / f"{stem}.json"
-        atomic_write_text(meta, strict_json(self.info | {"dt": self.dt}, indent=2) + "\n")  # inf as null
-        return [self.to_csv(out / f"{stem}.csv"), meta, png]
+        figure = plot_result(self, shared=shared, note=note)  # a plain Figure: no pyplot state
+        with write_together():
+            atomic_write(png, partial(figure.savefig, dpi=110))  # the temporary keeps .png, savefig's format
+            if format == "parquet":
+                return [self.to_parquet(out / f"{stem}.parquet"), png]
+            meta = out / f"{stem}.json"
+            atomic_write_text(meta, strict_json(self.info | {"dt": self.dt}, indent=2) + "\n")  # inf as null
+            return [self.to_csv(out / f"{stem}.csv"), meta, png]
 
     @classmethod
     def load(cls, path: str | Path, robot: Robot | None = None) -> SimulationResult:
@@ -510,19 +522,21 @@ def _read_run(path: Path, meta_path: Path) -> tuple[Any, pd.DataFrame]:
 
     import pandas as pd
 
-    try:
+    from ._io import check_csv, read_json_text, read_parquet, require
+
+    try:  # each file sized before it is parsed (lapgrasp.limits: max_cells, max_json_bytes)
         if path.suffix == ".parquet":
-            from ._io import require
-
             require("pyarrow", "studies", "Parquet runs")
-            import pyarrow.parquet as pq
-
-            table = pq.read_table(path)
+            table = read_parquet(path)
             raw = (table.schema.metadata or {}).get(b"lapgrasp")
             if raw is None:
                 raise ValueError("it has no lapgrasp metadata (not written by `lapgrasp simulate`)")
             return json.loads(raw.decode("utf-8")), table.to_pandas()
-        return json.loads(meta_path.read_text(encoding="utf-8")), pd.read_csv(path)
+        info = json.loads(read_json_text(meta_path))
+        check_csv(path)
+        return info, pd.read_csv(path)
+    except LimitExceeded:  # a ValueError too: said as it is
+        raise
     except FileNotFoundError as e:
         raise LapgraspError(f"{e.filename}: no such file; a saved result is a CSV with its .json beside it, "
                             "or a .parquet (written by `lapgrasp simulate --out`)") from e

@@ -26,9 +26,9 @@ import numpy as np
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from .._io import atomic_write_text, first_line, require
+from .._io import atomic_write_text, first_line, read_parquet, require
 from ..controllers import TaskSpaceComputedTorque
-from ..exceptions import StudyError
+from ..exceptions import LimitExceeded, StudyError
 from ..plots import drawn_legend
 from ..studies import (
     MAX_POINTS,
@@ -59,10 +59,9 @@ def read_results(path: str | Path) -> tuple[Study, pd.DataFrame]:
 
     Raises:
         StudyError: no such file, an unfinished sweep, or a file that is not a study table; one line.
+        LimitExceeded: a table over ``max_cells`` (said by its footer, before anything is read).
     """
     require("pyarrow", "studies", "a study report")
-    import pyarrow.parquet as pq
-
     path = Path(path)
     if not path.is_file():
         parts = parts_dir(path)
@@ -71,7 +70,9 @@ def read_results(path: str | Path) -> tuple[Study, pd.DataFrame]:
                              f"`lapgrasp sweep STUDY --out {path}` to finish it")
         raise StudyError(f"{path}: no such results file; run `lapgrasp sweep STUDY --out {path}` first")
     try:
-        table = pq.read_table(path)
+        table = read_parquet(path)  # sized from its footer first (lapgrasp.limits: max_cells)
+    except LimitExceeded:
+        raise
     except Exception as e:  # noqa: BLE001 - pyarrow raises many types on a file that is not Parquet
         raise StudyError(f"{path}: not a lapgrasp study table: not a readable Parquet file ({first_line(e)})") from e
     meta = table.schema.metadata or {}

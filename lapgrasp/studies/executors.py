@@ -21,7 +21,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from concurrent.futures import Future, ProcessPoolExecutor
 
     import pandas as pd
-    from distributed import Client
+    from distributed import Client, LocalCluster
+    from distributed.security import Security
 
     from .._typing import FloatArray
     from ..controllers import AdaptiveComputedTorque, TaskSpaceComputedTorque
@@ -174,8 +175,10 @@ def check_scheduler(address: object) -> str:
     return address
 
 
-def _identify(address: str, timeout: float) -> Any:
+def _identify(address: str, timeout: float, security: Security | None = None) -> Any:
     """What the server at ``address`` says it is (Dask's ``identity`` call), within about ``timeout`` seconds.
+
+    ``security`` is the TLS configuration to connect with (default: Dask's config, ``distributed.comm.tls.*``).
 
     Runs on an event loop of its own in a thread of its own, so a caller's
     running loop (Jupyter's) does not matter, and a server that accepts and
@@ -191,7 +194,7 @@ def _identify(address: str, timeout: float) -> Any:
     from distributed.security import Security
 
     async def ask() -> Any:
-        args = Security().get_connection_args("client")
+        args = (security or Security()).get_connection_args("client")
         comm = await connect(address, timeout=timeout, **args)
         try:
             await comm.write({"op": "identity", "reply": True})
@@ -223,14 +226,26 @@ def _identify(address: str, timeout: float) -> Any:
     return outcome["reply"]
 
 
-def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT) -> Client:
-    """A Client of the Dask scheduler at ``scheduler``, or a one-line StudyError within ``timeout`` s."""
-    from distributed import Client
+def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT, security: Security | None = None) -> Client:
+    """A Client of the Dask scheduler at ``scheduler`` (TLS as ``security`` says), or a one-line StudyError.
 
+    Within ``timeout`` s.
+    """
+    from distributed import Client
+    from distributed.security import Security
+
+    configured = security or Security()  # Dask's config (distributed.comm.tls.*) unless given
+    if scheduler.startswith("tls://") and configured.get_connection_args("client").get("ssl_context") is None:
+        raise StudyError(f"{scheduler} is a TLS scheduler, and no client certificate is configured: pass "
+                         "`security` (a distributed.security.Security), or set Dask's distributed.comm.tls.ca-file, "
+                         "distributed.comm.tls.client.cert and .key (DASK_DISTRIBUTED__COMM__TLS__CA_FILE, ...)")
+    if scheduler.startswith("tcp://") and configured.require_encryption:
+        raise StudyError(f"{scheduler} is plain TCP, and the TLS configuration requires encryption; give its "
+                         "tls:// address")
     start = time.monotonic()
     probe = timeout - 3.0
     try:
-        reply = _identify(scheduler, probe)
+        reply = _identify(scheduler, probe, security)
     except TimeoutError as e:  # before OSError: from Python 3.11 on, TimeoutError is one
         raise StudyError(f"{scheduler} accepted the connection but did not answer as a Dask scheduler within "
                          f"{probe:g} s; is it one?") from e
@@ -245,8 +260,8 @@ def _connect(scheduler: str, timeout: float = SCHEDULER_TIMEOUT) -> Client:
         raise StudyError(f"{scheduler} answered, but as {show(kind or type(reply).__name__, 40)}, not as a Dask "
                          "scheduler; give the scheduler's address")
     try:
-        return Client(
-            scheduler, timeout=max(timeout - (time.monotonic() - start), 1.0))  # the default client
+        return Client(  # the default client; security=None is Dask's config, as Client's own default
+            scheduler, timeout=max(timeout - (time.monotonic() - start), 1.0), security=security)
     except (OSError, TimeoutError) as e:
         raise StudyError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s: {first_line(e)}"
                          ) from e
@@ -337,6 +352,38 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         process.join(2.0)
 
 
+def local_cluster(workers: int) -> tuple[LocalCluster, Client]:
+    """A Dask LocalCluster of ``workers`` processes on 127.0.0.1 that only this process can use, and its Client.
+
+    Every connection to it, between its scheduler, nannies and workers as from
+    the client, is TLS with mutual authentication against a certificate made for
+    this cluster alone (:meth:`distributed.security.Security.temporary`), which
+    lives in this process's memory and the workers' it starts. Another local
+    process can reach the ports, but not complete a handshake: it cannot submit
+    work, read results or run code on the scheduler (``run_on_scheduler``).
+
+    Args:
+        workers: The worker processes to start, one thread each.
+
+    Raises:
+        MissingExtra: ``cryptography`` (which makes the certificate) is not installed.
+    """
+    require("cryptography", "studies", "the Dask LocalCluster's TLS certificate")
+    from distributed import Client, LocalCluster
+    from distributed.security import Security
+
+    security = Security.temporary()  # a key and self-signed certificate of this run's, in memory
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           protocol="tls://", security=security, dashboard_address=None)
+    try:
+        client = Client(cluster.scheduler_address, security=security,
+                        timeout=SCHEDULER_TIMEOUT)  # ours: no probe needed
+    except BaseException:
+        cluster.close(timeout=2)
+        raise
+    return cluster, client
+
+
 def run_study(
     study: Study,
     out: str | Path,
@@ -344,6 +391,7 @@ def run_study(
     workers: int | None = None,
     scheduler: str | None = None,
     dask_local: int | None = None,
+    security: Security | None = None,
     threads: int | None = None,
     progress: bool = False,
     on_chunk: Callable[[int], None] | None = None,
@@ -360,7 +408,10 @@ def run_study(
         workers: Local worker processes (``None``: run in this process); at most one per chunk and per CPU.
         scheduler: A Dask scheduler address (``tcp://HOST:PORT``); it must answer within
             :data:`SCHEDULER_TIMEOUT` seconds.
-        dask_local: Start a Dask LocalCluster of this many workers on 127.0.0.1 (capped as ``workers``).
+        dask_local: Start a Dask LocalCluster of this many workers on 127.0.0.1 (capped as ``workers``), TLS
+            with a certificate of this run's that no other process has (:func:`local_cluster`).
+        security: How to reach ``scheduler`` over TLS (a :class:`distributed.security.Security`); default:
+            Dask's configuration (``distributed.comm.tls.*``, or ``DASK_DISTRIBUTED__COMM__TLS__...``).
         threads: Threads for Pinocchio per chunk (default: 2 in this process, 1 in workers).
         progress: Show a progress bar with an ETA (tqdm) on standard error.
         on_chunk: Called with the number of finished chunks after each one is written.
@@ -369,6 +420,7 @@ def run_study(
         StudyError: a results file of another study, a sweep already writing ``out``, an
             unreachable scheduler or one that is not a Dask scheduler, bad options.
         KeyboardInterrupt: Ctrl-C; pending chunks are cancelled, workers stopped, finished chunks kept.
+        LimitExceeded: a table at ``out`` (or a part) larger than ``max_cells``, refused from its footer.
     """
     out = Path(out)
     if sum(x is not None for x in (workers, scheduler, dask_local)) > 1:
@@ -381,7 +433,10 @@ def run_study(
         require("tqdm", "studies", "the sweep's progress bar")
     if scheduler is not None or dask_local is not None:
         require("distributed", "studies", "a Dask executor")
-    client = _connect(check_scheduler(scheduler)) if scheduler is not None else None  # before writing anything
+    if security is not None and scheduler is None:
+        raise StudyError("`security` is the TLS configuration of a `scheduler`; give one, or drop it (a "
+                         "`dask_local` cluster makes its own)")
+    client = _connect(check_scheduler(scheduler), security=security) if scheduler is not None else None
     try:
         store = Store(out, study)
         lock = store.acquire()
@@ -423,13 +478,7 @@ def _execute(study: Study, store: Store, chunks: list[list[int]], *, workers: in
     cluster = None
     try:
         if dask_local is not None:
-            from distributed import Client, LocalCluster
-
-            cluster = LocalCluster(
-                n_workers=worker_count(dask_local, len(chunks)), threads_per_worker=1, processes=True,
-                host="127.0.0.1", dashboard_address=None)
-            client = Client(cluster.scheduler_address,
-                            timeout=SCHEDULER_TIMEOUT)  # ours: no probe needed
+            cluster, client = local_cluster(worker_count(dask_local, len(chunks)))
         if client is not None:
             _run_dask(client, chunks, spec, threads or 1, study, collect)
         elif workers is not None:
@@ -443,7 +492,19 @@ def _execute(study: Study, store: Store, chunks: list[list[int]], *, workers: in
         if cluster is not None:  # and the client of it, which run_study did not open
             if client is not None:
                 client.close(timeout=2)
-            cluster.close(timeout=2)
+            _close(cluster, 2.0 if sys.exc_info()[0] is not None else 20.0)  # Ctrl-C: at once
+
+
+def _close(cluster: LocalCluster, timeout: float) -> None:
+    """Close ``cluster`` within ``timeout`` s; past that, its worker processes end with this process.
+
+    A worker that loaded numba and Pinocchio can take seconds to exit on a busy machine: every
+    chunk is on disk by then, and that is no reason to fail the sweep.
+    """
+    try:
+        cluster.close(timeout=timeout)
+    except TimeoutError:
+        pass
 
 
 def _run_dask(client: Client, chunks: list[list[int]], spec: dict[str, Any], threads: int, study: Study,

@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._io import atomic_write, first_line
-from ..exceptions import StudyError
+from .._io import atomic_write, first_line, read_parquet
+from ..exceptions import LimitExceeded, StudyError
 from .spec import KEY_PARTS, Study, lapgrasp_version, metric_names
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -103,10 +103,10 @@ class Store:
         return StudyError(f"{self.out}: {what}; choose another `out` or delete it{also} to start again")
 
     def _read(self, path: Path) -> Any:  # a pyarrow Table
-        import pyarrow.parquet as pq
-
         try:
-            table = pq.read_table(path)
+            table = read_parquet(path)  # sized from its footer first (lapgrasp.limits: max_cells)
+        except LimitExceeded:
+            raise
         except Exception as e:  # noqa: BLE001 - any unreadable file
             hint = "delete it to run its chunk again" if path.parent == self.parts else \
                 "move it away or choose another `out`"
