@@ -21,11 +21,17 @@ are ``codegen`` (generated dynamics and loops) and ``urdf`` (rendered xacro).
 
 from __future__ import annotations
 
+import contextlib
+import json
+import logging
+import math
 import os
 import stat
 import sys
+import threading
+import time
 import types
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -210,3 +216,81 @@ def check_numba_caches(dispatchers: Iterable[Any]) -> None:
     for path in sorted(numba_cache_folders(dispatchers)):
         if path.exists():
             check_trusted(path.resolve(), given=path)
+
+
+def numba_index_exists(dispatcher: Any) -> bool:
+    """Whether numba's cache holds an index for ``dispatcher`` (numba's layout; False if it changed).
+
+    Args:
+        dispatcher: A numba dispatcher made with ``cache=True``.
+    """
+    try:
+        return os.path.exists(dispatcher._cache._cache_file._index_path)
+    except AttributeError:  # pragma: no cover - another numba layout: assume a compile
+        return False
+
+
+#: Where compile messages go (``lapgrasp``, at INFO): the command line prints them on stderr; a script or a
+#: notebook shows them only if it configures logging (``logging.basicConfig(level=logging.INFO)``).
+LOG = logging.getLogger("lapgrasp")
+
+#: Seconds between "still compiling" lines.
+PROGRESS_SECONDS = 15.0
+_TIMES = "compile-times.json"
+
+
+def _recorded_seconds(folder: Path, what: str) -> float | None:
+    """The last compile time of ``what`` recorded in ``folder`` [s], or None (a file read as data only)."""
+    try:
+        value = json.loads((folder / _TIMES).read_text(encoding="utf-8")).get(what)
+    except (OSError, ValueError, AttributeError):
+        return None
+    return float(value) if isinstance(value, (int, float)) and math.isfinite(value) and 0 < value < 1e5 else None
+
+
+def _record_seconds(folder: Path, what: str, seconds: float) -> None:
+    try:
+        times = json.loads((folder / _TIMES).read_text(encoding="utf-8"))
+        times = times if isinstance(times, dict) else {}
+    except (OSError, ValueError):
+        times = {}
+    times[what] = round(seconds, 2)
+    with contextlib.suppress(OSError):
+        atomic_write_text(folder / _TIMES, json.dumps(times, indent=1, sort_keys=True) + "\n")
+
+
+@contextlib.contextmanager
+def reporting_compile(what: str, folder: Path | None, estimate: float) -> Iterator[None]:
+    """Say that ``what`` compiles, how long it should take, that it is still going, and how long it took.
+
+    The estimate is the time of the last compile of ``what`` recorded in ``folder``, or ``estimate``
+    (a rule of thumb) before there is one; the time taken is recorded there for the next estimate.
+    A line every :data:`PROGRESS_SECONDS` says the compile is still going.
+
+    Args:
+        what: What compiles, as the messages name it (its kind and size; no path).
+        folder: The cache folder it will be loaded from next time, or ``None`` (in memory).
+        estimate: The rule of thumb [s].
+    """
+    recorded = _recorded_seconds(folder, what) if folder is not None else None
+    guess = f"about {recorded:.0f} s, as last time" if recorded else f"about {estimate:.0f} s"
+    later = f"later runs load it from {folder}" if folder is not None else "in memory, for this process only"
+    LOG.info("lapgrasp: compiling %s once (%s); %s", what, guess, later)
+    t0 = time.perf_counter()
+    done = threading.Event()
+
+    def progress() -> None:
+        while not done.wait(PROGRESS_SECONDS):
+            LOG.info("lapgrasp: still compiling %s: %.0f s so far", what, time.perf_counter() - t0)
+
+    thread = threading.Thread(target=progress, name="lapgrasp-compile-progress", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+    seconds = time.perf_counter() - t0
+    LOG.info("lapgrasp: compiled %s in %.1f s", what, seconds)
+    if folder is not None:
+        _record_seconds(folder, what, seconds)

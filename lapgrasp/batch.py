@@ -195,7 +195,7 @@ def simulate_batch(
     n = robot.nv
     disturbance = disturbance or NoDisturbance()
     tool = disturbance.frame
-    ratio = control_ratio(control_dt, dt)
+    ratio = control_ratio(control_dt, dt, duration)
     options = loop.LoopOptions(integrator=integrator, ratio=ratio, saturate=saturate, anti_windup=anti_windup,
                                feedforward=feedforward, tool_force=tool is not None,
                                lossy=robot.lossy,

@@ -10,21 +10,26 @@ meant (nor a file where a folder is), or a place that cannot be written.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import math
 import os
+import signal
 import sys
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from . import limits
-from ._io import atomic_write_text, command_line, output_file, output_folder
+from ._io import atomic_write, atomic_write_text, command_line, output_file, output_folder, write_together
 from ._version import __version__
 from .description import find_description, render_xacro, validate_urdf_text
 from .exceptions import CompareError, LapgraspError
 from .loop import BACKENDS
 from .model import load_robot
 from .results import RUN_FORMATS
+from .tuning import DEFAULT_MAX_SESSIONS
 
 if TYPE_CHECKING:  # pragma: no cover
     from .experiments.compare import Comparison
@@ -97,9 +102,10 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
                         files=[f"{scenario.name}{suffix}" for suffix in (*suffixes, ".png", ".md")],
                         what="--out")
     result = scenario.run()
-    written = result.save(out, scenario.name, format=ns.format)
     table = metrics_table({scenario.name: result}, scenario.rejection_band)
-    atomic_write_text(out / f"{scenario.name}.md", f"# {scenario.name}\n\n{scenario.description}\n\n{table}\n")
+    with write_together():  # the run's files all or nothing: a failure leaves a previous run of the name whole
+        written = result.save(out, scenario.name, format=ns.format)
+        atomic_write_text(out / f"{scenario.name}.md", f"# {scenario.name}\n\n{scenario.description}\n\n{table}\n")
     print(table)
     for path in [*written, out / f"{scenario.name}.md"]:
         print(f"wrote {path}")
@@ -199,11 +205,14 @@ def cmd_tune(ns: argparse.Namespace) -> int:
     from .tuning import serve
     from .viewer.server import is_loopback
 
+    if ns.max_sessions < 1:
+        raise LapgraspError(f"--max-sessions must be >= 1, got {ns.max_sessions}: the browser tabs the server "
+                            f"holds at once (default {DEFAULT_MAX_SESSIONS})")
     scenario = load_scenario(ns.scenario)  # validated whole before the server starts
     if not 1 <= ns.port <= 65535:
         raise LapgraspError(f"--port must be between 1 and 65535, got {ns.port}")
     save_dir = output_folder(ns.save_dir, what="--save-dir")
-    server = serve(scenario, host=ns.host, port=ns.port, save_dir=save_dir)
+    server = serve(scenario, host=ns.host, port=ns.port, save_dir=save_dir, max_sessions=ns.max_sessions)
     if not is_loopback(ns.host):
         print(f"lapgrasp tune: warning: --host {ns.host} is not a loopback address: anyone who can reach it can "
               "drive the tuner and save scenario files into --save-dir; omit --host to stay on 127.0.0.1",
@@ -339,15 +348,18 @@ def cmd_identify(ns: argparse.Namespace) -> int:
     if ns.noise_curve:
         curve = noise_curve(run, np.array([0.0, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 3e-2, 1e-1]), frame=ns.frame,
                             start=ns.start, stop=ns.stop)
-    written = ident.save(out)
-    if curve is not None:
-        from .plots import plot_noise_curve
+    with write_together():  # all or nothing, as a run's files
+        written = ident.save(out)
+        if curve is not None:
+            from functools import partial
 
-        lines = ["noise_fraction_of_rms,relative_parameter_error"]
-        lines += [f"{a:.6g},{b:.6g}" for a, b in zip(*curve, strict=True)]
-        atomic_write_text(out / "noise.csv", "\n".join(lines) + "\n")
-        plot_noise_curve(*curve).savefig(out / "noise.png", dpi=110)
-        written += [out / "noise.csv", out / "noise.png"]
+            from .plots import plot_noise_curve
+
+            lines = ["noise_fraction_of_rms,relative_parameter_error"]
+            lines += [f"{a:.6g},{b:.6g}" for a, b in zip(*curve, strict=True)]
+            atomic_write_text(out / "noise.csv", "\n".join(lines) + "\n")
+            atomic_write(out / "noise.png", partial(plot_noise_curve(*curve).savefig, dpi=110))
+            written += [out / "noise.csv", out / "noise.png"]
     print(f"{ident.samples} samples over [{ident.start:g}, {ident.stop:g}] s, condition number {ident.condition:.4g}")
     print(ident.table())
     for path in written:
@@ -407,7 +419,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name, default in limits.DEFAULTS.items():
         flag = "--" + name.replace("_", "-")
         parser.add_argument(flag, type=int, metavar="N", dest=name,
-                            help=f"raise the limit on {name.removeprefix('max_')} (default {default:,})")
+                            help=f"raise the limit on {name.removeprefix('max_').replace('_', ' ')} (default "
+                                 f"{default:,})")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = _command(sub, "check", help="validate a robot description and print its summary")
@@ -453,14 +466,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default loopback only)")
     p.add_argument("--port", type=int, default=5006, help="web port (default 5006)")
     p.add_argument("--save-dir", default=".", help="folder that 'Save scenario' writes into (default: here)")
+    p.add_argument("--max-sessions", type=int, default=DEFAULT_MAX_SESSIONS, metavar="N",
+                   help=f"browser tabs tuning at once, about 22 MB each (default {DEFAULT_MAX_SESSIONS}); "
+                        "a tab past them shows one line saying so")
     p.set_defaults(func=cmd_tune)
 
     p = _command(sub, "sweep", help="run a gain study into a Parquet table (resumable)")
     p.add_argument("study", help="a shipped study name (section5-gains) or a TOML file")
     p.add_argument("--out", required=True, help="the results table (.parquet); a rerun skips finished points")
     p.add_argument("--workers", type=int, help="local worker processes")
-    p.add_argument("--scheduler", help="a Dask scheduler, tcp://HOST:PORT")
-    p.add_argument("--dask-local", type=int, metavar="N", help="start a Dask LocalCluster of N workers on 127.0.0.1")
+    p.add_argument("--scheduler", help="a Dask scheduler, tcp://HOST:PORT, or tls://HOST:PORT with its certificates "
+                                       "in Dask's config (DASK_DISTRIBUTED__COMM__TLS__CA_FILE, ...)")
+    p.add_argument("--dask-local", type=int, metavar="N",
+                   help="start a Dask LocalCluster of N workers on 127.0.0.1, TLS with a certificate of this run's "
+                        "alone, so no other process can use it")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
@@ -515,29 +534,78 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns:
         The exit status: 0, 2 for an error, 130 when interrupted.
     """
+    _encodable_output()
     parser = build_parser()
     ns = parser.parse_args(argv)
+    _log_to_stderr()
     func: Callable[[argparse.Namespace], int] = ns.func
     chosen = {name: getattr(ns, name) for name in limits.DEFAULTS if getattr(ns, name) is not None}
+    interrupts: list[int] = []
     try:
-        for name, value in chosen.items():
-            if value < 1:
-                raise LapgraspError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
-        with limits.raised(**chosen):
-            return func(ns)
+        with _noting_interrupts(interrupts):
+            for name, value in chosen.items():
+                if value < 1:
+                    raise LapgraspError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+            with limits.raised(**chosen):
+                return func(ns)
     except KeyboardInterrupt:
         print(f"lapgrasp {ns.command}: interrupted", file=sys.stderr)
         return 130
-    except (LapgraspError, OSError) as e:
-        if _interrupted(e):  # raised while stopping for Ctrl-C (a Dask connection closing, say)
+    except Exception as e:
+        if interrupts or _interrupted(e):  # raised while stopping for Ctrl-C (a Dask connection closing, say)
             print(f"lapgrasp {ns.command}: interrupted", file=sys.stderr)
             return 130
+        if not isinstance(e, (LapgraspError, OSError)):
+            raise
         if isinstance(e, LapgraspError):
             print(f"lapgrasp {ns.command}: error: {command_line(_one_line(e))}", file=sys.stderr)
         else:  # a full disk, a file that vanished: what the system said, on one line
             where = f"{e.filename}: " if e.filename else ""
             print(f"lapgrasp {ns.command}: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
+
+
+class _StderrHandler(logging.Handler):
+    """The library's messages (compiles) as bare lines on ``sys.stderr`` as it is at the time (a test's too)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        """Print the record's message.
+
+        Args:
+            record: The log record.
+        """
+        print(record.getMessage(), file=sys.stderr, flush=True)
+
+
+def _log_to_stderr() -> None:
+    """Show the ``lapgrasp`` logger's INFO messages (a cold compile, its time) on stderr, once a process."""
+    log = logging.getLogger("lapgrasp")
+    if not any(isinstance(h, _StderrHandler) for h in log.handlers):
+        log.addHandler(_StderrHandler())
+    log.setLevel(logging.INFO)
+
+
+@contextlib.contextmanager
+def _noting_interrupts(interrupts: list[int]) -> Iterator[None]:
+    """Note each SIGINT in ``interrupts`` (then raise KeyboardInterrupt, as Python does).
+
+    Whatever a Ctrl-C makes fail on its way out (a Dask connection closing, a worker pool
+    shutting down) is then reported as the interruption it is, whether or not the error
+    carries the KeyboardInterrupt in its chain. Outside the main thread, signals are not ours.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_sigint(signum: int, frame: object) -> None:
+        interrupts.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _interrupted(e: BaseException) -> bool:
@@ -550,6 +618,53 @@ def _interrupted(e: BaseException) -> bool:
         seen.add(id(cause))
         cause = cause.__cause__ or cause.__context__
     return False
+
+
+#: What a character the terminal's encoding cannot print becomes (the metrics' ``N\u00b2m\u00b2s``, say) before
+#: the fallback ``\xNN``: ASCII that reads the same (superscripts, micro, degree, dashes, quotes, comparisons).
+_ASCII_SUBSTITUTES = {"\u00b2": "^2", "\u00b3": "^3", "\u00b5": "u", "\u00b0": " deg", "\u00b1": "+-",
+                      "\u00d7": "x", "\u00b7": " ", "\u2212": "-", "\u2013": "-", "\u2014": "--", "\u2264": "<=",
+                      "\u2265": ">=", "\u2248": "~", "\u2026": "...", "\u2018": "'", "\u2019": "'",
+                      "\u201c": '"', "\u201d": '"'}
+#: The codec error handler :func:`_encodable_output` gives stdout and stderr.
+_ENCODE_ERRORS = "lapgrasp-ascii-substitute"
+#: The error handlers it replaces: Python's defaults for stdout (strict) and stderr (backslashreplace).
+_REPLACED = ("strict", "backslashreplace")
+
+
+def _substitute(error: UnicodeError) -> tuple[str, int]:
+    """A codec error handler: :data:`_ASCII_SUBSTITUTES`, else a backslash escape, for what cannot be encoded."""
+    if not isinstance(error, UnicodeEncodeError):
+        raise error
+    text = error.object[error.start:error.end]
+    return "".join(_ASCII_SUBSTITUTES.get(c) or c.encode("ascii", "backslashreplace").decode("ascii")
+                   for c in text), error.end
+
+
+def _encodable_output() -> None:
+    """Make stdout and stderr print what their encoding cannot (``PYTHONIOENCODING=ascii``) as ASCII.
+
+    Characters the encoding has are printed as before; the others become :data:`_ASCII_SUBSTITUTES` or a
+    backslash escape, instead of a UnicodeEncodeError after every output is written.
+    """
+    import codecs
+
+    try:
+        codecs.lookup_error(_ENCODE_ERRORS)
+    except LookupError:
+        codecs.register_error(_ENCODE_ERRORS, _substitute)
+    for stream in (sys.stdout, sys.stderr):
+        encoding = getattr(stream, "encoding", None)
+        reconfigure = getattr(stream, "reconfigure", None)
+        if not encoding or reconfigure is None or getattr(stream, "errors", "strict") not in _REPLACED:
+            continue  # not a text stream to change, or one that already replaces its own way
+        try:
+            "".join(_ASCII_SUBSTITUTES).encode(encoding)
+            continue  # it prints them all
+        except (LookupError, UnicodeEncodeError):
+            pass
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            reconfigure(errors=_ENCODE_ERRORS)
 
 
 def _one_line(e: BaseException) -> str:

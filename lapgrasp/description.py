@@ -732,11 +732,28 @@ def _memory_folder(wanted: Path, e: OSError) -> Path:
     return _process_folder()
 
 
+#: The heaviest link (or body) lapgrasp accepts [kg]: a thousand tonnes, beyond any robot. A larger number is a
+#: unit mistake, and its squares in the dynamics (M's entries times each other, tau^2 in the metrics) overflow.
+MAX_MASS = 1e6
+#: The largest entry of a link's inertia tensor, or of a joint's armature, that lapgrasp accepts [kg m^2].
+MAX_INERTIA = 1e6
+#: The range of a mimic joint's ``|multiplier|``: at 0 the joint never moves (it is a fixed joint), and beyond
+#: either end the coupling is a typo, not a gear.
+MIMIC_MULTIPLIER_RANGE = (1e-6, 1e6)
+#: The largest ``|offset|`` of a mimic joint [rad or m].
+MAX_MIMIC_OFFSET = 1e6
+#: The components of a URDF ``<inertia>``: urdfdom needs all six, and drops an ``<inertial>`` that lacks one.
+INERTIA_COMPONENTS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+#: The joint types whose ``<axis>`` Pinocchio reads (and normalizes).
+_AXIS_JOINTS = frozenset({"revolute", "continuous", "prismatic", "planar"})
+
+
 def _floats(el: Element, attr: str, path: str, what: str) -> np.ndarray:
     try:
         return np.array([float(x) for x in el.get(attr, "").split()])
     except ValueError as e:
-        raise DescriptionError(f"{path}: {what} {attr}={el.get(attr)!r} is not a number") from e
+        raise DescriptionError(f"{path}: {what} {attr}={el.get(attr)!r} is not a number; give {attr} as "
+                               "numbers") from e
 
 
 def _attr_float(el: Element, attr: str, path: str, what: str, default: float | None = None) -> float:
@@ -747,7 +764,7 @@ def _attr_float(el: Element, attr: str, path: str, what: str, default: float | N
         return default
     vals = _floats(el, attr, path, what)
     if vals.size != 1 or not np.isfinite(vals[0]):
-        raise DescriptionError(f"{path}: {what} {attr}={value!r} is not one finite number")
+        raise DescriptionError(f"{path}: {what} {attr}={value!r} is not one finite number; give {attr} one")
     return float(vals[0])
 
 
@@ -759,7 +776,12 @@ def validate_urdf_root(root: Element, where: str) -> None:
     with principal moments obeying the triangle inequality
     (``I1 <= I2 + I3``, the condition for a real mass distribution); and every
     joint ``<limit>``: ``lower <= upper``. An element in lapgrasp's namespace (:data:`LAPGRASP_NS`) left in
-    the document is refused: it is applied only when lapgrasp renders a ``.xacro``.
+    the document is refused: it is applied only when lapgrasp renders a ``.xacro``. Non-finite and degenerate
+    numbers are refused where they enter: every ``<inertia>`` has all six components
+    (:data:`INERTIA_COMPONENTS`, as urdfdom needs); masses are at most :data:`MAX_MASS` and inertia entries
+    :data:`MAX_INERTIA`; a joint ``<axis xyz>`` is three finite numbers Pinocchio can normalize (not ``0 0 0``,
+    ``0 0 1e-320`` or ``0 0 1e308``); a ``<mimic>`` multiplier's size is within :data:`MIMIC_MULTIPLIER_RANGE`
+    and its offset at most :data:`MAX_MIMIC_OFFSET`.
 
     Args:
         root: The URDF's root element.
@@ -776,52 +798,117 @@ def validate_urdf_root(root: Element, where: str) -> None:
                                    "a .xacro file; give the description as .xacro, or remove the element")
     limits.check_joints(sum(1 for _ in root.iter("joint")), where)
     for link in root.iter("link"):
-        name = link.get("name", "?")
-        inertial = link.find("inertial")
-        if inertial is None:
-            continue
-        mass_el = inertial.find("mass")
-        if mass_el is None:
-            raise DescriptionError(f"{where}: link {name!r} has an <inertial> without <mass>")
-        mass = _attr_float(mass_el, "value", where, f"link {name!r} mass")
-        inertia_el = inertial.find("inertia")
-        if inertia_el is None:
-            raise DescriptionError(f"{where}: link {name!r} has an <inertial> without <inertia>")
-        c = {k: _attr_float(inertia_el, k, where, f"link {name!r} inertia", 0.0)
-             for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-        if mass == 0.0 and not any(c.values()):
-            continue  # an all-zero <inertial> is how many URDFs write "massless frame"
-        if mass <= 0.0:
-            raise DescriptionError(
-                f"{where}: link {name!r} has non-positive mass {mass:g} kg; give it a positive mass "
-                "or remove its <inertial>"
-            )
-        inertia = np.array([[c["ixx"], c["ixy"], c["ixz"]],
-                            [c["ixy"], c["iyy"], c["iyz"]],
-                            [c["ixz"], c["iyz"], c["izz"]]])
-        moments = np.linalg.eigvalsh(inertia)
-        scale = max(float(np.max(np.abs(moments))), 1e-300)
-        if moments[0] <= 1e-12 * scale or moments[0] <= 0.0:
-            raise DescriptionError(
-                f"{where}: link {name!r} inertia is not positive definite (principal moments "
-                f"{', '.join(f'{m:.3g}' for m in moments)} kg m^2)"
-            )
-        if moments[2] > (moments[0] + moments[1]) * (1.0 + 1e-9):
-            raise DescriptionError(
-                f"{where}: link {name!r} inertia breaks the triangle inequality "
-                f"({moments[2]:.3g} > {moments[0]:.3g} + {moments[1]:.3g} kg m^2): no body has it"
-            )
+        _check_inertial(link, where)
     for joint in root.iter("joint"):
+        name = joint.get("name", "?")
+        if joint.get("type") in _AXIS_JOINTS:
+            _check_axis(joint, name, where)
+        if joint.get("type") is not None:  # a <transmission>'s <joint> has no type
+            _check_mimic(joint, name, where)
         limit = joint.find("limit")
         if limit is None:
             continue
-        name = joint.get("name", "?")
         lower = _attr_float(limit, "lower", where, f"joint {name!r} limit", 0.0)
         upper = _attr_float(limit, "upper", where, f"joint {name!r} limit", 0.0)
         if lower > upper:
             raise DescriptionError(
                 f"{where}: joint {name!r} has lower limit {lower:g} above its upper limit {upper:g}; swap them"
             )
+
+
+def _check_inertial(link: Element, where: str) -> None:
+    """Refuse a link's ``<inertial>`` that is incomplete, out of range or physically meaningless."""
+    name = link.get("name", "?")
+    inertial = link.find("inertial")
+    if inertial is None:
+        return
+    mass_el = inertial.find("mass")
+    if mass_el is None:
+        raise DescriptionError(f"{where}: link {name!r} has an <inertial> without <mass>")
+    mass = _attr_float(mass_el, "value", where, f"link {name!r} mass")
+    inertia_el = inertial.find("inertia")
+    if inertia_el is None:
+        raise DescriptionError(f"{where}: link {name!r} has an <inertial> without <inertia>")
+    missing = [k for k in INERTIA_COMPONENTS if inertia_el.get(k) is None]
+    if missing:
+        raise DescriptionError(
+            f"{where}: link {name!r} has an <inertia> without {', '.join(missing)}; give all six of "
+            f"{', '.join(INERTIA_COMPONENTS)} (0 for a product of inertia that vanishes): urdfdom drops the "
+            "whole <inertial> otherwise"
+        )
+    c = {k: _attr_float(inertia_el, k, where, f"link {name!r} inertia") for k in INERTIA_COMPONENTS}
+    if mass > MAX_MASS:
+        raise DescriptionError(
+            f"{where}: link {name!r} has mass {mass:g} kg, beyond the {MAX_MASS:g} kg of any robot; give its "
+            "<mass value> in kg"
+        )
+    big = [k for k in INERTIA_COMPONENTS if abs(c[k]) > MAX_INERTIA]
+    if big:
+        raise DescriptionError(
+            f"{where}: link {name!r} has inertia {big[0]}={c[big[0]]:g} kg m^2, beyond the {MAX_INERTIA:g} "
+            "kg m^2 of any robot's link; give its <inertia> in kg m^2"
+        )
+    if mass == 0.0 and not any(c.values()):
+        return  # an all-zero <inertial> is how many URDFs write "massless frame"
+    if mass <= 0.0:
+        raise DescriptionError(
+            f"{where}: link {name!r} has non-positive mass {mass:g} kg; give it a positive mass "
+            "or remove its <inertial>"
+        )
+    inertia = np.array([[c["ixx"], c["ixy"], c["ixz"]],
+                        [c["ixy"], c["iyy"], c["iyz"]],
+                        [c["ixz"], c["iyz"], c["izz"]]])
+    moments = np.linalg.eigvalsh(inertia)
+    scale = max(float(np.max(np.abs(moments))), 1e-300)
+    if moments[0] <= 1e-12 * scale or moments[0] <= 0.0:
+        raise DescriptionError(
+            f"{where}: link {name!r} inertia is not positive definite (principal moments "
+            f"{', '.join(f'{m:.3g}' for m in moments)} kg m^2)"
+        )
+    if moments[2] > (moments[0] + moments[1]) * (1.0 + 1e-9):
+        raise DescriptionError(
+            f"{where}: link {name!r} inertia breaks the triangle inequality "
+            f"({moments[2]:.3g} > {moments[0]:.3g} + {moments[1]:.3g} kg m^2): no body has it"
+        )
+
+
+def _check_axis(joint: Element, name: str, where: str) -> None:
+    """Refuse a joint ``<axis xyz>`` that is not three finite numbers Pinocchio can normalize."""
+    axis = joint.find("axis")
+    if axis is None or axis.get("xyz") is None:
+        return  # urdfdom's default, (1, 0, 0)
+    text = axis.get("xyz", "")
+    xyz = _floats(axis, "xyz", where, f"joint {name!r} axis")
+    if xyz.size != 3 or not np.all(np.isfinite(xyz)):
+        raise DescriptionError(f"{where}: joint {name!r} has axis xyz={text!r}, not three finite numbers; give a "
+                               "unit vector such as '0 0 1'")
+    x, y, z = (float(c) for c in xyz)
+    # Pinocchio divides by sqrt(x^2 + y^2 + z^2): the sum of squares must be a normal float, neither 0 (no
+    # direction) nor below float's smallest (1e-320 gives a wrong axis) nor an overflow (1e308 gives 0 0 0)
+    if not float(np.finfo(float).tiny) <= x * x + y * y + z * z < math.inf:
+        raise DescriptionError(f"{where}: joint {name!r} has axis xyz={text!r} of length {math.hypot(x, y, z):.3g}, "
+                               "which is no direction Pinocchio can normalize; give a unit vector such as '0 0 1'")
+
+
+def _check_mimic(joint: Element, name: str, where: str) -> None:
+    """Refuse a ``<mimic>`` whose multiplier or offset is non-finite or degenerate."""
+    mimic = joint.find("mimic")
+    if mimic is None:
+        return
+    what = f"joint {name!r} <mimic>"
+    multiplier = _attr_float(mimic, "multiplier", where, what, 1.0)
+    offset = _attr_float(mimic, "offset", where, what, 0.0)
+    lo, hi = MIMIC_MULTIPLIER_RANGE
+    if not lo <= abs(multiplier) <= hi:
+        raise DescriptionError(
+            f"{where}: joint {name!r} mimics {mimic.get('joint')!r} with multiplier {multiplier:g}; give a "
+            f"multiplier of size {lo:g} to {hi:g} (a joint that does not move is a fixed joint)"
+        )
+    if abs(offset) > MAX_MIMIC_OFFSET:
+        raise DescriptionError(
+            f"{where}: joint {name!r} mimics {mimic.get('joint')!r} with offset {offset:g}, beyond "
+            f"{MAX_MIMIC_OFFSET:g} rad or m; give the offset in rad (revolute) or m (prismatic)"
+        )
 
 
 _Parsed = TypeVar("_Parsed")

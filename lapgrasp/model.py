@@ -20,6 +20,13 @@ simulator.
 
 from __future__ import annotations
 
+import contextlib
+import math
+import os
+import re
+import sys
+import tempfile
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,11 +36,19 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dposv
 
-from .description import Description, check_xml, find_description
+from .description import (
+    MAX_INERTIA,
+    MAX_MASS,
+    MAX_MIMIC_OFFSET,
+    MIMIC_MULTIPLIER_RANGE,
+    Description,
+    check_xml,
+    find_description,
+)
 from .exceptions import DescriptionError, FrameNotFound, JointNotFound, ModelError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterator
     from typing import TypeAlias
 
     from ._typing import FloatArray
@@ -555,6 +570,10 @@ class Robot:
                 lines.append(f"  {name:<22}{mass * 1e3:>12.4f} g")
         lines.append(f"  {'total':<22}{self.total_mass * 1e3:>12.4f} g")
         lo, hi = self.mass_matrix_bounds(samples)
+        if not (math.isfinite(lo) and math.isfinite(hi)):  # check_model refuses what makes it so, from a file
+            raise ModelError(f"{self.description.source}: M(q) is not finite at configurations within the limits "
+                             f"(eigenvalues {lo:g} to {hi:g}); check the masses, inertias, axes and mimic "
+                             "multipliers (lapgrasp.model.check_model)")
         verdict = f"(ratio {hi / lo:.4g})" if lo > 0 else \
             "(not positive definite: Property 1 fails, give the links mass)"
         lines.append(
@@ -642,6 +661,142 @@ def _full_configuration(model: pin.Model, q_locked: np.ndarray | Mapping[str, fl
     return arr
 
 
+def check_model(model: pin.Model, where: str = "model") -> None:
+    """Refuse a Pinocchio model whose numbers are non-finite or degenerate, naming the joint or body.
+
+    What the generated dynamics and the simulator would otherwise refuse late (a mismatch against
+    Pinocchio, a typing error) or not at all (figures of ``inf`` and ``nan``), checked on the model
+    itself, so in-memory models are held to it as URDFs are (:func:`lapgrasp.description.validate_urdf_root`
+    checks the URDF's text first, naming links): every body's mass is finite, ``>= 0`` and at most
+    :data:`~lapgrasp.description.MAX_MASS`, its centre of mass finite and its rotational inertia finite with
+    entries at most :data:`~lapgrasp.description.MAX_INERTIA`; every armature finite, ``>= 0`` and at most
+    that; every joint placement and the gravity finite; every unaligned joint's axis a unit vector; every
+    mimic joint's multiplier of a size within :data:`~lapgrasp.description.MIMIC_MULTIPLIER_RANGE` and its
+    offset at most :data:`~lapgrasp.description.MAX_MIMIC_OFFSET`.
+
+    Args:
+        model: The Pinocchio model.
+        where: The description it came from, named in messages.
+
+    Raises:
+        ModelError: the first problem, naming the joint (or the joint carrying the body), the value and the fix.
+    """
+    names = list(model.names)
+    if not np.all(np.isfinite(np.asarray(model.gravity.vector))):
+        raise ModelError(f"{where}: gravity {np.asarray(model.gravity.linear).tolist()} is not finite; "
+                         "give finite numbers [m/s^2]")
+    for i in range(model.njoints):
+        _check_body(model.inertias[i], f"{where}: the body of joint {names[i]!r}")
+    for i in range(1, model.njoints):
+        _check_joint(model, i, f"{where}: joint {names[i]!r}")
+    lo, hi = MIMIC_MULTIPLIER_RANGE
+    for jid, primary in zip(list(model.mimicking_joints), list(model.mimicked_joints), strict=True):
+        ex = model.joints[jid].extract()
+        scaling, offset = float(ex.scaling), float(ex.offset)
+        what = f"{where}: joint {names[jid]!r} mimics {names[primary]!r} with"
+        if not (math.isfinite(scaling) and lo <= abs(scaling) <= hi):
+            raise ModelError(f"{what} multiplier {scaling:g}; give a multiplier of size {lo:g} to {hi:g} (a joint "
+                             "that does not move is a fixed joint)")
+        if not (math.isfinite(offset) and abs(offset) <= MAX_MIMIC_OFFSET):
+            raise ModelError(f"{what} offset {offset:g}, not finite or beyond {MAX_MIMIC_OFFSET:g}; give the offset "
+                             "in rad (revolute) or m (prismatic)")
+
+
+def _check_body(inertia: pin.Inertia, what: str) -> None:
+    """:func:`check_model` of one body's inertia; ``what`` names it."""
+    fix = "give its links' <mass> in kg and <inertia> in kg m^2"
+    mass = float(inertia.mass)
+    if not (math.isfinite(mass) and 0.0 <= mass <= MAX_MASS):
+        raise ModelError(f"{what} has mass {mass:g} kg, outside 0 to {MAX_MASS:g} kg; {fix}")
+    lever = np.asarray(inertia.lever, dtype=float)
+    if not np.all(np.isfinite(lever)):
+        raise ModelError(f"{what} has its centre of mass at {lever.tolist()}, not finite; give its "
+                         "<inertial><origin> in m")
+    rotational = np.abs(np.asarray(inertia.inertia, dtype=float))
+    if not (np.all(np.isfinite(rotational)) and np.max(rotational) <= MAX_INERTIA):
+        raise ModelError(f"{what} has a rotational inertia entry of {float(np.max(rotational)):g} kg m^2, not "
+                         f"finite or beyond {MAX_INERTIA:g} kg m^2; {fix}")
+
+
+def _check_joint(model: pin.Model, jid: int, what: str) -> None:
+    """:func:`check_model` of joint ``jid``'s placement, axis and armature; ``what`` names it."""
+    placement = model.jointPlacements[jid]
+    if not (np.all(np.isfinite(placement.translation)) and np.all(np.isfinite(placement.rotation))):
+        raise ModelError(f"{what} has a placement that is not finite; give its <origin> xyz in m and rpy in rad")
+    jm = model.joints[jid]
+    axis = getattr(jm.extract(), "axis", None)  # the unaligned joints'
+    if axis is not None:
+        axis = np.asarray(axis, dtype=float)
+        length = float(np.linalg.norm(axis))
+        if not (np.all(np.isfinite(axis)) and abs(length - 1.0) <= 1e-9):
+            raise ModelError(f"{what} has axis {axis.tolist()} of length {length:.3g}, not a unit vector; give its "
+                             "<axis xyz> a unit vector such as '0 0 1'")
+    for value in np.asarray(model.armature, dtype=float)[jm.idx_v:jm.idx_v + jm.nv]:
+        if not (math.isfinite(value) and 0.0 <= value <= MAX_INERTIA):
+            raise ModelError(f"{what} has armature {float(value):g}, outside 0 to {MAX_INERTIA:g} kg m^2 (or kg); "
+                             "give the rotor inertia times the gear ratio squared")
+
+
+#: Serialises the capture of file descriptor 2 (one process-wide resource) between threads.
+_STDERR_LOCK = threading.Lock()
+#: A console_bridge error line, as urdfdom prints it: ``Error:   <message>`` (then ``at line N in FILE``).
+_URDFDOM_ERROR = re.compile(r"^Error:\s*(.*\S)\s*$")
+
+
+@contextlib.contextmanager
+def _native_stderr() -> Iterator[list[str]]:
+    """The lines C and C++ code writes to file descriptor 2 while the block runs, in the list yielded.
+
+    urdfdom (through console_bridge) prints what it cannot parse there, and builds the model anyway: a
+    missing ``ixy`` costs the link its inertial. The lines are read when the block ends; what is not an error
+    is printed again by :func:`_refuse_urdfdom_errors`. Without a file descriptor 2, or a temporary file,
+    nothing is captured. Another thread's output to it in the meantime is captured too (and printed again).
+    """
+    lines: list[str] = []
+    with _STDERR_LOCK, contextlib.ExitStack() as stack:
+        try:
+            tmp = stack.enter_context(tempfile.TemporaryFile())
+            saved = os.dup(2)
+        except OSError:  # no file descriptor 2 (a daemon), or no temporary folder: nothing to capture
+            yield lines
+            return
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            sys.stderr.flush()  # Python's own pending output goes out before, not into, the capture
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(tmp.read().decode("utf-8", "replace").splitlines())
+
+
+def _printable(text: str) -> str:
+    """``text`` with anything unprintable (control characters from a file's names) escaped."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def _refuse_urdfdom_errors(source: str, printed: list[str], failure: BaseException | None = None) -> None:
+    """A :class:`DescriptionError` with urdfdom's first error if it printed any, else its lines printed again.
+
+    Args:
+        source: The description, named in the message.
+        printed: What was captured on file descriptor 2 (:func:`_native_stderr`).
+        failure: Pinocchio's own exception, if it raised one (the refusal's cause).
+    """
+    errors = list(dict.fromkeys(m.group(1) for line in printed if (m := _URDFDOM_ERROR.match(line))))
+    if errors:
+        first = errors[0].rstrip(".")
+        if len(errors) > 1 and not re.search(r"\b(link|joint)\b", first, re.IGNORECASE):
+            # "inertia element missing ixy attribute": the next line names the link
+            first += f" ({errors[1].rstrip('.')})"
+        raise DescriptionError(f"{source}: the URDF parser (urdfdom) refuses it: {_printable(first)[:400]}; fix "
+                               "that element of the URDF") from failure
+    if printed and failure is None:
+        print("\n".join(printed), file=sys.stderr)
+
+
 #: The ``source`` of a robot built from an in-memory Pinocchio model (no description on disk).
 IN_MEMORY_PREFIX = "pinocchio-model:"
 
@@ -694,15 +849,18 @@ def load_robot(
         path = str(desc.urdf_path)
         dirs = [str(d) for d in desc.package_dirs]
         try:
-            full = pin.buildModelFromUrdf(path, mimic=True)
-            visual = pin.buildGeomFromUrdf(full, path, pin.GeometryType.VISUAL, package_dirs=dirs)
-            collision = pin.buildGeomFromUrdf(full, path, pin.GeometryType.COLLISION, package_dirs=dirs)
+            with _native_stderr() as printed:  # urdfdom reports what it cannot parse there, and goes on
+                full = pin.buildModelFromUrdf(path, mimic=True)
+                visual = pin.buildGeomFromUrdf(full, path, pin.GeometryType.VISUAL, package_dirs=dirs)
+                collision = pin.buildGeomFromUrdf(full, path, pin.GeometryType.COLLISION, package_dirs=dirs)
         except (RuntimeError, ValueError) as e:
+            _refuse_urdfdom_errors(desc.source, printed, e)
             first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             hint = ("; give load_robot(..., package_dirs=[FOLDER]) with the folder that holds the package, or set "
                     "ROS_PACKAGE_PATH") if "package://" in first or "could not be found" in first else ""
             raise DescriptionError(f"{desc.source}: Pinocchio cannot build the model: {first.rstrip('.')}{hint}") \
                 from e
+        _refuse_urdfdom_errors(desc.source, printed)
         reflected = _armature_from_transmissions(desc.urdf_path)
     reflected.update(armature or {})
     for name, value in reflected.items():
@@ -710,6 +868,7 @@ def load_robot(
             raise JointNotFound(name, list(full.names)[1:])
         jm = full.joints[full.getJointId(name)]
         full.armature[jm.idx_v:jm.idx_v + jm.nv] = value
+    check_model(full, desc.source)  # what the compiled back-end would refuse, refused before it is asked
 
     names = list(full.names)[1:]
     # A mimic joint shares its primary's idx_v and follows it: locked with it, kept with it.

@@ -342,7 +342,7 @@ def _run_settings(spec: Mapping[str, Any]) -> tuple[float, float, str, str, floa
     if "control_rate" in spec:
         control_dt = 1.0 / _number("control_rate", spec["control_rate"], positive=True)
         try:
-            control_ratio(control_dt, dt)
+            control_ratio(control_dt, dt, duration)
         except LapgraspError as e:
             raise ScenarioError(f"control_rate: {e}") from e
     if "rejection_band" in spec:

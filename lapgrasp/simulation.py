@@ -18,11 +18,13 @@ deterministic.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from . import limits, loop
+from .analysis import continuous_stable, largest_stable_step, step_amplification
 from .codegen import inertial_parameters
 from .controllers import Controller, TaskSpaceComputedTorque
 from .disturbances import Disturbance, NoDisturbance, ToolForce
@@ -57,22 +59,47 @@ def step_count(duration: float, dt: float, columns: int = 16) -> int:
     return steps
 
 
-def control_ratio(control_dt: float | None, dt: float) -> int:
+def control_ratio(control_dt: float | None, dt: float, duration: float | None = None) -> int:
     """Plant steps per control period (0: continuous-time control).
+
+    A period longer than the run (a control rate below ``1 / duration``) is refused: the controller would
+    sample once, at t = 0, and hold that command to the end. Without ``duration``, a period longer than any
+    run of ``dt`` that :func:`lapgrasp.limits.check_steps` allows is refused the same way, so a ratio always
+    fits the loop's integers.
 
     Args:
         control_dt: Period [s] of a sampled controller, a whole multiple of ``dt``; ``None``: continuous time.
         dt: Plant step [s].
+        duration: The run's length [s], if known.
 
     Raises:
-        SimulationError: ``control_dt`` is not a whole multiple of ``dt``.
+        SimulationError: ``control_dt`` is not finite and positive, is longer than the run, or is not a whole
+            multiple of ``dt``.
     """
     if control_dt is None:
         return 0
+    if not (math.isfinite(control_dt) and control_dt > 0):
+        raise SimulationError(f"control_dt = {control_dt} s (a control rate of {_rate(control_dt)} Hz) is not a "
+                              "positive finite period; give a control rate in Hz, or none for continuous-time "
+                              "control")
+    if duration is not None and 0 < duration < math.inf and control_dt > duration * (1 + 1e-9):
+        raise SimulationError(f"control_dt = {control_dt:g} s (a control rate of {_rate(control_dt)} Hz) is longer "
+                              f"than the run's {duration:g} s, so the controller would never sample after t = 0; "
+                              f"give a control rate of at least 1/duration = {1.0 / duration:g} Hz")
+    longest = limits.get("max_steps")
+    if control_dt / dt > longest:
+        raise SimulationError(f"control_dt = {control_dt:g} s (a control rate of {_rate(control_dt)} Hz) is longer "
+                              f"than any run of dt = {dt:g} s ({longest:,} steps), so the controller would never "
+                              "sample after t = 0; give a control rate of at least 1/duration")
     ratio = int(round(control_dt / dt))
-    if not np.isfinite(control_dt) or ratio < 1 or abs(ratio * dt - control_dt) > 1e-9 * control_dt:
+    if ratio < 1 or abs(ratio * dt - control_dt) > 1e-9 * control_dt:
         raise SimulationError(f"control_dt = {control_dt} s must be a whole multiple of dt = {dt} s")
     return ratio
+
+
+def _rate(control_dt: float) -> str:
+    """``1 / control_dt`` [Hz] for a message (``inf`` for a period of 0)."""
+    return f"{1.0 / control_dt:g}" if control_dt != 0 else "inf"
 
 
 #: Where a run starts when no ``q0``/``v0`` is given: ``"rest"`` (q = 0, v = 0, as python-control's initial
@@ -167,13 +194,14 @@ def simulate(
     disturbance = disturbance or NoDisturbance()
     n = robot.nv
     steps = step_count(duration, dt, columns=9 * n + controller.nz)
-    ratio = control_ratio(control_dt, dt)
+    ratio = control_ratio(control_dt, dt, duration)
     tool_frame = disturbance.frame
     options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
                           anti_windup=controller.anti_windup, feedforward=controller.feedforward,
                           tool_force=tool_frame is not None, lossy=robot.lossy,
                           backend=backend).validate(controller.law_file)
     reference = _check_plant(robot, controller, reference, disturbance)
+    check_step(controller, dt, integrator, control_dt if ratio > 0 else None)
     frame = _recorded_frame(robot, controller, tip_frame)
     p_theta = inertial_parameters(robot.model)
     p_payload, k_payload = _payload_parameters(payload, robot, p_theta, dt, steps)
@@ -248,7 +276,8 @@ def simulate(
         meta["task_space"] = True
         if rcm is not None:
             meta["rcm"] = rcm.tolist()
-    message = "" if good == steps + 1 else (f"the state became non-finite, or beyond {loop.core.DIVERGED_STATE:g}, "
+    diverged = good < steps + 1 or met[0, loop.core.MET_DIVERGED] >= 0  # the loop checks every sample, the last too
+    message = "" if not diverged else (f"the state became non-finite, or beyond {loop.core.DIVERGED_STATE:g}, "
                                             f"after t = {t[max(good - 1, 0)]:.6g} s")
     result = SimulationResult(
         t=t[:good], q=Q, v=V, a=A, tau=U, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, error=q_ref - Q, disturbance=d, z=Z,
@@ -264,6 +293,42 @@ def simulate(
             f"simulation diverged: {result.message}; lower dt, use rk4, or check the gains "
             "(the partial result is in .result)", result)
     return result
+
+
+def check_step(controller: Controller, dt: float, integrator: str, control_dt: float | None = None) -> None:
+    """Refuse a step that makes the controller's nominal error loops unstable, before any work.
+
+    For each loop the law closes (:meth:`lapgrasp.controllers.Controller.error_loops`)
+    that is stable in continuous time, a step is refused when one step of it, as
+    the loop takes it (:func:`lapgrasp.analysis.step_amplification`), amplifies
+    the error: ``dt`` with the integrator, or a sampled controller's period
+    with its command held. The rule, for a pole ``p`` of the loop: semi-implicit
+    Euler needs about ``|p| dt < 2`` on an undamped mode (and ``< 2`` on a real
+    pole), RK4 ``|p| dt < 2.83`` on the imaginary axis and ``< 2.79`` on the real
+    axis; the exact bound of each loop is computed, not these.
+
+    Args:
+        controller: The controller.
+        dt: The plant's step [s].
+        integrator: ``"euler"`` or ``"rk4"``.
+        control_dt: A sampled controller's period [s]; ``None``: continuous.
+
+    Raises:
+        SimulationError: the step, or the control period, is too coarse for a loop, with the largest that is not.
+    """
+    held = control_dt is not None
+    h = control_dt if control_dt is not None else dt
+    what = f"control_dt = {h:g} s (a held command)" if held else f"dt = {h:g} s ({integrator})"
+    for label, (kp, kd, ki) in controller.error_loops():
+        if not continuous_stable(kp, kd, ki):
+            continue  # unstable whatever the step: the gains' verdict (Routh-Hurwitz), not the step's
+        growth = step_amplification(kp, kd, ki, h, integrator, held=held)
+        if growth > 1 + 1e-9:
+            limit = largest_stable_step(kp, kd, ki, integrator, held=held)
+            raise SimulationError(
+                f"{what} is too coarse for the gains: one step multiplies the error of {label} (kp {kp:g}, kd {kd:g}, "
+                f"ki {ki:g}) by up to {growth:.3g}, so the run would diverge; take "
+                f"{'control_dt' if held else 'dt'} <= {limit:.3g} s")
 
 
 def disturbance_samples(disturbance: Disturbance, n: int, t: FloatArray, t_mid: FloatArray | None, *,

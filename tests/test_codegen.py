@@ -8,6 +8,7 @@ assertions.
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import subprocess
@@ -434,16 +435,19 @@ print(f"{time.perf_counter() - t0:.3f} {dyn.loaded_from_cache} {dyn.key}")
 """
 
 
-def test_second_process_loads_the_compiled_code(tmp_path, capfd):
+def test_second_process_loads_the_compiled_code(tmp_path, caplog):
     """Compiled once for the Section 5 arm; its scaled and perturbed models load that module (they differ
     in inertias and armature only), in this process and in a fresh one."""
     folder = tmp_path / "cache"
     robot = lapgrasp.load_robot(SECTION5_XACRO)
     t0 = time.perf_counter()
+    caplog.set_level(logging.INFO, logger="lapgrasp")
     cold = compile_dynamics(robot.model, frames=["tip"], cache_dir=folder)
     cold_seconds = time.perf_counter() - t0
-    err = capfd.readouterr().err
-    assert "lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) once; later runs load it from" in err
+    err = caplog.text
+    caplog.clear()
+    assert re.search(r"lapgrasp: compiling dynamics of 'section5_two_link' \(2 dof\) once \(about \d+ s\); later runs "
+                     r"load it from .*\n.*lapgrasp: compiled dynamics of 'section5_two_link' \(2 dof\) in \d+\.\d s", err)
     assert not cold.loaded_from_cache and cold.path.parent == folder and cold.path.is_file()
     assert cold.path.stem == f"lapgrasp_dynamics_{cold.key[:24]}"  # a hash: no name of the model's in a file name
     t0 = time.perf_counter()
@@ -458,28 +462,29 @@ def test_second_process_loads_the_compiled_code(tmp_path, capfd):
     reloaded = compile_dynamics(robot.scaled(0.5).model, frames=["tip"], cache_dir=folder)  # and verified
     reload_seconds = time.perf_counter() - t0
     assert reloaded.key == cold.key and reloaded.path == cold.path and reloaded.loaded_from_cache
-    assert "compiling" not in capfd.readouterr().err
+    assert "compiling" not in caplog.text
     env = dict(os.environ, PYTHONPATH=str(REPO))
     run = subprocess.run([sys.executable, "-c", _LOAD, str(SECTION5_XACRO), str(folder), "1.3"], env=env,
                          capture_output=True, text=True, timeout=240, check=True)
     seconds, loaded, key = run.stdout.split()
     print(f"cold compile {cold_seconds:.2f} s; another model's: {memo_seconds * 1e3:.2f} ms in this process, "
           f"{reload_seconds:.2f} s from numba's cache (verify included), {seconds} s in a fresh process (scaled 1.3)")
-    assert "compiling" not in run.stderr
     assert loaded == "True" and key == cold.key
     assert float(seconds) < cold_seconds
     # the module is written once: a rewrite would change its time stamp and void numba's cache
     assert len(list(folder.glob("*.py"))) == 1
 
 
-def test_unwritable_cache_warns_once_and_still_works(tmp_path, section5, capfd):
+def test_unwritable_cache_warns_once_and_still_works(tmp_path, section5, caplog):
+    caplog.set_level(logging.INFO, logger="lapgrasp")
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         dyn = compile_dynamics(section5.model, cache_dir=blocker / "codegen")
-    assert "lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) in memory, for this process only" in \
-        capfd.readouterr().err
+    assert "lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) once (about 3 s); in memory, for this process " \
+        "only" in \
+        caplog.text
     ours = [w for w in caught if issubclass(w.category, LapgraspWarning)]
     assert len(ours) == 1 and issubclass(ours[0].category, CacheWarning)
     assert "compiling them in memory" in str(ours[0].message)

@@ -167,6 +167,8 @@ def test_a_valid_hand_written_urdf_loads(tmp_path):
     ({"ixx": 0.0, "iyy": 0.0, "izz": 0.0, "mass": 2.0}, "not positive definite"),
     ({"ixx": 1.0, "iyy": 1.0, "izz": 2.5}, "triangle inequality"),
     ({"lower": 1.0, "upper": -1.0}, "lower limit 1 above its upper limit -1"),
+    ({"mass": 1e300}, r"link 'a' has mass 1e\+300 kg, beyond the 1e\+06 kg of any robot; give its <mass value> in kg"),
+    ({"ixx": 1e7, "iyy": 1e7, "izz": 1e7}, r"link 'a' has inertia ixx=1e\+07 kg m\^2, beyond"),
 ])
 def test_physically_invalid_urdf_is_rejected(tmp_path, kw, needle):
     with pytest.raises(lapgrasp.DescriptionError, match=needle):

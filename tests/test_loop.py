@@ -11,6 +11,7 @@ runs, on every shipped scenario and for every law and every loop option.
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import numpy as np
 import pytest
@@ -256,7 +257,8 @@ def test_simulate_refuses_an_unknown_backend(section5):
         lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(), duration=0.1, backend="fast")
 
 
-def test_controller_on_a_scaled_model_runs_on_the_same_compiled_code(section5, capfd):
+def test_controller_on_a_scaled_model_runs_on_the_same_compiled_code(section5, caplog):
+    caplog.set_level(logging.INFO, logger="lapgrasp")
     """Model mismatch: a controller on section5.scaled(1.3) against the plant section5. The compiled loop
     equals the reference, and reuses the dynamics (and the loop) compiled for the matched pair: the
     inertial parameters are runtime inputs."""
@@ -270,7 +272,7 @@ def test_controller_on_a_scaled_model_runs_on_the_same_compiled_code(section5, c
     sim = dict(duration=0.5, dt=1e-3, integrator="rk4")
     for label, (cls, ctor) in laws.items():
         matched = _run(section5, cls, ctor, sim, True, "compiled")  # compiles (or loads) the dynamics and loop
-        capfd.readouterr()
+        caplog.clear()
         loaded = dict(build._LOADED)
 
         def run(backend, cls=cls, ctor=ctor):
@@ -282,7 +284,7 @@ def test_controller_on_a_scaled_model_runs_on_the_same_compiled_code(section5, c
         ref, compiled = run("reference"), run("compiled")
         assert _state_gap(ref, compiled) < 1e-12, label
         assert _state_gap(matched, compiled) > 1e-6, label  # the mismatch shows: theta reached the controller
-        assert "compiling" not in capfd.readouterr().err, label
+        assert "compiling" not in caplog.text, label
         assert build._LOADED == loaded, label  # no new dynamics module
         tip = section5.frame_id("tip")
         assert loop.compiled_loop(mismatched.model, section5.model, tip).key == \

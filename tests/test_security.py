@@ -149,11 +149,14 @@ def test_arguments_are_literals_of_their_declared_kind(tmp_path):
                     '<link name="l"/></robot>')
     assert check_xacro_args(path, {"n": 2, "e": "1e-3", "b": True, "s": "ss-316.v2"}) == \
         {"n": "2.0", "e": "0.001", "b": "true", "s": "ss-316.v2"}
+    for plain in (".", "-x", "+x", "a" * 256):  # what the refusal's message allows, any character first
+        assert check_xacro_args(path, {"s": plain}) == {"s": plain}
     for name, value, needle in (("n", "1*2", "literal number"), ("n", float("nan"), "not finite"),
                                 ("n", 10**400, "not finite"), ("n", True, "literal number"),
                                 ("b", "yes", "true or false"), ("s", "a b", "plain name"),
                                 ("s", "$(find x)", "literal string"), ("s", "x'y", "literal string"),
-                                ("s", "[1]", "literal string"), ("e", "(1)", "literal number")):
+                                ("s", "[1]", "literal string"), ("e", "(1)", "literal number"),
+                                ("s", "a" * 257, "at most 256"), ("s", "", "plain name")):
         with pytest.raises(lapgrasp.DescriptionError, match=f"'{name}'.*{needle}"):
             check_xacro_args(path, {name: value})
 

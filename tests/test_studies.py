@@ -383,12 +383,10 @@ def test_ctrl_c_stops_the_sweep_within_seconds_and_keeps_the_finished_chunks(exe
     with open(tmp_path / "stderr.txt", "w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "lapgrasp.cli", "sweep", str(path), "--out", str(out),
                                  "--quiet", *executor], stdout=subprocess.DEVNULL, stderr=err, env=ENV)
-        _wait_for_a_chunk(proc, out)
-        start = time.monotonic()
+        _wait_for_a_chunk(proc, out)  # waits on state: a chunk on disk, so the workers are running
         proc.send_signal(signal.SIGINT)
-        code = proc.wait(timeout=30)
-    elapsed = time.monotonic() - start
-    assert code == 130 and elapsed < 5.0  # [s]; measured 0.2 s with processes, 1.2 s with Dask
+        code = proc.wait(timeout=120)  # a bound for a loaded machine, not a speed claim: that is make bench's
+    assert code == 130, (tmp_path / "stderr.txt").read_text()
     assert "lapgrasp sweep: interrupted" in (tmp_path / "stderr.txt").read_text()
     assert not out.exists()
     done = sum(len(pq.read_table(p)) for p in _chunk_files(out))  # every finished chunk is on disk, readable

@@ -17,9 +17,8 @@ modification time.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
-import os
-import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -30,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import pinocchio as pin
 
 from .._cache import ENV as CACHE_ENV
-from .._cache import check_numba_caches, ensure_folder, load_module
+from .._cache import LOG, check_numba_caches, ensure_folder, load_module, numba_index_exists, reporting_compile
 from .._cache import folder as cache_folder
 from .._moved import keywords_were_positional
 from ..exceptions import CacheWarning, FrameNotFound
@@ -234,14 +233,6 @@ def _cache_key(source: str) -> str:
     return h.hexdigest()
 
 
-def _index_exists(dispatcher: Any) -> bool:
-    """Whether numba's cache has an index for ``dispatcher`` (numba's layout; False if it changed)."""
-    try:
-        return os.path.exists(dispatcher._cache._cache_file._index_path)
-    except AttributeError:  # pragma: no cover - another numba layout: assume a compile
-        return False
-
-
 def _jit_options(*, cache: bool) -> dict[str, Any]:
     # error_model="numpy": 1/D of a singular M gives inf, as numpy does, instead of a Python exception check
     return {"cache": cache, "nogil": True, "error_model": "numpy"}
@@ -301,23 +292,18 @@ def _dispatchers(namespace: dict[str, Any], wanted: dict[str, tuple[int, ...]], 
     return dispatchers, cache
 
 
-def _compile_eager(eager: dict[str, Any], wanted: dict[str, tuple[int, ...]], label: str, folder: Path, *,
+def _compile_eager(eager: dict[str, Any], wanted: dict[str, tuple[int, ...]], label: str, folder: Path, nv: int, *,
                    cache: bool) -> int:
-    """Compile (or load from numba's cache) the ``eager`` dispatchers, saying so on stderr; the cache misses."""
-    warm = cache and all(_index_exists(d) for d in eager.values())
-    if not warm:
-        if cache:
-            print(f"lapgrasp: compiling dynamics of {label} once; later runs load it from {folder}",
-                  file=sys.stderr, flush=True)
-        else:
-            print(f"lapgrasp: compiling dynamics of {label} in memory, for this process only",
-                  file=sys.stderr, flush=True)
-    for fn in eager:
-        eager[fn].compile(_signature(wanted[fn]))
+    """Compile (or load from numba's cache) the ``eager`` dispatchers, saying so to the log; the cache misses."""
+    warm = cache and all(numba_index_exists(d) for d in eager.values())
+    with contextlib.ExitStack() as stack:
+        if not warm:  # a rule of thumb until this machine has timed one: seconds grow with the CRBA's nv^2 terms
+            stack.enter_context(reporting_compile(f"dynamics of {label}", folder if cache else None, 2 + nv**2 / 4))
+        for fn in eager:
+            eager[fn].compile(_signature(wanted[fn]))
     misses: int = sum(sum(d.stats.cache_misses.values()) for d in eager.values()) if cache else len(eager)
     if warm and misses:
-        print(f"lapgrasp: compiled dynamics of {label}: numba's cache in {folder} did not fit this machine",
-              file=sys.stderr, flush=True)
+        LOG.info("lapgrasp: compiled dynamics of %s: numba's cache in %s did not fit this machine", label, folder)
     return misses
 
 
@@ -374,7 +360,7 @@ def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_d
     if cache:  # before numba reads an index: it unpickles them
         check_numba_caches(dispatchers.values())
     eager = {fn: d for fn, d in dispatchers.items() if _base_name(fn) in EAGER}
-    misses = _compile_eager(eager, wanted, label, folder, cache=cache)
+    misses = _compile_eager(eager, wanted, label, folder, tree.nv, cache=cache)
     seconds = time.perf_counter() - t0
     result: CompiledDynamics | None = None
 

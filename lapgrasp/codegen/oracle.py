@@ -151,9 +151,19 @@ class _Comparisons:
 
     def add(self, name: str, state: dict[str, FloatArray], expected: ArrayLike, actual: ArrayLike,
             tol: float | np.floating[Any] = TOLERANCE, floor: float | np.floating[Any] = 0.0) -> None:
-        """Record a comparison of ``name``'s result ``actual`` with Pinocchio's ``expected`` at ``state``."""
-        self.rows.setdefault(name, []).append(
-            (state, np.asarray(expected, float).copy(), np.asarray(actual, float).copy(), float(tol), float(floor)))
+        """Record a comparison of ``name``'s result ``actual`` with Pinocchio's ``expected`` at ``state``.
+
+        Pinocchio (eigenpy) returns a one-column matrix as a vector: a 1-dof model's Jacobian is ``(3,)``
+        or ``(6,)`` where the generated one is ``(3, 1)``. ``expected`` takes ``actual``'s shape when they
+        hold as many numbers; any other difference of shape is a mismatch, never a broadcast.
+        """
+        e, a = np.asarray(expected, float).copy(), np.asarray(actual, float).copy()
+        if e.shape != a.shape:
+            if e.size != a.size:
+                raise CodegenMismatch(f"{name} (shape {a.shape}, Pinocchio's {e.shape})", state, e, a,
+                                      float("inf"), float(tol))
+            e = e.reshape(a.shape)
+        self.rows.setdefault(name, []).append((state, e, a, float(tol), float(floor)))
 
     def worst(self) -> dict[str, float]:
         """The largest relative error of each function; raises :class:`CodegenMismatch` at the first too large."""
@@ -190,8 +200,11 @@ def verify(model: pin.Model, compiled: CompiledDynamics, samples: int = 20, seed
     Each must agree to :data:`TOLERANCE` relative to Pinocchio's result (with
     the floor :data:`FLOOR`; ``C^T v`` relative to ``|C| |v|``, see the
     comment there); forward dynamics to ``max(TOLERANCE, nv cond(M) eps)``,
-    the accuracy any solve of ``M a = b`` has, and by its residual
-    ``|M a + h - tau| / (|M| |a| + |tau - h|)`` to :data:`TOLERANCE`.
+    the accuracy any solve of ``M a = b`` has, times the cancellation
+    ``(|tau| + |h|) / |tau - h|`` of forming ``b`` (at least 1), and by its residual
+    ``|M a + h - tau| / (|M| |a| + |tau| + |h|)`` to :data:`TOLERANCE`. A
+    Pinocchio result of as many numbers as the generated one but another
+    shape (a one-column matrix returned as a vector) takes its shape.
 
     Args:
         model: The Pinocchio model the functions were compiled for (or one of the same geometry).
@@ -266,9 +279,15 @@ def _check_dynamics(model: pin.Model, data: pin.Data, compiled: CompiledDynamics
         acc = np.empty(nv)
         compiled.aba(theta, q, v, tau, acc)
         ap = np.asarray(forward(model, data, q, v, tau)).copy()
-        add("aba", {"q": q, "v": v, "tau": tau}, ap, acc, max(TOLERANCE, nv * np.linalg.cond(Mp) * EPS))
-        b = tau - hp  # backward error: |M a - b| against the terms |M| |a| + |b|
-        terms = np.linalg.norm(Mp, 2) * np.linalg.norm(acc) + np.linalg.norm(b)
+        b = tau - hp
+        # a = M^-1 (tau - h): where tau and h nearly cancel (a 1-dof pendulum against gravity, cond(M) = 1),
+        # the rounding of either, eps (|tau| + |h|), is amplified by (|tau| + |h|) / |tau - h| in a
+        sizes = float(np.linalg.norm(tau) + np.linalg.norm(hp))
+        cancel = max(1.0, sizes / max(float(np.linalg.norm(b)), float(np.finfo(float).tiny)))
+        solve = max(TOLERANCE, nv * float(np.linalg.cond(Mp)) * EPS)
+        add("aba", {"q": q, "v": v, "tau": tau}, ap, acc, solve * cancel)
+        # backward error: |M a - b| against the terms |M| |a| + |tau| + |h| (b is their difference)
+        terms = np.linalg.norm(Mp, 2) * np.linalg.norm(acc) + np.linalg.norm(tau) + np.linalg.norm(hp)
         add("aba (residual)", {"q": q, "v": v, "tau": tau}, b, Mp @ acc,
             TOLERANCE * terms / max(np.linalg.norm(b), np.finfo(float).tiny))
     mv = np.empty(nv)

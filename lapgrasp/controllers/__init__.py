@@ -337,6 +337,20 @@ class Controller(Typed):
     def _state_size(self, robot: Robot) -> int:
         return robot.nv if (self.integral or self.momentum) else 0
 
+    def error_loops(self) -> list[tuple[str, tuple[float, float, float]]]:
+        """The linear error loops the law closes on the nominal model, each as ``(label, (kp, kd, ki))``.
+
+        A loop is ``e'' + kd e' + kp e + ki int(e) = 0``; a first-order one of rate
+        ``r`` (an observer's) is ``(0, r, 0)``. :func:`lapgrasp.simulation.check_step`
+        holds a step to them. Here: one per joint, and the observer's per joint.
+        """
+        loops = [(f"joint {name!r}", (float(kp), float(kd), float(ki))) for name, kp, kd, ki in
+                 zip(self.robot.joint_names, self.gains.kp, self.gains.kd, self.gains.ki, strict=True)]
+        if self.momentum:
+            loops += [(f"the observer of joint {name!r}", (0.0, float(ko), 0.0))
+                      for name, ko in zip(self.robot.joint_names, self.ko, strict=True)]
+        return loops
+
     def reset(self, q0: FloatArray | None = None, v0: FloatArray | None = None) -> None:
         """Restart the internal state: :meth:`initial_state` at ``(q0, v0)``.
 
@@ -665,6 +679,15 @@ class AdaptiveComputedTorque(Controller):
         robot._refuse_mimic("the adaptive law (Pinocchio's regressor refuses mimic joints)")
         return self.base.size + robot.nv
 
+    def error_loops(self) -> list[tuple[str, tuple[float, float, float]]]:
+        """Per joint, ``s = e' + lam e`` with ``m s' = -K_D s``: ``e'' + (lam + K_D/m) e' + lam K_D/m e = 0``.
+
+        ``m`` is the smallest eigenvalue of ``M`` at the neutral configuration: the fastest loop.
+        """
+        m = float(np.linalg.eigvalsh(self.robot.mass_matrix(self.robot.neutral())).min())
+        return [(f"joint {name!r}", (float(lam * kd / m), float(lam + kd / m), 0.0)) for name, lam, kd in
+                zip(self.robot.joint_names, self.gains.kp, self.gains.kd, strict=True)]
+
     def initial_state(self, q0: FloatArray | None = None, v0: FloatArray | None = None) -> FloatArray:
         """The nominal base parameters, then ``tau_I = 0``.
 
@@ -828,6 +851,17 @@ class TaskSpaceComputedTorque(Controller):
         lp[law.LP_ORI_KP:law.LP_ORI_KI + 1] = self.orientation_gains
         lp[law.LP_DAMPING] = self.damping
         self.law_parameters = lp
+
+    def error_loops(self) -> list[tuple[str, tuple[float, float, float]]]:
+        """The tip's three axes, the RCM's and the orientation's loops when they are on, and the posture's."""
+        tip = [(f"the tip's {axis} axis", (float(kp), float(kd), float(ki))) for axis, kp, kd, ki in
+               zip("xyz", self.task_gains.kp, self.task_gains.kd, self.task_gains.ki, strict=True)]
+        extra = [(what, (float(g[0]), float(g[1]), float(g[2]))) for what, g, on in
+                 (("the RCM", self.rcm_gains, self.rcm is not None),
+                  ("the orientation", self.orientation_gains, self.orientation is not None)) if on]
+        posture = [(f"the posture of joint {name!r}", (float(kp), float(kd), 0.0)) for name, kp, kd in
+                   zip(self.robot.joint_names, self.gains.kp, self.gains.kd, strict=True)]
+        return tip + extra + posture
 
     def _state_size(self, robot: Robot) -> int:
         from . import task_space

@@ -20,6 +20,7 @@ once; both back-ends take them as runtime values.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
@@ -35,7 +36,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 import pinocchio as pin
 
-from .._cache import check_numba_caches, ensure_folder, load_module
+from .._cache import check_numba_caches, ensure_folder, load_module, numba_index_exists, reporting_compile
 from .._io import show
 from ..exceptions import LoopError, ReferenceFallbackWarning, UnsupportedJoint
 from . import core
@@ -337,12 +338,29 @@ class BoundLoop:
         run_one: :func:`lapgrasp.loop.core.run`, bound.
         backend: ``"compiled"`` or ``"reference"``.
         key: The compiled module's key (the hash of its sources); empty on the reference back-end.
+        folder: The cache folder it is compiled into (``None``: in memory, or the reference back-end).
+        nv: The models' number of joints, for the compile's message.
     """
 
     run_batch: Callable[..., None]
     run_one: Callable[..., int]
     backend: str
     key: str = ""
+    folder: Path | None = None
+    nv: int = 0
+
+    def reporting(self, *, batch: bool) -> contextlib.AbstractContextManager[None]:
+        """Around a call of ``run_batch`` (``batch``) or ``run_one``: a cold compile says so, with its time.
+
+        Args:
+            batch: The call is of ``run_batch``.
+        """
+        dispatcher = self.run_batch if batch else self.run_one
+        if self.backend != "compiled" or getattr(dispatcher, "overloads", True) or \
+                (self.folder is not None and numba_index_exists(dispatcher)):
+            return contextlib.nullcontext()  # compiled or loaded already, or loaded from the cache now
+        what = f"the closed loop{' of a batch' if batch else ''} for {self.nv}-dof models"
+        return reporting_compile(what, self.folder, 15 + 2 * self.nv)  # a rule of thumb: 19 s at 2 dof, 27 at 6
 
 
 def _reference_namespace(controller_model: pin.Model, plant_model: pin.Model, tool_frame: int,
@@ -490,7 +508,8 @@ def compiled_loop(controller_model: pin.Model, plant_model: pin.Model, tool_fram
         module = load_module(None, name, source, {**bindings, "_CACHE": False})
     if path is not None:  # before numba reads an index: it unpickles them
         check_numba_caches([none, *vars(module).values()])
-    bound = BoundLoop(module.run_batch, module.run, "compiled", key)
+    bound = BoundLoop(module.run_batch, module.run, "compiled", key, path.parent if path is not None else None,
+                      int(controller_model.nv))
     _LOADED[key] = bound
     return bound
 
@@ -682,10 +701,11 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
         (k_payload, False), (f(tref, float), False), (f(tref_mid, float), False), (n_frames, False),
         (task_rows, False),
     ]
-    if N == 1:  # the per-point function itself: what run_batch runs for each point
-        counts[0] = bound.run_one(*(value[0] if per_point else value for value, per_point in args))
-    else:
-        bound.run_batch(*(value for value, _ in args), counts)
+    with bound.reporting(batch=N > 1):
+        if N == 1:  # the per-point function itself: what run_batch runs for each point
+            counts[0] = bound.run_one(*(value[0] if per_point else value for value, per_point in args))
+        else:
+            bound.run_batch(*(value for value, _ in args), counts)
     return (rec if record else None), met, counts
 
 

@@ -556,7 +556,7 @@ def run(law: int, c_theta: FloatArray, p_theta: FloatArray, x0: FloatArray, nz: 
 
     Returns:
         The number of samples run: ``steps + 1``, or fewer if the state
-        became non-finite or exceeded :data:`DIVERGED_STATE` (checked every 50 steps).
+        became non-finite or exceeded :data:`DIVERGED_STATE` (checked at every sample).
     """
     n = kp.shape[0]
     nd = 3 if tool_force else n
@@ -759,16 +759,15 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
                 for i in range(TASK_RECORD):
                     rec[k, 9 * n + nz + i] = y[i]
         count = k + 1
+        total = 0.0  # every sample, the last one too: a run that blows up in its last steps is caught
+        for i in range(n):
+            total += abs(q[i]) + abs(v[i])
+        if not total < DIVERGED_STATE:  # non-finite, or beyond anything physical
+            if met[MET_DIVERGED] < 0:
+                met[MET_DIVERGED] = k
+            break
         if k == steps:
             break
-        if k % 50 == 0:
-            total = 0.0
-            for i in range(n):
-                total += abs(q[i]) + abs(v[i])
-            if not total < DIVERGED_STATE:  # non-finite, or beyond anything physical
-                if met[MET_DIVERGED] < 0:
-                    met[MET_DIVERGED] = k
-                break
         if integrator == EULER:
             for i in range(n):
                 v[i] += dt * a[i]
