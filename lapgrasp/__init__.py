@@ -35,6 +35,7 @@ from .disturbances import (
     ToolTremor,
 )
 from .exceptions import (
+    AdaptationRateWarning,
     CacheWarning,
     CodegenMismatch,
     CompareError,
@@ -142,6 +143,7 @@ __all__ = [
     "find_description",
     "load_robot",
     "render_xacro",
+    "AdaptationRateWarning",
     "CacheWarning",
     "CodegenMismatch",
     "CompareError",

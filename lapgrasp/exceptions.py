@@ -203,6 +203,14 @@ class UnstableGainsWarning(LapgraspWarning):
     """Gains that break Routh-Hurwitz, accepted because the caller allowed it."""
 
 
+class AdaptationRateWarning(LapgraspWarning):
+    """A whitened adaptation gain asked for a rate too fast for its reference's period.
+
+    Issued by :meth:`lapgrasp.controllers.AdaptiveComputedTorque.whitened_gain` (``gamma_rate``) when
+    rate x period exceeds ``AVERAGING_LIMIT``: the parameter error then decays more slowly than the rate.
+    """
+
+
 class TremorError(LapgraspError, ValueError):
     """A tremor model that cannot be built as asked."""
 

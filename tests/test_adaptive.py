@@ -3,22 +3,82 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
 
 import lapgrasp
+from lapgrasp import AdaptationRateWarning
 from lapgrasp.batch import METRICS, simulate_batch
 from lapgrasp.controllers import AdaptiveComputedTorque, ComputedTorque, ControllerError, Gains
 from lapgrasp.parameters import BaseParameters, Payload, modified_regressor, physical_parameters
 from lapgrasp.scenarios import ScenarioError, from_mapping, load_scenario
 from lapgrasp.simulation import SimulationError
 
+# the shipped scenario's gamma_rate (0.5 1/s, period 10 s) warns by design; the warning is tested below
+pytestmark = pytest.mark.filterwarnings("ignore::lapgrasp.AdaptationRateWarning")
+
 
 @pytest.fixture(scope="module")
 def adaptive_run():
-    scenario = load_scenario("section5-payload-adaptive")
+    with pytest.warns(AdaptationRateWarning, match="is 5 > 1"):  # a scenario is built as it loads
+        scenario = load_scenario("section5-payload-adaptive")
     return scenario, scenario.build()[1], scenario.run()
+
+
+def whitened_rate(scenario, controller, result, t0, t1):
+    """The decay rate [1/s] of sqrt(theta~^T Gamma^-1 theta~), a least-squares line through its log over [t0, t1]."""
+    robot, payload = result.robot, scenario.build()[4]["payload"]
+    truth = controller.base.base(physical_parameters(robot.model, payload.theta_with(robot.model)))
+    error = controller.estimate(result.z) - truth
+    whitened = np.sqrt(np.einsum("ti,ij,tj->t", error, np.linalg.inv(controller.gamma), error))
+    window = (result.t >= t0) & (result.t <= t1)
+    return -np.polyfit(result.t[window], np.log(whitened[window]), 1)[0]
+
+
+def test_the_whitened_error_decays_at_gamma_rate_up_to_rate_x_period_1():
+    """At the limit (0.1 1/s x 10 s = 1) the run's whitened parameter error decays at gamma_rate."""
+    shipped = load_scenario("section5-payload-adaptive")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", AdaptationRateWarning)  # at the limit: quiet
+        scenario = shipped.with_changes(controller={"gamma_rate": 0.1}, top={"duration": 30.0})
+    rate = whitened_rate(scenario, scenario.build()[1], scenario.run(), 10.0, 30.0)  # two periods after the grasp
+    # documented (README, whitened_gain): 0.90-0.99 of the rate at K_D = 20; measured 0.097 1/s here
+    assert rate == pytest.approx(0.1, rel=0.1), rate
+
+
+def test_the_shipped_gamma_rate_is_past_the_limit_and_decays_at_the_documented_0_21(adaptive_run):
+    """gamma_rate = 0.5 1/s x 10 s = 5: the whitened error decays at 0.21 1/s (README), not 0.5."""
+    scenario, controller, result = adaptive_run
+    rate = whitened_rate(scenario, controller, result, 10.0, 60.0)
+    # documented 0.21 1/s over 10-60 s (measured 0.206); 10 %: the README's rounding and the fit's window
+    assert rate == pytest.approx(0.21, rel=0.1), rate
+    assert rate < 0.5 * 0.5  # less than half of what gamma_rate asks: the averaging does not hold here
+
+
+def test_whitened_gain_warns_past_rate_x_period_1(section5):
+    """AdaptationRateWarning when rate x the averaged span > AVERAGING_LIMIT = 1, with the numbers and the fix."""
+    ref = load_scenario("section5-excite").build()[2]  # period 10 s
+    assert AdaptiveComputedTorque.AVERAGING_LIMIT == 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", AdaptationRateWarning)
+        AdaptiveComputedTorque.whitened_gain(section5, ref, 0.1, 20.0)  # 0.1 x 10 s = 1: at the limit
+        AdaptiveComputedTorque.whitened_gain(section5, ref, 0.5, 20.0, duration=2.0)  # 0.5 x 2 s = 1
+    with pytest.warns(AdaptationRateWarning) as caught:
+        AdaptiveComputedTorque.whitened_gain(section5, ref, 0.11, 20.0)  # 1.1 > 1
+    message = str(caught[0].message)
+    assert "gamma_rate 0.11 1/s x the reference's period 10 s is 1.1 > 1" in message, message
+    assert "use gamma_rate <= 0.1 1/s" in message and "\n" not in message, message
+    with pytest.warns(AdaptationRateWarning, match="period 2 s is 1.2 > 1.*gamma_rate <= 0.5 1/s"):
+        AdaptiveComputedTorque.whitened_gain(section5, ref, 0.6, 20.0, duration=2.0)
+    # and from a scenario's gamma_rate
+    spec = load_scenario("section5-payload-adaptive").spec
+    with pytest.warns(AdaptationRateWarning, match="gamma_rate 0.5 1/s x the reference's period 10 s is 5 > 1"):
+        from_mapping(spec)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", AdaptationRateWarning)
+        from_mapping(spec | {"controller": spec["controller"] | {"gamma_rate": 0.1}})
 
 
 def test_the_law_commands_y_theta_plus_kd_s(section5):
@@ -110,14 +170,15 @@ def test_batch_points_equal_single_runs_with_payload_mass_per_point(section5, ba
             assert batch.metrics[key][i] == pytest.approx(m[key], rel=1e-9, abs=1e-12), key
 
 
-def test_whitened_gain_adapts_every_direction_at_one_rate(section5):
+def test_whitened_gain_makes_the_averaged_rate_the_same_in_every_direction(section5):
     ref = load_scenario("section5-excite").build()[2]
     base = BaseParameters.of(section5.model)
     t = np.linspace(0, 10, 500, endpoint=False)
     W = lapgrasp.parameters.stacked_regressor(section5.model, *ref(t), base.index)
     G = W.T @ W / t.size
     gamma = AdaptiveComputedTorque.whitened_gain(section5, ref, 0.5, 20.0, base=base)
-    # Gamma G / K_D is 0.5 I: the linearised parameter error decays at 0.5 1/s in every direction
+    # Gamma G / K_D is 0.5 I: the *averaged* linearised parameter error decays at 0.5 1/s in every direction
+    # (the run's does not: 0.5 x 10 s is past the averaging's limit, test_the_shipped_gamma_rate_...)
     np.testing.assert_allclose(gamma @ G / 20.0, 0.5 * np.eye(base.size), rtol=0, atol=1e-9)
     with pytest.raises(ControllerError, match="does not excite"):
         AdaptiveComputedTorque.whitened_gain(section5, lapgrasp.Constant([0.1, 0.2]), 0.5, 20.0)

@@ -127,9 +127,10 @@ def test_function_disturbance(section5):
 
 
 def test_divergence_stops_with_the_partial_result(section5):
-    ctl = ComputedTorque(section5, Gains.of(2, kp=1e7, kd=1.0))
-    with pytest.raises(SimulationDiverged, match="diverged") as info:
-        simulate(section5, ctl, paper_reference(), duration=10.0, dt=1e-2, integrator="euler")
+    ctl = ComputedTorque(section5, Gains.of(2, kp=4.2, kd=2.4))  # a step the gains take (dt is checked first)
+    with pytest.raises(SimulationDiverged, match="diverged") as info:  # a torque no plant survives
+        simulate(section5, ctl, paper_reference(), ConstantDisturbance([1e15, 0.0]), duration=10.0, dt=1e-2,
+                 integrator="euler")
     partial = info.value.result
     assert not partial.completed and 0 < partial.t.size < 1001
     assert np.all(np.isfinite(partial.q))

@@ -57,7 +57,7 @@ from scipy.linalg.blas import dsymv
 
 from .._io import show
 from .._moved import keywords_were_positional
-from ..exceptions import ControllerError, ScenarioError, UnstableGainsWarning
+from ..exceptions import AdaptationRateWarning, ControllerError, ScenarioError, UnstableGainsWarning
 from ..loop import ANTI_WINDUP, LoopOptions, law_index, law_module, reference_control
 from ..model import FRICTION_VELOCITY_SCALE, Robot
 from ..parameters import BaseParameters, physical_parameters, stacked_regressor
@@ -557,7 +557,7 @@ class AdaptiveComputedTorque(Controller):
         kd: ``K_D`` [N m s/rad] > 0, scalar or per joint.
         gamma: ``Gamma``, the adaptation gain (``[parameter unit]^2 / (N m s)``): a scalar, one per base
             parameter (diagonal), or a symmetric positive-definite ``p_b x p_b`` matrix
-            (:meth:`whitened_gain` makes one that adapts every direction at one rate).
+            (:meth:`whitened_gain` makes one whitened along the reference; mind its rate's limit).
         ki: ``K_I`` [N m/rad] >= 0: a torque integral of ``s`` against a constant disturbance (0: none).
         bound_scale: The projection box: each base parameter stays within ``bound_scale`` times
             (its nominal magnitude + the largest nominal one) of its nominal value.
@@ -567,8 +567,12 @@ class AdaptiveComputedTorque(Controller):
     Attributes:
         base: The :class:`~lapgrasp.parameters.BaseParameters`; ``basis`` its columns.
         theta_b0: The estimate's start; ``bounds``: ``(lo, hi)``; ``gamma``: per base parameter.
+        AVERAGING_LIMIT: The largest ``rate`` x period :meth:`whitened_gain` takes without an
+            :class:`~lapgrasp.exceptions.AdaptationRateWarning` (1.0).
     """
 
+    #: rate x period up to which the whitened gain's rate holds (0.9-1.0 of it on section5-payload-adaptive)
+    AVERAGING_LIMIT = 1.0
     TOML_TYPE = "adaptive-computed-torque"
     KEYS = {
         "lambda": Key("Lambda per joint: s = e' + Lambda e", "1/s"),
@@ -640,14 +644,25 @@ class AdaptiveComputedTorque(Controller):
                       samples: int = 500, base: BaseParameters | None = None) -> FloatArray:
         """``Gamma = rate K_D (mean of Y_b^T Y_b along the reference)^-1``, an adaptation gain.
 
-        Every direction of the parameter error then decays at about ``rate`` [1/s]
-        (``theta~' ~ -Gamma Y^T Y theta~ / K_D``) instead of at rates as far apart as the regressor's
-        eigenvalues (its condition number squared).
+        With ``s ~ Y_b theta~ / K_D`` the parameter error follows ``theta~' ~ -Gamma Y_b^T Y_b theta~ / K_D``;
+        *averaged* over the reference that is ``-rate theta~`` in every direction, instead of rates as far
+        apart as the regressor's condition number squared. The average stands for the time-varying
+        ``Y_b^T Y_b`` only while ``rate`` x the reference's period is small. Measured on
+        ``section5-payload-adaptive`` (period 10 s, K_D = 20 N m s/rad), the whitened error
+        ``sqrt(theta~^T Gamma^-1 theta~)`` decays over 10-60 s at 0.018, 0.046 and 0.099 1/s for rates of
+        0.02, 0.05 and 0.1 1/s: 0.90-0.99 of the rate up to rate x period = 1 (``AVERAGING_LIMIT``; the
+        shortfall is the finite K_D's, at K_D = 80 it is 1.00-1.03). Beyond, it follows loosely (0.16 and
+        0.21 1/s at 0.15 and 0.2, its 10 s windows 0.12-0.24), peaks (0.33 at 0.3) and saturates: 0.26,
+        0.21, 0.18, 0.20 and 0.17 1/s at 0.4, 0.5, 0.7, 1 and 2 1/s. K_D = 80 does not lift it (0.235 1/s
+        at 0.5): the linear equation above, along the reference, has the same ceiling (its slowest Floquet
+        exponent is 0.26 1/s at 0.3, 0.23 at 0.5, 0.15 at 2), set by how fast the reference turns
+        ``Y_b``'s row space, not by the loop. Beyond the limit this warns.
 
         Args:
             robot: The controller's model.
             reference: The path it will track (``duration`` of it).
-            rate: [1/s] > 0.
+            rate: The averaged decay rate [1/s] > 0; achieved only while ``rate`` x ``duration`` <=
+                ``AVERAGING_LIMIT``.
             kd: ``K_D`` [N m s/rad] (a scalar: their mean, if per joint).
             duration: The span of ``reference`` averaged over [s]; default one period of a Fourier reference,
                 or 10 s.
@@ -656,6 +671,9 @@ class AdaptiveComputedTorque(Controller):
 
         Raises:
             ControllerError: the reference does not excite every base parameter (a singular mean).
+
+        Warns:
+            AdaptationRateWarning: ``rate`` x ``duration`` (the reference's period) > ``AVERAGING_LIMIT``.
         """
         base = base if base is not None else BaseParameters.of(robot.model)
         span = duration if duration is not None else float(getattr(reference, "period", 10.0))
@@ -665,6 +683,13 @@ class AdaptiveComputedTorque(Controller):
         if not cond < 1e12:
             raise ControllerError(f"the reference does not excite every base parameter (mean Y^T Y has condition "
                                   f"number {cond:.3g}); use an exciting reference (type 'fourier')")
+        limit = AdaptiveComputedTorque.AVERAGING_LIMIT
+        if rate * span > limit:
+            warnings.warn(AdaptationRateWarning(
+                f"gamma_rate {rate:g} 1/s x the reference's period {span:g} s is {rate * span:.3g} > {limit:g}: "
+                f"the whitened gain holds its rate only when this is small (an average), so the parameter error "
+                f"will decay more slowly (0.21 1/s at 0.5 1/s on section5-payload-adaptive); for the stated rate "
+                f"use gamma_rate <= {limit / span:.3g} 1/s"), stacklevel=2)
         gamma = rate * float(np.mean(kd)) * np.linalg.inv(G)
         return 0.5 * (gamma + gamma.T)
 
@@ -680,13 +705,13 @@ class AdaptiveComputedTorque(Controller):
         return self.base.size + robot.nv
 
     def error_loops(self) -> list[tuple[str, tuple[float, float, float]]]:
-        """Per joint, ``s = e' + lam e`` with ``m s' = -K_D s``: ``e'' + (lam + K_D/m) e' + lam K_D/m e = 0``.
+        """Per joint, the sliding variable's filter ``e' = -lam e + s``: a first-order loop of rate ``lam``.
 
-        ``m`` is the smallest eigenvalue of ``M`` at the neutral configuration: the fastest loop.
+        The other mode, ``M(q) s' = -(C + K_D) s``, has rates ``K_D / M`` that move with the
+        configuration; it is not held to the step here.
         """
-        m = float(np.linalg.eigvalsh(self.robot.mass_matrix(self.robot.neutral())).min())
-        return [(f"joint {name!r}", (float(lam * kd / m), float(lam + kd / m), 0.0)) for name, lam, kd in
-                zip(self.robot.joint_names, self.gains.kp, self.gains.kd, strict=True)]
+        return [(f"joint {name!r}", (0.0, float(lam), 0.0)) for name, lam in
+                zip(self.robot.joint_names, self.gains.kp, strict=True)]
 
     def initial_state(self, q0: FloatArray | None = None, v0: FloatArray | None = None) -> FloatArray:
         """The nominal base parameters, then ``tau_I = 0``.
