@@ -27,7 +27,7 @@ venv: $(STAMP) ## Create .venv/ and install the locked packages and lapgrasp int
 lock: ## Update requirements.lock to the newest releases that pyproject.toml's ranges allow
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet uv==$(UV_VERSION)
-	printf 'hatchling\n' | $(BIN)/uv pip compile pyproject.toml - --extra dev --universal --python-version 3.10 \
+	printf 'hatchling\neditables\n' | $(BIN)/uv pip compile pyproject.toml - --extra dev --universal --python-version 3.10 \
 		--upgrade --quiet --custom-compile-command 'make lock' -o $(LOCK)
 
 demo: $(STAMP) ## Run the main job on built-in defaults

@@ -14,6 +14,7 @@ import contextlib
 import logging
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -52,6 +53,61 @@ def _parse_args_option(items: Sequence[str] | None) -> dict[str, str]:
     return out
 
 
+#: The commands that load robots of files they are given (a description, a scenario's, a run's, a study's):
+#: each takes ``--package-dir``. The others load only the robots lapgrasp ships.
+PACKAGE_DIR_COMMANDS = ("check", "simulate", "view", "tune", "sweep", "identify")
+
+
+def _package_dirs(items: Sequence[str] | None) -> tuple[Path, ...]:
+    """The folders of ``--package-dir`` (repeatable), each an existing folder, resolved.
+
+    Raises:
+        LapgraspError: one that is not a folder, or holds the path-list separator (``ROS_PACKAGE_PATH``'s).
+    """
+    out = []
+    for item in items or ():
+        path = Path(item)
+        if not item or not path.is_dir():
+            what = "not a folder" if item and path.exists() else "no such folder"
+            raise LapgraspError(f"--package-dir {item!r}: {what}; give the folder that holds the package folders "
+                                "package://PKG/... mesh URIs name (PKG/ inside it)")
+        if os.pathsep in str(path.resolve()):
+            raise LapgraspError(f"--package-dir {item!r}: its path holds {os.pathsep!r}, which separates "
+                                "ROS_PACKAGE_PATH's folders; give a folder whose path has none")
+        out.append(path.resolve())
+    return tuple(out)
+
+
+@contextlib.contextmanager
+def _packages_searched(dirs: Sequence[Path]) -> Iterator[None]:
+    """``dirs`` first on ``ROS_PACKAGE_PATH`` while a command runs, then the variable as it was.
+
+    Every robot the command loads searches them (find_description takes ``ROS_PACKAGE_PATH`` after its
+    ``package_dirs``): a scenario's, a saved run's, and those of the worker processes it spawns.
+    """
+    if not dirs:
+        yield
+        return
+    saved = os.environ.get("ROS_PACKAGE_PATH")
+    os.environ["ROS_PACKAGE_PATH"] = os.pathsep.join([*map(str, dirs), *([saved] if saved else [])])
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop("ROS_PACKAGE_PATH", None)
+        else:
+            os.environ["ROS_PACKAGE_PATH"] = saved
+
+
+#: A library message's call with ``package_dirs=`` (load_robot's hint), as the command line says it.
+_PACKAGE_DIRS_CALL = re.compile(r"\w+\(\.\.\., package_dirs=\[(\w+)\]\)")
+
+
+def _command_line_words(message: str) -> str:
+    """A library message in the command line's words: its backticked arguments and ``package_dirs=`` as flags."""
+    return command_line(_PACKAGE_DIRS_CALL.sub(r"--package-dir \1", message))
+
+
 
 
 def cmd_check(ns: argparse.Namespace) -> int:
@@ -62,7 +118,8 @@ def cmd_check(ns: argparse.Namespace) -> int:
     """
     if ns.samples < 1:
         raise LapgraspError(f"--samples must be >= 1, got {ns.samples}")
-    robot = load_robot(ns.source, joints=ns.joints, args=_parse_args_option(ns.arg))
+    robot = load_robot(ns.source, joints=ns.joints, args=_parse_args_option(ns.arg),
+                       package_dirs=_package_dirs(ns.package_dirs))
     print(robot.summary(ns.samples))
     return 0
 
@@ -522,7 +579,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(sub, "demo", help="the grasper's summary, then the paper's Section 5 into OUT/paper")
     p.add_argument("--out", default="out", help="output folder")
     p.set_defaults(func=cmd_demo)
+
+    commands = _subcommands(parser)
+    for name in PACKAGE_DIR_COMMANDS:
+        commands[name].add_argument(
+            "--package-dir", action="append", metavar="DIR", dest="package_dirs",
+            help="a folder holding the ROS packages that package://PKG/... mesh URIs name (repeatable); searched "
+                 "first, then ROS_PACKAGE_PATH, for every robot the command loads (local worker processes too)")
     return parser
+
+
+def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """The subcommands' parsers of ``parser``, by name."""
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -546,7 +616,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             for name, value in chosen.items():
                 if value < 1:
                     raise LapgraspError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
-            with limits.raised(**chosen):
+            package_dirs = _package_dirs(getattr(ns, "package_dirs", None))  # before anything runs
+            with limits.raised(**chosen), _packages_searched(package_dirs):
                 return func(ns)
     except KeyboardInterrupt:
         print(f"lapgrasp {ns.command}: interrupted", file=sys.stderr)
@@ -558,7 +629,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not isinstance(e, (LapgraspError, OSError)):
             raise
         if isinstance(e, LapgraspError):
-            print(f"lapgrasp {ns.command}: error: {command_line(_one_line(e))}", file=sys.stderr)
+            print(f"lapgrasp {ns.command}: error: {_command_line_words(_one_line(e))}", file=sys.stderr)
         else:  # a full disk, a file that vanished: what the system said, on one line
             where = f"{e.filename}: " if e.filename else ""
             print(f"lapgrasp {ns.command}: error: {where}{e.strerror or e}", file=sys.stderr)

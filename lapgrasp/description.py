@@ -69,7 +69,7 @@ import shutil
 import tempfile
 import threading
 import warnings
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import CodeType
@@ -185,7 +185,50 @@ def resolve_example_robot(name: str) -> Path:
     for stem in (name, f"{name}_robot"):
         if stem in robots:
             return robots[stem]
-    raise NameNotFound("example-robot-data robot", name, sorted(robots))
+    aliases = example_robot_aliases()
+    shown = [f"{stem} (or {alias})" if (alias := stem.removesuffix("_robot")) in aliases else stem
+             for stem in sorted(robots)]
+    error = NameNotFound("example-robot-data robot", name, sorted(robots))
+    suggestion = did_you_mean(close_names(name, [*robots, *aliases]))
+    error.args = (f"unknown example-robot-data robot {name!r}{f' ({suggestion})' if suggestion else ''}; "
+                  f"valid names: {', '.join(shown)}",)
+    raise error
+
+
+def example_robot_aliases() -> dict[str, str]:
+    """The short names of example-robot-data robots: ``ur5`` for ``ur5_robot``, as its own loaders take them.
+
+    Returns:
+        Each alias and the file stem it names (a stem that is itself a robot's is not an alias).
+    """
+    robots = example_robot_data_robots()
+    return {stem.removesuffix("_robot"): stem for stem in sorted(robots)
+            if stem.endswith("_robot") and stem.removesuffix("_robot") not in robots}
+
+
+def close_names(name: str, names: Iterable[str], n: int = 3) -> list[str]:
+    """The names of ``names`` closest to ``name`` (:func:`difflib.get_close_matches`), the closest first.
+
+    Args:
+        name: The name asked for.
+        names: The names that exist.
+        n: The most names returned.
+    """
+    import difflib
+
+    return difflib.get_close_matches(name, list(dict.fromkeys(names)), n=n, cutoff=0.6)
+
+
+def did_you_mean(names: Sequence[str]) -> str:
+    """``did you mean 'a', 'b' or 'c'?`` for a refusal's message; empty when there is nothing to suggest.
+
+    Args:
+        names: The suggestions (:func:`close_names`), the likeliest first.
+    """
+    if not names:
+        return ""
+    quoted = [repr(n) for n in names]
+    return f"did you mean {' or '.join([', '.join(quoted[:-1]), quoted[-1]] if len(quoted) > 1 else quoted)}?"
 
 
 def check_xml(path: Path) -> Element:
@@ -968,6 +1011,18 @@ def find_description(source: str | Path, args: Mapping[str, object] | None = Non
     return replace(desc, package_dirs=tuple(dict.fromkeys(extra + desc.package_dirs)))
 
 
+def _close_sources(text: str) -> list[str]:
+    """Sources close to ``text``, a name that is no file: shipped names, and for a bare name example-robot-data's."""
+    close = close_names(text, builtin_descriptions())
+    if text and not any(c in text for c in "/\\.:"):  # a name, not a path or a prefixed name
+        try:
+            robots = [*example_robot_data_robots(), *example_robot_aliases()]
+        except DescriptionNotFound:  # not installed
+            robots = []
+        close += [ERD_PREFIX + name for name in ([text] if text in robots else close_names(text, robots))]
+    return close[:3]
+
+
 def _find_description(source: str | Path, args: Mapping[str, object] | None) -> Description:
     args = dict(args or {})
     text = str(source)
@@ -986,8 +1041,10 @@ def _find_description(source: str | Path, args: Mapping[str, object] | None) -> 
         path = builtin_descriptions()[text]
     if not path.is_file():
         known = ", ".join(sorted(builtin_descriptions()))
+        suggestion = did_you_mean(_close_sources(text))
         raise DescriptionNotFound(
-            f"{text}: no such file; give a .urdf or .xacro path, example-robot-data:NAME, or one of: {known}"
+            f"{text}: no such file{f' ({suggestion})' if suggestion else ''}; give a .urdf or .xacro path, "
+            f"example-robot-data:NAME, or one of: {known}"
         )
     check_xml(path)
     if path.name.endswith(".xacro"):

@@ -167,6 +167,17 @@ def _transmission_number(urdf_path: Path, joint: str, tag: str, text: str, must:
     return value
 
 
+#: The most joint names ``repr(robot)`` lists one by one; past it, the first and last few and how many between.
+REPR_JOINTS = 8
+
+
+def _abbreviated(names: Sequence[str]) -> str:
+    """``names`` joined, or past :data:`REPR_JOINTS` the first five, ``... (N more) ...`` and the last two."""
+    if len(names) <= REPR_JOINTS:
+        return ", ".join(names) or "(none)"
+    return f"{', '.join(names[:5])}, ... ({len(names) - 7} more) ..., {', '.join(names[-2:])}"
+
+
 @dataclass
 class Robot:
     """A robot: Pinocchio's models of it, reduced to the actuated joints.
@@ -212,6 +223,25 @@ class Robot:
                 armature=float(m.armature[iv]),
             ))
         self.joints = tuple(infos)
+
+    def __repr__(self) -> str:
+        """A few lines: name, source, URDF, free joints (abbreviated past :data:`REPR_JOINTS`), locked ones, mass.
+
+        The dataclass's own repr printed every Pinocchio model, data and geometry object whole (8,000
+        characters over 300 lines for the grasper); :meth:`summary` is the full account.
+        """
+        locked = [n for n in list(self.full_model.names)[1:] if n not in set(self.model.names)]
+        lines = [f"Robot({self.name!r}, source={self.description.source!r}, dof={self.nv} of {self.full_model.nv}, "
+                 f"nq={self.nq})",
+                 f"  urdf: {self.description.urdf_path}" if self.description.urdf_path is not None else
+                 "  urdf: (in memory)",
+                 f"  joints: {_abbreviated(self.joint_names)}"]
+        if locked:
+            lines.append(f"  locked: {_abbreviated(locked)}")
+        bodies = sum(1 for mass in self.link_masses().values() if mass > 0)
+        lines.append(f"  mass: {self.total_mass:.4g} kg over {bodies} bodies; {len(self.model.frames)} frames, "
+                     f"{self.visual_model.ngeoms} visual and {self.collision_model.ngeoms} collision geometries")
+        return "\n".join(lines)
 
     # -- sizes and names ---------------------------------------------------
 

@@ -106,7 +106,8 @@ def plot_result(result: SimulationResult, title: str | None = None, axes: Sequen
 
     Args:
         result: The run.
-        title: The figure's title (default: the scenario's description or name).
+        title: The figure's title (default: the scenario's description or name); the controller's description
+            follows it on a line of its own (:func:`result_title`).
         axes: ``n + 2`` axes to draw into (``n`` joints, the error, the torque), e.g. from
             ``plt.subplots(n + 2, 1, sharex=True)``; default: a new figure.
         pyplot: Make the new figure through pyplot, so that ``fig.show()`` and ``plt.show()`` work from a
@@ -157,9 +158,25 @@ def plot_result(result: SimulationResult, title: str | None = None, axes: Sequen
     for key, ax in (("error", axes[n]), ("torque", axes[n + 1])):
         if shared and key in shared:
             ax.set_ylim(*shared[key])
-    heading = title or result.info.get("description") or result.info.get("scenario", "")
-    fig.suptitle(f"{heading}\n{note}" if note else heading, fontsize=11 if note else None)
+    fig.suptitle(result_title(result, title, note), fontsize=11 if note else None)
     return fig
+
+
+def result_title(result: SimulationResult, title: str | None = None, note: str = "") -> str:
+    """The title :func:`plot_result` gives a run: ``title`` (or the scenario's description), then its controller.
+
+    The controller is named as it describes itself (:meth:`~lapgrasp.controllers.Controller.describe`: its
+    law's own name and gains), so a run's figure says which law ran whatever its scenario's description says.
+
+    Args:
+        result: The run.
+        title: The first line (default: the scenario's description, else its name).
+        note: A last line (e.g. which figures share the limits); none when empty.
+    """
+    heading = title or result.info.get("description") or result.info.get("scenario", "")
+    controller = result.info.get("controller") or ""
+    lines = [heading] if controller and controller in heading else [heading, controller]
+    return "\n".join(line for line in [*lines, note] if line)
 
 
 def shared_limits(results: Sequence[SimulationResult], margin: float = 0.05) -> dict[str, tuple[float, float]]:

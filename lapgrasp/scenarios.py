@@ -117,6 +117,7 @@ import numpy as np
 from . import loop, schema
 from ._io import plain_name, read_toml, show
 from .controllers import CONTROLLERS, Controller
+from .description import close_names, did_you_mean
 from .disturbances import Disturbance, disturbances
 from .exceptions import LapgraspError, OutputError, ScenarioError
 from .model import Robot, load_robot
@@ -649,6 +650,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if not path.is_file():
         shipped = shipped_scenarios()
         if text not in shipped:
-            raise ScenarioError(f"{text}: no such scenario file or shipped scenario; shipped: {', '.join(shipped)}")
+            suggestion = did_you_mean(close_names(path.stem if text.endswith(".toml") else text, shipped))
+            raise ScenarioError(f"{text}: no such scenario file or shipped scenario"
+                                f"{f' ({suggestion})' if suggestion else ''}; shipped: {', '.join(shipped)}")
         path = shipped[text]
     return from_mapping(read_toml(path, what="scenario file", error=ScenarioError), path.stem, path)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import GRASPER_XACRO, REPO
 
@@ -115,7 +116,11 @@ def test_simulate_writes_figure_csv_and_metrics(capsys, tmp_path):
 
     df = pd.read_csv(tmp_path / "grasper-tremor.csv")
     assert {"t", "q_wrist_pitch", "q_ref_wrist_pitch", "e_wrist_pitch", "tau_wrist_yaw", "d_wrist_yaw"} <= set(df)
-    assert df["e_wrist_pitch"].abs().iloc[-100:].max() < 1e-3  # the 0.02 N m tremor is rejected
+    # the 8-12 Hz tremor torque of 0.02 N m moves the wrist at its own frequency, attenuated (tests/test_tremor.py)
+    e = df["e_wrist_pitch"].to_numpy()
+    f = np.fft.rfftfreq(e.size, df["t"].iloc[1] - df["t"].iloc[0])
+    assert 8.0 <= f[np.argmax(np.abs(np.fft.rfft(e - e.mean())))] <= 12.0  # [Hz]
+    assert 0.01 < df["d_wrist_pitch"].abs().max() <= 0.03 and np.sqrt(np.mean(e**2)) < 0.03  # [N m], [rad]
     assert "| grasper-tremor |" in (tmp_path / "grasper-tremor.md").read_text()
     assert (tmp_path / "grasper-tremor.png").stat().st_size > 10_000
 

@@ -39,6 +39,9 @@ KINDS = {
     ("demo", "out"): "output-folder",
     ("tune", "scenario"): "input", ("tune", "host"): "host", ("tune", "port"): "port",
     ("tune", "save_dir"): "output-folder", ("tune", "max_sessions"): "count",
+    ("check", "package_dirs"): "input-folder", ("simulate", "package_dirs"): "input-folder",
+    ("view", "package_dirs"): "input-folder", ("tune", "package_dirs"): "input-folder",
+    ("sweep", "package_dirs"): "input-folder", ("identify", "package_dirs"): "input-folder",
 }
 
 
@@ -97,6 +100,7 @@ def _bad_values(kind: str, root: Path) -> list[str]:
         "input": ["", str(root / "nonexistent.toml"), str(root / "folder"), str(root / "garbage.bin")],
         "output-file": ["", str(root / "folder"), str(root / "a-file" / "below.x")],
         "output-folder": ["", str(root / "a-file"), str(root / "a-file" / "below")],
+        "input-folder": ["", str(root / "nonexistent"), str(root / "a-file"), str(root / "garbage.bin")],
         "count": ["-1", "0", "abc", "1e400"],
         "positive": ["-1", "0", "nan", "inf", "abc"],
         "port": ["-1", "70000", "abc"],

@@ -446,8 +446,9 @@ def test_second_process_loads_the_compiled_code(tmp_path, caplog):
     cold_seconds = time.perf_counter() - t0
     err = caplog.text
     caplog.clear()
-    assert re.search(r"lapgrasp: compiling dynamics of 'section5_two_link' \(2 dof\) once \(about \d+ s\); later runs "
-                     r"load it from .*\n.*lapgrasp: compiled dynamics of 'section5_two_link' \(2 dof\) in \d+\.\d s", err)
+    assert re.search(r"lapgrasp: compiling dynamics of 'section5_two_link' \(2 dof\) once \(about \d+ s\); later "
+                     r"runs load it from .*\n.*lapgrasp: compiled dynamics of 'section5_two_link' \(2 dof\) "
+                     r"in \d+\.\d s", err)
     assert not cold.loaded_from_cache and cold.path.parent == folder and cold.path.is_file()
     assert cold.path.stem == f"lapgrasp_dynamics_{cold.key[:24]}"  # a hash: no name of the model's in a file name
     t0 = time.perf_counter()
@@ -482,9 +483,8 @@ def test_unwritable_cache_warns_once_and_still_works(tmp_path, section5, caplog)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         dyn = compile_dynamics(section5.model, cache_dir=blocker / "codegen")
-    assert "lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) once (about 3 s); in memory, for this process " \
-        "only" in \
-        caplog.text
+    assert ("lapgrasp: compiling dynamics of 'section5_two_link' (2 dof) once (about 3 s); in memory, for this "
+            "process only") in caplog.text
     ours = [w for w in caught if issubclass(w.category, LapgraspWarning)]
     assert len(ours) == 1 and issubclass(ours[0].category, CacheWarning)
     assert "compiling them in memory" in str(ours[0].message)

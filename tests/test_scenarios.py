@@ -157,7 +157,8 @@ def test_bad_scenarios_are_rejected_with_one_line(changes, needle):
 
 
 def test_unknown_scenario_and_bad_toml(tmp_path):
-    with pytest.raises(ScenarioError, match="no such scenario file or shipped scenario; shipped: .*paper-fig6"):
+    with pytest.raises(ScenarioError, match=r"no such scenario file or shipped scenario \(did you mean "
+                                            r"'paper-fig8', 'paper-fig7' or 'paper-fig6'\?\); shipped: .*paper-fig6"):
         load_scenario("paper-fig99")
     bad = tmp_path / "bad.toml"
     bad.write_text("duration = = 1")

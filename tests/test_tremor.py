@@ -116,3 +116,25 @@ def test_bad_tool_forces_are_rejected(section5):
     with pytest.raises(lapgrasp.FrameNotFound):
         lapgrasp.simulate(section5, lapgrasp.ComputedTorque(section5, lapgrasp.Gains.of(2, 4.2, 2.4)),
                           paper_reference(), lapgrasp.ToolForce([1.0, 0.0, 0.0], frame="nope"), duration=0.1)
+
+
+def test_the_grasper_tremor_scenario_is_physiological_tremor_at_the_wrist():
+    """``grasper-tremor`` applies 8-12 Hz tremor of a torque an 8 mm wrist feels, attenuated as predicted."""
+    from lapgrasp.analysis import delta_along
+
+    scenario = lapgrasp.load_scenario("grasper-tremor")
+    setup = scenario.build()
+    assert isinstance(setup.disturbance, PhysiologicalTremor)
+    signal = setup.disturbance.signal
+    assert np.all((signal.base_frequency >= 8.0) & (signal.base_frequency <= 12.0))  # [Hz]
+    assert np.all((signal.bound() >= 0.01) & (signal.bound() <= 0.05))  # [N m], the domain notes' range
+    res = scenario.run()
+    assert 0.01 < np.abs(res.disturbance).max() <= signal.bound().max()
+    delta = delta_along(res.robot, res.q, res.disturbance)
+    g = setup.controller.gains
+    for j in range(2):
+        measured = band_attenuation_db(res.error[:, j], delta[:, j], scenario.dt, (8.0, 12.0))
+        predicted = ErrorDynamics(float(g.kp[j]), float(g.kd[j]), float(g.ki[j])).predicted_band_attenuation_db(
+            delta[:, j], scenario.dt, (8.0, 12.0))
+        assert measured == pytest.approx(predicted, abs=0.5) and measured < -10.0  # [dB]
+    assert res.saturated_fraction() == 0.0 and np.abs(res.error).max() < 0.05  # [rad]

@@ -36,8 +36,9 @@ def fig8(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def wrist(tmp_path_factory):
-    """One simulated second of grasper-tremor (the grasper's wrist), its viewer and its page."""
-    result = lapgrasp.load_scenario("grasper-tremor").with_changes(top={"duration": 1.0}).run()
+    """One simulated second of grasper-tremor (the grasper's wrist) without its tremor: a run that tracks."""
+    result = lapgrasp.load_scenario("grasper-tremor").with_changes(
+        top={"duration": 1.0, "disturbance": {"type": "none"}}).run()
     path = tmp_path_factory.mktemp("wrist-page") / "wrist.html"
     return result, _replay(result, path), path
 
