@@ -18,15 +18,16 @@ import re
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from . import limits
 from ._io import atomic_write, atomic_write_text, command_line, output_file, output_folder, write_together
 from ._version import __version__
 from .description import find_description, render_xacro, validate_urdf_text
-from .exceptions import CompareError, LapgraspError
+from .exceptions import CompareError, LapgraspError, LapgraspWarning
 from .loop import BACKENDS
 from .model import load_robot
 from .results import RUN_FORMATS
@@ -612,7 +613,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     chosen = {name: getattr(ns, name) for name in limits.DEFAULTS if getattr(ns, name) is not None}
     interrupts: list[int] = []
     try:
-        with _noting_interrupts(interrupts):
+        with _noting_interrupts(interrupts), _warnings_in_one_line(ns.command):
             for name, value in chosen.items():
                 if value < 1:
                     raise LapgraspError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
@@ -646,6 +647,25 @@ class _StderrHandler(logging.Handler):
             record: The log record.
         """
         print(record.getMessage(), file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _warnings_in_one_line(command: str) -> Iterator[None]:
+    """Lapgrasp's warnings as ``lapgrasp COMMAND: warning: ...`` on one line; other libraries' as they are."""
+    with warnings.catch_warnings():
+        default = warnings.showwarning
+
+        def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                 file: TextIO | None = None, line: str | None = None) -> None:
+            if issubclass(category, LapgraspWarning):
+                text = _one_line(message if isinstance(message, BaseException) else Warning(message))
+                print(f"lapgrasp {command}: warning: {command_line(text.removeprefix('lapgrasp: '))}",
+                      file=sys.stderr, flush=True)
+            else:
+                default(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
 
 
 def _log_to_stderr() -> None:

@@ -291,3 +291,11 @@ def test_generated_sources_hold_no_name_from_the_model(section5):
     source = lapgrasp.codegen.generate(model, frames=["MARKtip"], task=["MARKtip"])
     assert model.existFrame("MARKtip") and "def rnea(" in source and "def kinematics(" in source
     assert "MARK" not in source
+
+
+def test_the_cli_says_an_unwritable_cache_in_one_warning_line_and_works(monkeypatch, capsys):
+    monkeypatch.setenv("LAPGRASP_CACHE", "/dev/null/x")
+    assert main(["check", "section5_two_link"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("lapgrasp check: warning: cannot cache rendered xacro in /dev/null/x/urdf")
+    assert err[0].endswith("Set LAPGRASP_CACHE to a writable folder of your own.")
