@@ -8,7 +8,7 @@ The main flow reads as a sentence::
                                lapgrasp.ConstantDisturbance([1.0, 0.5]), duration=30.0, dt=1e-3)
     result.plot()
 
-or, from a scenario file: ``lapgrasp.simulate(lapgrasp.load_scenario("paper-fig8"))``.
+or, from a scenario file: ``lapgrasp.load_scenario("paper-fig8").run()``.
 """
 
 from ._version import __version__ as __version__  # re-exported

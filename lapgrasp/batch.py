@@ -37,13 +37,13 @@ from .exceptions import ControllerError, ReferenceSpecError, SimulationError
 from .model import FRICTION_VELOCITY_SCALE, Robot
 from .parameters import Payload, physical_parameters
 from .references import Reference, Sinusoid
-from .results import DEFAULT_BAND
-from .simulation import DEFAULT_START, control_ratio, disturbance_samples, start_state, step_count
+from .results import DEFAULT_BAND, DEFAULT_HOLD
+from .simulation import DEFAULT_START, control_ratio, disturbance_samples, rejection_event, start_state, step_count
 
 if TYPE_CHECKING:  # pragma: no cover
     import types
 
-    from ._typing import ArrayLike, BoolArray, FloatArray
+    from ._typing import ArrayLike, BoolArray, FloatArray, IntArray
     from .controllers import GainLike
 
 #: Metric names of :class:`BatchResult`, in the order of the study table.
@@ -278,7 +278,8 @@ def simulate_batch(
     bound = loop.bind(robot.model, robot.model, tool_id, backend, task_law.task_frames if task_law is not None else ())
     with _numba_threads(threads):
         rec, met, counts = loop.run(bound, cls.law_file, options, shared, points, record=record)
-    metrics = loop.finish_metrics(met, counts, n, dt, steps, task=task)
+    metrics = loop.finish_metrics(met, counts, n, dt, steps, hold=DEFAULT_HOLD, task=task,
+                                  k_event=_event_samples(disturbance, k_payload, p_payload, theta, t, N))
     diverged = np.isnan(metrics["rms_error"])
     first_bad = np.where(met[:, loop.core.MET_DIVERGED] >= 0, met[:, loop.core.MET_DIVERGED], counts)
     diverged_at = np.where(diverged, first_bad * dt, math.nan)
@@ -424,6 +425,25 @@ def _payload_points(payload: Payload | None, payload_mass: ArrayLike | None, rob
     if k_payload > steps:
         raise SimulationError(f"the payload is grasped at t0 = {payload.t0:g} s, after the run ends")
     return p_payload, k_payload
+
+
+def _event_samples(disturbance: Disturbance, k_payload: int | None, p_payload: FloatArray | None,
+                   theta: FloatArray, t: FloatArray, N: int) -> IntArray:
+    """The sample each point's rejection time counts from (:func:`lapgrasp.simulation.rejection_event`).
+
+    Args:
+        disturbance: The base disturbance (a step's onset is every point's event).
+        k_payload: The sample the plants grasp their payload at (``None``: no payload).
+        p_payload: The plant's parameters per point once it holds its payload, ``(N, parameters)``.
+        theta: The plant's parameters without it.
+        t: The sample times [s].
+        N: The number of points.
+    """
+    k_event = np.full(N, rejection_event(disturbance, None, t)[0], dtype=np.int64)
+    if k_payload is not None and p_payload is not None:
+        held = np.any(p_payload != theta[None, :], axis=1)  # payload_mass 0: that point grasps nothing
+        k_event[held] = rejection_event(disturbance, k_payload, t)[0]
+    return k_event
 
 
 def _initial_state(robot: Robot, nz: int, s: FloatArray, q_init: FloatArray, v_init: FloatArray,

@@ -8,11 +8,10 @@ Messages are one line, name the problem and, where there is one, the fix.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:  # pragma: no cover
     from ._typing import ArrayLike, FloatArray
-    from .results import SimulationResult
 
 
 class LapgraspError(Exception):
@@ -223,15 +222,31 @@ class SimulationError(LapgraspError, ValueError):
     """A simulation that cannot start as asked."""
 
 
+class PartialResult(Protocol):
+    """The run a :class:`SimulationDiverged` carries, as far as this module (below the results) names it.
+
+    The simulator gives a :class:`lapgrasp.results.SimulationResult`; narrow to it
+    (``isinstance``) to read its arrays with their types.
+    """
+
+    @property
+    def completed(self) -> bool:
+        """False: the run stopped early."""
+
+    @property
+    def message(self) -> str:
+        """Why it stopped early."""
+
+
 class SimulationDiverged(LapgraspError, FloatingPointError):
     """The state became non-finite; ``result`` holds the run up to the last finite sample.
 
     Args:
         message: When it diverged, and what to try.
-        result: The run up to the last finite sample.
+        result: The run up to the last finite sample (a :class:`lapgrasp.results.SimulationResult`).
     """
 
-    def __init__(self, message: str, result: SimulationResult) -> None:
+    def __init__(self, message: str, result: PartialResult) -> None:
         super().__init__(message)
         self.result = result
 

@@ -36,7 +36,6 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
-from ._moved import keywords_were_positional
 from .codegen import PER_BODY, inertial_parameters
 from .exceptions import FrameNotFound, ModelError, ScenarioError
 from .model import FRICTION_VELOCITY_SCALE
@@ -179,7 +178,6 @@ class BaseParameters:
     condition: float
 
     @classmethod
-    @keywords_were_positional
     def of(cls, model: pin.Model, samples: int = 64, seed: int = 0, tol: float = 1e-8, *,
            losses: bool | None = None) -> BaseParameters:
         """The base parameters of ``model`` from ``samples`` random states (a QR decomposition).

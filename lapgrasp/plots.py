@@ -3,19 +3,64 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from ._moved import keywords_were_positional
 from .exceptions import LapgraspError
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
 
     from ._typing import FloatArray
-    from .results import SimulationResult  # results draws with plots: the names for annotations only
+
+
+class Run(Protocol):
+    """What the figures read of a run: a :class:`lapgrasp.results.SimulationResult` is one.
+
+    Named here, not imported: the results draw with this module, so it stays below them.
+    """
+
+    @property
+    def t(self) -> np.ndarray:
+        """Times [s], ``(T,)``."""
+
+    @property
+    def q(self) -> np.ndarray:
+        """Position [rad], ``(T, n)``."""
+
+    @property
+    def q_ref(self) -> np.ndarray:
+        """Reference position [rad], ``(T, n)``."""
+
+    @property
+    def error(self) -> np.ndarray:
+        """``q_ref - q`` [rad], ``(T, n)``."""
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Torque applied [N m], ``(T, n)``."""
+
+    @property
+    def joint_names(self) -> Sequence[str]:
+        """Names of the controlled joints."""
+
+    @property
+    def info(self) -> Mapping[str, Any]:
+        """What ran (its ``description``, ``scenario`` and ``controller`` title a figure)."""
+
+    def error_norm(self) -> np.ndarray:
+        """``max_j |e_j(t)|`` [rad], ``(T,)``."""
+
+    def control_energy(self) -> float:
+        """``int |u|^2 dt`` [N^2 m^2 s]."""
+
+    def feedback_energy(self) -> float:
+        """``int |u - u_ff|^2 dt`` [N^2 m^2 s]."""
+
+    def peak_torque(self) -> float:
+        """Largest ``|u_j|`` [N m]."""
 
 
 def has_finite_mark(artist: Any) -> bool:
@@ -60,7 +105,6 @@ def _alike(a: FloatArray, b: FloatArray, *, log: bool, tol: float) -> bool:
     return bool(np.allclose(a, b, rtol=0, atol=tol * float(np.nanmax(np.abs(a))), equal_nan=True))
 
 
-@keywords_were_positional
 def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], *, log: bool = False, floor: float = ERROR_FLOOR,
                 tol: float = 2e-3, **kwargs: Any) -> None:
     """Draw ``(label, x, y)`` series; one that coincides with an earlier one is dashed, marked, and labelled so.
@@ -98,8 +142,7 @@ def plot_series(ax: Axes, series: Sequence[tuple[str, Any, Any]], *, log: bool =
         ax.axhline(floor, color="0.7", lw=0.8, ls="-.", label=f"floor {floor:g}: round-off below")
 
 
-@keywords_were_positional
-def plot_result(result: SimulationResult, title: str | None = None, axes: Sequence[Axes] | None = None, *,
+def plot_result(result: Run, title: str | None = None, axes: Sequence[Axes] | None = None, *,
                 pyplot: bool = False, shared: Mapping[str, tuple[float, float]] | None = None,
                 note: str = "") -> Figure:
     """Draw q and q_d per joint, the error, and the torque, like the paper's Figs. 6-8.
@@ -162,7 +205,7 @@ def plot_result(result: SimulationResult, title: str | None = None, axes: Sequen
     return fig
 
 
-def result_title(result: SimulationResult, title: str | None = None, note: str = "") -> str:
+def result_title(result: Run, title: str | None = None, note: str = "") -> str:
     """The title :func:`plot_result` gives a run: ``title`` (or the scenario's description), then its controller.
 
     The controller is named as it describes itself (:meth:`~lapgrasp.controllers.Controller.describe`: its
@@ -179,7 +222,7 @@ def result_title(result: SimulationResult, title: str | None = None, note: str =
     return "\n".join(line for line in [*lines, note] if line)
 
 
-def shared_limits(results: Sequence[SimulationResult], margin: float = 0.05) -> dict[str, tuple[float, float]]:
+def shared_limits(results: Sequence[Run], margin: float = 0.05) -> dict[str, tuple[float, float]]:
     """The error and torque y limits that hold every run of ``results``, for :func:`plot_result`'s ``shared``.
 
     Args:
@@ -198,7 +241,7 @@ def shared_limits(results: Sequence[SimulationResult], margin: float = 0.05) -> 
     return out
 
 
-def plot_inputs(results: Mapping[str, SimulationResult], title: str = "") -> Figure:
+def plot_inputs(results: Mapping[str, Run], title: str = "") -> Figure:
     """Control inputs of several runs, one panel each (the paper's Fig. 9).
 
     Args:
@@ -223,7 +266,7 @@ def plot_inputs(results: Mapping[str, SimulationResult], title: str = "") -> Fig
     return fig
 
 
-def plot_error_norms(results: Mapping[str, SimulationResult], title: str = "", band: float | None = None) -> Figure:
+def plot_error_norms(results: Mapping[str, Run], title: str = "", band: float | None = None) -> Figure:
     """``max_j |e_j(t)|`` of several runs on a log scale.
 
     Args:

@@ -462,20 +462,3 @@ class TremorReference(Reference):
 def references() -> dict[str, type[Reference]]:
     """Every reference a scenario can name, by its ``TOML_TYPE`` (subclasses anywhere, once imported)."""
     return registry(Reference)  # type: ignore[type-abstract]  # only its subclasses are read (python/mypy#4717)
-
-
-def __getattr__(name: str) -> type:
-    """``ReferenceError``, this module's old name for :class:`~lapgrasp.exceptions.ReferenceSpecError`.
-
-    The old name shadowed the built-in; it is given with a deprecation warning, for one release.
-
-    Args:
-        name: The attribute asked for.
-    """
-    if name == "ReferenceError":
-        import warnings
-
-        warnings.warn("lapgrasp.references.ReferenceError is now lapgrasp.ReferenceSpecError (the old name "
-                      "shadowed Python's built-in ReferenceError)", DeprecationWarning, stacklevel=2)
-        return ReferenceSpecError
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import InitVar, dataclass, field, fields, replace
 from functools import cached_property
@@ -28,6 +29,14 @@ if TYPE_CHECKING:  # pragma: no cover
 #: and claims, studies and the tuning page use it unless a scenario (``rejection_band``) or a study (``band``)
 #: sets its own, and each table says which it used.
 DEFAULT_BAND = 0.01
+#: The one default hold: the rejection time counts only if the error then stays within the band to the end of
+#: the run through at least its last quarter (a fraction of the run: 7.5 s of the paper's 30 s runs, 2.5 s of a
+#: 10 s study), else the run is "not settled" (``inf``). The last quarter is the window "error after settling"
+#: reads, so by default a rejection time is finite exactly when that error is within the band (an event
+#: before the last quarter allowing); it is longer than a period of the paper's reference (2 pi s), so a dip of
+#: a periodic residual into the band is not taken for settling; and a fraction judges a 1.5 s step and a
+#: 60 s grasp alike. Definition: :func:`lapgrasp.loop.rejection_times`.
+DEFAULT_HOLD = 0.25
 
 
 @dataclass(frozen=True, eq=False)  # equality is the mapping's: a RunInfo equals the dict of its entries
@@ -51,6 +60,9 @@ class RunInfo(Mapping[str, Any]):
         disturbance_frame: A tool force's frame.
         payload: The grasped payload, as a table.
         scenario, description, rejection_band: The scenario's name, description and band [rad].
+        event: What the rejection time counts from (``"payload grasp"``, ``"disturbance onset"``); ``None``
+            (unset): the start of the run.
+        event_time: When it happens [s], on the sample grid.
         task_space: A task-space run.
         rcm: Its trocar [m].
         entry: The abdominal wall's normal, into the body.
@@ -72,6 +84,8 @@ class RunInfo(Mapping[str, Any]):
     scenario: str | None = None
     description: str | None = None
     rejection_band: float | None = None
+    event: str | None = None
+    event_time: float | None = None
     task_space: bool | None = None
     rcm: list[float] | None = None
     entry: list[float] | None = None
@@ -256,15 +270,19 @@ class SimulationResult:
         """
         return self.metrics(t_settle=t_settle)["error_after_settling"]
 
-    def rejection_time(self, band: float = DEFAULT_BAND) -> float:
-        """First time [s] after which every joint's error stays within ``band`` [rad].
+    def rejection_time(self, band: float = DEFAULT_BAND, hold: float = DEFAULT_HOLD) -> float:
+        """Time [s] from the run's event to when every joint's error enters ``band`` [rad] for good.
 
-        ``inf`` if the error is outside the band at the end of the run.
+        For good: it stays within the band from then to the end, through at least the last ``hold`` of the
+        run; ``inf`` (not settled) otherwise (:func:`lapgrasp.loop.rejection_times`). The event is
+        ``info["event"]`` at ``info["event_time"]``: a payload's grasp or a step disturbance's onset, else the
+        start of the run.
 
         Args:
             band: The band [rad].
+            hold: The fraction of the run at its end the error must stay within the band through.
         """
-        return self.metrics(band=band)["rejection_time"]
+        return self.metrics(band=band, hold=hold)["rejection_time"]
 
     def control_energy(self) -> float:
         """``int |u|^2 dt`` [N^2 m^2 s] (trapezoidal rule)."""
@@ -282,7 +300,8 @@ class SimulationResult:
         """Fraction of samples at which any joint's command was at its limit."""
         return self.metrics()["saturated_fraction"]
 
-    def metrics(self, band: float = DEFAULT_BAND, t_settle: float | None = None) -> dict[str, float]:
+    def metrics(self, band: float = DEFAULT_BAND, t_settle: float | None = None,
+                hold: float = DEFAULT_HOLD) -> dict[str, float]:
         """The scalar metrics of the run, by the arithmetic the closed loop streams for studies.
 
         That is :func:`lapgrasp.loop.core.metrics_sample`, one definition for one run or N.
@@ -294,17 +313,33 @@ class SimulationResult:
             band: Band [rad] for the rejection time.
             t_settle: From when the error counts as settled [s]; default: the
                 last quarter of the run.
+            hold: The fraction of the run at its end the error must stay within the band through for a
+                finite rejection time (:meth:`rejection_time`).
         """
         from .loop import metrics_of
 
         t_settle = self.t[0] + 0.75 * self.duration if t_settle is None else t_settle
         k_settle = int(np.searchsorted(self.t, t_settle - 1e-9 * self.dt, side="left"))
+        k_event = self._event_sample()  # the rejection time counts from a grasp or a disturbance's onset
         # the error as recorded (q_ref - q, what the loop streams as e), so the metrics read what plots show;
         # a task-space run's tip and RCM errors too
         task = bool(self.info.get("task_space"))
         return metrics_of(np.zeros_like(self.error), self.v, self.error, self.tau, self.tau_ff, self.effort_limit,
                           self.dt, band, k_settle, tip_error=self.tip_ref - self.tip if task else None,
-                          rcm_error=self.rcm_error if task else None)
+                          rcm_error=self.rcm_error if task else None, k_event=k_event, hold=hold)
+
+    def _event_sample(self) -> int:
+        """The sample of ``info["event_time"]`` [s], the rejection time's origin (0 without an event).
+
+        Raises:
+            LapgraspError: the info's event time is not a finite number of seconds (an edited sidecar).
+        """
+        when = self.info.event_time
+        if when is None:
+            return 0
+        if isinstance(when, bool) or not isinstance(when, (int, float)) or not math.isfinite(when):
+            raise LapgraspError(f"the run's event_time must be a finite time in s, got {when!r}")
+        return int(np.searchsorted(self.t, when - 1e-9 * self.dt, side="left"))
 
     # -- tables ----------------------------------------------------------------
 
@@ -604,22 +639,66 @@ def _sidecar_dt(info: object, where: Path) -> float:
     return float(dt)
 
 
-def metrics_table(results: dict[str, SimulationResult], band: float = DEFAULT_BAND) -> str:
-    """A Markdown table of :meth:`SimulationResult.metrics` of several runs.
+def rejection_header(band: float, hold: float = DEFAULT_HOLD) -> str:
+    """The heading of a table's rejection-time column: its band and its hold, as every such table states them.
+
+    Args:
+        band: The band [rad].
+        hold: The fraction of the run the error must end within the band for.
+    """
+    return f"rejection time [s] to {band:g} rad, held the last {100 * hold:g} % of the run"
+
+
+def rejection_note(band: float, hold: float = DEFAULT_HOLD) -> str:
+    """One sentence under a table that shows rejection times: what the number means.
+
+    Args:
+        band: The band [rad].
+        hold: The fraction of the run the error must end within the band for.
+    """
+    return (f"Rejection time: from the start of the run, or from the event its cell names (a payload's grasp, "
+            f"a step disturbance's onset), to when the error enters {band:g} rad for good: it stays within it "
+            f"to the end, through at least the last {100 * hold:g} % of the run. \"not settled\" (inf) "
+            f"otherwise; the max |e| after settling beside it says by how much.")
+
+
+def rejection_text(value: float, info: Mapping[str, Any] | None = None, digits: int = 4) -> str:
+    """A rejection time [s] as a table's cell shows it: ``not settled`` for ``inf``, the event it counts from.
+
+    Args:
+        value: The rejection time [s] (``inf``: not settled; ``nan``: the run diverged).
+        info: The run's info: its ``event`` and ``event_time`` [s], if any, are named.
+        digits: Significant digits.
+    """
+    if value == math.inf:
+        return "not settled"
+    if math.isnan(value):
+        return "nan"
+    event = (info or {}).get("event")
+    when = (info or {}).get("event_time")
+    return f"{value:.{digits}g}" + (f" after the {event} at {when:g} s" if event and when is not None else "")
+
+
+def metrics_table(results: dict[str, SimulationResult], band: float = DEFAULT_BAND, hold: float = DEFAULT_HOLD,
+                  *, note: bool = True) -> str:
+    """A Markdown table of :meth:`SimulationResult.metrics` of several runs, and what its rejection time means.
 
     Args:
         results: The runs, by the name their row shows.
         band: The band [rad] of the rejection time.
+        hold: The fraction of the run the error must end within the band for (:data:`DEFAULT_HOLD`).
+        note: Add :func:`rejection_note` under the table.
     """
-    head = ("| run | controller | RMS error [rad] | max error [rad] | error after settling [rad] | "
-            f"rejection time to {band:g} rad [s] | energy [N²m²s] | feedback energy [N²m²s] | "
+    head = ("| run | controller | RMS error [rad] | max error [rad] | max error after settling [rad] | "
+            f"{rejection_header(band, hold)} | energy [N²m²s] | feedback energy [N²m²s] | "
             "peak torque [N m] | saturated |")
     rows = [head, "|" + "---|" * 10]
     for name, res in results.items():
-        m = res.metrics(band=band)
+        m = res.metrics(band=band, hold=hold)
         rows.append(
             f"| {name} | {res.info.get('controller', '')} | {m['rms_error']:.4g} | {m['max_error']:.4g} | "
-            f"{m['error_after_settling']:.3g} | {m['rejection_time']:.4g} | {m['control_energy']:.5g} | "
-            f"{m['feedback_energy']:.4g} | {m['peak_torque']:.4g} | {100 * m['saturated_fraction']:.1f} % |"
+            f"{m['error_after_settling']:.3g} | {rejection_text(m['rejection_time'], res.info)} | "
+            f"{m['control_energy']:.5g} | {m['feedback_energy']:.4g} | {m['peak_torque']:.4g} | "
+            f"{100 * m['saturated_fraction']:.1f} % |"
         )
-    return "\n".join(rows)
+    return "\n".join(rows) + (f"\n\n{rejection_note(band, hold)}" if note else "")

@@ -48,7 +48,8 @@ Schema (units in brackets; ``?`` marks optional keys)::
                                     # (a path relative to the current folder)
     # type = "adaptive-computed-torque" (Slotine-Li, lapgrasp.controllers.adaptive) takes instead:
     # lambda [1/s], kd [N m s/rad], and gamma (scalar or one per base parameter) or gamma_rate [1/s]
-    # (Gamma whitened along the reference: every parameter direction adapts at that rate),
+    # (Gamma whitened along the reference: every parameter direction adapts at that rate on average,
+    # which holds while rate x the reference's period <= 1; past it, AdaptationRateWarning and slower),
     # ? ki [N m/rad], ? bound_scale (the estimate's projection box, default 10)
 
     [reference]                     # ? for a task-space controller (default: hold the initial posture)

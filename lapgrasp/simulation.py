@@ -27,7 +27,7 @@ from . import limits, loop
 from .analysis import continuous_stable, largest_stable_step, step_amplification
 from .codegen import inertial_parameters
 from .controllers import Controller, TaskSpaceComputedTorque
-from .disturbances import Disturbance, NoDisturbance, ToolForce
+from .disturbances import ConstantDisturbance, Disturbance, NoDisturbance, ToolForce
 from .exceptions import ReferenceSpecError, SimulationDiverged, SimulationError
 from .loop import LoopOptions
 from .model import FRICTION_VELOCITY_SCALE, Robot
@@ -37,7 +37,6 @@ from .results import DEFAULT_BAND, RunInfo, SimulationResult
 if TYPE_CHECKING:  # pragma: no cover
     from ._typing import FloatArray
     from .parameters import Payload
-    from .scenarios import Scenario
 
 
 def step_count(duration: float, dt: float, columns: int = 16) -> int:
@@ -138,9 +137,9 @@ def default_tip_frame(robot: Robot) -> str:
 
 
 def simulate(
-    robot: Robot | Scenario,
-    controller: Controller | None = None,
-    reference: Reference | None = None,
+    robot: Robot,
+    controller: Controller,
+    reference: Reference,
     disturbance: Disturbance | None = None,
     duration: float = 10.0,
     dt: float = 1e-3,
@@ -156,8 +155,6 @@ def simulate(
     payload: Payload | None = None,
 ) -> SimulationResult:
     """Run the closed loop and return its :class:`SimulationResult`.
-
-    ``simulate(scenario)`` runs a :class:`lapgrasp.scenarios.Scenario`.
 
     Args:
         robot: The plant.
@@ -187,10 +184,9 @@ def simulate(
         LoopError: an unknown integrator or back-end (:class:`lapgrasp.loop.LoopOptions`), as on every path.
         SimulationDiverged: the state became non-finite (carries the partial result).
     """
-    if controller is None and not isinstance(robot, Robot) and hasattr(robot, "build"):
-        return robot.run()  # a Scenario
-    if not isinstance(robot, Robot) or controller is None or reference is None:
-        raise SimulationError("simulate() needs (robot, controller, reference, ...) or a Scenario")
+    if not isinstance(robot, Robot):
+        raise SimulationError(f"simulate() takes a Robot, got {type(robot).__name__} (a scenario runs with its "
+                              "run())")
     disturbance = disturbance or NoDisturbance()
     n = robot.nv
     steps = step_count(duration, dt, columns=9 * n + controller.nz)
@@ -270,7 +266,11 @@ def simulate(
         "disturbance_bound": disturbance.bound(n),
         "disturbance_frame": tool_frame,
         "payload": _payload_table(payload, k_payload, dt),
-    } | dict(info or {})
+    }
+    k_event, event = rejection_event(disturbance, k_payload, t)
+    if event is not None:  # what the rejection time counts from (SimulationResult.metrics)
+        meta |= {"event": event, "event_time": float(t[k_event])}
+    meta |= dict(info or {})
     rcm = getattr(controller, "rcm", None) if task else None
     if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant
         meta["task_space"] = True
@@ -361,6 +361,32 @@ def disturbance_samples(disturbance: Disturbance, n: int, t: FloatArray, t_mid: 
             disturbance.sensor.reset()
         meas = np.array([disturbance.measure(float(tk), n) for tk in t])
     return dist, dist_mid, meas
+
+
+def rejection_event(disturbance: Disturbance, k_payload: int | None, t: FloatArray) -> tuple[int, str | None]:
+    """The sample the rejection time counts from and what happens at it: the run's last event.
+
+    The events are a step disturbance's onset (its ``t0``: the first sample at or after it, where its samples
+    switch on) and a payload's grasp (sample ``k_payload``). None, or one at the start or after the end of the
+    run, is ``(0, None)``: the rejection time counts from the start. Two at the same sample are named together.
+
+    Args:
+        disturbance: The run's disturbance.
+        k_payload: The sample the plant grasps its payload at (``None``: no payload).
+        t: The run's sample times [s].
+    """
+    events: list[tuple[int, str]] = []
+    if isinstance(disturbance, ConstantDisturbance):  # a constant one is on from -inf, a step from its t0
+        onset = disturbance._t_on()
+        if math.isfinite(onset):
+            events.append((int(np.searchsorted(t, onset, side="left")), "disturbance onset"))
+    if k_payload is not None:
+        events.append((int(k_payload), "payload grasp"))
+    events = [(k, what) for k, what in events if 0 < k < t.size]
+    if not events:
+        return 0, None
+    k = max(k for k, _ in events)
+    return k, " and ".join(what for j, what in events if j == k)
 
 
 def _check_plant(robot: Robot, controller: Controller, reference: Reference, disturbance: Disturbance) -> Reference:

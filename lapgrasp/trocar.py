@@ -226,12 +226,14 @@ def joint_path(controller: TaskSpaceComputedTorque, q0: np.ndarray, duration: fl
     robot = controller.robot
     q0 = robot.check_configuration(q0, "q0")
     from .exceptions import SimulationDiverged
+    from .results import SimulationResult
 
     # no force, at the tip: the loop compiled for a run with a tool force at the tip serves this one too
     try:
         res = simulate(robot, controller, Constant(q0), ToolForce([0.0, 0.0, 0.0], controller.tip_frame),
                        duration=duration, dt=dt / 2, q0=q0, v0=np.zeros(robot.nv))
     except SimulationDiverged as e:  # past a singularity: its samples until then say where it went wrong
+        assert isinstance(e.result, SimulationResult)  # simulate's partial run
         res = e.result
     lo, hi = robot.lower, robot.upper
     out = (res.q < lo - 1e-12) | (res.q > hi + 1e-12)

@@ -41,7 +41,7 @@ from .analysis import ErrorDynamics
 from .controllers import CONTROLLERS
 from .exceptions import LapgraspError, SimulationDiverged, TuneError, UnstableGainsWarning
 from .plots import ERROR_FLOOR
-from .results import SimulationResult
+from .results import DEFAULT_HOLD, SimulationResult, rejection_text
 from .scenarios import Scenario, from_mapping, load_scenario
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -258,6 +258,7 @@ class TuneSession:
                 result = scenario.run()
             message = "" if stable else "Routh-Hurwitz: unstable gains (k_d k_p <= k_i on some joint)"
         except SimulationDiverged as e:
+            assert isinstance(e.result, SimulationResult)  # the scenario's partial run
             result = e.result
             message = f"diverged: {result.message}"
         except (LapgraspError, FloatingPointError) as e:
@@ -363,9 +364,15 @@ def readout_rows(outcome: Outcome, runs: int, law: str, band: float, notice: str
              "UNSTABLE (k_d k_p <= k_i on some joint): simulated anyway", "", math.nan, "routh_hurwitz",
              green if outcome.stable else red),
             ("rejection band", f"{band:g}", "rad", band, "band", black)]
+    info = outcome.result.info if outcome.result is not None else None
     for key, label, unit in _SHOWN:
         value = outcome.metrics.get(key, math.nan)
-        text = "inf (never inside the band)" if value == math.inf else ("n/a" if math.isnan(value) else f"{value:.6g}")
+        text = "n/a" if math.isnan(value) else f"{value:.6g}"
+        if key == "rejection_time":  # settled: within the band to the end, through the hold at least
+            label = f"{label} (held the last {100 * DEFAULT_HOLD:g} % of the run)"
+            text = "n/a" if math.isnan(value) else rejection_text(value, info, digits=6)
+            if value == math.inf:
+                text += f" (out of {band:g} rad in the last {100 * DEFAULT_HOLD:g} %: see max |e| after settling)"
         rows.append((label, text, unit, value, key, black))
     names = ("quantity", "text", "unit", "value", "key", "color")
     return {name: [r[i] for r in rows] for i, name in enumerate(names)}

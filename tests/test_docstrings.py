@@ -19,7 +19,6 @@ import re
 import pytest
 
 import lapgrasp
-from lapgrasp._moved import MOVED
 
 SECTIONS = ("Args", "Arguments", "Keyword Args", "Keyword Arguments", "Attributes", "Parameters")
 HEADER = re.compile(rf"^(\s*)({'|'.join(SECTIONS)}):\s*$")
@@ -60,10 +59,10 @@ def parameters(function) -> list[str]:
 
 
 def public_modules() -> list[str]:
-    """lapgrasp and every submodule without a leading underscore in its name (not the old names of moved ones)."""
+    """lapgrasp and every submodule without a leading underscore in its name."""
     names = ["lapgrasp"]
     for info in pkgutil.walk_packages(lapgrasp.__path__, "lapgrasp."):
-        if not any(part.startswith("_") for part in info.name.split(".")) and info.name not in MOVED:
+        if not any(part.startswith("_") for part in info.name.split(".")):
             names.append(info.name)
     return names
 

@@ -7,17 +7,14 @@ import importlib
 import inspect
 import pkgutil
 
-import pytest
-
 import lapgrasp
 from lapgrasp import exceptions
-from lapgrasp._moved import MOVED
 
 
 def _modules():
     for info in pkgutil.walk_packages(lapgrasp.__path__, "lapgrasp."):
-        # importing a __main__ runs a command line (lapgrasp's, the viewer's); an old name only warns
-        if info.name.rpartition(".")[2] != "__main__" and info.name not in MOVED:
+        # importing a __main__ runs a command line (lapgrasp's, the viewer's)
+        if info.name.rpartition(".")[2] != "__main__":
             yield importlib.import_module(info.name)
 
 
@@ -38,11 +35,3 @@ def test_every_error_and_warning_class_is_defined_in_exceptions_and_exported():
         assert issubclass(cls, (lapgrasp.LapgraspError, lapgrasp.LapgraspWarning)), cls.__name__
 
 
-def test_the_old_reference_error_name_still_works_with_a_deprecation_warning():
-    from lapgrasp import references
-
-    with pytest.warns(DeprecationWarning, match="now lapgrasp.ReferenceSpecError"):
-        old = references.ReferenceError
-    assert old is lapgrasp.ReferenceSpecError
-    with pytest.raises(AttributeError):
-        references.NoSuchName  # noqa: B018

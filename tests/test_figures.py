@@ -45,7 +45,7 @@ def _legend_entries_without_marks(fig):
 
 
 def test_a_study_report_draws_what_its_legends_say(tmp_path, saved_figures):
-    # 2 s runs: most points never settle within the band (rejection time inf); ki = 20 breaks Routh-Hurwitz
+    # 2 s runs: most points do not settle within the band (rejection time inf); ki = 20 breaks Routh-Hurwitz
     # (kd kp = 4.2 kp <= 20 for kp <= 4.76)
     study = tmp_path / "s.toml"
     study.write_text('name = "s"\nbase = "paper-fig7"\nmethod = "grid"\nduration = 2.0\nintegrator = "euler"\n'
@@ -57,7 +57,7 @@ def test_a_study_report_draws_what_its_legends_say(tmp_path, saved_figures):
     for name, fig in saved_figures.items():
         assert _legend_entries_without_marks(fig) == [], name
     notes = [t.get_text() for ax in saved_figures["pareto.png"].axes for t in ax.texts]
-    assert any("never within" in n and "rejection time inf" in n for n in notes), notes
+    assert any("not settled within" in n and "rejection time inf" in n for n in notes), notes
     lines = [line.get_label() for ax in saved_figures["disturbance.png"].axes for line in ax.get_lines()]
     assert lines and not any("ki=20" in label and ("kp=0.5" in label or "kp=2.4" in label) for label in lines)
     notes = [t.get_text() for ax in saved_figures["disturbance.png"].axes for t in ax.texts]

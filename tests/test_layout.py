@@ -1,21 +1,18 @@
-"""The package's layout keeps its rules: no import cycles, no private names across modules, old names that warn.
+"""The package's layout keeps its rules: no import cycles, no private names across modules.
 
-Imports are read from the source (``ast``): at module level and inside functions alike, so a function-level
-import that dodges a cycle is a cycle here; only ``if TYPE_CHECKING:`` blocks (annotations) are left out.
+Imports are read from the source (``ast``): at module level, inside functions and under ``if TYPE_CHECKING:``
+alike, and ``importlib.import_module("lapgrasp....")`` too, so an import that dodges a cycle at run time (in a
+function, for annotations only, or by name) is a cycle here.
 """
 
 from __future__ import annotations
 
 import ast
-import importlib
-import sys
-import warnings
 from pathlib import Path
 
 import pytest
 
 import lapgrasp
-from lapgrasp._moved import MOVED
 
 PACKAGE = Path(lapgrasp.__file__).resolve().parent
 
@@ -29,25 +26,30 @@ def module_name(path: Path) -> str:
 MODULES = {module_name(p): p for p in PACKAGE.rglob("*.py")}
 
 
-def _annotations_only(tree: ast.AST) -> set[int]:
-    """The ids of the nodes under ``if TYPE_CHECKING:``."""
-    skip: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and getattr(node.test, "id", getattr(node.test, "attr", None)) == "TYPE_CHECKING":
-            skip.update(id(n) for n in ast.walk(node))
-    return skip
+def _imported_by_name(node: ast.Call) -> str | None:
+    """The lapgrasp module ``importlib.import_module("lapgrasp....")`` names, as far as its text says.
+
+    An f-string counts up to its first value: ``f"lapgrasp.controllers.{name}"`` imports the package
+    ``lapgrasp.controllers`` (which Python imports before any module in it). ``None``: not such a call.
+    """
+    func = node.func
+    if getattr(func, "attr", getattr(func, "id", None)) != "import_module" or not node.args:
+        return None
+    arg = node.args[0]
+    if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+        return arg.value
+    if isinstance(arg, ast.JoinedStr) and arg.values and isinstance(arg.values[0], ast.Constant):
+        return str(arg.values[0].value).rsplit(".", 1)[0]  # the part before the computed name
+    return None
 
 
 def imports(name: str) -> list[tuple[str, str]]:
     """``(module, imported name)`` of every lapgrasp import in module ``name`` (``""`` for ``import x``)."""
     path = MODULES[name]
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    skip = _annotations_only(tree)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = []
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
@@ -58,6 +60,9 @@ def imports(name: str) -> list[tuple[str, str]]:
                 found += [(target, alias.name) for alias in node.names]
         elif isinstance(node, ast.Import):
             found += [(alias.name, "") for alias in node.names if alias.name.split(".")[0] == "lapgrasp"]
+        elif isinstance(node, ast.Call) and (target := _imported_by_name(node)) is not None:
+            if target.split(".")[0] == "lapgrasp":
+                found.append((target, ""))
     return found
 
 
@@ -113,7 +118,17 @@ def test_the_cycle_check_finds_a_cycle_and_reads_relative_imports():
     assert "lapgrasp.simulation" in edges["lapgrasp.experiments.compare"]
 
 
-def test_no_import_cycles_even_through_function_level_imports():
+def test_the_graph_counts_imports_in_functions_for_annotations_and_by_name(tmp_path, monkeypatch):
+    source = tmp_path / "x.py"
+    source.write_text("import importlib\nfrom typing import TYPE_CHECKING\n\nif TYPE_CHECKING:\n"
+                      "    from .results import SimulationResult\n\n\ndef f(name):\n    from .loop import run\n\n"
+                      "    return importlib.import_module(f'lapgrasp.controllers.{name}')\n", encoding="utf-8")
+    monkeypatch.setitem(MODULES, "lapgrasp.x", source)
+    assert sorted(imports("lapgrasp.x")) == [("lapgrasp.controllers", ""), ("lapgrasp.loop", "run"),
+                                             ("lapgrasp.results", "SimulationResult")]
+
+
+def test_no_import_cycles_even_through_function_level_annotation_or_by_name_imports():
     assert cycles(graph()) == []
 
 
@@ -123,65 +138,14 @@ def test_no_module_imports_the_package_root():
 
 
 def test_no_module_imports_another_modules_private_names():
-    # the package's private modules (_io, _typing, _version, _moved) are shared by design; their names are public
+    # the package's private modules (_io, _typing, _version, _cache) are shared by design; their names are public
     private = [(name, module, imported) for name in MODULES for module, imported in imports(name)
                if imported.startswith("_") and not imported.startswith("__") and module != name
                and f"{module}.{imported}" not in MODULES]
     assert private == []
 
 
-@pytest.mark.parametrize("old", sorted(MOVED))
-def test_an_old_module_name_warns_and_is_the_moved_module(old):
-    sys.modules.pop(old, None)  # the shim runs again (the moved module itself stays loaded)
-    with pytest.warns(DeprecationWarning, match=rf"{old} is now {MOVED[old]}; import it from there"):
-        module = importlib.import_module(old)
-    assert module is importlib.import_module(MOVED[old])
-    assert sys.modules[old] is module
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the new name is quiet
-        importlib.import_module(MOVED[old])
-
-
-def test_keyword_only_arguments_given_by_position_still_work_with_a_warning():
-    from lapgrasp._moved import keywords_were_positional
-
-    @keywords_were_positional
-    def f(a, b=0, *, flag=False, other=None):
-        return a, b, flag, other
-
-    assert f(1, 2, flag=True) == (1, 2, True, None)  # by keyword: quiet
-    with pytest.warns(DeprecationWarning, match=r"f\(\): pass flag, other by keyword"):
-        assert f(1, 2, True, "x") == (1, 2, True, "x")
-    with pytest.raises(TypeError):  # more than it ever took: Python's own error
-        f(1, 2, True, "x", 5)
-    import inspect
-
-    assert list(inspect.signature(f).parameters) == ["a", "b", "flag", "other"]  # help() shows the new signature
-
-
-def test_the_public_functions_whose_booleans_became_keyword_only_accept_them_by_position_for_now():
-    from lapgrasp.controllers import Gains
-
-    gains = Gains.of(2, 1.0, 2.0, 0.5)
-    with pytest.warns(DeprecationWarning, match="pass integral, allow_unstable by keyword"):
-        gains.validate(True, False)
-    from conftest import SECTION5_XACRO
-
-    robot = lapgrasp.load_robot(SECTION5_XACRO)
-    with pytest.warns(DeprecationWarning, match="pass saturate by keyword"):
-        controller = lapgrasp.ComputedTorque(robot, Gains.of(2, 100.0, 20.0), True)
-    assert controller.saturate and controller.limit is not None
-
-
-def test_the_old_viewer_server_name_still_runs_as_a_script():
-    import subprocess
-
-    done = subprocess.run([sys.executable, "-m", "lapgrasp.viewer_server", "--help"], capture_output=True, text=True,
-                          timeout=120)
-    assert done.returncode == 0 and "--zmq-port" in done.stdout, done.stderr
-
-
-def test_a_warning_inside_a_shimmed_function_points_at_its_caller(tmp_path):
+def test_a_cache_warning_points_at_the_caller_of_compile_dynamics(tmp_path):
     import pinocchio as pin
 
     from lapgrasp.codegen import compile_dynamics

@@ -19,7 +19,7 @@ def test_the_readme_example_is_the_paper_fig8_scenario(tmp_path, monkeypatch):
     namespace: dict = {}
     exec(compile(block.group(1), "README.md", "exec"), namespace)  # noqa: S102 - our own README
     example = namespace["result"].metrics()
-    scenario = lapgrasp.simulate(lapgrasp.load_scenario("paper-fig8")).metrics()
+    scenario = lapgrasp.load_scenario("paper-fig8").run().metrics()
     assert example.keys() == scenario.keys()
     for key, value in scenario.items():
         assert example[key] == pytest.approx(value, rel=1e-12, abs=0.0), key

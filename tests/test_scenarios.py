@@ -77,7 +77,7 @@ def test_build_gives_a_named_setup_that_unpacks_as_before():
 def test_load_and_simulate_through_the_public_api():
     scenario = lapgrasp.load_scenario("paper-fig8")
     short = scenario.with_changes(top={"duration": 2.0})
-    result = lapgrasp.simulate(short)
+    result = short.run()
     assert result.t[-1] == pytest.approx(2.0)
     assert result.info["scenario"] == "paper-fig8"
     assert list(result.to_pandas().columns[:7]) == ["t", "q_joint1", "q_ref_joint1", "e_joint1", "v_joint1",

@@ -231,8 +231,9 @@ def test_mismatched_objects_are_rejected(section5, wrist):
     with pytest.raises(SimulationError, match="not measurable"):
         simulate(section5, ComputedTorque(section5, Gains.of(2, 4.2, 2.4), feedforward=True),
                  paper_reference(), ConstantDisturbance(D))
-    with pytest.raises(SimulationError, match="needs"):
-        simulate(section5)
+    with pytest.raises(SimulationError, match=r"takes a Robot, got Scenario \(a scenario runs with its run\(\)\)"):
+        simulate(lapgrasp.load_scenario("paper-fig8"), ComputedTorque(section5, Gains.of(2, 4.2, 2.4)),
+                 paper_reference())
 
 
 def test_strict_json_writes_non_finite_numbers_as_null():

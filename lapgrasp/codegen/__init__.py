@@ -25,7 +25,8 @@ with ``dM/dt = C + C^T`` and ``C v = nle - g`` (Pinocchio's
 """
 
 from ..exceptions import CacheWarning, CodegenMismatch, UnsupportedJoint
-from .build import CompiledDynamics, CompiledFrame, compile_dynamics, default_cache_dir
+from .build import compile_dynamics, default_cache_dir
+from .compiled import CompiledDynamics, CompiledFrame
 from .oracle import TOLERANCE, verify
 from .source import CODEGEN_VERSION, choose_forward_method, generate, operation_counts
 from .tree import PER_BODY, inertial_parameters

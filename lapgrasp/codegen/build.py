@@ -22,7 +22,6 @@ import hashlib
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,127 +30,18 @@ import pinocchio as pin
 from .._cache import ENV as CACHE_ENV
 from .._cache import LOG, check_numba_caches, ensure_folder, load_module, numba_index_exists, reporting_compile
 from .._cache import folder as cache_folder
-from .._moved import keywords_were_positional
-from ..exceptions import CacheWarning, FrameNotFound
+from ..exceptions import CacheWarning
+from .compiled import CompiledDynamics, CompiledFrame
 from .source import CODEGEN_VERSION, choose_forward_method, generate_from_tree
 from .tree import read_tree
 
 if TYPE_CHECKING:
     from .tree import Tree
 
-#: A compiled generated function (numba's dispatcher, or a :class:`CheckedOnFirstCall`): it writes its
-#: result into its last argument(s), float64 arrays, and returns None.
-Compiled = Callable[..., None]
-
 
 def default_cache_dir() -> Path:
     """``$LAPGRASP_CACHE/codegen``, or ``~/.cache/lapgrasp/codegen`` (:func:`lapgrasp._cache.folder`)."""
     return cache_folder("codegen")
-
-
-@dataclass(frozen=True)
-class CompiledFrame:
-    """The compiled kinematics of one frame.
-
-    Attributes:
-        name, id: The frame's name and Pinocchio index.
-        position: ``position(theta, q, p)``: ``p`` (3) = the frame's origin in the world.
-        jacobian: ``jacobian(theta, q, J)``: ``J`` (3 x nv) = the translational rows of its
-            LOCAL_WORLD_ALIGNED Jacobian.
-        classical_acceleration: ``classical_acceleration(theta, q, v, a, out)``: ``out`` (3) =
-            ``J a + dJ/dt v``, the world acceleration of its origin (the drift at ``a = 0``).
-
-    ``theta`` is taken for uniformity with the dynamics; kinematics do not read it.
-    """
-
-    name: str
-    id: int
-    position: Compiled
-    jacobian: Compiled
-    classical_acceleration: Compiled
-
-
-@dataclass(frozen=True)
-class CompiledDynamics:
-    """A model geometry's generated dynamics, compiled. Every function writes into its last argument(s).
-
-    Every function takes first ``theta``, the inertial parameters
-    (:func:`lapgrasp.codegen.inertial_parameters` of the model, or of any model
-    of the same geometry: a scaled one, one with a payload), ``n_parameters``
-    float64 values.
-
-    Attributes:
-        name, nq, nv: The model's name and sizes.
-        n_parameters: The length of ``theta``.
-        rnea: ``rnea(theta, q, v, a, tau)``: ``tau = M(q) a + C(q, v) v + g(q)``, armature included.
-        crba: ``crba(theta, q, M)``: the full symmetric ``M(q)`` (``nv x nv``), armature on the diagonal.
-        gravity: ``gravity(theta, q, g)``: ``g(q)``.
-        nle: ``nle(theta, q, v, h)`` with ``h = C(q, v) v + g(q)``.
-        aba: ``aba(theta, q, v, tau, a)``: forward dynamics, by ``forward``.
-        mass_times: ``mass_times(theta, q, v, out)``: ``M(q) v``.
-        coriolis_transpose_times: ``coriolis_transpose_times(theta, q, v, out)``: ``C(q, v)^T v``.
-        momentum_terms: ``momentum_terms(theta, q, v, p, ctv, g)``: the three terms of a momentum
-            observer at once.
-        frames: The compiled frames, in the order asked; ``frame_ids`` their ids.
-        forward: How ``aba`` is computed: ``"aba"`` (the articulated-body algorithm) or ``"ldlt"``
-            (CRBA + RNEA + an L^T D L solve).
-        kinematics, task_frame_ids: The task kinematics of the task frames, and their ids.
-        source: The generated module's source.
-        path: Its file (``None`` when compiled in memory).
-        key: The cache key (a hash of the source, numba's version and the generator's).
-        operations: The operation count of each function, by name.
-        loaded_from_cache: Whether numba loaded every function instead of compiling it.
-        seconds: How long import and compilation (or loading) took [s].
-    """
-
-    name: str
-    nq: int
-    nv: int
-    n_parameters: int
-    rnea: Compiled = field(repr=False)
-    crba: Compiled = field(repr=False)
-    gravity: Compiled = field(repr=False)
-    nle: Compiled = field(repr=False)
-    aba: Compiled = field(repr=False)
-    mass_times: Compiled = field(repr=False)
-    coriolis_transpose_times: Compiled = field(repr=False)
-    momentum_terms: Compiled = field(repr=False)
-    frames: tuple[CompiledFrame, ...]
-    forward: str
-    #: ``kinematics(theta, q, v, K)`` of the task frames (``K`` (frames, 6, nv + 5),
-    #: :func:`lapgrasp.codegen.source.kinematics_layout`), or ``None`` without task frames.
-    kinematics: Compiled | None = field(repr=False)
-    task_frame_ids: tuple[int, ...]
-    source: str = field(repr=False)
-    path: Path | None
-    key: str
-    operations: dict[str, int] = field(repr=False)
-    loaded_from_cache: bool
-    seconds: float
-
-    @property
-    def frame_ids(self) -> tuple[int, ...]:
-        """The Pinocchio ids of the compiled frames, in their order."""
-        return tuple(f.id for f in self.frames)
-
-    @property
-    def frame_names(self) -> tuple[str, ...]:
-        """The names of the compiled frames, in their order."""
-        return tuple(f.name for f in self.frames)
-
-    def frame(self, which: str | int) -> CompiledFrame:
-        """The compiled frame of that name or Pinocchio id.
-
-        Args:
-            which: The frame's name or Pinocchio id.
-
-        Raises:
-            FrameNotFound: not one of the frames compiled.
-        """
-        for f in self.frames:
-            if which in (f.name, f.id):
-                return f
-        raise FrameNotFound(str(which), self.frame_names)
 
 
 _SCALAR_FUNCTIONS = {  # name -> shapes of the arguments: 1 for a vector, 2 for a matrix; theta first
@@ -255,7 +145,7 @@ def _load_source(folder: Path, name: str, source: str) -> tuple[dict[str, Any], 
     except OSError as e:
         warnings.warn(f"lapgrasp: cannot cache generated dynamics in {folder} ({e.strerror or e}); compiling them "
                       f"in memory, again in every process. Set {CACHE_ENV} to a writable folder.",
-                      CacheWarning, stacklevel=4)  # past the keyword shim
+                      CacheWarning, stacklevel=3)  # at compile_dynamics' caller
         return vars(load_module(None, name, source)), None, False
 
 
@@ -286,7 +176,7 @@ def _dispatchers(namespace: dict[str, Any], wanted: dict[str, tuple[int, ...]], 
         if not cache:
             raise
         warnings.warn(f"lapgrasp: numba cannot cache beside {path} ({e}); compiling in memory",
-                      CacheWarning, stacklevel=4)  # past the keyword shim
+                      CacheWarning, stacklevel=3)  # at compile_dynamics' caller
         cache = False
         dispatchers = {fn: numba.njit(**_jit_options(cache=False))(namespace[fn]) for fn in wanted}
     return dispatchers, cache
@@ -307,7 +197,6 @@ def _compile_eager(eager: dict[str, Any], wanted: dict[str, tuple[int, ...]], la
     return misses
 
 
-@keywords_were_positional
 def compile_dynamics(model: pin.Model, frames: Sequence[str | int] = (), cache_dir: str | Path | None = None,
                      forward: str | None = None, *, verify: bool = True, samples: int = 20,
                      seed: int = 0, task: Sequence[str | int] = ()) -> CompiledDynamics:

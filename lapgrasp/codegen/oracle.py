@@ -14,7 +14,7 @@ from .tree import Tree, inertial_parameters, read_tree
 
 if TYPE_CHECKING:
     from .._typing import ArrayLike, FloatArray
-    from .build import CompiledDynamics
+    from .compiled import CompiledDynamics
 
     #: One comparison: the state, Pinocchio's result, the generated one, the tolerance and the floor of the
     #: denominator.

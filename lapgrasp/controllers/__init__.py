@@ -46,6 +46,7 @@ runs it as a sampled controller (the simulator holds ``u`` between samples),
 from __future__ import annotations
 
 import importlib
+import pkgutil
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -56,9 +57,8 @@ import pinocchio as pin
 from scipy.linalg.blas import dsymv
 
 from .._io import show
-from .._moved import keywords_were_positional
 from ..exceptions import AdaptationRateWarning, ControllerError, ScenarioError, UnstableGainsWarning
-from ..loop import ANTI_WINDUP, LoopOptions, law_index, law_module, reference_control
+from ..loop import ANTI_WINDUP, LoopOptions, law_index, law_module, reference_control, register_laws
 from ..model import FRICTION_VELOCITY_SCALE, Robot
 from ..parameters import BaseParameters, physical_parameters, stacked_regressor
 from ..schema import Key, Typed, read_keys, registry
@@ -69,6 +69,9 @@ if TYPE_CHECKING:
 
     from .._typing import ArrayLike, BoolArray, FloatArray, IntArray
     from ..references import Reference
+
+# the law files beside this one are the loop's to run: handed over here, so the loop imports no law file itself
+register_laws(importlib.import_module(f"{__name__}.{info.name}") for info in pkgutil.iter_modules(__path__))
 
 GainLike = float | Sequence[float] | np.ndarray
 
@@ -138,7 +141,6 @@ class Gains:
         with_i = pd & (self.ki > 0) & (self.kd * self.kp > self.ki)
         return np.where(self.ki == 0, pd, with_i)
 
-    @keywords_were_positional
     def validate(self, *, integral: bool, allow_unstable: bool = False) -> None:
         """Raise (or warn, if allowed) unless the gains give a stable loop.
 
@@ -282,7 +284,6 @@ class Controller(Typed):
         gains = Gains(args.pop("kp"), args.pop("kd"), args.pop("ki", np.zeros(model.nv)))
         return cls(model, gains, **args)
 
-    @keywords_were_positional
     def __init__(self, robot: Robot, gains: Gains, *, saturate: bool = False, feedforward: bool = False,
                  allow_unstable: bool = False, anti_windup: str | None = None, tracking_time: float = 0.05,
                  observer_gain: GainLike | None = None) -> None:
@@ -579,8 +580,9 @@ class AdaptiveComputedTorque(Controller):
         "kd": Key("K_D per joint", "N m s/rad"),
         "gamma": Key("the adaptation gain: one number, or one per base parameter (this or gamma_rate)", "", None,
                      "vector"),
-        "gamma_rate": Key("a whitened gain that adapts every direction at this rate along the reference (this or "
-                          "gamma)", "1/s", None, "positive"),
+        "gamma_rate": Key("a gain whitened along the reference, every direction's averaged rate: achieved while "
+                          "rate x the reference's period <= 1, slower beyond (AdaptationRateWarning) (this or gamma)",
+                          "1/s", None, "positive"),
         "ki": Key("K_I per joint: a torque integral of s (0: none)", "N m/rad", 0.0),
         "bound_scale": Key("the projection box, in nominal magnitudes", "", 10.0, "positive"),
         "saturate": _OPTION_KEYS["saturate"],
@@ -622,7 +624,6 @@ class AdaptiveComputedTorque(Controller):
         return cls(model, args["lambda"], args["kd"], gamma, ki=args["ki"], bound_scale=args["bound_scale"],
                    base=base, saturate=args["saturate"], feedforward=args["feedforward"])
 
-    @keywords_were_positional
     def __init__(self, robot: Robot, lam: GainLike, kd: GainLike, gamma: GainLike, ki: GainLike = 0.0,
                  bound_scale: float = 10.0, base: BaseParameters | None = None, *, saturate: bool = False,
                  feedforward: bool = False) -> None:
@@ -688,8 +689,8 @@ class AdaptiveComputedTorque(Controller):
             warnings.warn(AdaptationRateWarning(
                 f"gamma_rate {rate:g} 1/s x the reference's period {span:g} s is {rate * span:.3g} > {limit:g}: "
                 f"the whitened gain holds its rate only when this is small (an average), so the parameter error "
-                f"will decay more slowly (0.21 1/s at 0.5 1/s on section5-payload-adaptive); for the stated rate "
-                f"use gamma_rate <= {limit / span:.3g} 1/s"), stacklevel=2)
+                f"will decay more slowly (0.21 1/s at 0.5 1/s on section5-payload-adaptive's reference); for the "
+                f"stated rate use gamma_rate <= {limit / span:.3g} 1/s"), stacklevel=2)
         gamma = rate * float(np.mean(kd)) * np.linalg.inv(G)
         return 0.5 * (gamma + gamma.T)
 
@@ -829,7 +830,6 @@ class TaskSpaceComputedTorque(Controller):
             orientation = data.oMf[model.frame_id(tip_frame)].rotation.copy()
         return cls(model, path, rcm=rcm, tip_frame=tip_frame, orientation=orientation, **args)
 
-    @keywords_were_positional
     def __init__(self, robot: Robot, path: Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]],
                  kp: GainLike, kd: GainLike, ki: GainLike = 0.0,
                  rcm: ArrayLike | None = None, rcm_gains: ArrayLike | None = None,

@@ -28,7 +28,7 @@ unit of ``z`` commands, which scales back-calculation (plain Python, not compile
 
 To add a law: a new file here with this interface, a class in
 :mod:`lapgrasp.controllers` that names it (``law_file``), and its test; the
-loop finds the file by itself (:data:`lapgrasp.loop.LAWS`).
+package hands every file here to the loop (:func:`lapgrasp.loop.register_laws`, :data:`lapgrasp.loop.LAWS`).
 """
 
 from __future__ import annotations

@@ -6,7 +6,4 @@
 - :mod:`~lapgrasp.experiments.compare_trocar`: joint space against task space through a trocar,
   ``--plant panda-trocar``;
 - :mod:`~lapgrasp.experiments.report`: the report of a gain study's table, ``lapgrasp report``.
-
-They were top-level modules (``lapgrasp.paper``, ...) before this release; those names still import, with a
-:class:`DeprecationWarning`, until the next release.
 """

@@ -42,7 +42,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._io import atomic_write, atomic_write_text, strict_json
-from .._moved import keywords_were_positional
 from ..analysis import ErrorDynamics, band_attenuation_db, delta_along, psd
 from ..controllers import (
     ComputedTorque,
@@ -155,7 +154,6 @@ class Plant:
     band: float
 
 
-@keywords_were_positional
 def plants(*, short: bool = False) -> list[Plant]:
     """The Section 5 plant and the realistic grasper's wrist, with their conditions.
 
@@ -374,7 +372,6 @@ def _run_one(plant_key: str, kind_index: int, *, short: bool) -> tuple[dict[str,
     return row, curves
 
 
-@keywords_were_positional
 def run_comparison(*, short: bool = False, plant_keys: tuple[str, ...] | None = None,
                    progress: Callable[[str], None] | None = None, workers: int | None = None) -> Comparison:
     """Run every controller under every condition on each plant.

@@ -10,7 +10,8 @@ it, except the adaptive law's, which adapts its base parameters. Compared:
 - the torque-level integral;
 - the momentum observer (``K_O = 10 p``);
 - adaptive computed torque (Slotine-Li, ``Lambda = p``, ``K_D = p M_avg``,
-  Gamma whitened along the reference at ``p / 10``, 2 1/s on the wrist).
+  Gamma whitened along the reference at the largest rate whose average holds,
+  ``AVERAGING_LIMIT / period``: 0.1 1/s on both 10 s references).
 
 Gains are matched at the plant's bandwidth ``p`` as in :mod:`lapgrasp.experiments.compare`.
 The table gives the tracking error before ``t0`` (the last second), just after
@@ -26,7 +27,6 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 
-from .._moved import keywords_were_positional
 from ..controllers import (
     AdaptiveComputedTorque,
     ComputedTorque,
@@ -73,7 +73,8 @@ class PayloadPlant:
         duration: The run's length [s].
         steady: The run's last seconds the steady error is taken over [s].
         control_dt: The controller's period [s] (default: every step).
-        adapt_rate: The adaptive law's whitened rate [1/s] (default p / 10).
+        adapt_rate: The adaptive law's whitened rate [1/s] (default ``AVERAGING_LIMIT`` / the reference's
+            period, the largest that holds without an ``AdaptationRateWarning``).
     """
 
     key: str
@@ -86,7 +87,7 @@ class PayloadPlant:
     duration: float
     steady: float
     control_dt: float | None = None
-    #: The adaptive law's whitened rate [1/s] (default p / 10).
+    #: The adaptive law's whitened rate [1/s] (default AVERAGING_LIMIT / the reference's period).
     adapt_rate: float | None = None
 
     @property
@@ -95,7 +96,6 @@ class PayloadPlant:
         return float(self.robot.model.inertias[self.robot.model.njoints - 1].mass)
 
 
-@keywords_were_positional
 def payload_plants(*, short: bool = False) -> list[PayloadPlant]:
     """The two plants, on the shipped exciting trajectories.
 
@@ -104,13 +104,13 @@ def payload_plants(*, short: bool = False) -> list[PayloadPlant]:
     """
     s5 = load_scenario("section5-excite").build()
     wrist = load_scenario("grasper-excite").build()
+    # both adapt at 0.1 1/s (x the references' 10 s period = AVERAGING_LIMIT): on Section 5 the estimate
+    # needs about 120 s after the grasp to converge (0.5 kg; at 2 kg, with K_D = p M_avg, much longer)
     return [
         PayloadPlant("section5", "Section 5 plant, tip payload", s5[0], 5.0, s5[2], 1e-3, 10.0,
-                     40.0 if short else 70.0, steady=10.0),
-        # Lambda = p = 100 1/s turns the wrist's tracking error into a regressor error of the order of
-        # the reference's own acceleration: its estimate settles more slowly; it adapts at 2 1/s
+                     70.0 if short else 130.0, steady=10.0),
         PayloadPlant("grasper", "8 mm grasper wrist, payload at the jaw tip", wrist[0], 100.0, wrist[2], 5e-4,
-                     2.0, 12.0 if short else 30.0, steady=2.0, control_dt=1e-3, adapt_rate=2.0),
+                     2.0, 12.0 if short else 30.0, steady=2.0, control_dt=1e-3),
     ]
 
 
@@ -127,7 +127,8 @@ def controllers(plant: PayloadPlant) -> dict[str, Controller]:
     m_avg = float(np.mean(np.diag(r.mass_matrix(r.neutral()))))
     kd_adaptive = p * m_avg
     base = BaseParameters.of(r.model)
-    rate = plant.adapt_rate if plant.adapt_rate is not None else p / 10
+    period = float(getattr(plant.reference, "period", 10.0))  # the span whitened_gain averages over
+    rate = plant.adapt_rate if plant.adapt_rate is not None else AdaptiveComputedTorque.AVERAGING_LIMIT / period
     gamma = AdaptiveComputedTorque.whitened_gain(r, plant.reference, rate, kd_adaptive, base=base)
     return {
         "PD (eq. 13)": ComputedTorque(r, Gains.of(r.nv, kp=p * p, kd=2 * p)),
@@ -190,7 +191,6 @@ class PayloadComparison:
         return write_outputs(out_dir, figures, "payload", self.rows, self.report())
 
 
-@keywords_were_positional
 def run_payload_comparison(*, short: bool = False, plant_keys: tuple[str, ...] | None = None,
                            progress: Callable[[str], object] | None = None) -> PayloadComparison:
     """Every controller on every plant under each payload.

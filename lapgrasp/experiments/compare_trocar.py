@@ -35,7 +35,6 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 
-from .._moved import keywords_were_positional
 from ..analysis import ErrorDynamics, band_attenuation_db, psd
 from ..controllers import ComputedTorqueTorqueIntegral, Controller, Gains, TaskSpaceComputedTorque
 from ..disturbances import ToolForce
@@ -152,7 +151,6 @@ def _band_db(e: FloatArray, x: FloatArray, dt: float) -> float:
     return float(10 * np.log10(np.sum(see[inside]) / np.sum(sxx[inside])))
 
 
-@keywords_were_positional
 def run_trocar_comparison(*, short: bool = False, progress: Callable[[str], object] | None = None,
                           conditions: tuple[str, ...] = CONDITIONS) -> TrocarComparison:
     """Every controller under every condition (or those of :data:`CONDITIONS` named).

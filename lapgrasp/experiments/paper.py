@@ -10,6 +10,7 @@ and one Markdown report.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,7 +20,7 @@ import numpy as np
 from .._io import atomic_write_text
 from ..analysis import ErrorDynamics, delta_along
 from ..plots import plot_error_norms, plot_inputs, shared_limits
-from ..results import DEFAULT_BAND, SimulationResult, metrics_table
+from ..results import DEFAULT_BAND, DEFAULT_HOLD, SimulationResult, metrics_table, rejection_text
 from ..scenarios import Scenario, load_scenario
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -84,11 +85,12 @@ run starts at rest at q = 0, on the reference q_d = 0.5 [sin t, cos t].
 
 ## Metrics
 
-{metrics_table(self.results, DEFAULT_BAND)}
+{metrics_table(self.results, DEFAULT_BAND, DEFAULT_HOLD)}
 
-"Error after settling" is the largest error over the last quarter of the
-run; "feedback energy" is the integral of |u - u_ff|², u_ff the torque that
-tracks the reference exactly without disturbance.
+"Max error after settling" is the largest error over the last quarter of the
+run, the window a finite rejection time must stay within the band through;
+"feedback energy" is the integral of |u - u_ff|², u_ff the torque that tracks
+the reference exactly without disturbance.
 
 ## Error dynamics (eq. 11-12)
 
@@ -123,15 +125,16 @@ tracks the reference exactly without disturbance.
             other = "Fig. 8" if name == "paper-fig7" else "Fig. 7"
             written += res.save(out, figure_names.get(name, name), format=format, shared=shared if together else None,
                                 note=f"error and torque axes shared with {other}" if together else "")
+        law = self.scenarios["paper-fig8"].build().controller.name  # the law's own name: Figs. 7-9 share it
         fig9 = plot_inputs({"(a) high gain, Fig. 8": self.results["paper-fig8"],
                             "(b) low gain, Fig. 7": self.results["paper-fig7"]},
-                           "Fig. 9: control inputs of the integral controller")
+                           f"Fig. 9: control inputs, {law}")
         fig9.savefig(out / "fig9.png", dpi=110)
         written.append(out / "fig9.png")
+        laws = dict.fromkeys(sc.build().controller.name for k, sc in self.scenarios.items() if k != "paper-fig6")
         residual = plot_error_norms(
             {k: v for k, v in self.results.items() if k != "paper-fig6"},
-            "Integral in acceleration space (the paper's) vs torque space, under d = [1, 0.5] N m",
-            band=DEFAULT_BAND)
+            f"{' vs '.join(laws)}, under d = [1, 0.5] N m", band=DEFAULT_BAND)
         residual.savefig(out / "residual.png", dpi=110)
         written.append(out / "residual.png")
         atomic_write_text(out / "metrics.md", self.report())
@@ -163,11 +166,14 @@ def predicted_error(sc: Scenario, res: SimulationResult) -> FloatArray:
 def reproduce() -> PaperReproduction:
     """Run Section 5 and check its claims."""
     scenarios = {name: load_scenario(name) for name in PAPER_SCENARIOS}
-    for name in ("paper-fig7", "paper-fig8"):
+    for name, figure in (("paper-fig7", "Fig. 7"), ("paper-fig8", "Fig. 8")):
+        # its figure's title names its own law (the controller's line, lapgrasp.plots.result_title), and its
+        # description does not borrow the paper's "integral action (eq. 7-8)" from the figure it varies
         scenarios[f"{name}-torque-integral"] = scenarios[name].with_changes(
             controller={"type": TORQUE_INTEGRAL},
             top={"name": f"{name}-torque-integral",
-                 "description": scenarios[name].description + ", torque-level integral"})
+                 "description": f"{figure}'s gains and constant tremor, the integral at torque level instead of "
+                                "eq. 7-8"})
     results = {name: sc.run() for name, sc in scenarios.items()}
     rep = PaperReproduction(scenarios, results)
     r = results
@@ -200,11 +206,19 @@ def reproduce() -> PaperReproduction:
         f"{res7:.3g} rad (Fig. 7), {res8:.3g} rad (Fig. 8)",
         t7 < res7 and t8 < res8 and t8 < 2e-3))
 
-    rt7 = r["paper-fig7"].rejection_time(DEFAULT_BAND)
-    rt8 = r["paper-fig8"].rejection_time(DEFAULT_BAND)
-    claims.append(Claim("Fig. 8's high gains reject the disturbance faster than Fig. 7's",
-                        f"time to stay within {DEFAULT_BAND:g} rad: {rt7:.2f} s (Fig. 7) vs {rt8:.2f} s (Fig. 8), "
-                        f"ratio {rt7 / rt8:.2f}; residual {res7 / res8:.1f}x smaller", rt8 < rt7))
+    band, hold = DEFAULT_BAND, DEFAULT_HOLD  # settled: within the band to the end, through the last quarter
+    rt7, rt8 = r["paper-fig7"].rejection_time(band, hold), r["paper-fig8"].rejection_time(band, hold)
+    tt7 = r["paper-fig7-torque-integral"].rejection_time(band, hold)
+    tt8 = r["paper-fig8-torque-integral"].rejection_time(band, hold)
+    claims.append(Claim(
+        "Fig. 8's high gains reject the disturbance faster than Fig. 7's: with the paper's law only Fig. 8's "
+        f"error settles within {band:g} rad",
+        f"with the paper's integral Fig. 7 is {rejection_text(rt7)} (its periodic residual, {res7:.3g} rad, "
+        f"never stays within the band); Fig. 8 settles from {rt8:.1f} s (residual {res8:.2g} rad, "
+        f"{res7 / res8:.1f}x smaller). With the torque-level integral both settle: from {tt7:.1f} s (Fig. 7 "
+        f"gains) and {tt8:.1f} s (Fig. 8 gains). Settled: within {band:g} rad from then to the end of the "
+        f"{r['paper-fig8'].duration:g} s run, through at least its last {100 * hold:g} %",
+        rt7 == math.inf and res7 > band and math.isfinite(rt8) and res8 < band and tt8 < tt7 < math.inf))
 
     f7, f8 = r["paper-fig7"], r["paper-fig8"]
     claims.append(Claim(

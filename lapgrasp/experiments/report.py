@@ -30,6 +30,7 @@ from .._io import atomic_write_text, first_line, read_parquet, require
 from ..controllers import TaskSpaceComputedTorque
 from ..exceptions import LimitExceeded, StudyError
 from ..plots import drawn_legend
+from ..results import DEFAULT_HOLD, rejection_header, rejection_note, rejection_text
 from ..studies import (
     MAX_POINTS,
     RCM_GAINS,
@@ -234,7 +235,8 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     j0 = TASK_AXES[0] if task else study.base.build().robot.joint_names[0]
     # what a gain set is judged by: the rejection time (joint space) or the tip's settled error (task space)
     primary, primary_label = (("tip_error_after_settling", "tip error after settling [m]") if task else
-                              ("rejection_time", f"rejection time to {study.band:g} rad [s]"))
+                              ("rejection_time", f"rejection time to {study.band:g} rad, held the last "
+                                                 f"{100 * DEFAULT_HOLD:g} % [s]"))
     if not (df["status"] == "ok").any():
         return _nothing_succeeded(study, df, out)
     nominal = _nominal(df)
@@ -295,8 +297,9 @@ def _heatmaps(study: Study, nominal: pd.DataFrame, nominal_all: pd.DataFrame, j0
             ax.set_ylabel("tip k_i [1/s³]" if task else "k_i [1/s³]")
             ax.set_title(f"{label.split(' [')[0]}, k_d = {kd:g}", fontsize=10)
             if metric == "rejection_time":
-                ax.text(0.02, 0.98, f"white: never within {study.band:g} rad", transform=ax.transAxes, va="top",
-                        fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+                ax.text(0.02, 0.98, f"white: not settled within {study.band:g} rad (held the last "
+                        f"{100 * DEFAULT_HOLD:g} %)", transform=ax.transAxes, va="top", fontsize=7,
+                        bbox={"fc": "white", "alpha": 0.7, "lw": 0})
             drawn_legend(ax, loc="lower right", fontsize=7)
     return fig
 
@@ -353,8 +356,8 @@ def _pareto(study: Study, nominal: pd.DataFrame, front: BoolArray, paper: list[d
         ax.scatter([row[primary]], [row["control_energy"]], marker="*", s=150, label=row["label"])
     never = int((~finite).sum()) + sum(1 for row in paper if not np.isfinite(row[primary]))
     if never:  # an inf is said, not dropped silently
-        ax.text(0.02, 0.98, f"not drawn: {never} point(s) never within {study.band:g} rad (rejection time inf)",
-                transform=ax.transAxes, va="top", fontsize=8)
+        ax.text(0.02, 0.98, f"not drawn: {never} point(s) not settled within {study.band:g} rad "
+                "(rejection time inf)", transform=ax.transAxes, va="top", fontsize=8)
     if task:
         ax.set_xscale("log")
     ax.set_xlabel(primary_label)
@@ -417,21 +420,48 @@ def _best_gains(study: Study, df: pd.DataFrame, nominal: pd.DataFrame, paper: li
         lines = [f"# Study {study.name}: {_counts(df)}", "",
                  f"Base scenario: {study.base.name}; rejection band {study.band:g} rad; nominal disturbance, "
                  "amplitude and model.", "",
-                 "| gains | k_p | k_d | k_i | rejection time [s] | energy [N²m²s] | peak torque [N m] "
-                 "| error after settling [rad] |",
+                 f"| gains | k_p | k_d | k_i | {rejection_header(study.band)} | max error after settling [rad] "
+                 "| energy [N²m²s] | peak torque [N m] |",
                  "|---|---|---|---|---|---|---|---|"]
+    event = {} if task else _event(study)
     for row in paper:
-        lines.append(_gains_line(row["label"], row, j0, task=task))
+        lines.append(_gains_line(row["label"], row, j0, event, task=task))
     for row in best.to_dict("records"):
-        lines.append(_gains_line(f"best found (energy <= {energy_cap:.5g})", row, j0, task=task))
+        lines.append(_gains_line(f"best found (energy <= {energy_cap:.5g})", row, j0, event, task=task))
+    if not task:
+        lines += ["", rejection_note(study.band)]
     return lines
 
 
-def _gains_line(label: str, row: Mapping[str, Any], j0: str, *, task: bool) -> str:
-    """One row of the report's table: a gain set ``row`` named ``label``, and what it achieved."""
+def _event(study: Study) -> dict[str, Any]:
+    """What the study's rejection times count from: ``event`` and ``event_time`` [s], as a run's info has them.
+
+    The base scenario's step disturbance's onset or payload's grasp (:func:`lapgrasp.simulation.rejection_event`),
+    every point's; empty when the times count from the start.
+    """
+    from ..simulation import rejection_event
+
+    setup = study.base.build()
+    dt, steps = setup.settings["dt"], round(setup.settings["duration"] / setup.settings["dt"])
+    payload = setup.settings.get("payload")
+    t = np.arange(steps + 1, dtype=float) * dt
+    k, what = rejection_event(setup.disturbance, None if payload is None else round(payload.t0 / dt), t)
+    return {} if what is None else {"event": what, "event_time": float(t[k])}
+
+
+def _gains_line(label: str, row: Mapping[str, Any], j0: str, event: Mapping[str, Any], *, task: bool) -> str:
+    """One row of the report's table: a gain set ``row`` named ``label``, and what it achieved.
+
+    Args:
+        label: The row's name.
+        row: The gain set's study row.
+        j0: The joint (or task axis) whose gains the row shows.
+        event: What the rejection time counts from (:func:`_event`).
+        task: A task-space study's row (the tip's errors, no rejection time).
+    """
     gains = f"| {label} | {row[f'kp_{j0}']:.4g} | {row[f'kd_{j0}']:.4g} | {row[f'ki_{j0}']:.4g} | "
     if task:
         return (gains + f"{1e3 * row['tip_rms_error']:.4g} | {1e3 * row['tip_error_after_settling']:.4g} | "
                 f"{1e3 * row['rcm_max_error']:.3g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} |")
-    return (gains + f"{row['rejection_time']:.4g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} | "
-            f"{row['error_after_settling']:.3g} |")
+    return (gains + f"{rejection_text(row['rejection_time'], event)} | {row['error_after_settling']:.3g} | "
+            f"{row['control_energy']:.5g} | {row['peak_torque']:.4g} |")

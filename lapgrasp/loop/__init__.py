@@ -23,7 +23,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
-import importlib
 import inspect
 import math
 import os
@@ -38,11 +37,11 @@ import pinocchio as pin
 
 from .._cache import check_numba_caches, ensure_folder, load_module, numba_index_exists, reporting_compile
 from .._io import show
-from ..exceptions import LoopError, ReferenceFallbackWarning, UnsupportedJoint
+from ..exceptions import LapgraspError, LoopError, ReferenceFallbackWarning, UnsupportedJoint
 from . import core
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Collection
+    from collections.abc import Callable, Collection, Iterable
 
     from .._typing import FloatArray, IntArray
 
@@ -137,24 +136,36 @@ _LAW_FUNCTIONS = ("acceleration", "command", "rate")
 _TASK_FUNCTION = "output"
 
 
-def _discover_laws() -> tuple[str, ...]:
-    """The law files under ``lapgrasp/controllers/``: every module there with the law interface, by name."""
-    import pkgutil
-
-    names = []
-    # by path: the law files are the loop's source (controllers/__init__.py, the Controller classes, imports the loop)
-    for info in pkgutil.iter_modules([str(Path(__file__).resolve().parent.parent / "controllers")]):
-        module = importlib.import_module(f"lapgrasp.controllers.{info.name}")
-        if all(callable(getattr(module, f, None)) for f in _LAW_FUNCTIONS):
-            if getattr(module, "USES_TASK", False) and not callable(getattr(module, _TASK_FUNCTION, None)):
-                raise LoopError(f"the task-space law lapgrasp/controllers/{info.name}.py has no "
-                                f"{_TASK_FUNCTION}(K, lp, y), the measured task the loop streams; define it")
-            names.append(info.name)
-    return tuple(sorted(names))
-
-
+#: The law files the loop runs, by name: :mod:`lapgrasp.controllers` hands them over (:func:`register_laws`).
+_LAW_MODULES: dict[str, types.ModuleType] = {}
 #: Every law the loop runs, by file name; a law's index here is the loop's runtime ``law`` argument.
-LAWS: tuple[str, ...] = _discover_laws()
+LAWS: tuple[str, ...] = ()
+
+
+def register_laws(modules: Iterable[types.ModuleType]) -> None:
+    """Run the law files among ``modules`` (every module with the law interface), each by its file's name.
+
+    :mod:`lapgrasp.controllers` hands over its modules when it is imported, before any run: the controllers
+    import the loop, and the loop imports no law file itself.
+
+    Args:
+        modules: Modules, the law files among them (those with ``acceleration``, ``command`` and ``rate``).
+
+    Raises:
+        LoopError: a task-space law (``USES_TASK``) without ``output(K, lp, y)``.
+    """
+    global LAWS
+    for module in modules:
+        if not all(callable(getattr(module, f, None)) for f in _LAW_FUNCTIONS):
+            continue
+        name = module.__name__.rpartition(".")[2]
+        if getattr(module, "USES_TASK", False) and not callable(getattr(module, _TASK_FUNCTION, None)):
+            raise LoopError(f"the task-space law {module.__name__} has no {_TASK_FUNCTION}(K, lp, y), the "
+                            "measured task the loop streams; define it")
+        _LAW_MODULES[name] = module
+    LAWS = tuple(sorted(_LAW_MODULES))
+    _law_glue.cache_clear()  # the compiled loop's dispatch covers every law
+    _loop_sources.cache_clear()
 
 
 def law_index(name: str) -> int:
@@ -169,13 +180,13 @@ def law_index(name: str) -> int:
 
 
 def law_module(name: str) -> types.ModuleType:
-    """The law file ``lapgrasp.controllers.<name>``.
+    """The law file ``lapgrasp.controllers.<name>``, as registered (:func:`register_laws`).
 
     Args:
         name: The law file's name (``"pd"``, ``"integral"``, ...).
     """
     law_index(name)
-    return importlib.import_module(f"lapgrasp.controllers.{name}")
+    return _LAW_MODULES[name]
 
 
 def _law_bindings() -> dict[str, Any]:
@@ -198,11 +209,11 @@ def _law_glue() -> str:
     """Source of the compiled back-end's law dispatch: numba-compiled if-chains over :data:`LAWS`."""
     lines = []
     for i, name in enumerate(LAWS):
-        lines.append(f"import lapgrasp.controllers.{name} as _law{i}")
+        module = law_module(name)
+        lines.append(f"import {module.__name__} as _law{i}")
         # a regressor or task-space law's arithmetic is called out of line: inlined into every call site of
         # control, the regressor law's loops over the base parameters took 15 s of LLVM's time at every cold
         # compile, for one law
-        module = law_module(name)
         options = _OUT_OF_LINE if module.USES_REGRESSOR or module.USES_TASK else _INLINE
         for f in _LAW_FUNCTIONS + ((_TASK_FUNCTION,) if module.USES_TASK else ()):
             lines.append(f"_law{i}_{f} = numba.njit(cache=_CACHE{options})(_law{i}.{f})")
@@ -709,11 +720,47 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     return (rec if record else None), met, counts
 
 
+def rejection_times(last_out: FloatArray, steps: int, dt: float, k_event: int | IntArray, hold: float) -> FloatArray:
+    """The rejection time [s] per point from the last sample out of the band: its one definition.
+
+    The streamed metric (:func:`lapgrasp.loop.core.metrics_sample`) is the last sample ``k`` at which
+    ``max_i |e_i| > band`` (``MET_LAST_OUT``); the error enters the band for good at ``k_in = last_out + 1``,
+    or at the event if that is later. It is *settled* if it then stays within the band to the run's end
+    through at least the last ``hold`` of the run, that is from sample ``ceil((1 - hold) steps)`` on (the
+    window "error after settling" reads by default). The rejection time is ``(k_in - k_event) dt``, the time
+    from the event (a payload's grasp, a step disturbance's onset; sample 0 without) to that entry, and
+    ``inf`` ("not settled") if the error is out of the band anywhere in the hold window, or if the run after
+    the event is shorter than it. A dip of a residual into the band near the end is therefore not settling.
+
+    Args:
+        last_out: The last sample with the error out of the band per point (``-1``: never), ``(N,)``.
+        steps: The number of plant steps of the run (its samples are ``0 .. steps``).
+        dt: The sample spacing [s].
+        k_event: The sample the rejection time counts from (0: the start), a scalar or per point ``(N,)``.
+        hold: The fraction of the run, at its end, the error must stay within the band through, in
+            ``[0, 1]`` (every caller's default is :data:`lapgrasp.results.DEFAULT_HOLD`).
+
+    Returns:
+        The rejection time [s] per point, ``inf`` where the error did not settle.
+
+    Raises:
+        LapgraspError: ``hold`` is not a fraction in ``[0, 1]``.
+    """
+    if not 0.0 <= hold <= 1.0:
+        raise LapgraspError(f"the rejection time's hold is a fraction of the run in [0, 1], got {hold!r}")
+    last_out = np.asarray(last_out, dtype=float)
+    event = np.broadcast_to(np.asarray(k_event, dtype=float), last_out.shape)
+    k_in = np.maximum(last_out + 1.0, event)
+    k_hold = math.ceil((1.0 - hold) * steps - 1e-9)  # the first sample of the hold window
+    return cast("FloatArray", np.where(k_in <= k_hold, (k_in - event) * dt, math.inf))
+
+
 def finish_metrics(met: FloatArray, counts: IntArray, n: int, dt: float, steps: int, *,
-                   task: bool = False) -> dict[str, FloatArray]:
+                   hold: float, task: bool = False, k_event: int | IntArray = 0) -> dict[str, FloatArray]:
     """The metrics of :meth:`lapgrasp.results.SimulationResult.metrics` from the streamed sums, per point.
 
-    A point that diverged gets ``nan``, and so do the RCM's metrics of a run without an RCM.
+    A point that diverged gets ``nan``, and so do the RCM's metrics of a run without an RCM. The rejection
+    time is :func:`rejection_times`'s.
 
     Args:
         met: The streamed metrics, ``(N, MET_SIZE)``.
@@ -721,11 +768,14 @@ def finish_metrics(met: FloatArray, counts: IntArray, n: int, dt: float, steps: 
         n: The number of joints.
         dt: The sample spacing [s].
         steps: The number of plant steps of the run.
+        hold: The fraction of the run the error must end within the band for (:func:`rejection_times`;
+            :data:`lapgrasp.results.DEFAULT_HOLD` by default).
         task: The run's law is a task-space one; its :data:`TASK_METRICS` follow.
+        k_event: The sample the rejection time counts from (a grasp, a disturbance's onset; 0: the start), a
+            scalar or per point ``(N,)``.
     """
     samples = counts.astype(float)
-    last_out = met[:, core.MET_LAST_OUT]
-    rejection = np.where(last_out < 0, 0.0, np.where(last_out + 1 < samples, (last_out + 1) * dt, math.inf))
+    rejection = rejection_times(met[:, core.MET_LAST_OUT], steps, dt, k_event, hold)
     diverged = (met[:, core.MET_DIVERGED] >= 0) | (counts < steps + 1)
     out = {
         "rms_error": np.sqrt(met[:, core.MET_SQ] / (samples * n)),
@@ -787,7 +837,8 @@ def _compiled_metrics() -> Callable[..., None]:
 
 def metrics_of(q: FloatArray, v: FloatArray, q_ref: FloatArray, tau: FloatArray, tau_ff: FloatArray,
                limit: FloatArray | None, dt: float, band: float, k_settle: int,
-               tip_error: FloatArray | None = None, rcm_error: FloatArray | None = None) -> dict[str, float]:
+               tip_error: FloatArray | None = None, rcm_error: FloatArray | None = None, *,
+               hold: float, k_event: int = 0) -> dict[str, float]:
     """The metrics of recorded samples ``(T, n)``, by the same arithmetic the loop streams (one definition).
 
     Args:
@@ -802,6 +853,9 @@ def metrics_of(q: FloatArray, v: FloatArray, q_ref: FloatArray, tau: FloatArray,
         k_settle: The first settled sample.
         tip_error: A task-space run's tip error ``x_d - x`` ``(T, 3)`` [m]: its :data:`TASK_METRICS` follow.
         rcm_error: A task-space run's RCM error ``(T,)`` [m] (``None`` for no RCM).
+        hold: The fraction of the run the error must end within the band for (:func:`rejection_times`;
+            :data:`lapgrasp.results.DEFAULT_HOLD` by default).
+        k_event: The sample the rejection time counts from (a grasp, a disturbance's onset; 0: the start).
     """
     f = np.ascontiguousarray
     n = q.shape[1]
@@ -813,5 +867,5 @@ def metrics_of(q: FloatArray, v: FloatArray, q_ref: FloatArray, tau: FloatArray,
     rcm = f(rcm_error if rcm_error is not None else np.full(tip.shape[0], math.nan), float)
     _compiled_metrics()(f(q, float), f(v, float), f(q_ref, float), f(tau, float), f(tau_ff, float), lim, saturate,
                         float(dt), float(band), int(k_settle), tip, rcm, met[0])
-    out = finish_metrics(met, np.array([q.shape[0]]), n, dt, q.shape[0] - 1, task=task)
+    out = finish_metrics(met, np.array([q.shape[0]]), n, dt, q.shape[0] - 1, task=task, k_event=k_event, hold=hold)
     return {key: float(value[0]) for key, value in out.items()}

@@ -68,7 +68,8 @@ COLUMNS = {
     "disturbance_scale, amplitude_scale, omega, mismatch, effort_scale": "the point's other parameters",
     "payload_mass": "the payload's mass [kg] (bases with a [payload] only)",
     "rms_error, max_error, error_after_settling": "[rad], over all joints",
-    "rejection_time": "[s] to stay within the band; inf if never",
+    "rejection_time": "[s] from the base's event (a grasp, a step's onset; else the start) to entering the band "
+                      "for good, within it through the run's last quarter (DEFAULT_HOLD); inf if not settled",
     "control_energy": "int |u|^2 dt [N^2 m^2 s]",
     "feedback_energy": "int |u - u_ff|^2 dt [N^2 m^2 s], u_ff the torque of exact tracking",
     "peak_torque": "[N m]",

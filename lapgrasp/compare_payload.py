@@ -1,8 +1,0 @@
-"""Deprecated: moved to :mod:`lapgrasp.experiments.compare_payload`.
-
-The old name imports, with a warning, for one release.
-"""
-
-from ._moved import alias
-
-alias(__name__)
