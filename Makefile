@@ -37,7 +37,7 @@ demo: $(STAMP) ## Run the main job on built-in defaults
 test: $(STAMP) ## Lint (ruff, then mypy --strict alongside the tests), and run the whole test suite
 	$(RUFF)
 	@mkdir -p .mypy_cache; ($(BIN)/mypy > .mypy_cache/make-test.log 2>&1; echo $$? > .mypy_cache/make-test.rc) & \
-	$(BIN)/python -m pytest; rc=$$?; wait; echo "mypy --strict:"; cat .mypy_cache/make-test.log; \
+	$(BIN)/python -m pytest -n auto --dist loadfile --durations=20; rc=$$?; wait; echo "mypy --strict:"; cat .mypy_cache/make-test.log; \
 	test "$$(cat .mypy_cache/make-test.rc)" = 0 && exit $$rc || exit 1
 
 lint: $(STAMP) ## Lint with ruff, then type-check the package with mypy --strict
