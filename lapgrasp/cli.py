@@ -151,7 +151,7 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     Args:
         ns: The parsed command line.
     """
-    from .results import metrics_table
+    from .results import run_table
     from .scenarios import load_scenario
 
     scenario = _with_backend(load_scenario(ns.scenario), ns.backend)  # validated before anything runs
@@ -160,7 +160,7 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
                         files=[f"{scenario.name}{suffix}" for suffix in (*suffixes, ".png", ".md")],
                         what="--out")
     result = scenario.run()
-    table = metrics_table({scenario.name: result}, scenario.rejection_band)
+    table = run_table(scenario.name, result, scenario.rejection_band)  # a task-space run's: tip and RCM first
     with write_together():  # the run's files all or nothing: a failure leaves a previous run of the name whole
         written = result.save(out, scenario.name, format=ns.format)
         atomic_write_text(out / f"{scenario.name}.md", f"# {scenario.name}\n\n{scenario.description}\n\n{table}\n")

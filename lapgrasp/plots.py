@@ -63,6 +63,36 @@ class Run(Protocol):
         """Largest ``|u_j|`` [N m]."""
 
 
+
+class TaskRun(Run, Protocol):
+    """What the task-space figure (:func:`plot_task_result`) reads of a run besides :class:`Run`'s."""
+
+    @property
+    def tip(self) -> np.ndarray:
+        """The tip's position [m], ``(T, 3)``."""
+
+    @property
+    def tip_ref(self) -> np.ndarray:
+        """The task path [m], ``(T, 3)``."""
+
+    @property
+    def rcm_error(self) -> np.ndarray | None:
+        """The distance [m] from the trocar to the instrument axis, ``(T,)``; ``None`` without an RCM."""
+
+    @property
+    def torque_limit(self) -> np.ndarray | None:
+        """The limits [N m] its torques are judged against, ``(n,)``; ``None`` when it has none."""
+
+
+def is_task_run(result: Run) -> bool:
+    """Whether ``result`` is a task-space run (``info["task_space"]``) that :func:`plot_task_result` draws.
+
+    Args:
+        result: The run.
+    """
+    return bool(result.info.get("task_space")) and hasattr(result, "tip_ref")
+
+
 def has_finite_mark(artist: Any) -> bool:
     """Whether ``artist`` (a line or a scatter) drew at least one finite point; other artists count as drawn.
 
@@ -147,12 +177,16 @@ def plot_result(result: Run, title: str | None = None, axes: Sequence[Axes] | No
                 note: str = "") -> Figure:
     """Draw q and q_d per joint, the error, and the torque, like the paper's Figs. 6-8.
 
+    A task-space run (:func:`is_task_run`) is drawn by :func:`plot_task_result` instead: its tip and RCM
+    errors, its torques against their limits and its posture errors, in :data:`TASK_PANELS` panels.
+
     Args:
         result: The run.
         title: The figure's title (default: the scenario's description or name); the controller's description
             follows it on a line of its own (:func:`result_title`).
         axes: ``n + 2`` axes to draw into (``n`` joints, the error, the torque), e.g. from
-            ``plt.subplots(n + 2, 1, sharex=True)``; default: a new figure.
+            ``plt.subplots(n + 2, 1, sharex=True)`` (a task-space run: :data:`TASK_PANELS`); default: a new
+            figure.
         pyplot: Make the new figure through pyplot, so that ``fig.show()`` and ``plt.show()`` work from a
             script; otherwise it is a plain :class:`~matplotlib.figure.Figure` that only ``savefig`` needs
             (no global state: what lapgrasp's own outputs use).
@@ -167,6 +201,8 @@ def plot_result(result: Run, title: str | None = None, axes: Sequence[Axes] | No
     Raises:
         LapgraspError: ``axes`` of another count.
     """
+    if is_task_run(result):
+        return plot_task_result(cast("TaskRun", result), title, axes, pyplot=pyplot, shared=shared, note=note)
     n = len(result.joint_names)
     if axes is None:
         size = (9, 2.3 * (n + 2))
@@ -201,6 +237,115 @@ def plot_result(result: Run, title: str | None = None, axes: Sequence[Axes] | No
     for key, ax in (("error", axes[n]), ("torque", axes[n + 1])):
         if shared and key in shared:
             ax.set_ylim(*shared[key])
+    fig.suptitle(result_title(result, title, note), fontsize=11 if note else None)
+    return fig
+
+
+
+#: The panels of a task-space run's figure (:func:`plot_task_result`).
+TASK_PANELS = 4
+
+
+def _new_figure(size: tuple[float, float], *, pyplot: bool) -> Figure:
+    """A constrained-layout figure, through pyplot or plain (see :func:`plot_result`)."""
+    if pyplot:
+        import matplotlib.pyplot as plt
+
+        return plt.figure(figsize=size, layout="constrained")
+    return Figure(figsize=size, layout="constrained")
+
+
+def plot_task_result(result: TaskRun, title: str | None = None, axes: Sequence[Axes] | None = None, *,
+                     pyplot: bool = False, shared: Mapping[str, tuple[float, float]] | None = None,
+                     note: str = "") -> Figure:
+    """A task-space run in four panels: the tip error, the RCM error, the torques against their limits, the posture.
+
+    The panels, top to bottom: the tip error ``x_d - x`` per world axis and its norm [mm]; the RCM error [mm];
+    each joint's torque as a fraction of its limit, overlaid; each joint's posture error ``q_d - q`` [rad] against
+    the posture reference the null space tracks, overlaid. 10 x 10.5 in: 1,100 x 1,155 px at lapgrasp's 110 dpi.
+
+    Args:
+        result: The run.
+        title: The figure's title (default: the scenario's description or name, :func:`result_title`).
+        axes: :data:`TASK_PANELS` axes to draw into, e.g. from ``plt.subplots(4, 1, sharex=True)``; default: a
+            new figure.
+        pyplot: Make the new figure through pyplot (see :func:`plot_result`).
+        shared: y limits shared with other figures (:func:`shared_limits`): its ``"error"`` [rad] is the posture
+            panel's; a torque in N m does not apply to fractions of the limits.
+        note: A line under the title; none when empty.
+
+    Returns:
+        The figure drawn into.
+
+    Raises:
+        LapgraspError: ``axes`` of another count.
+    """
+    if axes is None:
+        fig = _new_figure((10, 10.5), pyplot=pyplot)
+        axes = list(fig.subplots(TASK_PANELS, 1, sharex=True))
+    else:
+        axes = list(np.ravel(np.asarray(axes, dtype=object)))
+        if len(axes) != TASK_PANELS:
+            raise LapgraspError(f"a task-space run's plot needs {TASK_PANELS} axes (tip error, RCM error, torque, "
+                                f"posture error), got {len(axes)}: plt.subplots({TASK_PANELS}, 1, sharex=True) "
+                                "makes them")
+        fig = cast("Figure", axes[0].figure)
+    t = result.t
+    outside = {"loc": "center left", "bbox_to_anchor": (1.01, 0.5), "fontsize": 7}
+    tip_ax, rcm_ax, tau_ax, posture_ax = axes
+
+    e = 1e3 * (result.tip_ref - result.tip)  # [mm]
+    norm = np.linalg.norm(e, axis=1)
+    for k, axis in enumerate("xyz"):
+        tip_ax.plot(t, e[:, k], lw=1.0, label=f"${axis}_d - {axis}$")
+    tip_ax.plot(t, norm, "k", lw=1.2, label=r"$|x_d - x|$")
+    tip_ax.axhline(0.0, color="0.6", lw=0.8)
+    rms = float(np.sqrt(np.mean(norm**2))) if norm.size else float("nan")
+    tip_ax.set_title(f"tip error: RMS {rms:.3g} mm, max {np.max(norm, initial=0.0):.3g} mm", fontsize=9)
+    tip_ax.set_ylabel("tip error [mm]")
+    tip_ax.legend(**outside)
+
+    if result.rcm_error is not None:
+        rcm = 1e3 * np.asarray(result.rcm_error, dtype=float)
+        rcm_ax.plot(t, rcm, "C3", lw=1.2, label="distance trocar - instrument axis")
+        rcm_ax.set_title(f"RCM error: RMS {float(np.sqrt(np.mean(rcm**2))):.3g} mm, "
+                         f"max {np.max(rcm, initial=0.0):.3g} mm", fontsize=9)
+        rcm_ax.legend(**outside)
+    else:
+        rcm_ax.set_title("RCM error: the run has no trocar", fontsize=9)
+    rcm_ax.set_ylabel("RCM error [mm]")
+
+    limit = result.torque_limit
+    if limit is not None:
+        usable = np.isfinite(limit) & (limit > 0)
+        fraction = np.where(usable, result.tau / np.where(usable, limit, 1.0), np.nan)
+        for j, name in enumerate(result.joint_names):
+            tau_ax.plot(t, fraction[:, j], lw=1.0, color=f"C{j % 10}", ls="-" if j < 10 else "--", label=name)
+        for level in (-1.0, 1.0):
+            tau_ax.axhline(level, color="r", lw=0.8, ls=":")
+        peak = np.nanmax(np.abs(fraction), axis=0, initial=0.0) if t.size else np.zeros(len(limit))
+        j = int(np.argmax(peak))
+        tau_ax.set_title(f"torque / limit: peak {peak[j]:.3g} at {result.joint_names[j]} "
+                         f"({np.max(np.abs(result.tau[:, j]), initial=0.0):.3g} of {limit[j]:.3g} N m); "
+                         "dotted: the limits", fontsize=9)
+        tau_ax.set_ylabel(r"$u_j / u_{j,\max}$")
+    else:
+        for j, name in enumerate(result.joint_names):
+            tau_ax.plot(t, result.tau[:, j], lw=1.0, color=f"C{j % 10}", ls="-" if j < 10 else "--", label=name)
+        tau_ax.set_title("torque: the run has no effort limits", fontsize=9)
+        tau_ax.set_ylabel("u [N m]")
+    tau_ax.legend(**outside)
+
+    for j, name in enumerate(result.joint_names):
+        posture_ax.plot(t, result.error[:, j], lw=1.0, color=f"C{j % 10}", ls="-" if j < 10 else "--", label=name)
+    posture_ax.axhline(0.0, color="0.6", lw=0.8)
+    posture_ax.set_title("posture error against the posture reference (the null space's task, not the tip's)",
+                         fontsize=9)
+    posture_ax.set_ylabel(r"posture $q_d - q$ [rad]")
+    posture_ax.set_xlabel("t [s]")
+    posture_ax.legend(**outside)
+    if shared and "error" in shared:
+        posture_ax.set_ylim(*shared["error"])
     fig.suptitle(result_title(result, title, note), fontsize=11 if note else None)
     return fig
 

@@ -216,6 +216,28 @@ class SimulationResult:
             raise LapgraspError("this result has no robot to compute tau_ff with")
         return np.array([robot.rnea(q, v, a) for q, v, a in zip(self.q_ref, self.v_ref, self.a_ref, strict=True)])
 
+    @property
+    def torque_limit(self) -> np.ndarray | None:
+        """The limits [N m] its torques are judged against, ``(n,)``: :attr:`effort_limit`, else the robot's.
+
+        ``None`` when the run saturated at none and has no robot.
+        """
+        if self.effort_limit is not None:
+            return np.asarray(self.effort_limit, dtype=float)
+        return None if self.robot is None else np.asarray(self.robot.effort_limit, dtype=float)
+
+    def torque_fraction(self) -> np.ndarray:
+        """Each joint's peak ``|tau_j|`` over its limit (:attr:`torque_limit`), ``(n,)``.
+
+        ``nan`` for a joint without a finite positive limit, or for every joint when the run has no limits.
+        """
+        limit = self.torque_limit
+        if limit is None or not self.t.size:
+            return np.full(len(self.joint_names), math.nan)
+        usable = np.isfinite(limit) & (limit > 0)
+        return cast("FloatArray", np.where(usable, np.max(np.abs(self.tau), axis=0) / np.where(usable, limit, 1.0),
+                                           math.nan))
+
     def _frame_positions(self, qs: np.ndarray) -> np.ndarray:
         if self.robot is None:
             raise LapgraspError("this result has no robot to compute frame positions with")
@@ -540,10 +562,14 @@ class SimulationResult:
     def plot(self, title: str | None = None, ax: Any = None) -> Figure:
         """A figure like the paper's: q and q_d per joint, the error, the torque.
 
+        A task-space run's leads with its task: the tip error, the RCM error, the torques as fractions of their
+        limits, then the posture errors (:func:`lapgrasp.plots.plot_task_result`, four panels).
+
         Args:
             title: The figure's title (default: the scenario's).
-            ax: ``n + 2`` matplotlib axes to draw into (``plt.subplots(n + 2, 1, sharex=True)``); default: a
-                new pyplot figure, so ``plt.show()`` (or ``fig.show()``) shows it from a script.
+            ax: ``n + 2`` matplotlib axes to draw into (``plt.subplots(n + 2, 1, sharex=True)``; a task-space
+                run: 4); default: a new pyplot figure, so ``plt.show()`` (or ``fig.show()``) shows it from a
+                script.
 
         Returns:
             The figure drawn on.
@@ -702,3 +728,76 @@ def metrics_table(results: dict[str, SimulationResult], band: float = DEFAULT_BA
             f"{100 * m['saturated_fraction']:.1f} % |"
         )
     return "\n".join(rows) + (f"\n\n{rejection_note(band, hold)}" if note else "")
+
+
+def task_table(name: str, result: SimulationResult, band: float = DEFAULT_BAND, hold: float = DEFAULT_HOLD,
+               *, note: bool = True) -> str:
+    """A task-space run's metrics as a Markdown table, one metric a row: its task first, its posture last.
+
+    The rows: the tip error ``|x_d - x|`` (RMS, max, max after settling) and the RCM error (RMS, max) [mm];
+    the peak torque over its limit (and at which joint) and the saturated fraction; the energies; then the
+    joint errors against the posture reference, labelled as posture errors (the null space's task, not the
+    tip's), with their rejection time.
+
+    Args:
+        name: The run's name (the value column's heading).
+        result: The task-space run (``info["task_space"]``).
+        band: The band [rad] of the posture's rejection time.
+        hold: The fraction of the run the error must end within the band for (:data:`DEFAULT_HOLD`).
+        note: Add the controller, what settling and the posture errors mean, and :func:`rejection_note`.
+    """
+    m = result.metrics(band=band, hold=hold)
+    fraction = result.torque_fraction()
+    if np.isfinite(fraction).any():
+        j = int(np.nanargmax(fraction))
+        limit = cast("FloatArray", result.torque_limit)
+        peak = (f"{fraction[j]:.3g} ({result.joint_names[j]}: {np.max(np.abs(result.tau[:, j])):.4g} "
+                f"of {limit[j]:.4g} N m)")
+    else:
+        peak = "no limits"
+    saturated = (f"{100 * m['saturated_fraction']:.1f} % of samples" if result.effort_limit is not None
+                 else "not saturating (no limits applied)")
+
+    def mm(key: str) -> str:
+        return "nan" if math.isnan(m[key]) else f"{1e3 * m[key]:.3g}"
+
+    rows = [
+        ("tip RMS error [mm]", mm("tip_rms_error")),
+        ("tip max error [mm]", mm("tip_max_error")),
+        ("tip max error after settling [mm]", mm("tip_error_after_settling")),
+        ("RCM RMS error [mm]", mm("rcm_rms_error")),
+        ("RCM max error [mm]", mm("rcm_max_error")),
+        ("peak torque / limit", peak),
+        ("saturated", saturated),
+        ("peak torque [N m]", f"{m['peak_torque']:.4g}"),
+        ("energy [N²m²s]", f"{m['control_energy']:.5g}"),
+        ("feedback energy [N²m²s]", f"{m['feedback_energy']:.4g}"),
+        ("posture RMS error [rad]", f"{m['rms_error']:.4g}"),
+        ("posture max error [rad]", f"{m['max_error']:.4g}"),
+        ("posture max error after settling [rad]", f"{m['error_after_settling']:.3g}"),
+        (f"posture {rejection_header(band, hold)}", rejection_text(m["rejection_time"], result.info)),
+    ]
+    text = "\n".join([f"| metric | {name} |", "|---|---|", *(f"| {label} | {value} |" for label, value in rows)])
+    if not note:
+        return text
+    return (f"{text}\n\nController: {result.info.get('controller', '')}.\n\n"
+            "Tip error |x_d - x| against the task path, RCM error the distance from the trocar to the instrument "
+            "axis; after settling: the last 25 % of the run. Posture errors are q_d - q against the posture "
+            "reference the null space tracks: the task does not hold them to it.\n\n"
+            f"{rejection_note(band, hold)}")
+
+
+def run_table(name: str, result: SimulationResult, band: float = DEFAULT_BAND, hold: float = DEFAULT_HOLD) -> str:
+    """One run's table as ``lapgrasp simulate`` prints and writes it.
+
+    A task-space run's is :func:`task_table` (its tip and RCM errors first); another's :func:`metrics_table`.
+
+    Args:
+        name: The run's name.
+        result: The run.
+        band: The band [rad] of the rejection time.
+        hold: The fraction of the run the error must end within the band for (:data:`DEFAULT_HOLD`).
+    """
+    if result.info.get("task_space"):
+        return task_table(name, result, band, hold)
+    return metrics_table({name: result}, band, hold)
