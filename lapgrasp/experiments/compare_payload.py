@@ -47,12 +47,17 @@ if TYPE_CHECKING:  # pragma: no cover
     from collections.abc import Callable
     from pathlib import Path
 
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from .._typing import FloatArray
 
 #: One controller's curves: time [s], ``max_j |e_j|`` [rad], the relative parameter error (adaptive law only).
 Curve: TypeAlias = "tuple[FloatArray, FloatArray, FloatArray | None]"
+
+#: The adaptive law's estimate against the plant: time [s], ``theta_hat`` ``(T, p)``, the plant's base parameters
+#: before the grasp ``(p,)`` and after it ``(p,)``, and the base parameters' names.
+Estimate: TypeAlias = "tuple[FloatArray, FloatArray, FloatArray, FloatArray, tuple[str, ...]]"
 
 #: Payload masses, as multiples of the mass of the last link's body.
 MASS_FACTORS = (0.5, 2.0)
@@ -147,11 +152,14 @@ class PayloadComparison:
         rows: One row of metrics per plant, payload and controller (the table's and ``payload.json``'s).
         curves: ``curves[plant][payload mass [kg]][controller]``, the figures' curves.
         plants: The plants run.
+        estimates: ``estimates[plant][payload mass [kg]]``, the adaptive law's ``theta_hat`` against the plant's
+            base parameters before and after the grasp (:data:`Estimate`), the figures' right column.
     """
 
     rows: list[dict[str, Any]] = field(default_factory=list)
     curves: dict[str, dict[float, dict[str, Curve]]] = field(default_factory=dict)
     plants: list[PayloadPlant] = field(default_factory=list)
+    estimates: dict[str, dict[float, Estimate]] = field(default_factory=dict)
 
     def table(self) -> str:
         """The Markdown table: one row per plant, payload and controller."""
@@ -206,6 +214,7 @@ def run_payload_comparison(*, short: bool = False, plant_keys: tuple[str, ...] |
             continue
         out.plants.append(plant)
         out.curves[plant.key] = {}
+        out.estimates[plant.key] = {}
         after = 20.0 / plant.pole
         for factor in MASS_FACTORS:
             payload = Payload(factor * plant.last_link_mass, frame="tip", t0=plant.t0)
@@ -228,6 +237,8 @@ def run_payload_comparison(*, short: bool = False, plant_keys: tuple[str, ...] |
                     truth = controller.base.base(physical_parameters(plant.robot.model,
                                                                      payload.theta_with(plant.robot.model)))
                     est = controller.estimate(res.z)
+                    before = controller.base.base(physical_parameters(plant.robot.model))
+                    out.estimates[plant.key][payload.mass] = (t, est, before, truth, controller.base.names)
                     param = np.linalg.norm(est - truth, axis=1) / np.linalg.norm(truth)
                     row["param_t0"] = float(param[np.searchsorted(t, plant.t0)])
                     row["param_end"] = float(param[-1])
@@ -244,14 +255,19 @@ def _figure(comparison: PayloadComparison, plant: PayloadPlant) -> Figure:
     from matplotlib.figure import Figure
 
     masses = list(comparison.curves[plant.key])
-    fig = Figure(figsize=(11, 3.6 * len(masses)), layout="constrained")
-    axes = fig.subplots(len(masses), 2, squeeze=False)
+    estimates = comparison.estimates.get(plant.key, {})
+    fig = Figure(figsize=(16.5 if estimates else 11, 3.6 * len(masses)), layout="constrained")
+    axes = fig.subplots(len(masses), 3 if estimates else 2, squeeze=False)
     for i, mass in enumerate(masses):
         curves = comparison.curves[plant.key][mass]
-        ax_e, ax_p = axes[i]
+        ax_e, ax_p = axes[i][:2]
+        if mass in estimates:
+            plot_estimates(axes[i][2], *estimates[mass], t0=plant.t0)
+            axes[i][2].set_title(f"payload {mass:.4g} kg: adaptive estimate vs the plant", fontsize=9)
         plot_series(ax_e, [(label, t, e) for label, (t, e, _) in curves.items()], log=True)
         ax_e.axvline(plant.t0, color="k", ls=":", lw=0.8, label=f"grasp at t0 = {plant.t0:g} s")
         ax_e.set(xlabel="t [s]", ylabel=r"$\max_j |e_j|$ [rad]", title=f"payload {mass:.4g} kg: tracking error")
+        ax_e.title.set_fontsize(9)  # three columns: the titles stay within their axes
         drawn_legend(ax_e, fontsize=7)
         for label, (t, _, param) in curves.items():
             if param is not None:
@@ -259,8 +275,45 @@ def _figure(comparison: PayloadComparison, plant: PayloadPlant) -> Figure:
         ax_p.axvline(plant.t0, color="k", ls=":", lw=0.8, label="grasp")
         ax_p.set(xlabel="t [s]", ylabel="||theta_b - truth|| / ||truth||",
                  title=f"payload {mass:.4g} kg: adaptive law's parameter error")
+        ax_p.title.set_fontsize(9)
         ax_p.grid(visible=True, which="both", alpha=0.3)
         ax_e.grid(visible=True, which="both", alpha=0.3)
         drawn_legend(ax_p, fontsize=7)
     fig.suptitle(f"{plant.key}: {plant.title}")
     return fig
+
+
+def plot_estimates(ax: Axes, t: FloatArray, estimate: FloatArray, before: FloatArray, after: FloatArray,
+                   names: tuple[str, ...] = (), *, t0: float) -> None:
+    """The adaptive law's estimate ``theta_hat(t)`` against the plant's base parameters, before and after a grasp.
+
+    Each base parameter has a colour: its estimate is solid, the plant's value is dotted up to the grasp and
+    dashed after it; the grasp is a vertical line, named in the legend.
+
+    Args:
+        ax: The axes.
+        t: Times [s], ``(T,)``.
+        estimate: The estimate ``theta_hat``, ``(T, p)`` (SI units of each base parameter).
+        before: The plant's base parameters before the grasp (its URDF's), ``(p,)``.
+        after: The plant's base parameters with its payload, ``(p,)``.
+        names: The base parameters' names (default ``theta_1 .. theta_p``).
+        t0: The grasp's time [s].
+    """
+    from matplotlib import colormaps
+
+    t = np.asarray(t, dtype=float)
+    end = float(t[-1]) if t.size else t0
+    count = np.shape(estimate)[1]
+    for k in range(count):
+        color = f"C{k}" if count <= 10 else colormaps["tab20"](k % 20)  # a colour each
+        name = names[k] if k < len(names) else f"theta_{k + 1}"
+        ax.plot(t, estimate[:, k], color=color, lw=1.3, label=f"estimate {name}")
+        ax.hlines(before[k], min(float(t[0]), t0) if t.size else t0, t0, colors=color, linestyles=":", lw=1.6)
+        ax.hlines(after[k], t0, end, colors=color, linestyles="--", lw=1.2)
+    ax.plot([], [], "k:", lw=1.6, label="plant before the grasp")  # the styles' entries, once each
+    ax.plot([], [], "k--", lw=1.2, label="plant after the grasp (with the payload)")
+    ax.axvline(t0, color="k", ls="-.", lw=0.9, label=f"grasp at t0 = {t0:g} s")
+    ax.set(xlabel="t [s]", ylabel="base parameter (SI)")
+    ax.grid(visible=True, alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    ax.legend(handles, labels, fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))

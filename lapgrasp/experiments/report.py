@@ -4,15 +4,18 @@
 
 - ``heatmaps.png``: rejection time and control energy over (k_p, k_i), one
   column per k_d, with the Routh-Hurwitz boundary k_d k_p = k_i drawn;
-- ``pareto.png``: energy against rejection time, the non-dominated points marked;
+- ``pareto.png``: feedback energy against rejection time, the non-dominated points marked (the feedback
+  energy, ``int |u - u_ff|^2 dt``, is what the gains cost: the total control energy is dominated by the
+  gravity compensation every gain set pays alike);
 - ``disturbance.png``: error after settling against disturbance magnitude at several gains (or, in a study
   that holds the disturbance, against the first of model error, effort scale and amplitude that it varies);
-- ``report.md``: the best gains found beside the paper's Fig. 7 and Fig. 8 gains,
-  run on the same base scenario, with rejection time and energy side by side.
+- ``report.md``: the study's runs (duration, step, band and hold: the energies are integrals over the run, so
+  they compare only with runs of its length), then the best gains found beside the paper's Fig. 7 and Fig. 8
+  gains, run on the same base scenario, with rejection time, feedback energy and total energy side by side.
 
 A study of a task-space base (``trocar-gains``) is judged by the tip's error after settling [m] where a
 joint-space one is by its rejection time: the heatmaps are over the tip's (k_p, k_i), the Pareto front is
-energy against that error, and the best gains are the shipped scenario's beside the best found (the
+feedback energy against that error, and the best gains are the shipped scenario's beside the best found (the
 paper's joint gains mean nothing for the arm's tip).
 """
 
@@ -28,9 +31,10 @@ from matplotlib.figure import Figure
 
 from .._io import atomic_write_text, first_line, read_parquet, require
 from ..controllers import TaskSpaceComputedTorque
-from ..exceptions import LimitExceeded, StudyError
+from ..exceptions import LapgraspError, LimitExceeded, StudyError
 from ..plots import drawn_legend
 from ..results import DEFAULT_HOLD, rejection_header, rejection_note, rejection_text
+from ..scenarios import load_scenario
 from ..studies import (
     MAX_POINTS,
     RCM_GAINS,
@@ -100,8 +104,8 @@ ROBUSTNESS = {"disturbance_scale": "disturbance magnitude (x the base)",
               "mismatch": "model error: the controller's inertial parameters (x the plant's)",
               "effort_scale": "effort limits (x the base)", "amplitude_scale": "reference amplitude (x the base)"}
 
-REQUIRED = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "peak_torque",
-            "stable", "diverged", "status", "reason")
+REQUIRED = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
+            "peak_torque", "stable", "diverged", "status", "reason")
 
 
 def _nominal(df: pd.DataFrame, *, ok_only: bool = True) -> pd.DataFrame:
@@ -145,7 +149,7 @@ def pareto_front(energy: FloatArray, time: FloatArray) -> BoolArray:
     """Mask of the points no other point beats in both energy and rejection time.
 
     Args:
-        energy: The points' control energy [N²m²s].
+        energy: The points' energy [N²m²s] (the report's front: their feedback energy).
         time: Their rejection time [s] (or, in a task-space study, the tip's error after settling [m]).
     """
     finite = np.isfinite(energy) & np.isfinite(time)
@@ -247,7 +251,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     fig.savefig(out / "heatmaps.png", dpi=100)
     written.append(out / "heatmaps.png")
 
-    front = pareto_front(nominal["control_energy"].to_numpy(), nominal[primary].to_numpy())
+    front = pareto_front(nominal["feedback_energy"].to_numpy(), nominal[primary].to_numpy())
     paper = base_point(study) if task else paper_points(study)
     fig = _pareto(study, nominal, front, paper, primary, primary_label, task=task)
     fig.savefig(out / "pareto.png", dpi=100)
@@ -257,6 +261,7 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     written.append(out / "disturbance.png")
 
     lines = _best_gains(study, df, nominal, paper, j0, primary, task=task)
+    lines[4:4] = [study_runs(study, rejection=not task), ""]  # after the heading and the base scenario's line
     lines += ["", f"Pareto front: {int(front.sum())} of {len(nominal)} nominal points.", ""]
     atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     written.append(out / "report.md")
@@ -295,11 +300,10 @@ def _heatmaps(study: Study, nominal: pd.DataFrame, nominal_all: pd.DataFrame, j0
             _routh_hurwitz_boundary(ax, kd, kps)
             ax.set_xlabel("tip k_p [1/s²]" if task else "k_p [1/s²]")
             ax.set_ylabel("tip k_i [1/s³]" if task else "k_i [1/s³]")
-            ax.set_title(f"{label.split(' [')[0]}, k_d = {kd:g}", fontsize=10)
-            if metric == "rejection_time":
-                ax.text(0.02, 0.98, f"white: not settled within {study.band:g} rad (held the last "
-                        f"{100 * DEFAULT_HOLD:g} %)", transform=ax.transAxes, va="top", fontsize=7,
-                        bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+            title = f"{label.split(' [')[0]}, k_d = {kd:g}"
+            if metric == "rejection_time":  # said in the title: a note inside the axes would hide cells
+                title += f"\nwhite: not settled within {study.band:g} rad (held the last {100 * DEFAULT_HOLD:g} %)"
+            ax.set_title(title, fontsize=10)
             drawn_legend(ax, loc="lower right", fontsize=7)
     return fig
 
@@ -338,14 +342,15 @@ def _routh_hurwitz_boundary(ax: Axes, kd: float, kps: FloatArray) -> None:
     else:
         where = "above the view: every cell stable" if kd * kps.min() > high else \
             "below the view: every cell with k_i > 0 unstable"
-        ax.text(0.98, 0.02, f"Routh-Hurwitz boundary k_d k_p = k_i {where}", transform=ax.transAxes,
-                ha="right", fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
+        # top right: the legend is at the bottom right, the corners' notes go in the title
+        ax.text(0.98, 0.98, f"Routh-Hurwitz boundary k_d k_p = k_i {where}", transform=ax.transAxes,
+                ha="right", va="top", fontsize=7, bbox={"fc": "white", "alpha": 0.7, "lw": 0})
 
 
 def _pareto(study: Study, nominal: pd.DataFrame, front: BoolArray, paper: list[dict[str, Any]], primary: str,
             primary_label: str, *, task: bool) -> Figure:
-    """Energy against ``primary``: the points, the Pareto ``front``, and the ``paper`` (or base) gains."""
-    energy, rtime = nominal["control_energy"].to_numpy(), nominal[primary].to_numpy()
+    """Feedback energy against ``primary``: the points, the Pareto ``front``, and the ``paper`` (or base) gains."""
+    energy, rtime = nominal["feedback_energy"].to_numpy(), nominal[primary].to_numpy()
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
     finite = np.isfinite(rtime) & np.isfinite(energy)
@@ -353,17 +358,24 @@ def _pareto(study: Study, nominal: pd.DataFrame, front: BoolArray, paper: list[d
     order = np.argsort(rtime[front])
     ax.plot(rtime[front][order], energy[front][order], "o-", c="C3", label="Pareto front")
     for row in paper:
-        ax.scatter([row[primary]], [row["control_energy"]], marker="*", s=150, label=row["label"])
+        ax.scatter([row[primary]], [row["feedback_energy"]], marker="*", s=150, label=row["label"])
     never = int((~finite).sum()) + sum(1 for row in paper if not np.isfinite(row[primary]))
     if never:  # an inf is said, not dropped silently
-        ax.text(0.02, 0.98, f"not drawn: {never} point(s) not settled within {study.band:g} rad "
-                "(rejection time inf)", transform=ax.transAxes, va="top", fontsize=8)
+        _note_above(ax, f"not drawn: {never} point(s) not settled within {study.band:g} rad (rejection time inf)")
     if task:
         ax.set_xscale("log")
     ax.set_xlabel(primary_label)
-    ax.set_ylabel("control energy [N²m²s]")
+    ax.set_ylabel("feedback energy [N²m²s]: int |u - u_ff|² dt")
     drawn_legend(ax, fontsize=8)
     return fig
+
+
+def _note_above(ax: Axes, text: str) -> None:
+    """A note just above the axes, left-aligned: out of the data, the legend and any corner text's way.
+
+    A legend's ``loc="best"`` does not avoid texts, so a note inside the axes may end up under it.
+    """
+    ax.text(0.0, 1.01, text, transform=ax.transAxes, ha="left", va="bottom", fontsize=8)
 
 
 def _robustness(df: pd.DataFrame, j0: str, *, task: bool) -> Figure:
@@ -387,8 +399,7 @@ def _robustness(df: pd.DataFrame, j0: str, *, task: bool) -> Figure:
     ran = df["status"].isin(["ok", "diverged"])  # a failed point is recorded as stable=False too
     unstable = df[held & ran & ~df["stable"]].groupby(keys).ngroups
     if unstable:
-        ax.text(0.02, 0.98, f"not drawn: {unstable} gain set(s) that break Routh-Hurwitz", transform=ax.transAxes,
-                va="top", fontsize=8)
+        _note_above(ax, f"not drawn: {unstable} gain set(s) that break Routh-Hurwitz")
     settled = "tip_error_after_settling" if task else "error_after_settling"
     groups = list(ok.groupby(keys))
     for (kp, kd, ki), group in groups[:: max(1, len(groups) // 8)]:
@@ -404,33 +415,74 @@ def _robustness(df: pd.DataFrame, j0: str, *, task: bool) -> Figure:
 def _best_gains(study: Study, df: pd.DataFrame, nominal: pd.DataFrame, paper: list[dict[str, Any]], j0: str,
                 primary: str, *, task: bool) -> list[str]:
     """The report's heading and its table: the best gains found beside the ``paper``'s (or the base's)."""
-    energy_cap = max(row["control_energy"] for row in paper)
-    candidates = nominal[(nominal["control_energy"] <= energy_cap) & nominal["stable"]]
+    energy_cap = max(row["feedback_energy"] for row in paper)
+    candidates = nominal[(nominal["feedback_energy"] <= energy_cap) & nominal["stable"]]
     finite = candidates[np.isfinite(candidates[primary])]
-    best = (finite.sort_values([primary, "control_energy"]) if len(finite)
+    best = (finite.sort_values([primary, "feedback_energy"]) if len(finite)
             else candidates.sort_values("error_after_settling")).head(1)
     if task:
         lines = [f"# Study {study.name}: {_counts(df)}", "",
                  f"Base scenario: {study.base.name}; the tip's gains on every axis; nominal disturbance and "
                  "model; errors measured on the plant as the loop ran.", "",
                  "| gains | tip k_p | k_d | k_i | tip RMS error [mm] | tip error after settling [mm] | "
-                 "RCM max error [mm] | energy [N²m²s] | peak torque [N m] |",
-                 "|---|---|---|---|---|---|---|---|---|"]
+                 "RCM max error [mm] | feedback energy [N²m²s] | total energy [N²m²s] | peak torque [N m] |",
+                 "|---|---|---|---|---|---|---|---|---|---|"]
     else:
         lines = [f"# Study {study.name}: {_counts(df)}", "",
-                 f"Base scenario: {study.base.name}; rejection band {study.band:g} rad; nominal disturbance, "
-                 "amplitude and model.", "",
+                 f"Base scenario: {study.base.name}; nominal disturbance, amplitude and model.", "",
                  f"| gains | k_p | k_d | k_i | {rejection_header(study.band)} | max error after settling [rad] "
-                 "| energy [N²m²s] | peak torque [N m] |",
-                 "|---|---|---|---|---|---|---|---|"]
+                 "| feedback energy [N²m²s] | total energy [N²m²s] | peak torque [N m] |",
+                 "|---|---|---|---|---|---|---|---|---|"]
     event = {} if task else _event(study)
     for row in paper:
         lines.append(_gains_line(row["label"], row, j0, event, task=task))
     for row in best.to_dict("records"):
-        lines.append(_gains_line(f"best found (energy <= {energy_cap:.5g})", row, j0, event, task=task))
+        lines.append(_gains_line(f"best found (feedback energy <= {energy_cap:.5g})", row, j0, event, task=task))
+    lines += ["", "Feedback energy: int |u - u_ff|² dt, u_ff the torque that tracks the reference exactly without "
+              "disturbance: what the gains cost, and what the Pareto front and the best found are judged by. "
+              "Total energy: int |u|² dt, dominated by the gravity compensation every gain set pays alike."]
     if not task:
         lines += ["", rejection_note(study.band)]
     return lines
+
+
+def study_runs(study: Study, *, rejection: bool = True) -> str:
+    """The report's sentence on how the study ran each point: duration, step, band and hold.
+
+    The energies are integrals over the run, so a point's energy compares only with runs of the same length:
+    the sentence says so, and how long the base scenario runs on its own when the study shortens or lengthens it
+    (the paper's Fig. 7 runs 30 s in ``lapgrasp paper``'s ``metrics.md``, 10 s in ``section5-gains``).
+
+    Args:
+        study: The study.
+        rejection: Say the rejection time's band and hold (a joint-space study's; a task-space study's report
+            judges the tip's settled error instead).
+
+    Returns:
+        One Markdown paragraph.
+    """
+    settings = study.base.build().settings
+    duration, dt, control_dt = settings["duration"], settings["dt"], settings.get("control_dt")
+    text = (f"Each point runs {duration:g} s at dt = {dt:g} s"
+            + (f" (control every {control_dt:g} s)" if control_dt else "")
+            + f", {settings['integrator']} integrator.")
+    if rejection:
+        text += (f" Rejection band {study.band:g} rad, held the last {100 * DEFAULT_HOLD:g} % of the run "
+                 f"({DEFAULT_HOLD * duration:g} s).")
+    else:
+        text += f" The error after settling is the largest over the last {100 * DEFAULT_HOLD:g} % of the run."
+    text += f" Energies are integrals over the {duration:g} s run: they compare only with runs of that length"
+    try:
+        own = load_scenario(str(study.spec["base"])).build().settings
+    except (LapgraspError, KeyError, OSError, ValueError):  # the base as the study resolved it is what ran
+        own = settings
+    if own["duration"] != duration:
+        text += (f"; {study.base.name} on its own runs {own['duration']:g} s"
+                 + (f" with {own['integrator']}" if own["integrator"] != settings["integrator"] else "")
+                 + f" (as in `lapgrasp paper`'s metrics.md), so its energies there differ: the total, mostly "
+                 f"gravity compensation, grows about in proportion to the run (about {own['duration'] / duration:.3g}"
+                 "x these), the feedback energy less (it is mostly the transient's)")
+    return text + "."
 
 
 def _event(study: Study) -> dict[str, Any]:
@@ -462,6 +514,7 @@ def _gains_line(label: str, row: Mapping[str, Any], j0: str, event: Mapping[str,
     gains = f"| {label} | {row[f'kp_{j0}']:.4g} | {row[f'kd_{j0}']:.4g} | {row[f'ki_{j0}']:.4g} | "
     if task:
         return (gains + f"{1e3 * row['tip_rms_error']:.4g} | {1e3 * row['tip_error_after_settling']:.4g} | "
-                f"{1e3 * row['rcm_max_error']:.3g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} |")
+                f"{1e3 * row['rcm_max_error']:.3g} | {row['feedback_energy']:.5g} | {row['control_energy']:.5g} | "
+                f"{row['peak_torque']:.4g} |")
     return (gains + f"{rejection_text(row['rejection_time'], event)} | {row['error_after_settling']:.3g} | "
-            f"{row['control_energy']:.5g} | {row['peak_torque']:.4g} |")
+            f"{row['feedback_energy']:.5g} | {row['control_energy']:.5g} | {row['peak_torque']:.4g} |")
