@@ -598,8 +598,10 @@ def _read_run(path: Path, meta_path: Path) -> tuple[Any, pd.DataFrame]:
         return info, pd.read_csv(path)
     except LimitExceeded:  # a ValueError too: said as it is
         raise
-    except FileNotFoundError as e:
-        raise LapgraspError(f"{e.filename}: no such file; a saved result is a CSV with its .json beside it, "
+    except FileNotFoundError as e:  # the file given first: a missing sidecar is named as the given file's
+        missing = path if not path.is_file() else Path(e.filename or meta_path)
+        what = "no such file" if missing == path else f"its sidecar {missing.name} is missing"
+        raise LapgraspError(f"{path}: {what}; a saved result is a CSV with its .json beside it, "
                             "or a .parquet (written by `lapgrasp simulate --out`)") from e
     except (ValueError, OSError, RecursionError) as e:
         raise LapgraspError(f"{path}: not a lapgrasp result: {str(e).splitlines()[0] if str(e) else e!r}") from e

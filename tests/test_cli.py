@@ -182,3 +182,13 @@ def test_simulate_prints_the_metrics_table(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| run | controller | RMS error [rad]" in out and "| paper-fig6 |" in out
     assert out.count("wrote ") == 4
+
+
+def test_view_names_the_file_it_was_given(tmp_path, capsys):
+    missing = tmp_path / "nothere.csv"
+    assert main(["view", str(missing), "--html", str(tmp_path / "x.html")]) == 2
+    assert capsys.readouterr().err.startswith(f"lapgrasp view: error: {missing}: no such file;")
+    lonely = tmp_path / "lonely.csv"
+    lonely.write_text("t\n0\n")
+    assert main(["view", str(lonely), "--html", str(tmp_path / "x.html")]) == 2
+    assert f"{lonely}: its sidecar lonely.json is missing;" in capsys.readouterr().err
