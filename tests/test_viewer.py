@@ -19,6 +19,15 @@ from lapgrasp.viewer import server as viewer_server
 from lapgrasp.viewer.server import ViewerError, ViewerServer, check_address, check_zmq_url, exposure_warning
 
 
+def grey_pixels(img):
+    """Mask of the robot's neutral greys (r, g and b within 12 of each other, not black), below meshcat's
+    "Open Controls" bar; never the sky's blue gradient."""
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    mask = (np.abs(r - g) < 12) & (np.abs(g - b) < 12) & (np.abs(r - b) < 12) & (r > 40)
+    mask[:30] = False
+    return mask
+
+
 @pytest.fixture(scope="module")
 def fig8_short():
     return lapgrasp.load_scenario("paper-fig8").with_changes(top={"duration": 8.0}).run()
@@ -377,7 +386,8 @@ def test_exported_replay_shows_the_robot_moving_with_both_paths(chromium, tmp_pa
     # the scene alone (#bare hides the page's heading, legend and controls, whose marks have the paths' colours)
     early = screenshot(chromium, html.as_uri() + "#bare", tmp_path / "early.png", virtual_ms=1000)
     late = screenshot(chromium, html.as_uri() + "#bare", tmp_path / "late.png", virtual_ms=6000)
-    assert warm_pixels(early).sum() > 200  # the orange link and the orange actual path
+    assert warm_pixels(early).sum() > 200  # the orange actual path
+    assert grey_pixels(early).sum() > 300  # the grey links: no link takes a path's colour
     assert (np.abs(early - blank).sum(axis=2) > 30).sum() > 2000  # far from an empty scene
     moved = (np.abs(early - late).sum(axis=2) > 30).sum()
     assert moved > 500, "the animation shows the same pose at 1 s and 6 s"
@@ -392,7 +402,7 @@ def test_live_page_shows_the_robot_where_it_is_put(chromium, arm, tmp_path):
         first = screenshot(chromium, viewer.url, tmp_path / "first.png")
         viewer.display(np.array([-1.0, 1.5]))
         second = screenshot(chromium, viewer.url, tmp_path / "second.png")
-    assert warm_pixels(first).sum() > 100 and warm_pixels(second).sum() > 100  # the orange second link
+    assert grey_pixels(first).sum() > 100 and grey_pixels(second).sum() > 100  # the grey links
     assert (np.abs(first - second).sum(axis=2) > 30).sum() > 500  # it moved
 
 
@@ -402,7 +412,8 @@ def test_grasper_replay_shows_the_instrument(chromium, tmp_path):
     viewer.record(result)
     path = viewer.save_html(tmp_path / "grasper.html")
     img = screenshot(chromium, path.as_uri() + "#bare", tmp_path / "grasper.png")  # the scene alone
-    assert warm_pixels(img).sum() > 100  # the gold jaws
+    assert grey_pixels(img).sum() > 5000  # the grey wrist and jaws, close up
+    assert warm_pixels(img).sum() > 50  # the orange actual path, clear of the instrument
 
 
 def test_jupyter_cell_embeds_the_scene(arm, fig8_short):
@@ -473,3 +484,59 @@ def test_the_command_line_names_its_flags_where_the_library_names_its_arguments(
     assert main(["viewer", "--port", "7005", "--zmq-port", "7005"]) == 2
     err = capsys.readouterr().err
     assert "--port and --zmq-port are both 7005" in err and "`" not in err
+
+
+# -- the camera and the arrows' scale ----------------------------------------------------
+
+
+def test_the_camera_looks_along_the_tip_path_s_normal_unless_it_is_not_planar():
+    from lapgrasp.viewer.camera import PLANAR_BELOW, path_normal, tipped
+
+    rng = np.random.default_rng(0)
+    u = np.linspace(0, 2 * np.pi, 200)
+    n = np.array([1.0, 2.0, 2.0]) / 3.0
+    e1 = np.cross(n, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    loop = np.outer(np.cos(u), e1) + np.outer(np.sin(2 * u), e2)  # a figure eight in the plane normal to n
+    toward = np.array([0.35, -0.92, 0.15])
+    noisy = loop + 0.01 * rng.standard_normal(loop.shape)
+    normal = path_normal(noisy, toward)
+    assert abs(normal @ n) > 0.999 and normal @ toward >= 0  # the SVD's normal, on the default view's side
+    assert path_normal(noisy, toward, away=n) @ n < -0.999  # away from the robot when it is off the plane
+    helix = np.c_[np.cos(u), np.sin(u), 0.5 * u]  # not planar: smallest singular value far over 10 %
+    assert path_normal(helix, toward) is None
+    flat = np.c_[np.cos(u), np.sin(u), (PLANAR_BELOW / 2) * np.cos(3 * u)]
+    assert abs(path_normal(flat, toward) @ [0, 0, 1]) > 0.99
+    line = np.outer(u, [1.0, 0.0, 0.0])  # in every plane through it: the normal nearest the default view
+    normal = path_normal(line, toward)
+    assert abs(normal @ [1, 0, 0]) < 1e-12 and normal @ toward > 0.9
+    assert path_normal(np.zeros((10, 3)), toward) is None  # no motion
+    up = tipped(np.array([0.0, 0.0, 1.0]), toward / np.linalg.norm(toward))  # tipped 20 degrees, not straight down
+    assert np.degrees(np.arccos(up[2])) == pytest.approx(20.0)
+
+
+@pytest.mark.parametrize("scenario", ["paper-fig8", "grasper-tremor"])
+def test_the_camera_faces_the_planar_tip_paths(scenario):
+    from lapgrasp.viewer.camera import VIEW_TILT, framing, tip_points
+
+    result = lapgrasp.load_scenario(scenario).with_changes(top={"duration": 3.0}).run()
+    points = tip_points(result)
+    normal = np.linalg.svd(points - points.mean(axis=0))[2][2]
+    view = framing(result.robot, result)
+    assert abs(view.direction @ normal) == pytest.approx(np.cos(VIEW_TILT))  # 20 degrees off the normal
+    side = np.array([0.35, -0.92, 0.15]) / np.linalg.norm([0.35, -0.92, 0.15])  # the old view: 63 deg for the wrist
+    assert np.degrees(np.arccos(abs(side @ normal))) > (60 if scenario == "grasper-tremor" else 20)
+
+
+@pytest.mark.parametrize("scenario", ["paper-fig8", "grasper-tremor"])
+def test_the_peak_arrow_is_a_fifth_of_the_robot_s_reach(scenario):
+    from lapgrasp.viewer.scene import arrow_size, robot_reach
+
+    result = lapgrasp.load_scenario(scenario).with_changes(top={"duration": 1.0}).run()
+    scale, radius = arrow_size(result.robot, [result])
+    reach = robot_reach(result.robot, result)
+    peak = float(np.max(np.abs(result.disturbance))) * scale + 4 * radius  # the shaft and its head
+    assert 0.1 * reach <= peak <= 0.3 * reach, (peak, reach)
+    if scenario == "paper-fig8":
+        assert reach == pytest.approx(2.0)  # [m]: two 1 m links (the arrow was 88.7 cm, as long as one)

@@ -12,6 +12,7 @@ import pytest
 
 import lapgrasp
 from lapgrasp.viewer import ACTUAL_COLOR, ARROW_COLOR, DESIRED_COLOR, HTML_BUDGET, Viewer
+from lapgrasp.viewer.scene import arrow_size
 
 VIEWPORT = {"width": 800, "height": 600}
 READOUT = re.compile(r"^t = (\d+\.\d\d) s / (\d+\.\d\d) s$")
@@ -49,8 +50,8 @@ def _open(browser, path):
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(path.as_uri())
-    page.wait_for_function("() => viewer.animator.duration > 0 && document.querySelector('canvas').width > 0",
-                           timeout=30_000)  # [ms]
+    page.wait_for_function("() => viewer.animator.duration > 0 && document.querySelector('canvas').width > 0 "
+                           "&& !document.getElementById('lapgrasp-legend').hidden", timeout=30_000)  # [ms]
     return page, errors
 
 
@@ -132,9 +133,11 @@ def test_the_page_names_the_run_its_colours_and_its_metrics(browser, fig8, tmp_p
     assert marks["ghost: the desired configuration (translucent)"] == [_rgb(DESIRED_COLOR)]
     (arrows,) = [text for text in marks if text.startswith("disturbance torque")]
     assert marks[arrows] == [_rgb(ARROW_COLOR)]
-    per_cm, peak = re.search(r": (\S+) N m per cm of arrow \(peak (\S+) N m", arrows).groups()
-    scale = viewer._arrow_size([result])[0]  # [m of arrow per N m]
+    per_cm, peak, length, share, reach = re.search(r": (\S+) N m per cm of arrow \(peak (\S+) N m: (\S+) cm, "
+                                                   r"(\d+)% of the robot's (\S+) m reach\)", arrows).groups()
+    scale = arrow_size(result.robot, [result])[0]  # [m of arrow per N m]
     assert _printed_match(per_cm, 0.01 / scale, 3) and _printed_match(peak, np.abs(result.disturbance).max(), 3)
+    assert (float(length), int(share), float(reach)) == (40.0, 20, 2.0)  # [cm], [%], [m]: the two 1 m links
     assert "RCM" not in legend  # no trocar in this run
 
 
@@ -239,3 +242,195 @@ def test_the_ghost_of_a_run_that_tracks_does_not_speckle_the_robot(browser, wris
     tinted = _changed(with_ghost, without)
     # the ghost's coincident surfaces lose the depth test everywhere: no stipple of blue over the robot
     assert tinted < 0.005 * robot.sum(), f"the ghost changes {tinted} of the robot's {robot.sum()} pixels"
+
+
+# -- what a colleague reads alone: a grey robot, a path seen face on, the live page as the replay -------------
+
+#: The material colours (``rrggbb``) under each scene node of ``paths``, from the page's three.js scene.
+MATERIALS = """(paths) => {
+  const out = {};
+  for (const [key, path] of Object.entries(paths)) {
+    const colours = new Set();
+    viewer.scene_tree.find(path).object.traverse(o => {
+      (Array.isArray(o.material) ? o.material : o.material ? [o.material] : []).forEach(
+        m => { if (m.color) { colours.add(m.color.getHexString()); } });
+    });
+    out[key] = Array.from(colours);
+  }
+  return out;
+}"""
+#: Where the vertices of a scene node's lines and meshes fall on the screen (normalized device coordinates),
+#: and where they are in the world (the scene's frame, z up: the camera looks at its origin).
+PROJECTED = """(path) => {
+  const node = viewer.scene_tree.find(path).object, out = [], v = new MeshCat.THREE.Vector3();
+  viewer.camera.updateMatrixWorld();
+  node.updateMatrixWorld(true);
+  node.traverse(o => {
+    const a = o.geometry && o.geometry.attributes.position;
+    if (!a) { return; }
+    for (let i = 0; i < a.count; i++) {
+      v.fromBufferAttribute(a, i).applyMatrix4(o.matrixWorld);
+      const world = [v.x, v.y, v.z];
+      v.project(viewer.camera);
+      out.push([v.x, v.y, v.z, ...world]);
+    }
+  });
+  return out;
+}"""
+
+
+def projected(page, path: list[str], viewport=VIEWPORT) -> np.ndarray:
+    """The vertices of scene node ``path`` on the screen: pixels (x right, y down) and depth (-1 to 1), then
+    their world positions [m]."""
+    ndc = np.array(page.evaluate(PROJECTED, path))
+    return np.c_[(ndc[:, 0] + 1) / 2 * viewport["width"], (1 - ndc[:, 1]) / 2 * viewport["height"], ndc[:, 2:]]
+
+
+def hull_area(points: np.ndarray) -> float:
+    """The area of the convex hull of 2-D points (Andrew's monotone chain)."""
+    pts = sorted(map(tuple, np.round(points, 6)))
+
+    def turn(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower, upper = [], []
+    for p in pts:
+        while len(lower) >= 2 and turn(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and turn(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    h = np.array(lower[:-1] + upper[:-1])
+    return 0.5 * abs(float(np.dot(h[:, 0], np.roll(h[:, 1], 1)) - np.dot(h[:, 1], np.roll(h[:, 0], 1))))
+
+
+def proportion(points: np.ndarray) -> float:
+    """The points' smallest spread over their largest (the ratio of the two largest singular values)."""
+    s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    return float(s[1] / s[0])
+
+
+@pytest.fixture(scope="module")
+def fig8_long(tmp_path_factory):
+    """Eight simulated seconds of paper-fig8: the tip's two loops, in the arm's plane."""
+    result = lapgrasp.load_scenario("paper-fig8").with_changes(top={"duration": 8.0}).run()
+    path = tmp_path_factory.mktemp("fig8-long") / "fig8-long.html"
+    return result, _replay(result, path), path
+
+
+def _grey(hexes) -> bool:
+    return all(h[0:2] == h[2:4] == h[4:6] for h in hexes)
+
+
+@pytest.mark.parametrize("run", ["fig8_long", "wrist"])
+def test_the_robot_is_grey_and_the_tip_path_faces_the_camera(browser, run, request, tmp_path):
+    import pinocchio as pin
+
+    from lapgrasp.viewer import RCM_COLORS
+
+    result, viewer, path = request.getfixturevalue(run)
+    robot, viz = viewer._robots["robot"]
+    links: dict[str, list[list[str]]] = {}
+    for obj in viz.visual_model.geometryObjects:
+        node = ["meshcat", *viz.getViewerNodeName(obj, pin.GeometryType.VISUAL).split("/")]
+        links.setdefault(robot.model.frames[obj.parentFrame].name, []).append(node)
+    nodes = {f"{link}#{i}": node for link, group in links.items() for i, node in enumerate(group)}
+    nodes |= {"actual": ["meshcat", "paths", "robot", "actual"], "desired": ["meshcat", "paths", "robot", "desired"],
+              "arrows": ["meshcat", "disturbance", "robot"]}
+    page, errors = _open(browser, path)
+    try:
+        _scrub(page, result.duration / 2)
+        colours = page.evaluate(MATERIALS, nodes)
+        page.screenshot(path=str(tmp_path / f"{run}-page.png"))
+        _scene(page, tmp_path / f"{run}-scene.png")
+        screen = projected(page, nodes["desired"])
+        camera = np.array(page.evaluate("() => viewer.camera.getWorldPosition(new MeshCat.THREE.Vector3()).toArray()"))
+    finally:
+        page.close()
+    assert not errors, errors
+
+    # the colours, from the scene's own materials: greys for the robot, the hues for what they mean
+    meaning = {f"{c:06x}" for c in (ACTUAL_COLOR, DESIRED_COLOR, ARROW_COLOR, *RCM_COLORS.values())}
+    robot_colours = {h for key, hexes in colours.items() if "#" in key for h in hexes}
+    assert robot_colours and _grey(robot_colours), colours
+    assert not robot_colours & meaning
+    assert colours["actual"] == [f"{ACTUAL_COLOR:06x}"] and colours["desired"] == [f"{DESIRED_COLOR:06x}"]
+    assert colours["arrows"] == [f"{ARROW_COLOR:06x}"]
+    if run == "fig8_long":  # the links the URDF draws blue and orange, as the paths are: two greys now
+        shades = {link: {h for key, hexes in colours.items() if key.startswith(f"{link}#") for h in hexes}
+                  for link in ("link1", "link2")}
+        assert shades["link1"] != shades["link2"], shades
+
+    # the desired tip path, on the screen: in view, with an area, and in its own proportions (not edge-on)
+    xy, depth, world = screen[:, :2], screen[:, 2], screen[:, 3:]
+    normal = np.linalg.svd(world - world.mean(axis=0))[2][2]
+    view = np.degrees(np.arccos(abs(normal @ camera) / np.linalg.norm(camera)))  # the camera looks at the origin
+    assert view == pytest.approx(20.0, abs=1.0)  # along the path's normal, tipped 20 degrees (the wrist was at 63)
+    assert np.all((xy >= 0) & (xy <= [VIEWPORT["width"], VIEWPORT["height"]])) and np.all(np.abs(depth) < 1)
+    box = np.prod(xy.max(axis=0) - xy.min(axis=0))
+    assert hull_area(xy) >= 0.2 * box, (hull_area(xy), box)
+    in_plane = proportion(result.tip_ref)
+    assert proportion(xy) >= 0.8 * in_plane, (proportion(xy), in_plane)  # a sliver of it would be far thinner
+
+
+def test_the_live_page_says_what_the_replay_says(browser, chromium, tmp_path):
+    """The live page (:func:`lapgrasp.viewer.live_html`, the page a viewer server is to serve at its address,
+    here put there by Playwright) reads the same title, heading, legend and time from the scene as the replay."""
+    import threading
+
+    from conftest import CHROMIUM_ARGS
+
+    from lapgrasp.viewer import live_html
+
+    result = lapgrasp.load_scenario("paper-fig8").with_changes(top={"duration": 1.0}).run()
+
+    def say(page):
+        return {"title": page.title(), "header": page.inner_text("#lapgrasp-header"),
+                "legend": page.inner_text("#lapgrasp-legend"),
+                "marks": page.evaluate("() => Array.from(document.querySelectorAll('.lg-sw')).map(s => "
+                                       "[s.className, getComputedStyle(s).backgroundColor])")}
+
+    errors: list[str] = []
+    # a page Playwright fulfils has no address of its own: Chromium's local network checks would refuse it the
+    # websocket to 127.0.0.1 that the page the server serves opens
+    lan = browser.browser_type.launch(executable_path=chromium,
+                                      args=[*CHROMIUM_ARGS, "--disable-features=LocalNetworkAccessChecks"])
+    with Viewer(result.robot, live=True) as viewer:
+        page = lan.new_page(viewport=VIEWPORT)
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.route(viewer.url, lambda route: route.fulfill(status=200, content_type="text/html; charset=utf-8",
+                                                           body=live_html()))
+        try:
+            page.goto(viewer.url)
+            page.wait_for_function("() => document.title === 'lapgrasp replay'", timeout=30_000)  # its scene came
+            player = threading.Thread(target=viewer.play, args=(result,), kwargs={"speed": 0.5})
+            player.start()
+            end = f"{result.t[viewer._frames(result, 30.0)[-1]]:.2f} s"  # play()'s last frame, at 30 per second
+            try:  # during the play, the time of the pose shown
+                page.wait_for_function(f"() => /^t = 0\\.[2-7]\\d s \\/ {end}$/.test("
+                                       "document.getElementById('lapgrasp-time').textContent)", timeout=30_000)
+                page.screenshot(path=str(tmp_path / "live-playing.png"))
+            finally:
+                player.join()
+            page.wait_for_function("() => document.getElementById('lapgrasp-time').textContent === "
+                                   f"'t = {end} / {end}'")  # the last frame's
+            viewer.record(result)  # left for scrubbing, as `lapgrasp view --live` does
+            page.wait_for_function("() => viewer.animator.duration > 0")
+            _scrub(page, 0.4)
+            live, live_time = say(page), _readout(page)
+            page.screenshot(path=str(tmp_path / "live-recorded.png"))
+        finally:
+            lan.close()
+        replay, replay_errors = _open(browser, viewer.save_html(tmp_path / "replay.html"))
+        try:
+            _scrub(replay, 0.4)
+            recorded, recorded_time = say(replay), _readout(replay)
+        finally:
+            replay.close()
+    assert not errors and not replay_errors, (errors, replay_errors)
+    assert live == recorded
+    assert live["title"] == f"lapgrasp replay: paper-fig8, {result.info['controller']}"
+    assert live["header"].startswith("paper-fig8\n") and "actual tip path" in live["legend"]
+    assert live_time == recorded_time and live_time[0] == 0.40
