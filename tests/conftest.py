@@ -128,3 +128,22 @@ def warm_pixels(img):
     never the blue background."""
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
     return (r - b > 100) & (r > g) & (g > b)
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every Figure lapgrasp saves during the test, by file name."""
+    figures = {}
+    from matplotlib.figure import Figure
+
+    original = Figure.savefig
+
+    def spy(self, fname, *args, **kwargs):
+        name = str(fname).rsplit("/", 1)[-1]
+        if name.startswith("."):  # an atomic write's temporary, ".NAME.PID-...": the file it becomes
+            name = name[1:].split(f".{os.getpid()}-")[0]
+        figures[name] = self
+        return original(self, fname, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    return figures

@@ -2,32 +2,11 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
-import pytest
 from matplotlib.collections import QuadMesh
-from matplotlib.figure import Figure
 
 from lapgrasp.cli import main
 from lapgrasp.plots import has_finite_mark
-
-
-@pytest.fixture
-def saved_figures(monkeypatch):
-    """Every Figure lapgrasp saves during the test, by file name."""
-    figures = {}
-    original = Figure.savefig
-
-    def spy(self, fname, *args, **kwargs):
-        name = str(fname).rsplit("/", 1)[-1]
-        if name.startswith("."):  # an atomic write's temporary, ".NAME.PID-...": the file it becomes
-            name = name[1:].split(f".{os.getpid()}-")[0]
-        figures[name] = self
-        return original(self, fname, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", spy)
-    return figures
 
 
 def _legend_entries_without_marks(fig):

@@ -4,7 +4,6 @@ report.md says how the study ran, no note or legend covers another, the adaptive
 from __future__ import annotations
 
 import itertools
-import os
 
 import numpy as np
 import pytest
@@ -22,21 +21,6 @@ STUDY = ('name = "s"\nbase = "paper-fig7"\nmethod = "grid"\nduration = 3.0\ninte
          'kd = { values = [4.2, 21.0] }\ndisturbance_scale = { values = [0.5, 1.0] }\n')
 
 
-@pytest.fixture
-def saved_figures(monkeypatch):
-    """Every Figure lapgrasp saves during the test, by file name."""
-    figures = {}
-    original = Figure.savefig
-
-    def spy(self, fname, *args, **kwargs):
-        name = str(fname).rsplit("/", 1)[-1]
-        if name.startswith("."):  # an atomic write's temporary, ".NAME.PID-...": the file it becomes
-            name = name[1:].split(f".{os.getpid()}-")[0]
-        figures[name] = self
-        return original(self, fname, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", spy)
-    return figures
 
 
 @pytest.fixture
