@@ -143,8 +143,8 @@ def batch_cost(robot, controller, reference, disturbance, N: int, steps: int, re
     kp = g.kp[:, None] * np.linspace(0.8, 1.2, N)[None, :]
 
     def run(steps=steps):
-        return simulate_batch(robot, "computed-torque-integral", kp, g.kd[:, None], g.ki[:, None], reference,
-                              disturbance, duration=steps * DT, dt=DT, integrator="euler", threads=threads)
+        return simulate_batch(robot, controller, {"kp": kp}, reference, disturbance, duration=steps * DT, dt=DT,
+                              integrator="euler", threads=threads)
 
     run(10)  # the parallel region is compiled or loaded on first use; not timed
     seconds, result = best_of(run, repeats)

@@ -303,26 +303,66 @@ def summarize(kp: float, kd: float, ki: float = 0.0) -> dict[str, object]:
 _STEP_INTEGRATORS = ("euler", "rk4")
 
 
-def _error_matrix(kp: float, kd: float, ki: float) -> FloatArray:
-    """``x' = A x`` of ``e'' + k_d e' + k_p e + k_i w = 0``, ``w' = e``, with ``x = (e, e', w)``."""
-    return np.array([[0.0, 1.0, 0.0], [-kp, -kd, -ki], [1.0, 0.0, 0.0]])
+@dataclass(frozen=True)
+class ErrorLoop:
+    """A linear error loop a law closes on the nominal model: ``x' = A x``, as the loop steps it.
+
+    ``x`` starts with the plant's error and its rate ``(e, e')`` when ``plant`` is 2 (the loop's
+    semi-implicit Euler steps them as it steps ``q`` and ``v``), then the law's own states (stepped as
+    ``z`` is, with their old rate); ``plant = 0``: the law's states alone (an observer's estimate).
+
+    Attributes:
+        label: What it is, for a message (``"joint 'j1'"``, ``"the observer of joint 'j1'"``).
+        A: The loop's matrix, square.
+        plant: 2 if ``x`` starts with ``(e, e')``, else 0.
+    """
+
+    label: str
+    A: FloatArray
+    plant: int = 2
+
+    @classmethod
+    def pid(cls, label: str, kp: float, kd: float, ki: float = 0.0) -> ErrorLoop:
+        """``e'' + k_d e' + k_p e + k_i w = 0``, ``w' = e``: ``x = (e, e', w)`` (``(e, e')`` when ``ki = 0``).
+
+        Args:
+            label: What it is.
+            kp: [1/s^2].
+            kd: [1/s].
+            ki: [1/s^3] (0: PD, no integral state).
+        """
+        if ki == 0:
+            return cls(label, np.array([[0.0, 1.0], [-kp, -kd]]))
+        return cls(label, np.array([[0.0, 1.0, 0.0], [-kp, -kd, -ki], [1.0, 0.0, 0.0]]))
+
+    @classmethod
+    def first_order(cls, label: str, rate: float) -> ErrorLoop:
+        """``x' = -rate x`` of a law's own state (an observer's estimate error).
+
+        Args:
+            label: What it is.
+            rate: [1/s].
+        """
+        return cls(label, np.array([[-float(rate)]]), plant=0)
+
+    def poles(self) -> NDArray[np.complex128]:
+        """The loop's poles [1/s]: the eigenvalues of ``A``."""
+        return np.linalg.eigvals(self.A).astype(complex)
 
 
-def step_matrix(kp: float, kd: float, ki: float, h: float, integrator: str, *, held: bool = False) -> FloatArray:
-    """One step of the nominal error loop ``e'' + k_d e' + k_p e + k_i int(e) = 0``, as the loop takes it.
+def step_matrix(loop: ErrorLoop, h: float, integrator: str, *, held: bool = False) -> FloatArray:
+    """One step of the error loop ``loop`` as the closed loop takes it.
 
-    ``x = (e, e', int e)``. ``"euler"`` is the loop's semi-implicit Euler
-    (``v`` first with the acceleration of the old state, then ``q`` with the
-    new ``v``, the law's state with its old rate); ``"rk4"`` the classical
-    Runge-Kutta step, ``R(hA) = I + hA + (hA)^2/2 + (hA)^3/6 + (hA)^4/24``.
-    ``held``: a sampled controller, its acceleration held over ``h`` (the
-    control period), the plant integrating it exactly: ``e += h e' + h^2 a / 2``,
-    ``e' += h a``, ``w += h e``.
+    ``"euler"`` is the loop's semi-implicit Euler (``e'`` first with the
+    acceleration of the old state, then ``e`` with the new ``e'``, the law's
+    states with their old rates); ``"rk4"`` the classical Runge-Kutta step,
+    ``R(hA) = I + hA + (hA)^2/2 + (hA)^3/6 + (hA)^4/24``. ``held``: a sampled
+    controller, its acceleration held over ``h`` (the control period), the plant
+    integrating it exactly: ``e += h e' + h^2 a / 2``, ``e' += h a``, the law's
+    states by forward Euler.
 
     Args:
-        kp: [1/s^2].
-        kd: [1/s].
-        ki: [1/s^3] (0 for PD).
+        loop: The error loop.
         h: The step [s].
         integrator: ``"euler"`` or ``"rk4"`` (ignored when ``held``).
         held: The acceleration is a zero-order hold over ``h``.
@@ -330,83 +370,60 @@ def step_matrix(kp: float, kd: float, ki: float, h: float, integrator: str, *, h
     Raises:
         ValueError: an integrator not in ``("euler", "rk4")``.
     """
-    A = _error_matrix(kp, kd, ki)
-    accel = A[1]  # a = -kp e - kd e' - ki w
-    if held:
-        S = np.eye(3)
-        S[0] += h * np.array([0.0, 1.0, 0.0]) + h * h / 2 * accel
-        S[1] += h * accel
-        S[2, 0] += h
-        return S
-    if integrator == "euler":
-        S = np.eye(3)
-        S[1] += h * accel  # e'_new = e' + h a(x)
-        S[0] = np.array([1.0, 0.0, 0.0]) + h * S[1]  # e_new = e + h e'_new
-        S[2, 0] += h  # w_new = w + h e
-        return S
-    if integrator == "rk4":
+    A = loop.A
+    eye = np.eye(A.shape[0])
+    if integrator not in _STEP_INTEGRATORS and not held:
+        raise ValueError(f"integrator must be one of {_STEP_INTEGRATORS}, got {integrator!r}")
+    if integrator == "rk4" and not held:
         hA = h * A
-        S = np.eye(3)
-        term = np.eye(3)
+        S = eye.copy()
+        term = eye.copy()
         for k in range(1, 5):
             term = term @ hA / k
             S = S + term
         return S
-    raise ValueError(f"integrator must be one of {_STEP_INTEGRATORS}, got {integrator!r}")
+    S = eye + h * A  # the law's states: forward Euler with the old rates; e' += h a(x)
+    if loop.plant == 2:
+        S[0] = eye[0] + h * eye[1] + h * h / 2 * A[1] if held else eye[0] + h * S[1]  # e with the new e'
+    return S
 
 
-def step_amplification(kp: float, kd: float, ki: float, h: float, integrator: str, *, held: bool = False) -> float:
+def step_amplification(loop: ErrorLoop, h: float, integrator: str, *, held: bool = False) -> float:
     """The spectral radius of :func:`step_matrix`: above 1, the step makes a stable loop unstable.
 
     Args:
-        kp: [1/s^2].
-        kd: [1/s].
-        ki: [1/s^3] (0 for PD).
+        loop: The error loop.
         h: The step [s].
         integrator: ``"euler"`` or ``"rk4"``.
         held: The acceleration is a zero-order hold over ``h``.
     """
-    S = step_matrix(kp, kd, ki, h, integrator, held=held)
-    if ki == 0:  # the integral state is then decoupled, its eigenvalue 1 is not a loop's
-        S = S[:2, :2]
-    return float(np.max(np.abs(np.linalg.eigvals(S))))
+    return float(np.max(np.abs(np.linalg.eigvals(step_matrix(loop, h, integrator, held=held)))))
 
 
-def continuous_stable(kp: float, kd: float, ki: float) -> bool:
-    """Whether ``e'' + k_d e' + k_p e + k_i int(e) = 0`` decays: its poles in the left half-plane.
-
-    A first-order loop's pole at 0 (its integrated state) is not counted.
+def continuous_stable(loop: ErrorLoop) -> bool:
+    """Whether the error loop decays: every pole in the open left half-plane.
 
     Args:
-        kp: [1/s^2] (0 with ``kd = r``: a first-order loop of rate ``r``).
-        kd: [1/s].
-        ki: [1/s^3] (0 for PD).
+        loop: The error loop.
     """
-    poles = np.roots([1.0, kd, kp, ki] if ki else [1.0, kd, kp])
-    if kp == 0 and ki == 0:
-        poles = poles[np.abs(poles) > 0]  # s (s + r): the 0 is the integrated state's, not a mode of the loop
-    return bool(poles.size) and bool(np.all(poles.real < 0))
+    return bool(np.all(loop.poles().real < 0))
 
 
-def largest_stable_step(kp: float, kd: float, ki: float, integrator: str, *, held: bool = False) -> float:
+def largest_stable_step(loop: ErrorLoop, integrator: str, *, held: bool = False) -> float:
     """The largest step [s] at which :func:`step_amplification` stays at or below 1 (bisection, to 0.1 %).
 
-    A first-order loop of rate ``r`` (an observer) is ``kp = 0, kd = r``.
-
     Args:
-        kp: [1/s^2].
-        kd: [1/s].
-        ki: [1/s^3] (0 for PD).
+        loop: The error loop.
         integrator: ``"euler"`` or ``"rk4"``.
         held: The acceleration is a zero-order hold over the step.
     """
-    fastest = max(abs(complex(p)) for p in np.roots([1.0, kd, kp, ki] if ki else [1.0, kd, kp]))
+    fastest = float(np.max(np.abs(loop.poles())))
     lo, hi = 0.0, 10.0 / max(fastest, 1e-12)
-    while step_amplification(kp, kd, ki, hi, integrator, held=held) <= 1 + 1e-12:
+    while step_amplification(loop, hi, integrator, held=held) <= 1 + 1e-12:
         lo, hi = hi, 2 * hi
     while hi - lo > 1e-3 * hi:
         mid = 0.5 * (lo + hi)
-        if step_amplification(kp, kd, ki, mid, integrator, held=held) <= 1 + 1e-12:
+        if step_amplification(loop, mid, integrator, held=held) <= 1 + 1e-12:
             lo = mid
         else:
             hi = mid

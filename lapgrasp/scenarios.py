@@ -577,9 +577,9 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
     check_keys("controller", spec["controller"], set(spec["controller"]), {"type"})
     ctype = _choice("controller type", spec["controller"]["type"], tuple(CONTROLLERS))
     law = CONTROLLERS[ctype]  # its keys are declared beside it (lapgrasp.controllers)
-    law.refuse_foreign(spec["controller"])
-    check_keys("controller", spec["controller"], {"type", *law.KEYS})
-    schema.require_keys("controller", law.KEYS, spec["controller"])
+    table = law.refuse_foreign(spec["controller"])
+    check_keys("controller", table, {"type", *law.KEYS})
+    schema.require_keys("controller", law.KEYS, table)
     if "payload" in spec:
         check_keys("payload", spec["payload"], _PAYLOAD, {"mass"})
     if "reference" in spec:

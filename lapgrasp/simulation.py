@@ -26,7 +26,7 @@ import numpy as np
 from . import limits, loop
 from .analysis import continuous_stable, largest_stable_step, step_amplification
 from .codegen import inertial_parameters
-from .controllers import Controller, TaskSpaceComputedTorque
+from .controllers.base import Controller
 from .disturbances import ConstantDisturbance, Disturbance, NoDisturbance, ToolForce
 from .exceptions import ReferenceSpecError, SimulationDiverged, SimulationError
 from .loop import LoopOptions
@@ -35,6 +35,8 @@ from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND, RunInfo, SimulationResult
 
 if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Sequence
+
     from ._typing import FloatArray
     from .parameters import Payload
 
@@ -216,14 +218,10 @@ def simulate(
     d, dist_mid, meas = disturbance_samples(disturbance, n, t, t_mid, feedforward=controller.feedforward)
     ref_mid = np.hstack(reference(t_mid)) if t_mid is not None and sine is None else np.zeros((1, 3 * n))
     tool_id = robot.frame_id(tool_frame) if tool_frame is not None else 0
-    task = loop.law_module(controller.law_file).USES_TASK
-    tref = tref_mid = None
-    if task:  # a task-space law's reference, sampled as the joint reference is
-        tref, tref_mid = _task_reference(controller, t, t_mid)
+    tref, tref_mid = task_samples(controller, t, t_mid)
     controller.reset(q, v)
     nz = controller.nz
     bound = loop.bind(controller.model, robot.model, tool_id, backend, controller.task_frames)
-    one = np.ones(1)
     shared = loop.Shared(
         p_theta=p_theta, nz=nz, steps=steps, dt=dt, basis=controller.basis, k_payload=k_payload,
         ref=np.zeros((1, 3 * n)) if sine is not None else np.hstack(grid), ref_mid=ref_mid, dist=d,
@@ -234,11 +232,8 @@ def simulate(
         friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
         band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)), tref=tref, tref_mid=tref_mid)
     points = loop.Points(
-        x0=np.concatenate([q, v, controller.z])[None], kp=controller.gains.kp[None],
-        kd=controller.gains.kd[None], ki=controller.gains.ki[None],
-        ko=controller.ko[None], kb=controller.kb[None], lp=controller.law_parameters[None], p_payload=p_payload[None],
-        lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None],
-        dscale=one, c_theta=inertial_parameters(controller.model)[None],
+        **law_points([controller], q[None], v[None]), p_payload=p_payload[None],
+        lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None], dscale=np.ones(1),
         amp=np.asarray(sine.amplitude if sine is not None else np.zeros(n))[None],
         omega=np.asarray(sine.omega if sine is not None else np.zeros(n))[None])
     records, met, counts = loop.run(bound, controller.law_file, options, shared, points, record=True)
@@ -271,6 +266,7 @@ def simulate(
     if event is not None:  # what the rejection time counts from (SimulationResult.metrics)
         meta |= {"event": event, "event_time": float(t[k_event])}
     meta |= dict(info or {})
+    task = tref is not None
     rcm = getattr(controller, "rcm", None) if task else None
     if task:  # the tip's reference is the task path; the loop measured the tip and the RCM error on the plant
         meta["task_space"] = True
@@ -319,15 +315,16 @@ def check_step(controller: Controller, dt: float, integrator: str, control_dt: f
     held = control_dt is not None
     h = control_dt if control_dt is not None else dt
     what = f"control_dt = {h:g} s (a held command)" if held else f"dt = {h:g} s ({integrator})"
-    for label, (kp, kd, ki) in controller.error_loops():
-        if not continuous_stable(kp, kd, ki):
+    for error_loop in controller.error_loops():
+        if not continuous_stable(error_loop):
             continue  # unstable whatever the step: the gains' verdict (Routh-Hurwitz), not the step's
-        growth = step_amplification(kp, kd, ki, h, integrator, held=held)
+        growth = step_amplification(error_loop, h, integrator, held=held)
         if growth > 1 + 1e-9:
-            limit = largest_stable_step(kp, kd, ki, integrator, held=held)
+            limit = largest_stable_step(error_loop, integrator, held=held)
+            poles = ", ".join(f"{p:.3g}" for p in sorted(error_loop.poles(), key=abs))
             raise SimulationError(
-                f"{what} is too coarse for the gains: one step multiplies the error of {label} (kp {kp:g}, kd {kd:g}, "
-                f"ki {ki:g}) by up to {growth:.3g}, so the run would diverge; take "
+                f"{what} is too coarse for the gains: one step multiplies the error of {error_loop.label} (poles "
+                f"{poles} 1/s) by up to {growth:.3g}, so the run would diverge; take "
                 f"{'control_dt' if held else 'dt'} <= {limit:.3g} s")
 
 
@@ -443,10 +440,41 @@ def _payload_table(payload: Payload | None, k_payload: int | None, dt: float) ->
             "frame": payload.frame, "t0": k_payload * dt}
 
 
-def _task_reference(controller: Controller, t: FloatArray,
-                    t_mid: FloatArray | None) -> tuple[FloatArray, FloatArray]:
-    """A task-space law's reference ``(x_d, v_d, a_d)`` at ``t`` and ``t_mid`` (one row of zeros without)."""
-    law = cast(TaskSpaceComputedTorque, controller)  # a law that uses a task reference is one
-    tref = law.task_reference(t)
-    tref_mid = law.task_reference(t_mid) if t_mid is not None else np.zeros((1, 9))
+def task_samples(controller: Controller, t: FloatArray,
+                 t_mid: FloatArray | None) -> tuple[FloatArray | None, FloatArray | None]:
+    """A task-space law's reference ``(x_d, v_d, a_d)`` at ``t`` and ``t_mid``; ``(None, None)`` for another law.
+
+    Args:
+        controller: The controller (:meth:`~lapgrasp.controllers.Controller.task_reference`).
+        t: The sample times [s].
+        t_mid: The steps' midpoints [s] (RK4), or ``None``.
+    """
+    tref = controller.task_reference(t)
+    if tref is None:
+        return None, None
+    tref_mid = controller.task_reference(t_mid) if t_mid is not None else np.zeros((1, 9))
     return tref, tref_mid
+
+
+def law_points(controllers: Sequence[Controller], q0: FloatArray, v0: FloatArray) -> dict[str, FloatArray]:
+    """What the loop takes of each point's law, one row per controller: the one packing of a run and a batch.
+
+    Its gains, observer and back-calculation gains, its own parameters, its model's inertial parameters and
+    the initial ``(q, v, z)``, ``z`` its :meth:`~lapgrasp.controllers.Controller.initial_state` at ``(q0, v0)``.
+
+    Args:
+        controllers: The points' controllers (of one law).
+        q0: The initial position per point [rad], ``(N, n)``.
+        v0: The initial velocity per point [rad/s], ``(N, n)``.
+    """
+    rows: dict[str, list[FloatArray]] = {k: [] for k in ("x0", "kp", "kd", "ki", "ko", "kb", "lp", "c_theta")}
+    for c, q, v in zip(controllers, q0, v0, strict=True):
+        rows["x0"].append(np.concatenate([q, v, c.initial_state(q, v)]))
+        rows["kp"].append(c.gains.kp)
+        rows["kd"].append(c.gains.kd)
+        rows["ki"].append(c.gains.ki)
+        rows["ko"].append(c.ko)
+        rows["kb"].append(c.kb)
+        rows["lp"].append(c.law_parameters)
+        rows["c_theta"].append(inertial_parameters(c.model))
+    return {key: np.array(value, dtype=float) for key, value in rows.items()}

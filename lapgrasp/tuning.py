@@ -37,8 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._io import atomic_write_text, builtin, output_file, plain_name, require
-from .analysis import ErrorDynamics
-from .controllers import CONTROLLERS
+from .controllers.registry import CONTROLLERS
 from .exceptions import LapgraspError, SimulationDiverged, TuneError, UnstableGainsWarning
 from .plots import ERROR_FLOOR
 from .results import DEFAULT_HOLD, SimulationResult, rejection_text
@@ -56,6 +55,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from tornado.web import RequestHandler
 
     from ._typing import FloatArray
+    from .controllers.base import Controller
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 5006
@@ -133,19 +133,30 @@ class TuneSession:
         self.joint_names = list(robot.joint_names)
         cs = self.scenario.spec["controller"]
         self.law = cs["type"]
-        if self.law not in self.laws:
-            raise TuneError(f"the tuner's sliders drive the computed-torque laws ({', '.join(self.laws)}); "
-                            f"scenario {self.scenario.name!r} runs {self.law!r}: tune a copy with one of them")
         ko = controller.ko if np.any(controller.ko) else np.full(self.n, 50.0)
         ki = controller.gains.ki if np.any(controller.gains.ki) else np.minimum(
             controller.gains.kp * controller.gains.kd / 4, np.full(self.n, 1.0))
         self.gains = {"kp": controller.gains.kp.copy(), "kd": controller.gains.kd.copy(), "ki": ki.copy(),
                       "ko": np.asarray(ko, float).copy()}
         self.model_scale = float(cs.get("model_scale", 1.0))
-        tremor = self.scenario.spec["reference"].get("tremor", {})
+        tremor = self.scenario.spec.get("reference", {}).get("tremor", {})  # a task-space scenario may have none
         amplitude = tremor.get("amplitude", 0.0) if isinstance(tremor, dict) else 0.0
         self.tremor_amplitude = float(np.max(np.atleast_1d(np.asarray(amplitude, dtype=float))))  # one slider
         self.band = self.scenario.rejection_band  # the scenario's, or the package default
+        self._drivable: set[str] = set()
+        for name, cls in CONTROLLERS.items():
+            if not all(k in cls.KEYS and cls.KEYS[k].kind == "joints" for k in ("kp", "kd")):
+                continue
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UnstableGainsWarning)
+                    self._controller(name)
+            except LapgraspError:
+                continue
+            self._drivable.add(name)
+        if self.law not in self._drivable:
+            raise TuneError(f"the tuner's sliders drive the computed-torque laws ({', '.join(self.laws)}); "
+                            f"scenario {self.scenario.name!r} runs {self.law!r}: tune a copy with one of them")
 
     # -- settings ----------------------------------------------------------------
 
@@ -153,12 +164,11 @@ class TuneSession:
     def laws(self) -> list[str]:
         """The computed-torque laws the tuner's gain sliders drive on this plant.
 
-        The observer refuses mimic joints; the adaptive law's Lambda, K_D and Gamma, and the task-space law's
-        per-axis gains, are not those sliders' gains, so they are not offered.
+        Those whose ``kp`` and ``kd`` are per joint (the sliders' gains; not the adaptive law's Lambda, nor the
+        task-space law's per-axis gains) and that this plant's scenario builds with (the observer refuses mimic
+        joints): each law is tried once, with the session's settings.
         """
-        return [name for name, cls in CONTROLLERS.items()
-                if cls.law_file not in ("adaptive", "task_space")
-                and not (cls.momentum and self.robot.has_mimic_joints)]
+        return [name for name in CONTROLLERS if name in self._drivable]
 
     def set(self, name: str, value: Any, joint: int | None = None) -> None:
         """Set one setting; a value that cannot be taken raises :class:`TuneError` and changes nothing.
@@ -200,19 +210,18 @@ class TuneSession:
 
     def spec(self) -> dict[str, Any]:
         """The scenario mapping of the current settings: what :meth:`run` simulates and :meth:`save` writes."""
+        return self._spec(self.law)
+
+    def _spec(self, law: str) -> dict[str, Any]:
+        """The scenario mapping of the current settings with the law ``law``: the keys it takes, the sliders'."""
         spec = copy.deepcopy(dict(self.scenario.spec))
-        cls = CONTROLLERS[self.law]
-        cs = {k: v for k, v in spec["controller"].items() if k not in ("ki", "observer_gain", "anti_windup",
-                                                                         "tracking_time", "allow_unstable")}
-        cs.update(type=self.law, kp=self.gains["kp"].tolist(), kd=self.gains["kd"].tolist())
-        if cls.integral:
-            cs["ki"] = self.gains["ki"].tolist()
+        keys = CONTROLLERS[law].KEYS
+        sliders = {"kp": self.gains["kp"], "kd": self.gains["kd"], "ki": self.gains["ki"],
+                   "observer_gain": self.gains["ko"]}
+        cs = {k: v for k, v in spec["controller"].items() if k in keys and k not in sliders}
+        cs.update({k: v.tolist() for k, v in sliders.items() if k in keys}, type=law)
+        if "allow_unstable" in keys:
             cs["allow_unstable"] = True  # shown in red, and still simulated
-            for key in ("anti_windup", "tracking_time"):
-                if key in spec["controller"]:
-                    cs[key] = spec["controller"][key]
-        if cls.momentum:
-            cs["observer_gain"] = self.gains["ko"].tolist()
         if self.model_scale != 1.0:
             cs["model_scale"] = self.model_scale
         else:
@@ -224,27 +233,35 @@ class TuneSession:
                 if key in ds:
                     ds[key] = (np.asarray(ds[key], float) * self.disturbance_scale).tolist()
             spec["disturbance"] = ds
-        ref = dict(spec["reference"])
-        if self.tremor_amplitude > 0:
-            ref["tremor"] = {**(ref.get("tremor") or {}), "amplitude": self.tremor_amplitude}
-        else:
-            ref.pop("tremor", None)
-        spec["reference"] = ref
+        if "reference" in spec:
+            ref = dict(spec["reference"])
+            if self.tremor_amplitude > 0:
+                ref["tremor"] = {**(ref.get("tremor") or {}), "amplitude": self.tremor_amplitude}
+            else:
+                ref.pop("tremor", None)
+            spec["reference"] = ref
         spec["name"] = f"{self.scenario.name}-tuned"
         spec["description"] = f"{self.scenario.name} with gains tuned by lapgrasp tune"
         return spec
 
+    def _controller(self, law: str) -> Controller:
+        """The controller of the current settings with the law ``law`` (it raises what the law refuses)."""
+        return from_mapping(self._spec(law), f"{self.scenario.name}-tuned", self.scenario.path,
+                            robots=self._robots).build().controller
+
     def poles(self) -> tuple[list[np.ndarray], bool]:
-        """Per joint, the poles of the error dynamics [1/s], and whether all of them pass Routh-Hurwitz."""
-        cls = CONTROLLERS[self.law]
-        out, stable = [], True
-        for j in range(self.n):
-            dyn = ErrorDynamics(float(self.gains["kp"][j]), float(self.gains["kd"][j]),
-                                float(self.gains["ki"][j]) if cls.integral else 0.0,
-                                float(self.gains["ko"][j]) if cls.momentum else 0.0)
-            out.append(dyn.poles())
-            stable = stable and dyn.routh_hurwitz()
-        return out, stable
+        """Per joint, the poles [1/s] of the error loops the law closes on it, and whether every loop decays.
+
+        The loops are the law's own (:meth:`lapgrasp.controllers.Controller.error_loops`): a joint's PID
+        cubic, its observer's pole, a filtered derivative's quartic.
+        """
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UnstableGainsWarning)
+            controller = self._controller(self.law)
+        loops = controller.error_loops()
+        out = [np.sort_complex(np.concatenate([loop.poles() for loop in loops if repr(name) in loop.label]))
+               for name in self.joint_names]
+        return out, controller.stable()
 
     def run(self) -> Outcome:
         """Simulate the current settings; never raises for a bad setting (the message says what happened)."""
@@ -256,7 +273,7 @@ class TuneSession:
                 scenario = from_mapping(self.spec(), f"{self.scenario.name}-tuned", self.scenario.path,
                                         robots=self._robots)
                 result = scenario.run()
-            message = "" if stable else "Routh-Hurwitz: unstable gains (k_d k_p <= k_i on some joint)"
+            message = "" if stable else "unstable gains: an error loop of the law does not decay (Routh-Hurwitz)"
         except SimulationDiverged as e:
             assert isinstance(e.result, SimulationResult)  # the scenario's partial run
             result = e.result
@@ -635,11 +652,10 @@ class _TunePage:
 
     def show_gains(self) -> None:
         """Show the sliders of the law's gains: shared, or per joint."""
-        momentum = CONTROLLERS[self.session.law].momentum
-        integral = CONTROLLERS[self.session.law].integral
+        keys = CONTROLLERS[self.session.law].KEYS
         split = bool(self.per_joint.active)
         for g in self.labels:
-            wanted = (g != "ki" or integral) and (g != "ko" or momentum)
+            wanted = {"ko": "observer_gain"}.get(g, g) in keys
             self.shared[g].visible = wanted and not split
             for s in self.joint_sliders[g]:
                 s.visible = wanted and split

@@ -11,7 +11,8 @@ import pytest
 import lapgrasp
 from lapgrasp import AdaptationRateWarning
 from lapgrasp.batch import METRICS, simulate_batch
-from lapgrasp.controllers import AdaptiveComputedTorque, ComputedTorque, ControllerError, Gains
+from lapgrasp.controllers import AdaptiveComputedTorque, ComputedTorque, Gains
+from lapgrasp.exceptions import ControllerError
 from lapgrasp.parameters import BaseParameters, Payload, modified_regressor, physical_parameters
 from lapgrasp.scenarios import ScenarioError, from_mapping, load_scenario
 from lapgrasp.simulation import SimulationError
@@ -160,7 +161,8 @@ def test_batch_points_equal_single_runs_with_payload_mass_per_point(section5, ba
     payload = Payload(1.0, t0=0.5)
     q0, v0, _ = ref(0.0)
     kwargs = dict(duration=1.0, dt=1e-3, q0=q0, v0=v0)
-    batch = simulate_batch(section5, "adaptive-computed-torque", lam, kd, 0.0, ref, gamma=gamma, payload=payload,
+    template = AdaptiveComputedTorque(section5, lam=lam[0], kd=kd[0], gamma=gamma)
+    batch = simulate_batch(section5, template, {"lambda": lam, "kd": kd}, ref, payload=payload,
                            payload_mass=masses, record=True, backend=backend, **kwargs)
     for i in range(3):
         c = AdaptiveComputedTorque(section5, lam=lam[i], kd=kd[i], gamma=gamma)
@@ -196,7 +198,9 @@ def test_bad_adaptive_laws_are_refused(section5, grasper):
         AdaptiveComputedTorque(grasper, 1.0, 1.0, 1.0)
     spec = load_scenario("section5-payload-adaptive").spec
     for change, message in [({"controller": spec["controller"] | {"gamma": 1.0}}, "gamma or gamma_rate"),
-                            ({"controller": spec["controller"] | {"kp": 1.0}}, "unknown key 'kp'"),
+                            ({"controller": spec["controller"] | {"kp": 1.0}},
+                             r"\[controller\] kp is given, but type 'adaptive-computed-torque' does not take it "
+                             r"\(computed-torque, .*\); drop kp or change the type"),
                             ({"payload": {"mass": 0.5, "frame": "nowhere"}}, "nowhere"),
                             ({"payload": {"mass": -0.5}}, "mass must be > 0"),
                             ({"payload": {"mass": 0.5, "inertia": [1, 0, -1, 0, 0, 1]}}, "positive semi-definite"),
@@ -278,15 +282,15 @@ def test_compare_payload_ranks_the_laws_on_the_section5_plant(tmp_path):
 
 
 def test_batch_model_error_on_a_lossy_plant_equals_the_scaled_single_run(wrist):
-    """mismatch = s scales the inertial parameters and keeps the joint losses, as Robot.scaled does."""
+    """model_scale = s scales the inertial parameters and keeps the joint losses, as Robot.scaled does."""
     ref = lapgrasp.Sinusoid(amplitude=[0.3, 0.2], omega=np.pi, phase=[0.0, np.pi / 2])
     base = BaseParameters.of(wrist.model)
     assert any(name.endswith(".damping") for name in base.names)
     s = np.array([1.0, 1.5, 0.7])
     kwargs = dict(duration=0.05, dt=5e-4, q0=np.zeros(2), v0=np.zeros(2))
     kd = 100.0 * np.diag(wrist.mass_matrix(wrist.neutral()))
-    batch = simulate_batch(wrist, "adaptive-computed-torque", 100.0, kd[:, None], 0.0, ref, gamma=1e-9,
-                           mismatch=s, record=True, **kwargs)
+    batch = simulate_batch(wrist, AdaptiveComputedTorque(wrist, 100.0, kd, 1e-9),
+                           {"lambda": 100.0, "kd": kd[:, None], "model_scale": s}, ref, record=True, **kwargs)
     for i in range(s.size):
         single = lapgrasp.simulate(wrist, AdaptiveComputedTorque(wrist.scaled(s[i]), 100.0, kd, 1e-9), ref,
                                    **kwargs)

@@ -7,7 +7,8 @@ import pytest
 from conftest import cartesian_robot
 
 import lapgrasp
-from lapgrasp.controllers import ComputedTorqueIntegral, ComputedTorqueTorqueIntegral, ControllerError, Gains
+from lapgrasp.controllers import ComputedTorqueIntegral, ComputedTorqueTorqueIntegral, Gains
+from lapgrasp.exceptions import ControllerError
 from lapgrasp.studies import from_mapping
 
 

@@ -10,10 +10,9 @@ from lapgrasp.controllers import (
     ComputedTorque,
     ComputedTorqueIntegral,
     ComputedTorqueTorqueIntegral,
-    ControllerError,
     Gains,
-    UnstableGainsWarning,
 )
+from lapgrasp.exceptions import ControllerError, UnstableGainsWarning
 
 
 def _state(robot, seed=0):
@@ -116,3 +115,25 @@ def test_describe_names_the_gains(section5):
     text = ComputedTorqueIntegral(section5, Gains.of(2, kp=2.4, kd=4.2, ki=1.0)).describe()
     assert "acceleration level" in text and "kp=2.4" in text and "ki=1" in text
     assert "kp=[1, 2]" in ComputedTorque(section5, Gains.of(2, kp=[1.0, 2.0], kd=1.0)).describe()
+
+
+def test_error_loops_are_each_laws_linear_loops_and_say_if_it_is_stable(section5):
+    """error_loops: the PID loop per joint (PD: no integral state), and an observer's first-order loop per joint."""
+    from lapgrasp.analysis import ErrorLoop
+    from lapgrasp.controllers import ComputedTorqueObserver
+
+    gains = Gains.of(2, kp=[2.4, 12.0], kd=[4.2, 21.0], ki=[1.0, 5.0])
+    loops = ComputedTorqueIntegral(section5, gains).error_loops()
+    assert [loop.label for loop in loops] == ["joint 'joint1'", "joint 'joint2'"]
+    np.testing.assert_array_equal(loops[1].A, ErrorLoop.pid("", 12.0, 21.0, 5.0).A)
+    assert all(isinstance(loop, ErrorLoop) and loop.plant == 2 for loop in loops)
+    assert ComputedTorque(section5, Gains.of(2, 2.4, 4.2)).error_loops()[0].A.shape == (2, 2)
+    observer = ComputedTorqueObserver(section5, Gains.of(2, 2.4, 4.2), observer_gain=[5.0, 7.0])
+    estimate = observer.error_loops()[2:]
+    assert [loop.label for loop in estimate] == ["the observer of joint 'joint1'", "the observer of joint 'joint2'"]
+    assert [loop.plant for loop in estimate] == [0, 0]
+    np.testing.assert_array_equal([loop.poles()[0].real for loop in estimate], [-5.0, -7.0])
+    assert observer.stable()
+    with pytest.warns(UnstableGainsWarning):
+        unstable = ComputedTorqueIntegral(section5, Gains.of(2, 1.0, 1.0, 2.0), allow_unstable=True)
+    assert not unstable.stable()  # k_d k_p = 1 <= k_i = 2: Routh-Hurwitz, read from its loops

@@ -15,21 +15,21 @@ from conftest import cartesian_robot
 
 import lapgrasp
 from lapgrasp import simulation
-from lapgrasp.analysis import largest_stable_step, step_matrix
+from lapgrasp.analysis import ErrorLoop, largest_stable_step, step_matrix
 from lapgrasp.controllers import ComputedTorque, ComputedTorqueIntegral, Gains
 from lapgrasp.disturbances import ConstantDisturbance, StepDisturbance
 from lapgrasp.exceptions import SimulationDiverged, SimulationError
 from lapgrasp.references import Constant
 
 
-@pytest.mark.parametrize(("kp", "kd", "ki", "integrator", "limit"), [
-    (100.0, 0.0, 0.0, "euler", 2 / 10),  # an undamped mode: semi-implicit Euler needs h w <= 2
-    (100.0, 0.0, 0.0, "rk4", 2 * math.sqrt(2) / 10),  # RK4 on the imaginary axis: |z| <= 2 sqrt(2)
-    (0.0, 10.0, 0.0, "euler", 2 / 10),  # a real pole -r: explicit Euler's |1 - h r| <= 1
-    (0.0, 10.0, 0.0, "rk4", 2.785293563 / 10),  # RK4's real-axis limit: R(-2.7853) = 1
+@pytest.mark.parametrize(("loop", "integrator", "limit"), [
+    (ErrorLoop.pid("", 100.0, 0.0), "euler", 2 / 10),  # an undamped mode: semi-implicit Euler needs h w <= 2
+    (ErrorLoop.pid("", 100.0, 0.0), "rk4", 2 * math.sqrt(2) / 10),  # RK4 on the imaginary axis: |z| <= 2 sqrt(2)
+    (ErrorLoop.first_order("", 10.0), "euler", 2 / 10),  # a real pole -r: explicit Euler's |1 - h r| <= 1
+    (ErrorLoop.first_order("", 10.0), "rk4", 2.785293563 / 10),  # RK4's real-axis limit: R(-2.7853) = 1
 ])
-def test_step_limits_match_the_closed_forms(kp, kd, ki, integrator, limit):
-    assert largest_stable_step(kp, kd, ki, integrator) == pytest.approx(limit, rel=2e-3)  # bisection to 0.1 %
+def test_step_limits_match_the_closed_forms(loop, integrator, limit):
+    assert largest_stable_step(loop, integrator) == pytest.approx(limit, rel=2e-3)  # bisection to 0.1 %
 
 
 def test_the_euler_step_matrix_is_the_loops_recursion():
@@ -39,7 +39,7 @@ def test_the_euler_step_matrix_is_the_loops_recursion():
     a = -kp * e - kd * de - ki * w
     de_new = de + h * a
     expected = np.array([e + h * de_new, de_new, w + h * e])  # v first, then q with the new v, w with the old e
-    assert np.allclose(step_matrix(kp, kd, ki, h, "euler") @ x, expected, rtol=0, atol=1e-15)
+    assert np.allclose(step_matrix(ErrorLoop.pid("", kp, kd, ki), h, "euler") @ x, expected, rtol=0, atol=1e-15)
 
 
 def test_rk4_step_matrix_is_the_taylor_polynomial_of_the_exponential():
@@ -47,7 +47,8 @@ def test_rk4_step_matrix_is_the_taylor_polynomial_of_the_exponential():
 
     kp, kd, ki, h = 12.0, 3.0, 5.0, 1e-3
     A = np.array([[0.0, 1.0, 0.0], [-kp, -kd, -ki], [1.0, 0.0, 0.0]])
-    assert np.abs(step_matrix(kp, kd, ki, h, "rk4") - expm(h * A)).max() < 1e-14  # O(h^5 |A|^5) ~ 1e-15
+    step = step_matrix(ErrorLoop.pid("", kp, kd, ki), h, "rk4")
+    assert np.abs(step - expm(h * A)).max() < 1e-14  # O(h^5 |A|^5) ~ 1e-15
 
 
 def _cartesian_run(tmp_path, dt, steps, integrator, monkeypatch=None):
@@ -62,7 +63,7 @@ def _cartesian_run(tmp_path, dt, steps, integrator, monkeypatch=None):
 @pytest.mark.parametrize("integrator", ["euler", "rk4"])
 def test_the_predicted_limit_is_the_loops_own(integrator, tmp_path, monkeypatch):
     """On a constant-M plant the loop's error obeys the linear recursion: the limit is the loop's own."""
-    limit = largest_stable_step(100.0, 0.5, 0.0, integrator)
+    limit = largest_stable_step(ErrorLoop.pid("", 100.0, 0.5), integrator)
     inside = _cartesian_run(tmp_path, 0.97 * limit, 4000, integrator)
     assert inside.completed and np.abs(inside.q[-1]).max() < 1e-6  # it decays from 0.1 [m], if slowly
     with pytest.raises(SimulationError, match=r"too coarse for the gains.*take dt <= "):

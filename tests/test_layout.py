@@ -114,7 +114,7 @@ def test_the_cycle_check_finds_a_cycle_and_reads_relative_imports():
     edges = graph()
     # relative imports resolve: the loop's package imports its core, the controllers import the loop
     assert "lapgrasp.loop.core" in edges["lapgrasp.loop"]
-    assert "lapgrasp.loop" in edges["lapgrasp.controllers"]
+    assert "lapgrasp.loop" in edges["lapgrasp.controllers.base"]
     assert "lapgrasp.simulation" in edges["lapgrasp.experiments.compare"]
 
 

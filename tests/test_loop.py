@@ -210,15 +210,14 @@ def test_a_bad_loop_option_gets_one_class_and_message_on_every_path(section5, op
     gains = lapgrasp.Gains.of(2, 2.4, 4.2, 1.0)
     paths = {}
     if option == "anti_windup":
+        # a batch's options are its template controller's: the controller path is the batch's too
         paths["controller"] = lambda: lapgrasp.ComputedTorqueIntegral(section5, gains, anti_windup=value)
-        paths["simulate_batch"] = lambda: simulate_batch(section5, "computed-torque-integral", 2.4, 4.2, 1.0,
-                                                         anti_windup=value)
     else:
         controller = lapgrasp.ComputedTorqueIntegral(section5, gains)
         paths["simulate"] = lambda: lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(),
                                                       duration=0.1, **{option: value})
-        paths["simulate_batch"] = lambda: simulate_batch(section5, "computed-torque-integral", 2.4, 4.2, 1.0,
-                                                         duration=0.1, **{option: value})
+        paths["simulate_batch"] = lambda: simulate_batch(section5, controller, None, duration=0.1,
+                                                         **{option: value})
         paths["scenario"] = lambda: load_scenario("paper-fig7").with_changes(top={option: value})
     if option == "integrator":
         paths["study"] = lambda: from_mapping({"base": "paper-fig7", "integrator": value,

@@ -165,7 +165,8 @@ def test_a_one_dof_robot_runs_in_simulate_simulate_batch_and_a_study(one_dof, fo
     kwargs = dict(duration=0.5, dt=1e-3, integrator="rk4", q0=np.zeros(1), v0=np.zeros(1))
     with warnings.catch_warnings():
         warnings.simplefilter("error", ReferenceFallbackWarning)  # the compiled back-end, not a fallback
-        batch = simulate_batch(one_dof, "computed-torque-integral", kp, kd, ki, reference, disturbance,
+        template = CONTROLLERS["computed-torque-integral"](one_dof, Gains.of(1, kp[0], kd[0], ki[0]))
+        batch = simulate_batch(one_dof, template, {"kp": kp, "kd": kd, "ki": ki}, reference, disturbance,
                                record=True, backend="compiled", **kwargs)
         for i in range(kp.size):
             controller = CONTROLLERS["computed-torque-integral"](one_dof, Gains.of(1, kp[i], kd[i], ki[i]))
@@ -288,7 +289,7 @@ def test_control_ratio_bounds(one_dof):
     with pytest.raises(lapgrasp.SimulationError, match="longer than the run's 1 s"):
         simulate(one_dof, controller, lapgrasp.Sinusoid(amplitude=0.1), duration=1.0, control_dt=1e300)
     with pytest.raises(lapgrasp.SimulationError, match="longer than the run's 1 s"):
-        simulate_batch(one_dof, "computed-torque", 4.0, 4.0, duration=1.0, control_dt=2.0)
+        simulate_batch(one_dof, controller, duration=1.0, control_dt=2.0)
 
 
 # -- 4. an ASCII terminal ---------------------------------------------------------------------------------

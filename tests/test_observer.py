@@ -11,12 +11,11 @@ from lapgrasp.controllers import (
     ComputedTorque,
     ComputedTorqueIntegral,
     ComputedTorqueObserver,
-    ControllerError,
     Gains,
     observer_estimate,
 )
 from lapgrasp.disturbances import ConstantDisturbance
-from lapgrasp.exceptions import ModelError
+from lapgrasp.exceptions import ControllerError, ModelError
 from lapgrasp.references import paper_reference
 
 D = np.array([1.0, 0.5])  # [N m]
@@ -94,12 +93,14 @@ def test_sampled_observer_converges_to_the_continuous_one_at_first_order(section
 
 def test_bad_observers_are_rejected(section5, grasper):
     gains = Gains.of(2, kp=4.2, kd=2.4)
-    with pytest.raises(ControllerError, match="needs observer_gain"):
+    with pytest.raises(TypeError, match="missing 1 required keyword-only argument: 'observer_gain'"):
         ComputedTorqueObserver(section5, gains)
     with pytest.raises(ControllerError, match="observer_gain must be > 0"):
         ComputedTorqueObserver(section5, gains, observer_gain=[1.0, -1.0])
-    with pytest.raises(ControllerError, match="has no observer"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'observer_gain'"):  # the observer's alone
         ComputedTorque(section5, gains, observer_gain=5.0)
+    with pytest.raises(ControllerError, match="has no disturbance observer"):
+        observer_estimate(ComputedTorque(section5, gains), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
     with pytest.raises(ModelError, match="mimic joints"):
         ComputedTorqueObserver(grasper, Gains.of(grasper.nv, kp=1.0, kd=1.0), observer_gain=5.0)
 

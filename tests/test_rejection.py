@@ -111,8 +111,9 @@ def step_runs(section5):
     step = lapgrasp.StepDisturbance([1.0, 0.5], t0=1.0)
     payload = lapgrasp.Payload(0.1, frame="tip", t0=2.0)
     masses = np.array([0.1, 0.05, 0.0])  # [kg]; the last point grasps nothing: it counts from the onset
-    batch = simulate_batch(section5, "computed-torque-torque-integral", 100.0, 20.0, 300.0, ref, step,
-                           payload=payload, payload_mass=masses, band=BAND, **kwargs)
+    template = lapgrasp.ComputedTorqueTorqueIntegral(section5, lapgrasp.Gains.of(2, 100.0, 20.0, 300.0))
+    batch = simulate_batch(section5, template, None, ref, step, payload=payload, payload_mass=masses, band=BAND,
+                           **kwargs)
     singles = []
     for mass in masses:
         controller = lapgrasp.ComputedTorqueTorqueIntegral(section5, lapgrasp.Gains.of(2, 100.0, 20.0, 300.0))

@@ -135,7 +135,8 @@ def test_scenario_file_round_trip(tmp_path):
     ({"initial": {"q": [0.0]}}, "initial.q has 1 entries"),
     ({"initial": {"q": [9.0, 0.0]}}, "outside the joint limits"),
     ({"robot": None}, "needs 'robot'"),
-    ({"controller__observer_gain": 5.0}, "observer_gain is given, but type 'computed-torque-integral' has no obs"),
+    ({"controller__observer_gain": 5.0}, "\\[controller\\] observer_gain is given, but type 'computed-torque-integral' "
+     "does not take it \\(computed-torque-observer do\\); drop observer_gain or change the type"),
     ({"controller": {"type": "computed-torque-observer", "kp": 1.0, "kd": 1.0}},
      "needs 'observer_gain' \\(K_O per joint"),
     ({"controller": {"type": "computed-torque-observer", "kp": 1.0, "kd": 1.0, "observer_gain": -1.0}},
@@ -202,7 +203,8 @@ def test_controller_keys_read_as_they_did_before_they_moved_beside_their_classes
     # allow_unstable = false says nothing, so every computed-torque law takes it; true needs an integral
     pd = load_scenario("paper-fig6").with_changes(controller={"allow_unstable": False}).build().controller
     assert not pd.integral
-    with pytest.raises(ScenarioError, match="allow_unstable applies to integral controllers only"):
+    with pytest.raises(ScenarioError, match=r"\[controller\] allow_unstable is given, but type 'computed-torque' does "
+                                            r"not take it \(computed-torque-integral, .*\); drop allow_unstable"):
         load_scenario("paper-fig6").with_changes(controller={"allow_unstable": True})
     # the task law's triples take one number for kp, kd and ki; orientation names its one value
     short = {"duration": 0.05}

@@ -138,11 +138,11 @@ def test_grid_layout_and_per_joint_gains(tiny):
 @pytest.mark.parametrize("method", ["random", "lhs"])
 def test_sampled_layouts_are_seeded_and_in_range(method):
     spec = {"base": "paper-fig7", "method": method, "samples": 50, "seed": 3,
-            "parameters": {"kp": {"min": 1.0, "max": 10.0}, "mismatch": {"min": 0.5, "max": 1.5}}}
+            "parameters": {"kp": {"min": 1.0, "max": 10.0}, "model_scale": {"min": 0.5, "max": 1.5}}}
     a, b = from_mapping(spec), from_mapping(spec)
     pd.testing.assert_frame_equal(a.points, b.points)
     assert len(a.points) == 50
-    assert a.points["kp_joint1"].between(1.0, 10.0).all() and a.points["mismatch"].between(0.5, 1.5).all()
+    assert a.points["kp_joint1"].between(1.0, 10.0).all() and a.points["model_scale"].between(0.5, 1.5).all()
     if method == "lhs":  # one sample in each of the 50 strata
         strata = np.floor((a.points["kp_joint1"] - 1.0) / 9.0 * 50).astype(int)
         assert sorted(strata) == list(range(50))
@@ -151,13 +151,21 @@ def test_sampled_layouts_are_seeded_and_in_range(method):
 @pytest.mark.parametrize("spec, needle", [
     ({"base": "paper-fig7", "parameters": {"kp": {"values": [1.0]}}, "bogus": 1}, "unknown key 'bogus'"),
     ({"base": "paper-fig7", "parameters": {"kp": {"min": 5.0, "max": 1.0, "count": 3}}}, "empty range"),
-    ({"base": "paper-fig7", "parameters": {"kp": {"values": [-1.0, 2.0]}}}, "negative gains"),
+    ({"base": "paper-fig7", "parameters": {"kp": {"values": [-1.0, 2.0]}}},
+     r"\[parameters\] kp = -1: kp must be > 0 for every joint, got \[-1\. -1\.\]"),  # the law's own words
+    ({"base": "paper-fig7", "parameters": {"kp_joint2": {"values": [2.0, -1.0]}}},
+     r"\[parameters\] kp_joint2 = -1: kp must be > 0 for every joint, got \[ 2\.4 -1\. \]"),
+    ({"base": "paper-fig7", "parameters": {"model_scale": {"values": [0.0, 1.0]}}}, "model_scale must be > 0"),
     ({"base": "paper-fig7", "parameters": {"kp_nope": {"values": [1.0]}}}, "unknown parameter 'kp_nope'"),
     ({"base": "paper-fig99", "parameters": {"kp": {"values": [1.0]}}}, "base: .*no such scenario"),
     ({"base": "paper-fig7", "parameters": {"kp": {"min": 1.0, "max": 2.0}}}, "needs count >= 1 on a grid"),
     ({"base": "paper-fig7", "parameters": {"kp": {"min": 1.0, "max": 2.0, "step": 1}}}, "unknown key 'step'"),
     ({"base": "paper-fig7", "method": "lhs", "parameters": {"kp": {"min": 1.0, "max": 2.0}}}, "needs samples"),
-    ({"base": "paper-fig6", "parameters": {"ki": {"values": [1.0]}}}, "no integral action"),
+    ({"base": "paper-fig6", "parameters": {"ki": {"values": [1.0]}}},
+     "unknown parameter 'ki' for the base's 'computed-torque'; allowed: kp, kd, tracking_time, model_scale, "),
+    ({"base": "paper-fig7", "parameters": {"observer_gain": {"values": [1.0]}}},
+     "unknown parameter 'observer_gain' for the base's 'computed-torque-integral'"),
+    ({"base": "paper-fig7", "parameters": {"mismatch": {"values": [1.0]}}}, "unknown parameter 'mismatch'"),
     ({"base": "paper-fig7", "parameters": {}}, "at least one parameter"),
 ])
 def test_bad_studies_are_rejected(spec, needle):
@@ -607,6 +615,20 @@ def test_report_of_a_study_where_no_point_succeeded(tmp_path):
     assert "No point succeeded" in text and "| diverged | non-finite state at t = N s | 2 |" in text
 
 
+def test_report_of_a_study_of_a_law_without_integral_action(tmp_path):
+    """A PD base has no k_i column (its law varies kp, kd, ...): its report shows k_i = 0, and runs the paper's gains
+    as PD."""
+    study = from_mapping({"name": "pd", "base": "paper-fig6", "duration": 0.5, "integrator": "euler",
+                          "parameters": {"kp": {"values": [2.0, 4.2]}}})
+    assert not any(c.startswith("ki") for c in study.points.columns)
+    out = tmp_path / "s.parquet"
+    assert run_study(study, out)["status"].tolist() == ["ok", "ok"]
+    written = write_report(out, tmp_path / "report")
+    assert {p.name for p in written} == {"heatmaps.png", "pareto.png", "disturbance.png", "report.md"}
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "| paper Fig. 7 | 2.4 | 4.2 | 0 |" in text and "| paper Fig. 8 | 12 | 21 | 0 |" in text
+
+
 def _study_table(tmp_path: Path, rows: pd.DataFrame, meta: dict[bytes, bytes]) -> Path:
     path = tmp_path / "t.parquet"
     table = pa.Table.from_pandas(rows, preserve_index=False)
@@ -645,7 +667,7 @@ def test_a_study_of_the_observer_under_a_tool_force_equals_simulate_point_by_poi
     from lapgrasp.studies import from_mapping, run_study
 
     spec = {"name": "observer-study", "base": "grasper-observer", "duration": 0.2, "method": "grid",
-            "parameters": {"ko": {"values": [300.0, 1000.0]}, "kp": {"values": [4e3, 1e4]},
+            "parameters": {"observer_gain": {"values": [300.0, 1000.0]}, "kp": {"values": [4e3, 1e4]},
                            "effort_scale": {"values": [1.0, 0.02]}, "disturbance_scale": {"values": [1.0, 3.0]}}}
     study = from_mapping(spec)
     table = run_study(study, tmp_path / "s.parquet")
@@ -657,8 +679,8 @@ def test_a_study_of_the_observer_under_a_tool_force_equals_simulate_point_by_poi
         plant.model.effortLimit[:] = robot.effort_limit * row["effort_scale"]
         gains = lapgrasp.Gains.of(2, kp=[row["kp_wrist_pitch"], row["kp_wrist_yaw"]],
                                   kd=[row["kd_wrist_pitch"], row["kd_wrist_yaw"]])
-        single_controller = lapgrasp.ComputedTorqueObserver(plant, gains, saturate=True,
-                                                            observer_gain=[row["ko_wrist_pitch"], row["ko_wrist_yaw"]])
+        ko = [row["observer_gain_wrist_pitch"], row["observer_gain_wrist_yaw"]]
+        single_controller = lapgrasp.ComputedTorqueObserver(plant, gains, saturate=True, observer_gain=ko)
         single = lapgrasp.simulate(plant, single_controller, reference, _scaled(disturbance, row["disturbance_scale"]),
                                    **kwargs)
         m = single.metrics(band=study.band)

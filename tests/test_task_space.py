@@ -246,14 +246,16 @@ def test_a_batch_of_task_space_points_equals_simulate_point_by_point(suture):
     robot, controller, reference, disturbance, kw = suture
     kw = dict(kw, duration=0.3)
     kw.pop("backend")
-    with pytest.raises(lapgrasp.ControllerError, match="give simulate_batch a configured TaskSpaceComputedTorque"):
-        simulate_batch(robot, "task-space-computed-torque", 1.0, 1.0)
+    with pytest.raises(lapgrasp.ControllerError, match="simulate_batch takes a configured controller as its "
+                                                       "template, got str"):  # its path and trocar are its own
+        simulate_batch(robot, "task-space-computed-torque", {"kp": 1.0, "kd": 1.0})
+    assert controller.limit is not None  # the template saturates: every point does
     tip = [(7500.0, 150.0, 125000.0), (5000.0, 120.0, 0.0)]
     rcm = [tuple(controller.rcm_gains), (40000.0, 400.0, 1e6)]
-    batch = simulate_batch(robot, controller, *(np.array(g) for g in zip(*tip, strict=True)), reference, disturbance,
-                           kw["duration"], kw["dt"], rcm_gains=np.array(rcm).T, saturate=True,
-                           effort_limit=controller.limit[:, None], control_dt=kw["control_dt"], q0=kw["q0"],
-                           v0=kw["v0"], integrator=kw["integrator"])
+    gains = dict(zip(("kp", "kd", "ki"), (np.array(g) for g in zip(*tip, strict=True)), strict=True))
+    batch = simulate_batch(robot, controller, gains | {"rcm_gains": np.array(rcm).T}, reference, disturbance,
+                           kw["duration"], kw["dt"], effort_limit=controller.limit[:, None],
+                           control_dt=kw["control_dt"], q0=kw["q0"], v0=kw["v0"], integrator=kw["integrator"])
     assert set(lapgrasp.loop.TASK_METRICS) <= set(batch.metrics)
     assert batch.stable.all() and not batch.diverged.any()
     for j, ((kp, kd, ki), rcm_gains) in enumerate(zip(tip, rcm, strict=True)):
@@ -265,13 +267,17 @@ def test_a_batch_of_task_space_points_equals_simulate_point_by_point(suture):
         for name, value in m.items():
             np.testing.assert_allclose(batch.metrics[name][j], value, rtol=1e-12, atol=0, err_msg=name)
     assert batch.metrics["tip_max_error"][0] != batch.metrics["tip_max_error"][1]  # the points differ
-    shared = simulate_batch(robot, controller, np.array([7500.0, 5000.0]), 150.0, 0.0, reference, disturbance,
-                            0.05, kw["dt"], rcm_gains=tuple(controller.rcm_gains), q0=kw["q0"], v0=kw["v0"])
-    per_point = simulate_batch(robot, controller, np.array([7500.0, 5000.0]), 150.0, 0.0, reference, disturbance,
-                               0.05, kw["dt"], rcm_gains=np.tile(controller.rcm_gains[:, None], (1, 2)), q0=kw["q0"],
-                               v0=kw["v0"])
+    tip_gains = {"kp": np.array([7500.0, 5000.0]), "kd": 150.0, "ki": 0.0}
+    short = dict(duration=0.05, dt=kw["dt"], q0=kw["q0"], v0=kw["v0"])
+    shared = simulate_batch(robot, controller, tip_gains | {"rcm_gains": controller.rcm_gains[:, None]}, reference,
+                            disturbance, **short)
+    per_point = simulate_batch(robot, controller, tip_gains | {"rcm_gains": np.tile(controller.rcm_gains[:, None],
+                                                                                    (1, 2))},
+                               reference, disturbance, **short)
+    template = simulate_batch(robot, controller, tip_gains, reference, disturbance, **short)  # the template's RCM
     for name, value in shared.metrics.items():  # (kp, kd, ki) for every point is the same as one per point
         np.testing.assert_array_equal(value, per_point.metrics[name], err_msg=name)
+        np.testing.assert_array_equal(value, template.metrics[name], err_msg=name)
     with pytest.raises(lapgrasp.SimulationError, match="records its task's tip"):
         lapgrasp.simulate(robot, controller, reference, disturbance, **dict(kw, tip_frame="shaft"))
     rcm_max = batch.metrics["rcm_max_error"]
@@ -286,10 +292,10 @@ def test_a_study_of_the_trocar_gains_runs_and_reports(tmp_path):
     from lapgrasp.studies import from_mapping, load_study, run_study
 
     shipped = load_study("trocar-gains")
-    assert {"kp_x", "kd_z", "ki_y", "rcm_kp", "rcm_ki"} <= set(shipped.points.columns)
-    assert not any(c.startswith("ko_") for c in shipped.points.columns)
+    assert {"kp_x", "kd_z", "ki_y", "rcm_gains_kp", "rcm_gains_ki"} <= set(shipped.points.columns)
+    assert not any(c.startswith(("observer_gain", "rcm_kp", "kp_panda")) for c in shipped.points.columns)
     spec = dict(shipped.spec, duration=0.5, chunk_size=2,
-                parameters={"ki": {"values": [0.0, 125000.0]}, "rcm_kd": {"values": [300.0, 450.0]}})
+                parameters={"ki": {"values": [0.0, 125000.0]}, "rcm_gains_kd": {"values": [300.0, 450.0]}})
     study = from_mapping(spec, "trocar-small")
     out = tmp_path / "t.parquet"
     df = run_study(study, out)  # in this process
@@ -297,7 +303,7 @@ def test_a_study_of_the_trocar_gains_runs_and_reports(tmp_path):
     for name in lapgrasp.loop.TASK_METRICS:
         assert df[name].notna().all(), name
     assert (df["rcm_max_error"] < 1e-4).all()  # [m]
-    pd_row = df[(df["ki_x"] == 0.0) & (df["rcm_kd"] == 450.0)].iloc[0]
+    pd_row = df[(df["ki_x"] == 0.0) & (df["rcm_gains_kd"] == 450.0)].iloc[0]
     robot, controller, reference, disturbance, kw = study.base.build()
     single = TaskSpaceComputedTorque(robot, controller.path, controller.task_gains.kp, controller.task_gains.kd, 0.0,
                                      rcm=controller.rcm, rcm_gains=controller.rcm_gains,

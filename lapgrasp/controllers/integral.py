@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from .base import INTEGRAL_KEYS, MODEL_KEYS, OPTION_KEYS, PD_KEYS, Controller
+
 if TYPE_CHECKING:
     from .._typing import FloatArray
 
@@ -75,3 +77,18 @@ def torque_per_state(ki: FloatArray, mass_diagonal: FloatArray) -> FloatArray:
         mass_diagonal: ``M_jj(q)`` per joint [kg m^2].
     """
     return ki * mass_diagonal
+
+
+class ComputedTorqueIntegral(Controller):
+    """Computed torque with integral action in acceleration space, eq. (7)-(8).
+
+    ``a_ref = a_d + K_D e' + K_P e + K_I z``, ``z' = e``, ``u = rnea(q, v, a_ref)``.
+
+    Args: as :class:`Controller`; the gains are validated by Routh-Hurwitz.
+    """
+
+    TOML_TYPE = "computed-torque-integral"
+    EXAMPLE = ("paper-fig8", {}, 1.0)
+    KEYS = PD_KEYS | INTEGRAL_KEYS | OPTION_KEYS | MODEL_KEYS
+    name = "computed torque + integral, acceleration level (eq. 7-8)"
+    integral = True

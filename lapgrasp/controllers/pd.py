@@ -35,6 +35,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from .base import Controller
+
 if TYPE_CHECKING:
     from .._typing import FloatArray
 
@@ -113,3 +115,17 @@ def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatAr
         tw: A task-space law's task work (row 0: the task reference); unused here.
         zdot: Written: the rate of ``z`` (none for PD).
     """
+
+
+class ComputedTorque(Controller):
+    """Computed torque with PD, the paper's eq. (13).
+
+    ``u = M(q) (a_d + K_D (v_d - v) + K_P (q_d - q)) + C(q, v) v + g(q)``.
+
+    Args: as :class:`Controller`; ``gains.ki`` must be zero.
+    """
+
+    TOML_TYPE = "computed-torque"
+    EXAMPLE = ("paper-pd-disturbed", {}, 1.0)
+    name = "computed torque, PD (eq. 13)"
+    integral = False

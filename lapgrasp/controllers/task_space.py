@@ -39,10 +39,24 @@ loop streams into its task metrics and records.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pinocchio as pin
+
+from .._io import show
+from ..analysis import ErrorLoop
+from ..exceptions import ControllerError, FrameNotFound, ScenarioError
+from ..schema import Key, read_keys
+from .base import MODEL_KEYS, OPTION_KEYS, Controller, Gains, format_gains
 
 if TYPE_CHECKING:
-    from .._typing import FloatArray
+    from collections.abc import Callable, Mapping
+
+    from .._typing import ArrayLike, FloatArray
+    from ..model import Robot
+    from ..references import Reference
+    from .base import GainLike
 
 NZ = 9
 USES_MASS = False
@@ -294,3 +308,206 @@ def output(K: FloatArray, lp: FloatArray, y: FloatArray) -> None:
         e = lp[LP_TROCAR + r] - K[1, r, ps] - lam * (K[2, r, ps] - K[1, r, ps])
         d2 += e * e
     y[3] = math.sqrt(d2)
+
+
+class TaskSpaceComputedTorque(Controller):
+    """Resolved-acceleration computed torque for the tip (:mod:`lapgrasp.controllers.task_space`).
+
+    With integral action, an optional remote centre of motion and orientation, and a null-space posture.
+
+    ``a_x = x_d'' + K_D (x_d' - x') + K_P (x_d - x) + K_I int(x_d - x)`` for the tip frame, stacked with the
+    two lateral rows of the RCM error (its own PD+I) and, if asked, the orientation rows; solved for the
+    joint acceleration by damped least squares, with a posture PD on the joint reference in the null
+    space; then ``u = rnea(q, v, a)``.
+
+    Args:
+        robot: The controller's model, with the frames ``tip_frame`` and, for the RCM, ``shaft`` and
+            ``wrist_pitch`` (the instrument axis runs from the first's origin to the second's).
+        path: The task reference, a callable ``t -> (x_d, v_d, a_d)``, each ``(T, 3)`` [m, m/s, m/s^2]
+            (:class:`lapgrasp.plan.TaskPath`).
+        kp, kd, ki: The tip's gains [1/s^2, 1/s, 1/s^3], a scalar or one per world axis; ``ki = 0``: PD.
+            Stable iff ``kp, kd > 0`` and ``kd kp > ki`` (Routh-Hurwitz, per axis).
+        rcm: The trocar point [m] in the world, or ``None`` (no RCM rows).
+        rcm_gains: ``(kp, kd, ki)`` of the RCM error; default the tip's (their first entries).
+        orientation: A constant target rotation (3 x 3) of the tip frame in the world, or ``None``.
+        orientation_gains: ``(kp, kd, ki)`` of the orientation error; default the tip's.
+        posture_kp, posture_kd: The null-space posture gains on the joint reference [1/s^2, 1/s].
+        damping: ``mu`` of the damped least squares, >= 0 (0: the exact pseudo-inverse, which fails at a
+            singularity).
+        tip_frame: The name of the tip's frame on ``robot``.
+        saturate: As :class:`Controller`.
+        allow_unstable: Warn instead of refusing gains that break Routh-Hurwitz (a study explores them).
+    """
+
+    TOML_TYPE = "task-space-computed-torque"
+    EXAMPLE = ("panda-trocar-suture", {}, 0.25)
+    #: The RCM's gains vary per point as three numbers: ``rcm_gains_kp``, ``rcm_gains_kd``, ``rcm_gains_ki``.
+    VECTORS = {"rcm_gains": ("kp", "kd", "ki")}
+    KEYS = {
+        "kp": Key("the tip's K_P, one number or one per world axis", "1/s^2", kind="xyz"),
+        "kd": Key("the tip's K_D", "1/s", kind="xyz"),
+        "ki": Key("the tip's K_I (0: PD)", "1/s^3", 0.0, "xyz"),
+        "rcm_gains": Key("(kp, kd, ki) of the RCM error, or one number for all three; default the tip's",
+                          "1/s^2, 1/s, 1/s^3", None, "vector"),
+        "orientation": Key('"initial": hold the tip\'s initial orientation (none if absent)', "", None, "text"),
+        "orientation_gains": Key("(kp, kd, ki) of the orientation error, or one number for all three; default the "
+                                 "tip's", "1/s^2, 1/s, 1/s^3", None, "vector"),
+        "posture_kp": Key("the null-space posture's K_P per joint", "1/s^2", 25.0),
+        "posture_kd": Key("the null-space posture's K_D per joint", "1/s", 10.0),
+        "damping": Key("mu of the damped least squares (0: the exact pseudo-inverse)", "", 1e-3, "number"),
+        "saturate": OPTION_KEYS["saturate"],
+    } | MODEL_KEYS
+    name = "task-space computed torque (resolved acceleration)"
+    integral = False
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], model: Robot, *, reference: Reference | None = None,
+                   path: Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]] | None = None,
+                   rcm: ArrayLike | None = None, tip_frame: str = "tip",
+                   q0: ArrayLike | None = None) -> TaskSpaceComputedTorque:
+        """The task-space law of a scenario's ``[controller]``, on the path and trocar of its ``[task]``, ``[rcm]``.
+
+        Args:
+            table: The ``[controller]`` table.
+            model: The model the law computes with.
+            reference: Unused: the posture's reference is the loop's joint reference.
+            path: The tip's path (``[task]``, :class:`lapgrasp.plan.TaskPath`).
+            rcm: The trocar point [m] (``[rcm] point``), or ``None``.
+            tip_frame: The tip's frame (``[robot] tip_frame``).
+            q0: The initial configuration [rad], where ``orientation = "initial"`` reads the tip's rotation.
+
+        Raises:
+            ScenarioError: a bad key, or ``orientation`` other than ``"initial"``.
+        """
+        table = cls.refuse_foreign(table)
+        if "orientation" in table and table["orientation"] != "initial":
+            raise ScenarioError(f'[controller] orientation must be "initial" (hold the tip\'s initial orientation), '
+                                f"got {show(table['orientation'])}")
+        args = read_keys(cls.SECTION, cls.KEYS, table, model.nv)
+        for key in MODEL_KEYS:
+            args.pop(key)
+        for key in ("rcm_gains", "orientation_gains"):  # one number stands for kp, kd and ki
+            if key in table and not isinstance(table[key], list):
+                args[key] = np.full(3, args[key][0])
+        if path is None:
+            raise ControllerError("a task-space law needs path, the tip's reference t -> (x_d, v_d, a_d)")
+        orientation = args.pop("orientation")
+        if orientation is not None:
+            if q0 is None:
+                raise ControllerError('orientation = "initial" needs q0, the configuration whose tip rotation to hold')
+            data = model.model.createData()
+            pin.framesForwardKinematics(model.model, data, np.asarray(q0, dtype=float))
+            orientation = data.oMf[model.frame_id(tip_frame)].rotation.copy()
+        return cls(model, path, rcm=rcm, tip_frame=tip_frame, orientation=orientation, **args)
+
+    def __init__(self, robot: Robot, path: Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]],
+                 kp: GainLike, kd: GainLike, ki: GainLike = 0.0,
+                 rcm: ArrayLike | None = None, rcm_gains: ArrayLike | None = None,
+                 orientation: ArrayLike | None = None, orientation_gains: ArrayLike | None = None,
+                 posture_kp: GainLike = 25.0, posture_kd: GainLike = 10.0, damping: float = 1e-3,
+                 tip_frame: str = "tip", *, saturate: bool = False, allow_unstable: bool = False) -> None:
+        if not callable(path):
+            raise ControllerError("path must be a callable t -> (x_d, v_d, a_d), such as lapgrasp.plan.TaskPath")
+        self.path = path
+        self.task_gains = Gains.of(3, kp, kd, ki)
+        self.task_gains.validate(integral=bool(np.any(self.task_gains.ki)), allow_unstable=allow_unstable)
+        frames = [tip_frame, FRAMES[1], FRAMES[2]]
+        for name in frames[:1] + (frames[1:] if rcm is not None else []):
+            if not robot.model.existFrame(name):
+                raise FrameNotFound(name, [f.name for f in robot.model.frames])
+        if rcm is None and not all(robot.model.existFrame(f) for f in frames[1:]):
+            frames[1:] = [tip_frame, tip_frame]  # no instrument axis: its rows are off anyway
+        self.task_frames = tuple(int(robot.model.getFrameId(f)) for f in frames)
+        self.tip_frame = tip_frame
+        self.rcm = None if rcm is None else _point("rcm", rcm)
+        tip = self.task_gains
+        self.rcm_gains = _triple("rcm_gains", rcm_gains, tip, allow_unstable=allow_unstable)
+        self.orientation = None if orientation is None else _rotation("orientation", orientation)
+        self.orientation_gains = _triple("orientation_gains", orientation_gains, tip, allow_unstable=allow_unstable)
+        if not (np.isfinite(damping) and damping >= 0):
+            raise ControllerError(f"damping must be >= 0 (the least squares' mu), got {damping}")
+        self.damping = float(damping)
+        super().__init__(robot, Gains.of(robot.nv, posture_kp, posture_kd), saturate=saturate)
+        lp = np.zeros(LP_SIZE)
+        lp[LP_KP:LP_KP + 3] = tip.kp
+        lp[LP_KD:LP_KD + 3] = tip.kd
+        lp[LP_KI:LP_KI + 3] = tip.ki
+        lp[LP_RCM_KP:LP_RCM_KI + 1] = self.rcm_gains
+        if self.rcm is not None:
+            lp[LP_RCM_ON] = 1.0
+            lp[LP_TROCAR:LP_TROCAR + 3] = self.rcm
+        if self.orientation is not None:
+            lp[LP_ORI_ON] = 1.0
+            lp[LP_ORI_TARGET:LP_ORI_TARGET + 9] = self.orientation.ravel()
+        lp[LP_ORI_KP:LP_ORI_KI + 1] = self.orientation_gains
+        lp[LP_DAMPING] = self.damping
+        self.law_parameters = lp
+
+    def error_loops(self) -> list[ErrorLoop]:
+        """The tip's three axes, the RCM's and the orientation's loops when they are on, and the posture's."""
+        tip = [ErrorLoop.pid(f"the tip's {axis} axis", float(kp), float(kd), float(ki)) for axis, kp, kd, ki in
+               zip("xyz", self.task_gains.kp, self.task_gains.kd, self.task_gains.ki, strict=True)]
+        extra = [ErrorLoop.pid(what, float(g[0]), float(g[1]), float(g[2])) for what, g, on in
+                 (("the RCM", self.rcm_gains, self.rcm is not None),
+                  ("the orientation", self.orientation_gains, self.orientation is not None)) if on]
+        posture = [ErrorLoop.pid(f"the posture of joint {name!r}", float(kp), float(kd)) for name, kp, kd in
+                   zip(self.robot.joint_names, self.gains.kp, self.gains.kd, strict=True)]
+        return tip + extra + posture
+
+    def _state_size(self, robot: Robot) -> int:
+        return NZ
+
+    def point_values(self) -> dict[str, FloatArray]:
+        """As the base class's, with the RCM's gains as they are (the tip's first entries by default)."""
+        return super().point_values() | {"rcm_gains": self.rcm_gains.copy()}
+
+    def task_reference(self, t: ArrayLike) -> FloatArray:
+        """The task reference ``(x_d, v_d, a_d)`` at times ``t``, ``(T, 9)``, checked finite.
+
+        Args:
+            t: The times [s].
+        """
+        x, v, a = (np.atleast_2d(np.asarray(y, float)) for y in self.path(np.asarray(t, float)))
+        out = np.hstack([x, v, a])
+        if out.shape != (np.size(t), 9) or not np.all(np.isfinite(out)):
+            raise ControllerError(f"the task path gave {out.shape} values (or non-finite ones) for {np.size(t)} "
+                                  "times; it must give (x_d, v_d, a_d), each (T, 3), finite")
+        return out
+
+    def describe(self) -> str:
+        """One line naming the controller, its gains and its tasks."""
+        g = self.task_gains
+        parts = [f"kp={format_gains(g.kp)}", f"kd={format_gains(g.kd)}"]
+        if np.any(g.ki):
+            parts.append(f"ki={format_gains(g.ki)}")
+        if self.rcm is not None:
+            parts.append("RCM at [" + ", ".join(f"{x:.4g}" for x in self.rcm) + "] m")
+        if self.orientation is not None:
+            parts.append("orientation")
+        return f"{self.name} ({', '.join(parts)}, damping {self.damping:g})"
+
+
+
+def _point(name: str, value: ArrayLike) -> FloatArray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ControllerError(f"{name} must be a point [x, y, z] in metres, got {value!r}")
+    return arr
+
+
+def _triple(name: str, value: ArrayLike | None, default: Gains, *, allow_unstable: bool) -> FloatArray:
+    """``(kp, kd, ki)`` of a sub-task, checked by Routh-Hurwitz; default the tip's first entries."""
+    if value is None:
+        return np.array([default.kp[0], default.kd[0], default.ki[0]])
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ControllerError(f"{name} must be (kp, kd, ki), three numbers, got {value!r}")
+    Gains.of(1, *arr).validate(integral=bool(arr[2]), allow_unstable=allow_unstable)
+    return arr
+
+
+def _rotation(name: str, value: ArrayLike) -> FloatArray:
+    R = np.asarray(value, dtype=float)
+    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or not np.linalg.det(R) > 0:
+        raise ControllerError(f"{name} must be a rotation matrix (3 x 3, orthonormal, det +1)")
+    return R

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from . import pd
+from .base import INTEGRAL_KEYS, MODEL_KEYS, OPTION_KEYS, PD_KEYS, Controller
 
 if TYPE_CHECKING:
     from .._typing import FloatArray
@@ -65,3 +66,19 @@ def torque_per_state(ki: FloatArray, mass_diagonal: FloatArray) -> FloatArray:
         mass_diagonal: ``M_jj(q)`` per joint [kg m^2]; unused here (the state is a torque already).
     """
     return 1.0 + 0.0 * ki
+
+
+class ComputedTorqueTorqueIntegral(Controller):
+    """Computed torque with integral action in torque space.
+
+    ``u = rnea(q, v, a_d + K_D e' + K_P e) + tau_I``, ``tau_I' = M(q) K_I e``:
+    ``tau_I`` settles at ``-d`` for a constant ``d`` whatever ``M(q)`` does.
+
+    Args: as :class:`Controller`; the gains are validated by Routh-Hurwitz.
+    """
+
+    TOML_TYPE = "computed-torque-torque-integral"
+    EXAMPLE = ("paper-fig8", {"type": "computed-torque-torque-integral"}, 1.0)
+    KEYS = PD_KEYS | INTEGRAL_KEYS | OPTION_KEYS | MODEL_KEYS
+    name = "computed torque + integral, torque level"
+    integral = True

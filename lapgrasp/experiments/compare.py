@@ -68,7 +68,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .._typing import FloatArray
 
 #: The model scales of the model-error condition (controller's model / plant's).
-MISMATCH = (0.5, 0.75, 1.0, 1.25, 1.5)
+MODEL_SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)
 
 
 @dataclass(frozen=True)
@@ -214,8 +214,8 @@ class Comparison:
             ("saturation_overshoot", "saturated step: overshoot [rad]", "{:.3g}"),
             ("saturation_settling", "saturated step: time into band [s]", "{:.3g}"),
             ("saturation_swing", "saturated step: held joint's swing [rad]", "{:.3g}"),
-            ("model_error_low", f"model x{MISMATCH[0]:g}: residual [rad]", "{:.2e}"),
-            ("model_error_high", f"model x{MISMATCH[-1]:g}: residual [rad]", "{:.2e}"),
+            ("model_error_low", f"model x{MODEL_SCALES[0]:g}: residual [rad]", "{:.2e}"),
+            ("model_error_high", f"model x{MODEL_SCALES[-1]:g}: residual [rad]", "{:.2e}"),
             ("model_error_worst", "worst over model x0.5-1.5 [rad]", "{:.2e}"),
         ]
         return markdown_table(self.rows, cols)
@@ -358,7 +358,7 @@ def _run_one(plant_key: str, kind_index: int, *, short: bool) -> tuple[dict[str,
     row["saturation_swing"] = float(np.abs(res.error[:, 1:]).max()) if sat.nv > 1 else None
 
     residuals = {}
-    for scale in (MISMATCH[0], 1.0, MISMATCH[-1]) if short else MISMATCH:
+    for scale in (MODEL_SCALES[0], 1.0, MODEL_SCALES[-1]) if short else MODEL_SCALES:
         if scale == 1.0:
             residuals[scale] = row["constant_residual"]
             continue
@@ -367,7 +367,7 @@ def _run_one(plant_key: str, kind_index: int, *, short: bool) -> tuple[dict[str,
         residuals[scale] = res.error_after(plant.settle)
     curves["model"] = residuals
     row["model_error"] = {f"{s:g}": v for s, v in residuals.items()}
-    row["model_error_low"], row["model_error_high"] = residuals[MISMATCH[0]], residuals[MISMATCH[-1]]
+    row["model_error_low"], row["model_error_high"] = residuals[MODEL_SCALES[0]], residuals[MODEL_SCALES[-1]]
     row["model_error_worst"] = max(residuals.values())
     return row, curves
 

@@ -37,10 +37,9 @@ from ..results import DEFAULT_HOLD, rejection_header, rejection_note, rejection_
 from ..scenarios import load_scenario
 from ..studies import (
     MAX_POINTS,
-    RCM_GAINS,
-    TASK_AXES,
     Study,
     from_mapping,
+    law_columns,
     parts_dir,
     run_rows,
 )
@@ -52,6 +51,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
 
     from .._typing import BoolArray, FloatArray
+    from ..controllers.base import Controller
 
 PAPER_GAINS = {"paper Fig. 7": (2.4, 4.2, 1.0), "paper Fig. 8": (12.0, 21.0, 5.0)}
 
@@ -101,7 +101,7 @@ def read_results(path: str | Path) -> tuple[Study, pd.DataFrame]:
 
 #: The robustness figure's x axes, in order of preference: the first the study varies is drawn.
 ROBUSTNESS = {"disturbance_scale": "disturbance magnitude (x the base)",
-              "mismatch": "model error: the controller's inertial parameters (x the plant's)",
+              "model_scale": "model error: the controller's inertial parameters (x the plant's)",
               "effort_scale": "effort limits (x the base)", "amplitude_scale": "reference amplitude (x the base)"}
 
 REQUIRED = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
@@ -115,7 +115,7 @@ def _nominal(df: pd.DataFrame, *, ok_only: bool = True) -> pd.DataFrame:
     """
     ok = df[df["status"] == "ok"] if ok_only else df
     mask = np.ones(len(ok), bool)
-    for key in ("disturbance_scale", "amplitude_scale", "mismatch"):
+    for key in ("disturbance_scale", "amplitude_scale", "model_scale"):
         values = ok[key].to_numpy()
         if values.size:
             mask &= values == values[np.argmin(np.abs(values - 1.0))]
@@ -171,14 +171,37 @@ def _run_nominal(study: Study, gains: dict[str, dict[str, float]]) -> list[dict[
     """
     import pandas as pd
 
-    nominal = dict(study.points.iloc[0].to_dict(), disturbance_scale=1.0, amplitude_scale=1.0, mismatch=1.0,
+    nominal = dict(study.points.iloc[0].to_dict(), disturbance_scale=1.0, amplitude_scale=1.0, model_scale=1.0,
                    effort_scale=1.0, point=-1)
     if "payload_mass" in nominal:
         nominal["payload_mass"] = study.base.build().settings["payload"].mass
     out = run_rows(study, pd.DataFrame([nominal | g for g in gains.values()]), threads=2)
+    keys = _gain_keys(study.base.build().controller)
     for row, label in zip(out, gains, strict=True):
         row["label"] = label
+        row.update(_report_gains(pd.DataFrame([row]), keys).iloc[0].to_dict())
     return out
+
+
+def _gain_keys(controller: Controller) -> dict[str, tuple[str, ...]]:
+    """The law's columns the report's ``k_p``, ``k_d`` and ``k_i`` are, one per joint (or tip axis).
+
+    The adaptive law's ``k_p`` is its ``Lambda``; a law without integral action has no ``k_i`` columns (empty).
+    """
+    columns = law_columns(controller)
+    kp = "kp" if "kp" in columns else "lambda"
+    return {gain: tuple(columns.get(key, ())) for gain, key in (("kp", kp), ("kd", "kd"), ("ki", "ki"))}
+
+
+def _report_gains(df: pd.DataFrame, keys: Mapping[str, tuple[str, ...]]) -> pd.DataFrame:
+    """``df`` with the report's gain columns ``kp_<entry>``, ``kd_<entry>``, ``ki_<entry>`` (``k_i = 0`` if none)."""
+    entries = [c.removeprefix("kp_").removeprefix("lambda_") for c in keys["kp"]]
+    added = {}
+    for gain, columns in keys.items():
+        for entry, column in zip(entries, columns or [None] * len(entries), strict=True):
+            if f"{gain}_{entry}" not in df.columns or column not in (None, f"{gain}_{entry}"):
+                added[f"{gain}_{entry}"] = df[column] if column is not None else 0.0
+    return df.assign(**added) if added else df
 
 
 def paper_points(study: Study) -> list[dict[str, Any]]:
@@ -190,9 +213,9 @@ def paper_points(study: Study) -> list[dict[str, Any]]:
     Returns:
         One result row per gain set, with its ``label``.
     """
-    joints = study.base.build().robot.joint_names
-    return _run_nominal(study, {label: {f"{g}_{j}": x for j in joints for g, x in zip(("kp", "kd", "ki"), gains,
-                                                                                       strict=True)}
+    keys = _gain_keys(study.base.build().controller)  # the law's columns of each gain (PD: no k_i)
+    return _run_nominal(study, {label: {column: x for g, x in zip(("kp", "kd", "ki"), gains, strict=True)
+                                        for column in keys[g]}
                                 for label, gains in PAPER_GAINS.items()})
 
 
@@ -211,11 +234,11 @@ def base_point(study: Study) -> list[dict[str, Any]]:
     controller = study.base.build().controller
     if not isinstance(controller, TaskSpaceComputedTorque):
         raise StudyError(f"{study.base.name}: a base point needs a task-space law, not {type(controller).__name__}")
+    columns = law_columns(controller)  # kp_x, ..., rcm_gains_kp, ...: the base's own values of each
     g = controller.task_gains
-    gains = {f"{name}_{axis}": float(getattr(g, name)[k]) for k, axis in enumerate(TASK_AXES)
-             for name in ("kp", "kd", "ki")}
-    if controller.rcm is not None:
-        gains |= dict(zip(RCM_GAINS, map(float, controller.rcm_gains), strict=True))
+    gains = {column: float(value)
+             for key, values in (("kp", g.kp), ("kd", g.kd), ("ki", g.ki), ("rcm_gains", controller.rcm_gains))
+             for column, value in zip(columns[key], values, strict=True)}
     return _run_nominal(study, {f"{study.base.name} (base)": gains})
 
 
@@ -236,7 +259,9 @@ def write_report(results: str | Path, out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     task = study.task_space
-    j0 = TASK_AXES[0] if task else study.base.build().robot.joint_names[0]
+    keys = _gain_keys(study.base.build().controller)
+    df = _report_gains(df, keys)  # k_p, k_d, k_i per joint (or tip axis): the law's, k_i = 0 without
+    j0 = keys["kp"][0].removeprefix("kp_").removeprefix("lambda_")
     # what a gain set is judged by: the rejection time (joint space) or the tip's settled error (task space)
     primary, primary_label = (("tip_error_after_settling", "tip error after settling [m]") if task else
                               ("rejection_time", f"rejection time to {study.band:g} rad, held the last "

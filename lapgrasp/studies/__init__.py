@@ -1,8 +1,8 @@
 """Gain studies: thousands of closed loops, on a laptop or a Dask cluster, resumable.
 
-A study runs a base scenario at many points of a parameter space: gains (all
-joints, or one joint: ``kp_wrist_pitch``), disturbance magnitude, reference
-amplitude and frequency, and model error. Points are sampled on a grid, at
+A study runs a base scenario at many points of a parameter space: any key its law varies per point (its gains on all
+joints or one, ``kp_wrist_pitch``, its model error ``model_scale``, ...), disturbance magnitude, reference
+amplitude and frequency. Points are sampled on a grid, at
 random or by Latin hypercube (scipy), from a seed, and run in chunks by the
 batched simulator (:mod:`lapgrasp.batch`); a chunk is the unit of work an
 executor hands out: in this process (default), in local processes, or on a
@@ -68,17 +68,17 @@ Study file (TOML)::
     disturbance_scale = { values = [0.5, 1.0, 2.0] }   # x the base disturbance
     amplitude_scale = { values = [1.0] }               # x the base sinusoid's amplitude
     omega = { values = [1.0] }                         # the base sinusoid's frequency [rad/s]
-    mismatch = { values = [1.0] }                      # controller inertias x this (model error)
-    ko = { values = [20.0, 200.0] }                    # observer laws: K_O [1/s] (ko_<joint> per joint)
+    model_scale = { values = [1.0] }                   # controller inertias x this (model error)
+    observer_gain = { values = [20.0, 200.0] }         # observer laws: K_O [1/s] (observer_gain_<joint>)
     effort_scale = { values = [0.5, 1.0] }             # saturating bases: x the effort limits
     payload_mass = { values = [0.5, 2.0] }             # bases with a [payload]: its mass [kg]
 
 A task-space base (``trocar-gains``: ``panda-trocar-suture``) varies its tip's gains instead, on every world
 axis or one (``kp_x``, ``kd_y``, ``ki_z``; ``ki = 0`` is PD), and its RCM's::
 
-    rcm_kp = { values = [40000.0, 67500.0] }           # bases with an [rcm]: the RCM's gains
-    rcm_kd = { values = [450.0] }
-    rcm_ki = { values = [3375000.0] }
+    rcm_gains_kp = { values = [40000.0, 67500.0] }     # the RCM's gains
+    rcm_gains_kd = { values = [450.0] }
+    rcm_gains_ki = { values = [3375000.0] }
 
 and its table adds the tip and RCM errors measured as the loop ran (:data:`lapgrasp.loop.TASK_METRICS`).
 
@@ -93,22 +93,18 @@ from ..exceptions import StudyError  # the error every step of a study raises
 from .executors import SCHEDULER_TIMEOUT, check_scheduler, run_chunk, run_rows, run_study, run_study_chunk, worker_count
 from .spec import (
     COLUMNS,
-    GAINS,
     KEY_PARTS,
     MAX_POINTS,
     MAX_STUDY_FILE_BYTES,
     METHODS,
-    OPTIONAL,
-    PARAMETERS,
-    RCM_GAINS,
-    SHARED,
+    SETUP,
     STUDY_DIR,
-    TASK_AXES,
     Study,
     estimate_bytes,
     from_mapping,
     json_schema,
     lapgrasp_version,
+    law_columns,
     load_study,
     metric_names,
     shipped_studies,
@@ -116,9 +112,9 @@ from .spec import (
 from .store import Store, lock_path, parts_dir
 
 __all__ = [
-    "COLUMNS", "GAINS", "KEY_PARTS", "MAX_POINTS", "MAX_STUDY_FILE_BYTES", "METHODS", "OPTIONAL", "PARAMETERS",
-    "RCM_GAINS", "SCHEDULER_TIMEOUT", "SHARED", "STUDY_DIR", "Store", "Study", "StudyError", "TASK_AXES",
-    "check_scheduler", "estimate_bytes", "from_mapping", "json_schema", "lapgrasp_version", "load_study",
+    "COLUMNS", "KEY_PARTS", "MAX_POINTS", "MAX_STUDY_FILE_BYTES", "METHODS", "SCHEDULER_TIMEOUT", "SETUP",
+    "STUDY_DIR", "Store", "Study", "StudyError", "check_scheduler", "estimate_bytes", "from_mapping", "json_schema",
+    "lapgrasp_version", "law_columns", "load_study",
     "lock_path", "metric_names", "parts_dir", "run_chunk", "run_rows", "run_study", "run_study_chunk",
     "shipped_studies", "worker_count",
 ]

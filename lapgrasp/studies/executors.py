@@ -9,11 +9,11 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar, cast
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from .._io import first_line, require, show
 from ..exceptions import StudyError
-from .spec import RCM_GAINS, TASK_AXES, Study, from_mapping, metric_names
+from .spec import Study, from_mapping, law_columns, metric_names
 from .store import Store
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -24,8 +24,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from distributed import Client, LocalCluster
     from distributed.security import Security
 
-    from .._typing import FloatArray
-    from ..controllers import AdaptiveComputedTorque, TaskSpaceComputedTorque
 
 #: What a task of :func:`map_processes` returns.
 _R = TypeVar("_R")
@@ -105,36 +103,18 @@ def run_rows(study: Study, rows: pd.DataFrame, threads: int) -> list[dict[str, A
     from ..batch import simulate_batch
 
     robot, controller, reference, disturbance, kwargs = study.base.build()
-    task = bool(controller.task_frames)
-    joints = TASK_AXES if task else robot.joint_names
-
-    def gains(gain: str) -> FloatArray:
-        return cast("FloatArray", rows[[f"{gain}_{j}" for j in joints]].to_numpy(dtype=float).T)  # (n, N), (3, N)
-
+    overrides = {key: rows[columns].to_numpy(dtype=float).T for key, columns in law_columns(controller).items()}
     limit = controller.limit
-    saturate = limit is not None
-    adaptive = controller.law_file == "adaptive"
     extra: dict[str, Any] = {}
-    if adaptive:
-        adaptive_law = cast("AdaptiveComputedTorque", controller)  # the adaptive law's class
-        extra.update(gamma=adaptive_law.gamma, bound_scale=adaptive_law.bound_scale)
-    if task and cast("TaskSpaceComputedTorque", controller).rcm is not None:  # a task-space law is one
-        extra.update(rcm_gains=rows[list(RCM_GAINS)].to_numpy(dtype=float).T)
     if kwargs.get("payload") is not None:
         extra.update(payload=kwargs["payload"], payload_mass=rows["payload_mass"].to_numpy(dtype=float))
-    result = simulate_batch(  # a task-space law is given whole: its path and trocar are every point's
-        robot, controller if task else type(controller), gains("kp"), gains("kd"),
-        gains("ki") if controller.integral or adaptive or task else 0.0,
-        reference, disturbance, kwargs["duration"], kwargs["dt"],
+    result = simulate_batch(
+        robot, controller, overrides, reference, disturbance, kwargs["duration"], kwargs["dt"],
         disturbance_scale=rows["disturbance_scale"].to_numpy(dtype=float),
         amplitude_scale=rows["amplitude_scale"].to_numpy(dtype=float),
         omega=rows["omega"].to_numpy(dtype=float) if hasattr(reference, "omega") else None,
-        mismatch=rows["mismatch"].to_numpy(dtype=float),
-        observer_gain=gains("ko") if controller.momentum else None,
         effort_limit=limit[:, None] * rows["effort_scale"].to_numpy(dtype=float)[None, :]
         if limit is not None else None,
-        saturate=saturate, anti_windup=controller.anti_windup, tracking_time=controller.tracking_time,
-        feedforward=controller.feedforward,
         integrator=kwargs["integrator"], control_dt=kwargs["control_dt"], q0=kwargs["q0"], v0=kwargs["v0"],
         start=kwargs["start"],
         band=study.band, threads=threads, backend=kwargs.get("backend", "compiled"), **extra,

@@ -22,7 +22,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
     from .._typing import FloatArray
-    from ..controllers import Controller, TaskSpaceComputedTorque
+    from ..controllers.base import Controller
+    from ..model import Robot
     from ..parameters import Payload
     from ..references import Reference
 
@@ -30,16 +31,15 @@ if TYPE_CHECKING:  # pragma: no cover
 
 STUDY_DIR = Path(__file__).resolve().parent
 METHODS = ("grid", "random", "lhs")
-SHARED = ("disturbance_scale", "amplitude_scale", "omega", "mismatch", "effort_scale")
-#: Parameters a base scenario may offer: the mass [kg] of its ``[payload]`` (a column only when it has one).
-OPTIONAL = ("payload_mass",)
-#: Per-joint parameters: the gains and the observer gain K_O [1/s] (``ko``, observer laws only). A task-space
-#: base's gains are its tip's, per world axis (``kp_x``...), with no ``ko``.
-GAINS = ("kp", "kd", "ki", "ko")
-#: The world axes a task-space base's tip gains are per.
-TASK_AXES = ("x", "y", "z")
-#: A task-space base's RCM gains (bases with an ``[rcm]`` only), one each.
-RCM_GAINS = ("rcm_kp", "rcm_kd", "rcm_ki")
+#: What a study may vary beside its law's keys: the setup's parameters, each a column of every study but
+#: ``payload_mass`` (a column only when the base has a ``[payload]``), and what each is.
+SETUP = {
+    "disturbance_scale": "the base disturbance x this",
+    "amplitude_scale": "the base sinusoid's amplitude x this",
+    "omega": "the base sinusoid's frequency [rad/s]",
+    "effort_scale": "the effort limits x this (bases that saturate)",
+    "payload_mass": "the payload's mass [kg] (bases with a [payload])",
+}
 _TOP = {"name", "description", "base", "method", "samples", "seed", "chunk_size", "duration", "integrator", "band",
         "parameters"}
 _RANGE = {"values", "min", "max", "count", "log"}
@@ -59,13 +59,10 @@ KEY_PARTS = ("study spec", "base scenario", "robot description", "lapgrasp versi
 #: Columns of the results table, after the point id and its parameters.
 COLUMNS = {
     "point": "the point's index in the study",
-    "kp_<joint>, kd_<joint>, ki_<joint>, ko_<joint>": "the gains the point ran with, per joint [1/s^2, 1/s, 1/s^3]"
-                                                      " and the observer gain [1/s] (0 without an observer); "
-                                                      "for the adaptive law Lambda [1/s], K_D [N m s/rad] and "
-                                                      "K_I [N m/rad]",
-    "kp_x, kd_x, ki_x, ... (task-space bases)": "the tip's gains per world axis [1/s^2, 1/s, 1/s^3]",
-    "rcm_kp, rcm_kd, rcm_ki": "a task-space base's RCM gains [1/s^2, 1/s, 1/s^3] (bases with an [rcm])",
-    "disturbance_scale, amplitude_scale, omega, mismatch, effort_scale": "the point's other parameters",
+    "<key>, <key>_<entry>": "every key the base's law varies per point (Controller.point_keys: its gains, "
+                            "observer gain, filter time, model_scale, ...), one column per joint (<key>_<joint>), "
+                            "world axis (<key>_x) or named entry (rcm_gains_kp): what the point ran with",
+    "disturbance_scale, amplitude_scale, omega, effort_scale": "the point's setup parameters",
     "payload_mass": "the payload's mass [kg] (bases with a [payload] only)",
     "rms_error, max_error, error_after_settling": "[rad], over all joints",
     "rejection_time": "[s] from the base's event (a grasp, a step's onset; else the start) to entering the band "
@@ -76,7 +73,7 @@ COLUMNS = {
     "saturated_fraction": "fraction of samples with a command at its limit",
     "tip_rms_error, tip_max_error, tip_error_after_settling, rcm_rms_error, rcm_max_error":
         "a task-space base's tip error |x_d - x| and RCM error [m], measured on the plant as the loop runs",
-    "stable": "Routh-Hurwitz k_d k_p > k_i at every joint (a task-space base: every tip axis and the RCM)",
+    "stable": "every error loop the law closes decays on the nominal model (Controller.stable: Routh-Hurwitz)",
     "diverged": "the state became non-finite",
     "status": "ok, diverged or failed",
     "reason": "why a point failed or diverged",
@@ -84,22 +81,30 @@ COLUMNS = {
 }
 
 
-#: What each parameter a study may vary is, for the schema reference and editors.
-PARAMETERS = {
-    "kp": "k_p [1/s^2] on every joint (kp_<joint>: one; a task-space base: the tip's, kp_<axis>; adaptive: Lambda)",
-    "kd": "k_d [1/s] on every joint (kd_<joint>: one; a task-space base: the tip's; adaptive: K_D [N m s/rad])",
-    "ki": "k_i [1/s^3] on every joint (ki_<joint>: one; a task-space base: the tip's, 0 for PD; adaptive: K_I)",
-    "ko": "the observer gain K_O [1/s] (observer laws; ko_<joint>: one joint)",
-    "rcm_kp": "the RCM's k_p [1/s^2] (task-space bases with an [rcm])",
-    "rcm_kd": "the RCM's k_d [1/s] (task-space bases with an [rcm])",
-    "rcm_ki": "the RCM's k_i [1/s^3] (task-space bases with an [rcm])",
-    "disturbance_scale": "the base disturbance x this",
-    "amplitude_scale": "the base sinusoid's amplitude x this",
-    "omega": "the base sinusoid's frequency [rad/s]",
-    "mismatch": "the controller's inertial parameters x this (model error)",
-    "effort_scale": "the effort limits x this (bases that saturate)",
-    "payload_mass": "the payload's mass [kg] (bases with a [payload])",
-}
+def parameters() -> dict[str, str]:
+    """Every parameter a study may vary, with what it is: each law's point keys (by the laws found) and :data:`SETUP`.
+
+    A base's law decides which of them it takes (:func:`law_columns`).
+    """
+    from ..controllers.registry import CONTROLLERS
+
+    meanings: dict[str, dict[str, list[str]]] = {}  # key -> what it is -> the laws it is that in
+    for law in CONTROLLERS.values():
+        for key, spec in law.point_keys().items():
+            what = spec.doc + (f" [{spec.unit}]" if spec.unit else "")
+            meanings.setdefault(key, {}).setdefault(what, []).append(str(law.TOML_TYPE))
+    out = {key: "; ".join(f"{what} ({', '.join(laws)})" for what, laws in by.items())
+           for key, by in meanings.items()}
+    return out | SETUP
+
+
+def law_columns(controller: Controller) -> dict[str, list[str]]:
+    """The table's columns of each key the law varies per point: ``<key>_<entry>`` per entry, else ``<key>``.
+
+    Args:
+        controller: The base's controller.
+    """
+    return {key: [f"{key}_{e}" for e in controller.entries(key)] or [key] for key in controller.point_keys()}
 
 
 def json_schema() -> dict[str, Any]:
@@ -113,8 +118,8 @@ def json_schema() -> dict[str, Any]:
             "properties": {"values": {"type": "array", "items": number, "minItems": 1}, "min": number,
                            "max": number, "count": {"type": "integer", "minimum": 1}, "log": {"type": "boolean"}},
             "anyOf": [{"required": ["values"]}, {"required": ["min", "max"]}]}
-    named = {key: dict(axis, description=PARAMETERS[key]) for key in (*GAINS, *RCM_GAINS, *SHARED, *OPTIONAL)}
-    gains = "|".join(GAINS)
+    named = {key: dict(axis, description=doc) for key, doc in parameters().items()}
+    keys = "|".join(k for k in named if k not in SETUP)
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "lapgrasp study",
         "description": "A lapgrasp study file (TOML); generated by `make schema`.",
@@ -133,7 +138,7 @@ def json_schema() -> dict[str, Any]:
             "band": {"type": "number", "exclusiveMinimum": 0,
                      "description": "the rejection band [rad] (default: the base's, else 0.01)"},
             "parameters": {"type": "object", "minProperties": 1, "properties": named,
-                           "patternProperties": {f"^({gains})_.+$": axis}, "additionalProperties": False},
+                           "patternProperties": {f"^({keys})_.+$": axis}, "additionalProperties": False},
         },
     }
 
@@ -346,18 +351,11 @@ def from_mapping(spec: Mapping[str, Any], name: str = "study", max_points: int |
 
     base = _load_base(spec)
     robot, controller, reference, disturbance, base_kwargs = base.build()
-    task = bool(controller.task_frames)
-    task_law = cast("TaskSpaceComputedTorque", controller) if task else None  # a task-space law is one
-    joints = list(TASK_AXES) if task else robot.joint_names  # what the gain columns are per
-    gain_names = GAINS[:3] if task else GAINS
     payload: Payload | None = base_kwargs.get("payload")
-    rcm = task_law is not None and task_law.rcm is not None
-    _check_parameters(base, controller, axes, joints=joints, gain_names=gain_names, task=task, rcm=rcm,
-                      payload=payload)
-    _check_values(axes)
+    _check_parameters(base, controller, axes, payload=payload)
+    _check_values(robot, controller, axes)
     table = _sample(axes, method, count, seed)
-    columns = _columns(table, count, controller, task_law, reference, payload, joints=joints, gain_names=gain_names,
-                       rcm=rcm)
+    columns = _columns(table, count, base, controller, reference, payload)
     return Study(str(spec.get("name", name)), spec, base, pd.DataFrame(columns), max_points)
 
 
@@ -408,44 +406,58 @@ def _point_count(spec: Mapping[str, Any], axes: Mapping[str, Mapping[str, Any]],
     return samples, "samples"
 
 
-def _check_parameters(base: Scenario, controller: Controller, axes: Mapping[str, Any], *, joints: list[str],
-                      gain_names: tuple[str, ...], task: bool, rcm: bool, payload: Payload | None) -> None:
+def _check_parameters(base: Scenario, controller: Controller, axes: Mapping[str, Any], *,
+                      payload: Payload | None) -> None:
     """Refuse a parameter the base scenario does not have, or cannot vary."""
-    allowed = set(gain_names) | set(SHARED) | set(OPTIONAL) | {f"{g}_{j}" for g in gain_names for j in joints} \
-        | (set(RCM_GAINS) if rcm else set())
+    columns = law_columns(controller)
+    allowed = set(columns) | {c for cs in columns.values() for c in cs} | set(SETUP)
     if "model" in base.spec["controller"]:
         raise StudyError(f"the base scenario {base.name!r} gives its controller a model "
                          f"({base.spec['controller']['model']}); a study runs the robot's own, scaled per point "
-                         "by mismatch: drop [controller] model")
+                         "by model_scale: drop [controller] model")
     if "payload_mass" in axes and payload is None:
         raise StudyError(f"the base scenario {base.name!r} has no [payload]: payload_mass needs one")
-    adaptive = controller.law_file == "adaptive"
     for key in axes:
         if key not in allowed:
-            hint = (" (a task-space base's gains are its tip's, kp_<axis> per axis x, y, z)" if task else
-                    " (per-joint gains are kp_<joint>, with joints " + ", ".join(joints) + ")")
-            names = ", ".join(gain_names + (RCM_GAINS if rcm else ()) + SHARED + OPTIONAL)
-            raise StudyError(f"unknown parameter {show(key)}; allowed: {names}{hint}")
-    if not controller.integral and not adaptive and not task and any(k == "ki" or k.startswith("ki_")
-                                                                     for k in axes):
-        raise StudyError(f"the base controller ({type(controller).__name__}) has no integral action: drop ki")
-    if not controller.momentum and any(k == "ko" or k.startswith("ko_") for k in axes):
-        raise StudyError(f"the base controller ({type(controller).__name__}) has no observer: drop ko")
+            per_entry = [f"{k}_{columns[k][0].removeprefix(k + '_')}" for k in columns if columns[k] != [k]]
+            raise StudyError(f"unknown parameter {show(key)} for the base's {controller.TOML_TYPE!r}; allowed: "
+                             f"{', '.join([*columns, *SETUP])} (one entry: " + ", ".join(per_entry[:3])
+                             + ", ...)")
     if controller.limit is None and "effort_scale" in axes:
         raise StudyError(f"the base scenario {base.name!r} does not saturate: effort_scale needs "
                          "[controller] saturate = true")
 
 
-def _check_values(axes: Mapping[str, Mapping[str, Any]]) -> None:
-    """Refuse negative gains and scales, and scales, frequencies and masses that are not positive."""
-    for key, axis in axes.items():
-        values = axis["values"] if "values" in axis else [axis["min"], axis["max"]]
-        if (key in GAINS or key[:2] in GAINS or key in RCM_GAINS) and min(values) < 0:
-            raise StudyError(f"[parameters] {key} has negative gains: gains must be > 0")
-        if key in ("disturbance_scale",) and min(values) < 0:
-            raise StudyError(f"[parameters] {key} must be >= 0")
-        if key in ("mismatch", "amplitude_scale", "omega", "effort_scale", "payload_mass") and min(values) <= 0:
-            raise StudyError(f"[parameters] {key} must be > 0")
+def _check_values(robot: Robot, controller: Controller, axes: Mapping[str, Mapping[str, Any]]) -> None:
+    """Refuse values the law or the setup refuses, each value of each axis tried on its own, before any point runs.
+
+    A law's key is tried by the law itself (:meth:`~lapgrasp.controllers.Controller.at_point`, the base's values
+    elsewhere); combinations (Routh-Hurwitz across gains) are what a study explores, and are reported, not refused.
+    """
+    columns = law_columns(controller)
+    owner = {c: k for k, cs in columns.items() for c in cs} | {k: k for k in columns}
+    base_values = controller.point_values()
+    for name, axis in axes.items():
+        values = sorted(set(axis["values"] if "values" in axis else [axis["min"], axis["max"]]))
+        if name in SETUP:
+            if (min(values) < 0) if name == "disturbance_scale" else (min(values) <= 0):
+                raise StudyError(f"[parameters] {name} must be {'>= 0' if name == 'disturbance_scale' else '> 0'}")
+            continue
+        key = owner[name]
+        if key == "model_scale":
+            if min(values) <= 0:
+                raise StudyError("[parameters] model_scale must be > 0")
+            continue
+        for value in values:
+            point = base_values[key].copy()
+            if name == key:
+                point[:] = value
+            else:
+                point[columns[key].index(name)] = value
+            try:
+                controller.at_point(controller.robot, {key: point if controller.entries(key) else value})
+            except LapgraspError as e:
+                raise StudyError(f"[parameters] {name} = {value:g}: {e}") from e
 
 
 def _sample(axes: Mapping[str, Mapping[str, Any]], method: str, count: int, seed: int) -> dict[str, FloatArray]:
@@ -463,27 +475,25 @@ def _sample(axes: Mapping[str, Mapping[str, Any]], method: str, count: int, seed
     return {k: _scale(axes[k], u[:, i]) for i, k in enumerate(names)}
 
 
-def _columns(table: Mapping[str, FloatArray], count: int, controller: Controller,
-             task_law: TaskSpaceComputedTorque | None, reference: Reference, payload: Payload | None, *,
-             joints: list[str], gain_names: tuple[str, ...], rcm: bool) -> dict[str, np.ndarray]:
+def _columns(table: Mapping[str, FloatArray], count: int, base: Scenario, controller: Controller,
+             reference: Reference, payload: Payload | None) -> dict[str, np.ndarray]:
     """The points' table: each parameter per point, a varied one from ``table``, the others the base's."""
-    g = task_law.task_gains if task_law is not None else controller.gains
     columns: dict[str, np.ndarray] = {"point": np.arange(count)}
-    for gain in gain_names:
-        base_values = controller.ko if gain == "ko" else getattr(g, gain)
-        for j, joint in enumerate(joints):
-            per_joint = table.get(f"{gain}_{joint}", table.get(gain))
-            columns[f"{gain}_{joint}"] = per_joint if per_joint is not None else np.full(count, base_values[j])
-    if rcm and task_law is not None:
-        for key, value in zip(RCM_GAINS, task_law.rcm_gains, strict=True):
-            columns[key] = table.get(key, np.full(count, float(value)))
-    for key in SHARED:
+    values = controller.point_values()
+    values["model_scale"] = np.array([float(base.spec["controller"].get("model_scale", 1.0))])
+    for key, names in law_columns(controller).items():
+        for j, column in enumerate(names):
+            given = table.get(column, table.get(key))
+            columns[column] = given if given is not None else np.full(count, values[key][j])
+    for key in SETUP:
+        if key == "payload_mass":
+            if payload is not None:
+                columns[key] = table.get(key, np.full(count, payload.mass))
+            continue
         default = 1.0
         if key == "omega":
             default = float(getattr(reference, "omega", np.ones(1))[0]) if hasattr(reference, "omega") else 1.0
         columns[key] = table.get(key, np.full(count, default))
-    if payload is not None:
-        columns["payload_mass"] = table.get("payload_mass", np.full(count, payload.mass))
     return columns
 
 
