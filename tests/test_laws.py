@@ -51,7 +51,9 @@ def test_the_reference_and_compiled_back_ends_agree(law):
     assert runs[0].completed and runs[1].completed
     a, b = runs
     for x, y in ((a.q, b.q), (a.v, b.v), (a.z, b.z)):  # the states: rounding, not a law
-        assert np.abs(x - y).max() <= 1e-12 * max(1.0, float(np.abs(x).max()))
+        assert x.shape == y.shape
+        if x.size:  # PD has no state z
+            assert np.abs(x - y).max() <= 1e-12 * max(1.0, float(np.abs(x).max()))
     # the torque: to 1e-12 of its size, but a task-space law's RCM gain (6.75e4 1/s^2) turns a 1e-15 m difference
     # into 1e-11 of the arm's torque, held to 1e-10 as tests/test_loop.py holds it
     tol = 1e-10 if setup.controller.task_frames else 1e-12

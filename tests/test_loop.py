@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 
 import numpy as np
 import pytest
 from conftest import GRASPER_XACRO, WRIST
 
 import lapgrasp
+from lapgrasp import loop
 from lapgrasp.loop import LoopError, LoopOptions
 from lapgrasp.parameters import Payload
 from lapgrasp.scenarios import load_scenario, shipped_scenarios
@@ -181,8 +183,10 @@ def test_loop_options_are_validated_once():
         LoopOptions(integrator="leapfrog").validate()
     with pytest.raises(LoopError, match="integrator \\['euler'\\] is unknown"):  # not a TypeError of hashing
         LoopOptions(integrator=["euler"]).validate()
-    with pytest.raises(LoopError, match="anti_windup needs saturate=True and an integral law \\(integral, "
-                       "torque_integral\\); got saturate=False and law 'integral'"):
+    integral = ", ".join(name for name in loop.LAWS if hasattr(loop.law_module(name), "torque_per_state"))
+    assert {"integral", "torque_integral"} <= set(integral.split(", "))
+    with pytest.raises(LoopError, match=re.escape(f"anti_windup needs saturate=True and an integral law ({integral}); "
+                                                  "got saturate=False and law 'integral'")):
         LoopOptions(anti_windup="conditional", saturate=False).validate("integral")
     with pytest.raises(LoopError, match="got saturate=True and law 'observer'"):  # a state, but not an integral
         LoopOptions(anti_windup="conditional", saturate=True).validate("observer")

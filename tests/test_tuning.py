@@ -68,8 +68,8 @@ def test_the_poles_are_the_error_dynamics_and_unstable_gains_still_simulate():
     poles, stable = session.poles()
     assert not stable
     for j in range(session.n):
-        expected = ErrorDynamics(session.gains["kp"][j], session.gains["kd"][j], 50.0).poles()
-        np.testing.assert_allclose(poles[j], expected, rtol=0, atol=1e-12)
+        expected = np.sort_complex(ErrorDynamics(session.gains["kp"][j], session.gains["kd"][j], 50.0).poles())
+        np.testing.assert_allclose(poles[j], expected, rtol=0, atol=1e-12)  # the law's loop, sorted
     outcome = session.run()
     assert outcome.result is not None and "Routh-Hurwitz" in outcome.message
     assert outcome.metrics["rms_error"] > 0
