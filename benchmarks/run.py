@@ -67,14 +67,16 @@ PLANTS = {
 }
 BATCH_SIZES = (1, 1000, 10000)
 
-#: The targets: Section 5 end to end, the batch, the study, compile and load times.
-SIM_US = 0.3  # [us/step] Section 5 simulate(), end to end
-VS_PLAIN = 25.0  # [x] faster than the straightforward loop
+#: The targets: Section 5 end to end and the loop alone, RK4, UR5, the batch, the study, compile and load times.
+VS_PLAIN = 150.0  # [x] Section 5 simulate() (Euler) faster than the straightforward loop
+LOOP_US = 0.08  # [us/step] Section 5, the loop alone (Euler)
+RK4_US = 0.3  # [us/step] Section 5 simulate(), RK4
+UR5_US = 0.5  # [us/step] UR5 simulate(), Euler
 VS_CPP = 3.0  # [x] under Pinocchio's C++ rnea + aba per step
 BATCH_US = 0.05  # [us/point-step] Section 5 at N = 1,000 and 10,000
 UR5_BATCH_US = 0.5  # [us/point-step] UR5 at N = 1,000 and 10,000
 STUDY_S = 15.0  # [s] wall, 10,000 gain sets x 10 s x 1 kHz
-COLD_2DOF_S, COLD_UR5_S, WARM_S = 20.0, 60.0, 1.0
+COLD_2DOF_S, COLD_UR5_S, WARM_S = 10.0, 30.0, 0.3  # one (robot, law): the dynamics and one variant of the loop
 
 
 def best_of(fn, repeats: int):
@@ -159,21 +161,26 @@ import numba  # imported before the clock: the same for every plant
 import numpy as np
 sys.path.insert(0, sys.argv[1])
 from run import setup
+from lapgrasp import loop
 from lapgrasp.simulation import simulate
 robot, controller, reference, disturbance = setup(sys.argv[2], sys.argv[3].split(",") if sys.argv[3] else None)
+t0 = time.perf_counter()
+loop.bind(robot.model, robot.model, 0, "compiled")  # the dynamics, compiled or loaded
+dynamics = time.perf_counter() - t0
 times = []
 for _ in range(3):
     t0 = time.perf_counter()
     simulate(robot, controller, reference, disturbance, duration=1.0, dt=1e-3, integrator="euler",
              backend="compiled")
     times.append(time.perf_counter() - t0)
-print(times[0] - min(times[1:]))
+print(dynamics, dynamics + times[0] - min(times[1:]))
 """
 
 
-def first_call_seconds(source, joints) -> tuple[float, float]:
-    """(cold, warm): what the first simulate() of a fresh process costs beyond a warm call, with an empty
-    cache (numba's too) and then with the cache that first process filled."""
+def first_call_seconds(source, joints) -> tuple[float, float, float]:
+    """(cold, warm, cold dynamics): what the first simulate() of a fresh process costs beyond a warm call, with
+    an empty cache (numba's too) and then with the cache that first process filled; and the part of the cold
+    one the generated dynamics took (the rest is the loop's one variant)."""
     with tempfile.TemporaryDirectory(prefix="lapgrasp-bench-") as tmp:
         env = dict(os.environ, LAPGRASP_CACHE=tmp, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
@@ -184,8 +191,8 @@ def first_call_seconds(source, joints) -> tuple[float, float]:
                                   check=False)
             if proc.returncode:
                 raise RuntimeError(f"the first-call subprocess failed on {source}: {proc.stderr.strip()[-500:]}")
-            out.append(float(proc.stdout.split()[-1]))
-        return out[0], out[1]
+            out.append([float(x) for x in proc.stdout.split()[-2:]])
+        return out[0][1], out[1][1], out[0][0]
 
 
 def measure(source, joints, ns) -> dict:
@@ -221,8 +228,51 @@ def measure(source, joints, ns) -> dict:
         n_steps = batch_steps(N, steps, ns.batch_point_steps)
         row["batch_steps"][N] = n_steps
         row["batch"][N] = batch_cost(robot, controller, reference, disturbance, N, n_steps, repeats, ns.threads)
-    row["cold"], row["warm"] = first_call_seconds(source, joints) if ns.compile_times else (NAN, NAN)
+    row["bare"] = bare_loop_seconds(robot, controller.gains, q_ref, v_ref, a_ref, d) / steps
+    row["cold"], row["warm"], row["cold_dyn"] = first_call_seconds(source, joints) if ns.compile_times else \
+        (NAN, NAN, NAN)
     return row
+
+
+def bare_loop_seconds(robot, gains, q_ref, v_ref, a_ref, d) -> float:
+    """Seconds of a bare straight-line numba loop over the same generated dynamics: the integral law, Euler,
+    the plant's damping, and nothing else (no metrics, records, options): the floor of the loop's step."""
+    import numba
+
+    from lapgrasp.codegen import compile_dynamics, inertial_parameters
+
+    dyn = compile_dynamics(robot.model, frames=[loop.default_tool_frame(robot.model)])
+    rnea, aba = dyn.rnea, dyn.aba
+
+    @numba.njit(error_model="numpy")
+    def bare(theta, q, v, ref, d, damping, kp, kd, ki, dt, out):
+        n = q.shape[0]
+        z, a_ref, tau, tp, a = np.zeros(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        for k in range(ref.shape[0]):
+            for i in range(n):
+                e = ref[k, i] - q[i]
+                a_ref[i] = ref[k, 2 * n + i] + kd[i] * (ref[k, n + i] - v[i]) + kp[i] * e + ki[i] * z[i]
+            rnea(theta, q, v, a_ref, tau)
+            for i in range(n):
+                tp[i] = tau[i] + d[k, i] - damping[i] * v[i]
+            aba(theta, q, v, tp, a)
+            for i in range(n):
+                z[i] += dt * (ref[k, i] - q[i])
+                v[i] += dt * a[i]
+                q[i] += dt * v[i]
+                out[k, i] = q[i]
+
+    theta = inertial_parameters(robot.model)
+    ref = np.ascontiguousarray(np.hstack([q_ref, v_ref, a_ref]))
+    dd = np.ascontiguousarray(d, dtype=float)
+    damping = np.asarray(robot.model.damping, dtype=float)
+    out = np.empty_like(q_ref)
+
+    def call():
+        bare(theta, q_ref[0].copy(), v_ref[0].copy(), ref, dd, damping, gains.kp, gains.kd, gains.ki, DT, out)
+
+    call()  # compiles; not timed
+    return best_of(call, 3)[0]
 
 
 def trocar_figures(repeats: int, short: float = 0.25) -> dict:
@@ -274,7 +324,8 @@ COLUMNS = (  # (header, unit, width)
     ("1-step call", "ms", 12),
     ("reference", "us/step", 11), ("straightfwd", "us/step", 12),
     ("C++ rnea+aba", "us/step", 13), ("batch N=1", "us/pt-step", 11), ("N=1,000", "us/pt-step", 11),
-    ("N=10,000", "us/pt-step", 11), ("cold", "s", 7), ("warm", "s", 7), ("vs straightfwd", "x faster", 15),
+    ("N=10,000", "us/pt-step", 11), ("bare loop", "us/step", 10), ("cold", "s", 7), ("warm", "s", 7),
+    ("vs straightfwd", "x faster", 15),
     ("vs C++", "x faster", 9),
 )
 
@@ -286,13 +337,14 @@ def table_line(cells) -> str:
 
 def row_cells(label: str, r: dict) -> list[str]:
     return [label, us(r["sim"]), us(r["rk4"]), us(r["loop"]), num(r["call"] * 1e3, 2), us(r["ref"], 1),
-            us(r["plain"], 1), us(r["cpp"]), *(us(r["batch"][N], 3) for N in BATCH_SIZES),
+            us(r["plain"], 1), us(r["cpp"]), *(us(r["batch"][N], 3) for N in BATCH_SIZES), us(r["bare"], 3),
             num(r["cold"]), num(r["warm"], 2),
             num(r["plain"] / r["sim"]), num(r["cpp"] / r["sim"], 2)]
 
 
 def targets(rows: dict, study: tuple[int, float, float], ns) -> list[tuple[str, bool, str]]:
-    """(what, met, the measured figure or why not) for every target, from this run's figures."""
+    """(what, met, the measured figure or why not) for every target, from this run's figures; each per-step
+    figure with its ratio against the straightforward Pinocchio loop of the same plant beside it."""
     out = []
     s5 = rows.get("section5")
     missing = "not measured: the Section 5 plant is not in --plants"
@@ -300,15 +352,22 @@ def targets(rows: dict, study: tuple[int, float, float], ns) -> list[tuple[str, 
     def check(what, ok, measured, reason_if_not):
         out.append((what, bool(ok), measured if ok else reason_if_not))
 
+    def vs(r, key):  # the ratio against the straightforward loop, beside a figure
+        return f"{us(r[key], 3)} us/step, {r['plain'] / r[key]:.0f}x the straightforward loop"
+
+    def floor(r, key):  # why a per-step figure is above its target: the bare loop on the same dynamics
+        return (f"{vs(r, key)}; a bare straight-line numba loop on the same dynamics takes {us(r['bare'], 3)} "
+                f"us/step, so {us(r[key] - r['bare'], 3)} us/step is the loop's own (metrics, reference, "
+                "records, options) and the call around it")
+
     if s5:
-        where = "see the simulate() and loop columns"
-        check(f"Section 5 simulate() <= {SIM_US:g} us/step end to end", s5["sim"] * 1e6 <= SIM_US,
-              f"{us(s5['sim'])} us/step", f"simulate() at {us(s5['sim'])} us/step, the loop alone at "
-              f"{us(s5['loop'])} us/step: {where}")
         ratio = s5["plain"] / s5["sim"]
-        check(f"Section 5 simulate() >= {VS_PLAIN:g}x faster than the straightforward loop", ratio >= VS_PLAIN,
-              f"{ratio:.1f}x", f"{ratio:.1f}x (simulate() at {us(s5['sim'])}, straightforward at "
-              f"{us(s5['plain'], 1)} us/step): see the vs straightfwd column")
+        check(f"Section 5 simulate() (Euler, 1 ms) >= {VS_PLAIN:g}x faster than the straightforward loop",
+              ratio >= VS_PLAIN, vs(s5, "sim"), floor(s5, "sim"))
+        check(f"Section 5 loop alone <= {LOOP_US:g} us/step (Euler)", s5["loop"] * 1e6 <= LOOP_US,
+              vs(s5, "loop"), floor(s5, "loop"))
+        check(f"Section 5 simulate() RK4 <= {RK4_US:g} us/step", s5["rk4"] * 1e6 <= RK4_US, vs(s5, "rk4"),
+              f"{vs(s5, 'rk4')}: four stages of the law and the dynamics a step")
         ratio = s5["cpp"] / s5["sim"]
         check(f"Section 5 simulate() >= {VS_CPP:g}x under Pinocchio's C++ rnea + aba per step", ratio >= VS_CPP,
               f"{ratio:.2f}x", f"{ratio:.2f}x (simulate() at {us(s5['sim'])}, C++ at {us(s5['cpp'])} us/step): "
@@ -316,17 +375,24 @@ def targets(rows: dict, study: tuple[int, float, float], ns) -> list[tuple[str, 
         for N in BATCH_SIZES[1:]:
             cost = s5["batch"][N] * 1e6
             check(f"Section 5 batch <= {BATCH_US:g} us/point-step at N = {N:,} on {ns.threads} threads",
-                  cost <= BATCH_US, f"{cost:.3f}", f"batch at {cost:.3f} us/point-step: each point runs the scalar "
+                  cost <= BATCH_US, f"{cost:.3f}, {s5['plain'] * 1e6 / cost:.0f}x the straightforward loop",
+                  f"batch at {cost:.3f} us/point-step: each point runs the scalar "
                   "loop, the points split over the threads; the arithmetic is not vectorised across points "
                   f"(SIMD lanes), which the target needs: see the N={N:,} column")
     else:
         out += [(w, False, missing) for w in (
-            f"Section 5 simulate() <= {SIM_US:g} us/step end to end",
-            f"Section 5 simulate() >= {VS_PLAIN:g}x faster than the straightforward loop",
+            f"Section 5 simulate() (Euler, 1 ms) >= {VS_PLAIN:g}x faster than the straightforward loop",
+            f"Section 5 loop alone <= {LOOP_US:g} us/step (Euler)",
+            f"Section 5 simulate() RK4 <= {RK4_US:g} us/step",
             f"Section 5 simulate() >= {VS_CPP:g}x under Pinocchio's C++ rnea + aba per step",
             *(f"Section 5 batch <= {BATCH_US:g} us/point-step at N = {N:,} on {ns.threads} threads"
               for N in BATCH_SIZES[1:]))]
     ur5 = rows.get("ur5")
+    what = f"UR5 simulate() (Euler) <= {UR5_US:g} us/step"
+    if ur5:
+        check(what, ur5["sim"] * 1e6 <= UR5_US, vs(ur5, "sim"), floor(ur5, "sim"))
+    else:
+        out.append((what, False, "not measured: ur5 is not in --plants"))
     what = f"UR5 batch <= {UR5_BATCH_US:g} us/point-step at N = 1,000 and 10,000 on {ns.threads} threads"
     if ur5:
         worst = max(ur5["batch"][N] for N in BATCH_SIZES[1:]) * 1e6
@@ -342,18 +408,19 @@ def targets(rows: dict, study: tuple[int, float, float], ns) -> list[tuple[str, 
         out.append((what, False, f"not measured: this run's study is {points:,} x {seconds:g} s "
                                  f"({wall:.1f} s); --study-points 10000 --study-seconds 10 measures it"))
     skipped = "not measured: --no-compile-times"
-    for key in ("section5", "wrist"):
-        what = f"cold compile <= {COLD_2DOF_S:g} s (2-DOF, {key})"
+
+    def cold(r):
+        return (f"{r['cold']:.1f} s: the dynamics {r['cold_dyn']:.1f} s, the loop's variant "
+                f"{r['cold'] - r['cold_dyn']:.1f} s")
+
+    for key, limit, label in (("section5", COLD_2DOF_S, "2-DOF, section5"), ("wrist", COLD_2DOF_S, "2-DOF, wrist"),
+                              ("ur5", COLD_UR5_S, "UR5")):
+        what = f"cold compile of one (robot, law) <= {limit:g} s ({label})"
         r = rows.get(key)
         if r is None or not np.isfinite(r["cold"]):
             out.append((what, False, skipped if r else f"not measured: {key} is not in --plants"))
         else:
-            check(what, r["cold"] <= COLD_2DOF_S, f"{r['cold']:.1f} s", f"cold compile took {r['cold']:.1f} s")
-    what = f"cold compile <= {COLD_UR5_S:g} s (UR5)"
-    if ur5 is None or not np.isfinite(ur5["cold"]):
-        out.append((what, False, skipped if ur5 else "not measured: ur5 is not in --plants"))
-    else:
-        check(what, ur5["cold"] <= COLD_UR5_S, f"{ur5['cold']:.1f} s", f"cold compile took {ur5['cold']:.1f} s")
+            check(what, r["cold"] <= limit, cold(r), f"cold compile took {cold(r)}")
     what = f"warm load <= {WARM_S:g} s (every plant measured)"
     warm = {k: r["warm"] for k, r in rows.items() if np.isfinite(r["warm"])}
     if not warm:
@@ -409,7 +476,8 @@ def main(argv=None) -> int:
     print("loop: lapgrasp.loop.run as simulate() calls it; 1-step call: a simulate() of one step, the cost of a "
           "call beyond its steps; C++ rnea+aba: Pinocchio's rneaInParallel + "
           "abaInParallel on 1 thread per column over 20,000 columns, n/a where ABA refuses the mimic jaw; "
-          "vs straightfwd and vs C++: that column's cost over simulate()'s.")
+          "bare loop: a straight-line numba loop (the integral law, Euler, on the same generated dynamics, nothing "
+          "else); vs straightfwd and vs C++: that column's cost over simulate()'s.")
     if not ns.compile_times:
         print("cold, warm: not measured (--no-compile-times).")
     else:

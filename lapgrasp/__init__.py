@@ -16,6 +16,7 @@ from .analysis import ErrorDynamics
 from .controllers import (
     AdaptiveComputedTorque,
     ComputedTorque,
+    ComputedTorqueFilteredPID,
     ComputedTorqueIntegral,
     ComputedTorqueObserver,
     ComputedTorqueTorqueIntegral,
@@ -97,6 +98,7 @@ __all__ = [
     "IdentificationError",
     "Payload",
     "ComputedTorque",
+    "ComputedTorqueFilteredPID",
     "ComputedTorqueIntegral",
     "ComputedTorqueObserver",
     "ComputedTorqueTorqueIntegral",

@@ -9,18 +9,20 @@ from pathlib import Path
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 COLUMNS = ("simulate()", "sim rk4", "loop", "1-step call", "reference", "straightfwd", "C++ rnea+aba",
-           "batch N=1", "N=1,000", "N=10,000", "cold", "warm", "vs straightfwd", "vs C++")
-TARGETS = ("Section 5 simulate() <= 0.3 us/step end to end",
-           "Section 5 simulate() >= 25x faster than the straightforward loop",
+           "batch N=1", "N=1,000", "N=10,000", "bare loop", "cold", "warm", "vs straightfwd", "vs C++")
+TARGETS = ("Section 5 simulate() (Euler, 1 ms) >= 150x faster than the straightforward loop",
+           "Section 5 loop alone <= 0.08 us/step (Euler)",
+           "Section 5 simulate() RK4 <= 0.3 us/step",
            "Section 5 simulate() >= 3x under Pinocchio's C++ rnea + aba per step",
            "Section 5 batch <= 0.05 us/point-step at N = 1,000",
            "Section 5 batch <= 0.05 us/point-step at N = 10,000",
+           "UR5 simulate() (Euler) <= 0.5 us/step",
            "UR5 batch <= 0.5 us/point-step",
            "a 10,000 gain sets x 10 s x 1 kHz study <= 15 s wall",
-           "cold compile <= 20 s (2-DOF, section5)",
-           "cold compile <= 20 s (2-DOF, wrist)",
-           "cold compile <= 60 s (UR5)",
-           "warm load <= 1 s")
+           "cold compile of one (robot, law) <= 10 s (2-DOF, section5)",
+           "cold compile of one (robot, law) <= 10 s (2-DOF, wrist)",
+           "cold compile of one (robot, law) <= 30 s (UR5)",
+           "warm load <= 0.3 s")
 
 
 def test_benchmark_prints_its_table(capsys):
@@ -42,10 +44,10 @@ def test_benchmark_prints_its_table(capsys):
     assert lines[header + 2].startswith("section5 (2 dof)")
     cells = row[3:]  # after "section5 (2 dof)"
     assert len(cells) == len(COLUMNS)
-    timed = [float(c) for c in cells[:10]]  # every timing of this run is a positive number
+    timed = [float(c) for c in cells[:11]]  # every timing of this run is a positive number
     assert all(t > 0 for t in timed)
-    assert cells[10:12] == ["n/a", "n/a"]  # cold and warm were skipped, and say so
-    assert float(cells[12]) > 0 and float(cells[13]) > 0
+    assert cells[11:13] == ["n/a", "n/a"]  # cold and warm were skipped, and say so
+    assert float(cells[13]) > 0 and float(cells[14]) > 0
 
     # the reference back-end and the straightforward loop give the compiled loop's trajectory
     check = next(line for line in lines if line.startswith("trajectories, section5"))

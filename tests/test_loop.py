@@ -86,8 +86,9 @@ def _plant(name: str, section5, grasper) -> lapgrasp.Robot:
     return lapgrasp.load_robot("example-robot-data:ur5")
 
 
-def _variants(robot, pole, dt, duration, lim, gamma=1.0):
-    """Every law under every option on ``robot`` (one compile serves them all: law and options are runtime)."""
+def _variants(robot, pole, dt, duration, lim, gamma=1.0, only=None):
+    """Every law (or the law ``only``) under every option on ``robot`` (the compiled back-end builds one loop
+    per law and options: one compile each)."""
     n = robot.nv
     plant = robot.with_effort_limit(lim)
     base = dict(duration=duration, dt=dt)
@@ -97,6 +98,8 @@ def _variants(robot, pole, dt, duration, lim, gamma=1.0):
         "integral": (lapgrasp.ComputedTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(n, pole))),
         "torque-integral": (lapgrasp.ComputedTorqueTorqueIntegral, dict(gains=lapgrasp.Gains.triple_pole(n, pole))),
         "observer": (lapgrasp.ComputedTorqueObserver, dict(gains=pd, observer_gain=4 * pole)),
+        "pid-filtered": (lapgrasp.ComputedTorqueFilteredPID,
+                         dict(gains=lapgrasp.Gains.triple_pole(n, pole), filter_time=0.2 / pole)),
         # Slotine-Li: K_D = p M_jj(0), so that the sliding variable's pole is near -p; the regressor is
         # Pinocchio's (reference) or the generated rnea's, column by column (compiled)
         "adaptive": (lapgrasp.AdaptiveComputedTorque,
@@ -104,18 +107,10 @@ def _variants(robot, pole, dt, duration, lim, gamma=1.0):
     }
     if robot.has_mimic_joints:  # Pinocchio's C(q, v) and regressor are wrong, or refused, on mimic models
         del laws["observer"], laws["adaptive"]
-    options = {
-        "rk4": dict(integrator="rk4"),
-        "euler": dict(integrator="euler"),
-        "sampled": dict(integrator="rk4", control_dt=2 * dt),
-        "saturated": dict(integrator="rk4", saturate=True),
-        "conditional": dict(integrator="rk4", saturate=True, anti_windup="conditional"),
-        "back-calculation": dict(integrator="euler", saturate=True, anti_windup="back-calculation"),
-        "feedforward": dict(integrator="rk4", feedforward=True),
-        "tool-force": dict(integrator="rk4", tool=True),
-        "payload": dict(integrator="rk4", payload=True),  # the plant's parameters change mid-run
-    }
+    options = _options(dt)
     for law, (cls, ctor) in laws.items():
+        if only is not None and law != only:
+            continue
         for option, spec in options.items():
             spec = dict(spec)
             if "anti_windup" in spec and not cls.integral:
@@ -128,6 +123,20 @@ def _variants(robot, pole, dt, duration, lim, gamma=1.0):
             if spec.pop("payload", False):  # a tenth of the robot's mass at the tip, half-way through
                 spec["payload"] = Payload(0.1 * robot.total_mass, frame=default_tip_frame(robot), t0=duration / 2)
             yield f"{law}-{option}", plant, cls, ctor_kwargs, base | spec, tool
+
+
+def _options(dt):
+    return {
+        "rk4": dict(integrator="rk4"),
+        "euler": dict(integrator="euler"),
+        "sampled": dict(integrator="rk4", control_dt=2 * dt),
+        "saturated": dict(integrator="rk4", saturate=True),
+        "conditional": dict(integrator="rk4", saturate=True, anti_windup="conditional"),
+        "back-calculation": dict(integrator="euler", saturate=True, anti_windup="back-calculation"),
+        "feedforward": dict(integrator="rk4", feedforward=True),
+        "tool-force": dict(integrator="rk4", tool=True),
+        "payload": dict(integrator="rk4", payload=True),  # the plant's parameters change mid-run
+    }
 
 
 def _target(robot: lapgrasp.Robot) -> lapgrasp.references.Reference:
@@ -150,22 +159,30 @@ def _run(robot, cls, ctor, sim, tool, backend, d_sat=40.0, force=(3.0, -2.0, 1.0
                              q0=np.zeros(robot.nq), v0=np.zeros(n), **sim)
 
 
-@pytest.mark.parametrize("plant", sorted(PLANTS))
-def test_compiled_equals_reference_for_every_law_and_option(plant, section5, grasper):
-    """The differential test: every law x every option x {Section 5, mimic grasper, UR5}, whole runs."""
+LAW_NAMES = ("pd", "integral", "torque-integral", "observer", "adaptive", "pid-filtered")
+#: Pinocchio's C(q, v) and regressor are wrong, or refused, on mimic models: the grasper runs neither law.
+_MIMIC_REFUSES = {("grasper", "observer"), ("grasper", "adaptive")}
+
+
+@pytest.mark.parametrize(("plant", "law"), [(p, law) for p in sorted(PLANTS) for law in LAW_NAMES
+                                            if (p, law) not in _MIMIC_REFUSES])
+def test_compiled_equals_reference_for_every_law_and_option(plant, law, section5, grasper):
+    """The differential test: every law x every option x {Section 5, mimic grasper, wrist, UR5}, whole runs.
+
+    One test per (plant, law): the compiled back-end builds one loop per (law, options), a compile each."""
     pole, dt, duration, lim, d_sat, force, gamma = PLANTS[plant]
     robot = _plant(plant, section5, grasper)
     worst = {}
-    for label, limited, cls, ctor, sim, tool in _variants(robot, pole, dt, duration, lim, gamma):
+    for label, limited, cls, ctor, sim, tool in _variants(robot, pole, dt, duration, lim, gamma, only=law):
         ref = _run(limited, cls, ctor, sim, tool, "reference", d_sat, force)
         compiled = _run(limited, cls, ctor, sim, tool, "compiled", d_sat, force)
         worst[label] = _state_gap(ref, compiled)
         if ctor.get("saturate"):
             assert ref.saturated.any(), f"{label}: the variant does not saturate, so it tests nothing"
     assert max(worst.values()) < 1e-12, {k: f"{v:.1e}" for k, v in worst.items() if v >= 1e-12}
-    # 5 laws x 9 options, less anti-windup for the three laws without an integral (no observer or adaptive
-    # law on a mimic model)
-    assert len(worst) == (25 if robot.has_mimic_joints else 39)
+    # 9 options, less anti-windup for the laws without an integral
+    integral = any(cls.integral for _, _, cls, *_ in _variants(robot, pole, dt, duration, lim, gamma, only=law))
+    assert len(worst) == (9 if integral else 7)
 
 
 def test_compiled_runs_the_grasper_with_its_mimic_jaw(grasper):
@@ -245,7 +262,7 @@ def test_a_joint_the_generator_does_not_cover_runs_on_the_reference_with_one_war
         raise UnsupportedJoint("joint2", "JointModelSpherical")
 
     monkeypatch.setattr(codegen, "compile_dynamics", refuse)
-    monkeypatch.setattr(lapgrasp.loop, "_LOADED", {})
+    monkeypatch.setattr(lapgrasp.loop.compiled, "_BOUND", {})
     controller = lapgrasp.ComputedTorque(section5, lapgrasp.Gains.of(2, kp=4.0, kd=4.0))
     with pytest.warns(ReferenceFallbackWarning, match="joint 'joint2' is a JointModelSpherical.*reference back-end"):
         fallback = lapgrasp.simulate(section5, controller, lapgrasp.paper_reference(), duration=0.1)

@@ -1,14 +1,19 @@
 """The closed loop, written once: a controller law, saturation, anti-windup and the plant, stepped in time.
 
 This file is the loop's one definition. It is ordinary Python over numpy
-arrays that numba's nopython mode also compiles, and it calls names that are
-not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
+arrays that numba's nopython mode also compiles, and it reads names that are
+not defined here; each back-end binds them, per run (:mod:`lapgrasp.loop`):
 
-- the laws (:mod:`lapgrasp.controllers.pd` gives the interface), chosen at
-  run time by their index ``law`` in :data:`lapgrasp.loop.LAWS`:
-  ``law_acceleration(law, ...)``, ``law_command(law, ...)``,
-  ``law_rate(law, ...)``, ``law_uses_mass(law)``, ``law_uses_momentum(law)``,
-  ``law_uses_regressor(law)`` and ``law_uses_task(law)``;
+- the run's one law (:mod:`lapgrasp.controllers.pd` gives the interface), its functions bound as
+  ``law_acceleration``, ``law_command``, ``law_rate`` and, for a task-space law, ``law_output``;
+- the run's constants (:mod:`lapgrasp.loop.options`, ``VARIANT_NAMES``): the law's flags ``USES_MASS``,
+  ``USES_MOMENTUM``, ``USES_REGRESSOR``, ``USES_TASK``, the sizes ``N`` (joints), ``NZ`` (the law's state),
+  ``N_FRAMES`` and ``TASK_ROWS`` (a task-space law's frames and work rows). The compiled back-end writes
+  them as module constants, which numba folds: another law's code is not compiled, and one compile serves
+  one (model geometry, law), every option of it. The options (``shared``'s ``O_*`` slots: the integrator,
+  saturation, anti-windup, feed-forward, a tool force, joint losses, a sinusoid reference evaluated in the
+  loop, recording) stay run-time values: folded, each combination was one more compile (42 on Section 5
+  alone), for branches a CPU predicts at no measurable cost;
 - the controller's model: ``c_rnea(theta, q, v, a, tau)``, ``c_crba(theta, q, M)``,
   ``c_momentum(theta, q, v, p, ctv, g)`` (``p = M v``, ``ctv = C^T v``, ``g``) and, for a
   regressor law, ``c_regressor(basis, unit, q, v, v_r, a_r, inv_eps, work, Y)``, the base
@@ -17,9 +22,15 @@ not defined here; each back-end binds them (:mod:`lapgrasp.loop`):
   (:func:`lapgrasp.codegen.source.kinematics_layout`);
 - the plant's model: ``p_aba(theta, q, v, tau, a)``, ``p_jacobian(theta, q, J)``,
   the translational rows of the tool frame's world-aligned Jacobian, and, for a task-space law,
-  ``p_kinematics``, the plant's task kinematics, on which ``law_task_output(law, K, lp, y)`` measures
+  ``p_kinematics``, the plant's task kinematics, on which ``law_output(K, lp, y)`` measures
   the task (the tip and the RCM error) that the loop streams into its task metrics. The plant's
   ``theta`` switches to ``p_payload`` from sample ``k_payload`` on (a grasped payload).
+
+What a study varies per point stays a run-time input, grouped in a few arrays and tuples: the gains
+(``gains``, rows :data:`G_KP` ... :data:`G_LIM`), the models' ``theta``, the law's own parameters ``lp``, the
+sinusoid's amplitude and frequency (``sine``), the disturbance's scale and the initial state; and so do
+what the points share (:func:`run`'s ``shared``): the plant's parameters, the sampled signals, the number of
+steps, the step, the control ratio, the metrics' band and settling sample, the payload's sample.
 
 ``theta`` holds a model's inertial parameters and armature
 (:func:`lapgrasp.codegen.inertial_parameters`): the compiled back-end takes them
@@ -33,12 +44,6 @@ The *reference* back-end binds Pinocchio's ``rnea``, ``crba``, ``aba``,
 definition of the loop. The *compiled* back-end binds the straight-line
 dynamics generated from the same Pinocchio models (:mod:`lapgrasp.codegen`)
 and compiles this file with numba. One differential test holds them equal.
-
-Options are runtime values (:class:`lapgrasp.loop.LoopOptions` declares and
-validates them), so one compiled loop per law and model serves every option:
-integrator, sampled or continuous control, saturation and anti-windup,
-feed-forward of a measured disturbance, joint damping and friction, and a
-disturbance that is a joint torque or a force at the tool frame.
 """
 
 from __future__ import annotations
@@ -53,35 +58,32 @@ if TYPE_CHECKING:
     from lapgrasp._typing import FloatArray, IntArray
 
     # The names each back-end binds (lapgrasp.loop), declared for the type checker only: at run time
-    # they stay undefined here, and nothing shadows the bindings.
-    def law_acceleration(law: int, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray,
+    # they stay undefined here, and nothing shadows the bindings (the values here are never read).
+    USES_MASS: bool = False
+    USES_MOMENTUM: bool = False
+    USES_REGRESSOR: bool = False
+    USES_TASK: bool = False
+    N: int = 0
+    NZ: int = 0
+    N_FRAMES: int = 0
+    TASK_ROWS: int = 0
+
+    def law_acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray,
                          ad: FloatArray, kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray,
                          K: FloatArray, tw: FloatArray, a_ref: FloatArray, v_ref: FloatArray) -> None:
-        """Law ``law``'s :func:`lapgrasp.controllers.pd.acceleration`."""
+        """The law's :func:`lapgrasp.controllers.pd.acceleration`."""
 
-    def law_command(law: int, tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray,
+    def law_command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray,
                     v_ref: FloatArray, kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
-        """Law ``law``'s :func:`lapgrasp.controllers.pd.command`."""
+        """The law's :func:`lapgrasp.controllers.pd.command`."""
 
-    def law_rate(law: int, u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray,
+    def law_rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray,
                  ki: FloatArray, ko: FloatArray, M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray,
                  Y: FloatArray, v_ref: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
-        """Law ``law``'s :func:`lapgrasp.controllers.pd.rate`."""
+        """The law's :func:`lapgrasp.controllers.pd.rate` (the law files' interface: 16 arguments)."""
 
-    def law_task_output(law: int, K: FloatArray, lp: FloatArray, y: FloatArray) -> None:
-        """Law ``law``'s :func:`lapgrasp.controllers.task_space.output` (a task-space law's)."""
-
-    def law_uses_mass(law: int) -> bool:
-        """Law ``law``'s ``USES_MASS``."""
-
-    def law_uses_momentum(law: int) -> bool:
-        """Law ``law``'s ``USES_MOMENTUM``."""
-
-    def law_uses_regressor(law: int) -> bool:
-        """Law ``law``'s ``USES_REGRESSOR``."""
-
-    def law_uses_task(law: int) -> bool:
-        """Law ``law``'s ``USES_TASK``."""
+    def law_output(K: FloatArray, lp: FloatArray, y: FloatArray) -> None:
+        """A task-space law's :func:`lapgrasp.controllers.task_space.output`."""
 
     def c_rnea(theta: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray, tau: FloatArray) -> None:
         """The controller's ``tau = M(q) a + C(q, v) v + g(q)`` [N m]."""
@@ -112,6 +114,14 @@ if TYPE_CHECKING:
     def prange(stop: int) -> range:
         """Numba's parallel ``range`` (``range`` itself on the reference back-end)."""
 
+    #: What the points of a run share (:func:`run`): the plant's parameters, a regressor law's base columns,
+    #: the joints' constants ``(J_SIZE, n)``, the signals ``(ref, ref_mid, dist, dist_mid, meas, tref,
+    #: tref_mid)``, the scalars (``S_*``) and the options (``O_*``).
+    SharedInputs = tuple[FloatArray, IntArray, FloatArray,
+                         tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+                         tuple[int, float, float, float, int, int, int],
+                         tuple[int, int, int, int, int, int, int, int]]
+
 EULER = 0
 RK4 = 1
 #: |q| + |v| summed over joints beyond which a run has diverged, whatever the arithmetic still returns
@@ -121,94 +131,110 @@ AW_NONE = 0
 AW_CONDITIONAL = 1
 AW_BACK_CALCULATION = 2
 
+#: Rows of a point's ``gains`` ``(G_SIZE, n)``: K_P, K_D, K_I, the observer's K_O, back-calculation's K_B,
+#: the effort limit [N m].
+G_KP, G_KD, G_KI, G_KO, G_KB, G_LIM = 0, 1, 2, 3, 4, 5
+G_SIZE = 6
+#: Rows of the joints' constants ``joint`` ``(J_SIZE, n)``: the sinusoid's phase [rad] and offset [rad], the
+#: plant's viscous damping [N m s/rad] and Coulomb friction [N m].
+J_PHASE, J_OFFSET, J_DAMPING, J_FRICTION = 0, 1, 2, 3
+J_SIZE = 4
+#: Rows of the loop's work vectors ``w`` ``(W_SIZE, n)``, each written and read by index (a row of a
+#: C-ordered array is contiguous, so the compiled dynamics see the one array type they were compiled for).
+#: control's: the reference acceleration and velocity, rnea's torque, the momentum terms, the raw command;
+W_AREF, W_VREF, W_TAU, W_P, W_CTV, W_G, W_URAW = 0, 1, 2, 3, 4, 5, 6
+#: the reference and the measured disturbance at the instant; the torque of exact tracking;
+W_QD, W_VD, W_AD, W_DM, W_UFF = 7, 8, 9, 10, 11
+#: the state, the command, the felt disturbance, the torque the plant feels, the acceleration;
+W_Q, W_V, W_U, W_DJ, W_TAUP, W_A = 12, 13, 14, 15, 16, 17
+#: an RK4 stage's command, felt disturbance and acceleration; the three stages' q, v and a (3 rows each).
+W_SU, W_SDJ, W_SACC, W_SQ, W_SV, W_SA = 18, 19, 20, 21, 24, 27
+W_SIZE = 30
+#: Rows of the law's state vectors ``zw`` ``(Z_SIZE, nz)``: z, the z that produced the held command, its rate,
+#: a stage's rate, the three stages' z and rates (3 rows each).
+Z_Z, Z_ZR, Z_ZD, Z_SZDOT, Z_SZ, Z_SZD = 0, 1, 2, 3, 4, 7
+Z_SIZE = 10
+#: Slots of ``shared``'s scalars: steps, dt [s], 1/eps of the friction [s/rad], the band [rad], the settling
+#: sample, the payload's sample, the control ratio (0: continuous).
+S_STEPS, S_DT, S_INV_EPS, S_BAND, S_K_SETTLE, S_K_PAYLOAD, S_RATIO = 0, 1, 2, 3, 4, 5, 6
+#: Slots of ``shared``'s options (whole numbers): the integrator (:data:`EULER`, :data:`RK4`), saturation,
+#: anti-windup (``AW_*``), feed-forward of the measured disturbance, a tool force (the disturbance is a world
+#: force at the tool frame), joint damping and friction, a sinusoid reference evaluated in the loop, recording.
+O_INTEGRATOR, O_SATURATE, O_ANTI_WINDUP, O_FEEDFORWARD, O_TOOL_FORCE, O_LOSSY, O_SINUSOID, O_RECORD = range(8)
 
-def control(law: int, c_theta: FloatArray, basis: IntArray, lp: FloatArray, q: FloatArray, v: FloatArray,
-            z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray, dm: FloatArray, kp: FloatArray,
-            kd: FloatArray, ki: FloatArray, ko: FloatArray, kb: FloatArray, lim: FloatArray,
-            saturate: bool, anti_windup: int, feedforward: bool,  # noqa: FBT001 - numba-compiled, called positionally
-            inv_eps: float, scratch: FloatArray, work: FloatArray, M: FloatArray, Y: FloatArray, unit: FloatArray,
-            K: FloatArray, tw: FloatArray, u: FloatArray, zdot: FloatArray) -> None:
+
+def control(c_theta: FloatArray, basis: IntArray, lp: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray,
+            gains: FloatArray, inv_eps: float, w: FloatArray,
+            mats: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+            opts: tuple[int, int, int, int, int, int, int, int], u: FloatArray, zdot: FloatArray) -> None:
     """The law at one state, on the controller's model ``c_theta``.
 
-    Writes the applied command ``u`` and the rate ``zdot`` of ``z``.
+    Writes the applied command ``u`` and the rate ``zdot`` of ``z``. The reference is ``w``'s rows
+    :data:`W_QD`, :data:`W_VD`, :data:`W_AD`, the measured disturbance (subtracted with ``O_FEEDFORWARD``)
+    row :data:`W_DM`; rows :data:`W_AREF` ... :data:`W_URAW` are this function's work.
 
-    A regressor law (``law_uses_regressor``) gets, instead of ``tau = rnea(q, v, a_ref)``, the columns
+    A regressor law (``USES_REGRESSOR``) gets, instead of ``tau = rnea(q, v, a_ref)``, the columns
     ``Y`` of the base regressor ``Y_b(q, v, v_ref, a_ref)`` (``basis`` names them among the model's
     parameters; ``unit`` and ``work`` (6, n) are its scratch), and ``lp``, the law's own parameters.
-    ``scratch`` (7, n) holds ``a_ref, v_ref, tau, p, ctv, g, u_raw``: one argument, since CPython passes a
-    call of more than 30 arguments as ``*args``, which numba does not inline. (``work`` is an array of its
-    own: a slice of ``scratch`` would be typed non-contiguous, and compile the dynamics a second time.)
-    A task-space law (``law_uses_task``) gets ``K``, the kinematics of its frames at ``(q, v)``, and ``tw``,
+    A task-space law (``USES_TASK``) gets ``K``, the kinematics of its frames at ``(q, v)``, and ``tw``,
     the task work, whose row 0 holds the task reference (:func:`reference_at` writes it).
 
     Args:
-        law: The law's index in :data:`lapgrasp.loop.LAWS`.
         c_theta: The controller's inertial parameters (:func:`lapgrasp.codegen.inertial_parameters`).
         basis: A regressor law's base columns among the model's parameters.
         lp: The law's own parameters.
         q: Position [rad].
         v: Velocity [rad/s].
         z: The law's internal state.
-        qd: Reference position [rad].
-        vd: Reference velocity [rad/s].
-        ad: Reference acceleration [rad/s^2].
-        dm: The measured disturbance [N m], subtracted from the command with ``feedforward``.
-        kp: The law's position gain per joint.
-        kd: The law's velocity gain per joint.
-        ki: The law's integral gain per joint.
-        ko: Observer gain per joint [1/s].
-        kb: Back-calculation gain per joint.
-        lim: Effort limits per joint [N m].
-        saturate: Clip the command at ``lim``.
-        anti_windup: :data:`AW_NONE`, :data:`AW_CONDITIONAL` or :data:`AW_BACK_CALCULATION`.
-        feedforward: Subtract ``dm`` from the command.
+        gains: ``(G_SIZE, n)``: the gains and the effort limits (rows ``G_*``).
         inv_eps: ``1 / eps`` of the friction column ``tanh(v / eps)`` [s/rad].
-        scratch: ``(7, n)``: ``a_ref, v_ref, tau, p, ctv, g, u_raw``.
-        work: ``(6, n)``: the regressor's work.
-        M: ``(n, n)``: ``M(q)``, written for a law that uses it.
-        Y: ``(n, p_b)``: the base regressor's columns, written for a regressor law.
-        unit: The regressor's parameter vector (the size of the model's parameters).
-        K: The task kinematics of the law's frames.
-        tw: The task work.
+        w: ``(W_SIZE, n)``: the work vectors (rows ``W_*``).
+        mats: ``(M, Y, unit, work, K, tw)``: ``M(q)`` ``(n, n)``, written for a law that uses it; the
+            base regressor's columns ``(n, p_b)``; the regressor's parameter vector and its ``(6, n)`` work;
+            the task kinematics of the law's frames; the task work.
+        opts: The options (``O_*``): saturation, anti-windup, feed-forward.
         u: Written: the applied command [N m].
         zdot: Written: the rate of ``z``.
     """
-    n = q.shape[0]
-    a_ref = scratch[0]
-    v_ref = scratch[1]
-    tau = scratch[2]
-    p = scratch[3]
-    ctv = scratch[4]
-    g = scratch[5]
-    u_raw = scratch[6]
-    if law_uses_task(law):  # bound by the back-end
+    M, Y, unit, work, K, tw = mats
+    a_ref = w[W_AREF]
+    v_ref = w[W_VREF]
+    p = w[W_P]
+    ctv = w[W_CTV]
+    g = w[W_G]
+    u_raw = w[W_URAW]
+    kd = gains[G_KD]
+    ko = gains[G_KO]
+    lim = gains[G_LIM]
+    if USES_TASK:  # bound by the back-end, as every upper-case name here
         c_kinematics(c_theta, q, v, K)
-    law_acceleration(law, q, v, z, qd, vd, ad, kp, kd, ki, lp, K, tw, a_ref, v_ref)
-    if law_uses_regressor(law):
+    law_acceleration(q, v, z, w[W_QD], w[W_VD], w[W_AD], gains[G_KP], kd, gains[G_KI], lp, K, tw, a_ref, v_ref)
+    if USES_REGRESSOR:
         c_regressor(basis, unit, q, v, v_ref, a_ref, inv_eps, work, Y)
     else:
-        c_rnea(c_theta, q, v, a_ref, tau)
-    if law_uses_momentum(law):
+        c_rnea(c_theta, q, v, a_ref, w[W_TAU])
+    if USES_MOMENTUM:
         c_momentum(c_theta, q, v, p, ctv, g)
-    law_command(law, tau, z, ko, p, v, v_ref, kd, Y, u_raw)
-    for i in range(n):
-        if feedforward:
-            u_raw[i] = u_raw[i] - dm[i]
+    law_command(w[W_TAU], z, ko, p, v, v_ref, kd, Y, u_raw)
+    for i in range(N):
+        if opts[O_FEEDFORWARD]:
+            u_raw[i] = u_raw[i] - w[W_DM, i]
         x = u_raw[i]
-        if saturate:  # the command before saturation is kept: anti-windup reads it
+        if opts[O_SATURATE]:  # the command before saturation is kept: anti-windup reads it
             x = lim[i] if x > lim[i] else (-lim[i] if x < -lim[i] else x)
         u[i] = x
-    if z.shape[0] == 0:
+    if NZ == 0:
         return
-    if law_uses_mass(law):
+    if USES_MASS:
         c_crba(c_theta, q, M)
-    law_rate(law, u, q, v, z, qd, ki, ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot)
-    if anti_windup == AW_CONDITIONAL:  # no integrating further into saturation
-        for i in range(n):
+    law_rate(u, q, v, z, w[W_QD], gains[G_KI], ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot)
+    if opts[O_ANTI_WINDUP] == AW_CONDITIONAL:  # no integrating further into saturation
+        for i in range(N):
             if (u_raw[i] - u[i]) * zdot[i] > 0:
                 zdot[i] = 0.0
-    elif anti_windup == AW_BACK_CALCULATION:
-        for i in range(n):
+    elif opts[O_ANTI_WINDUP] == AW_BACK_CALCULATION:
+        kb = gains[G_KB]
+        for i in range(N):
             zdot[i] += kb[i] * (u[i] - u_raw[i])
 
 
@@ -263,40 +289,39 @@ def regressor_by_columns(basis: IntArray, unit: FloatArray, q: FloatArray, v: Fl
         unit[col] = 0.0
 
 
-def plant(p_theta: FloatArray, q: FloatArray, v: FloatArray, u: FloatArray, d: FloatArray,
-          tool_force: bool, lossy: bool,  # noqa: FBT001 - numba-compiled, called positionally
-          damping: FloatArray, friction: FloatArray, inv_eps: float, J: FloatArray, dj: FloatArray,
+def plant(p_theta: FloatArray, q: FloatArray, v: FloatArray, u: FloatArray, d: FloatArray, joint: FloatArray,
+          inv_eps: float, opts: tuple[int, int, int, int, int, int, int, int], J: FloatArray, dj: FloatArray,
           tau_p: FloatArray, a: FloatArray) -> None:
     """The plant's acceleration ``a`` under ``u`` and the disturbance ``d``; ``dj`` the joint torque it felt.
+
+    With ``O_TOOL_FORCE``, ``d`` is a world force at the tool frame, felt through ``J(q)^T``; with
+    ``O_LOSSY``, the joints' damping and friction act.
 
     Args:
         p_theta: The plant's inertial parameters.
         q: Position [rad].
         v: Velocity [rad/s].
         u: The applied command [N m].
-        d: The disturbance: a joint torque (n) [N m] or, with ``tool_force``, a world force (3) [N].
-        tool_force: ``d`` is a force at the tool frame, felt through ``J(q)^T``.
-        lossy: Apply the joint damping and friction.
-        damping: Viscous damping per joint [N m s/rad].
-        friction: Coulomb friction per joint [N m].
+        d: The disturbance: a joint torque (n) [N m] or, with ``O_TOOL_FORCE``, a world force (3) [N].
+        joint: ``(J_SIZE, n)``: the joints' constants, the damping [N m s/rad] and friction [N m] among them.
         inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
+        opts: The options (``O_*``): a tool force, joint losses.
         J: ``(3, n)`` scratch: the tool frame's translational Jacobian.
         dj: Written: the joint torque of the disturbance [N m].
         tau_p: Written: the torque the plant feels [N m].
         a: Written: the acceleration [rad/s^2].
     """
-    n = q.shape[0]
-    if tool_force:  # J(q)^T F, the world-aligned translational Jacobian of the tool frame
+    if opts[O_TOOL_FORCE]:  # J(q)^T F, the world-aligned translational Jacobian of the tool frame
         p_jacobian(p_theta, q, J)
-        for i in range(n):
+        for i in range(N):
             dj[i] = J[0, i] * d[0] + J[1, i] * d[1] + J[2, i] * d[2]
     else:
-        for i in range(n):
+        for i in range(N):
             dj[i] = d[i]
-    for i in range(n):
+    for i in range(N):
         x = u[i] + dj[i]
-        if lossy:
-            x = x - damping[i] * v[i] - friction[i] * math.tanh(v[i] * inv_eps)
+        if opts[O_LOSSY]:
+            x = x - joint[J_DAMPING, i] * v[i] - joint[J_FRICTION, i] * math.tanh(v[i] * inv_eps)
         tau_p[i] = x
     p_aba(p_theta, q, v, tau_p, a)
 
@@ -416,14 +441,13 @@ def task_metrics_sample(met: FloatArray, k: int, ex: float, ey: float, ez: float
             met[MET_RCM_MAX] = rcm
 
 
-def task_sample(law: int, p_theta: FloatArray, q: FloatArray, v: FloatArray, K: FloatArray, lp: FloatArray,
+def task_sample(p_theta: FloatArray, q: FloatArray, v: FloatArray, K: FloatArray, lp: FloatArray,
                 tref: FloatArray, k: int, y: FloatArray, met: FloatArray, k_settle: int) -> None:
     """A task-space law's task at sample ``k``, measured on the plant, folded into ``met``.
 
-    ``y`` is the tip [m] and the RCM error [m] (``law_task_output``), folded against the task reference row ``k``.
+    ``y`` is the tip [m] and the RCM error [m] (``law_output``), folded against the task reference row ``k``.
 
     Args:
-        law: The law's index in :data:`lapgrasp.loop.LAWS`.
         p_theta: The plant's inertial parameters.
         q: Position [rad].
         v: Velocity [rad/s].
@@ -436,285 +460,158 @@ def task_sample(law: int, p_theta: FloatArray, q: FloatArray, v: FloatArray, K: 
         k_settle: The first sample that counts as settled.
     """
     p_kinematics(p_theta, q, v, K)  # bound by the back-end
-    law_task_output(law, K, lp, y)
+    law_output(K, lp, y)
     task_metrics_sample(met, k, tref[k, 0] - y[0], tref[k, 1] - y[1], tref[k, 2] - y[2], y[3], k_settle)
 
 
-def reference_at(ref: FloatArray, row: int,
-                 sinusoid: bool,  # noqa: FBT001 - numba-compiled, called positionally
-                 amp: FloatArray, omega: FloatArray, phase: FloatArray, offset: FloatArray, t: float,
-                 qd: FloatArray, vd: FloatArray, ad: FloatArray, tref: FloatArray, tw: FloatArray) -> None:
+def reference_at(ref: FloatArray, row: int, sine: FloatArray, joint: FloatArray, t: float, w: FloatArray,
+                 tref: FloatArray, tw: FloatArray, sinusoid: int) -> None:
     """The joint reference and the task reference at one instant.
 
-    The reference at row ``row`` of ``ref`` (3 n: q_d, v_d, a_d), or a sinusoid evaluated at ``t``; and the
-    task reference, row ``row`` of ``tref`` (x_d, v_d, a_d), into row 0 of ``tw`` (none if ``tref`` has no
-    columns).
+    The reference at row ``row`` of ``ref`` (3 n: q_d, v_d, a_d), or, with ``O_SINUSOID``, a sinusoid evaluated
+    at ``t``, into ``w``'s rows :data:`W_QD`, :data:`W_VD`, :data:`W_AD`; and, for a task-space law, the task
+    reference, row ``row`` of ``tref`` (x_d, v_d, a_d), into row 0 of ``tw``.
 
     Args:
         ref: ``(q_d, v_d, a_d)`` per row.
         row: The row of ``ref`` and ``tref``.
-        sinusoid: Evaluate ``offset + amp sin(omega t + phase)`` instead of reading ``ref``.
-        amp: The sinusoid's amplitude per joint [rad].
-        omega: Its frequency per joint [rad/s].
-        phase: Its phase per joint [rad].
-        offset: Its offset per joint [rad].
+        sine: ``(2, n)``: the sinusoid's amplitude [rad] and frequency [rad/s] per joint.
+        joint: ``(J_SIZE, n)``: the sinusoid's phase [rad] and offset [rad] per joint among the joints' constants.
         t: The time [s].
-        qd: Written: reference position [rad].
-        vd: Written: reference velocity [rad/s].
-        ad: Written: reference acceleration [rad/s^2].
-        tref: The task reference ``(x_d, v_d, a_d)`` per row (no columns: none).
+        w: The work vectors; rows ``W_QD``, ``W_VD``, ``W_AD`` written.
+        tref: The task reference ``(x_d, v_d, a_d)`` per row.
         tw: The task work; row 0 written.
+        sinusoid: Evaluate the sinusoid (``O_SINUSOID``) instead of reading ``ref``.
     """
-    n = qd.shape[0]
-    for i in range(tref.shape[1]):
-        tw[0, i] = tref[row, i]
+    if USES_TASK:
+        for i in range(tref.shape[1]):
+            tw[0, i] = tref[row, i]
     if sinusoid:
-        for i in range(n):
-            arg = omega[i] * t + phase[i]
+        for i in range(N):
+            amp = sine[0, i]
+            omega = sine[1, i]
+            arg = omega * t + joint[J_PHASE, i]
             sn = math.sin(arg)
-            qd[i] = offset[i] + amp[i] * sn
-            vd[i] = amp[i] * omega[i] * math.cos(arg)
-            ad[i] = -amp[i] * (omega[i] * omega[i]) * sn  # as references.Sinusoid: (-A) w^2 sin
+            w[W_QD, i] = joint[J_OFFSET, i] + amp * sn
+            w[W_VD, i] = amp * omega * math.cos(arg)
+            w[W_AD, i] = -amp * (omega * omega) * sn  # as references.Sinusoid: (-A) w^2 sin
     else:
-        for i in range(n):
-            qd[i] = ref[row, i]
-            vd[i] = ref[row, n + i]
-            ad[i] = ref[row, 2 * n + i]
+        for i in range(N):
+            w[W_QD, i] = ref[row, i]
+            w[W_VD, i] = ref[row, N + i]
+            w[W_AD, i] = ref[row, 2 * N + i]
 
 
-def run(law: int, c_theta: FloatArray, p_theta: FloatArray, x0: FloatArray, nz: int, steps: int, dt: float,
-        integrator: int, ratio: int, ref: FloatArray, ref_mid: FloatArray,
-        sinusoid: bool,  # noqa: FBT001 - numba-compiled, called positionally
-        amp: FloatArray, omega: FloatArray, phase: FloatArray, offset: FloatArray, dist: FloatArray,
-        dist_mid: FloatArray, dscale: float, meas: FloatArray, kp: FloatArray, kd: FloatArray, ki: FloatArray,
-        ko: FloatArray, kb: FloatArray, lim: FloatArray,
-        saturate: bool, anti_windup: int, feedforward: bool,  # noqa: FBT001 - numba-compiled, called positionally
-        tool_force: bool, lossy: bool,  # noqa: FBT001 - numba-compiled, called positionally
-        damping: FloatArray, friction: FloatArray, inv_eps: float, band: float, k_settle: int,
-        record: bool,  # noqa: FBT001 - numba-compiled, called positionally
-        rec: FloatArray, met: FloatArray, basis: IntArray, lp: FloatArray, p_payload: FloatArray, k_payload: int,
-        tref: FloatArray, tref_mid: FloatArray, n_frames: int, task_rows: int) -> int:
+def run(x0: FloatArray, gains: FloatArray, c_theta: FloatArray, p_payload: FloatArray, lp: FloatArray,
+        sine: FloatArray, dscale: float, shared: SharedInputs, rec: FloatArray, met: FloatArray) -> int:
     """Run ``steps`` steps from ``x0 = (q, v, z)``; stream the metrics into ``met``, record into ``rec``.
 
+    ``shared`` holds what every point of a batch shares:
+
+    - ``p_theta``: the plant's inertial parameters;
+    - ``basis``: a regressor law's base columns among the controller's parameters (empty for the others);
+    - ``joint`` ``(J_SIZE, n)``: the sinusoid's phase and offset, the plant's damping and friction;
+    - the signals: ``ref``, ``(q_d, v_d, a_d)`` per sample ``(steps + 1, 3 n)``, and ``ref_mid`` at the
+      midpoints ``(steps, 3 n)`` (RK4), both ignored with ``O_SINUSOID`` (the reference
+      ``offset + amp sin(omega t + phase)`` is then evaluated in the loop: a study varies amplitude and
+      frequency per point); ``dist``, the disturbance per sample, a joint torque (n) or, with ``O_TOOL_FORCE``,
+      a world force (3) at the tool frame, and ``dist_mid`` at the midpoints; ``meas``, the measured
+      disturbance per sample ``(steps + 1, n)`` (``O_FEEDFORWARD``); ``tref``, a task-space law's reference
+      ``(x_d, v_d, a_d)`` per sample ``(steps + 1, 9)``, and ``tref_mid`` at the midpoints;
+    - the scalars (``S_*``): the number of steps; the step [s]; ``1 / eps`` of the friction's
+      ``tanh(v / eps)`` [s/rad]; the rejection band [rad]; the first sample that counts as settled; the sample
+      from which the plant runs on ``p_payload`` (the step from sample k runs on them when ``k >= k_payload``);
+      the control ratio: 0 for a continuous-time controller (``ratio == 0``), else the controller samples
+      every ``ratio`` steps, holding ``u`` and advancing ``z`` by forward Euler over its period.
+
+    With ``O_RECORD``, ``rec`` ``(steps + 1, 9 n + nz (+ TASK_RECORD))`` gets ``q, v, a, u, z, d, q_d, v_d, a_d,
+    u_ff`` per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact tracking on the
+    controller's model, which the feedback energy reads) and, for a task-space law, the tip's position and
+    the RCM error (:func:`task_sample`).
+
     Args:
-        law: The law's index in :data:`lapgrasp.loop.LAWS`.
-        c_theta: The controller's inertial parameters.
-        p_theta: The plant's inertial parameters.
         x0: Initial ``q`` (n), ``v`` (n), ``z`` (nz), concatenated.
-        nz: Size of the law's internal state.
-        steps: Number of plant steps.
-        dt: The length of a step [s].
-        integrator: :data:`EULER` (semi-implicit) or :data:`RK4`.
-        ratio: 0 for a continuous-time controller, else the controller samples
-            every ``ratio`` steps, holding ``u`` and advancing ``z`` by forward
-            Euler over its period.
-        ref: ``(q_d, v_d, a_d)`` per sample ``(steps + 1, 3 n)``; ignored when ``sinusoid``.
-        ref_mid: ``(q_d, v_d, a_d)`` at the midpoints ``(steps, 3 n)`` (RK4); ignored when ``sinusoid``.
-        sinusoid: Instead, the reference ``offset + amp sin(omega t + phase)``, evaluated in the loop (a study
-            varies amplitude and frequency per point).
-        amp: The sinusoid's amplitude per joint [rad].
-        omega: The sinusoid's frequency per joint [rad/s].
-        phase: The sinusoid's phase per joint [rad].
-        offset: The sinusoid's offset per joint [rad].
-        dist: The disturbance per sample: a joint torque (n) or, with ``tool_force``, a world force (3) at the
-            tool frame.
-        dist_mid: The disturbance at the midpoints (RK4).
-        dscale: The factor of ``dist``, ``dist_mid`` and ``meas``.
-        meas: The measured disturbance per sample (feed-forward), ``(steps + 1, n)``.
-        kp: Position gain per joint.
-        kd: Velocity gain per joint.
-        ki: Integral gain per joint.
-        ko: Observer gain per joint [1/s].
-        kb: Back-calculation gain per joint.
-        lim: Effort limits per joint [N m].
-        saturate: Clip the command at ``lim``.
-        anti_windup: :data:`AW_NONE`, :data:`AW_CONDITIONAL` or :data:`AW_BACK_CALCULATION`.
-        feedforward: Subtract the measured disturbance from the command.
-        tool_force: The disturbance is a world force at the tool frame.
-        lossy: The plant has joint damping and friction.
-        damping: The plant's viscous damping per joint [N m s/rad].
-        friction: The plant's Coulomb friction per joint [N m].
-        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
-        band: The rejection band [rad].
-        k_settle: The first sample that counts as settled.
-        record: Whether to write ``rec`` ``(steps + 1, 9 n + nz (+ TASK_RECORD))``: ``q, v, a, u, z, d, q_d,
-            v_d, a_d, u_ff`` per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact
-            tracking on the controller's model, which the feedback energy reads) and, for a task-space law,
-            the tip's position and the RCM error (:func:`task_sample`).
-        rec: The records, written when ``record``.
-        met: The streamed metrics (:data:`MET_SIZE`), written in place.
-        basis: A regressor law's base columns among the controller's parameters; empty for the other laws.
-        lp: A law's own parameters (the adaptive law's Gamma and bounds); empty for the other laws.
+        gains: ``(G_SIZE, n)``: K_P, K_D, K_I, K_O, K_B and the effort limits (rows ``G_*``).
+        c_theta: The controller's inertial parameters.
         p_payload: The plant's parameters from sample ``k_payload`` on (a grasped payload).
-        k_payload: The sample from which the plant runs on ``p_payload`` (the step from sample k runs on them
-            when ``k >= k_payload``).
-        tref: A task-space law's reference ``(x_d, v_d, a_d)`` per sample ``(steps + 1, 9)``; no columns for
-            the other laws.
-        tref_mid: The task reference at the midpoints (RK4).
-        n_frames: The number of task frames ``c_kinematics`` writes (0 for the other laws).
-        task_rows: The rows of the law's task work (0 for the other laws).
+        lp: A law's own parameters (the adaptive law's Gamma and bounds); empty for the other laws.
+        sine: ``(2, n)``: the sinusoid's amplitude [rad] and frequency [rad/s] per joint (``O_SINUSOID``).
+        dscale: The factor of ``dist``, ``dist_mid`` and ``meas``.
+        shared: What the points share (above).
+        rec: The records, written with ``O_RECORD``.
+        met: The streamed metrics (:data:`MET_SIZE`), written in place.
 
     Returns:
         The number of samples run: ``steps + 1``, or fewer if the state
         became non-finite or exceeded :data:`DIVERGED_STATE` (checked at every sample).
     """
-    n = kp.shape[0]
-    nd = 3 if tool_force else n
-    q = x0[:n].copy()
-    v = x0[n:2 * n].copy()
-    z = x0[2 * n:2 * n + nz].copy()
-    zr = z.copy()
-    scratch = np.zeros((7, n))  # control's: a_ref, v_ref, tau, p, ctv, g, u_raw
-    work = np.zeros((6, n))  # the regressor's
-    Y = np.zeros((n, basis.shape[0]))
-    unit = np.zeros(c_theta.shape[0])
-    uff = np.zeros(n)
-    M = np.zeros((n, n))
-    u = np.zeros(n)
-    zd = np.zeros(nz)
-    J = np.zeros((3, n))
-    dj = np.zeros(n)
-    tau_p = np.zeros(n)
-    a = np.zeros(n)
-    qd = np.zeros(n)
-    vd = np.zeros(n)
-    ad = np.zeros(n)
-    d = np.zeros(nd)
-    dm = np.zeros(n)
-    # RK4 stages: state and rates, the command of a continuous controller, the felt disturbance
-    sq = np.zeros((3, n))
-    sv = np.zeros((3, n))
-    sz = np.zeros((3, nz))
-    sa = np.zeros((3, n))
-    szd = np.zeros((3, nz))
-    su = np.zeros(n)
-    sdj = np.zeros(n)
-    scratch_zd = np.zeros(nz)
-    sacc = np.zeros(n)
-    K = np.zeros((max(n_frames, 1), 6, n + 5))  # the task kinematics (codegen.source.kinematics_layout)
-    tw = np.zeros((max(task_rows, 1), max(n, 9, tref.shape[1])))
-    y = np.zeros(TASK_RECORD)
-    return integrate(law, c_theta, p_theta, nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid, amp, omega, phase,
-                     offset, dist, dist_mid, dscale, meas, kp, kd, ki, ko, kb, lim, saturate, anti_windup, feedforward,
-                     tool_force, lossy, damping, friction, inv_eps, band, k_settle, record, rec, met, basis, lp,
-                     p_payload, k_payload, tref, tref_mid, q, v, z, zr, scratch, work, uff, M, Y, unit, K, tw, y, u, zd,
-                     J, dj, tau_p, a, qd, vd, ad, d, dm, sq, sv, sz, sa, szd, su, sdj, scratch_zd, sacc)
+    w = np.zeros((W_SIZE, N))
+    for i in range(N):
+        w[W_Q, i] = x0[i]
+        w[W_V, i] = x0[N + i]
+    zw = np.zeros((Z_SIZE, NZ))
+    for i in range(NZ):
+        zw[Z_Z, i] = x0[2 * N + i]
+        zw[Z_ZR, i] = x0[2 * N + i]
+    tref = shared[3][5]
+    buffers = (w, zw, np.zeros(3 if shared[5][O_TOOL_FORCE] else N),  # the disturbance at the instant
+               np.zeros((N, N)), np.zeros((N, shared[1].shape[0])),  # M(q), the base regressor's columns
+               np.zeros(c_theta.shape[0]), np.zeros((6, N)),  # the regressor's parameter vector and work
+               np.zeros((max(N_FRAMES, 1), 6, N + 5)),  # the task kinematics (codegen.source.kinematics_layout)
+               np.zeros((max(TASK_ROWS, 1), max(N, 9, tref.shape[1]))),  # the task work
+               np.zeros((3, N)), np.zeros(TASK_RECORD))  # the tool frame's Jacobian, the measured task
+    return integrate(gains, c_theta, p_payload, lp, sine, dscale, shared, rec, met, buffers)
 
 
 def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for speed (every helper inlined)
-        law: int, c_theta: FloatArray, p_theta: FloatArray, nz: int, steps: int, dt: float, integrator: int,
-        ratio: int, ref: FloatArray, ref_mid: FloatArray,
-        sinusoid: bool,  # noqa: FBT001 - numba-compiled, called positionally
-        amp: FloatArray, omega: FloatArray, phase: FloatArray, offset: FloatArray, dist: FloatArray,
-        dist_mid: FloatArray, dscale: float, meas: FloatArray, kp: FloatArray, kd: FloatArray, ki: FloatArray,
-        ko: FloatArray, kb: FloatArray, lim: FloatArray,
-        saturate: bool, anti_windup: int, feedforward: bool,  # noqa: FBT001 - numba-compiled, called positionally
-        tool_force: bool, lossy: bool,  # noqa: FBT001 - numba-compiled, called positionally
-        damping: FloatArray, friction: FloatArray, inv_eps: float, band: float, k_settle: int,
-        record: bool,  # noqa: FBT001 - numba-compiled, called positionally
-        rec: FloatArray, met: FloatArray, basis: IntArray, lp: FloatArray, p_payload: FloatArray, k_payload: int,
-        tref: FloatArray, tref_mid: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, zr: FloatArray,
-        scratch: FloatArray, work: FloatArray, uff: FloatArray, M: FloatArray, Y: FloatArray, unit: FloatArray,
-        K: FloatArray, tw: FloatArray, y: FloatArray, u: FloatArray, zd: FloatArray, J: FloatArray, dj: FloatArray,
-        tau_p: FloatArray, a: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray, d: FloatArray,
-        dm: FloatArray, sq: FloatArray, sv: FloatArray, sz: FloatArray, sa: FloatArray, szd: FloatArray,
-        su: FloatArray, sdj: FloatArray, scratch_zd: FloatArray, sacc: FloatArray) -> int:
-    """The steps of :func:`run` on the state and scratch arrays it allocated (``q, v, z`` hold the initial state).
+        gains: FloatArray, c_theta: FloatArray, p_payload: FloatArray, lp: FloatArray, sine: FloatArray,
+        dscale: float, shared: SharedInputs, rec: FloatArray, met: FloatArray,
+        buffers: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+                       FloatArray, FloatArray, FloatArray, FloatArray]) -> int:
+    """The steps of :func:`run` on the state and scratch arrays it allocated (``buffers``: the initial state).
 
     Nothing here allocates: the compiled back-end compiles this function without numba's reference
     counting and inlines every helper into it, so a step is the arithmetic and the dynamics alone.
 
     Args:
-        law: The law's index.
+        gains: ``(G_SIZE, n)``: the gains and the effort limits.
         c_theta: The controller's inertial parameters.
-        p_theta: The plant's inertial parameters.
-        nz: Size of the law's internal state.
-        steps: Number of plant steps.
-        dt: The length of a step [s].
-        integrator: :data:`EULER` or :data:`RK4`.
-        ratio: The controller's period in steps (0: continuous).
-        ref: The joint reference per sample.
-        ref_mid: The joint reference at the midpoints.
-        sinusoid: Evaluate a sinusoid reference instead.
-        amp: The sinusoid's amplitude per joint [rad].
-        omega: The sinusoid's frequency per joint [rad/s].
-        phase: The sinusoid's phase per joint [rad].
-        offset: The sinusoid's offset per joint [rad].
-        dist: The disturbance per sample.
-        dist_mid: The disturbance at the midpoints.
+        p_payload: The plant's parameters from sample ``k_payload`` on.
+        lp: The law's own parameters.
+        sine: The sinusoid's amplitude and frequency per joint.
         dscale: The factor of the disturbance.
-        meas: The measured disturbance per sample.
-        kp: Position gain per joint.
-        kd: Velocity gain per joint.
-        ki: Integral gain per joint.
-        ko: Observer gain per joint [1/s].
-        kb: Back-calculation gain per joint.
-        lim: Effort limits per joint [N m].
-        saturate: Clip the command at ``lim``.
-        anti_windup: The anti-windup mode (``AW_*``).
-        feedforward: Subtract the measured disturbance from the command.
-        tool_force: The disturbance is a world force at the tool frame.
-        lossy: The plant has joint damping and friction.
-        damping: The plant's viscous damping per joint [N m s/rad].
-        friction: The plant's Coulomb friction per joint [N m].
-        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
-        band: The rejection band [rad].
-        k_settle: The first sample that counts as settled.
-        record: Whether to write ``rec``.
+        shared: What the points share (:func:`run`).
         rec: The records.
         met: The streamed metrics.
-        basis: A regressor law's base columns.
-        lp: The law's own parameters.
-        p_payload: The plant's parameters from sample ``k_payload`` on.
-        k_payload: The sample the plant grasps its payload at.
-        tref: The task reference per sample.
-        tref_mid: The task reference at the midpoints.
-        q: The position [rad], initial, then stepped.
-        v: The velocity [rad/s], initial, then stepped.
-        z: The law's internal state, initial, then stepped.
-        zr: The state that produced the command held (a sampled controller).
-        scratch: :func:`control`'s ``(7, n)``.
-        work: The regressor's ``(6, n)``.
-        uff: The torque of exact tracking [N m].
-        M: ``M(q)``, ``(n, n)``.
-        Y: The base regressor's columns.
-        unit: The regressor's parameter vector.
-        K: The task kinematics.
-        tw: The task work.
-        y: The measured task (:func:`task_sample`).
-        u: The applied command [N m].
-        zd: The rate of ``z``.
-        J: The tool frame's translational Jacobian.
-        dj: The joint torque of the disturbance [N m].
-        tau_p: The torque the plant feels [N m].
-        a: The acceleration [rad/s^2].
-        qd: The reference position [rad].
-        vd: The reference velocity [rad/s].
-        ad: The reference acceleration [rad/s^2].
-        d: The disturbance at the instant.
-        dm: The measured disturbance at the instant [N m].
-        sq: RK4 stages' positions, ``(3, n)``.
-        sv: RK4 stages' velocities, ``(3, n)``.
-        sz: RK4 stages' internal states, ``(3, nz)``.
-        sa: RK4 stages' accelerations, ``(3, n)``.
-        szd: RK4 stages' rates of ``z``, ``(3, nz)``.
-        su: A stage's command.
-        sdj: A stage's felt disturbance.
-        scratch_zd: A stage's rate of ``z``.
-        sacc: A stage's acceleration.
+        buffers: ``(w, zw, d, M, Y, unit, work, K, tw, J, y)``: the work vectors ``(W_SIZE, n)`` (the state
+            ``q, v`` in rows ``W_Q``, ``W_V``), the law's state vectors ``(Z_SIZE, nz)`` (``z`` in row ``Z_Z``),
+            the disturbance at the instant, ``M(q)``, the base regressor's columns, the regressor's parameter
+            vector and work, the task kinematics, the task work, the tool frame's Jacobian, the measured task.
 
     Returns:
         The number of samples run (:func:`run`).
     """
-    n = q.shape[0]
+    w, zw, d, M, Y, unit, work, K, tw, J, y = buffers
+    p_theta, basis, joint, signals, scalars, opts = shared
+    ref, ref_mid, dist, dist_mid, meas, tref, tref_mid = signals
+    steps, dt, inv_eps, band, k_settle, k_payload, ratio = scalars
+    continuous = ratio == 0
+    sinusoid = opts[O_SINUSOID]
+    mats = (M, Y, unit, work, K, tw)
     nd = d.shape[0]
+    q = w[W_Q]
+    v = w[W_V]
+    u = w[W_U]
+    a = w[W_A]
+    z = zw[Z_Z]
+    zd = zw[Z_ZD]
+    lim = gains[G_LIM]
     for i in range(MET_SIZE):
         met[i] = 0.0
     met[MET_LAST_OUT] = -1.0
     met[MET_DIVERGED] = -1.0
     met[MET_NONFINITE] = -1.0
     met[MET_RCM_MAX] = -1.0
-    task = law_uses_task(law)
     hc = dt * max(ratio, 1)
     h2 = dt / 2
     h3 = dt / 3
@@ -722,45 +619,44 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
     count = 0
     for k in range(steps + 1):
         tk = k * dt
-        reference_at(ref, k, sinusoid, amp, omega, phase, offset, tk, qd, vd, ad, tref, tw)
+        reference_at(ref, k, sine, joint, tk, w, tref, tw, sinusoid)
         for i in range(nd):
             d[i] = dist[k, i] * dscale
-        if feedforward:
-            for i in range(n):
-                dm[i] = meas[k, i] * dscale
+        if opts[O_FEEDFORWARD]:
+            for i in range(N):
+                w[W_DM, i] = meas[k, i] * dscale
         # one call site per helper: the compiled back-end inlines each site, and every copy costs compile time
-        if ratio == 0 or k % ratio == 0:
-            control(law, c_theta, basis, lp, q, v, z, qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate, anti_windup,
-                    feedforward, inv_eps, scratch, work, M, Y, unit, K, tw, u, zd)
-            if ratio > 0:
-                for i in range(nz):  # record the z that produced the command being applied
-                    zr[i] = z[i]
+        if continuous or k % ratio == 0:
+            control(c_theta, basis, lp, q, v, z, gains, inv_eps, w, mats, opts, u, zd)
+            if not continuous:
+                for i in range(NZ):  # record the z that produced the command being applied
+                    zw[Z_ZR, i] = z[i]
                     z[i] += hc * zd[i]
         pt = p_theta if k < k_payload else p_payload  # the plant grasps the payload at sample k_payload
-        plant(pt, q, v, u, d, tool_force, lossy, damping, friction, inv_eps, J, dj, tau_p, a)
-        c_rnea(c_theta, qd, vd, ad, uff)  # the torque of exact tracking, for the feedback energy
-        metrics_sample(met, k, dt, qd, q, v, u, uff, lim, saturate, band, k_settle)
-        if task:
-            task_sample(law, pt, q, v, K, lp, tref, k, y, met, k_settle)
-        if record:
-            for i in range(n):
+        plant(pt, q, v, u, d, joint, inv_eps, opts, J, w[W_DJ], w[W_TAUP], a)
+        c_rnea(c_theta, w[W_QD], w[W_VD], w[W_AD], w[W_UFF])  # the torque of exact tracking, for the feedback energy
+        metrics_sample(met, k, dt, w[W_QD], q, v, u, w[W_UFF], lim, opts[O_SATURATE] != 0, band, k_settle)
+        if USES_TASK:
+            task_sample(pt, q, v, K, lp, tref, k, y, met, k_settle)
+        if opts[O_RECORD]:
+            for i in range(N):
                 rec[k, i] = q[i]
-                rec[k, n + i] = v[i]
-                rec[k, 2 * n + i] = a[i]
-                rec[k, 3 * n + i] = u[i]
-                rec[k, 4 * n + nz + i] = dj[i]
-                rec[k, 5 * n + nz + i] = qd[i]
-                rec[k, 6 * n + nz + i] = vd[i]
-                rec[k, 7 * n + nz + i] = ad[i]
-                rec[k, 8 * n + nz + i] = uff[i]
-            for i in range(nz):
-                rec[k, 4 * n + i] = z[i] if ratio == 0 else zr[i]
-            if task:
+                rec[k, N + i] = v[i]
+                rec[k, 2 * N + i] = a[i]
+                rec[k, 3 * N + i] = u[i]
+                rec[k, 4 * N + NZ + i] = w[W_DJ, i]
+                rec[k, 5 * N + NZ + i] = w[W_QD, i]
+                rec[k, 6 * N + NZ + i] = w[W_VD, i]
+                rec[k, 7 * N + NZ + i] = w[W_AD, i]
+                rec[k, 8 * N + NZ + i] = w[W_UFF, i]
+            for i in range(NZ):
+                rec[k, 4 * N + i] = z[i] if continuous else zw[Z_ZR, i]
+            if USES_TASK:
                 for i in range(TASK_RECORD):
-                    rec[k, 9 * n + nz + i] = y[i]
+                    rec[k, 9 * N + NZ + i] = y[i]
         count = k + 1
         total = 0.0  # every sample, the last one too: a run that blows up in its last steps is caught
-        for i in range(n):
+        for i in range(N):
             total += abs(q[i]) + abs(v[i])
         if not total < DIVERGED_STATE:  # non-finite, or beyond anything physical
             if met[MET_DIVERGED] < 0:
@@ -768,123 +664,78 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
             break
         if k == steps:
             break
-        if integrator == EULER:
-            for i in range(n):
+        if opts[O_INTEGRATOR] == EULER:
+            for i in range(N):
                 v[i] += dt * a[i]
                 q[i] += dt * v[i]
-            if ratio == 0:
-                for i in range(nz):
+            if continuous:
+                for i in range(NZ):
                     z[i] += dt * zd[i]
             continue
         # classical RK4: stage s uses the previous stage's rates
         for s in range(3):
             step = dt if s == 2 else h2
-            for i in range(n):
-                sq[s, i] = q[i] + step * (v[i] if s == 0 else sv[s - 1, i])
-                sv[s, i] = v[i] + step * (a[i] if s == 0 else sa[s - 1, i])
+            for i in range(N):
+                w[W_SQ + s, i] = q[i] + step * (v[i] if s == 0 else w[W_SV + s - 1, i])
+                w[W_SV + s, i] = v[i] + step * (a[i] if s == 0 else w[W_SA + s - 1, i])
             end = s == 2  # the last stage is at the step's end, the others at its midpoint
             row = k + 1 if end else k
-            reference_at(ref if end else ref_mid, row, sinusoid, amp, omega, phase, offset,
-                         (k + 1) * dt if end else tk + h2, qd, vd, ad, tref if end else tref_mid, tw)
+            reference_at(ref if end else ref_mid, row, sine, joint, (k + 1) * dt if end else tk + h2, w,
+                         tref if end else tref_mid, tw, sinusoid)
             stage_dist = dist if end else dist_mid
             for i in range(nd):
                 d[i] = stage_dist[row, i] * dscale
-            if ratio == 0:
-                for i in range(nz):
-                    sz[s, i] = z[i] + step * (zd[i] if s == 0 else szd[s - 1, i])
-                control(law, c_theta, basis, lp, sq[s], sv[s], sz[s], qd, vd, ad, dm, kp, kd, ki, ko, kb, lim, saturate,
-                        anti_windup, feedforward, inv_eps, scratch, work, M, Y, unit, K, tw, su, scratch_zd)
-                for i in range(nz):
-                    szd[s, i] = scratch_zd[i]
+            if continuous:
+                for i in range(NZ):
+                    zw[Z_SZ + s, i] = z[i] + step * (zd[i] if s == 0 else zw[Z_SZD + s - 1, i])
+                control(c_theta, basis, lp, w[W_SQ + s], w[W_SV + s], zw[Z_SZ + s], gains, inv_eps, w, mats,
+                        opts, w[W_SU], zw[Z_SZDOT])
+                for i in range(NZ):
+                    zw[Z_SZD + s, i] = zw[Z_SZDOT, i]
             else:
-                for i in range(n):  # a sampled controller's command is held over the step
-                    su[i] = u[i]
-            plant(pt, sq[s], sv[s], su, d, tool_force, lossy, damping, friction, inv_eps, J, sdj, tau_p, sacc)
-            for i in range(n):
-                sa[s, i] = sacc[i]
-        for i in range(n):
-            q[i] += h6 * (v[i] + sv[2, i]) + h3 * (sv[0, i] + sv[1, i])
-            v[i] += h6 * (a[i] + sa[2, i]) + h3 * (sa[0, i] + sa[1, i])
-        if ratio == 0:
-            for i in range(nz):
-                z[i] += h6 * (zd[i] + szd[2, i]) + h3 * (szd[0, i] + szd[1, i])
+                for i in range(N):  # a sampled controller's command is held over the step
+                    w[W_SU, i] = u[i]
+            plant(pt, w[W_SQ + s], w[W_SV + s], w[W_SU], d, joint, inv_eps, opts, J, w[W_SDJ], w[W_TAUP],
+                  w[W_SACC])
+            for i in range(N):
+                w[W_SA + s, i] = w[W_SACC, i]
+        for i in range(N):
+            q[i] += h6 * (v[i] + w[W_SV + 2, i]) + h3 * (w[W_SV, i] + w[W_SV + 1, i])
+            v[i] += h6 * (a[i] + w[W_SA + 2, i]) + h3 * (w[W_SA, i] + w[W_SA + 1, i])
+        if continuous:
+            for i in range(NZ):
+                z[i] += h6 * (zd[i] + zw[Z_SZD + 2, i]) + h3 * (zw[Z_SZD, i] + zw[Z_SZD + 1, i])
     return count
 
 
-def run_batch(law: int, c_theta: FloatArray, p_theta: FloatArray, x0: FloatArray, nz: int, steps: int, dt: float,
-              integrator: int, ratio: int, ref: FloatArray, ref_mid: FloatArray,
-              sinusoid: bool,  # noqa: FBT001 - numba-compiled, called positionally
-              amp: FloatArray, omega: FloatArray, phase: FloatArray, offset: FloatArray, dist: FloatArray,
-              dist_mid: FloatArray, dscale: FloatArray, meas: FloatArray, kp: FloatArray, kd: FloatArray,
-              ki: FloatArray, ko: FloatArray, kb: FloatArray, lim: FloatArray,
-              saturate: bool, anti_windup: int, feedforward: bool,  # noqa: FBT001 - numba-compiled, called positionally
-              tool_force: bool, lossy: bool,  # noqa: FBT001 - numba-compiled, called positionally
-              damping: FloatArray, friction: FloatArray, inv_eps: float, band: float, k_settle: int,
-              record: bool,  # noqa: FBT001 - numba-compiled, called positionally
-              rec: FloatArray, met: FloatArray, basis: IntArray, lp: FloatArray, p_payload: FloatArray,
-              k_payload: int, tref: FloatArray, tref_mid: FloatArray, n_frames: int, task_rows: int,
+def run_batch(x0: FloatArray, gains: FloatArray, c_theta: FloatArray, p_payload: FloatArray, lp: FloatArray,
+              sine: FloatArray, dscale: FloatArray, shared: SharedInputs, rec: FloatArray, met: FloatArray,
               counts: IntArray) -> None:
-    """:func:`run` for N points at once, one parallel region: row ``j`` of every per-point array is point j.
+    """:func:`run` for N points at once, one parallel region: row ``j`` of every argument but ``shared`` is point j.
 
-    Per point: ``c_theta`` (N, parameters), ``x0`` (N, 2 n + nz), ``amp``, ``omega`` (N, n), ``dscale`` (N,),
-    ``kp ... lim`` (N, n), ``rec`` (N, steps + 1, width) when ``record`` (else (N, 1, width)),
-    ``met`` (N, MET_SIZE), ``lp`` (N, law parameters), ``p_payload`` (N, parameters), ``counts`` (N,).
-    Shared: the rest.
     Each point's arithmetic is that of a single :func:`run`, whatever N.
 
     Args:
-        law: The law's index in :data:`lapgrasp.loop.LAWS`.
-        c_theta: Per point: the controller's inertial parameters, ``(N, parameters)``.
-        p_theta: The plant's inertial parameters.
         x0: Per point: the initial ``(q, v, z)``, ``(N, 2 n + nz)``.
-        nz: Size of the law's internal state.
-        steps: Number of plant steps.
-        dt: The length of a step [s].
-        integrator: :data:`EULER` or :data:`RK4`.
-        ratio: The controller's period in steps (0: continuous).
-        ref: The joint reference per sample.
-        ref_mid: The joint reference at the midpoints.
-        sinusoid: Evaluate a sinusoid reference instead.
-        amp: Per point: the sinusoid's amplitude [rad], ``(N, n)``.
-        omega: Per point: the sinusoid's frequency [rad/s], ``(N, n)``.
-        phase: The sinusoid's phase per joint [rad].
-        offset: The sinusoid's offset per joint [rad].
-        dist: The disturbance per sample.
-        dist_mid: The disturbance at the midpoints.
-        dscale: Per point: the factor of the disturbance, ``(N,)``.
-        meas: The measured disturbance per sample.
-        kp: Per point: position gain, ``(N, n)``.
-        kd: Per point: velocity gain, ``(N, n)``.
-        ki: Per point: integral gain, ``(N, n)``.
-        ko: Per point: observer gain [1/s], ``(N, n)``.
-        kb: Per point: back-calculation gain, ``(N, n)``.
-        lim: Per point: effort limits [N m], ``(N, n)``.
-        saturate: Clip the command at ``lim``.
-        anti_windup: The anti-windup mode (``AW_*``).
-        feedforward: Subtract the measured disturbance from the command.
-        tool_force: The disturbance is a world force at the tool frame.
-        lossy: The plant has joint damping and friction.
-        damping: The plant's viscous damping per joint [N m s/rad].
-        friction: The plant's Coulomb friction per joint [N m].
-        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
-        band: The rejection band [rad].
-        k_settle: The first sample that counts as settled.
-        record: Whether to write ``rec``.
-        rec: Per point: the records, ``(N, steps + 1, width)`` (``(N, 1, width)`` unless ``record``).
-        met: Per point: the streamed metrics, ``(N, MET_SIZE)``.
-        basis: A regressor law's base columns.
-        lp: Per point: the law's own parameters, ``(N, law parameters)``.
+        gains: Per point: the gains and effort limits, ``(N, G_SIZE, n)``.
+        c_theta: Per point: the controller's inertial parameters, ``(N, parameters)``.
         p_payload: Per point: the plant's parameters once it holds a payload, ``(N, parameters)``.
-        k_payload: The sample the plant grasps its payload at.
-        tref: The task reference per sample.
-        tref_mid: The task reference at the midpoints.
-        n_frames: The number of task frames.
-        task_rows: The rows of the law's task work.
+        lp: Per point: the law's own parameters, ``(N, law parameters)``.
+        sine: Per point: the sinusoid's amplitude [rad] and frequency [rad/s], ``(N, 2, n)``.
+        dscale: Per point: the factor of the disturbance, ``(N,)``.
+        shared: What the points share (:func:`run`).
+        rec: Per point: the records, ``(N, steps + 1, width)`` (``(N, 1, width)`` unless ``O_RECORD``).
+        met: Per point: the streamed metrics, ``(N, MET_SIZE)``.
         counts: Written per point: the number of samples run, ``(N,)``.
     """
-    for j in prange(kp.shape[0]):  # numba's prange, or range on the reference back-end
-        counts[j] = run(law, c_theta[j], p_theta, x0[j], nz, steps, dt, integrator, ratio, ref, ref_mid, sinusoid,
-                        amp[j], omega[j], phase, offset, dist, dist_mid, dscale[j], meas, kp[j], kd[j], ki[j], ko[j],
-                        kb[j], lim[j], saturate, anti_windup, feedforward, tool_force, lossy, damping, friction,
-                        inv_eps, band, k_settle, record, rec[j], met[j], basis, lp[j], p_payload[j], k_payload, tref,
-                        tref_mid, n_frames, task_rows)
+    # numba's parallel region takes arrays and scalars, not tuples of them: shared is taken apart out of it
+    p_theta, basis, joint, signals, scalars, opts = shared
+    ref, ref_mid, dist, dist_mid, meas, tref, tref_mid = signals
+    steps, dt, inv_eps, band, k_settle, k_payload, ratio = scalars
+    integrator, saturate, anti_windup, feedforward, tool_force, lossy, sinusoid, record = opts
+    for j in prange(x0.shape[0]):  # numba's prange, or range on the reference back-end
+        point_shared = (p_theta, basis, joint, (ref, ref_mid, dist, dist_mid, meas, tref, tref_mid),
+                        (steps, dt, inv_eps, band, k_settle, k_payload, ratio),
+                        (integrator, saturate, anti_windup, feedforward, tool_force, lossy, sinusoid, record))
+        counts[j] = run(x0[j], gains[j], c_theta[j], p_payload[j], lp[j], sine[j], dscale[j], point_shared, rec[j],
+                        met[j])
