@@ -51,7 +51,7 @@ from .simulation import (
 if TYPE_CHECKING:  # pragma: no cover
     from collections.abc import Mapping
 
-    from ._typing import ArrayLike, FloatArray, IntArray
+    from ._typing import ArrayLike, BoolArray, FloatArray, IntArray
 
 #: Metric names of :class:`BatchResult`, in the order of the study table.
 METRICS = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
@@ -257,8 +257,27 @@ def simulate_batch(
         Q = np.transpose(rec[:, :, :n], (1, 2, 0))
         U = np.transpose(rec[:, :, 3 * n:4 * n], (1, 2, 0))
     return BatchResult(metrics=metrics, diverged=diverged, diverged_at=diverged_at,
-                       stable=np.array([law.stable() for law in laws]),
+                       stable=_stable(laws),
                        t=t if record else None, q=Q, tau=U, info={"N": N, "steps": steps, "dt": dt})
+
+
+def _stable(laws: list[Controller]) -> BoolArray:
+    """Each point's :meth:`~lapgrasp.controllers.Controller.stable`: its error loops' poles, in one eigvals a shape.
+
+    The same verdict as each law's own (every pole in the open left half-plane), computed for all the
+    points' loops of one size at once: point by point it was a third of a short batch's time.
+    """
+    stable = np.ones(len(laws), dtype=bool)
+    by_shape: dict[tuple[int, ...], tuple[list[int], list[FloatArray]]] = {}
+    for j, law in enumerate(laws):
+        for loop_ in law.error_loops():
+            points, matrices = by_shape.setdefault(loop_.A.shape, ([], []))
+            points.append(j)
+            matrices.append(loop_.A)
+    for points, matrices in by_shape.values():
+        decays = np.all(np.linalg.eigvals(np.array(matrices)).real < 0, axis=1)
+        np.logical_and.at(stable, np.array(points), decays)
+    return stable
 
 
 def _point_controllers(robot: Robot, template: Controller, per_point: Mapping[str, FloatArray],

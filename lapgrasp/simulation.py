@@ -468,6 +468,7 @@ def law_points(controllers: Sequence[Controller], q0: FloatArray, v0: FloatArray
         v0: The initial velocity per point [rad/s], ``(N, n)``.
     """
     rows: dict[str, list[FloatArray]] = {k: [] for k in ("x0", "kp", "kd", "ki", "ko", "kb", "lp", "c_theta")}
+    thetas: dict[int, FloatArray] = {}
     for c, q, v in zip(controllers, q0, v0, strict=True):
         rows["x0"].append(np.concatenate([q, v, c.initial_state(q, v)]))
         rows["kp"].append(c.gains.kp)
@@ -476,5 +477,7 @@ def law_points(controllers: Sequence[Controller], q0: FloatArray, v0: FloatArray
         rows["ko"].append(c.ko)
         rows["kb"].append(c.kb)
         rows["lp"].append(c.law_parameters)
-        rows["c_theta"].append(inertial_parameters(c.model))
+        if id(c.model) not in thetas:  # the points share a few models (one per model scale)
+            thetas[id(c.model)] = inertial_parameters(c.model)
+        rows["c_theta"].append(thetas[id(c.model)])
     return {key: np.array(value, dtype=float) for key, value in rows.items()}

@@ -129,17 +129,17 @@ class Gains:
             ControllerError: non-positive gains, or ``k_d k_p <= k_i``.
         """
         for name, g in (("kp", self.kp), ("kd", self.kd)):
-            if np.any(g <= 0):
+            if (g <= 0).any():  # the arrays' own any(): a batch validates every point, and np.any costs 4x
                 raise ControllerError(f"{name} must be > 0 for every joint, got {g}")
         if not integral:
-            if np.any(self.ki != 0):
+            if (self.ki != 0).any():
                 raise ControllerError(f"ki = {self.ki} given to a controller without integral action; "
                                       "use ComputedTorqueIntegral or drop ki")
             return
-        if np.any(self.ki <= 0):
+        if (self.ki <= 0).any():
             raise ControllerError(f"ki must be > 0 for every joint with integral action, got {self.ki}")
         bad = self.kd * self.kp <= self.ki
-        if np.any(bad):
+        if bad.any():
             j = int(np.flatnonzero(bad)[0])
             msg = (f"gains break Routh-Hurwitz at joint {j}: kd*kp = {self.kd[j] * self.kp[j]:g} <= ki = "
                    f"{self.ki[j]:g}; the loop is unstable. Raise kd or kp, lower ki, or pass allow_unstable=True")
@@ -220,8 +220,6 @@ class Controller(Typed):
     VECTORS: ClassVar[dict[str, tuple[str, ...]]] = {}
     #: A key's argument of ``__init__`` when it is not the key's own name (``lambda``: ``lam``).
     ARGUMENTS: ClassVar[dict[str, str]] = {}
-    #: The arguments the controller was made with, by name (:meth:`at_point` remakes it with some changed).
-    _made: dict[str, Any]
     #: A scenario that runs the law: a shipped scenario's name and the ``[controller]`` keys changed in it, and
     #: the duration [s] it is cut to. The registry's meta-test (``tests/test_laws.py``) runs every law on its own.
     EXAMPLE: ClassVar[tuple[str, dict[str, Any], float] | None] = None
@@ -233,10 +231,16 @@ class Controller(Typed):
     def __new__(cls, *args: Any, **kwargs: Any) -> Controller:  # noqa: PYI034 - Self needs 3.11's typing
         """Keep the arguments the controller is made with (:meth:`at_point` remakes it with some changed)."""
         self = super().__new__(cls)
-        # the arguments it was made with: at_point makes a point's controller with some of them changed
-        self._made = dict(_signature(cls).bind_partial(self, *args, **kwargs).arguments)
-        del self._made["self"]
+        self._call = (args, kwargs)  # bound to their names only when asked (_made): a batch makes N of these
         return self
+
+    @functools.cached_property
+    def _made(self) -> dict[str, Any]:
+        """The arguments the controller was made with, by name (:meth:`at_point` remakes it with some changed)."""
+        args, kwargs = self._call
+        made = dict(_signature(type(self)).bind_partial(self, *args, **kwargs).arguments)
+        del made["self"]
+        return made
 
     @classmethod
     def refuse_foreign(cls, table: Mapping[str, Any]) -> dict[str, Any]:
