@@ -43,11 +43,13 @@ from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 
-from . import limits
-from .exceptions import NameNotFound, PlanError
+from . import limits, schema
+from .exceptions import NameNotFound, PlanError, ScenarioError
 from .tremor import TremorSignal
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from ._typing import FloatArray
 
 #: What a point or a direction may be given as; ``__post_init__`` makes it an array.
@@ -994,4 +996,42 @@ def suturing_path(trocar: ArrayLike, entry_direction: ArrayLike, *, start: Array
         back = path.end - trocar
         path = path.line_to(path.end - retract * back / np.linalg.norm(back), name="retract")
     path.check(trocar, depth_range if depth_range is not None else (0.0, math.inf), wall_normal=u)
+    return path
+
+
+#: The keys of a scenario's ``[task]`` (:func:`task_path`).
+TASK_KEYS = frozenset({"type", "entry", "depth", "v_max", "a_max", "radius", "tilt", "site", "start", "hover",
+                       "retract", "dwell", "tremor"})
+
+
+def task_path(ts: Mapping[str, Any], trocar: FloatArray | None) -> TaskPath:
+    """A scenario's ``[task]``: the tip's path (:func:`suturing_path`), with its hand tremor if asked.
+
+    Args:
+        ts: The ``[task]`` table (:data:`TASK_KEYS`).
+        trocar: The trocar point [m] (``[rcm] point``), which a suture enters through.
+
+    Raises:
+        ScenarioError: a bad key or value; PlanError: a path its checks refuse.
+    """
+    schema.check_keys("task", ts, TASK_KEYS, {"type", "entry"})
+    schema.choice("task type", ts["type"], ("suture",))
+    if trocar is None:
+        raise ScenarioError("[task] type 'suture' needs [rcm] point, the trocar it enters through")
+    kwargs: dict[str, Any] = {}
+    for key in ("site", "start"):
+        if key in ts:
+            kwargs[key] = schema.vector(f"task.{key}", ts[key], 3)
+    for key in ("v_max", "a_max", "radius", "hover", "retract", "dwell"):
+        if key in ts:
+            kwargs[key] = schema.number(f"task.{key}", ts[key], positive=key in ("v_max", "a_max", "radius"))
+    if "tilt" in ts:
+        kwargs["tilt"] = np.radians(schema.number("task.tilt", ts["tilt"]))
+    depth = schema.vector("task.depth", ts["depth"], 2) if "depth" in ts else np.array(DEPTH_RANGE)
+    entry = schema.vector("task.entry", ts["entry"], 3)
+    path = suturing_path(trocar, entry, depth_range=(depth[0], depth[1]), **kwargs)
+    if "tremor" in ts:
+        signal = TremorSignal.from_table(schema.subtable("task.tremor", ts["tremor"]), 3, "task.tremor")
+        path = path.with_tremor(signal)
+        path.check(trocar, (depth[0], depth[1]), wall_normal=entry)
     return path

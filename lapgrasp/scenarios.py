@@ -117,29 +117,30 @@ import numpy as np
 
 from . import loop, schema
 from ._io import plain_name, read_toml, show
-from .controllers import CONTROLLERS, Controller
+from .controllers.base import Controller
+from .controllers.registry import CONTROLLERS
 from .description import close_names, did_you_mean
 from .disturbances import Disturbance, disturbances
 from .exceptions import LapgraspError, OutputError, ScenarioError
 from .model import Robot, load_robot
 from .parameters import Payload
-from .references import Constant, Reference, TremorReference, references
+from .references import Reference, TremorReference, references
 from .results import DEFAULT_BAND, SimulationResult
 from .simulation import DEFAULT_START, control_ratio, simulate, step_count
 from .tremor import TremorSignal
 
 if TYPE_CHECKING:
-    from .plan import TaskPath
+    pass
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
+#: The tables the laws read beside ``[controller]`` (:data:`lapgrasp.controllers.Controller.SECTIONS`), with
+#: their keys, and the ``[initial]`` keys they read: declared in the law files, not here.
+_LAW_SECTIONS = {name: keys for law in CONTROLLERS.values() for name, keys in law.SECTIONS.items()}
 _TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band", "backend",
-        "robot", "initial", "controller", "reference", "disturbance", "payload", "task", "rcm"}
+        "robot", "initial", "controller", "reference", "disturbance", "payload", *_LAW_SECTIONS}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
-_INITIAL = {"q", "v", "solve_ik"}
-_TASK = {"type", "entry", "depth", "v_max", "a_max", "radius", "tilt", "site", "start", "hover", "retract", "dwell",
-         "tremor"}
-_RCM = {"point"}
+_INITIAL = {"q", "v"}.union(*(law.INITIAL_KEYS for law in CONTROLLERS.values()))
 _PAYLOAD = set(Payload.KEYS)
 #: The prefix of ``[controller] model``: the controller computes with the parameters ``lapgrasp identify`` wrote.
 IDENTIFIED_PREFIX = "identified:"
@@ -156,49 +157,17 @@ def shipped_scenarios() -> dict[str, Path]:
     return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
 
 
-def check_keys(section: str, table: Mapping[str, Any], allowed: AbstractSet[str],
-               required: AbstractSet[str] = frozenset(), error: type[LapgraspError] = ScenarioError) -> None:
-    """Raise ``error`` naming unknown keys (and the allowed ones) or missing ones of ``[section]``.
-
-    Args:
-        section: The table's name, for the messages.
-        table: The table read.
-        allowed: The keys it may have.
-        required: The keys it must have.
-        error: The exception class to raise.
-    """
-    if not isinstance(table, Mapping):
-        raise error(f"[{section}] must be a table, got {type(table).__name__}")
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise error(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} "
-                    f"in [{section}]; allowed: {', '.join(sorted(allowed))}")
-    missing = sorted(required - set(table))
-    if missing:
-        raise error(f"[{section}] needs {', '.join(map(repr, missing))}")
-
-
 #: The parse helpers every table shares (:mod:`lapgrasp.schema`).
 _number = schema.number
 _vector = schema.vector
+_choice = schema.choice
+_bool = schema.boolean
+_table = schema.subtable
 
 
 def _text(where: str, value: Any) -> str:
     if not isinstance(value, str) or "\0" in value:
         raise ScenarioError(f"{where} must be a string without NUL characters, got {show(value)}")
-    return value
-
-
-def _choice(where: str, value: Any, choices: Mapping[str, Any] | tuple[str, ...]) -> str:
-    """``value`` if it is one of ``choices`` (names), else a :class:`ScenarioError` listing them."""
-    if not isinstance(value, str) or value not in choices:
-        raise ScenarioError(f"{where} {show(value)} is unknown; choose one of {', '.join(choices)}")
-    return value
-
-
-def _bool(where: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise ScenarioError(f"{where} must be true or false, got {value!r}")
     return value
 
 
@@ -302,7 +271,7 @@ def _build(sc: Scenario) -> tuple[Robot, Controller, Reference, Disturbance, dic
     rs = spec["robot"]
     robot = _load_robot_section(sc)
     n = robot.nv
-    controller, reference, q_start = _controller_and_reference(spec, robot, duration, dt)
+    controller, reference, q_start, law_info = _controller_and_reference(spec, robot, duration, dt)
     disturbance = _disturbance(spec.get("disturbance", {"type": "none"}), n)
     if controller.feedforward and not disturbance.measurable:
         raise ScenarioError("[controller] feedforward = true needs [disturbance] measurable = true")
@@ -326,9 +295,7 @@ def _build(sc: Scenario) -> tuple[Robot, Controller, Reference, Disturbance, dic
     kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
               "q0": q0, "v0": v0, "start": start, "tip_frame": tip, "payload": payload,
               "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
-    if "task" in spec:  # the abdominal wall's normal, into the body, for the viewer
-        entry = _vector("task.entry", spec["task"]["entry"], 3)
-        kwargs["info"]["entry"] = (entry / np.linalg.norm(entry)).tolist()
+    kwargs["info"] |= law_info  # what the law adds (a task-space law: the wall's normal, for the viewer)
     return robot, controller, reference, disturbance, kwargs
 
 
@@ -360,10 +327,10 @@ def _load_robot_section(sc: Scenario) -> Robot:
         raise ScenarioError(f"[robot] joints must be a list of names, got {joints!r}")
     locked = rs.get("locked")
     if locked is not None:
-        check_keys("robot.locked", locked, set(locked))
+        schema.check_keys("robot.locked", locked, set(locked))
         locked = {k: _number(f"robot.locked.{k}", v) for k, v in locked.items()}
     args = rs.get("args", {})
-    check_keys("robot.args", args, set(args))
+    schema.check_keys("robot.args", args, set(args))
     key = repr(sorted((k, v) for k, v in rs.items() if k != "tip_frame"))  # the section loads the robot
     robot = sc.robots.get(key) if sc.robots is not None else None
     if robot is None:
@@ -374,8 +341,11 @@ def _load_robot_section(sc: Scenario) -> Robot:
 
 
 def _controller_and_reference(spec: Mapping[str, Any], robot: Robot, duration: float,
-                              dt: float) -> tuple[Controller, Reference, np.ndarray | None]:
-    """``[controller]`` on its model, its joint reference and, for a task-space law, the initial configuration."""
+                              dt: float) -> tuple[Controller, Reference, np.ndarray | None, dict[str, Any]]:
+    """``[controller]`` on its model, by its law (:meth:`~lapgrasp.controllers.Controller.from_scenario`).
+
+    ``(controller, joint reference, q0 or None, run info)``.
+    """
     n = robot.nv
     cs = spec["controller"]
     ctype = cs["type"]
@@ -387,17 +357,8 @@ def _controller_and_reference(spec: Mapping[str, Any], robot: Robot, duration: f
         model = robot.scaled(_number("controller.model_scale", cs["model_scale"], positive=True))
     if "model" in cs:
         model = _controller_model(robot, _text("controller.model", cs["model"]))
-    if ctype == "task-space-computed-torque":
-        return _task_space(spec, robot, model, n, duration, dt)
-    for section in ("task", "rcm"):
-        if section in spec:
-            raise ScenarioError(f"[{section}] is for task-space controllers; [controller] type is {ctype!r}")
-    if "solve_ik" in spec.get("initial", {}):
-        raise ScenarioError("[initial] solve_ik is for task-space controllers (type 'task-space-computed-torque')")
-    if "reference" not in spec:
-        raise ScenarioError(f"a scenario needs [reference] for [controller] type {ctype!r}")
-    reference = _reference(spec["reference"], n)
-    return cls.from_table(cs, model, reference=reference), reference, None
+    reference = _reference(spec["reference"], n) if "reference" in spec else None
+    return cls.from_scenario(spec, robot, model, reference, duration, dt)
 
 
 def _check_reference_limits(robot: Robot, reference: Reference, duration: float, dt: float) -> None:
@@ -416,93 +377,6 @@ def _check_reference_limits(robot: Robot, reference: Reference, duration: float,
 
 
 
-
-
-def _task_space(spec: Mapping[str, Any], robot: Robot, model: Robot, n: int, duration: float,
-                dt: float) -> tuple[Controller, Reference, np.ndarray | None]:
-    """The task-space law of ``[controller]`` with its path, its trocar and its initial configuration.
-
-    ``(controller, joint reference, q0 or None)``, from ``[task]``, ``[rcm]`` and ``[initial] solve_ik``.
-    The path is checked against its depth range and the wall, and resolved into joint space
-    (:func:`lapgrasp.trocar.joint_path`), so that a path that leaves the joint limits or the reachable
-    set through the trocar is refused here, with its time, before anything runs.
-    """
-    from .controllers import TaskSpaceComputedTorque
-    from .exceptions import PlanError, TrocarError
-    from .trocar import joint_path
-
-    cs = spec["controller"]
-    if "task" not in spec:
-        raise ScenarioError("[controller] type 'task-space-computed-torque' needs [task], the tip's path")
-    trocar = None
-    if "rcm" in spec:
-        check_keys("rcm", spec["rcm"], _RCM, {"point"})
-        trocar = _vector("rcm.point", spec["rcm"]["point"], 3)
-    try:
-        path = _task_path(spec["task"], trocar)
-    except PlanError as e:
-        raise ScenarioError(f"[task] {e}") from e
-    q0 = _task_start(spec, robot, path, trocar, n)
-    reference = _reference(spec["reference"], n) if "reference" in spec else Constant(q0)
-    tip = spec["robot"].get("tip_frame", "tip")
-    controller = TaskSpaceComputedTorque.from_table(cs, model, path=path, rcm=trocar, tip_frame=tip, q0=q0)
-    # the resolution into joint space runs on the plant's own model
-    controller_exact = TaskSpaceComputedTorque.from_table(cs, robot, path=path, rcm=trocar, tip_frame=tip,
-                                                          q0=q0) if model is not robot else controller
-    try:
-        joint_path(controller_exact, q0, duration, dt)
-    except TrocarError as e:
-        raise ScenarioError(f"[task] {e}") from e
-    return controller, reference, q0
-
-
-def _task_start(spec: Mapping[str, Any], robot: Robot, path: TaskPath, trocar: np.ndarray | None,
-                n: int) -> np.ndarray:
-    """A task-space run's initial configuration: ``[initial] q``, or with ``solve_ik`` the IK's from it."""
-    from .exceptions import TrocarError
-    from .trocar import solve_ik
-
-    init = spec.get("initial", {})
-    q0 = _initial("initial.q", init.get("q", "reference"), n)
-    if _bool("initial.solve_ik", init.get("solve_ik", False)):
-        if q0 is None:
-            raise ScenarioError("[initial] solve_ik = true needs q, the inverse kinematics' first guess [rad]")
-        try:
-            q0 = solve_ik(robot, path(0.0)[0], trocar, q0, tip_frame=spec["robot"].get("tip_frame", "tip")).q
-        except TrocarError as e:
-            raise ScenarioError(f"[initial] solve_ik: {e}") from e
-    if q0 is None:
-        raise ScenarioError("[initial] q is needed for a task-space controller (the posture, or the inverse "
-                            "kinematics' guess with solve_ik = true)")
-    return q0
-
-
-
-
-def _task_path(ts: Mapping[str, Any], trocar: np.ndarray | None) -> TaskPath:
-    """``[task]``: the tip's path (:func:`lapgrasp.plan.suturing_path`), with its hand tremor if asked."""
-    from .plan import DEPTH_RANGE, suturing_path
-
-    check_keys("task", ts, _TASK, {"type", "entry"})
-    _choice("task type", ts["type"], ("suture",))
-    if trocar is None:
-        raise ScenarioError("[task] type 'suture' needs [rcm] point, the trocar it enters through")
-    kwargs: dict[str, Any] = {}
-    for key in ("site", "start"):
-        if key in ts:
-            kwargs[key] = _vector(f"task.{key}", ts[key], 3)
-    for key in ("v_max", "a_max", "radius", "hover", "retract", "dwell"):
-        if key in ts:
-            kwargs[key] = _number(f"task.{key}", ts[key], positive=key in ("v_max", "a_max", "radius"))
-    if "tilt" in ts:
-        kwargs["tilt"] = np.radians(_number("task.tilt", ts["tilt"]))
-    depth = _vector("task.depth", ts["depth"], 2) if "depth" in ts else np.array(DEPTH_RANGE)
-    path = suturing_path(trocar, _vector("task.entry", ts["entry"], 3), depth_range=(depth[0], depth[1]), **kwargs)
-    if "tremor" in ts:
-        signal = TremorSignal.from_table(_table("task.tremor", ts["tremor"]), 3, "task.tremor")
-        path = path.with_tremor(signal)
-        path.check(trocar, (depth[0], depth[1]), wall_normal=_vector("task.entry", ts["entry"], 3))
-    return path
 
 
 def _controller_model(robot: Robot, value: str) -> Robot:
@@ -543,13 +417,6 @@ def _base_reference(rs: Mapping[str, Any], n: int) -> Reference:
     return reference
 
 
-def _table(section: str, value: Any) -> Mapping[str, Any]:
-    """``value`` if it is a table, else a :class:`ScenarioError` naming ``[section]``."""
-    if not isinstance(value, Mapping):
-        raise ScenarioError(f"[{section}] must be a table, got {type(value).__name__}")
-    return value
-
-
 def _disturbance(ds: Mapping[str, Any], n: int) -> Disturbance:
     """The disturbance of ``[disturbance]``, built by the class its type names (:func:`disturbances`)."""
     disturbance: Disturbance = disturbances()[ds["type"]].from_table(ds, n)
@@ -569,27 +436,27 @@ def from_mapping(spec: Mapping[str, Any], name: str = "scenario", path: Path | N
     Raises:
         ScenarioError: naming the first problem found.
     """
-    check_keys("top level", spec, _TOP, {"duration", "dt", "robot", "controller"})
+    schema.check_keys("top level", spec, _TOP, {"duration", "dt", "robot", "controller"})
     spec = dict(spec)
-    check_keys("robot", spec["robot"], _ROBOT, {"source"})
+    schema.check_keys("robot", spec["robot"], _ROBOT, {"source"})
     if "initial" in spec:
-        check_keys("initial", spec["initial"], _INITIAL)
-    check_keys("controller", spec["controller"], set(spec["controller"]), {"type"})
+        schema.check_keys("initial", spec["initial"], _INITIAL)
+    schema.check_keys("controller", spec["controller"], set(spec["controller"]), {"type"})
     ctype = _choice("controller type", spec["controller"]["type"], tuple(CONTROLLERS))
     law = CONTROLLERS[ctype]  # its keys are declared beside it (lapgrasp.controllers)
     table = law.refuse_foreign(spec["controller"])
-    check_keys("controller", table, {"type", *law.KEYS})
+    schema.check_keys("controller", table, {"type", *law.KEYS})
     schema.require_keys("controller", law.KEYS, table)
     if "payload" in spec:
-        check_keys("payload", spec["payload"], _PAYLOAD, {"mass"})
+        schema.check_keys("payload", spec["payload"], _PAYLOAD, {"mass"})
     if "reference" in spec:
-        check_keys("reference", spec["reference"], set(spec["reference"]), {"type"})
+        schema.check_keys("reference", spec["reference"], set(spec["reference"]), {"type"})
         rt = _choice("reference type", spec["reference"]["type"], tuple(_REFERENCE))
-        check_keys("reference", spec["reference"], _REFERENCE[rt] | {"tremor"})
+        schema.check_keys("reference", spec["reference"], _REFERENCE[rt] | {"tremor"})
     if "disturbance" in spec:
-        check_keys("disturbance", spec["disturbance"], set(spec["disturbance"]), {"type"})
+        schema.check_keys("disturbance", spec["disturbance"], set(spec["disturbance"]), {"type"})
         dtype = _choice("disturbance type", spec["disturbance"]["type"], tuple(_DISTURBANCE))
-        check_keys("disturbance", spec["disturbance"], _DISTURBANCE[dtype])
+        schema.check_keys("disturbance", spec["disturbance"], _DISTURBANCE[dtype])
     try:
         scenario_name = plain_name(spec.get("name", name), "name")
     except OutputError as e:
@@ -631,8 +498,8 @@ def json_schema() -> dict[str, Any]:
                            "description": "band of the rejection time [rad]"},
         "robot": names(_ROBOT, {"source"}), "initial": names(_INITIAL), "controller": controller,
         "reference": reference, "disturbance": schema.json_types(Disturbance),
-        "payload": schema.json_table(Payload.KEYS), "task": names(_TASK), "rcm": names(_RCM, {"point"}),
-    }
+        "payload": schema.json_table(Payload.KEYS),
+    } | {name: names(keys) for name, keys in _LAW_SECTIONS.items()}
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "lapgrasp scenario",
             "description": "A lapgrasp scenario file (TOML); generated from the classes by `make schema`.", **top}
 

@@ -18,13 +18,14 @@ literals, never evaluated.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 
 from ._io import finite_number, show
-from .exceptions import ScenarioError
+from .exceptions import LapgraspError, ScenarioError
 
 if TYPE_CHECKING:
     from ._typing import FloatArray
@@ -107,6 +108,65 @@ def rows(where: str, value: Any, n: int | None = None) -> FloatArray:
     if len({r.size for r in out}) != 1:
         raise ScenarioError(f"{where}: every list must have the same length")
     return np.array(out)
+
+
+def check_keys(section: str, table: Mapping[str, Any], allowed: AbstractSet[str],
+               required: AbstractSet[str] = frozenset(), error: type[LapgraspError] = ScenarioError) -> None:
+    """Raise ``error`` naming unknown keys (and the allowed ones) or missing ones of ``[section]``.
+
+    Args:
+        section: The table's name, for the messages.
+        table: The table read.
+        allowed: The keys it may have.
+        required: The keys it must have.
+        error: The exception class to raise.
+    """
+    if not isinstance(table, Mapping):
+        raise error(f"[{section}] must be a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise error(f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} "
+                    f"in [{section}]; allowed: {', '.join(sorted(allowed))}")
+    missing = sorted(required - set(table))
+    if missing:
+        raise error(f"[{section}] needs {', '.join(map(repr, missing))}")
+
+
+def choice(where: str, value: Any, choices: Mapping[str, Any] | tuple[str, ...]) -> str:
+    """``value`` if it is one of ``choices`` (names), else a :class:`ScenarioError` listing them.
+
+    Args:
+        where: The key, for the message.
+        value: The value read.
+        choices: The names it may be.
+    """
+    if not isinstance(value, str) or value not in choices:
+        raise ScenarioError(f"{where} {show(value)} is unknown; choose one of {', '.join(choices)}")
+    return value
+
+
+def boolean(where: str, value: Any) -> bool:
+    """``value`` if it is ``true`` or ``false``, else a :class:`ScenarioError`.
+
+    Args:
+        where: The key, for the message.
+        value: The value read.
+    """
+    if not isinstance(value, bool):
+        raise ScenarioError(f"{where} must be true or false, got {value!r}")
+    return value
+
+
+def subtable(section: str, value: Any) -> Mapping[str, Any]:
+    """``value`` if it is a table, else a :class:`ScenarioError` naming ``[section]``.
+
+    Args:
+        section: The table's name, for the message.
+        value: The value read.
+    """
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"[{section}] must be a table, got {type(value).__name__}")
+    return value
 
 
 def read_key(where: str, key: Key, value: Any, n: int) -> Any:

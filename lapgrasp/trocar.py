@@ -21,17 +21,16 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 import pinocchio as pin
 
-from .controllers.task_space import FRAMES
 from .exceptions import TrocarError
 
 if TYPE_CHECKING:
     from ._typing import FloatArray
-    from .controllers import TaskSpaceComputedTorque
+    from .controllers.base import Controller
     from .model import Robot
     from .references import Sampled
 
 #: The frames that carry the instrument axis, as the task-space law reads them: its start, and the wrist.
-AXIS_FRAMES = FRAMES[1:]
+AXIS_FRAMES = ("shaft", "wrist_pitch")
 
 
 def frame_points(robot: Robot, q: np.ndarray, frames: tuple[str, ...]) -> tuple[np.ndarray, ...]:
@@ -195,7 +194,7 @@ def _perpendicular(u: np.ndarray) -> np.ndarray:
 REACH_TOLERANCE = 1e-4
 
 
-def joint_path(controller: TaskSpaceComputedTorque, q0: np.ndarray, duration: float, dt: float,
+def joint_path(controller: Controller, q0: np.ndarray, duration: float, dt: float,
                trocar: np.ndarray | None = None, tolerance: float = REACH_TOLERANCE) -> Sampled:
     """The task path of a task-space ``controller`` resolved into joint space, checked.
 
@@ -208,7 +207,7 @@ def joint_path(controller: TaskSpaceComputedTorque, q0: np.ndarray, duration: fl
     The joint-space baseline tracks this reference, so it asks for the same path.
 
     Args:
-        controller: The task-space controller, its path and its trocar (``rcm``).
+        controller: A task-space controller (its ``task_frames``, the tip first), its path and its trocar.
         q0: The initial configuration [rad], at rest.
         duration: How long the path runs [s].
         dt: The control period [s] of the run the reference is for.
@@ -230,7 +229,8 @@ def joint_path(controller: TaskSpaceComputedTorque, q0: np.ndarray, duration: fl
 
     # no force, at the tip: the loop compiled for a run with a tool force at the tip serves this one too
     try:
-        res = simulate(robot, controller, Constant(q0), ToolForce([0.0, 0.0, 0.0], controller.tip_frame),
+        tip = robot.model.frames[controller.task_frames[0]].name
+        res = simulate(robot, controller, Constant(q0), ToolForce([0.0, 0.0, 0.0], tip),
                        duration=duration, dt=dt / 2, q0=q0, v0=np.zeros(robot.nv))
     except SimulationDiverged as e:  # past a singularity: its samples until then say where it went wrong
         assert isinstance(e.result, SimulationResult)  # simulate's partial run

@@ -220,6 +220,13 @@ class Controller(Typed):
     VECTORS: ClassVar[dict[str, tuple[str, ...]]] = {}
     #: A key's argument of ``__init__`` when it is not the key's own name (``lambda``: ``lam``).
     ARGUMENTS: ClassVar[dict[str, str]] = {}
+    #: The positional and keyword arguments the controller was made with (:attr:`_made` names them).
+    _call: tuple[tuple[Any, ...], dict[str, Any]]
+    #: The scenario tables the law reads beside ``[controller]`` (a task-space law's ``[task]``, ``[rcm]``), each
+    #: with its keys; a scenario with a table another law reads, and this one does not, is refused.
+    SECTIONS: ClassVar[dict[str, frozenset[str]]] = {}
+    #: The keys of ``[initial]`` the law reads beside ``q`` and ``v`` (a task-space law's ``solve_ik``).
+    INITIAL_KEYS: ClassVar[frozenset[str]] = frozenset()
     #: A scenario that runs the law: a shipped scenario's name and the ``[controller]`` keys changed in it, and
     #: the duration [s] it is cut to. The registry's meta-test (``tests/test_laws.py``) runs every law on its own.
     EXAMPLE: ClassVar[tuple[str, dict[str, Any], float] | None] = None
@@ -294,6 +301,39 @@ class Controller(Typed):
             args.pop(key)
         gains = Gains(args.pop("kp"), args.pop("kd"), args.pop("ki", np.zeros(model.nv)))
         return cls(model, gains, **{cls.ARGUMENTS.get(k, k): v for k, v in args.items()})
+
+    @classmethod
+    def from_scenario(cls, spec: Mapping[str, Any], robot: Robot, model: Robot, reference: Reference | None,
+                      duration: float, dt: float) -> tuple[Controller, Reference, FloatArray | None, dict[str, Any]]:
+        """The law a scenario describes: ``(controller, joint reference, q0 or None, run info)``.
+
+        Here: :meth:`from_table` on ``[controller]``, tracking ``[reference]``. A law that reads more of the
+        scenario (its :data:`SECTIONS`) says how in its own file.
+
+        Args:
+            spec: The whole scenario, checked key by key.
+            robot: The plant.
+            model: The model the law computes with (the plant's, scaled or identified).
+            reference: ``[reference]``, read (``None``: the scenario has none).
+            duration: The run's length [s].
+            dt: The plant step [s].
+
+        Raises:
+            ScenarioError: a table or an ``[initial]`` key of another law, or no ``[reference]``.
+        """
+        laws = registry(Controller)
+        ctype = spec["controller"]["type"]
+        for section in spec:
+            readers = [name for name, law in laws.items() if section in law.SECTIONS]
+            if readers and section not in cls.SECTIONS:
+                raise ScenarioError(f"[{section}] is for {', '.join(readers)}; [controller] type is {ctype!r}")
+        for key in spec.get("initial", {}):
+            readers = [name for name, law in laws.items() if key in law.INITIAL_KEYS]
+            if readers and key not in cls.INITIAL_KEYS:
+                raise ScenarioError(f"[initial] {key} is for {', '.join(readers)}; [controller] type is {ctype!r}")
+        if reference is None:
+            raise ScenarioError(f"a scenario needs [reference] for [controller] type {ctype!r}")
+        return cls.from_table(spec["controller"], model, reference=reference), reference, None, {}
 
     @classmethod
     def point_keys(cls) -> dict[str, Key]:

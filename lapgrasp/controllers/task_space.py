@@ -44,10 +44,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pinocchio as pin
 
+from .. import schema
 from .._io import show
 from ..analysis import ErrorLoop
-from ..exceptions import ControllerError, FrameNotFound, ScenarioError
+from ..exceptions import ControllerError, FrameNotFound, PlanError, ScenarioError, TrocarError
+from ..plan import TASK_KEYS, TaskPath, task_path
+from ..references import Constant
 from ..schema import Key, read_keys
+from ..trocar import AXIS_FRAMES, joint_path, solve_ik
 from .base import MODEL_KEYS, OPTION_KEYS, Controller, Gains, format_gains
 
 if TYPE_CHECKING:
@@ -65,7 +69,7 @@ USES_REGRESSOR = False
 USES_TASK = True
 
 #: Task frames, in the order of ``K``: the tip, the shaft's origin, the wrist_pitch joint's origin.
-FRAMES = ("tip", "shaft", "wrist_pitch")
+FRAMES = ("tip", *AXIS_FRAMES)
 #: The law's parameters ``lp``: tip gains K_P, K_D, K_I (3 each, per world axis), RCM gains, the RCM's
 #: switch and trocar point [m], the orientation's switch, gains and target rotation (row by row), the
 #: damping mu of the least-squares solve.
@@ -341,6 +345,8 @@ class TaskSpaceComputedTorque(Controller):
 
     TOML_TYPE = "task-space-computed-torque"
     EXAMPLE = ("panda-trocar-suture", {}, 0.25)
+    SECTIONS = {"task": TASK_KEYS, "rcm": frozenset({"point"})}
+    INITIAL_KEYS = frozenset({"solve_ik"})
     #: The RCM's gains vary per point as three numbers: ``rcm_gains_kp``, ``rcm_gains_kd``, ``rcm_gains_ki``.
     VECTORS = {"rcm_gains": ("kp", "kd", "ki")}
     KEYS = {
@@ -399,6 +405,54 @@ class TaskSpaceComputedTorque(Controller):
             pin.framesForwardKinematics(model.model, data, np.asarray(q0, dtype=float))
             orientation = data.oMf[model.frame_id(tip_frame)].rotation.copy()
         return cls(model, path, rcm=rcm, tip_frame=tip_frame, orientation=orientation, **args)
+
+    @classmethod
+    def from_scenario(cls, spec: Mapping[str, Any], robot: Robot, model: Robot, reference: Reference | None,
+                      duration: float, dt: float) -> tuple[Controller, Reference, FloatArray | None, dict[str, Any]]:
+        """The law with its path (``[task]``), its trocar (``[rcm]``) and its initial configuration.
+
+        ``[initial] q`` is the posture, or with ``solve_ik`` the inverse kinematics' guess. The path is checked
+        against its depth range and the wall, and resolved into joint space on the plant's own model
+        (:func:`lapgrasp.trocar.joint_path`), so that a path that leaves the joint limits or the reachable set
+        through the trocar is refused here, with its time, before anything runs. The joint reference (the
+        posture's) is ``[reference]``, or the initial configuration held; the run's info gets the wall's
+        normal (``entry``), for the viewer.
+
+        Args:
+            spec: The whole scenario.
+            robot: The plant.
+            model: The model the law computes with.
+            reference: ``[reference]``, read, or ``None``.
+            duration: The run's length [s].
+            dt: The plant step [s].
+
+        Raises:
+            ScenarioError: no ``[task]``, a bad key, a path or a start the checks refuse.
+        """
+        cs = spec["controller"]
+        if "task" not in spec:
+            raise ScenarioError(f"[controller] type {cls.TOML_TYPE!r} needs [task], the tip's path")
+        trocar = None
+        if "rcm" in spec:
+            schema.check_keys("rcm", spec["rcm"], cls.SECTIONS["rcm"], {"point"})
+            trocar = schema.vector("rcm.point", spec["rcm"]["point"], 3)
+        try:
+            path = task_path(spec["task"], trocar)
+        except PlanError as e:
+            raise ScenarioError(f"[task] {e}") from e
+        tip = spec["robot"].get("tip_frame", "tip")
+        q0 = _start(spec.get("initial", {}), robot, path, trocar, tip)
+        controller = cls.from_table(cs, model, path=path, rcm=trocar, tip_frame=tip, q0=q0)
+        # the resolution into joint space runs on the plant's own model
+        exact = cls.from_table(cs, robot, path=path, rcm=trocar, tip_frame=tip, q0=q0) if model is not robot \
+            else controller
+        try:
+            joint_path(exact, q0, duration, dt)
+        except TrocarError as e:
+            raise ScenarioError(f"[task] {e}") from e
+        entry = schema.vector("task.entry", spec["task"]["entry"], 3)
+        info = {"entry": (entry / np.linalg.norm(entry)).tolist()}  # the wall's normal, into the body
+        return controller, reference if reference is not None else Constant(q0), q0, info
 
     def __init__(self, robot: Robot, path: Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]],
                  kp: GainLike, kd: GainLike, ki: GainLike = 0.0,
@@ -511,3 +565,21 @@ def _rotation(name: str, value: ArrayLike) -> FloatArray:
     if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or not np.linalg.det(R) > 0:
         raise ControllerError(f"{name} must be a rotation matrix (3 x 3, orthonormal, det +1)")
     return R
+
+
+def _start(init: Mapping[str, Any], robot: Robot, path: TaskPath, trocar: FloatArray | None, tip: str) -> FloatArray:
+    """A task-space run's initial configuration: ``[initial] q``, or with ``solve_ik`` the IK's from it."""
+    given = init.get("q", "reference")
+    q0 = None if given == "reference" else schema.vector("initial.q", given if isinstance(given, list)
+                                                         else [given] * robot.nv, robot.nv)
+    if schema.boolean("initial.solve_ik", init.get("solve_ik", False)):
+        if q0 is None:
+            raise ScenarioError("[initial] solve_ik = true needs q, the inverse kinematics' first guess [rad]")
+        try:
+            q0 = solve_ik(robot, path(0.0)[0], trocar, q0, tip_frame=tip).q
+        except TrocarError as e:
+            raise ScenarioError(f"[initial] solve_ik: {e}") from e
+    if q0 is None:
+        raise ScenarioError("[initial] q is needed for a task-space controller (the posture, or the inverse "
+                            "kinematics' guess with solve_ik = true)")
+    return q0

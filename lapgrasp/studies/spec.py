@@ -16,7 +16,8 @@ import numpy as np
 from .. import _version, limits
 from .._io import finite_number, first_line, magnitude, plain_name, read_toml, show
 from ..exceptions import LapgraspError, OutputError, StudyError
-from ..scenarios import Scenario, check_keys, load_scenario
+from ..scenarios import Scenario, load_scenario
+from ..schema import check_keys
 
 if TYPE_CHECKING:  # pragma: no cover
 
