@@ -254,8 +254,9 @@ def simulate_batch(
     diverged_at = np.where(diverged, first_bad * dt, math.nan)
     Q = U = None
     if rec is not None:  # record=True
-        Q = np.transpose(rec[:, :, :n], (1, 2, 0))
-        U = np.transpose(rec[:, :, 3 * n:4 * n], (1, 2, 0))
+        lay = loop.record_layout(n, controller.nz, task=tref is not None)
+        Q = np.transpose(rec[:, :, lay["q"]], (1, 2, 0))
+        U = np.transpose(rec[:, :, lay["u"]], (1, 2, 0))
     return BatchResult(metrics=metrics, diverged=diverged, diverged_at=diverged_at,
                        stable=_stable(laws),
                        t=t if record else None, q=Q, tau=U, info={"N": N, "steps": steps, "dt": dt})

@@ -191,7 +191,7 @@ def simulate(
                               "run())")
     disturbance = disturbance or NoDisturbance()
     n = robot.nv
-    steps = step_count(duration, dt, columns=9 * n + controller.nz)
+    steps = step_count(duration, dt, columns=loop.record_width(n, controller.nz, task=bool(controller.task_frames)))
     ratio = control_ratio(control_dt, dt, duration)
     tool_frame = disturbance.frame
     options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
@@ -242,11 +242,10 @@ def simulate(
     nonfinite = int(met[0, loop.core.MET_NONFINITE])
     good = nonfinite if nonfinite >= 0 else int(counts[0])
     rec = records[0, :good]
-    Q, V, A, U = (rec[:, i * n:(i + 1) * n] for i in range(4))
-    Z = rec[:, 4 * n:4 * n + nz]
-    d = rec[:, 4 * n + nz:5 * n + nz]  # the joint torque the plant felt
-    q_ref, v_ref, a_ref, u_ff = (rec[:, (5 + i) * n + nz:(6 + i) * n + nz] for i in range(4))
-    measured = rec[:, 9 * n + nz:9 * n + nz + loop.core.TASK_RECORD]  # a task-space law's tip and RCM error
+    lay = loop.record_layout(n, nz, task=tref is not None)  # the record's fields (lapgrasp.loop.layout)
+    Q, V, A, U, Z = (rec[:, lay[name]] for name in ("q", "v", "a", "u", "z"))
+    d = rec[:, lay["d"]]  # the joint torque the plant felt
+    q_ref, v_ref, a_ref, u_ff = (rec[:, lay[name]] for name in ("q_ref", "v_ref", "a_ref", "u_ff"))
     limit = controller.limit
     saturated = (np.abs(U) >= limit * (1 - 1e-12)) if limit is not None else np.zeros((good, n), bool)
     meta = {
@@ -279,11 +278,11 @@ def simulate(
         t=t[:good], q=Q, v=V, a=A, tau=U, q_ref=q_ref, v_ref=v_ref, a_ref=a_ref, error=q_ref - Q, disturbance=d, z=Z,
         saturated=saturated, joint_names=robot.joint_names, dt=dt, info=RunInfo.of(meta), completed=not message,
         message=message, robot=robot, controller_robot=controller.robot, effort_limit=controller.limit,
-        rcm_error=measured[:, 3].copy() if rcm is not None else None, exact_tracking_torque=u_ff,
+        rcm_error=rec[:, lay["rcm_error"]][:, 0].copy() if rcm is not None else None, exact_tracking_torque=u_ff,
     )
     if tref is not None:  # a task-space run: cached_property's values, computed here, not on first use
         result.__dict__["tip_ref"] = tref[:good, :3]
-        result.__dict__["tip"] = measured[:, :3].copy()
+        result.__dict__["tip"] = rec[:, lay["tip"]].copy()
     if not result.completed:
         raise SimulationDiverged(
             f"simulation diverged: {result.message}; lower dt, use rk4, or check the gains "

@@ -26,6 +26,7 @@ import numpy as np
 from ..analysis import ErrorLoop, continuous_stable
 from ..exceptions import ControllerError, UnstableGainsWarning
 from ..schema import Key
+from . import integral
 from .base import MODEL_KEYS, OPTION_KEYS, PD_KEYS, Controller, Gains, format_gains, gain_vector
 
 if TYPE_CHECKING:
@@ -68,23 +69,8 @@ def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd
         a_ref[i] = ad[i] + kp[i] * e + kd[i] * (e - z[n + i]) * lp[i] + ki[i] * z[i]
 
 
-def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
-            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
-    """RNEA's torque [N m].
-
-    Args:
-        tau: ``rnea(q, v, a_ref)`` [N m].
-        z: Unused here.
-        ko: Unused here.
-        p: Unused here.
-        v: Unused here.
-        v_ref: Unused here.
-        kd: Unused here.
-        Y: Unused here.
-        u: Written: the command before saturation [N m].
-    """
-    for i in range(tau.shape[0]):
-        u[i] = tau[i]
+#: RNEA's torque [N m], as the integral law's (:func:`lapgrasp.controllers.integral.command`).
+command = integral.command
 
 
 def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
@@ -117,14 +103,8 @@ def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatAr
         zdot[n + i] = (e - z[n + i]) * lp[i]
 
 
-def torque_per_state(ki: FloatArray, mass_diagonal: FloatArray) -> FloatArray:
-    """Torque [N m] one unit of the integral commands, per joint: ``k_i M_jj(q)`` (back-calculation's scale).
-
-    Args:
-        ki: ``K_I`` per joint [1/s^3].
-        mass_diagonal: ``M_jj(q)`` per joint [kg m^2].
-    """
-    return ki * mass_diagonal
+#: The torque one unit of the integral commands, ``k_i M_jj(q)``: the integral law's (back-calculation's scale).
+torque_per_state = integral.torque_per_state
 
 
 class ComputedTorqueFilteredPID(Controller):

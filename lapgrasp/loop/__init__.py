@@ -7,36 +7,26 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from ..exceptions import LoopError
 from . import core, laws
 from .abi import BoundLoop, Points, Shared, run
 from .compiled import bind, compiled_loop, default_tool_frame, no_kinematics
-from .laws import law_index, law_module
+from .laws import law_index, law_module, register_laws
+from .layout import RECORD, record_layout, record_width
 from .metrics import TASK_METRICS, finish_metrics, metrics_of, rejection_times
 from .options import ANTI_WINDUP, BACKENDS, INTEGRATORS, LoopOptions, Variant
 from .reference import reference_control, reference_dynamics, reference_loop, symmetric_from_upper
 
-if TYPE_CHECKING:
-    from collections.abc import Iterable
-    from types import ModuleType
 
-LAWS: tuple[str, ...] = laws.LAWS  #: every law the loop runs, by file name (register_laws updates it)
-
-
-def register_laws(modules: Iterable[ModuleType]) -> None:
-    """Hand the law files among ``modules`` to the loop (:func:`lapgrasp.loop.laws.register_laws`); update :data:`LAWS`.
-
-    Args:
-        modules: Modules, the law files among them (those with ``acceleration``, ``command`` and ``rate``).
-    """
-    global LAWS
-    laws.register_laws(modules)
-    LAWS = laws.LAWS
+def __getattr__(name: str) -> tuple[str, ...]:
+    """``LAWS``: every law the loop runs, by file name, as :func:`register_laws` last left it."""
+    if name == "LAWS":
+        return laws.LAWS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["ANTI_WINDUP", "BACKENDS", "INTEGRATORS", "LAWS", "TASK_METRICS", "BoundLoop", "LoopError", "LoopOptions",
-           "Points", "Shared", "Variant", "bind", "compiled_loop", "core", "default_tool_frame", "finish_metrics",
-           "law_index", "law_module", "metrics_of", "no_kinematics", "reference_control", "reference_dynamics",
-           "reference_loop", "register_laws", "rejection_times", "run", "symmetric_from_upper"]
+__all__ = ["ANTI_WINDUP", "BACKENDS", "INTEGRATORS", "LAWS", "RECORD", "TASK_METRICS", "BoundLoop", "LoopError",
+           "LoopOptions", "Points", "Shared", "Variant", "bind", "compiled_loop", "core", "default_tool_frame",
+           "finish_metrics", "law_index", "law_module", "metrics_of", "no_kinematics", "record_layout",
+           "record_width", "reference_control", "reference_dynamics", "reference_loop", "register_laws",
+           "rejection_times", "run", "symmetric_from_upper"]

@@ -18,6 +18,7 @@ from .._cache import numba_index_exists, reporting_compile
 from ..exceptions import LoopError
 from . import core
 from .laws import law_module
+from .layout import record_width
 from .options import Variant, options_tuple
 
 if TYPE_CHECKING:
@@ -227,7 +228,7 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
                         f"got {got}")
     variant = Variant(law, n, shared.nz)
     # q, v, a, u, z, d, q_d, v_d, a_d, u_ff, and a task-space law's tip and RCM error
-    width = 9 * n + shared.nz + (core.TASK_RECORD if module.USES_TASK else 0)
+    width = record_width(n, shared.nz, task=bool(module.USES_TASK))
     rec = np.full((N, shared.steps + 1 if record else 1, width), math.nan)
     met = np.zeros((N, core.MET_SIZE))
     counts = np.zeros(N, dtype=np.int64)

@@ -67,6 +67,8 @@ if TYPE_CHECKING:
     NZ: int = 0
     N_FRAMES: int = 0
     TASK_ROWS: int = 0
+    #: the record's first column of each field (lapgrasp.loop.layout)
+    R_Q = R_V = R_A = R_U = R_Z = R_D = R_Q_REF = R_V_REF = R_A_REF = R_U_FF = R_TIP = R_RCM_ERROR = 0
 
     def law_acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray,
                          ad: FloatArray, kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray,
@@ -524,7 +526,8 @@ def run(x0: FloatArray, gains: FloatArray, c_theta: FloatArray, p_payload: Float
       the control ratio: 0 for a continuous-time controller (``ratio == 0``), else the controller samples
       every ``ratio`` steps, holding ``u`` and advancing ``z`` by forward Euler over its period.
 
-    With ``O_RECORD``, ``rec`` ``(steps + 1, 9 n + nz (+ TASK_RECORD))`` gets ``q, v, a, u, z, d, q_d, v_d, a_d,
+    With ``O_RECORD``, ``rec`` ``(steps + 1, width)`` gets the fields of :data:`lapgrasp.loop.layout.RECORD`,
+    at the columns ``R_<FIELD>`` (:func:`lapgrasp.loop.layout.record_layout`): ``q, v, a, u, z, d, q_d, v_d, a_d,
     u_ff`` per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact tracking on the
     controller's model, which the feedback energy reads) and, for a task-space law, the tip's position and
     the RCM error (:func:`task_sample`).
@@ -640,20 +643,21 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
             task_sample(pt, q, v, K, lp, tref, k, y, met, k_settle)
         if opts[O_RECORD]:
             for i in range(N):
-                rec[k, i] = q[i]
-                rec[k, N + i] = v[i]
-                rec[k, 2 * N + i] = a[i]
-                rec[k, 3 * N + i] = u[i]
-                rec[k, 4 * N + NZ + i] = w[W_DJ, i]
-                rec[k, 5 * N + NZ + i] = w[W_QD, i]
-                rec[k, 6 * N + NZ + i] = w[W_VD, i]
-                rec[k, 7 * N + NZ + i] = w[W_AD, i]
-                rec[k, 8 * N + NZ + i] = w[W_UFF, i]
+                rec[k, R_Q + i] = q[i]  # the columns: lapgrasp.loop.layout.RECORD, folded per variant
+                rec[k, R_V + i] = v[i]
+                rec[k, R_A + i] = a[i]
+                rec[k, R_U + i] = u[i]
+                rec[k, R_D + i] = w[W_DJ, i]
+                rec[k, R_Q_REF + i] = w[W_QD, i]
+                rec[k, R_V_REF + i] = w[W_VD, i]
+                rec[k, R_A_REF + i] = w[W_AD, i]
+                rec[k, R_U_FF + i] = w[W_UFF, i]
             for i in range(NZ):
-                rec[k, 4 * N + i] = z[i] if continuous else zw[Z_ZR, i]
+                rec[k, R_Z + i] = z[i] if continuous else zw[Z_ZR, i]
             if USES_TASK:
-                for i in range(TASK_RECORD):
-                    rec[k, 9 * N + NZ + i] = y[i]
+                for i in range(3):
+                    rec[k, R_TIP + i] = y[i]
+                rec[k, R_RCM_ERROR] = y[3]
         count = k + 1
         total = 0.0  # every sample, the last one too: a run that blows up in its last steps is caught
         for i in range(N):

@@ -17,6 +17,7 @@ from .._io import show
 from ..exceptions import LoopError
 from . import core, laws
 from .laws import LAW_FLAGS, law_module
+from .layout import RECORD, offsets
 
 if TYPE_CHECKING:
     from collections.abc import Collection
@@ -82,7 +83,7 @@ def _choice(option: str, value: Any, choices: Collection[str], tail: str = "") -
 
 
 #: The constants a loop is built for (:meth:`Variant.constants`), each a global that core.py reads.
-VARIANT_NAMES = (*LAW_FLAGS, "N", "NZ", "N_FRAMES", "TASK_ROWS")
+VARIANT_NAMES = (*LAW_FLAGS, "N", "NZ", "N_FRAMES", "TASK_ROWS", *(f"R_{name.upper()}" for name, _ in RECORD))
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,7 @@ class Variant:
         out: dict[str, bool | int] = {flag: bool(getattr(module, flag)) for flag in LAW_FLAGS}
         out |= {"N": self.n, "NZ": self.nz, "N_FRAMES": len(module.FRAMES) if task else 0,
                 "TASK_ROWS": int(module.ROWS) if task else 0}
-        return out
+        return out | offsets(self.n, self.nz, task=task)  # the record's columns (lapgrasp.loop.layout)
 
 
 def options_tuple(options: LoopOptions, *, sinusoid: bool, record: bool) -> tuple[int, int, int, int, int, int, int,
