@@ -39,6 +39,7 @@ import numpy as np
 
 from ..analysis import ErrorLoop
 from ..exceptions import AdaptationRateWarning, ControllerError, ScenarioError
+from ..loop.core import G_KD, G_KI, G_KP, W_AD, W_AREF, W_QD, W_VD, W_VREF
 from ..parameters import BaseParameters, physical_parameters, stacked_regressor
 from ..schema import Key, read_keys
 from .base import MODEL_KEYS, OPTION_KEYS, Controller, Gains, format_gains, gain_vector
@@ -58,38 +59,46 @@ USES_REGRESSOR = True
 USES_TASK = False
 
 
-def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray,
-                 kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray, K: FloatArray, tw: FloatArray,
-                 a_ref: FloatArray, v_ref: FloatArray) -> None:
+def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, lp: FloatArray,
+                 K: FloatArray, tw: FloatArray) -> None:
     """``a_r = a_d + Lambda e'`` [rad/s^2]; ``v_r = v_d + Lambda e`` [rad/s].
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_QD]`` (Reference position [rad]), ``w[W_VD]`` (Reference velocity [rad/s]), ``w[W_AD]`` (Reference
+            acceleration [rad/s^2]), ``w[W_AREF]`` (Written: ``a_r`` [rad/s^2]), ``w[W_VREF]`` (Written: ``v_r``
+            [rad/s]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KP]`` (``Lambda`` per joint [1/s]).
         q: Position [rad].
         v: Velocity [rad/s].
-        qd: Reference position [rad].
-        vd: Reference velocity [rad/s].
-        ad: Reference acceleration [rad/s^2].
-        kp: ``Lambda`` per joint [1/s].
-        a_ref: Written: ``a_r`` [rad/s^2].
-        v_ref: Written: ``v_r`` [rad/s].
     """
+    qd = w[W_QD]
+    vd = w[W_VD]
+    ad = w[W_AD]
+    kp = gains[G_KP]
+    a_ref = w[W_AREF]
+    v_ref = w[W_VREF]
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kp[i] * (vd[i] - v[i])
         v_ref[i] = vd[i] + kp[i] * (qd[i] - q[i])
 
 
-def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
-            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+def command(v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, Y: FloatArray, u: FloatArray) -> None:
     """``Y_b theta_b + K_D s + tau_I`` [N m], ``s = v_r - v``.
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_VREF]`` (The reference velocity ``v_r`` [rad/s]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KD]`` (``K_D`` per joint [N m s/rad]).
         z: ``theta_b`` (``p_b``), then ``tau_I`` (n).
         v: Velocity [rad/s].
-        v_ref: The reference velocity ``v_r`` [rad/s].
-        kd: ``K_D`` per joint [N m s/rad].
         Y: The base regressor ``Y_b(q, v, v_r, a_r)``, ``(n, p_b)``.
         u: Written: the command before saturation [N m].
     """
+    v_ref = w[W_VREF]
+    kd = gains[G_KD]
     n = v.shape[0]
     nb = Y.shape[1]
     for i in range(n):
@@ -99,20 +108,23 @@ def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: Fl
         u[i] = x
 
 
-def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
-         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
-         tw: FloatArray, zdot: FloatArray) -> None:
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, M: FloatArray,
+         Y: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
     """``theta_b' = Gamma Y_b^T s`` (projected on ``[lo, hi]``), ``tau_I' = K_I s``.
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_VREF]`` (The reference velocity ``v_r`` [rad/s]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KI]`` (``K_I`` per joint [N m/rad]).
         v: Velocity [rad/s].
         z: ``theta_b`` (``p_b``), then ``tau_I`` (n).
-        ki: ``K_I`` per joint [N m/rad].
         Y: The base regressor ``Y_b(q, v, v_r, a_r)``, ``(n, p_b)``.
-        v_ref: The reference velocity ``v_r`` [rad/s].
         lp: ``Gamma`` (``p_b x p_b``, row by row), then ``lo`` and ``hi`` (``p_b`` each).
         zdot: Written: the rate of ``z``.
     """
+    ki = gains[G_KI]
+    v_ref = w[W_VREF]
     n = v.shape[0]
     nb = Y.shape[1]
     off = nb * nb

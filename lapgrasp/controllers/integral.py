@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from ..loop.core import G_KD, G_KI, G_KP, W_AD, W_AREF, W_QD, W_TAU, W_VD
 from .base import INTEGRAL_KEYS, MODEL_KEYS, OPTION_KEYS, PD_KEYS, Controller
 
 if TYPE_CHECKING:
@@ -22,49 +23,58 @@ USES_REGRESSOR = False
 USES_TASK = False
 
 
-def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray,
-                 kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray, K: FloatArray, tw: FloatArray,
-                 a_ref: FloatArray, v_ref: FloatArray) -> None:
+def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, lp: FloatArray,
+                 K: FloatArray, tw: FloatArray) -> None:
     """``a_d + K_D e' + K_P e + K_I z`` [rad/s^2].
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_QD]`` (Reference position [rad]), ``w[W_VD]`` (Reference velocity [rad/s]), ``w[W_AD]`` (Reference
+            acceleration [rad/s^2]), ``w[W_AREF]`` (Written: the reference acceleration [rad/s^2]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KP]`` (``K_P`` per joint [1/s^2]), ``gains[G_KD]`` (``K_D`` per joint [1/s]), ``gains[G_KI]``
+            (``K_I`` per joint [1/s^3]).
         q: Position [rad].
         v: Velocity [rad/s].
         z: The integral of the error ``q_d - q`` [rad s].
-        qd: Reference position [rad].
-        vd: Reference velocity [rad/s].
-        ad: Reference acceleration [rad/s^2].
-        kp: ``K_P`` per joint [1/s^2].
-        kd: ``K_D`` per joint [1/s].
-        ki: ``K_I`` per joint [1/s^3].
-        a_ref: Written: the reference acceleration [rad/s^2].
     """
+    qd = w[W_QD]
+    vd = w[W_VD]
+    ad = w[W_AD]
+    kp = gains[G_KP]
+    kd = gains[G_KD]
+    ki = gains[G_KI]
+    a_ref = w[W_AREF]
     for i in range(q.shape[0]):
         a_ref[i] = ad[i] + kd[i] * (vd[i] - v[i]) + kp[i] * (qd[i] - q[i]) + ki[i] * z[i]
 
 
-def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
-            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+def command(v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, Y: FloatArray, u: FloatArray) -> None:
     """RNEA's torque [N m].
 
     Args:
-        tau: ``rnea(q, v, a_ref)`` [N m].
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_TAU]`` (``rnea(q, v, a_ref)`` [N m]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses nothing.
         u: Written: the command before saturation [N m].
     """
+    tau = w[W_TAU]
     for i in range(tau.shape[0]):
         u[i] = tau[i]
 
 
-def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
-         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
-         tw: FloatArray, zdot: FloatArray) -> None:
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, M: FloatArray,
+         Y: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
     """``z' = q_d - q`` [rad].
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_QD]`` (Reference position [rad]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses nothing.
         q: Position [rad].
-        qd: Reference position [rad].
         zdot: Written: the rate of ``z``.
     """
+    qd = w[W_QD]
     for i in range(q.shape[0]):
         zdot[i] = qd[i] - q[i]
 

@@ -17,6 +17,7 @@ from scipy.linalg.blas import dsymv
 
 from ..analysis import ErrorLoop
 from ..exceptions import ControllerError
+from ..loop.core import G_KO, W_CTV, W_G, W_P, W_TAU
 from ..schema import Key
 from . import pd
 from .base import MODEL_KEYS, OPTION_KEYS, PD_KEYS, Controller, Gains, format_gains, gain_vector
@@ -36,36 +37,43 @@ USES_TASK = False
 acceleration = pd.acceleration
 
 
-def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
-            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+def command(v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, Y: FloatArray, u: FloatArray) -> None:
     """``tau - r`` with ``r = K_O (p - w)`` [N m].
 
     Args:
-        tau: ``rnea(q, v, a_ref)`` [N m].
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_TAU]`` (``rnea(q, v, a_ref)`` [N m]), ``w[W_P]`` (``p = M(q) v`` [N m s] (``USES_MOMENTUM``)).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KO]`` (``K_O`` per joint [1/s]).
         z: The observer state ``w`` [N m s].
-        ko: ``K_O`` per joint [1/s].
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``).
         u: Written: the command before saturation [N m].
     """
+    tau = w[W_TAU]
+    ko = gains[G_KO]
+    p = w[W_P]
     for i in range(tau.shape[0]):
         u[i] = tau[i] - ko[i] * (p[i] - z[i])
 
 
-def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
-         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
-         tw: FloatArray, zdot: FloatArray) -> None:
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, M: FloatArray,
+         Y: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
     """``w' = u + C^T v - g + r`` [N m].
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses ``w[W_P]``
+            (``p = M(q) v`` [N m s] (``USES_MOMENTUM``)), ``w[W_CTV]`` (``C(q, v)^T v`` [N m] (``USES_MOMENTUM``)),
+            ``w[W_G]`` (``g(q)`` [N m] (``USES_MOMENTUM``)).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KO]`` (``K_O`` per joint [1/s]).
         u: The command as applied, after saturation [N m].
         q: Position [rad].
         z: The observer state ``w`` [N m s].
-        ko: ``K_O`` per joint [1/s].
-        p: ``p = M(q) v`` [N m s] (``USES_MOMENTUM``).
-        ctv: ``C(q, v)^T v`` [N m] (``USES_MOMENTUM``).
-        g: ``g(q)`` [N m] (``USES_MOMENTUM``).
         zdot: Written: the rate of ``z``.
     """
+    ko = gains[G_KO]
+    p = w[W_P]
+    ctv = w[W_CTV]
+    g = w[W_G]
     for i in range(q.shape[0]):
         zdot[i] = u[i] + ctv[i] - g[i] + ko[i] * (p[i] - z[i])
 

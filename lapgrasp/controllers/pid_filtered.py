@@ -25,6 +25,7 @@ import numpy as np
 
 from ..analysis import ErrorLoop, continuous_stable
 from ..exceptions import ControllerError, UnstableGainsWarning
+from ..loop.core import G_KD, G_KI, G_KP, W_AD, W_AREF, W_QD
 from ..schema import Key
 from . import integral
 from .base import MODEL_KEYS, OPTION_KEYS, PD_KEYS, Controller, Gains, format_gains, gain_vector
@@ -42,27 +43,30 @@ USES_REGRESSOR = False
 USES_TASK = False
 
 
-def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray,
-                 kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray, K: FloatArray, tw: FloatArray,
-                 a_ref: FloatArray, v_ref: FloatArray) -> None:
+def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, lp: FloatArray,
+                 K: FloatArray, tw: FloatArray) -> None:
     """``a_d + K_P e + K_D (e - w) / T_f + K_I z`` [rad/s^2]: the velocity is not read.
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_QD]`` (Reference position [rad]), ``w[W_AD]`` (Reference acceleration [rad/s^2]), ``w[W_AREF]``
+            (Written: the reference acceleration [rad/s^2]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KP]`` (``K_P`` per joint [1/s^2]), ``gains[G_KD]`` (``K_D`` per joint [1/s]), ``gains[G_KI]``
+            (``K_I`` per joint [1/s^3]).
         q: Position [rad].
         v: Velocity [rad/s]; unused here.
         z: The error's integral [rad s] (n), then the filter's ``w`` [rad] (n).
-        qd: Reference position [rad].
-        vd: Reference velocity [rad/s]; unused here.
-        ad: Reference acceleration [rad/s^2].
-        kp: ``K_P`` per joint [1/s^2].
-        kd: ``K_D`` per joint [1/s].
-        ki: ``K_I`` per joint [1/s^3].
         lp: ``1 / T_f`` per joint [1/s].
         K: Unused here.
         tw: Unused here.
-        a_ref: Written: the reference acceleration [rad/s^2].
-        v_ref: Unused here.
     """
+    qd = w[W_QD]
+    ad = w[W_AD]
+    kp = gains[G_KP]
+    kd = gains[G_KD]
+    ki = gains[G_KI]
+    a_ref = w[W_AREF]
     n = q.shape[0]
     for i in range(n):
         e = qd[i] - q[i]
@@ -73,29 +77,25 @@ def acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd
 command = integral.command
 
 
-def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
-         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
-         tw: FloatArray, zdot: FloatArray) -> None:
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, M: FloatArray,
+         Y: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
     """``z' = e``, ``w' = (e - w) / T_f``.
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_QD]`` (Reference position [rad]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses nothing.
         u: Unused here.
         q: Position [rad].
         v: Unused here.
         z: The integral (n), then ``w`` (n).
-        qd: Reference position [rad].
-        ki: Unused here.
-        ko: Unused here.
         M: Unused here.
-        p: Unused here.
-        ctv: Unused here.
-        g: Unused here.
         Y: Unused here.
-        v_ref: Unused here.
         lp: ``1 / T_f`` per joint [1/s].
         tw: Unused here.
         zdot: Written: the rate of ``z``.
     """
+    qd = w[W_QD]
     n = q.shape[0]
     for i in range(n):
         e = qd[i] - q[i]

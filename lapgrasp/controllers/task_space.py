@@ -48,6 +48,7 @@ from .. import schema
 from .._io import show
 from ..analysis import ErrorLoop
 from ..exceptions import ControllerError, FrameNotFound, PlanError, ScenarioError, TrocarError
+from ..loop.core import G_KD, G_KP, W_AD, W_AREF, W_QD, W_TAU, W_VD
 from ..plan import TASK_KEYS, TaskPath, task_path
 from ..references import Constant
 from ..schema import Key, read_keys
@@ -87,25 +88,30 @@ _DRIFT, _POS, _ROT = 0, 1, 2
 
 
 def acceleration(  # noqa: C901 - a numba-compiled law, kept in one piece for speed
-        q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray, ad: FloatArray, kp: FloatArray,
-        kd: FloatArray, ki: FloatArray, lp: FloatArray, K: FloatArray, tw: FloatArray, a_ref: FloatArray,
-        v_ref: FloatArray) -> None:
+        q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, lp: FloatArray, K: FloatArray,
+        tw: FloatArray) -> None:
     """The joint acceleration that resolves the stacked task [rad/s^2] (the module docstring).
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_QD]`` (Reference position [rad]), ``w[W_VD]`` (Reference velocity [rad/s]), ``w[W_AD]`` (Reference
+            acceleration [rad/s^2]), ``w[W_AREF]`` (Written: the reference acceleration [rad/s^2]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KP]`` (The null-space posture's ``K_P`` per joint [1/s^2]), ``gains[G_KD]`` (The null-space
+            posture's ``K_D`` per joint [1/s]).
         q: Position [rad].
         v: Velocity [rad/s].
         z: The integrals of the tip, RCM and orientation errors (3 each, world frame).
-        qd: Reference position [rad].
-        vd: Reference velocity [rad/s].
-        ad: Reference acceleration [rad/s^2].
-        kp: The null-space posture's ``K_P`` per joint [1/s^2].
-        kd: The null-space posture's ``K_D`` per joint [1/s].
         lp: The task's gains and geometry (:data:`LP_SIZE` values, ``LP_*``).
         K: The task kinematics of :data:`FRAMES`.
         tw: The task work (:data:`ROWS` rows): row 0 the task reference, the others the law's scratch.
-        a_ref: Written: the reference acceleration [rad/s^2].
     """
+    qd = w[W_QD]
+    vd = w[W_VD]
+    ad = w[W_AD]
+    kp = gains[G_KP]
+    kd = gains[G_KD]
+    a_ref = w[W_AREF]
     n = q.shape[0]
     dr = n + _DRIFT
     ps = n + _POS
@@ -257,24 +263,27 @@ def acceleration(  # noqa: C901 - a numba-compiled law, kept in one piece for sp
         a_ref[j] = x
 
 
-def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
-            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+def command(v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, Y: FloatArray, u: FloatArray) -> None:
     """RNEA's torque [N m].
 
     Args:
-        tau: ``rnea(q, v, a_ref)`` [N m].
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_TAU]`` (``rnea(q, v, a_ref)`` [N m]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses nothing.
         u: Written: the command before saturation [N m].
     """
+    tau = w[W_TAU]
     for i in range(tau.shape[0]):
         u[i] = tau[i]
 
 
-def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
-         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
-         tw: FloatArray, zdot: FloatArray) -> None:
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, M: FloatArray,
+         Y: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
     """The errors of the tip [m], the RCM [m] and the orientation [rad], as ``acceleration`` left them.
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses nothing.
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses nothing.
         tw: The task work (:data:`ROWS` rows): row 0 the task reference, the others the law's scratch.
         zdot: Written: the rate of ``z``.
     """

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from ..loop.core import G_KI, W_QD, W_TAU
 from . import pd
 from .base import INTEGRAL_KEYS, MODEL_KEYS, OPTION_KEYS, PD_KEYS, Controller
 
@@ -25,31 +26,36 @@ USES_TASK = False
 acceleration = pd.acceleration
 
 
-def command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray, v_ref: FloatArray,
-            kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+def command(v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, Y: FloatArray, u: FloatArray) -> None:
     """``tau + tau_I`` [N m].
 
     Args:
-        tau: ``rnea(q, v, a_ref)`` [N m].
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_TAU]`` (``rnea(q, v, a_ref)`` [N m]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses nothing.
         z: The integral torque ``tau_I`` [N m].
         u: Written: the command before saturation [N m].
     """
+    tau = w[W_TAU]
     for i in range(tau.shape[0]):
         u[i] = tau[i] + z[i]
 
 
-def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, ki: FloatArray, ko: FloatArray,
-         M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray, Y: FloatArray, v_ref: FloatArray, lp: FloatArray,
-         tw: FloatArray, zdot: FloatArray) -> None:
+def rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, M: FloatArray,
+         Y: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
     """``tau_I' = M(q) K_I (q_d - q)`` [N m/s].
 
     Args:
+        w: The loop's work vectors ``(W_SIZE, n)`` (rows ``W_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``w[W_QD]`` (Reference position [rad]).
+        gains: ``(G_SIZE, n)``: the gains per joint (rows ``G_*`` of :mod:`lapgrasp.loop.core`); this law uses
+            ``gains[G_KI]`` (``K_I`` per joint [1/s^3]).
         q: Position [rad].
-        qd: Reference position [rad].
-        ki: ``K_I`` per joint [1/s^3].
         M: ``M(q)`` (``USES_MASS``).
         zdot: Written: the rate of ``z``.
     """
+    qd = w[W_QD]
+    ki = gains[G_KI]
     n = q.shape[0]
     for i in range(n):
         s = 0.0

@@ -70,19 +70,17 @@ if TYPE_CHECKING:
     #: the record's first column of each field (lapgrasp.loop.layout)
     R_Q = R_V = R_A = R_U = R_Z = R_D = R_Q_REF = R_V_REF = R_A_REF = R_U_FF = R_TIP = R_RCM_ERROR = 0
 
-    def law_acceleration(q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray, vd: FloatArray,
-                         ad: FloatArray, kp: FloatArray, kd: FloatArray, ki: FloatArray, lp: FloatArray,
-                         K: FloatArray, tw: FloatArray, a_ref: FloatArray, v_ref: FloatArray) -> None:
+    def law_acceleration(q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray,
+                         lp: FloatArray, K: FloatArray, tw: FloatArray) -> None:
         """The law's :func:`lapgrasp.controllers.pd.acceleration`."""
 
-    def law_command(tau: FloatArray, z: FloatArray, ko: FloatArray, p: FloatArray, v: FloatArray,
-                    v_ref: FloatArray, kd: FloatArray, Y: FloatArray, u: FloatArray) -> None:
+    def law_command(v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray, Y: FloatArray,
+                    u: FloatArray) -> None:
         """The law's :func:`lapgrasp.controllers.pd.command`."""
 
-    def law_rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, qd: FloatArray,
-                 ki: FloatArray, ko: FloatArray, M: FloatArray, p: FloatArray, ctv: FloatArray, g: FloatArray,
-                 Y: FloatArray, v_ref: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
-        """The law's :func:`lapgrasp.controllers.pd.rate` (the law files' interface: 16 arguments)."""
+    def law_rate(u: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray,
+                 M: FloatArray, Y: FloatArray, lp: FloatArray, tw: FloatArray, zdot: FloatArray) -> None:
+        """The law's :func:`lapgrasp.controllers.pd.rate`."""
 
     def law_output(K: FloatArray, lp: FloatArray, y: FloatArray) -> None:
         """A task-space law's :func:`lapgrasp.controllers.task_space.output`."""
@@ -205,19 +203,17 @@ def control(c_theta: FloatArray, basis: IntArray, lp: FloatArray, q: FloatArray,
     ctv = w[W_CTV]
     g = w[W_G]
     u_raw = w[W_URAW]
-    kd = gains[G_KD]
-    ko = gains[G_KO]
     lim = gains[G_LIM]
     if USES_TASK:  # bound by the back-end, as every upper-case name here
         c_kinematics(c_theta, q, v, K)
-    law_acceleration(q, v, z, w[W_QD], w[W_VD], w[W_AD], gains[G_KP], kd, gains[G_KI], lp, K, tw, a_ref, v_ref)
+    law_acceleration(q, v, z, w, gains, lp, K, tw)  # writes a_ref (and a regressor law's v_ref) into w
     if USES_REGRESSOR:
         c_regressor(basis, unit, q, v, v_ref, a_ref, inv_eps, work, Y)
     else:
         c_rnea(c_theta, q, v, a_ref, w[W_TAU])
     if USES_MOMENTUM:
         c_momentum(c_theta, q, v, p, ctv, g)
-    law_command(w[W_TAU], z, ko, p, v, v_ref, kd, Y, u_raw)
+    law_command(v, z, w, gains, Y, u_raw)
     for i in range(N):
         if opts[O_FEEDFORWARD]:
             u_raw[i] = u_raw[i] - w[W_DM, i]
@@ -229,7 +225,7 @@ def control(c_theta: FloatArray, basis: IntArray, lp: FloatArray, q: FloatArray,
         return
     if USES_MASS:
         c_crba(c_theta, q, M)
-    law_rate(u, q, v, z, w[W_QD], gains[G_KI], ko, M, p, ctv, g, Y, v_ref, lp, tw, zdot)
+    law_rate(u, q, v, z, w, gains, M, Y, lp, tw, zdot)
     if opts[O_ANTI_WINDUP] == AW_CONDITIONAL:  # no integrating further into saturation
         for i in range(N):
             if (u_raw[i] - u[i]) * zdot[i] > 0:
