@@ -299,7 +299,7 @@ def _point_controllers(robot: Robot, template: Controller, per_point: Mapping[st
                 models[s] = robot if s == 1.0 else robot.scaled(s)
             model = models[s]
         laws.append(template.at_point(model, values) if values or scales is not None else template)
-    if len({law.nz for law in laws}) > 1:
+    if {law.nz for law in laws} - {template.nz}:
         raise ControllerError("the points' laws have states of different sizes; vary keys that keep it")
     return laws
 

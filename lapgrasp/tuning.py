@@ -39,6 +39,7 @@ import numpy as np
 from ._io import atomic_write_text, builtin, output_file, plain_name, require
 from .controllers.registry import CONTROLLERS
 from .exceptions import LapgraspError, SimulationDiverged, TuneError, UnstableGainsWarning
+from .loop import law_module
 from .plots import ERROR_FLOOR
 from .results import DEFAULT_HOLD, SimulationResult, rejection_text
 from .scenarios import Scenario, from_mapping, load_scenario
@@ -219,6 +220,9 @@ class TuneSession:
         sliders = {"kp": self.gains["kp"], "kd": self.gains["kd"], "ki": self.gains["ki"],
                    "observer_gain": self.gains["ko"]}
         cs = {k: v for k, v in spec["controller"].items() if k in keys and k not in sliders}
+        if not hasattr(law_module(CONTROLLERS[law].law_file), "torque_per_state"):  # nothing for anti-windup
+            cs.pop("anti_windup", None)
+            cs.pop("tracking_time", None)
         cs.update({k: v.tolist() for k, v in sliders.items() if k in keys}, type=law)
         if "allow_unstable" in keys:
             cs["allow_unstable"] = True  # shown in red, and still simulated

@@ -142,3 +142,19 @@ def test_no_nan_leaves_a_run_without_simulation_diverged(law):
         assert "too coarse" in str(e)
         return
     assert np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.tau))  # stable after all: finite
+
+
+def test_a_point_takes_one_number_for_every_joint_and_its_model_scale(section5):
+    import pickle
+
+    template = lapgrasp.ComputedTorqueIntegral(section5, lapgrasp.Gains.triple_pole(2, 5.0))
+    point = template.at_point(section5, {"kp": 80.0, "model_scale": 1.2})
+    assert np.array_equal(point.gains.kp, [80.0, 80.0])  # one number for every joint, as a scenario reads it
+    assert np.allclose(lapgrasp.codegen.inertial_parameters(point.model),
+                       1.2 * lapgrasp.codegen.inertial_parameters(section5.model), rtol=1e-15, atol=0)
+    template.evaluate(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), None)
+    again = pickle.loads(pickle.dumps(template))  # a study's worker gets it whole, after it has been evaluated
+    assert np.array_equal(again.evaluate(np.zeros(2), np.zeros(2), np.zeros(2), np.full(2, 0.1), np.zeros(2),
+                                         np.zeros(2), None)[0],
+                          template.evaluate(np.zeros(2), np.zeros(2), np.zeros(2), np.full(2, 0.1), np.zeros(2),
+                                            np.zeros(2), None)[0])

@@ -67,3 +67,12 @@ def test_a_filter_too_slow_for_the_gains_is_refused_in_one_line(tmp_path):
     assert "\n" not in str(e.value)
     with pytest.raises(ControllerError, match="T_f must be > 0 s"):
         ComputedTorqueFilteredPID(robot, Gains.of(2, KP, KD, KI), filter_time=0.0)
+
+
+def test_back_calculation_without_an_integral_feeds_nothing_back(cartesian):
+    """k_i = 0 has no integral to wind up: its back-calculation gain is 0, not 1 / 0 (which made the state NaN)."""
+    law = ComputedTorqueFilteredPID(cartesian.with_effort_limit(5.0), Gains.of(2, KP, KD, 0.0), filter_time=TF,
+                                    saturate=True, anti_windup="back-calculation")
+    assert np.array_equal(law.kb, np.zeros(2))
+    u, zdot = law.evaluate(np.zeros(2), np.zeros(2), np.zeros(4), np.full(2, 0.1), np.zeros(2), np.zeros(2), None)
+    assert np.all(np.isfinite(zdot)) and np.all(np.isfinite(u))

@@ -327,3 +327,13 @@ def test_an_arm_whose_visual_meshes_pass_the_budget_is_replayed_from_its_collisi
     res = load_scenario("panda-tremor").with_changes(top={"duration": 0.5}).run()
     page = replay_page(res)  # the Panda's visual meshes alone are 10 MB
     assert len(page) <= REPLAY_BUDGET * 1.05  # [bytes]: the page fits what a tuning page embeds
+
+
+def test_a_scenario_with_anti_windup_still_offers_the_laws_without_an_integral():
+    scenario = load_scenario("paper-fig7").with_changes(controller={"saturate": True, "anti_windup": "conditional"},
+                                                        top={"duration": 0.5})
+    session = TuneSession(scenario)
+    assert {"computed-torque", "computed-torque-observer"} <= set(session.laws)  # anti-windup is the integrals'
+    session.set("law", "computed-torque")
+    assert "anti_windup" not in session.spec()["controller"]
+    assert session.run().result is not None

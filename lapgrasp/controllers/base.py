@@ -273,7 +273,7 @@ class Controller(Typed):
             takers = [name for name, law in laws.items() if key in law.KEYS]
             if not takers:
                 out[key] = value  # unknown to every law: the key check names it
-            elif not all(value is laws[t].KEYS[key].default for t in takers):
+            elif not all(_same(value, laws[t].KEYS[key].default) for t in takers):
                 raise ScenarioError(f"[controller] {key} is given, but type {table.get('type', cls.TOML_TYPE)!r} "
                                     f"does not take it ({', '.join(takers)} do); drop {key} or change the type")
         return out
@@ -386,7 +386,8 @@ class Controller(Typed):
         (``allow_unstable``, where the law takes it), and :meth:`stable` says so.
 
         Args:
-            robot: The model the point's controller computes with (the plant's, scaled by its model error).
+            robot: The model the point's controller computes with (the plant's, scaled by its model error;
+                with ``model_scale`` among ``values``, scaled by it here).
             values: Keys of :meth:`point_keys` (``kp``, ``observer_gain``, ...) and the point's value of each.
 
         Raises:
@@ -400,8 +401,10 @@ class Controller(Typed):
                 raise ControllerError(f"{key!r} is not a key {type(self).__name__} varies per point; it varies: "
                                       f"{', '.join(keys) or 'none'}")
             name = self.ARGUMENTS.get(key, key)
-            if key in ("kp", "kd", "ki") and "gains" in args:
-                args["gains"] = replace(args["gains"], **{key: np.asarray(value, float)})
+            if key == "model_scale":  # the model's: the point computes with robot scaled by it
+                args[next(iter(args))] = robot.scaled(float(value))
+            elif key in ("kp", "kd", "ki") and "gains" in args:
+                args["gains"] = replace(args["gains"], **{key: gain_vector(key, value, robot.nv)})
             elif name in args or name in _signature(type(self)).parameters:
                 args[name] = value
             else:
@@ -442,8 +445,16 @@ class Controller(Typed):
         self.kb = np.zeros(robot.nv)
         if anti_windup == "back-calculation":
             torque = law_module(self.law_file).torque_per_state(gains.ki, np.diag(robot.mass_matrix(robot.neutral())))
-            self.kb = 1.0 / (self.tracking_time * torque)
+            # a joint without an integral (k_i = 0) has nothing to wind up: no feedback there (1/0 was inf, and NaN)
+            self.kb = np.divide(1.0, self.tracking_time * torque, out=np.zeros(robot.nv), where=torque > 0)
         self._control: Callable[..., None] | None = None  # the loop's control on Pinocchio, at the first evaluate
+
+    def __getstate__(self) -> dict[str, Any]:
+        """What pickles: all but the caches (Pinocchio's data, the loop's control on Pinocchio), made anew on use."""
+        state = dict(self.__dict__)
+        state.pop("data", None)
+        state["_control"] = None
+        return state
 
     @functools.cached_property
     def data(self) -> pin.Data:
@@ -570,6 +581,16 @@ class Controller(Typed):
         if self.integral:
             parts.append(f"ki={format_gains(g.ki)}")
         return f"{self.name} ({', '.join(parts)})"
+
+
+def _same(value: Any, default: Any) -> bool:
+    """Whether a scenario's ``value`` is the key's ``default`` (a number by value, ``True`` is not ``1``)."""
+    if isinstance(value, bool) or isinstance(default, bool) or value is None or default is None:
+        return value is default
+    try:
+        return bool(value == default)
+    except (TypeError, ValueError):  # an array against a scalar, say
+        return False
 
 
 _SIGNATURES: dict[type, inspect.Signature] = {}

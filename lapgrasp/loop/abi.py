@@ -1,7 +1,8 @@
 """What a caller hands the loop (:class:`Shared`, :class:`Points`), the bound loop, and :func:`run`.
 
 :func:`run` packs a run's inputs into the few arrays and tuples :func:`lapgrasp.loop.core.run` takes, and
-calls the loop built for the run's :class:`~lapgrasp.loop.options.Variant` (its law, options and sizes),
+calls the loop built for the run's :class:`~lapgrasp.loop.options.Variant` (its law and sizes; the
+options travel with the inputs),
 which the :class:`BoundLoop` compiles, loads or, on the reference back-end, binds on first use.
 """
 
@@ -203,8 +204,9 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     """Run N closed loops (N = 1 for a single simulation) in one call of the loop built for this run.
 
     The loop is :func:`lapgrasp.loop.core.run_batch` (or, for N = 1, :func:`~lapgrasp.loop.core.run`) for
-    the run's :class:`~lapgrasp.loop.options.Variant`: the law, the options, ``record``, whether the
-    reference is a sinusoid, the sizes. The first run of a variant compiles it (or loads it from the cache).
+    the run's :class:`~lapgrasp.loop.options.Variant`: the law and the sizes. The options, ``record`` and
+    whether the reference is a sinusoid are run-time inputs (:func:`lapgrasp.loop.options.options_tuple`).
+    The first run of a variant compiles it (or loads it from the cache).
 
     Args:
         bound: The loop on the two models (:func:`lapgrasp.loop.bind`).

@@ -187,7 +187,8 @@ def reference_control(controller_model: pin.Model, task_frames: tuple[int, ...] 
     """:func:`lapgrasp.loop.core.control` on Pinocchio for ``controller_model``: one evaluation of a law.
 
     As :meth:`lapgrasp.controllers.Controller.evaluate` calls it: the law's index and the options are
-    arguments here, and bound, per distinct set, as the loop's constants.
+    arguments here; the law's functions and constants are bound once per (law, sizes), the options passed
+    at run time as the loop passes them.
 
     Args:
         controller_model: The controller's model.
