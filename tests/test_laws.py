@@ -33,6 +33,12 @@ def _example(law: str):
     return scenario
 
 
+def _varied_key(controller):
+    """The key a test varies per point: the law's ``kp`` where it has one, else its first point key."""
+    base = controller.point_values()
+    return ("kp" if "kp" in base else next(iter(base))), base
+
+
 def test_every_law_file_is_a_law_with_its_class_and_its_arithmetic():
     files = {cls.law_file for cls in CONTROLLERS.values()}
     assert files == set(LAW_FILES)  # a file per law, a law per file
@@ -64,8 +70,7 @@ def test_the_reference_and_compiled_back_ends_agree(law):
 def test_a_three_point_batch_equals_each_points_own_simulation(law):
     setup = _example(law).build()
     controller = setup.controller
-    base = controller.point_values()
-    key = "kp" if "kp" in base else next(iter(base))
+    key, base = _varied_key(controller)
     values = np.outer(base[key], [0.8, 1.0, 1.25])
     settings = {k: v for k, v in setup.settings.items() if k in ("duration", "dt", "integrator", "control_dt",
                                                                   "q0", "v0", "start", "payload")}
@@ -86,9 +91,9 @@ def test_a_two_point_study_runs_every_point(law, tmp_path):
     base = tmp_path / "base.toml"
     base.write_text(tomli_w.dumps(scenario.spec))
     controller = scenario.build().controller
-    key = "kp" if "kp" in controller.point_values() else next(iter(controller.point_values()))
+    key, values = _varied_key(controller)
     column = law_columns(controller)[key][0]
-    value = float(controller.point_values()[key][0])
+    value = float(values[key][0])
     study = from_mapping({"base": str(base), "parameters": {column: {"values": [value, 1.2 * value]}}}, "meta")
     table = run_study(study, tmp_path / "meta.parquet", threads=1)
     assert list(table["status"]) == ["ok", "ok"]
@@ -128,8 +133,7 @@ def test_no_nan_leaves_a_run_without_simulation_diverged(law):
     """Gains 10^4 too high at a coarse step: the run blows up, and says so instead of returning NaN."""
     setup = _example(law).build()
     controller = setup.controller
-    base = controller.point_values()
-    key = "kp" if "kp" in base else next(iter(base))
+    key, base = _varied_key(controller)
     wild = controller.at_point(controller.robot, {key: 1e4 * base[key]})
     settings = {**setup.settings, "dt": 0.05, "integrator": "euler", "control_dt": None}
     settings["duration"] = 20 * settings["dt"]
