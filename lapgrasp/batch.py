@@ -35,6 +35,7 @@ from .disturbances import Disturbance, NoDisturbance
 from .exceptions import ControllerError, ReferenceSpecError, SimulationError
 from .model import FRICTION_VELOCITY_SCALE, Robot
 from .parameters import Payload
+from .plant import plant_slots, plant_state_names
 from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND, DEFAULT_HOLD
 from .simulation import (
@@ -42,6 +43,7 @@ from .simulation import (
     control_ratio,
     disturbance_samples,
     law_points,
+    plant_of,
     rejection_event,
     start_state,
     step_count,
@@ -49,9 +51,10 @@ from .simulation import (
 )
 
 if TYPE_CHECKING:  # pragma: no cover
-    from collections.abc import Mapping
+    from collections.abc import Mapping, Sequence
 
     from ._typing import ArrayLike, BoolArray, FloatArray, IntArray
+    from .plant import Component
 
 #: Metric names of :class:`BatchResult`, in the order of the study table.
 METRICS = ("rms_error", "max_error", "error_after_settling", "rejection_time", "control_energy", "feedback_energy",
@@ -130,6 +133,7 @@ def simulate_batch(
     backend: str = "compiled",
     payload: Payload | None = None,
     payload_mass: ArrayLike | None = None,
+    components: Sequence[Component] = (),
 ) -> BatchResult:
     """Simulate N closed loops of ``robot`` at once: ``controller``'s law, some of its keys changed per point.
 
@@ -145,7 +149,9 @@ def simulate_batch(
         robot: The plant.
         controller: The template: a configured controller of any law (its model, path, trocar, options).
         overrides: Per-point values of the law's keys; ``model_scale`` runs the point's law on the plant's
-            model scaled by it (model error), else on the template's own model.
+            model scaled by it (model error), else on the template's own model. A plant component's keys
+            (:attr:`~lapgrasp.plant.Component.POINT_KEYS`) are named ``<file>.<key>``: ``tissue.stiffness``,
+            ``rigid.damping``.
         reference: Shared by all points; a :class:`~lapgrasp.references.Sinusoid` may be
             varied per point by ``amplitude_scale`` and ``omega`` [rad/s].
         disturbance: The base disturbance (a joint torque or a tool force),
@@ -169,6 +175,8 @@ def simulate_batch(
         payload: A :class:`~lapgrasp.parameters.Payload` every plant grasps at its ``t0``.
         payload_mass: The payload's mass [kg], per point: it replaces the payload's mass, its com and
             rotational inertia kept (0: no payload at that point).
+        components: The plant's components beside its rigid body, as :func:`lapgrasp.simulation.simulate`
+            takes them, shared by the points.
 
     A task-space law's metrics add :data:`lapgrasp.loop.TASK_METRICS`, the tip and RCM errors [m] measured on
     each point's plant as the loop runs (its joint metrics are against the posture reference).
@@ -187,24 +195,28 @@ def simulate_batch(
         raise SimulationError("the batch simulator needs nq == nv")
     n = robot.nv
     overrides = dict(overrides or {})
+    plant = plant_of(robot, components)
     keys = controller.point_keys()
+    plant_keys = {f"{c.FILE}.{key}": (i, key) for i, c in enumerate(plant) for key in c.POINT_KEYS}
     for key in overrides:
-        if key not in keys:
-            raise ControllerError(f"{key!r} is not a key {type(controller).__name__} varies per point; it varies: "
-                                  f"{', '.join(keys)}")
+        if key not in keys and key not in plant_keys:
+            raise ControllerError(f"{key!r} is not a key {type(controller).__name__} or the plant varies per point; "
+                                  f"they vary: {', '.join([*keys, *plant_keys])}")
     disturbance = disturbance or NoDisturbance()
     tool = disturbance.frame
     ratio = control_ratio(control_dt, dt, duration)
     saturate = controller.limit is not None
     options = loop.LoopOptions(integrator=integrator, ratio=ratio, saturate=saturate,
                                anti_windup=controller.anti_windup, feedforward=controller.feedforward,
-                               tool_force=tool is not None, lossy=robot.lossy,
-                               backend=backend).validate(controller.law_file)
+                               tool_force=tool is not None, backend=backend).validate(controller.law_file)
     if payload_mass is not None and payload is None:
         raise SimulationError("payload_mass varies a payload: give payload=Payload(...) too")
     N = batch_size(*overrides.values(), disturbance_scale, amplitude_scale, omega, effort_limit, payload_mass)
     per_point = {key: _per_point(key, value, max(len(controller.entries(key)), 1), N)
-                 for key, value in overrides.items()}
+                 for key, value in overrides.items() if key not in plant_keys}
+    plant_values = {where: _per_point(key, value, np.size(_plant_value(plant, where)), N)
+                    for key, value in overrides.items() if (where := plant_keys.get(key)) is not None}
+    plants = _point_plants(plant, plant_values, N)
     scale_d = _per_point("disturbance_scale", disturbance_scale, n, N)[0]
     if effort_limit is not None and not saturate:
         raise SimulationError("effort_limit is the limit a saturating controller clips at; the template does not "
@@ -237,12 +249,11 @@ def simulate_batch(
     tref, tref_mid = task_samples(controller, t, t_mid)
     k_settle = int(np.ceil(((0.75 * duration) if t_settle is None else t_settle) / dt - 1e-9))
     shared = loop.Shared(
-        p_theta=theta, nz=controller.nz, basis=controller.basis, k_payload=k_payload,
+        p_theta=theta, plant=plant_slots(plant), nz=controller.nz, basis=controller.basis, k_payload=k_payload,
         steps=steps, dt=dt, ref=ref.ref, ref_mid=ref.ref_mid, dist=dist, dist_mid=dist_mid, meas=meas,
-        damping=np.asarray(robot.model.damping), friction=np.asarray(robot.model.friction),
         inv_eps=1.0 / FRICTION_VELOCITY_SCALE, band=band, k_settle=k_settle, sinusoid=ref.phase is not None,
         phase=ref.phase, offset=ref.offset, tref=tref, tref_mid=tref_mid)
-    points = loop.Points(**law_points(laws, q_init, v_init), lim=LIM.T, dscale=scale_d, amp=ref.amp,
+    points = loop.Points(**law_points(laws, q_init, v_init, plants), lim=LIM.T, dscale=scale_d, amp=ref.amp,
                          omega=ref.omega, p_payload=p_payload)
     bound = loop.bind(controller.model, robot.model, tool_id, backend, controller.task_frames)
     with _numba_threads(threads):
@@ -254,7 +265,7 @@ def simulate_batch(
     diverged_at = np.where(diverged, first_bad * dt, math.nan)
     Q = U = None
     if rec is not None:  # record=True
-        lay = loop.record_layout(n, controller.nz, task=tref is not None)
+        lay = loop.record_layout(n, controller.nz, task=tref is not None, nx=len(plant_state_names(plant)))
         Q = np.transpose(rec[:, :, lay["q"]], (1, 2, 0))
         U = np.transpose(rec[:, :, lay["u"]], (1, 2, 0))
     return BatchResult(metrics=metrics, diverged=diverged, diverged_at=diverged_at,
@@ -279,6 +290,26 @@ def _stable(laws: list[Controller]) -> BoolArray:
         decays = np.all(np.linalg.eigvals(np.array(matrices)).real < 0, axis=1)
         np.logical_and.at(stable, np.array(points), decays)
     return stable
+
+
+def _point_plants(plant: tuple[Component, ...], per_point: Mapping[tuple[int, str], FloatArray],
+                  N: int) -> list[tuple[Component, ...]]:
+    """Each point's plant: its components with the point's values (keyed by component and key), validated."""
+    if not per_point:
+        return [plant] * N
+    out = []
+    for j in range(N):
+        values: dict[int, dict[str, Any]] = {}
+        for (i, key), value in per_point.items():
+            values.setdefault(i, {})[key] = float(value[0, j]) if np.ndim(_plant_value(plant, (i, key))) == 0 \
+                else value[:, j]
+        out.append(tuple(c.at_point(values[i]) if i in values else c for i, c in enumerate(plant)))
+    return out
+
+
+def _plant_value(plant: tuple[Component, ...], where: tuple[int, str]) -> Any:
+    """The template plant's value of a key a batch varies: component ``where[0]``'s field ``where[1]``."""
+    return getattr(plant[where[0]], where[1])
 
 
 def _point_controllers(robot: Robot, template: Controller, per_point: Mapping[str, FloatArray],

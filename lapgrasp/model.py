@@ -339,7 +339,7 @@ class Robot:
 
     @property
     def lossy(self) -> bool:
-        """Whether any joint has damping or friction (the loop's ``lossy`` option)."""
+        """Whether any joint has damping or friction (:class:`lapgrasp.plant.RigidBody`'s losses)."""
         return bool(np.any(self.model.damping) or np.any(self.model.friction))
 
     def passive_torque(self, v: np.ndarray) -> np.ndarray:

@@ -162,6 +162,9 @@ class SimulationResult:
             ``tau_ff`` is computed from the reference on first use).
         rcm_error: The distance [m] from the trocar to the instrument axis, ``(T,)``, for a run with a
             remote centre of motion (:mod:`lapgrasp.trocar`); else ``None``.
+        plant_state: The plant components' state (:mod:`lapgrasp.plant`), ``(T, nx)``; ``(T, 0)`` or ``None``
+            without components that have one.
+        plant_state_names: Its columns' names, ``<component>.<state>``.
 
     A task-space run's :attr:`tip_ref` is its task path; another run's is the tip along the joint reference.
     """
@@ -187,6 +190,8 @@ class SimulationResult:
     controller_robot: Robot | None = field(default=None, repr=False)
     effort_limit: np.ndarray | None = field(default=None, repr=False)
     rcm_error: np.ndarray | None = field(default=None, repr=False)
+    plant_state: np.ndarray | None = field(default=None, repr=False)
+    plant_state_names: tuple[str, ...] = ()
     exact_tracking_torque: InitVar[np.ndarray | None] = None
 
     def __post_init__(self, exact_tracking_torque: np.ndarray | None) -> None:

@@ -31,6 +31,7 @@ from .disturbances import ConstantDisturbance, Disturbance, NoDisturbance, ToolF
 from .exceptions import ReferenceSpecError, SimulationDiverged, SimulationError
 from .loop import LoopOptions
 from .model import FRICTION_VELOCITY_SCALE, Robot
+from .plant import Component, RigidBody, plant_parameters, plant_slots, plant_state, plant_state_names
 from .references import Reference, Sinusoid
 from .results import DEFAULT_BAND, RunInfo, SimulationResult
 
@@ -155,6 +156,7 @@ def simulate(
     info: dict[str, Any] | None = None,
     backend: str = "compiled",
     payload: Payload | None = None,
+    components: Sequence[Component] = (),
 ) -> SimulationResult:
     """Run the closed loop and return its :class:`SimulationResult`.
 
@@ -180,6 +182,8 @@ def simulate(
             they agree to 1e-12 (``tests/test_loop.py``).
         payload: A :class:`lapgrasp.parameters.Payload` the plant grasps at ``payload.t0`` (rounded to the
             sample grid): the plant's model changes then, the controller's does not.
+        components: The plant's components beside its rigid body (:mod:`lapgrasp.plant`), whose joint losses
+            (:class:`~lapgrasp.plant.RigidBody`) are the URDF's; their states are ``result.plant_state``.
 
     Raises:
         SimulationError: inconsistent arguments, before any step is taken.
@@ -191,13 +195,15 @@ def simulate(
                               "run())")
     disturbance = disturbance or NoDisturbance()
     n = robot.nv
-    steps = step_count(duration, dt, columns=loop.record_width(n, controller.nz, task=bool(controller.task_frames)))
+    plant = plant_of(robot, components)
+    nx = len(plant_state_names(plant))
+    steps = step_count(duration, dt, columns=loop.record_width(n, controller.nz, task=bool(controller.task_frames),
+                                                               nx=nx))
     ratio = control_ratio(control_dt, dt, duration)
     tool_frame = disturbance.frame
     options = LoopOptions(integrator=integrator, ratio=ratio, saturate=controller.limit is not None,
                           anti_windup=controller.anti_windup, feedforward=controller.feedforward,
-                          tool_force=tool_frame is not None, lossy=robot.lossy,
-                          backend=backend).validate(controller.law_file)
+                          tool_force=tool_frame is not None, backend=backend).validate(controller.law_file)
     reference = _check_plant(robot, controller, reference, disturbance)
     check_step(controller, dt, integrator, control_dt if ratio > 0 else None)
     frame = _recorded_frame(robot, controller, tip_frame)
@@ -223,16 +229,15 @@ def simulate(
     nz = controller.nz
     bound = loop.bind(controller.model, robot.model, tool_id, backend, controller.task_frames)
     shared = loop.Shared(
-        p_theta=p_theta, nz=nz, steps=steps, dt=dt, basis=controller.basis, k_payload=k_payload,
+        p_theta=p_theta, plant=plant_slots(plant), nz=nz, steps=steps, dt=dt, basis=controller.basis,
+        k_payload=k_payload,
         ref=np.zeros((1, 3 * n)) if sine is not None else np.hstack(grid), ref_mid=ref_mid, dist=d,
         dist_mid=dist_mid, meas=meas, sinusoid=sine is not None,
         phase=np.asarray(sine.phase) if sine is not None else None,
-        offset=np.asarray(sine.offset) if sine is not None else None,
-        damping=np.asarray(robot.model.damping),
-        friction=np.asarray(robot.model.friction), inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
+        offset=np.asarray(sine.offset) if sine is not None else None, inv_eps=1.0 / FRICTION_VELOCITY_SCALE,
         band=DEFAULT_BAND, k_settle=int(np.ceil(0.75 * steps - 1e-9)), tref=tref, tref_mid=tref_mid)
     points = loop.Points(
-        **law_points([controller], q[None], v[None]), p_payload=p_payload[None],
+        **law_points([controller], q[None], v[None], [plant]), p_payload=p_payload[None],
         lim=(controller.limit if controller.limit is not None else np.full(n, np.inf))[None], dscale=np.ones(1),
         amp=np.asarray(sine.amplitude if sine is not None else np.zeros(n))[None],
         omega=np.asarray(sine.omega if sine is not None else np.zeros(n))[None])
@@ -242,7 +247,7 @@ def simulate(
     nonfinite = int(met[0, loop.core.MET_NONFINITE])
     good = nonfinite if nonfinite >= 0 else int(counts[0])
     rec = records[0, :good]
-    lay = loop.record_layout(n, nz, task=tref is not None)  # the record's fields (lapgrasp.loop.layout)
+    lay = loop.record_layout(n, nz, task=tref is not None, nx=nx)  # the record's fields (lapgrasp.loop.layout)
     Q, V, A, U, Z = (rec[:, lay[name]] for name in ("q", "v", "a", "u", "z"))
     d = rec[:, lay["d"]]  # the joint torque the plant felt
     q_ref, v_ref, a_ref, u_ff = (rec[:, lay[name]] for name in ("q_ref", "v_ref", "a_ref", "u_ff"))
@@ -261,6 +266,8 @@ def simulate(
         "disturbance_frame": tool_frame,
         "payload": _payload_table(payload, k_payload, dt),
     }
+    if components:
+        meta["plant"] = [c.describe() for c in plant[1:]]
     k_event, event = rejection_event(disturbance, k_payload, t)
     if event is not None:  # what the rejection time counts from (SimulationResult.metrics)
         meta |= {"event": event, "event_time": float(t[k_event])}
@@ -279,6 +286,7 @@ def simulate(
         saturated=saturated, joint_names=robot.joint_names, dt=dt, info=RunInfo.of(meta), completed=not message,
         message=message, robot=robot, controller_robot=controller.robot, effort_limit=controller.limit,
         rcm_error=rec[:, lay["rcm_error"]][:, 0].copy() if rcm is not None else None, exact_tracking_torque=u_ff,
+        plant_state=rec[:, lay["x"]].copy(), plant_state_names=plant_state_names(plant),
     )
     if tref is not None:  # a task-space run: cached_property's values, computed here, not on first use
         result.__dict__["tip_ref"] = tref[:good, :3]
@@ -455,21 +463,43 @@ def task_samples(controller: Controller, t: FloatArray,
     return tref, tref_mid
 
 
-def law_points(controllers: Sequence[Controller], q0: FloatArray, v0: FloatArray) -> dict[str, FloatArray]:
-    """What the loop takes of each point's law, one row per controller: the one packing of a run and a batch.
+def plant_of(robot: Robot, components: Sequence[Component]) -> tuple[Component, ...]:
+    """The plant's components: the rigid body's joint losses (the URDF's), then ``components``, each checked.
 
-    Its gains, observer and back-calculation gains, its own parameters, its model's inertial parameters and
-    the initial ``(q, v, z)``, ``z`` its :meth:`~lapgrasp.controllers.Controller.initial_state` at ``(q0, v0)``.
+    Args:
+        robot: The plant.
+        components: What the run adds to the rigid body (:mod:`lapgrasp.plant`).
+
+    Raises:
+        SimulationError: a component that is not one, or that does not fit the robot.
+    """
+    for c in components:
+        if not isinstance(c, Component):
+            raise SimulationError(f"components are plant components (lapgrasp.plant), got {type(c).__name__}")
+    plant = tuple(c.resolve(robot.joint_names) for c in (RigidBody.of(robot), *components))
+    loop.components.check_plant(plant_slots(plant))
+    return plant
+
+
+def law_points(controllers: Sequence[Controller], q0: FloatArray, v0: FloatArray,
+               plants: Sequence[Sequence[Component]]) -> dict[str, FloatArray]:
+    """What the loop takes of each point, one row per controller: the one packing of a run and a batch.
+
+    The law's gains, observer and back-calculation gains, its own parameters, its model's inertial parameters;
+    the plant components' parameters; and the initial ``(q, v, z, x)``, ``z`` the law's
+    :meth:`~lapgrasp.controllers.Controller.initial_state` at ``(q0, v0)`` and ``x`` the components'.
 
     Args:
         controllers: The points' controllers (of one law).
         q0: The initial position per point [rad], ``(N, n)``.
         v0: The initial velocity per point [rad/s], ``(N, n)``.
+        plants: The points' plant components, one sequence per point (of the same files).
     """
-    rows: dict[str, list[FloatArray]] = {k: [] for k in ("x0", "kp", "kd", "ki", "ko", "kb", "lp", "c_theta")}
+    rows: dict[str, list[FloatArray]] = {k: [] for k in ("x0", "kp", "kd", "ki", "ko", "kb", "lp", "c_theta", "pp")}
     thetas: dict[int, FloatArray] = {}
-    for c, q, v in zip(controllers, q0, v0, strict=True):
-        rows["x0"].append(np.concatenate([q, v, c.initial_state(q, v)]))
+    for c, q, v, plant in zip(controllers, q0, v0, plants, strict=True):
+        rows["x0"].append(np.concatenate([q, v, c.initial_state(q, v), plant_state(plant, q, v)]))
+        rows["pp"].append(plant_parameters(plant))
         rows["kp"].append(c.gains.kp)
         rows["kd"].append(c.gains.kd)
         rows["ki"].append(c.gains.ki)

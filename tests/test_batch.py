@@ -93,10 +93,10 @@ def test_bad_batches_are_rejected(section5):
     # a key the law does not take (PD's ki, the adaptive law's gamma) is refused, naming the ones it varies
     with pytest.raises(ControllerError) as refused:
         simulate_batch(section5, pd, {"kp": 1.0, "kd": 1.0, "ki": 1.0})
-    assert str(refused.value) == "'ki' is not a key ComputedTorque varies per point; it varies: kp, kd, " \
-        "tracking_time, model_scale"
+    assert str(refused.value) == "'ki' is not a key ComputedTorque or the plant varies per point; they vary: kp, " \
+        "kd, tracking_time, model_scale, rigid.damping, rigid.friction"
     assert "\n" not in str(refused.value)
-    with pytest.raises(ControllerError, match="'gamma' is not a key ComputedTorque varies per point"):
+    with pytest.raises(ControllerError, match="'gamma' is not a key ComputedTorque or the plant varies"):
         simulate_batch(section5, pd, {"gamma": 1.0})
     # the template is a configured controller: a law's name or class says nothing of its observer gain
     for law in ("computed-torque-observer", ComputedTorqueObserver):

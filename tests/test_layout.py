@@ -156,3 +156,20 @@ def test_a_cache_warning_points_at_the_caller_of_compile_dynamics(tmp_path):
     with pytest.warns(CacheWarning) as caught:
         compile_dynamics(pin.buildSampleModelManipulator(), cache_dir=folder, verify=False)
     assert caught[0].filename == __file__
+
+
+def test_no_function_of_the_loop_takes_more_than_15_parameters():
+    """The loop's functions take their inputs grouped; a plant component's and a law's functions too."""
+    from lapgrasp.controllers.registry import LAW_FILES
+    from lapgrasp.loop import core
+    from lapgrasp.plant.registry import COMPONENT_FILES
+
+    checked = {}
+    for module in (core, *LAW_FILES.values(), *COMPONENT_FILES.values()):
+        for name, function in vars(module).items():
+            if callable(function) and getattr(function, "__module__", None) == module.__name__ \
+                    and hasattr(function, "__code__"):
+                code = function.__code__
+                checked[f"{module.__name__}.{name}"] = code.co_argcount + code.co_kwonlyargcount
+    assert {"lapgrasp.loop.core.integrate", "lapgrasp.loop.core.plant", "lapgrasp.plant.tissue.force"} <= set(checked)
+    assert max(checked.values()) <= 15, {k: v for k, v in checked.items() if v > 15}

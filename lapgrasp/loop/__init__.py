@@ -8,7 +8,7 @@
 from __future__ import annotations
 
 from ..exceptions import LoopError
-from . import core, laws
+from . import components, core, laws
 from .abi import BoundLoop, Points, Shared, run
 from .compiled import bind, compiled_loop, default_tool_frame, no_kinematics
 from .laws import law_index, law_module, register_laws
@@ -26,7 +26,7 @@ def __getattr__(name: str) -> tuple[str, ...]:
 
 
 __all__ = ["ANTI_WINDUP", "BACKENDS", "INTEGRATORS", "LAWS", "RECORD", "TASK_METRICS", "BoundLoop", "LoopError",
-           "LoopOptions", "Points", "Shared", "Variant", "bind", "compiled_loop", "core", "default_tool_frame",
-           "finish_metrics", "law_index", "law_module", "metrics_of", "no_kinematics", "record_layout",
-           "record_width", "reference_control", "reference_dynamics", "reference_loop", "register_laws",
-           "rejection_times", "run", "symmetric_from_upper"]
+           "LoopOptions", "Points", "Shared", "Variant", "bind", "compiled_loop", "components", "core",
+           "default_tool_frame", "finish_metrics", "law_index", "law_module", "metrics_of", "no_kinematics",
+           "record_layout", "record_width", "reference_control", "reference_dynamics", "reference_loop",
+           "register_laws", "rejection_times", "run", "symmetric_from_upper"]

@@ -18,6 +18,7 @@ import numpy as np
 from .._cache import numba_index_exists, reporting_compile
 from ..exceptions import LoopError
 from . import core
+from .components import check_plant
 from .laws import law_module
 from .layout import record_width
 from .options import Variant, options_tuple
@@ -82,13 +83,15 @@ class Points:
     """What varies from point to point of a batch, one row per point (N rows).
 
     Attributes:
-        x0: Initial ``q``, ``v`` and the law's state ``z``, ``(N, 2 n + nz)``.
+        x0: Initial ``q``, ``v``, the law's state ``z`` and the plant components' state ``x``,
+            ``(N, 2 n + nz + nx)``.
         kp, kd, ki, ko, kb, lim: Gains, observer gain, back-calculation gain and effort limits, ``(N, n)``.
         dscale: Disturbance scale, ``(N,)``.
         c_theta: The controller's inertial parameters per point (model error), ``(N, parameters)``
             (:func:`lapgrasp.codegen.inertial_parameters`; any width on the reference back-end).
         amp, omega: Amplitude and frequency of a sinusoid reference evaluated in the loop, ``(N, n)``
             (used only with ``Shared.sinusoid``).
+        pp: The plant components' parameters, slot by slot, ``(N, P)`` (:mod:`lapgrasp.loop.components`).
         lp: A regressor law's own parameters, ``(N, m)`` (the adaptive law's Gamma and bounds); default none.
         p_payload: The plant's parameters once it holds a payload (``Shared.k_payload``),
             ``(N, parameters)``; default the plant's own.
@@ -105,6 +108,7 @@ class Points:
     c_theta: FloatArray
     amp: FloatArray
     omega: FloatArray
+    pp: FloatArray
     lp: FloatArray | None = None
     p_payload: FloatArray | None = None
 
@@ -118,13 +122,15 @@ class Points:
 class Shared:
     """What every point of a batch shares.
 
-    The plant's parameters, reference, disturbance, plant losses, metrics band; a regressor law's base
+    The plant's parameters and components, reference, disturbance, metrics band; a regressor law's base
     columns (``basis``); the sample at which the plant grasps its payload (``k_payload``, default never); a
     task-space law's reference ``(x_d, v_d, a_d)`` per sample and at the midpoints (``tref``, ``tref_mid``,
     ``(steps + 1, 9)`` and ``(steps, 9)``).
 
     Attributes:
         p_theta: The plant's inertial parameters (:func:`lapgrasp.codegen.inertial_parameters`).
+        plant: The plant's components in slot order, each ``(file name, state size, parameter count)``, the
+            rigid body's first (:mod:`lapgrasp.loop.components`); their parameters are per point (``Points.pp``).
         nz: Size of the law's internal state.
         steps: Number of plant steps.
         dt: The length of a step [s].
@@ -133,9 +139,7 @@ class Shared:
         dist: The disturbance per sample: a joint torque (n) [N m] or, with a tool force, a world force (3) [N].
         dist_mid: The disturbance at the midpoints (RK4).
         meas: The measured disturbance per sample (feed-forward), ``(steps + 1, n)`` [N m].
-        damping: The plant's viscous damping per joint [N m s/rad].
-        friction: The plant's Coulomb friction per joint [N m].
-        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
+        inv_eps: ``1 / eps`` of a regressor law's friction columns ``tanh(v / eps)`` [s/rad].
         band: The rejection band of the metrics [rad].
         k_settle: The first sample that counts as settled.
         sinusoid: Evaluate the reference ``offset + amp sin(omega t + phase)`` in the loop instead of ``ref``.
@@ -148,6 +152,7 @@ class Shared:
     """
 
     p_theta: FloatArray
+    plant: tuple[tuple[str, int, int], ...]
     nz: int
     steps: int
     dt: float
@@ -156,8 +161,6 @@ class Shared:
     dist: FloatArray
     dist_mid: FloatArray
     meas: FloatArray
-    damping: FloatArray
-    friction: FloatArray
     inv_eps: float
     band: float
     k_settle: int
@@ -175,8 +178,7 @@ def _floats(x: Any) -> FloatArray:
     return np.ascontiguousarray(x, dtype=float)
 
 
-def shared_tuple(shared: Shared, n: int, ratio: int,
-                 opts: tuple[int, int, int, int, int, int, int, int]) -> core.SharedInputs:
+def shared_tuple(shared: Shared, n: int, ratio: int, opts: core.Options) -> core.SharedInputs:
     """``shared`` as :func:`lapgrasp.loop.core.run` takes it: ``(p_theta, basis, joint, signals, scalars, opts)``.
 
     Args:
@@ -187,7 +189,7 @@ def shared_tuple(shared: Shared, n: int, ratio: int,
     """
     zeros = np.zeros(n)
     joint = np.stack([shared.phase if shared.phase is not None else zeros,
-                      shared.offset if shared.offset is not None else zeros, shared.damping, shared.friction])
+                      shared.offset if shared.offset is not None else zeros])
     basis = np.ascontiguousarray(shared.basis if shared.basis is not None else np.zeros(0), dtype=np.int64)
     tref = shared.tref if shared.tref is not None else np.zeros((1, 0))
     tref_mid = shared.tref_mid if shared.tref_mid is not None else np.zeros((1, tref.shape[1]))
@@ -217,8 +219,8 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
         record: Record every sample of every point.
 
     Returns:
-        ``(records, metrics, counts)``: records ``(N, steps + 1, 9 n + nz)`` (a task-space law: ``+ 4``, the
-        tip and the RCM error) if ``record`` else ``None``; the streamed metrics ``(N, MET_SIZE)``; the
+        ``(records, metrics, counts)``: records ``(N, steps + 1, 9 n + nz + nx)`` (a task-space law: ``+ 4``,
+        the tip and the RCM error) if ``record`` else ``None``; the streamed metrics ``(N, MET_SIZE)``; the
         samples each point ran (fewer than ``steps + 1`` if it diverged).
     """
     n = points.kp.shape[1]
@@ -228,9 +230,14 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
         got = None if shared.tref is None else shared.tref.shape
         raise LoopError(f"the task-space law {law!r} needs the task reference per sample, ({shared.steps + 1}, 9); "
                         f"got {got}")
-    variant = Variant(law, n, shared.nz)
-    # q, v, a, u, z, d, q_d, v_d, a_d, u_ff, and a task-space law's tip and RCM error
-    width = record_width(n, shared.nz, task=bool(module.USES_TASK))
+    check_plant(shared.plant)
+    variant = Variant(law, n, shared.nz, shared.plant)
+    nx, n_pp = variant.nx, sum(c[2] for c in shared.plant)
+    if points.x0.shape[1:] != (2 * n + shared.nz + nx,) or points.pp.shape != (N, n_pp):
+        raise LoopError(f"the points' initial states {points.x0.shape} and plant parameters {points.pp.shape} do not "
+                        f"fit the plant {shared.plant}: ({N}, {2 * n + shared.nz + nx}) and ({N}, {n_pp})")
+    # q, v, a, u, z, x, d, q_d, v_d, a_d, u_ff, and a task-space law's tip and RCM error
+    width = record_width(n, shared.nz, task=bool(module.USES_TASK), nx=nx)
     rec = np.full((N, shared.steps + 1 if record else 1, width), math.nan)
     met = np.zeros((N, core.MET_SIZE))
     counts = np.zeros(N, dtype=np.int64)
@@ -238,7 +245,7 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     sine = _floats(np.stack([points.amp, points.omega], axis=1))
     lp = _floats(points.lp if points.lp is not None else np.zeros((N, 0)))
     p_payload = _floats(points.p_payload if points.p_payload is not None else np.tile(shared.p_theta, (N, 1)))
-    per_point = (_floats(points.x0), gains, _floats(points.c_theta), p_payload, lp, sine)
+    per_point = (_floats(points.x0), gains, _floats(points.c_theta), p_payload, lp, _floats(points.pp), sine)
     packed = shared_tuple(shared, n, options.ratio,
                           options_tuple(options, sinusoid=bool(shared.sinusoid), record=record))
     run_one, run_batch = bound.entries(variant)

@@ -20,6 +20,11 @@ not defined here; each back-end binds them, per run (:mod:`lapgrasp.loop`):
   columns of ``Y(q, v, v_r, a_r)`` (:func:`regressor_by_columns` on the compiled back-end) and, for a
   task-space law, ``c_kinematics(theta, q, v, K)``, the kinematics of the task frames
   (:func:`lapgrasp.codegen.source.kinematics_layout`);
+- the plant's components (:mod:`lapgrasp.loop.components`): slot ``i``'s ``pc<i>_force(q, v, x, pp, u, tau)``
+  and ``pc<i>_rate(q, v, x, pp, u, xdot)``, for ``i < N_COMPONENTS``, the rigid body's
+  (:mod:`lapgrasp.plant.rigid`) first; their states are ``x``'s columns ``PC<i>_X`` to ``PC<i+1>_X`` (``NX``
+  in all) and their parameters ``pp``'s ``PC<i>_P`` to ``PC<i+1>_P``; ``COMMAND_AT_JOINTS``: no component
+  takes the command, so it acts on the joints;
 - the plant's model: ``p_aba(theta, q, v, tau, a)``, ``p_jacobian(theta, q, J)``,
   the translational rows of the tool frame's world-aligned Jacobian, and, for a task-space law,
   ``p_kinematics``, the plant's task kinematics, on which ``law_output(K, lp, y)`` measures
@@ -67,8 +72,13 @@ if TYPE_CHECKING:
     NZ: int = 0
     N_FRAMES: int = 0
     TASK_ROWS: int = 0
+    NX: int = 0
+    N_COMPONENTS: int = 0
+    COMMAND_AT_JOINTS: bool = True
+    #: the plant components' first column in x and in pp, per slot, and the end of the last
+    PC0_X = PC1_X = PC2_X = PC3_X = PC0_P = PC1_P = PC2_P = PC3_P = 0
     #: the record's first column of each field (lapgrasp.loop.layout)
-    R_Q = R_V = R_A = R_U = R_Z = R_D = R_Q_REF = R_V_REF = R_A_REF = R_U_FF = R_TIP = R_RCM_ERROR = 0
+    R_Q = R_V = R_A = R_U = R_Z = R_X = R_D = R_Q_REF = R_V_REF = R_A_REF = R_U_FF = R_TIP = R_RCM_ERROR = 0
 
     def law_acceleration(q: FloatArray, v: FloatArray, z: FloatArray, w: FloatArray, gains: FloatArray,
                          lp: FloatArray, K: FloatArray, tw: FloatArray) -> None:
@@ -84,6 +94,17 @@ if TYPE_CHECKING:
 
     def law_output(K: FloatArray, lp: FloatArray, y: FloatArray) -> None:
         """A task-space law's :func:`lapgrasp.controllers.task_space.output`."""
+
+    def pc0_force(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray,
+                  tau: FloatArray) -> None:
+        """Slot 0's component's :func:`lapgrasp.plant.rigid.force` (slots 1 and 2 alike)."""
+
+    def pc0_rate(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray,
+                 xdot: FloatArray) -> None:
+        """Slot 0's component's :func:`lapgrasp.plant.rigid.rate` (slots 1 and 2 alike)."""
+
+    pc1_force = pc2_force = pc0_force
+    pc1_rate = pc2_rate = pc0_rate
 
     def c_rnea(theta: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray, tau: FloatArray) -> None:
         """The controller's ``tau = M(q) a + C(q, v) v + g(q)`` [N m]."""
@@ -114,13 +135,14 @@ if TYPE_CHECKING:
     def prange(stop: int) -> range:
         """Numba's parallel ``range`` (``range`` itself on the reference back-end)."""
 
+    #: The options (``O_*``), whole numbers.
+    Options = tuple[int, int, int, int, int, int, int]
     #: What the points of a run share (:func:`run`): the plant's parameters, a regressor law's base columns,
     #: the joints' constants ``(J_SIZE, n)``, the signals ``(ref, ref_mid, dist, dist_mid, meas, tref,
     #: tref_mid)``, the scalars (``S_*``) and the options (``O_*``).
     SharedInputs = tuple[FloatArray, IntArray, FloatArray,
                          tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
-                         tuple[int, float, float, float, int, int, int],
-                         tuple[int, int, int, int, int, int, int, int]]
+                         tuple[int, float, float, float, int, int, int], Options]
 
 EULER = 0
 RK4 = 1
@@ -135,10 +157,9 @@ AW_BACK_CALCULATION = 2
 #: the effort limit [N m].
 G_KP, G_KD, G_KI, G_KO, G_KB, G_LIM = 0, 1, 2, 3, 4, 5
 G_SIZE = 6
-#: Rows of the joints' constants ``joint`` ``(J_SIZE, n)``: the sinusoid's phase [rad] and offset [rad], the
-#: plant's viscous damping [N m s/rad] and Coulomb friction [N m].
-J_PHASE, J_OFFSET, J_DAMPING, J_FRICTION = 0, 1, 2, 3
-J_SIZE = 4
+#: Rows of the joints' constants ``joint`` ``(J_SIZE, n)``: the sinusoid's phase [rad] and offset [rad].
+J_PHASE, J_OFFSET = 0, 1
+J_SIZE = 2
 #: Rows of the loop's work vectors ``w`` ``(W_SIZE, n)``, each written and read by index (a row of a
 #: C-ordered array is contiguous, so the compiled dynamics see the one array type they were compiled for).
 #: control's: the reference acceleration and velocity, rnea's torque, the momentum terms, the raw command;
@@ -154,19 +175,23 @@ W_SIZE = 30
 #: a stage's rate, the three stages' z and rates (3 rows each).
 Z_Z, Z_ZR, Z_ZD, Z_SZDOT, Z_SZ, Z_SZD = 0, 1, 2, 3, 4, 7
 Z_SIZE = 10
+#: Rows of the plant components' state vectors ``xw`` ``(X_SIZE, NX)``: x, its rate, a stage's rate, the three
+#: stages' x and rates (3 rows each).
+X_X, X_XD, X_SXDOT, X_SX, X_SXD = 0, 1, 2, 3, 6
+X_SIZE = 9
 #: Slots of ``shared``'s scalars: steps, dt [s], 1/eps of the friction [s/rad], the band [rad], the settling
 #: sample, the payload's sample, the control ratio (0: continuous).
 S_STEPS, S_DT, S_INV_EPS, S_BAND, S_K_SETTLE, S_K_PAYLOAD, S_RATIO = 0, 1, 2, 3, 4, 5, 6
 #: Slots of ``shared``'s options (whole numbers): the integrator (:data:`EULER`, :data:`RK4`), saturation,
 #: anti-windup (``AW_*``), feed-forward of the measured disturbance, a tool force (the disturbance is a world
-#: force at the tool frame), joint damping and friction, a sinusoid reference evaluated in the loop, recording.
-O_INTEGRATOR, O_SATURATE, O_ANTI_WINDUP, O_FEEDFORWARD, O_TOOL_FORCE, O_LOSSY, O_SINUSOID, O_RECORD = range(8)
+#: force at the tool frame), a sinusoid reference evaluated in the loop, recording.
+O_INTEGRATOR, O_SATURATE, O_ANTI_WINDUP, O_FEEDFORWARD, O_TOOL_FORCE, O_SINUSOID, O_RECORD = range(7)
 
 
 def control(c_theta: FloatArray, basis: IntArray, lp: FloatArray, q: FloatArray, v: FloatArray, z: FloatArray,
             gains: FloatArray, inv_eps: float, w: FloatArray,
             mats: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
-            opts: tuple[int, int, int, int, int, int, int, int], u: FloatArray, zdot: FloatArray) -> None:
+            opts: Options, u: FloatArray, zdot: FloatArray) -> None:
     """The law at one state, on the controller's model ``c_theta``.
 
     Writes the applied command ``u`` and the rate ``zdot`` of ``z``. The reference is ``w``'s rows
@@ -287,27 +312,29 @@ def regressor_by_columns(basis: IntArray, unit: FloatArray, q: FloatArray, v: Fl
         unit[col] = 0.0
 
 
-def plant(p_theta: FloatArray, q: FloatArray, v: FloatArray, u: FloatArray, d: FloatArray, joint: FloatArray,
-          inv_eps: float, opts: tuple[int, int, int, int, int, int, int, int], J: FloatArray, dj: FloatArray,
-          tau_p: FloatArray, a: FloatArray) -> None:
-    """The plant's acceleration ``a`` under ``u`` and the disturbance ``d``; ``dj`` the joint torque it felt.
+def plant(p_theta: FloatArray, q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray,
+          d: FloatArray, opts: Options, J: FloatArray, dj: FloatArray, tau_p: FloatArray, a: FloatArray,
+          xdot: FloatArray) -> None:
+    """The plant's acceleration ``a`` and its components' state rate ``xdot`` under ``u`` and the disturbance ``d``.
 
-    With ``O_TOOL_FORCE``, ``d`` is a world force at the tool frame, felt through ``J(q)^T``; with
-    ``O_LOSSY``, the joints' damping and friction act.
+    The joint torque is the disturbance's (``dj``, written), the command's unless a component takes it
+    (``COMMAND_AT_JOINTS``), and each component's (:func:`plant_force`); the rigid body's dynamics turn it into
+    ``a``. With ``O_TOOL_FORCE``, ``d`` is a world force at the tool frame, felt through ``J(q)^T``.
 
     Args:
         p_theta: The plant's inertial parameters.
         q: Position [rad].
         v: Velocity [rad/s].
+        x: The components' state.
+        pp: The components' parameters.
         u: The applied command [N m].
         d: The disturbance: a joint torque (n) [N m] or, with ``O_TOOL_FORCE``, a world force (3) [N].
-        joint: ``(J_SIZE, n)``: the joints' constants, the damping [N m s/rad] and friction [N m] among them.
-        inv_eps: ``1 / eps`` of the friction's ``tanh(v / eps)`` [s/rad].
-        opts: The options (``O_*``): a tool force, joint losses.
+        opts: The options (``O_*``): a tool force.
         J: ``(3, n)`` scratch: the tool frame's translational Jacobian.
         dj: Written: the joint torque of the disturbance [N m].
         tau_p: Written: the torque the plant feels [N m].
         a: Written: the acceleration [rad/s^2].
+        xdot: Written: the rate of ``x``.
     """
     if opts[O_TOOL_FORCE]:  # J(q)^T F, the world-aligned translational Jacobian of the tool frame
         p_jacobian(p_theta, q, J)
@@ -317,11 +344,48 @@ def plant(p_theta: FloatArray, q: FloatArray, v: FloatArray, u: FloatArray, d: F
         for i in range(N):
             dj[i] = d[i]
     for i in range(N):
-        x = u[i] + dj[i]
-        if opts[O_LOSSY]:
-            x = x - joint[J_DAMPING, i] * v[i] - joint[J_FRICTION, i] * math.tanh(v[i] * inv_eps)
-        tau_p[i] = x
+        tau_p[i] = u[i] + dj[i] if COMMAND_AT_JOINTS else dj[i]
+    plant_force(q, v, x, pp, u, tau_p)
     p_aba(p_theta, q, v, tau_p, a)
+    if NX > 0:
+        plant_rate(q, v, x, pp, u, xdot)
+
+
+def plant_force(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray, tau: FloatArray) -> None:
+    """Each component's joint torque added to ``tau`` [N m], slot by slot (:mod:`lapgrasp.loop.components`).
+
+    Args:
+        q: Position [rad].
+        v: Velocity [rad/s].
+        x: The components' state.
+        pp: The components' parameters.
+        u: The applied command [N m].
+        tau: The joint torque, added to.
+    """
+    pc0_force(q, v, x[PC0_X:PC1_X], pp[PC0_P:PC1_P], u, tau)  # the rigid body's
+    if N_COMPONENTS > 1:
+        pc1_force(q, v, x[PC1_X:PC2_X], pp[PC1_P:PC2_P], u, tau)
+    if N_COMPONENTS > 2:
+        pc2_force(q, v, x[PC2_X:PC3_X], pp[PC2_P:PC3_P], u, tau)
+
+
+def plant_rate(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray, xdot: FloatArray) -> None:
+    """Each component's state rate into its columns of ``xdot``, slot by slot.
+
+    Args:
+        q: Position [rad].
+        v: Velocity [rad/s].
+        x: The components' state.
+        pp: The components' parameters.
+        u: The applied command [N m].
+        xdot: Written: the rate of ``x``.
+    """
+    if PC1_X > PC0_X:
+        pc0_rate(q, v, x[PC0_X:PC1_X], pp[PC0_P:PC1_P], u, xdot[PC0_X:PC1_X])
+    if N_COMPONENTS > 1 and PC2_X > PC1_X:
+        pc1_rate(q, v, x[PC1_X:PC2_X], pp[PC1_P:PC2_P], u, xdot[PC1_X:PC2_X])
+    if N_COMPONENTS > 2 and PC3_X > PC2_X:
+        pc2_rate(q, v, x[PC2_X:PC3_X], pp[PC2_P:PC3_P], u, xdot[PC2_X:PC3_X])
 
 
 #: Slots of the streamed metrics of one run (see :func:`metrics_sample`).
@@ -501,14 +565,14 @@ def reference_at(ref: FloatArray, row: int, sine: FloatArray, joint: FloatArray,
 
 
 def run(x0: FloatArray, gains: FloatArray, c_theta: FloatArray, p_payload: FloatArray, lp: FloatArray,
-        sine: FloatArray, dscale: float, shared: SharedInputs, rec: FloatArray, met: FloatArray) -> int:
-    """Run ``steps`` steps from ``x0 = (q, v, z)``; stream the metrics into ``met``, record into ``rec``.
+        pp: FloatArray, sine: FloatArray, dscale: float, shared: SharedInputs, rec: FloatArray, met: FloatArray) -> int:
+    """Run ``steps`` steps from ``x0 = (q, v, z, x)``; stream the metrics into ``met``, record into ``rec``.
 
     ``shared`` holds what every point of a batch shares:
 
     - ``p_theta``: the plant's inertial parameters;
     - ``basis``: a regressor law's base columns among the controller's parameters (empty for the others);
-    - ``joint`` ``(J_SIZE, n)``: the sinusoid's phase and offset, the plant's damping and friction;
+    - ``joint`` ``(J_SIZE, n)``: the sinusoid's phase and offset;
     - the signals: ``ref``, ``(q_d, v_d, a_d)`` per sample ``(steps + 1, 3 n)``, and ``ref_mid`` at the
       midpoints ``(steps, 3 n)`` (RK4), both ignored with ``O_SINUSOID`` (the reference
       ``offset + amp sin(omega t + phase)`` is then evaluated in the loop: a study varies amplitude and
@@ -523,17 +587,18 @@ def run(x0: FloatArray, gains: FloatArray, c_theta: FloatArray, p_payload: Float
       every ``ratio`` steps, holding ``u`` and advancing ``z`` by forward Euler over its period.
 
     With ``O_RECORD``, ``rec`` ``(steps + 1, width)`` gets the fields of :data:`lapgrasp.loop.layout.RECORD`,
-    at the columns ``R_<FIELD>`` (:func:`lapgrasp.loop.layout.record_layout`): ``q, v, a, u, z, d, q_d, v_d, a_d,
-    u_ff`` per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact tracking on the
+    at the columns ``R_<FIELD>`` (:func:`lapgrasp.loop.layout.record_layout`): ``q, v, a, u, z, x, d, q_d, v_d,
+    a_d, u_ff`` per sample (``d`` the joint torque the plant felt, ``u_ff`` the torque of exact tracking on the
     controller's model, which the feedback energy reads) and, for a task-space law, the tip's position and
     the RCM error (:func:`task_sample`).
 
     Args:
-        x0: Initial ``q`` (n), ``v`` (n), ``z`` (nz), concatenated.
+        x0: Initial ``q`` (n), ``v`` (n), ``z`` (nz) and the plant components' ``x`` (``NX``), concatenated.
         gains: ``(G_SIZE, n)``: K_P, K_D, K_I, K_O, K_B and the effort limits (rows ``G_*``).
         c_theta: The controller's inertial parameters.
         p_payload: The plant's parameters from sample ``k_payload`` on (a grasped payload).
         lp: A law's own parameters (the adaptive law's Gamma and bounds); empty for the other laws.
+        pp: The plant components' parameters, slot by slot (``PC<i>_P``).
         sine: ``(2, n)``: the sinusoid's amplitude [rad] and frequency [rad/s] per joint (``O_SINUSOID``).
         dscale: The factor of ``dist``, ``dist_mid`` and ``meas``.
         shared: What the points share (above).
@@ -552,21 +617,24 @@ def run(x0: FloatArray, gains: FloatArray, c_theta: FloatArray, p_payload: Float
     for i in range(NZ):
         zw[Z_Z, i] = x0[2 * N + i]
         zw[Z_ZR, i] = x0[2 * N + i]
+    xw = np.zeros((X_SIZE, NX))
+    for i in range(NX):
+        xw[X_X, i] = x0[2 * N + NZ + i]
     tref = shared[3][5]
-    buffers = (w, zw, np.zeros(3 if shared[5][O_TOOL_FORCE] else N),  # the disturbance at the instant
+    buffers = (w, zw, xw, np.zeros(3 if shared[5][O_TOOL_FORCE] else N),  # the disturbance at the instant
                np.zeros((N, N)), np.zeros((N, shared[1].shape[0])),  # M(q), the base regressor's columns
                np.zeros(c_theta.shape[0]), np.zeros((6, N)),  # the regressor's parameter vector and work
                np.zeros((max(N_FRAMES, 1), 6, N + 5)),  # the task kinematics (codegen.source.kinematics_layout)
                np.zeros((max(TASK_ROWS, 1), max(N, 9, tref.shape[1]))),  # the task work
                np.zeros((3, N)), np.zeros(TASK_RECORD))  # the tool frame's Jacobian, the measured task
-    return integrate(gains, c_theta, p_payload, lp, sine, dscale, shared, rec, met, buffers)
+    return integrate(gains, c_theta, p_payload, lp, pp, sine, dscale, shared, rec, met, buffers)
 
 
 def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for speed (every helper inlined)
-        gains: FloatArray, c_theta: FloatArray, p_payload: FloatArray, lp: FloatArray, sine: FloatArray,
-        dscale: float, shared: SharedInputs, rec: FloatArray, met: FloatArray,
+        gains: FloatArray, c_theta: FloatArray, p_payload: FloatArray, lp: FloatArray, pp: FloatArray,
+        sine: FloatArray, dscale: float, shared: SharedInputs, rec: FloatArray, met: FloatArray,
         buffers: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
-                       FloatArray, FloatArray, FloatArray, FloatArray]) -> int:
+                       FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]) -> int:
     """The steps of :func:`run` on the state and scratch arrays it allocated (``buffers``: the initial state).
 
     Nothing here allocates: the compiled back-end compiles this function without numba's reference
@@ -577,20 +645,22 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
         c_theta: The controller's inertial parameters.
         p_payload: The plant's parameters from sample ``k_payload`` on.
         lp: The law's own parameters.
+        pp: The plant components' parameters.
         sine: The sinusoid's amplitude and frequency per joint.
         dscale: The factor of the disturbance.
         shared: What the points share (:func:`run`).
         rec: The records.
         met: The streamed metrics.
-        buffers: ``(w, zw, d, M, Y, unit, work, K, tw, J, y)``: the work vectors ``(W_SIZE, n)`` (the state
+        buffers: ``(w, zw, xw, d, M, Y, unit, work, K, tw, J, y)``: the work vectors ``(W_SIZE, n)`` (the state
             ``q, v`` in rows ``W_Q``, ``W_V``), the law's state vectors ``(Z_SIZE, nz)`` (``z`` in row ``Z_Z``),
+            the plant components' state vectors ``(X_SIZE, NX)`` (``x`` in row ``X_X``),
             the disturbance at the instant, ``M(q)``, the base regressor's columns, the regressor's parameter
             vector and work, the task kinematics, the task work, the tool frame's Jacobian, the measured task.
 
     Returns:
         The number of samples run (:func:`run`).
     """
-    w, zw, d, M, Y, unit, work, K, tw, J, y = buffers
+    w, zw, xw, d, M, Y, unit, work, K, tw, J, y = buffers
     p_theta, basis, joint, signals, scalars, opts = shared
     ref, ref_mid, dist, dist_mid, meas, tref, tref_mid = signals
     steps, dt, inv_eps, band, k_settle, k_payload, ratio = scalars
@@ -604,6 +674,8 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
     a = w[W_A]
     z = zw[Z_Z]
     zd = zw[Z_ZD]
+    x = xw[X_X]
+    xd = xw[X_XD]
     lim = gains[G_LIM]
     for i in range(MET_SIZE):
         met[i] = 0.0
@@ -632,7 +704,7 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
                     zw[Z_ZR, i] = z[i]
                     z[i] += hc * zd[i]
         pt = p_theta if k < k_payload else p_payload  # the plant grasps the payload at sample k_payload
-        plant(pt, q, v, u, d, joint, inv_eps, opts, J, w[W_DJ], w[W_TAUP], a)
+        plant(pt, q, v, x, pp, u, d, opts, J, w[W_DJ], w[W_TAUP], a, xd)
         c_rnea(c_theta, w[W_QD], w[W_VD], w[W_AD], w[W_UFF])  # the torque of exact tracking, for the feedback energy
         metrics_sample(met, k, dt, w[W_QD], q, v, u, w[W_UFF], lim, opts[O_SATURATE] != 0, band, k_settle)
         if USES_TASK:
@@ -650,6 +722,8 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
                 rec[k, R_U_FF + i] = w[W_UFF, i]
             for i in range(NZ):
                 rec[k, R_Z + i] = z[i] if continuous else zw[Z_ZR, i]
+            for i in range(NX):
+                rec[k, R_X + i] = x[i]
             if USES_TASK:
                 for i in range(3):
                     rec[k, R_TIP + i] = y[i]
@@ -658,6 +732,8 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
         total = 0.0  # every sample, the last one too: a run that blows up in its last steps is caught
         for i in range(N):
             total += abs(q[i]) + abs(v[i])
+        for i in range(NX):
+            total += abs(x[i])
         if not total < DIVERGED_STATE:  # non-finite, or beyond anything physical
             if met[MET_DIVERGED] < 0:
                 met[MET_DIVERGED] = k
@@ -671,6 +747,8 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
             if continuous:
                 for i in range(NZ):
                     z[i] += dt * zd[i]
+            for i in range(NX):  # the components' state: forward Euler, at the rate of the step's start
+                x[i] += dt * xd[i]
             continue
         # classical RK4: stage s uses the previous stage's rates
         for s in range(3):
@@ -685,6 +763,8 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
             stage_dist = dist if end else dist_mid
             for i in range(nd):
                 d[i] = stage_dist[row, i] * dscale
+            for i in range(NX):
+                xw[X_SX + s, i] = x[i] + step * (xd[i] if s == 0 else xw[X_SXD + s - 1, i])
             if continuous:
                 for i in range(NZ):
                     zw[Z_SZ + s, i] = z[i] + step * (zd[i] if s == 0 else zw[Z_SZD + s - 1, i])
@@ -695,32 +775,37 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
             else:
                 for i in range(N):  # a sampled controller's command is held over the step
                     w[W_SU, i] = u[i]
-            plant(pt, w[W_SQ + s], w[W_SV + s], w[W_SU], d, joint, inv_eps, opts, J, w[W_SDJ], w[W_TAUP],
-                  w[W_SACC])
+            plant(pt, w[W_SQ + s], w[W_SV + s], xw[X_SX + s], pp, w[W_SU], d, opts, J, w[W_SDJ], w[W_TAUP],
+                  w[W_SACC], xw[X_SXDOT])
             for i in range(N):
                 w[W_SA + s, i] = w[W_SACC, i]
+            for i in range(NX):
+                xw[X_SXD + s, i] = xw[X_SXDOT, i]
         for i in range(N):
             q[i] += h6 * (v[i] + w[W_SV + 2, i]) + h3 * (w[W_SV, i] + w[W_SV + 1, i])
             v[i] += h6 * (a[i] + w[W_SA + 2, i]) + h3 * (w[W_SA, i] + w[W_SA + 1, i])
         if continuous:
             for i in range(NZ):
                 z[i] += h6 * (zd[i] + zw[Z_SZD + 2, i]) + h3 * (zw[Z_SZD, i] + zw[Z_SZD + 1, i])
+        for i in range(NX):
+            x[i] += h6 * (xd[i] + xw[X_SXD + 2, i]) + h3 * (xw[X_SXD, i] + xw[X_SXD + 1, i])
     return count
 
 
 def run_batch(x0: FloatArray, gains: FloatArray, c_theta: FloatArray, p_payload: FloatArray, lp: FloatArray,
-              sine: FloatArray, dscale: FloatArray, shared: SharedInputs, rec: FloatArray, met: FloatArray,
-              counts: IntArray) -> None:
+              pp: FloatArray, sine: FloatArray, dscale: FloatArray, shared: SharedInputs, rec: FloatArray,
+              met: FloatArray, counts: IntArray) -> None:
     """:func:`run` for N points at once, one parallel region: row ``j`` of every argument but ``shared`` is point j.
 
     Each point's arithmetic is that of a single :func:`run`, whatever N.
 
     Args:
-        x0: Per point: the initial ``(q, v, z)``, ``(N, 2 n + nz)``.
+        x0: Per point: the initial ``(q, v, z, x)``, ``(N, 2 n + nz + NX)``.
         gains: Per point: the gains and effort limits, ``(N, G_SIZE, n)``.
         c_theta: Per point: the controller's inertial parameters, ``(N, parameters)``.
         p_payload: Per point: the plant's parameters once it holds a payload, ``(N, parameters)``.
         lp: Per point: the law's own parameters, ``(N, law parameters)``.
+        pp: Per point: the plant components' parameters, ``(N, component parameters)``.
         sine: Per point: the sinusoid's amplitude [rad] and frequency [rad/s], ``(N, 2, n)``.
         dscale: Per point: the factor of the disturbance, ``(N,)``.
         shared: What the points share (:func:`run`).
@@ -732,10 +817,10 @@ def run_batch(x0: FloatArray, gains: FloatArray, c_theta: FloatArray, p_payload:
     p_theta, basis, joint, signals, scalars, opts = shared
     ref, ref_mid, dist, dist_mid, meas, tref, tref_mid = signals
     steps, dt, inv_eps, band, k_settle, k_payload, ratio = scalars
-    integrator, saturate, anti_windup, feedforward, tool_force, lossy, sinusoid, record = opts
+    integrator, saturate, anti_windup, feedforward, tool_force, sinusoid, record = opts
     for j in prange(x0.shape[0]):  # numba's prange, or range on the reference back-end
         point_shared = (p_theta, basis, joint, (ref, ref_mid, dist, dist_mid, meas, tref, tref_mid),
                         (steps, dt, inv_eps, band, k_settle, k_payload, ratio),
-                        (integrator, saturate, anti_windup, feedforward, tool_force, lossy, sinusoid, record))
-        counts[j] = run(x0[j], gains[j], c_theta[j], p_payload[j], lp[j], sine[j], dscale[j], point_shared, rec[j],
-                        met[j])
+                        (integrator, saturate, anti_windup, feedforward, tool_force, sinusoid, record))
+        counts[j] = run(x0[j], gains[j], c_theta[j], p_payload[j], lp[j], pp[j], sine[j], dscale[j], point_shared,
+                        rec[j], met[j])

@@ -91,21 +91,35 @@ def law_fingerprint(name: str) -> str:
     """A hash of what law ``name`` puts into a compiled loop: its functions' sources, the constants they read.
 
     Not the law file's whole source: an edit elsewhere in it (a class, a docstring of the module) compiles
-    nothing again. The module-level numbers, strings and tuples the functions read by name are frozen into
-    the compiled code, so their values are part of it.
+    nothing again (:func:`functions_fingerprint`).
 
     Args:
         name: The law file's name.
     """
     module = law_module(name)
-    h = hashlib.sha256(module.__name__.encode())
-    for bound, function in law_functions(name).items():
+    return functions_fingerprint(module.__name__, law_functions(name),
+                                 {flag: getattr(module, flag) for flag in (*LAW_FLAGS, "NZ")})
+
+
+def functions_fingerprint(label: str, functions: dict[str, types.FunctionType], flags: dict[str, object]) -> str:
+    """A hash of the functions a compiled loop runs (a law's, a plant component's), bound by the names given.
+
+    Their sources, and the module-level numbers, strings and tuples they read by name: those are frozen into
+    the compiled code, so their values are part of it; and ``flags``, the file's constants the loop folds.
+
+    Args:
+        label: The file's module name.
+        functions: The functions, by the name the loop binds each as.
+        flags: The file's constants the loop reads, by name.
+    """
+    h = hashlib.sha256(label.encode())
+    for bound, function in functions.items():
         h.update(f"\0{bound}\0{inspect.getsource(function)}".encode())
-        read = vars(inspect.getmodule(function) or module)
+        read = vars(inspect.getmodule(function) or types.ModuleType(label))
         for global_name in sorted(set(function.__code__.co_names)):
             value = read.get(global_name)
             if isinstance(value, (bool, int, float, str, tuple)):
                 h.update(f"\0{global_name}={value!r}".encode())
-    for flag in LAW_FLAGS + ("NZ",):
-        h.update(f"\0{flag}={getattr(module, flag)!r}".encode())
+    for flag, value in flags.items():
+        h.update(f"\0{flag}={value!r}".encode())
     return h.hexdigest()

@@ -16,6 +16,7 @@ import numpy as np
 from .._io import show
 from ..exceptions import LoopError
 from . import core, laws
+from .components import MAX_COMPONENTS, component_module
 from .laws import LAW_FLAGS, law_module
 from .layout import RECORD, offsets
 
@@ -38,7 +39,6 @@ class LoopOptions:
         anti_windup: ``None``, ``"conditional"`` or ``"back-calculation"`` (needs ``saturate`` and a state).
         feedforward: Subtract the measured disturbance from the command.
         tool_force: The disturbance is a world force [N] at the tool frame, felt through ``J(q)^T``.
-        lossy: The plant has joint damping or friction.
         backend: ``"compiled"`` or ``"reference"``.
     """
 
@@ -48,7 +48,6 @@ class LoopOptions:
     anti_windup: str | None = None
     feedforward: bool = False
     tool_force: bool = False
-    lossy: bool = False
     backend: str = "compiled"
 
     def validate(self, law: str | None = None) -> LoopOptions:
@@ -69,7 +68,7 @@ class LoopOptions:
                 raise LoopError(f"anti_windup needs saturate=True and an integral law ({', '.join(integral)}); "
                                 f"got saturate={self.saturate} and law {law!r}")
         _choice("backend", self.backend, BACKENDS)
-        for name in ("saturate", "feedforward", "tool_force", "lossy"):
+        for name in ("saturate", "feedforward", "tool_force"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise LoopError(f"{name} must be True or False, got {show(getattr(self, name))}")
         return self
@@ -82,13 +81,16 @@ def _choice(option: str, value: Any, choices: Collection[str], tail: str = "") -
                         + (f" {tail}" if tail else ""))
 
 
+#: The plant components' columns in ``x`` and ``pp``, per slot and the end of the last (core.py's ``PC<i>_X``).
+_SLOT_NAMES = tuple(f"PC{i}_{what}" for what in "XP" for i in range(MAX_COMPONENTS + 1))
 #: The constants a loop is built for (:meth:`Variant.constants`), each a global that core.py reads.
-VARIANT_NAMES = (*LAW_FLAGS, "N", "NZ", "N_FRAMES", "TASK_ROWS", *(f"R_{name.upper()}" for name, _ in RECORD))
+VARIANT_NAMES = (*LAW_FLAGS, "N", "NZ", "N_FRAMES", "TASK_ROWS", "NX", "N_COMPONENTS", "COMMAND_AT_JOINTS",
+                 *_SLOT_NAMES, *(f"R_{name.upper()}" for name, _ in RECORD))
 
 
 @dataclass(frozen=True)
 class Variant:
-    """What one build of the loop is for: the law and the sizes. One compile per distinct variant.
+    """What one build of the loop is for: the law, the plant's components and the sizes. One compile per variant.
 
     The options are not here: they are run-time inputs (:func:`options_tuple`), as is everything a study
     varies per point (gains, limits, the models' parameters, the law's parameters, the sinusoid's amplitude
@@ -101,11 +103,20 @@ class Variant:
         law: The law file's name.
         n: The number of joints.
         nz: The size of the law's state.
+        components: The plant's components in slot order, each ``(file name, state size, parameter count)``
+            (:mod:`lapgrasp.loop.components`), the rigid body's first; none for a law evaluated alone
+            (:func:`lapgrasp.loop.reference_control`).
     """
 
     law: str
     n: int
     nz: int
+    components: tuple[tuple[str, int, int], ...] = ()
+
+    @property
+    def nx(self) -> int:
+        """The size of the plant components' state."""
+        return sum(c[1] for c in self.components)
 
     def constants(self) -> dict[str, bool | int]:
         """The globals core.py reads for this variant (:data:`VARIANT_NAMES`), by name."""
@@ -113,12 +124,18 @@ class Variant:
         task = bool(module.USES_TASK)
         out: dict[str, bool | int] = {flag: bool(getattr(module, flag)) for flag in LAW_FLAGS}
         out |= {"N": self.n, "NZ": self.nz, "N_FRAMES": len(module.FRAMES) if task else 0,
-                "TASK_ROWS": int(module.ROWS) if task else 0}
-        return out | offsets(self.n, self.nz, task=task)  # the record's columns (lapgrasp.loop.layout)
+                "TASK_ROWS": int(module.ROWS) if task else 0, "NX": self.nx, "N_COMPONENTS": len(self.components),
+                "COMMAND_AT_JOINTS": not any(getattr(component_module(c[0]), "TAKES_COMMAND", False)
+                                             for c in self.components)}
+        x = p = 0
+        for i in range(MAX_COMPONENTS + 1):  # the slots past the last component start (and end) at its end
+            out[f"PC{i}_X"], out[f"PC{i}_P"] = x, p
+            if i < len(self.components):
+                x, p = x + self.components[i][1], p + self.components[i][2]
+        return out | offsets(self.n, self.nz, task=task, nx=self.nx)  # the record's columns (lapgrasp.loop.layout)
 
 
-def options_tuple(options: LoopOptions, *, sinusoid: bool, record: bool) -> tuple[int, int, int, int, int, int, int,
-                                                                                     int]:
+def options_tuple(options: LoopOptions, *, sinusoid: bool, record: bool) -> tuple[int, int, int, int, int, int, int]:
     """The options as :mod:`lapgrasp.loop.core` reads them at run time (its ``O_*`` slots), whole numbers.
 
     Args:
@@ -127,4 +144,4 @@ def options_tuple(options: LoopOptions, *, sinusoid: bool, record: bool) -> tupl
         record: The run records every sample.
     """
     return (INTEGRATORS[options.integrator], int(options.saturate), ANTI_WINDUP[options.anti_windup],
-            int(options.feedforward), int(options.tool_force), int(options.lossy), int(sinusoid), int(record))
+            int(options.feedforward), int(options.tool_force), int(sinusoid), int(record))

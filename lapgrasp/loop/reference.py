@@ -17,6 +17,7 @@ import pinocchio as pin
 
 from . import core, laws
 from .abi import BoundLoop
+from .components import MAX_COMPONENTS, no_force, no_rate, slot_functions
 from .laws import law_functions
 from .options import Variant
 
@@ -30,8 +31,8 @@ if TYPE_CHECKING:
     _ModelOf = Callable[[FloatArray], tuple[pin.Model, pin.Data]]
 
 #: The functions of core.py, bound anew per variant (callees first).
-FUNCTIONS = ("regressor_by_columns", "control", "plant", "metrics_sample", "task_metrics_sample", "task_sample",
-             "reference_at", "integrate", "run", "run_batch")
+FUNCTIONS = ("regressor_by_columns", "control", "plant_force", "plant_rate", "plant", "metrics_sample",
+             "task_metrics_sample", "task_sample", "reference_at", "integrate", "run", "run_batch")
 
 
 def no_output(K: FloatArray, lp: FloatArray, y: FloatArray) -> None:
@@ -156,6 +157,11 @@ def namespace_of(variant: Variant, dynamics: dict[str, Callable[..., None]]) -> 
     namespace: dict[str, Any] = dict(vars(core))
     namespace["law_output"] = no_output
     namespace.update(law_functions(variant.law))
+    for slot in range(MAX_COMPONENTS):
+        if slot < len(variant.components):
+            namespace.update(slot_functions(slot, variant.components[slot][0]))
+        else:
+            namespace[f"pc{slot}_force"], namespace[f"pc{slot}_rate"] = no_force, no_rate
     namespace.update(variant.constants())
     namespace.update(dynamics)
     namespace["prange"] = range
@@ -241,7 +247,7 @@ def reference_control(controller_model: pin.Model, task_frames: tuple[int, ...] 
         key = (law, n, nz)
         if key not in controls:
             controls[key] = namespace_of(Variant(laws.LAWS[law], n, nz), dynamics)["control"]
-        opts = (core.RK4, int(saturate), int(anti_windup), int(feedforward), 0, 0, 0, 0)
+        opts = (core.RK4, int(saturate), int(anti_windup), int(feedforward), 0, 0, 0)
         w = np.zeros((core.W_SIZE, n))
         w[core.W_QD], w[core.W_VD], w[core.W_AD], w[core.W_DM] = qd, vd, ad, dm
         gains = np.zeros((core.G_SIZE, n))
