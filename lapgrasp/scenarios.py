@@ -103,6 +103,10 @@ Schema (units in brackets; ``?`` marks optional keys)::
     inertia = [0, 0, 0, 0, 0, 0]    # ? [kg m^2] about the com (Ixx, Ixy, Iyy, Ixz, Iyz, Izz), or 3 x 3;
     box = [0.01, 0.01, 0.02]        # ?   or a solid box of these sides [m] (not both); neither: a point mass
     t0 = 1.0                        # ? [s], default 0
+
+    [tissue]                        # ? tissue between the jaws (lapgrasp.plant.tissue); keys: docs/schema.md
+    joint = "jaw"                   # ? the jaw joint; lever, thickness [m], stiffness [N/m^n], exponent,
+    stiffness = 4500.0              # alpha [s/m], relaxation [[g_i, tau_i [s]], ...], area [m^2]
 """
 
 from __future__ import annotations
@@ -124,6 +128,7 @@ from .disturbances import Disturbance, disturbances
 from .exceptions import LapgraspError, OutputError, ScenarioError
 from .model import Robot, load_robot
 from .parameters import Payload
+from .plant.registry import COMPONENT_TABLES
 from .references import Reference, TremorReference, references
 from .results import DEFAULT_BAND, SimulationResult
 from .simulation import DEFAULT_START, control_ratio, simulate, step_count
@@ -138,7 +143,8 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 #: their keys, and the ``[initial]`` keys they read: declared in the law files, not here.
 _LAW_SECTIONS = {name: keys for law in CONTROLLERS.values() for name, keys in law.SECTIONS.items()}
 _TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band", "backend",
-        "robot", "initial", "controller", "reference", "disturbance", "payload", *_LAW_SECTIONS}
+        "robot", "initial", "controller", "reference", "disturbance", "payload", *_LAW_SECTIONS,
+        *COMPONENT_TABLES}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
 _INITIAL = {"q", "v"}.union(*(law.INITIAL_KEYS for law in CONTROLLERS.values()))
 _PAYLOAD = set(Payload.KEYS)
@@ -185,7 +191,7 @@ class Setup(NamedTuple):
             when absent).
         settings: The keyword arguments of :func:`lapgrasp.simulation.simulate` (``duration``, ``dt``,
             ``integrator``, ``control_dt``, ``backend``, ``q0``, ``v0``, ``start``, ``tip_frame``,
-            ``payload``, ``info``).
+            ``payload``, ``components``, ``info``).
     """
 
     robot: Robot
@@ -292,8 +298,11 @@ def _build(sc: Scenario) -> tuple[Robot, Controller, Reference, Disturbance, dic
         robot.frame_id(_text("robot.tip_frame", tip))
     if disturbance.frame is not None:
         robot.frame_id(disturbance.frame)
+    # the plant's components beside the rigid body, each from its own table ([tissue]), in the tables' order
+    components = [cls.from_table(spec[section], robot.joint_names).resolve(robot.joint_names)
+                  for section, cls in COMPONENT_TABLES.items() if section in spec]
     kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
-              "q0": q0, "v0": v0, "start": start, "tip_frame": tip, "payload": payload,
+              "q0": q0, "v0": v0, "start": start, "tip_frame": tip, "payload": payload, "components": components,
               "info": {"scenario": sc.name, "description": sc.description, "rejection_band": sc.rejection_band}}
     kwargs["info"] |= law_info  # what the law adds (a task-space law: the wall's normal, for the viewer)
     return robot, controller, reference, disturbance, kwargs
@@ -499,7 +508,8 @@ def json_schema() -> dict[str, Any]:
         "robot": names(_ROBOT, {"source"}), "initial": names(_INITIAL), "controller": controller,
         "reference": reference, "disturbance": schema.json_types(Disturbance),
         "payload": schema.json_table(Payload.KEYS),
-    } | {name: names(keys) for name, keys in _LAW_SECTIONS.items()}
+    } | {name: names(keys) for name, keys in _LAW_SECTIONS.items()} \
+        | {name: schema.json_table(cls.KEYS) for name, cls in COMPONENT_TABLES.items()}
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "lapgrasp scenario",
             "description": "A lapgrasp scenario file (TOML); generated from the classes by `make schema`.", **top}
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from .controllers import Controller
 from .disturbances import Disturbance, Sensor
 from .parameters import Payload
+from .plant.registry import COMPONENT_TABLES
 from .references import Reference
 from .schema import keys_table, markdown
 from .studies import json_schema
@@ -29,7 +30,11 @@ def reference_document() -> str:
                          *keys_table(TremorSignal.KEYS), "", "## [disturbance.sensor]", "",
                          f"`{Sensor.__module__}.Sensor`", "", *keys_table(Sensor.KEYS), "", "## [payload]", "",
                          f"A load the frame grasps at t0 (`{Payload.__module__}.Payload`)", "",
-                         *keys_table(Payload.KEYS), ""]) + "\n" + study_document())
+                         *keys_table(Payload.KEYS), "",
+                         *(line for name, cls in COMPONENT_TABLES.items()
+                           for line in (f"## [{name}]", "", f"{(cls.__doc__ or '').strip().splitlines()[0]} "
+                                        f"(`{cls.__module__}.{cls.__name__}`, a plant component)", "",
+                                        *keys_table(cls.KEYS), ""))]) + "\n" + study_document())
 
 
 def study_document() -> str:

@@ -497,9 +497,13 @@ def law_points(controllers: Sequence[Controller], q0: FloatArray, v0: FloatArray
     """
     rows: dict[str, list[FloatArray]] = {k: [] for k in ("x0", "kp", "kd", "ki", "ko", "kb", "lp", "c_theta", "pp")}
     thetas: dict[int, FloatArray] = {}
+    parameters: dict[int, FloatArray] = {}  # the points share a plant unless a batch varies one of its keys
     for c, q, v, plant in zip(controllers, q0, v0, plants, strict=True):
-        rows["x0"].append(np.concatenate([q, v, c.initial_state(q, v), plant_state(plant, q, v)]))
-        rows["pp"].append(plant_parameters(plant))
+        if id(plant) not in parameters:
+            parameters[id(plant)] = plant_parameters(plant)
+        x = plant_state(plant, q, v) if any(comp.state_names for comp in plant) else ()
+        rows["x0"].append(np.concatenate([q, v, c.initial_state(q, v), x]))
+        rows["pp"].append(parameters[id(plant)])
         rows["kp"].append(c.gains.kp)
         rows["kd"].append(c.gains.kd)
         rows["ki"].append(c.gains.ki)

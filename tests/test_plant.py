@@ -195,3 +195,27 @@ def test_bad_components_are_refused_before_any_work(section5):
     with pytest.raises(LoopError, match="1 to 3 components"):
         lapgrasp.simulate(section5, _integral(section5), Constant([0.0, 0.1]), duration=0.01,
                           components=[Tissue(**JAW)] * 3)
+
+
+def test_a_scenario_adds_a_tissue_from_its_table():
+    """``[tissue]`` in a scenario is the component its keys describe; a wrong key or value is one line."""
+    from lapgrasp.exceptions import ScenarioError
+    from lapgrasp.scenarios import load_scenario
+
+    base = load_scenario("paper-fig7").with_changes(top={"duration": 0.2})
+    keys = {"joint": "joint2", "lever": 0.1, "thickness": 0.05, "stiffness": 800.0, "relaxation": [[0.3, 0.1]]}
+    scenario = base.with_changes(tissue=keys)
+    robot, controller, reference, disturbance, settings = scenario.build()
+    assert settings["components"] == [Tissue(**{**keys, "relaxation": ((0.3, 0.1),)}).resolve(robot.joint_names)]
+    result = scenario.run()
+    direct = lapgrasp.simulate(robot, controller, reference, disturbance,
+                               **{**settings, "components": [Tissue(**{**keys, "relaxation": ((0.3, 0.1),)})]})
+    np.testing.assert_array_equal(result.plant_state, direct.plant_state)
+    assert np.abs(result.plant_state).max() > 0  # the tissue was pressed
+    assert base.with_changes(tissue={**keys, "relaxation": []}).build().settings["components"][0].relaxation == ()
+    with pytest.raises(ScenarioError, match=r"unknown key 'stifness' in \[tissue\]; allowed: alpha, area"):
+        base.with_changes(tissue={"joint": "joint2", "stifness": 1.0})
+    with pytest.raises(ScenarioError, match=r"tissue.stiffness must be > 0"):
+        base.with_changes(tissue={**keys, "stiffness": -1.0})
+    with pytest.raises(ScenarioError, match="joint 'jaw'"):
+        base.with_changes(tissue={})

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from ..exceptions import SimulationError
+from ..schema import Typed, read_keys
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
@@ -21,17 +22,20 @@ if TYPE_CHECKING:
     from .._typing import FloatArray
 
 
-class Component:
+class Component(Typed):
     """A part of the plant: a state beside ``(q, v)``, parameters, and a joint torque (its file's ``force``).
 
     Subclasses are frozen dataclasses, validated when made; :attr:`FILE` names the file whose arithmetic the
-    loop runs.
+    loop runs. One that a scenario may add declares its table (``SECTION``, ``[tissue]``) and its ``KEYS``
+    (:class:`lapgrasp.schema.Key`), whose defaults are its fields' (:meth:`from_table`).
     """
 
     #: The component file (``lapgrasp/plant/<FILE>.py``) whose ``force`` and ``rate`` the loop runs.
     FILE: ClassVar[str]
     #: The keys a study may vary per point (:meth:`at_point`): fields of the dataclass, numbers.
     POINT_KEYS: ClassVar[tuple[str, ...]] = ()
+    #: The scenario table that adds it to a run's plant (``""``: not from scenarios).
+    SECTION: ClassVar[str] = ""
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -58,6 +62,19 @@ class Component:
             n: The plant's joints.
             joint_names: Their names.
         """
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], joint_names: Sequence[str]) -> Component:
+        """The component a scenario's ``[SECTION]`` table describes, every key read by its kind.
+
+        Args:
+            table: The table read.
+            joint_names: The plant's joints.
+
+        Raises:
+            ScenarioError: an unknown key, or a value of the wrong kind.
+        """
+        return cls(**read_keys(cls.SECTION, cls.KEYS, table, len(joint_names)))
 
     def resolve(self, joint_names: Sequence[str]) -> Component:
         """The component checked for a plant with joints ``joint_names``, with what it needs of them (default: itself).

@@ -11,6 +11,7 @@ import pkgutil
 from pathlib import Path
 
 from ..loop.components import register_components
+from .base import Component
 
 #: The files of this package that are not components.
 _NOT_COMPONENTS = frozenset({"base", "registry"})
@@ -18,3 +19,8 @@ _NOT_COMPONENTS = frozenset({"base", "registry"})
 COMPONENT_FILES = {info.name: importlib.import_module(f"{__package__}.{info.name}")
                    for info in pkgutil.iter_modules([str(Path(__file__).parent)]) if info.name not in _NOT_COMPONENTS}
 register_components(COMPONENT_FILES.values())
+
+#: The components a scenario may add, by their table (``[tissue]``): each file's classes that declare a ``SECTION``.
+COMPONENT_TABLES: dict[str, type[Component]] = {
+    cls.SECTION: cls for module in COMPONENT_FILES.values() for cls in vars(module).values()
+    if isinstance(cls, type) and issubclass(cls, Component) and cls.__module__ == module.__name__ and cls.SECTION}

@@ -23,15 +23,16 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..exceptions import SimulationError
+from ..schema import Key, read_key, read_keys
 from .base import Component
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Mapping, Sequence
 
     from .._typing import FloatArray
 
@@ -40,6 +41,18 @@ TAKES_COMMAND = False
 #: ``pp``'s slots: the jaw joint's index, ``2 l`` [m], ``h0`` [m], ``k`` [N/m^n], ``n``, ``lambda`` [N s/m^(n+1)],
 #: ``g_inf``, then ``(g_i, 1 / tau_i)`` per Prony term.
 P_JOINT, P_TWO_L, P_H0, P_K, P_N, P_LAMBDA, P_G_INF, P_PRONY = 0, 1, 2, 3, 4, 5, 6, 7
+#: A scenario's ``[tissue]`` keys, each with the default of :class:`Tissue`'s field of the same name.
+KEYS = {
+    "joint": Key("the jaw joint the tissue is between", "", "jaw", "text"),
+    "lever": Key("the distance from the jaw pivot to the contact's centre", "m", 0.007, "positive"),
+    "thickness": Key("the tissue's uncompressed thickness h0", "m", 0.003, "positive"),
+    "stiffness": Key("Hunt-Crossley k (an estimate: E A / h0 of human liver)", "N/m^n", 4.5e3, "positive"),
+    "exponent": Key("Hunt-Crossley n, from 1 (linear) to 3", "", 1.0, "number"),
+    "alpha": Key("Hunt-Crossley damping alpha (lambda = 1.5 alpha k), an estimate", "s/m", 0.2, "number"),
+    "relaxation": Key("the Prony terms [g_i, tau_i] (g_inf = 1 - sum g_i), an estimate; [] for none", "-, s",
+                      [[0.5, 1.0]], "rows"),
+    "area": Key("the contact area, for the pressure F / A", "m^2", 5e-5, "positive"),
+}
 
 
 def force(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray, tau: FloatArray) -> None:
@@ -90,7 +103,9 @@ def rate(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatAr
 
 @dataclass(frozen=True)
 class Tissue(Component):
-    """A viscoelastic tissue sample between the jaws (this file's docstring has the model).
+    """Tissue between the jaws: Hunt-Crossley contact whose elastic part relaxes as Fung's QLV (Prony terms).
+
+    The model is this file's docstring.
 
     Attributes:
         joint: The jaw joint's name.
@@ -106,16 +121,18 @@ class Tissue(Component):
     """
 
     FILE = "tissue"
+    SECTION = "tissue"
+    KEYS = KEYS
     POINT_KEYS = ("lever", "thickness", "stiffness", "exponent", "alpha", "area")
 
-    joint: str = "jaw"
-    lever: float = 0.007
-    thickness: float = 0.003
-    stiffness: float = 4.5e3
-    exponent: float = 1.0
-    alpha: float = 0.2
-    relaxation: tuple[tuple[float, float], ...] = ((0.5, 1.0),)
-    area: float = 5e-5
+    joint: str = KEYS["joint"].default
+    lever: float = KEYS["lever"].default
+    thickness: float = KEYS["thickness"].default
+    stiffness: float = KEYS["stiffness"].default
+    exponent: float = KEYS["exponent"].default
+    alpha: float = KEYS["alpha"].default
+    relaxation: tuple[tuple[float, float], ...] = tuple((g, t) for g, t in KEYS["relaxation"].default)
+    area: float = KEYS["area"].default
     index: int = -1
 
     def __post_init__(self) -> None:
@@ -130,11 +147,30 @@ class Tissue(Component):
         if self.thickness >= 2 * self.lever:
             raise SimulationError(f"the tissue ({self.thickness:g} m) is thicker than the jaws open at lever "
                                   f"{self.lever:g} m (at most {2 * self.lever:g} m); thin it or move it out")
-        terms = tuple((float(g), float(t)) for g, t in self.relaxation)
+        try:
+            terms = tuple((float(g), float(t)) for g, t in self.relaxation)
+        except (TypeError, ValueError):
+            raise SimulationError(f"the relaxation terms are pairs [g_i, tau_i]; got {self.relaxation!r}") from None
         if any(not (0 < g < 1 and math.isfinite(t) and t > 0) for g, t in terms) or sum(g for g, _ in terms) >= 1:
             raise SimulationError(f"the relaxation terms (g_i, tau_i) need 0 < g_i, sum g_i < 1 and tau_i > 0 s; "
                                   f"got {self.relaxation!r}")
         object.__setattr__(self, "relaxation", terms)
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], joint_names: Sequence[str]) -> Tissue:
+        """The tissue of a scenario's ``[tissue]`` table (``relaxation = []``: no Prony terms).
+
+        Args:
+            table: The table read.
+            joint_names: The plant's joints.
+        """
+        values = read_keys(cls.SECTION, cls.KEYS, {k: v for k, v in table.items() if k != "relaxation"},
+                           len(joint_names))
+        if table.get("relaxation") == []:
+            values["relaxation"] = ()
+        elif "relaxation" in table:
+            values["relaxation"] = read_key("tissue.relaxation", KEYS["relaxation"], table["relaxation"], 0)
+        return cls(**values)
 
     @classmethod
     def from_modulus(cls, modulus: float, area: float, thickness: float, **keys: object) -> Tissue:
