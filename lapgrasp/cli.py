@@ -151,7 +151,7 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     Args:
         ns: The parsed command line.
     """
-    from .results import run_table
+    from .results import record_every, run_table
     from .scenarios import load_scenario
 
     scenario = _with_backend(load_scenario(ns.scenario), ns.backend)  # validated before anything runs
@@ -159,10 +159,12 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
     out = output_folder(ns.out, inputs=[p for p in (scenario.path,) if p is not None],
                         files=[f"{scenario.name}{suffix}" for suffix in (*suffixes, ".png", ".md")],
                         what="--out")
+    record_dt = scenario.dt if ns.full_rate else ns.record_dt if ns.record_dt is not None else scenario.record_dt
+    record_every(2, 1, scenario.dt, record_dt)  # a record_dt that is no multiple of dt, refused before the run
     result = scenario.run()
     table = run_table(scenario.name, result, scenario.rejection_band)  # a task-space run's: tip and RCM first
     with write_together():  # the run's files all or nothing: a failure leaves a previous run of the name whole
-        written = result.save(out, scenario.name, format=ns.format)
+        written = result.save(out, scenario.name, format=ns.format, record_dt=record_dt)
         atomic_write_text(out / f"{scenario.name}.md", f"# {scenario.name}\n\n{scenario.description}\n\n{table}\n")
     print(table)
     for path in [*written, out / f"{scenario.name}.md"]:
@@ -333,7 +335,7 @@ def cmd_paper(ns: argparse.Namespace) -> int:
 
         require("pyarrow", "studies", "Parquet runs")  # before the runs, not after them
     rep = reproduce()
-    for path in rep.write(ns.out, format=ns.format):
+    for path in rep.write(ns.out, format=ns.format, full_rate=ns.full_rate):
         print(f"wrote {path}")
     print()
     for claim in rep.claims:
@@ -434,7 +436,7 @@ def cmd_demo(ns: argparse.Namespace) -> int:
     output_folder(ns.out, what="--out")
     print(load_robot(DEFAULT_ROBOT).summary())
     print()
-    return cmd_paper(argparse.Namespace(out=str(Path(ns.out) / "paper"), format="csv"))
+    return cmd_paper(argparse.Namespace(out=str(Path(ns.out) / "paper"), format="csv", full_rate=False))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -500,6 +502,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKENDS, help="the loop's back-end (default: the scenario's, compiled)")
     p.add_argument("--format", choices=RUN_FORMATS, default="csv",
                    help="csv (with a .json of what ran) or parquet (one file, what ran inside; needs pyarrow)")
+    rate = p.add_mutually_exclusive_group()
+    rate.add_argument("--record-dt", type=float, metavar="SECONDS",
+                      help="the file's rows every SECONDS, a multiple of dt (default: the scenario's record_dt, else "
+                           "about 2 MB of CSV); the metrics are over every step")
+    rate.add_argument("--full-rate", action="store_true", help="a row per step")
     p.set_defaults(func=cmd_simulate)
 
     p = _command(sub, "view", help="show a scenario or a saved result in the browser, live or as an HTML replay")
@@ -549,6 +556,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(sub, "paper", help="reproduce the paper's Section 5 (Figs. 6-9) into a folder")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--format", choices=RUN_FORMATS, default="csv", help="the runs' files: csv (default) or parquet")
+    p.add_argument("--full-rate", action="store_true",
+                   help="a row per step in the runs' files (default: about 2 MB of CSV each; the metrics are over "
+                        "every step)")
     p.set_defaults(func=cmd_paper)
 
     p = _command(sub, "compare", help="PD, integral laws, anti-windup and the momentum observer side by side: "

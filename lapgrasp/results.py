@@ -66,6 +66,9 @@ class RunInfo(Mapping[str, Any]):
         task_space: A task-space run.
         rcm: Its trocar [m].
         entry: The abdominal wall's normal, into the body.
+        simulation_dt: A run saved at a record rate: the step [s] it ran at (its file's ``dt`` is the record's).
+        metrics: A run saved at a record rate: its metrics over every step (:meth:`SimulationResult.metrics`,
+            the defaults), which its rows alone cannot give.
         extra: Every other entry.
         given: The typed entries that were given, ``None`` values included.
     """
@@ -89,6 +92,8 @@ class RunInfo(Mapping[str, Any]):
     task_space: bool | None = None
     rcm: list[float] | None = None
     entry: list[float] | None = None
+    simulation_dt: float | None = None
+    metrics: dict[str, Any] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     #: The typed entries that were given, ``None`` values included (an unset one is absent from the mapping).
     given: frozenset[str] = field(default=frozenset(), repr=False)
@@ -342,9 +347,16 @@ class SimulationResult:
                 last quarter of the run.
             hold: The fraction of the run at its end the error must stay within the band through for a
                 finite rejection time (:meth:`rejection_time`).
+
+        A run read back from a file saved at a record rate (:meth:`save`) holds every ``k``-th sample; with
+        the default arguments it returns the metrics the run had over every step (its sidecar's); with others,
+        the metrics over the samples it holds.
         """
         from .loop import metrics_of
 
+        saved = self.info.metrics  # a run saved at a record rate: its metrics over every step it ran
+        if saved is not None and band == DEFAULT_BAND and t_settle is None and hold == DEFAULT_HOLD:
+            return _decoded_metrics(saved)
         t_settle = self.t[0] + 0.75 * self.duration if t_settle is None else t_settle
         k_settle = int(np.searchsorted(self.t, t_settle - 1e-9 * self.dt, side="left"))
         k_event = self._event_sample()  # the rejection time counts from a grasp or a disturbance's onset
@@ -388,18 +400,43 @@ class SimulationResult:
             cols["rcm_error"] = self.rcm_error
         return cols
 
-    def to_pandas(self) -> pd.DataFrame:
-        """A DataFrame of the run, one row per sample.
+    def to_pandas(self, every: int = 1) -> pd.DataFrame:
+        """A DataFrame of the run, one row per sample (per ``every`` samples).
 
         Its columns are ``t`` and, per joint ``J``: ``q_J``, ``q_ref_J``,
         ``e_J`` (= q_ref - q), ``v_J``, ``a_J`` (the plant's acceleration), ``tau_J``, ``d_J``; then
         ``tip_x``..., ``tip_ref_x``... [m]; and ``rcm_error`` [m] for a run with a trocar.
+
+        Args:
+            every: Keep samples ``0, every, 2 every, ...`` (the record rate of :meth:`save`).
         """
         import pandas as pd
 
-        return pd.DataFrame(self.columns())
+        return pd.DataFrame({name: column[::every] for name, column in self.columns().items()})
 
-    def to_csv(self, path: str | Path) -> Path:
+    def record_every(self, record_dt: float | None = None) -> int:
+        """The samples per saved row: ``record_dt / dt``, or by default the fewest that keep a file small.
+
+        The default keeps rows x columns at most :data:`SAVED_VALUES` (about 2 MB of CSV): a 30 s run at 1 ms of
+        a 2-joint robot is saved every 7 ms, an 11-joint trocar run every 10 ms. ``record_dt = dt`` saves every
+        step (``--full-rate`` on the command line).
+
+        Args:
+            record_dt: The saved rows' spacing [s], a whole multiple of the run's ``dt``; ``None``: the default.
+
+        Raises:
+            LapgraspError: a ``record_dt`` that is not a positive whole multiple of ``dt``.
+        """
+        return record_every(self.t.size, len(self.joint_names), self.dt, record_dt, rcm=self.rcm_error is not None)
+
+    def _saved_info(self, every: int) -> dict[str, Any]:
+        """The sidecar of the run saved every ``every`` samples: what ran, the rows' ``dt``, the full-rate metrics."""
+        if every == 1:
+            return self.info | {"dt": self.dt}
+        return self.info | {"dt": self.dt * every, "simulation_dt": self.info.simulation_dt or self.dt,
+                            "metrics": _encoded_metrics(self.metrics())}
+
+    def to_csv(self, path: str | Path, every: int = 1) -> Path:
         """Write the columns of :meth:`to_pandas` as CSV (atomically) and return the path.
 
         Each number is written in the shortest form that reads back to the same float (Python's
@@ -407,14 +444,15 @@ class SimulationResult:
 
         Args:
             path: The CSV file to write.
+            every: Keep every ``every``-th sample (:meth:`record_every`).
         """
         from ._io import atomic_write_text
 
         path = Path(path)
-        atomic_write_text(path, self.to_pandas().to_csv(index=False, lineterminator="\n"))
+        atomic_write_text(path, self.to_pandas(every).to_csv(index=False, lineterminator="\n"))
         return path
 
-    def to_parquet(self, path: str | Path) -> Path:
+    def to_parquet(self, path: str | Path, every: int = 1) -> Path:
         """Write the columns of :meth:`to_pandas` as Parquet (atomically), what ran inside the file.
 
         The sidecar's content (:meth:`save`'s JSON) is the file's ``lapgrasp`` metadata, as strict JSON.
@@ -422,6 +460,7 @@ class SimulationResult:
 
         Args:
             path: The Parquet file to write.
+            every: Keep every ``every``-th sample (:meth:`record_every`).
         """
         from ._io import atomic_write, require, strict_json
 
@@ -429,17 +468,23 @@ class SimulationResult:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        table = pa.Table.from_pandas(self.to_pandas(), preserve_index=False)
+        table = pa.Table.from_pandas(self.to_pandas(every), preserve_index=False)
         meta = dict(table.schema.metadata or {})
-        meta[b"lapgrasp"] = strict_json(self.info | {"dt": self.dt}).encode()
+        meta[b"lapgrasp"] = strict_json(self._saved_info(every)).encode()
         table = table.replace_schema_metadata(meta)
         path = Path(path)
         atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
         return path
 
     def save(self, out_dir: str | Path, stem: str, format: str = "csv",  # noqa: A002 - the option
-             shared: Mapping[str, tuple[float, float]] | None = None, note: str = "") -> list[Path]:
+             shared: Mapping[str, tuple[float, float]] | None = None, note: str = "",
+             record_dt: float | None = None) -> list[Path]:
         """Write the run into ``out_dir`` with its figure ``<stem>.png`` (:meth:`plot`).
+
+        The file holds one row per ``record_dt`` (:meth:`record_every`: by default at most
+        :data:`SAVED_VALUES` values, about 2 MB of CSV); its sidecar says so (``dt`` the rows' spacing,
+        ``simulation_dt`` the step) and holds the metrics over every step, which :meth:`load`'s result
+        returns. The figure is drawn from every step.
 
         Args:
             out_dir: The folder (created if missing).
@@ -449,6 +494,7 @@ class SimulationResult:
                 one ``<stem>.parquet`` holding both (:meth:`to_parquet`).
             shared: The figure's shared axis limits (:func:`lapgrasp.plots.plot_result`).
             note: What the figure shares them with.
+            record_dt: The rows' spacing [s], a whole multiple of ``dt`` (``dt``: every step); default: as above.
 
         The files are written all or nothing (:func:`lapgrasp._io.write_together`): each to a temporary
         beside it, moved onto the old ones only when all are complete, so a failure (a full disk, a file-size
@@ -467,6 +513,7 @@ class SimulationResult:
 
         if format not in RUN_FORMATS:
             raise LapgraspError(f"format {format!r} is unknown; choose one of {', '.join(RUN_FORMATS)}")
+        every = self.record_every(record_dt)  # refused before anything is written
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         png = out / f"{stem}.png"
@@ -474,10 +521,10 @@ class SimulationResult:
         with write_together():
             atomic_write(png, partial(figure.savefig, dpi=110))  # the temporary keeps .png, savefig's format
             if format == "parquet":
-                return [self.to_parquet(out / f"{stem}.parquet"), png]
+                return [self.to_parquet(out / f"{stem}.parquet", every), png]
             meta = out / f"{stem}.json"
-            atomic_write_text(meta, strict_json(self.info | {"dt": self.dt}, indent=2) + "\n")  # inf as null
-            return [self.to_csv(out / f"{stem}.csv"), meta, png]
+            atomic_write_text(meta, strict_json(self._saved_info(every), indent=2) + "\n")  # inf as null
+            return [self.to_csv(out / f"{stem}.csv", every), meta, png]
 
     @classmethod
     def load(cls, path: str | Path, robot: Robot | None = None) -> SimulationResult:
@@ -514,6 +561,7 @@ class SimulationResult:
         path = Path(path)
         meta_path = path.with_suffix(".json") if path.suffix != ".parquet" else path
         info, df = _read_run(path, meta_path)
+        _check_record_rate(info, meta_path)
         from .model import IN_MEMORY_PREFIX
 
         if robot is None and isinstance(info, dict) and str(info.get("robot", "")).startswith(IN_MEMORY_PREFIX):
@@ -580,6 +628,89 @@ class SimulationResult:
             The figure drawn on.
         """
         return plot_result(self, title, axes=ax, pyplot=ax is None)
+
+
+#: The values (rows x columns) a saved run holds at most by default (:meth:`SimulationResult.record_every`):
+#: about 2 MB of CSV at the 19 characters a value takes.
+SAVED_VALUES = 100_000
+
+
+def saved_columns(n: int, *, rcm: bool) -> int:
+    """The columns of a saved run of ``n`` joints (:meth:`SimulationResult.columns`): t, 7 per joint, the tips.
+
+    Args:
+        n: The joints.
+        rcm: It has an RCM error column.
+    """
+    return 1 + 7 * n + 6 + int(rcm)
+
+
+def record_every(samples: int, n: int, dt: float, record_dt: float | None = None, *, rcm: bool = False) -> int:
+    """The samples per saved row of a run (:meth:`SimulationResult.record_every`).
+
+    Args:
+        samples: The run's samples.
+        n: Its joints.
+        dt: Its step [s].
+        record_dt: The rows' spacing [s], a whole multiple of ``dt``; ``None``: at most :data:`SAVED_VALUES` values.
+        rcm: It has an RCM error column.
+
+    Raises:
+        LapgraspError: a ``record_dt`` that is not a positive whole multiple of ``dt``.
+    """
+    if record_dt is None:
+        return max(1, math.ceil(samples * saved_columns(n, rcm=rcm) / SAVED_VALUES))
+    every = round(record_dt / dt) if math.isfinite(record_dt) and record_dt > 0 else 0
+    if every < 1 or abs(every * dt - record_dt) > 1e-9 * record_dt:
+        raise LapgraspError(f"record_dt = {record_dt!r} s must be a whole multiple of the run's dt = {dt:g} s "
+                            "(record_dt = dt saves every step)")
+    return int(every)
+#: The non-finite metric values as a sidecar writes them (strict JSON has no inf or nan).
+_NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+
+
+def _encoded_metrics(metrics: Mapping[str, float]) -> dict[str, float | str]:
+    """``metrics`` for a sidecar: a non-finite value as ``"inf"``, ``"-inf"`` or ``"nan"``."""
+    return {k: (float(v) if math.isfinite(v) else repr(float(v))) for k, v in metrics.items()}
+
+
+def _decoded_metrics(saved: Mapping[str, Any]) -> dict[str, float]:
+    """A sidecar's metrics as numbers, read as data: a number, or one of :data:`_NON_FINITE`'s names.
+
+    Raises:
+        LapgraspError: a value that is neither (an edited sidecar).
+    """
+    out = {}
+    for k, v in saved.items():
+        if isinstance(v, str) and v in _NON_FINITE:
+            out[str(k)] = _NON_FINITE[v]
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out[str(k)] = float(v)
+        else:
+            raise LapgraspError(f"the run's saved metric {k!r} must be a number (or \"inf\", \"nan\"), got {v!r}")
+    return out
+
+
+def _check_record_rate(info: object, where: Path) -> None:
+    """Refuse a sidecar whose record-rate entries are not what :meth:`SimulationResult.save` writes.
+
+    Raises:
+        LapgraspError: ``simulation_dt`` not a positive number, or ``metrics`` not a table of numbers.
+    """
+    if not isinstance(info, dict):
+        return  # _sidecar_dt names what is wrong with it
+    step = info.get("simulation_dt")
+    if step is not None and (isinstance(step, bool) or not isinstance(step, (int, float))
+                             or not (math.isfinite(step) and step > 0)):
+        raise LapgraspError(f"{where}: simulation_dt must be a positive number of seconds, got {step!r}")
+    saved = info.get("metrics")
+    if saved is not None:
+        if not isinstance(saved, dict):
+            raise LapgraspError(f"{where}: metrics must be a table of the run's metrics, got {type(saved).__name__}")
+        try:
+            _decoded_metrics(saved)
+        except LapgraspError as e:
+            raise LapgraspError(f"{where}: {e}") from None
 
 
 def _read_run(path: Path, meta_path: Path) -> tuple[Any, pd.DataFrame]:

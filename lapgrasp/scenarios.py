@@ -16,6 +16,8 @@ Schema (units in brackets; ``?`` marks optional keys)::
     backend = "compiled"            # ? "compiled" (default) or "reference" (lapgrasp.loop)
     control_rate = 1000.0           # ? [Hz]: sampled controller; absent: continuous time
     rejection_band = 0.01           # ? [rad], for the rejection-time metric (default 0.01)
+    record_dt = 0.01                # ? [s], a multiple of dt: the saved file's rows (default: at most
+                                    # 100,000 values, about 2 MB of CSV; the metrics are over every step)
 
     [robot]
     source = "section5_two_link"    # path, example-robot-data:NAME, or shipped name
@@ -142,7 +144,7 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 #: The tables the laws read beside ``[controller]`` (:data:`lapgrasp.controllers.Controller.SECTIONS`), with
 #: their keys, and the ``[initial]`` keys they read: declared in the law files, not here.
 _LAW_SECTIONS = {name: keys for law in CONTROLLERS.values() for name, keys in law.SECTIONS.items()}
-_TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band", "backend",
+_TOP = {"name", "description", "duration", "dt", "integrator", "control_rate", "rejection_band", "backend", "record_dt",
         "robot", "initial", "controller", "reference", "disturbance", "payload", *_LAW_SECTIONS,
         *COMPONENT_TABLES}
 _ROBOT = {"source", "joints", "locked", "args", "tip_frame"}
@@ -229,6 +231,12 @@ class Scenario:
     def dt(self) -> float:
         """Plant step [s]."""
         return float(self.spec["dt"])
+
+    @property
+    def record_dt(self) -> float | None:
+        """The saved rows' spacing [s] (``None``: :meth:`lapgrasp.results.SimulationResult.record_every`'s default)."""
+        value = self.spec.get("record_dt")
+        return None if value is None else float(value)
 
     @property
     def rejection_band(self) -> float:
@@ -325,6 +333,12 @@ def _run_settings(spec: Mapping[str, Any]) -> tuple[float, float, str, str, floa
             raise ScenarioError(f"control_rate: {e}") from e
     if "rejection_band" in spec:
         _number("rejection_band", spec["rejection_band"], positive=True)
+    if "record_dt" in spec:
+        record_dt = _number("record_dt", spec["record_dt"], positive=True)
+        every = round(record_dt / dt)
+        if every < 1 or abs(every * dt - record_dt) > 1e-9 * record_dt:
+            raise ScenarioError(f"record_dt = {record_dt:g} s must be a whole multiple of dt = {dt:g} s "
+                                "(record_dt = dt saves every step)")
     return duration, dt, options.integrator, options.backend, control_dt
 
 
@@ -505,6 +519,8 @@ def json_schema() -> dict[str, Any]:
         "control_rate": {"type": "number", "exclusiveMinimum": 0, "description": "sampled control [Hz]"},
         "rejection_band": {"type": "number", "exclusiveMinimum": 0, "default": DEFAULT_BAND,
                            "description": "band of the rejection time [rad]"},
+        "record_dt": {"type": "number", "exclusiveMinimum": 0,
+                      "description": "the saved rows' spacing [s], a multiple of dt (default: about 2 MB of CSV)"},
         "robot": names(_ROBOT, {"source"}), "initial": names(_INITIAL), "controller": controller,
         "reference": reference, "disturbance": schema.json_types(Disturbance),
         "payload": schema.json_table(Payload.KEYS),

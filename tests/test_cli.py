@@ -184,6 +184,31 @@ def test_simulate_prints_the_metrics_table(tmp_path, capsys):
     assert out.count("wrote ") == 4
 
 
+def test_simulate_saves_at_a_record_rate_and_refuses_one_off_the_step(tmp_path, capsys):
+    """paper-fig6 (1 ms, 2 joints) is saved at the default record rate, every step with --full-rate."""
+    import json
+
+    from lapgrasp.results import record_every
+    from lapgrasp.scenarios import load_scenario
+
+    scenario = load_scenario("paper-fig6")
+    samples = round(scenario.duration / scenario.dt) + 1
+    every = record_every(samples, 2, scenario.dt)
+    assert every > 1  # the default does decimate this run: the check below is not of a full-rate file
+
+    assert main(["simulate", "paper-fig6", "--out", str(tmp_path / "a"), "--record-dt", "0.0015"]) == 2
+    assert "record_dt = 0.0015 s must be a whole multiple of the run's dt = 0.001 s" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())  # refused before the run
+    assert main(["simulate", "paper-fig6", "--out", str(tmp_path / "b")]) == 0
+    assert main(["simulate", "paper-fig6", "--out", str(tmp_path / "c"), "--full-rate"]) == 0
+    sidecar = json.loads((tmp_path / "b" / "paper-fig6.json").read_text())
+    assert sidecar["dt"] == pytest.approx(every * 1e-3, rel=1e-12) and sidecar["simulation_dt"] == 0.001
+    rows = [len((tmp_path / d / "paper-fig6.csv").read_text().splitlines()) - 1 for d in "bc"]
+    assert rows == [-(-samples // every), samples]
+    assert (tmp_path / "b" / "paper-fig6.csv").stat().st_size < 2.5e6
+    assert "simulation_dt" not in json.loads((tmp_path / "c" / "paper-fig6.json").read_text())
+
+
 def test_view_names_the_file_it_was_given(tmp_path, capsys):
     missing = tmp_path / "nothere.csv"
     assert main(["view", str(missing), "--html", str(tmp_path / "x.html")]) == 2

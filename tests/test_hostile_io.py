@@ -217,7 +217,7 @@ def _file_size_limit(limit: int):
 def test_a_second_run_that_hits_the_file_size_limit_leaves_the_first_whole(fmt, tmp_path):
     out = tmp_path / "out"
     first = _scenario(tmp_path / "first.toml", **{"duration = 30.0": "duration = 1.0"})
-    # the second run's table is 10,000 rows, about 2 MB as CSV and 1.5 MB as Parquet; its figure 0.1 MB
+    # the second run's table is 10,000 rows at its full rate, about 2 MB as CSV and 1.5 MB as Parquet; its figure 0.1 MB
     second = _scenario(tmp_path / "second.toml", **{"duration = 30.0": "duration = 5.0", "dt = 0.001": "dt = 0.0005",
                                                     "kp = 2.4": "kp = 99.0"})
     assert main(["simulate", str(first), "--out", str(out), "--format", fmt]) == 0
@@ -227,7 +227,7 @@ def test_a_second_run_that_hits_the_file_size_limit_leaves_the_first_whole(fmt, 
 
     limit = 1_000_000  # [bytes]: the figure, the JSON and the Markdown fit; the table does not
     proc = subprocess.run([sys.executable, "-m", "lapgrasp.cli", "simulate", str(second), "--out", str(out),
-                           "--format", fmt], capture_output=True, text=True, timeout=300, env=ENV,
+                           "--format", fmt, "--full-rate"], capture_output=True, text=True, timeout=300, env=ENV,
                           preexec_fn=_file_size_limit(limit))
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -238,7 +238,7 @@ def test_a_second_run_that_hits_the_file_size_limit_leaves_the_first_whole(fmt, 
     assert after == before  # every file of the first run byte for byte, and no temporary left beside them
 
     proc = subprocess.run([sys.executable, "-m", "lapgrasp.cli", "simulate", str(second), "--out", str(out),
-                           "--format", fmt], capture_output=True, text=True, timeout=300, env=ENV)
+                           "--format", fmt, "--full-rate"], capture_output=True, text=True, timeout=300, env=ENV)
     assert proc.returncode == 0, proc.stderr  # without the limit the second run replaces the whole set
     assert sorted(p.name for p in out.iterdir()) == sorted(before)
     assert all((out / name).read_bytes() != old for name, old in before.items())

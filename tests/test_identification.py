@@ -43,7 +43,8 @@ def test_noise_free_identification_recovers_the_base_parameters(excite_csv, tmp_
     assert ident.condition < 30  # the designed trajectory: 18.3
     assert ident.error_norm < 1e-10
     assert np.max(ident.relative_error) < 1e-6
-    assert ident.samples == 20001
+    every = round(run.dt / run.info["simulation_dt"])  # the file's rows are at its record rate
+    assert every > 1 and ident.samples == run.t.size == -(-20001 // every)
     # the written files say the same, as strict JSON
     out = tmp_path / "id"
     assert main(["identify", str(excite_csv), "--out", str(out)]) == 0

@@ -270,3 +270,50 @@ def test_plot_is_a_pyplot_figure_or_draws_into_given_axes(section5, tmp_path):
     plt.close("all")
     result.save(tmp_path, "run")
     assert plt.get_fignums() == []
+
+
+def test_a_run_saved_at_a_record_rate_keeps_its_rows_exact_and_its_metrics_full_rate(section5, tmp_path):
+    """Every third sample of a 10 s run: its rows read back exactly, its metrics are the run's over every step."""
+    from lapgrasp.exceptions import LapgraspError
+    from lapgrasp.results import SAVED_VALUES, saved_columns
+
+    controller = lapgrasp.ComputedTorqueIntegral(section5, lapgrasp.Gains.of(2, 2.4, 4.2, 1.0))
+    res = lapgrasp.simulate(section5, controller, lapgrasp.Sinusoid(0.5, omega=1.0), duration=10.0, dt=1e-3)
+    assert len(res.columns()) == saved_columns(2, rcm=False)  # the rule counts the columns the file holds
+    every = res.record_every()
+    assert every == 3 and res.t.size * saved_columns(2, rcm=False) / every <= SAVED_VALUES
+    back = lapgrasp.SimulationResult.load(res.save(tmp_path, "run")[0])
+    assert back.dt == pytest.approx(3e-3, rel=1e-12) and back.info["simulation_dt"] == 1e-3
+    for name, column in res.columns().items():
+        np.testing.assert_array_equal(back.columns()[name], column[::3], err_msg=name)
+    full = res.metrics()
+    assert back.metrics().keys() == full.keys()
+    for key, value in full.items():  # exact: the sidecar's, not recomputed from every third sample
+        assert back.metrics()[key] == value or (math.isnan(value) and math.isnan(back.metrics()[key])), key
+    assert back.metrics(band=0.02)["rms_error"] != full["rms_error"]  # other arguments: over the rows it holds
+    every_step = lapgrasp.SimulationResult.load(res.save(tmp_path, "all", record_dt=1e-3)[0])
+    np.testing.assert_array_equal(every_step.q, res.q)
+    assert "metrics" not in every_step.info
+    with pytest.raises(LapgraspError, match="record_dt = 0.0025 s must be a whole multiple"):
+        res.save(tmp_path, "bad", record_dt=0.0025)
+    assert not list(tmp_path.glob("bad*"))
+    sidecar = tmp_path / "run.json"
+    edited = json.loads(sidecar.read_text())
+    edited["metrics"]["rms_error"] = "__import__('os')"  # data, never evaluated: refused by name
+    sidecar.write_text(json.dumps(edited), "utf-8")
+    with pytest.raises(LapgraspError, match=r"run.json: the run's saved metric 'rms_error' must be a number"):
+        lapgrasp.SimulationResult.load(tmp_path / "run.csv")
+
+
+def test_every_shipped_scenario_saves_under_5_mb():
+    """Each shipped scenario's default record rate keeps its CSV under 5 MB (at most 25 characters a value)."""
+    from lapgrasp.results import record_every, saved_columns
+    from lapgrasp.scenarios import load_scenario, shipped_scenarios
+
+    for name in shipped_scenarios():
+        scenario = load_scenario(name)
+        robot, controller = scenario.build()[:2]
+        samples = round(scenario.duration / scenario.dt) + 1
+        rcm = getattr(controller, "rcm", None) is not None
+        every = record_every(samples, robot.nv, scenario.dt, scenario.record_dt, rcm=rcm)
+        assert -(-samples // every) * saved_columns(robot.nv, rcm=rcm) * 25 < 5e6, name

@@ -437,8 +437,9 @@ def test_saved_result_round_trips_for_the_viewer(tmp_path, capsys):
 
     back = SimulationResult.from_csv(tmp_path / "grasper-tremor.csv")
     fresh = lapgrasp.load_scenario("grasper-tremor").run()
-    np.testing.assert_array_equal(back.q, fresh.q)
-    np.testing.assert_array_equal(back.tip, fresh.tip)
+    every = fresh.record_every()  # the file's rows are every few steps (a scenario's record rate)
+    np.testing.assert_array_equal(back.q, fresh.q[::every])
+    np.testing.assert_array_equal(back.tip, fresh.tip[::every])
     assert back.joint_names == ["wrist_pitch", "wrist_yaw"]
 
 

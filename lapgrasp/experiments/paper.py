@@ -101,13 +101,16 @@ the reference exactly without disturbance.
 {claims}
 """
 
-    def write(self, out_dir: str | Path, format: str = "csv") -> list[Path]:  # noqa: A002 - the option
+    def write(self, out_dir: str | Path, format: str = "csv", *,  # noqa: A002 - the option
+              full_rate: bool = False) -> list[Path]:
         """Write the figures (PNG), a run file per run (CSV with its JSON, or Parquet) and ``metrics.md``.
 
         Args:
             out_dir: The folder written into (made if missing).
             format: The run files' format, ``"csv"`` or ``"parquet"`` (see
                 :meth:`~lapgrasp.results.SimulationResult.save`).
+            full_rate: A row per step in the run files (default: the record rate of
+                :meth:`~lapgrasp.results.SimulationResult.record_every`).
 
         Returns:
             The paths written.
@@ -124,7 +127,8 @@ the reference exactly without disturbance.
             together = name in compared
             other = "Fig. 8" if name == "paper-fig7" else "Fig. 7"
             written += res.save(out, figure_names.get(name, name), format=format, shared=shared if together else None,
-                                note=f"error and torque axes shared with {other}" if together else "")
+                                note=f"error and torque axes shared with {other}" if together else "",
+                                record_dt=res.dt if full_rate else None)
         law = self.scenarios["paper-fig8"].build().controller.name  # the law's own name: Figs. 7-9 share it
         fig9 = plot_inputs({"(a) high gain, Fig. 8": self.results["paper-fig8"],
                             "(b) low gain, Fig. 7": self.results["paper-fig7"]},
