@@ -375,12 +375,11 @@ def test_the_robot_is_grey_and_the_tip_path_faces_the_camera(browser, run, reque
     assert proportion(xy) >= 0.8 * in_plane, (proportion(xy), in_plane)  # a sliver of it would be far thinner
 
 
-def test_the_live_page_says_what_the_replay_says(browser, chromium, tmp_path):
-    """The live page (:func:`lapgrasp.viewer.live_html`, the page a viewer server is to serve at its address,
-    here put there by Playwright) reads the same title, heading, legend and time from the scene as the replay."""
+def test_the_live_page_says_what_the_replay_says(browser, tmp_path):
+    """The page a viewer server serves at its address (:func:`lapgrasp.viewer.live_html`) reads the same title,
+    heading, legend and time from the scene as the replay."""
     import threading
-
-    from conftest import CHROMIUM_ARGS
+    import urllib.request
 
     from lapgrasp.viewer import live_html
 
@@ -393,15 +392,12 @@ def test_the_live_page_says_what_the_replay_says(browser, chromium, tmp_path):
                                        "[s.className, getComputedStyle(s).backgroundColor])")}
 
     errors: list[str] = []
-    # a page Playwright fulfils has no address of its own: Chromium's local network checks would refuse it the
-    # websocket to 127.0.0.1 that the page the server serves opens
-    lan = browser.browser_type.launch(executable_path=chromium,
-                                      args=[*CHROMIUM_ARGS, "--disable-features=LocalNetworkAccessChecks"])
     with Viewer(result.robot, live=True) as viewer:
-        page = lan.new_page(viewport=VIEWPORT)
+        for path in ("", "index.html"):  # the server's own page, under either name
+            with urllib.request.urlopen(viewer.url + path, timeout=10) as response:  # noqa: S310 - loopback
+                assert response.read().decode() == live_html()
+        page = browser.new_page(viewport=VIEWPORT)
         page.on("pageerror", lambda e: errors.append(str(e)))
-        page.route(viewer.url, lambda route: route.fulfill(status=200, content_type="text/html; charset=utf-8",
-                                                           body=live_html()))
         try:
             page.goto(viewer.url)
             page.wait_for_function("() => document.title === 'lapgrasp replay'", timeout=30_000)  # its scene came
@@ -422,7 +418,7 @@ def test_the_live_page_says_what_the_replay_says(browser, chromium, tmp_path):
             live, live_time = say(page), _readout(page)
             page.screenshot(path=str(tmp_path / "live-recorded.png"))
         finally:
-            lan.close()
+            page.close()
         replay, replay_errors = _open(browser, viewer.save_html(tmp_path / "replay.html"))
         try:
             _scrub(replay, 0.4)

@@ -435,8 +435,9 @@ class _Loopback(_MeshcatBridge):
             return server
 
         app.listen = listen_on_host
-        # before meshcat's routes: every request, the websocket's handshake included, is checked first
-        app.default_router.rules.insert(0, _guard_rule(self))
+        # before meshcat's routes: every request, the websocket's handshake included, is checked first; then the
+        # page at the server's address is lapgrasp's live page (meshcat's scripts beside it stay meshcat's)
+        app.default_router.rules[:0] = [_guard_rule(self), _live_page_rule()]
         return app
 
     def refusal(self, headers: Any) -> str | None:
@@ -583,6 +584,26 @@ def _guard_rule(bridge: _Loopback) -> Any:
                         "other sites, and names rebound to this machine, cannot use the viewer)\n")
 
     return Rule(Foreign(), Refused)
+
+def _live_page_rule() -> Any:
+    """The tornado rule that answers the server's page (``/static/``, ``/static/index.html``) with the live page.
+
+    :func:`lapgrasp.viewer.page.live_html`: meshcat's viewer with the replay's title, heading, legend and time
+    readout, which it reads from the scene, so the page at :attr:`web_url` says what a replay says.
+    """
+    from tornado.routing import PathMatches, Rule
+    from tornado.web import RequestHandler
+
+    from .page import live_html
+
+    class LivePage(RequestHandler):
+        def get(self) -> None:
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.set_header("Cache-Control", "no-store")
+            self.finish(live_html())
+
+    return Rule(PathMatches(r"/static/(?:index\.html)?"), LivePage)
+
 
 @functools.cache
 def _bridge_class() -> type[_Loopback]:
