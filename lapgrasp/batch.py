@@ -367,10 +367,10 @@ def _reference_points(reference: Reference, n: int, N: int, t: FloatArray, t_mid
 
 
 def _payload_points(payload: Payload | None, payload_mass: ArrayLike | None, robot: Robot, theta: FloatArray,
-                    n: int, N: int, dt: float, steps: int) -> tuple[FloatArray | None, int | None]:
-    """The plant's parameters per point once it holds its payload, and the sample it grasps it at."""
+                    n: int, N: int, dt: float, steps: int) -> tuple[FloatArray, int | None]:
+    """The plant's parameters per point once it holds its payload (its own without one), and the grasp's sample."""
     if payload is None:
-        return None, None
+        return np.tile(theta, (N, 1)), None
     masses = np.full(N, payload.mass) if payload_mass is None else \
         _per_point("payload_mass", payload_mass, n, N)[0]
     if np.any(masses < 0):

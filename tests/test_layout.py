@@ -8,8 +8,10 @@ function, for annotations only, or by name) is a cycle here.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import lapgrasp
@@ -173,3 +175,32 @@ def test_no_function_of_the_loop_takes_more_than_15_parameters():
                 checked[f"{module.__name__}.{name}"] = code.co_argcount + code.co_kwonlyargcount
     assert {"lapgrasp.loop.core.integrate", "lapgrasp.loop.core.plant", "lapgrasp.plant.tissue.force"} <= set(checked)
     assert max(checked.values()) <= 15, {k: v for k, v in checked.items() if v > 15}
+
+
+def test_the_loop_reads_its_grouped_inputs_at_the_rows_the_table_declares():
+    """core's G_*, J_*, S_* are the positions of the inputs lapgrasp.loop.inputs declares, and a value of the
+    wrong shape is refused by name before the loop sees it."""
+    from lapgrasp.exceptions import LoopError
+    from lapgrasp.loop import core
+    from lapgrasp.loop.inputs import POINT_INPUTS, SHARED_INPUTS, pack, position
+
+    rows = {"G_KP": "kp", "G_KD": "kd", "G_KI": "ki", "G_KO": "ko", "G_KB": "kb", "G_LIM": "lim",
+            "J_PHASE": "phase", "J_OFFSET": "offset", "S_STEPS": "steps", "S_DT": "dt", "S_INV_EPS": "inv_eps",
+            "S_BAND": "band", "S_K_SETTLE": "k_settle", "S_K_PAYLOAD": "k_payload", "S_RATIO": "ratio"}
+    declared = {name for name in vars(core) if re.fullmatch(r"[GJS]_[A-Z_]+", name)} - {"G_SIZE", "J_SIZE"}
+    assert declared == set(rows)
+    for constant, name in rows.items():
+        assert getattr(core, constant) == position(name), constant
+    assert core.G_SIZE == sum(i.group == "gains" for i in POINT_INPUTS)
+    assert core.J_SIZE == sum(i.group == "joint" for i in SHARED_INPUTS)
+
+    sizes = {"n": 2, "nz": 2, "nx": 1, "pp": 3, "p_theta": 4, "steps": 10}
+    values = {"x0": np.zeros((5, 7)), "c_theta": np.zeros((5, 4)), "p_payload": np.zeros((5, 4)),
+              "lp": np.zeros((5, 0)), "pp": np.zeros((5, 3)), "dscale": np.ones(5),
+              **{name: np.ones((5, 2)) for name in ("kp", "kd", "ki", "ko", "kb", "lim", "amp", "omega")}}
+    x0, gains, *_, sine, dscale = pack(POINT_INPUTS, values, sizes, points=5)
+    assert gains.shape == (5, core.G_SIZE, 2) and sine.shape == (5, 2, 2) and dscale.shape == (5,)
+    with pytest.raises(LoopError, match=r"per-point input 'x0' has shape \(5, 6\); it takes \(5, 7\)"):
+        pack(POINT_INPUTS, {**values, "x0": np.zeros((5, 6))}, sizes, points=5)
+    with pytest.raises(LoopError, match="per-point input 'pp' is missing"):
+        pack(POINT_INPUTS, {k: v for k, v in values.items() if k != "pp"}, sizes, points=5)

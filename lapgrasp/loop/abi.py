@@ -19,6 +19,7 @@ from .._cache import numba_index_exists, reporting_compile
 from ..exceptions import LoopError
 from . import core
 from .components import check_plant
+from .inputs import POINT_INPUTS, SHARED_INPUTS, pack
 from .laws import law_module
 from .layout import record_width
 from .options import Variant, options_tuple
@@ -92,9 +93,11 @@ class Points:
         amp, omega: Amplitude and frequency of a sinusoid reference evaluated in the loop, ``(N, n)``
             (used only with ``Shared.sinusoid``).
         pp: The plant components' parameters, slot by slot, ``(N, P)`` (:mod:`lapgrasp.loop.components`).
-        lp: A regressor law's own parameters, ``(N, m)`` (the adaptive law's Gamma and bounds); default none.
-        p_payload: The plant's parameters once it holds a payload (``Shared.k_payload``),
-            ``(N, parameters)``; default the plant's own.
+        lp: The law's own parameters, ``(N, m)`` (the adaptive law's Gamma and bounds; ``m = 0`` for most).
+        p_payload: The plant's parameters once it holds a payload (``Shared.k_payload``; the plant's own
+            without one), ``(N, parameters)``.
+
+    Their shapes and the arguments they are packed into are declared in :data:`lapgrasp.loop.inputs.POINT_INPUTS`.
     """
 
     x0: FloatArray
@@ -109,8 +112,8 @@ class Points:
     amp: FloatArray
     omega: FloatArray
     pp: FloatArray
-    lp: FloatArray | None = None
-    p_payload: FloatArray | None = None
+    lp: FloatArray
+    p_payload: FloatArray
 
     @property
     def N(self) -> int:  # noqa: N802 - the batch size's usual name
@@ -149,6 +152,8 @@ class Shared:
         k_payload: The sample at which the plant grasps its payload; default never.
         tref: A task-space law's reference ``(x_d, v_d, a_d)`` per sample, ``(steps + 1, 9)``.
         tref_mid: The task reference at the midpoints, ``(steps, 9)``.
+
+    Their shapes and the arguments they are packed into are declared in :data:`lapgrasp.loop.inputs.SHARED_INPUTS`.
     """
 
     p_theta: FloatArray
@@ -173,32 +178,21 @@ class Shared:
     tref_mid: FloatArray | None = None
 
 
-def _floats(x: Any) -> FloatArray:
-    """``x`` as a C-ordered float64 array (no copy if it is one)."""
-    return np.ascontiguousarray(x, dtype=float)
-
-
-def shared_tuple(shared: Shared, n: int, ratio: int, opts: core.Options) -> core.SharedInputs:
-    """``shared`` as :func:`lapgrasp.loop.core.run` takes it: ``(p_theta, basis, joint, signals, scalars, opts)``.
+def shared_values(shared: Shared, ratio: int) -> dict[str, Any]:
+    """Every input of :data:`~lapgrasp.loop.inputs.SHARED_INPUTS` from ``shared``, its defaults filled in.
 
     Args:
         shared: What every point shares.
-        n: The number of joints.
         ratio: The control ratio (0: continuous).
-        opts: The options (:func:`lapgrasp.loop.options.options_tuple`).
     """
-    zeros = np.zeros(n)
-    joint = np.stack([shared.phase if shared.phase is not None else zeros,
-                      shared.offset if shared.offset is not None else zeros])
-    basis = np.ascontiguousarray(shared.basis if shared.basis is not None else np.zeros(0), dtype=np.int64)
+    n = shared.ref.shape[1] // 3
     tref = shared.tref if shared.tref is not None else np.zeros((1, 0))
-    tref_mid = shared.tref_mid if shared.tref_mid is not None else np.zeros((1, tref.shape[1]))
-    signals = (_floats(shared.ref), _floats(shared.ref_mid), _floats(shared.dist), _floats(shared.dist_mid),
-               _floats(shared.meas), _floats(tref), _floats(tref_mid))
-    k_payload = shared.steps + 1 if shared.k_payload is None else int(shared.k_payload)
-    scalars = (int(shared.steps), float(shared.dt), float(shared.inv_eps), float(shared.band), int(shared.k_settle),
-               k_payload, int(ratio))
-    return _floats(shared.p_theta), basis, _floats(joint), signals, scalars, opts
+    return {**{item.name: getattr(shared, item.name, None) for item in SHARED_INPUTS},
+            "basis": shared.basis if shared.basis is not None else np.zeros(0, dtype=np.int64),
+            "phase": shared.phase if shared.phase is not None else np.zeros(n),
+            "offset": shared.offset if shared.offset is not None else np.zeros(n),
+            "tref": tref, "tref_mid": shared.tref_mid if shared.tref_mid is not None else np.zeros((1, tref.shape[1])),
+            "k_payload": shared.steps + 1 if shared.k_payload is None else shared.k_payload, "ratio": ratio}
 
 
 def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points: Points, *,
@@ -233,27 +227,22 @@ def run(bound: BoundLoop, law: str, options: LoopOptions, shared: Shared, points
     check_plant(shared.plant)
     variant = Variant(law, n, shared.nz, shared.plant)
     nx, n_pp = variant.nx, sum(c[2] for c in shared.plant)
-    if points.x0.shape[1:] != (2 * n + shared.nz + nx,) or points.pp.shape != (N, n_pp):
-        raise LoopError(f"the points' initial states {points.x0.shape} and plant parameters {points.pp.shape} do not "
-                        f"fit the plant {shared.plant}: ({N}, {2 * n + shared.nz + nx}) and ({N}, {n_pp})")
     # q, v, a, u, z, x, d, q_d, v_d, a_d, u_ff, and a task-space law's tip and RCM error
     width = record_width(n, shared.nz, task=bool(module.USES_TASK), nx=nx)
     rec = np.full((N, shared.steps + 1 if record else 1, width), math.nan)
     met = np.zeros((N, core.MET_SIZE))
     counts = np.zeros(N, dtype=np.int64)
-    gains = _floats(np.stack([points.kp, points.kd, points.ki, points.ko, points.kb, points.lim], axis=1))
-    sine = _floats(np.stack([points.amp, points.omega], axis=1))
-    lp = _floats(points.lp if points.lp is not None else np.zeros((N, 0)))
-    p_payload = _floats(points.p_payload if points.p_payload is not None else np.tile(shared.p_theta, (N, 1)))
-    per_point = (_floats(points.x0), gains, _floats(points.c_theta), p_payload, lp, _floats(points.pp), sine)
-    packed = shared_tuple(shared, n, options.ratio,
-                          options_tuple(options, sinusoid=bool(shared.sinusoid), record=record))
+    # the inputs as the tables declare them (lapgrasp.loop.inputs): checked by name, packed in core.run's order
+    sizes = {"n": n, "nz": shared.nz, "nx": nx, "pp": n_pp, "p_theta": int(np.size(shared.p_theta)),
+             "steps": shared.steps}
+    per_point = pack(POINT_INPUTS, {item.name: getattr(points, item.name) for item in POINT_INPUTS}, sizes, points=N)
+    packed: core.SharedInputs = (*pack(SHARED_INPUTS, shared_values(shared, options.ratio), sizes),  # type: ignore[assignment]
+                                 options_tuple(options, sinusoid=bool(shared.sinusoid), record=record))
     run_one, run_batch = bound.entries(variant)
-    dscale = _floats(points.dscale)
     if N == 1:  # the per-point function itself: what run_batch runs for each point
         with bound.reporting(run_one, batch=False):
-            counts[0] = run_one(*(x[0] for x in per_point), float(dscale[0]), packed, rec[0], met[0])
+            counts[0] = run_one(*(x[0] for x in per_point[:-1]), float(per_point[-1][0]), packed, rec[0], met[0])
     else:
         with bound.reporting(run_batch, batch=True):
-            run_batch(*per_point, dscale, packed, rec, met, counts)
+            run_batch(*per_point, packed, rec, met, counts)
     return (rec if record else None), met, counts
