@@ -37,8 +37,8 @@ REQUIRED = object()
 #: a vector in x, y, z (a scalar applies to all three), a vector of any length, a list of per-joint rows, a
 #: rotational inertia (3 rows of 3, or Pinocchio's 6 numbers ixx, ixy, iyy, ixz, iyz, izz), a string, a
 #: boolean, a seed (a whole number from 0 to 2^63 - 1), a sub-table (read by the class that declares it).
-KINDS = ("number", "positive", "joints", "xyz", "vector", "rows", "joint-rows", "inertia", "text", "bool", "seed",
-         "table")
+KINDS = ("number", "positive", "joints", "xyz", "vector", "rows", "joint-rows", "inertia", "text", "names", "bool",
+         "seed", "table")
 
 
 @dataclass(frozen=True)
@@ -226,6 +226,10 @@ def _literal(where: str, key: Key, value: Any) -> Any:
         if not isinstance(value, Mapping):
             raise ScenarioError(f"[{where}] must be a table, got {type(value).__name__}")
         return value
+    if key.kind == "names":
+        if not isinstance(value, list) or not value or not all(isinstance(v, str) and "\0" not in v for v in value):
+            raise ScenarioError(f"{where} must be a list of names (strings), got {show(value)}")
+        return tuple(value)
     if not isinstance(value, str) or "\0" in value:
         raise ScenarioError(f"{where} must be a string without NUL characters, got {show(value)}")
     return value
@@ -372,6 +376,7 @@ def json_type(key: Key) -> dict[str, Any]:
         "xyz": {"anyOf": [number, {"type": "array", "items": number, "minItems": 3, "maxItems": 3}]},
         "vector": {"anyOf": [number, numbers]}, "rows": {"type": "array", "items": numbers, "minItems": 1},
         "joint-rows": {"type": "array", "items": numbers, "minItems": 1}, "text": {"type": "string"},
+        "names": {"type": "array", "items": {"type": "string"}, "minItems": 1},
         "inertia": {"anyOf": [{"type": "array", "items": numbers, "minItems": 3, "maxItems": 3},
                               {"type": "array", "items": number, "minItems": 6, "maxItems": 6}]},
         "bool": {"type": "boolean"}, "seed": {"type": "integer", "minimum": 0, "maximum": 2 ** 63 - 1},
