@@ -29,7 +29,6 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from . import loop
-from .codegen import inertial_parameters
 from .controllers.base import Controller
 from .disturbances import Disturbance, NoDisturbance
 from .exceptions import ControllerError, ReferenceSpecError, SimulationError
@@ -44,6 +43,7 @@ from .simulation import (
     disturbance_samples,
     law_points,
     plant_of,
+    plant_theta,
     rejection_event,
     start_state,
     step_count,
@@ -244,7 +244,7 @@ def simulate_batch(
     q_init, v_init = start_state(start, ref.q0, ref.v0, None if q0 is None else np.tile(np.asarray(q0, float), (N, 1)),
                                    None if v0 is None else np.tile(np.asarray(v0, float), (N, 1)))
     laws = _point_controllers(robot, controller, per_point, N)
-    theta = inertial_parameters(robot.model)
+    theta = plant_theta(plant, robot)
     p_payload, k_payload = _payload_points(payload, payload_mass, robot, theta, n, N, dt, steps)
     tref, tref_mid = task_samples(controller, t, t_mid)
     k_settle = int(np.ceil(((0.75 * duration) if t_settle is None else t_settle) / dt - 1e-9))

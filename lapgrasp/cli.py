@@ -160,7 +160,8 @@ def cmd_simulate(ns: argparse.Namespace) -> int:
                         files=[f"{scenario.name}{suffix}" for suffix in (*suffixes, ".png", ".md")],
                         what="--out")
     record_dt = scenario.dt if ns.full_rate else ns.record_dt if ns.record_dt is not None else scenario.record_dt
-    record_every(2, 1, scenario.dt, record_dt)  # a record_dt that is no multiple of dt, refused before the run
+    # a record_dt off the step, or longer than the run, refused before the run
+    record_every(round(scenario.duration / scenario.dt) + 1, 1, scenario.dt, record_dt)
     result = scenario.run()
     table = run_table(scenario.name, result, scenario.rejection_band)  # a task-space run's: tip and RCM first
     with write_together():  # the run's files all or nothing: a failure leaves a previous run of the name whole

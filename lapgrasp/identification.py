@@ -357,12 +357,16 @@ def identify_result(result: SimulationResult, frame: str | None = None, start: f
         max_condition: Refuse a run whose base regressor is worse conditioned than this.
 
     Raises:
-        IdentificationError: a run without accelerations or a robot, a malformed payload record, a window
-            that spans the grasp, or what :func:`identify` refuses.
+        IdentificationError: a run without accelerations or a robot, one whose plant had components (a tissue,
+            cables), a malformed payload record, a window that spans the grasp, or what :func:`identify` refuses.
     """
     if np.isnan(result.a).any():
         raise IdentificationError("the run holds no accelerations (a CSV from before the a_J columns); "
                                   "run it again with `lapgrasp simulate --out`")
+    if result.info.get("plant"):  # tau + d is then not the joints' whole torque (tissue, cables)
+        parts = ", ".join(str(c) for c in result.info["plant"])[:120]
+        raise IdentificationError(f"the run's plant has components beyond the rigid body ({parts}), whose joint "
+                                  "torque the run does not record; identify from a run of the rigid robot alone")
     robot = _run_robot(result)
     payload = result.info.get("payload")
     held = None

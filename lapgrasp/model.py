@@ -337,11 +337,6 @@ class Robot:
         """The URDF's Coulomb joint friction [N m] per velocity index."""
         return np.asarray(self.model.friction).copy()
 
-    @property
-    def lossy(self) -> bool:
-        """Whether any joint has damping or friction (:class:`lapgrasp.plant.RigidBody`'s losses)."""
-        return bool(np.any(self.model.damping) or np.any(self.model.friction))
-
     def passive_torque(self, v: np.ndarray) -> np.ndarray:
         """Joint torque of the URDF's damping and friction at velocity ``v``.
 

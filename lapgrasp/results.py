@@ -264,11 +264,16 @@ class SimulationResult:
         """A copy with ``changes`` (as :func:`dataclasses.replace`), keeping what the run computed.
 
         What the run computed (``tau_ff`` from the loop, a task-space run's tip paths) is kept unless a change
-        touches what it depends on.
+        touches what it depends on; so are a saved run's full-rate metrics (``info.metrics``), unless a change
+        touches its samples.
 
         Args:
             changes: New values of fields, by name.
         """
+        samples = {"t", "q", "v", "a", "tau", "q_ref", "v_ref", "a_ref", "error", "disturbance", "effort_limit",
+                   "rcm_error", "dt"}
+        if self.info.metrics is not None and samples & set(changes) and "info" not in changes:
+            changes = {**changes, "info": {k: v for k, v in self.info.items() if k != "metrics"}}
         new = replace(self, **changes)
         for name, inputs in self._CACHED.items():
             if name in self.__dict__ and not set(inputs) & set(changes):
@@ -417,6 +422,9 @@ class SimulationResult:
     def record_every(self, record_dt: float | None = None) -> int:
         """The samples per saved row: ``record_dt / dt``, or by default the fewest that keep a file small.
 
+        The rows are samples ``0, every, 2 every, ...``: the last is the run's last only when the run's length
+        is a whole number of rows.
+
         The default keeps rows x columns at most :data:`SAVED_VALUES` (about 2 MB of CSV): a 30 s run at 1 ms of
         a 2-joint robot is saved every 7 ms, an 11-joint trocar run every 10 ms. ``record_dt = dt`` saves every
         step (``--full-rate`` on the command line).
@@ -484,7 +492,8 @@ class SimulationResult:
         The file holds one row per ``record_dt`` (:meth:`record_every`: by default at most
         :data:`SAVED_VALUES` values, about 2 MB of CSV); its sidecar says so (``dt`` the rows' spacing,
         ``simulation_dt`` the step) and holds the metrics over every step, which :meth:`load`'s result
-        returns. The figure is drawn from every step.
+        returns. The figure is drawn from every step. The plant components' states (:attr:`plant_state`) are
+        not written.
 
         Args:
             out_dir: The folder (created if missing).
@@ -659,11 +668,14 @@ def record_every(samples: int, n: int, dt: float, record_dt: float | None = None
         LapgraspError: a ``record_dt`` that is not a positive whole multiple of ``dt``.
     """
     if record_dt is None:
-        return max(1, math.ceil(samples * saved_columns(n, rcm=rcm) / SAVED_VALUES))
+        return max(1, min(math.ceil(samples * saved_columns(n, rcm=rcm) / SAVED_VALUES), max(samples - 1, 1)))
     every = round(record_dt / dt) if math.isfinite(record_dt) and record_dt > 0 else 0
     if every < 1 or abs(every * dt - record_dt) > 1e-9 * record_dt:
         raise LapgraspError(f"record_dt = {record_dt!r} s must be a whole multiple of the run's dt = {dt:g} s "
                             "(record_dt = dt saves every step)")
+    if every > max(samples - 1, 1):
+        raise LapgraspError(f"record_dt = {record_dt!r} s leaves fewer than two rows of the run's "
+                            f"{(samples - 1) * dt:g} s; give at most that")
     return int(every)
 #: The non-finite metric values as a sidecar writes them (strict JSON has no inf or nan).
 _NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
@@ -672,6 +684,14 @@ _NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 def _encoded_metrics(metrics: Mapping[str, float]) -> dict[str, float | str]:
     """``metrics`` for a sidecar: a non-finite value as ``"inf"``, ``"-inf"`` or ``"nan"``."""
     return {k: (float(v) if math.isfinite(v) else repr(float(v))) for k, v in metrics.items()}
+
+
+def _as_float(value: float) -> float:
+    """``value`` as a float; an integer past a float's range as ``inf`` (an edited sidecar's ``10**400``)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
 
 
 def _decoded_metrics(saved: Mapping[str, Any]) -> dict[str, float]:
@@ -684,7 +704,7 @@ def _decoded_metrics(saved: Mapping[str, Any]) -> dict[str, float]:
     for k, v in saved.items():
         if isinstance(v, str) and v in _NON_FINITE:
             out[str(k)] = _NON_FINITE[v]
-        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(_as_float(v)):
             out[str(k)] = float(v)
         else:
             raise LapgraspError(f"the run's saved metric {k!r} must be a number (or \"inf\", \"nan\"), got {v!r}")
@@ -701,7 +721,7 @@ def _check_record_rate(info: object, where: Path) -> None:
         return  # _sidecar_dt names what is wrong with it
     step = info.get("simulation_dt")
     if step is not None and (isinstance(step, bool) or not isinstance(step, (int, float))
-                             or not (math.isfinite(step) and step > 0)):
+                             or not (math.isfinite(_as_float(step)) and step > 0)):
         raise LapgraspError(f"{where}: simulation_dt must be a positive number of seconds, got {step!r}")
     saved = info.get("metrics")
     if saved is not None:

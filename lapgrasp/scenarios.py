@@ -109,6 +109,10 @@ Schema (units in brackets; ``?`` marks optional keys)::
     [tissue]                        # ? tissue between the jaws (lapgrasp.plant.tissue); keys: docs/schema.md
     joint = "jaw"                   # ? the jaw joint; lever, thickness [m], stiffness [N/m^n], exponent,
     stiffness = 4500.0              # alpha [s/m], relaxation [[g_i, tau_i [s]], ...], area [m^2]
+
+    [transmission]                  # ? cables between motors and joints (lapgrasp.plant.transmission)
+    joints = ["wrist_pitch", "wrist_yaw"]  # the joints they drive; coupling [[...], ...] or instrument =
+    sensing = "motors"              # "prograsp"; inertia, stiffness, damping, friction ... (docs/schema.md)
 """
 
 from __future__ import annotations
@@ -306,8 +310,8 @@ def _build(sc: Scenario) -> tuple[Robot, Controller, Reference, Disturbance, dic
         robot.frame_id(_text("robot.tip_frame", tip))
     if disturbance.frame is not None:
         robot.frame_id(disturbance.frame)
-    # the plant's components beside the rigid body, each from its own table ([tissue]), in the tables' order
-    components = [cls.from_table(spec[section], robot.joint_names).resolve(robot.joint_names)
+    # the plant's components beside the rigid body, each from its own table ([tissue]), in the registry's order
+    components = [cls.from_table(_table(section, spec[section]), robot.joint_names).resolve(robot.joint_names)
                   for section, cls in COMPONENT_TABLES.items() if section in spec]
     kwargs = {"duration": duration, "dt": dt, "integrator": integrator, "control_dt": control_dt, "backend": backend,
               "q0": q0, "v0": v0, "start": start, "tip_frame": tip, "payload": payload, "components": components,
@@ -339,6 +343,9 @@ def _run_settings(spec: Mapping[str, Any]) -> tuple[float, float, str, str, floa
         if every < 1 or abs(every * dt - record_dt) > 1e-9 * record_dt:
             raise ScenarioError(f"record_dt = {record_dt:g} s must be a whole multiple of dt = {dt:g} s "
                                 "(record_dt = dt saves every step)")
+        if record_dt > duration * (1 + 1e-9):
+            raise ScenarioError(f"record_dt = {record_dt:g} s is longer than the run's {duration:g} s; "
+                                "give at most that")
     return duration, dt, options.integrator, options.backend, control_dt
 
 

@@ -207,7 +207,7 @@ def simulate(
     reference = _check_plant(robot, controller, reference, disturbance)
     check_step(controller, dt, integrator, control_dt if ratio > 0 else None)
     frame = _recorded_frame(robot, controller, tip_frame)
-    p_theta = inertial_parameters(robot.model)
+    p_theta = plant_theta(plant, robot)
     p_payload, k_payload = _payload_parameters(payload, robot, p_theta, dt, steps)
 
     t = np.arange(steps + 1, dtype=float) * dt
@@ -431,7 +431,7 @@ def _payload_parameters(payload: Payload | None, robot: Robot, p_theta: FloatArr
     """The plant's parameters once it holds ``payload``, and the sample it grasps it at (``None``: never)."""
     if payload is None:
         return p_theta, None
-    p_payload = payload.theta_with(robot.model)
+    p_payload = p_theta + payload.parameters_in(robot.model)
     k_payload = int(round(payload.t0 / dt))
     if k_payload > steps:
         raise SimulationError(f"the payload is grasped at t0 = {payload.t0:g} s, after the run ends "
@@ -479,6 +479,21 @@ def plant_of(robot: Robot, components: Sequence[Component]) -> tuple[Component, 
     plant = tuple(c.resolve(robot.joint_names) for c in (RigidBody.of(robot), *components))
     loop.components.check_plant(plant_slots(plant))
     return plant
+
+
+def plant_theta(plant: Sequence[Component], robot: Robot) -> FloatArray:
+    """The plant model's parameters (:func:`lapgrasp.codegen.inertial_parameters`) as its components leave them.
+
+    A transmission takes its joints' armature off (:meth:`lapgrasp.plant.Component.plant_theta`).
+
+    Args:
+        plant: The plant's components.
+        robot: The plant.
+    """
+    theta = inertial_parameters(robot.model)
+    for c in plant:
+        theta = c.plant_theta(theta, robot.nv)
+    return theta
 
 
 def law_points(controllers: Sequence[Controller], q0: FloatArray, v0: FloatArray,

@@ -160,8 +160,8 @@ def test_a_cache_warning_points_at_the_caller_of_compile_dynamics(tmp_path):
     assert caught[0].filename == __file__
 
 
-def test_no_function_of_the_loop_takes_more_than_15_parameters():
-    """The loop's functions take their inputs grouped; a plant component's and a law's functions too."""
+def test_no_function_of_the_loop_takes_more_than_13_parameters():
+    """The loop's functions take their inputs grouped (the issue's bound is 15; ARCHITECTURE.md states 13)."""
     from lapgrasp.controllers.registry import LAW_FILES
     from lapgrasp.loop import core
     from lapgrasp.plant.registry import COMPONENT_FILES
@@ -174,7 +174,7 @@ def test_no_function_of_the_loop_takes_more_than_15_parameters():
                 code = function.__code__
                 checked[f"{module.__name__}.{name}"] = code.co_argcount + code.co_kwonlyargcount
     assert {"lapgrasp.loop.core.integrate", "lapgrasp.loop.core.plant", "lapgrasp.plant.tissue.force"} <= set(checked)
-    assert max(checked.values()) <= 15, {k: v for k, v in checked.items() if v > 15}
+    assert max(checked.values()) <= 13, {k: v for k, v in checked.items() if v > 13}
 
 
 def test_the_loop_reads_its_grouped_inputs_at_the_rows_the_table_declares():

@@ -219,3 +219,38 @@ def test_a_scenario_adds_a_tissue_from_its_table():
         base.with_changes(tissue={**keys, "stiffness": -1.0})
     with pytest.raises(ScenarioError, match="joint 'jaw'"):
         base.with_changes(tissue={})
+    with pytest.raises(ScenarioError, match=r"^\[tissue\] must be a table, got int$"):
+        base.with_changes(top={"tissue": 3})
+
+
+def test_identification_refuses_a_run_whose_plant_had_a_tissue(section5):
+    """Its record holds tau and d, not the tissue's torque: the regression would be wrong, so it is refused."""
+    from lapgrasp.exceptions import IdentificationError
+    from lapgrasp.identification import identify_result
+
+    run = lapgrasp.simulate(section5, _integral(section5), Constant([0.2, 0.1]), duration=0.05,
+                            components=[Tissue(**JAW)])
+    with pytest.raises(IdentificationError, match="components beyond the rigid body"):
+        identify_result(run)
+
+
+def test_a_study_over_a_scenario_with_a_tissue_runs_the_tissue(tmp_path):
+    """A study's base with ``[tissue]`` runs its points on that plant: each row equals the scenario's own run."""
+    from lapgrasp.scenarios import SCENARIO_DIR, load_scenario
+    from lapgrasp.studies import from_mapping, run_study
+
+    base = tmp_path / "pressed.toml"
+    text = (SCENARIO_DIR / "paper-fig7.toml").read_text().replace('name = "paper-fig7"', 'name = "pressed"')
+    base.write_text(text.replace("duration = 30.0", "duration = 1.0")
+                    + '\n[tissue]\njoint = "joint2"\nlever = 0.1\nthickness = 0.05\nstiffness = 800.0\n')
+    study = from_mapping({"name": "pressed-study", "base": str(base), "method": "grid",
+                          "parameters": {"kp": {"values": [2.4, 6.0]}}})
+    table = run_study(study, tmp_path / "s.parquet", threads=1)
+    assert set(table["status"]) == {"ok"}
+    for row in table.to_dict("records"):
+        kp = [row["kp_joint1"], row["kp_joint2"]]
+        own = load_scenario(base).with_changes(controller={"kp": kp}).run()
+        assert np.abs(own.plant_state).max() > 0  # the tissue was pressed in this run
+        assert row["rms_error"] == pytest.approx(own.metrics(band=study.band)["rms_error"], rel=1e-12)
+    rigid = load_scenario(SCENARIO_DIR / "paper-fig7.toml").with_changes(top={"duration": 1.0}).run()
+    assert table["rms_error"].iloc[0] != pytest.approx(rigid.metrics(band=study.band)["rms_error"], rel=1e-6)

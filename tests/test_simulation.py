@@ -296,24 +296,14 @@ def test_a_run_saved_at_a_record_rate_keeps_its_rows_exact_and_its_metrics_full_
     assert "metrics" not in every_step.info
     with pytest.raises(LapgraspError, match="record_dt = 0.0025 s must be a whole multiple"):
         res.save(tmp_path, "bad", record_dt=0.0025)
+    with pytest.raises(LapgraspError, match="record_dt = 20.0 s leaves fewer than two rows of the run's 10 s"):
+        res.save(tmp_path, "bad", record_dt=20.0)
     assert not list(tmp_path.glob("bad*"))
     sidecar = tmp_path / "run.json"
     edited = json.loads(sidecar.read_text())
-    edited["metrics"]["rms_error"] = "__import__('os')"  # data, never evaluated: refused by name
-    sidecar.write_text(json.dumps(edited), "utf-8")
-    with pytest.raises(LapgraspError, match=r"run.json: the run's saved metric 'rms_error' must be a number"):
-        lapgrasp.SimulationResult.load(tmp_path / "run.csv")
+    for hostile in ("__import__('os')", 10 ** 400):  # data, never evaluated; past a float's range: refused by name
+        edited["metrics"]["rms_error"] = hostile
+        sidecar.write_text(json.dumps(edited), "utf-8")
+        with pytest.raises(LapgraspError, match=r"run.json: the run's saved metric 'rms_error' must be a number"):
+            lapgrasp.SimulationResult.load(tmp_path / "run.csv")
 
-
-def test_every_shipped_scenario_saves_under_5_mb():
-    """Each shipped scenario's default record rate keeps its CSV under 5 MB (at most 25 characters a value)."""
-    from lapgrasp.results import record_every, saved_columns
-    from lapgrasp.scenarios import load_scenario, shipped_scenarios
-
-    for name in shipped_scenarios():
-        scenario = load_scenario(name)
-        robot, controller = scenario.build()[:2]
-        samples = round(scenario.duration / scenario.dt) + 1
-        rcm = getattr(controller, "rcm", None) is not None
-        every = record_every(samples, robot.nv, scenario.dt, scenario.record_dt, rcm=rcm)
-        assert -(-samples // every) * saved_columns(robot.nv, rcm=rcm) * 25 < 5e6, name

@@ -90,7 +90,7 @@ def test_task_error_obeys_the_joint_space_error_dynamics_where_the_task_is_exact
     model.damping[:] = 0.0  # the law cancels the rigid body; joint losses would be a disturbance
     model.friction[:] = 0.0
     robot = robot.with_model(model)
-    assert not robot.lossy
+    assert not (np.any(robot.damping) or np.any(robot.friction))
     q0 = kw["q0"]
     offset = np.array([0.004, -0.003, 0.002])
     kp, kd, ki = lapgrasp.analysis.triple_pole_gains(30.0)

@@ -135,17 +135,53 @@ def test_the_hysteresis_loop_widens_with_mu_theta_as_the_capstan_predicts():
         assert torques[0] - torques[1] == pytest.approx(5.0 * 2 * math.sinh(mu_theta), rel=1e-6), mu_theta
 
 
+def test_on_motor_encoders_the_integral_law_zeroes_the_motor_side_and_the_joint_sags_by_the_stretch(section5):
+    """Sensing the motors, the integral law drives C theta to q_d; the joint then holds gravity through the cables,
+    so it rests where K (q_d - q) = g(q). Sensing the joints, it rests at q_d itself."""
+    q_d = np.array([0.3, -0.4])
+    K = np.array([2e4, 1.2e4])
+    runs = {}
+    for sensing in ("motors", "joints"):
+        # motors of the arm's size: on its encoders the law's damping acts on the rotors, k_d M(q) / B 1/s
+        cables = Transmission(joints=JOINTS, coupling=[[1.0, 0.0], [0.3, 0.9]], inertia=0.05, stiffness=K,
+                              damping=5.0, friction=0.0, sensing=sensing)
+        runs[sensing] = lapgrasp.simulate(section5, _law(section5), lapgrasp.references.Constant(q_d), duration=20.0,
+                                          dt=1e-4, components=[cables], start="reference")
+    motors = runs["motors"]
+    theta = motors.plant_state[-1, :2]
+    np.testing.assert_allclose(np.array([[1.0, 0.0], [0.3, 0.9]]) @ theta, q_d, atol=1e-10)  # what it measured
+    q = q_d.copy()
+    for _ in range(50):  # the statics K (q_d - q) = g(q), by fixed point (g/K is small: it contracts)
+        q = q_d - section5.rnea(q, np.zeros(2), np.zeros(2)) / K
+    assert np.abs(q - q_d).max() > 1e-4  # the sag is there to see
+    np.testing.assert_allclose(motors.q[-1], q, atol=1e-10)
+    np.testing.assert_allclose(runs["joints"].q[-1], q_d, atol=1e-10)
+
+
 @pytest.mark.parametrize("integrator", ["rk4", "euler"])
 def test_the_back_ends_agree_with_cables(section5, integrator):
     """Pinocchio with the component's Python against the compiled loop, to 1e-12, ProGrasp-like coupling."""
-    cables = Transmission(joints=JOINTS, coupling=[[-1.5631, 0.0], [-0.5068, -0.5135]], inertia=2e-3,
-                          stiffness=1500.0, damping=2.0, friction=0.3)
+    cables = Transmission(joints=JOINTS, coupling=[[-1.5631, 0.0], [-0.5068, -0.5135]], inertia=0.05,
+                          stiffness=1500.0, damping=2.0, friction=0.3, sensing="motors")
     runs = [lapgrasp.simulate(section5, _law(section5), lapgrasp.Sinusoid(0.4, omega=3.0), duration=0.05, dt=1e-4,
                               integrator=integrator, components=[cables], backend=backend)
             for backend in ("reference", "compiled")]
     assert np.abs(runs[0].plant_state[:, 4:]).max() > 0.5  # the friction states moved
     for name in ("q", "v", "tau", "plant_state"):
         np.testing.assert_allclose(getattr(runs[1], name), getattr(runs[0], name), rtol=0, atol=1e-12)
+
+
+def test_the_covered_joints_armature_comes_off_the_plant(wrist):
+    """The URDF's armature is a rotor through a rigid gear; with cables, the rotor is the motor's inertia."""
+    from lapgrasp.codegen import inertial_parameters
+
+    theta = inertial_parameters(wrist.model)
+    armature = theta[-wrist.nv:]
+    assert np.all(armature > 0)  # the wrist's URDF has rotors: the check is not of zeros
+    cables = Transmission(joints=(wrist.joint_names[1],)).resolve(wrist.joint_names)
+    out = cables.plant_theta(theta, wrist.nv)
+    assert out[-wrist.nv] == armature[0] and out[-1] == 0.0
+    np.testing.assert_array_equal(out[:-wrist.nv], theta[:-wrist.nv])
 
 
 def test_a_scenario_adds_cables_and_bad_ones_are_refused(section5):
@@ -170,3 +206,8 @@ def test_a_scenario_adds_cables_and_bad_ones_are_refused(section5):
         Transmission(joints=JOINTS, instrument="raven")
     with pytest.raises(SimulationError, match="stiffness must be > 0"):
         Transmission(joints=JOINTS, stiffness=[10.0, -1.0])
+    with pytest.raises(SimulationError, match="sensing 'eyes' is unknown; choose one of joints, motors"):
+        Transmission(joints=JOINTS, sensing="eyes")
+    with pytest.raises(lapgrasp.exceptions.LoopError, match="one component of each file; transmission is given twice"):
+        lapgrasp.simulate(section5, _law(section5), lapgrasp.Sinusoid(0.1), duration=0.01,
+                          components=[Transmission(joints=("joint1",)), Transmission(joints=("joint2",))])

@@ -10,7 +10,9 @@ numba compiles and the reference back-end runs as written:
   with the run's integrator.
 
 and the flag ``TAKES_COMMAND``: the command drives this component (a transmission's motors), not the joints
-directly. Without one that does, the loop adds the command to the joint torque itself. A run's plant is up to
+directly (without one that does, the loop adds the command to the joint torque itself); optionally
+``sense(q, v, x, pp, qs, vs)``, the joint state the controller measures (a transmission's motor encoders:
+``q = C theta``), for one component of a plant at most. A run's plant is up to
 :data:`MAX_COMPONENTS` components; each takes a slot (``pc0_force``, ``pc0_rate``, ...) of
 :mod:`lapgrasp.loop.core`, with its columns of ``x`` and ``pp`` folded as constants.
 """
@@ -30,6 +32,8 @@ if TYPE_CHECKING:
 
 #: The functions every component file gives, each bound in the loop's slot ``i`` as ``pc<i>_<name>``.
 COMPONENT_FUNCTIONS = ("force", "rate")
+#: The function a component that senses the joint state gives (bound as ``pc<i>_sense``; others get a no-op).
+SENSE_FUNCTION = "sense"
 #: The flags of a component file, constants of the loop compiled for it.
 COMPONENT_FLAGS = ("TAKES_COMMAND",)
 #: The components one plant holds at most (the rigid body, a transmission, a contact): core.py's slots.
@@ -73,7 +77,18 @@ def slot_functions(slot: int, name: str) -> dict[str, types.FunctionType]:
         name: The component file's name.
     """
     module = component_module(name)
-    return {f"pc{slot}_{f}": getattr(module, f) for f in COMPONENT_FUNCTIONS}
+    wanted = COMPONENT_FUNCTIONS + ((SENSE_FUNCTION,) if callable(getattr(module, SENSE_FUNCTION, None)) else ())
+    return {f"pc{slot}_{f}": getattr(module, f) for f in wanted}
+
+
+def sense_slot(components: tuple[tuple[str, int, int], ...]) -> int:
+    """The slot whose component senses the joint state the controller measures, or -1 (the joints themselves).
+
+    Args:
+        components: ``(file name, state size, parameter count)`` per component, in slot order.
+    """
+    slots = [i for i, c in enumerate(components) if callable(getattr(component_module(c[0]), SENSE_FUNCTION, None))]
+    return slots[0] if slots else -1
 
 
 def component_fingerprint(name: str) -> str:
@@ -96,9 +111,16 @@ def check_plant(components: tuple[tuple[str, int, int], ...]) -> None:
     if not 1 <= len(components) <= MAX_COMPONENTS:
         raise LoopError(f"a plant holds 1 to {MAX_COMPONENTS} components (the rigid body first); got "
                         f"{len(components)}: {', '.join(c[0] for c in components) or 'none'}")
-    takers = [c[0] for c in components if getattr(component_module(c[0]), "TAKES_COMMAND", False)]
-    if len(takers) > 1:
-        raise LoopError(f"the command drives one component at most; {', '.join(takers)} all take it: keep one")
+    files = [c[0] for c in components]
+    twice = sorted({f for f in files if files.count(f) > 1})
+    if twice:
+        raise LoopError(f"a plant holds one component of each file; {', '.join(twice)} is given twice: merge them "
+                        "(a transmission covers several joints)")
+    for flag, what in (("TAKES_COMMAND", "the command drives one component at most"),
+                       (SENSE_FUNCTION, "one component at most senses the joints")):
+        which = [c[0] for c in components if getattr(component_module(c[0]), flag, False)]
+        if len(which) > 1:
+            raise LoopError(f"{what}; {', '.join(which)} all do: keep one")
 
 
 def no_force(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray, tau: FloatArray) -> None:
@@ -111,6 +133,19 @@ def no_force(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: Flo
         pp: Its parameters.
         u: The command [N m].
         tau: The joint torque, untouched.
+    """
+
+
+def no_sense(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, qs: FloatArray, vs: FloatArray) -> None:
+    """The ``sense`` of a slot whose component senses nothing: never called (core.py checks ``SENSE_SLOT``).
+
+    Args:
+        q: Position [rad].
+        v: Velocity [rad/s].
+        x: The component's state.
+        pp: Its parameters.
+        qs: The measured position, untouched.
+        vs: The measured velocity, untouched.
     """
 
 

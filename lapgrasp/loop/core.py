@@ -24,7 +24,8 @@ not defined here; each back-end binds them, per run (:mod:`lapgrasp.loop`):
   and ``pc<i>_rate(q, v, x, pp, u, xdot)``, for ``i < N_COMPONENTS``, the rigid body's
   (:mod:`lapgrasp.plant.rigid`) first; their states are ``x``'s columns ``PC<i>_X`` to ``PC<i+1>_X`` (``NX``
   in all) and their parameters ``pp``'s ``PC<i>_P`` to ``PC<i+1>_P``; ``COMMAND_AT_JOINTS``: no component
-  takes the command, so it acts on the joints;
+  takes the command, so it acts on the joints; ``SENSE_SLOT``: the slot whose ``pc<i>_sense(q, v, x, pp, qs,
+  vs)`` gives the joint state the controller measures (a transmission's motor encoders), or -1: the joints';
 - the plant's model: ``p_aba(theta, q, v, tau, a)``, ``p_jacobian(theta, q, J)``,
   the translational rows of the tool frame's world-aligned Jacobian, and, for a task-space law,
   ``p_kinematics``, the plant's task kinematics, on which ``law_output(K, lp, y)`` measures
@@ -75,6 +76,7 @@ if TYPE_CHECKING:
     NX: int = 0
     N_COMPONENTS: int = 0
     COMMAND_AT_JOINTS: bool = True
+    SENSE_SLOT: int = -1
     #: the plant components' first column in x and in pp, per slot, and the end of the last
     PC0_X = PC1_X = PC2_X = PC3_X = PC0_P = PC1_P = PC2_P = PC3_P = 0
     #: the record's first column of each field (lapgrasp.loop.layout)
@@ -103,8 +105,13 @@ if TYPE_CHECKING:
                  xdot: FloatArray) -> None:
         """Slot 0's component's :func:`lapgrasp.plant.rigid.rate` (slots 1 and 2 alike)."""
 
+    def pc0_sense(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, qs: FloatArray,
+                  vs: FloatArray) -> None:
+        """Slot 0's component's ``sense``: the joint state the controller measures (slots 1 and 2 alike)."""
+
     pc1_force = pc2_force = pc0_force
     pc1_rate = pc2_rate = pc0_rate
+    pc1_sense = pc2_sense = pc0_sense
 
     def c_rnea(theta: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray, tau: FloatArray) -> None:
         """The controller's ``tau = M(q) a + C(q, v) v + g(q)`` [N m]."""
@@ -170,7 +177,9 @@ W_QD, W_VD, W_AD, W_DM, W_UFF = 7, 8, 9, 10, 11
 W_Q, W_V, W_U, W_DJ, W_TAUP, W_A = 12, 13, 14, 15, 16, 17
 #: an RK4 stage's command, felt disturbance and acceleration; the three stages' q, v and a (3 rows each).
 W_SU, W_SDJ, W_SACC, W_SQ, W_SV, W_SA = 18, 19, 20, 21, 24, 27
-W_SIZE = 30
+#: the joint state the controller measures, when a component senses it (``SENSE_SLOT``).
+W_QS, W_VS = 30, 31
+W_SIZE = 32
 #: Rows of the law's state vectors ``zw`` ``(Z_SIZE, nz)``: z, the z that produced the held command, its rate,
 #: a stage's rate, the three stages' z and rates (3 rows each).
 Z_Z, Z_ZR, Z_ZD, Z_SZDOT, Z_SZ, Z_SZD = 0, 1, 2, 3, 4, 7
@@ -367,6 +376,24 @@ def plant_force(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: 
         pc1_force(q, v, x[PC1_X:PC2_X], pp[PC1_P:PC2_P], u, tau)
     if N_COMPONENTS > 2:
         pc2_force(q, v, x[PC2_X:PC3_X], pp[PC2_P:PC3_P], u, tau)
+
+
+def measured(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, w: FloatArray) -> None:
+    """The joint state the controller measures into ``w``'s rows :data:`W_QS`, :data:`W_VS`: the sensing slot's.
+
+    Args:
+        q: Position [rad].
+        v: Velocity [rad/s].
+        x: The components' state.
+        pp: The components' parameters.
+        w: The work vectors; rows ``W_QS``, ``W_VS`` written.
+    """
+    if SENSE_SLOT == 0:
+        pc0_sense(q, v, x[PC0_X:PC1_X], pp[PC0_P:PC1_P], w[W_QS], w[W_VS])
+    elif SENSE_SLOT == 1:
+        pc1_sense(q, v, x[PC1_X:PC2_X], pp[PC1_P:PC2_P], w[W_QS], w[W_VS])
+    elif SENSE_SLOT == 2:
+        pc2_sense(q, v, x[PC2_X:PC3_X], pp[PC2_P:PC3_P], w[W_QS], w[W_VS])
 
 
 def plant_rate(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray, xdot: FloatArray) -> None:
@@ -698,7 +725,10 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
                 w[W_DM, i] = meas[k, i] * dscale
         # one call site per helper: the compiled back-end inlines each site, and every copy costs compile time
         if continuous or k % ratio == 0:
-            control(c_theta, basis, lp, q, v, z, gains, inv_eps, w, mats, opts, u, zd)
+            if SENSE_SLOT >= 0:  # the controller sees what a component senses (motor encoders), not the joints
+                measured(q, v, x, pp, w)
+            control(c_theta, basis, lp, w[W_QS] if SENSE_SLOT >= 0 else q, w[W_VS] if SENSE_SLOT >= 0 else v, z,
+                    gains, inv_eps, w, mats, opts, u, zd)
             if not continuous:
                 for i in range(NZ):  # record the z that produced the command being applied
                     zw[Z_ZR, i] = z[i]
@@ -768,7 +798,10 @@ def integrate(  # noqa: C901 - the numba-compiled loop, kept in one piece for sp
             if continuous:
                 for i in range(NZ):
                     zw[Z_SZ + s, i] = z[i] + step * (zd[i] if s == 0 else zw[Z_SZD + s - 1, i])
-                control(c_theta, basis, lp, w[W_SQ + s], w[W_SV + s], zw[Z_SZ + s], gains, inv_eps, w, mats,
+                if SENSE_SLOT >= 0:
+                    measured(w[W_SQ + s], w[W_SV + s], xw[X_SX + s], pp, w)
+                control(c_theta, basis, lp, w[W_QS] if SENSE_SLOT >= 0 else w[W_SQ + s],
+                        w[W_VS] if SENSE_SLOT >= 0 else w[W_SV + s], zw[Z_SZ + s], gains, inv_eps, w, mats,
                         opts, w[W_SU], zw[Z_SZDOT])
                 for i in range(NZ):
                     zw[Z_SZD + s, i] = zw[Z_SZDOT, i]

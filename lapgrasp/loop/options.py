@@ -16,7 +16,7 @@ import numpy as np
 from .._io import show
 from ..exceptions import LoopError
 from . import core, laws
-from .components import MAX_COMPONENTS, component_module
+from .components import MAX_COMPONENTS, component_module, sense_slot
 from .laws import LAW_FLAGS, law_module
 from .layout import RECORD, offsets
 
@@ -85,6 +85,7 @@ def _choice(option: str, value: Any, choices: Collection[str], tail: str = "") -
 _SLOT_NAMES = tuple(f"PC{i}_{what}" for what in "XP" for i in range(MAX_COMPONENTS + 1))
 #: The constants a loop is built for (:meth:`Variant.constants`), each a global that core.py reads.
 VARIANT_NAMES = (*LAW_FLAGS, "N", "NZ", "N_FRAMES", "TASK_ROWS", "NX", "N_COMPONENTS", "COMMAND_AT_JOINTS",
+                 "SENSE_SLOT",
                  *_SLOT_NAMES, *(f"R_{name.upper()}" for name, _ in RECORD))
 
 
@@ -126,7 +127,8 @@ class Variant:
         out |= {"N": self.n, "NZ": self.nz, "N_FRAMES": len(module.FRAMES) if task else 0,
                 "TASK_ROWS": int(module.ROWS) if task else 0, "NX": self.nx, "N_COMPONENTS": len(self.components),
                 "COMMAND_AT_JOINTS": not any(getattr(component_module(c[0]), "TAKES_COMMAND", False)
-                                             for c in self.components)}
+                                             for c in self.components),
+                "SENSE_SLOT": sense_slot(self.components)}
         x = p = 0
         for i in range(MAX_COMPONENTS + 1):  # the slots past the last component start (and end) at its end
             out[f"PC{i}_X"], out[f"PC{i}_P"] = x, p

@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from . import core, laws
 from .abi import BoundLoop
-from .components import MAX_COMPONENTS, no_force, no_rate, slot_functions
+from .components import MAX_COMPONENTS, no_force, no_rate, no_sense, slot_functions
 from .laws import law_functions
 from .options import Variant
 
@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     _ModelOf = Callable[[FloatArray], tuple[pin.Model, pin.Data]]
 
 #: The functions of core.py, bound anew per variant (callees first).
-FUNCTIONS = ("regressor_by_columns", "control", "plant_force", "plant_rate", "plant", "metrics_sample",
+FUNCTIONS = ("regressor_by_columns", "control", "plant_force", "measured", "plant_rate", "plant", "metrics_sample",
              "task_metrics_sample", "task_sample", "reference_at", "integrate", "run", "run_batch")
 
 
@@ -162,6 +162,7 @@ def namespace_of(variant: Variant, dynamics: dict[str, Callable[..., None]]) -> 
             namespace.update(slot_functions(slot, variant.components[slot][0]))
         else:
             namespace[f"pc{slot}_force"], namespace[f"pc{slot}_rate"] = no_force, no_rate
+        namespace.setdefault(f"pc{slot}_sense", no_sense)
     namespace.update(variant.constants())
     namespace.update(dynamics)
     namespace["prange"] = range

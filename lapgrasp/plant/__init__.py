@@ -10,6 +10,7 @@ from .base import Component, plant_parameters, plant_slots, plant_state, plant_s
 from .registry import COMPONENT_FILES
 from .rigid import RigidBody
 from .tissue import Tissue
+from .transmission import Transmission
 
-__all__ = ["COMPONENT_FILES", "Component", "RigidBody", "Tissue", "plant_parameters", "plant_slots", "plant_state",
-           "plant_state_names"]
+__all__ = ["COMPONENT_FILES", "Component", "RigidBody", "Tissue", "Transmission", "plant_parameters", "plant_slots",
+           "plant_state", "plant_state_names"]

@@ -85,6 +85,18 @@ class Component(Typed):
         self.check(len(joint_names), joint_names)
         return self
 
+    def plant_theta(self, theta: FloatArray, n: int) -> FloatArray:
+        """The plant model's parameters as this component leaves them (default: unchanged).
+
+        ``theta`` is :func:`lapgrasp.codegen.inertial_parameters`' vector: the bodies', then the armature per
+        joint (its last ``n``). A transmission takes its joints' armature off: the rotors are its motors.
+
+        Args:
+            theta: The plant's parameters.
+            n: The plant's joints.
+        """
+        return theta
+
     def at_point(self, values: Mapping[str, Any]) -> Component:
         """The component with a point's values of :attr:`POINT_KEYS`, validated as a new one is.
 

@@ -12,7 +12,7 @@ quasi-linear viscoelasticity with the Prony series ``G(t) = g_inf + sum_i g_i ex
 the torque ``F dg/dq = 2 l cos q F`` (virtual work). With ``n = 1``, ``alpha = 0`` and no Prony terms it is a
 linear spring in ``delta``.
 
-The defaults are estimates (DOMAIN.md, section 9): human liver's modulus, about 0.27 MPa (Carter et al.,
+The defaults are estimates: human liver's modulus, about 0.27 MPa (Carter et al.,
 Med Image Anal 5(4):231, 2001), over a 5 x 10 mm contact and 3 mm of tissue gives ``k = E A / h0 =``
 4.5 kN/m; one relaxation term of half the force over 1 s and ``alpha = 0.2 s/m`` stand for the
 viscoelasticity Rosen et al. (J Biomech Eng 2008) measured, whose coefficients are not used here.
@@ -222,6 +222,16 @@ class Tissue(Component):
         head = [self.index, 2 * self.lever, self.thickness, self.stiffness, self.exponent,
                 1.5 * self.alpha * self.stiffness, g_inf]
         return np.array(head + [x for g, t in self.relaxation for x in (g, 1.0 / t)], dtype=float)
+
+    def pressure(self, q: FloatArray, v: FloatArray, x: FloatArray) -> FloatArray:
+        """The mean contact pressure ``F / A`` [Pa] per sample (:meth:`grip_force` over :attr:`area`).
+
+        Args:
+            q: Positions [rad], ``(T, n)``.
+            v: Velocities [rad/s], ``(T, n)``.
+            x: This component's states, ``(T, terms)``.
+        """
+        return self.grip_force(q, v, x) / self.area
 
     def grip_force(self, q: FloatArray, v: FloatArray, x: FloatArray) -> FloatArray:
         """The force [N] the tissue pushes the jaws with, per sample: :func:`force`'s own arithmetic.

@@ -1,7 +1,7 @@
 """Cables between the servos and the joints: an elastic tendon-sheath transmission with capstan friction.
 
 The paper's grasper is worked by towing cables from servo motors through the rod, and it names hysteresis
-as one of its two main control problems (DOMAIN.md, section 8). This component puts, between the command and
+as one of its two main control problems. This component puts, between the command and
 the joints it covers, ``m`` motors (the actuators' angles ``theta`` after their gearheads), a coupling ``C``
 from the actuators to the joints (the dVRK's ``ActuatorToJointPosition``) and elastic cables through
 sheaths:
@@ -10,7 +10,9 @@ sheaths:
     the joint feels  tau_j = exp(-mu Theta s) tau_e,    s' = (w - |w| s) / eps,   w = q' tanh(tau_e / tau_eps).
 
 - The command ``u`` is in joint space, as every law gives it; the motors apply ``C^T u``, which reaches the
-  joints as ``u`` in statics (:data:`TAKES_COMMAND`: the loop does not apply it to the covered joints).
+  joints in statics as ``exp(-mu Theta s) u`` (``u`` without sheath friction; :data:`TAKES_COMMAND`: the loop
+  does not apply it to the covered joints). The covered joints' URDF armature is taken off the plant
+  (:meth:`Transmission.plant_theta`): their rotors are the motors here.
 - ``K`` and ``D`` are the cables' stiffness and damping per joint (an antagonistic pair of cables of
   modulus E, section A and length L on a pulley of radius r: ``K = 2 E A r^2 / L``).
 - The tendon-sheath friction is Kaneko's capstan law: the tension reaching the joint is the motor side's
@@ -23,9 +25,14 @@ The power it dissipates is exactly ``b |theta'|^2 + D |C theta' - q'|^2 + sum q'
 s_j))`` (:meth:`Transmission.powers`), so the motors' work equals the kinetic, elastic and dissipated energy.
 Joints it does not cover are driven by the command directly.
 
-Defaults are estimates: steel cable (E 193 GPa) of 0.45 mm over 0.4 m on a 5 mm pulley gives K of about
-38 N m/rad per pair; a RAVEN-like reflected motor inertia 1e-5 kg m^2, damping 1e-4 N m s/rad; a sheath bent
-by a quarter turn with mu 0.1 gives mu Theta of about 0.16.
+What the controller measures is the run's choice (``sensing``): the joints themselves (``"joints"``, ideal), or
+the motor encoders (``"motors"``, the clinical case): the controller's joint estimate is then the
+motor-implied ``q^ = C theta``, ``v^ = C theta'`` (:func:`sense`), blind to the cables' stretch and the
+sheaths' lag.
+
+Defaults are estimates: steel cable (E 193 GPa) of 0.45 mm over 0.4 m on a 5 mm pulley gives
+``K = 2 E A r^2 / L`` of about 3.8 N m/rad per pair; a RAVEN-like reflected motor inertia 1e-5 kg m^2, damping
+1e-4 N m s/rad; a sheath bent by a quarter turn with mu 0.1 gives mu Theta of about 0.16.
 """
 
 from __future__ import annotations
@@ -49,8 +56,11 @@ if TYPE_CHECKING:
 #: The command drives the motors, not the joints it covers.
 TAKES_COMMAND = True
 #: ``pp``'s head: the number of covered joints ``m``, then from ``P_INDEX`` their indices, ``C`` (m x m, row by
-#: row), then per joint ``B``, ``b``, ``K``, ``D``, ``mu Theta``; the last two are ``eps`` [rad], ``tau_eps`` [N m].
+#: row), then per joint ``B``, ``b``, ``K``, ``D``, ``mu Theta``; then ``eps`` [rad], ``tau_eps`` [N m] and the
+#: sensing (1: the motor encoders, 0: the joints).
 P_M, P_INDEX = 0, 1
+#: What the controller may measure (:attr:`Transmission.sensing`).
+SENSING = ("joints", "motors")
 #: The couplings lapgrasp ships, by name: actuator angles to joint angles (rows: joints; columns: actuators).
 COUPLINGS = {
     # the dVRK's ProGrasp forceps (sawIntuitiveResearchKit share/tool/PROGRASP_FORCEPS_420093.json):
@@ -69,13 +79,15 @@ KEYS = {
                       "text"),
     "inertia": Key("each actuator's rotor inertia reflected through its gearhead", "kg m^2", 1e-5, "vector"),
     "motor_damping": Key("each actuator's viscous damping", "N m s/rad", 1e-4, "vector"),
-    "stiffness": Key("each joint's cable stiffness, 2 E A r^2 / L of its pair (an estimate)", "N m/rad", 38.0,
+    "stiffness": Key("each joint's cable stiffness, 2 E A r^2 / L of its pair (an estimate)", "N m/rad", 3.8,
                      "vector"),
     "damping": Key("each joint's cable damping", "N m s/rad", 0.02, "vector"),
     "friction": Key("each sheath's mu Theta, friction coefficient times total bend (an estimate)", "", 0.16,
                     "vector"),
     "presliding": Key("the Dahl state's pre-sliding travel eps", "rad", 1e-3, "positive"),
     "tension_scale": Key("tau_eps, below which the tension's sign is smoothed", "N m", 1e-4, "positive"),
+    "sensing": Key("what the controller measures: joints (ideal) or motors (the encoders: q = C theta)", "",
+                   "joints", "text"),
 }
 
 
@@ -110,6 +122,37 @@ def force(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatA
             vc += pp[c + a * m + b] * x[m + b]
         te = pp[per + 2 * m + a] * (qc - q[j]) + pp[per + 3 * m + a] * (vc - v[j])
         tau[j] += math.exp(-pp[per + 4 * m + a] * x[2 * m + a]) * te
+
+
+def sense(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, qs: FloatArray, vs: FloatArray) -> None:
+    """The joint state the controller measures: the motor-implied one, or the joints' own.
+
+    ``C theta``, ``C theta'`` on the joints the cables drive when the motors are sensed.
+
+    Args:
+        q: Position [rad].
+        v: Velocity [rad/s].
+        x: ``(theta (m), theta' (m), s (m))``.
+        pp: The parameters (``P_*``).
+        qs: Written: the measured position [rad].
+        vs: Written: the measured velocity [rad/s].
+    """
+    m = int(pp[P_M])
+    c = P_INDEX + m
+    for i in range(q.shape[0]):
+        qs[i] = q[i]
+        vs[i] = v[i]
+    if pp[c + m * m + 5 * m + 2] == 0.0:
+        return  # the joints are measured
+    for a in range(m):
+        j = int(pp[P_INDEX + a])
+        qc = 0.0
+        vc = 0.0
+        for b in range(m):
+            qc += pp[c + a * m + b] * x[b]
+            vc += pp[c + a * m + b] * x[m + b]
+        qs[j] = qc
+        vs[j] = vc
 
 
 def rate(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray, xdot: FloatArray) -> None:
@@ -166,6 +209,7 @@ class Transmission(Component):
         friction: Each sheath's ``mu Theta``.
         presliding: The Dahl state's pre-sliding travel [rad].
         tension_scale: ``tau_eps`` [N m].
+        sensing: What the controller measures: ``"joints"`` or ``"motors"`` (:func:`sense`).
         index: The joints' indices, resolved for a plant (:meth:`resolve`).
     """
 
@@ -184,6 +228,7 @@ class Transmission(Component):
     friction: Any = KEYS["friction"].default
     presliding: float = KEYS["presliding"].default
     tension_scale: float = KEYS["tension_scale"].default
+    sensing: str = KEYS["sensing"].default
     index: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
@@ -214,6 +259,8 @@ class Transmission(Component):
                 raise SimulationError(f"the transmission's {name} must be {'> 0' if positive else '>= 0'}, a number or "
                                       f"one per joint ({m}); got {getattr(self, name)!r}")
             object.__setattr__(self, name, tuple(float(x) for x in value))
+        if self.sensing not in SENSING:
+            raise SimulationError(f"sensing {self.sensing!r} is unknown; choose one of {', '.join(SENSING)}")
         for name in ("presliding", "tension_scale"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -251,6 +298,21 @@ class Transmission(Component):
         self.check(len(joint_names), joint_names)
         return dataclasses.replace(self, index=tuple(list(joint_names).index(j) for j in self.joints))
 
+    def plant_theta(self, theta: FloatArray, n: int) -> FloatArray:
+        """The plant's parameters with the covered joints' armature taken off: the rotors are the motors here.
+
+        The URDF's armature is a rotor's inertia reflected through a rigid gear; with the cables between, the
+        rotor is this component's ``inertia``, on the motor side.
+
+        Args:
+            theta: The plant's parameters (the armature per joint last).
+            n: The plant's joints.
+        """
+        out = np.array(theta, dtype=float)
+        for j in self._indices():
+            out[out.size - n + j] = 0.0
+        return out
+
     def initial_state(self, q: FloatArray, v: FloatArray) -> FloatArray:
         """The motors where the cables are slack-free and unstretched at ``(q, v)``; the friction states zero.
 
@@ -269,10 +331,11 @@ class Transmission(Component):
         return self.index
 
     def parameters(self) -> FloatArray:
-        """``[m, indices, C row by row, B, b, K, D, mu Theta, eps, tau_eps]``."""
+        """``[m, indices, C row by row, B, b, K, D, mu Theta, eps, tau_eps, motors sensed]``."""
         m = len(self.joints)
         return np.array([m, *self._indices(), *self.C.ravel(), *self.inertia, *self.motor_damping, *self.stiffness,
-                         *self.damping, *self.friction, self.presliding, self.tension_scale], dtype=float)
+                         *self.damping, *self.friction, self.presliding, self.tension_scale,
+                         float(self.sensing == "motors")], dtype=float)
 
     def powers(self, q: FloatArray, v: FloatArray, x: FloatArray, u: FloatArray) -> dict[str, FloatArray]:
         """Per sample: the motors' input power and each dissipation [W], and the stored energies [J].

@@ -117,7 +117,8 @@ def run_rows(study: Study, rows: pd.DataFrame, threads: int) -> list[dict[str, A
         if limit is not None else None,
         integrator=kwargs["integrator"], control_dt=kwargs["control_dt"], q0=kwargs["q0"], v0=kwargs["v0"],
         start=kwargs["start"],
-        band=study.band, threads=threads, backend=kwargs.get("backend", "compiled"), **extra,
+        band=study.band, threads=threads, backend=kwargs.get("backend", "compiled"),
+        components=kwargs.get("components", ()), **extra,
     )
     out = []
     for i, row in enumerate(rows.to_dict("records")):

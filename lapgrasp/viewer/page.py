@@ -274,10 +274,12 @@ def metrics_line(result: SimulationResult) -> str:
     error = "posture error" if task else "joint error"
     parts = [f"{error} RMS {m['rms_error']:.4g} rad, max {m['max_error']:.4g} rad",
              f"peak torque {m['peak_torque']:.4g} N m"]
+    # the metrics over every step (a run saved at a record rate holds fewer rows), else the rows held
     if task and len(result.tip):
-        parts.append(f"max tip error {float(np.max(np.linalg.norm(result.tip - result.tip_ref, axis=1))) * 1e3:.4g} mm")
+        tip = m.get("tip_max_error", float(np.max(np.linalg.norm(result.tip - result.tip_ref, axis=1))))
+        parts.append(f"max tip error {tip * 1e3:.4g} mm")
     if result.rcm_error is not None and result.rcm_error.size:
-        parts.append(f"max RCM error {float(np.max(result.rcm_error)) * 1e3:.4g} mm")
+        parts.append(f"max RCM error {m.get('rcm_max_error', float(np.max(result.rcm_error))) * 1e3:.4g} mm")
     return " \u00b7 ".join(parts)
 
 
