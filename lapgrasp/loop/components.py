@@ -123,40 +123,17 @@ def check_plant(components: tuple[tuple[str, int, int], ...]) -> None:
             raise LoopError(f"{what}; {', '.join(which)} all do: keep one")
 
 
-def no_force(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray, tau: FloatArray) -> None:
-    """An empty slot's ``force``: typed like a component's, never called (core.py checks ``N_COMPONENTS``).
+def nothing(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, a: FloatArray, b: FloatArray) -> None:
+    """An empty slot's ``force``, ``rate`` and ``sense`` (all three take six arrays): never called.
+
+    core.py checks ``N_COMPONENTS``, the slot's state size and ``SENSE_SLOT`` first; it is bound so that every
+    name core.py reads has a function of the same type.
 
     Args:
         q: Position [rad].
         v: Velocity [rad/s].
         x: The component's state.
         pp: Its parameters.
-        u: The command [N m].
-        tau: The joint torque, untouched.
-    """
-
-
-def no_sense(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, qs: FloatArray, vs: FloatArray) -> None:
-    """The ``sense`` of a slot whose component senses nothing: never called (core.py checks ``SENSE_SLOT``).
-
-    Args:
-        q: Position [rad].
-        v: Velocity [rad/s].
-        x: The component's state.
-        pp: Its parameters.
-        qs: The measured position, untouched.
-        vs: The measured velocity, untouched.
-    """
-
-
-def no_rate(q: FloatArray, v: FloatArray, x: FloatArray, pp: FloatArray, u: FloatArray, xdot: FloatArray) -> None:
-    """An empty slot's ``rate``: never called.
-
-    Args:
-        q: Position [rad].
-        v: Velocity [rad/s].
-        x: The component's state.
-        pp: Its parameters.
-        u: The command [N m].
-        xdot: The state's rate, untouched.
+        a: The command, or the measured position.
+        b: The torque, the state's rate, or the measured velocity; untouched.
     """

@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from . import core, laws
 from .abi import BoundLoop
-from .components import MAX_COMPONENTS, no_force, no_rate, no_sense, slot_functions
+from .components import COMPONENT_FUNCTIONS, MAX_COMPONENTS, SENSE_FUNCTION, nothing, slot_functions
 from .laws import law_functions
 from .options import Variant
 
@@ -160,9 +160,8 @@ def namespace_of(variant: Variant, dynamics: dict[str, Callable[..., None]]) -> 
     for slot in range(MAX_COMPONENTS):
         if slot < len(variant.components):
             namespace.update(slot_functions(slot, variant.components[slot][0]))
-        else:
-            namespace[f"pc{slot}_force"], namespace[f"pc{slot}_rate"] = no_force, no_rate
-        namespace.setdefault(f"pc{slot}_sense", no_sense)
+        for f in (*COMPONENT_FUNCTIONS, SENSE_FUNCTION):  # an empty slot, or a component that senses nothing
+            namespace.setdefault(f"pc{slot}_{f}", nothing)
     namespace.update(variant.constants())
     namespace.update(dynamics)
     namespace["prange"] = range
