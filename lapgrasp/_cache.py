@@ -131,7 +131,13 @@ def check_trusted(path: Path, *, given: Path | None = None, entries: bool = True
 def _check_entries(folder_path: Path, given: Path) -> None:
     with os.scandir(folder_path) as it:
         for entry in it:
-            st = entry.stat(follow_symlinks=False)
+            try:
+                st = entry.stat(follow_symlinks=False)
+            except FileNotFoundError:
+                # gone since the listing: another process's temporary renamed onto its file (numba writes its
+                # index so; two test workers on one cold cache do it). What is not there cannot be loaded, and
+                # the folder, checked before its entries, is this user's alone: what replaced it is this user's
+                continue
             if stat.S_ISLNK(st.st_mode):
                 raise _refuse(Path(entry.path), "is a symbolic link", given)
             problem = _problem(st, ancestor=False)

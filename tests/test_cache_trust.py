@@ -299,3 +299,40 @@ def test_the_cli_says_an_unwritable_cache_in_one_warning_line_and_works(monkeypa
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith("lapgrasp check: warning: cannot cache rendered xacro in /dev/null/x/urdf")
     assert err[0].endswith("Set LAPGRASP_CACHE to a writable folder of your own.")
+
+
+def test_an_entry_that_vanishes_while_the_folder_is_checked_is_skipped(tmp_path, monkeypatch):
+    """Another process renaming its temporary away between the listing and the stat is no error (a real race:
+    two test workers writing numba's index into one cold cache); an untrusted entry is still refused."""
+    import os
+
+    from lapgrasp import _cache
+    from lapgrasp.exceptions import UntrustedCache
+
+    folder = tmp_path / "cache"
+    folder.mkdir(mode=0o700)
+    (folder / "kept.nbi").write_bytes(b"")
+    (folder / "gone.nbi.tmp").write_bytes(b"")
+    listing = os.scandir
+
+    class Racing:  # the listing is read whole, then the temporary is renamed away before its entry's stat
+        def __init__(self, path):
+            with listing(path) as it:
+                self.entries = list(it)
+            if (folder / "gone.nbi.tmp").exists():
+                (folder / "gone.nbi.tmp").replace(folder / "gone.nbi")
+
+        def __enter__(self):
+            return iter(self.entries)
+
+        def __exit__(self, *exc):
+            return False
+
+    racing = Racing
+
+    monkeypatch.setattr(_cache.os, "scandir", racing)
+    _cache.check_trusted(folder.resolve())  # no FileNotFoundError
+    monkeypatch.setattr(_cache.os, "scandir", listing)
+    (folder / "gone.nbi").chmod(0o666)
+    with pytest.raises(UntrustedCache, match="gone.nbi"):
+        _cache.check_trusted(folder.resolve())
