@@ -43,8 +43,8 @@ class Component(Typed):
         return ()
 
     def parameters(self) -> FloatArray:
-        """The flat vector ``pp`` its arithmetic reads (its layout is the file's own)."""
-        raise NotImplementedError
+        """The flat vector ``pp`` its arithmetic reads, its layout the file's own (default: none)."""
+        return np.zeros(0)
 
     def initial_state(self, q: FloatArray, v: FloatArray) -> FloatArray:
         """The state at the start of a run from ``(q, v)`` (default zero).
