@@ -136,7 +136,7 @@ from .model import Robot, load_robot
 from .parameters import Payload
 from .plant.registry import COMPONENT_TABLES
 from .references import Reference, TremorReference, references
-from .results import DEFAULT_BAND, SimulationResult
+from .results import DEFAULT_BAND, SimulationResult, record_every
 from .simulation import DEFAULT_START, control_ratio, simulate, step_count
 from .tremor import TremorSignal
 
@@ -337,15 +337,12 @@ def _run_settings(spec: Mapping[str, Any]) -> tuple[float, float, str, str, floa
             raise ScenarioError(f"control_rate: {e}") from e
     if "rejection_band" in spec:
         _number("rejection_band", spec["rejection_band"], positive=True)
-    if "record_dt" in spec:
+    if "record_dt" in spec:  # the saved rows' spacing, by the rule a save applies (results.record_every)
         record_dt = _number("record_dt", spec["record_dt"], positive=True)
-        every = round(record_dt / dt)
-        if every < 1 or abs(every * dt - record_dt) > 1e-9 * record_dt:
-            raise ScenarioError(f"record_dt = {record_dt:g} s must be a whole multiple of dt = {dt:g} s "
-                                "(record_dt = dt saves every step)")
-        if record_dt > duration * (1 + 1e-9):
-            raise ScenarioError(f"record_dt = {record_dt:g} s is longer than the run's {duration:g} s; "
-                                "give at most that")
+        try:
+            record_every(round(duration / dt) + 1, 1, dt, record_dt)
+        except LapgraspError as e:
+            raise ScenarioError(str(e)) from e
     return duration, dt, options.integrator, options.backend, control_dt
 
 

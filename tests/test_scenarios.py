@@ -214,3 +214,13 @@ def test_controller_keys_read_as_they_did_before_they_moved_beside_their_classes
     with pytest.raises(ScenarioError, match=r'orientation must be "initial" \(hold the tip\'s initial orientation\), '
                                             r"got True"):
         load_scenario("panda-trocar-suture").with_changes(top=short, controller={"orientation": True})
+
+
+def test_a_scenario_record_dt_is_checked_by_the_rule_a_save_applies():
+    """``record_dt`` off the step, or leaving fewer than two rows, is refused at load in the save's words."""
+    base = load_scenario("paper-fig7")
+    assert base.with_changes(top={"record_dt": 0.01}).record_dt == 0.01
+    with pytest.raises(ScenarioError, match=r"record_dt = 0.0015 s must be a whole multiple of the run's dt"):
+        base.with_changes(top={"record_dt": 0.0015})
+    with pytest.raises(ScenarioError, match=r"record_dt = 100.0 s leaves fewer than two rows of the run's 30 s"):
+        base.with_changes(top={"record_dt": 100.0})
